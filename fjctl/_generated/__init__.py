@@ -1,0 +1,1 @@
+"""Generated numeric modules of the built-in arms (``DO NOT EDIT``; see ``derivations/``)."""

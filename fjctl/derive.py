@@ -1,0 +1,126 @@
+"""Regenerate, check and cache generated arm modules.
+
+This module imports SymPy only inside its functions, so importing it is
+cheap; the runtime uses :func:`load_generated` for built-in arms (no SymPy)
+and :func:`derive_and_load` for a user's own arm (SymPy, with an on-disk
+cache outside the installed package).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import re
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .symbolic import SymbolicArm
+
+__all__ = [
+    "BUILTIN_MODELS",
+    "cache_dir",
+    "check_builtin",
+    "derive_and_load",
+    "generated_path",
+    "load_generated",
+    "read_header_hash",
+    "regenerate_builtin",
+]
+
+#: Names of the built-in arms shipped in ``fjctl/_generated``.
+BUILTIN_MODELS = ("paper_two_link", "planar_2", "planar_3")
+
+_HASH_RE = re.compile(r"^# inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
+
+
+def generated_path(name: str) -> Path:
+    """Path of the committed generated module of a built-in arm."""
+    return Path(__file__).parent / "_generated" / f"{name}.py"
+
+
+def load_generated(name: str) -> ModuleType:
+    """Import the generated module of built-in arm ``name`` (no SymPy)."""
+    if name not in BUILTIN_MODELS:
+        raise ValueError(f"unknown built-in model {name!r}; expected one of {BUILTIN_MODELS}")
+    return importlib.import_module(f"fjctl._generated.{name}")
+
+
+def read_header_hash(path: str | Path) -> str | None:
+    """The ``inputs-sha256`` recorded in a generated file's header, or ``None``."""
+    match = _HASH_RE.search(Path(path).read_text())
+    return match.group(1) if match else None
+
+
+def regenerate_builtin(name: str) -> Path:
+    """Derive built-in arm ``name`` and rewrite its generated module."""
+    from .symbolic import BUILTIN_ARMS, write_module
+
+    if name not in BUILTIN_ARMS:
+        raise ValueError(f"unknown built-in model {name!r}; expected one of {tuple(BUILTIN_ARMS)}")
+    return write_module(BUILTIN_ARMS[name](), generated_path(name))
+
+
+def check_builtin(name: str) -> tuple[bool, str]:
+    """Whether the committed module of ``name`` is fresh.
+
+    Fresh means: the file exists and its header hash equals the hash of the
+    current derivation inputs (spec text and code-generator version).
+
+    Returns
+    -------
+    fresh : bool
+    message : str
+    """
+    from .symbolic import BUILTIN_ARMS, inputs_hash
+
+    path = generated_path(name)
+    if not path.exists():
+        return False, f"{name}: missing {path}"
+    recorded = read_header_hash(path)
+    expected = inputs_hash(BUILTIN_ARMS[name]())
+    if recorded != expected:
+        return False, f"{name}: stale (header {recorded}, derivation {expected})"
+    return True, f"{name}: fresh ({expected[:12]})"
+
+
+def cache_dir() -> Path:
+    """Directory for modules derived at run time.
+
+    ``$FJCTL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/fjctl`` or
+    ``~/.cache/fjctl``.  Never inside the installed package.
+    """
+    env = os.environ.get("FJCTL_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "fjctl"
+
+
+def derive_and_load(arm: SymbolicArm) -> ModuleType:
+    """Generate (or reuse from the cache) and import the module of a user's arm.
+
+    The file name carries the inputs hash, so a changed model is derived
+    again and an unchanged one is loaded without code generation.
+    """
+    from .symbolic import inputs_hash, write_module
+
+    digest = inputs_hash(arm)
+    path = cache_dir() / f"{arm.name}_{digest[:16]}.py"
+    if not path.exists() or read_header_hash(path) != digest:
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        write_module(arm, tmp)
+        os.replace(tmp, path)
+    mod_name = f"fjctl_cache_{arm.name}_{digest[:16]}"
+    if mod_name in sys.modules:
+        return sys.modules[mod_name]
+    spec = importlib.util.spec_from_file_location(mod_name, path)
+    if spec is None or spec.loader is None:  # pragma: no cover - importlib contract
+        raise ImportError(f"cannot import generated module {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[mod_name] = module
+    spec.loader.exec_module(module)
+    return module

@@ -1,0 +1,215 @@
+"""Built-in robots and builders for your own.
+
+* :func:`paper_two_link` -- the two-link arm of the paper's Section 7.
+* :func:`three_link_arm` -- a realistic planar three-link arm.
+* :func:`planar_arm` -- any planar n-link arm from physical link parameters.
+* :func:`custom_robot` -- a robot from your own symbolic ``M``, ``C``, ``G``.
+
+Built-in arms (``n = 2, 3`` planar and the paper's) use code generated in
+advance; other arms are derived with SymPy on first use and cached (see
+:func:`fjctl.derive.cache_dir`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ._validate import as_positive_vector
+from .derive import BUILTIN_MODELS, derive_and_load, load_generated
+from .robot import FlexibleJointRobot
+
+__all__ = ["custom_robot", "paper_two_link", "planar_arm", "three_link_arm"]
+
+#: Standard gravity (m/s^2).
+STANDARD_GRAVITY = 9.80665
+
+
+def paper_two_link(K: Any = 1.0e4, J: Any = 0.1) -> FlexibleJointRobot:
+    """The paper's two-link flexible-joint arm (Section 7).
+
+    ``M``, ``C`` and ``G`` exactly as printed (see
+    :func:`fjctl.symbolic.paper_two_link_symbolic`), ``K = diag(1e4, 1e4)``
+    and ``J = diag(0.1, 0.1)``.
+
+    Parameters
+    ----------
+    K : float or array_like, shape (2,)
+        Joint stiffness (N m/rad).
+    J : float or array_like, shape (2,)
+        Motor inertia (kg m^2).
+
+    Returns
+    -------
+    FlexibleJointRobot
+
+    Examples
+    --------
+    >>> import fjctl
+    >>> robot = fjctl.models.paper_two_link()
+    >>> robot.M([0.0, 0.0])
+    array([[11.79,  2.27],
+           [ 2.27,  1.12]])
+    """
+    return FlexibleJointRobot(load_generated("paper_two_link"), K, J, name="paper_two_link")
+
+
+def _link_parameters(
+    masses: Any, lengths: Any, com_distances: Any, inertias: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    m = np.atleast_1d(np.asarray(masses, dtype=float))
+    if m.ndim != 1 or m.size < 1:
+        raise ValueError(f"masses must be a 1-D array of length n >= 1, got shape {m.shape}")
+    n = m.size
+    m = as_positive_vector(m, n, "masses")
+    length = as_positive_vector(lengths, n, "lengths")
+    lc = length / 2 if com_distances is None else np.asarray(com_distances, dtype=float)
+    if lc.ndim == 0:
+        lc = np.full(n, float(lc))
+    if lc.shape != (n,) or not np.all(np.isfinite(lc)):
+        raise ValueError(f"com_distances must be finite with length {n}, got {lc}")
+    if np.any(lc < 0) or np.any(lc > length):
+        raise ValueError(
+            f"com_distances must lie on the links, 0 <= com_distances <= lengths; "
+            f"got com_distances={lc}, lengths={length}"
+        )
+    inertia = m * length**2 / 12 if inertias is None else as_positive_vector(inertias, n, "inertias")
+    return m, length, lc, inertia
+
+
+def planar_arm(
+    masses: Any,
+    lengths: Any,
+    com_distances: Any = None,
+    inertias: Any = None,
+    *,
+    gravity: float = STANDARD_GRAVITY,
+    stiffness: Any = 1.0e4,
+    motor_inertia: Any = 0.1,
+    name: str | None = None,
+) -> FlexibleJointRobot:
+    """A planar n-link flexible-joint arm with revolute joints.
+
+    Joint angles are relative, ``q[0]`` from the downward vertical; gravity
+    acts in the plane.  ``n`` is the length of ``masses``.
+
+    Parameters
+    ----------
+    masses : array_like, shape (n,)
+        Link masses (kg), positive.
+    lengths : float or array_like, shape (n,)
+        Link lengths, joint to joint (m), positive.
+    com_distances : float or array_like, shape (n,), optional
+        Distance of each link's centre of mass from its proximal joint (m),
+        ``0 <= com_distances <= lengths``; default ``lengths / 2``.
+    inertias : float or array_like, shape (n,), optional
+        Inertia of each link about its centre of mass, perpendicular to the
+        plane (kg m^2), positive; default ``m l^2 / 12`` (slender rod).
+    gravity : float
+        Gravitational acceleration (m/s^2), non-negative and finite.
+    stiffness : float or array_like, shape (n,)
+        Joint stiffness ``K`` (N m/rad).
+    motor_inertia : float or array_like, shape (n,)
+        Motor inertia ``J`` (kg m^2).
+    name : str, optional
+        Display name.
+
+    Returns
+    -------
+    FlexibleJointRobot
+
+    Notes
+    -----
+    For ``n`` in {2, 3} the generated code shipped with fjctl is used; other
+    ``n`` are derived with SymPy on first use and cached.
+    """
+    m, length, lc, inertia = _link_parameters(masses, lengths, com_distances, inertias)
+    g = float(gravity)
+    if not np.isfinite(g) or g < 0:
+        raise ValueError(f"gravity must be non-negative and finite, got {gravity!r}")
+    n = m.size
+    module_name = f"planar_{n}"
+    if module_name in BUILTIN_MODELS:
+        module = load_generated(module_name)
+    else:
+        from .symbolic import planar_arm_symbolic
+
+        module = derive_and_load(planar_arm_symbolic(n))
+    params = np.concatenate([m, length, lc, inertia, [g]])
+    return FlexibleJointRobot(
+        module, stiffness, motor_inertia, params, name=name or f"planar {n}-link arm"
+    )
+
+
+def three_link_arm() -> FlexibleJointRobot:
+    """A realistic planar three-link flexible-joint arm in a vertical plane.
+
+    Links are uniform solid aluminium bars (density 2700 kg/m^3) of lengths
+    0.45, 0.35, 0.25 m and square sections 50, 40, 30 mm, so
+    ``m = rho a^2 l`` = 3.04, 1.51, 0.61 kg, ``lc = l/2`` and
+    ``I = m (l^2 + a^2) / 12`` about the centre of mass.  Joint stiffness
+    ``K = 1e4`` N m/rad, the order of a harmonic-drive joint and of the
+    paper's Remark 2.  Motor inertias are reflected rotor inertias
+    ``J = N^2 J_m`` for a gear ratio ``N = 50`` and rotor inertias 3e-5,
+    2e-5, 1e-5 kg m^2: ``J = 0.075, 0.05, 0.025`` kg m^2.
+
+    Returns
+    -------
+    FlexibleJointRobot
+    """
+    rho = 2700.0
+    lengths = np.array([0.45, 0.35, 0.25])
+    sections = np.array([0.05, 0.04, 0.03])
+    masses = rho * sections**2 * lengths
+    inertias = masses * (lengths**2 + sections**2) / 12
+    return planar_arm(
+        masses,
+        lengths,
+        lengths / 2,
+        inertias,
+        stiffness=1.0e4,
+        motor_inertia=50.0**2 * np.array([3e-5, 2e-5, 1e-5]),
+        name="three_link_arm",
+    )
+
+
+def custom_robot(
+    M: Any,
+    G: Any,
+    q: Sequence[Any],
+    dq: Sequence[Any],
+    C: Any = None,
+    *,
+    K: Any,
+    J: Any,
+    parameters: Mapping[Any, float] | None = None,
+    name: str = "custom",
+) -> FlexibleJointRobot:
+    """A flexible-joint robot from your own symbolic ``M``, ``G`` (and ``C``).
+
+    Parameters
+    ----------
+    M, G, C : sympy matrices
+        As in :func:`fjctl.symbolic.custom_arm` (``C`` from the Christoffel
+        symbols of ``M`` if omitted).
+    q, dq : sequence of sympy.Symbol
+        The coordinates used in ``M``, ``C``, ``G``.
+    K, J : float or array_like, shape (n,)
+        Joint stiffness and motor inertia.
+    parameters : mapping of sympy.Symbol to float, optional
+        Values of the free parameters of ``M``, ``C``, ``G``.
+    name : str
+        A Python identifier; cached code is keyed by it and the inputs hash.
+
+    Returns
+    -------
+    FlexibleJointRobot
+    """
+    from .symbolic import custom_arm
+
+    params = dict(parameters or {})
+    arm = custom_arm(M, G, q, dq, C, name=name, parameters=tuple(params))
+    module = derive_and_load(arm)
+    return FlexibleJointRobot(module, K, J, list(params.values()), name=name)

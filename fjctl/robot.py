@@ -1,0 +1,258 @@
+"""The numeric flexible-joint robot model (1)-(3).
+
+A :class:`FlexibleJointRobot` couples a generated arm module (``M``, ``C``,
+``G`` and their derivatives, see :mod:`fjctl.symbolic.codegen`) with the
+joint stiffness ``K`` and motor inertia ``J``.  Every block of fjctl takes
+one; :mod:`fjctl.models` builds them.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from types import ModuleType
+from typing import Any, Literal
+
+import numpy as np
+
+from ._validate import as_positive_vector, as_vector
+from .kernels import Kernels, make_kernels
+
+__all__ = ["FlexibleJointRobot"]
+
+State = Literal["conventional", "new"]
+Form = Literal["exact", "paper"]
+
+
+@cache
+def _kernels_for(module: ModuleType, jit: bool) -> Kernels:
+    # One set of kernels per generated module (and per compilation mode):
+    # robots sharing an arm model share compiled code.
+    return make_kernels(module, jit=jit)
+
+
+class FlexibleJointRobot:
+    """An n-link flexible-joint robot, (1)-(3) of the paper.
+
+    Parameters
+    ----------
+    module : module
+        Generated arm module (from :mod:`fjctl._generated` or the cache).
+    K : float or array_like, shape (n,)
+        Joint stiffness diagonal (N m/rad), positive.
+    J : float or array_like, shape (n,)
+        Motor inertia diagonal (kg m^2), positive.
+    parameters : array_like, optional
+        Values of the module's ``PARAMETERS`` (physical link parameters);
+        empty for models with numeric coefficients.
+    name : str, optional
+        Display name.
+    scale : array_like, shape (3,), optional
+        Factors on ``M``, ``C``, ``G`` (see :meth:`perturbed`); default ones.
+
+    Attributes
+    ----------
+    n : int
+        Number of links.
+    K, J : ndarray, shape (n,)
+        Diagonals of the stiffness and motor-inertia matrices.
+    parameters : ndarray
+        Arm parameter vector ``p`` passed to the generated code.
+    scale : ndarray, shape (3,)
+        ``[s_M, s_C, s_G]``.
+    """
+
+    def __init__(
+        self,
+        module: ModuleType,
+        K: Any,
+        J: Any,
+        parameters: Any = (),
+        *,
+        name: str | None = None,
+        scale: Any = (1.0, 1.0, 1.0),
+    ) -> None:
+        self.module = module
+        self.n: int = int(module.N)
+        self.K = as_positive_vector(K, self.n, "K")
+        self.J = as_positive_vector(J, self.n, "J")
+        n_par = len(module.PARAMETERS)
+        self.parameters = as_vector(parameters, n_par, "parameters")
+        self.scale = as_positive_vector(scale, 3, "scale")
+        self.name = name or str(module.MODEL_NAME)
+        for arr in (self.K, self.J, self.parameters, self.scale):
+            arr.setflags(write=False)
+
+    # -- construction helpers ---------------------------------------------------
+    def perturbed(self, mass: float = 1.0, coriolis: float = 1.0, gravity: float = 1.0) -> FlexibleJointRobot:
+        """A copy whose ``M``, ``C``, ``G`` are multiplied by the given factors.
+
+        The paper's Section 7 sets the uncertainties ``Delta M``, ``Delta C``,
+        ``Delta G`` to 20 % of ``M``, ``C``, ``G``: ``perturbed(1.2, 1.2, 1.2)``
+        is that plant (a physically consistent arm, 20 % heavier), while
+        controllers and estimators keep the nominal robot.
+
+        Parameters
+        ----------
+        mass, coriolis, gravity : float
+            Positive factors, composed with any existing scale.
+
+        Returns
+        -------
+        FlexibleJointRobot
+        """
+        factors = as_positive_vector([mass, coriolis, gravity], 3, "perturbation factors")
+        return FlexibleJointRobot(
+            self.module, self.K, self.J, self.parameters,
+            name=f"{self.name} (perturbed)", scale=self.scale * factors,
+        )
+
+    def with_joints(self, K: Any = None, J: Any = None) -> FlexibleJointRobot:
+        """A copy with other joint stiffness ``K`` and/or motor inertia ``J``."""
+        return FlexibleJointRobot(
+            self.module,
+            self.K if K is None else K,
+            self.J if J is None else J,
+            self.parameters,
+            name=self.name,
+            scale=self.scale,
+        )
+
+    def kernels(self, jit: bool = False) -> Kernels:
+        """The kernel functions of this robot's arm (see :mod:`fjctl.kernels`)."""
+        return _kernels_for(self.module, jit)
+
+    @property
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(p, k, j, scale)``, the trailing arguments of every kernel."""
+        return self.parameters, self.K, self.J, self.scale
+
+    def __repr__(self) -> str:
+        return f"FlexibleJointRobot(name={self.name!r}, n={self.n}, K={self.K}, J={self.J})"
+
+    # -- link-side dynamics -------------------------------------------------------
+    def M(self, q: Any) -> np.ndarray:
+        """Inertia matrix ``M(q)``, shape (n, n)."""
+        q = as_vector(q, self.n, "q")
+        return self.scale[0] * self.module.mass_matrix(q, self.parameters)
+
+    def C(self, q: Any, dq: Any) -> np.ndarray:
+        """Coriolis matrix ``C(q, dq)``, shape (n, n)."""
+        q, dq = as_vector(q, self.n, "q"), as_vector(dq, self.n, "dq")
+        return self.scale[1] * self.module.coriolis_matrix(q, dq, self.parameters)
+
+    def G(self, q: Any) -> np.ndarray:
+        """Gravity torque ``G(q)``, shape (n,)."""
+        q = as_vector(q, self.n, "q")
+        return self.scale[2] * self.module.gravity(q, self.parameters)
+
+    def potential_energy(self, q: Any) -> float:
+        """Gravitational potential ``V(q)`` with ``dV/dq = G``.
+
+        Raises
+        ------
+        NotImplementedError
+            If the model's ``G`` is not a gradient.
+        """
+        if not self.module.HAS_POTENTIAL:
+            raise NotImplementedError(f"{self.name}: G is not a gradient; no potential energy")
+        q = as_vector(q, self.n, "q")
+        return float(self.scale[2] * self.module.potential_energy(q, self.parameters))
+
+    def total_energy(self, x: Any) -> float:
+        """Links + motors + springs + gravity, for the conventional state (38)."""
+        x = self._state(x)
+        n = self.n
+        q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
+        kinetic = 0.5 * dq @ self.M(q) @ dq + 0.5 * dth @ (self.J * dth)
+        spring = 0.5 * (q - th) @ (self.K * (q - th))
+        return float(kinetic + spring + self.potential_energy(q))
+
+    # -- flexible-joint dynamics ----------------------------------------------------
+    def _state(self, x: Any) -> np.ndarray:
+        return as_vector(x, 4 * self.n, "x")
+
+    @staticmethod
+    def _check_state_name(state: str) -> None:
+        if state not in ("conventional", "new"):
+            raise ValueError(f"state must be 'conventional' or 'new', got {state!r}")
+
+    def dynamics(self, x: Any, u: Any, state: State = "conventional") -> np.ndarray:
+        """``dx/dt`` of (39) (``state="conventional"``) or (46) (``state="new"``).
+
+        Parameters
+        ----------
+        x : array_like, shape (4n,)
+            ``[q, dq, theta, dtheta]`` (38) or ``[Z, dZ, theta, dtheta]`` (45).
+        u : array_like, shape (n,)
+            Motor torque of (2).
+        state : {"conventional", "new"}
+
+        Returns
+        -------
+        ndarray, shape (4n,)
+        """
+        self._check_state_name(state)
+        x, u = self._state(x), as_vector(u, self.n, "u")
+        ker = self.kernels()
+        f = ker.dynamics_conventional if state == "conventional" else ker.dynamics_new
+        return f(x, u, *self.kernel_args)
+
+    def jacobian(
+        self, x: Any, u: Any, state: State = "conventional", form: Form = "exact"
+    ) -> np.ndarray:
+        """The 4n x 4n Jacobian ``df/dx`` used by the EKFs (42)-(44).
+
+        Parameters
+        ----------
+        x : array_like, shape (4n,)
+            State in the chosen coordinates.
+        u : array_like, shape (n,)
+            Motor torque.
+        state : {"conventional", "new"}
+        form : {"exact", "paper"}
+            ``"exact"`` differentiates (39) or (46) exactly.  ``"paper"`` is
+            (47) for the new state, which holds ``M^{-1}``, ``C``, ``G``
+            constant although ``q = theta + Z/K``; for the conventional state
+            it is (40), which *is* the exact derivative of (39) (the printed
+            ``F1``, ``F3`` carry notational slips: ``(dM/dq) dq`` stands for
+            ``(dM/dq) ddq`` and ``F3 = +M^{-1} K``), so it equals ``"exact"``.
+
+        Returns
+        -------
+        ndarray, shape (4n, 4n)
+        """
+        self._check_state_name(state)
+        if form not in ("exact", "paper"):
+            raise ValueError(f"form must be 'exact' or 'paper', got {form!r}")
+        x, u = self._state(x), as_vector(u, self.n, "u")
+        ker = self.kernels()
+        if state == "conventional":
+            f = ker.jacobian_conventional
+        else:
+            f = ker.jacobian_new_exact if form == "exact" else ker.jacobian_new_paper
+        return f(x, u, *self.kernel_args)
+
+    def slow_manifold(self, q: Any, dq: Any, u_s: Any) -> np.ndarray:
+        """``h_s`` of (11): the elastic torque on the slow manifold."""
+        q, dq = as_vector(q, self.n, "q"), as_vector(dq, self.n, "dq")
+        u_s = as_vector(u_s, self.n, "u_s")
+        return self.kernels().slow_manifold(q, dq, u_s, self.parameters, self.J, self.scale)
+
+    # -- state maps (3) ---------------------------------------------------------------
+    def conventional_to_new(self, x: Any) -> np.ndarray:
+        """Map ``[q, dq, theta, dtheta]`` to ``[Z, dZ, theta, dtheta]``, ``Z = K (q - theta)``."""
+        x = self._state(x)
+        n = self.n
+        out = x.copy()
+        out[:n] = self.K * (x[:n] - x[2 * n : 3 * n])
+        out[n : 2 * n] = self.K * (x[n : 2 * n] - x[3 * n :])
+        return out
+
+    def new_to_conventional(self, x: Any) -> np.ndarray:
+        """Map ``[Z, dZ, theta, dtheta]`` to ``[q, dq, theta, dtheta]``, ``q = theta + Z/K``."""
+        x = self._state(x)
+        n = self.n
+        out = x.copy()
+        out[:n] = x[2 * n : 3 * n] + x[:n] / self.K
+        out[n : 2 * n] = x[3 * n :] + x[n : 2 * n] / self.K
+        return out
