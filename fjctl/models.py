@@ -75,7 +75,9 @@ def _link_parameters(
             f"com_distances must lie on the links, 0 <= com_distances <= lengths; "
             f"got com_distances={lc}, lengths={length}"
         )
-    inertia = m * length**2 / 12 if inertias is None else as_positive_vector(inertias, n, "inertias")
+    inertia = (
+        m * length**2 / 12 if inertias is None else as_positive_vector(inertias, n, "inertias")
+    )
     return m, length, lc, inertia
 
 

@@ -8,26 +8,18 @@ one; :mod:`fjctl.models` builds them.
 
 from __future__ import annotations
 
-from functools import cache
 from types import ModuleType
 from typing import Any, Literal
 
 import numpy as np
 
 from ._validate import as_positive_vector, as_vector
-from .kernels import Kernels, make_kernels
+from .kernels import robot_kernels
 
 __all__ = ["FlexibleJointRobot"]
 
 State = Literal["conventional", "new"]
 Form = Literal["exact", "paper"]
-
-
-@cache
-def _kernels_for(module: ModuleType, jit: bool) -> Kernels:
-    # One set of kernels per generated module (and per compilation mode):
-    # robots sharing an arm model share compiled code.
-    return make_kernels(module, jit=jit)
 
 
 class FlexibleJointRobot:
@@ -83,7 +75,9 @@ class FlexibleJointRobot:
             arr.setflags(write=False)
 
     # -- construction helpers ---------------------------------------------------
-    def perturbed(self, mass: float = 1.0, coriolis: float = 1.0, gravity: float = 1.0) -> FlexibleJointRobot:
+    def perturbed(
+        self, mass: float = 1.0, coriolis: float = 1.0, gravity: float = 1.0
+    ) -> FlexibleJointRobot:
         """A copy whose ``M``, ``C``, ``G`` are multiplied by the given factors.
 
         The paper's Section 7 sets the uncertainties ``Delta M``, ``Delta C``,
@@ -102,8 +96,12 @@ class FlexibleJointRobot:
         """
         factors = as_positive_vector([mass, coriolis, gravity], 3, "perturbation factors")
         return FlexibleJointRobot(
-            self.module, self.K, self.J, self.parameters,
-            name=f"{self.name} (perturbed)", scale=self.scale * factors,
+            self.module,
+            self.K,
+            self.J,
+            self.parameters,
+            name=f"{self.name} (perturbed)",
+            scale=self.scale * factors,
         )
 
     def with_joints(self, K: Any = None, J: Any = None) -> FlexibleJointRobot:
@@ -117,9 +115,9 @@ class FlexibleJointRobot:
             scale=self.scale,
         )
 
-    def kernels(self, jit: bool = False) -> Kernels:
+    def kernels(self, jit: bool = False) -> ModuleType:
         """The kernel functions of this robot's arm (see :mod:`fjctl.kernels`)."""
-        return _kernels_for(self.module, jit)
+        return robot_kernels(self.module, jit)
 
     @property
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

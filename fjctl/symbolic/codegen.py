@@ -43,9 +43,18 @@ __all__ = ["CODEGEN_VERSION", "generate_module_source", "inputs_hash", "write_mo
 CODEGEN_VERSION = "1"
 
 
+_TEMPLATE = Path(__file__).parent / "templates" / "robot_kernels.py"
+
+
+def _template_text() -> str:
+    return _TEMPLATE.read_text()
+
+
 def inputs_hash(arm: SymbolicArm) -> str:
-    """SHA-256 of the derivation's inputs and the code-generator version."""
-    return hashlib.sha256(f"{arm.spec}|codegen={CODEGEN_VERSION}".encode()).hexdigest()
+    """SHA-256 of the derivation's inputs, the kernel template and the generator version."""
+    template = hashlib.sha256(_template_text().encode()).hexdigest()
+    text = f"{arm.spec}|codegen={CODEGEN_VERSION}|template={template}"
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 class _Printer(PythonCodePrinter):
@@ -91,7 +100,11 @@ def _emit(
     else:
         rows, cols = shape
         is_vector = cols == 1
-        lines.append(f"    out = np.zeros(({rows},))" if is_vector else f"    out = np.zeros(({rows}, {cols}))")
+        lines.append(
+            f"    out = np.zeros(({rows},))"
+            if is_vector
+            else f"    out = np.zeros(({rows}, {cols}))"
+        )
         for idx, expr in enumerate(reduced):
             if expr == 0:
                 continue
@@ -102,7 +115,9 @@ def _emit(
     return "\n".join(lines) + "\n"
 
 
-def _pieces(arm: SymbolicArm) -> list[tuple[str, str, list[tuple[str, Sequence[sp.Symbol]]], sp.Basic]]:
+def _pieces(
+    arm: SymbolicArm,
+) -> list[tuple[str, str, list[tuple[str, Sequence[sp.Symbol]]], sp.Basic]]:
     n = arm.n
     q, dq = list(arm.q), list(arm.dq)
     a = list(sp.symbols(f"a0:{n}", real=True))
@@ -110,20 +125,37 @@ def _pieces(arm: SymbolicArm) -> list[tuple[str, str, list[tuple[str, Sequence[s
     Cdq = (arm.C * dqv).applyfunc(sp.expand)
     pieces: list[tuple[str, str, list[tuple[str, Sequence[sp.Symbol]]], sp.Basic]] = [
         ("mass_matrix", "Inertia matrix M(q) of (1), shape (n, n).", [("q", q)], arm.M),
-        ("coriolis_matrix", "Coriolis matrix C(q, dq) of (1), shape (n, n).",
-         [("q", q), ("dq", dq)], arm.C),
+        (
+            "coriolis_matrix",
+            "Coriolis matrix C(q, dq) of (1), shape (n, n).",
+            [("q", q), ("dq", dq)],
+            arm.C,
+        ),
         ("gravity", "Gravity torque G(q) of (1), shape (n,).", [("q", q)], arm.G),
-        ("d_mass_a_dq", "d(M(q) a)/dq with a fixed, shape (n, n).", [("q", q), ("a", a)],
-         (arm.M * av).jacobian(qv)),
-        ("d_coriolis_dq", "d(C(q, dq) dq)/dq, shape (n, n).", [("q", q), ("dq", dq)],
-         Cdq.jacobian(qv)),
-        ("d_coriolis_ddq", "d(C(q, dq) dq)/d(dq), shape (n, n).", [("q", q), ("dq", dq)],
-         Cdq.jacobian(dqv)),
+        (
+            "d_mass_a_dq",
+            "d(M(q) a)/dq with a fixed, shape (n, n).",
+            [("q", q), ("a", a)],
+            (arm.M * av).jacobian(qv),
+        ),
+        (
+            "d_coriolis_dq",
+            "d(C(q, dq) dq)/dq, shape (n, n).",
+            [("q", q), ("dq", dq)],
+            Cdq.jacobian(qv),
+        ),
+        (
+            "d_coriolis_ddq",
+            "d(C(q, dq) dq)/d(dq), shape (n, n).",
+            [("q", q), ("dq", dq)],
+            Cdq.jacobian(dqv),
+        ),
         ("d_gravity_dq", "dG/dq, shape (n, n).", [("q", q)], arm.G.jacobian(qv)),
     ]
     if arm.V is not None:
-        pieces.append(("potential_energy", "Potential energy V(q) with G = dV/dq, scalar.",
-                       [("q", q)], arm.V))
+        pieces.append(
+            ("potential_energy", "Potential energy V(q) with G = dV/dq, scalar.", [("q", q)], arm.V)
+        )
     return pieces
 
 
@@ -163,10 +195,11 @@ def generate_module_source(arm: SymbolicArm) -> str:
         "",
     ]
     body = [
-        _emit(name, doc, args, arm.parameters, value)  # type: ignore[arg-type]
+        _emit(name, doc, args, arm.parameters, value)
         for name, doc, args, value in _pieces(arm)
     ]
-    return "\n".join(header) + "\n\n" + "\n\n".join(body)
+    template = _template_text()
+    return "\n".join(header) + "\n\n" + "\n\n".join(body) + "\n\n" + template
 
 
 def write_module(arm: SymbolicArm, path: str | Path) -> Path:

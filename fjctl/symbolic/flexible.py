@@ -113,12 +113,18 @@ class FlexibleJointModel:
         Kinv = self.K.inv()
         qn = self.theta + Kinv * self.Z
         dqn = self.dtheta + Kinv * self.dZ
-        return {**dict(zip(self.arm.q, qn, strict=True)), **dict(zip(self.arm.dq, dqn, strict=True))}
+        return {
+            **dict(zip(self.arm.q, qn, strict=True)),
+            **dict(zip(self.arm.dq, dqn, strict=True)),
+        }
 
     def new_from_conventional(self) -> sp.Matrix:
         """``[Z, dZ, theta, dtheta]`` expressed in the conventional state."""
         return sp.Matrix.vstack(
-            self.K * (self.q - self.theta), self.K * (self.dq - self.dtheta), self.theta, self.dtheta
+            self.K * (self.q - self.theta),
+            self.K * (self.dq - self.dtheta),
+            self.theta,
+            self.dtheta,
         )
 
     def conventional_from_new(self) -> sp.Matrix:

@@ -87,7 +87,9 @@ class SymbolicArm:
         return sp.expand((dq.T * self.M * dq)[0, 0] / 2)
 
 
-def christoffel_coriolis(M: sp.Matrix, q: Sequence[sp.Symbol], dq: Sequence[sp.Symbol]) -> sp.Matrix:
+def christoffel_coriolis(
+    M: sp.Matrix, q: Sequence[sp.Symbol], dq: Sequence[sp.Symbol]
+) -> sp.Matrix:
     """Coriolis matrix from the Christoffel symbols of the first kind.
 
     ``C_kj = sum_i c_ijk dq_i`` with
@@ -192,19 +194,26 @@ def planar_arm_symbolic(n: int) -> SymbolicArm:
     for k in range(n):
         radii = [ln[a] for a in range(k)] + [lc[k]]
         v2 = sum(
-            (radii[a] * radii[b] * cos_rel(a, b) * omega[a] * omega[b]
-             for a in range(k + 1) for b in range(k + 1)),
+            (
+                radii[a] * radii[b] * cos_rel(a, b) * omega[a] * omega[b]
+                for a in range(k + 1)
+                for b in range(k + 1)
+            ),
             sp.S.Zero,
         )
         T += (m[k] * v2 + inertia[k] * omega[k] ** 2) / 2
-        height = -sum((radii[a] * sp.cos(sum(q[: a + 1], sp.S.Zero)) for a in range(k + 1)), sp.S.Zero)
+        height = -sum(
+            (radii[a] * sp.cos(sum(q[: a + 1], sp.S.Zero)) for a in range(k + 1)), sp.S.Zero
+        )
         V += m[k] * g * height
 
     M = sp.hessian(T, dq).applyfunc(sp.expand)
     C = christoffel_coriolis(M, q, dq)
     G = gravity_from_potential(V, q).applyfunc(sp.expand)
     params = (*m, *ln, *lc, *inertia, g)
-    spec = f"planar-revolute-arm;n={n};angles=relative,q0-from-downward-vertical;lagrange+christoffel"
+    spec = (
+        f"planar-revolute-arm;n={n};angles=relative,q0-from-downward-vertical;lagrange+christoffel"
+    )
     return SymbolicArm(
         name=f"planar_{n}",
         q=q,
@@ -266,7 +275,9 @@ def custom_arm(
     q_in, dq_in = tuple(q), tuple(dq)
     n = len(q_in)
     if n < 1 or len(dq_in) != n:
-        raise ValueError(f"q and dq must be sequences of the same length >= 1, got {n} and {len(dq_in)}")
+        raise ValueError(
+            f"q and dq must be sequences of the same length >= 1, got {n} and {len(dq_in)}"
+        )
     Mm = sp.Matrix(M)
     Gm = sp.Matrix(G).reshape(n, 1) if sp.Matrix(G).shape in ((n, 1), (1, n)) else None
     if Mm.shape != (n, n):

@@ -1,0 +1,1 @@
+"""Source templates appended verbatim to every generated arm module."""

@@ -1,0 +1,219 @@
+# Composition kernels of the flexible-joint model (appended to generated modules).
+#
+# This file is a template: it is copied verbatim after the generated pieces
+# (mass_matrix, coriolis_matrix, gravity, d_mass_a_dq, d_coriolis_dq,
+# d_coriolis_ddq, d_gravity_dq), which it calls by their global names.  It is
+# never imported on its own.  Keeping the composition in the generated module
+# lets numba compile and cache the whole arm model as one unit.
+#
+# All kernels share the trailing arguments (p, k, j, scale): the arm's
+# parameter vector p, the diagonals k of K and j of J, and
+# scale = [s_M, s_C, s_G], factors on M, C, G (1 for the nominal robot; the
+# paper's 20 % model uncertainty uses 1.2).
+# ruff: noqa: F821
+
+
+def lu_factor(A):
+    """LU factorisation with partial pivoting, returning (LU, pivots).
+
+    For the n <= 6 matrices of this model a hand-written elimination is far
+    cheaper than a LAPACK call, interpreted or compiled."""
+    n = A.shape[0]
+    a = A.copy()
+    piv = np.arange(n)
+    for c in range(n):
+        best = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[best, c]):
+                best = r
+        if best != c:
+            for cc in range(n):
+                tmp = a[c, cc]
+                a[c, cc] = a[best, cc]
+                a[best, cc] = tmp
+            tmp_i = piv[c]
+            piv[c] = piv[best]
+            piv[best] = tmp_i
+        for r in range(c + 1, n):
+            a[r, c] = a[r, c] / a[c, c]
+            for cc in range(c + 1, n):
+                a[r, cc] -= a[r, c] * a[c, cc]
+    return a, piv
+
+
+def lu_solve_vector(lu, piv, b):
+    """Solve with a factorisation from lu_factor; b of shape (n,)."""
+    n = lu.shape[0]
+    x = np.empty(n)
+    for r in range(n):
+        acc = b[piv[r]]
+        for c in range(r):
+            acc -= lu[r, c] * x[c]
+        x[r] = acc
+    for r in range(n - 1, -1, -1):
+        acc = x[r]
+        for c in range(r + 1, n):
+            acc -= lu[r, c] * x[c]
+        x[r] = acc / lu[r, r]
+    return x
+
+
+def solve(A, b):
+    """Solve A x = b for a vector b of shape (n,)."""
+    lu, piv = lu_factor(A)
+    return lu_solve_vector(lu, piv, b)
+
+
+def solve_matrix(A, B):
+    """Solve A X = B for a matrix B of shape (n, m)."""
+    lu, piv = lu_factor(A)
+    X = np.empty(B.shape)
+    for c in range(B.shape[1]):
+        X[:, c] = lu_solve_vector(lu, piv, B[:, c].copy())
+    return X
+
+
+def scaled_mass_matrix(q, p, scale):
+    """M(q), scaled by s_M."""
+    return scale[0] * mass_matrix(q, p)
+
+
+def bias(q, dq, p, scale):
+    """C(q, dq) dq + G(q), scaled by s_C and s_G."""
+    return scale[1] * (coriolis_matrix(q, dq, p) @ dq) + scale[2] * gravity(q, p)
+
+
+def link_acceleration(q, dq, Z, p, scale):
+    """ddq = -M^{-1} (C dq + G + Z), from (1)."""
+    return solve(scaled_mass_matrix(q, p, scale), -(bias(q, dq, p, scale) + Z))
+
+
+def link_acceleration_partials(q, dq, ddq, p, scale):
+    """d ddq/dq and d ddq/d dq at fixed Z, by implicit differentiation of (1):
+    M ddq + C dq + G + Z = 0  =>  d ddq = -M^{-1} d(M a + C dq + G)|_{a = ddq}."""
+    Mq = scaled_mass_matrix(q, p, scale)
+    tau_q = scale[0] * d_mass_a_dq(q, ddq, p) + scale[1] * d_coriolis_dq(q, dq, p)
+    tau_q = tau_q + scale[2] * d_gravity_dq(q, p)
+    tau_dq = scale[1] * d_coriolis_ddq(q, dq, p)
+    return -solve_matrix(Mq, tau_q), -solve_matrix(Mq, tau_dq), Mq
+
+
+def dynamics_conventional(x, u, p, k, j, scale):
+    """f(x) of (39), x = [q, dq, theta, dtheta]."""
+    n = k.shape[0]
+    q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
+    Z = k * (q - th)
+    out = np.empty(4 * n)
+    out[:n] = dq
+    out[n : 2 * n] = link_acceleration(q, dq, Z, p, scale)
+    out[2 * n : 3 * n] = dth
+    out[3 * n :] = (u + Z) / j
+    return out
+
+
+def dynamics_new(x, u, p, k, j, scale):
+    """f(x) of (46), x = [Z, dZ, theta, dtheta], q = theta + Z/K."""
+    n = k.shape[0]
+    Z, dZ, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
+    q = th + Z / k
+    dq = dth + dZ / k
+    ddtheta = (u + Z) / j
+    out = np.empty(4 * n)
+    out[:n] = dZ
+    # (46): ddZ = -K[(M^-1 + J^-1) Z + M^-1 (C dq + G) + J^-1 u] = K (ddq - ddtheta)
+    out[n : 2 * n] = k * (link_acceleration(q, dq, Z, p, scale) - ddtheta)
+    out[2 * n : 3 * n] = dth
+    out[3 * n :] = ddtheta
+    return out
+
+
+def jacobian_conventional(x, u, p, k, j, scale):
+    """Exact F of (40): the derivative of (39)."""
+    n = k.shape[0]
+    q, dq, th = x[:n], x[n : 2 * n], x[2 * n : 3 * n]
+    Z = k * (q - th)
+    ddq = link_acceleration(q, dq, Z, p, scale)
+    a_q, a_dq, Mq = link_acceleration_partials(q, dq, ddq, p, scale)
+    Minv_K = solve_matrix(Mq, np.diag(k))
+    F = np.zeros((4 * n, 4 * n))
+    for i in range(n):
+        F[i, n + i] = 1.0
+        F[2 * n + i, 3 * n + i] = 1.0
+        F[3 * n + i, i] = k[i] / j[i]  # F4 = J^-1 K
+        F[3 * n + i, 2 * n + i] = -k[i] / j[i]  # F5 = -J^-1 K
+    F[n : 2 * n, :n] = a_q - Minv_K  # F1
+    F[n : 2 * n, n : 2 * n] = a_dq  # F2
+    F[n : 2 * n, 2 * n : 3 * n] = Minv_K  # F3 (printed in (40) with the opposite sign)
+    return F
+
+
+def jacobian_new_exact(x, u, p, k, j, scale):
+    """Exact df/dx of (46): M, C, G depend on q = theta + Z/K, dq = dtheta + dZ/K."""
+    n = k.shape[0]
+    Z, dZ, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
+    q = th + Z / k
+    dq = dth + dZ / k
+    ddq = link_acceleration(q, dq, Z, p, scale)
+    a_q, a_dq, Mq = link_acceleration_partials(q, dq, ddq, p, scale)
+    Minv = solve_matrix(Mq, np.eye(n))
+    F = np.zeros((4 * n, 4 * n))
+    for i in range(n):
+        F[i, n + i] = 1.0
+        F[2 * n + i, 3 * n + i] = 1.0
+        F[3 * n + i, i] = 1.0 / j[i]
+    for r in range(n):
+        for c in range(n):
+            # ddZ = K (ddq(q, dq, Z) - J^-1 (u + Z)); chain rule through q and dq
+            F[n + r, c] = k[r] * (a_q[r, c] / k[c] - Minv[r, c])
+            F[n + r, n + c] = k[r] * a_dq[r, c] / k[c]
+            F[n + r, 2 * n + c] = k[r] * a_q[r, c]
+            F[n + r, 3 * n + c] = k[r] * a_dq[r, c]
+        F[n + r, r] -= k[r] / j[r]
+    return F
+
+
+def jacobian_new_paper(x, u, p, k, j, scale):
+    """The new-state Jacobian (47) as printed: M^-1, C, G held constant."""
+    n = k.shape[0]
+    Z, th = x[:n], x[2 * n : 3 * n]
+    q = th + Z / k
+    Minv = solve_matrix(scaled_mass_matrix(q, p, scale), np.eye(n))
+    F = np.zeros((4 * n, 4 * n))
+    for i in range(n):
+        F[i, n + i] = 1.0
+        F[2 * n + i, 3 * n + i] = 1.0
+        F[3 * n + i, i] = 1.0 / j[i]
+    for r in range(n):
+        for c in range(n):
+            F[n + r, c] = -k[r] * Minv[r, c]
+        F[n + r, r] -= k[r] / j[r]
+    return F
+
+
+def slow_manifold(q, dq, u_s, p, j, scale):
+    """h_s of (11), using (M^-1 + J^-1)^-1 = J (M + J)^-1 M:
+    h_s = -J (M + J)^-1 [C dq + G + M J^-1 u_s]."""
+    Mq = scaled_mass_matrix(q, p, scale)
+    MJ = Mq + np.diag(j)
+    rhs = bias(q, dq, p, scale) + Mq @ (u_s / j)
+    return -j * solve(MJ, rhs)
+
+
+KERNEL_NAMES = (
+    "mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
+    "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_solve_vector", "solve", "solve_matrix",
+    "scaled_mass_matrix", "bias",
+    "link_acceleration", "link_acceleration_partials", "dynamics_conventional",
+    "dynamics_new", "jacobian_conventional", "jacobian_new_exact", "jacobian_new_paper",
+    "slow_manifold",
+)
+
+# A loader that wants compiled kernels sets the global __fjctl_jit__ before
+# executing this module; every kernel is then rebound to a numba dispatcher
+# before any of them is called, so calls between kernels resolve to compiled
+# code and the whole module is cached on disk (cache=True).
+if globals().get("__fjctl_jit__", False):
+    import numba as _numba
+
+    for _name in KERNEL_NAMES:
+        globals()[_name] = _numba.njit(cache=True)(globals()[_name])
