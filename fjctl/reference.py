@@ -500,9 +500,11 @@ def reference_system(
 
     Notes
     -----
-    The output function has no side effects and ignores ``params`` (python-
-    control may call it several times per step, and merges all blocks'
-    parameters into one dict). When only some of the signals are wired,
+    The output function has no side effects (python-control may call it
+    several times per step).  The trajectory's arrays are the block's
+    parameters ``<name>.amplitudes``, ``<name>.omegas``, ``<name>.phases``,
+    ``<name>.offsets`` and ``<name>.poly``, so they can be overridden per
+    simulation. When only some of the signals are wired,
     pass ``ignore_outputs=[...]`` or ``check_unused=False`` to
     :func:`control.interconnect` to silence its unused-output warning.
     Simulating this block alone gives a response
@@ -511,20 +513,48 @@ def reference_system(
     """
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
+    from .blocks import KernelBlock, KernelSystem, compiled_pair
+
     n = trajectory.n
-    args = trajectory.kernel_args()
-
-    def outfcn(t: float, x: Any, u: Any, params: Any) -> FloatArray:
-        qd, dqd, ddqd = trajectory_kernel(float(t), *args)
-        return np.concatenate((qd, dqd, ddqd))
-
     outputs = [f"{sig}[{i}]" for sig in ("qd", "dqd", "ddqd") for i in range(n)]
-    # With no update function python-control infers zero states; passing
-    # states=0 explicitly is rejected ("states specified but no update
-    # function given"), so it is omitted.
-    sys = control.nlsys(None, outfcn, inputs=0, outputs=outputs, name=name, dt=dt)
+    amplitudes, omegas, phases, offsets, poly = trajectory.kernel_args()
+    key = ("reference",)
+    block = KernelBlock(
+        name=name,
+        states=[],
+        inputs=[],
+        outputs=outputs,
+        output=_reference_output,
+        update=None,
+        params={
+            "amplitudes": amplitudes,
+            "omegas": omegas,
+            "phases": phases,
+            "offsets": offsets,
+            "poly": poly,
+        },
+        feedthrough=False,
+        compiled_kernels=lambda: compiled_pair(key, lambda: (_no_update, _reference_output)),
+        info={"trajectory": trajectory},
+    )
+    sys = KernelSystem(block, dt=dt)
     sys.trajectory = trajectory
     return sys
+
+
+def _reference_output(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -> FloatArray:
+    """Output kernel of :func:`reference_system`: ``[q_d, dq_d, ddq_d]`` at ``t``."""
+    qd, dqd, ddqd = trajectory_kernel(t, theta[0], theta[1], theta[2], theta[3], theta[4])
+    n = qd.shape[0]
+    out = np.empty(3 * n)
+    out[:n] = qd
+    out[n : 2 * n] = dqd
+    out[2 * n :] = ddqd
+    return out
+
+
+def _no_update(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -> FloatArray:
+    return np.zeros(0)
 
 
 def trajectory_of(sys: control.InputOutputSystem) -> Trajectory:

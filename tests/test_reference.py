@@ -273,7 +273,10 @@ def test_reference_system_signals():
     assert sys.ninputs == 0 and sys.nstates == 0 and sys.noutputs == 6
     assert sys.output_labels == ["qd[0]", "qd[1]", "dqd[0]", "dqd[1]", "ddqd[0]", "ddqd[1]"]
     assert sys.isctime(strict=True)
-    assert sys.params == {}
+    # The trajectory arrays are prefixed parameters (overridable per simulation).
+    assert sorted(sys.params) == [
+        "ref.amplitudes", "ref.offsets", "ref.omegas", "ref.phases", "ref.poly",
+    ]
 
 
 def test_reference_system_response_matches_evaluate():

@@ -1,0 +1,284 @@
+"""Kernel blocks: python-control systems whose numerics are plain array functions.
+
+Every fjctl block (plant, reference, controllers, estimators, signals) is a
+:class:`KernelSystem`, a :class:`control.NonlinearIOSystem` built from a
+:class:`KernelBlock`: the block's update and output functions written as
+``f(t, x, u, theta)`` on float64 arrays, where ``theta`` is a tuple of
+float64 arrays (the block's parameters, in a fixed order).  Such functions
+run as they are *and* compile with :func:`numba.njit`, so the same kernels
+serve a diagram built with :func:`control.interconnect` and the single fused
+right-hand side of :func:`fjctl.fused.fuse`.
+
+Parameters and python-control
+------------------------------
+A block's parameters appear in ``sys.params`` under keys prefixed with the
+block name, ``"<name>.<key>"`` (for example ``"smc.eps_s"``), because
+:func:`control.interconnect` merges the parameters of all subsystems into
+one flat dictionary: prefixed keys never collide.  Values passed with
+``control.input_output_response(..., params={...})`` override them; the
+parameter tuple is packed (and validated) once per simulation, in
+``_update_params``, not in every right-hand-side call.
+
+Output functions have no side effects (python-control may evaluate them
+several times per step), and adaptive quantities are states.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import control as ct
+import numpy as np
+
+__all__ = [
+    "KernelBlock",
+    "KernelSystem",
+    "check_nonnegative",
+    "check_positive",
+    "compiled",
+    "compiled_pair",
+    "indexed",
+    "kernel_block_of",
+]
+
+_COMPILED: dict[tuple[Any, ...], Any] = {}
+
+
+def compiled(key: tuple[Any, ...], factory: Callable[[], Callable[..., Any]]) -> Any:
+    """A numba-compiled kernel, built once per ``key`` in this process.
+
+    Kernels are closures over the options that change their structure (the
+    arm model, the saturation function, ...); memoising them by those
+    options means that building the same kind of block twice reuses the
+    compiled machine code.
+    """
+    fn = _COMPILED.get(key)
+    if fn is None:
+        import numba
+
+        fn = numba.njit(cache=False)(factory())
+        _COMPILED[key] = fn
+    return fn
+
+
+def compiled_pair(
+    key: tuple[Any, ...], factory: Callable[[], tuple[Callable[..., Any], Callable[..., Any]]]
+) -> tuple[Any, Any]:
+    """``(update, output)`` compiled with numba, built once per ``key``.
+
+    ``factory`` returns the two closures built on compiled robot kernels
+    (``robot.kernels(jit=True)``); it is called only on a cache miss.
+    """
+    pair = _COMPILED.get(key)
+    if pair is None:
+        import numba
+
+        upd, out = factory()
+        pair = (numba.njit(cache=False)(upd), numba.njit(cache=False)(out))
+        _COMPILED[key] = pair
+    return pair
+
+
+def indexed(base: str, n: int) -> list[str]:
+    """Indexed signal names ``base[0] ... base[n-1]`` (python-control style)."""
+    return [f"{base}[{i}]" for i in range(n)]
+
+
+def _no_update(t: float, x: np.ndarray, u: np.ndarray, theta: tuple) -> np.ndarray:
+    return np.zeros(0)
+
+
+@dataclass
+class KernelBlock:
+    """What a block is, independent of python-control.
+
+    Parameters
+    ----------
+    name : str
+        Block name (prefix of its parameter keys).
+    states, inputs, outputs : list of str
+        Signal labels.
+    output : callable
+        ``output(t, x, u, theta) -> y``, numba-compilable.
+    update : callable, optional
+        ``update(t, x, u, theta) -> dx/dt``; omit for a static block.
+    params : dict
+        Parameter defaults by (unprefixed) key, in kernel order; each value
+        is converted to a float64 array of fixed shape.
+    feedthrough : bool
+        Whether ``output`` depends on ``u`` (orders evaluation when fused).
+    jit : bool
+        Whether ``update``/``output`` are numba dispatchers.
+    compiled_kernels : tuple of callables, optional
+        ``(update, output)`` compiled, for fusion (built lazily if absent).
+    x0 : ndarray, optional
+        The block's natural initial state (for example ``P(0)`` of an EKF).
+    validators : dict, optional
+        Per-key checks ``f(value) -> None`` raising ValueError.
+    """
+
+    name: str
+    states: list[str]
+    inputs: list[str]
+    outputs: list[str]
+    output: Callable[..., Any]
+    update: Callable[..., Any] | None = None
+    params: dict[str, np.ndarray] = field(default_factory=dict)
+    feedthrough: bool = True
+    jit: bool = False
+    compiled_kernels: Callable[[], tuple[Any, Any]] | None = None
+    x0: np.ndarray | None = None
+    validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.params = {k: np.array(v, dtype=float) for k, v in self.params.items()}
+        if self.x0 is None:
+            self.x0 = np.zeros(len(self.states))
+
+    def prefixed(self, key: str) -> str:
+        """The key of parameter ``key`` in ``sys.params``: ``"<name>.<key>"``."""
+        return f"{self.name}.{key}"
+
+    def pack(self, params: Mapping[str, Any]) -> tuple[np.ndarray, ...]:
+        """The parameter tuple ``theta`` from a (merged) params dictionary.
+
+        Raises
+        ------
+        ValueError
+            For a value of the wrong shape or a non-finite value, naming the key.
+        """
+        theta = []
+        for key, default in self.params.items():
+            full = self.prefixed(key)
+            value = params.get(full, default) if params else default
+            arr = np.array(value, dtype=float)
+            if arr.shape != default.shape:
+                if arr.size == 1 and default.ndim <= 1 and default.size > 0:
+                    arr = np.full(default.shape, float(arr.reshape(-1)[0]))
+                else:
+                    raise ValueError(
+                        f"parameter {full!r} must have shape {default.shape}, got {arr.shape}"
+                    )
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"parameter {full!r} must be finite, got {arr}")
+            check = self.validators.get(key)
+            if check is not None:
+                check(arr)
+            theta.append(np.ascontiguousarray(arr))
+        return tuple(theta)
+
+    def kernels_for_fusion(self) -> tuple[Any, Any]:
+        """``(update, output)`` as numba dispatchers."""
+        if self.compiled_kernels is not None:
+            return self.compiled_kernels()
+        if self.jit:
+            return self.update or _COMPILED_NO_UPDATE(), self.output
+        raise TypeError(f"block {self.name!r} has no compiled kernels")
+
+
+def _COMPILED_NO_UPDATE() -> Any:
+    return compiled(("no_update",), lambda: _no_update)
+
+
+def check_positive(key: str) -> Callable[[np.ndarray], None]:
+    """Validator: every entry positive."""
+
+    def check(arr: np.ndarray) -> None:
+        if np.any(arr <= 0):
+            raise ValueError(f"parameter {key!r} must be positive, got {arr}")
+
+    return check
+
+
+def check_nonnegative(key: str) -> Callable[[np.ndarray], None]:
+    """Validator: every entry non-negative."""
+
+    def check(arr: np.ndarray) -> None:
+        if np.any(arr < 0):
+            raise ValueError(f"parameter {key!r} must be non-negative, got {arr}")
+
+    return check
+
+
+class KernelSystem(ct.NonlinearIOSystem):
+    """A :class:`control.NonlinearIOSystem` evaluated through a :class:`KernelBlock`.
+
+    Parameters
+    ----------
+    block : KernelBlock
+        The block's kernels, signals and parameter defaults.
+    **kwargs
+        Passed to :class:`control.NonlinearIOSystem` (for example ``dt``).
+
+    Notes
+    -----
+    ``sys.params`` holds the block's parameters under prefixed keys.  The
+    parameter tuple is packed once per call of ``_update_params`` (python-
+    control calls it once per simulation), so right-hand-side calls pass the
+    packed arrays straight to the kernels.
+    """
+
+    def __init__(self, block: KernelBlock, **kwargs: Any) -> None:
+        self.block = block
+        self._theta = block.pack({})
+        update = block.update
+
+        def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
+            assert update is not None
+            return update(t, _f64(x), _f64(u), block.pack(params))
+
+        def outfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
+            return block.output(t, _f64(x), _f64(u), block.pack(params))
+
+        super().__init__(
+            updfcn if update is not None else None,
+            outfcn,
+            params={block.prefixed(k): v.copy() for k, v in block.params.items()},
+            states=list(block.states) if block.states else None,
+            inputs=list(block.inputs),
+            outputs=list(block.outputs),
+            name=block.name,
+            dt=kwargs.pop("dt", 0),
+            **kwargs,
+        )
+
+    def _update_params(self, params: Mapping[str, Any] | None) -> None:
+        super()._update_params(params)
+        self._theta = self.block.pack(self._current_params)
+
+    def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
+        assert self.block.update is not None
+        return self.block.update(t, _f64(x), _f64(u), self._theta)
+
+    def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
+        return self.block.output(t, _f64(x), _f64(u), self._theta)
+
+    @property
+    def x0(self) -> np.ndarray:
+        """The block's natural initial state (zeros unless the block defines one)."""
+        assert self.block.x0 is not None
+        return self.block.x0.copy()
+
+
+def _f64(v: Any) -> np.ndarray:
+    arr = np.asarray(v, dtype=float)
+    return arr if arr.ndim == 1 else arr.reshape(-1)
+
+
+def kernel_block_of(sys: Any) -> KernelBlock:
+    """The :class:`KernelBlock` behind a block, or TypeError for a foreign system."""
+    block = getattr(sys, "block", None)
+    if not isinstance(block, KernelBlock):
+        raise TypeError(
+            f"system {getattr(sys, 'name', sys)!r} is not an fjctl kernel block; "
+            "only diagrams made of fjctl blocks can be fused"
+        )
+    return block
+
+
+def signal_slices(labels: Sequence[str], base: str) -> list[int]:
+    """Indices of ``base[i]`` labels in ``labels``, in order of ``i``."""
+    return [i for i, lab in enumerate(labels) if lab.startswith(f"{base}[")]

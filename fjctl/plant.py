@@ -1,0 +1,117 @@
+"""The flexible-joint plant (1)-(3) as a python-control block.
+
+The plant is always the full model, never the reduced one.  Disturbance
+torques enter on the link side (an external torque on the links, added to
+the right-hand side of (1)) and on the motor side (added to ``u`` in (2)):
+
+``M(q) ddq + C(q, dq) dq + G(q) + Z = d_link``,
+``J ddtheta - Z = u + d_motor``, ``Z = K (q - theta)``.
+
+In the paper's Section 7 the slow-subsystem disturbance ``d1`` (15 N m)
+is applied on the link side and the fast-subsystem disturbance ``d2``
+(5 N m) on the motor side (see :func:`fjctl.signals.disturbance_pulse`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
+from .robot import FlexibleJointRobot
+
+__all__ = ["plant", "plant_state_labels"]
+
+
+def plant_state_labels(n: int) -> list[str]:
+    """``q[i], dq[i], theta[i], dtheta[i]``: the conventional state (38)."""
+    return indexed("q", n) + indexed("dq", n) + indexed("theta", n) + indexed("dtheta", n)
+
+
+def _plant_kernels(rk: Any) -> tuple[Any, Any]:
+    link_acceleration = rk.link_acceleration
+
+    def update(t, x, u, theta):
+        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        n = k.shape[0]
+        q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
+        torque, d_link, d_motor = u[:n], u[n : 2 * n], u[2 * n :]
+        Z = k * (q - th)
+        out = np.empty(4 * n)
+        out[:n] = dq
+        # (1) with an external link torque: M ddq + C dq + G + Z = d_link
+        out[n : 2 * n] = link_acceleration(q, dq, Z - d_link, p, scale)
+        out[2 * n : 3 * n] = dth
+        # (2) with a motor-side disturbance: J ddtheta - Z = u + d_motor
+        out[3 * n :] = (torque + d_motor + Z) / j
+        return out
+
+    def output(t, x, u, theta):
+        return x.copy()
+
+    return update, output
+
+
+def plant(
+    robot: FlexibleJointRobot,
+    *,
+    name: str = "plant",
+    x0: Any = None,
+    jit: bool = False,
+) -> KernelSystem:
+    """The flexible-joint robot (1)-(3) as a :class:`control.NonlinearIOSystem`.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The true robot; pass ``robot.perturbed(1.2, 1.2, 1.2)`` for the
+        paper's 20 % model uncertainty while controllers use the nominal one.
+    name : str
+        System name (prefix of parameter keys).
+    x0 : array_like, shape (4n,), optional
+        Natural initial state ``[q, dq, theta, dtheta]`` (available as
+        ``sys.x0``); zeros by default.
+    jit : bool
+        Evaluate with numba-compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+        States and outputs ``q[i], dq[i], theta[i], dtheta[i]``; inputs
+        ``u[i]`` (motor torque), ``d_link[i]`` and ``d_motor[i]``
+        (disturbance torques, N m).  Parameters ``<name>.p``, ``<name>.K``,
+        ``<name>.J``, ``<name>.scale`` (arm parameters, stiffness, motor
+        inertia, factors on ``M, C, G``).
+    """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    n = robot.n
+    labels = plant_state_labels(n)
+    key = ("plant", robot.module.__name__)
+    if jit:
+        update, output = compiled_pair(key, lambda: _plant_kernels(robot.kernels(jit=True)))
+    else:
+        update, output = _plant_kernels(robot.kernels(jit=False))
+    x_init = np.zeros(4 * n) if x0 is None else np.asarray(x0, dtype=float)
+    if x_init.shape != (4 * n,) or not np.all(np.isfinite(x_init)):
+        raise ValueError(f"x0 must be finite with shape ({4 * n},), got {x_init.shape}")
+    block = KernelBlock(
+        name=name,
+        states=labels,
+        inputs=indexed("u", n) + indexed("d_link", n) + indexed("d_motor", n),
+        outputs=labels,
+        update=update,
+        output=output,
+        params={"p": robot.parameters, "K": robot.K, "J": robot.J, "scale": robot.scale},
+        feedthrough=False,
+        jit=jit,
+        compiled_kernels=lambda: compiled_pair(
+            key, lambda: _plant_kernels(robot.kernels(jit=True))
+        ),
+        x0=x_init,
+        validators={"K": check_positive("K"), "J": check_positive("J"),
+                    "scale": check_positive("scale")},
+        info={"robot": robot},
+    )
+    return KernelSystem(block)
