@@ -134,7 +134,10 @@ class KernelBlock:
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.params = {k: np.array(v, dtype=float) for k, v in self.params.items()}
+        # Parameters are arrays of at least one dimension (scalars become
+        # shape (1,)), so that a fused system can pass them as views of one
+        # flat vector.
+        self.params = {k: np.atleast_1d(np.array(v, dtype=float)) for k, v in self.params.items()}
         if self.x0 is None:
             self.x0 = np.zeros(len(self.states))
 

@@ -110,8 +110,11 @@ def plant(
             key, lambda: _plant_kernels(robot.kernels(jit=True))
         ),
         x0=x_init,
-        validators={"K": check_positive("K"), "J": check_positive("J"),
-                    "scale": check_positive("scale")},
+        validators={
+            "K": check_positive("K"),
+            "J": check_positive("J"),
+            "scale": check_positive("scale"),
+        },
         info={"robot": robot},
     )
     return KernelSystem(block)

@@ -1,0 +1,260 @@
+"""Fuse a diagram of kernel blocks into one compiled right-hand side.
+
+:func:`control.interconnect` evaluates a diagram block by block in Python:
+every right-hand-side call walks the subsystems several times, builds
+input vectors with matrix products and calls each block's functions.  For
+the stiff flexible-joint loop (``K = 1e4``) a simulation needs ~1e5 such
+calls, so that overhead dominates.  :func:`fuse` reads the same diagram --
+its subsystems, ``connect_map``, ``input_map`` and ``output_map`` -- and
+generates a single function that evaluates every block's compiled kernels
+in dependency order and wires their signals with straight-line code; numba
+compiles it.  The result is still a :class:`control.NonlinearIOSystem`
+with the same states, inputs, outputs and parameters as the diagram, so
+:func:`control.input_output_response` simulates it unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from .blocks import KernelBlock, kernel_block_of
+
+__all__ = ["FusedSystem", "fuse"]
+
+
+def _evaluation_order(
+    blocks: list[KernelBlock], connect: np.ndarray, in_off: list[int], out_off: list[int]
+) -> list[int]:
+    """Blocks in an order where every feedthrough block follows its sources."""
+    nblk = len(blocks)
+    out_owner = np.empty(connect.shape[1], dtype=int)
+    for b in range(nblk):
+        out_owner[out_off[b] : out_off[b] + len(blocks[b].outputs)] = b
+    deps: list[set[int]] = [set() for _ in range(nblk)]
+    for b, blk in enumerate(blocks):
+        if not blk.feedthrough:
+            continue
+        rows = connect[in_off[b] : in_off[b] + len(blk.inputs)]
+        for col in np.nonzero(np.any(rows != 0, axis=0))[0]:
+            deps[b].add(int(out_owner[col]))
+    order: list[int] = []
+    done: set[int] = set()
+    pending = list(range(nblk))
+    while pending:
+        ready = [b for b in pending if deps[b] <= done or not blocks[b].feedthrough]
+        ready = [b for b in ready if b not in done]
+        if not ready:
+            names = ", ".join(blocks[b].name for b in pending)
+            raise ValueError(f"algebraic loop between feedthrough blocks: {names}")
+        for b in ready:
+            order.append(b)
+            done.add(b)
+        pending = [b for b in pending if b not in done]
+    return order
+
+
+def _input_lines(var: str, rows: np.ndarray, in_rows: np.ndarray) -> list[str]:
+    lines = [f"    {var} = np.zeros({rows.shape[0]})"]
+    for i in range(rows.shape[0]):
+        terms = [
+            f"{float(g)!r} * Y[{j}]"
+            for j, g in zip(np.nonzero(rows[i])[0], rows[i][rows[i] != 0], strict=True)
+        ]
+        terms += [
+            f"{float(g)!r} * U[{j}]"
+            for j, g in zip(np.nonzero(in_rows[i])[0], in_rows[i][in_rows[i] != 0], strict=True)
+        ]
+        if terms:
+            lines.append(f"    {var}[{i}] = " + " + ".join(terms))
+    return lines
+
+
+def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) -> str:
+    connect, inmap, outmap = sys.connect_map, sys.input_map, sys.output_map
+    nblk = len(blocks)
+    in_off, out_off, st_off = [0] * nblk, [0] * nblk, [0] * nblk
+    ni = no = ns = 0
+    for b, blk in enumerate(blocks):
+        in_off[b], out_off[b], st_off[b] = ni, no, ns
+        ni, no, ns = ni + len(blk.inputs), no + len(blk.outputs), ns + len(blk.states)
+    order = _evaluation_order(blocks, connect, in_off, out_off)
+
+    def block_io(b: int) -> list[str]:
+        blk = blocks[b]
+        rows = connect[in_off[b] : in_off[b] + len(blk.inputs)]
+        in_rows = inmap[in_off[b] : in_off[b] + len(blk.inputs)]
+        return _input_lines(f"u{b}", rows, in_rows)
+
+    # Parameters arrive as one flat vector (one array to unbox per call
+    # instead of one per parameter); each block's tuple is rebuilt from views.
+    offset = 0
+    theta_lines = []
+    for b, blk in enumerate(blocks):
+        views = []
+        for value in blk.params.values():
+            size = value.size
+            view = f"TH[{offset}:{offset + size}]"
+            if value.ndim > 1:
+                view += f".reshape({value.shape!r})"
+            views.append(view)
+            offset += size
+        joined = ", ".join(views) + ("," if len(views) == 1 else "")
+        theta_lines.append(f"    th{b} = ({joined})")
+
+    def outputs_body() -> list[str]:
+        lines = [f"    Y = np.zeros({no})"]
+        lines += theta_lines
+        for b in range(nblk):
+            lines.append(f"    x{b} = x[{st_off[b]}:{st_off[b] + len(blocks[b].states)}]")
+        for b in order:
+            blk = blocks[b]
+            if blk.feedthrough:
+                lines += block_io(b)
+            else:
+                lines.append(f"    u{b} = np.zeros({len(blk.inputs)})")
+            lines.append(
+                f"    Y[{out_off[b]}:{out_off[b] + len(blk.outputs)}] = out{b}(t, x{b}, u{b}, th{b})"
+            )
+        for b in range(nblk):
+            if not blocks[b].feedthrough:
+                lines += block_io(b)
+        return lines
+
+    src = ["def fused_rhs(t, x, U, TH):"] + outputs_body()
+    src.append(f"    dx = np.empty({ns})")
+    for b, blk in enumerate(blocks):
+        if blk.states:
+            src.append(
+                f"    dx[{st_off[b]}:{st_off[b] + len(blk.states)}] = upd{b}(t, x{b}, u{b}, th{b})"
+            )
+    src.append("    return dx")
+    src.append("")
+    src += ["def fused_out(t, x, U, TH):"] + outputs_body()
+    src.append(f"    UL = np.zeros({ni})")
+    for b, blk in enumerate(blocks):
+        if blk.inputs:
+            src.append(f"    UL[{in_off[b]}:{in_off[b] + len(blk.inputs)}] = u{b}")
+    src.append(f"    out = np.zeros({outmap.shape[0]})")
+    for r in range(outmap.shape[0]):
+        terms = []
+        for j in np.nonzero(outmap[r])[0]:
+            g = float(outmap[r, j])
+            terms.append(f"{g!r} * Y[{j}]" if j < no else f"{g!r} * UL[{j - no}]")
+        if terms:
+            src.append(f"    out[{r}] = " + " + ".join(terms))
+    src.append("    return out")
+    return "\n".join(src) + "\n"
+
+
+class FusedSystem(ct.NonlinearIOSystem):
+    """One compiled system equivalent to an interconnection of kernel blocks.
+
+    Created by :func:`fuse`; has the diagram's states, inputs, outputs and
+    parameters (same labels, same prefixed keys), and honours parameter
+    overrides passed to :func:`control.input_output_response`.
+
+    Attributes
+    ----------
+    diagram : control.InterconnectedSystem
+        The diagram it was fused from.
+    blocks : list of KernelBlock
+        The blocks, in the diagram's order.
+    source : str
+        The generated Python source of the fused functions.
+    """
+
+    def __init__(self, diagram: ct.InterconnectedSystem, name: str | None = None) -> None:
+        import numba
+
+        self.diagram = diagram
+        self.blocks = [kernel_block_of(s) for s in diagram.syslist]
+        self.source = _generate_source(diagram, self.blocks)
+        namespace: dict[str, Any] = {"np": np}
+        for b, blk in enumerate(self.blocks):
+            upd, out = blk.kernels_for_fusion()
+            namespace[f"upd{b}"], namespace[f"out{b}"] = upd, out
+        exec(compile(self.source, f"<fused {diagram.name}>", "exec"), namespace)
+        self._rhs_fn = numba.njit(cache=False)(namespace["fused_rhs"])
+        self._out_fn = numba.njit(cache=False)(namespace["fused_out"])
+        self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
+
+        def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
+            self._update_params(params)
+            return self._rhs(t, x, u)
+
+        def outfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
+            self._update_params(params)
+            return self._out(t, x, u)
+
+        super().__init__(
+            updfcn,
+            outfcn,
+            params=dict(diagram.params),
+            states=list(diagram.state_labels),
+            inputs=list(diagram.input_labels),
+            outputs=list(diagram.output_labels),
+            name=name or f"{diagram.name}_fused",
+            dt=diagram.dt,
+        )
+
+    def _update_params(self, params: Mapping[str, Any] | None) -> None:
+        super()._update_params(params)
+        # Same precedence as InterconnectedSystem: block defaults, then the
+        # diagram's parameters, then those passed to the simulation.
+        thetas = []
+        for sub, blk in zip(self.diagram.syslist, self.blocks, strict=True):
+            local = dict(sub.params)
+            local.update(self.params)
+            if params:
+                local.update(params)
+            thetas.append(blk.pack(local))
+        self._thetas = _flatten(thetas)
+
+    def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
+        return self._rhs_fn(
+            float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
+        )
+
+    def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
+        return self._out_fn(
+            float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
+        )
+
+
+def _flatten(thetas: list[tuple[np.ndarray, ...]]) -> np.ndarray:
+    parts = [arr.reshape(-1) for theta in thetas for arr in theta]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def fuse(diagram: ct.InterconnectedSystem, name: str | None = None) -> FusedSystem:
+    """Compile a diagram of fjctl blocks into one :class:`FusedSystem`.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem
+        Made with :func:`control.interconnect` (or :func:`fjctl.closed_loop`)
+        from fjctl kernel blocks only.
+    name : str, optional
+        Name of the fused system (default ``"<diagram>_fused"``).
+
+    Returns
+    -------
+    FusedSystem
+
+    Raises
+    ------
+    TypeError
+        If a subsystem is not an fjctl kernel block (a user block can be
+        simulated in the interconnected diagram, but not fused).
+    ValueError
+        If feedthrough blocks form an algebraic loop.
+    """
+    if not isinstance(diagram, ct.InterconnectedSystem):
+        raise TypeError(
+            f"diagram must be a control.InterconnectedSystem, got {type(diagram).__name__}"
+        )
+    return FusedSystem(diagram, name=name)

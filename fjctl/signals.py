@@ -1,0 +1,170 @@
+"""Exogenous signals as blocks: disturbance torques and measurement noise.
+
+Both are static blocks whose outputs depend on time only, analytic (the
+disturbance pulse) or interpolated from a seeded sample sequence (noise),
+so they run inside a fused closed loop like any other kernel block.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ._validate import as_vector
+from .blocks import KernelBlock, KernelSystem, check_nonnegative, compiled_pair, indexed
+
+__all__ = ["disturbance_pulse", "measurement_noise"]
+
+
+def _no_update(t, x, u, theta):
+    return np.zeros(0)
+
+
+def _pulse_output(t, x, u, theta):
+    link, motor, window = theta[0], theta[1], theta[2]
+    n = link.shape[0]
+    out = np.zeros(2 * n)
+    if window[0] <= t < window[1]:
+        out[:n] = link
+        out[n:] = motor
+    return out
+
+
+def disturbance_pulse(
+    n: int,
+    link: Any = 15.0,
+    motor: Any = 5.0,
+    t_on: float = 5.5,
+    t_off: float = 6.5,
+    *,
+    name: str = "disturbance",
+) -> KernelSystem:
+    """Rectangular disturbance torques during ``t_on <= t < t_off``.
+
+    The paper's Section 7 applies ``d1 = diag(15, 15)`` N m to the slow
+    subsystem and ``d2 = diag(5, 5)`` N m to the fast subsystem during
+    5.5-6.5 s; fjctl applies ``d1`` on the link side and ``d2`` on the motor
+    side of the plant (see :mod:`fjctl.plant`), the defaults here.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    link, motor : float or array_like, shape (n,)
+        Link-side and motor-side torque amplitudes (N m).
+    t_on, t_off : float
+        Window of the pulse (s), ``t_on < t_off``.
+    name : str
+        System name.
+
+    Returns
+    -------
+    KernelSystem
+        Outputs ``d_link[i]``, ``d_motor[i]``; parameters ``<name>.link``,
+        ``<name>.motor``, ``<name>.window``.
+    """
+    if not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    link_a = as_vector(np.broadcast_to(np.asarray(link, dtype=float), (n,)), n, "link")
+    motor_a = as_vector(np.broadcast_to(np.asarray(motor, dtype=float), (n,)), n, "motor")
+    if not (np.isfinite(t_on) and np.isfinite(t_off) and t_on < t_off):
+        raise ValueError(f"need finite t_on < t_off, got t_on={t_on}, t_off={t_off}")
+    key = ("disturbance_pulse",)
+    block = KernelBlock(
+        name=name,
+        states=[],
+        inputs=[],
+        outputs=indexed("d_link", n) + indexed("d_motor", n),
+        output=_pulse_output,
+        params={"link": link_a, "motor": motor_a, "window": [t_on, t_off]},
+        feedthrough=False,
+        compiled_kernels=lambda: compiled_pair(key, lambda: (_no_update, _pulse_output)),
+    )
+    return KernelSystem(block)
+
+
+def _noise_output(t, x, u, theta):
+    samples, rate = theta[0], theta[1][0]
+    count = samples.shape[0]
+    pos = t * rate
+    if pos <= 0.0:
+        return samples[0].copy()
+    i = int(pos)
+    if i >= count - 1:
+        return samples[count - 1].copy()
+    frac = pos - i
+    return (1.0 - frac) * samples[i] + frac * samples[i + 1]
+
+
+def measurement_noise(
+    n: int,
+    amplitude: float = 1.0e-3,
+    *,
+    duration: float,
+    rate: float = 1000.0,
+    seed: int = 0,
+    velocity_amplitude: float = 0.0,
+    name: str = "noise",
+) -> KernelSystem:
+    """Seeded uniform noise for the motor measurements ``y = [theta, dtheta]``.
+
+    Samples ``~ U(-amplitude, amplitude)`` are drawn at ``rate`` Hz from
+    ``numpy.random.default_rng(seed)`` and interpolated linearly in time
+    (a continuous signal, so adaptive solvers need not restart at each
+    sample).  The paper's Section 7.2 mixes noise of amplitude 0.001 rad
+    into the position observations.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    amplitude : float
+        Position-noise amplitude (rad), non-negative.
+    duration : float
+        Time span to cover (s); the last sample is held afterwards.
+    rate : float
+        Sample rate of the noise sequence (Hz).
+    seed : int
+        Seed of the generator.
+    velocity_amplitude : float
+        Velocity-noise amplitude (rad/s); 0 by default (the paper adds
+        noise to positions only).
+    name : str
+        System name.
+
+    Returns
+    -------
+    KernelSystem
+        Outputs ``n_theta[i]``, ``n_dtheta[i]``; parameters
+        ``<name>.samples`` (shape ``(N, 2n)``) and ``<name>.rate``.
+    """
+    if not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    for label, v in (("amplitude", amplitude), ("velocity_amplitude", velocity_amplitude)):
+        if not np.isfinite(v) or v < 0:
+            raise ValueError(f"{label} must be non-negative and finite, got {v!r}")
+    if not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be positive and finite, got {duration!r}")
+    if not np.isfinite(rate) or rate <= 0:
+        raise ValueError(f"rate must be positive and finite, got {rate!r}")
+    rng = np.random.default_rng(seed)
+    count = int(np.ceil(duration * rate)) + 2
+    samples = np.zeros((count, 2 * n))
+    samples[:, :n] = rng.uniform(-amplitude, amplitude, size=(count, n))
+    if velocity_amplitude > 0:
+        samples[:, n:] = rng.uniform(-velocity_amplitude, velocity_amplitude, size=(count, n))
+    key = ("measurement_noise",)
+    block = KernelBlock(
+        name=name,
+        states=[],
+        inputs=[],
+        outputs=indexed("n_theta", n) + indexed("n_dtheta", n),
+        output=_noise_output,
+        params={"samples": samples, "rate": [rate]},
+        feedthrough=False,
+        compiled_kernels=lambda: compiled_pair(key, lambda: (_no_update, _noise_output)),
+        validators={"rate": check_nonnegative("rate")},
+        info={"seed": seed, "amplitude": amplitude},
+    )
+    return KernelSystem(block)
