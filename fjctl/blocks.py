@@ -125,7 +125,7 @@ class KernelBlock:
     outputs: list[str]
     output: Callable[..., Any]
     update: Callable[..., Any] | None = None
-    params: dict[str, np.ndarray] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
     feedthrough: bool = True
     jit: bool = False
     compiled_kernels: Callable[[], tuple[Any, Any]] | None = None

@@ -116,9 +116,8 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
                 lines += block_io(b)
             else:
                 lines.append(f"    u{b} = np.zeros({len(blk.inputs)})")
-            lines.append(
-                f"    Y[{out_off[b]}:{out_off[b] + len(blk.outputs)}] = out{b}(t, x{b}, u{b}, th{b})"
-            )
+            span = f"{out_off[b]}:{out_off[b] + len(blk.outputs)}"
+            lines.append(f"    Y[{span}] = out{b}(t, x{b}, u{b}, th{b})")
         for b in range(nblk):
             if not blocks[b].feedthrough:
                 lines += block_io(b)
