@@ -1,0 +1,7 @@
+"""``python -m fjctl`` runs the command-line interface."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,80 @@
+"""Command-line interface: ``fjctl derive``, ``fjctl simulate``, ``fjctl reproduce``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+__all__ = ["main"]
+
+
+def _cmd_derive(args: argparse.Namespace) -> int:
+    from .derive import BUILTIN_MODELS, check_builtin, regenerate_builtin
+
+    names = args.models or list(BUILTIN_MODELS)
+    unknown = [m for m in names if m not in BUILTIN_MODELS]
+    if unknown:
+        print(f"unknown model(s) {unknown}; built-in models: {', '.join(BUILTIN_MODELS)}",
+              file=sys.stderr)
+        return 2
+    if args.check:
+        status = 0
+        for name in names:
+            fresh, message = check_builtin(name)
+            print(("ok    " if fresh else "STALE ") + message)
+            status |= 0 if fresh else 1
+        if status:
+            print("regenerate with: fjctl derive", file=sys.stderr)
+        return status
+    for name in names:
+        start = time.perf_counter()
+        path = regenerate_builtin(name)
+        print(f"{name}: wrote {path} in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fjctl",
+        description="Flexible-joint robot control: derivations, simulations, and the "
+        "reproduction of the paper's Section 7.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    derive = sub.add_parser("derive", help="regenerate (or --check) the generated arm modules")
+    derive.add_argument("models", nargs="*", help="built-in models (default: all)")
+    derive.add_argument("--check", action="store_true",
+                        help="only check that the committed modules are fresh (exit 1 if stale)")
+    derive.set_defaults(func=_cmd_derive)
+
+    try:
+        from .experiments.cli import add_commands
+    except ImportError:  # pragma: no cover - experiments are part of the package
+        pass
+    else:
+        add_commands(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fjctl`` command.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,410 @@
+"""The closed loop of Figure 2 and its simulation.
+
+:func:`closed_loop` wires reference, controller, optional estimator, plant
+and optional exogenous signals (disturbance torques, measurement noise)
+with :func:`control.interconnect`, by signal name:
+
+=====================  =============================================
+controller input       comes from
+=====================  =============================================
+``qd, dqd, ddqd``      the reference
+``q, dq``              the plant (full state) or ``q_hat, dq_hat``
+``theta, dtheta``      the plant (full state) or ``theta_hat, dtheta_hat``
+=====================  =============================================
+
+The plant's ``u`` comes from the controller's ``u``; the estimator sees
+``theta_m = theta (+ n_theta)``, ``dtheta_m = dtheta (+ n_dtheta)`` and the
+controller's ``u``; the disturbance block drives the plant's ``d_link`` and
+``d_motor``.  Any block can be replaced by a user's own
+:class:`control.NonlinearIOSystem` with the same signal names.
+
+:func:`simulate` runs :func:`control.input_output_response` with solver
+settings chosen for the stiff elastic modes (``K = 1e4``), fuses the
+diagram into one compiled system when every block is an fjctl block, and
+raises :class:`SimulationError` when the solver fails or the state becomes
+non-finite.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from .plant import plant as make_plant
+from .reference import Trajectory, paper_trajectory_74, reference_system
+from .robot import FlexibleJointRobot
+
+__all__ = [
+    "SimulationError",
+    "SolverSettings",
+    "closed_loop",
+    "closed_loop_x0",
+    "signal",
+    "simulate",
+]
+
+
+class SimulationError(RuntimeError):
+    """The solver failed, or the simulated state became non-finite."""
+
+
+def _base(label: str) -> str:
+    return label.split("[", 1)[0]
+
+
+def _labels_by_base(sys: ct.InputOutputSystem, which: str) -> dict[str, list[str]]:
+    labels = sys.input_labels if which == "inputs" else sys.output_labels
+    groups: dict[str, list[str]] = {}
+    for lab in labels:
+        groups.setdefault(_base(lab), []).append(lab)
+    return groups
+
+
+def _wire(
+    connections: list[list[str]],
+    dst: ct.InputOutputSystem,
+    dst_base: str,
+    sources: Sequence[tuple[ct.InputOutputSystem, str]],
+) -> None:
+    """Connect ``dst.dst_base[i]`` to the sum of ``src.src_base[i]`` over sources."""
+    dst_labels = _labels_by_base(dst, "inputs").get(dst_base, [])
+    for src, src_base in sources:
+        src_labels = _labels_by_base(src, "outputs").get(src_base)
+        if src_labels is None:
+            raise ValueError(
+                f"block {src.name!r} has no output {src_base!r}[i] for input "
+                f"{dst.name}.{dst_base}; its outputs are {src.output_labels}"
+            )
+        if len(src_labels) != len(dst_labels):
+            raise ValueError(
+                f"{src.name}.{src_base} has {len(src_labels)} signals but "
+                f"{dst.name}.{dst_base} has {len(dst_labels)}"
+            )
+    for i, lab in enumerate(dst_labels):
+        row = [f"{dst.name}.{lab}"]
+        for src, src_base in sources:
+            row.append(f"{src.name}.{_labels_by_base(src, 'outputs')[src_base][i]}")
+        connections.append(row)
+
+
+def closed_loop(
+    robot: FlexibleJointRobot,
+    controller: ct.InputOutputSystem | None = None,
+    *,
+    plant: ct.InputOutputSystem | FlexibleJointRobot | None = None,
+    estimator: ct.InputOutputSystem | None = None,
+    reference: ct.InputOutputSystem | Trajectory | None = None,
+    disturbance: ct.InputOutputSystem | None = None,
+    noise: ct.InputOutputSystem | None = None,
+    name: str = "closed_loop",
+) -> ct.InterconnectedSystem:
+    """The closed loop of the paper's Figure 2 as one interconnected system.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot (used for the default controller and plant).
+    controller : control.InputOutputSystem, optional
+        Inputs among ``qd, dqd, ddqd, q, dq, theta, dtheta`` (indexed),
+        output ``u[i]``.  Default: :func:`fjctl.smc.smc_controller` with the
+        paper's gains (SMC + RBF).
+    plant : control.InputOutputSystem or FlexibleJointRobot, optional
+        The plant block, or the true robot to build it from (for example
+        ``robot.perturbed(1.2, 1.2, 1.2)``).  Default: the nominal robot.
+    estimator : control.InputOutputSystem, optional
+        An estimator with inputs ``theta_m, dtheta_m, u`` and outputs
+        ``q_hat, dq_hat, theta_hat, dtheta_hat`` (for example
+        :func:`fjctl.ekf.ekf`).  ``None`` means full-state feedback.
+    reference : control.InputOutputSystem or Trajectory, optional
+        Outputs ``qd, dqd, ddqd``; default trajectory (74).
+    disturbance : control.InputOutputSystem, optional
+        Outputs ``d_link``, ``d_motor`` (see :func:`fjctl.signals.disturbance_pulse`).
+    noise : control.InputOutputSystem, optional
+        Outputs ``n_theta``, ``n_dtheta`` added to the estimator's
+        measurements (needs an estimator).
+    name : str
+        Name of the interconnected system.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        No external inputs; outputs are every block's outputs, labelled
+        ``"<block>.<signal>[i]"`` (for example ``"plant.q[0]"``).
+
+    Raises
+    ------
+    ValueError
+        For blocks with duplicate names, a controller input the loop cannot
+        provide, mismatched signal sizes, or noise without an estimator.
+    """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    if controller is None:
+        from .smc import smc_controller
+
+        controller = smc_controller(robot)
+    if plant is None:
+        plant = make_plant(robot)
+    elif isinstance(plant, FlexibleJointRobot):
+        plant = make_plant(plant)
+    ref_sys: ct.InputOutputSystem
+    if reference is None:
+        ref_sys = reference_system(paper_trajectory_74())
+    elif isinstance(reference, Trajectory):
+        ref_sys = reference_system(reference)
+    else:
+        ref_sys = reference
+
+    if noise is not None and estimator is None:
+        raise ValueError("noise enters the estimator's measurements; give an estimator too")
+
+    candidates = (ref_sys, controller, estimator, plant, disturbance, noise)
+    blocks: list[ct.InputOutputSystem] = [b for b in candidates if b is not None]
+    names = [b.name for b in blocks]
+    if len(set(names)) != len(names):
+        raise ValueError(f"block names must be unique, got {names}")
+
+    conn: list[list[str]] = []
+    ctrl_inputs = _labels_by_base(controller, "inputs")
+    feedback = estimator if estimator is not None else plant
+    suffix = "_hat" if estimator is not None else ""
+    sources = {
+        "qd": (ref_sys, "qd"),
+        "dqd": (ref_sys, "dqd"),
+        "ddqd": (ref_sys, "ddqd"),
+        "q": (feedback, "q" + suffix),
+        "dq": (feedback, "dq" + suffix),
+        "theta": (feedback, "theta" + suffix),
+        "dtheta": (feedback, "dtheta" + suffix),
+    }
+    for base in ctrl_inputs:
+        if base not in sources:
+            raise ValueError(
+                f"controller input {base!r} is not provided by the loop; "
+                f"available signals: {sorted(sources)}"
+            )
+        _wire(conn, controller, base, [sources[base]])
+    _wire(conn, plant, "u", [(controller, "u")])
+    if disturbance is not None:
+        for base in ("d_link", "d_motor"):
+            if base in _labels_by_base(disturbance, "outputs"):
+                _wire(conn, plant, base, [(disturbance, base)])
+    if estimator is not None:
+        for meas, state in (("theta_m", "theta"), ("dtheta_m", "dtheta")):
+            srcs: list[tuple[ct.InputOutputSystem, str]] = [(plant, state)]
+            if noise is not None and f"n_{state}" in _labels_by_base(noise, "outputs"):
+                srcs.append((noise, f"n_{state}"))
+            _wire(conn, estimator, meas, srcs)
+        _wire(conn, estimator, "u", [(controller, "u")])
+
+    outlist = [f"{b.name}.{lab}" for b in blocks for lab in b.output_labels]
+    return ct.interconnect(
+        blocks,
+        connections=conn,
+        inplist=[],
+        outlist=outlist,
+        outputs=outlist,
+        name=name,
+        check_unused=False,
+    )
+
+
+def closed_loop_x0(sys: ct.InterconnectedSystem, **overrides: Any) -> np.ndarray:
+    """Initial state of a diagram from its blocks' natural initial states.
+
+    Each block contributes its ``x0`` attribute (fjctl blocks define one:
+    the plant's rest state, an EKF's ``[xhat0, P0]``, zero RBF weights) or
+    zeros; keyword arguments override blocks by name.
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+        A diagram (or a fused system's ``diagram``).
+    **overrides : array_like
+        ``block_name=x0`` replacements.
+
+    Returns
+    -------
+    ndarray, shape (sys.nstates,)
+    """
+    diagram = getattr(sys, "diagram", sys)
+    names = [s.name for s in diagram.syslist]
+    unknown = set(overrides) - set(names)
+    if unknown:
+        raise ValueError(f"no blocks named {sorted(unknown)}; blocks are {names}")
+    parts = []
+    for s in diagram.syslist:
+        if s.name in overrides:
+            x = np.asarray(overrides[s.name], dtype=float).reshape(-1)
+        else:
+            x = np.asarray(getattr(s, "x0", np.zeros(s.nstates)), dtype=float).reshape(-1)
+        if x.shape != (s.nstates,):
+            raise ValueError(
+                f"initial state of {s.name!r} must have {s.nstates} entries, got {x.size}"
+            )
+        parts.append(x)
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Integrator settings recorded with every simulation.
+
+    The defaults were chosen on the paper's loop: explicit RK45 with
+    ``rtol = 1e-6`` and an absolute tolerance small against the link
+    errors (1e-4 rad scale) resolves the elastic modes (~330 rad/s) and the
+    fast controller's damping pole; the implicit methods (Radau, BDF,
+    LSODA in its stiff mode) pay a finite-difference Jacobian of the whole
+    loop and were several times slower here.  See ``benchmarks/``.
+    """
+
+    method: str = "RK45"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    max_step: float = np.inf
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for :func:`scipy.integrate.solve_ivp`."""
+        out: dict[str, Any] = {"rtol": self.rtol, "atol": self.atol}
+        if np.isfinite(self.max_step):
+            out["max_step"] = self.max_step
+        return out
+
+
+def _can_fuse(sys: ct.InputOutputSystem) -> bool:
+    from .blocks import KernelBlock
+
+    return isinstance(sys, ct.InterconnectedSystem) and all(
+        isinstance(getattr(s, "block", None), KernelBlock)
+        and getattr(s.block, "compiled_kernels", None) is not None
+        for s in sys.syslist
+    )
+
+
+def simulate(
+    sys: ct.InputOutputSystem,
+    T: float | Sequence[float] = 10.0,
+    x0: Any = None,
+    *,
+    params: Mapping[str, Any] | None = None,
+    rate: float = 1000.0,
+    solver: SolverSettings | None = None,
+    fused: bool | None = None,
+) -> ct.TimeResponseData:
+    """Simulate a closed loop with :func:`control.input_output_response`.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A diagram from :func:`closed_loop` (or any system without inputs).
+    T : float or array_like
+        Final time (s; output sampled at ``rate`` Hz from 0) or the output
+        time points.
+    x0 : array_like, optional
+        Initial state; default :func:`closed_loop_x0`.
+    params : dict, optional
+        Parameter overrides (prefixed keys such as ``"smc.eps_s"``).
+    rate : float
+        Output sample rate (Hz) when ``T`` is a final time.
+    solver : SolverSettings, optional
+        Integrator settings; default :class:`SolverSettings()`.
+    fused : bool, optional
+        Simulate the fused, compiled system (:func:`fjctl.fused.fuse`).
+        Default: fuse when every block is an fjctl block.
+
+    Returns
+    -------
+    control.TimeResponseData
+        With extra attributes ``solver`` (the settings, as a dict),
+        ``rhs_calls`` (number of right-hand-side evaluations), ``fused``
+        (bool) and ``wall_time`` (s).
+
+    Raises
+    ------
+    SimulationError
+        If the solver fails or any state or output is non-finite (SciPy's
+        solvers can report success on a NaN trajectory).
+    """
+    import time
+
+    settings = solver or SolverSettings()
+    if np.isscalar(T):
+        t_final = float(T)  # type: ignore[arg-type]
+        if not np.isfinite(t_final) or t_final <= 0:
+            raise ValueError(f"T must be a positive final time or an array of times, got {T!r}")
+        t_eval = np.linspace(0.0, t_final, int(round(t_final * rate)) + 1)
+    else:
+        t_eval = np.asarray(T, dtype=float)
+        if t_eval.ndim != 1 or t_eval.size < 2 or np.any(np.diff(t_eval) <= 0):
+            raise ValueError("T must be strictly increasing with at least two points")
+    if sys.ninputs:
+        raise ValueError(
+            f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
+        )
+    x_init = closed_loop_x0(sys) if x0 is None else np.asarray(x0, dtype=float)
+    if x_init.shape != (sys.nstates,) or not np.all(np.isfinite(x_init)):
+        raise ValueError(f"x0 must be finite with shape ({sys.nstates},), got {x_init.shape}")
+
+    use_fused = _can_fuse(sys) if fused is None else fused
+    target = sys
+    if use_fused:
+        from .fused import FusedSystem, fuse
+
+        target = sys if isinstance(sys, FusedSystem) else fuse(sys)
+
+    calls = 0
+    inner = target._rhs
+
+    def counting_rhs(t: float, x: Any, u: Any) -> np.ndarray:
+        nonlocal calls
+        calls += 1
+        return inner(t, x, u)
+
+    target._rhs = counting_rhs
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            resp = ct.input_output_response(
+                target,
+                t_eval,
+                0,
+                x_init,
+                params=dict(params or {}),
+                solve_ivp_method=settings.method,
+                solve_ivp_kwargs=settings.kwargs(),
+                t_eval=t_eval,
+                return_x=True,
+            )
+    except RuntimeError as exc:
+        raise SimulationError(f"{sys.name}: {exc}") from exc
+    finally:
+        del target._rhs
+    wall = time.perf_counter() - start
+    bad = ~np.all(np.isfinite(resp.states), axis=0) | ~np.all(np.isfinite(resp.outputs), axis=0)
+    if np.any(bad):
+        t_bad = float(resp.time[np.argmax(bad)])
+        raise SimulationError(f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s")
+    resp.solver = {"method": settings.method, **settings.kwargs()}
+    resp.rhs_calls = calls
+    resp.fused = bool(use_fused)
+    resp.wall_time = wall
+    return resp
+
+
+def signal(resp: ct.TimeResponseData, name: str) -> np.ndarray:
+    """Rows of ``resp.outputs`` for ``name``: a label or an indexed base.
+
+    ``signal(resp, "plant.q")`` returns shape ``(n, N)`` (``plant.q[0]``, ...);
+    ``signal(resp, "plant.q[1]")`` returns shape ``(N,)``.
+    """
+    labels = list(resp.output_labels)
+    if name in labels:
+        return np.asarray(resp.outputs)[labels.index(name)]
+    rows = [i for i, lab in enumerate(labels) if _base(lab) == name]
+    if not rows:
+        raise KeyError(f"no output {name!r}; outputs are {labels}")
+    return np.asarray(resp.outputs)[rows]
