@@ -132,8 +132,9 @@ def closed_loop(
     Returns
     -------
     control.InterconnectedSystem
-        No external inputs; outputs are every block's outputs, labelled
-        ``"<block>.<signal>[i]"`` (for example ``"plant.q[0]"``).
+        No external inputs; outputs are every block's outputs, labelled by
+        their signal names (``"q[0]"``, ``"u[1]"``, ``"q_hat[0]"``, ...); a
+        name that two blocks share is labelled ``"<block>_<signal>[i]"``.
 
     Raises
     ------
@@ -202,12 +203,21 @@ def closed_loop(
         _wire(conn, estimator, "u", [(controller, "u")])
 
     outlist = [f"{b.name}.{lab}" for b in blocks for lab in b.output_labels]
+    # Output labels are the blocks' own signal names ("q[0]", "u[1]", ...);
+    # a name used by two blocks is prefixed with the block name instead.
+    counts: dict[str, int] = {}
+    for b in blocks:
+        for lab in b.output_labels:
+            counts[lab] = counts.get(lab, 0) + 1
+    labels = [
+        lab if counts[lab] == 1 else f"{b.name}_{lab}" for b in blocks for lab in b.output_labels
+    ]
     return ct.interconnect(
         blocks,
         connections=conn,
         inplist=[],
         outlist=outlist,
-        outputs=outlist,
+        outputs=labels,
         name=name,
         check_unused=False,
     )
@@ -398,8 +408,8 @@ def simulate(
 def signal(resp: ct.TimeResponseData, name: str) -> np.ndarray:
     """Rows of ``resp.outputs`` for ``name``: a label or an indexed base.
 
-    ``signal(resp, "plant.q")`` returns shape ``(n, N)`` (``plant.q[0]``, ...);
-    ``signal(resp, "plant.q[1]")`` returns shape ``(N,)``.
+    ``signal(resp, "q")`` returns shape ``(n, N)`` (``q[0]``, ``q[1]``, ...);
+    ``signal(resp, "q[1]")`` returns shape ``(N,)``.
     """
     labels = list(resp.output_labels)
     if name in labels:
