@@ -1,0 +1,9 @@
+"""Regenerate fjctl/_generated/paper_two_link.py: the arm of the paper's Section 7 (M, C, G as printed).
+
+Run:  python derivations/paper_two_link.py   (same as: fjctl derive paper_two_link)
+"""
+
+from fjctl.derive import regenerate_builtin
+
+if __name__ == "__main__":
+    print(regenerate_builtin("paper_two_link"))

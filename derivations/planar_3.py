@@ -1,0 +1,9 @@
+"""Regenerate fjctl/_generated/planar_3.py: a planar 3-link arm from symbolic link parameters (used by three_link_arm).
+
+Run:  python derivations/planar_3.py   (same as: fjctl derive planar_3)
+"""
+
+from fjctl.derive import regenerate_builtin
+
+if __name__ == "__main__":
+    print(regenerate_builtin("planar_3"))
