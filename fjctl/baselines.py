@@ -1,0 +1,308 @@
+r"""Baseline controllers of the paper's Section 7.3: SMC + DO and SPC + FFC.
+
+The paper compares its SMC + RBF + EKF with two controllers it cites but
+does not state.  fjctl builds them from the literature they follow:
+
+SMC + DO
+    The paper's SMC ((22), (27); no RBF) with a disturbance observer whose
+    estimate ``d_hat`` is subtracted from the slow torque.  The paper's
+    reference [38] is not reproduced in its text; fjctl uses the standard
+    *generalised-momentum* disturbance observer for robot manipulators
+    (A. De Luca and R. Mattone, "Sensorless robot collision detection and
+    hybrid force/motion control", ICRA 2005; the same first-order observer
+    as the nonlinear disturbance observer of W.-H. Chen, D. J. Ballance,
+    P. J. Gawthrop and J. O'Reilly, IEEE Trans. Ind. Electron. 47(4), 2000,
+    with a constant gain).  Applied to the slow (rigid) model (28),
+    ``(M + J) ddq + C dq + G = u + d`` with momentum ``p = (M + J) dq`` and
+    ``dM/dt = C + C^T``:
+
+    .. math::
+
+        \hat d = K_o \left(p - \sigma\right), \qquad
+        \dot\sigma = u + C^T \dot q - G + \hat d ,
+
+    so that ``d(d_hat)/dt = K_o (d - d_hat)`` exactly: the estimate follows
+    the lumped disturbance (model error and ``d1``) through a first-order
+    lag of bandwidth ``K_o`` (rad/s), without acceleration measurements.
+    ``u_s = u_s^{(22)} - d_hat``.
+
+SPC + FFC
+    Nonlinear feedforward plus linear singular-perturbation control, in the
+    style of M. W. Spong, K. Khorasani and P. V. Kokotovic, "An integral
+    manifold approach to the feedback control of flexible joint robots",
+    IEEE J. Robotics Automation 3(4), 1987 (the paper's [37] follows this
+    line): the slow torque is the rigid-model feedforward along the desired
+    trajectory plus a linear PD on the link error, the fast torque a damping
+    term on the elastic velocity,
+
+    .. math::
+
+        u_s = (M + J)(q_d)\,\ddot q_d + C(q_d, \dot q_d)\dot q_d + G(q_d)
+              + K_P e + K_D \dot e, \qquad
+        u_f = K_v (\dot q - \dot\theta).
+
+Both are fjctl kernel blocks with the same inputs as
+:func:`fjctl.smc.smc_controller`, so :func:`fjctl.closed_loop` takes them
+as they are, with or without an estimator.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validate import as_positive_vector
+from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
+from .gains import PAPER_GAINS, PaperGains
+from .robot import FlexibleJointRobot
+from .saturation import saturation_code
+from .smc import _FAST_KEYS, _MODEL_KEYS, _SLOW_KEYS, _fast_stage, _slow_stage
+
+__all__ = ["smc_do_controller", "spc_ffc_controller", "spc_ffc_default_gains"]
+
+_INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
+
+
+def _split(u: Any, n: int) -> tuple[Any, ...]:
+    return tuple(u[i * n : (i + 1) * n] for i in range(7))
+
+
+def _smc_do_kernels(rk: Any, kind: int) -> tuple[Any, Any]:
+    layout = (*_MODEL_KEYS, *_SLOW_KEYS, *_FAST_KEYS, "K_o")
+    slow = _slow_stage(rk, kind, False, layout)
+    fast = _fast_stage(rk, kind, False, False, layout)
+    mass_matrix, coriolis, gravity = rk.scaled_mass_matrix, rk.coriolis_matrix, rk.gravity
+    i_ko = len(layout) - 1
+
+    def run(x, u, theta):
+        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        n = k.shape[0]
+        qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
+        q, dq, th, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[5 * n : 6 * n], u[6 * n :]
+        sigma = x[:n]
+        mass_j = mass_matrix(q, p, scale)
+        for i in range(n):
+            mass_j[i, i] += j[i]
+        # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
+        d_hat = theta[i_ko] * (mass_j @ dq - sigma)
+        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, theta)
+        u_s = u_s0 - d_hat
+        empty = np.zeros(0)
+        u_f, s_f, eta, _, _, _ = fast(empty, empty, q, dq, th, dth, u_s, theta)
+        torque = u_s + u_f
+        c_t = scale[1] * coriolis(q, dq, p).T
+        dsigma = torque + c_t @ dq - scale[2] * gravity(q, p) + d_hat
+        return torque, u_s, u_f, s_s, s_f, eta, d_hat, e, dsigma
+
+    def update(t, x, u, theta):
+        return run(x, u, theta)[8]
+
+    def output(t, x, u, theta):
+        torque, u_s, u_f, s_s, s_f, eta, d_hat, e, _ = run(x, u, theta)
+        return np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e))
+
+    return update, output
+
+
+def smc_do_controller(
+    robot: FlexibleJointRobot,
+    gains: PaperGains = PAPER_GAINS,
+    *,
+    observer_gain: ArrayLike = 50.0,
+    name: str = "smc_do",
+    jit: bool = False,
+    **overrides: Any,
+) -> KernelSystem:
+    """The paper's SMC ((22), (27)) with a generalised-momentum disturbance observer.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot.
+    gains : PaperGains
+        Sliding-mode gains (the RBF settings are unused); Section 7 values by
+        default.
+    observer_gain : float or array_like, shape (n,)
+        Observer bandwidth ``K_o`` (rad/s), positive.  The default, 50 rad/s,
+        is well below the elastic modes (~330 rad/s) so the observer sees
+        the slow, rigid dynamics it is designed for, and fast against the
+        trajectory (74) (2.5 Hz, 15.7 rad/s).
+    name : str
+        Block name.
+    jit : bool
+        Evaluate with numba-compiled kernels.
+    **overrides
+        Gains replacing those of ``gains`` (for example ``eps_s=10``).
+
+    Returns
+    -------
+    KernelSystem
+        Inputs ``qd, dqd, ddqd, q, dq, theta, dtheta`` (indexed); outputs
+        ``u, u_s, u_f, s_s, s_f, eta, d_hat, e``; states ``sigma[i]``
+        (the observer's momentum integral; start it at ``(M + J) dq(0)``,
+        zero for a start at rest).  Parameters as
+        :func:`fjctl.smc.smc_controller` plus ``<name>.K_o``.
+    """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    if not isinstance(gains, PaperGains):
+        raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
+    gains = gains.replace(**overrides) if overrides else gains
+    n = robot.n
+    kind = saturation_code(gains.saturation)
+    params: dict[str, Any] = {
+        "p": robot.parameters,
+        "K": robot.K,
+        "J": robot.J,
+        "scale": robot.scale,
+    }
+    params.update({k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")})
+    params["sat_factor_s"] = gains.diagonal("saturation_factor", n)
+    params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
+    params["sat_factor_f"] = gains.diagonal("saturation_factor", n)
+    params["K_o"] = as_positive_vector(observer_gain, n, "observer_gain")
+    key = ("smc_do", robot.module.__name__, kind)
+
+    def compiled() -> tuple[Any, Any]:
+        return compiled_pair(key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind))
+
+    update, output = compiled() if jit else _smc_do_kernels(robot.kernels(jit=False), kind)
+    outputs = ("u", "u_s", "u_f", "s_s", "s_f", "eta", "d_hat", "e")
+    block = KernelBlock(
+        name=name,
+        states=indexed("sigma", n),
+        inputs=[lab for base in _INPUTS for lab in indexed(base, n)],
+        outputs=[lab for base in outputs for lab in indexed(base, n)],
+        update=update,
+        output=output,
+        params=params,
+        feedthrough=True,
+        jit=jit,
+        compiled_kernels=compiled,
+        validators={k: check_positive(k) for k in params if k != "p"},
+        info={"robot": robot, "controller": "smc_do", "gains": gains},
+    )
+    return KernelSystem(block)
+
+
+def _spc_ffc_kernels(rk: Any) -> tuple[Any, Any]:
+    mass_matrix, bias = rk.scaled_mass_matrix, rk.bias
+
+    def update(t, x, u, theta):
+        return np.zeros(0)
+
+    def output(t, x, u, theta):
+        p, j, scale = theta[0], theta[2], theta[3]
+        kp, kd, kv = theta[4], theta[5], theta[6]
+        n = j.shape[0]
+        qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
+        q, dq, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[6 * n :]
+        # Rigid-model feedforward along the desired trajectory, (12) at q_d.
+        mass_j = mass_matrix(qd, p, scale)
+        for i in range(n):
+            mass_j[i, i] += j[i]
+        e = qd - q
+        de = dqd - dq
+        u_s = mass_j @ ddqd + bias(qd, dqd, p, scale) + kp * e + kd * de
+        u_f = kv * (dq - dth)
+        return np.concatenate((u_s + u_f, u_s, u_f, e))
+
+    return update, output
+
+
+def spc_ffc_default_gains(robot: FlexibleJointRobot) -> dict[str, np.ndarray]:
+    """Default SPC + FFC gains for ``robot``.
+
+    The PD places each link's rigid error dynamics at a critically damped
+    double pole of 20 rad/s for the nominal inertia at ``q = 0``:
+    ``K_P = 400 diag(M + J)(0)``, ``K_D = 40 diag(M + J)(0)``.  The fast
+    damping ``K_v`` gives the elastic mode of each joint a damping ratio of
+    0.7 for ``K``, ``J`` and ``M(0)``: ``K_v = 1.4 J omega_f`` with
+    ``omega_f^2 = K (M^-1 + J^-1)_ii``.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+
+    Returns
+    -------
+    dict
+        ``{"K_P": ..., "K_D": ..., "K_v": ...}``, arrays of shape (n,).
+    """
+    m0 = robot.M(np.zeros(robot.n))
+    inertia = np.diag(m0) + robot.J
+    omega_f = np.sqrt(robot.K * (np.diag(np.linalg.inv(m0)) + 1.0 / robot.J))
+    return {"K_P": 400.0 * inertia, "K_D": 40.0 * inertia, "K_v": 1.4 * robot.J * omega_f}
+
+
+def spc_ffc_controller(
+    robot: FlexibleJointRobot,
+    *,
+    K_P: ArrayLike | None = None,
+    K_D: ArrayLike | None = None,
+    K_v: ArrayLike | None = None,
+    name: str = "spc_ffc",
+    jit: bool = False,
+) -> KernelSystem:
+    """Nonlinear feedforward plus linear singular-perturbation control (SPC + FFC).
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot (its model is the feedforward's).
+    K_P, K_D : float or array_like, shape (n,), optional
+        Link PD gains (N m/rad, N m s/rad); defaults from
+        :func:`spc_ffc_default_gains`.
+    K_v : float or array_like, shape (n,), optional
+        Fast damping on ``dq - dtheta`` (N m s/rad).
+    name : str
+        Block name.
+    jit : bool
+        Evaluate with numba-compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+        Stateless; inputs ``qd, dqd, ddqd, q, dq, theta, dtheta``; outputs
+        ``u, u_s, u_f, e``; parameters ``<name>.K_P, .K_D, .K_v`` and the
+        nominal model ``.p, .K, .J, .scale``.
+    """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    n = robot.n
+    defaults = spc_ffc_default_gains(robot)
+    gains = {
+        "K_P": as_positive_vector(defaults["K_P"] if K_P is None else K_P, n, "K_P"),
+        "K_D": as_positive_vector(defaults["K_D"] if K_D is None else K_D, n, "K_D"),
+        "K_v": as_positive_vector(defaults["K_v"] if K_v is None else K_v, n, "K_v"),
+    }
+    params: dict[str, Any] = {
+        "p": robot.parameters,
+        "K": robot.K,
+        "J": robot.J,
+        "scale": robot.scale,
+        **gains,
+    }
+    key = ("spc_ffc", robot.module.__name__)
+
+    def compiled() -> tuple[Any, Any]:
+        return compiled_pair(key, lambda: _spc_ffc_kernels(robot.kernels(jit=True)))
+
+    update, output = compiled() if jit else _spc_ffc_kernels(robot.kernels(jit=False))
+    block = KernelBlock(
+        name=name,
+        states=[],
+        inputs=[lab for base in _INPUTS for lab in indexed(base, n)],
+        outputs=[lab for base in ("u", "u_s", "u_f", "e") for lab in indexed(base, n)],
+        update=None,
+        output=output,
+        params=params,
+        feedthrough=True,
+        jit=jit,
+        compiled_kernels=compiled,
+        validators={k: check_positive(k) for k in params if k != "p"},
+        info={"robot": robot, "controller": "spc_ffc"},
+    )
+    return KernelSystem(block)
