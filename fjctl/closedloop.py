@@ -366,6 +366,11 @@ def simulate(
 
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
 
+    solve_kwargs = settings.kwargs()
+    if use_fused and settings.method in ("LSODA", "BDF", "Radau"):
+        # Implicit methods get the compiled Jacobian of the fused system
+        # instead of approximating it with one Python call per state.
+        solve_kwargs["jac"] = lambda t, y: target.jacobian(t, y)
     calls = 0
     inner = target._rhs
 
@@ -385,7 +390,7 @@ def simulate(
                 x_init,
                 params=dict(params or {}),
                 solve_ivp_method=settings.method,
-                solve_ivp_kwargs=settings.kwargs(),
+                solve_ivp_kwargs=solve_kwargs,
                 t_eval=t_eval,
                 return_x=True,
             )

@@ -13,6 +13,7 @@ import importlib.util
 import os
 import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING
@@ -22,6 +23,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BUILTIN_MODELS",
+    "load_or_derive",
     "cache_dir",
     "check_builtin",
     "derive_and_load",
@@ -106,21 +108,44 @@ def derive_and_load(arm: SymbolicArm) -> ModuleType:
     The file name carries the inputs hash, so a changed model is derived
     again and an unchanged one is loaded without code generation.
     """
-    from .symbolic import inputs_hash, write_module
+    return load_or_derive(arm.name, arm.spec, lambda: arm)
 
-    digest = inputs_hash(arm)
-    path = cache_dir() / f"{arm.name}_{digest[:16]}.py"
+
+def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> ModuleType:
+    """Import the cached module of model ``name``, deriving it with ``build()`` if needed.
+
+    Parameters
+    ----------
+    name : str
+        Model name (a Python identifier).
+    spec : str
+        The model's specification text (its inputs hash keys the cache).
+    build : callable
+        Returns the :class:`~fjctl.symbolic.SymbolicArm`; called only when the
+        cache has no fresh module (so a cache hit costs no SymPy work).
+
+    Returns
+    -------
+    module
+    """
+    from ._specs import inputs_hash
+
+    digest = inputs_hash(spec)
+    path = cache_dir() / f"{name}_{digest[:16]}.py"
     if not path.exists() or read_header_hash(path) != digest:
+        from .symbolic import write_module
+
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
-        write_module(arm, tmp)
+        write_module(build(), tmp)
         os.replace(tmp, path)
-    mod_name = f"fjctl_cache_{arm.name}_{digest[:16]}"
+    mod_name = f"fjctl_cache_{name}_{digest[:16]}"
     if mod_name in sys.modules:
         return sys.modules[mod_name]
-    spec = importlib.util.spec_from_file_location(mod_name, path)
-    if spec is None or spec.loader is None:  # pragma: no cover - importlib contract
+    mod_spec = importlib.util.spec_from_file_location(mod_name, path)
+    if mod_spec is None or mod_spec.loader is None:  # pragma: no cover - importlib contract
         raise ImportError(f"cannot import generated module {path}")
-    module = importlib.util.module_from_spec(spec)
+    module = importlib.util.module_from_spec(mod_spec)
     sys.modules[mod_name] = module
-    spec.loader.exec_module(module)
+    mod_spec.loader.exec_module(module)
     return module

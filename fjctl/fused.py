@@ -146,6 +146,24 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
         if terms:
             src.append(f"    out[{r}] = " + " + ".join(terms))
     src.append("    return out")
+    src.append("")
+    # Forward-difference Jacobian of the fused right-hand side, evaluated in
+    # compiled code: an implicit solver then pays one call instead of one
+    # Python round trip per state.
+    src += [
+        "def fused_jac(t, x, U, TH):",
+        "    f0 = fused_rhs(t, x, U, TH)",
+        "    nx = x.shape[0]",
+        "    jac = np.empty((nx, nx))",
+        "    xp = x.copy()",
+        "    for i in range(nx):",
+        "        h = 1.4901161193847656e-08 * max(abs(x[i]), 1.0)",
+        "        xp[i] = x[i] + h",
+        "        h = xp[i] - x[i]",
+        "        jac[:, i] = (fused_rhs(t, xp, U, TH) - f0) / h",
+        "        xp[i] = x[i]",
+        "    return jac",
+    ]
     return "\n".join(src) + "\n"
 
 
@@ -178,7 +196,9 @@ class FusedSystem(ct.NonlinearIOSystem):
             namespace[f"upd{b}"], namespace[f"out{b}"] = upd, out
         exec(compile(self.source, f"<fused {diagram.name}>", "exec"), namespace)
         self._rhs_fn = numba.njit(cache=False)(namespace["fused_rhs"])
+        namespace["fused_rhs"] = self._rhs_fn
         self._out_fn = numba.njit(cache=False)(namespace["fused_out"])
+        self._jac_fn = numba.njit(cache=False)(namespace["fused_jac"])
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -217,6 +237,15 @@ class FusedSystem(ct.NonlinearIOSystem):
         return self._rhs_fn(
             float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
         )
+
+    def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
+        """Forward-difference Jacobian ``d(dx/dt)/dx`` of the fused system (compiled).
+
+        With the parameters of the last ``_update_params`` call (python-control
+        calls it once per simulation).  Passed as ``jac`` to implicit solvers.
+        """
+        return self._jac_fn(float(t), np.asarray(x, dtype=float),
+                            np.asarray(u, dtype=float).reshape(-1), self._thetas)
 
     def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
         return self._out_fn(

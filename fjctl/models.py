@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from ._specs import planar_spec
 from ._validate import as_positive_vector
-from .derive import BUILTIN_MODELS, derive_and_load, load_generated
+from .derive import BUILTIN_MODELS, derive_and_load, load_generated, load_or_derive
 from .robot import FlexibleJointRobot
 
 __all__ = ["custom_robot", "paper_two_link", "planar_arm", "three_link_arm"]
@@ -136,10 +137,16 @@ def planar_arm(
     if module_name in BUILTIN_MODELS:
         module = load_generated(module_name)
     else:
-        from .symbolic import planar_arm_symbolic
 
-        module = derive_and_load(planar_arm_symbolic(n))
+        def build() -> Any:
+            from .symbolic import planar_arm_symbolic
+
+            return planar_arm_symbolic(n)
+
+        module = load_or_derive(module_name, planar_spec(n), build)
     params = np.concatenate([m, length, lc, inertia, [g]])
+    stiffness = as_positive_vector(stiffness, n, "stiffness")
+    motor_inertia = as_positive_vector(motor_inertia, n, "motor_inertia")
     return FlexibleJointRobot(
         module, stiffness, motor_inertia, params, name=name or f"planar {n}-link arm"
     )

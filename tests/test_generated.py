@@ -164,7 +164,9 @@ def test_altered_inputs_change_the_hash(monkeypatch):
     hashes = {inputs_hash(BUILTIN_ARMS[k]()) for k in derive.BUILTIN_MODELS}
     assert len(hashes) == len(derive.BUILTIN_MODELS)
     # a new code-generator version invalidates every generated file
-    monkeypatch.setattr(codegen_module, "CODEGEN_VERSION", "999")
+    import fjctl._specs as specs_module
+
+    monkeypatch.setattr(specs_module, "CODEGEN_VERSION", "999")
     assert inputs_hash(arm) != base
 
 

@@ -182,11 +182,11 @@ def test_three_link_arm_is_the_documented_aluminium_arm():
         ({"gravity": np.nan}, "gravity must be non-negative and finite"),
         ({"gravity": np.inf}, "gravity must be non-negative and finite"),
         # the robot's stiffness and motor inertia are K and J of (2)-(3)
-        ({"stiffness": [1.0e4, 0.0]}, "K must be positive"),
-        ({"stiffness": np.nan}, "K must be positive and finite"),
+        ({"stiffness": [1.0e4, 0.0]}, "stiffness must be positive"),
+        ({"stiffness": np.nan}, "stiffness must be positive and finite"),
         ({"stiffness": [1.0e4] * 3}, "K must be a scalar or have length 2"),
-        ({"motor_inertia": -0.1}, "J must be positive"),
-        ({"motor_inertia": [0.1, np.inf]}, "J must be positive and finite"),
+        ({"motor_inertia": -0.1}, "motor_inertia must be positive"),
+        ({"motor_inertia": [0.1, np.inf]}, "motor_inertia must be positive and finite"),
     ],
 )
 def test_planar_arm_validation(kwargs, match):

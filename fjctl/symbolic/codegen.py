@@ -27,20 +27,18 @@ compiles under :func:`numba.njit`.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
+from .._specs import CODEGEN_VERSION
+from .._specs import inputs_hash as _spec_hash
 from .mechanics import SymbolicArm
 
 __all__ = ["CODEGEN_VERSION", "generate_module_source", "inputs_hash", "write_module"]
 
-#: Bumped whenever the layout or the set of generated functions changes,
-#: so that previously generated files are detected as stale.
-CODEGEN_VERSION = "1"
 
 
 _TEMPLATE = Path(__file__).parent / "templates" / "robot_kernels.py"
@@ -51,10 +49,8 @@ def _template_text() -> str:
 
 
 def inputs_hash(arm: SymbolicArm) -> str:
-    """SHA-256 of the derivation's inputs, the kernel template and the generator version."""
-    template = hashlib.sha256(_template_text().encode()).hexdigest()
-    text = f"{arm.spec}|codegen={CODEGEN_VERSION}|template={template}"
-    return hashlib.sha256(text.encode()).hexdigest()
+    """SHA-256 of the derivation's inputs (see :func:`fjctl._specs.inputs_hash`)."""
+    return _spec_hash(arm.spec)
 
 
 class _Printer(PythonCodePrinter):
@@ -78,14 +74,24 @@ def _emit(
     args: Sequence[tuple[str, Sequence[sp.Symbol]]],
     params: Sequence[sp.Symbol],
     value: sp.Matrix | sp.Expr,
+    vector: bool = False,
 ) -> str:
     printer = _Printer()
     lines = [f"def {name}({', '.join(a for a, _ in args)}, p):", f'    """{doc}"""']
+    # Every input symbol is renamed to a private local (_q0, _p3, ...), so a
+    # user's parameter names can never shadow an argument, a module or a
+    # keyword in the generated code.
+    rename: dict[sp.Symbol, sp.Symbol] = {}
     for arg, syms in args:
-        for i, s in enumerate(syms):
-            lines.append(f"    {s} = {arg}[{i}]")
-    for i, s in enumerate(params):
-        lines.append(f"    {s} = p[{i}]")
+        for i, sym in enumerate(syms):
+            local = sp.Symbol(f"_{arg}{i}", real=True)
+            rename[sym] = local
+            lines.append(f"    {local} = {arg}[{i}]")
+    for i, sym in enumerate(params):
+        local = sp.Symbol(f"_p{i}", real=True)
+        rename[sym] = local
+        lines.append(f"    {local} = p[{i}]")
+    value = value.xreplace(rename)
     if isinstance(value, sp.MatrixBase):
         entries = list(value)
         shape = value.shape
@@ -99,7 +105,7 @@ def _emit(
         lines.append(f"    return {printer.doprint(reduced[0])}")
     else:
         rows, cols = shape
-        is_vector = cols == 1
+        is_vector = vector
         lines.append(
             f"    out = np.zeros(({rows},))"
             if is_vector
@@ -131,7 +137,7 @@ def _pieces(
             [("q", q), ("dq", dq)],
             arm.C,
         ),
-        ("gravity", "Gravity torque G(q) of (1), shape (n,).", [("q", q)], arm.G),
+        ("gravity", "Gravity torque G(q) of (1), shape (n,).", [("q", q)], arm.G),  # vector
         (
             "d_mass_a_dq",
             "d(M(q) a)/dq with a fixed, shape (n, n).",
@@ -195,7 +201,7 @@ def generate_module_source(arm: SymbolicArm) -> str:
         "",
     ]
     body = [
-        _emit(name, doc, args, arm.parameters, value)
+        _emit(name, doc, args, arm.parameters, value, vector=(name == "gravity"))
         for name, doc, args, value in _pieces(arm)
     ]
     template = _template_text()

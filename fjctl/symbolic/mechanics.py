@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
+from .._specs import planar_spec
+
 __all__ = [
     "SymbolicArm",
     "christoffel_coriolis",
@@ -211,9 +213,7 @@ def planar_arm_symbolic(n: int) -> SymbolicArm:
     C = christoffel_coriolis(M, q, dq)
     G = gravity_from_potential(V, q).applyfunc(sp.expand)
     params = (*m, *ln, *lc, *inertia, g)
-    spec = (
-        f"planar-revolute-arm;n={n};angles=relative,q0-from-downward-vertical;lagrange+christoffel"
-    )
+    spec = planar_spec(n)
     return SymbolicArm(
         name=f"planar_{n}",
         q=q,
