@@ -1,4 +1,4 @@
-"""Regenerate fjctl/_generated/paper_two_link.py: the arm of the paper's Section 7 (M, C, G as printed).
+"""Regenerate fjctl/_generated/paper_two_link.py (Section 7 arm, M, C, G as printed).
 
 Run:  python derivations/paper_two_link.py   (same as: fjctl derive paper_two_link)
 """

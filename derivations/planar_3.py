@@ -1,4 +1,4 @@
-"""Regenerate fjctl/_generated/planar_3.py: a planar 3-link arm from symbolic link parameters (used by three_link_arm).
+"""Regenerate fjctl/_generated/planar_3.py (planar 3-link arm, used by three_link_arm).
 
 Run:  python derivations/planar_3.py   (same as: fjctl derive planar_3)
 """
