@@ -228,7 +228,10 @@ def closed_loop_x0(sys: ct.InterconnectedSystem, **overrides: Any) -> np.ndarray
 
     Each block contributes its ``x0`` attribute (fjctl blocks define one:
     the plant's rest state, an EKF's ``[xhat0, P0]``, zero RBF weights) or
-    zeros; keyword arguments override blocks by name.
+    zeros; keyword arguments override blocks by name.  A block whose
+    natural initial state depends on its inputs at ``t = 0`` (the
+    sliding-mode controller's filtered ``dh_s/dt``, started at ``h_s(0)``)
+    is then initialised from the diagram's signals at ``t = 0``.
 
     Parameters
     ----------
@@ -257,7 +260,27 @@ def closed_loop_x0(sys: ct.InterconnectedSystem, **overrides: Any) -> np.ndarray
                 f"initial state of {s.name!r} must have {s.nstates} entries, got {x.size}"
             )
         parts.append(x)
-    return np.concatenate(parts) if parts else np.zeros(0)
+    x0 = np.concatenate(parts) if parts else np.zeros(0)
+    # Blocks whose natural initial state depends on their inputs at t = 0
+    # (a filtered derivative started at h_s(0), say) declare an
+    # "initializer"; evaluate the diagram's signals at t = 0 and apply it.
+    pending = [
+        i
+        for i, s in enumerate(diagram.syslist)
+        if s.name not in overrides
+        and callable(getattr(getattr(s, "block", None), "info", {}).get("initializer"))
+    ]
+    if pending and isinstance(diagram, ct.InterconnectedSystem):
+        diagram._update_params({})
+        ulist, _ = diagram._compute_static_io(0.0, x0, np.zeros(diagram.ninputs))
+        for i in pending:
+            s = diagram.syslist[i]
+            start = diagram.input_offset[i]
+            inputs = ulist[start : start + s.ninputs]
+            x_block = np.asarray(s.block.info["initializer"](inputs), dtype=float)
+            offset = diagram.state_offset[i]
+            x0[offset : offset + s.nstates] = x_block
+    return x0
 
 
 @dataclass(frozen=True)

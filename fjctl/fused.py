@@ -25,6 +25,8 @@ from .blocks import KernelBlock, kernel_block_of
 
 __all__ = ["FusedSystem", "fuse"]
 
+_FUSED_CACHE: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+
 
 def _evaluation_order(
     blocks: list[KernelBlock], connect: np.ndarray, in_off: list[int], out_off: list[int]
@@ -190,15 +192,26 @@ class FusedSystem(ct.NonlinearIOSystem):
         self.diagram = diagram
         self.blocks = [kernel_block_of(s) for s in diagram.syslist]
         self.source = _generate_source(diagram, self.blocks)
-        namespace: dict[str, Any] = {"np": np}
-        for b, blk in enumerate(self.blocks):
-            upd, out = blk.kernels_for_fusion()
-            namespace[f"upd{b}"], namespace[f"out{b}"] = upd, out
-        exec(compile(self.source, f"<fused {diagram.name}>", "exec"), namespace)
-        self._rhs_fn = numba.njit(cache=False)(namespace["fused_rhs"])
-        namespace["fused_rhs"] = self._rhs_fn
-        self._out_fn = numba.njit(cache=False)(namespace["fused_out"])
-        self._jac_fn = numba.njit(cache=False)(namespace["fused_jac"])
+        kernels = [blk.kernels_for_fusion() for blk in self.blocks]
+        # Diagrams of the same structure (same generated source, same block
+        # kernels) share one compiled function: only parameters differ.
+        key = (self.source, tuple(id(k) for pair in kernels for k in pair))
+        compiled = _FUSED_CACHE.get(key)
+        if compiled is None:
+            namespace: dict[str, Any] = {"np": np}
+            for b, (upd, out) in enumerate(kernels):
+                namespace[f"upd{b}"], namespace[f"out{b}"] = upd, out
+            exec(compile(self.source, f"<fused {diagram.name}>", "exec"), namespace)
+            rhs = numba.njit(cache=False)(namespace["fused_rhs"])
+            namespace["fused_rhs"] = rhs
+            compiled = (
+                rhs,
+                numba.njit(cache=False)(namespace["fused_out"]),
+                numba.njit(cache=False)(namespace["fused_jac"]),
+                kernels,  # keep the kernels alive: the key holds their ids
+            )
+            _FUSED_CACHE[key] = compiled
+        self._rhs_fn, self._out_fn, self._jac_fn = compiled[0], compiled[1], compiled[2]
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -244,8 +257,12 @@ class FusedSystem(ct.NonlinearIOSystem):
         With the parameters of the last ``_update_params`` call (python-control
         calls it once per simulation).  Passed as ``jac`` to implicit solvers.
         """
-        return self._jac_fn(float(t), np.asarray(x, dtype=float),
-                            np.asarray(u, dtype=float).reshape(-1), self._thetas)
+        return self._jac_fn(
+            float(t),
+            np.asarray(x, dtype=float),
+            np.asarray(u, dtype=float).reshape(-1),
+            self._thetas,
+        )
 
     def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
         return self._out_fn(
