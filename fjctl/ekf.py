@@ -1,0 +1,382 @@
+r"""Continuous-time extended Kalman filters (42)-(44) as python-control blocks.
+
+Two state choices estimate the links of a flexible-joint robot from motor
+measurements ``y = h(x) = [theta, dtheta]`` (41):
+
+* ``state="conventional"``: ``x = [q, dq, theta, dtheta]`` (38) with the
+  dynamics (39) and the Jacobian (40) (Section 5.1);
+* ``state="new"``: ``x = [Z, dZ, theta, dtheta]`` (45), ``Z = K (q - theta)``,
+  with the dynamics (46) and either the exact Jacobian of (46) or (47) as
+  printed, which holds ``M^{-1}``, ``C`` and ``G`` constant although they
+  depend on ``q = theta + Z/K`` (Section 5.2).
+
+Both filters integrate
+
+.. math::
+
+    \dot{\hat x} = f(\hat x, u) + L\,(y - H \hat x), \qquad
+    \dot P = F P + P F^T + Q - L H P, \qquad L = P H^T R^{-1},
+
+(42)-(44), with ``F = df/dx`` at ``xhat`` and ``H = [0 0 I 0; 0 0 0 I]``
+(41) (the same matrix for both states: the motors are measured directly).
+The covariance is part of the block state, so the filter is an ordinary
+continuous-time :class:`control.NonlinearIOSystem` that can be wired to a
+plant and a controller with :func:`control.interconnect`.
+
+The filter uses the *nominal* robot it is built from (its ``M``, ``C``,
+``G``, ``K``, ``J``); the plant it observes may be perturbed.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
+from .robot import FlexibleJointRobot
+
+__all__ = ["ekf", "ekf_signal_labels", "initial_estimate"]
+
+State = Literal["conventional", "new"]
+JacobianForm = Literal["exact", "paper"]
+
+_STATES = ("conventional", "new")
+_JACOBIANS = ("exact", "paper")
+
+
+# -- kernels -------------------------------------------------------------------------
+
+
+def _ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
+    """``(update, output)`` of the EKF (42)-(44) on the robot kernels ``rk``.
+
+    ``state`` and ``jacobian`` choose, once, which dynamics and Jacobian
+    kernels the closures call, so the compiled code has no run-time branch
+    on them.  ``theta = (p, K, J, scale, Q, R)``.
+    """
+    if state == "conventional":
+        dynamics = rk.dynamics_conventional
+        jac = rk.jacobian_conventional  # (40) printed == exact; see robot.jacobian
+    else:
+        dynamics = rk.dynamics_new
+        jac = rk.jacobian_new_exact if jacobian == "exact" else rk.jacobian_new_paper
+
+    def update(t, x, u, theta):
+        p, k, j, scale, Qm, Rm = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
+        n = k.shape[0]
+        m = 4 * n
+        xh = x[:m].copy()
+        Pm = x[m:].copy().reshape((m, m))
+        # Use the symmetric part of P: round-off in the integrator (or a
+        # caller's slightly asymmetric P) must not leak into (43).
+        Ps = 0.5 * (Pm + Pm.T)
+        y = u[: 2 * n]
+        tau = u[2 * n : 3 * n].copy()
+        f = dynamics(xh, tau, p, k, j, scale)
+        F = jac(xh, tau, p, k, j, scale)
+        # H of (41) selects the last 2n states, so P H^T is a column block
+        # of P and H P a row block: no product with H is ever formed.
+        PHt = Ps[:, 2 * n :].copy()
+        HP = Ps[2 * n :, :].copy()
+        # (44): L = P H^T R^-1.  R is a small SPD matrix (2n x 2n); LAPACK's
+        # inverse is far cheaper here than an interpreted elimination.
+        L = PHt @ np.linalg.inv(Rm)
+        dx = f + L @ (y - xh[2 * n :])
+        FP = F @ Ps
+        dP = FP + FP.T + Qm - L @ HP
+        # Exactly symmetric rate: explicit integrators then keep P exactly
+        # symmetric, implicit ones up to their Newton round-off.
+        dP = 0.5 * (dP + dP.T)
+        # np.concatenate rather than slice assignment: numba compiles a
+        # formatted shape-mismatch error for every array slice store, which
+        # costs seconds of compile time per store.
+        return np.concatenate((dx, dP.reshape(m * m)))
+
+    if state == "conventional":
+
+        def output(t, x, u, theta):
+            n = theta[1].shape[0]
+            return x[: 4 * n].copy()
+
+    else:
+
+        def output(t, x, u, theta):
+            k = theta[1]
+            n = k.shape[0]
+            # (3): q = theta + Z/K, and its derivative dq = dtheta + dZ/K
+            q = x[2 * n : 3 * n] + x[:n] / k
+            dq = x[3 * n : 4 * n] + x[n : 2 * n] / k
+            return np.concatenate((x[: 4 * n], q, dq))
+
+    return update, output
+
+
+# -- validation ----------------------------------------------------------------------
+
+
+def _spd_problem(arr: np.ndarray) -> str | None:
+    """Why ``arr`` is not symmetric positive definite, or None if it is."""
+    tol = 1e-12 * max(1.0, float(np.max(np.abs(arr))))
+    if np.max(np.abs(arr - arr.T)) > tol:
+        return "symmetric"
+    try:
+        np.linalg.cholesky(arr)
+    except np.linalg.LinAlgError:
+        return "positive definite"
+    return None
+
+
+def _check_spd(full_key: str) -> Any:
+    """Validator for a covariance overridden through ``params``."""
+
+    def check(arr: np.ndarray) -> None:
+        problem = _spd_problem(arr)
+        if problem is not None:
+            raise ValueError(f"parameter {full_key!r} must be {problem}, got {arr}")
+
+    return check
+
+
+def _covariance(value: Any, m: int, name: str) -> np.ndarray:
+    """``value`` as an SPD ``(m, m)`` matrix: None -> I, scalar -> s I, vector -> diag."""
+    if value is None:
+        return np.eye(m)
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(m)
+    elif arr.ndim == 1 and arr.shape == (m,):
+        arr = np.diag(arr)
+    if arr.shape != (m, m):
+        raise ValueError(
+            f"{name} must be a scalar, a vector of length {m} or an ({m}, {m}) matrix, "
+            f"got shape {np.shape(value)}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    problem = _spd_problem(arr)
+    if problem is not None:
+        raise ValueError(f"{name} must be {problem}, got {arr}")
+    # Exactly symmetric from here on (the tolerance above allows round-off).
+    return 0.5 * (arr + arr.T)
+
+
+def _check_options(state: str, jacobian: str) -> None:
+    if state not in _STATES:
+        raise ValueError(f"state must be 'conventional' or 'new', got {state!r}")
+    if jacobian not in _JACOBIANS:
+        raise ValueError(f"jacobian must be 'exact' or 'paper', got {jacobian!r}")
+
+
+# -- public API ----------------------------------------------------------------------
+
+
+def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
+    """Signal names of an EKF block for an ``n``-link robot.
+
+    Parameters
+    ----------
+    n : int
+        Number of links.
+    state : {"conventional", "new"}
+        State choice (38) or (45).
+
+    Returns
+    -------
+    dict
+        ``"inputs"``: ``theta_m[i], dtheta_m[i], u[i]``; ``"states"``:
+        ``xhat[i]`` (``4n``) then ``P[i,j]`` (row-major, ``(4n)^2``);
+        ``"outputs"``: ``q_hat[i], dq_hat[i], theta_hat[i], dtheta_hat[i]``
+        (conventional) or ``Z_hat[i], dZ_hat[i], theta_hat[i],
+        dtheta_hat[i], q_hat[i], dq_hat[i]`` (new).
+    """
+    _check_options(state, "exact")
+    m = 4 * n
+    states = indexed("xhat", m) + [f"P[{i},{j}]" for i in range(m) for j in range(m)]
+    inputs = indexed("theta_m", n) + indexed("dtheta_m", n) + indexed("u", n)
+    motors = indexed("theta_hat", n) + indexed("dtheta_hat", n)
+    links = indexed("q_hat", n) + indexed("dq_hat", n)
+    if state == "conventional":
+        outputs = links + motors
+    else:
+        outputs = indexed("Z_hat", n) + indexed("dZ_hat", n) + motors + links
+    return {"inputs": inputs, "states": states, "outputs": outputs}
+
+
+def initial_estimate(
+    robot: FlexibleJointRobot, state: State, q: Any, dq: Any, theta: Any, dtheta: Any
+) -> np.ndarray:
+    """An initial estimate ``xhat(0)`` in the coordinates of ``state``.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The filter's (nominal) robot; its ``K`` maps (38) to (45).
+    state : {"conventional", "new"}
+        Target coordinates.
+    q, dq, theta, dtheta : array_like, shape (n,)
+        Link and motor positions and velocities.
+
+    Returns
+    -------
+    ndarray, shape (4n,)
+        ``[q, dq, theta, dtheta]`` (38), or ``[Z, dZ, theta, dtheta]`` (45)
+        with ``Z = K (q - theta)`` and ``dZ = K (dq - dtheta)`` by (3).
+    """
+    _check_options(state, "exact")
+    n = robot.n
+    parts = []
+    for name, v in (("q", q), ("dq", dq), ("theta", theta), ("dtheta", dtheta)):
+        arr = np.asarray(v, dtype=float)
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite with shape ({n},), got shape {arr.shape}")
+        parts.append(arr)
+    x = np.concatenate(parts)
+    return x if state == "conventional" else robot.conventional_to_new(x)
+
+
+def ekf(
+    robot: FlexibleJointRobot,
+    state: State = "new",
+    jacobian: JacobianForm = "exact",
+    *,
+    Q: Any = None,
+    R: Any = None,
+    P0: Any = None,
+    xhat0: Any = None,
+    name: str = "ekf",
+    jit: bool = False,
+) -> KernelSystem:
+    r"""The continuous-time EKF (42)-(44) of a flexible-joint robot.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot the filter believes in (``M``, ``C``, ``G``, ``K``,
+        ``J``); the observed plant may differ.
+    state : {"new", "conventional"}
+        ``"conventional"``: ``x = [q, dq, theta, dtheta]`` (38), dynamics
+        (39), Jacobian (40).  ``"new"``: ``x = [Z, dZ, theta, dtheta]`` (45),
+        dynamics (46).
+    jacobian : {"exact", "paper"}
+        The ``F`` of (43).  For ``state="new"``, ``"exact"`` is the full
+        derivative of (46) and ``"paper"`` is (47) as printed (``M^{-1}``,
+        ``C``, ``G`` held constant).  For ``state="conventional"`` both give
+        the exact derivative of (39): (40) *is* that derivative once its
+        notational slips are read correctly (see
+        :meth:`fjctl.robot.FlexibleJointRobot.jacobian`).
+    Q : float, array_like of shape (4n,) or (4n, 4n), optional
+        Process-noise covariance, symmetric positive definite (a scalar or a
+        vector means a multiple of ``I`` or a diagonal).  Default ``I``, as
+        in Section 7.2.  Note that the same ``Q`` means different things in
+        the two coordinates: in (45) the first blocks are torques (N m), in
+        (38) angles (rad).
+    R : float, array_like of shape (2n,) or (2n, 2n), optional
+        Measurement-noise covariance of ``[theta, dtheta]``, SPD; default ``I``.
+    P0 : float, array_like of shape (4n,) or (4n, 4n), optional
+        Initial covariance ``P(0)``, SPD; default ``I``.
+    xhat0 : array_like, shape (4n,), optional
+        Initial estimate in the coordinates of ``state`` (see
+        :func:`initial_estimate`); default zeros.
+    name : str
+        System name (prefix of parameter keys).
+    jit : bool
+        Evaluate with numba-compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+        Inputs ``theta_m[i], dtheta_m[i]`` (the measurement ``y`` of (42),
+        possibly noisy) and ``u[i]`` (the applied motor torque
+        ``u = u_s + u_f`` of (8)).  States ``xhat[i]`` (``4n``) then
+        ``P[i,j]`` (``P`` row-major).  Outputs ``q_hat[i], dq_hat[i],
+        theta_hat[i], dtheta_hat[i]`` (conventional) or ``Z_hat[i],
+        dZ_hat[i], theta_hat[i], dtheta_hat[i], q_hat[i], dq_hat[i]`` (new,
+        ``q_hat = theta_hat + Z_hat/K`` by (3)); outputs depend on the state
+        only.  Parameters ``<name>.p``, ``<name>.K``, ``<name>.J``,
+        ``<name>.scale`` (the nominal robot), ``<name>.Q`` and ``<name>.R``
+        (validated SPD when overridden).  ``sys.x0`` is ``[xhat0, P0.ravel()]``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``state`` or ``jacobian``, a ``Q``, ``R`` or ``P0``
+        that is not SPD of the right shape, or an ``xhat0`` of wrong shape.
+
+    Notes
+    -----
+    The covariance is symmetrised, ``(P + P^T)/2``, before it is used and
+    ``dP/dt`` after it is formed, so round-off cannot make the integrated
+    ``P`` asymmetric.
+
+    One evaluation of the filter (what the paper's Table 1 times) is one
+    call of the update kernel, ``sys.block.update(t, x, u, theta)`` with
+    ``theta = sys.block.pack(sys.params)``, ``x = sys.x0`` and ``u`` of
+    length ``3n``; with ``jit=True`` it is a numba dispatcher.
+
+    Examples
+    --------
+    >>> import numpy as np, fjctl
+    >>> from fjctl.ekf import ekf
+    >>> robot = fjctl.models.paper_two_link()
+    >>> est = ekf(robot, "new", "paper")
+    >>> est.ninputs, est.nstates, est.noutputs
+    (6, 72, 12)
+    >>> theta = est.block.pack(est.params)
+    >>> est.block.update(0.0, est.x0, np.zeros(6), theta).shape
+    (72,)
+    """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    _check_options(state, jacobian)
+    n = robot.n
+    m = 4 * n
+    # Same kernel either way for the conventional state: share compiled code.
+    jac_form = "exact" if state == "conventional" else jacobian
+    Qm = _covariance(Q, m, "Q")
+    Rm = _covariance(R, 2 * n, "R")
+    P0m = _covariance(P0, m, "P0")
+    xh0 = np.zeros(m) if xhat0 is None else np.asarray(xhat0, dtype=float)
+    if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
+        raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
+
+    key = ("ekf", robot.module.__name__, state, jac_form)
+
+    def factory() -> tuple[Any, Any]:
+        return _ekf_kernels(robot.kernels(jit=True), state, jac_form)
+
+    if jit:
+        update, output = compiled_pair(key, factory)
+    else:
+        update, output = _ekf_kernels(robot.kernels(jit=False), state, jac_form)
+
+    labels = ekf_signal_labels(n, state)
+    block = KernelBlock(
+        name=name,
+        states=labels["states"],
+        inputs=labels["inputs"],
+        outputs=labels["outputs"],
+        update=update,
+        output=output,
+        params={
+            "p": robot.parameters,
+            "K": robot.K,
+            "J": robot.J,
+            "scale": robot.scale,
+            "Q": Qm,
+            "R": Rm,
+        },
+        feedthrough=False,
+        jit=jit,
+        compiled_kernels=lambda: compiled_pair(key, factory),
+        x0=np.concatenate([xh0, P0m.reshape(-1)]),
+        validators={
+            "K": check_positive(f"{name}.K"),
+            "J": check_positive(f"{name}.J"),
+            "scale": check_positive(f"{name}.scale"),
+            "Q": _check_spd(f"{name}.Q"),
+            "R": _check_spd(f"{name}.R"),
+        },
+        info={"robot": robot, "state": state, "jacobian": jacobian},
+    )
+    return KernelSystem(block)
