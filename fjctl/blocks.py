@@ -115,6 +115,9 @@ class KernelBlock:
         ``(update, output)`` compiled, for fusion (built lazily if absent).
     x0 : ndarray, optional
         The block's natural initial state (for example ``P(0)`` of an EKF).
+    state_scale : ndarray, optional
+        Typical magnitude of each state (ones by default); scales the
+        absolute tolerance of :func:`fjctl.closedloop.simulate`.
     validators : dict, optional
         Per-key checks ``f(value) -> None`` raising ValueError.
     """
@@ -130,6 +133,7 @@ class KernelBlock:
     jit: bool = False
     compiled_kernels: Callable[[], tuple[Any, Any]] | None = None
     x0: np.ndarray | None = None
+    state_scale: np.ndarray | None = None
     validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -140,6 +144,11 @@ class KernelBlock:
         self.params = {k: np.atleast_1d(np.array(v, dtype=float)) for k, v in self.params.items()}
         if self.x0 is None:
             self.x0 = np.zeros(len(self.states))
+        if self.state_scale is None:
+            self.state_scale = np.ones(len(self.states))
+        self.state_scale = np.asarray(self.state_scale, dtype=float)
+        if self.state_scale.shape != (len(self.states),) or np.any(self.state_scale <= 0):
+            raise ValueError(f"state_scale of block {self.name!r} must be positive, one per state")
 
     def prefixed(self, key: str) -> str:
         """The key of parameter ``key`` in ``sys.params``: ``"<name>.<key>"``."""

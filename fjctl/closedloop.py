@@ -308,6 +308,16 @@ class SolverSettings:
         return out
 
 
+def _state_scales(sys: ct.InputOutputSystem) -> np.ndarray:
+    diagram = getattr(sys, "diagram", sys)
+    subsystems = diagram.syslist if isinstance(diagram, ct.InterconnectedSystem) else [diagram]
+    parts = []
+    for s in subsystems:
+        scale = getattr(getattr(s, "block", None), "state_scale", None)
+        parts.append(np.ones(s.nstates) if scale is None else np.asarray(scale, dtype=float))
+    return np.concatenate(parts) if parts else np.ones(sys.nstates)
+
+
 def _can_fuse(sys: ct.InputOutputSystem) -> bool:
     from .blocks import KernelBlock
 
@@ -390,6 +400,9 @@ def simulate(
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
 
     solve_kwargs = settings.kwargs()
+    # Absolute tolerance per state: Z-type states are K times an angle and
+    # covariances are products of state scales (blocks declare the scales).
+    solve_kwargs["atol"] = settings.atol * _state_scales(sys)
     if use_fused and settings.method in ("LSODA", "BDF", "Radau"):
         # Implicit methods get the compiled Jacobian of the fused system
         # instead of approximating it with one Python call per state.
@@ -426,7 +439,7 @@ def simulate(
     if np.any(bad):
         t_bad = float(resp.time[np.argmax(bad)])
         raise SimulationError(f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s")
-    resp.solver = {"method": settings.method, **settings.kwargs()}
+    resp.solver = {"method": settings.method, **settings.kwargs(), "atol_scaled_per_state": True}
     resp.rhs_calls = calls
     resp.fused = bool(use_fused)
     resp.wall_time = wall

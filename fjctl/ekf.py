@@ -115,6 +115,20 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
 # -- validation ----------------------------------------------------------------------
 
 
+def _state_scale(robot: FlexibleJointRobot, state: str) -> np.ndarray:
+    """Typical magnitude of each state, for the solver's absolute tolerance.
+
+    ``Z = K (q - theta)`` and ``dZ`` are ``K`` times an angle, and ``P[i,j]``
+    carries the product of the scales of states ``i`` and ``j``.
+    """
+    n = robot.n
+    ones = np.ones(n)
+    per_state = np.concatenate(
+        [robot.K, robot.K, ones, ones] if state == "new" else [ones, ones, ones, ones]
+    )
+    return np.concatenate([per_state, np.outer(per_state, per_state).reshape(-1)])
+
+
 def _spd_problem(arr: np.ndarray) -> str | None:
     """Why ``arr`` is not symmetric positive definite, or None if it is."""
     tol = 1e-12 * max(1.0, float(np.max(np.abs(arr))))
@@ -370,6 +384,7 @@ def ekf(
         jit=jit,
         compiled_kernels=lambda: compiled_pair(key, factory),
         x0=np.concatenate([xh0, P0m.reshape(-1)]),
+        state_scale=_state_scale(robot, state),
         validators={
             "K": check_positive(f"{name}.K"),
             "J": check_positive(f"{name}.J"),

@@ -59,23 +59,13 @@ def _evaluation_order(
     return order
 
 
-def _input_lines(var: str, rows: np.ndarray, in_rows: np.ndarray) -> list[str]:
-    lines = [f"    {var} = np.zeros({rows.shape[0]})"]
-    for i in range(rows.shape[0]):
-        terms = [
-            f"{float(g)!r} * Y[{j}]"
-            for j, g in zip(np.nonzero(rows[i])[0], rows[i][rows[i] != 0], strict=True)
-        ]
-        terms += [
-            f"{float(g)!r} * U[{j}]"
-            for j, g in zip(np.nonzero(in_rows[i])[0], in_rows[i][in_rows[i] != 0], strict=True)
-        ]
-        if terms:
-            lines.append(f"    {var}[{i}] = " + " + ".join(terms))
-    return lines
-
-
 def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) -> str:
+    """Python source of ``fused_rhs``, ``fused_out`` and ``fused_jac``.
+
+    Signals are wired with scalar assignments and results are joined with
+    ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
+    with a shape check each, which makes compilation several times slower.
+    """
     connect, inmap, outmap = sys.connect_map, sys.input_map, sys.output_map
     nblk = len(blocks)
     in_off, out_off, st_off = [0] * nblk, [0] * nblk, [0] * nblk
@@ -84,12 +74,22 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
         in_off[b], out_off[b], st_off[b] = ni, no, ns
         ni, no, ns = ni + len(blk.inputs), no + len(blk.outputs), ns + len(blk.states)
     order = _evaluation_order(blocks, connect, in_off, out_off)
+    out_owner = [(b, k) for b, blk in enumerate(blocks) for k in range(len(blk.outputs))]
+    in_owner = [(b, k) for b, blk in enumerate(blocks) for k in range(len(blk.inputs))]
 
-    def block_io(b: int) -> list[str]:
+    def block_inputs(b: int) -> list[str]:
         blk = blocks[b]
-        rows = connect[in_off[b] : in_off[b] + len(blk.inputs)]
-        in_rows = inmap[in_off[b] : in_off[b] + len(blk.inputs)]
-        return _input_lines(f"u{b}", rows, in_rows)
+        lines = [f"    u{b} = np.zeros({len(blk.inputs)})"]
+        for i in range(len(blk.inputs)):
+            row = in_off[b] + i
+            terms = [
+                f"{float(connect[row, j])!r} * y{out_owner[j][0]}[{out_owner[j][1]}]"
+                for j in np.nonzero(connect[row])[0]
+            ]
+            terms += [f"{float(inmap[row, j])!r} * U[{j}]" for j in np.nonzero(inmap[row])[0]]
+            if terms:
+                lines.append(f"    u{b}[{i}] = " + " + ".join(terms))
+        return lines
 
     # Parameters arrive as one flat vector (one array to unbox per call
     # instead of one per parameter); each block's tuple is rebuilt from views.
@@ -108,43 +108,38 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
         theta_lines.append(f"    th{b} = ({joined})")
 
     def outputs_body() -> list[str]:
-        lines = [f"    Y = np.zeros({no})"]
-        lines += theta_lines
+        lines = list(theta_lines)
         for b in range(nblk):
             lines.append(f"    x{b} = x[{st_off[b]}:{st_off[b] + len(blocks[b].states)}]")
         for b in order:
             blk = blocks[b]
-            if blk.feedthrough:
-                lines += block_io(b)
-            else:
-                lines.append(f"    u{b} = np.zeros({len(blk.inputs)})")
-            span = f"{out_off[b]}:{out_off[b] + len(blk.outputs)}"
-            lines.append(f"    Y[{span}] = out{b}(t, x{b}, u{b}, th{b})")
+            lines += (
+                block_inputs(b) if blk.feedthrough else [f"    u{b} = np.zeros({len(blk.inputs)})"]
+            )
+            lines.append(f"    y{b} = out{b}(t, x{b}, u{b}, th{b})")
         for b in range(nblk):
             if not blocks[b].feedthrough:
-                lines += block_io(b)
+                lines += block_inputs(b)
         return lines
 
     src = ["def fused_rhs(t, x, U, TH):"] + outputs_body()
-    src.append(f"    dx = np.empty({ns})")
-    for b, blk in enumerate(blocks):
-        if blk.states:
-            src.append(
-                f"    dx[{st_off[b]}:{st_off[b] + len(blk.states)}] = upd{b}(t, x{b}, u{b}, th{b})"
-            )
-    src.append("    return dx")
+    parts = [f"upd{b}(t, x{b}, u{b}, th{b})" for b, blk in enumerate(blocks) if blk.states]
+    if parts:
+        src.append("    return np.concatenate((" + ", ".join(parts) + ",))")
+    else:
+        src.append("    return np.zeros(0)")
     src.append("")
     src += ["def fused_out(t, x, U, TH):"] + outputs_body()
-    src.append(f"    UL = np.zeros({ni})")
-    for b, blk in enumerate(blocks):
-        if blk.inputs:
-            src.append(f"    UL[{in_off[b]}:{in_off[b] + len(blk.inputs)}] = u{b}")
     src.append(f"    out = np.zeros({outmap.shape[0]})")
     for r in range(outmap.shape[0]):
         terms = []
         for j in np.nonzero(outmap[r])[0]:
             g = float(outmap[r, j])
-            terms.append(f"{g!r} * Y[{j}]" if j < no else f"{g!r} * UL[{j - no}]")
+            if j < no:
+                terms.append(f"{g!r} * y{out_owner[j][0]}[{out_owner[j][1]}]")
+            else:
+                b, k = in_owner[j - no]
+                terms.append(f"{g!r} * u{b}[{k}]")
         if terms:
             src.append(f"    out[{r}] = " + " + ".join(terms))
     src.append("    return out")
@@ -162,7 +157,9 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
         "        h = 1.4901161193847656e-08 * max(abs(x[i]), 1.0)",
         "        xp[i] = x[i] + h",
         "        h = xp[i] - x[i]",
-        "        jac[:, i] = (fused_rhs(t, xp, U, TH) - f0) / h",
+        "        col = fused_rhs(t, xp, U, TH)",
+        "        for r in range(nx):",
+        "            jac[r, i] = (col[r] - f0[r]) / h",
         "        xp[i] = x[i]",
         "    return jac",
     ]

@@ -38,14 +38,12 @@ def _plant_kernels(rk: Any) -> tuple[Any, Any]:
         q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
         torque, d_link, d_motor = u[:n], u[n : 2 * n], u[2 * n :]
         Z = k * (q - th)
-        out = np.empty(4 * n)
-        out[:n] = dq
         # (1) with an external link torque: M ddq + C dq + G + Z = d_link
-        out[n : 2 * n] = link_acceleration(q, dq, Z - d_link, p, scale)
-        out[2 * n : 3 * n] = dth
+        ddq = link_acceleration(q, dq, Z - d_link, p, scale)
         # (2) with a motor-side disturbance: J ddtheta - Z = u + d_motor
-        out[3 * n :] = (torque + d_motor + Z) / j
-        return out
+        ddtheta = (torque + d_motor + Z) / j
+        # concatenate, not slice stores: much faster for numba to compile
+        return np.concatenate((dq, ddq, dth, ddtheta))
 
     def output(t, x, u, theta):
         return x.copy()

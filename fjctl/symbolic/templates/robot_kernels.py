@@ -69,7 +69,9 @@ def solve_matrix(A, B):
     lu, piv = lu_factor(A)
     X = np.empty(B.shape)
     for c in range(B.shape[1]):
-        X[:, c] = lu_solve_vector(lu, piv, B[:, c].copy())
+        col = lu_solve_vector(lu, piv, B[:, c].copy())
+        for r in range(B.shape[0]):
+            X[r, c] = col[r]
     return X
 
 
@@ -103,12 +105,8 @@ def dynamics_conventional(x, u, p, k, j, scale):
     n = k.shape[0]
     q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
     Z = k * (q - th)
-    out = np.empty(4 * n)
-    out[:n] = dq
-    out[n : 2 * n] = link_acceleration(q, dq, Z, p, scale)
-    out[2 * n : 3 * n] = dth
-    out[3 * n :] = (u + Z) / j
-    return out
+    # np.concatenate rather than slice stores: numba compiles it much faster
+    return np.concatenate((dq, link_acceleration(q, dq, Z, p, scale), dth, (u + Z) / j))
 
 
 def dynamics_new(x, u, p, k, j, scale):
@@ -118,13 +116,9 @@ def dynamics_new(x, u, p, k, j, scale):
     q = th + Z / k
     dq = dth + dZ / k
     ddtheta = (u + Z) / j
-    out = np.empty(4 * n)
-    out[:n] = dZ
     # (46): ddZ = -K[(M^-1 + J^-1) Z + M^-1 (C dq + G) + J^-1 u] = K (ddq - ddtheta)
-    out[n : 2 * n] = k * (link_acceleration(q, dq, Z, p, scale) - ddtheta)
-    out[2 * n : 3 * n] = dth
-    out[3 * n :] = ddtheta
-    return out
+    ddZ = k * (link_acceleration(q, dq, Z, p, scale) - ddtheta)
+    return np.concatenate((dZ, ddZ, dth, ddtheta))
 
 
 def jacobian_conventional(x, u, p, k, j, scale):
@@ -141,9 +135,11 @@ def jacobian_conventional(x, u, p, k, j, scale):
         F[2 * n + i, 3 * n + i] = 1.0
         F[3 * n + i, i] = k[i] / j[i]  # F4 = J^-1 K
         F[3 * n + i, 2 * n + i] = -k[i] / j[i]  # F5 = -J^-1 K
-    F[n : 2 * n, :n] = a_q - Minv_K  # F1
-    F[n : 2 * n, n : 2 * n] = a_dq  # F2
-    F[n : 2 * n, 2 * n : 3 * n] = Minv_K  # F3 (printed in (40) with the opposite sign)
+    for r in range(n):
+        for c in range(n):
+            F[n + r, c] = a_q[r, c] - Minv_K[r, c]  # F1
+            F[n + r, n + c] = a_dq[r, c]  # F2
+            F[n + r, 2 * n + c] = Minv_K[r, c]  # F3 (printed in (40) with the opposite sign)
     return F
 
 

@@ -1,0 +1,984 @@
+r"""Singularly perturbed sliding-mode controllers, Sections 3 and 4.
+
+Three python-control blocks:
+
+* :func:`slow_smc` -- the slow (rigid-body) controller (22), or (36) with
+  RBF compensation: ``e = q_d - q`` (18), ``s_s = A_s e + de`` (19),
+
+  .. math::
+
+      u_s = (M + J)[\epsilon_s \mathrm{sat}(s_s) + B_s s_s + A_s \dot e + \ddot q_d]
+            + C \dot q + G + (M + J)\hat\delta_s ;
+
+* :func:`fast_smc` -- the fast (elastic) controller (27), or (37) with RBF
+  compensation: ``eta = Z - h_s`` (13), ``s_f = A_f eta + deta`` (23),
+
+  .. math::
+
+      u_f = \epsilon' \mathrm{sat}(s_f) + K_p \eta + K_d \dot\eta + J\mu\hat\delta_f ;
+
+* :func:`smc_controller` -- the composite controller ``u = u_s + u_f`` (8) as
+  one block: with ``rbf=True`` the paper's "SMC+RBF", with ``rbf=False`` its
+  plain "SMC".
+
+All three evaluate the *nominal* model: ``M``, ``C``, ``G``, ``K``, ``J`` of the
+robot given to the factory are block parameters (``<name>.p``, ``.K``, ``.J``,
+``.scale``), while the plant block carries its own (perturbed) copy.
+
+The rate of the fast variable
+-----------------------------
+``deta = dZ - dh_s/dt`` needs the time derivative of the slow manifold
+``h_s`` (11), which contains ``du_s/dt`` and hence the link jerk; the paper
+does not say how it is obtained.  Two choices (``deta=``):
+
+``"filtered"`` (default)
+    A first-order filtered derivative: a state ``w`` (labels ``hs_filt[i]``)
+    with ``dw/dt = (h_s - w) / tau`` and ``dh_s/dt ~= (h_s - w) / tau``
+    (``tau = 1 ms`` by default), exact up to a lag ``tau``, far below the
+    slow time scale.  Start it at ``w(0) = h_s(0)`` with
+    :func:`initial_state`; from ``w(0) = 0`` the first milliseconds see
+    ``dh_s/dt ~= h_s(0) / tau``, a large start-up torque spike.
+``"dZ"``
+    ``deta ~= dZ = K (dq - dtheta)``, neglecting ``dh_s/dt``: the classical
+    composite-control simplification (fast feedback on the joint velocity
+    difference), stateless and cheap.  It relies on the fast transient of
+    ``Z``, whose rate scales with ``K``, dominating ``dZ``.  During tracking
+    it does not: on the slow manifold ``dZ ~= dh_s/dt ~= -du_s/dt``, so
+    ``u_f`` carries a slow torque ``K_d dh_s/dt``, roughly
+    ``-K_d d/dt (M ddq + C dq + G)``: a parasitic jerk feedback with a time
+    constant of about ``K_d`` seconds.  With the gains of Section 7
+    (``K_d = 0.065``) and trajectory (74) that torque is of the order of
+    ``u_s`` itself: on the 20 % perturbed arm the steady tracking error of
+    plain SMC grows about fivefold against ``"filtered"``, and SMC+RBF loses
+    tracking altogether.  The mode is sound when ``K_d`` is of the size (27)
+    derives, ``J mu (A_f + B_f)`` (0.0065 for Section 7).
+
+States and signals
+------------------
+RBF weights are states (``W_s[i,j]``, ``W_f[i,j]``, row-major), starting at
+zero unless ``x0`` says otherwise; output functions have no side effects.
+Signals are indexed (``q[0]``, ``u_s[1]``), so the blocks wire by name into
+:func:`control.interconnect` diagrams with :func:`fjctl.plant.plant` and
+:func:`fjctl.reference.reference_system`.
+
+Kernels
+-------
+As everywhere in fjctl, each block is a pair of kernels ``update(t, x, u,
+theta)``, ``output(t, x, u, theta)`` on float64 arrays that run interpreted
+and compile with numba (``jit=True``, or through
+``block.kernels_for_fusion()``).  The control-law arithmetic lives in the
+jitable helpers :func:`slow_law` and :func:`fast_law`, shared by all three
+blocks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._validate import as_positive_vector
+from .blocks import (
+    KernelBlock,
+    KernelSystem,
+    check_positive,
+    compiled_pair,
+    indexed,
+    kernel_block_of,
+)
+from .gains import PAPER_GAINS, PaperGains
+from .rbf import RBFConfig, rbf_activations, rbf_output, rbf_weight_rate, weight_labels
+from .robot import FlexibleJointRobot
+from .saturation import saturate, saturation_code
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _plain(fn: _F) -> _F:
+    return fn
+
+
+_jitable: Callable[[_F], _F]
+try:  # numba is a dependency, but the kernels must also run without it.
+    from numba.extending import register_jitable
+
+    _jitable = register_jitable
+except ImportError:  # pragma: no cover - exercised only without numba
+    _jitable = _plain
+
+__all__ = [
+    "DETA_MODES",
+    "fast_law",
+    "fast_smc",
+    "initial_state",
+    "slow_law",
+    "slow_smc",
+    "smc_controller",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Ways of obtaining ``deta`` for (23), (27); see the module notes.
+DETA_MODES: tuple[str, ...] = ("dZ", "filtered")
+
+_MODEL_KEYS = ("p", "K", "J", "scale")
+_SLOW_KEYS = ("A_s", "B_s", "eps_s", "sat_factor_s")
+_FAST_KEYS = ("A_f", "eps_prime", "K_p", "K_d", "sat_factor_f")
+_RBF_S_KEYS = ("T_s", "U_s", "gamma_s")
+_RBF_F_KEYS = ("T_f", "U_f", "gamma_f")
+_TAU_KEY = "tau_f"
+
+_SLOW_INPUTS = ("qd", "dqd", "ddqd", "q", "dq")
+_FAST_INPUTS = ("q", "dq", "theta", "dtheta", "u_s")
+_SMC_INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
+
+
+# -- control laws (jitable, shared by all blocks) --------------------------------------
+
+
+@_jitable
+def _matvec(A: FloatArray, x: FloatArray) -> FloatArray:
+    """``A @ x`` as loops: for n <= 6 cheaper than BLAS, and quick to compile."""
+    n, m = A.shape
+    out = np.zeros(n)
+    for r in range(n):
+        acc = 0.0
+        for c in range(m):
+            acc += A[r, c] * x[c]
+        out[r] = acc
+    return out
+
+
+@_jitable
+def slow_law(
+    qd: FloatArray,
+    dqd: FloatArray,
+    ddqd: FloatArray,
+    q: FloatArray,
+    dq: FloatArray,
+    weights: FloatArray,
+    mass_j: FloatArray,
+    bias: FloatArray,
+    A: FloatArray,
+    B: FloatArray,
+    eps: FloatArray,
+    kind: int,
+    factor: Any,
+    centres: FloatArray,
+    width: FloatArray,
+    gain: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Slow control law (22)/(36) and the slow RBF adaptation (35).
+
+    Numeric kernel: no validation, numba nopython compatible.
+
+    Parameters
+    ----------
+    qd, dqd, ddqd : ndarray, shape (n,)
+        Desired position, velocity, acceleration.
+    q, dq : ndarray, shape (n,)
+        Link position and velocity.
+    weights : ndarray, shape (n * m,)
+        RBF weights ``W_s`` (row-major); empty with ``m = 0`` (no RBF).
+    mass_j : ndarray, shape (n, n)
+        ``M(q) + J`` of the nominal model.
+    bias : ndarray, shape (n,)
+        ``C(q, dq) dq + G(q)`` of the nominal model.
+    A, B, eps : ndarray, shape (n,)
+        Diagonals of ``A_s`` (19), ``B_s`` and ``eps_s`` (21).
+    kind : int
+        Saturation code (:func:`fjctl.saturation.saturation_code`).
+    factor : ndarray, shape (n,)
+        Saturation factors.
+    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
+        RBF centres ``T``, widths ``U`` and adaptation gains ``gamma_s``.
+
+    Returns
+    -------
+    u_s : ndarray, shape (n,)
+        Slow torque (36) (equal to (22) when ``m = 0``).
+    s_s : ndarray, shape (n,)
+        Sliding variable (19).
+    compensation : ndarray, shape (n,)
+        ``(M + J) delta_hat_s``, the RBF term of (36).
+    e : ndarray, shape (n,)
+        Tracking error (18).
+    dW : ndarray, shape (n * m,)
+        ``dW_s/dt`` of (35).
+    """
+    # Scalar loops rather than array expressions: numba compiles them much
+    # faster, and saturate() is then typed for scalars only.
+    n = q.shape[0]
+    e, de, s, reaching = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        e[i] = qd[i] - q[i]
+        de[i] = dqd[i] - dq[i]
+        s[i] = A[i] * e[i] + de[i]
+        # (22): A_s (dq_d - dq) is A_s de.
+        sat = saturate(s[i], kind, factor[i])
+        reaching[i] = eps[i] * sat + B[i] * s[i] + A[i] * de[i] + ddqd[i]
+    # (32): the slow network sees E_i = [e_i, de_i].
+    phi = rbf_activations(e, de, centres, width)
+    compensation = _matvec(mass_j, rbf_output(weights, phi))
+    u = _matvec(mass_j, reaching)
+    for i in range(n):
+        u[i] += bias[i] + compensation[i]
+    return u, s, compensation, e, rbf_weight_rate(s, phi, gain)
+
+
+@_jitable
+def fast_law(
+    Z: FloatArray,
+    dZ: FloatArray,
+    hs: FloatArray,
+    dhs: FloatArray,
+    weights: FloatArray,
+    A: FloatArray,
+    eps_prime: FloatArray,
+    K_p: FloatArray,
+    K_d: FloatArray,
+    kind: int,
+    factor: Any,
+    j_mu: FloatArray,
+    centres: FloatArray,
+    width: FloatArray,
+    gain: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Fast control law (27)/(37) and the fast RBF adaptation (35).
+
+    Numeric kernel: no validation, numba nopython compatible.
+
+    Parameters
+    ----------
+    Z, dZ : ndarray, shape (n,)
+        Elastic torque ``K (q - theta)`` (3) and its rate ``K (dq - dtheta)``.
+    hs, dhs : ndarray, shape (n,)
+        Slow manifold ``h_s`` (11) and the estimate of its rate used for
+        ``deta`` (zero in the ``"dZ"`` mode).
+    weights : ndarray, shape (n * m,)
+        RBF weights ``W_f`` (row-major); empty with ``m = 0`` (no RBF).
+    A : ndarray, shape (n,)
+        Diagonal of ``A_f`` (23).
+    eps_prime, K_p, K_d : ndarray, shape (n,)
+        Diagonals of ``eps'``, ``K_p``, ``K_d`` of (27).
+    kind : int
+        Saturation code.
+    factor : ndarray, shape (n,)
+        Saturation factors.
+    j_mu : ndarray, shape (n,)
+        ``J mu = J / K`` of (37).
+    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
+        RBF centres, widths and adaptation gains ``gamma_f``.
+
+    Returns
+    -------
+    u_f : ndarray, shape (n,)
+        Fast torque (37) (equal to (27) when ``m = 0``).
+    s_f : ndarray, shape (n,)
+        Sliding variable (23).
+    eta : ndarray, shape (n,)
+        Fast variable (13).
+    compensation : ndarray, shape (n,)
+        ``J mu delta_hat_f``, the RBF term of (37).
+    dW : ndarray, shape (n * m,)
+        ``dW_f/dt`` of (35).
+    """
+    n = Z.shape[0]
+    eta, deta, s = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        eta[i] = Z[i] - hs[i]
+        deta[i] = dZ[i] - dhs[i]
+        s[i] = A[i] * eta[i] + deta[i]
+    # (32): the fast network sees E_i = [eta_i, deta_i].
+    phi = rbf_activations(eta, deta, centres, width)
+    delta_hat = rbf_output(weights, phi)
+    u, compensation = np.empty(n), np.empty(n)
+    for i in range(n):
+        compensation[i] = j_mu[i] * delta_hat[i]
+        sat = saturate(s[i], kind, factor[i])
+        u[i] = eps_prime[i] * sat + K_p[i] * eta[i] + K_d[i] * deta[i] + compensation[i]
+    return u, s, eta, compensation, rbf_weight_rate(s, phi, gain)
+
+
+# -- kernel factories ------------------------------------------------------------------
+
+
+def _layout(slow: bool, fast: bool, use_rbf: bool, filtered: bool) -> tuple[str, ...]:
+    """Parameter keys of a block, in kernel (``theta``) order.
+
+    Optional groups come last so that the indices of the fixed ones do not
+    depend on the options.
+    """
+    keys = list(_MODEL_KEYS)
+    keys += list(_SLOW_KEYS) if slow else []
+    keys += list(_FAST_KEYS) if fast else []
+    keys += list(_RBF_S_KEYS) if (slow and use_rbf) else []
+    keys += list(_RBF_F_KEYS) if (fast and use_rbf) else []
+    keys += [_TAU_KEY] if (fast and filtered) else []
+    return tuple(keys)
+
+
+def _index(layout: tuple[str, ...], key: str) -> int:
+    """Position of ``key`` in ``theta``; -1 if absent (its branch is then pruned)."""
+    return layout.index(key) if key in layout else -1
+
+
+def _slow_stage(rk: Any, kind: int, use_rbf: bool, layout: tuple[str, ...]) -> Any:
+    """``stage(weights, qd, dqd, ddqd, q, dq, theta)`` -> outputs of :func:`slow_law`."""
+    mass_matrix, bias = rk.scaled_mass_matrix, rk.bias
+    # Tuple indices must be compile-time constants for numba: plain ints here.
+    i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
+    i_t, i_u, i_g = (_index(layout, k) for k in _RBF_S_KEYS)
+
+    @_jitable
+    def stage(weights, qd, dqd, ddqd, q, dq, theta):
+        p, j, scale = theta[0], theta[2], theta[3]
+        if use_rbf:
+            centres, width, gain = theta[i_t], theta[i_u], theta[i_g]
+        else:  # m = 0 nodes: no compensation, no weight states
+            centres, width, gain = np.zeros((2, 0)), j, j
+        mass_j = mass_matrix(q, p, scale)
+        for i in range(j.shape[0]):
+            mass_j[i, i] += j[i]
+        return slow_law(
+            qd, dqd, ddqd, q, dq, weights, mass_j, bias(q, dq, p, scale),
+            theta[i_a], theta[i_b], theta[i_eps], kind, theta[i_fac], centres, width, gain,
+        )
+
+    return stage
+
+
+def _fast_stage(
+    rk: Any, kind: int, use_rbf: bool, filtered: bool, layout: tuple[str, ...]
+) -> Any:
+    """``stage(weights, w, q, dq, theta_m, dtheta_m, u_s, theta)`` -> fast outputs + ``dw``."""
+    slow_manifold = rk.slow_manifold
+    i_a, i_eps, i_kp, i_kd, i_fac = (_index(layout, k) for k in _FAST_KEYS)
+    i_t, i_u, i_g = (_index(layout, k) for k in _RBF_F_KEYS)
+    i_tau = _index(layout, _TAU_KEY)
+
+    @_jitable
+    def stage(weights, w, q, dq, th, dth, u_s, theta):
+        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        hs = slow_manifold(q, dq, u_s, p, j, scale)
+        if filtered:
+            rate = (hs - w) / theta[i_tau]
+            dw = rate
+        else:  # "dZ": dh_s/dt neglected, no filter states
+            rate = np.zeros(hs.shape[0])
+            dw = np.zeros(0)
+        if use_rbf:
+            centres, width, gain = theta[i_t], theta[i_u], theta[i_g]
+        else:
+            centres, width, gain = np.zeros((2, 0)), k, k
+        u_f, s_f, eta, comp, d_weights = fast_law(
+            k * (q - th), k * (dq - dth), hs, rate, weights,
+            theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], kind, theta[i_fac],
+            j / k, centres, width, gain,
+        )
+        return u_f, s_f, eta, comp, d_weights, dw
+
+    return stage
+
+
+def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any]:
+    layout = _layout(True, False, use_rbf, False)
+    slow = _slow_stage(rk, kind, use_rbf, layout)
+
+    def update(t, x, u, theta):
+        n = theta[2].shape[0]
+        res = slow(x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta)
+        return res[4]
+
+    def output(t, x, u, theta):
+        n = theta[2].shape[0]
+        u_s, s_s, comp, e, _ = slow(
+            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta
+        )
+        return np.concatenate((u_s, s_s, comp, e))
+
+    return update, output
+
+
+def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any]:
+    layout = _layout(False, True, use_rbf, filtered)
+    fast = _fast_stage(rk, kind, use_rbf, filtered, layout)
+    i_t = _index(layout, "T_f")
+
+    def run(x, u, theta):
+        n = theta[2].shape[0]
+        nw = n * theta[i_t].shape[1] if use_rbf else 0
+        return fast(
+            x[:nw], x[nw:], u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n],
+            u[4 * n :], theta,
+        )
+
+    run = _jitable(run)
+
+    def update(t, x, u, theta):
+        res = run(x, u, theta)
+        return np.concatenate((res[4], res[5]))
+
+    def output(t, x, u, theta):
+        u_f, s_f, eta, comp, _, _ = run(x, u, theta)
+        return np.concatenate((u_f, s_f, eta, comp))
+
+    return update, output
+
+
+def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any]:
+    layout = _layout(True, True, use_rbf, filtered)
+    slow = _slow_stage(rk, kind, use_rbf, layout)
+    fast = _fast_stage(rk, kind, use_rbf, filtered, layout)
+    i_ts, i_tf = _index(layout, "T_s"), _index(layout, "T_f")
+
+    def run(x, u, theta):
+        n = theta[2].shape[0]
+        if use_rbf:
+            n_s, n_f = n * theta[i_ts].shape[1], n * theta[i_tf].shape[1]
+        else:
+            n_s, n_f = 0, 0
+        q, dq = u[3 * n : 4 * n], u[4 * n : 5 * n]
+        slow_out = slow(x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, theta)
+        # h_s (11) is evaluated at the full slow torque, RBF term included.
+        fast_out = fast(
+            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :],
+            slow_out[0], theta,
+        )
+        return slow_out, fast_out
+
+    run = _jitable(run)
+
+    def update(t, x, u, theta):
+        slow_out, fast_out = run(x, u, theta)
+        return np.concatenate((slow_out[4], fast_out[4], fast_out[5]))
+
+    def output(t, x, u, theta):
+        (u_s, s_s, comp_s, e, _), (u_f, s_f, eta, comp_f, _, _) = run(x, u, theta)
+        return np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e))
+
+    return update, output
+
+
+# -- validation helpers ----------------------------------------------------------------
+
+
+def _check_robot(robot: Any) -> FlexibleJointRobot:
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    return robot
+
+
+def _check_rbf(rbf: Any) -> RBFConfig | None:
+    if rbf is not None and not isinstance(rbf, RBFConfig):
+        raise TypeError(f"rbf must be None or an RBFConfig, got {type(rbf).__name__}")
+    return rbf
+
+
+def _check_deta(deta: Any) -> bool:
+    """True for the filtered mode."""
+    if deta not in DETA_MODES:
+        raise ValueError(f"deta must be one of {', '.join(map(repr, DETA_MODES))}, got {deta!r}")
+    return bool(deta == "filtered")
+
+
+def _gain_vectors(n: int, **gains: Any) -> dict[str, FloatArray]:
+    """Each gain as a positive, finite shape-(n,) diagonal (ValueError names it)."""
+    return {key: as_positive_vector(value, n, key) for key, value in gains.items()}
+
+
+def _rbf_params(rbf: RBFConfig, n: int, suffix: str) -> dict[str, FloatArray]:
+    return {
+        f"T_{suffix}": np.array(rbf.centres),
+        f"U_{suffix}": rbf.width_vector(n),
+        f"gamma_{suffix}": rbf.gain_vector(n),
+    }
+
+
+def _initial(x0: Any, states: list[str]) -> FloatArray:
+    x = np.zeros(len(states)) if x0 is None else np.asarray(x0, dtype=float)
+    if x.shape != (len(states),) or not np.all(np.isfinite(x)):
+        raise ValueError(f"x0 must be finite with shape ({len(states)},), got shape {x.shape}")
+    return x
+
+
+def _build(
+    robot: FlexibleJointRobot,
+    *,
+    name: str,
+    key: tuple[Any, ...],
+    factory: Callable[[Any], tuple[Any, Any]],
+    params: dict[str, FloatArray],
+    states: list[str],
+    inputs: tuple[str, ...],
+    outputs: tuple[str, ...],
+    x0: Any,
+    jit: bool,
+    info: dict[str, Any],
+    layout: tuple[str, ...],
+) -> KernelSystem:
+    """Assemble a controller block (the factories differ only in these pieces)."""
+    n = robot.n
+    full_params = {"p": robot.parameters, "K": robot.K, "J": robot.J, "scale": robot.scale}
+    full_params.update(params)
+    # The kernels index theta by position: the dict order must be the layout.
+    if tuple(full_params) != layout:  # pragma: no cover - guards future edits
+        raise RuntimeError(f"parameter order {tuple(full_params)} != kernel layout {layout}")
+
+    def compiled() -> tuple[Any, Any]:
+        return compiled_pair(key, lambda: factory(robot.kernels(jit=True)))
+
+    update, output = compiled() if jit else factory(robot.kernels(jit=False))
+    validators = {k: check_positive(k) for k in full_params if k not in ("p", "T_s", "T_f")}
+    block = KernelBlock(
+        name=name,
+        states=states,
+        inputs=[lab for base in inputs for lab in indexed(base, n)],
+        outputs=[lab for base in outputs for lab in indexed(base, n)],
+        update=update if states else None,
+        output=output,
+        params=full_params,
+        feedthrough=True,
+        jit=jit,
+        compiled_kernels=compiled,
+        x0=_initial(x0, states),
+        validators=validators,
+        info={"robot": robot, **info},
+    )
+    return KernelSystem(block)
+
+
+# -- public factories ------------------------------------------------------------------
+
+
+def slow_smc(
+    robot: FlexibleJointRobot,
+    *,
+    A_s: ArrayLike,
+    B_s: ArrayLike,
+    eps_s: ArrayLike,
+    saturation: str = "atan",
+    saturation_factor: ArrayLike = 1.0,
+    rbf: RBFConfig | None = None,
+    name: str = "slow_smc",
+    x0: ArrayLike | None = None,
+    jit: bool = False,
+) -> KernelSystem:
+    """Slow sliding-mode controller (22), or (36) with RBF compensation.
+
+    ``e = q_d - q`` (18), ``s_s = A_s e + de`` (19) and
+
+    ``u_s = (M + J)[eps_s sat(s_s) + B_s s_s + A_s de + ddq_d] + C dq + G
+    + (M + J) delta_hat_s``,
+
+    which imposes the reaching law (21) on the rigid model (12); with RBF the
+    network (33)-(35) on ``E_i = [e_i, de_i]`` supplies ``delta_hat_s``.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot (its ``M``, ``C``, ``G``, ``J`` become parameters).
+    A_s, B_s, eps_s : float or array_like, shape (n,)
+        Positive diagonals of the surface (19) and reaching-law (21) gains.
+    saturation : str
+        Saturation function of (21), one of
+        :data:`fjctl.saturation.SATURATION_KINDS`.
+    saturation_factor : float or array_like, shape (n,)
+        Positive saturation factor(s).
+    rbf : RBFConfig, optional
+        RBF network (36), e.g. ``RBFConfig.paper_slow()``; none by default.
+    name : str
+        Block name (prefix of parameter keys).
+    x0 : array_like, optional
+        Natural initial state (the weights ``W_s``); zeros by default.
+    jit : bool
+        Evaluate with numba-compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+        Inputs ``qd[i], dqd[i], ddqd[i], q[i], dq[i]``; outputs ``u_s[i]``,
+        ``s_s[i]``, ``rbf_s[i]`` (the compensation ``(M + J) delta_hat_s``,
+        zero without RBF), ``e[i]``; states ``W_s[i,j]`` with RBF (none
+        without).  Parameters ``<name>.p, .K, .J, .scale`` (nominal model),
+        ``.A_s, .B_s, .eps_s, .sat_factor_s`` and, with RBF,
+        ``.T_s`` (shape (2, m)), ``.U_s``, ``.gamma_s``.
+
+    Raises
+    ------
+    TypeError
+        If ``robot`` is not a FlexibleJointRobot or ``rbf`` not an RBFConfig.
+    ValueError
+        For a non-positive, non-finite or wrongly shaped gain (named), an
+        unknown saturation name (the valid names are listed), or a bad ``x0``.
+    """
+    robot = _check_robot(robot)
+    rbf = _check_rbf(rbf)
+    kind = saturation_code(saturation)
+    n, use_rbf = robot.n, rbf is not None
+    params = _gain_vectors(n, A_s=A_s, B_s=B_s, eps_s=eps_s, sat_factor_s=saturation_factor)
+    if rbf is not None:
+        params.update(_rbf_params(rbf, n, "s"))
+    states = weight_labels("W_s", n, rbf.nodes) if rbf is not None else []
+    return _build(
+        robot,
+        name=name,
+        key=("slow_smc", robot.module.__name__, kind, use_rbf),
+        factory=lambda rk: _slow_kernels(rk, kind, use_rbf),
+        params=params,
+        states=states,
+        inputs=_SLOW_INPUTS,
+        outputs=("u_s", "s_s", "rbf_s", "e"),
+        x0=x0,
+        jit=jit,
+        info={"controller": "slow_smc", "rbf": use_rbf, "deta": None, "saturation": saturation},
+        layout=_layout(True, False, use_rbf, False),
+    )
+
+
+def fast_smc(
+    robot: FlexibleJointRobot,
+    *,
+    A_f: ArrayLike,
+    B_f: ArrayLike,
+    eps_prime: ArrayLike,
+    K_p: ArrayLike,
+    K_d: ArrayLike,
+    saturation: str = "atan",
+    saturation_factor: ArrayLike = 1.0,
+    rbf: RBFConfig | None = None,
+    deta: str = "filtered",
+    filter_time_constant: ArrayLike = 1.0e-3,
+    name: str = "fast_smc",
+    x0: ArrayLike | None = None,
+    jit: bool = False,
+) -> KernelSystem:
+    """Fast sliding-mode controller (27), or (37) with RBF compensation.
+
+    ``Z = K (q - theta)`` (3), ``eta = Z - h_s`` (13) with ``h_s`` of (11) at
+    the slow torque ``u_s`` (an input), ``s_f = A_f eta + deta`` (23) and
+
+    ``u_f = eps' sat(s_f) + K_p eta + K_d deta + J mu delta_hat_f``
+
+    with ``mu = K^-1``; with RBF the network (33)-(35) on
+    ``E_i = [eta_i, deta_i]`` supplies ``delta_hat_f``.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot.
+    A_f : float or array_like, shape (n,)
+        Positive diagonal of the fast surface gain (23).
+    B_f : float or array_like, shape (n,)
+        Positive diagonal of the fast reaching-law gain (25).  (27) does not
+        use it (the paper folds it into ``K_p``, ``K_d``); it is validated and
+        kept in ``sys.block.info["B_f"]`` for the stability conditions.
+    eps_prime, K_p, K_d : float or array_like, shape (n,)
+        Positive diagonals of ``eps'``, ``K_p``, ``K_d`` of (27).
+    saturation : str
+        Saturation function of (25).
+    saturation_factor : float or array_like, shape (n,)
+        Positive saturation factor(s).
+    rbf : RBFConfig, optional
+        RBF network (37), e.g. ``RBFConfig.paper_fast()``; none by default.
+    deta : {"dZ", "filtered"}
+        How ``deta = dZ - dh_s/dt`` is obtained (see the module notes);
+        default ``"filtered"``.
+    filter_time_constant : float or array_like, shape (n,)
+        ``tau`` of the ``"filtered"`` mode (s).
+    name : str
+        Block name.
+    x0 : array_like, optional
+        Natural initial state ``[W_f, hs_filt]``; zeros by default.  In the
+        filtered mode use :func:`initial_state` to start at ``w = h_s(0)``.
+    jit : bool
+        Evaluate with numba-compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+        Inputs ``q[i], dq[i], theta[i], dtheta[i], u_s[i]``; outputs
+        ``u_f[i], s_f[i], eta[i], rbf_f[i]`` (``rbf_f`` is ``J mu
+        delta_hat_f``); states ``W_f[i,j]`` (RBF) then ``hs_filt[i]``
+        (filtered mode).  Parameters ``<name>.p, .K, .J, .scale``, ``.A_f,
+        .eps_prime, .K_p, .K_d, .sat_factor_f``, with RBF ``.T_f, .U_f,
+        .gamma_f`` and in the filtered mode ``.tau_f``.
+
+    Raises
+    ------
+    TypeError
+        If ``robot`` or ``rbf`` has the wrong type.
+    ValueError
+        For an invalid gain (named), saturation name, ``deta`` mode or ``x0``.
+
+    Notes
+    -----
+    In the ``"dZ"`` mode the neglected ``dh_s/dt`` is not small against the
+    *slow* part of ``dZ``: on the slow manifold ``dZ ~= dh_s/dt``, so ``u_f``
+    carries ``K_d dh_s/dt``, a slow torque that a large ``K_d`` makes
+    comparable to ``u_s`` (see the module notes).  The ``"filtered"`` mode
+    removes it.
+    """
+    robot = _check_robot(robot)
+    rbf = _check_rbf(rbf)
+    kind = saturation_code(saturation)
+    filtered = _check_deta(deta)
+    n, use_rbf = robot.n, rbf is not None
+    b_f = as_positive_vector(B_f, n, "B_f")
+    params = _gain_vectors(
+        n, A_f=A_f, eps_prime=eps_prime, K_p=K_p, K_d=K_d, sat_factor_f=saturation_factor
+    )
+    states = []
+    if rbf is not None:
+        params.update(_rbf_params(rbf, n, "f"))
+        states += weight_labels("W_f", n, rbf.nodes)
+    if filtered:
+        params.update(_gain_vectors(n, tau_f=filter_time_constant))
+        states += indexed("hs_filt", n)
+    return _build(
+        robot,
+        name=name,
+        key=("fast_smc", robot.module.__name__, kind, use_rbf, filtered),
+        factory=lambda rk: _fast_kernels(rk, kind, use_rbf, filtered),
+        params=params,
+        states=states,
+        inputs=_FAST_INPUTS,
+        outputs=("u_f", "s_f", "eta", "rbf_f"),
+        x0=x0,
+        jit=jit,
+        info={"controller": "fast_smc", "rbf": use_rbf, "deta": deta, "B_f": b_f,
+              "saturation": saturation},
+        layout=_layout(False, True, use_rbf, filtered),
+    )
+
+
+def smc_controller(
+    robot: FlexibleJointRobot,
+    gains: PaperGains = PAPER_GAINS,
+    *,
+    rbf: bool = True,
+    deta: str = "filtered",
+    saturation: str | None = None,
+    filter_time_constant: ArrayLike = 1.0e-3,
+    name: str = "smc",
+    x0: ArrayLike | None = None,
+    jit: bool = False,
+    **overrides: Any,
+) -> KernelSystem:
+    """The composite controller ``u = u_s + u_f`` (8) with (36) and (37), one block.
+
+    With ``rbf=True`` this is the paper's "SMC+RBF", with ``rbf=False`` its
+    "SMC" ((22) and (27)).  The slow torque is computed first; ``h_s`` (11)
+    of the fast law is evaluated at that torque, RBF term included.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot.
+    gains : PaperGains
+        Gains; default :data:`fjctl.gains.PAPER_GAINS` (Section 7).
+    rbf : bool
+        Include the RBF networks (slow: ``centres, U, gamma_s``; fast:
+        ``centres, U, gamma_f`` of ``gains``).
+    deta : {"dZ", "filtered"}
+        How ``deta`` is obtained (see the module notes); default ``"filtered"``.
+    saturation : str, optional
+        Saturation function of (21) and (25); default ``gains.saturation``.
+    filter_time_constant : float or array_like, shape (n,)
+        ``tau`` of the ``"filtered"`` mode (s).
+    name : str
+        Block name (prefix of parameter keys, e.g. ``"smc.eps_s"``).
+    x0 : array_like, optional
+        Natural initial state ``[W_s, W_f, hs_filt]``; zeros by default (see
+        :func:`initial_state`).
+    jit : bool
+        Evaluate with numba-compiled kernels.
+    **overrides
+        Fields of :class:`~fjctl.gains.PaperGains` to change, e.g.
+        ``eps_s=40.0``.
+
+    Returns
+    -------
+    KernelSystem
+        Inputs ``qd[i], dqd[i], ddqd[i], q[i], dq[i], theta[i], dtheta[i]``;
+        outputs ``u[i], u_s[i], u_f[i], s_s[i], s_f[i], eta[i], rbf_s[i],
+        rbf_f[i], e[i]``; states ``W_s[i,j]``, ``W_f[i,j]`` (with RBF) and
+        ``hs_filt[i]`` (filtered mode).  Parameters: those of
+        :func:`slow_smc` and :func:`fast_smc` under one prefix (``B_f`` is
+        not one; see :func:`fast_smc`).
+
+    Raises
+    ------
+    TypeError
+        For a wrong ``robot`` or ``gains`` type, or an unknown override.
+    ValueError
+        For invalid gains, saturation name, ``deta`` mode or ``x0``.
+
+    Notes
+    -----
+    In the default ``"filtered"`` mode, start the simulation from
+    :func:`initial_state` (filter on the slow manifold) rather than from
+    ``sys.x0``, which has ``hs_filt = 0``.
+
+    Examples
+    --------
+    >>> import fjctl
+    >>> from fjctl.smc import smc_controller, initial_state
+    >>> robot = fjctl.models.paper_two_link()
+    >>> ctrl = smc_controller(robot)                      # SMC+RBF, Section 7 gains
+    >>> plain = smc_controller(robot, rbf=False, eps_s=40.0, name="smc40")
+    >>> ctrl.params["smc.eps_s"]
+    array([10., 10.])
+    >>> x0 = initial_state(ctrl, {"qd": 0.1, "dqd": 0.0, "ddqd": 0.0, "q": 0.0,
+    ...                           "dq": 0.0, "theta": 0.0, "dtheta": 0.0})
+    >>> x0.shape
+    (22,)
+    """
+    robot = _check_robot(robot)
+    if not isinstance(gains, PaperGains):
+        raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
+    if saturation is not None:
+        overrides["saturation"] = saturation
+    gains = gains.replace(**overrides) if overrides else gains
+    kind = saturation_code(gains.saturation)
+    filtered = _check_deta(deta)
+    n, use_rbf = robot.n, bool(rbf)
+    params = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
+    params["sat_factor_s"] = gains.diagonal("saturation_factor", n)
+    params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
+    params["sat_factor_f"] = gains.diagonal("saturation_factor", n)
+    states: list[str] = []
+    if use_rbf:
+        slow_rbf, fast_rbf = gains.slow_rbf(), gains.fast_rbf()
+        params.update(_rbf_params(slow_rbf, n, "s"))
+        params.update(_rbf_params(fast_rbf, n, "f"))
+        states += weight_labels("W_s", n, slow_rbf.nodes) + weight_labels("W_f", n, fast_rbf.nodes)
+    if filtered:
+        params.update(_gain_vectors(n, tau_f=filter_time_constant))
+        states += indexed("hs_filt", n)
+    gains.diagonal("B_f", n)  # shape check: B_f is used by the stability conditions
+    return _build(
+        robot,
+        name=name,
+        key=("smc", robot.module.__name__, kind, use_rbf, filtered),
+        factory=lambda rk: _smc_kernels(rk, kind, use_rbf, filtered),
+        params=params,
+        states=states,
+        inputs=_SMC_INPUTS,
+        outputs=("u", "u_s", "u_f", "s_s", "s_f", "eta", "rbf_s", "rbf_f", "e"),
+        x0=x0,
+        jit=jit,
+        info={"controller": "smc", "rbf": use_rbf, "deta": deta, "gains": gains,
+              "saturation": gains.saturation},
+        layout=_layout(True, True, use_rbf, filtered),
+    )
+
+
+# -- initial state -----------------------------------------------------------------------
+
+
+def _input_vector(sys: KernelSystem, inputs: Any, n: int) -> FloatArray:
+    """The block's input vector from an array or a mapping ``{"q": ..., ...}``."""
+    labels = list(sys.input_labels)
+    if isinstance(inputs, Mapping):
+        bases = [lab.split("[")[0] for lab in labels[::n]]
+        missing = [b for b in bases if b not in inputs]
+        if missing:
+            raise ValueError(f"inputs lacks {', '.join(missing)} (needs {', '.join(bases)})")
+        parts = []
+        for b in bases:
+            arr = np.asarray(inputs[b], dtype=float)
+            if arr.ndim == 0:
+                arr = np.full(n, float(arr))
+            if arr.shape != (n,):
+                raise ValueError(f"inputs[{b!r}] must be a scalar or have length {n}")
+            parts.append(arr)
+        u = np.concatenate(parts)
+    else:
+        u = np.asarray(inputs, dtype=float)
+    if u.shape != (len(labels),) or not np.all(np.isfinite(u)):
+        raise ValueError(f"inputs must be finite with shape ({len(labels)},), got {u.shape}")
+    return u
+
+
+def _put(x: FloatArray, labels: list[str], base: str, value: Any) -> None:
+    idx = [i for i, lab in enumerate(labels) if lab.startswith(f"{base}[")]
+    if value is None:
+        return
+    if not idx:
+        raise ValueError(f"the block has no {base} states")
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (len(idx),) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{base} must be finite with {len(idx)} entries, got {arr.shape}")
+    x[idx] = arr
+
+
+def initial_state(
+    sys: KernelSystem,
+    inputs: Any,
+    *,
+    W_s: ArrayLike | None = None,
+    W_f: ArrayLike | None = None,
+    params: Mapping[str, Any] | None = None,
+) -> FloatArray:
+    """A controller's initial state with the derivative filter at ``w(0) = h_s(0)``.
+
+    In the ``"filtered"`` mode ``dh_s/dt ~= (h_s - w) / tau``; starting at
+    ``w = 0`` would feed ``h_s(0) / tau`` into ``deta`` (a start-up kick).
+    This evaluates ``h_s`` (11) at the initial inputs (for
+    :func:`smc_controller`, at the slow torque the block itself computes
+    with the given ``W_s``).
+
+    Parameters
+    ----------
+    sys : KernelSystem
+        A block from :func:`slow_smc`, :func:`fast_smc` or
+        :func:`smc_controller`.
+    inputs : array_like or mapping
+        The block's inputs at ``t = 0``: a vector in ``sys.input_labels``
+        order, or a mapping from signal names to shape-(n,) values, e.g.
+        ``{"qd": ..., "dqd": ..., "ddqd": ..., "q": ..., "dq": ...,
+        "theta": ..., "dtheta": ...}``.
+    W_s, W_f : array_like, shape (n, m), optional
+        Initial RBF weights; by default those of ``sys.x0`` (zeros unless the
+        factory was given ``x0``).
+    params : mapping, optional
+        Parameter overrides (prefixed keys) the simulation will use.
+
+    Returns
+    -------
+    ndarray
+        Initial state in ``sys.state_labels`` order.
+
+    Raises
+    ------
+    TypeError
+        If ``sys`` is not one of these controller blocks.
+    ValueError
+        For inputs or weights of the wrong shape.
+    """
+    block = kernel_block_of(sys)
+    controller = block.info.get("controller")
+    if controller not in ("slow_smc", "fast_smc", "smc"):
+        raise TypeError(f"system {block.name!r} is not an fjctl sliding-mode controller")
+    robot: FlexibleJointRobot = block.info["robot"]
+    n = robot.n
+    u = _input_vector(sys, inputs, n)
+    assert block.x0 is not None
+    x = np.array(block.x0, dtype=float)
+    _put(x, block.states, "W_s", W_s)
+    _put(x, block.states, "W_f", W_f)
+    if block.info["deta"] != "filtered":
+        return x
+    theta = block.pack(params or {})
+    if controller == "fast_smc":
+        u_s = u[4 * n : 5 * n]
+    else:
+        u_s = np.asarray(block.output(0.0, x, u, theta))[n : 2 * n]
+    q = u[3 * n : 4 * n] if controller == "smc" else u[:n]
+    dq = u[4 * n : 5 * n] if controller == "smc" else u[n : 2 * n]
+    hs = robot.kernels(jit=False).slow_manifold(q, dq, u_s, theta[0], theta[2], theta[3])
+    _put(x, block.states, "hs_filt", hs)
+    return x

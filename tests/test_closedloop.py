@@ -1,0 +1,266 @@
+"""Closed-loop tests: plant block, wiring, fused vs interconnected, parameters, errors.
+
+Simulations here use the fused, compiled loop (one compile per structure and
+process) and short horizons; tolerances are stated where they are used.
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+
+import fjctl
+from fjctl.closedloop import (
+    SimulationError,
+    SolverSettings,
+    closed_loop,
+    closed_loop_x0,
+    signal,
+    simulate,
+)
+from fjctl.ekf import ekf
+from fjctl.fused import fuse
+from fjctl.plant import plant
+from fjctl.reference import paper_trajectory_74, sinusoid
+from fjctl.signals import disturbance_pulse, measurement_noise
+from fjctl.smc import smc_controller
+
+ROBOT = fjctl.models.paper_two_link()
+TRUE_ROBOT = ROBOT.perturbed(1.2, 1.2, 1.2)
+
+
+def _error(resp):
+    return signal(resp, "qd") - signal(resp, "q")
+
+
+def _rms(resp, t_from):
+    e = _error(resp)[:, resp.time >= t_from]
+    return np.sqrt(np.mean(e**2, axis=1))
+
+
+# -- plant -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_plant_dynamics_equal_robot_dynamics_and_disturbances_enter_as_documented(seed):
+    rng = np.random.default_rng(seed)
+    sys = plant(ROBOT)
+    x = rng.uniform(-1, 1, 8)
+    u = rng.uniform(-20, 20, 2)
+    d_link = rng.uniform(-5, 5, 2)
+    d_motor = rng.uniform(-5, 5, 2)
+    no_dist = sys.dynamics(0.0, x, np.concatenate([u, 0 * u, 0 * u]))
+    np.testing.assert_allclose(no_dist, ROBOT.dynamics(x, u), rtol=1e-12, atol=1e-12)
+    with_dist = sys.dynamics(0.0, x, np.concatenate([u, d_link, d_motor]))
+    # link side: M ddq = ... + d_link; motor side: J ddtheta = ... + d_motor
+    expected = ROBOT.dynamics(x, u).copy()
+    expected[2:4] += np.linalg.solve(ROBOT.M(x[:2]), d_link)
+    expected[6:8] += d_motor / ROBOT.J
+    np.testing.assert_allclose(with_dist, expected, rtol=1e-11, atol=1e-11)
+    np.testing.assert_array_equal(sys.output(0.0, x, np.zeros(6)), x)
+
+
+def test_perturbed_plant_scales_the_model():
+    x = np.array([0.3, -0.2, 0.1, 0.4, 0.29, -0.21, 0.0, 0.3])
+    u = np.array([3.0, -1.0])
+    sys = plant(TRUE_ROBOT)
+    np.testing.assert_allclose(sys.dynamics(0, x, np.r_[u, 0, 0, 0, 0]),
+                               TRUE_ROBOT.dynamics(x, u), rtol=1e-12)
+    assert not np.allclose(TRUE_ROBOT.dynamics(x, u), ROBOT.dynamics(x, u))
+    np.testing.assert_allclose(TRUE_ROBOT.M(x[:2]), 1.2 * ROBOT.M(x[:2]), rtol=1e-15)
+
+
+# -- closed-loop behaviour ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def full_state_runs():
+    """SMC and SMC + RBF, eps_s = 10, on the uncertain plant with a disturbance pulse."""
+    out = {}
+    for rbf in (False, True):
+        loop = closed_loop(
+            ROBOT,
+            smc_controller(ROBOT, rbf=rbf),
+            plant=TRUE_ROBOT,
+            disturbance=disturbance_pulse(2, t_on=1.0, t_off=1.5),
+        )
+        out[rbf] = simulate(loop, 2.0)
+    return out
+
+
+def test_full_state_smc_tracks_with_bounded_error(full_state_runs):
+    resp = full_state_runs[False]
+    e = _error(resp)
+    # the initial error (q_d(0) != q(0) and dq_d(0) != 0) decays; before the
+    # disturbance the error stays below 2 % of the 0.064 rad amplitude
+    window = (resp.time >= 0.7) & (resp.time < 1.0)
+    assert np.abs(e[:, window]).max() < 1.3e-3
+    assert np.abs(e[:, window]).max() < 0.05 * np.abs(e[:, 0]).max()
+    assert np.all(np.isfinite(e))
+
+
+def test_rbf_tracks_better_than_smc_for_the_same_switching_gain(full_state_runs):
+    rms_smc = _rms(full_state_runs[False], 0.5)
+    rms_rbf = _rms(full_state_runs[True], 0.5)
+    # the paper's claim of Section 7.1 for eps_s = 10 (margin: 20 % per link)
+    assert np.all(rms_rbf < 0.8 * rms_smc), (rms_rbf, rms_smc)
+
+
+def test_simulation_records_solver_settings_and_call_count(full_state_runs):
+    resp = full_state_runs[True]
+    assert resp.fused is True
+    assert resp.solver["method"] == SolverSettings().method
+    assert resp.rhs_calls > 100
+    assert resp.wall_time > 0
+
+
+def test_closed_loop_with_ekf_stays_close_to_full_state():
+    dist = {"t_on": 1.0, "t_off": 1.5}
+    fs = simulate(closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT,
+                              disturbance=disturbance_pulse(2, **dist)), 1.6)
+    est = ekf(ROBOT, state="new")
+    with_ekf = simulate(closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT,
+                                    estimator=est,
+                                    disturbance=disturbance_pulse(2, **dist)), 1.6)
+    e_fs, e_ekf = _error(fs), _error(with_ekf)
+    late = fs.time >= 0.5
+    # the estimator-based loop tracks within 2 mrad of the full-state loop,
+    # and its RMS error is at most three times the full-state one
+    assert np.abs(e_fs[:, late] - e_ekf[:, late]).max() < 2e-3
+    assert np.all(_rms(with_ekf, 0.5) < 3 * _rms(fs, 0.5))
+    q_err = signal(with_ekf, "q") - signal(with_ekf, "q_hat")
+    assert np.abs(q_err[:, late]).max() < 1e-3
+
+
+# -- fused vs interconnected -------------------------------------------------------------
+
+
+def test_fused_equals_interconnected_with_ekf_noise_and_disturbance():
+    loop = closed_loop(
+        ROBOT,
+        smc_controller(ROBOT),
+        plant=TRUE_ROBOT,
+        estimator=ekf(ROBOT, state="new"),
+        disturbance=disturbance_pulse(2, t_on=0.05, t_off=0.1),
+        noise=measurement_noise(2, duration=0.2, seed=3),
+    )
+    x0 = closed_loop_x0(loop)
+    fused = fuse(loop)
+    fused._update_params({})
+    loop._update_params({})
+    rng = np.random.default_rng(1)
+    for t in (0.0, 0.07, 0.15):
+        x = x0 + 0.01 * rng.standard_normal(x0.size)
+        np.testing.assert_allclose(fused._rhs(t, x, []), loop._rhs(t, x, []),
+                                   rtol=1e-10, atol=1e-8)
+        np.testing.assert_allclose(fused._out(t, x, []), loop._out(t, x, []),
+                                   rtol=1e-10, atol=1e-10)
+    settings = SolverSettings(rtol=1e-8, atol=1e-10)
+    a = simulate(loop, 0.15, x0, fused=True, solver=settings)
+    b = simulate(loop, 0.15, x0, fused=False, solver=settings)
+    assert a.fused and not b.fused
+    np.testing.assert_allclose(a.states, b.states, rtol=1e-6, atol=1e-8)
+
+
+# -- parameters --------------------------------------------------------------------------
+
+
+def test_parameter_names_are_prefixed_and_never_collide():
+    loop = closed_loop(ROBOT, smc_controller(ROBOT), estimator=ekf(ROBOT))
+    keys = list(loop.params)
+    assert "smc.eps_s" in keys and "ekf.Q" in keys and "plant.K" in keys
+    assert "ekf.K" in keys and "smc.K" in keys  # same key name, different blocks
+    assert len(keys) == len(set(keys))
+
+
+def test_params_overridden_through_simulate_take_effect():
+    loop = closed_loop(ROBOT, smc_controller(ROBOT, rbf=False), plant=TRUE_ROBOT)
+    base = simulate(loop, 0.5)
+    override = simulate(loop, 0.5, params={"smc.eps_s": [40.0, 40.0]})
+    built = simulate(closed_loop(ROBOT, smc_controller(ROBOT, rbf=False, eps_s=40.0),
+                                 plant=TRUE_ROBOT), 0.5)
+    np.testing.assert_allclose(override.states, built.states, rtol=1e-9, atol=1e-12)
+    assert not np.allclose(override.states, base.states, rtol=1e-6)
+    # and through control.input_output_response on the fused system directly
+    fused = fuse(loop)
+    resp = ct.input_output_response(
+        fused, override.time, 0, closed_loop_x0(loop), params={"smc.eps_s": [40.0, 40.0]},
+        solve_ivp_method="RK45", solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8},
+    )
+    np.testing.assert_allclose(resp.states, override.states, rtol=1e-9, atol=1e-12)
+
+
+def test_bad_parameter_override_names_the_key():
+    loop = closed_loop(ROBOT, smc_controller(ROBOT))
+    with pytest.raises(ValueError, match=r"smc\.eps_s.*shape"):
+        simulate(loop, 0.1, params={"smc.eps_s": [1.0, 2.0, 3.0]})
+    with pytest.raises(ValueError, match=r"smc\.eps_s.*finite"):
+        simulate(loop, 0.1, params={"smc.eps_s": [np.nan, 1.0]})
+
+
+# -- user blocks -------------------------------------------------------------------------
+
+
+def _user_pd(n=2, name="user_pd"):
+    """A user's own block: motor-side PD with gravity compensation at q_d."""
+    def out(t, x, u, params):
+        qd, dqd, th, dth = u[:n], u[n:2 * n], u[2 * n:3 * n], u[3 * n:]
+        return 400.0 * (qd - th) + 40.0 * (dqd - dth) + ROBOT.G(qd)
+
+    inputs = ([f"qd[{i}]" for i in range(n)] + [f"dqd[{i}]" for i in range(n)]
+              + [f"theta[{i}]" for i in range(n)] + [f"dtheta[{i}]" for i in range(n)])
+    return ct.nlsys(None, out, inputs=inputs, outputs=[f"u[{i}]" for i in range(n)],
+                    name=name)
+
+
+def test_a_user_block_replaces_the_controller():
+    loop = closed_loop(ROBOT, _user_pd(), reference=sinusoid(0.05, frequency_hz=0.5))
+    with pytest.raises(TypeError, match="not an fjctl kernel block"):
+        fuse(loop)
+    resp = simulate(loop, 0.3)  # falls back to the interconnected diagram
+    assert resp.fused is False
+    e = _error(resp)
+    assert np.all(np.isfinite(e)) and np.abs(e).max() < 0.05
+
+
+# -- errors ------------------------------------------------------------------------------
+
+
+def test_wrong_signal_name_is_reported():
+    bad = ct.nlsys(None, lambda t, x, u, p: u[:2], inputs=["qd[0]", "qd[1]", "foo[0]", "foo[1]"],
+                   outputs=["u[0]", "u[1]"], name="bad")
+    with pytest.raises(ValueError, match="controller input 'foo'"):
+        closed_loop(ROBOT, bad)
+
+
+def test_wrong_signal_size_is_reported():
+    three = fjctl.models.three_link_arm()
+    with pytest.raises(ValueError, match="has 3 signals but"):
+        closed_loop(ROBOT, smc_controller(three))
+
+
+def test_noise_without_estimator_and_duplicate_names_are_rejected():
+    with pytest.raises(ValueError, match="noise"):
+        closed_loop(ROBOT, noise=measurement_noise(2, duration=1.0))
+    with pytest.raises(ValueError, match="unique"):
+        closed_loop(ROBOT, smc_controller(ROBOT, name="plant"))
+
+
+def test_non_finite_state_raises_simulation_error():
+    def out(t, x, u, params):
+        return np.full(2, np.nan) if t > 0.01 else np.zeros(2)
+
+    nan_ctrl = ct.nlsys(None, out, inputs=["qd[0]", "qd[1]"], outputs=["u[0]", "u[1]"],
+                        name="nan_ctrl")
+    loop = closed_loop(ROBOT, nan_ctrl)
+    with pytest.raises(SimulationError, match="non-finite|failed"):
+        simulate(loop, 0.05)
+
+
+def test_simulate_validates_its_arguments():
+    loop = closed_loop(ROBOT, _user_pd(), reference=paper_trajectory_74())
+    with pytest.raises(ValueError, match="T must"):
+        simulate(loop, -1.0)
+    with pytest.raises(ValueError, match="x0 must"):
+        simulate(loop, 0.1, np.zeros(3))
