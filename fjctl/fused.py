@@ -60,7 +60,7 @@ def _evaluation_order(
 
 
 def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) -> str:
-    """Python source of ``fused_rhs``, ``fused_out`` and ``fused_jac``.
+    """Python source of ``fused_eval``, ``fused_rhs`` and ``fused_jac``.
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
@@ -122,15 +122,15 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
                 lines += block_inputs(b)
         return lines
 
-    src = ["def fused_rhs(t, x, U, TH):"] + outputs_body()
+    # One function computes both the state derivative and the outputs, so
+    # numba compiles the wiring once (outputs are reconstructed after the
+    # integration at every output time; the solver needs only dx).
+    src = ["def fused_eval(t, x, U, TH, want_outputs):"] + outputs_body()
     parts = [f"upd{b}(t, x{b}, u{b}, th{b})" for b, blk in enumerate(blocks) if blk.states]
-    if parts:
-        src.append("    return np.concatenate((" + ", ".join(parts) + ",))")
-    else:
-        src.append("    return np.zeros(0)")
-    src.append("")
-    src += ["def fused_out(t, x, U, TH):"] + outputs_body()
+    dx_expr = "np.concatenate((" + ", ".join(parts) + ",))" if parts else "np.zeros(0)"
     src.append(f"    out = np.zeros({outmap.shape[0]})")
+    src.append("    if not want_outputs:")
+    src.append(f"        return {dx_expr}, out")
     for r in range(outmap.shape[0]):
         terms = []
         for j in np.nonzero(outmap[r])[0]:
@@ -142,7 +142,10 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
                 terms.append(f"{g!r} * u{b}[{k}]")
         if terms:
             src.append(f"    out[{r}] = " + " + ".join(terms))
-    src.append("    return out")
+    src.append("    return np.zeros(0), out")
+    src.append("")
+    src.append("def fused_rhs(t, x, U, TH):")
+    src.append("    return fused_eval(t, x, U, TH, False)[0]")
     src.append("")
     # Forward-difference Jacobian of the fused right-hand side, evaluated in
     # compiled code: an implicit solver then pays one call instead of one
@@ -173,6 +176,13 @@ class FusedSystem(ct.NonlinearIOSystem):
     parameters (same labels, same prefixed keys), and honours parameter
     overrides passed to :func:`control.input_output_response`.
 
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem
+        A diagram of fjctl kernel blocks.
+    name : str, optional
+        System name; default ``"<diagram>_fused"``.
+
     Attributes
     ----------
     diagram : control.InterconnectedSystem
@@ -199,16 +209,18 @@ class FusedSystem(ct.NonlinearIOSystem):
             for b, (upd, out) in enumerate(kernels):
                 namespace[f"upd{b}"], namespace[f"out{b}"] = upd, out
             exec(compile(self.source, f"<fused {diagram.name}>", "exec"), namespace)
+            evaluate = numba.njit(cache=False)(namespace["fused_eval"])
+            namespace["fused_eval"] = evaluate
             rhs = numba.njit(cache=False)(namespace["fused_rhs"])
             namespace["fused_rhs"] = rhs
             compiled = (
                 rhs,
-                numba.njit(cache=False)(namespace["fused_out"]),
+                evaluate,
                 numba.njit(cache=False)(namespace["fused_jac"]),
                 kernels,  # keep the kernels alive: the key holds their ids
             )
             _FUSED_CACHE[key] = compiled
-        self._rhs_fn, self._out_fn, self._jac_fn = compiled[0], compiled[1], compiled[2]
+        self._rhs_fn, self._eval_fn, self._jac_fn = compiled[0], compiled[1], compiled[2]
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -262,9 +274,9 @@ class FusedSystem(ct.NonlinearIOSystem):
         )
 
     def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
-        return self._out_fn(
-            float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
-        )
+        return self._eval_fn(
+            float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas, True
+        )[1]
 
 
 def _flatten(thetas: list[tuple[np.ndarray, ...]]) -> np.ndarray:
