@@ -53,6 +53,19 @@ def compiled(key: tuple[Any, ...], factory: Callable[[], Callable[..., Any]]) ->
     arm model, the saturation function, ...); memoising them by those
     options means that building the same kind of block twice reuses the
     compiled machine code.
+
+    Parameters
+    ----------
+    key : tuple
+        Hashable description of everything the kernel's structure depends on.
+    factory : callable
+        ``factory()`` returns the Python function to compile; called only on
+        a cache miss.
+
+    Returns
+    -------
+    numba dispatcher
+        The compiled function (the same object for the same ``key``).
     """
     fn = _COMPILED.get(key)
     if fn is None:
@@ -68,8 +81,18 @@ def compiled_pair(
 ) -> tuple[Any, Any]:
     """``(update, output)`` compiled with numba, built once per ``key``.
 
-    ``factory`` returns the two closures built on compiled robot kernels
-    (``robot.kernels(jit=True)``); it is called only on a cache miss.
+    Parameters
+    ----------
+    key : tuple
+        Hashable description of the block's structure.
+    factory : callable
+        ``factory()`` returns the two closures built on compiled robot
+        kernels (``robot.kernels(jit=True)``); called only on a cache miss.
+
+    Returns
+    -------
+    update, output : numba dispatcher
+        The compiled kernels.
     """
     pair = _COMPILED.get(key)
     if pair is None:
@@ -82,7 +105,26 @@ def compiled_pair(
 
 
 def indexed(base: str, n: int) -> list[str]:
-    """Indexed signal names ``base[0] ... base[n-1]`` (python-control style)."""
+    """Indexed signal names ``base[0] ... base[n-1]`` (python-control style).
+
+    Parameters
+    ----------
+    base : str
+        Signal name, e.g. ``"q"``.
+    n : int
+        Number of entries.
+
+    Returns
+    -------
+    list of str
+        ``["base[0]", ..., "base[n-1]"]``.
+
+    Examples
+    --------
+    >>> from fjctl.blocks import indexed
+    >>> indexed("q", 2)
+    ['q[0]', 'q[1]']
+    """
     return [f"{base}[{i}]" for i in range(n)]
 
 
@@ -120,6 +162,9 @@ class KernelBlock:
         absolute tolerance of :func:`fjctl.closedloop.simulate`.
     validators : dict, optional
         Per-key checks ``f(value) -> None`` raising ValueError.
+    info : dict, optional
+        Free-form metadata (the robot, the options the block was built
+        with); read by helpers such as :func:`fjctl.smc.initial_state`.
     """
 
     name: str
@@ -196,7 +241,18 @@ def _COMPILED_NO_UPDATE() -> Any:
 
 
 def check_positive(key: str) -> Callable[[np.ndarray], None]:
-    """Validator: every entry positive."""
+    """Validator: every entry positive.
+
+    Parameters
+    ----------
+    key : str
+        Parameter key named in the error message.
+
+    Returns
+    -------
+    callable
+        ``check(arr)``, raising ValueError if any entry of ``arr`` is ``<= 0``.
+    """
 
     def check(arr: np.ndarray) -> None:
         if np.any(arr <= 0):
@@ -206,7 +262,18 @@ def check_positive(key: str) -> Callable[[np.ndarray], None]:
 
 
 def check_nonnegative(key: str) -> Callable[[np.ndarray], None]:
-    """Validator: every entry non-negative."""
+    """Validator: every entry non-negative.
+
+    Parameters
+    ----------
+    key : str
+        Parameter key named in the error message.
+
+    Returns
+    -------
+    callable
+        ``check(arr)``, raising ValueError if any entry of ``arr`` is ``< 0``.
+    """
 
     def check(arr: np.ndarray) -> None:
         if np.any(arr < 0):
@@ -281,7 +348,22 @@ def _f64(v: Any) -> np.ndarray:
 
 
 def kernel_block_of(sys: Any) -> KernelBlock:
-    """The :class:`KernelBlock` behind a block, or TypeError for a foreign system."""
+    """The :class:`KernelBlock` behind a block, or TypeError for a foreign system.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A block made by an fjctl factory.
+
+    Returns
+    -------
+    KernelBlock
+
+    Raises
+    ------
+    TypeError
+        If ``sys`` is not an fjctl kernel block.
+    """
     block = getattr(sys, "block", None)
     if not isinstance(block, KernelBlock):
         raise TypeError(

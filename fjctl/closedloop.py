@@ -293,6 +293,17 @@ class SolverSettings:
     fast controller's damping pole; the implicit methods (Radau, BDF,
     LSODA in its stiff mode) pay a finite-difference Jacobian of the whole
     loop and were several times slower here.  See ``benchmarks/``.
+
+    Parameters
+    ----------
+    method : str
+        A :func:`scipy.integrate.solve_ivp` method.
+    rtol : float
+        Relative tolerance.
+    atol : float
+        Absolute tolerance.
+    max_step : float
+        Largest step (s); ``inf`` lets the solver choose.
     """
 
     method: str = "RK45"
@@ -451,6 +462,22 @@ def signal(resp: ct.TimeResponseData, name: str) -> np.ndarray:
 
     ``signal(resp, "q")`` returns shape ``(n, N)`` (``q[0]``, ``q[1]``, ...);
     ``signal(resp, "q[1]")`` returns shape ``(N,)``.
+
+    Parameters
+    ----------
+    resp : control.TimeResponseData
+        A response from :func:`simulate`.
+    name : str
+        An output label (``"q[1]"``) or the base of indexed labels (``"q"``).
+
+    Returns
+    -------
+    ndarray, shape (n, N) or (N,)
+
+    Raises
+    ------
+    KeyError
+        If no output has that label or base (the message lists the outputs).
     """
     labels = list(resp.output_labels)
     if name in labels:

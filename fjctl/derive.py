@@ -40,25 +40,71 @@ _HASH_RE = re.compile(r"^# inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
 
 
 def generated_path(name: str) -> Path:
-    """Path of the committed generated module of a built-in arm."""
+    """Path of the committed generated module of a built-in arm.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_MODELS`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     return Path(__file__).parent / "_generated" / f"{name}.py"
 
 
 def load_generated(name: str) -> ModuleType:
-    """Import the generated module of built-in arm ``name`` (no SymPy)."""
+    """Import the generated module of built-in arm ``name`` (no SymPy).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_MODELS`.
+
+    Returns
+    -------
+    module
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+    """
     if name not in BUILTIN_MODELS:
         raise ValueError(f"unknown built-in model {name!r}; expected one of {BUILTIN_MODELS}")
     return importlib.import_module(f"fjctl._generated.{name}")
 
 
 def read_header_hash(path: str | Path) -> str | None:
-    """The ``inputs-sha256`` recorded in a generated file's header, or ``None``."""
+    """The ``inputs-sha256`` recorded in a generated file's header, or ``None``.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A generated module.
+
+    Returns
+    -------
+    str or None
+    """
     match = _HASH_RE.search(Path(path).read_text())
     return match.group(1) if match else None
 
 
 def regenerate_builtin(name: str) -> Path:
-    """Derive built-in arm ``name`` and rewrite its generated module."""
+    """Derive built-in arm ``name`` and rewrite its generated module.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_MODELS`.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
     from .symbolic import BUILTIN_ARMS, write_module
 
     if name not in BUILTIN_ARMS:
@@ -71,6 +117,11 @@ def check_builtin(name: str) -> tuple[bool, str]:
 
     Fresh means: the file exists and its header hash equals the hash of the
     current derivation inputs (spec text and code-generator version).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_MODELS`.
 
     Returns
     -------
@@ -94,6 +145,10 @@ def cache_dir() -> Path:
 
     ``$FJCTL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/fjctl`` or
     ``~/.cache/fjctl``.  Never inside the installed package.
+
+    Returns
+    -------
+    pathlib.Path
     """
     env = os.environ.get("FJCTL_CACHE_DIR")
     if env:
@@ -107,6 +162,16 @@ def derive_and_load(arm: SymbolicArm) -> ModuleType:
 
     The file name carries the inputs hash, so a changed model is derived
     again and an unchanged one is loaded without code generation.
+
+    Parameters
+    ----------
+    arm : SymbolicArm
+        The model, e.g. from :func:`fjctl.symbolic.custom_arm`.
+
+    Returns
+    -------
+    module
+        The generated arm module (see :mod:`fjctl.kernels`).
     """
     return load_or_derive(arm.name, arm.spec, lambda: arm)
 

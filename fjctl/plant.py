@@ -25,7 +25,18 @@ __all__ = ["plant", "plant_state_labels"]
 
 
 def plant_state_labels(n: int) -> list[str]:
-    """``q[i], dq[i], theta[i], dtheta[i]``: the conventional state (38)."""
+    """``q[i], dq[i], theta[i], dtheta[i]``: the conventional state (38).
+
+    Parameters
+    ----------
+    n : int
+        Number of links.
+
+    Returns
+    -------
+    list of str
+        ``4 n`` labels.
+    """
     return indexed("q", n) + indexed("dq", n) + indexed("theta", n) + indexed("dtheta", n)
 
 

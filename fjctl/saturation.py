@@ -86,10 +86,15 @@ __all__ = [
 #: its integer code for :func:`saturate`.
 SATURATION_KINDS: tuple[str, ...] = ("atan", "tanh", "sat", "sigmoid", "sign")
 
+#: Code of ``atan`` for :func:`saturate`.
 KIND_ATAN = 0
+#: Code of ``tanh`` for :func:`saturate`.
 KIND_TANH = 1
+#: Code of ``sat`` (boundary layer) for :func:`saturate`.
 KIND_SAT = 2
+#: Code of ``sigmoid`` for :func:`saturate`.
 KIND_SIGMOID = 3
+#: Code of ``sign`` for :func:`saturate`.
 KIND_SIGN = 4
 
 SaturationFunction = Callable[..., Any]

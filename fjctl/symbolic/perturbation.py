@@ -62,6 +62,10 @@ def slow_manifold(model: FlexibleJointModel, u_s: sp.Matrix | None = None) -> sp
 def slow_subsystem_acceleration(model: FlexibleJointModel) -> tuple[sp.Matrix, sp.Matrix]:
     """Link acceleration on the slow manifold, two ways.
 
+    Parameters
+    ----------
+    model : FlexibleJointModel
+
     Returns
     -------
     from_10_11 : sympy.Matrix
@@ -80,7 +84,18 @@ def slow_subsystem_acceleration(model: FlexibleJointModel) -> tuple[sp.Matrix, s
 
 
 def elastic_rhs(model: FlexibleJointModel, Z: sp.Matrix, u: sp.Matrix) -> sp.Matrix:
-    """Right-hand side of (5): ``mu ddZ = -(M^{-1}+J^{-1}) Z - M^{-1}(C dq + G) - J^{-1} u``."""
+    """Right-hand side of (5): ``mu ddZ = -(M^{-1}+J^{-1}) Z - M^{-1}(C dq + G) - J^{-1} u``.
+
+    Parameters
+    ----------
+    model : FlexibleJointModel
+    Z, u : sympy.Matrix, shape (n, 1)
+        Elastic torque and motor torque.
+
+    Returns
+    -------
+    sympy.Matrix, shape (n, 1)
+    """
     arm = model.arm
     Minv = arm.M.inv()
     Jinv = model.J.inv()
@@ -89,6 +104,10 @@ def elastic_rhs(model: FlexibleJointModel, Z: sp.Matrix, u: sp.Matrix) -> sp.Mat
 
 def fast_subsystem_rhs(model: FlexibleJointModel) -> tuple[sp.Matrix, sp.Matrix]:
     """The fast subsystem (15) and the exact elastic dynamics it approximates.
+
+    Parameters
+    ----------
+    model : FlexibleJointModel
 
     Returns
     -------
