@@ -1,8 +1,18 @@
-"""Shared fixtures: keep run-time derived modules out of the user's cache."""
+"""Shared fixtures: keep run-time derived modules out of the user's cache.
+
+The suite compiles many small numba kernels once each and runs them briefly,
+so LLVM optimisation costs more than it saves: tests compile at optimisation
+level 0 unless NUMBA_OPT is set (this must happen before numba is imported).
+Benchmarks and ``fjctl reproduce`` run with numba's defaults.
+"""
 
 from __future__ import annotations
 
-import pytest
+import os
+
+os.environ.setdefault("NUMBA_OPT", "0")
+
+import pytest  # noqa: E402
 
 
 @pytest.fixture(autouse=True, scope="session")
