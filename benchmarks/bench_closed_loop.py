@@ -1,0 +1,107 @@
+"""Closed-loop speed: the paper's 10 s scenario, fused vs interconnected.
+
+Scenario (Section 7): SMC + RBF + new-state EKF, 20 % model uncertainty,
+disturbances d1 = 15 N m (link side) and d2 = 5 N m (motor side) during
+5.5-6.5 s, trajectory (74), default solver settings of
+:func:`fjctl.closedloop.simulate`.
+
+Run:  python benchmarks/bench_closed_loop.py [--horizon 10] [--repeats 3]
+      [--interconnect-horizon 10] [--method RK45]
+
+Measured side by side in one run:
+
+* the fused, compiled system (first call includes numba compilation; the
+  median of ``--repeats`` warm runs is reported);
+* the plain ``control.interconnect`` of the same blocks with interpreted
+  kernels (one run: it is slow);
+* wall times, RHS call counts and microseconds per RHS call, and the ratio.
+
+Writes benchmarks/results/closed_loop.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+import fjctl
+from fjctl.closedloop import SolverSettings, closed_loop, closed_loop_x0, signal, simulate
+from fjctl.ekf import ekf
+from fjctl.signals import disturbance_pulse
+from fjctl.smc import smc_controller
+
+
+def build_loop():
+    robot = fjctl.models.paper_two_link()
+    return closed_loop(
+        robot,
+        smc_controller(robot, rbf=True),
+        plant=robot.perturbed(1.2, 1.2, 1.2),
+        estimator=ekf(robot, state="new"),
+        disturbance=disturbance_pulse(robot.n),
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--horizon", type=float, default=10.0)
+    parser.add_argument("--interconnect-horizon", type=float, default=10.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--method", default=SolverSettings().method)
+    args = parser.parse_args()
+    solver = SolverSettings(method=args.method)
+    loop = build_loop()
+    x0 = closed_loop_x0(loop)
+
+    start = time.perf_counter()
+    first = simulate(loop, args.horizon, x0, solver=solver, fused=True)
+    cold = time.perf_counter() - start
+    print(f"fused, first run (compiles): {cold:.2f} s wall, {first.rhs_calls} RHS calls")
+    warm = []
+    for i in range(args.repeats):
+        start = time.perf_counter()
+        resp = simulate(loop, args.horizon, x0, solver=solver, fused=True)
+        warm.append(time.perf_counter() - start)
+        print(f"fused, warm run {i + 1}: {warm[-1]:.2f} s wall, {resp.rhs_calls} RHS calls")
+    fused_wall = statistics.median(warm)
+    fused_calls = resp.rhs_calls
+
+    start = time.perf_counter()
+    slow = simulate(loop, args.interconnect_horizon, x0, solver=solver, fused=False)
+    icon_wall = time.perf_counter() - start
+    print(f"interconnect: {icon_wall:.2f} s wall, {slow.rhs_calls} RHS calls "
+          f"({args.interconnect_horizon} s simulated)")
+
+    per_call_fused = fused_wall / fused_calls * 1e6
+    per_call_icon = icon_wall / slow.rhs_calls * 1e6
+    same_horizon = args.interconnect_horizon == args.horizon
+    ratio = icon_wall / fused_wall if same_horizon else per_call_icon / per_call_fused
+    e = signal(first, "qd") - signal(first, "q")
+    results = {
+        "scenario": "SMC+RBF+EKF(new), 20% uncertainty, d1=15, d2=5 N m in 5.5-6.5 s, (74)",
+        "solver": first.solver,
+        "horizon_s": args.horizon,
+        "fused": {"cold_wall_s": cold, "warm_wall_s_median": fused_wall, "warm_wall_s": warm,
+                  "rhs_calls": fused_calls, "us_per_rhs_call_incl_solver": per_call_fused},
+        "interconnect": {"horizon_s": args.interconnect_horizon, "wall_s": icon_wall,
+                         "rhs_calls": slow.rhs_calls, "us_per_rhs_call_incl_solver": per_call_icon},
+        "speedup": ratio,
+        "speedup_basis": "wall time, same horizon" if same_horizon else "per RHS call",
+        "rms_error_rad": np.sqrt(np.mean(e[:, first.time >= 1.0] ** 2, axis=1)).tolist(),
+    }
+    print(f"fused median {fused_wall:.2f} s ({per_call_fused:.1f} us/call incl. solver), "
+          f"interconnect {icon_wall:.2f} s ({per_call_icon:.1f} us/call): "
+          f"speed-up {ratio:.1f}x ({results['speedup_basis']})")
+    out = Path(__file__).parent / "results" / "closed_loop.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(results, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
