@@ -547,7 +547,16 @@ def _build(
         validators=validators,
         info={"robot": robot, **info},
     )
-    return KernelSystem(block)
+    sys = KernelSystem(block)
+    if info.get("deta") == "filtered":
+        # The filter's natural start depends on the inputs at t = 0 (and on
+        # the gains a simulation overrides); diagram builders
+        # (fjctl.closedloop.closed_loop_x0) call this hook.
+        def initializer(u0: Any, params: Mapping[str, Any] | None = None) -> FloatArray:
+            return initial_state(sys, u0, params=params)
+
+        block.info["initializer"] = initializer
+    return sys
 
 
 # -- public factories ------------------------------------------------------------------
@@ -820,7 +829,10 @@ def smc_controller(
     -----
     In the default ``"filtered"`` mode, start the simulation from
     :func:`initial_state` (filter on the slow manifold) rather than from
-    ``sys.x0``, which has ``hs_filt = 0``.
+    ``sys.x0``, which has ``hs_filt = 0``; the block declares it as
+    ``sys.block.info["initializer"](u0, params=None)``, which
+    :func:`fjctl.closedloop.closed_loop_x0` applies.  Pass the simulation's
+    parameter overrides: ``h_s(0)`` depends on the gains through ``u_s``.
 
     Examples
     --------
