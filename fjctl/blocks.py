@@ -105,7 +105,7 @@ def compiled_pair(
 
 
 def indexed(base: str, n: int) -> list[str]:
-    """Indexed signal names ``base[0] ... base[n-1]`` (python-control style).
+    """Indexed signal names ``base[i]`` for ``i`` in ``range(n)`` (python-control style).
 
     Parameters
     ----------
