@@ -4,11 +4,42 @@ Symbolic Spong models and their singular-perturbation decomposition, sliding-mod
 controllers with RBF compensation, extended Kalman filters, and a reproduction of
 Cheng, Liu and Lu, "Chattering-Suppressed Sliding Mode Control for Flexible-Joint
 Robot Manipulators" (Actuators, 2022).
+
+The most used names are available at the top level: :func:`closed_loop`,
+:func:`simulate`, :func:`signal`, :func:`fuse`, and the block factories
+:func:`plant`, :func:`smc_controller`, :func:`ekf`; robots come from
+:mod:`fjctl.models`.
 """
 
 from . import models
+from .closedloop import (
+    SimulationError,
+    SolverSettings,
+    closed_loop,
+    closed_loop_x0,
+    signal,
+    simulate,
+)
+from .ekf import ekf
+from .fused import fuse
+from .plant import plant
 from .robot import FlexibleJointRobot
+from .smc import smc_controller
 
 __version__ = "0.1.0"
 
-__all__ = ["FlexibleJointRobot", "__version__", "models"]
+__all__ = [
+    "FlexibleJointRobot",
+    "SimulationError",
+    "SolverSettings",
+    "__version__",
+    "closed_loop",
+    "closed_loop_x0",
+    "ekf",
+    "fuse",
+    "models",
+    "plant",
+    "signal",
+    "simulate",
+    "smc_controller",
+]
