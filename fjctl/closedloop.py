@@ -223,7 +223,9 @@ def closed_loop(
     )
 
 
-def closed_loop_x0(sys: ct.InterconnectedSystem, **overrides: Any) -> np.ndarray:
+def closed_loop_x0(
+    sys: ct.InterconnectedSystem, params: Mapping[str, Any] | None = None, **overrides: Any
+) -> np.ndarray:
     """Initial state of a diagram from its blocks' natural initial states.
 
     Each block contributes its ``x0`` attribute (fjctl blocks define one:
@@ -237,6 +239,9 @@ def closed_loop_x0(sys: ct.InterconnectedSystem, **overrides: Any) -> np.ndarray
     ----------
     sys : control.InterconnectedSystem
         A diagram (or a fused system's ``diagram``).
+    params : dict, optional
+        The parameter overrides the simulation will use (initial states
+        computed from the signals at ``t = 0`` depend on them).
     **overrides : array_like
         ``block_name=x0`` replacements.
 
@@ -271,13 +276,15 @@ def closed_loop_x0(sys: ct.InterconnectedSystem, **overrides: Any) -> np.ndarray
         and callable(getattr(getattr(s, "block", None), "info", {}).get("initializer"))
     ]
     if pending and isinstance(diagram, ct.InterconnectedSystem):
-        diagram._update_params({})
+        diagram._update_params(dict(params or {}))
         ulist, _ = diagram._compute_static_io(0.0, x0, np.zeros(diagram.ninputs))
         for i in pending:
             s = diagram.syslist[i]
             start = diagram.input_offset[i]
             inputs = ulist[start : start + s.ninputs]
-            x_block = np.asarray(s.block.info["initializer"](inputs), dtype=float)
+            x_block = np.asarray(
+                s.block.info["initializer"](inputs, params=dict(params or {})), dtype=float
+            )
             offset = diagram.state_offset[i]
             x0[offset : offset + s.nstates] = x_block
     return x0
@@ -399,7 +406,7 @@ def simulate(
         raise ValueError(
             f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
         )
-    x_init = closed_loop_x0(sys) if x0 is None else np.asarray(x0, dtype=float)
+    x_init = closed_loop_x0(sys, params) if x0 is None else np.asarray(x0, dtype=float)
     if x_init.shape != (sys.nstates,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({sys.nstates},), got {x_init.shape}")
 

@@ -36,7 +36,7 @@ import numpy as np
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .robot import FlexibleJointRobot
 
-__all__ = ["ekf", "ekf_signal_labels", "initial_estimate"]
+__all__ = ["ekf", "ekf_signal_labels", "initial_estimate", "physical_covariances"]
 
 State = Literal["conventional", "new"]
 JacobianForm = Literal["exact", "paper"]
@@ -215,6 +215,61 @@ def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
     else:
         outputs = indexed("Z_hat", n) + indexed("dZ_hat", n) + motors + links
     return {"inputs": inputs, "states": states, "outputs": outputs}
+
+
+def physical_covariances(
+    robot: FlexibleJointRobot,
+    state: State = "new",
+    *,
+    link_acceleration_var: float = 1.0,
+    motor_acceleration_var: float = 100.0,
+    position_var: float = 1.0e-6,
+    encoder_position_var: float = 1.0e-6,
+    encoder_velocity_var: float = 1.0e-4,
+) -> dict[str, np.ndarray]:
+    """Noise covariances with physical units, the same filter in either state.
+
+    The paper's ``Q = R = P0 = I`` (Section 7.2) mean different things in
+    the two state vectors (angles in (38), newton-metres in (45)) and tell
+    the filter that the motor encoders have 1 rad of noise.  These
+    covariances model process noise as acceleration noise on links and
+    motors (plus a small position term), measurement noise as encoder
+    noise, and are defined in the conventional coordinates (38); for the new
+    state (45) they are carried through the linear map ``T`` of (3)
+    (``Q_new = T Q T^T``, ``P0_new = T P0 T^T``), so the exact EKFs in the
+    two coordinates are the same filter.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+    state : {"conventional", "new"}
+    link_acceleration_var, motor_acceleration_var : float
+        Variances of the process noise on ``ddq`` and ``ddtheta`` ((rad/s^2)^2).
+    position_var : float
+        Variance of the process noise on ``q`` and ``theta`` (rad^2).
+    encoder_position_var, encoder_velocity_var : float
+        Measurement-noise variances of ``theta`` (rad^2) and ``dtheta``
+        ((rad/s)^2).  Uniform noise of amplitude 0.001 rad has variance
+        3.3e-7 rad^2.
+
+    Returns
+    -------
+    dict
+        ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``, for :func:`ekf`.
+    """
+    _check_options(state, "exact")
+    n = robot.n
+    variances = [position_var, link_acceleration_var, position_var, motor_acceleration_var]
+    Q = np.diag(np.repeat(np.asarray(variances, dtype=float), n))
+    R = np.diag(np.repeat([encoder_position_var, encoder_velocity_var], n))
+    P0 = np.eye(4 * n)
+    if state == "new":
+        K, I_n, O_n = np.diag(robot.K), np.eye(n), np.zeros((n, n))
+        T = np.block(
+            [[K, O_n, -K, O_n], [O_n, K, O_n, -K], [O_n, O_n, I_n, O_n], [O_n, O_n, O_n, I_n]]
+        )
+        Q, P0 = T @ Q @ T.T, T @ P0 @ T.T
+    return {"Q": Q, "R": R, "P0": P0}
 
 
 def initial_estimate(

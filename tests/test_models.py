@@ -184,7 +184,7 @@ def test_three_link_arm_is_the_documented_aluminium_arm():
         # the robot's stiffness and motor inertia are K and J of (2)-(3)
         ({"stiffness": [1.0e4, 0.0]}, "stiffness must be positive"),
         ({"stiffness": np.nan}, "stiffness must be positive and finite"),
-        ({"stiffness": [1.0e4] * 3}, "K must be a scalar or have length 2"),
+        ({"stiffness": [1.0e4] * 3}, "stiffness must be a scalar or have length 2"),
         ({"motor_inertia": -0.1}, "motor_inertia must be positive"),
         ({"motor_inertia": [0.1, np.inf]}, "motor_inertia must be positive and finite"),
     ],
