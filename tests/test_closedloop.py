@@ -191,8 +191,9 @@ def test_params_overridden_through_simulate_take_effect():
     assert not np.allclose(override.states, base.states, rtol=1e-6)
     # and through control.input_output_response on the fused system directly
     fused = fuse(loop)
+    params = {"smc.eps_s": [40.0, 40.0]}
     resp = ct.input_output_response(
-        fused, override.time, 0, closed_loop_x0(loop), params={"smc.eps_s": [40.0, 40.0]},
+        fused, override.time, 0, closed_loop_x0(loop, params), params=params,
         solve_ivp_method="RK45", solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8},
     )
     np.testing.assert_allclose(resp.states, override.states, rtol=1e-9, atol=1e-12)
