@@ -1,6 +1,7 @@
 """Closed-loop speed: the paper's 10 s scenario, fused vs interconnected.
 
-Scenario (Section 7): SMC + RBF + new-state EKF, 20 % model uncertainty,
+Scenario (Section 7): SMC + RBF + new-state EKF (covariances from
+:func:`fjctl.ekf.physical_covariances`), 20 % model uncertainty,
 disturbances d1 = 15 N m (link side) and d2 = 5 N m (motor side) during
 5.5-6.5 s, trajectory (74), default solver settings of
 :func:`fjctl.closedloop.simulate`.
@@ -31,7 +32,7 @@ import numpy as np
 
 import fjctl
 from fjctl.closedloop import SolverSettings, closed_loop, closed_loop_x0, signal, simulate
-from fjctl.ekf import ekf
+from fjctl.ekf import ekf, physical_covariances
 from fjctl.signals import disturbance_pulse
 from fjctl.smc import smc_controller
 
@@ -42,7 +43,9 @@ def build_loop():
         robot,
         smc_controller(robot, rbf=True),
         plant=robot.perturbed(1.2, 1.2, 1.2),
-        estimator=ekf(robot, state="new"),
+        # covariances in physical units: with the paper's Q = R = P0 = I the
+        # continuous-time filter does not track the 20 % wrong model
+        estimator=ekf(robot, state="new", **physical_covariances(robot, "new")),
         disturbance=disturbance_pulse(robot.n),
     )
 
