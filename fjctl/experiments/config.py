@@ -1,0 +1,226 @@
+"""Settings of the Section 7 reproduction: every choice the paper leaves open.
+
+:class:`Section7Config` gathers the scenario settings (horizon, disturbance
+window and amplitudes, model uncertainty, noise, seed, solvers, output rate)
+and :class:`Table2Criteria` the bands and windows of the five criteria of
+Table 2, which the paper takes from its reference [39] without definitions.
+Both are frozen dataclasses recorded in ``results.json``;
+:meth:`Section7Config.quick` is the shortened variant used by tests and
+``fjctl reproduce --quick``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..closedloop import SolverSettings
+
+__all__ = ["Section7Config", "Table2Criteria", "TRAJECTORY_74_AMPLITUDE"]
+
+#: Amplitude of trajectory (74), ``1 / (5 pi)`` rad.
+TRAJECTORY_74_AMPLITUDE = 1.0 / (5.0 * np.pi)
+
+
+@dataclass(frozen=True)
+class Table2Criteria:
+    """Bands and windows of the Table 2 criteria (our definitions; [39] gives none).
+
+    Parameters
+    ----------
+    band : float
+        Half-width (rad) of the band of the adjusting and recovery times.
+        Default: 2 % of the amplitude of trajectory (74), ``0.02 / (5 pi)``
+        = 1.27e-3 rad, the classical 2 % settling criterion applied to the
+        size of the motion.
+    steady_window : float
+        Length (s) of the final window of the steady-state error (mean
+        ``|e|``, :func:`fjctl.metrics.steady_state_error`), ending at the
+        horizon; default 1 s (the last 2.5 periods of (74)).
+    deviation_after : float
+        The maximum deviation is the peak ``|e|`` from the disturbance onset
+        to ``deviation_after`` seconds after its removal (the removal
+        transient counts); default 1 s.
+
+    Notes
+    -----
+    With a disturbance applied during ``[t_on, t_off)`` and horizon ``T``:
+
+    * adjusting time: :func:`fjctl.metrics.adjusting_time` on ``[0, t_on]``
+      (the initial transient from the arm at rest, ended by the disturbance);
+    * recovery time: :func:`fjctl.metrics.recovery_time` from ``t_on`` to
+      ``t_off`` (recovery while the disturbance acts; ``inf`` if the error
+      is still outside the band at ``t_off``); the recovery after the
+      removal, from ``t_off`` to ``T``, is recorded too;
+    * steady-state error: mean ``|e|`` on ``(T - steady_window, T]``;
+    * maximum deviation: peak ``|e|`` on ``[t_on, t_off + deviation_after]``;
+    * RMS (rows e1, e2, e): :func:`fjctl.metrics.rms` and
+      :func:`fjctl.metrics.rms_norm` on the whole run ``[0, T]``.
+    """
+
+    band: float = 0.02 * TRAJECTORY_74_AMPLITUDE
+    steady_window: float = 1.0
+    deviation_after: float = 1.0
+
+    def windows(self, t_on: float, t_off: float, horizon: float) -> dict[str, Any]:
+        """The windows (s) of every criterion for a run.
+
+        Parameters
+        ----------
+        t_on, t_off : float
+            Disturbance window (s).
+        horizon : float
+            Simulated time (s).
+
+        Returns
+        -------
+        dict
+            ``band`` (rad) and one ``[start, stop]`` per criterion.
+        """
+        return {
+            "band_rad": self.band,
+            "adjusting_time": [0.0, t_on],
+            "recovery_time": [t_on, t_off],
+            "recovery_time_after_removal": [t_off, horizon],
+            "steady_state_error": [horizon - self.steady_window, horizon],
+            "maximum_deviation": [t_on, min(t_off + self.deviation_after, horizon)],
+            "rms": [0.0, horizon],
+        }
+
+
+@dataclass(frozen=True)
+class Section7Config:
+    """Scenario settings of Section 7 (the defaults reproduce the paper's setup).
+
+    Parameters
+    ----------
+    horizon : float
+        Simulated time (s) of the tracking scenarios (Figures 4-7, 10-15);
+        the paper's figures span 10 s.
+    disturbance_window : (float, float)
+        ``[t_on, t_off)`` of the disturbance torques (s): 5.5-6.5 s.
+    d_link, d_motor : float
+        ``d1`` (slow subsystem, applied on the link side of (1)) and ``d2``
+        (fast subsystem, motor side of (2)) in N m: 15 and 5.
+    uncertainty : float
+        Factor on ``M``, ``C`` and ``G`` of the plant (1.2: the 20 % of
+        Section 7); controllers and EKFs keep the nominal model.
+    eps_s_values : tuple of float
+        Switching gains of the plain SMC in Section 7.1: 10, 40, 50.
+    noise_amplitude : float
+        Uniform noise amplitude (rad) on the measured motor positions
+        (Section 7.2: 0.001 rad), seeded by ``seed``.
+    seed : int
+        Seed of the measurement noise.
+    ekf_horizon : float
+        Length (s) of the EKF comparison of Section 7.2 (a), the "trip of
+        time T = 0.6 s" of Table 1; the RMS values use the whole trip.
+    rate : float
+        Output sample rate (Hz); chattering measures are computed on this
+        grid.
+    chattering_window : (float, float) or None
+        Window (s) of the chattering measures: after the initial transient,
+        before the disturbance; None means ``[1, t_on]``.
+    hf_cutoff_hz : float
+        Cutoff of the high-frequency power share (Hz): 10 times the
+        2.5 Hz of trajectory (74).
+    solver : SolverSettings
+        Integrator of the loops without estimators (few states, stiff:
+        BDF with the compiled Jacobian).
+    solver_ekf : SolverSettings
+        Integrator of the loops with EKFs (over 100 states: a
+        finite-difference Jacobian per step costs more than the explicit
+        steps it saves).
+    ekf_sample_time : float
+        Sampling period ``Ts`` (s) of the "per-sample" reading of the
+        paper's ``Q = R = I``: a filter run once per closed-loop cycle with
+        those covariances per sample is, in continuous time, the filter with
+        ``Q / Ts`` and ``R Ts`` (the paper does not state its period; 1 ms).
+    variants : bool
+        Also simulate the per-sample reading (EKF comparison and
+        SMC+RBF+EKF), besides the covariances as printed.
+    timing_repeats : int
+        Repeats of the EKF evaluation timing (medians reported).
+    criteria : Table2Criteria
+        Bands and windows of Table 2.
+    quick_mode : bool
+        Whether this is the shortened variant (:meth:`quick`).
+    """
+
+    horizon: float = 10.0
+    disturbance_window: tuple[float, float] = (5.5, 6.5)
+    d_link: float = 15.0
+    d_motor: float = 5.0
+    uncertainty: float = 1.2
+    eps_s_values: tuple[float, ...] = (10.0, 40.0, 50.0)
+    noise_amplitude: float = 1.0e-3
+    seed: int = 20220
+    ekf_horizon: float = 0.6
+    rate: float = 1000.0
+    chattering_window: tuple[float, float] | None = None
+    hf_cutoff_hz: float = 25.0
+    solver: SolverSettings = field(default_factory=lambda: SolverSettings("BDF"))
+    solver_ekf: SolverSettings = field(default_factory=lambda: SolverSettings("RK45"))
+    ekf_sample_time: float = 1.0e-3
+    variants: bool = True
+    timing_repeats: int = 15
+    criteria: Table2Criteria = field(default_factory=Table2Criteria)
+    quick_mode: bool = False
+
+    @classmethod
+    def quick(cls) -> Section7Config:
+        """The shortened variant: 3 s runs with the disturbance at 2.0-2.5 s.
+
+        Same controllers, plant, gains and noise; the disturbance window is
+        moved to 2.0-2.5 s so that it falls inside the shorter run, the
+        steady-state window shortens to 0.5 s, the chattering window is
+        ``[1, 2]`` s, the per-sample variants are skipped and the timing
+        has fewer repeats.
+
+        Returns
+        -------
+        Section7Config
+        """
+        return cls(
+            horizon=3.0,
+            disturbance_window=(2.0, 2.5),
+            variants=False,
+            timing_repeats=5,
+            criteria=Table2Criteria(steady_window=0.5, deviation_after=0.5),
+            quick_mode=True,
+        )
+
+    @property
+    def t_on(self) -> float:
+        """Disturbance onset (s)."""
+        return float(self.disturbance_window[0])
+
+    @property
+    def t_off(self) -> float:
+        """Disturbance removal (s)."""
+        return float(self.disturbance_window[1])
+
+    @property
+    def chattering(self) -> tuple[float, float]:
+        """The chattering window (s)."""
+        if self.chattering_window is not None:
+            return (float(self.chattering_window[0]), float(self.chattering_window[1]))
+        return (1.0, self.t_on)
+
+    def record(self) -> dict[str, Any]:
+        """JSON-serialisable description of these settings."""
+        out = dataclasses.asdict(self)
+        out["chattering_window"] = list(self.chattering)
+        out["solver"] = dataclasses.asdict(self.solver)
+        out["solver_ekf"] = dataclasses.asdict(self.solver_ekf)
+        out["criteria"] = self.criteria.windows(self.t_on, self.t_off, self.horizon)
+        for key, value in out.items():
+            if isinstance(value, tuple):
+                out[key] = list(value)
+        for solver in ("solver", "solver_ekf"):
+            if not np.isfinite(out[solver]["max_step"]):
+                out[solver]["max_step"] = None
+        return out

@@ -1,0 +1,218 @@
+"""Closed loops of Section 7 and their initial states.
+
+Full-state loops and single-estimator loops come from
+:func:`fjctl.closedloop.closed_loop`.  Section 7.2 (a) compares two EKFs on
+the *same* measurements, which :func:`closed_loop` (one estimator slot) does
+not wire; :func:`twin_ekf_loop` builds that diagram with
+:func:`control.interconnect` by signal name, in the same conventions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from ..closedloop import closed_loop, closed_loop_x0
+from ..plant import plant as make_plant
+from ..reference import Trajectory, reference_system
+from ..robot import FlexibleJointRobot
+from ..smc import initial_state
+
+__all__ = ["controller_inputs_t0", "full_state_loop", "loop_x0", "twin_ekf_loop"]
+
+
+def _labels(sys: ct.InputOutputSystem, base: str, which: str) -> list[str]:
+    labels = sys.input_labels if which == "inputs" else sys.output_labels
+    return [lab for lab in labels if lab.split("[", 1)[0] == base]
+
+
+def _connect(
+    rows: list[list[str]],
+    dst: ct.InputOutputSystem,
+    dst_base: str,
+    sources: Sequence[tuple[ct.InputOutputSystem, str]],
+) -> None:
+    """Wire ``dst.dst_base[i]`` to the sum of ``src.src_base[i]`` over ``sources``."""
+    for i, lab in enumerate(_labels(dst, dst_base, "inputs")):
+        row = [f"{dst.name}.{lab}"]
+        for src, src_base in sources:
+            row.append(f"{src.name}.{_labels(src, src_base, 'outputs')[i]}")
+        rows.append(row)
+
+
+def twin_ekf_loop(
+    controller: ct.InputOutputSystem,
+    plant_robot: FlexibleJointRobot,
+    trajectory: Trajectory,
+    estimators: Sequence[ct.InputOutputSystem],
+    noise: ct.InputOutputSystem,
+    *,
+    name: str = "twin_ekf",
+) -> ct.InterconnectedSystem:
+    """Full-state feedback loop with several EKFs observing the same measurements.
+
+    The controller is fed by the plant (Section 7.1's full-state feedback),
+    so the estimators do not act on the loop; each sees the same noisy
+    motor measurements ``theta + n_theta``, ``dtheta + n_dtheta`` and the
+    same applied torque ``u`` (Section 7.2: the two EKFs are compared on
+    identical data).
+
+    Parameters
+    ----------
+    controller : control.InputOutputSystem
+        Controller with inputs ``qd, dqd, ddqd, q, dq, theta, dtheta``.
+    plant_robot : FlexibleJointRobot
+        The true robot (e.g. ``robot.perturbed(1.2, 1.2, 1.2)``).
+    trajectory : Trajectory
+        Desired link trajectory.
+    estimators : sequence of control.InputOutputSystem
+        EKF blocks (:func:`fjctl.ekf.ekf`) with distinct names.
+    noise : control.InputOutputSystem
+        Measurement noise block (:func:`fjctl.signals.measurement_noise`).
+    name : str
+        Name of the diagram.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        Outputs: reference, controller and plant signals under their own
+        names (``q[0]``, ``u[1]``, ...), estimator signals prefixed with the
+        estimator's name (``ekf_new_q_hat[0]``), noise ``n_theta[i]``.
+    """
+    ref = reference_system(trajectory)
+    plant = make_plant(plant_robot)
+    rows: list[list[str]] = []
+    for base in ("qd", "dqd", "ddqd"):
+        _connect(rows, controller, base, [(ref, base)])
+    for base in ("q", "dq", "theta", "dtheta"):
+        _connect(rows, controller, base, [(plant, base)])
+    _connect(rows, plant, "u", [(controller, "u")])
+    for est in estimators:
+        _connect(rows, est, "theta_m", [(plant, "theta"), (noise, "n_theta")])
+        _connect(rows, est, "dtheta_m", [(plant, "dtheta"), (noise, "n_dtheta")])
+        _connect(rows, est, "u", [(controller, "u")])
+    blocks = [ref, controller, plant, *estimators, noise]
+    outlist, labels = [], []
+    est_names = {est.name for est in estimators}
+    for blk in blocks:
+        for lab in blk.output_labels:
+            outlist.append(f"{blk.name}.{lab}")
+            labels.append(f"{blk.name}_{lab}" if blk.name in est_names else lab)
+    return ct.interconnect(
+        blocks,
+        connections=rows,
+        inplist=[],
+        outlist=outlist,
+        outputs=labels,
+        name=name,
+        check_unused=False,
+    )
+
+
+def controller_inputs_t0(
+    trajectory: Trajectory, q: Any, dq: Any, theta: Any, dtheta: Any
+) -> dict[str, np.ndarray]:
+    """The controller's inputs at ``t = 0`` (for :func:`fjctl.smc.initial_state`).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        Desired trajectory (gives ``qd, dqd, ddqd`` at 0).
+    q, dq, theta, dtheta : array_like, shape (n,)
+        What the controller is fed at 0 (plant state or initial estimate).
+
+    Returns
+    -------
+    dict
+        ``{"qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta"}`` arrays.
+    """
+    qd, dqd, ddqd = trajectory.evaluate(0.0)
+    vals = {"q": q, "dq": dq, "theta": theta, "dtheta": dtheta}
+    out = {"qd": qd, "dqd": dqd, "ddqd": ddqd}
+    out.update({k: np.asarray(v, dtype=float).reshape(-1) for k, v in vals.items()})
+    return out
+
+
+def loop_x0(
+    loop: ct.InterconnectedSystem,
+    controller: ct.InputOutputSystem,
+    trajectory: Trajectory,
+    feedback0: Mapping[str, Any],
+    **overrides: Any,
+) -> np.ndarray:
+    """Initial state of a loop, the SMC's derivative filter started at ``h_s(0)``.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        The diagram.
+    controller : control.InputOutputSystem
+        Its controller block.  For fjctl sliding-mode controllers in the
+        ``"filtered"`` mode the filter state is set by
+        :func:`fjctl.smc.initial_state` (no start-up kick); other
+        controllers keep their natural initial state (SMC+DO's momentum
+        integral ``sigma(0) = (M + J) dq(0) = 0`` for a start at rest).
+    trajectory : Trajectory
+        Desired trajectory.
+    feedback0 : mapping
+        ``q, dq, theta, dtheta`` the controller sees at 0.
+    **overrides : array_like
+        Further ``block_name=x0`` overrides (plant, estimators).
+
+    Returns
+    -------
+    ndarray
+    """
+    block_info = getattr(getattr(controller, "block", None), "info", {})
+    inputs = controller_inputs_t0(trajectory, **feedback0)
+    if block_info.get("controller") in ("smc", "slow_smc", "fast_smc"):
+        overrides[controller.name] = initial_state(controller, inputs)
+    elif callable(block_info.get("initializer")):
+        # labels "qd[0]", "qd[1]", ...: base name and index
+        vector = np.array([inputs[lab.split("[", 1)[0]][int(lab.split("[", 1)[1][:-1])]
+                           for lab in controller.input_labels])
+        overrides[controller.name] = block_info["initializer"](vector)
+    return closed_loop_x0(loop, **overrides)
+
+
+def full_state_loop(
+    robot: FlexibleJointRobot,
+    controller: ct.InputOutputSystem,
+    plant_robot: FlexibleJointRobot,
+    trajectory: Trajectory,
+    *,
+    disturbance: ct.InputOutputSystem | None = None,
+    estimator: ct.InputOutputSystem | None = None,
+    noise: ct.InputOutputSystem | None = None,
+) -> ct.InterconnectedSystem:
+    """:func:`fjctl.closedloop.closed_loop` with the Section 7 blocks.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot.
+    controller : control.InputOutputSystem
+        Controller block.
+    plant_robot : FlexibleJointRobot
+        The true robot.
+    trajectory : Trajectory
+        Desired trajectory.
+    disturbance, estimator, noise : control.InputOutputSystem, optional
+        As in :func:`fjctl.closedloop.closed_loop`.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+    """
+    return closed_loop(
+        robot,
+        controller,
+        plant=plant_robot,
+        reference=trajectory,
+        disturbance=disturbance,
+        estimator=estimator,
+        noise=noise,
+    )

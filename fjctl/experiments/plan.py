@@ -1,0 +1,183 @@
+"""Which runs a reproduction needs, grouped for compilation, optionally in parallel.
+
+Compiling a fused closed loop costs far more than simulating it, and runs of
+the same diagram structure share one compilation within a process.  The
+runs are therefore grouped into :class:`Task` objects by structure (the
+three plain-SMC gains together, the EKF comparison runs with the EKF
+timing, ...).  :func:`execute` runs the tasks in this process or in worker
+processes (``jobs > 1``, one task per worker at a time, longest first) and
+returns one :class:`~fjctl.experiments.runner.RunCache` with every result;
+the scenario functions then find their runs there.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+from ..models import paper_two_link
+from .config import Section7Config
+from .runner import Progress, RunCache, RunResult
+from .runs import ControllerSpec, ekf_comparison_run, tracking_run
+from .scenarios import ekf_timing
+
+__all__ = ["RunRequest", "SECTIONS", "Task", "execute", "plan"]
+
+#: Section names accepted by ``--only``.
+SECTIONS = ("7.1", "7.2", "7.3")
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run to simulate (see :mod:`fjctl.experiments.runs`).
+
+    Parameters
+    ----------
+    kind : {"tracking", "ekf_comparison"}
+        :func:`~fjctl.experiments.runs.tracking_run` or
+        :func:`~fjctl.experiments.runs.ekf_comparison_run`.
+    spec : ControllerSpec, optional
+        The controller of a tracking run.
+    with_ekf : bool
+        Tracking run with the EKF in the loop.
+    reading : {"printed", "per_sample"}
+        Covariance reading of the EKFs.
+    plant_scale : float, optional
+        Plant factor of an EKF comparison run (default the uncertainty).
+    """
+
+    kind: str
+    spec: ControllerSpec | None = None
+    with_ekf: bool = False
+    reading: str = "printed"
+    plant_scale: float | None = None
+
+    def execute(self, cache: RunCache, cfg: Section7Config, progress: Progress) -> RunResult:
+        """Simulate (or fetch from ``cache``) this run."""
+        robot = paper_two_link()
+        if self.kind == "ekf_comparison":
+            return ekf_comparison_run(cache, cfg, robot, plant_scale=self.plant_scale,
+                                      reading=self.reading, progress=progress)
+        if self.spec is None:
+            raise ValueError("a tracking run needs a controller spec")
+        return tracking_run(cache, cfg, robot, self.spec, with_ekf=self.with_ekf,
+                            reading=self.reading, progress=progress)
+
+
+@dataclass(frozen=True)
+class Task:
+    """Runs of one diagram structure (one compilation), simulated in order.
+
+    Parameters
+    ----------
+    name : str
+        For progress lines.
+    requests : tuple of RunRequest
+        The runs.
+    timing : bool
+        Measure the EKF computation period afterwards (needs the EKF
+        comparison run, whose compiled filters it reuses).
+    cost : float
+        Rough relative cost, to start the longest tasks first.
+    """
+
+    name: str
+    requests: tuple[RunRequest, ...]
+    timing: bool = False
+    cost: float = 1.0
+
+
+def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
+    """The tasks the given sections need, longest first.
+
+    Parameters
+    ----------
+    cfg : Section7Config
+        Settings (``eps_s_values``, ``variants``).
+    sections : iterable of str
+        Any of ``"7.1"``, ``"7.2"``, ``"7.3"``.
+
+    Returns
+    -------
+    list of Task
+    """
+    wanted = set(sections)
+    unknown = wanted - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown sections {sorted(unknown)}; choose from {SECTIONS}")
+    rbf = ControllerSpec("smc", rbf=True)
+    tasks: list[Task] = []
+    if "7.2" in wanted or "7.3" in wanted:
+        reqs = [RunRequest("tracking", rbf, with_ekf=True)]
+        if cfg.variants:
+            reqs.append(RunRequest("tracking", rbf, with_ekf=True, reading="per_sample"))
+        tasks.append(Task("SMC+RBF+EKF", tuple(reqs), cost=4.0 + 3.0 * cfg.variants))
+    if "7.2" in wanted:
+        reqs = [RunRequest("ekf_comparison"), RunRequest("ekf_comparison", plant_scale=1.0)]
+        if cfg.variants:
+            reqs.append(RunRequest("ekf_comparison", reading="per_sample"))
+        tasks.append(Task("EKF comparison", tuple(reqs), timing=True, cost=3.0))
+    if "7.1" in wanted:
+        plain = tuple(RunRequest("tracking", ControllerSpec("smc", eps_s=e))
+                      for e in cfg.eps_s_values)
+        tasks.append(Task("SMC", plain, cost=2.0))
+    if wanted & {"7.1", "7.2"}:
+        tasks.append(Task("SMC+RBF", (RunRequest("tracking", rbf),), cost=1.5))
+    if "7.3" in wanted:
+        tasks.append(Task("SMC+DO", (RunRequest("tracking", ControllerSpec("smc_do")),),
+                          cost=1.2))
+        tasks.append(Task("SPC+FFC", (RunRequest("tracking", ControllerSpec("spc_ffc")),),
+                          cost=1.0))
+    return sorted(tasks, key=lambda t: -t.cost)
+
+
+def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None) -> RunCache:
+    """Execute one task; in a worker process, progress goes to its stdout."""
+    say: Progress = progress or (lambda line: print(f"[{task.name}] {line.strip()}",
+                                                    flush=True))
+    cache = RunCache()
+    for request in task.requests:
+        request.execute(cache, cfg, say)
+    if task.timing:
+        ekf_timing(cache, cfg, paper_two_link(), say)
+    return cache
+
+
+def execute(
+    tasks: Sequence[Task], cfg: Section7Config, *, jobs: int = 1, progress: Progress = print
+) -> RunCache:
+    """Simulate every run of ``tasks``; return them in one cache.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+        From :func:`plan`.
+    cfg : Section7Config
+        Settings.
+    jobs : int
+        Worker processes; 1 runs everything in this process (compiled
+        kernels then stay available to later calls in the process).
+    progress : callable
+        Progress lines (in-process runs; workers print their own, prefixed
+        with the task name).
+
+    Returns
+    -------
+    RunCache
+    """
+    cache = RunCache()
+    if jobs <= 1 or len(tasks) <= 1:
+        for task in tasks:
+            progress(f"[{task.name}]")
+            cache.update(_run_task(task, cfg, progress))
+        return cache
+    # "spawn": a fresh interpreter per worker; forking a process that has
+    # initialised LLVM and numba's threads is not safe.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        futures = [pool.submit(_run_task, task, cfg) for task in tasks]
+        for future in futures:
+            cache.update(future.result())
+    return cache

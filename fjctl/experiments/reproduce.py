@@ -1,0 +1,108 @@
+"""One call that reproduces Section 7: runs, figures, tables, results, report."""
+
+from __future__ import annotations
+
+import datetime
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from .config import Section7Config
+from .figures import write_figures
+from .plan import SECTIONS, execute, plan
+from .report import machine, write_outputs
+from .runner import Progress
+from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
+
+__all__ = ["reproduce"]
+
+
+def _numba_opt() -> str:
+    from numba.core import config as numba_config
+
+    return str(getattr(numba_config, "OPT", "unknown"))
+
+
+def reproduce(
+    out_dir: str | Path,
+    *,
+    sections: Iterable[str] = SECTIONS,
+    quick: bool = False,
+    jobs: int = 1,
+    formats: Iterable[str] = ("png", "pdf"),
+    command: str = "fjctl reproduce",
+    progress: Progress = print,
+) -> dict[str, Any]:
+    """Run the scenarios of Section 7 and write figures, tables, results and report.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output directory (created if needed).
+    sections : iterable of str
+        Any of ``"7.1"``, ``"7.2"``, ``"7.3"`` (default all).
+    quick : bool
+        Shortened runs (:meth:`Section7Config.quick`), for tests.
+    jobs : int
+        Worker processes for the simulations (1: all in this process).
+    formats : iterable of str
+        Figure formats.
+    command : str
+        Recorded in ``results.json`` and ``report.md``.
+    progress : callable
+        Progress lines.
+
+    Returns
+    -------
+    dict
+        The content of ``results.json``.
+    """
+    start = time.perf_counter()
+    started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    out = Path(out_dir)
+    wanted = [s for s in SECTIONS if s in set(sections)]
+    cfg = Section7Config.quick() if quick else Section7Config()
+    host = machine()
+    progress(f"fjctl reproduce: sections {', '.join(wanted)}, "
+             f"{'quick' if quick else 'full'} settings, {jobs} job(s), output {out}")
+    tasks = plan(cfg, wanted)
+    cache = execute(tasks, cfg, jobs=jobs, progress=progress)
+    sim_done = time.perf_counter()
+    progress(f"simulations done in {sim_done - start:.1f} s")
+
+    def say(line: str) -> None:
+        # The scenario functions find every run cached; keep their headers.
+        if not line.startswith("  "):
+            progress(line)
+
+    s71 = scenario_7_1(config=cfg, cache=cache, progress=say) if "7.1" in wanted else None
+    s72 = scenario_7_2(config=cfg, cache=cache, progress=say) if "7.2" in wanted else None
+    s73 = scenario_7_3(config=cfg, cache=cache, progress=say) if "7.3" in wanted else None
+    figures = write_figures(out, s71, s72, s73, formats=tuple(formats))
+    progress(f"wrote {len(figures)} figure files to {out}")
+    runs = cache.runs()
+    total = time.perf_counter() - start
+    meta = {
+        "command": command,
+        "quick": quick,
+        "sections": wanted,
+        "jobs": jobs,
+        "started_utc": started,
+        "total_wall_time_s": total,
+        "simulations_wall_time_s": sim_done - start,
+        "compile_wall_time_s": sum(r.compile_time for r in runs.values()),
+        "simulation_wall_time_s": sum(r.wall_time for r in runs.values()),
+        "simulated_time_s": sum(r.horizon for r in runs.values()),
+        "rhs_calls": sum(r.rhs_calls for r in runs.values()),
+        "wall_time_note": "compile and simulation sums add over runs (and over worker "
+        "processes when jobs > 1); total_wall_time_s is the elapsed time",
+        "numba_opt_level": _numba_opt(),
+        "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
+    }
+    results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures)
+    for claim in results["claims"]:
+        progress(f"  {claim['id']:6s} {claim['verdict']:18s} {claim['why']}")
+    progress(f"fjctl reproduce: done in {time.perf_counter() - start:.1f} s; see "
+             f"{out / 'report.md'}")
+    return results

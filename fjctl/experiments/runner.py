@@ -1,0 +1,254 @@
+"""Simulation runs of Section 7: build, compile, simulate, keep the signals.
+
+A :class:`RunResult` is what every scenario of :mod:`fjctl.experiments.scenarios`
+works with: the sampled output signals of one closed-loop simulation (plain
+arrays, keyed by signal name), the solver settings, the number of right-hand
+side calls and the wall times of compilation and integration.  Results are
+computed once and shared between scenarios through an explicit
+:class:`RunCache` (Section 7.2 (b) reuses the SMC+RBF run of Section 7.1, and
+Section 7.3 the SMC+RBF+EKF run of Section 7.2 (b)).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from ..closedloop import SolverSettings, simulate
+from ..fused import FusedSystem
+
+__all__ = ["ContiguousFusedSystem", "Progress", "RunCache", "RunResult", "run_loop"]
+
+#: Where progress lines go: ``print`` by default, a no-op in tests.
+Progress = Callable[[str], None]
+
+
+class ContiguousFusedSystem(FusedSystem):
+    """A :class:`~fjctl.fused.FusedSystem` that hands its kernels contiguous arrays.
+
+    python-control reconstructs the outputs column by column from its state
+    matrix (``x[:, i]``, a strided view), and the stock fused system passes
+    such views on to numba unchanged.  Each new array layout is a new numba
+    specialisation, so the first simulation of every diagram compiled the
+    whole fused loop a second time (tens of seconds per structure here).
+    Copying the state into a contiguous array costs well under a microsecond
+    and keeps one specialisation per structure.  The numbers are unchanged.
+    """
+
+    def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
+        return self._rhs_fn(
+            float(t),
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(u, dtype=float),
+            self._thetas,
+        )
+
+    def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
+        return self._eval_fn(
+            float(t),
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(u, dtype=float),
+            self._thetas,
+            True,
+        )[1]
+
+    def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
+        """Forward-difference Jacobian of the fused right-hand side (compiled)."""
+        return self._jac_fn(
+            float(t),
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(u, dtype=float).reshape(-1),
+            self._thetas,
+        )
+
+
+def _base(label: str) -> str:
+    return label.split("[", 1)[0]
+
+
+@dataclass
+class RunResult:
+    """Sampled signals and bookkeeping of one closed-loop simulation.
+
+    Attributes
+    ----------
+    key : str
+        Identifier, e.g. ``"smc_eps10"``.
+    label : str
+        Legend label, e.g. ``"SMC (eps_s = 10)"``.
+    time : ndarray, shape (N,)
+        Output times (s).
+    signals : dict of str to ndarray, shape (n, N)
+        Every output of the diagram, keyed by its base name (``"q"``, ``"u"``,
+        ``"s_s"``, ``"ekf_new_q_hat"`` ...).
+    horizon : float
+        Simulated time (s).
+    solver : dict
+        Integrator settings as recorded by :func:`fjctl.closedloop.simulate`.
+    rhs_calls : int
+        Right-hand-side evaluations of the integration.
+    compile_time : float
+        Wall time (s) of fusing the diagram and compiling (or fetching) its
+        kernels; zero-ish when a diagram of the same structure was compiled
+        before in this process.
+    wall_time : float
+        Wall time (s) of the integration and output reconstruction.
+    settings : dict
+        Everything that defines the run (controller, plant, estimator,
+        trajectory, disturbance, noise, initial states), JSON-serialisable.
+    final_states : dict of str to ndarray
+        Each block's state at the end of the run, by block name (an EKF's
+        ``[xhat, P]`` for instance).
+    """
+
+    key: str
+    label: str
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+    horizon: float
+    solver: dict[str, Any]
+    rhs_calls: int
+    compile_time: float
+    wall_time: float
+    settings: dict[str, Any] = field(default_factory=dict)
+    final_states: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def error(self) -> np.ndarray:
+        """Tracking error ``e = q_d - q`` (18) of the true links, shape (N, n)."""
+        return (self.signals["qd"] - self.signals["q"]).T
+
+    def record(self) -> dict[str, Any]:
+        """The bookkeeping of this run, for ``results.json`` (no signals)."""
+        return {
+            "label": self.label,
+            "simulated_time_s": self.horizon,
+            "output_samples": int(self.time.size),
+            "solver": self.solver,
+            "rhs_calls": self.rhs_calls,
+            "compile_wall_time_s": self.compile_time,
+            "simulation_wall_time_s": self.wall_time,
+            "settings": self.settings,
+        }
+
+
+class RunCache:
+    """Runs by key, shared between scenarios of one reproduction.
+
+    An explicit object (not module state): create one per reproduction and
+    pass it to every scenario function so that shared runs are simulated
+    once.
+    """
+
+    def __init__(self) -> None:
+        self._runs: dict[str, RunResult] = {}
+        #: Other shared results by name (e.g. the EKF timing of Table 1).
+        self.extras: dict[str, Any] = {}
+
+    def get(self, key: str) -> RunResult | None:
+        """The run stored under ``key``, or None."""
+        return self._runs.get(key)
+
+    def put(self, run: RunResult) -> RunResult:
+        """Store ``run`` under its key and return it."""
+        self._runs[run.key] = run
+        return run
+
+    def runs(self) -> dict[str, RunResult]:
+        """All stored runs, in the order they were stored."""
+        return dict(self._runs)
+
+    def update(self, other: RunCache) -> None:
+        """Take over the runs and extras of ``other``."""
+        self._runs.update(other._runs)
+        self.extras.update(other.extras)
+
+
+def run_loop(
+    key: str,
+    label: str,
+    loop: ct.InterconnectedSystem,
+    x0: np.ndarray,
+    horizon: float,
+    *,
+    solver: SolverSettings,
+    rate: float,
+    settings: Mapping[str, Any],
+    progress: Progress = print,
+    params: Mapping[str, Any] | None = None,
+) -> RunResult:
+    """Fuse, compile and simulate one diagram; keep every output signal.
+
+    Parameters
+    ----------
+    key, label : str
+        Run identifier and legend label.
+    loop : control.InterconnectedSystem
+        Diagram of fjctl kernel blocks.
+    x0 : ndarray
+        Initial state of the diagram.
+    horizon : float
+        Final time (s).
+    solver : SolverSettings
+        Integrator settings.
+    rate : float
+        Output sample rate (Hz).
+    settings : mapping
+        Description of the run (recorded as is).
+    progress : callable
+        Receives one line at the start and one at the end of the run.
+    params : mapping, optional
+        Parameter overrides for the simulation.
+
+    Returns
+    -------
+    RunResult
+    """
+    progress(f"  {label}: simulating {horizon:g} s ...")
+    start = time.perf_counter()
+    fused = ContiguousFusedSystem(loop)
+    # Compile (or fetch) the derivative and output functions before timing
+    # the integration, so the two costs are reported apart.
+    fused._update_params(dict(params or {}))
+    fused._rhs(0.0, x0, np.zeros(0))
+    fused._out(0.0, x0, np.zeros(0))
+    if solver.method in ("LSODA", "BDF", "Radau"):
+        fused.jacobian(0.0, x0)
+    compile_time = time.perf_counter() - start
+    resp = simulate(fused, horizon, x0, params=params, rate=rate, solver=solver, fused=True)
+    labels = list(resp.output_labels)
+    outputs = np.asarray(resp.outputs)
+    groups: dict[str, list[int]] = {}
+    for i, lab in enumerate(labels):
+        groups.setdefault(_base(lab), []).append(i)
+    signals = {name: outputs[rows].copy() for name, rows in groups.items()}
+    x_end = np.asarray(resp.states)[:, -1]
+    final_states = {
+        sub.name: x_end[offset : offset + sub.nstates].copy()
+        for sub, offset in zip(loop.syslist, loop.state_offset, strict=True)
+    }
+    run = RunResult(
+        key=key,
+        label=label,
+        time=np.asarray(resp.time, dtype=float).copy(),
+        signals=signals,
+        horizon=float(horizon),
+        solver=dict(resp.solver),
+        rhs_calls=int(resp.rhs_calls),
+        compile_time=compile_time,
+        wall_time=float(resp.wall_time),
+        settings=dict(settings),
+        final_states=final_states,
+    )
+    progress(
+        f"  {label}: done, {horizon:g} s simulated in {run.wall_time:.1f} s wall "
+        f"(+{compile_time:.1f} s compile), {run.rhs_calls} rhs calls"
+    )
+    return run

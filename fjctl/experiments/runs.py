@@ -1,0 +1,340 @@
+"""The closed-loop runs of Section 7, each built, simulated and cached once.
+
+Every run starts with the arm at rest at ``q = theta = 0`` (an equilibrium:
+``G(0) = 0``, so ``Z(0) = 0``), the plant being the 20 %-perturbed arm
+(:meth:`fjctl.robot.FlexibleJointRobot.perturbed`) and every controller and
+estimator using the nominal one.  The desired trajectory starts elsewhere
+(``q_d(0) != 0`` for (74)), so each run opens with a tracking transient.
+RBF weights start at zero; the SMC's filtered ``dh_s/dt`` starts on the slow
+manifold (:func:`fjctl.smc.initial_state`); SMC+DO's momentum integral
+starts at ``(M + J) dq(0) = 0``.  EKFs start at the true initial state with
+``P(0) = I`` and use ``Q = R = I`` (Section 7.2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..baselines import spc_ffc_controller, spc_ffc_default_gains
+from ..blocks import KernelSystem
+from ..ekf import ekf
+from ..gains import PAPER_GAINS, gain_names
+from ..reference import Trajectory, paper_trajectory_74, paper_trajectory_75
+from ..robot import FlexibleJointRobot
+from ..signals import disturbance_pulse, measurement_noise
+from ..smc import smc_controller
+from .config import Section7Config
+from .loops import full_state_loop, loop_x0, twin_ekf_loop
+from .runner import Progress, RunCache, RunResult, run_loop
+from .smc_do import smc_do_filtered
+
+__all__ = [
+    "COVARIANCE_READINGS",
+    "ControllerSpec",
+    "EKF_VARIANTS",
+    "ekf_comparison_run",
+    "ekf_covariances",
+    "tracking_run",
+]
+
+#: How the paper's "Q = I, R = I" is read: as printed for the continuous-time
+#: filter (42)-(44), or per sample of a filter run once per closed-loop cycle.
+COVARIANCE_READINGS = ("printed", "per_sample")
+
+#: The EKFs of Section 7.2: (block name, state, Jacobian, legend label).
+EKF_VARIANTS: tuple[tuple[str, str, str, str], ...] = (
+    ("ekf_conv", "conventional", "exact", "EKF-Conventional state (38)-(40)"),
+    ("ekf_new", "new", "paper", "EKF-New state (45)-(47)"),
+    ("ekf_new_exact", "new", "exact", "EKF-New state, exact Jacobian of (46)"),
+)
+
+#: The EKF of the SMC+RBF+EKF controller: the paper's new-state filter with (47).
+PROPOSED_EKF = ("ekf", "new", "paper")
+
+
+def _jsonable(value: Any) -> Any:
+    arr = np.asarray(value)
+    if arr.dtype.kind in "fiu":
+        return arr.tolist() if arr.ndim else float(arr)
+    return value
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One controller of Section 7.
+
+    Parameters
+    ----------
+    kind : {"smc", "smc_do", "spc_ffc"}
+        The paper's SMC / SMC+RBF (:func:`fjctl.smc.smc_controller`), SMC+DO
+        (:func:`fjctl.baselines.smc_do_controller`) or SPC+FFC
+        (:func:`fjctl.baselines.spc_ffc_controller`).
+    rbf : bool
+        RBF compensation (SMC only).
+    eps_s : float
+        Switching gain ``eps_s`` (SMC and SMC+DO).
+    """
+
+    kind: str
+    rbf: bool = False
+    eps_s: float = 10.0
+
+    @property
+    def key(self) -> str:
+        """Run key, e.g. ``"smc_eps40"``, ``"smc_rbf"``."""
+        if self.kind == "smc":
+            return "smc_rbf" if self.rbf else f"smc_eps{self.eps_s:g}"
+        return self.kind
+
+    @property
+    def label(self) -> str:
+        """Legend label in the paper's names."""
+        if self.kind == "smc":
+            return "SMC+RBF" if self.rbf else f"SMC, eps_s = {self.eps_s:g}"
+        return {"smc_do": "SMC+DO", "spc_ffc": "SPC+FFC"}[self.kind]
+
+    def build(self, robot: FlexibleJointRobot) -> KernelSystem:
+        """The controller block for the nominal ``robot``."""
+        if self.kind == "smc":
+            # deta="filtered": the "dZ" mode makes u_f carry K_d dh_s/dt and
+            # the loop oscillates with the paper's K_d (see fjctl.smc).
+            return smc_controller(robot, rbf=self.rbf, deta="filtered", eps_s=self.eps_s)
+        if self.kind == "smc_do":
+            # fjctl.baselines.smc_do_controller's kernels do not compile and
+            # use deta ~= dZ; the same controller with the filtered deta:
+            return smc_do_filtered(robot, eps_s=self.eps_s)
+        if self.kind == "spc_ffc":
+            return spc_ffc_controller(robot)
+        raise ValueError(f"unknown controller kind {self.kind!r}")
+
+    def record(self, robot: FlexibleJointRobot) -> dict[str, Any]:
+        """JSON description (gains included)."""
+        if self.kind == "spc_ffc":
+            gains = {k: _jsonable(v) for k, v in spc_ffc_default_gains(robot).items()}
+            return {"kind": self.kind, "label": self.label, "gains": gains,
+                    "source": "fjctl.baselines.spc_ffc_controller (defaults)"}
+        paper = PAPER_GAINS.replace(eps_s=self.eps_s)
+        gains = {k: _jsonable(getattr(paper, k)) for k in gain_names() if k != "saturation"}
+        gains["saturation"] = paper.saturation
+        out: dict[str, Any] = {"kind": self.kind, "label": self.label, "gains": gains}
+        if self.kind == "smc":
+            out.update(rbf=self.rbf, deta="filtered", filter_time_constant_s=1.0e-3,
+                       source="fjctl.smc.smc_controller")
+        else:
+            out.update(observer_gain_rad_s=50.0, rbf=False, deta="filtered",
+                       filter_time_constant_s=1.0e-3,
+                       source="fjctl.experiments.smc_do.smc_do_filtered: the observer of "
+                       "fjctl.baselines.smc_do_controller (generalised momentum) on the SMC "
+                       "with filtered deta")
+        return out
+
+
+def ekf_covariances(
+    cfg: Section7Config, n: int, reading: str
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """``Q``, ``R`` of the EKFs for a reading of the paper's ``Q = R = I``, and a record.
+
+    Parameters
+    ----------
+    cfg : Section7Config
+        Gives ``ekf_sample_time`` for the per-sample reading.
+    n : int
+        Number of links.
+    reading : {"printed", "per_sample"}
+        ``"printed"``: ``Q = I``, ``R = I`` in (43)-(44).  ``"per_sample"``:
+        ``Q = I`` and ``R = I`` per sample of period ``Ts`` of a discrete
+        filter, i.e. ``Q = I / Ts`` and ``R = Ts I`` in continuous time.
+
+    Returns
+    -------
+    Q : ndarray, shape (4n, 4n)
+    R : ndarray, shape (2n, 2n)
+    record : dict
+    """
+    if reading == "printed":
+        return np.eye(4 * n), np.eye(2 * n), {"Q": "I", "R": "I", "P0": "I", "reading": reading}
+    if reading == "per_sample":
+        ts = cfg.ekf_sample_time
+        return (np.eye(4 * n) / ts, np.eye(2 * n) * ts,
+                {"Q": "I / Ts", "R": "I Ts", "P0": "I", "Ts_s": ts, "reading": reading})
+    raise ValueError(f"reading must be one of {COVARIANCE_READINGS}, got {reading!r}")
+
+
+def _disturbance(cfg: Section7Config, n: int) -> KernelSystem:
+    return disturbance_pulse(n, link=cfg.d_link, motor=cfg.d_motor, t_on=cfg.t_on,
+                             t_off=cfg.t_off)
+
+
+def _common_settings(cfg: Section7Config, trajectory: str, plant_scale: float) -> dict[str, Any]:
+    return {
+        "trajectory": trajectory,
+        "plant": {"robot": "paper_two_link", "scale_M_C_G": [plant_scale] * 3},
+        "model_in_controller_and_ekf": "nominal (scale 1)",
+        "initial_state": "arm at rest at q = theta = 0; RBF weights 0; "
+        "SMC filter at h_s(0); SMC+DO sigma(0) = 0",
+    }
+
+
+def _noise(cfg: Section7Config, n: int, duration: float) -> KernelSystem:
+    return measurement_noise(n, cfg.noise_amplitude, duration=duration, seed=cfg.seed)
+
+
+def _noise_record(cfg: Section7Config) -> dict[str, Any]:
+    return {"distribution": "uniform", "amplitude_rad": cfg.noise_amplitude,
+            "on": "measured motor positions theta (not velocities)", "seed": cfg.seed,
+            "sample_rate_hz": 1000.0, "between_samples": "linear interpolation"}
+
+
+def tracking_run(
+    cache: RunCache,
+    cfg: Section7Config,
+    robot: FlexibleJointRobot,
+    spec: ControllerSpec,
+    *,
+    with_ekf: bool = False,
+    reading: str = "printed",
+    progress: Progress = print,
+) -> RunResult:
+    """A tracking run on (74) with uncertainty and disturbances (Sections 7.1-7.3).
+
+    Parameters
+    ----------
+    cache : RunCache
+        Runs already simulated (returned from there if present).
+    cfg : Section7Config
+        Scenario settings.
+    robot : FlexibleJointRobot
+        The nominal robot.
+    spec : ControllerSpec
+        The controller.
+    with_ekf : bool
+        Feed the controller from the new-state EKF with (47) (the paper's
+        SMC+RBF+EKF), which sees the motor states with seeded position noise;
+        otherwise full-state feedback (Section 7.1, the baselines of 7.3).
+    reading : {"printed", "per_sample"}
+        Covariances of the EKF (:func:`ekf_covariances`).
+    progress : callable
+        Progress lines.
+
+    Returns
+    -------
+    RunResult
+        Key ``spec.key`` (+ ``"_ekf"``, + ``"_per_sample"``).
+    """
+    key = spec.key + ("_ekf" if with_ekf else "")
+    key += "_per_sample" if (with_ekf and reading == "per_sample") else ""
+    cached = cache.get(key)
+    if cached is not None:
+        return cached
+    n = robot.n
+    trajectory = paper_trajectory_74()
+    controller = spec.build(robot)
+    estimator = noise = None
+    settings = _common_settings(cfg, "(74)", cfg.uncertainty)
+    settings["controller"] = spec.record(robot)
+    settings["disturbance"] = {"d1_link_side_Nm": cfg.d_link, "d2_motor_side_Nm": cfg.d_motor,
+                               "window_s": [cfg.t_on, cfg.t_off]}
+    if with_ekf:
+        name, state, jac = PROPOSED_EKF
+        Q, R, cov = ekf_covariances(cfg, n, reading)
+        estimator = ekf(robot, state, jac, Q=Q, R=R, P0=None, name=name)  # type: ignore[arg-type]
+        noise = _noise(cfg, n, cfg.horizon)
+        settings["estimator"] = {"state": state, "jacobian": jac, **cov,
+                                 "xhat0": "true initial state (zeros)"}
+        settings["noise"] = _noise_record(cfg)
+        solver = cfg.solver_ekf
+    else:
+        settings["estimator"] = None
+        solver = cfg.solver
+    loop = full_state_loop(robot, controller, robot.perturbed(*[cfg.uncertainty] * 3), trajectory,
+                           disturbance=_disturbance(cfg, n), estimator=estimator, noise=noise)
+    zeros = np.zeros(n)
+    x0 = loop_x0(loop, controller, trajectory,
+                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    label = spec.label + ("+EKF" if with_ekf else "")
+    label += " (Q, R per 1 ms sample)" if key.endswith("_per_sample") else ""
+    return cache.put(run_loop(key, label, loop, x0, cfg.horizon, solver=solver, rate=cfg.rate,
+                              settings=settings, progress=progress))
+
+
+def ekf_comparison_run(
+    cache: RunCache,
+    cfg: Section7Config,
+    robot: FlexibleJointRobot,
+    *,
+    plant_scale: float | None = None,
+    variants: Sequence[tuple[str, str, str, str]] = EKF_VARIANTS,
+    reading: str = "printed",
+    progress: Progress = print,
+) -> RunResult:
+    """Section 7.2 (a): the EKFs side by side on trajectory (75).
+
+    SMC+RBF with full-state feedback drives the plant along (75); the EKFs
+    observe the same measurements (motor positions with seeded uniform
+    noise of ``cfg.noise_amplitude``, exact motor velocities) and the same
+    torque; none of them acts on the loop.  ``Q = R = P0 = I`` (Section
+    7.2), initial estimates equal to the true initial state (the arm at
+    rest), nominal model in the filters.  No disturbance falls inside the
+    0.6 s trip.
+
+    Parameters
+    ----------
+    cache : RunCache
+        Run cache.
+    cfg : Section7Config
+        Settings (``ekf_horizon``, noise, seed, uncertainty).
+    robot : FlexibleJointRobot
+        The nominal robot.
+    plant_scale : float, optional
+        Factor on the plant's ``M, C, G``; default ``cfg.uncertainty``.  With
+        1.0 the filters' model is exact (a sensitivity run).
+    variants : sequence
+        ``(name, state, jacobian, label)`` of the EKFs.
+    reading : {"printed", "per_sample"}
+        Covariances of the EKFs (:func:`ekf_covariances`).
+    progress : callable
+        Progress lines.
+
+    Returns
+    -------
+    RunResult
+        Key ``"ekf_twin"`` (+ ``"_scale<factor>"``, + ``"_per_sample"``);
+        EKF signals are named ``<ekf name>_q_hat`` etc.
+    """
+    scale = cfg.uncertainty if plant_scale is None else float(plant_scale)
+    key = "ekf_twin" if plant_scale is None else f"ekf_twin_scale{scale:g}"
+    key += "_per_sample" if reading == "per_sample" else ""
+    cached = cache.get(key)
+    if cached is not None:
+        return cached
+    n = robot.n
+    trajectory: Trajectory = paper_trajectory_75()
+    controller = ControllerSpec("smc", rbf=True).build(robot)
+    Q, R, cov = ekf_covariances(cfg, n, reading)
+    estimators = [
+        ekf(robot, st, jac, Q=Q, R=R, name=name)  # type: ignore[arg-type]
+        for name, st, jac, _ in variants
+    ]
+    loop = twin_ekf_loop(controller, robot.perturbed(scale, scale, scale), trajectory, estimators,
+                         _noise(cfg, n, cfg.ekf_horizon))
+    zeros = np.zeros(n)
+    x0 = loop_x0(loop, controller, trajectory,
+                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    settings = _common_settings(cfg, "(75)", scale)
+    settings["controller"] = ControllerSpec("smc", rbf=True).record(robot)
+    settings["controller"]["feedback"] = "full state (the EKFs only observe)"
+    settings["disturbance"] = None
+    settings["estimators"] = [
+        {"name": name, "state": st, "jacobian": jac, "label": label, **cov,
+         "xhat0": "true initial state (zeros)"}
+        for name, st, jac, label in variants
+    ]
+    settings["noise"] = _noise_record(cfg)
+    label = "EKF comparison" + ("" if plant_scale is None else f" (plant scale {scale:g})")
+    label += " (Q, R per 1 ms sample)" if reading == "per_sample" else ""
+    return cache.put(run_loop(key, label, loop, x0, cfg.ekf_horizon, solver=cfg.solver_ekf,
+                              rate=cfg.rate, settings=settings, progress=progress))

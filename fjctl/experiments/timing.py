@@ -1,0 +1,151 @@
+"""The "computation period" row of Table 1: the cost of one EKF evaluation.
+
+The paper times "the EKF computing for the two links in every sampling
+period" on a 2010 laptop (6.8 ms conventional, 5.0 ms new state, "about
+26 %" cheaper).  fjctl's EKFs are continuous-time blocks; one evaluation is
+one call of the block's update kernel ``block.update(t, x, u, theta)``
+(dynamics, Jacobian, gain and Riccati right-hand side, (42)-(44)), the unit
+:mod:`fjctl.ekf` documents.  The kernels are timed side by side in one run,
+interleaved (so that a change of machine load hits all of them alike),
+interpreted and numba-compiled, at a state taken from the Section 7.2 (a)
+simulation; medians of the repeats are reported.  Absolute times depend on
+the machine; the ratio new / conventional is what compares with the paper.
+
+A compiled kernel called from Python also pays numba's dispatch (unboxing
+the state, the input and the six parameter arrays), the same for every
+filter.  A compiled no-op with the same argument types measures it; the
+"net" figures subtract it, leaving the arithmetic of one evaluation.
+"""
+
+from __future__ import annotations
+
+import statistics
+import timeit
+from collections.abc import Mapping, Sequence
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from ..ekf import ekf
+from ..robot import FlexibleJointRobot
+
+__all__ = ["time_ekf_evaluations"]
+
+
+def _noop(t: float, x: np.ndarray, u: np.ndarray, theta: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Dispatch baseline: same arguments as an EKF update kernel, no work."""
+    return x[:1].copy()
+
+#: Paper's Table 1 computation periods (ms).
+PAPER_PERIOD_MS = {"conventional": 6.8, "new": 5.0}
+
+
+def _case_state(
+    robot: FlexibleJointRobot, state: str, samples: Mapping[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, u)`` of a filter of kind ``state``: estimate, covariance and inputs."""
+    xhat, P, u = samples[f"{state}_xhat"], samples[f"{state}_P"], samples["u"]
+    return np.concatenate([xhat, P.reshape(-1)]), np.asarray(u, dtype=float)
+
+
+def _dispatch_baseline(
+    robot: FlexibleJointRobot, samples: Mapping[str, np.ndarray], repeats: int
+) -> float:
+    """Median cost (us) of calling a compiled no-op with an EKF kernel's arguments."""
+    import numba
+
+    block = ekf(robot, "conventional", "exact").block
+    theta = block.pack({})
+    x, u = _case_state(robot, "conventional", samples)
+    noop = numba.njit(cache=False)(_noop)
+    noop(0.0, x, u, theta)
+    timer = timeit.Timer(partial(noop, 0.0, x, u, theta))
+    number = 20000
+    return statistics.median(timer.timeit(number=number) / number * 1e6 for _ in range(repeats))
+
+
+def time_ekf_evaluations(
+    robot: FlexibleJointRobot,
+    samples: Mapping[str, np.ndarray],
+    *,
+    cases: Sequence[tuple[str, str, str]] = (
+        ("conventional", "conventional", "exact"),
+        ("new_paper", "new", "paper"),
+        ("new_exact", "new", "exact"),
+    ),
+    repeats: int = 7,
+    target_s: float = 0.05,
+) -> dict[str, Any]:
+    """Median wall time of one EKF update-kernel call, per filter and mode.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot of the filters.
+    samples : mapping
+        Where to evaluate: ``"conventional_xhat"``, ``"conventional_P"``,
+        ``"new_xhat"``, ``"new_P"`` (estimate and covariance in each
+        filter's coordinates) and ``"u"`` (the block input ``[theta_m,
+        dtheta_m, u]``).
+    cases : sequence of (key, state, jacobian)
+        Filters to time.
+    repeats : int
+        Timing repeats (the median is reported, with min and max).
+    target_s : float
+        Approximate duration of one repeat of one case (sets the number of
+        calls per repeat).
+
+    Returns
+    -------
+    dict
+        Per mode (``"interpreted"``, ``"compiled"``) and case:
+        ``median_us``, ``min_us``, ``max_us``, ``calls_per_repeat``; and per
+        mode the ratios ``new_paper / conventional`` and
+        ``new_exact / conventional``; for the compiled mode also the
+        dispatch baseline and the net times and ratios.
+    """
+    out: dict[str, Any] = {"unit": "microseconds per update-kernel call", "repeats": repeats}
+    for mode, jit in (("interpreted", False), ("compiled", True)):
+        timers: dict[str, Any] = {}
+        for key, state, jac in cases:
+            block = ekf(robot, state, jac, jit=jit).block  # type: ignore[arg-type]
+            theta = block.pack({})
+            x, u = _case_state(robot, state, samples)
+            update: Any = block.update
+            update(0.0, x, u, theta)  # compile (jit) / warm up
+            timers[key] = timeit.Timer(partial(update, 0.0, x, u, theta))
+        # Calls per repeat from a short calibration of each case.
+        numbers = {}
+        for key, timer in timers.items():
+            per_call = timer.timeit(number=20) / 20
+            numbers[key] = max(20, int(target_s / max(per_call, 1e-9)))
+        runs: dict[str, list[float]] = {key: [] for key in timers}
+        for _ in range(repeats):
+            for key, timer in timers.items():  # interleaved
+                runs[key].append(timer.timeit(number=numbers[key]) / numbers[key] * 1e6)
+        mode_out: dict[str, Any] = {
+            key: {
+                "median_us": statistics.median(vals),
+                "min_us": min(vals),
+                "max_us": max(vals),
+                "calls_per_repeat": numbers[key],
+            }
+            for key, vals in runs.items()
+        }
+        conv = mode_out["conventional"]["median_us"]
+        mode_out["ratio_new_paper_to_conventional"] = mode_out["new_paper"]["median_us"] / conv
+        mode_out["ratio_new_exact_to_conventional"] = mode_out["new_exact"]["median_us"] / conv
+        if jit:
+            base = _dispatch_baseline(robot, samples, repeats)
+            mode_out["dispatch_baseline_us"] = base
+            net = {k: mode_out[k]["median_us"] - base for k, _s, _j in cases}
+            mode_out["net_us"] = net
+            mode_out["net_ratio_new_paper_to_conventional"] = net["new_paper"] / net["conventional"]
+            mode_out["net_ratio_new_exact_to_conventional"] = net["new_exact"] / net["conventional"]
+        out[mode] = mode_out
+    out["paper_ms"] = dict(PAPER_PERIOD_MS)
+    out["paper_ratio_new_to_conventional"] = (
+        PAPER_PERIOD_MS["new"] / PAPER_PERIOD_MS["conventional"]
+    )
+    return out
