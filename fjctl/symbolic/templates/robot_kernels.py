@@ -75,6 +75,19 @@ def solve_matrix(A, B):
     return X
 
 
+def matvec(A, x):
+    """A @ x as loops: numba's @ calls BLAS through a ctypes pointer, which
+    costs more than the product for n <= 6 and prevents on-disk caching."""
+    n, m = A.shape
+    out = np.zeros(n)
+    for r in range(n):
+        acc = 0.0
+        for c in range(m):
+            acc += A[r, c] * x[c]
+        out[r] = acc
+    return out
+
+
 def scaled_mass_matrix(q, p, scale):
     """M(q), scaled by s_M."""
     return scale[0] * mass_matrix(q, p)
@@ -82,7 +95,7 @@ def scaled_mass_matrix(q, p, scale):
 
 def bias(q, dq, p, scale):
     """C(q, dq) dq + G(q), scaled by s_C and s_G."""
-    return scale[1] * (coriolis_matrix(q, dq, p) @ dq) + scale[2] * gravity(q, p)
+    return scale[1] * matvec(coriolis_matrix(q, dq, p), dq) + scale[2] * gravity(q, p)
 
 
 def link_acceleration(q, dq, Z, p, scale):
@@ -191,13 +204,13 @@ def slow_manifold(q, dq, u_s, p, j, scale):
     h_s = -J (M + J)^-1 [C dq + G + M J^-1 u_s]."""
     Mq = scaled_mass_matrix(q, p, scale)
     MJ = Mq + np.diag(j)
-    rhs = bias(q, dq, p, scale) + Mq @ (u_s / j)
+    rhs = bias(q, dq, p, scale) + matvec(Mq, u_s / j)
     return -j * solve(MJ, rhs)
 
 
 KERNEL_NAMES = (
     "mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
-    "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_solve_vector", "solve", "solve_matrix",
+    "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_solve_vector", "solve", "solve_matrix", "matvec",
     "scaled_mass_matrix", "bias",
     "link_acceleration", "link_acceleration_partials", "dynamics_conventional",
     "dynamics_new", "jacobian_conventional", "jacobian_new_exact", "jacobian_new_paper",
