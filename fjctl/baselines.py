@@ -58,7 +58,7 @@ from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, in
 from .gains import PAPER_GAINS, PaperGains
 from .robot import FlexibleJointRobot
 from .saturation import saturation_code
-from .smc import _FAST_KEYS, _MODEL_KEYS, _SLOW_KEYS, _fast_stage, _slow_stage
+from .smc import _FAST_KEYS, _MODEL_KEYS, _SLOW_KEYS, _fast_stage, _jitable, _slow_stage
 
 __all__ = ["smc_do_controller", "spc_ffc_controller", "spc_ffc_default_gains"]
 
@@ -69,12 +69,13 @@ def _split(u: Any, n: int) -> tuple[Any, ...]:
     return tuple(u[i * n : (i + 1) * n] for i in range(7))
 
 
-def _smc_do_kernels(rk: Any, kind: int) -> tuple[Any, Any]:
-    layout = (*_MODEL_KEYS, *_SLOW_KEYS, *_FAST_KEYS, "K_o")
+def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any]:
+    layout = (*_MODEL_KEYS, *_SLOW_KEYS, *_FAST_KEYS, "K_o") + (("tau_f",) if filtered else ())
     slow = _slow_stage(rk, kind, False, layout)
-    fast = _fast_stage(rk, kind, False, False, layout)
+    fast = _fast_stage(rk, kind, False, filtered, layout)
     mass_matrix, coriolis, gravity = rk.scaled_mass_matrix, rk.coriolis_matrix, rk.gravity
-    i_ko = len(layout) - 1
+    matvec = rk.matvec
+    i_ko = layout.index("K_o")
 
     def run(x, u, theta):
         p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
@@ -86,15 +87,18 @@ def _smc_do_kernels(rk: Any, kind: int) -> tuple[Any, Any]:
         for i in range(n):
             mass_j[i, i] += j[i]
         # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
-        d_hat = theta[i_ko] * (mass_j @ dq - sigma)
+        d_hat = theta[i_ko] * (matvec(mass_j, dq) - sigma)
         u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, theta)
         u_s = u_s0 - d_hat
-        empty = np.zeros(0)
-        u_f, s_f, eta, _, _, _ = fast(empty, empty, q, dq, th, dth, u_s, theta)
+        # x = [sigma, w]: w is the filtered-derivative state of h_s (if any)
+        u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, theta)
         torque = u_s + u_f
-        c_t = scale[1] * coriolis(q, dq, p).T
-        dsigma = torque + c_t @ dq - scale[2] * gravity(q, p) + d_hat
-        return torque, u_s, u_f, s_s, s_f, eta, d_hat, e, dsigma
+        c_t = scale[1] * coriolis(q, dq, p).T.copy()
+        dsigma = torque + matvec(c_t, dq) - scale[2] * gravity(q, p) + d_hat
+        return torque, u_s, u_f, s_s, s_f, eta, d_hat, e, np.concatenate((dsigma, dw))
+
+    # shared by update and output: callable from compiled code
+    run = _jitable(run)
 
     def update(t, x, u, theta):
         return run(x, u, theta)[8]
@@ -111,6 +115,8 @@ def smc_do_controller(
     gains: PaperGains = PAPER_GAINS,
     *,
     observer_gain: ArrayLike = 50.0,
+    deta: str = "filtered",
+    filter_time_constant: ArrayLike = 1.0e-3,
     name: str = "smc_do",
     jit: bool = False,
     **overrides: Any,
@@ -129,6 +135,11 @@ def smc_do_controller(
         is well below the elastic modes (~330 rad/s) so the observer sees
         the slow, rigid dynamics it is designed for, and fast against the
         trajectory (74) (2.5 Hz, 15.7 rad/s).
+    deta : {"filtered", "dZ"}
+        How the fast law obtains ``deta``, as in :func:`fjctl.smc.fast_smc`
+        (default ``"filtered"``, the same as the proposed controller).
+    filter_time_constant : float or array_like, shape (n,)
+        ``tau`` of the filtered mode (s).
     name : str
         Block name.
     jit : bool
@@ -141,8 +152,9 @@ def smc_do_controller(
     KernelSystem
         Inputs ``qd, dqd, ddqd, q, dq, theta, dtheta`` (indexed); outputs
         ``u, u_s, u_f, s_s, s_f, eta, d_hat, e``; states ``sigma[i]``
-        (the observer's momentum integral; start it at ``(M + J) dq(0)``,
-        zero for a start at rest).  Parameters as
+        (the observer's momentum integral) and, in the filtered mode,
+        ``hs_filt[i]``.  :func:`fjctl.closedloop.closed_loop_x0` starts
+        them at ``(M + J) dq(0)`` and ``h_s(0)``.  Parameters as
         :func:`fjctl.smc.smc_controller` plus ``<name>.K_o``.
     """
     if not isinstance(robot, FlexibleJointRobot):
@@ -163,16 +175,25 @@ def smc_do_controller(
     params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
     params["sat_factor_f"] = gains.diagonal("saturation_factor", n)
     params["K_o"] = as_positive_vector(observer_gain, n, "observer_gain")
-    key = ("smc_do", robot.module.__name__, kind)
+    if deta not in ("filtered", "dZ"):
+        raise ValueError(f"deta must be 'filtered' or 'dZ', got {deta!r}")
+    filtered = deta == "filtered"
+    if filtered:
+        params["tau_f"] = as_positive_vector(filter_time_constant, n, "filter_time_constant")
+    key = ("smc_do", robot.module.__name__, kind, filtered)
 
     def compiled() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind))
+        return compiled_pair(key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind, filtered))
 
-    update, output = compiled() if jit else _smc_do_kernels(robot.kernels(jit=False), kind)
+    if jit:
+        update, output = compiled()
+    else:
+        update, output = _smc_do_kernels(robot.kernels(jit=False), kind, filtered)
+    states = indexed("sigma", n) + (indexed("hs_filt", n) if filtered else [])
     outputs = ("u", "u_s", "u_f", "s_s", "s_f", "eta", "d_hat", "e")
     block = KernelBlock(
         name=name,
-        states=indexed("sigma", n),
+        states=states,
         inputs=[lab for base in _INPUTS for lab in indexed(base, n)],
         outputs=[lab for base in outputs for lab in indexed(base, n)],
         update=update,
@@ -182,9 +203,25 @@ def smc_do_controller(
         jit=jit,
         compiled_kernels=compiled,
         validators={k: check_positive(k) for k in params if k != "p"},
-        info={"robot": robot, "controller": "smc_do", "gains": gains},
+        info={"robot": robot, "controller": "smc_do", "gains": gains, "deta": deta},
     )
-    return KernelSystem(block)
+    sys = KernelSystem(block)
+    rk = robot.kernels(jit=False)
+
+    def initializer(u0: Any, params: Any = None) -> np.ndarray:
+        # sigma(0) = (M + J) dq(0) (so d_hat(0) = 0) and w(0) = h_s(0)
+        theta = block.pack(dict(sys.params, **dict(params or {})))
+        u0 = np.asarray(u0, dtype=float)
+        q0, dq0 = u0[3 * n : 4 * n], u0[4 * n : 5 * n]
+        p, _, j, scale = theta[0], theta[1], theta[2], theta[3]
+        sigma0 = (rk.scaled_mass_matrix(q0, p, scale) + np.diag(j)) @ dq0
+        x_try = np.concatenate((sigma0, np.zeros(n if filtered else 0)))
+        u_s0 = output(0.0, x_try, u0, theta)[n : 2 * n]
+        w0 = rk.slow_manifold(q0, dq0, u_s0, p, j, scale) if filtered else np.zeros(0)
+        return np.concatenate((sigma0, w0))
+
+    block.info["initializer"] = initializer
+    return sys
 
 
 def _spc_ffc_kernels(rk: Any) -> tuple[Any, Any]:
