@@ -9,8 +9,8 @@ and disturbance torques.  The paper's claims: a larger :math:`\\epsilon_s`
 tracks better but chatters more, and the RBF compensation tracks better still
 with the small gain (reduced by 80 %).
 
-Here the 10 s run is shortened to 2 s, with the disturbance pulse (15 N m on
-the links, 5 N m at the motors) at 1.0-1.5 s.  Chattering is measured by the
+Here the 10 s run is shortened to 1.5 s, with the disturbance pulse (15 N m
+on the links, 5 N m at the motors) at 0.8-1.1 s.  Chattering is measured by the
 total variation of the torque per second,
 :func:`fjctl.metrics.total_variation_rate`.
 """
@@ -30,7 +30,7 @@ from fjctl.metrics import maximum_deviation, rms, total_variation_rate
 from fjctl.signals import disturbance_pulse
 from fjctl.smc import smc_controller
 
-T, PULSE = 2.0, (1.0, 1.5)
+T, PULSE = 1.5, (0.8, 1.1)
 robot = fjctl.models.paper_two_link()
 plant = robot.perturbed(1.2, 1.2, 1.2)
 
@@ -75,8 +75,9 @@ axes[0].legend(fontsize="small", ncol=2)
 # %%
 # Numbers
 # -------
-# RMS error before the pulse, largest deviation from its onset to the end,
-# and the chattering measure on the whole run after the first 0.2 s.
+# RMS error and the chattering measure after the initial transient and
+# before the pulse (0.4-0.8 s), and the largest deviation from the pulse
+# onset to the end.
 rows = []
 for label, resp in runs.items():
     t = resp.time
@@ -84,9 +85,9 @@ for label, resp in runs.items():
     u = signal(resp, "u").T
     rows.append((
         label,
-        rms(t, e, 0.5, PULSE[0]),
+        rms(t, e, 0.4, PULSE[0]),
         maximum_deviation(t, e, PULSE[0], T),
-        total_variation_rate(t, u, 0.2, T),
+        total_variation_rate(t, u, 0.4, PULSE[0]),
     ))
 print(f"{'':22s} {'RMS e (mrad)':>16s} {'max dev (mrad)':>16s} {'TV of u (N m/s)':>18s}")
 for label, r, dev, tv in rows:
@@ -97,9 +98,9 @@ fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), layout="constrained")
 labels = [r[0].replace(", ", "\n") for r in rows]
 x = np.arange(len(rows))
 axes[0].bar(x, [1e3 * np.linalg.norm(r[1]) for r in rows])
-axes[0].set_ylabel("RMS of |e|, 0.5-1.0 s (mrad)")
+axes[0].set_ylabel("RMS of |e|, 0.4-0.8 s (mrad)")
 axes[1].bar(x, [r[3].sum() for r in rows], color="C1")
-axes[1].set_ylabel("total variation of u (N m/s)")
+axes[1].set_ylabel("total variation of u, 0.4-0.8 s (N m/s)")
 for ax in axes:
     ax.set_xticks(x, labels, fontsize="small")
 

@@ -9,23 +9,27 @@ and SPC+FFC, nonlinear feedforward plus linear singular-perturbation control
 heavier plant with the disturbance torques of Section 7.  Table 2 reports
 five criteria (:mod:`fjctl.metrics`, :ref:`choice-criteria`).
 
-The 10 s run is shortened to 2 s, with the pulse at 1.0-1.5 s.  SMC+RBF with
-full-state feedback is shown for reference (Figure 10 of Section 7.2).
+The 10 s run is shortened to 1.5 s, with the pulse at 0.8-1.1 s.  SMC+DO is
+the block the reproduction uses, :func:`fjctl.experiments.smc_do.smc_do_filtered`:
+the observer of :func:`fjctl.baselines.smc_do_controller` on the SMC with the
+filtered :math:`\dot\eta` (:ref:`choice-deta`).
 """
 
 # %%
-# Four loops
-# ----------
+# Three loops
+# -----------
 import matplotlib.pyplot as plt
+import numpy as np
 
 import fjctl
-from fjctl.baselines import smc_do_controller, spc_ffc_controller
+from fjctl.baselines import spc_ffc_controller
 from fjctl.closedloop import closed_loop, signal, simulate
 from fjctl.ekf import ekf
+from fjctl.experiments.smc_do import smc_do_filtered
 from fjctl.metrics import summarize, total_variation_rate
 from fjctl.signals import disturbance_pulse, measurement_noise
 
-T, PULSE = 2.0, (1.0, 1.5)
+T, PULSE = 1.5, (0.8, 1.1)
 robot = fjctl.models.paper_two_link()
 plant = robot.perturbed(1.2, 1.2, 1.2)
 
@@ -42,23 +46,20 @@ loops = {
         disturbance=pulse(),
         noise=measurement_noise(robot.n, 1e-3, duration=T, seed=0),
     ),
-    "SMC+DO": closed_loop(robot, smc_do_controller(robot), plant=plant, disturbance=pulse()),
+    "SMC+DO": closed_loop(robot, smc_do_filtered(robot), plant=plant, disturbance=pulse()),
     "SPC+FFC": closed_loop(robot, spc_ffc_controller(robot), plant=plant, disturbance=pulse()),
-    "SMC+RBF (full state)": closed_loop(robot, plant=plant, disturbance=pulse()),
 }
 runs = {label: simulate(loop, T) for label, loop in loops.items()}
 
 # %%
 # Tracking error and torque
 # -------------------------
-styles = {"SMC+RBF (full state)": {"ls": "--", "lw": 1.0, "color": "0.4"}}
 fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 7), layout="constrained")
 for label, resp in runs.items():
     e = signal(resp, "qd") - signal(resp, "q")
-    style = styles.get(label, {})
-    axes[0].plot(resp.time, 1e3 * e[0], label=label, **style)
-    axes[1].plot(resp.time, 1e3 * e[1], label=label, **style)
-    axes[2].plot(resp.time, signal(resp, "u[1]"), label=label, lw=0.8, **style)
+    axes[0].plot(resp.time, 1e3 * e[0], label=label)
+    axes[1].plot(resp.time, 1e3 * e[1], label=label)
+    axes[2].plot(resp.time, signal(resp, "u[1]"), label=label, lw=0.8)
 axes[0].set_ylabel("e_0 (mrad)")
 axes[1].set_ylabel("e_1 (mrad)")
 axes[2].set_ylabel("u_1 (N m)")
@@ -70,13 +71,15 @@ axes[0].legend(fontsize="small", ncol=2)
 # %%
 # Table 2, shortened
 # ------------------
-# Every band and window is explicit (the paper gives none): a band of
-# 1 mrad for adjusting and recovery time, the steady-state error over the
-# last 0.3 s before the pulse, the maximum deviation from the pulse onset to
-# the end, RMS over the whole run.
+# Every band and window is explicit (the paper gives none).  As in ``fjctl
+# reproduce`` (:class:`fjctl.experiments.Table2Criteria`): a band of 2 % of
+# the amplitude of (74) for adjusting and recovery time, adjusting time up to
+# the pulse, recovery while it acts, the maximum deviation from its onset to
+# the end, RMS over the whole run; the steady-state window is shortened to
+# the last 0.3 s.  Chattering is measured before the pulse.
 criteria = dict(
-    band=1e-3, t0=0.0, t_disturbance=PULSE[0], recovery_stop=T,
-    deviation_window=(PULSE[0], T), steady_window=0.3, steady_stop=PULSE[0],
+    band=0.02 / (5 * np.pi), t0=0.0, t_disturbance=PULSE[0], recovery_stop=PULSE[1],
+    deviation_window=(PULSE[0], T), steady_window=0.3, steady_stop=T,
     rms_window=(0.0, T),
 )
 header = ("adjusting (s)", "recovery (s)", "steady (1e-4 rad)", "max dev (1e-4 rad)",
@@ -85,7 +88,7 @@ print(f"{'':21s}" + "".join(f"{h:>22s}" for h in header))
 for label, resp in runs.items():
     e = (signal(resp, "qd") - signal(resp, "q")).T
     s = summarize(resp.time, e, **criteria)
-    tv = total_variation_rate(resp.time, signal(resp, "u").T, 0.2, T)
+    tv = total_variation_rate(resp.time, signal(resp, "u").T, 0.4, PULSE[0])
     cells = [
         s.adjusting_time, s.recovery_time, 1e4 * s.steady_state_error,
         1e4 * s.maximum_deviation, s.rms, tv,

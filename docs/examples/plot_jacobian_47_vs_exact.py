@@ -14,7 +14,7 @@ paper's loop?
 # A trajectory of the closed loop
 # -------------------------------
 # The loop of the first example (SMC+RBF, 20 % heavier plant, disturbance
-# pulse at 1.0-1.5 s), for 1.5 s.
+# pulse at 0.8-1.1 s), for 1.5 s.
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -26,7 +26,7 @@ robot = fjctl.models.paper_two_link()
 loop = closed_loop(
     robot,
     plant=robot.perturbed(1.2, 1.2, 1.2),
-    disturbance=disturbance_pulse(robot.n, t_on=1.0, t_off=1.5),
+    disturbance=disturbance_pulse(robot.n, t_on=0.8, t_off=1.1),
 )
 resp = simulate(loop, 1.5)
 
@@ -51,7 +51,7 @@ print(f"relative Frobenius distance: median {np.median(distance):.2f}, "
 
 fig, ax = plt.subplots(figsize=(7, 3), layout="constrained")
 ax.plot(t, distance)
-ax.axvspan(1.0, 1.5, color="0.9", zorder=0)
+ax.axvspan(0.8, 1.1, color="0.9", zorder=0)
 ax.set_xlabel("t (s)")
 ax.set_ylabel("||F_exact - F_47|| / ||F_exact||")
 ax.set_ylim(bottom=0)

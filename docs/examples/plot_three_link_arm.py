@@ -39,7 +39,7 @@ loop = closed_loop(
     plant=arm.perturbed(1.2, 1.2, 1.2),
     reference=reference,
 )
-resp = simulate(loop, 1.5)
+resp = simulate(loop, 1.0)
 
 t = resp.time
 q, qd = signal(resp, "q"), signal(resp, "qd")
@@ -57,4 +57,4 @@ for ax in axes:
     ax.legend(fontsize="small", loc="upper left")
 
 e = qd - q
-print("max |e| over 0.5-1.5 s (mrad):", np.round(1e3 * np.abs(e[:, t > 0.5]).max(axis=1), 3))
+print("max |e| over 0.5-1.0 s (mrad):", np.round(1e3 * np.abs(e[:, t > 0.5]).max(axis=1), 3))
