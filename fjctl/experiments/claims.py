@@ -330,15 +330,17 @@ def claim_ekf_cheaper(s72: Scenario72) -> Claim:
         "compiled": tm["compiled"]["ratio_new_paper_to_conventional"],
         "compiled_net_of_call_overhead": tm["compiled"]["net_ratio_new_paper_to_conventional"],
     }
-    r = ratios["compiled"]
-    verdict = REPRODUCED if 0.64 <= r <= 0.84 else (PARTLY if r < 0.95 else NOT)
+    cheaper = [ratios[k] < 0.95 for k in ("interpreted", "compiled")]
+    near = any(0.64 <= ratios[k] <= 0.84 for k in ("interpreted", "compiled"))
+    verdict = REPRODUCED if all(cheaper) and near else (PARTLY if any(cheaper) else NOT)
     return Claim(
         "7.2-c", "7.2, Table 1, abstract",
         "The computation period is shortened from 6.8 to 5.0 ms: the efficiency increased "
         "by about 26 %.",
         "Median time of one update-kernel call, new state with (47) / conventional, "
-        "compiled (interpreted and net-of-overhead ratios reported too): 0.74 +- 0.10 "
-        "reproduced, below 0.95 partly (cheaper, not by 26 %), otherwise not.",
+        "interpreted and compiled (and compiled net of the call overhead): cheaper (ratio "
+        "< 0.95) in both modes and one ratio within 0.74 +- 0.10: reproduced; cheaper in one "
+        "mode: partly; otherwise not.",
         {"ratio_new47_to_conventional": ratios, "paper_ratio": 5.0 / 6.8,
          "median_us": {mode: {k: tm[mode][k]["median_us"]
                               for k in ("conventional", "new_paper", "new_exact")}
@@ -550,17 +552,23 @@ def claim_table2_values(s73: Scenario73) -> Claim:
 
 # -- all -------------------------------------------------------------------------------
 
-_CLAIMS_71: tuple[Callable[[Scenario71], Claim], ...] = (
-    claim_tracking_improves_with_gain, claim_chattering_grows_with_gain, claim_40_to_50,
-    claim_rbf_beats_high_gain, claim_rbf_compensation, claim_rbf_suppresses_chattering,
+Check71 = Callable[[Scenario71], Claim]
+Check72 = Callable[[Scenario72], Claim]
+Check73 = Callable[[Scenario73], Claim]
+
+_CLAIMS_71: tuple[tuple[str, Check71], ...] = (
+    ("7.1-a", claim_tracking_improves_with_gain), ("7.1-b", claim_chattering_grows_with_gain),
+    ("7.1-c", claim_40_to_50), ("7.1-d", claim_rbf_beats_high_gain),
+    ("7.1-e", claim_rbf_compensation), ("7.1-f", claim_rbf_suppresses_chattering),
 )
-_CLAIMS_72: tuple[Callable[[Scenario72], Claim], ...] = (
-    claim_ekfs_equal_accuracy, claim_table1_magnitude, claim_ekf_cheaper,
-    claim_ekf_loop_same_performance, claim_ekf_loop_less_vibration,
+_CLAIMS_72: tuple[tuple[str, Check72], ...] = (
+    ("7.2-a", claim_ekfs_equal_accuracy), ("7.2-b", claim_table1_magnitude),
+    ("7.2-c", claim_ekf_cheaper), ("7.2-d", claim_ekf_loop_same_performance),
+    ("7.2-e", claim_ekf_loop_less_vibration),
 )
-_CLAIMS_73: tuple[Callable[[Scenario73], Claim], ...] = (
-    claim_spc_worst, claim_beats_smc_do, claim_chattering_vs_do, claim_beats_all,
-    claim_table2_values,
+_CLAIMS_73: tuple[tuple[str, Check73], ...] = (
+    ("7.3-a", claim_spc_worst), ("7.3-b", claim_beats_smc_do), ("7.3-c", claim_chattering_vs_do),
+    ("7.3-d", claim_beats_all), ("7.3-e", claim_table2_values),
 )
 
 
@@ -579,13 +587,14 @@ def evaluate_claims(
     list of Claim
     """
     out: list[Claim] = []
-    for scen, funcs, sec in ((s71, _CLAIMS_71, "7.1"), (s72, _CLAIMS_72, "7.2"),
-                             (s73, _CLAIMS_73, "7.3")):
-        for fn in funcs:
+    groups: tuple[tuple[Any, Sequence[tuple[str, Any]], str], ...] = (
+        (s71, _CLAIMS_71, "7.1"), (s72, _CLAIMS_72, "7.2"), (s73, _CLAIMS_73, "7.3"))
+    for scen, checks, sec in groups:
+        for cid, check in checks:
             if scen is None:
-                doc = (fn.__doc__ or "").strip().splitlines()[0]
-                out.append(Claim(doc.split(":")[0], sec, doc, "", verdict=SKIPPED,
+                doc = (check.__doc__ or "").strip().splitlines()[0]
+                out.append(Claim(cid, sec, doc.split(": ", 1)[-1], "", verdict=SKIPPED,
                                  why=f"Section {sec} was not run (--only)"))
             else:
-                out.append(fn(scen))  # type: ignore[arg-type]
+                out.append(check(scen))
     return out

@@ -53,7 +53,7 @@ def add_commands(subparsers: Any) -> None:
     rep.add_argument("--only", action="append", choices=SECTIONS,
                      help="run only this section (repeatable; default: all)")
     rep.add_argument("--quick", action="store_true",
-                     help="shortened runs (3 s, disturbance at 2.0-2.5 s), for tests")
+                     help="shortened runs (3 s, disturbance at 1.5-2.0 s), for tests")
     rep.add_argument("--jobs", type=int, default=_default_jobs(),
                      help="worker processes for the simulations (default: %(default)s)")
     rep.add_argument("--formats", default="png,pdf",

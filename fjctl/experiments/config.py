@@ -166,19 +166,19 @@ class Section7Config:
     solver_ekf: SolverSettings = field(default_factory=lambda: SolverSettings("RK45"))
     ekf_sample_time: float = 1.0e-3
     variants: bool = True
-    timing_repeats: int = 15
+    timing_repeats: int = 31
     criteria: Table2Criteria = field(default_factory=Table2Criteria)
     quick_mode: bool = False
 
     @classmethod
     def quick(cls) -> Section7Config:
-        """The shortened variant: 3 s runs with the disturbance at 2.0-2.5 s.
+        """The shortened variant: 3 s runs with the disturbance at 1.5-2.0 s.
 
-        Same controllers, plant, gains and noise; the disturbance window is
-        moved to 2.0-2.5 s so that it falls inside the shorter run, the
-        steady-state window shortens to 0.5 s, the chattering window is
-        ``[1, 2]`` s, the per-sample variants are skipped and the timing
-        has fewer repeats.
+        Same controllers, plant, gains and noise; the disturbance is moved
+        to 1.5-2.0 s so that it and the recovery from its removal fall
+        inside the shorter run, the steady-state window shortens to the
+        last 0.5 s, the chattering window is ``[1, 1.5]`` s, the per-sample
+        variants are skipped and the timing has fewer repeats.
 
         Returns
         -------
@@ -186,9 +186,9 @@ class Section7Config:
         """
         return cls(
             horizon=3.0,
-            disturbance_window=(2.0, 2.5),
+            disturbance_window=(1.5, 2.0),
             variants=False,
-            timing_repeats=5,
+            timing_repeats=9,
             criteria=Table2Criteria(steady_window=0.5, deviation_after=0.5),
             quick_mode=True,
         )

@@ -151,8 +151,8 @@ def _ekf_position(s72: Scenario72, link: int, number: int) -> Figure:
     for ax in (top, bottom):
         ax.grid(True, alpha=0.3)
     top.legend(fontsize=8)
-    fig.suptitle(f"Figure {number}. Position estimated by the EKFs, link {link + 1} "
-                 "(trajectory (75), 20 % uncertainty, 0.001 rad noise)")
+    fig.suptitle(f"Figure {number}. Position estimated by the EKFs, link {link + 1}\n"
+                 "(trajectory (75), 20 % uncertainty, 0.001 rad noise)", fontsize=11)
     return fig
 
 

@@ -89,8 +89,8 @@ CHOICES: dict[str, str] = {
     "6 Table 2 criteria": "see settings.criteria: band 2 % of the amplitude of (74); windows per "
                           "criterion",
     "7 baselines": "SMC+DO [38]: the paper's SMC with a generalised-momentum disturbance observer "
-                   "(bandwidth 50 rad/s; fjctl.experiments.smc_do, the observer of "
-                   "fjctl.baselines.smc_do_controller with filtered deta); SPC+FFC [37]: "
+                   "(bandwidth 50 rad/s, filtered deta; fjctl.baselines.smc_do_controller); "
+                   "SPC+FFC [37]: "
                    "fjctl.baselines.spc_ffc_controller (rigid-model feedforward along q_d + PD at "
                    "a 20 rad/s double pole + elastic damping at 0.7), both full-state feedback",
     "8 Jacobian (47)": "the SMC+RBF+EKF loop uses the new-state EKF with (47) as printed; Table 1 "

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..baselines import spc_ffc_controller, spc_ffc_default_gains
+from ..baselines import smc_do_controller, spc_ffc_controller, spc_ffc_default_gains
 from ..blocks import KernelSystem
 from ..ekf import ekf
 from ..gains import PAPER_GAINS, gain_names
@@ -30,7 +30,6 @@ from ..smc import smc_controller
 from .config import Section7Config
 from .loops import full_state_loop, loop_x0, twin_ekf_loop
 from .runner import Progress, RunCache, RunResult, run_loop
-from .smc_do import smc_do_filtered
 
 __all__ = [
     "COVARIANCE_READINGS",
@@ -104,9 +103,8 @@ class ControllerSpec:
             # the loop oscillates with the paper's K_d (see fjctl.smc).
             return smc_controller(robot, rbf=self.rbf, deta="filtered", eps_s=self.eps_s)
         if self.kind == "smc_do":
-            # fjctl.baselines.smc_do_controller's kernels do not compile and
-            # use deta ~= dZ; the same controller with the filtered deta:
-            return smc_do_filtered(robot, eps_s=self.eps_s)
+            # The SMC it extends, with the same filtered deta.
+            return smc_do_controller(robot, eps_s=self.eps_s, deta="filtered")
         if self.kind == "spc_ffc":
             return spc_ffc_controller(robot)
         raise ValueError(f"unknown controller kind {self.kind!r}")
@@ -127,9 +125,8 @@ class ControllerSpec:
         else:
             out.update(observer_gain_rad_s=50.0, rbf=False, deta="filtered",
                        filter_time_constant_s=1.0e-3,
-                       source="fjctl.experiments.smc_do.smc_do_filtered: the observer of "
-                       "fjctl.baselines.smc_do_controller (generalised momentum) on the SMC "
-                       "with filtered deta")
+                       source="fjctl.baselines.smc_do_controller (generalised-momentum "
+                       "disturbance observer on the paper's SMC)")
         return out
 
 

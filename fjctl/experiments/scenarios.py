@@ -113,7 +113,7 @@ def scenario_7_1(
     Parameters
     ----------
     quick : bool
-        Use :meth:`Section7Config.quick` (4 s runs, disturbance 2.5-3.0 s).
+        Use :meth:`Section7Config.quick` (3 s runs, disturbance 1.5-2.0 s).
     config : Section7Config, optional
         Explicit settings (overrides ``quick``).
     cache : RunCache, optional

@@ -75,7 +75,7 @@ def time_ekf_evaluations(
         ("new_exact", "new", "exact"),
     ),
     repeats: int = 7,
-    target_s: float = 0.05,
+    target_s: float = 0.02,
 ) -> dict[str, Any]:
     """Median wall time of one EKF update-kernel call, per filter and mode.
 

@@ -1,0 +1,251 @@
+"""Section 7 claims on shortened runs, and the pieces of the reproduction.
+
+The scenarios run once per module with :meth:`Section7Config.quick` (3 s
+runs, disturbance at 1.5-2.0 s, EKF trip 0.6 s); each test asserts one
+claim of Section 7 that our numbers support, as an ordering or a ratio with
+the margin stated beside it.  Claims our numbers do not support are not
+asserted; the report says so (``fjctl reproduce``, ``report.md``).  A few
+tests pin down those findings too, so that a change that would overturn a
+"not reproduced" verdict is noticed.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fjctl.experiments import RunCache, Section7Config, scenario_7_1, scenario_7_2, scenario_7_3
+from fjctl.experiments.claims import evaluate_claims
+from fjctl.experiments.config import TRAJECTORY_74_AMPLITUDE, Table2Criteria
+from fjctl.experiments.plan import plan
+from fjctl.experiments.report import build_results
+from fjctl.experiments.runs import ekf_covariances
+from fjctl.experiments.tables import table1_markdown, table2_markdown
+
+CFG = Section7Config.quick()
+
+
+def _quiet(line: str) -> None:
+    pass
+
+
+@pytest.fixture(scope="module")
+def section7():
+    cache = RunCache()
+    s71 = scenario_7_1(config=CFG, cache=cache, progress=_quiet)
+    s72 = scenario_7_2(config=CFG, cache=cache, progress=_quiet)
+    s73 = scenario_7_3(config=CFG, cache=cache, progress=_quiet)
+    return s71, s72, s73, cache
+
+
+@pytest.fixture(scope="module")
+def s71(section7):
+    return section7[0]
+
+
+@pytest.fixture(scope="module")
+def s72(section7):
+    return section7[1]
+
+
+@pytest.fixture(scope="module")
+def s73(section7):
+    return section7[2]
+
+
+def _norm(metrics, key, which="rms"):
+    return metrics[key][which]["norm"]
+
+
+# -- Section 7.1 ------------------------------------------------------------------------
+
+
+def test_7_1_tracking_improves_as_eps_s_grows(s71):
+    m = s71.metrics
+    for which in ("rms", "rms_before_disturbance"):
+        rms = [_norm(m, k, which) for k in ("smc_eps10", "smc_eps40", "smc_eps50")]
+        assert rms[0] > rms[1] > rms[2]
+        # Margin: eps_s = 50 at least 40 % below eps_s = 10 (measured: about 60 %).
+        assert rms[2] < 0.6 * rms[0]
+    peaks = [max(m[k]["disturbance_peak"]["per_link"]) for k in ("smc_eps10", "smc_eps50")]
+    # The disturbance does less harm at the higher gain (measured: a third of it).
+    assert peaks[1] < 0.6 * peaks[0]
+
+
+def test_7_1_rbf_at_eps_10_tracks_better_than_smc_at_eps_50(s71):
+    m = s71.metrics
+    # "eps_s reduced by 80 %" with RBF is at least as good as SMC at 50: measured about a
+    # third over the whole run and a tenth before the disturbance; margins 0.6 and 0.3.
+    assert _norm(m, "smc_rbf") < 0.6 * _norm(m, "smc_eps50")
+    assert (_norm(m, "smc_rbf", "rms_before_disturbance")
+            < 0.3 * _norm(m, "smc_eps50", "rms_before_disturbance"))
+    assert (max(m["smc_rbf"]["disturbance_peak"]["per_link"])
+            < 0.3 * max(m["smc_eps50"]["disturbance_peak"]["per_link"]))
+    # And better than SMC at its own gain, by a factor of at least 5 before the disturbance.
+    assert (_norm(m, "smc_rbf", "rms_before_disturbance")
+            < 0.2 * _norm(m, "smc_eps10", "rms_before_disturbance"))
+
+
+def test_7_1_rbf_torque_supplies_the_lumped_uncertainty(s71):
+    comp = s71.metrics["smc_rbf"]["rbf_compensation"]
+    # Figure 7: the slow RBF torque follows the 20 % model error (correlation close to 1
+    # measured; margin 0.9) and takes up most of the -(d1 + d2) = -20 N m the
+    # disturbances require (measured ~90 %; margin 60 %).
+    assert min(comp["correlation_with_model_error_before_disturbance"]) > 0.9
+    assert min(comp["fraction_of_disturbance_compensated"]) > 0.6
+
+
+def test_7_1_chattering_grows_only_slightly_with_eps_s(s71):
+    # Finding (claim 7.1-b partly reproduced): the total variation of u grows with
+    # eps_s, but by a few per cent only; the continuous-time torque has no chattering.
+    m = s71.metrics
+    tv = np.array([m[k]["chattering_u"]["total_variation_rate"]
+                   for k in ("smc_eps10", "smc_eps50")])
+    assert np.all(tv[1] > tv[0])
+    assert np.all(tv[1] < 1.10 * tv[0])
+    hf = np.array([m[k]["chattering_u"]["hf_power_share"] for k in s71.runs])
+    assert np.all(hf < 1e-3)  # practically no power above 25 Hz in any run
+
+
+# -- Section 7.2 ------------------------------------------------------------------------
+
+
+def test_7_2_ekfs_have_nearly_equal_accuracy(s72):
+    unc = s72.table1["uncertain_plant"]
+    conv, new = unc["ekf_conv"]["norm"], unc["ekf_new"]["norm"]
+    # Table 1: the new-state EKF with (47) within 10 % of the conventional one in RMS
+    # (measured: about 5 %), each link within 25 %.
+    assert abs(new / conv - 1.0) < 0.10
+    for i in range(2):
+        assert abs(unc["ekf_new"]["per_link"][i] / unc["ekf_conv"]["per_link"][i] - 1) < 0.25
+    # The error is the 20 % model mismatch: with the exact plant it is 1000 times smaller.
+    nominal = s72.table1["nominal_plant"]
+    for name in unc:
+        assert nominal[name]["norm"] < 1e-2 * unc[name]["norm"]
+
+
+def test_7_2_table1_rms_is_of_the_papers_order(s72):
+    # Paper: 1.37e-2 rad; ours (same noise, our plant mismatch): within a factor 5.
+    for name in ("ekf_conv", "ekf_new"):
+        value = s72.table1["uncertain_plant"][name]["norm"]
+        assert 1.37e-2 / 5 < value < 1.37e-2 * 5
+
+
+def test_7_2_new_state_ekf_is_cheaper_interpreted(s72):
+    # The new state with (47) is cheaper per evaluation; interpreted the margin is
+    # wide (measured ~0.55, paper 0.74; margin 0.9).  The compiled ratio (~0.8) is
+    # close to the run-to-run noise of a loaded machine and is not asserted.
+    assert s72.timing["interpreted"]["ratio_new_paper_to_conventional"] < 0.9
+    for mode in ("interpreted", "compiled"):
+        for case in ("conventional", "new_paper", "new_exact"):
+            assert s72.timing[mode][case]["median_us"] > 0
+
+
+def test_7_2_ekf_loop_with_printed_covariances_does_not_match_full_state(s72):
+    # Finding (claim 7.2-d not reproduced): with Q = R = I in the continuous-time filter
+    # the SMC+RBF+EKF loop tracks far worse than SMC+RBF (ratios of 20 and more measured).
+    m = s72.metrics
+    assert _norm(m, "smc_rbf_ekf", "rms_before_disturbance") > 5 * _norm(
+        m, "smc_rbf", "rms_before_disturbance")
+
+
+# -- Section 7.3 ------------------------------------------------------------------------
+
+
+def test_7_3_spc_ffc_is_less_accurate_than_smc_do(s73):
+    m = s73.metrics
+    # Figure 12 (before the disturbance): SPC+FFC worse than SMC+DO by a factor > 2
+    # (measured ~5).  SMC+RBF+EKF is not compared: see the finding above.
+    assert (_norm(m, "spc_ffc", "rms_before_disturbance")
+            > 2 * _norm(m, "smc_do", "rms_before_disturbance"))
+    assert all(a > b for a, b in zip(s73.table2["spc_ffc"]["steady_state_error_rad"],
+                                     s73.table2["smc_do"]["steady_state_error_rad"],
+                                     strict=True))
+
+
+def test_7_3_table2_has_every_criterion_and_window(s73):
+    for key in ("smc_rbf_ekf", "smc_do", "spc_ffc"):
+        t2 = s73.table2[key]
+        for crit in ("adjusting_time_s", "recovery_time_s", "steady_state_error_rad",
+                     "maximum_deviation_rad", "rms_rad"):
+            assert len(t2[crit]) == 2
+        win = t2["windows"]
+        assert win["band_rad"] == pytest.approx(0.02 * TRAJECTORY_74_AMPLITUDE)
+        assert win["recovery_time"] == [CFG.t_on, CFG.t_off]
+        assert win["steady_state_error"] == [CFG.horizon - 0.5, CFG.horizon]
+    surfaces = s73.surfaces["spc_ffc"]
+    assert surfaces["s_s"].shape == surfaces["s_f"].shape == (2, s73.runs["spc_ffc"].time.size)
+
+
+# -- claims, tables, results ------------------------------------------------------------
+
+
+def test_claims_have_verdicts_and_numbers(section7):
+    s71, s72, s73, _ = section7
+    claims = evaluate_claims(s71, s72, s73)
+    ids = [c.id for c in claims]
+    assert len(ids) == len(set(ids)) == 16
+    verdicts = {c.id: c.verdict for c in claims}
+    assert set(verdicts.values()) <= {"reproduced", "partly reproduced", "not reproduced"}
+    # The verdicts the tests above support.
+    assert verdicts["7.1-a"] == verdicts["7.1-d"] == verdicts["7.2-a"] == "reproduced"
+    assert verdicts["7.2-d"] == "not reproduced"
+    assert all(c.numbers and c.why for c in claims)
+    skipped = evaluate_claims(s71, None, None)
+    assert {c.verdict for c in skipped if not c.id.startswith("7.1")} == {"not evaluated"}
+
+
+def test_tables_print_the_papers_numbers_beside_ours(s72, s73):
+    t1, t2 = table1_markdown(s72), table2_markdown(s73)
+    for text in ("0.951", "1.379", "6.8", "5.0"):
+        assert text in t1
+    for text in ("0.771", "0.199", "22.600", "0.2072"):
+        assert text in t2
+
+
+def test_results_are_json_with_every_top_level_key(section7):
+    s71, s72, s73, cache = section7
+    claims = evaluate_claims(s71, s72, s73)
+    results = build_results(CFG, s71, s72, s73, cache.runs(), claims, {"command": "test"}, [])
+    text = json.dumps(results, allow_nan=False)  # inf is written as "inf"
+    back = json.loads(text)
+    for key in ("meta", "settings", "definitions", "choices", "runs", "scenarios", "tables",
+                "claims", "files"):
+        assert key in back
+    run = back["runs"]["smc_eps10"]
+    assert run["rhs_calls"] > 0 and run["simulation_wall_time_s"] > 0
+    assert run["solver"]["method"] == CFG.solver.method
+    assert back["settings"]["seed"] == CFG.seed
+    assert set(back["meta"]["versions"]) >= {"fjctl", "python-control", "numpy"}
+
+
+# -- pieces -------------------------------------------------------------------------------
+
+
+def test_quick_config_keeps_the_disturbance_inside_the_run():
+    assert 0 < CFG.t_on < CFG.t_off < CFG.horizon - CFG.criteria.steady_window
+    full = Section7Config()
+    assert (full.horizon, full.disturbance_window, full.d_link, full.d_motor) == (
+        10.0, (5.5, 6.5), 15.0, 5.0)
+    win = Table2Criteria().windows(5.5, 6.5, 10.0)
+    assert win["adjusting_time"] == [0.0, 5.5] and win["maximum_deviation"] == [5.5, 7.5]
+
+
+def test_per_sample_covariances_scale_with_the_period():
+    Q, R, rec = ekf_covariances(CFG, 2, "per_sample")
+    np.testing.assert_allclose(Q, np.eye(8) / CFG.ekf_sample_time, rtol=0, atol=0)
+    np.testing.assert_allclose(R, np.eye(4) * CFG.ekf_sample_time, rtol=0, atol=0)
+    assert rec["reading"] == "per_sample"
+    with pytest.raises(ValueError, match="reading must be one of"):
+        ekf_covariances(CFG, 2, "discrete")
+
+
+def test_plan_groups_runs_by_structure_and_validates_sections():
+    names = [t.name for t in plan(CFG, ["7.1"])]
+    assert sorted(names) == ["SMC", "SMC+RBF"]
+    assert {t.name for t in plan(CFG)} == {"SMC+RBF+EKF", "EKF comparison", "SMC", "SMC+RBF",
+                                          "SMC+DO", "SPC+FFC"}
+    with pytest.raises(ValueError, match="unknown sections"):
+        plan(CFG, ["7.4"])
