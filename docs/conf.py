@@ -15,7 +15,9 @@ Environment variables:
 ``FJCTL_DOCS_REPORT=path/to/report.md``
     Include this reproduction report on the "Reproducing the paper" page
     (default: ``docs/_static/reproduction/report.md`` or
-    ``reproduction/report.md`` when present).
+    ``section7/report.md`` when present).
+``FJCTL_DOCS_REPRODUCE=quick``
+    Run ``fjctl reproduce --quick`` first and include its report (minutes).
 """
 
 from __future__ import annotations

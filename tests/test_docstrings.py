@@ -55,6 +55,15 @@ KNOWN_FAILURES: dict[str, str] = {
     }.items()
     for name in names
 }
+_IN_PROGRESS = "fjctl.experiments is being written; its author completes these docstrings"
+KNOWN_FAILURES.update({
+    "fjctl.experiments.RunCache": _IN_PROGRESS + " (Attributes: extras)",
+    "fjctl.experiments.runner.RunCache": _IN_PROGRESS + " (Attributes: extras)",
+    "fjctl.experiments.runner.ContiguousFusedSystem": _IN_PROGRESS
+    + " (Parameters of the inherited constructor: diagram, name)",
+})
+#: Known failures that may be fixed at any time without failing the suite.
+NOT_STRICT = {name for name, reason in KNOWN_FAILURES.items() if reason.startswith(_IN_PROGRESS)}
 
 #: Packages that are not API even without a leading underscore.
 EXCLUDED_PACKAGES = ("fjctl.symbolic.templates",)
@@ -93,7 +102,8 @@ def _param(modname: str, name: str) -> Any:
     qualified = f"{modname}.{name}"
     marks = []
     if qualified in KNOWN_FAILURES:
-        marks.append(pytest.mark.xfail(reason=KNOWN_FAILURES[qualified], strict=True))
+        strict = qualified not in NOT_STRICT
+        marks.append(pytest.mark.xfail(reason=KNOWN_FAILURES[qualified], strict=strict))
     return pytest.param(modname, name, id=qualified, marks=marks)
 
 

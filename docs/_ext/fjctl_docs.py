@@ -227,15 +227,33 @@ def _write_cli_help() -> bool:
     return reproduce is not None
 
 
+#: Where a quick reproduction goes when the build is asked to run one.
+QUICK_REPRODUCTION = DOCS / "_build" / "reproduction-quick"
+
+
 def _report_source() -> Path | None:
-    """A reproduction report to include: ``$FJCTL_DOCS_REPORT``, then known places."""
+    """A reproduction report to include.
+
+    ``$FJCTL_DOCS_REPORT`` if set; else, with ``FJCTL_DOCS_REPRODUCE=quick``,
+    the report of a ``fjctl reproduce --quick`` run made now; else a report
+    found in ``docs/_static/reproduction/`` or in ``section7/`` (the default
+    output directory of ``fjctl reproduce``).
+    """
     env = os.environ.get("FJCTL_DOCS_REPORT")
-    candidates = [Path(env)] if env else []
-    candidates += [
+    if env:
+        return Path(env)
+    if os.environ.get("FJCTL_DOCS_REPRODUCE", "") == "quick":
+        logger.info("running fjctl reproduce --quick for the report (this takes minutes)")
+        subprocess.run(
+            [sys.executable, "-m", "fjctl", "reproduce", "--quick", "--formats", "png",
+             "--out", str(QUICK_REPRODUCTION)],
+            check=True,
+        )
+        return QUICK_REPRODUCTION / "report.md"
+    for path in (
         DOCS / "_static" / "reproduction" / "report.md",
-        DOCS.parent / "reproduction" / "report.md",
-    ]
-    for path in candidates:
+        DOCS.parent / "section7" / "report.md",
+    ):
         if path.is_file():
             return path
     return None
@@ -248,8 +266,9 @@ def _write_report() -> None:
         target.write_text(
             ".. note::\n\n"
             "   No reproduction report was found when this page was built.  Run\n"
-            "   ``fjctl reproduce`` and rebuild the documentation (or point\n"
-            "   ``FJCTL_DOCS_REPORT`` at a ``report.md``) to include its verdicts here.\n"
+            "   ``fjctl reproduce`` and rebuild the documentation to include its\n"
+            "   verdicts here (or point ``FJCTL_DOCS_REPORT`` at a ``report.md``, or\n"
+            "   build with ``FJCTL_DOCS_REPRODUCE=quick`` to make a shortened run first).\n"
         )
         return
     target.write_text(
@@ -384,8 +403,14 @@ def _top_level() -> list[str]:
 
 def _write_api() -> None:
     modules = _public_modules()
-    grouped = {m for _, group in API_GROUPS for m in group}
-    groups = [(title, [m for m in group if m in modules]) for title, group in API_GROUPS]
+    groups = []
+    for title, group in API_GROUPS:
+        # A listed package brings its own public submodules along.
+        members = [m for m in modules if any(m == g or m.startswith(g + ".") for g in group)]
+        members.sort(key=lambda m: next(i for i, g in enumerate(group)
+                                        if m == g or m.startswith(g + ".")))
+        groups.append((title, members))
+    grouped = {m for _, members in groups for m in members}
     others = [m for m in modules if m not in grouped]
     if others:
         groups.append(("Other modules", others))

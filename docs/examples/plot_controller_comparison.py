@@ -9,10 +9,7 @@ and SPC+FFC, nonlinear feedforward plus linear singular-perturbation control
 heavier plant with the disturbance torques of Section 7.  Table 2 reports
 five criteria (:mod:`fjctl.metrics`, :ref:`choice-criteria`).
 
-The 10 s run is shortened to 1.5 s, with the pulse at 0.8-1.1 s.  SMC+DO is
-the block the reproduction uses, :func:`fjctl.experiments.smc_do.smc_do_filtered`:
-the observer of :func:`fjctl.baselines.smc_do_controller` on the SMC with the
-filtered :math:`\dot\eta` (:ref:`choice-deta`).
+The 10 s run is shortened to 1.5 s, with the pulse at 0.8-1.1 s.
 """
 
 # %%
@@ -22,10 +19,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import fjctl
-from fjctl.baselines import spc_ffc_controller
+from fjctl.baselines import smc_do_controller, spc_ffc_controller
 from fjctl.closedloop import closed_loop, signal, simulate
 from fjctl.ekf import ekf
-from fjctl.experiments.smc_do import smc_do_filtered
 from fjctl.metrics import summarize, total_variation_rate
 from fjctl.signals import disturbance_pulse, measurement_noise
 
@@ -46,7 +42,7 @@ loops = {
         disturbance=pulse(),
         noise=measurement_noise(robot.n, 1e-3, duration=T, seed=0),
     ),
-    "SMC+DO": closed_loop(robot, smc_do_filtered(robot), plant=plant, disturbance=pulse()),
+    "SMC+DO": closed_loop(robot, smc_do_controller(robot), plant=plant, disturbance=pulse()),
     "SPC+FFC": closed_loop(robot, spc_ffc_controller(robot), plant=plant, disturbance=pulse()),
 }
 runs = {label: simulate(loop, T) for label, loop in loops.items()}
