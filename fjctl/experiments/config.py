@@ -142,6 +142,12 @@ class Section7Config:
     variants : bool
         Also simulate the per-sample reading (EKF comparison and
         SMC+RBF+EKF), besides the covariances as printed.
+    interpreted : tuple of str
+        Controllers (``ControllerSpec.kind``) whose full-state runs are
+        simulated as the plain interconnected diagram instead of the fused,
+        compiled loop: with BDF they need only ~1e4 right-hand-side calls,
+        which cost less interpreted (5-20 s) than compiling their loop
+        (20-60 s).  Same equations and solver; only the speed differs.
     timing_repeats : int
         Repeats of the EKF evaluation timing (medians reported).
     criteria : Table2Criteria
@@ -166,6 +172,7 @@ class Section7Config:
     solver_ekf: SolverSettings = field(default_factory=lambda: SolverSettings("RK45"))
     ekf_sample_time: float = 1.0e-3
     variants: bool = True
+    interpreted: tuple[str, ...] = ("smc_do", "spc_ffc")
     timing_repeats: int = 31
     criteria: Table2Criteria = field(default_factory=Table2Criteria)
     quick_mode: bool = False

@@ -129,11 +129,27 @@ def fig06(s71: Scenario71) -> Figure:
 
 
 def fig07(s71: Scenario71) -> Figure:
-    """Figure 7: RBF torque compensation ``(M + J) delta_hat_s`` of SMC+RBF (36)."""
+    """Figure 7: RBF torque compensation ``(M + J) delta_hat_s`` of SMC+RBF (36).
+
+    The thin black line is the 20 % model error ``0.2 (M ddq + C dq + G)``
+    along the same motion, the torque the compensation has to supply (plus
+    ``-(d1 + d2)`` during the disturbance).
+    """
     c = s71.config
-    return _per_link([s71.runs["smc_rbf"]], lambda r: r["rbf_s"], "(M+J) delta_s (N m)",
-                     "Figure 7. RBF compensation of the torque input (36)",
-                     zoom=_zoom(c.t_on, c.t_off, c.horizon))
+    run = s71.runs["smc_rbf"]
+    fig = _per_link([run], lambda r: r["rbf_s"], "(M+J) delta_s (N m)",
+                    "Figure 7. RBF compensation of the torque input (36)",
+                    zoom=_zoom(c.t_on, c.t_off, c.horizon))
+    if s71.model_error is not None:
+        zoom = _zoom(c.t_on, c.t_off, c.horizon)
+        mask = (run.time >= zoom[0]) & (run.time <= zoom[1])
+        axes = fig.axes
+        for i in range(s71.model_error.shape[0]):
+            for c_idx, sel in ((0, slice(None)), (1, mask)):
+                axes[2 * i + c_idx].plot(run.time[sel], s71.model_error[i][sel], "k-", lw=0.5,
+                                         label="model error 0.2 (M ddq + C dq + G)")
+        axes[0].legend(fontsize=8, loc="best")
+    return fig
 
 
 def _ekf_position(s72: Scenario72, link: int, number: int) -> Figure:

@@ -38,6 +38,13 @@ class ContiguousFusedSystem(FusedSystem):
     whole fused loop a second time (tens of seconds per structure here).
     Copying the state into a contiguous array costs well under a microsecond
     and keeps one specialisation per structure.  The numbers are unchanged.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem
+        A diagram of fjctl kernel blocks (as for :func:`fjctl.fused.fuse`).
+    name : str, optional
+        System name; default ``"<diagram>_fused"``.
     """
 
     def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
@@ -104,6 +111,9 @@ class RunResult:
     final_states : dict of str to ndarray
         Each block's state at the end of the run, by block name (an EKF's
         ``[xhat, P]`` for instance).
+    fused : bool
+        Whether the fused, compiled loop was simulated (else the
+        interconnected diagram, interpreted).
     """
 
     key: str
@@ -117,6 +127,7 @@ class RunResult:
     wall_time: float
     settings: dict[str, Any] = field(default_factory=dict)
     final_states: dict[str, np.ndarray] = field(default_factory=dict)
+    fused: bool = True
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
@@ -133,6 +144,7 @@ class RunResult:
             "output_samples": int(self.time.size),
             "solver": self.solver,
             "rhs_calls": self.rhs_calls,
+            "fused": self.fused,
             "compile_wall_time_s": self.compile_time,
             "simulation_wall_time_s": self.wall_time,
             "settings": self.settings,
@@ -145,11 +157,16 @@ class RunCache:
     An explicit object (not module state): create one per reproduction and
     pass it to every scenario function so that shared runs are simulated
     once.
+
+    Attributes
+    ----------
+    extras : dict
+        Other shared results by name (the EKF timing of Table 1 is stored
+        as ``"ekf_timing"``).
     """
 
     def __init__(self) -> None:
         self._runs: dict[str, RunResult] = {}
-        #: Other shared results by name (e.g. the EKF timing of Table 1).
         self.extras: dict[str, Any] = {}
 
     def get(self, key: str) -> RunResult | None:
@@ -183,6 +200,7 @@ def run_loop(
     settings: Mapping[str, Any],
     progress: Progress = print,
     params: Mapping[str, Any] | None = None,
+    fused: bool = True,
 ) -> RunResult:
     """Fuse, compile and simulate one diagram; keep every output signal.
 
@@ -206,6 +224,10 @@ def run_loop(
         Receives one line at the start and one at the end of the run.
     params : mapping, optional
         Parameter overrides for the simulation.
+    fused : bool
+        Simulate the fused, compiled loop (default) or the interconnected
+        diagram with interpreted kernels (no compilation; cheaper for runs
+        with few right-hand-side calls).
 
     Returns
     -------
@@ -213,16 +235,19 @@ def run_loop(
     """
     progress(f"  {label}: simulating {horizon:g} s ...")
     start = time.perf_counter()
-    fused = ContiguousFusedSystem(loop)
-    # Compile (or fetch) the derivative and output functions before timing
-    # the integration, so the two costs are reported apart.
-    fused._update_params(dict(params or {}))
-    fused._rhs(0.0, x0, np.zeros(0))
-    fused._out(0.0, x0, np.zeros(0))
-    if solver.method in ("LSODA", "BDF", "Radau"):
-        fused.jacobian(0.0, x0)
+    target: ct.InputOutputSystem = loop
+    if fused:
+        system = ContiguousFusedSystem(loop)
+        # Compile (or fetch) the derivative and output functions before
+        # timing the integration, so the two costs are reported apart.
+        system._update_params(dict(params or {}))
+        system._rhs(0.0, x0, np.zeros(0))
+        system._out(0.0, x0, np.zeros(0))
+        if solver.method in ("LSODA", "BDF", "Radau"):
+            system.jacobian(0.0, x0)
+        target = system
     compile_time = time.perf_counter() - start
-    resp = simulate(fused, horizon, x0, params=params, rate=rate, solver=solver, fused=True)
+    resp = simulate(target, horizon, x0, params=params, rate=rate, solver=solver, fused=fused)
     labels = list(resp.output_labels)
     outputs = np.asarray(resp.outputs)
     groups: dict[str, list[int]] = {}
@@ -246,9 +271,11 @@ def run_loop(
         wall_time=float(resp.wall_time),
         settings=dict(settings),
         final_states=final_states,
+        fused=fused,
     )
+    how = f"+{compile_time:.1f} s compile" if fused else "interpreted, no compilation"
     progress(
         f"  {label}: done, {horizon:g} s simulated in {run.wall_time:.1f} s wall "
-        f"(+{compile_time:.1f} s compile), {run.rhs_calls} rhs calls"
+        f"({how}), {run.rhs_calls} rhs calls"
     )
     return run

@@ -254,8 +254,9 @@ def tracking_run(
                  {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
     label = spec.label + ("+EKF" if with_ekf else "")
     label += " (Q, R per 1 ms sample)" if key.endswith("_per_sample") else ""
+    fused = with_ekf or spec.kind not in cfg.interpreted
     return cache.put(run_loop(key, label, loop, x0, cfg.horizon, solver=solver, rate=cfg.rate,
-                              settings=settings, progress=progress))
+                              settings=settings, progress=progress, fused=fused))
 
 
 def ekf_comparison_run(

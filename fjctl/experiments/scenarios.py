@@ -90,11 +90,16 @@ class Scenario71:
         high-frequency power share above ``hf_cutoff_hz``) on the chattering
         window and on the whole run; for SMC+RBF also statistics of the RBF
         torque compensation ``(M + J) delta_hat_s`` (Figure 7).
+    model_error : ndarray, shape (n, N)
+        The torque the compensation would have to supply for the 20 % model
+        error along SMC+RBF's motion (N m; see
+        :func:`~fjctl.experiments.analysis.lumped_model_error`).
     """
 
     config: Section7Config
     runs: dict[str, RunResult]
     metrics: dict[str, Any] = field(default_factory=dict)
+    model_error: np.ndarray | None = None
 
     def record(self) -> dict[str, Any]:
         """JSON-serialisable numbers (no signals)."""
@@ -147,6 +152,7 @@ def scenario_7_1(
     for key, run in runs.items():
         out.metrics[key] = _tracking_metrics(run, cfg)
     out.metrics["smc_rbf"]["rbf_compensation"] = _rbf_compensation(runs["smc_rbf"], robot, cfg)
+    out.model_error = lumped_model_error(runs["smc_rbf"], robot, cfg.uncertainty)
     return out
 
 
