@@ -116,7 +116,7 @@ sphinx_gallery_conf = {
     "image_srcset": [],
     "abort_on_example_error": False,
     "only_warn_on_example_error": False,
-    "capture_repr": ("_repr_html_", "__repr__"),
+    "capture_repr": (),
 }
 
 # -- HTML ---------------------------------------------------------------------------

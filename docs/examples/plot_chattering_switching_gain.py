@@ -16,16 +16,19 @@ total variation of the torque per second,
 """
 
 # %%
-# Two diagram structures
-# ----------------------
-# The plain SMC is a different block structure (no RBF weight states) from
-# SMC+RBF; the three gains are parameter overrides of one diagram, so it is
-# compiled once.
+# The runs
+# --------
+# SMC+RBF is the loop of the first example, fused and compiled.  The plain SMC
+# is a different block structure (no RBF weight states); its three gains are
+# parameter overrides of one diagram.  With the implicit BDF solver these
+# short runs need a few thousand right-hand-side calls, which cost less
+# interpreted (``fused=False``) than compiling another structure would; the
+# equations are the same.
 import matplotlib.pyplot as plt
 import numpy as np
 
 import fjctl
-from fjctl.closedloop import closed_loop, signal, simulate
+from fjctl.closedloop import SolverSettings, closed_loop, signal, simulate
 from fjctl.metrics import maximum_deviation, rms, total_variation_rate
 from fjctl.signals import disturbance_pulse
 from fjctl.smc import smc_controller
@@ -49,7 +52,9 @@ rbf_loop = loop_with(smc_controller(robot, rbf=True))
 
 runs = {}
 for eps in (10.0, 40.0, 50.0):
-    runs[f"SMC, eps_s = {eps:g}"] = simulate(smc_loop, T, params={"smc.eps_s": eps})
+    runs[f"SMC, eps_s = {eps:g}"] = simulate(
+        smc_loop, T, params={"smc.eps_s": eps}, solver=SolverSettings("BDF"), fused=False
+    )
 runs["SMC+RBF, eps_s = 10"] = simulate(rbf_loop, T)
 
 # %%

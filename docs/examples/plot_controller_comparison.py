@@ -10,22 +10,34 @@ heavier plant with the disturbance torques of Section 7.  Table 2 reports
 five criteria (:mod:`fjctl.metrics`, :ref:`choice-criteria`).
 
 The 10 s run is shortened to 1.5 s, with the pulse at 0.8-1.1 s.
+
+The EKF of SMC+RBF+EKF is the new-state filter with (47).  With the paper's
+:math:`Q = R = I` taken literally in the continuous-time filter (42)-(44), it
+trusts its model so much more than the motor measurements that it loses the
+links while the disturbance acts (which the model does not know).  Here the
+covariances are read as the paper's per sample of a filter run once per
+1 ms control cycle, :math:`Q = I/T_s`, :math:`R = T_s I` in continuous time;
+``fjctl reproduce`` reports both readings.
 """
 
 # %%
 # Three loops
 # -----------
+# The loop with the EKF (over 80 states) is fused and compiled.  The two
+# full-state baselines have few states: with the implicit BDF solver they
+# need a few thousand right-hand-side calls, cheaper interpreted
+# (``fused=False``) than compiled.
 import matplotlib.pyplot as plt
 import numpy as np
 
 import fjctl
 from fjctl.baselines import smc_do_controller, spc_ffc_controller
-from fjctl.closedloop import closed_loop, signal, simulate
+from fjctl.closedloop import SolverSettings, closed_loop, signal, simulate
 from fjctl.ekf import ekf
 from fjctl.metrics import summarize, total_variation_rate
 from fjctl.signals import disturbance_pulse, measurement_noise
 
-T, PULSE = 1.5, (0.8, 1.1)
+T, PULSE, TS = 1.5, (0.8, 1.1), 1e-3
 robot = fjctl.models.paper_two_link()
 plant = robot.perturbed(1.2, 1.2, 1.2)
 
@@ -38,14 +50,16 @@ loops = {
     "SMC+RBF+EKF": closed_loop(
         robot,
         plant=plant,
-        estimator=ekf(robot, "new", "paper", jit=True),
+        estimator=ekf(robot, "new", "paper", Q=np.eye(8) / TS, R=TS * np.eye(4)),
         disturbance=pulse(),
         noise=measurement_noise(robot.n, 1e-3, duration=T, seed=0),
     ),
     "SMC+DO": closed_loop(robot, smc_do_controller(robot), plant=plant, disturbance=pulse()),
     "SPC+FFC": closed_loop(robot, spc_ffc_controller(robot), plant=plant, disturbance=pulse()),
 }
-runs = {label: simulate(loop, T) for label, loop in loops.items()}
+runs = {"SMC+RBF+EKF": simulate(loops["SMC+RBF+EKF"], T)}
+for label in ("SMC+DO", "SPC+FFC"):
+    runs[label] = simulate(loops[label], T, solver=SolverSettings("BDF"), fused=False)
 
 # %%
 # Tracking error and torque
@@ -90,3 +104,11 @@ for label, resp in runs.items():
         1e4 * s.maximum_deviation, s.rms, tv,
     ]
     print(f"{label:21s}" + "".join(f"{c[0]:11.4g}{c[1]:11.4g}" for c in cells))
+
+# %%
+# Reading the table: the proposed controller, without link measurements,
+# settles first and stays closest to the reference before, during and after
+# the disturbance, in line with the ordering of Table 2.  Its torque is the
+# busiest of the three: the 0.001 rad encoder noise reaches the torque through
+# the estimates.  ``inf`` marks a link whose error is not back inside the band
+# by the end of its window (here, while the 0.3 s pulse still acts).

@@ -136,7 +136,7 @@ for label, estimator in filters.items():
           f" {1e2 * rms_norm(t, est):8.4f} e-2   {1e6 * times[label]:11.2f} us")
 saving = 1 - times["EKF-New state"] / times["EKF-Conventional state"]
 print(f"the new state saves {100 * saving:.0f} % of the evaluation time (paper: about 26 %)")
-print(f"(numba optimisation level {numba.config.OPT}; 3 is numba's default)")
+print(f"(numba optimisation level {int(numba.config.OPT)}; 3 is numba's default)")
 
 # %%
 # Both filters estimate the links with nearly the same accuracy, as in
