@@ -375,6 +375,17 @@ def _ratio_text(ratios: dict[str, list[float]]) -> str:
     return "; ".join(f"{k}: " + ", ".join(f"{v:.3g}" for v in r) for k, r in ratios.items())
 
 
+def _chatter_text(m: dict[str, Any], key: str, ref: str) -> str:
+    """Total-variation ratio and both high-frequency shares (a ratio of two
+    near-zero shares says little)."""
+    tv = _chatter_ratios(m, key, ref)["total_variation_rate"]
+    hf_a = m[key]["chattering_u"]["hf_power_share"]
+    hf_b = m[ref]["chattering_u"]["hf_power_share"]
+    return ("total variation ratio " + ", ".join(f"{v:.3g}" for v in tv)
+            + "; power share above the cutoff " + ", ".join(f"{v:.2g}" for v in hf_a)
+            + " vs " + ", ".join(f"{v:.2g}" for v in hf_b))
+
+
 def claim_ekf_loop_same_performance(s72: Scenario72) -> Claim:
     """7.2-d: SMC+RBF+EKF performs almost like SMC+RBF."""
     m = s72.metrics
@@ -408,10 +419,10 @@ def claim_ekf_loop_less_vibration(s72: Scenario72) -> Claim:
     ratios = _chatter_ratios(m, "smc_rbf_ekf", "smc_rbf")
     flags = [all(r < 1.0 for r in v) for v in ratios.values()]
     numbers: dict[str, Any] = {"ratios": ratios}
-    why = "ratios " + _ratio_text(ratios)
+    why = _chatter_text(m, "smc_rbf_ekf", "smc_rbf")
     if VARIANT in m:
         numbers["per_sample_covariances"] = _chatter_ratios(m, VARIANT, "smc_rbf")
-        why += "; per-sample Q, R: " + _ratio_text(numbers["per_sample_covariances"])
+        why += "; per-sample Q, R: " + _chatter_text(m, VARIANT, "smc_rbf")
     return Claim(
         "7.2-e", "7.2, Figure 11",
         "SMC+RBF+EKF can also alleviate the torque vibration caused by chattering to a "
@@ -500,10 +511,10 @@ def claim_chattering_vs_do(s73: Scenario73) -> Claim:
     ratios = _chatter_ratios(m, "smc_rbf_ekf", "smc_do")
     flags = [all(r < 1.0 for r in v) for v in ratios.values()]
     numbers: dict[str, Any] = {"ratios": ratios}
-    why = "ratios " + _ratio_text(ratios)
+    why = _chatter_text(m, "smc_rbf_ekf", "smc_do")
     if VARIANT in m:
         numbers["per_sample_covariances"] = _chatter_ratios(m, VARIANT, "smc_do")
-        why += "; per-sample Q, R: " + _ratio_text(numbers["per_sample_covariances"])
+        why += "; per-sample Q, R: " + _chatter_text(m, VARIANT, "smc_do")
     return Claim(
         "7.3-c", "7.3, Figure 15",
         "SMC+RBF+EKF has better chattering attenuation than SMC+DO.",

@@ -76,9 +76,16 @@ def _per_link(
     cols = 2 if zoom is not None else 1
     fig = Figure(figsize=(6.0 * cols, 2.6 * n + 0.6), layout="constrained")
     axes = fig.subplots(n, cols, squeeze=False, sharex="col")
-    for run in runs:
-        values = get(run)
+    data = [get(run) for run in runs]
+    # A run that diverges (peak > 20 times the median peak) would flatten all
+    # others: it is drawn, but the axis limits follow the others.
+    peaks = np.array([np.max(np.abs(v)) for v in data])
+    off_scale = peaks > 20.0 * np.median(peaks) if len(runs) > 2 else np.zeros(len(runs), bool)
+    limits = np.zeros((n, cols, 2))
+    limits[..., 0], limits[..., 1] = np.inf, -np.inf
+    for run, values, off in zip(runs, data, off_scale, strict=True):
         style = {**_STYLES, **(styles or {})}.get(run.key, "-")
+        label = _labels(run.label) + (" (off scale)" if off else "")
         for i in range(n):
             for c in range(cols):
                 ax: Axes = axes[i, c]
@@ -86,7 +93,15 @@ def _per_link(
                 if c == 1 and zoom is not None:
                     mask = (t >= zoom[0]) & (t <= zoom[1])
                     t, v = t[mask], v[mask]
-                ax.plot(t, v, style, lw=0.9, color=_COLORS.get(run.key), label=_labels(run.label))
+                ax.plot(t, v, style, lw=0.9, color=_COLORS.get(run.key), label=label)
+                if not off and v.size:
+                    limits[i, c] = (min(limits[i, c, 0], v.min()), max(limits[i, c, 1], v.max()))
+    if np.any(off_scale):
+        for i in range(n):
+            for c in range(cols):
+                lo, hi = limits[i, c]
+                pad = 0.08 * max(hi - lo, 1e-12)
+                axes[i, c].set_ylim(lo - pad, hi + pad)
     for i in range(n):
         axes[i, 0].set_ylabel(f"link {i + 1}: {ylabel}")
         for c in range(cols):

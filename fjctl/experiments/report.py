@@ -241,9 +241,9 @@ def report_markdown(
         "",
         "Verdicts: " + ", ".join(f"{v}: {n}" for v, n in counts.items()),
         "",
-        "Every number below is in `results.json`; the tables are in `tables.md`.  Verdict "
-        "rules are stated with each claim and were fixed before looking at the paper's "
-        "numbers; nothing was tuned to match them.",
+        "Every number below is in `results.json`; the tables are in `tables.md`.  The rule "
+        "behind each verdict is stated with the claim; no model, gain or setting was tuned "
+        "to match the paper's numbers.",
         "",
         "| claim | section | verdict | why |",
         "|---|---|---|---|",
