@@ -110,5 +110,6 @@ for label, resp in runs.items():
 # settles first and stays closest to the reference before, during and after
 # the disturbance, in line with the ordering of Table 2.  Its torque is the
 # busiest of the three: the 0.001 rad encoder noise reaches the torque through
-# the estimates.  ``inf`` marks a link whose error is not back inside the band
-# by the end of its window (here, while the 0.3 s pulse still acts).
+# the estimates.  ``inf`` marks a link whose error is not inside the band for
+# good by the end of the window: before the pulse for the adjusting time,
+# while the 0.3 s pulse acts for the recovery time.
