@@ -55,15 +55,9 @@ KNOWN_FAILURES: dict[str, str] = {
     }.items()
     for name in names
 }
-_IN_PROGRESS = "fjctl.experiments is being written; its author completes these docstrings"
-KNOWN_FAILURES.update({
-    "fjctl.experiments.RunCache": _IN_PROGRESS + " (Attributes: extras)",
-    "fjctl.experiments.runner.RunCache": _IN_PROGRESS + " (Attributes: extras)",
-    "fjctl.experiments.runner.ContiguousFusedSystem": _IN_PROGRESS
-    + " (Parameters of the inherited constructor: diagram, name)",
-})
-#: Known failures that may be fixed at any time without failing the suite.
-NOT_STRICT = {name for name, reason in KNOWN_FAILURES.items() if reason.startswith(_IN_PROGRESS)}
+#: Known failures that may be fixed at any time without failing the suite
+#: (xfail without ``strict``); empty when every such docstring is complete.
+NOT_STRICT: set[str] = set()
 
 #: Packages that are not API even without a leading underscore.
 EXCLUDED_PACKAGES = ("fjctl.symbolic.templates",)
