@@ -249,3 +249,21 @@ def test_plan_groups_runs_by_structure_and_validates_sections():
                                           "SMC+DO", "SPC+FFC"}
     with pytest.raises(ValueError, match="unknown sections"):
         plan(CFG, ["7.4"])
+
+
+@pytest.mark.slow
+def test_full_length_ekf_loop_with_per_sample_covariances_matches_full_state():
+    # The paper's 10 s setting (several minutes).  With Q = R = I read per 1 ms sample
+    # (Q / Ts, R Ts), SMC+RBF+EKF tracks like full-state SMC+RBF (measured RMS ratio
+    # 1.02; margin 1.10) and beats SMC+DO in most Table 2 comparisons (measured 9 of 10;
+    # margin 8), where the covariances as printed lose every comparison.
+    cfg = Section7Config()
+    cache = RunCache()
+    s72 = scenario_7_2(config=cfg, cache=cache, progress=_quiet)
+    s73 = scenario_7_3(config=cfg, cache=cache, progress=_quiet)
+    m = s72.metrics
+    assert _norm(m, "smc_rbf_ekf_per_sample") < 1.10 * _norm(m, "smc_rbf")
+    assert _norm(m, "smc_rbf_ekf") > 5 * _norm(m, "smc_rbf")
+    claims = {c.id: c for c in evaluate_claims(None, s72, s73)}
+    assert claims["7.3-b"].numbers["per_sample_covariances"]["wins_count"] >= 8
+    assert claims["7.3-b"].numbers["wins_count"] <= 2

@@ -451,16 +451,24 @@ def claim_spc_worst(s73: Scenario73) -> Claim:
     whole = {k: m[k]["rms"]["norm"] for k in TABLE2_CONTROLLERS}
     before = {k: m[k]["rms_before_disturbance"]["norm"] for k in TABLE2_CONTROLLERS}
     flags = [max(d, key=lambda k: d[k]) == "spc_ffc" for d in (whole, before)]
+    numbers: dict[str, Any] = {"rms_norm_rad": whole, "rms_norm_before_disturbance_rad": before}
+    why = ("largest RMS (whole run, before disturbance): "
+           f"{max(whole, key=lambda k: whole[k])}, {max(before, key=lambda k: before[k])}")
+    if VARIANT in m:
+        alt = {k: m[VARIANT if k == "smc_rbf_ekf" else k]["rms"]["norm"] for k in whole}
+        alt_b = {k: m[VARIANT if k == "smc_rbf_ekf" else k]["rms_before_disturbance"]["norm"]
+                 for k in whole}
+        numbers["per_sample_covariances"] = {"rms_norm_rad": alt,
+                                             "rms_norm_before_disturbance_rad": alt_b}
+        why += (f"; with the per-sample SMC+RBF+EKF: {max(alt, key=lambda k: alt[k])}, "
+                f"{max(alt_b, key=lambda k: alt_b[k])}")
     return Claim(
         "7.3-a", "7.3, Figure 12",
         "SPC+FFC, with a feedforward term based on the accurate model, presents a lower "
         "tracking accuracy than the other two controllers of SMC type.",
         "SPC+FFC must have the largest RMS ||e|| of the three, over the whole run and from "
         "1 s to the disturbance (both: reproduced; one: partly).",
-        {"rms_norm_rad": whole, "rms_norm_before_disturbance_rad": before},
-        _grade(flags),
-        "largest RMS (whole run, before disturbance): "
-        f"{max(whole, key=lambda k: whole[k])}, {max(before, key=lambda k: before[k])}",
+        numbers, _grade(flags), why,
     )
 
 

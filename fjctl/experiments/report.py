@@ -104,6 +104,32 @@ CHOICES: dict[str, str] = {
 }
 
 
+#: What explains the verdicts that are not "reproduced" (true of the setting,
+#: whatever the numbers of a particular run).
+NOTES: tuple[str, ...] = (
+    "Chattering (7.1-b, 7.1-c, 7.1-f, 7.2-e, 7.3-c): the loop is simulated in continuous time "
+    "and sat = atan is smooth; for the small sliding variables of tracking, eps_s atan(s_s) "
+    "is a linear feedback term, not a switching one, so u has no chattering whose growth "
+    "could be measured. The paper speaks of sampling periods; chattering of this kind needs "
+    "a sampled-data loop (zero-order hold of u), which this reproduction does not simulate.",
+    "Q = R = I (7.2-d, 7.3-a/b/d): in the continuous-time EKF (42)-(44) R = I means a "
+    "measurement noise of 1 rad^2 per unit bandwidth; the filter then corrects its model "
+    "slowly and drifts when the unmodelled disturbances act on the plant (the new-state "
+    "filter, like the conventional one, does not know d1, d2). A filter run once per "
+    "sampling period Ts with Q = R = I per sample is the continuous-time filter with "
+    "Q / Ts and R Ts; with Ts = 1 ms (the run marked 'Q, R per 1 ms sample') the closed "
+    "loop with the EKF behaves like the full-state one. The paper does not state which it "
+    "used or its sampling period.",
+    "Table 2 values (7.3-e): the paper's RMS rows (0.05-0.2 rad) cannot come from the same "
+    "errors as its maximum deviations (1e-4 rad), and its RMS of the norm for SMC+DO is "
+    "below that of e2; bands and windows of [39] are not given. Only orderings are "
+    "comparable, and our baselines (SMC+DO, SPC+FFC) are reconstructions.",
+    "Computation period (7.2-c): the paper's 6.8 ms / 5.0 ms are from a 2010 laptop and an "
+    "unknown implementation; ours are microseconds per kernel call, interpreted and "
+    "compiled, on a shared machine; only the ratio is compared.",
+)
+
+
 def _versions() -> dict[str, str]:
     import control
     import matplotlib
@@ -264,7 +290,9 @@ def report_markdown(
             f"Numbers: `{_fmt_numbers(c.numbers)}`",
             "",
         ]
-    lines += ["## Choices the paper leaves open", ""]
+    lines += ["## Notes on the verdicts", ""]
+    lines += [f"* {note}" for note in NOTES]
+    lines += ["", "## Choices the paper leaves open", ""]
     lines += [f"* {k}: {v}" for k, v in CHOICES.items()]
     lines.append("")
     return "\n".join(lines)
