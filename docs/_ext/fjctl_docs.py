@@ -271,10 +271,42 @@ def _write_report() -> None:
             "   build with ``FJCTL_DOCS_REPRODUCE=quick`` to make a shortened run first).\n"
         )
         return
+    text = path.read_text()
     target.write_text(
-        f"The report below was read from ``{path.name}`` when this page was built.\n\n"
-        + _literal(path.read_text())
+        f"From ``{path}``, read when this page was built.\n\n"
+        + _report_summary(text)
+        + "\n.. rubric:: The full report\n\n"
+        + _literal(text)
     )
+
+
+def _md_inline(text: str) -> str:
+    """Markdown inline code to reStructuredText (bold is the same in both)."""
+    return re.sub(r"(?<!`)`([^`]+)`(?!`)", r"``\1``", text)
+
+
+def _report_summary(markdown: str) -> str:
+    """The report's opening paragraphs and its verdict table, as reStructuredText."""
+    lines = markdown.splitlines()
+    out: list[str] = []
+    table: list[list[str]] = []
+    for line in lines:
+        if line.startswith("## "):
+            break  # the claims follow; they stay in the full report
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if not all(set(c) <= set("-: ") for c in cells):
+                table.append(cells)
+        elif line.startswith("# "):
+            continue
+        elif not table:
+            out.append(_md_inline(line))
+    if len(table) > 1 and all(len(row) == len(table[0]) for row in table):
+        out += ["", ".. list-table::", "   :header-rows: 1", ""]
+        for row in table:
+            out.append(f"   * - {_md_inline(row[0])}")
+            out += [f"     - {_md_inline(cell)}" for cell in row[1:]]
+    return "\n".join(out) + "\n"
 
 
 # -- API pages --------------------------------------------------------------------------

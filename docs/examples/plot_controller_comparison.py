@@ -106,9 +106,11 @@ for label, resp in runs.items():
     print(f"{label:21s}" + "".join(f"{c[0]:11.4g}{c[1]:11.4g}" for c in cells))
 
 # %%
-# Reading the table: the proposed controller, without link measurements,
-# settles first and stays closest to the reference before, during and after
-# the disturbance, in line with the ordering of Table 2.  Its torque is the
+# Reading the table: with the per-sample covariances the proposed
+# controller, without link measurements, settles first and stays closest to
+# the reference before, during and after the disturbance, in line with the
+# ordering of Table 2 (with the covariances as printed it does not; the
+# reproduction's report has both).  Its torque is the
 # busiest of the three: the 0.001 rad encoder noise reaches the torque through
 # the estimates.  ``inf`` marks a link whose error is not inside the band for
 # good by the end of the window: before the pulse for the adjusting time,
