@@ -18,11 +18,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     parts = ["fjctl reproduce", f"--out {args.out}"]
     parts += [f"--only {s}" for s in args.only or []]
     parts += ["--quick"] if args.quick else []
+    parts += ["--no-variants"] if args.no_variants else []
     parts += [f"--jobs {args.jobs}"]
     reproduce(
         args.out,
         sections=sections,
         quick=args.quick,
+        variants=not args.no_variants,
         jobs=args.jobs,
         formats=[f.strip() for f in args.formats.split(",") if f.strip()],
         command=" ".join(parts),
@@ -56,6 +58,9 @@ def add_commands(subparsers: Any) -> None:
                      help="shortened runs (3 s, disturbance at 1.5-2.0 s), for tests")
     rep.add_argument("--jobs", type=int, default=_default_jobs(),
                      help="worker processes for the simulations (default: %(default)s)")
+    rep.add_argument("--no-variants", action="store_true",
+                     help="skip the runs with the per-sample reading of the EKF covariances "
+                     "(Q/Ts, R Ts), which explain the EKF verdicts but take a third of the time")
     rep.add_argument("--formats", default="png,pdf",
                      help="comma-separated figure formats (default: png,pdf)")
     rep.set_defaults(func=_cmd_reproduce)

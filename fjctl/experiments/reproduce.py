@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import time
 from collections.abc import Iterable
@@ -29,6 +30,7 @@ def reproduce(
     *,
     sections: Iterable[str] = SECTIONS,
     quick: bool = False,
+    variants: bool = True,
     jobs: int = 1,
     formats: Iterable[str] = ("png", "pdf"),
     command: str = "fjctl reproduce",
@@ -44,6 +46,9 @@ def reproduce(
         Any of ``"7.1"``, ``"7.2"``, ``"7.3"`` (default all).
     quick : bool
         Shortened runs (:meth:`Section7Config.quick`), for tests.
+    variants : bool
+        Include the per-sample covariance runs (``Section7Config.variants``;
+        the quick settings never do).
     jobs : int
         Worker processes for the simulations (1: all in this process).
     formats : iterable of str
@@ -63,6 +68,8 @@ def reproduce(
     out = Path(out_dir)
     wanted = [s for s in SECTIONS if s in set(sections)]
     cfg = Section7Config.quick() if quick else Section7Config()
+    if not variants:
+        cfg = dataclasses.replace(cfg, variants=False)
     host = machine()
     progress(f"fjctl reproduce: sections {', '.join(wanted)}, "
              f"{'quick' if quick else 'full'} settings, {jobs} job(s), output {out}")
