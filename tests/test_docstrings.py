@@ -22,6 +22,7 @@ import ast
 import dataclasses
 import doctest
 import importlib
+import importlib.util
 import inspect
 import pkgutil
 import textwrap
@@ -32,9 +33,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-from numpydoc.docscrape import NumpyDocString
 
 import fjctl
+
+try:  # numpydoc comes with the docs extra; the doctests run without it
+    from numpydoc.docscrape import NumpyDocString
+except ImportError:  # pragma: no cover - depends on the installation
+    NumpyDocString = None
+
+needs_numpydoc = pytest.mark.skipif(
+    NumpyDocString is None, reason="numpydoc is not installed (pip install -e '.[docs]')"
+)
 
 #: Names whose docstrings are known not to satisfy the checks yet, with the
 #: reason; each is marked xfail (strict, so a fix shows up as XPASS).
@@ -185,7 +194,7 @@ def _is_generator(fn: Any) -> bool:
     return inspect.isgeneratorfunction(fn)
 
 
-def _documented(doc: NumpyDocString, *sections: str) -> set[str]:
+def _documented(doc: Any, *sections: str) -> set[str]:
     names: set[str] = set()
     for section in sections:
         for entry in doc[section]:
@@ -205,7 +214,7 @@ def _signature_names(fn: Any, skip_first: bool = False) -> list[str]:
     return [p.name for p in params]
 
 
-def _parse(obj: Any, qualified: str) -> NumpyDocString:
+def _parse(obj: Any, qualified: str) -> Any:
     text = inspect.getdoc(obj)
     assert text, f"{qualified} has no docstring"
     with warnings.catch_warnings():
@@ -261,26 +270,51 @@ def _check_class(cls: type, qualified: str) -> list[str]:
     return problems
 
 
-def _attribute_docs() -> set[str]:
-    """Names that carry a ``#:`` comment (or a docstring after the assignment) somewhere
-    in fjctl: Sphinx's rule for documenting data, which autodoc renders."""
-    from sphinx.pycode import ModuleAnalyzer
+def _documented_assignments(source: str) -> set[str]:
+    """Module-level names assigned right after a ``#:`` comment or followed by a string.
 
-    modules = ["fjctl"] + [
-        info.name
-        for info in pkgutil.walk_packages(fjctl.__path__, prefix="fjctl.")
-        if not info.name.startswith(("fjctl._generated", "fjctl.__main__", *EXCLUDED_PACKAGES))
-    ]
+    Sphinx's rule for documenting data, which autodoc renders.
+    """
+    lines = source.splitlines()
+    tree = ast.parse(source)
     names: set[str] = set()
-    for modname in modules:
-        analyzer = ModuleAnalyzer.for_module(modname)
-        names.update(name for (_, name) in analyzer.find_attr_docs())
+    body = tree.body
+    for k, node in enumerate(body):
+        if isinstance(node, ast.Assign):
+            targets = [t.id for t in node.targets if isinstance(t, ast.Name)]
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            targets = [node.target.id]
+        else:
+            continue
+        comment = node.lineno >= 2 and lines[node.lineno - 2].lstrip().startswith("#:")
+        nxt = body[k + 1] if k + 1 < len(body) else None
+        docstring = (
+            isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        )
+        if comment or docstring:
+            names.update(targets)
+    return names
+
+
+def _attribute_docs() -> set[str]:
+    """Names documented as data (``#:`` comments) anywhere in fjctl."""
+    names: set[str] = set()
+    for info in pkgutil.walk_packages(fjctl.__path__, prefix="fjctl."):
+        if info.name.startswith(("fjctl._generated", *EXCLUDED_PACKAGES)):
+            continue
+        spec = importlib.util.find_spec(info.name)
+        if spec is not None and spec.origin and spec.origin.endswith(".py"):
+            with open(spec.origin, encoding="utf-8") as handle:
+                names |= _documented_assignments(handle.read())
     return names
 
 
 _ATTRIBUTE_DOCS = _attribute_docs()
 
 
+@needs_numpydoc
 @pytest.mark.parametrize(("modname", "name"), PUBLIC_NAMES)
 def test_public_name_is_documented(modname: str, name: str) -> None:
     module = _import(modname)
