@@ -257,7 +257,7 @@ class FusedSystem(ct.NonlinearIOSystem):
 
     def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
         return self._rhs_fn(
-            float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
+            float(t), np.ascontiguousarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
         )
 
     def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
@@ -268,14 +268,18 @@ class FusedSystem(ct.NonlinearIOSystem):
         """
         return self._jac_fn(
             float(t),
-            np.asarray(x, dtype=float),
+            np.ascontiguousarray(x, dtype=float),
             np.asarray(u, dtype=float).reshape(-1),
             self._thetas,
         )
 
     def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
         return self._eval_fn(
-            float(t), np.asarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas, True
+            float(t),
+            np.ascontiguousarray(x, dtype=float),
+            np.asarray(u, dtype=float),
+            self._thetas,
+            True,
         )[1]
 
 
