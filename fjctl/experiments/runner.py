@@ -20,58 +20,12 @@ import control as ct
 import numpy as np
 
 from ..closedloop import SolverSettings, simulate
-from ..fused import FusedSystem
+from ..fused import fuse
 
-__all__ = ["ContiguousFusedSystem", "Progress", "RunCache", "RunResult", "run_loop"]
+__all__ = ["Progress", "RunCache", "RunResult", "run_loop"]
 
 #: Where progress lines go: ``print`` by default, a no-op in tests.
 Progress = Callable[[str], None]
-
-
-class ContiguousFusedSystem(FusedSystem):
-    """A :class:`~fjctl.fused.FusedSystem` that hands its kernels contiguous arrays.
-
-    python-control reconstructs the outputs column by column from its state
-    matrix (``x[:, i]``, a strided view), and the stock fused system passes
-    such views on to numba unchanged.  Each new array layout is a new numba
-    specialisation, so the first simulation of every diagram compiled the
-    whole fused loop a second time (tens of seconds per structure here).
-    Copying the state into a contiguous array costs well under a microsecond
-    and keeps one specialisation per structure.  The numbers are unchanged.
-
-    Parameters
-    ----------
-    diagram : control.InterconnectedSystem
-        A diagram of fjctl kernel blocks (as for :func:`fjctl.fused.fuse`).
-    name : str, optional
-        System name; default ``"<diagram>_fused"``.
-    """
-
-    def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
-        return self._rhs_fn(
-            float(t),
-            np.ascontiguousarray(x, dtype=float),
-            np.ascontiguousarray(u, dtype=float),
-            self._thetas,
-        )
-
-    def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
-        return self._eval_fn(
-            float(t),
-            np.ascontiguousarray(x, dtype=float),
-            np.ascontiguousarray(u, dtype=float),
-            self._thetas,
-            True,
-        )[1]
-
-    def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
-        """Forward-difference Jacobian of the fused right-hand side (compiled)."""
-        return self._jac_fn(
-            float(t),
-            np.ascontiguousarray(x, dtype=float),
-            np.ascontiguousarray(u, dtype=float).reshape(-1),
-            self._thetas,
-        )
 
 
 def _base(label: str) -> str:
@@ -237,7 +191,7 @@ def run_loop(
     start = time.perf_counter()
     target: ct.InputOutputSystem = loop
     if fused:
-        system = ContiguousFusedSystem(loop)
+        system = fuse(loop)
         # Compile (or fetch) the derivative and output functions before
         # timing the integration, so the two costs are reported apart.
         system._update_params(dict(params or {}))
