@@ -25,7 +25,7 @@ several times per step), and adaptive quantities are states.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +41,7 @@ __all__ = [
     "compiled_pair",
     "indexed",
     "kernel_block_of",
+    "no_update",
 ]
 
 _COMPILED: dict[tuple[Any, ...], Any] = {}
@@ -128,7 +129,22 @@ def indexed(base: str, n: int) -> list[str]:
     return [f"{base}[{i}]" for i in range(n)]
 
 
-def _no_update(t: float, x: np.ndarray, u: np.ndarray, theta: tuple) -> np.ndarray:
+def no_update(t: float, x: np.ndarray, u: np.ndarray, theta: tuple) -> np.ndarray:
+    """Update kernel of a static block: the empty state derivative.
+
+    Parameters
+    ----------
+    t : float
+        Time (unused).
+    x, u : ndarray
+        State (empty) and input (unused).
+    theta : tuple of ndarray
+        Block parameters (unused).
+
+    Returns
+    -------
+    ndarray, shape (0,)
+    """
     return np.zeros(0)
 
 
@@ -237,7 +253,7 @@ class KernelBlock:
 
 
 def _COMPILED_NO_UPDATE() -> Any:
-    return compiled(("no_update",), lambda: _no_update)
+    return compiled(("no_update",), lambda: no_update)
 
 
 def check_positive(key: str) -> Callable[[np.ndarray], None]:
@@ -371,8 +387,3 @@ def kernel_block_of(sys: Any) -> KernelBlock:
             "only diagrams made of fjctl blocks can be fused"
         )
     return block
-
-
-def signal_slices(labels: Sequence[str], base: str) -> list[int]:
-    """Indices of ``base[i]`` labels in ``labels``, in order of ``i``."""
-    return [i for i, lab in enumerate(labels) if lab.startswith(f"{base}[")]

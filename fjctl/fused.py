@@ -60,7 +60,7 @@ def _evaluation_order(
 
 
 def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) -> str:
-    """Python source of ``fused_eval``, ``fused_rhs`` and ``fused_jac``.
+    """Python source of ``fused_eval``, ``fused_rhs``, ``fused_out`` and ``fused_jac``.
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
@@ -123,14 +123,15 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
         return lines
 
     # One function computes both the state derivative and the outputs, so
-    # numba compiles the wiring once (outputs are reconstructed after the
-    # integration at every output time; the solver needs only dx).
-    src = ["def fused_eval(t, x, U, TH, want_outputs):"] + outputs_body()
+    # numba compiles the wiring once; thin wrappers pick one or the other.
+    # (A flag argument would be compiled twice: once as a literal from
+    # compiled callers, once as a plain bool from Python.)  Assembling the
+    # outputs costs a few scalar products per call, negligible next to the
+    # blocks' kernels.
+    src = ["def fused_eval(t, x, U, TH):"] + outputs_body()
     parts = [f"upd{b}(t, x{b}, u{b}, th{b})" for b, blk in enumerate(blocks) if blk.states]
     dx_expr = "np.concatenate((" + ", ".join(parts) + ",))" if parts else "np.zeros(0)"
     src.append(f"    out = np.zeros({outmap.shape[0]})")
-    src.append("    if not want_outputs:")
-    src.append(f"        return {dx_expr}, out")
     for r in range(outmap.shape[0]):
         terms = []
         for j in np.nonzero(outmap[r])[0]:
@@ -142,10 +143,13 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
                 terms.append(f"{g!r} * u{b}[{k}]")
         if terms:
             src.append(f"    out[{r}] = " + " + ".join(terms))
-    src.append("    return np.zeros(0), out")
+    src.append(f"    return {dx_expr}, out")
     src.append("")
     src.append("def fused_rhs(t, x, U, TH):")
-    src.append("    return fused_eval(t, x, U, TH, False)[0]")
+    src.append("    return fused_eval(t, x, U, TH)[0]")
+    src.append("")
+    src.append("def fused_out(t, x, U, TH):")
+    src.append("    return fused_eval(t, x, U, TH)[1]")
     src.append("")
     # Forward-difference Jacobian of the fused right-hand side, evaluated in
     # compiled code: an implicit solver then pays one call instead of one
@@ -215,12 +219,12 @@ class FusedSystem(ct.NonlinearIOSystem):
             namespace["fused_rhs"] = rhs
             compiled = (
                 rhs,
-                evaluate,
+                numba.njit(cache=False)(namespace["fused_out"]),
                 numba.njit(cache=False)(namespace["fused_jac"]),
                 kernels,  # keep the kernels alive: the key holds their ids
             )
             _FUSED_CACHE[key] = compiled
-        self._rhs_fn, self._eval_fn, self._jac_fn = compiled[0], compiled[1], compiled[2]
+        self._rhs_fn, self._out_fn, self._jac_fn = compiled[0], compiled[1], compiled[2]
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -274,13 +278,12 @@ class FusedSystem(ct.NonlinearIOSystem):
         )
 
     def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
-        return self._eval_fn(
+        return self._out_fn(
             float(t),
             np.ascontiguousarray(x, dtype=float),
             np.asarray(u, dtype=float),
             self._thetas,
-            True,
-        )[1]
+        )
 
 
 def _flatten(thetas: list[tuple[np.ndarray, ...]]) -> np.ndarray:

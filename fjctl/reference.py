@@ -513,7 +513,7 @@ def reference_system(
     """
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
-    from .blocks import KernelBlock, KernelSystem, compiled_pair
+    from .blocks import KernelBlock, KernelSystem, compiled_pair, no_update
 
     n = trajectory.n
     outputs = [f"{sig}[{i}]" for sig in ("qd", "dqd", "ddqd") for i in range(n)]
@@ -534,7 +534,7 @@ def reference_system(
             "poly": poly,
         },
         feedthrough=False,
-        compiled_kernels=lambda: compiled_pair(key, lambda: (_no_update, _reference_output)),
+        compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _reference_output)),
         info={"trajectory": trajectory},
     )
     sys = KernelSystem(block, dt=dt)
@@ -551,10 +551,6 @@ def _reference_output(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -
     out[n : 2 * n] = dqd
     out[2 * n :] = ddqd
     return out
-
-
-def _no_update(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -> FloatArray:
-    return np.zeros(0)
 
 
 def trajectory_of(sys: control.InputOutputSystem) -> Trajectory:

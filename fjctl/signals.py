@@ -12,13 +12,16 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_vector
-from .blocks import KernelBlock, KernelSystem, check_nonnegative, compiled_pair, indexed
+from .blocks import (
+    KernelBlock,
+    KernelSystem,
+    check_nonnegative,
+    compiled_pair,
+    indexed,
+    no_update,
+)
 
 __all__ = ["disturbance_pulse", "measurement_noise"]
-
-
-def _no_update(t, x, u, theta):
-    return np.zeros(0)
 
 
 def _pulse_output(t, x, u, theta):
@@ -79,7 +82,7 @@ def disturbance_pulse(
         output=_pulse_output,
         params={"link": link_a, "motor": motor_a, "window": [t_on, t_off]},
         feedthrough=False,
-        compiled_kernels=lambda: compiled_pair(key, lambda: (_no_update, _pulse_output)),
+        compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _pulse_output)),
     )
     return KernelSystem(block)
 
@@ -163,7 +166,7 @@ def measurement_noise(
         output=_noise_output,
         params={"samples": samples, "rate": [rate]},
         feedthrough=False,
-        compiled_kernels=lambda: compiled_pair(key, lambda: (_no_update, _noise_output)),
+        compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _noise_output)),
         validators={"rate": check_nonnegative("rate")},
         info={"seed": seed, "amplitude": amplitude},
     )
