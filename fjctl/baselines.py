@@ -55,6 +55,7 @@ from numpy.typing import ArrayLike
 
 from ._validate import as_positive_vector
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
+from .blocks import compiled as compiled_kernel
 from .gains import PAPER_GAINS, PaperGains
 from .robot import FlexibleJointRobot
 from .saturation import saturation_code
@@ -69,7 +70,7 @@ def _split(u: Any, n: int) -> tuple[Any, ...]:
     return tuple(u[i * n : (i + 1) * n] for i in range(7))
 
 
-def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any]:
+def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any, Any]:
     layout = (*_MODEL_KEYS, *_SLOW_KEYS, *_FAST_KEYS, "K_o") + (("tau_f",) if filtered else ())
     slow = _slow_stage(rk, kind, False, layout)
     fast = _fast_stage(rk, kind, False, filtered, layout)
@@ -107,7 +108,11 @@ def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any]:
         torque, u_s, u_f, s_s, s_f, eta, d_hat, e, _ = run(x, u, theta)
         return np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e))
 
-    return update, output
+    def evaluate(t, x, u, theta):
+        torque, u_s, u_f, s_s, s_f, eta, d_hat, e, dx = run(x, u, theta)
+        return dx, np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e))
+
+    return update, output, evaluate
 
 
 def smc_do_controller(
@@ -183,12 +188,20 @@ def smc_do_controller(
     key = ("smc_do", robot.module.__name__, kind, filtered)
 
     def compiled() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind, filtered))
+        return compiled_pair(
+            key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind, filtered)[:2]
+        )
+
+    def compiled_evaluate() -> Any:
+        return compiled_kernel(
+            key + ("evaluate",),
+            lambda: _smc_do_kernels(robot.kernels(jit=True), kind, filtered)[2],
+        )
 
     if jit:
         update, output = compiled()
     else:
-        update, output = _smc_do_kernels(robot.kernels(jit=False), kind, filtered)
+        update, output = _smc_do_kernels(robot.kernels(jit=False), kind, filtered)[:2]
     states = indexed("sigma", n) + (indexed("hs_filt", n) if filtered else [])
     outputs = ("u", "u_s", "u_f", "s_s", "s_f", "eta", "d_hat", "e")
     block = KernelBlock(
@@ -202,6 +215,8 @@ def smc_do_controller(
         feedthrough=True,
         jit=jit,
         compiled_kernels=compiled,
+        compiled_evaluate=compiled_evaluate,
+        kernel_key=key,
         validators={k: check_positive(k) for k in params if k != "p"},
         info={"robot": robot, "controller": "smc_do", "gains": gains, "deta": deta},
     )
@@ -339,6 +354,7 @@ def spc_ffc_controller(
         feedthrough=True,
         jit=jit,
         compiled_kernels=compiled,
+        kernel_key=key,
         validators={k: check_positive(k) for k in params if k != "p"},
         info={"robot": robot, "controller": "spc_ffc"},
     )

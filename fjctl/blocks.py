@@ -169,8 +169,19 @@ class KernelBlock:
         Whether ``output`` depends on ``u`` (orders evaluation when fused).
     jit : bool
         Whether ``update``/``output`` are numba dispatchers.
-    compiled_kernels : tuple of callables, optional
-        ``(update, output)`` compiled, for fusion (built lazily if absent).
+    compiled_kernels : callable, optional
+        Returns ``(update, output)`` compiled, for fusion (called lazily).
+    compiled_evaluate : callable, optional
+        Returns a compiled ``evaluate(t, x, u, theta) -> (dx/dt, y)`` that
+        computes both in one pass.  A fused diagram calls it instead of
+        ``update`` and ``output`` for a feedthrough block with states (a
+        controller), whose two kernels would otherwise repeat the same work.
+    kernel_key : tuple, optional
+        A stable description of everything the compiled kernels depend on
+        (made of strings, numbers and tuples, the same in every process).
+        When every block of a diagram has one, :func:`fjctl.fused.fuse`
+        keeps the compiled diagram in an on-disk cache, so later processes
+        skip numba compilation.  None (user blocks) disables that cache.
     x0 : ndarray, optional
         The block's natural initial state (for example ``P(0)`` of an EKF).
     state_scale : ndarray, optional
@@ -193,6 +204,8 @@ class KernelBlock:
     feedthrough: bool = True
     jit: bool = False
     compiled_kernels: Callable[[], tuple[Any, Any]] | None = None
+    compiled_evaluate: Callable[[], Any] | None = None
+    kernel_key: tuple[Any, ...] | None = None
     x0: np.ndarray | None = None
     state_scale: np.ndarray | None = None
     validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
@@ -250,6 +263,10 @@ class KernelBlock:
         if self.jit:
             return self.update or _COMPILED_NO_UPDATE(), self.output
         raise TypeError(f"block {self.name!r} has no compiled kernels")
+
+    def evaluate_for_fusion(self) -> Any:
+        """The compiled one-pass ``evaluate`` kernel, or None if the block has none."""
+        return self.compiled_evaluate() if self.compiled_evaluate is not None else None
 
 
 def _COMPILED_NO_UPDATE() -> Any:

@@ -15,7 +15,14 @@ with the same states, inputs, outputs and parameters as the diagram, so
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib.util
+import os
+import sys
 from collections.abc import Mapping
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import control as ct
@@ -59,12 +66,16 @@ def _evaluation_order(
     return order
 
 
-def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) -> str:
-    """Python source of ``fused_eval``, ``fused_rhs``, ``fused_out`` and ``fused_jac``.
+def _generate_source(
+    sys: ct.InterconnectedSystem, blocks: list[KernelBlock], one_pass: list[bool]
+) -> str:
+    """Python source of ``fused_eval`` (derivative and outputs) and ``fused_jac``.
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
     with a shape check each, which makes compilation several times slower.
+    Blocks flagged in ``one_pass`` are evaluated once by their ``evaluate``
+    kernel (``ev<b>``), which returns the state derivative and the outputs.
     """
     connect, inmap, outmap = sys.connect_map, sys.input_map, sys.output_map
     nblk = len(blocks)
@@ -116,20 +127,28 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
             lines += (
                 block_inputs(b) if blk.feedthrough else [f"    u{b} = np.zeros({len(blk.inputs)})"]
             )
-            lines.append(f"    y{b} = out{b}(t, x{b}, u{b}, th{b})")
+            if one_pass[b]:
+                lines.append(f"    dx{b}, y{b} = ev{b}(t, x{b}, u{b}, th{b})")
+            else:
+                lines.append(f"    y{b} = out{b}(t, x{b}, u{b}, th{b})")
         for b in range(nblk):
             if not blocks[b].feedthrough:
                 lines += block_inputs(b)
         return lines
 
     # One function computes both the state derivative and the outputs, so
-    # numba compiles the wiring once; thin wrappers pick one or the other.
-    # (A flag argument would be compiled twice: once as a literal from
-    # compiled callers, once as a plain bool from Python.)  Assembling the
-    # outputs costs a few scalar products per call, negligible next to the
-    # blocks' kernels.
+    # numba compiles the wiring once, and Python picks what it needs from
+    # the returned pair.  (Compiled wrappers returning one or the other would
+    # each be compiled, and a flag argument would be compiled twice: once as
+    # a literal from compiled callers, once as a plain bool from Python.)
+    # Assembling the outputs costs a few scalar products per call,
+    # negligible next to the blocks' kernels.
     src = ["def fused_eval(t, x, U, TH):"] + outputs_body()
-    parts = [f"upd{b}(t, x{b}, u{b}, th{b})" for b, blk in enumerate(blocks) if blk.states]
+    parts = [
+        f"dx{b}" if one_pass[b] else f"upd{b}(t, x{b}, u{b}, th{b})"
+        for b, blk in enumerate(blocks)
+        if blk.states
+    ]
     dx_expr = "np.concatenate((" + ", ".join(parts) + ",))" if parts else "np.zeros(0)"
     src.append(f"    out = np.zeros({outmap.shape[0]})")
     for r in range(outmap.shape[0]):
@@ -145,18 +164,12 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
             src.append(f"    out[{r}] = " + " + ".join(terms))
     src.append(f"    return {dx_expr}, out")
     src.append("")
-    src.append("def fused_rhs(t, x, U, TH):")
-    src.append("    return fused_eval(t, x, U, TH)[0]")
-    src.append("")
-    src.append("def fused_out(t, x, U, TH):")
-    src.append("    return fused_eval(t, x, U, TH)[1]")
-    src.append("")
     # Forward-difference Jacobian of the fused right-hand side, evaluated in
     # compiled code: an implicit solver then pays one call instead of one
     # Python round trip per state.
     src += [
         "def fused_jac(t, x, U, TH):",
-        "    f0 = fused_rhs(t, x, U, TH)",
+        "    f0 = fused_eval(t, x, U, TH)[0]",
         "    nx = x.shape[0]",
         "    jac = np.empty((nx, nx))",
         "    xp = x.copy()",
@@ -164,13 +177,142 @@ def _generate_source(sys: ct.InterconnectedSystem, blocks: list[KernelBlock]) ->
         "        h = 1.4901161193847656e-08 * max(abs(x[i]), 1.0)",
         "        xp[i] = x[i] + h",
         "        h = xp[i] - x[i]",
-        "        col = fused_rhs(t, xp, U, TH)",
+        "        col = fused_eval(t, xp, U, TH)[0]",
         "        for r in range(nx):",
         "            jac[r, i] = (col[r] - f0[r]) / h",
         "        xp[i] = x[i]",
         "    return jac",
     ]
     return "\n".join(src) + "\n"
+
+
+#: Bumped when the layout of the generated fused module changes.
+_FUSED_FORMAT = "1"
+
+
+@functools.cache
+def _package_fingerprint() -> str:
+    """SHA-256 of every source file of fjctl (kernels, templates, generated arms).
+
+    The compiled code of a fused diagram depends on the block kernels'
+    source, so any change to the package invalidates the on-disk cache.
+    """
+    root = Path(__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _optimisation_level() -> int:
+    """numba's optimisation level (``NUMBA_OPT``), 0 to 3."""
+    import numba
+
+    return int(getattr(numba.config, "OPT", 3))
+
+
+def _disk_digest(source: str, blocks: list[KernelBlock]) -> str | None:
+    """Key of the on-disk cache entry of a fused diagram, or None if it cannot be cached.
+
+    A diagram is cacheable when every block describes its compiled kernels
+    with a stable ``kernel_key`` and numba optimises (``NUMBA_OPT`` > 0).
+    The key covers the generated source, the blocks' keys, fjctl's source,
+    the numba/numpy/python versions and numba's optimisation level (which
+    numba's own cache index ignores).
+    """
+    import numba
+
+    keys = [blk.kernel_key for blk in blocks]
+    if any(k is None for k in keys):
+        return None
+    opt = _optimisation_level()
+    if opt == 0:
+        # Unoptimised code keeps references to run-time addresses ("dynamic
+        # globals"), which numba refuses to cache (with a warning per
+        # function); the test suite compiles at this level.
+        return None
+
+    digest = hashlib.sha256()
+    for part in (
+        _FUSED_FORMAT,
+        source,
+        repr(keys),
+        _package_fingerprint(),
+        numba.__version__,
+        np.__version__,
+        sys.version,
+        str(opt),
+    ):
+        digest.update(part.encode())
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def _fused_module(source: str, digest: str) -> ModuleType | None:
+    """Import the cached source file of a fused diagram, writing it first if needed.
+
+    numba caches compiled code only for functions defined in files, so the
+    generated source is written to ``<cache_dir>/fused/`` (named by its
+    digest, written once: rewriting would change the file's time stamp and
+    invalidate numba's cache index).  None when the directory is not
+    writable.
+    """
+    from .derive import cache_dir
+
+    name = f"fjctl_fused_{digest[:24]}"
+    if name in sys.modules:
+        return sys.modules[name]
+    path = cache_dir() / "fused" / f"{name}.py"
+    try:
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            header = (
+                "# GENERATED by fjctl.fused - DO NOT EDIT; the block kernels it calls\n"
+                "# (upd<b>, out<b>, ev<b>) are set as module globals before compilation.\n"
+                "import numpy as np\n\n"
+            )
+            tmp.write_text(header + source)
+            os.replace(tmp, path)
+    except OSError:
+        return None
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:  # pragma: no cover - importlib contract
+        return None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    sys.modules[name] = module
+    return module
+
+
+def _compile(
+    source: str, globals_: dict[str, Any], digest: str | None, label: str
+) -> tuple[Any, Any, Path | None]:
+    """``(evaluate, jac, cache_file)``: the fused functions compiled with numba.
+
+    With a ``digest`` the functions come from a module file and use numba's
+    on-disk cache (a later process loads the machine code instead of
+    compiling); without one they are compiled in this process only.
+    """
+    import numba
+
+    module = _fused_module(source, digest) if digest is not None else None
+    if module is not None:
+        namespace = module.__dict__
+        cache = True
+    else:
+        namespace = {}
+        exec(compile(source, f"<fused {label}>", "exec"), namespace)
+        cache = False
+    namespace.update(globals_)
+    # Compiled callers look their callees up in the module's globals.  numba
+    # compiles each function on its first call: the Jacobian only for
+    # implicit solvers.
+    for fn in ("fused_eval", "fused_jac"):
+        namespace[fn] = numba.njit(cache=cache)(namespace[fn])
+    cache_file = Path(module.__file__) if module is not None and module.__file__ else None
+    return namespace["fused_eval"], namespace["fused_jac"], cache_file
 
 
 class FusedSystem(ct.NonlinearIOSystem):
@@ -198,33 +340,36 @@ class FusedSystem(ct.NonlinearIOSystem):
     """
 
     def __init__(self, diagram: ct.InterconnectedSystem, name: str | None = None) -> None:
-        import numba
-
         self.diagram = diagram
         self.blocks = [kernel_block_of(s) for s in diagram.syslist]
-        self.source = _generate_source(diagram, self.blocks)
         kernels = [blk.kernels_for_fusion() for blk in self.blocks]
+        # A controller (feedthrough, with states) is evaluated in one pass
+        # when it offers a kernel for that: its update and output kernels
+        # would repeat the same control-law computation.
+        evaluators = [
+            blk.evaluate_for_fusion() if (blk.feedthrough and blk.states) else None
+            for blk in self.blocks
+        ]
+        one_pass = [ev is not None for ev in evaluators]
+        self.source = _generate_source(diagram, self.blocks, one_pass)
+        globals_ = {"np": np}
+        for b, ((upd, out), ev) in enumerate(zip(kernels, evaluators, strict=True)):
+            globals_[f"upd{b}"], globals_[f"out{b}"] = upd, out
+            if ev is not None:
+                globals_[f"ev{b}"] = ev
         # Diagrams of the same structure (same generated source, same block
         # kernels) share one compiled function: only parameters differ.
-        key = (self.source, tuple(id(k) for pair in kernels for k in pair))
+        key = (self.source, tuple(id(k) for k in globals_.values()))
         compiled = _FUSED_CACHE.get(key)
         if compiled is None:
-            namespace: dict[str, Any] = {"np": np}
-            for b, (upd, out) in enumerate(kernels):
-                namespace[f"upd{b}"], namespace[f"out{b}"] = upd, out
-            exec(compile(self.source, f"<fused {diagram.name}>", "exec"), namespace)
-            evaluate = numba.njit(cache=False)(namespace["fused_eval"])
-            namespace["fused_eval"] = evaluate
-            rhs = numba.njit(cache=False)(namespace["fused_rhs"])
-            namespace["fused_rhs"] = rhs
-            compiled = (
-                rhs,
-                numba.njit(cache=False)(namespace["fused_out"]),
-                numba.njit(cache=False)(namespace["fused_jac"]),
-                kernels,  # keep the kernels alive: the key holds their ids
-            )
+            digest = _disk_digest(self.source, self.blocks)
+            functions = _compile(self.source, globals_, digest, diagram.name)
+            # keep the kernels alive: the key holds their ids
+            compiled = (*functions, globals_)
             _FUSED_CACHE[key] = compiled
-        self._rhs_fn, self._out_fn, self._jac_fn = compiled[0], compiled[1], compiled[2]
+        #: Where the compiled functions are cached on disk (None: this process only).
+        self.cache_file: Path | None = compiled[2]
+        self._eval_fn, self._jac_fn = compiled[0], compiled[1]
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -259,31 +404,42 @@ class FusedSystem(ct.NonlinearIOSystem):
             thetas.append(blk.pack(local))
         self._thetas = _flatten(thetas)
 
+    def _evaluate(self, t: float, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray]:
+        # Contiguous float64 vectors always: numba compiles one
+        # specialisation per array layout, and python-control passes
+        # strided columns (u[:, i]) when it evaluates the outputs.
+        return self._eval_fn(float(t), _vector(x), _vector(u), self._thetas)
+
     def _rhs(self, t: float, x: Any, u: Any) -> np.ndarray:
-        return self._rhs_fn(
-            float(t), np.ascontiguousarray(x, dtype=float), np.asarray(u, dtype=float), self._thetas
-        )
+        return self._evaluate(t, x, u)[0]
+
+    def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
+        return self._evaluate(t, x, u)[1]
 
     def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
         """Forward-difference Jacobian ``d(dx/dt)/dx`` of the fused system (compiled).
 
         With the parameters of the last ``_update_params`` call (python-control
         calls it once per simulation).  Passed as ``jac`` to implicit solvers.
-        """
-        return self._jac_fn(
-            float(t),
-            np.ascontiguousarray(x, dtype=float),
-            np.asarray(u, dtype=float).reshape(-1),
-            self._thetas,
-        )
 
-    def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
-        return self._out_fn(
-            float(t),
-            np.ascontiguousarray(x, dtype=float),
-            np.asarray(u, dtype=float),
-            self._thetas,
-        )
+        Parameters
+        ----------
+        t : float
+            Time.
+        x : array_like, shape (nstates,)
+            State.
+        u : array_like, shape (ninputs,)
+            External inputs of the fused system (none for a closed loop).
+
+        Returns
+        -------
+        ndarray, shape (nstates, nstates)
+        """
+        return self._jac_fn(float(t), _vector(x), _vector(u), self._thetas)
+
+
+def _vector(v: Any) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))
 
 
 def _flatten(thetas: list[tuple[np.ndarray, ...]]) -> np.ndarray:

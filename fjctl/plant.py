@@ -118,6 +118,7 @@ def plant(
         compiled_kernels=lambda: compiled_pair(
             key, lambda: _plant_kernels(robot.kernels(jit=True))
         ),
+        kernel_key=key,
         x0=x_init,
         validators={
             "K": check_positive("K"),

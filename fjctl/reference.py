@@ -535,6 +535,7 @@ def reference_system(
         },
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _reference_output)),
+        kernel_key=key,
         info={"trajectory": trajectory},
     )
     sys = KernelSystem(block, dt=dt)

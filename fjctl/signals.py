@@ -83,6 +83,7 @@ def disturbance_pulse(
         params={"link": link_a, "motor": motor_a, "window": [t_on, t_off]},
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _pulse_output)),
+        kernel_key=key,
     )
     return KernelSystem(block)
 
@@ -167,6 +168,7 @@ def measurement_noise(
         params={"samples": samples, "rate": [rate]},
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _noise_output)),
+        kernel_key=key,
         validators={"rate": check_nonnegative("rate")},
         info={"seed": seed, "amplitude": amplitude},
     )

@@ -88,6 +88,7 @@ from .blocks import (
     indexed,
     kernel_block_of,
 )
+from .blocks import compiled as compiled_kernel
 from .gains import PAPER_GAINS, PaperGains
 from .rbf import RBFConfig, rbf_activations, rbf_output, rbf_weight_rate, weight_labels
 from .robot import FlexibleJointRobot
@@ -383,7 +384,7 @@ def _fast_stage(
     return stage
 
 
-def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any]:
+def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any, Any]:
     layout = _layout(True, False, use_rbf, False)
     slow = _slow_stage(rk, kind, use_rbf, layout)
 
@@ -392,6 +393,13 @@ def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any]:
         res = slow(x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta)
         return res[4]
 
+    def evaluate(t, x, u, theta):
+        n = theta[2].shape[0]
+        u_s, s_s, comp, e, dw = slow(
+            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta
+        )
+        return dw, np.concatenate((u_s, s_s, comp, e))
+
     def output(t, x, u, theta):
         n = theta[2].shape[0]
         u_s, s_s, comp, e, _ = slow(
@@ -399,10 +407,10 @@ def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any]:
         )
         return np.concatenate((u_s, s_s, comp, e))
 
-    return update, output
+    return update, output, evaluate
 
 
-def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any]:
+def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any, Any]:
     layout = _layout(False, True, use_rbf, filtered)
     fast = _fast_stage(rk, kind, use_rbf, filtered, layout)
     i_t = _index(layout, "T_f")
@@ -425,10 +433,14 @@ def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[An
         u_f, s_f, eta, comp, _, _ = run(x, u, theta)
         return np.concatenate((u_f, s_f, eta, comp))
 
-    return update, output
+    def evaluate(t, x, u, theta):
+        u_f, s_f, eta, comp, d_weights, dw = run(x, u, theta)
+        return np.concatenate((d_weights, dw)), np.concatenate((u_f, s_f, eta, comp))
+
+    return update, output, evaluate
 
 
-def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any]:
+def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any, Any]:
     layout = _layout(True, True, use_rbf, filtered)
     slow = _slow_stage(rk, kind, use_rbf, layout)
     fast = _fast_stage(rk, kind, use_rbf, filtered, layout)
@@ -459,7 +471,14 @@ def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any
         (u_s, s_s, comp_s, e, _), (u_f, s_f, eta, comp_f, _, _) = run(x, u, theta)
         return np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e))
 
-    return update, output
+    def evaluate(t, x, u, theta):
+        (u_s, s_s, comp_s, e, dw_s), (u_f, s_f, eta, comp_f, dw_f, dw) = run(x, u, theta)
+        return (
+            np.concatenate((dw_s, dw_f, dw)),
+            np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e)),
+        )
+
+    return update, output, evaluate
 
 
 # -- validation helpers ----------------------------------------------------------------
@@ -509,7 +528,7 @@ def _build(
     *,
     name: str,
     key: tuple[Any, ...],
-    factory: Callable[[Any], tuple[Any, Any]],
+    factory: Callable[[Any], tuple[Any, Any, Any]],
     params: dict[str, FloatArray],
     states: list[str],
     inputs: tuple[str, ...],
@@ -528,9 +547,12 @@ def _build(
         raise RuntimeError(f"parameter order {tuple(full_params)} != kernel layout {layout}")
 
     def compiled() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: factory(robot.kernels(jit=True)))
+        return compiled_pair(key, lambda: factory(robot.kernels(jit=True))[:2])
 
-    update, output = compiled() if jit else factory(robot.kernels(jit=False))
+    def compiled_evaluate() -> Any:
+        return compiled_kernel(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
+
+    update, output = compiled() if jit else factory(robot.kernels(jit=False))[:2]
     validators = {k: check_positive(k) for k in full_params if k not in ("p", "T_s", "T_f")}
     block = KernelBlock(
         name=name,
@@ -543,6 +565,8 @@ def _build(
         feedthrough=True,
         jit=jit,
         compiled_kernels=compiled,
+        compiled_evaluate=compiled_evaluate if states else None,
+        kernel_key=key,
         x0=_initial(x0, states),
         validators=validators,
         info={"robot": robot, **info},

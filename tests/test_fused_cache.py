@@ -1,0 +1,116 @@
+"""The on-disk cache of fused diagrams: a second process loads, not compiles.
+
+numba caches machine code only for functions defined in files; a fused
+diagram is therefore written to ``$FJCTL_CACHE_DIR/fused/`` under a digest
+of its structure, and numba's own cache next to it.  These tests run the
+same diagram in two fresh processes and read numba's dispatcher statistics
+(``cache_hits``/``cache_misses``), so they check the mechanism, not a time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import fjctl
+from fjctl.closedloop import closed_loop
+from fjctl.fused import fuse
+from fjctl.reference import paper_trajectory_74, reference_system
+
+_SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    import numpy as np
+    import fjctl
+    from fjctl.baselines import spc_ffc_controller
+    from fjctl.closedloop import closed_loop, closed_loop_x0
+    from fjctl.fused import fuse
+
+    robot = fjctl.models.paper_two_link()
+    loop = closed_loop(robot, spc_ffc_controller(robot))
+    fused = fuse(loop)
+    fused._update_params({})
+    x0 = closed_loop_x0(loop)
+    dx = fused._rhs(0.1, x0, np.zeros(0))
+    stats = fused._eval_fn.stats
+    print(json.dumps({
+        "cache_file": str(fused.cache_file),
+        "hits": sum(stats.cache_hits.values()),
+        "misses": sum(stats.cache_misses.values()),
+        "dx": dx.tolist(),
+    }))
+    """
+)
+
+
+def _run(cache: str) -> dict:
+    # numba caches optimised code only (the suite otherwise compiles at level 0)
+    env = dict(
+        os.environ,
+        FJCTL_CACHE_DIR=cache,
+        NUMBA_CACHE_DIR=os.path.join(cache, "numba"),
+        NUMBA_OPT="3",
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", _SCRIPT], env=env, capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
+    cache = str(tmp_path / "cache")
+    first = _run(cache)
+    second = _run(cache)
+    assert first["cache_file"].startswith(cache)
+    assert first["cache_file"] == second["cache_file"]
+    assert first["misses"] >= 1 and first["hits"] == 0
+    assert second["hits"] >= 1 and second["misses"] == 0
+    # the cached machine code computes the same right-hand side
+    np.testing.assert_allclose(second["dx"], first["dx"], rtol=1e-12, atol=0.0)
+
+
+def test_diagram_with_a_block_without_kernel_key_is_compiled_in_process_only(
+    cache_dir, monkeypatch
+):
+    from fjctl.baselines import spc_ffc_controller
+
+    # only the missing key disables the cache (not the suite's level 0)
+    monkeypatch.setattr("fjctl.fused._optimisation_level", lambda: 3)
+    robot = fjctl.models.paper_two_link()
+    ref = reference_system(paper_trajectory_74())
+    assert ref.block.kernel_key is not None
+    ref.block.kernel_key = None  # as for a user's block
+    fused = fuse(closed_loop(robot, spc_ffc_controller(robot), reference=ref))
+    assert fused.cache_file is None
+    assert not (cache_dir / "fused").exists()
+
+
+@pytest.mark.parametrize("change", ["source", "kernel_key"])
+def test_cache_key_changes_with_the_structure_and_the_kernels(change, monkeypatch):
+    from fjctl.fused import _disk_digest
+
+    monkeypatch.setattr("fjctl.fused._optimisation_level", lambda: 3)
+    from fjctl.baselines import spc_ffc_controller
+
+    robot = fjctl.models.paper_two_link()
+    loop = closed_loop(robot, spc_ffc_controller(robot))
+    blocks = [s.block for s in loop.syslist]
+    base = _disk_digest("source", blocks)
+    if change == "source":
+        other = _disk_digest("source ", blocks)
+    else:
+        saved = blocks[0].kernel_key
+        blocks[0].kernel_key = (*saved, "other")
+        try:
+            other = _disk_digest("source", blocks)
+        finally:
+            blocks[0].kernel_key = saved
+    assert base is not None and other is not None and other != base
+    json.dumps(base)  # a plain string, usable as a file name
