@@ -7,7 +7,7 @@ disturbances d1 = 15 N m (link side) and d2 = 5 N m (motor side) during
 :func:`fjctl.closedloop.simulate`.
 
 Run:  python benchmarks/bench_closed_loop.py [--horizon 10] [--repeats 3]
-      [--interconnect-horizon 10] [--method RK45]
+      [--interconnect-horizon 10] [--method RK45] [--methods RK45,BDF,LSODA,Radau]
 
 Measured side by side in one run:
 
@@ -15,7 +15,12 @@ Measured side by side in one run:
   median of ``--repeats`` warm runs is reported);
 * the plain ``control.interconnect`` of the same blocks with interpreted
   kernels (one run: it is slow);
-* wall times, RHS call counts and microseconds per RHS call, and the ratio.
+* wall times, RHS call counts and microseconds per RHS call, and the ratio;
+* with ``--methods``, every listed solve_ivp method on the fused system
+  (median wall of ``--repeats`` warm runs, RHS and Jacobian calls), and the
+  largest deviation of its link positions from a reference run at
+  ``rtol = 1e-9`` (RK45), so that speed is never bought with accuracy
+  unseen.
 
 Writes benchmarks/results/closed_loop.json.
 """
@@ -50,12 +55,37 @@ def build_loop():
     )
 
 
+def compare_methods(loop, x0, args) -> dict:
+    """Median warm wall time, calls and accuracy of each method on the fused loop."""
+    tight = SolverSettings(method="RK45", rtol=1e-9, atol=1e-11)
+    ref = simulate(loop, args.horizon, x0, solver=tight, fused=True)
+    q_ref = signal(ref, "q")
+    print(f"reference run (RK45, rtol 1e-9): {ref.wall_time:.1f} s, {ref.rhs_calls} RHS calls")
+    table = {}
+    for method in args.methods.split(","):
+        solver = SolverSettings(method=method)
+        simulate(loop, args.horizon, x0, solver=solver, fused=True)  # compiles the Jacobian
+        walls, resp = [], None
+        for _ in range(args.repeats):
+            resp = simulate(loop, args.horizon, x0, solver=solver, fused=True)
+            walls.append(resp.wall_time)
+        deviation = float(np.max(np.abs(signal(resp, "q") - q_ref)))
+        table[method] = {"wall_s_median": statistics.median(walls), "wall_s": walls,
+                         "rhs_calls": resp.rhs_calls, "jac_calls": resp.jac_calls,
+                         "max_q_deviation_rad": deviation}
+        print(f"{method:6s} {statistics.median(walls):7.2f} s  {resp.rhs_calls:7d} RHS  "
+              f"{resp.jac_calls:5d} Jacobians  max |q - q_ref| = {deviation:.1e} rad")
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--horizon", type=float, default=10.0)
     parser.add_argument("--interconnect-horizon", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--method", default=SolverSettings().method)
+    parser.add_argument("--methods", default="",
+                        help="comma-separated solve_ivp methods to compare on the fused loop")
     args = parser.parse_args()
     solver = SolverSettings(method=args.method)
     loop = build_loop()
@@ -100,6 +130,8 @@ def main() -> None:
     print(f"fused median {fused_wall:.2f} s ({per_call_fused:.1f} us/call incl. solver), "
           f"interconnect {icon_wall:.2f} s ({per_call_icon:.1f} us/call): "
           f"speed-up {ratio:.1f}x ({results['speedup_basis']})")
+    if args.methods:
+        results["methods"] = compare_methods(loop, x0, args)
     out = Path(__file__).parent / "results" / "closed_loop.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=2))

@@ -381,8 +381,10 @@ def simulate(
     -------
     control.TimeResponseData
         With extra attributes ``solver`` (the settings, as a dict),
-        ``rhs_calls`` (number of right-hand-side evaluations), ``fused``
-        (bool) and ``wall_time`` (s).
+        ``rhs_calls`` (number of right-hand-side evaluations), ``jac_calls``
+        (evaluations of the compiled Jacobian by an implicit method; a
+        solver's own finite differences count as right-hand-side calls),
+        ``fused`` (bool) and ``wall_time`` (s).
 
     Raises
     ------
@@ -421,10 +423,16 @@ def simulate(
     # Absolute tolerance per state: Z-type states are K times an angle and
     # covariances are products of state scales (blocks declare the scales).
     solve_kwargs["atol"] = settings.atol * _state_scales(sys)
+    jac_calls = 0
     if use_fused and settings.method in ("LSODA", "BDF", "Radau"):
         # Implicit methods get the compiled Jacobian of the fused system
         # instead of approximating it with one Python call per state.
-        solve_kwargs["jac"] = lambda t, y: target.jacobian(t, y)
+        def jacobian(t: float, y: Any) -> np.ndarray:
+            nonlocal jac_calls
+            jac_calls += 1
+            return target.jacobian(t, y)
+
+        solve_kwargs["jac"] = jacobian
     calls = 0
     inner = target._rhs
 
@@ -459,6 +467,7 @@ def simulate(
         raise SimulationError(f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s")
     resp.solver = {"method": settings.method, **settings.kwargs(), "atol_scaled_per_state": True}
     resp.rhs_calls = calls
+    resp.jac_calls = jac_calls
     resp.fused = bool(use_fused)
     resp.wall_time = wall
     return resp

@@ -48,12 +48,15 @@ _JACOBIANS = ("exact", "paper")
 # -- kernels -------------------------------------------------------------------------
 
 
-def _ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
+def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple[Any, Any]:
     """``(update, output)`` of the EKF (42)-(44) on the robot kernels ``rk``.
 
     ``state`` and ``jacobian`` choose, once, which dynamics and Jacobian
     kernels the closures call, so the compiled code has no run-time branch
-    on them.  ``theta = (p, K, J, scale, Q, R)``.
+    on them.  ``theta = (p, K, J, scale, Q, R)``.  ``loops`` selects the
+    update written as explicit loops (for numba) or the same formulas as
+    numpy array expressions (interpreted: several times faster than loops
+    there); the test suite checks one against the other.
     """
     if state == "conventional":
         dynamics = rk.dynamics_conventional
@@ -66,32 +69,102 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
         p, k, j, scale, Qm, Rm = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
         n = k.shape[0]
         m = 4 * n
-        xh = x[:m].copy()
-        Pm = x[m:].copy().reshape((m, m))
-        # Use the symmetric part of P: round-off in the integrator (or a
-        # caller's slightly asymmetric P) must not leak into (43).
-        Ps = 0.5 * (Pm + Pm.T)
-        y = u[: 2 * n]
-        tau = u[2 * n : 3 * n].copy()
+        ny = 2 * n  # H of (41) measures the last 2n states, [theta, dtheta]
+        # Views, not copies: the kernels only read their arguments.
+        xh = x[:m]
+        tau = u[2 * n : 3 * n]
         f = dynamics(xh, tau, p, k, j, scale)
         F = jac(xh, tau, p, k, j, scale)
-        # H of (41) selects the last 2n states, so P H^T is a column block
-        # of P and H P a row block: no product with H is ever formed.
-        PHt = Ps[:, 2 * n :].copy()
-        HP = Ps[2 * n :, :].copy()
-        # (44): L = P H^T R^-1.  R is a small SPD matrix (2n x 2n); LAPACK's
-        # inverse is far cheaper here than an interpreted elimination.
-        L = PHt @ np.linalg.inv(Rm)
-        dx = f + L @ (y - xh[2 * n :])
+        # Everything below is explicit loops over preallocated arrays: in
+        # numba, @ calls BLAS and np.linalg LAPACK, whose fixed cost per call
+        # exceeds these 4n x 4n products many times over, and every array
+        # temporary is an allocation.  (Element stores, unlike slice stores,
+        # also compile cheaply.)
+        #
+        # Use the symmetric part of P: round-off in the integrator (or a
+        # caller's slightly asymmetric P) must not leak into (43).  P is read
+        # from x by index (row-major): unlike a reshape, that works whatever
+        # the memory layout of x.
+        Ps = np.empty((m, m))
+        for r in range(m):
+            for c in range(r, m):
+                v = 0.5 * (x[m + r * m + c] + x[m + c * m + r])
+                Ps[r, c] = v
+                Ps[c, r] = v
+        # (44): L = P H^T R^-1.  P H^T is a column block of P and H P a row
+        # block (HP[s, :] = Ps[2n + s, :]): no product with H is ever formed.
+        # R and P are symmetric, so L^T = R^-1 H P: the 2n x 2n R is factored
+        # by the robot module's hand-written LU (far cheaper than a LAPACK
+        # call at this size), and the substitutions run on all 4n columns of
+        # H P at once.
+        lu, piv = rk.lu_factor(Rm)
+        Lt = np.empty((ny, m))
+        for r in range(ny):
+            for c in range(m):
+                Lt[r, c] = Ps[2 * n + piv[r], c]
+            for s in range(r):
+                a = lu[r, s]
+                for c in range(m):
+                    Lt[r, c] -= a * Lt[s, c]
+        for r in range(ny - 1, -1, -1):
+            for s in range(r + 1, ny):
+                a = lu[r, s]
+                for c in range(m):
+                    Lt[r, c] -= a * Lt[s, c]
+            d = lu[r, r]
+            for c in range(m):
+                Lt[r, c] /= d
+        # (42): dxhat = f + L (y - H xhat), with y = u[:2n].
+        out = np.empty(m + m * m)
+        for r in range(m):
+            acc = f[r]
+            for s in range(ny):
+                acc += Lt[s, r] * (u[s] - xh[2 * n + s])
+            out[r] = acc
+        # (43), symmetrised: dP = sym(F P + P F^T + Q - L H P) with
+        # sym(A) = (A + A^T)/2.  As P F^T = (F P)^T for the symmetric P, this
+        # is G + G^T + sym(Q) with G = F P - L H P / 2, so only G is formed;
+        # storing one value in both (r, c) and (c, r) makes the rate exactly
+        # symmetric, and explicit integrators then keep P exactly symmetric,
+        # implicit ones up to their Newton round-off.  The inner loops run
+        # along contiguous rows (axpy order), measured faster compiled than
+        # inner products.  Most entries of F are structural zeros (the unit
+        # and diagonal blocks of (40), (47)); skipping them changes no finite
+        # result and saves roughly a quarter of the interpreted cost.
+        G = np.zeros((m, m))
+        for r in range(m):
+            for s in range(m):
+                a = F[r, s]
+                if a != 0.0:
+                    for c in range(m):
+                        G[r, c] += a * Ps[s, c]
+            for s in range(ny):
+                a = 0.5 * Lt[s, r]
+                for c in range(m):
+                    G[r, c] -= a * Ps[2 * n + s, c]
+        for r in range(m):
+            for c in range(r, m):
+                v = G[r, c] + G[c, r] + 0.5 * (Qm[r, c] + Qm[c, r])
+                out[m + r * m + c] = v
+                out[m + c * m + r] = v
+        return out
+
+    def update_numpy(t, x, u, theta):
+        p, k, j, scale, Qm, Rm = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
+        n = k.shape[0]
+        m = 4 * n
+        xh = x[:m]
+        Pm = np.asarray(x[m:]).reshape((m, m))
+        Ps = 0.5 * (Pm + Pm.T)
+        tau = u[2 * n : 3 * n]
+        f = dynamics(xh, tau, p, k, j, scale)
+        F = jac(xh, tau, p, k, j, scale)
+        # (44) with L^T = R^-1 H P (R, P symmetric); H P is a row block of P.
+        Lt = np.linalg.solve(Rm, Ps[2 * n :, :])
+        dx = f + Lt.T @ (u[: 2 * n] - xh[2 * n :])
         FP = F @ Ps
-        dP = FP + FP.T + Qm - L @ HP
-        # Exactly symmetric rate: explicit integrators then keep P exactly
-        # symmetric, implicit ones up to their Newton round-off.
-        dP = 0.5 * (dP + dP.T)
-        # np.concatenate rather than slice assignment: numba compiles a
-        # formatted shape-mismatch error for every array slice store, which
-        # costs seconds of compile time per store.
-        return np.concatenate((dx, dP.reshape(m * m)))
+        dP = FP + FP.T + Qm - Lt.T @ Ps[2 * n :, :]
+        return np.concatenate((dx, (0.5 * (dP + dP.T)).reshape(m * m)))
 
     if state == "conventional":
 
@@ -109,7 +182,7 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
             dq = x[3 * n : 4 * n] + x[n : 2 * n] / k
             return np.concatenate((x[: 4 * n], q, dq))
 
-    return update, output
+    return (update if loops else update_numpy), output
 
 
 # -- validation ----------------------------------------------------------------------
@@ -417,7 +490,7 @@ def ekf(
     if jit:
         update, output = compiled_pair(key, factory)
     else:
-        update, output = _ekf_kernels(robot.kernels(jit=False), state, jac_form)
+        update, output = _ekf_kernels(robot.kernels(jit=False), state, jac_form, loops=False)
 
     labels = ekf_signal_labels(n, state)
     block = KernelBlock(
@@ -438,6 +511,7 @@ def ekf(
         feedthrough=False,
         jit=jit,
         compiled_kernels=lambda: compiled_pair(key, factory),
+        kernel_key=key,
         x0=np.concatenate([xh0, P0m.reshape(-1)]),
         state_scale=_state_scale(robot, state),
         validators={

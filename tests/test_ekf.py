@@ -99,7 +99,12 @@ def test_initial_estimate(robot):
 
 @pytest.mark.parametrize(("state", "form"), VARIANTS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_update_matches_equations(robot, state, form, seed):
+@pytest.mark.parametrize("loops", [False, True], ids=["numpy", "loops"])
+def test_update_matches_equations(robot, state, form, seed, loops):
+    # Both implementations of the update: numpy expressions (the interpreted
+    # block) and explicit loops (what numba compiles), here run uncompiled.
+    from fjctl.ekf import _ekf_kernels
+
     rng = np.random.default_rng(seed)
     Q, R, P = _spd(rng, M4), _spd(rng, 2 * N, 0.1), _spd(rng, M4, 10.0)
     x = _random_state(robot, rng, state)
@@ -107,7 +112,9 @@ def test_update_matches_equations(robot, state, form, seed):
     u = rng.normal(scale=5.0, size=N)
     est = ekf(robot, state, form, Q=Q, R=R)
     theta = est.block.pack(est.params)
-    rhs = est.block.update(0.0, np.concatenate([x, P.ravel()]), np.concatenate([y, u]), theta)
+    form_used = "exact" if state == "conventional" else form
+    update, _ = _ekf_kernels(robot.kernels(jit=False), state, form_used, loops=loops)
+    rhs = update(0.0, np.concatenate([x, P.ravel()]), np.concatenate([y, u]), theta)
     dx, dP = _reference_rhs(robot, state, form, x, P, y, u, Q, R)
     # Round-off only: different summation orders and products with H written out.
     assert_allclose(rhs[:M4], dx, rtol=1e-12, atol=1e-12 * np.abs(dx).max())
