@@ -294,17 +294,26 @@ def closed_loop_x0(
 class SolverSettings:
     """Integrator settings recorded with every simulation.
 
-    The defaults were chosen on the paper's loop: explicit RK45 with
-    ``rtol = 1e-6`` and an absolute tolerance small against the link
-    errors (1e-4 rad scale) resolves the elastic modes (~330 rad/s) and the
-    fast controller's damping pole; the implicit methods (Radau, BDF,
-    LSODA in its stiff mode) pay a finite-difference Jacobian of the whole
-    loop and were several times slower here.  See ``benchmarks/``.
+    The defaults were chosen on the paper's loop.  The loop is stiff: the
+    fast controller's damping pole (``K_d K / J`` ~ 6500 1/s), the 1 ms
+    derivative filter and the EKF's gains hold an explicit method to steps
+    of ~2e-4 s, and the fast RBF network, whose centres span +-1 while
+    ``eta`` and ``deta`` are tens to thousands of N m, adapts in short
+    bursts whenever they pass through that window.  ``method="auto"``
+    therefore uses BDF with the compiled finite-difference Jacobian of the
+    fused system, and RK45 for a diagram that cannot be fused (a Jacobian
+    would then cost one interpreted call per state).  Measured on the 10 s
+    SMC+RBF+EKF scenario (``benchmarks/bench_closed_loop.py --methods``):
+    BDF 7.8 s, Radau 11.9 s, LSODA 17.9 s, RK45 25 s, with link positions
+    within 1e-6 rad of a run at ``rtol = 1e-9``.  ``rtol = 1e-6`` and an
+    absolute tolerance small against the link errors (1e-4 rad scale,
+    scaled per state by the blocks) keep every method there.
 
     Parameters
     ----------
     method : str
-        A :func:`scipy.integrate.solve_ivp` method.
+        A :func:`scipy.integrate.solve_ivp` method, or ``"auto"`` (BDF for a
+        fused system, RK45 otherwise).
     rtol : float
         Relative tolerance.
     atol : float
@@ -313,10 +322,27 @@ class SolverSettings:
         Largest step (s); ``inf`` lets the solver choose.
     """
 
-    method: str = "RK45"
+    method: str = "auto"
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = np.inf
+
+    def resolved(self, fused: bool) -> str:
+        """The method used: ``method``, or for ``"auto"`` BDF when fused, else RK45.
+
+        Parameters
+        ----------
+        fused : bool
+            Whether the simulated system is a fused one (with a compiled
+            Jacobian).
+
+        Returns
+        -------
+        str
+        """
+        if self.method != "auto":
+            return self.method
+        return "BDF" if fused else "RK45"
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments for :func:`scipy.integrate.solve_ivp`."""
@@ -423,8 +449,9 @@ def simulate(
     # Absolute tolerance per state: Z-type states are K times an angle and
     # covariances are products of state scales (blocks declare the scales).
     solve_kwargs["atol"] = settings.atol * _state_scales(sys)
+    method = settings.resolved(use_fused)
     jac_calls = 0
-    if use_fused and settings.method in ("LSODA", "BDF", "Radau"):
+    if use_fused and method in ("LSODA", "BDF", "Radau"):
         # Implicit methods get the compiled Jacobian of the fused system
         # instead of approximating it with one Python call per state.
         def jacobian(t: float, y: Any) -> np.ndarray:
@@ -451,7 +478,7 @@ def simulate(
                 0,
                 x_init,
                 params=dict(params or {}),
-                solve_ivp_method=settings.method,
+                solve_ivp_method=method,
                 solve_ivp_kwargs=solve_kwargs,
                 t_eval=t_eval,
                 return_x=True,
@@ -465,7 +492,7 @@ def simulate(
     if np.any(bad):
         t_bad = float(resp.time[np.argmax(bad)])
         raise SimulationError(f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s")
-    resp.solver = {"method": settings.method, **settings.kwargs(), "atol_scaled_per_state": True}
+    resp.solver = {"method": method, **settings.kwargs(), "atol_scaled_per_state": True}
     resp.rhs_calls = calls
     resp.jac_calls = jac_calls
     resp.fused = bool(use_fused)

@@ -11,6 +11,14 @@ in dependency order and wires their signals with straight-line code; numba
 compiles it.  The result is still a :class:`control.NonlinearIOSystem`
 with the same states, inputs, outputs and parameters as the diagram, so
 :func:`control.input_output_response` simulates it unchanged.
+
+Compiling a fused loop takes tens of seconds to minutes, so the compiled
+code is cached on disk when every block has a stable ``kernel_key``: the
+generated source is written to ``<cache_dir>/fused/<digest>.py`` (see
+:func:`fjctl.derive.cache_dir`) and numba caches its machine code beside it
+(or under ``NUMBA_CACHE_DIR``).  The digest covers the generated source,
+the blocks' kernel keys, the source of fjctl itself and the numba, numpy
+and Python versions, so a changed block or a new release compiles afresh.
 """
 
 from __future__ import annotations
@@ -337,6 +345,10 @@ class FusedSystem(ct.NonlinearIOSystem):
         The blocks, in the diagram's order.
     source : str
         The generated Python source of the fused functions.
+    cache_file : pathlib.Path or None
+        The source file behind the on-disk cache, or None when the diagram is
+        compiled for this process only (a block without ``kernel_key``, an
+        unwritable cache directory, or ``NUMBA_OPT=0``).
     """
 
     def __init__(self, diagram: ct.InterconnectedSystem, name: str | None = None) -> None:

@@ -111,7 +111,7 @@ def test_rbf_tracks_better_than_smc_for_the_same_switching_gain(full_state_runs)
 def test_simulation_records_solver_settings_and_call_count(full_state_runs):
     resp = full_state_runs[True]
     assert resp.fused is True
-    assert resp.solver["method"] == SolverSettings().method
+    assert resp.solver["method"] == SolverSettings().resolved(resp.fused)
     assert resp.rhs_calls > 100
     assert resp.wall_time > 0
 
@@ -163,11 +163,21 @@ def test_fused_equals_interconnected_with_ekf_noise_and_disturbance():
                                    rtol=1e-10, atol=1e-8)
         np.testing.assert_allclose(fused._out(t, x, []), loop._out(t, x, []),
                                    rtol=1e-10, atol=1e-10)
-    settings = SolverSettings(rtol=1e-8, atol=1e-10)
+    settings = SolverSettings("RK45", rtol=1e-8, atol=1e-10)  # one method for both
     a = simulate(loop, 0.15, x0, fused=True, solver=settings)
     b = simulate(loop, 0.15, x0, fused=False, solver=settings)
     assert a.fused and not b.fused
-    np.testing.assert_allclose(a.states, b.states, rtol=1e-6, atol=1e-8)
+    # The right-hand sides agree to round-off (above), but round-off moves
+    # the adaptive step sequence, so the trajectories agree only to the
+    # integration error.  Estimate that error with a run at tolerances 100x
+    # tighter and require the two paths to differ by no more than a few times
+    # it (they differed by up to 1.5e-7 at values ~0.06 here), per state.
+    tight_settings = SolverSettings("RK45", rtol=1e-10, atol=1e-12)
+    tight = simulate(loop, 0.15, x0, fused=True, solver=tight_settings)
+    error = np.max(np.abs(a.states - tight.states), axis=1)
+    gap = np.max(np.abs(a.states - b.states), axis=1)
+    assert np.all(gap <= 5.0 * error + 1e-12), np.max(gap / (error + 1e-12))
+    assert np.max(gap / np.maximum(np.max(np.abs(tight.states), axis=1), 1e-300)) < 1e-5
 
 
 # -- parameters --------------------------------------------------------------------------

@@ -197,7 +197,7 @@ def run_loop(
         system._update_params(dict(params or {}))
         system._rhs(0.0, x0, np.zeros(0))
         system._out(0.0, x0, np.zeros(0))
-        if solver.method in ("LSODA", "BDF", "Radau"):
+        if solver.resolved(True) in ("LSODA", "BDF", "Radau"):
             system.jacobian(0.0, x0)
         target = system
     compile_time = time.perf_counter() - start
