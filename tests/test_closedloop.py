@@ -193,10 +193,12 @@ def test_parameter_names_are_prefixed_and_never_collide():
 
 def test_params_overridden_through_simulate_take_effect():
     loop = closed_loop(ROBOT, smc_controller(ROBOT, rbf=False), plant=TRUE_ROBOT)
-    base = simulate(loop, 0.5)
-    override = simulate(loop, 0.5, params={"smc.eps_s": [40.0, 40.0]})
+    # RK45 as in the direct input_output_response call below (same arithmetic)
+    rk45 = SolverSettings("RK45")
+    base = simulate(loop, 0.5, solver=rk45)
+    override = simulate(loop, 0.5, params={"smc.eps_s": [40.0, 40.0]}, solver=rk45)
     built = simulate(closed_loop(ROBOT, smc_controller(ROBOT, rbf=False, eps_s=40.0),
-                                 plant=TRUE_ROBOT), 0.5)
+                                 plant=TRUE_ROBOT), 0.5, solver=rk45)
     np.testing.assert_allclose(override.states, built.states, rtol=1e-9, atol=1e-12)
     assert not np.allclose(override.states, base.states, rtol=1e-6)
     # and through control.input_output_response on the fused system directly
