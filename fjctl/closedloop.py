@@ -301,19 +301,25 @@ class SolverSettings:
     ``eta`` and ``deta`` are tens to thousands of N m, adapts in short
     bursts whenever they pass through that window.  ``method="auto"``
     therefore uses BDF with the compiled finite-difference Jacobian of the
-    fused system, and RK45 for a diagram that cannot be fused (a Jacobian
-    would then cost one interpreted call per state).  Measured on the 10 s
-    SMC+RBF+EKF scenario (``benchmarks/bench_closed_loop.py --methods``):
-    BDF 7.8 s, Radau 11.9 s, LSODA 17.9 s, RK45 25 s, with link positions
-    within 1e-6 rad of a run at ``rtol = 1e-9``.  ``rtol = 1e-6`` and an
-    absolute tolerance small against the link errors (1e-4 rad scale,
-    scaled per state by the blocks) keep every method there.
+    fused system.  Measured on the 10 s SMC+RBF+EKF scenario
+    (``benchmarks/bench_closed_loop.py --methods``): BDF 7.8 s, Radau
+    11.9 s, LSODA 17.9 s, RK45 25 s, with link positions within 1e-6 rad of
+    a run at ``rtol = 1e-9``.  It uses RK45 for a diagram that cannot be
+    fused (a Jacobian would cost one interpreted call per state) and for a
+    diagram with a block that has kinks in time at a high rate
+    (``block.info["kinks_per_second"]`` above 100, as the sampled
+    measurement noise of :func:`fjctl.signals.measurement_noise` has): BDF
+    falls back to first order at every kink, and in ``fjctl reproduce`` the
+    noisy EKF loops took 3-5 times longer with it than with RK45.
+    ``rtol = 1e-6`` and an absolute tolerance small against the link errors
+    (1e-4 rad scale, scaled per state by the blocks) keep every method
+    there.
 
     Parameters
     ----------
     method : str
         A :func:`scipy.integrate.solve_ivp` method, or ``"auto"`` (BDF for a
-        fused system, RK45 otherwise).
+        fused system without high-rate kinks, RK45 otherwise).
     rtol : float
         Relative tolerance.
     atol : float
@@ -327,22 +333,26 @@ class SolverSettings:
     atol: float = 1e-8
     max_step: float = np.inf
 
-    def resolved(self, fused: bool) -> str:
-        """The method used: ``method``, or for ``"auto"`` BDF when fused, else RK45.
+    def resolved(self, fused: bool, kinks_per_second: float = 0.0) -> str:
+        """The method used: ``method``, or what ``"auto"`` stands for.
 
         Parameters
         ----------
         fused : bool
             Whether the simulated system is a fused one (with a compiled
             Jacobian).
+        kinks_per_second : float
+            Highest rate of kinks in time of any block (0 for smooth ones).
 
         Returns
         -------
         str
+            ``method`` itself unless it is ``"auto"``; then ``"BDF"`` for a
+            fused system with at most 100 kinks per second, else ``"RK45"``.
         """
         if self.method != "auto":
             return self.method
-        return "BDF" if fused else "RK45"
+        return "BDF" if fused and kinks_per_second <= 100.0 else "RK45"
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments for :func:`scipy.integrate.solve_ivp`."""
@@ -360,6 +370,18 @@ def _state_scales(sys: ct.InputOutputSystem) -> np.ndarray:
         scale = getattr(getattr(s, "block", None), "state_scale", None)
         parts.append(np.ones(s.nstates) if scale is None else np.asarray(scale, dtype=float))
     return np.concatenate(parts) if parts else np.ones(sys.nstates)
+
+
+def _kinks_per_second(sys: ct.InputOutputSystem) -> float:
+    """The highest ``info["kinks_per_second"]`` of the blocks of ``sys`` (0 if none)."""
+    diagram = getattr(sys, "diagram", sys)
+    subsystems = diagram.syslist if isinstance(diagram, ct.InterconnectedSystem) else [diagram]
+    rates = [
+        float(s.block.info.get("kinks_per_second", 0.0))
+        for s in subsystems
+        if hasattr(s, "block") and hasattr(s.block, "info")
+    ]
+    return max(rates, default=0.0)
 
 
 def _can_fuse(sys: ct.InputOutputSystem) -> bool:
@@ -449,7 +471,7 @@ def simulate(
     # Absolute tolerance per state: Z-type states are K times an angle and
     # covariances are products of state scales (blocks declare the scales).
     solve_kwargs["atol"] = settings.atol * _state_scales(sys)
-    method = settings.resolved(use_fused)
+    method = settings.resolved(use_fused, _kinks_per_second(sys))
     jac_calls = 0
     if use_fused and method in ("LSODA", "BDF", "Radau"):
         # Implicit methods get the compiled Jacobian of the fused system

@@ -170,6 +170,8 @@ def measurement_noise(
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _noise_output)),
         kernel_key=key,
         validators={"rate": check_nonnegative("rate")},
-        info={"seed": seed, "amplitude": amplitude},
+        # Piecewise linear in time: a kink at every sample, where implicit
+        # multistep solvers drop their order (see SolverSettings).
+        info={"seed": seed, "amplitude": amplitude, "kinks_per_second": rate},
     )
     return KernelSystem(block)

@@ -286,3 +286,19 @@ def test_simulate_validates_its_arguments():
         simulate(loop, -1.0)
     with pytest.raises(ValueError, match="x0 must"):
         simulate(loop, 0.1, np.zeros(3))
+
+
+def test_auto_method_picks_bdf_only_for_smooth_fused_loops():
+    auto = SolverSettings()
+    assert auto.method == "auto"
+    assert auto.resolved(fused=True) == "BDF"
+    assert auto.resolved(fused=False) == "RK45"
+    assert auto.resolved(fused=True, kinks_per_second=1000.0) == "RK45"
+    assert SolverSettings("Radau").resolved(fused=False, kinks_per_second=1e3) == "Radau"
+    # the sampled noise block declares its kinks; simulate reads them
+    from fjctl.closedloop import _kinks_per_second
+
+    noisy = closed_loop(ROBOT, smc_controller(ROBOT), estimator=ekf(ROBOT),
+                        noise=measurement_noise(2, duration=0.1, rate=500.0))
+    assert _kinks_per_second(noisy) == 500.0
+    assert _kinks_per_second(closed_loop(ROBOT, smc_controller(ROBOT))) == 0.0

@@ -131,9 +131,10 @@ class Section7Config:
         Integrator of the loops without estimators (few states, stiff:
         BDF with the compiled Jacobian).
     solver_ekf : SolverSettings
-        Integrator of the loops with EKFs (over 100 states; BDF with the
-        compiled Jacobian, about 3 times faster than RK45 on the 10 s
-        SMC+RBF+EKF run, see :class:`fjctl.closedloop.SolverSettings`).
+        Integrator of the loops with EKFs, which carry the sampled
+        measurement noise: RK45 (BDF drops to first order at each of its
+        1000 kinks per second and took 3-5 times longer here; see
+        :class:`fjctl.closedloop.SolverSettings`).
     ekf_sample_time : float
         Sampling period ``Ts`` (s) of the "per-sample" reading of the
         paper's ``Q = R = I``: a filter run once per closed-loop cycle with
@@ -169,7 +170,7 @@ class Section7Config:
     chattering_window: tuple[float, float] | None = None
     hf_cutoff_hz: float = 25.0
     solver: SolverSettings = field(default_factory=lambda: SolverSettings("BDF"))
-    solver_ekf: SolverSettings = field(default_factory=lambda: SolverSettings("BDF"))
+    solver_ekf: SolverSettings = field(default_factory=lambda: SolverSettings("RK45"))
     ekf_sample_time: float = 1.0e-3
     variants: bool = True
     interpreted: tuple[str, ...] = ("smc_do", "spc_ffc")
