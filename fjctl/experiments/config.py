@@ -146,9 +146,12 @@ class Section7Config:
     interpreted : tuple of str
         Controllers (``ControllerSpec.kind``) whose full-state runs are
         simulated as the plain interconnected diagram instead of the fused,
-        compiled loop: with BDF they need only ~1e4 right-hand-side calls,
-        which cost less interpreted (5-20 s) than compiling their loop
-        (20-60 s).  Same equations and solver; only the speed differs.
+        compiled loop.  Same equations and solver; only the speed differs.
+        None by default: the compiled loops are cached on disk, so their
+        compilation (20-60 s) is paid once per machine, after which the
+        baselines' 10 s runs take seconds instead of 10-40 s interpreted.
+        The shortened variant (:meth:`quick`) interprets the two baselines,
+        whose ~1e4 right-hand-side calls then cost less than a compilation.
     timing_repeats : int
         Repeats of the EKF evaluation timing (medians reported).
     criteria : Table2Criteria
@@ -173,7 +176,7 @@ class Section7Config:
     solver_ekf: SolverSettings = field(default_factory=lambda: SolverSettings("RK45"))
     ekf_sample_time: float = 1.0e-3
     variants: bool = True
-    interpreted: tuple[str, ...] = ("smc_do", "spc_ffc")
+    interpreted: tuple[str, ...] = ()
     timing_repeats: int = 31
     criteria: Table2Criteria = field(default_factory=Table2Criteria)
     quick_mode: bool = False
@@ -198,6 +201,7 @@ class Section7Config:
             variants=False,
             timing_repeats=9,
             criteria=Table2Criteria(steady_window=0.5, deviation_after=0.5),
+            interpreted=("smc_do", "spc_ffc"),
             quick_mode=True,
         )
 
