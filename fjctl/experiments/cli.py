@@ -20,6 +20,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     parts += ["--quick"] if args.quick else []
     parts += ["--no-variants"] if args.no_variants else []
     parts += [f"--jobs {args.jobs}"]
+    parts += [f"--numba-opt {args.numba_opt}"] if args.numba_opt is not None else []
     reproduce(
         args.out,
         sections=sections,
@@ -28,8 +29,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         formats=[f.strip() for f in args.formats.split(",") if f.strip()],
         command=" ".join(parts),
+        numba_opt=args.numba_opt,
     )
     return 0
+
+
+def _default_numba_opt() -> int | None:
+    # Level 1 compiles the fused loops in about half the time of numba's
+    # default 3, and they ran as fast (27.1 against 27.0 us per evaluation of
+    # the EKF loop).  A NUMBA_OPT set by the user wins.
+    return None if "NUMBA_OPT" in os.environ else 1
 
 
 def _default_jobs() -> int:
@@ -61,6 +70,10 @@ def add_commands(subparsers: Any) -> None:
     rep.add_argument("--no-variants", action="store_true",
                      help="skip the runs with the per-sample reading of the EKF covariances "
                      "(Q/Ts, R Ts), which explain the EKF verdicts but take a third of the time")
+    rep.add_argument("--numba-opt", type=int, choices=(0, 1, 2, 3), default=_default_numba_opt(),
+                     help="numba optimisation level of the simulations (default: 1, or "
+                     "NUMBA_OPT when set; 1 compiles about twice as fast as numba's 3 and "
+                     "the compiled loops ran as fast)")
     rep.add_argument("--formats", default="png,pdf",
                      help="comma-separated figure formats (default: png,pdf)")
     rep.set_defaults(func=_cmd_reproduce)

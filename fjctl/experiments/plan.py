@@ -13,6 +13,7 @@ the scenario functions then find their runs there.
 from __future__ import annotations
 
 import multiprocessing
+import os
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from .runner import Progress, RunCache, RunResult
 from .runs import ControllerSpec, ekf_comparison_run, tracking_run
 from .scenarios import ekf_timing
 
-__all__ = ["RunRequest", "SECTIONS", "Task", "execute", "plan"]
+__all__ = ["RunRequest", "SECTIONS", "Task", "execute", "numba_opt_level", "plan"]
 
 #: Section names accepted by ``--only``.
 SECTIONS = ("7.1", "7.2", "7.3")
@@ -151,7 +152,12 @@ def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None)
 
 
 def execute(
-    tasks: Sequence[Task], cfg: Section7Config, *, jobs: int = 1, progress: Progress = print
+    tasks: Sequence[Task],
+    cfg: Section7Config,
+    *,
+    jobs: int = 1,
+    progress: Progress = print,
+    numba_opt: int | None = None,
 ) -> RunCache:
     """Simulate every run of ``tasks``; return them in one cache.
 
@@ -167,17 +173,42 @@ def execute(
     progress : callable
         Progress lines (in-process runs; workers print their own, prefixed
         with the task name).
+    numba_opt : int, optional
+        numba optimisation level (0-3) of the simulations.  numba reads it
+        once, at import, so a level other than this process's runs the tasks
+        in worker processes started with ``NUMBA_OPT`` set (also for
+        ``jobs=1``).  Default: this process's level.
 
     Returns
     -------
     RunCache
     """
     cache = RunCache()
+    if numba_opt is not None and numba_opt != numba_opt_level():
+        if numba_opt not in (0, 1, 2, 3):
+            raise ValueError(f"numba_opt must be 0, 1, 2 or 3, got {numba_opt!r}")
+        saved = os.environ.get("NUMBA_OPT")
+        # Workers are spawned lazily, while tasks are submitted: keep the
+        # variable set for the pool's lifetime, then restore this process's.
+        os.environ["NUMBA_OPT"] = str(numba_opt)
+        try:
+            return _execute_in_pool(tasks, cfg, max(1, jobs), cache)
+        finally:
+            if saved is None:
+                del os.environ["NUMBA_OPT"]
+            else:
+                os.environ["NUMBA_OPT"] = saved
     if jobs <= 1 or len(tasks) <= 1:
         for task in tasks:
             progress(f"[{task.name}]")
             cache.update(_run_task(task, cfg, progress))
         return cache
+    return _execute_in_pool(tasks, cfg, jobs, cache)
+
+
+def _execute_in_pool(
+    tasks: Sequence[Task], cfg: Section7Config, jobs: int, cache: RunCache
+) -> RunCache:
     # "spawn": a fresh interpreter per worker; forking a process that has
     # initialised LLVM and numba's threads is not safe.
     context = multiprocessing.get_context("spawn")
@@ -186,3 +217,15 @@ def execute(
         for future in futures:
             cache.update(future.result())
     return cache
+
+
+def numba_opt_level() -> int:
+    """numba's optimisation level in this process (``NUMBA_OPT`` when numba was imported).
+
+    Returns
+    -------
+    int
+    """
+    from numba.core import config as numba_config
+
+    return int(getattr(numba_config, "OPT", 3))

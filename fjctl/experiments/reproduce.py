@@ -11,18 +11,12 @@ from typing import Any
 
 from .config import Section7Config
 from .figures import write_figures
-from .plan import SECTIONS, execute, plan
+from .plan import SECTIONS, execute, numba_opt_level, plan
 from .report import machine, write_outputs
 from .runner import Progress
 from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
 
 __all__ = ["reproduce"]
-
-
-def _numba_opt() -> str:
-    from numba.core import config as numba_config
-
-    return str(getattr(numba_config, "OPT", "unknown"))
 
 
 def reproduce(
@@ -35,6 +29,7 @@ def reproduce(
     formats: Iterable[str] = ("png", "pdf"),
     command: str = "fjctl reproduce",
     progress: Progress = print,
+    numba_opt: int | None = None,
 ) -> dict[str, Any]:
     """Run the scenarios of Section 7 and write figures, tables, results and report.
 
@@ -57,6 +52,9 @@ def reproduce(
         Recorded in ``results.json`` and ``report.md``.
     progress : callable
         Progress lines.
+    numba_opt : int, optional
+        numba optimisation level of the simulations (see
+        :func:`fjctl.experiments.plan.execute`); default this process's.
 
     Returns
     -------
@@ -74,7 +72,9 @@ def reproduce(
     progress(f"fjctl reproduce: sections {', '.join(wanted)}, "
              f"{'quick' if quick else 'full'} settings, {jobs} job(s), output {out}")
     tasks = plan(cfg, wanted)
-    cache = execute(tasks, cfg, jobs=jobs, progress=progress)
+    opt = numba_opt_level() if numba_opt is None else numba_opt
+    progress(f"numba optimisation level {opt}")
+    cache = execute(tasks, cfg, jobs=jobs, progress=progress, numba_opt=numba_opt)
     sim_done = time.perf_counter()
     progress(f"simulations done in {sim_done - start:.1f} s")
 
@@ -104,7 +104,7 @@ def reproduce(
         "rhs_calls": sum(r.rhs_calls for r in runs.values()),
         "wall_time_note": "compile and simulation sums add over runs (and over worker "
         "processes when jobs > 1); total_wall_time_s is the elapsed time",
-        "numba_opt_level": _numba_opt(),
+        "numba_opt_level": str(opt),
         "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
     }
     results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures)
