@@ -250,10 +250,10 @@ def test_plan_groups_runs_by_structure_and_validates_sections():
                                           "SMC+DO", "SPC+FFC"}
     with pytest.raises(ValueError, match="unknown sections"):
         plan(CFG, ["7.4"])
-    # the full run puts the two long EKF loops in separate tasks (two workers
-    # share them); every run is requested exactly once, longest task first
+    # every run of the full reproduction is requested exactly once, longest
+    # task (the two 10 s EKF loops) first
     full = plan(Section7Config())
-    assert full[0].name == "SMC+RBF+EKF per sample"
+    assert full[0].name == "SMC+RBF+EKF" and len(full[0].requests) == 2
     requests = [r for t in full for r in t.requests]
     assert len(requests) == len(set(requests)) == 11
     assert [t.cost for t in full] == sorted((t.cost for t in full), reverse=True)

@@ -35,9 +35,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _default_numba_opt() -> int | None:
-    # Level 1 compiles the fused loops in about half the time of numba's
-    # default 3, and they ran as fast (27.1 against 27.0 us per evaluation of
-    # the EKF loop).  A NUMBA_OPT set by the user wins.
+    # Level 1 compiled the fused EKF loop in 27 s against 36 s at numba's
+    # default 3, and it ran as fast (26.6-28.0 against 26.4-27.9 us per
+    # evaluation).  A NUMBA_OPT set by the user wins.
     return None if "NUMBA_OPT" in os.environ else 1
 
 
@@ -72,8 +72,8 @@ def add_commands(subparsers: Any) -> None:
                      "(Q/Ts, R Ts), which explain the EKF verdicts but take a third of the time")
     rep.add_argument("--numba-opt", type=int, choices=(0, 1, 2, 3), default=_default_numba_opt(),
                      help="numba optimisation level of the simulations (default: 1, or "
-                     "NUMBA_OPT when set; 1 compiles about twice as fast as numba's 3 and "
-                     "the compiled loops ran as fast)")
+                     "NUMBA_OPT when set; 1 compiles about a quarter faster than numba's 3 "
+                     "and the compiled loops ran as fast)")
     rep.add_argument("--formats", default="png,pdf",
                      help="comma-separated figure formats (default: png,pdf)")
     rep.set_defaults(func=_cmd_reproduce)

@@ -111,15 +111,14 @@ def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
     rbf = ControllerSpec("smc", rbf=True)
     tasks: list[Task] = []
     if "7.2" in wanted or "7.3" in wanted:
-        # The two 10 s EKF loops are the longest runs (~1e6 right-hand-side
-        # calls between them): separate tasks, so that two workers share
-        # them.  They have one structure, compiled once per machine thanks to
-        # the on-disk cache of fused loops (a cold run compiles it in both).
-        tasks.append(Task("SMC+RBF+EKF", (RunRequest("tracking", rbf, with_ekf=True),),
-                          cost=4.0))
+        # One task for both 10 s EKF loops (one structure): split over two
+        # workers they ran 20 s faster with a warm compilation cache, but a
+        # cold run compiled the loop twice at once and took 310 s instead of
+        # about 200 s.
+        reqs = [RunRequest("tracking", rbf, with_ekf=True)]
         if cfg.variants:
-            per_sample = RunRequest("tracking", rbf, with_ekf=True, reading="per_sample")
-            tasks.append(Task("SMC+RBF+EKF per sample", (per_sample,), cost=5.0))
+            reqs.append(RunRequest("tracking", rbf, with_ekf=True, reading="per_sample"))
+        tasks.append(Task("SMC+RBF+EKF", tuple(reqs), cost=4.0 + 3.0 * cfg.variants))
     if "7.2" in wanted:
         reqs = [RunRequest("ekf_comparison"), RunRequest("ekf_comparison", plant_scale=1.0)]
         if cfg.variants:
