@@ -272,8 +272,11 @@ def _write_report() -> None:
         )
         return
     text = path.read_text()
+    # the repository-relative path when the report is in the source tree
+    root = DOCS.parent.resolve()
+    shown = path.resolve().relative_to(root) if path.resolve().is_relative_to(root) else path
     target.write_text(
-        f"From ``{path}``, read when this page was built.\n\n"
+        f"From ``{shown}``, read when this page was built.\n\n"
         + _report_summary(text)
         + "\n.. rubric:: The full report\n\n"
         + _literal(text)
