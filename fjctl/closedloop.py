@@ -362,11 +362,15 @@ class SolverSettings:
         return out
 
 
-def _state_scales(sys: ct.InputOutputSystem) -> np.ndarray:
+def _subsystems(sys: ct.InputOutputSystem) -> list[Any]:
+    """The blocks of a diagram (of the diagram a fused system came from), or ``[sys]``."""
     diagram = getattr(sys, "diagram", sys)
-    subsystems = diagram.syslist if isinstance(diagram, ct.InterconnectedSystem) else [diagram]
+    return list(diagram.syslist) if isinstance(diagram, ct.InterconnectedSystem) else [diagram]
+
+
+def _state_scales(sys: ct.InputOutputSystem) -> np.ndarray:
     parts = []
-    for s in subsystems:
+    for s in _subsystems(sys):
         scale = getattr(getattr(s, "block", None), "state_scale", None)
         parts.append(np.ones(s.nstates) if scale is None else np.asarray(scale, dtype=float))
     return np.concatenate(parts) if parts else np.ones(sys.nstates)
@@ -374,11 +378,9 @@ def _state_scales(sys: ct.InputOutputSystem) -> np.ndarray:
 
 def _kinks_per_second(sys: ct.InputOutputSystem) -> float:
     """The highest ``info["kinks_per_second"]`` of the blocks of ``sys`` (0 if none)."""
-    diagram = getattr(sys, "diagram", sys)
-    subsystems = diagram.syslist if isinstance(diagram, ct.InterconnectedSystem) else [diagram]
     rates = [
         float(s.block.info.get("kinks_per_second", 0.0))
-        for s in subsystems
+        for s in _subsystems(sys)
         if hasattr(s, "block") and hasattr(s.block, "info")
     ]
     return max(rates, default=0.0)

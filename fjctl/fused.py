@@ -308,6 +308,11 @@ def _compile(
     module = _fused_module(source, digest) if digest is not None else None
     if module is not None:
         namespace = module.__dict__
+        compiled = namespace.get("__fjctl_compiled__")
+        if compiled is not None:
+            # Imported and decorated earlier in this process (same digest,
+            # hence the same kernels): decorating a dispatcher again fails.
+            return compiled
         cache = True
     else:
         namespace = {}
@@ -320,7 +325,8 @@ def _compile(
     for fn in ("fused_eval", "fused_jac"):
         namespace[fn] = numba.njit(cache=cache)(namespace[fn])
     cache_file = Path(module.__file__) if module is not None and module.__file__ else None
-    return namespace["fused_eval"], namespace["fused_jac"], cache_file
+    namespace["__fjctl_compiled__"] = (namespace["fused_eval"], namespace["fused_jac"], cache_file)
+    return namespace["__fjctl_compiled__"]
 
 
 class FusedSystem(ct.NonlinearIOSystem):
@@ -370,11 +376,13 @@ class FusedSystem(ct.NonlinearIOSystem):
             if ev is not None:
                 globals_[f"ev{b}"] = ev
         # Diagrams of the same structure (same generated source, same block
-        # kernels) share one compiled function: only parameters differ.
-        key = (self.source, tuple(id(k) for k in globals_.values()))
+        # kernels) share one compiled function: only parameters differ.  The
+        # digest is part of the key: the same kernels without a kernel_key
+        # must not hand their process-only compilation to a cacheable diagram.
+        digest = _disk_digest(self.source, self.blocks)
+        key = (self.source, tuple(id(k) for k in globals_.values()), digest)
         compiled = _FUSED_CACHE.get(key)
         if compiled is None:
-            digest = _disk_digest(self.source, self.blocks)
             functions = _compile(self.source, globals_, digest, diagram.name)
             # keep the kernels alive: the key holds their ids
             compiled = (*functions, globals_)

@@ -114,3 +114,21 @@ def test_cache_key_changes_with_the_structure_and_the_kernels(change, monkeypatc
             blocks[0].kernel_key = saved
     assert base is not None and other is not None and other != base
     json.dumps(base)  # a plain string, usable as a file name
+
+
+def test_fusing_a_cached_structure_again_in_one_process_reuses_its_functions(
+    cache_dir, monkeypatch
+):
+    # The in-process memo is keyed by the kernels' identities; when it misses
+    # for a structure whose module is already imported (same digest), the
+    # already decorated functions are reused instead of decorated again.
+    from fjctl import fused as fused_module
+    from fjctl.baselines import spc_ffc_controller
+
+    monkeypatch.setattr("fjctl.fused._optimisation_level", lambda: 3)
+    robot = fjctl.models.paper_two_link()
+    first = fuse(closed_loop(robot, spc_ffc_controller(robot)))
+    monkeypatch.setattr(fused_module, "_FUSED_CACHE", {})
+    second = fuse(closed_loop(robot, spc_ffc_controller(robot)))
+    assert second.cache_file == first.cache_file is not None
+    assert second._eval_fn is first._eval_fn

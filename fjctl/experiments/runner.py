@@ -19,7 +19,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from ..closedloop import SolverSettings, simulate
+from ..closedloop import SolverSettings, _kinks_per_second, simulate
 from ..fused import fuse
 
 __all__ = ["Progress", "RunCache", "RunResult", "run_loop"]
@@ -197,7 +197,9 @@ def run_loop(
         system._update_params(dict(params or {}))
         system._rhs(0.0, x0, np.zeros(0))
         system._out(0.0, x0, np.zeros(0))
-        if solver.resolved(True) in ("LSODA", "BDF", "Radau"):
+        # the method simulate() will use, so that only then the Jacobian
+        # is compiled here
+        if solver.resolved(True, _kinks_per_second(loop)) in ("LSODA", "BDF", "Radau"):
             system.jacobian(0.0, x0)
         target = system
     compile_time = time.perf_counter() - start
