@@ -326,12 +326,18 @@ class SolverSettings:
         Absolute tolerance.
     max_step : float
         Largest step (s); ``inf`` lets the solver choose.
+    compiled : bool
+        For a fused system and method RK45 or BDF, run the solver's step
+        loop compiled (:mod:`fjctl.integrators`, a port of SciPy's): the
+        same steps without the Python overhead of each step and call.
+        ``False`` uses SciPy's own solver.
     """
 
     method: str = "auto"
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = np.inf
+    compiled: bool = True
 
     def resolved(self, fused: bool, kinks_per_second: float = 0.0) -> str:
         """The method used: ``method``, or what ``"auto"`` stands for.
@@ -474,6 +480,12 @@ def simulate(
     # covariances are products of state scales (blocks declare the scales).
     solve_kwargs["atol"] = settings.atol * _state_scales(sys)
     method = settings.resolved(use_fused, _kinks_per_second(sys))
+    from .integrators import COMPILED_METHODS
+
+    compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
+    if compiled:
+        return _simulate_compiled(sys, target, method, settings, t_eval, x_init, params,
+                                  solve_kwargs)
     jac_calls = 0
     if use_fused and method in ("LSODA", "BDF", "Radau"):
         # Implicit methods get the compiled Jacobian of the fused system
@@ -512,16 +524,59 @@ def simulate(
     finally:
         del target._rhs
     wall = time.perf_counter() - start
+    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall)
+
+
+def _finish(
+    sys: ct.InputOutputSystem, resp: ct.TimeResponseData, method: str,
+    settings: SolverSettings, calls: int, jac_calls: int, fused: bool, wall: float,
+    compiled: bool = False,
+) -> ct.TimeResponseData:
+    """Check a response for non-finite values and attach the run's record."""
     bad = ~np.all(np.isfinite(resp.states), axis=0) | ~np.all(np.isfinite(resp.outputs), axis=0)
     if np.any(bad):
         t_bad = float(resp.time[np.argmax(bad)])
         raise SimulationError(f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s")
-    resp.solver = {"method": method, **settings.kwargs(), "atol_scaled_per_state": True}
+    resp.solver = {"method": method, **settings.kwargs(), "atol_scaled_per_state": True,
+                   "compiled": compiled}
     resp.rhs_calls = calls
     resp.jac_calls = jac_calls
-    resp.fused = bool(use_fused)
+    resp.fused = fused
     resp.wall_time = wall
     return resp
+
+
+def _simulate_compiled(
+    sys: ct.InputOutputSystem, target: Any, method: str, settings: SolverSettings,
+    t_eval: np.ndarray, x_init: np.ndarray, params: Mapping[str, Any] | None,
+    solve_kwargs: dict[str, Any],
+) -> ct.TimeResponseData:
+    """:func:`simulate` with a compiled solver bound to the fused ``target``."""
+    import time
+
+    created: list[Any] = []
+    base = target.ode_method(method)
+
+    class Recorded(base):  # type: ignore[misc, valid-type]
+        # keeps the solver, whose counters python-control does not return
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            created.append(self)
+
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            resp = ct.input_output_response(
+                target, t_eval, 0, x_init, params=dict(params or {}),
+                solve_ivp_method=Recorded, solve_ivp_kwargs=solve_kwargs,
+                t_eval=t_eval, return_x=True,
+            )
+    except RuntimeError as exc:
+        raise SimulationError(f"{sys.name}: {exc}") from exc
+    wall = time.perf_counter() - start
+    solver = created[-1]
+    return _finish(sys, resp, method, settings, int(solver.nfev), int(solver.njev), True, wall,
+                   compiled=True)
 
 
 def signal(resp: ct.TimeResponseData, name: str) -> np.ndarray:

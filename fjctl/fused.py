@@ -190,12 +190,85 @@ def _generate_source(
         "            jac[r, i] = (col[r] - f0[r]) / h",
         "        xp[i] = x[i]",
         "    return jac",
+        "",
     ]
+    src += _integrator_wrappers()
     return "\n".join(src) + "\n"
 
 
+def _integrator_wrappers() -> list[str]:
+    """Source of the compiled integrators bound to this module's derivative.
+
+    The loops of :mod:`fjctl.integrators` take the derivative (and its
+    Jacobian) as arguments, but numba does not cache a function that calls
+    a function argument together with several arrays (it reports "dynamic
+    globals").  Their source is therefore copied here with those arguments
+    removed and their calls bound to ``fused_deriv`` / ``fused_deriv_jac``,
+    module globals like the block kernels, which numba caches.
+    """
+    # Derivative and Jacobian with three arguments, as the integrators call
+    # them (the compiled solvers serve systems without inputs).
+    lines = [
+        "def fused_deriv(t, x, TH):",
+        "    return fused_eval(t, x, np.zeros(0), TH)[0]",
+        "",
+        "def fused_deriv_jac(t, x, TH):",
+        "    return fused_jac(t, x, np.zeros(0), TH)",
+        "",
+    ]
+    for wrapper, generic in _INTEGRATOR_COPIES.items():
+        lines += [_bound_copy(generic, wrapper), ""]
+    return lines
+
+
+#: Integrator loops of :mod:`fjctl.integrators` copied into a fused module.
+_INTEGRATOR_COPIES = {
+    "fused_initial_step": "initial_step",
+    "fused_rk45_advance": "rk45_advance",
+    "fused_bdf_advance": "bdf_advance",
+}
+_BOUND_ARGUMENTS = {"fun": "fused_deriv", "jac": "fused_deriv_jac"}
+
+
+def _bound_copy(generic: str, name: str) -> str:
+    """Source of ``fjctl.integrators.<generic>`` as ``name``, its ``fun``/``jac`` bound."""
+    import ast
+    import inspect
+    import textwrap
+
+    from . import integrators
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(getattr(integrators, generic).py_func)))
+    func = tree.body[0]
+    assert isinstance(func, ast.FunctionDef)
+    func.name = name
+    func.decorator_list = []
+    func.returns = None
+    func.args.args = [a for a in func.args.args if a.arg not in _BOUND_ARGUMENTS]
+
+    class Bind(ast.NodeTransformer):
+        def visit_Name(self, node: ast.Name) -> ast.Name:
+            if node.id in _BOUND_ARGUMENTS:
+                return ast.copy_location(ast.Name(_BOUND_ARGUMENTS[node.id], node.ctx), node)
+            return node
+
+    return ast.unparse(Bind().visit(tree))
+
+
+def _integrator_globals() -> dict[str, Any]:
+    """The module-level names of :mod:`fjctl.integrators` its copied loops refer to."""
+    from . import integrators
+
+    return {
+        name: value
+        for name, value in vars(integrators).items()
+        if (name.startswith("_") and not name.startswith("__") and isinstance(value, (int, float)))
+        or name in integrators._LOOP_HELPERS
+    }
+
+
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "1"
+_FUSED_FORMAT = "2"
 
 
 @functools.cache
@@ -296,8 +369,8 @@ def _fused_module(source: str, digest: str) -> ModuleType | None:
 
 def _compile(
     source: str, globals_: dict[str, Any], digest: str | None, label: str
-) -> tuple[Any, Any, Path | None]:
-    """``(evaluate, jac, cache_file)``: the fused functions compiled with numba.
+) -> tuple[dict[str, Any], Path | None]:
+    """``(functions, cache_file)``: the fused functions compiled with numba, by name.
 
     With a ``digest`` the functions come from a module file and use numba's
     on-disk cache (a later process loads the machine code instead of
@@ -322,11 +395,20 @@ def _compile(
     # Compiled callers look their callees up in the module's globals.  numba
     # compiles each function on its first call: the Jacobian only for
     # implicit solvers.
-    for fn in ("fused_eval", "fused_jac"):
+    namespace.update(_integrator_globals())
+    for fn in _COMPILED_FUNCTIONS:
         namespace[fn] = numba.njit(cache=cache)(namespace[fn])
     cache_file = Path(module.__file__) if module is not None and module.__file__ else None
-    namespace["__fjctl_compiled__"] = (namespace["fused_eval"], namespace["fused_jac"], cache_file)
+    functions = {fn: namespace[fn] for fn in _COMPILED_FUNCTIONS}
+    namespace["__fjctl_compiled__"] = (functions, cache_file)
     return namespace["__fjctl_compiled__"]
+
+
+#: The functions of a fused module, each compiled by numba on its first call.
+_COMPILED_FUNCTIONS = (
+    "fused_eval", "fused_jac", "fused_deriv", "fused_deriv_jac",
+    "fused_initial_step", "fused_rk45_advance", "fused_bdf_advance",
+)
 
 
 class FusedSystem(ct.NonlinearIOSystem):
@@ -388,8 +470,10 @@ class FusedSystem(ct.NonlinearIOSystem):
             compiled = (*functions, globals_)
             _FUSED_CACHE[key] = compiled
         #: Where the compiled functions are cached on disk (None: this process only).
-        self.cache_file: Path | None = compiled[2]
-        self._eval_fn, self._jac_fn = compiled[0], compiled[1]
+        self.cache_file: Path | None = compiled[1]
+        self._compiled: dict[str, Any] = compiled[0]
+        self._eval_fn = self._compiled["fused_eval"]
+        self._jac_fn = self._compiled["fused_jac"]
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -456,6 +540,49 @@ class FusedSystem(ct.NonlinearIOSystem):
         ndarray, shape (nstates, nstates)
         """
         return self._jac_fn(float(t), _vector(x), _vector(u), self._thetas)
+
+    def ode_method(self, method: str) -> type:
+        """A compiled SciPy solver bound to this system (:mod:`fjctl.integrators`).
+
+        Pass it as ``solve_ivp_method`` to :func:`control.input_output_response`
+        (as :func:`fjctl.simulate` does): the solver's step loop then runs in
+        compiled code and calls the fused evaluation directly, with the
+        parameters in force when the integration starts.
+
+        Parameters
+        ----------
+        method : {"RK45", "BDF"}
+            The SciPy method to run compiled.
+
+        Returns
+        -------
+        type
+            A :class:`scipy.integrate.OdeSolver` subclass.
+
+        Raises
+        ------
+        ValueError
+            If ``method`` has no compiled port, or the system has inputs (the
+            compiled loop does not call python-control's input interpolation).
+        """
+        from .integrators import compiled_method
+
+        if self.ninputs:
+            raise ValueError(
+                f"compiled solvers need a system without inputs; {self.name!r} has {self.ninputs}"
+            )
+        advance = {"RK45": "fused_rk45_advance", "BDF": "fused_bdf_advance"}.get(method)
+        deriv, jac = self._compiled["fused_deriv"], self._compiled["fused_deriv_jac"]
+        if advance is None:
+            return compiled_method(deriv, jac, method)  # raises ValueError
+        return compiled_method(
+            deriv,
+            jac,
+            method,
+            theta=lambda: self._thetas,
+            start=self._compiled["fused_initial_step"],
+            advance=self._compiled[advance],
+        )
 
 
 def _vector(v: Any) -> np.ndarray:

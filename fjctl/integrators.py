@@ -1,0 +1,798 @@
+"""Compiled integrators: SciPy's RK45 and BDF with their step loops in numba.
+
+A fused closed loop (:mod:`fjctl.fused`) evaluates its right-hand side in a
+few microseconds, but :func:`scipy.integrate.solve_ivp` spends tens of
+microseconds of Python per call around it (the call itself, python-control's
+input interpolation, the solver's array bookkeeping) and BDF about 200
+microseconds of Python per step.  On the paper's stiff loop that overhead is
+most of the wall time.
+
+This module ports the step loops of :class:`scipy.integrate.RK45`
+(Dormand-Prince 5(4), quartic dense output, Hairer's initial step) and
+:class:`scipy.integrate.BDF` (variable order 1-5 with NDF coefficients,
+quasi-constant step size, simplified Newton iterations with a reused
+Jacobian) to numba, statement for statement, and wraps them in
+:class:`scipy.integrate.OdeSolver` subclasses.  They are therefore passed
+to :func:`scipy.integrate.solve_ivp` -- and through
+:func:`control.input_output_response`, which forwards ``solve_ivp_method``
+-- like SciPy's own methods.  Each call of ``step`` advances up to
+``chunk`` internal steps in compiled code; the dense output of that call
+is piecewise, one interpolant per internal step, the same polynomials
+SciPy's solvers return.
+
+The compiled loops call a compiled derivative ``fun(t, x, TH) -> dx``
+(and, for BDF, its Jacobian ``jac(t, x, TH)``) directly, ``TH`` being a
+flat parameter vector; :meth:`fjctl.fused.FusedSystem.ode_method` binds
+them to a fused system without inputs, with the parameters in force at
+the start of the integration.  A fused module holds copies of these loops
+bound to its own derivative (numba caches those on disk; it does not
+cache a function that calls a function argument together with several
+arrays).  The ports differ from SciPy's in arithmetic details only (LAPACK
+``getrf`` through numba's binding, sums in loop order), so step sequences
+agree with SciPy's except where a decision is within round-off of its
+threshold; ``tests/test_integrators.py`` checks
+both against SciPy.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, ClassVar
+
+import numba
+import numpy as np
+from scipy.integrate import RK45, DenseOutput, OdeSolver
+
+__all__ = ["CompiledBDF", "CompiledRK45", "compiled_method", "COMPILED_METHODS"]
+
+#: SciPy method names that have a compiled port here.
+COMPILED_METHODS = ("RK45", "BDF")
+
+# SciPy's constants (scipy/integrate/_ivp/rk.py and bdf.py).
+_RK_SAFETY, _RK_MIN_FACTOR, _RK_MAX_FACTOR = 0.9, 0.2, 10.0
+_BDF_MAX_ORDER, _NEWTON_MAXITER = 5, 4
+_BDF_MIN_FACTOR, _BDF_MAX_FACTOR = 0.2, 10.0
+_EPS = float(np.finfo(float).eps)
+
+_KAPPA = np.array([0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0])
+_GAMMA = np.hstack((0.0, np.cumsum(1.0 / np.arange(1, _BDF_MAX_ORDER + 1))))
+_ALPHA = (1.0 - _KAPPA) * _GAMMA
+_ERROR_CONST = _KAPPA * _GAMMA + 1.0 / np.arange(1, _BDF_MAX_ORDER + 2)
+
+#: Status codes of the compiled loops.
+RUNNING, FINISHED, STEP_TOO_SMALL = 0, 1, -1
+
+#: Compiled helpers the integrator loops call; :mod:`fjctl.fused` copies the
+#: loops into a fused module and gives it these names too.
+_LOOP_HELPERS = (
+    "np", "_rms", "_min_step", "_lu_factor", "_lu_solve", "_change_d",
+    "RUNNING", "FINISHED", "STEP_TOO_SMALL",
+)
+
+_jit = numba.njit(cache=True)
+# Functions that take the evaluation as an argument are not cached here:
+# numba would record every specialisation (one per fused system) in this
+# module's cache index, and reading the index back needs each of those
+# systems' modules.  A fused module's wrappers call them and are cached
+# with their code.
+_jit_generic = numba.njit(cache=False)
+
+
+@_jit
+def _rms(v: np.ndarray, scale: np.ndarray) -> float:
+    """RMS norm of ``v / scale`` (``scipy.integrate._ivp.common.norm``)."""
+    acc = 0.0
+    for i in range(v.shape[0]):
+        r = v[i] / scale[i]
+        acc += r * r
+    return np.sqrt(acc / v.shape[0])
+
+
+@_jit
+def _min_step(t: float) -> float:
+    return 10.0 * abs(np.nextafter(t, np.inf) - t)
+
+
+@_jit_generic
+def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, TH):
+    """Hairer's initial step (``scipy.integrate._ivp.common.select_initial_step``).
+
+    Returns the step size; costs one evaluation of ``fun``.
+    """
+    interval = abs(t_bound - t0)
+    if interval == 0.0:
+        return 0.0
+    scale = atol + np.abs(y0) * rtol
+    d0 = _rms(y0, scale)
+    d1 = _rms(f0, scale)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    f1 = fun(t0 + h0, y0 + h0 * f0, TH)
+    d2 = _rms(f1 - f0, scale) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
+    return min(100.0 * h0, h1, interval, max_step)
+
+
+@_jit_generic
+def rk45_advance(
+    fun, t, y, f, h_abs, t_bound, max_step, rtol, atol, TH,
+    A, B, C, E, P, K, max_steps, t_old_out, t_out, y_old_out, q_out, counters,
+):
+    """Up to ``max_steps`` accepted steps of ``RK45._step_impl``.
+
+    ``y`` and ``f`` are updated in place; the dense output of step ``k``
+    is ``(t_old_out[k], t_out[k], y_old_out[k], q_out[k])`` as in
+    ``RkDenseOutput``.  ``counters[0]`` counts evaluations of ``fun``.
+
+    Returns
+    -------
+    (status, steps, t, h_abs)
+        ``status`` is ``RUNNING``, ``FINISHED`` or ``STEP_TOO_SMALL``.
+    """
+    n = y.shape[0]
+    n_stages = B.shape[0]
+    error_exponent = -1.0 / 5.0  # error estimator of order 4
+    y_new = np.empty(n)
+    scale = np.empty(n)
+    err = np.empty(n)
+    for k in range(max_steps):
+        min_step = _min_step(t)
+        if h_abs > max_step:
+            h_abs = max_step
+        elif h_abs < min_step:
+            h_abs = min_step
+        step_rejected = False
+        while True:
+            if h_abs < min_step:
+                return STEP_TOO_SMALL, k, t, h_abs
+            t_new = t + h_abs
+            if t_new - t_bound > 0:
+                t_new = t_bound
+            h = t_new - t
+            h_abs = abs(h)
+            # rk_step: stages in the rows of K, K[0] = f, K[-1] = f_new
+            K[0] = f
+            for s in range(1, n_stages):
+                ys = y.copy()
+                for j in range(s):
+                    a = A[s, j] * h
+                    if a != 0.0:
+                        ys += a * K[j]
+                K[s] = fun(t + C[s] * h, ys, TH)
+            for i in range(n):
+                acc = 0.0
+                for j in range(n_stages):
+                    acc += K[j, i] * B[j]
+                y_new[i] = y[i] + h * acc
+            f_new = fun(t + h, y_new, TH)
+            counters[0] += n_stages
+            K[n_stages] = f_new
+            for i in range(n):
+                scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
+                acc = 0.0
+                for j in range(n_stages + 1):
+                    acc += K[j, i] * E[j]
+                err[i] = acc * h
+            error_norm = _rms(err, scale)
+            if error_norm < 1.0:
+                if error_norm == 0.0:
+                    factor = _RK_MAX_FACTOR
+                else:
+                    factor = min(_RK_MAX_FACTOR, _RK_SAFETY * error_norm**error_exponent)
+                if step_rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                break
+            h_abs *= max(_RK_MIN_FACTOR, _RK_SAFETY * error_norm**error_exponent)
+            step_rejected = True
+        t_old_out[k] = t
+        t_out[k] = t_new
+        y_old_out[k] = y
+        for i in range(n):  # Q = K^T P (RK45._dense_output_impl)
+            for j in range(P.shape[1]):
+                acc = 0.0
+                for s in range(n_stages + 1):
+                    acc += K[s, i] * P[s, j]
+                q_out[k, i, j] = acc
+        t = t_new
+        y[:] = y_new
+        f[:] = f_new
+        if t - t_bound >= 0:
+            return FINISHED, k + 1, t, h_abs
+    return RUNNING, max_steps, t, h_abs
+
+
+@_jit
+def rk_dense_eval(ts, t_old, t_new, y_old, q, out):
+    """Evaluate piecewise ``RkDenseOutput`` interpolants at sorted times ``ts``.
+
+    ``out[:, m]`` receives the solution at ``ts[m]``, taken from the first
+    step whose interval ``[t_old, t_new]`` contains it.
+    """
+    n = y_old.shape[1]
+    order = q.shape[2] - 1
+    k = 0
+    for m in range(ts.shape[0]):
+        tm = ts[m]
+        while k < t_new.shape[0] - 1 and tm > t_new[k]:
+            k += 1
+        h = t_new[k] - t_old[k]
+        x = (tm - t_old[k]) / h
+        for i in range(n):
+            acc = 0.0
+            p = 1.0
+            for j in range(order + 1):
+                p *= x
+                acc += q[k, i, j] * p
+            out[i, m] = y_old[k, i] + h * acc
+
+
+try:
+    # numba's own binding of LAPACK ?getrf (through SciPy's cython_lapack):
+    # a named symbol, so functions calling it can be cached on disk, unlike
+    # a ctypes pointer.  It is not public numba API; without it the
+    # factorisation falls back to loops, about 4 times slower at n = 100.
+    from numba import types as _nb_types
+    from numba.np.linalg import _LAPACK
+
+    _xxgetrf = _LAPACK().numba_xxgetrf(_nb_types.float64)
+    _HAVE_GETRF = True
+except Exception:  # pragma: no cover - depends on numba internals
+    _xxgetrf = None
+    _HAVE_GETRF = False
+
+
+@_jit
+def _lu_factor_loops(a, piv):
+    """LU with partial pivoting of ``a.T``, in place, in LAPACK's layout.
+
+    ``a`` is C-ordered, hence read as the Fortran matrix ``a.T``; ``piv``
+    holds 1-based row interchanges, as ``dgetrf`` returns them.
+    """
+    n = a.shape[0]
+    for c in range(n):  # column c of the Fortran matrix is row c of a
+        p = c
+        big = abs(a[c, c])
+        for r in range(c + 1, n):
+            if abs(a[c, r]) > big:
+                big = abs(a[c, r])
+                p = r
+        piv[c] = p + 1
+        if p != c:
+            for j in range(n):
+                tmp = a[j, c]
+                a[j, c] = a[j, p]
+                a[j, p] = tmp
+        pivot = a[c, c]
+        if pivot == 0.0:
+            continue  # singular: the solve gives inf/nan, and Newton fails
+        for r in range(c + 1, n):
+            a[c, r] /= pivot
+        for j in range(c + 1, n):
+            w = a[j, c]
+            if w != 0.0:
+                for r in range(c + 1, n):
+                    a[j, r] -= a[c, r] * w
+
+
+@_jit
+def _lu_factor(a, piv):
+    """Factor the Fortran matrix ``a.T`` in place (``dgetrf``); returns LAPACK's info."""
+    n = a.shape[0]
+    if _HAVE_GETRF:
+        return _xxgetrf(100, n, n, a.ctypes, n, piv.ctypes)  # 100 = ord("d")
+    _lu_factor_loops(a, piv)
+    return 0
+
+
+@_jit
+def _lu_solve(lu, piv, b):
+    """Solve ``M x = b`` in place, ``lu`` holding the factors of ``M`` from :func:`_lu_factor`.
+
+    ``lu`` is C-ordered and stores the Fortran factors of ``M`` (element
+    ``(i, j)`` of ``L`` or ``U`` is ``lu[j, i]``).
+    """
+    n = lu.shape[0]
+    for c in range(n):
+        p = piv[c] - 1
+        if p != c:
+            tmp = b[c]
+            b[c] = b[p]
+            b[p] = tmp
+    for j in range(n):  # L y = b, column by column (rows of lu)
+        bj = b[j]
+        if bj != 0.0:
+            for i in range(j + 1, n):
+                b[i] -= lu[j, i] * bj
+    for j in range(n - 1, -1, -1):  # U x = y
+        b[j] /= lu[j, j]
+        bj = b[j]
+        for i in range(j):
+            b[i] -= lu[j, i] * bj
+    return b
+
+
+@_jit
+def _change_d(D, order, factor):
+    """``scipy.integrate._ivp.bdf.change_D``: rescale the differences to a new step."""
+    m = order + 1
+    R = np.zeros((m, m))
+    U = np.zeros((m, m))
+    for which in range(2):
+        M = np.zeros((m, m))
+        fac = factor if which == 0 else 1.0
+        for j in range(m):
+            M[0, j] = 1.0
+        for i in range(1, m):
+            for j in range(1, m):
+                M[i, j] = (i - 1 - fac * j) / i
+        for i in range(1, m):  # cumulative product down the columns
+            for j in range(m):
+                M[i, j] *= M[i - 1, j]
+        if which == 0:
+            R[:, :] = M
+        else:
+            U[:, :] = M
+    RU = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for s in range(m):
+                acc += R[i, s] * U[s, j]
+            RU[i, j] = acc
+    new = np.zeros((m, D.shape[1]))
+    for j in range(m):  # D[:m] = RU^T D[:m]
+        for s in range(m):
+            w = RU[s, j]
+            if w != 0.0:
+                for i in range(D.shape[1]):
+                    new[j, i] += w * D[s, i]
+    D[:m] = new
+
+
+@_jit_generic
+def bdf_advance(
+    fun, jac, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
+    t_bound, max_step, rtol, atol, newton_tol, TH,
+    alpha, gamma, error_const, max_steps, t_old_out, t_out, h_out, order_out, d_out, counters,
+):
+    """Up to ``max_steps`` accepted steps of ``BDF._step_impl``.
+
+    ``D`` (differences), ``J`` (Jacobian), ``LU``/``piv`` (factors of
+    ``I - c J``, valid when ``have_lu``) are updated in place.  The dense
+    output of step ``k`` is ``BdfDenseOutput(t_old_out[k], t_out[k],
+    h_out[k], order_out[k], d_out[k, :order_out[k] + 1])``.
+    ``counters`` counts ``[fun evaluations, Jacobians, LU factorisations]``.
+
+    Returns
+    -------
+    (status, steps, t, order, n_equal_steps, h_abs, have_lu)
+    """
+    n = D.shape[1]
+    y_predict = np.empty(n)
+    scale = np.empty(n)
+    psi = np.empty(n)
+    y_new = np.empty(n)
+    d = np.empty(n)
+    dy = np.empty(n)
+    err = np.empty(n)
+    for k in range(max_steps):
+        min_step = _min_step(t)
+        if h_abs > max_step:
+            _change_d(D, order, max_step / h_abs)
+            h_abs = max_step
+            n_equal_steps = 0
+        elif h_abs < min_step:
+            _change_d(D, order, min_step / h_abs)
+            h_abs = min_step
+            n_equal_steps = 0
+        current_jac = False
+        n_iter = 0
+        while True:  # until a step is accepted
+            if h_abs < min_step:
+                return STEP_TOO_SMALL, k, t, order, n_equal_steps, h_abs, have_lu
+            t_new = t + h_abs
+            if t_new - t_bound > 0:
+                t_new = t_bound
+                _change_d(D, order, abs(t_new - t) / h_abs)
+                n_equal_steps = 0
+                have_lu = False
+            h = t_new - t
+            h_abs = abs(h)
+            for i in range(n):
+                acc = 0.0
+                for j in range(order + 1):
+                    acc += D[j, i]
+                y_predict[i] = acc
+                scale[i] = atol[i] + rtol * abs(acc)
+                acc = 0.0
+                for j in range(1, order + 1):
+                    acc += D[j, i] * gamma[j]
+                psi[i] = acc / alpha[order]
+            converged = False
+            c = h / alpha[order]
+            while not converged:
+                if not have_lu:
+                    # I - c J, transposed: LAPACK reads the C array as Fortran
+                    for r in range(n):
+                        for s in range(n):
+                            LU[s, r] = -c * J[r, s]
+                        LU[r, r] += 1.0
+                    _lu_factor(LU, piv)
+                    counters[2] += 1
+                    have_lu = True
+                # solve_bdf_system: simplified Newton iterations
+                y_new[:] = y_predict
+                d[:] = 0.0
+                dy_norm_old = -1.0
+                for it in range(_NEWTON_MAXITER):
+                    n_iter = it + 1
+                    f = fun(t_new, y_new, TH)
+                    counters[0] += 1
+                    if not np.all(np.isfinite(f)):
+                        break
+                    for i in range(n):
+                        dy[i] = c * f[i] - psi[i] - d[i]
+                    _lu_solve(LU, piv, dy)
+                    dy_norm = _rms(dy, scale)
+                    rate = -1.0 if dy_norm_old < 0 else dy_norm / dy_norm_old
+                    if rate >= 0 and (
+                        rate >= 1
+                        or rate ** (_NEWTON_MAXITER - it) / (1 - rate) * dy_norm > newton_tol
+                    ):
+                        break
+                    y_new += dy
+                    d += dy
+                    if dy_norm == 0 or (rate >= 0 and rate / (1 - rate) * dy_norm < newton_tol):
+                        converged = True
+                        break
+                    dy_norm_old = dy_norm
+                if not converged:
+                    if current_jac:
+                        break
+                    J[:, :] = jac(t_new, y_predict, TH)
+                    counters[1] += 1
+                    have_lu = False
+                    current_jac = True
+            if not converged:
+                factor = 0.5
+                h_abs *= factor
+                _change_d(D, order, factor)
+                n_equal_steps = 0
+                have_lu = False
+                continue
+            safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
+            for i in range(n):
+                scale[i] = atol[i] + rtol * abs(y_new[i])
+                err[i] = error_const[order] * d[i]
+            error_norm = _rms(err, scale)
+            if error_norm > 1:
+                factor = max(_BDF_MIN_FACTOR, safety * error_norm ** (-1.0 / (order + 1)))
+                h_abs *= factor
+                _change_d(D, order, factor)
+                n_equal_steps = 0
+            else:
+                break
+        n_equal_steps += 1
+        t_old_out[k] = t
+        t = t_new
+        # D^{j+1} y_n = D^j y_n - D^j y_{n-1}; d = D^{k+1} y_n
+        D[order + 2] = d - D[order + 1]
+        D[order + 1] = d
+        for i in range(order, -1, -1):
+            D[i] += D[i + 1]
+        if n_equal_steps >= order + 1:
+            error_m_norm = np.inf
+            error_p_norm = np.inf
+            if order > 1:
+                for i in range(n):
+                    err[i] = error_const[order - 1] * D[order, i]
+                error_m_norm = _rms(err, scale)
+            if order < _BDF_MAX_ORDER:
+                for i in range(n):
+                    err[i] = error_const[order + 1] * D[order + 2, i]
+                error_p_norm = _rms(err, scale)
+            norms = (error_m_norm, error_norm, error_p_norm)
+            best, best_factor = 0, -1.0
+            for j in range(3):
+                e = norms[j]
+                fac = np.inf if e == 0.0 else e ** (-1.0 / (order + j))
+                if fac > best_factor:  # np.argmax: first maximum
+                    best, best_factor = j, fac
+            order += best - 1
+            factor = min(_BDF_MAX_FACTOR, safety * best_factor)
+            h_abs *= factor
+            _change_d(D, order, factor)
+            n_equal_steps = 0
+            have_lu = False
+        t_out[k] = t
+        h_out[k] = h_abs
+        order_out[k] = order
+        d_out[k, : order + 1] = D[: order + 1]
+        if t - t_bound >= 0:
+            return FINISHED, k + 1, t, order, n_equal_steps, h_abs, have_lu
+    return RUNNING, max_steps, t, order, n_equal_steps, h_abs, have_lu
+
+
+@_jit
+def bdf_dense_eval(ts, t_old, t_new, h, order, d, out):
+    """Evaluate piecewise ``BdfDenseOutput`` interpolants at sorted times ``ts``."""
+    n = d.shape[2]
+    k = 0
+    for m in range(ts.shape[0]):
+        tm = ts[m]
+        while k < t_new.shape[0] - 1 and tm > t_new[k]:
+            k += 1
+        for i in range(n):
+            out[i, m] = d[k, 0, i]
+        p = 1.0
+        for j in range(order[k]):
+            p *= (tm - (t_new[k] - h[k] * j)) / (h[k] * (1 + j))
+            for i in range(n):
+                out[i, m] += d[k, j + 1, i] * p
+
+
+class _PiecewiseDense(DenseOutput):
+    """Dense output of one ``step`` call: one SciPy interpolant per internal step."""
+
+    def __init__(self, t_old: float, t: float, evaluate: Any, n: int) -> None:
+        super().__init__(t_old, t)
+        self._evaluate = evaluate
+        self._n = n
+
+    def _call_impl(self, t: np.ndarray) -> np.ndarray:
+        ts = np.atleast_1d(np.asarray(t, dtype=float))
+        order = np.argsort(ts, kind="stable")
+        out = np.empty((self._n, ts.size))
+        self._evaluate(np.ascontiguousarray(ts[order]), out)
+        y = np.empty_like(out)
+        y[:, order] = out
+        return y[:, 0] if np.ndim(t) == 0 else y
+
+
+class _CompiledSolver(OdeSolver):
+    """Common part of the compiled solvers: validation, binding and counters.
+
+    Subclasses are made by :func:`compiled_method`, which sets the class
+    attributes ``_eval`` (the fused evaluation), ``_jac`` (its Jacobian),
+    ``_start`` (:func:`initial_step` without its first argument),
+    ``_advance`` (:func:`rk45_advance` or :func:`bdf_advance` without the
+    functions they call) and ``_theta_source``.
+    """
+
+    t: float
+    y: np.ndarray
+    _eval: ClassVar[Any] = None
+    _jac: ClassVar[Any] = None
+    _start: ClassVar[Any] = None
+    _advance: ClassVar[Any] = None
+    _theta_source: ClassVar[Any] = np.zeros(0)
+    #: Accepted steps advanced in compiled code per ``step`` call.
+    chunk: ClassVar[int] = 256
+
+    def __init__(
+        self, fun: Any, t0: float, y0: Any, t_bound: float, vectorized: bool = False,
+        max_step: float = np.inf, rtol: float = 1e-3, atol: Any = 1e-6,
+        first_step: float | None = None, **extraneous: Any,
+    ) -> None:
+        if self._eval is None:
+            raise TypeError(
+                f"{type(self).__name__} must be bound to a fused system: use "
+                "fjctl.integrators.compiled_method(fused, method) or FusedSystem.ode_method"
+            )
+        extraneous.pop("jac", None)  # the compiled Jacobian is used instead
+        if extraneous:
+            raise TypeError(f"unexpected solver options: {sorted(extraneous)}")
+        super().__init__(fun, t0, y0, t_bound, vectorized, support_complex=False)
+        if self.direction < 0:
+            raise ValueError("the compiled solvers integrate forward in time only (t_bound > t0)")
+        if not np.isinf(max_step) and not max_step > 0:
+            raise ValueError(f"max_step must be positive, got {max_step!r}")
+        if first_step is not None:
+            raise ValueError("first_step is not supported by the compiled solvers")
+        self.max_step = float(max_step)
+        rtol = float(rtol)
+        if rtol < 100 * _EPS:  # as scipy.integrate._ivp.common.validate_tol
+            warnings.warn(f"rtol is too low, setting it to {100 * _EPS}", stacklevel=3)
+            rtol = 100 * _EPS
+        self.rtol = rtol
+        atol_arr = np.broadcast_to(np.asarray(atol, dtype=float), (self.n,)).copy()
+        if np.any(atol_arr < 0):
+            raise ValueError("atol must be non-negative")
+        self.atol = atol_arr
+        self.y = np.array(self.y, dtype=np.float64)
+        # Read now, not when the class was made: input_output_response
+        # updates the system's parameters just before it integrates.
+        theta = type(self)._theta_source
+        self._theta = np.ascontiguousarray(
+            np.asarray(theta() if callable(theta) else theta, dtype=float).reshape(-1)
+        )
+        self.counters = np.zeros(3, dtype=np.int64)  # fun, Jacobian, LU
+        self._dense: DenseOutput | None = None
+
+    def _sync_counters(self) -> None:
+        self.nfev, self.njev, self.nlu = (int(c) for c in self.counters)
+
+    def _dense_output_impl(self) -> DenseOutput:
+        assert self._dense is not None
+        return self._dense
+
+
+class CompiledRK45(_CompiledSolver):
+    """:class:`scipy.integrate.RK45` with its step loop compiled (see the module doc)."""
+
+    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
+        super().__init__(fun, t0, y0, t_bound, **options)
+        TH = self._theta
+        self.f = np.ascontiguousarray(self._eval(float(t0), self.y, TH), dtype=float)
+        self.h_abs = float(
+            self._start(float(t0), self.y, self.f, float(t_bound), self.max_step, 4,
+                        self.rtol, self.atol, TH)
+        )
+        self.counters[0] = 2
+        self._sync_counters()
+        stages = RK45.n_stages
+        self._tableau = tuple(
+            np.ascontiguousarray(a, dtype=float) for a in (RK45.A, RK45.B, RK45.C, RK45.E, RK45.P)
+        )
+        self._K = np.empty((stages + 1, self.n))
+        m = self.chunk
+        self._t_old = np.empty(m)
+        self._t_new = np.empty(m)
+        self._y_old = np.empty((m, self.n))
+        self._q = np.empty((m, self.n, RK45.P.shape[1]))
+
+    def _step_impl(self) -> tuple[bool, str | None]:
+        A, B, C, E, P = self._tableau
+        status, steps, t, h_abs = self._advance(
+            float(self.t), self.y, self.f, self.h_abs, float(self.t_bound),
+            self.max_step, self.rtol, self.atol, self._theta,
+            A, B, C, E, P, self._K, self.chunk, self._t_old, self._t_new, self._y_old,
+            self._q, self.counters,
+        )
+        self._sync_counters()
+        self.h_abs = float(h_abs)
+        if steps == 0:
+            return False, self.TOO_SMALL_STEP
+        self.t = float(t)
+        t_old, t_new = self._t_old[:steps].copy(), self._t_new[:steps].copy()
+        y_old, q = self._y_old[:steps].copy(), self._q[:steps].copy()
+
+        def evaluate(ts: np.ndarray, out: np.ndarray) -> None:
+            rk_dense_eval(ts, t_old, t_new, y_old, q, out)
+
+        self._dense = _PiecewiseDense(float(t_old[0]), self.t, evaluate, self.n)
+        if status == STEP_TOO_SMALL:
+            # the steps before the failure are kept; the next call fails at once
+            self.h_abs = 0.0
+        return True, None
+
+
+class CompiledBDF(_CompiledSolver):
+    """:class:`scipy.integrate.BDF` with its step loop compiled (see the module doc).
+
+    The Jacobian is the fused system's compiled one (``jac`` options are
+    ignored); it is evaluated at the start and again only when Newton's
+    iterations fail to converge, as in SciPy.
+    """
+
+    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
+        super().__init__(fun, t0, y0, t_bound, **options)
+        TH = self._theta
+        f = np.ascontiguousarray(self._eval(float(t0), self.y, TH), dtype=float)
+        self.h_abs = float(
+            self._start(float(t0), self.y, f, float(t_bound), self.max_step, 1,
+                        self.rtol, self.atol, TH)
+        )
+        self.newton_tol = max(10 * _EPS / self.rtol, min(0.03, self.rtol**0.5))
+        self.J = np.ascontiguousarray(self._jac(float(t0), self.y, TH), dtype=float)
+        self.counters[:2] = (2, 1)
+        self._sync_counters()
+        self.D = np.zeros((_BDF_MAX_ORDER + 3, self.n))
+        self.D[0] = self.y
+        self.D[1] = f * self.h_abs
+        self.order = 1
+        self.n_equal_steps = 0
+        self._LU = np.empty((self.n, self.n))
+        self._piv = np.empty(self.n, dtype=np.int32)
+        self._have_lu = False
+        m = self.chunk
+        self._t_old = np.empty(m)
+        self._t_new = np.empty(m)
+        self._h = np.empty(m)
+        self._orders = np.empty(m, dtype=np.int64)
+        self._d = np.zeros((m, _BDF_MAX_ORDER + 1, self.n))
+
+    def _step_impl(self) -> tuple[bool, str | None]:
+        status, steps, t, order, n_equal, h_abs, have_lu = self._advance(
+            float(self.t), self.D, self.order, self.n_equal_steps,
+            self.h_abs, self.J, self._LU, self._piv, self._have_lu, float(self.t_bound),
+            self.max_step, self.rtol, self.atol, self.newton_tol, self._theta,
+            _ALPHA, _GAMMA, _ERROR_CONST, self.chunk, self._t_old, self._t_new, self._h,
+            self._orders, self._d, self.counters,
+        )
+        self._sync_counters()
+        self.order, self.n_equal_steps = int(order), int(n_equal)
+        self.h_abs, self._have_lu = float(h_abs), bool(have_lu)
+        if steps == 0:
+            return False, self.TOO_SMALL_STEP
+        self.t = float(t)
+        self.y = self.D[0].copy()
+        t_old, t_new = self._t_old[:steps].copy(), self._t_new[:steps].copy()
+        h, orders, d = self._h[:steps].copy(), self._orders[:steps].copy(), self._d[:steps].copy()
+
+        def evaluate(ts: np.ndarray, out: np.ndarray) -> None:
+            bdf_dense_eval(ts, t_old, t_new, h, orders, d, out)
+
+        self._dense = _PiecewiseDense(float(t_old[0]), self.t, evaluate, self.n)
+        if status == STEP_TOO_SMALL:
+            self.h_abs = 0.0
+        return True, None
+
+
+def compiled_method(
+    evaluate: Any,
+    jacobian: Any,
+    method: str,
+    theta: Any = (),
+    *,
+    start: Any = None,
+    advance: Any = None,
+) -> type[_CompiledSolver]:
+    """An :class:`~scipy.integrate.OdeSolver` class bound to a compiled evaluation.
+
+    Parameters
+    ----------
+    evaluate : numba dispatcher
+        ``evaluate(t, x, TH) -> dx``, the compiled derivative.
+    jacobian : numba dispatcher
+        ``jacobian(t, x, TH) -> ndarray (n, n)``; used by BDF only.
+    method : {"RK45", "BDF"}
+        The SciPy method to run compiled.
+    theta : array_like or callable
+        The parameter vector ``TH`` passed to ``evaluate``, or a function
+        without arguments returning it when the solver is created (a fused
+        system's parameters change when a simulation overrides them).
+    start, advance : numba dispatcher, optional
+        :func:`initial_step` and :func:`rk45_advance` / :func:`bdf_advance`
+        with ``evaluate`` (and ``jacobian``) already bound, compiled where
+        numba can cache them (a fused system's module does this).  By
+        default the generic functions are called with ``evaluate`` as an
+        argument, which numba compiles again in every process.
+
+    Returns
+    -------
+    type
+        A subclass of :class:`CompiledRK45` or :class:`CompiledBDF`, to pass
+        as ``method`` to :func:`scipy.integrate.solve_ivp` (or as
+        ``solve_ivp_method`` to :func:`control.input_output_response`).
+
+    Raises
+    ------
+    ValueError
+        If ``method`` has no compiled port.
+    """
+    bases = {"RK45": CompiledRK45, "BDF": CompiledBDF}
+    if method not in bases:
+        raise ValueError(f"method must be one of {COMPILED_METHODS}, got {method!r}")
+    if start is None:
+        def start(*args: Any) -> float:
+            return float(initial_step(evaluate, *args))
+    if advance is None:
+        if method == "RK45":
+            def advance(*args: Any) -> tuple[Any, ...]:
+                return tuple(rk45_advance(evaluate, *args))
+        else:
+            def advance(*args: Any) -> tuple[Any, ...]:
+                return tuple(bdf_advance(evaluate, jacobian, *args))
+    attrs = {
+        "_eval": staticmethod(evaluate),
+        "_jac": staticmethod(jacobian),
+        "_start": staticmethod(start),
+        "_advance": staticmethod(advance),
+        "_theta_source": staticmethod(theta) if callable(theta) else np.asarray(theta, float),
+    }
+    return type(f"Compiled{method}Bound", (bases[method],), attrs)
