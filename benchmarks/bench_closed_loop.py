@@ -7,7 +7,8 @@ disturbances d1 = 15 N m (link side) and d2 = 5 N m (motor side) during
 :func:`fjctl.closedloop.simulate`.
 
 Run:  python benchmarks/bench_closed_loop.py [--horizon 10] [--repeats 3]
-      [--interconnect-horizon 10] [--method RK45] [--methods RK45,BDF,LSODA,Radau]
+      [--interconnect-horizon 10] [--method auto]
+      [--methods BDF,RK45,BDF/scipy,RK45/scipy,LSODA,Radau]
 
 Measured side by side in one run:
 
@@ -17,7 +18,9 @@ Measured side by side in one run:
   kernels (one run: it is slow);
 * wall times, RHS call counts and microseconds per RHS call, and the ratio;
 * with ``--methods``, every listed solve_ivp method on the fused system
-  (median wall of ``--repeats`` warm runs, RHS and Jacobian calls), and the
+  (RK45 and BDF run compiled by :mod:`fjctl.integrators`, ``BDF/scipy``
+  is SciPy's own; median wall of ``--repeats`` warm runs, RHS and Jacobian
+  calls), and the
   largest deviation of its link positions from a reference run at
   ``rtol = 1e-9`` (RK45), so that speed is never bought with accuracy
   unseen.
@@ -62,18 +65,22 @@ def compare_methods(loop, x0, args) -> dict:
     q_ref = signal(ref, "q")
     print(f"reference run (RK45, rtol 1e-9): {ref.wall_time:.1f} s, {ref.rhs_calls} RHS calls")
     table = {}
-    for method in args.methods.split(","):
-        solver = SolverSettings(method=method)
+    for entry in args.methods.split(","):
+        # "BDF" runs compiled (fjctl.integrators) on the fused loop,
+        # "BDF/scipy" runs SciPy's own BDF on the same fused right-hand side
+        method, _, variant = entry.partition("/")
+        solver = SolverSettings(method=method, compiled=variant != "scipy")
         simulate(loop, args.horizon, x0, solver=solver, fused=True)  # compiles the Jacobian
         walls, resp = [], None
         for _ in range(args.repeats):
             resp = simulate(loop, args.horizon, x0, solver=solver, fused=True)
             walls.append(resp.wall_time)
         deviation = float(np.max(np.abs(signal(resp, "q") - q_ref)))
-        table[method] = {"wall_s_median": statistics.median(walls), "wall_s": walls,
-                         "rhs_calls": resp.rhs_calls, "jac_calls": resp.jac_calls,
-                         "max_q_deviation_rad": deviation}
-        print(f"{method:6s} {statistics.median(walls):7.2f} s  {resp.rhs_calls:7d} RHS  "
+        table[entry] = {"wall_s_median": statistics.median(walls), "wall_s": walls,
+                        "rhs_calls": resp.rhs_calls, "jac_calls": resp.jac_calls,
+                        "compiled": resp.solver["compiled"],
+                        "max_q_deviation_rad": deviation}
+        print(f"{entry:10s} {statistics.median(walls):7.2f} s  {resp.rhs_calls:7d} RHS  "
               f"{resp.jac_calls:5d} Jacobians  max |q - q_ref| = {deviation:.1e} rad")
     return table
 
@@ -112,8 +119,14 @@ def main() -> None:
 
     per_call_fused = fused_wall / fused_calls * 1e6
     per_call_icon = icon_wall / slow.rhs_calls * 1e6
-    same_horizon = args.interconnect_horizon == args.horizon
-    ratio = icon_wall / fused_wall if same_horizon else per_call_icon / per_call_fused
+    if args.interconnect_horizon == args.horizon:
+        fused_same = fused_wall
+    else:  # the fused loop over the interconnect's horizon, for a wall-time ratio
+        fused_same = statistics.median(
+            simulate(loop, args.interconnect_horizon, x0, solver=solver, fused=True).wall_time
+            for _ in range(args.repeats)
+        )
+    ratio = icon_wall / fused_same
     e = signal(first, "qd") - signal(first, "q")
     results = {
         "scenario": "SMC+RBF+EKF(new), 20% uncertainty, d1=15, d2=5 N m in 5.5-6.5 s, (74)",
@@ -124,12 +137,14 @@ def main() -> None:
         "interconnect": {"horizon_s": args.interconnect_horizon, "wall_s": icon_wall,
                          "rhs_calls": slow.rhs_calls, "us_per_rhs_call_incl_solver": per_call_icon},
         "speedup": ratio,
-        "speedup_basis": "wall time, same horizon" if same_horizon else "per RHS call",
+        "speedup_basis": f"wall time over {args.interconnect_horizon} s, each path's defaults",
+        "fused_wall_s_over_interconnect_horizon": fused_same,
+        "per_call_ratio_incl_solver": per_call_icon / per_call_fused,
         "rms_error_rad": np.sqrt(np.mean(e[:, first.time >= 1.0] ** 2, axis=1)).tolist(),
     }
     print(f"fused median {fused_wall:.2f} s ({per_call_fused:.1f} us/call incl. solver), "
           f"interconnect {icon_wall:.2f} s ({per_call_icon:.1f} us/call): "
-          f"speed-up {ratio:.1f}x ({results['speedup_basis']})")
+          f"speed-up {ratio:.1f}x ({results['speedup_basis']}; fused {fused_same:.2f} s)")
     if args.methods:
         results["methods"] = compare_methods(loop, x0, args)
     out = Path(__file__).parent / "results" / "closed_loop.json"

@@ -212,8 +212,8 @@ def _integrator_wrappers() -> list[str]:
         "def fused_deriv(t, x, TH):",
         "    return fused_eval(t, x, np.zeros(0), TH)[0]",
         "",
-        "def fused_deriv_jac(t, x, TH):",
-        "    return fused_jac(t, x, np.zeros(0), TH)",
+        "def fused_deriv_jac(t, x, TH, sparsity):",
+        "    return fused_grouped_fd_jacobian(t, x, TH, sparsity[0], sparsity[1], sparsity[2])",
         "",
     ]
     for wrapper, generic in _INTEGRATOR_COPIES.items():
@@ -223,6 +223,7 @@ def _integrator_wrappers() -> list[str]:
 
 #: Integrator loops of :mod:`fjctl.integrators` copied into a fused module.
 _INTEGRATOR_COPIES = {
+    "fused_grouped_fd_jacobian": "grouped_fd_jacobian",
     "fused_initial_step": "initial_step",
     "fused_rk45_advance": "rk45_advance",
     "fused_bdf_advance": "bdf_advance",
@@ -233,14 +234,14 @@ _BOUND_ARGUMENTS = {"fun": "fused_deriv", "jac": "fused_deriv_jac"}
 def _bound_copy(generic: str, name: str) -> str:
     """Source of ``fjctl.integrators.<generic>`` as ``name``, its ``fun``/``jac`` bound."""
     import ast
-    import inspect
-    import textwrap
 
     from . import integrators
 
-    tree = ast.parse(textwrap.dedent(inspect.getsource(getattr(integrators, generic).py_func)))
-    func = tree.body[0]
-    assert isinstance(func, ast.FunctionDef)
+    module = ast.parse(integrators._MODULE_SOURCE)
+    func = next(
+        node for node in module.body if isinstance(node, ast.FunctionDef) and node.name == generic
+    )
+    tree = ast.Module(body=[func], type_ignores=[])
     func.name = name
     func.decorator_list = []
     func.returns = None
@@ -397,7 +398,11 @@ def _compile(
     # implicit solvers.
     namespace.update(_integrator_globals())
     for fn in _COMPILED_FUNCTIONS:
-        namespace[fn] = numba.njit(cache=cache)(namespace[fn])
+        # the integrators' loops divide as numpy does (inf, not an exception)
+        if fn in _INTEGRATOR_COPIES:
+            namespace[fn] = numba.njit(cache=cache, error_model="numpy")(namespace[fn])
+        else:
+            namespace[fn] = numba.njit(cache=cache)(namespace[fn])
     cache_file = Path(module.__file__) if module is not None and module.__file__ else None
     functions = {fn: namespace[fn] for fn in _COMPILED_FUNCTIONS}
     namespace["__fjctl_compiled__"] = (functions, cache_file)
@@ -406,7 +411,7 @@ def _compile(
 
 #: The functions of a fused module, each compiled by numba on its first call.
 _COMPILED_FUNCTIONS = (
-    "fused_eval", "fused_jac", "fused_deriv", "fused_deriv_jac",
+    "fused_eval", "fused_jac", "fused_deriv", "fused_deriv_jac", "fused_grouped_fd_jacobian",
     "fused_initial_step", "fused_rk45_advance", "fused_bdf_advance",
 )
 
@@ -582,7 +587,64 @@ class FusedSystem(ct.NonlinearIOSystem):
             theta=lambda: self._thetas,
             start=self._compiled["fused_initial_step"],
             advance=self._compiled[advance],
+            jac_setup=self.jacobian_sparsity,
         )
+
+    def jacobian_sparsity(
+        self, t: float, x: Any, theta: Any = None, samples: int = 2, seed: int = 0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sparsity pattern and column groups of the Jacobian, found numerically.
+
+        Entry ``(i, j)`` is in the pattern when derivative ``i`` turns NaN
+        with state ``j`` set to NaN (NaN propagates through every arithmetic
+        dependence, even one whose value underflows, as the fast RBF
+        network's Gaussians do far from their centres), or when it is
+        non-zero in a dense forward-difference Jacobian at ``x`` or at
+        ``samples`` seeded random perturbations of it (10 % relative, plus
+        1e-3 of ``max(|x|, 1)``; this catches dependences through branches,
+        which NaN does not follow).  BDF uses the Jacobian only in its Newton
+        iteration matrix, so an entry missed here could slow the iterations
+        but not change the accuracy, which the error estimate controls.
+
+        Parameters
+        ----------
+        t : float
+            Time.
+        x : array_like, shape (nstates,)
+            State (the initial state of a simulation).
+        theta : array_like, optional
+            Parameter vector; default the current parameters.
+        samples : int
+            Perturbed states besides ``x``.
+        seed : int
+            Seed of the perturbations.
+
+        Returns
+        -------
+        col_ptr, rows, group : ndarray of int64
+            See :func:`fjctl.integrators.sparsity_pattern`.
+        """
+        from .integrators import dense_pattern, sparsity_pattern
+
+        th = self._thetas if theta is None else _vector(theta)
+        x = _vector(x)
+        dense = dense_pattern(x.size)
+        jac = self._compiled["fused_grouped_fd_jacobian"]
+        rng = np.random.default_rng(seed)
+        nonzero = jac(float(t), x, th, *dense) != 0
+        deriv = self._compiled["fused_deriv"]
+        with np.errstate(all="ignore"):
+            unknown = ~np.isfinite(deriv(float(t), x, th))  # rows that are NaN anyway
+            for j in range(x.size):
+                probe = x.copy()
+                probe[j] = np.nan
+                nonzero[:, j] |= ~np.isfinite(deriv(float(t), probe, th)) | unknown
+        for _ in range(samples):
+            size = np.maximum(np.abs(x), 1.0)
+            noise = rng.standard_normal((2, x.size))
+            xs = x * (1 + 0.1 * noise[0]) + 1e-3 * size * noise[1]
+            nonzero |= jac(float(t), xs, th, *dense) != 0
+        return sparsity_pattern(nonzero)
 
 
 def _vector(v: Any) -> np.ndarray:

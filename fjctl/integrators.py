@@ -21,7 +21,7 @@ is piecewise, one interpolant per internal step, the same polynomials
 SciPy's solvers return.
 
 The compiled loops call a compiled derivative ``fun(t, x, TH) -> dx``
-(and, for BDF, its Jacobian ``jac(t, x, TH)``) directly, ``TH`` being a
+(and, for BDF, its Jacobian ``jac(t, x, TH, jac_args)``) directly, ``TH`` being a
 flat parameter vector; :meth:`fjctl.fused.FusedSystem.ode_method` binds
 them to a fused system without inputs, with the parameters in force at
 the start of the integration.  A fused module holds copies of these loops
@@ -37,13 +37,20 @@ both against SciPy.
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numba
 import numpy as np
 from scipy.integrate import RK45, DenseOutput, OdeSolver
 
-__all__ = ["CompiledBDF", "CompiledRK45", "compiled_method", "COMPILED_METHODS"]
+__all__ = [
+    "COMPILED_METHODS",
+    "CompiledBDF",
+    "CompiledRK45",
+    "compiled_method",
+    "sparsity_pattern",
+]
 
 #: SciPy method names that have a compiled port here.
 COMPILED_METHODS = ("RK45", "BDF")
@@ -59,6 +66,10 @@ _GAMMA = np.hstack((0.0, np.cumsum(1.0 / np.arange(1, _BDF_MAX_ORDER + 1))))
 _ALPHA = (1.0 - _KAPPA) * _GAMMA
 _ERROR_CONST = _KAPPA * _GAMMA + 1.0 / np.arange(1, _BDF_MAX_ORDER + 2)
 
+#: This module's source as imported: fused modules copy loops from it (a
+#: copy read from disk later could belong to an edited file).
+_MODULE_SOURCE = Path(__file__).read_text(encoding="utf-8")
+
 #: Status codes of the compiled loops.
 RUNNING, FINISHED, STEP_TOO_SMALL = 0, 1, -1
 
@@ -69,13 +80,15 @@ _LOOP_HELPERS = (
     "RUNNING", "FINISHED", "STEP_TOO_SMALL",
 )
 
-_jit = numba.njit(cache=True)
+# error_model="numpy": a division by zero gives inf or nan, as in SciPy's
+# numpy code (a zero error norm, say), instead of raising.
+_jit = numba.njit(cache=True, error_model="numpy")
 # Functions that take the evaluation as an argument are not cached here:
 # numba would record every specialisation (one per fused system) in this
 # module's cache index, and reading the index back needs each of those
 # systems' modules.  A fused module's wrappers call them and are cached
 # with their code.
-_jit_generic = numba.njit(cache=False)
+_jit_generic = numba.njit(cache=False, error_model="numpy")
 
 
 @_jit
@@ -356,7 +369,7 @@ def _change_d(D, order, factor):
 @_jit_generic
 def bdf_advance(
     fun, jac, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
-    t_bound, max_step, rtol, atol, newton_tol, TH,
+    t_bound, max_step, rtol, atol, newton_tol, TH, jac_args,
     alpha, gamma, error_const, max_steps, t_old_out, t_out, h_out, order_out, d_out, counters,
 ):
     """Up to ``max_steps`` accepted steps of ``BDF._step_impl``.
@@ -366,6 +379,7 @@ def bdf_advance(
     output of step ``k`` is ``BdfDenseOutput(t_old_out[k], t_out[k],
     h_out[k], order_out[k], d_out[k, :order_out[k] + 1])``.
     ``counters`` counts ``[fun evaluations, Jacobians, LU factorisations]``.
+    ``jac_args`` is passed to ``jac`` unchanged (a sparsity pattern, say).
 
     Returns
     -------
@@ -453,7 +467,7 @@ def bdf_advance(
                 if not converged:
                     if current_jac:
                         break
-                    J[:, :] = jac(t_new, y_predict, TH)
+                    J[:, :] = jac(t_new, y_predict, TH, jac_args)
                     counters[1] += 1
                     have_lu = False
                     current_jac = True
@@ -517,6 +531,86 @@ def bdf_advance(
     return RUNNING, max_steps, t, order, n_equal_steps, h_abs, have_lu
 
 
+@_jit_generic
+def grouped_fd_jacobian(fun, t, x, TH, col_ptr, rows, group):
+    """Forward-difference Jacobian of ``fun(t, x, TH)`` with a known sparsity.
+
+    Columns in one group (``group[j]``) have no row in common, so one
+    evaluation perturbs all of them (Curtis, Powell and Reid, 1974).  The
+    pattern is in compressed-column form: the rows of column ``j`` are
+    ``rows[col_ptr[j]:col_ptr[j + 1]]``; entries outside it are zero.  The
+    step is ``sqrt(eps) * max(|x_j|, 1)``, rounded so that ``x_j + h`` is exact.
+    Costs ``1 + group.max() + 1`` evaluations.
+    """
+    n = x.shape[0]
+    f0 = fun(t, x, TH)
+    jac_out = np.zeros((n, n))
+    step = np.empty(n)
+    for j in range(n):
+        step[j] = (x[j] + 1.4901161193847656e-08 * max(abs(x[j]), 1.0)) - x[j]
+    n_groups = 0
+    for j in range(n):
+        n_groups = max(n_groups, group[j] + 1)
+    xp = x.copy()
+    for g in range(n_groups):
+        for j in range(n):
+            if group[j] == g:
+                xp[j] = x[j] + step[j]
+        f = fun(t, xp, TH)
+        for j in range(n):
+            if group[j] == g:
+                xp[j] = x[j]
+                for k in range(col_ptr[j], col_ptr[j + 1]):
+                    i = rows[k]
+                    jac_out[i, j] = (f[i] - f0[i]) / step[j]
+    return jac_out
+
+
+def dense_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(col_ptr, rows, group)`` of a dense ``n x n`` Jacobian, one column per group."""
+    col_ptr = np.arange(0, n * n + 1, n, dtype=np.int64)
+    rows = np.tile(np.arange(n, dtype=np.int64), n)
+    return col_ptr, rows, np.arange(n, dtype=np.int64)
+
+
+def sparsity_pattern(nonzero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compressed-column pattern and greedy column groups of a boolean Jacobian pattern.
+
+    Parameters
+    ----------
+    nonzero : ndarray of bool, shape (n, n)
+        ``nonzero[i, j]``: entry ``(i, j)`` may be non-zero.
+
+    Returns
+    -------
+    col_ptr, rows, group : ndarray of int64
+        As :func:`grouped_fd_jacobian` takes them.  Columns are grouped
+        greedily in order: a column joins the first group none of whose
+        columns shares a row with it.
+    """
+    nonzero = np.asarray(nonzero, dtype=bool)
+    if nonzero.ndim != 2 or nonzero.shape[0] != nonzero.shape[1]:
+        raise ValueError(f"nonzero must be a square boolean matrix, got shape {nonzero.shape}")
+    n = nonzero.shape[0]
+    counts = nonzero.sum(axis=0)
+    col_ptr = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    rows = np.concatenate(
+        [np.flatnonzero(nonzero[:, j]) for j in range(n)] or [np.zeros(0, dtype=np.int64)]
+    )
+    group = np.empty(n, dtype=np.int64)
+    taken: list[np.ndarray] = []  # rows covered by each group so far
+    for j in range(n):
+        for g, covered in enumerate(taken):
+            if not np.any(covered & nonzero[:, j]):
+                covered |= nonzero[:, j]
+                group[j] = g
+                break
+        else:
+            group[j] = len(taken)
+            taken.append(nonzero[:, j].copy())
+    return col_ptr, rows.astype(np.int64), group
+
+
 @_jit
 def bdf_dense_eval(ts, t_old, t_new, h, order, d, out):
     """Evaluate piecewise ``BdfDenseOutput`` interpolants at sorted times ``ts``."""
@@ -569,6 +663,7 @@ class _CompiledSolver(OdeSolver):
     _jac: ClassVar[Any] = None
     _start: ClassVar[Any] = None
     _advance: ClassVar[Any] = None
+    _jac_setup: ClassVar[Any] = None
     _theta_source: ClassVar[Any] = np.zeros(0)
     #: Accepted steps advanced in compiled code per ``step`` call.
     chunk: ClassVar[int] = 256
@@ -622,7 +717,32 @@ class _CompiledSolver(OdeSolver):
 
 
 class CompiledRK45(_CompiledSolver):
-    """:class:`scipy.integrate.RK45` with its step loop compiled (see the module doc)."""
+    """:class:`scipy.integrate.RK45` with its step loop compiled (see the module doc).
+
+    Parameters
+    ----------
+    fun : callable
+        The right-hand side :func:`scipy.integrate.solve_ivp` passes; not
+        called (the compiled loop calls the bound derivative instead).
+    t0 : float
+        Initial time.
+    y0 : array_like, shape (n,)
+        Initial state.
+    t_bound : float
+        Final time, larger than ``t0``.
+    **options
+        ``rtol``, ``atol`` (scalar or per state), ``max_step`` and
+        ``vectorized`` (ignored), as for SciPy's solver; ``jac`` is ignored.
+
+    Raises
+    ------
+    TypeError
+        If the class is not bound (use :func:`compiled_method`) or an option
+        is unknown.
+    ValueError
+        If ``t_bound <= t0``, ``max_step`` is not positive, ``atol`` is
+        negative or ``first_step`` is given.
+    """
 
     def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
         super().__init__(fun, t0, y0, t_bound, **options)
@@ -674,9 +794,33 @@ class CompiledRK45(_CompiledSolver):
 class CompiledBDF(_CompiledSolver):
     """:class:`scipy.integrate.BDF` with its step loop compiled (see the module doc).
 
-    The Jacobian is the fused system's compiled one (``jac`` options are
-    ignored); it is evaluated at the start and again only when Newton's
-    iterations fail to converge, as in SciPy.
+    The Jacobian is the bound compiled one (``jac`` options are ignored);
+    it is evaluated at the start and again only when Newton's iterations
+    fail to converge, as in SciPy.
+
+    Parameters
+    ----------
+    fun : callable
+        The right-hand side :func:`scipy.integrate.solve_ivp` passes; not
+        called (the compiled loop calls the bound derivative instead).
+    t0 : float
+        Initial time.
+    y0 : array_like, shape (n,)
+        Initial state.
+    t_bound : float
+        Final time, larger than ``t0``.
+    **options
+        ``rtol``, ``atol`` (scalar or per state), ``max_step`` and
+        ``vectorized`` (ignored), as for SciPy's solver; ``jac`` is ignored.
+
+    Raises
+    ------
+    TypeError
+        If the class is not bound (use :func:`compiled_method`) or an option
+        is unknown.
+    ValueError
+        If ``t_bound <= t0``, ``max_step`` is not positive, ``atol`` is
+        negative or ``first_step`` is given.
     """
 
     def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
@@ -688,7 +832,8 @@ class CompiledBDF(_CompiledSolver):
                         self.rtol, self.atol, TH)
         )
         self.newton_tol = max(10 * _EPS / self.rtol, min(0.03, self.rtol**0.5))
-        self.J = np.ascontiguousarray(self._jac(float(t0), self.y, TH), dtype=float)
+        self.jac_args = self._jac_setup(float(t0), self.y, TH)
+        self.J = np.ascontiguousarray(self._jac(float(t0), self.y, TH, self.jac_args), dtype=float)
         self.counters[:2] = (2, 1)
         self._sync_counters()
         self.D = np.zeros((_BDF_MAX_ORDER + 3, self.n))
@@ -710,7 +855,7 @@ class CompiledBDF(_CompiledSolver):
         status, steps, t, order, n_equal, h_abs, have_lu = self._advance(
             float(self.t), self.D, self.order, self.n_equal_steps,
             self.h_abs, self.J, self._LU, self._piv, self._have_lu, float(self.t_bound),
-            self.max_step, self.rtol, self.atol, self.newton_tol, self._theta,
+            self.max_step, self.rtol, self.atol, self.newton_tol, self._theta, self.jac_args,
             _ALPHA, _GAMMA, _ERROR_CONST, self.chunk, self._t_old, self._t_new, self._h,
             self._orders, self._d, self.counters,
         )
@@ -741,6 +886,7 @@ def compiled_method(
     *,
     start: Any = None,
     advance: Any = None,
+    jac_setup: Any = None,
 ) -> type[_CompiledSolver]:
     """An :class:`~scipy.integrate.OdeSolver` class bound to a compiled evaluation.
 
@@ -749,7 +895,8 @@ def compiled_method(
     evaluate : numba dispatcher
         ``evaluate(t, x, TH) -> dx``, the compiled derivative.
     jacobian : numba dispatcher
-        ``jacobian(t, x, TH) -> ndarray (n, n)``; used by BDF only.
+        ``jacobian(t, x, TH, jac_args) -> ndarray (n, n)``; used by BDF only,
+        ``jac_args`` being what ``jac_setup`` returns.
     method : {"RK45", "BDF"}
         The SciPy method to run compiled.
     theta : array_like or callable
@@ -762,6 +909,10 @@ def compiled_method(
         numba can cache them (a fused system's module does this).  By
         default the generic functions are called with ``evaluate`` as an
         argument, which numba compiles again in every process.
+    jac_setup : callable, optional
+        ``jac_setup(t0, y0, TH) -> jac_args``, called once when a BDF solver
+        is created (a fused system detects its Jacobian's sparsity there);
+        by default ``jac_args`` is an empty tuple of arrays.
 
     Returns
     -------
@@ -788,7 +939,11 @@ def compiled_method(
         else:
             def advance(*args: Any) -> tuple[Any, ...]:
                 return tuple(bdf_advance(evaluate, jacobian, *args))
+    if jac_setup is None:
+        def jac_setup(t0: float, y0: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, ...]:
+            return (np.zeros(0, dtype=np.int64),) * 3
     attrs = {
+        "_jac_setup": staticmethod(jac_setup),
         "_eval": staticmethod(evaluate),
         "_jac": staticmethod(jacobian),
         "_start": staticmethod(start),

@@ -180,6 +180,63 @@ def test_fused_equals_interconnected_with_ekf_noise_and_disturbance():
     assert np.max(gap / np.maximum(np.max(np.abs(tight.states), axis=1), 1e-300)) < 1e-5
 
 
+@pytest.mark.parametrize("method", ["RK45", "BDF"])
+def test_compiled_solver_takes_scipys_steps_on_a_fused_loop(method):
+    # fjctl.integrators ports SciPy's step loops; on the fused loop both call
+    # the same compiled right-hand side.  RK45 then takes the same steps;
+    # BDF's Newton solves differ in round-off (LAPACK through another
+    # binding), which on this loop, with its RBF adaptation bursts, flips a
+    # few step decisions: its trajectories agree to the integration error,
+    # estimated against a run with 100x tighter tolerances.
+    loop = closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT,
+                       disturbance=disturbance_pulse(2, t_on=0.1, t_off=0.2))
+    compiled = simulate(loop, 0.3, solver=SolverSettings(method))
+    plain = simulate(loop, 0.3, solver=SolverSettings(method, compiled=False))
+    assert compiled.solver["compiled"] and not plain.solver["compiled"]
+    assert compiled.fused and plain.fused
+    gap = np.abs(signal(compiled, "q") - signal(plain, "q")).max()
+    if method == "RK45":
+        assert compiled.rhs_calls == plain.rhs_calls
+        # round-off, amplified by the stiff loop, is all that separates them
+        assert gap < 1e-9, gap
+    else:
+        assert compiled.jac_calls >= 1
+        assert abs(compiled.rhs_calls - plain.rhs_calls) <= 0.1 * plain.rhs_calls
+        tight = simulate(loop, 0.3, solver=SolverSettings("RK45", rtol=1e-8, atol=1e-10))
+        error = np.abs(signal(plain, "q") - signal(tight, "q")).max()
+        assert gap <= 5 * error, (gap, error)
+
+
+def test_sparse_jacobian_of_a_fused_loop_equals_the_dense_one():
+    # the pattern (NaN probes plus sampled non-zeros) must hold every entry
+    # the dense finite differences see along a trajectory, including the
+    # fast network's, whose Gaussians underflow at the initial state
+    loop = closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT)
+    fused = fuse(loop)
+    fused._update_params({})
+    x0 = closed_loop_x0(loop)
+    pattern = fused.jacobian_sparsity(0.0, x0)
+    assert pattern[2].max() + 1 < x0.size  # fewer evaluations than columns
+    resp = simulate(loop, 0.2, solver=SolverSettings("RK45"))
+    sparse = fused._compiled["fused_grouped_fd_jacobian"]
+    for k in (0, 50, 120, 200):
+        t, x = resp.time[k], np.ascontiguousarray(resp.states[:, k])
+        np.testing.assert_array_equal(sparse(t, x, fused._thetas, *pattern),
+                                      fused.jacobian(t, x))
+
+
+def test_compiled_bdf_is_accurate_on_the_loop_with_ekf():
+    # the sparse Jacobian (grouped finite differences) serves only Newton's
+    # iteration matrix: the solution is as accurate as a tight reference says
+    loop = closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT,
+                       estimator=ekf(ROBOT, state="new", **physical_covariances(ROBOT, "new")))
+    got = simulate(loop, 0.2, solver=SolverSettings("BDF"))
+    tight = simulate(loop, 0.2, solver=SolverSettings("RK45", rtol=1e-10, atol=1e-12))
+    assert got.solver == {**got.solver, "method": "BDF", "compiled": True}
+    error = np.abs(signal(got, "q") - signal(tight, "q")).max()
+    assert error < 1e-5, error
+
+
 # -- parameters --------------------------------------------------------------------------
 
 

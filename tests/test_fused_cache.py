@@ -29,7 +29,7 @@ _SCRIPT = textwrap.dedent(
     import numpy as np
     import fjctl
     from fjctl.baselines import spc_ffc_controller
-    from fjctl.closedloop import closed_loop, closed_loop_x0
+    from fjctl.closedloop import SolverSettings, closed_loop, closed_loop_x0, simulate
     from fjctl.fused import fuse
 
     robot = fjctl.models.paper_two_link()
@@ -38,12 +38,17 @@ _SCRIPT = textwrap.dedent(
     fused._update_params({})
     x0 = closed_loop_x0(loop)
     dx = fused._rhs(0.1, x0, np.zeros(0))
-    stats = fused._eval_fn.stats
+    # the compiled BDF (fjctl.integrators) copied into the fused module
+    resp = simulate(loop, 0.02, x0, solver=SolverSettings("BDF"))
+    functions = ("fused_eval", "fused_bdf_advance", "fused_initial_step",
+                 "fused_grouped_fd_jacobian")
+    stats = [fused._compiled[name].stats for name in functions]
     print(json.dumps({
         "cache_file": str(fused.cache_file),
-        "hits": sum(stats.cache_hits.values()),
-        "misses": sum(stats.cache_misses.values()),
+        "hits": [sum(s.cache_hits.values()) for s in stats],
+        "misses": [sum(s.cache_misses.values()) for s in stats],
         "dx": dx.tolist(),
+        "x_end": resp.states[:, -1].tolist(),
     }))
     """
 )
@@ -55,7 +60,7 @@ def _run(cache: str) -> dict:
         os.environ,
         FJCTL_CACHE_DIR=cache,
         NUMBA_CACHE_DIR=os.path.join(cache, "numba"),
-        NUMBA_OPT="3",
+        NUMBA_OPT="1",
     )
     done = subprocess.run(
         [sys.executable, "-c", _SCRIPT], env=env, capture_output=True, text=True, check=False
@@ -70,10 +75,12 @@ def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
     second = _run(cache)
     assert first["cache_file"].startswith(cache)
     assert first["cache_file"] == second["cache_file"]
-    assert first["misses"] >= 1 and first["hits"] == 0
-    assert second["hits"] >= 1 and second["misses"] == 0
-    # the cached machine code computes the same right-hand side
+    # every function, the compiled integrator's included, misses first, then hits
+    assert all(m >= 1 for m in first["misses"]) and not any(first["hits"])
+    assert all(h >= 1 for h in second["hits"]) and not any(second["misses"])
+    # the cached machine code computes the same right-hand side and solution
     np.testing.assert_allclose(second["dx"], first["dx"], rtol=1e-12, atol=0.0)
+    np.testing.assert_allclose(second["x_end"], first["x_end"], rtol=1e-12, atol=0.0)
 
 
 def test_diagram_with_a_block_without_kernel_key_is_compiled_in_process_only(

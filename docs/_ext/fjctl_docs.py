@@ -321,7 +321,8 @@ API_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Blocks",
      ("fjctl.plant", "fjctl.reference", "fjctl.saturation", "fjctl.rbf", "fjctl.smc",
       "fjctl.gains", "fjctl.ekf", "fjctl.baselines", "fjctl.signals", "fjctl.blocks")),
-    ("Diagrams, simulation and measures", ("fjctl.closedloop", "fjctl.fused", "fjctl.metrics")),
+    ("Diagrams, simulation and measures",
+     ("fjctl.closedloop", "fjctl.fused", "fjctl.integrators", "fjctl.metrics")),
     ("Reproduction and command line", ("fjctl.experiments", "fjctl.cli")),
 )
 

@@ -1,0 +1,234 @@
+"""The compiled RK45 and BDF against SciPy's own, and their Jacobian machinery.
+
+The ports repeat SciPy's algorithms statement for statement, so on the same
+problem they must take the same steps (same evaluation, Jacobian and LU
+counts) and give the same solution up to round-off; where round-off could
+flip a step decision the comparison is against the integration error.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from fjctl.integrators import (
+    CompiledBDF,
+    compiled_method,
+    dense_pattern,
+    grouped_fd_jacobian,
+    sparsity_pattern,
+)
+
+
+@numba.njit
+def _vdp(t, x, th):
+    mu = th[0]
+    return np.array([x[1], mu * (1 - x[0] ** 2) * x[1] - x[0]])
+
+
+@numba.njit
+def _vdp_jac(t, x, th, args):
+    mu = th[0]
+    return np.array([[0.0, 1.0], [-2 * mu * x[0] * x[1] - 1, mu * (1 - x[0] ** 2)]])
+
+
+@numba.njit
+def _linear(t, x, th):
+    # dx/dt = A x with A = [[-1, 2], [-2, -1]] plus a forcing sin(t) on x0
+    return np.array([-x[0] + 2 * x[1] + np.sin(t), -2 * x[0] - x[1]])
+
+
+@numba.njit
+def _blow_up(t, x, th):
+    return x * x  # x(t) = 1 / (1 - t) from x(0) = 1: infinite at t = 1
+
+
+@numba.njit
+def _chain(t, x, th):
+    # tridiagonal coupling: a reaction-diffusion chain
+    n = x.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        left = x[i - 1] if i > 0 else 0.0
+        right = x[i + 1] if i < n - 1 else 0.0
+        out[i] = th[0] * (left - 2 * x[i] + right) - x[i] ** 3
+    return out
+
+
+def _scipy(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
+    th = np.array([mu])
+    return solve_ivp(
+        lambda t, x: fun(t, x, th), t_span, y0, method=method, t_eval=t_eval,
+        jac=None if jac is None else (lambda t, x: jac(t, x, th, ())), **kw,
+    )
+
+
+def _compiled(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
+    cls = compiled_method(fun, jac if jac is not None else _vdp_jac, method, [mu])
+    return solve_ivp(lambda t, x: None, t_span, y0, method=cls, t_eval=t_eval, **kw)
+
+
+@pytest.mark.parametrize("rtol", [1e-4, 1e-8])
+def test_rk45_takes_scipys_steps(rtol):
+    t_eval = np.linspace(0, 20, 401)
+    ref = _scipy(_vdp, "RK45", 1.0, (0, 20), [2.0, 0.0], t_eval, rtol=rtol, atol=1e-9)
+    got = _compiled(_vdp, "RK45", 1.0, (0, 20), [2.0, 0.0], t_eval, rtol=rtol, atol=1e-9)
+    assert got.success and ref.success
+    assert got.nfev == ref.nfev
+    np.testing.assert_allclose(got.y, ref.y, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.t, ref.t)
+
+
+def test_rk45_matches_the_analytic_solution_of_a_forced_linear_system():
+    # x = exp(A t) x0 + convolution with the forcing; reference by the
+    # matrix exponential, integrated with scipy.integrate.quad per point
+    from scipy.integrate import quad
+    from scipy.linalg import expm
+
+    A = np.array([[-1.0, 2.0], [-2.0, -1.0]])
+    x0 = np.array([1.0, -0.5])
+    t_eval = np.linspace(0, 5, 11)
+    got = _compiled(_linear, "RK45", 0.0, (0, 5), x0, t_eval, rtol=1e-10, atol=1e-12)
+
+    def exact(t):
+        forced = np.array([
+            quad(lambda s, r=r: (expm(A * (t - s)) @ np.array([np.sin(s), 0.0]))[r], 0, t,
+                 epsabs=1e-13)[0]
+            for r in range(2)
+        ])
+        return expm(A * t) @ x0 + forced
+
+    expected = np.column_stack([exact(t) for t in t_eval])
+    np.testing.assert_allclose(got.y, expected, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("mu, t_end", [(1.0, 20.0), (1000.0, 3000.0)])
+def test_bdf_takes_scipys_steps(mu, t_end):
+    t_eval = np.linspace(0, t_end, 301)
+    kw = dict(rtol=1e-6, atol=1e-8)
+    ref = _scipy(_vdp, "BDF", mu, (0, t_end), [2.0, 0.0], t_eval, jac=_vdp_jac, **kw)
+    got = _compiled(_vdp, "BDF", mu, (0, t_end), [2.0, 0.0], t_eval, jac=_vdp_jac, **kw)
+    assert got.success and ref.success
+    assert (got.nfev, got.njev, got.nlu) == (ref.nfev, ref.njev, ref.nlu)
+    # LAPACK's getrf against SciPy's (the same routine through another
+    # binding) and sums in another order: round-off, amplified on the stiff
+    # van der Pol's fast transitions, but far below the tolerance
+    np.testing.assert_allclose(got.y, ref.y, rtol=0, atol=20 * kw["rtol"])
+    if mu == 1.0:
+        np.testing.assert_allclose(got.y, ref.y, rtol=0, atol=1e-11)
+
+
+def test_dense_output_is_scipys_interpolant_between_output_points():
+    # output points fall inside the internal steps: the piecewise dense
+    # output must be the interpolants SciPy returns for the same steps
+    # (on a run where both make the same step decisions: the counts are
+    # checked first, then the interpolants between the output points)
+    t_eval = np.linspace(0, 20, 4001)
+    for method, rtol in (("RK45", 1e-5), ("BDF", 1e-6)):
+        kw = dict(rtol=rtol, atol=1e-8)
+        jac = _vdp_jac if method == "BDF" else None
+        ref = _scipy(_vdp, method, 1.0, (0, 20), [2.0, 0.0], t_eval, jac=jac, **kw)
+        got = _compiled(_vdp, method, 1.0, (0, 20), [2.0, 0.0], t_eval, jac=jac, **kw)
+        assert got.nfev == ref.nfev, method
+        np.testing.assert_allclose(got.y, ref.y, rtol=0, atol=1e-11, err_msg=method)
+
+
+def test_bdf_is_as_accurate_as_scipys_where_round_off_changes_its_steps():
+    # at rtol 1e-5 one step decision of the stiff van der Pol flips on
+    # round-off; both solutions then stay within the same distance of a
+    # tight reference
+    t_eval = np.linspace(0, 20, 401)
+    kw = dict(rtol=1e-5, atol=1e-8)
+    exact = _scipy(_vdp, "DOP853", 1.0, (0, 20), [2.0, 0.0], t_eval, rtol=1e-12, atol=1e-12)
+    ref = _scipy(_vdp, "BDF", 1.0, (0, 20), [2.0, 0.0], t_eval, jac=_vdp_jac, **kw)
+    got = _compiled(_vdp, "BDF", 1.0, (0, 20), [2.0, 0.0], t_eval, jac=_vdp_jac, **kw)
+    err_ref = np.abs(ref.y - exact.y).max()
+    err_got = np.abs(got.y - exact.y).max()
+    assert err_got < 2 * err_ref
+    assert abs(got.nfev - ref.nfev) <= 0.05 * ref.nfev
+
+
+@pytest.mark.parametrize("method", ["RK45", "BDF"])
+def test_failure_is_reported_like_scipys(method):
+    # finite-time blow-up: both give up with a too-small step before t = 1
+    kw = dict(rtol=1e-6, atol=1e-9)
+    ref = solve_ivp(lambda t, x: x * x, (0, 2), [1.0], method=method, **kw)
+    cls = compiled_method(_blow_up, _vdp_jac, method)
+    got = solve_ivp(lambda t, x: None, (0, 2), [1.0], method=cls, **kw)
+    assert not ref.success and not got.success
+    assert got.status == -1
+    assert "step size" in got.message
+    # both stop at the singularity (RK45 a hair past it, on overflowing values)
+    assert 0.99 < got.t[-1] < 1.001
+    np.testing.assert_allclose(got.t[-1], ref.t[-1], rtol=1e-5)
+
+
+def test_sparsity_pattern_groups_never_share_a_row():
+    rng = np.random.default_rng(3)
+    for density in (0.05, 0.2, 0.6):
+        nonzero = rng.random((40, 40)) < density
+        col_ptr, rows, group = sparsity_pattern(nonzero)
+        assert col_ptr[-1] == nonzero.sum() == rows.size
+        for g in range(group.max() + 1):
+            members = np.flatnonzero(group == g)
+            assert np.all(nonzero[:, members].sum(axis=1) <= 1)
+        # the pattern itself, column by column
+        for j in range(40):
+            np.testing.assert_array_equal(rows[col_ptr[j]:col_ptr[j + 1]],
+                                          np.flatnonzero(nonzero[:, j]))
+
+
+def test_sparsity_pattern_of_a_tridiagonal_matrix_needs_three_groups():
+    n = 12
+    nonzero = np.eye(n, dtype=bool) | np.eye(n, k=1, dtype=bool) | np.eye(n, k=-1, dtype=bool)
+    _, _, group = sparsity_pattern(nonzero)
+    assert group.max() + 1 == 3
+
+
+def test_sparsity_pattern_rejects_a_non_square_pattern():
+    with pytest.raises(ValueError, match="nonzero must be a square"):
+        sparsity_pattern(np.ones((3, 2), dtype=bool))
+
+
+def test_grouped_jacobian_equals_the_analytic_one():
+    n = 10
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(n)
+    th = np.array([0.7])
+    analytic = th[0] * (np.eye(n, k=1) + np.eye(n, k=-1) - 2 * np.eye(n)) - np.diag(3 * x**2)
+    nonzero = analytic != 0
+    sparse = grouped_fd_jacobian(_chain, 0.0, x, th, *sparsity_pattern(nonzero))
+    dense = grouped_fd_jacobian(_chain, 0.0, x, th, *dense_pattern(n))
+    np.testing.assert_allclose(sparse, analytic, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(sparse, dense, rtol=0, atol=1e-12)
+
+
+def test_errors_name_what_is_wrong():
+    with pytest.raises(ValueError, match="method must be one of"):
+        compiled_method(_vdp, _vdp_jac, "LSODA")
+    with pytest.raises(TypeError, match="must be bound to a fused system"):
+        CompiledBDF(lambda t, x: x, 0.0, [1.0], 1.0)
+    cls = compiled_method(_vdp, _vdp_jac, "RK45", [1.0])
+    with pytest.raises(ValueError, match="forward in time"):
+        cls(None, 1.0, [2.0, 0.0], 0.0)
+    with pytest.raises(ValueError, match="max_step must be positive"):
+        cls(None, 0.0, [2.0, 0.0], 1.0, max_step=-1.0)
+    with pytest.raises(ValueError, match="first_step"):
+        cls(None, 0.0, [2.0, 0.0], 1.0, first_step=1e-3)
+    with pytest.raises(TypeError, match="unexpected solver options"):
+        cls(None, 0.0, [2.0, 0.0], 1.0, dense=True)
+    with pytest.raises(ValueError, match="atol must be non-negative"):
+        cls(None, 0.0, [2.0, 0.0], 1.0, atol=-1.0)
+
+
+def test_parameters_are_read_when_the_solver_starts():
+    # a callable theta is read at construction (input_output_response
+    # updates the fused system's parameters just before it integrates)
+    current = {"mu": 1.0}
+    cls = compiled_method(_vdp, _vdp_jac, "RK45", lambda: np.array([current["mu"]]))
+    current["mu"] = 3.0
+    got = solve_ivp(lambda t, x: None, (0, 5), [2.0, 0.0], method=cls, rtol=1e-8, atol=1e-10)
+    ref = _scipy(_vdp, "RK45", 3.0, (0, 5), [2.0, 0.0], None, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(got.y[:, -1], ref.y[:, -1], rtol=0, atol=1e-10)
