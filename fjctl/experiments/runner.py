@@ -21,6 +21,7 @@ import numpy as np
 
 from ..closedloop import SolverSettings, _kinks_per_second, simulate
 from ..fused import fuse
+from ..integrators import COMPILED_METHODS
 
 __all__ = ["Progress", "RunCache", "RunResult", "run_loop"]
 
@@ -197,9 +198,12 @@ def run_loop(
         system._update_params(dict(params or {}))
         system._rhs(0.0, x0, np.zeros(0))
         system._out(0.0, x0, np.zeros(0))
-        # the method simulate() will use, so that only then the Jacobian
-        # is compiled here
-        if solver.resolved(True, _kinks_per_second(loop)) in ("LSODA", "BDF", "Radau"):
+        method = solver.resolved(True, _kinks_per_second(loop))
+        if solver.compiled and method in COMPILED_METHODS:
+            # the compiled solver's loop (fjctl.integrators), on a tiny step
+            simulate(system, [0.0, 1e-9], x0, params=params, solver=solver, fused=True)
+        elif method in ("LSODA", "BDF", "Radau"):
+            # SciPy's implicit solver with the compiled Jacobian
             system.jacobian(0.0, x0)
         target = system
     compile_time = time.perf_counter() - start
