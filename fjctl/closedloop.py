@@ -300,12 +300,16 @@ class SolverSettings:
     of ~2e-4 s, and the fast RBF network, whose centres span +-1 while
     ``eta`` and ``deta`` are tens to thousands of N m, adapts in short
     bursts whenever they pass through that window.  ``method="auto"``
-    therefore uses BDF with the compiled finite-difference Jacobian of the
-    fused system.  Measured on the 10 s SMC+RBF+EKF scenario
-    (``benchmarks/bench_closed_loop.py --methods``): BDF 7.8 s, Radau
-    11.9 s, LSODA 17.9 s, RK45 25 s, with link positions within 1e-6 rad of
-    a run at ``rtol = 1e-9``.  It uses RK45 for a diagram that cannot be
-    fused (a Jacobian would cost one interpreted call per state) and for a
+    therefore uses BDF, for a fused system the compiled port of
+    :mod:`fjctl.integrators` with its sparse finite-difference Jacobian.
+    Measured on the 10 s SMC+RBF+EKF scenario
+    (``benchmarks/bench_closed_loop.py --methods``): compiled BDF 2.7 s
+    (24,359 calls, 438 Jacobians), SciPy's BDF on the same fused system
+    7.1 s, compiled RK45 9.1 s (306,668 calls), SciPy's RK45 23.3 s; an
+    earlier run had SciPy's Radau at 11.9 s and LSODA at 17.9 s.  All kept
+    the link positions within 1e-6 rad of a run at ``rtol = 1e-9``.  It uses
+    RK45 for a diagram that cannot be fused (a Jacobian would cost one
+    interpreted call per state) and for a
     diagram with a block that has kinks in time at a high rate
     (``block.info["kinks_per_second"]`` above 100, as the sampled
     measurement noise of :func:`fjctl.signals.measurement_noise` has): BDF
