@@ -112,6 +112,8 @@ def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, TH):
 
     Returns the step size; costs one evaluation of ``fun``.
     """
+    if y0.shape[0] == 0:
+        return np.inf
     interval = abs(t_bound - t0)
     if interval == 0.0:
         return 0.0

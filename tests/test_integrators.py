@@ -59,10 +59,9 @@ def _chain(t, x, th):
 
 def _scipy(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
     th = np.array([mu])
-    return solve_ivp(
-        lambda t, x: fun(t, x, th), t_span, y0, method=method, t_eval=t_eval,
-        jac=None if jac is None else (lambda t, x: jac(t, x, th, ())), **kw,
-    )
+    if jac is not None:
+        kw["jac"] = lambda t, x: jac(t, x, th, ())
+    return solve_ivp(lambda t, x: fun(t, x, th), t_span, y0, method=method, t_eval=t_eval, **kw)
 
 
 def _compiled(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
@@ -232,3 +231,15 @@ def test_parameters_are_read_when_the_solver_starts():
     got = solve_ivp(lambda t, x: None, (0, 5), [2.0, 0.0], method=cls, rtol=1e-8, atol=1e-10)
     ref = _scipy(_vdp, "RK45", 3.0, (0, 5), [2.0, 0.0], None, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(got.y[:, -1], ref.y[:, -1], rtol=0, atol=1e-10)
+
+
+@numba.njit
+def _empty(t, x, th):
+    return np.zeros(0)
+
+
+@pytest.mark.parametrize("method", ["RK45", "BDF"])
+def test_a_system_without_states_integrates_trivially(method):
+    cls = compiled_method(_empty, _vdp_jac, method)
+    got = solve_ivp(lambda t, x: None, (0, 1), np.zeros(0), method=cls, t_eval=[0.0, 0.5, 1.0])
+    assert got.success and got.y.shape == (0, 3)
