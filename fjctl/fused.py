@@ -206,8 +206,8 @@ def _integrator_wrappers() -> list[str]:
     removed and their calls bound to ``fused_deriv`` / ``fused_deriv_jac``,
     module globals like the block kernels, which numba caches.
     """
-    # Derivative and Jacobian with three arguments, as the integrators call
-    # them (the compiled solvers serve systems without inputs).
+    # Derivative and Jacobian with the integrators' arguments (the compiled
+    # solvers serve systems without inputs).
     lines = [
         "def fused_deriv(t, x, TH):",
         "    return fused_eval(t, x, np.zeros(0), TH)[0]",
@@ -229,14 +229,23 @@ _INTEGRATOR_COPIES = {
     "fused_bdf_advance": "bdf_advance",
 }
 _BOUND_ARGUMENTS = {"fun": "fused_deriv", "jac": "fused_deriv_jac"}
+#: Helpers numba inlines into their compiled callers instead of compiling
+#: them apart: each function compiled apart links and optimises the whole
+#: fused evaluation again, which costs as much as compiling it.
+_INLINED = ("fused_deriv", "fused_deriv_jac", "fused_grouped_fd_jacobian", "fused_initial_step")
 
 
 def _bound_copy(generic: str, name: str) -> str:
-    """Source of ``fjctl.integrators.<generic>`` as ``name``, its ``fun``/``jac`` bound."""
+    """Source of ``fjctl.integrators.<generic>`` as ``name``, its ``fun``/``jac`` bound.
+
+    Calls to other copied loops inside it are redirected to their copies,
+    without the bound arguments.
+    """
     import ast
 
     from . import integrators
 
+    copies = {g: w for w, g in _INTEGRATOR_COPIES.items()}
     module = ast.parse(integrators._MODULE_SOURCE)
     func = next(
         node for node in module.body if isinstance(node, ast.FunctionDef) and node.name == generic
@@ -248,6 +257,16 @@ def _bound_copy(generic: str, name: str) -> str:
     func.args.args = [a for a in func.args.args if a.arg not in _BOUND_ARGUMENTS]
 
     class Bind(ast.NodeTransformer):
+        def visit_Call(self, node: ast.Call) -> ast.Call:
+            if isinstance(node.func, ast.Name) and node.func.id in copies:
+                node.func = ast.copy_location(ast.Name(copies[node.func.id], ast.Load()), node)
+                node.args = [
+                    a for a in node.args
+                    if not (isinstance(a, ast.Name) and a.id in _BOUND_ARGUMENTS)
+                ]
+            self.generic_visit(node)
+            return node
+
         def visit_Name(self, node: ast.Name) -> ast.Name:
             if node.id in _BOUND_ARGUMENTS:
                 return ast.copy_location(ast.Name(_BOUND_ARGUMENTS[node.id], node.ctx), node)
@@ -377,7 +396,6 @@ def _compile(
     on-disk cache (a later process loads the machine code instead of
     compiling); without one they are compiled in this process only.
     """
-    import numba
 
     module = _fused_module(source, digest) if digest is not None else None
     if module is not None:
@@ -398,15 +416,25 @@ def _compile(
     # implicit solvers.
     namespace.update(_integrator_globals())
     for fn in _COMPILED_FUNCTIONS:
-        # the integrators' loops divide as numpy does (inf, not an exception)
-        if fn in _INTEGRATOR_COPIES:
-            namespace[fn] = numba.njit(cache=cache, error_model="numpy")(namespace[fn])
-        else:
-            namespace[fn] = numba.njit(cache=cache)(namespace[fn])
+        namespace[fn] = _jit_options(fn, cache)(namespace[fn])
     cache_file = Path(module.__file__) if module is not None and module.__file__ else None
     functions = {fn: namespace[fn] for fn in _COMPILED_FUNCTIONS}
     namespace["__fjctl_compiled__"] = (functions, cache_file)
     return namespace["__fjctl_compiled__"]
+
+
+def _jit_options(fn: str, cache: bool) -> Any:
+    """The numba decorator of function ``fn`` of a fused module."""
+    import numba
+
+    # the integrators' loops divide as numpy does (inf, not an exception)
+    if fn in _INTEGRATOR_COPIES and fn in _INLINED:
+        return numba.njit(cache=cache, error_model="numpy", inline="always")
+    if fn in _INTEGRATOR_COPIES:
+        return numba.njit(cache=cache, error_model="numpy")
+    if fn in _INLINED:
+        return numba.njit(cache=cache, inline="always")
+    return numba.njit(cache=cache)
 
 
 #: The functions of a fused module, each compiled by numba on its first call.
@@ -585,7 +613,6 @@ class FusedSystem(ct.NonlinearIOSystem):
             jac,
             method,
             theta=lambda: self._thetas,
-            start=self._compiled["fused_initial_step"],
             advance=self._compiled[advance],
             jac_setup=self.jacobian_sparsity,
         )
@@ -624,26 +651,38 @@ class FusedSystem(ct.NonlinearIOSystem):
         col_ptr, rows, group : ndarray of int64
             See :func:`fjctl.integrators.sparsity_pattern`.
         """
-        from .integrators import dense_pattern, sparsity_pattern
+        from .integrators import sparsity_pattern
 
         th = self._thetas if theta is None else _vector(theta)
         x = _vector(x)
-        dense = dense_pattern(x.size)
-        jac = self._compiled["fused_grouped_fd_jacobian"]
+        no_inputs = np.zeros(0)
+
+        def deriv(state: np.ndarray) -> np.ndarray:
+            # the compiled evaluation, called from Python: a few hundred
+            # calls, and nothing more to compile
+            return np.asarray(self._eval_fn(float(t), state, no_inputs, th)[0])
+
+        def dense_jacobian(state: np.ndarray) -> np.ndarray:
+            f0 = deriv(state)
+            jac = np.empty((state.size, state.size))
+            for j in range(state.size):
+                probe = state.copy()
+                probe[j] = state[j] + 1.4901161193847656e-08 * max(abs(state[j]), 1.0)
+                jac[:, j] = (deriv(probe) - f0) / (probe[j] - state[j])
+            return jac
+
         rng = np.random.default_rng(seed)
-        nonzero = jac(float(t), x, th, *dense) != 0
-        deriv = self._compiled["fused_deriv"]
         with np.errstate(all="ignore"):
-            unknown = ~np.isfinite(deriv(float(t), x, th))  # rows that are NaN anyway
+            nonzero = dense_jacobian(x) != 0
+            unknown = ~np.isfinite(deriv(x))  # rows that are NaN anyway
             for j in range(x.size):
                 probe = x.copy()
                 probe[j] = np.nan
-                nonzero[:, j] |= ~np.isfinite(deriv(float(t), probe, th)) | unknown
-        for _ in range(samples):
-            size = np.maximum(np.abs(x), 1.0)
-            noise = rng.standard_normal((2, x.size))
-            xs = x * (1 + 0.1 * noise[0]) + 1e-3 * size * noise[1]
-            nonzero |= jac(float(t), xs, th, *dense) != 0
+                nonzero[:, j] |= ~np.isfinite(deriv(probe)) | unknown
+            for _ in range(samples):
+                size = np.maximum(np.abs(x), 1.0)
+                noise = rng.standard_normal((2, x.size))
+                nonzero |= dense_jacobian(x * (1 + 0.1 * noise[0]) + 1e-3 * size * noise[1]) != 0
         return sparsity_pattern(nonzero)
 
 

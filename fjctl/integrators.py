@@ -133,12 +133,15 @@ def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, TH):
 
 @_jit_generic
 def rk45_advance(
-    fun, t, y, f, h_abs, t_bound, max_step, rtol, atol, TH,
+    fun, start, t, y, f, h_abs, t_bound, max_step, rtol, atol, TH,
     A, B, C, E, P, K, max_steps, t_old_out, t_out, y_old_out, q_out, counters,
 ):
     """Up to ``max_steps`` accepted steps of ``RK45._step_impl``.
 
-    ``y`` and ``f`` are updated in place; the dense output of step ``k``
+    With ``start`` it first does what ``RK45.__init__`` does: ``f =
+    fun(t, y)`` and the initial step (so that one compiled function holds
+    the whole integration).  ``y`` and ``f`` are updated in place; the
+    dense output of step ``k``
     is ``(t_old_out[k], t_out[k], y_old_out[k], q_out[k])`` as in
     ``RkDenseOutput``.  ``counters[0]`` counts evaluations of ``fun``.
 
@@ -150,6 +153,10 @@ def rk45_advance(
     n = y.shape[0]
     n_stages = B.shape[0]
     error_exponent = -1.0 / 5.0  # error estimator of order 4
+    if start:
+        f[:] = fun(t, y, TH)
+        h_abs = initial_step(fun, t, y, f, t_bound, max_step, 4, rtol, atol, TH)
+        counters[0] += 2
     y_new = np.empty(n)
     scale = np.empty(n)
     err = np.empty(n)
@@ -370,7 +377,7 @@ def _change_d(D, order, factor):
 
 @_jit_generic
 def bdf_advance(
-    fun, jac, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
+    fun, jac, start, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
     t_bound, max_step, rtol, atol, newton_tol, TH, jac_args,
     alpha, gamma, error_const, max_steps, t_old_out, t_out, h_out, order_out, d_out, counters,
 ):
@@ -382,6 +389,9 @@ def bdf_advance(
     h_out[k], order_out[k], d_out[k, :order_out[k] + 1])``.
     ``counters`` counts ``[fun evaluations, Jacobians, LU factorisations]``.
     ``jac_args`` is passed to ``jac`` unchanged (a sparsity pattern, say).
+    With ``start`` (``D[0]`` holding the initial state) it first does what
+    ``BDF.__init__`` does: the derivative, the initial step, ``D[1]`` and
+    the Jacobian.
 
     Returns
     -------
@@ -395,6 +405,13 @@ def bdf_advance(
     d = np.empty(n)
     dy = np.empty(n)
     err = np.empty(n)
+    if start:
+        f0 = fun(t, D[0], TH)
+        h_abs = initial_step(fun, t, D[0], f0, t_bound, max_step, 1, rtol, atol, TH)
+        D[1] = f0 * h_abs
+        J[:, :] = jac(t, D[0], TH, jac_args)
+        counters[0] += 2
+        counters[1] += 1
     for k in range(max_steps):
         min_step = _min_step(t)
         if h_abs > max_step:
@@ -654,7 +671,6 @@ class _CompiledSolver(OdeSolver):
 
     Subclasses are made by :func:`compiled_method`, which sets the class
     attributes ``_eval`` (the fused evaluation), ``_jac`` (its Jacobian),
-    ``_start`` (:func:`initial_step` without its first argument),
     ``_advance`` (:func:`rk45_advance` or :func:`bdf_advance` without the
     functions they call) and ``_theta_source``.
     """
@@ -663,7 +679,6 @@ class _CompiledSolver(OdeSolver):
     y: np.ndarray
     _eval: ClassVar[Any] = None
     _jac: ClassVar[Any] = None
-    _start: ClassVar[Any] = None
     _advance: ClassVar[Any] = None
     _jac_setup: ClassVar[Any] = None
     _theta_source: ClassVar[Any] = np.zeros(0)
@@ -709,6 +724,8 @@ class _CompiledSolver(OdeSolver):
         )
         self.counters = np.zeros(3, dtype=np.int64)  # fun, Jacobian, LU
         self._dense: DenseOutput | None = None
+        self._start_pending = True  # the first compiled call initialises
+        self._failed = False
 
     def _sync_counters(self) -> None:
         self.nfev, self.njev, self.nlu = (int(c) for c in self.counters)
@@ -748,14 +765,9 @@ class CompiledRK45(_CompiledSolver):
 
     def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
         super().__init__(fun, t0, y0, t_bound, **options)
-        TH = self._theta
-        self.f = np.ascontiguousarray(self._eval(float(t0), self.y, TH), dtype=float)
-        self.h_abs = float(
-            self._start(float(t0), self.y, self.f, float(t_bound), self.max_step, 4,
-                        self.rtol, self.atol, TH)
-        )
-        self.counters[0] = 2
-        self._sync_counters()
+        # f and the initial step are computed by the first compiled call
+        self.f = np.zeros(self.n)
+        self.h_abs = 0.0
         stages = RK45.n_stages
         self._tableau = tuple(
             np.ascontiguousarray(a, dtype=float) for a in (RK45.A, RK45.B, RK45.C, RK45.E, RK45.P)
@@ -768,14 +780,17 @@ class CompiledRK45(_CompiledSolver):
         self._q = np.empty((m, self.n, RK45.P.shape[1]))
 
     def _step_impl(self) -> tuple[bool, str | None]:
+        if self._failed:
+            return False, self.TOO_SMALL_STEP
         A, B, C, E, P = self._tableau
         status, steps, t, h_abs = self._advance(
-            float(self.t), self.y, self.f, self.h_abs, float(self.t_bound),
+            self._start_pending, float(self.t), self.y, self.f, self.h_abs, float(self.t_bound),
             self.max_step, self.rtol, self.atol, self._theta,
             A, B, C, E, P, self._K, self.chunk, self._t_old, self._t_new, self._y_old,
             self._q, self.counters,
         )
         self._sync_counters()
+        self._start_pending = False
         self.h_abs = float(h_abs)
         if steps == 0:
             return False, self.TOO_SMALL_STEP
@@ -787,9 +802,8 @@ class CompiledRK45(_CompiledSolver):
             rk_dense_eval(ts, t_old, t_new, y_old, q, out)
 
         self._dense = _PiecewiseDense(float(t_old[0]), self.t, evaluate, self.n)
-        if status == STEP_TOO_SMALL:
-            # the steps before the failure are kept; the next call fails at once
-            self.h_abs = 0.0
+        # the steps before a failure are kept; the next call fails at once
+        self._failed = status == STEP_TOO_SMALL
         return True, None
 
 
@@ -828,19 +842,14 @@ class CompiledBDF(_CompiledSolver):
     def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
         super().__init__(fun, t0, y0, t_bound, **options)
         TH = self._theta
-        f = np.ascontiguousarray(self._eval(float(t0), self.y, TH), dtype=float)
-        self.h_abs = float(
-            self._start(float(t0), self.y, f, float(t_bound), self.max_step, 1,
-                        self.rtol, self.atol, TH)
-        )
         self.newton_tol = max(10 * _EPS / self.rtol, min(0.03, self.rtol**0.5))
         self.jac_args = self._jac_setup(float(t0), self.y, TH)
-        self.J = np.ascontiguousarray(self._jac(float(t0), self.y, TH, self.jac_args), dtype=float)
-        self.counters[:2] = (2, 1)
-        self._sync_counters()
+        # the derivative, the initial step, D[1] and the Jacobian are
+        # computed by the first compiled call
+        self.h_abs = 0.0
+        self.J = np.zeros((self.n, self.n))
         self.D = np.zeros((_BDF_MAX_ORDER + 3, self.n))
         self.D[0] = self.y
-        self.D[1] = f * self.h_abs
         self.order = 1
         self.n_equal_steps = 0
         self._LU = np.empty((self.n, self.n))
@@ -854,14 +863,17 @@ class CompiledBDF(_CompiledSolver):
         self._d = np.zeros((m, _BDF_MAX_ORDER + 1, self.n))
 
     def _step_impl(self) -> tuple[bool, str | None]:
+        if self._failed:
+            return False, self.TOO_SMALL_STEP
         status, steps, t, order, n_equal, h_abs, have_lu = self._advance(
-            float(self.t), self.D, self.order, self.n_equal_steps,
+            self._start_pending, float(self.t), self.D, self.order, self.n_equal_steps,
             self.h_abs, self.J, self._LU, self._piv, self._have_lu, float(self.t_bound),
             self.max_step, self.rtol, self.atol, self.newton_tol, self._theta, self.jac_args,
             _ALPHA, _GAMMA, _ERROR_CONST, self.chunk, self._t_old, self._t_new, self._h,
             self._orders, self._d, self.counters,
         )
         self._sync_counters()
+        self._start_pending = False
         self.order, self.n_equal_steps = int(order), int(n_equal)
         self.h_abs, self._have_lu = float(h_abs), bool(have_lu)
         if steps == 0:
@@ -875,8 +887,7 @@ class CompiledBDF(_CompiledSolver):
             bdf_dense_eval(ts, t_old, t_new, h, orders, d, out)
 
         self._dense = _PiecewiseDense(float(t_old[0]), self.t, evaluate, self.n)
-        if status == STEP_TOO_SMALL:
-            self.h_abs = 0.0
+        self._failed = status == STEP_TOO_SMALL
         return True, None
 
 
@@ -886,7 +897,6 @@ def compiled_method(
     method: str,
     theta: Any = (),
     *,
-    start: Any = None,
     advance: Any = None,
     jac_setup: Any = None,
 ) -> type[_CompiledSolver]:
@@ -905,12 +915,12 @@ def compiled_method(
         The parameter vector ``TH`` passed to ``evaluate``, or a function
         without arguments returning it when the solver is created (a fused
         system's parameters change when a simulation overrides them).
-    start, advance : numba dispatcher, optional
-        :func:`initial_step` and :func:`rk45_advance` / :func:`bdf_advance`
-        with ``evaluate`` (and ``jacobian``) already bound, compiled where
-        numba can cache them (a fused system's module does this).  By
-        default the generic functions are called with ``evaluate`` as an
-        argument, which numba compiles again in every process.
+    advance : numba dispatcher, optional
+        :func:`rk45_advance` / :func:`bdf_advance` with ``evaluate`` (and
+        ``jacobian``) already bound, compiled where numba can cache it (a
+        fused system's module does this).  By default the generic function
+        is called with ``evaluate`` as an argument, which numba compiles
+        again in every process.
     jac_setup : callable, optional
         ``jac_setup(t0, y0, TH) -> jac_args``, called once when a BDF solver
         is created (a fused system detects its Jacobian's sparsity there);
@@ -931,9 +941,6 @@ def compiled_method(
     bases = {"RK45": CompiledRK45, "BDF": CompiledBDF}
     if method not in bases:
         raise ValueError(f"method must be one of {COMPILED_METHODS}, got {method!r}")
-    if start is None:
-        def start(*args: Any) -> float:
-            return float(initial_step(evaluate, *args))
     if advance is None:
         if method == "RK45":
             def advance(*args: Any) -> tuple[Any, ...]:
@@ -948,7 +955,6 @@ def compiled_method(
         "_jac_setup": staticmethod(jac_setup),
         "_eval": staticmethod(evaluate),
         "_jac": staticmethod(jacobian),
-        "_start": staticmethod(start),
         "_advance": staticmethod(advance),
         "_theta_source": staticmethod(theta) if callable(theta) else np.asarray(theta, float),
     }

@@ -40,13 +40,15 @@ _SCRIPT = textwrap.dedent(
     dx = fused._rhs(0.1, x0, np.zeros(0))
     # the compiled BDF (fjctl.integrators) copied into the fused module
     resp = simulate(loop, 0.02, x0, solver=SolverSettings("BDF"))
-    functions = ("fused_eval", "fused_bdf_advance", "fused_initial_step",
-                 "fused_grouped_fd_jacobian")
-    stats = [fused._compiled[name].stats for name in functions]
+    stats = [fused._compiled[name].stats for name in ("fused_eval", "fused_bdf_advance")]
+    # helpers inlined into the solver's loop are never compiled apart
+    inlined = [fused._compiled[name].stats for name in ("fused_initial_step",
+                                                         "fused_grouped_fd_jacobian")]
     print(json.dumps({
         "cache_file": str(fused.cache_file),
         "hits": [sum(s.cache_hits.values()) for s in stats],
         "misses": [sum(s.cache_misses.values()) for s in stats],
+        "inlined": [sum(s.cache_hits.values()) + sum(s.cache_misses.values()) for s in inlined],
         "dx": dx.tolist(),
         "x_end": resp.states[:, -1].tolist(),
     }))
@@ -75,9 +77,10 @@ def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
     second = _run(cache)
     assert first["cache_file"].startswith(cache)
     assert first["cache_file"] == second["cache_file"]
-    # every function, the compiled integrator's included, misses first, then hits
+    # the evaluation and the compiled integrator miss first, then hit
     assert all(m >= 1 for m in first["misses"]) and not any(first["hits"])
     assert all(h >= 1 for h in second["hits"]) and not any(second["misses"])
+    assert not any(first["inlined"]) and not any(second["inlined"])
     # the cached machine code computes the same right-hand side and solution
     np.testing.assert_allclose(second["dx"], first["dx"], rtol=1e-12, atol=0.0)
     np.testing.assert_allclose(second["x_end"], first["x_end"], rtol=1e-12, atol=0.0)

@@ -46,6 +46,11 @@ def _blow_up(t, x, th):
 
 
 @numba.njit
+def _blow_up_jac(t, x, th, args):
+    return np.array([[2.0 * x[0]]])
+
+
+@numba.njit
 def _chain(t, x, th):
     # tridiagonal coupling: a reaction-diffusion chain
     n = x.shape[0]
@@ -154,7 +159,7 @@ def test_failure_is_reported_like_scipys(method):
     # finite-time blow-up: both give up with a too-small step before t = 1
     kw = dict(rtol=1e-6, atol=1e-9)
     ref = solve_ivp(lambda t, x: x * x, (0, 2), [1.0], method=method, **kw)
-    cls = compiled_method(_blow_up, _vdp_jac, method)
+    cls = compiled_method(_blow_up, _blow_up_jac, method)
     got = solve_ivp(lambda t, x: None, (0, 2), [1.0], method=cls, **kw)
     assert not ref.success and not got.success
     assert got.status == -1
