@@ -231,8 +231,9 @@ def rk45_advance(
 def rk_dense_eval(ts, t_old, t_new, y_old, q, out):
     """Evaluate piecewise ``RkDenseOutput`` interpolants at sorted times ``ts``.
 
-    ``out[:, m]`` receives the solution at ``ts[m]``, taken from the first
-    step whose interval ``[t_old, t_new]`` contains it.
+    Row ``out[m]`` receives the solution at ``ts[m]``, taken from the first
+    step whose interval ``[t_old, t_new]`` contains it (rows, not columns:
+    writing a C-ordered array column by column was 90 times slower).
     """
     n = y_old.shape[1]
     order = q.shape[2] - 1
@@ -243,13 +244,14 @@ def rk_dense_eval(ts, t_old, t_new, y_old, q, out):
             k += 1
         h = t_new[k] - t_old[k]
         x = (tm - t_old[k]) / h
+        row = out[m]
         for i in range(n):
             acc = 0.0
             p = 1.0
             for j in range(order + 1):
                 p *= x
                 acc += q[k, i, j] * p
-            out[i, m] = y_old[k, i] + h * acc
+            row[i] = y_old[k, i] + h * acc
 
 
 try:
@@ -632,20 +634,22 @@ def sparsity_pattern(nonzero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
 
 @_jit
 def bdf_dense_eval(ts, t_old, t_new, h, order, d, out):
-    """Evaluate piecewise ``BdfDenseOutput`` interpolants at sorted times ``ts``."""
+    """Evaluate piecewise ``BdfDenseOutput`` interpolants at sorted ``ts``, into rows of ``out``."""
     n = d.shape[2]
     k = 0
     for m in range(ts.shape[0]):
         tm = ts[m]
         while k < t_new.shape[0] - 1 and tm > t_new[k]:
             k += 1
+        row = out[m]
         for i in range(n):
-            out[i, m] = d[k, 0, i]
+            row[i] = d[k, 0, i]
         p = 1.0
         for j in range(order[k]):
             p *= (tm - (t_new[k] - h[k] * j)) / (h[k] * (1 + j))
+            dj = d[k, j + 1]
             for i in range(n):
-                out[i, m] += d[k, j + 1, i] * p
+                row[i] += dj[i] * p
 
 
 class _PiecewiseDense(DenseOutput):
@@ -659,10 +663,10 @@ class _PiecewiseDense(DenseOutput):
     def _call_impl(self, t: np.ndarray) -> np.ndarray:
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         order = np.argsort(ts, kind="stable")
-        out = np.empty((self._n, ts.size))
+        out = np.empty((ts.size, self._n))  # one row per time
         self._evaluate(np.ascontiguousarray(ts[order]), out)
-        y = np.empty_like(out)
-        y[:, order] = out
+        y = np.empty((self._n, ts.size))
+        y[:, order] = out.T
         return y[:, 0] if np.ndim(t) == 0 else y
 
 
