@@ -488,11 +488,12 @@ def simulate(
     from .integrators import COMPILED_METHODS
 
     compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
+    jac_calls = calls = 0
+    solvers: list[Any] = []
+    solve_ivp_method: Any = method
     if compiled:
-        return _simulate_compiled(sys, target, method, settings, t_eval, x_init, params,
-                                  solve_kwargs)
-    jac_calls = 0
-    if use_fused and method in ("LSODA", "BDF", "Radau"):
+        solve_ivp_method = _recording(target.ode_method(method), solvers)
+    elif use_fused and method in ("LSODA", "BDF", "Radau"):
         # Implicit methods get the compiled Jacobian of the fused system
         # instead of approximating it with one Python call per state.
         def jacobian(t: float, y: Any) -> np.ndarray:
@@ -501,7 +502,6 @@ def simulate(
             return target.jacobian(t, y)
 
         solve_kwargs["jac"] = jacobian
-    calls = 0
     inner = target._rhs
 
     def counting_rhs(t: float, x: Any, u: Any) -> np.ndarray:
@@ -509,7 +509,8 @@ def simulate(
         calls += 1
         return inner(t, x, u)
 
-    target._rhs = counting_rhs
+    if not compiled:  # a compiled solver never calls the right-hand side from Python
+        target._rhs = counting_rhs
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
@@ -519,7 +520,7 @@ def simulate(
                 0,
                 x_init,
                 params=dict(params or {}),
-                solve_ivp_method=method,
+                solve_ivp_method=solve_ivp_method,
                 solve_ivp_kwargs=solve_kwargs,
                 t_eval=t_eval,
                 return_x=True,
@@ -527,9 +528,27 @@ def simulate(
     except RuntimeError as exc:
         raise SimulationError(f"{sys.name}: {exc}") from exc
     finally:
-        del target._rhs
+        if not compiled:
+            del target._rhs
     wall = time.perf_counter() - start
-    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall)
+    if compiled:
+        calls, jac_calls = int(solvers[-1].nfev), int(solvers[-1].njev)
+    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall, compiled)
+
+
+def _recording(base: type, solvers: list[Any]) -> type:
+    """``base`` (an OdeSolver class) that appends each instance to ``solvers``.
+
+    python-control does not return the solver, whose counters say how many
+    evaluations and Jacobians a compiled solver made.
+    """
+
+    class Recorded(base):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            solvers.append(self)
+
+    return Recorded
 
 
 def _finish(
@@ -549,39 +568,6 @@ def _finish(
     resp.fused = fused
     resp.wall_time = wall
     return resp
-
-
-def _simulate_compiled(
-    sys: ct.InputOutputSystem, target: Any, method: str, settings: SolverSettings,
-    t_eval: np.ndarray, x_init: np.ndarray, params: Mapping[str, Any] | None,
-    solve_kwargs: dict[str, Any],
-) -> ct.TimeResponseData:
-    """:func:`simulate` with a compiled solver bound to the fused ``target``."""
-    import time
-
-    created: list[Any] = []
-    base = target.ode_method(method)
-
-    class Recorded(base):  # type: ignore[misc, valid-type]
-        # keeps the solver, whose counters python-control does not return
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            created.append(self)
-
-    start = time.perf_counter()
-    try:
-        with np.errstate(all="ignore"):
-            resp = ct.input_output_response(
-                target, t_eval, 0, x_init, params=dict(params or {}),
-                solve_ivp_method=Recorded, solve_ivp_kwargs=solve_kwargs,
-                t_eval=t_eval, return_x=True,
-            )
-    except RuntimeError as exc:
-        raise SimulationError(f"{sys.name}: {exc}") from exc
-    wall = time.perf_counter() - start
-    solver = created[-1]
-    return _finish(sys, resp, method, settings, int(solver.nfev), int(solver.njev), True, wall,
-                   compiled=True)
 
 
 def signal(resp: ct.TimeResponseData, name: str) -> np.ndarray:

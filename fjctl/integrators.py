@@ -587,13 +587,6 @@ def grouped_fd_jacobian(fun, t, x, TH, col_ptr, rows, group):
     return jac_out
 
 
-def dense_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(col_ptr, rows, group)`` of a dense ``n x n`` Jacobian, one column per group."""
-    col_ptr = np.arange(0, n * n + 1, n, dtype=np.int64)
-    rows = np.tile(np.arange(n, dtype=np.int64), n)
-    return col_ptr, rows, np.arange(n, dtype=np.int64)
-
-
 def sparsity_pattern(nonzero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Compressed-column pattern and greedy column groups of a boolean Jacobian pattern.
 
@@ -674,15 +667,13 @@ class _CompiledSolver(OdeSolver):
     """Common part of the compiled solvers: validation, binding and counters.
 
     Subclasses are made by :func:`compiled_method`, which sets the class
-    attributes ``_eval`` (the fused evaluation), ``_jac`` (its Jacobian),
-    ``_advance`` (:func:`rk45_advance` or :func:`bdf_advance` without the
-    functions they call) and ``_theta_source``.
+    attributes ``_advance`` (:func:`rk45_advance` or :func:`bdf_advance`
+    with the derivative and Jacobian bound), ``_jac_setup`` and
+    ``_theta_source``.
     """
 
     t: float
     y: np.ndarray
-    _eval: ClassVar[Any] = None
-    _jac: ClassVar[Any] = None
     _advance: ClassVar[Any] = None
     _jac_setup: ClassVar[Any] = None
     _theta_source: ClassVar[Any] = np.zeros(0)
@@ -694,7 +685,7 @@ class _CompiledSolver(OdeSolver):
         max_step: float = np.inf, rtol: float = 1e-3, atol: Any = 1e-6,
         first_step: float | None = None, **extraneous: Any,
     ) -> None:
-        if self._eval is None:
+        if self._advance is None:
             raise TypeError(
                 f"{type(self).__name__} must be bound to a fused system: use "
                 "fjctl.integrators.compiled_method(fused, method) or FusedSystem.ode_method"
@@ -741,30 +732,6 @@ class _CompiledSolver(OdeSolver):
 
 class CompiledRK45(_CompiledSolver):
     """:class:`scipy.integrate.RK45` with its step loop compiled (see the module doc).
-
-    Parameters
-    ----------
-    fun : callable
-        The right-hand side :func:`scipy.integrate.solve_ivp` passes; not
-        called (the compiled loop calls the bound derivative instead).
-    t0 : float
-        Initial time.
-    y0 : array_like, shape (n,)
-        Initial state.
-    t_bound : float
-        Final time, larger than ``t0``.
-    **options
-        ``rtol``, ``atol`` (scalar or per state), ``max_step`` and
-        ``vectorized`` (ignored), as for SciPy's solver; ``jac`` is ignored.
-
-    Raises
-    ------
-    TypeError
-        If the class is not bound (use :func:`compiled_method`) or an option
-        is unknown.
-    ValueError
-        If ``t_bound <= t0``, ``max_step`` is not positive, ``atol`` is
-        negative or ``first_step`` is given.
     """
 
     def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
@@ -811,13 +778,8 @@ class CompiledRK45(_CompiledSolver):
         return True, None
 
 
-class CompiledBDF(_CompiledSolver):
-    """:class:`scipy.integrate.BDF` with its step loop compiled (see the module doc).
-
-    The Jacobian is the bound compiled one (``jac`` options are ignored);
-    it is evaluated at the start and again only when Newton's iterations
-    fail to converge, as in SciPy.
-
+#: Constructor arguments of both compiled solvers, appended to their docstrings.
+_CONSTRUCTOR_DOC = """
     Parameters
     ----------
     fun : callable
@@ -841,6 +803,15 @@ class CompiledBDF(_CompiledSolver):
     ValueError
         If ``t_bound <= t0``, ``max_step`` is not positive, ``atol`` is
         negative or ``first_step`` is given.
+"""
+
+
+class CompiledBDF(_CompiledSolver):
+    """:class:`scipy.integrate.BDF` with its step loop compiled (see the module doc).
+
+    The Jacobian is the bound compiled one (``jac`` options are ignored);
+    it is evaluated at the start and again only when Newton's iterations
+    fail to converge, as in SciPy.
     """
 
     def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **options: Any) -> None:
@@ -893,6 +864,10 @@ class CompiledBDF(_CompiledSolver):
         self._dense = _PiecewiseDense(float(t_old[0]), self.t, evaluate, self.n)
         self._failed = status == STEP_TOO_SMALL
         return True, None
+
+
+for _solver in (CompiledRK45, CompiledBDF):
+    _solver.__doc__ = (_solver.__doc__ or "") + _CONSTRUCTOR_DOC
 
 
 def compiled_method(
@@ -957,8 +932,6 @@ def compiled_method(
             return (np.zeros(0, dtype=np.int64),) * 3
     attrs = {
         "_jac_setup": staticmethod(jac_setup),
-        "_eval": staticmethod(evaluate),
-        "_jac": staticmethod(jacobian),
         "_advance": staticmethod(advance),
         "_theta_source": staticmethod(theta) if callable(theta) else np.asarray(theta, float),
     }

@@ -16,7 +16,6 @@ from scipy.integrate import solve_ivp
 from fjctl.integrators import (
     CompiledBDF,
     compiled_method,
-    dense_pattern,
     grouped_fd_jacobian,
     sparsity_pattern,
 )
@@ -60,6 +59,13 @@ def _chain(t, x, th):
         right = x[i + 1] if i < n - 1 else 0.0
         out[i] = th[0] * (left - 2 * x[i] + right) - x[i] ** 3
     return out
+
+
+def dense_pattern(n):
+    """``(col_ptr, rows, group)`` of a dense ``n x n`` Jacobian, one column per group."""
+    col_ptr = np.arange(0, n * n + 1, n, dtype=np.int64)
+    rows = np.tile(np.arange(n, dtype=np.int64), n)
+    return col_ptr, rows, np.arange(n, dtype=np.int64)
 
 
 def _scipy(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
