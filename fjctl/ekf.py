@@ -21,7 +21,13 @@ Both filters integrate
 (41) (the same matrix for both states: the motors are measured directly).
 The covariance is part of the block state, so the filter is an ordinary
 continuous-time :class:`control.NonlinearIOSystem` that can be wired to a
-plant and a controller with :func:`control.interconnect`.
+plant and a controller with :func:`control.interconnect`.  ``P`` is
+symmetric, and so is its rate (43): the states are its upper triangle,
+``P[i,j]`` for ``i <= j`` row by row (``m (m + 1) / 2`` of them for
+``m = 4n``, 36 instead of 64 for two links), which
+:func:`covariance_states` and :func:`covariance_matrix` convert.  Storing
+the lower triangle too would only duplicate states: it made the stiff
+solver's Jacobian twice as wide in that block, with identical column pairs.
 
 The filter uses the *nominal* robot it is built from (its ``M``, ``C``,
 ``G``, ``K``, ``J``); the plant it observes may be perturbed.
@@ -36,7 +42,14 @@ import numpy as np
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .robot import FlexibleJointRobot
 
-__all__ = ["ekf", "ekf_signal_labels", "initial_estimate", "physical_covariances"]
+__all__ = [
+    "covariance_matrix",
+    "covariance_states",
+    "ekf",
+    "ekf_signal_labels",
+    "initial_estimate",
+    "physical_covariances",
+]
 
 State = Literal["conventional", "new"]
 JacobianForm = Literal["exact", "paper"]
@@ -81,16 +94,16 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
         # temporary is an allocation.  (Element stores, unlike slice stores,
         # also compile cheaply.)
         #
-        # Use the symmetric part of P: round-off in the integrator (or a
-        # caller's slightly asymmetric P) must not leak into (43).  P is read
-        # from x by index (row-major): unlike a reshape, that works whatever
-        # the memory layout of x.
+        # P from its upper triangle (row by row after xhat), read by index:
+        # unlike a reshape, that works whatever the memory layout of x.
         Ps = np.empty((m, m))
+        idx = m
         for r in range(m):
             for c in range(r, m):
-                v = 0.5 * (x[m + r * m + c] + x[m + c * m + r])
+                v = x[idx]
                 Ps[r, c] = v
                 Ps[c, r] = v
+                idx += 1
         # (44): L = P H^T R^-1.  P H^T is a column block of P and H P a row
         # block (HP[s, :] = Ps[2n + s, :]): no product with H is ever formed.
         # R and P are symmetric, so L^T = R^-1 H P: the 2n x 2n R is factored
@@ -115,7 +128,7 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
             for c in range(m):
                 Lt[r, c] /= d
         # (42): dxhat = f + L (y - H xhat), with y = u[:2n].
-        out = np.empty(m + m * m)
+        out = np.empty(m + m * (m + 1) // 2)
         for r in range(m):
             acc = f[r]
             for s in range(ny):
@@ -123,10 +136,8 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
             out[r] = acc
         # (43), symmetrised: dP = sym(F P + P F^T + Q - L H P) with
         # sym(A) = (A + A^T)/2.  As P F^T = (F P)^T for the symmetric P, this
-        # is G + G^T + sym(Q) with G = F P - L H P / 2, so only G is formed;
-        # storing one value in both (r, c) and (c, r) makes the rate exactly
-        # symmetric, and explicit integrators then keep P exactly symmetric,
-        # implicit ones up to their Newton round-off.  The inner loops run
+        # is G + G^T + sym(Q) with G = F P - L H P / 2, so only G is formed,
+        # and only its upper triangle is stored.  The inner loops run
         # along contiguous rows (axpy order), measured faster compiled than
         # inner products.  Most entries of F are structural zeros (the unit
         # and diagonal blocks of (40), (47)); skipping them changes no finite
@@ -142,11 +153,11 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
                 a = 0.5 * Lt[s, r]
                 for c in range(m):
                     G[r, c] -= a * Ps[2 * n + s, c]
+        idx = m
         for r in range(m):
             for c in range(r, m):
-                v = G[r, c] + G[c, r] + 0.5 * (Qm[r, c] + Qm[c, r])
-                out[m + r * m + c] = v
-                out[m + c * m + r] = v
+                out[idx] = G[r, c] + G[c, r] + 0.5 * (Qm[r, c] + Qm[c, r])
+                idx += 1
         return out
 
     def update_numpy(t, x, u, theta):
@@ -154,8 +165,7 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
         n = k.shape[0]
         m = 4 * n
         xh = x[:m]
-        Pm = np.asarray(x[m:]).reshape((m, m))
-        Ps = 0.5 * (Pm + Pm.T)
+        Ps = covariance_matrix(x[m:], m)
         tau = u[2 * n : 3 * n]
         f = dynamics(xh, tau, p, k, j, scale)
         F = jac(xh, tau, p, k, j, scale)
@@ -164,7 +174,7 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
         dx = f + Lt.T @ (u[: 2 * n] - xh[2 * n :])
         FP = F @ Ps
         dP = FP + FP.T + Qm - Lt.T @ Ps[2 * n :, :]
-        return np.concatenate((dx, (0.5 * (dP + dP.T)).reshape(m * m)))
+        return np.concatenate((dx, covariance_states(0.5 * (dP + dP.T))))
 
     if state == "conventional":
 
@@ -199,7 +209,7 @@ def _state_scale(robot: FlexibleJointRobot, state: str) -> np.ndarray:
     per_state = np.concatenate(
         [robot.K, robot.K, ones, ones] if state == "new" else [ones, ones, ones, ones]
     )
-    return np.concatenate([per_state, np.outer(per_state, per_state).reshape(-1)])
+    return np.concatenate([per_state, covariance_states(np.outer(per_state, per_state))])
 
 
 def _spd_problem(arr: np.ndarray) -> str | None:
@@ -258,6 +268,56 @@ def _check_options(state: str, jacobian: str) -> None:
 # -- public API ----------------------------------------------------------------------
 
 
+def covariance_states(P: Any) -> np.ndarray:
+    """The EKF states of a symmetric covariance: its upper triangle, row by row.
+
+    Parameters
+    ----------
+    P : array_like, shape (..., m, m)
+        Covariance matrices (only the upper triangles are read).
+
+    Returns
+    -------
+    ndarray, shape (..., m (m + 1) / 2)
+        ``P[..., i, j]`` for ``i <= j``, in the order of the states
+        ``P[i,j]`` of :func:`ekf`.
+    """
+    arr = np.asarray(P, dtype=float)
+    if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:
+        raise ValueError(f"P must have shape (..., m, m), got shape {arr.shape}")
+    rows, cols = np.triu_indices(arr.shape[-1])
+    return arr[..., rows, cols]
+
+
+def covariance_matrix(states: Any, m: int) -> np.ndarray:
+    """The symmetric covariance ``P`` from its EKF states (:func:`covariance_states`).
+
+    Parameters
+    ----------
+    states : array_like, shape (..., m (m + 1) / 2)
+        Upper triangle of ``P`` row by row, e.g. ``resp.states[k:k + s].T``
+        for the ``P[i,j]`` states of an EKF in a simulation.
+    m : int
+        Size of the state estimate (``4n``).
+
+    Returns
+    -------
+    ndarray, shape (..., m, m)
+    """
+    arr = np.asarray(states, dtype=float)
+    size = m * (m + 1) // 2
+    if arr.ndim < 1 or arr.shape[-1] != size:
+        raise ValueError(
+            f"states must have {size} entries along the last axis for m = {m}, "
+            f"got shape {arr.shape}"
+        )
+    rows, cols = np.triu_indices(m)
+    P = np.empty(arr.shape[:-1] + (m, m))
+    P[..., rows, cols] = arr
+    P[..., cols, rows] = arr
+    return P
+
+
 def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
     """Signal names of an EKF block for an ``n``-link robot.
 
@@ -272,14 +332,15 @@ def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
     -------
     dict
         ``"inputs"``: ``theta_m[i], dtheta_m[i], u[i]``; ``"states"``:
-        ``xhat[i]`` (``4n``) then ``P[i,j]`` (row-major, ``(4n)^2``);
+        ``xhat[i]`` (``4n``) then ``P[i,j]`` for ``i <= j`` (the upper
+        triangle row by row, ``m (m + 1) / 2`` with ``m = 4n``);
         ``"outputs"``: ``q_hat[i], dq_hat[i], theta_hat[i], dtheta_hat[i]``
         (conventional) or ``Z_hat[i], dZ_hat[i], theta_hat[i],
         dtheta_hat[i], q_hat[i], dq_hat[i]`` (new).
     """
     _check_options(state, "exact")
     m = 4 * n
-    states = indexed("xhat", m) + [f"P[{i},{j}]" for i in range(m) for j in range(m)]
+    states = indexed("xhat", m) + [f"P[{i},{j}]" for i in range(m) for j in range(i, m)]
     inputs = indexed("theta_m", n) + indexed("dtheta_m", n) + indexed("u", n)
     motors = indexed("theta_hat", n) + indexed("dtheta_hat", n)
     links = indexed("q_hat", n) + indexed("dq_hat", n)
@@ -431,13 +492,15 @@ def ekf(
         Inputs ``theta_m[i], dtheta_m[i]`` (the measurement ``y`` of (42),
         possibly noisy) and ``u[i]`` (the applied motor torque
         ``u = u_s + u_f`` of (8)).  States ``xhat[i]`` (``4n``) then
-        ``P[i,j]`` (``P`` row-major).  Outputs ``q_hat[i], dq_hat[i],
+        ``P[i,j]`` for ``i <= j`` (the upper triangle of the symmetric ``P``
+        row by row; :func:`covariance_matrix` rebuilds ``P``).  Outputs ``q_hat[i], dq_hat[i],
         theta_hat[i], dtheta_hat[i]`` (conventional) or ``Z_hat[i],
         dZ_hat[i], theta_hat[i], dtheta_hat[i], q_hat[i], dq_hat[i]`` (new,
         ``q_hat = theta_hat + Z_hat/K`` by (3)); outputs depend on the state
         only.  Parameters ``<name>.p``, ``<name>.K``, ``<name>.J``,
         ``<name>.scale`` (the nominal robot), ``<name>.Q`` and ``<name>.R``
-        (validated SPD when overridden).  ``sys.x0`` is ``[xhat0, P0.ravel()]``.
+        (validated SPD when overridden).  ``sys.x0`` is
+        ``[xhat0, covariance_states(P0)]``.
 
     Raises
     ------
@@ -447,9 +510,9 @@ def ekf(
 
     Notes
     -----
-    The covariance is symmetrised, ``(P + P^T)/2``, before it is used and
-    ``dP/dt`` after it is formed, so round-off cannot make the integrated
-    ``P`` asymmetric.
+    Only the upper triangle of ``P`` is a state, so the integrated ``P`` is
+    symmetric by construction; ``dP/dt`` is symmetrised, ``(A + A^T)/2``,
+    as it is formed.
 
     One evaluation of the filter (what the paper's Table 1 times) is one
     call of the update kernel, ``sys.block.update(t, x, u, theta)`` with
@@ -463,10 +526,10 @@ def ekf(
     >>> robot = fjctl.models.paper_two_link()
     >>> est = ekf(robot, "new", "paper")
     >>> est.ninputs, est.nstates, est.noutputs
-    (6, 72, 12)
+    (6, 44, 12)
     >>> theta = est.block.pack(est.params)
     >>> est.block.update(0.0, est.x0, np.zeros(6), theta).shape
-    (72,)
+    (44,)
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
@@ -512,7 +575,7 @@ def ekf(
         jit=jit,
         compiled_kernels=lambda: compiled_pair(key, factory),
         kernel_key=key,
-        x0=np.concatenate([xh0, P0m.reshape(-1)]),
+        x0=np.concatenate([xh0, covariance_states(P0m)]),
         state_scale=_state_scale(robot, state),
         validators={
             "K": check_positive(f"{name}.K"),

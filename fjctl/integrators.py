@@ -76,7 +76,7 @@ RUNNING, FINISHED, STEP_TOO_SMALL = 0, 1, -1
 #: Compiled helpers the integrator loops call; :mod:`fjctl.fused` copies the
 #: loops into a fused module and gives it these names too.
 _LOOP_HELPERS = (
-    "np", "_rms", "_min_step", "_lu_factor", "_lu_solve", "_change_d",
+    "np", "_rms", "_min_step", "_copy", "_copy2", "_lu_factor", "_lu_solve", "_change_d",
     "RUNNING", "FINISHED", "STEP_TOO_SMALL",
 )
 
@@ -89,6 +89,26 @@ _jit = numba.njit(cache=True, error_model="numpy")
 # systems' modules.  A fused module's wrappers call them and are cached
 # with their code.
 _jit_generic = numba.njit(cache=False, error_model="numpy")
+# Copies written as loops and inlined into the loops: numba compiles an
+# array assigned to a slice (``a[:] = b``, ``K[0] = f``) with a formatted
+# shape-error message, and compiling that string formatting took 12-15 s in
+# every process.
+_jit_inline = numba.njit(cache=True, error_model="numpy", inline="always")
+
+
+@_jit_inline
+def _copy(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[:] = src`` for 1-D arrays of equal length."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@_jit_inline
+def _copy2(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[:, :] = src`` for 2-D arrays of equal shape."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 @_jit
@@ -154,7 +174,7 @@ def rk45_advance(
     n_stages = B.shape[0]
     error_exponent = -1.0 / 5.0  # error estimator of order 4
     if start:
-        f[:] = fun(t, y, TH)
+        _copy(f, fun(t, y, TH))
         h_abs = initial_step(fun, t, y, f, t_bound, max_step, 4, rtol, atol, TH)
         counters[0] += 2
     y_new = np.empty(n)
@@ -176,14 +196,14 @@ def rk45_advance(
             h = t_new - t
             h_abs = abs(h)
             # rk_step: stages in the rows of K, K[0] = f, K[-1] = f_new
-            K[0] = f
+            _copy(K[0], f)
             for s in range(1, n_stages):
                 ys = y.copy()
                 for j in range(s):
                     a = A[s, j] * h
                     if a != 0.0:
                         ys += a * K[j]
-                K[s] = fun(t + C[s] * h, ys, TH)
+                _copy(K[s], fun(t + C[s] * h, ys, TH))
             for i in range(n):
                 acc = 0.0
                 for j in range(n_stages):
@@ -191,7 +211,7 @@ def rk45_advance(
                 y_new[i] = y[i] + h * acc
             f_new = fun(t + h, y_new, TH)
             counters[0] += n_stages
-            K[n_stages] = f_new
+            _copy(K[n_stages], f_new)
             for i in range(n):
                 scale[i] = atol[i] + max(abs(y[i]), abs(y_new[i])) * rtol
                 acc = 0.0
@@ -212,7 +232,7 @@ def rk45_advance(
             step_rejected = True
         t_old_out[k] = t
         t_out[k] = t_new
-        y_old_out[k] = y
+        _copy(y_old_out[k], y)
         for i in range(n):  # Q = K^T P (RK45._dense_output_impl)
             for j in range(P.shape[1]):
                 acc = 0.0
@@ -220,8 +240,8 @@ def rk45_advance(
                     acc += K[s, i] * P[s, j]
                 q_out[k, i, j] = acc
         t = t_new
-        y[:] = y_new
-        f[:] = f_new
+        _copy(y, y_new)
+        _copy(f, f_new)
         if t - t_bound >= 0:
             return FINISHED, k + 1, t, h_abs
     return RUNNING, max_steps, t, h_abs
@@ -357,9 +377,9 @@ def _change_d(D, order, factor):
             for j in range(m):
                 M[i, j] *= M[i - 1, j]
         if which == 0:
-            R[:, :] = M
+            _copy2(R, M)
         else:
-            U[:, :] = M
+            _copy2(U, M)
     RU = np.zeros((m, m))
     for i in range(m):
         for j in range(m):
@@ -374,7 +394,7 @@ def _change_d(D, order, factor):
             if w != 0.0:
                 for i in range(D.shape[1]):
                     new[j, i] += w * D[s, i]
-    D[:m] = new
+    _copy2(D[:m], new)
 
 
 @_jit_generic
@@ -410,8 +430,9 @@ def bdf_advance(
     if start:
         f0 = fun(t, D[0], TH)
         h_abs = initial_step(fun, t, D[0], f0, t_bound, max_step, 1, rtol, atol, TH)
-        D[1] = f0 * h_abs
-        J[:, :] = jac(t, D[0], TH, jac_args)
+        for i in range(n):
+            D[1, i] = f0[i] * h_abs
+        _copy2(J, jac(t, D[0], TH, jac_args))
         counters[0] += 2
         counters[1] += 1
     for k in range(max_steps):
@@ -460,7 +481,7 @@ def bdf_advance(
                     counters[2] += 1
                     have_lu = True
                 # solve_bdf_system: simplified Newton iterations
-                y_new[:] = y_predict
+                _copy(y_new, y_predict)
                 d[:] = 0.0
                 dy_norm_old = -1.0
                 for it in range(_NEWTON_MAXITER):
@@ -488,7 +509,7 @@ def bdf_advance(
                 if not converged:
                     if current_jac:
                         break
-                    J[:, :] = jac(t_new, y_predict, TH, jac_args)
+                    _copy2(J, jac(t_new, y_predict, TH, jac_args))
                     counters[1] += 1
                     have_lu = False
                     current_jac = True
@@ -515,10 +536,12 @@ def bdf_advance(
         t_old_out[k] = t
         t = t_new
         # D^{j+1} y_n = D^j y_n - D^j y_{n-1}; d = D^{k+1} y_n
-        D[order + 2] = d - D[order + 1]
-        D[order + 1] = d
-        for i in range(order, -1, -1):
-            D[i] += D[i + 1]
+        for i in range(n):
+            D[order + 2, i] = d[i] - D[order + 1, i]
+            D[order + 1, i] = d[i]
+        for j in range(order, -1, -1):
+            for i in range(n):
+                D[j, i] += D[j + 1, i]
         if n_equal_steps >= order + 1:
             error_m_norm = np.inf
             error_p_norm = np.inf
@@ -546,7 +569,7 @@ def bdf_advance(
         t_out[k] = t
         h_out[k] = h_abs
         order_out[k] = order
-        d_out[k, : order + 1] = D[: order + 1]
+        _copy2(d_out[k, : order + 1], D[: order + 1])
         if t - t_bound >= 0:
             return FINISHED, k + 1, t, order, n_equal_steps, h_abs, have_lu
     return RUNNING, max_steps, t, order, n_equal_steps, h_abs, have_lu

@@ -547,10 +547,11 @@ def _reference_output(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -
     """Output kernel of :func:`reference_system`: ``[q_d, dq_d, ddq_d]`` at ``t``."""
     qd, dqd, ddqd = trajectory_kernel(t, theta[0], theta[1], theta[2], theta[3], theta[4])
     n = qd.shape[0]
+    # element loops, not slice assignments: numba compiles the shape-error
+    # message of every slice assignment (string formatting, seconds)
     out = np.empty(3 * n)
-    out[:n] = qd
-    out[n : 2 * n] = dqd
-    out[2 * n :] = ddqd
+    for i in range(n):
+        out[i], out[n + i], out[2 * n + i] = qd[i], dqd[i], ddqd[i]
     return out
 
 

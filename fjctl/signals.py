@@ -29,8 +29,8 @@ def _pulse_output(t, x, u, theta):
     n = link.shape[0]
     out = np.zeros(2 * n)
     if window[0] <= t < window[1]:
-        out[:n] = link
-        out[n:] = motor
+        for i in range(n):  # not slice assignments (see reference._reference_output)
+            out[i], out[n + i] = link[i], motor[i]
     return out
 
 

@@ -8,11 +8,12 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 import fjctl
-from fjctl.ekf import ekf, ekf_signal_labels, initial_estimate
+from fjctl.ekf import covariance_matrix, covariance_states, ekf, ekf_signal_labels, initial_estimate
 from fjctl.plant import plant
 
 N = 2
 M4 = 4 * N
+NP = M4 * (M4 + 1) // 2  # covariance states: the upper triangle of P
 VARIANTS = [("conventional", "exact"), ("new", "exact"), ("new", "paper")]
 
 
@@ -60,7 +61,8 @@ def test_signals_params_and_initial_state(robot, state):
                                 "u[0]", "u[1]"]
     assert est.state_labels[:M4] == [f"xhat[{i}]" for i in range(M4)]
     assert est.state_labels[M4] == "P[0,0]" and est.state_labels[M4 + 1] == "P[0,1]"
-    assert est.nstates == M4 + M4 * M4
+    assert est.state_labels[M4 + M4] == "P[1,1]" and est.state_labels[-1] == f"P[{M4 - 1},{M4 - 1}]"
+    assert est.nstates == M4 + NP
     assert est.output_labels == labels["outputs"]
     expected_out = 4 * N if state == "conventional" else 6 * N
     assert est.noutputs == expected_out
@@ -68,7 +70,8 @@ def test_signals_params_and_initial_state(robot, state):
     assert set(est.params) == {f"obs.{k}" for k in ("p", "K", "J", "scale", "Q", "R")}
     assert_array_equal(est.params["obs.Q"], np.eye(M4))  # Section 7.2: Q = I
     assert_array_equal(est.params["obs.R"], np.eye(2 * N))  # R = I
-    assert_array_equal(est.x0, np.concatenate([np.zeros(M4), np.eye(M4).ravel()]))  # P(0) = I
+    assert_array_equal(covariance_matrix(est.x0[M4:], M4), np.eye(M4))  # P(0) = I
+    assert_array_equal(est.x0[:M4], np.zeros(M4))
     assert est.block.feedthrough is False
 
 
@@ -76,7 +79,24 @@ def test_covariance_shorthands(robot):
     est = ekf(robot, Q=2.0, R=np.arange(1.0, 5.0), P0=np.full(M4, 3.0))
     assert_array_equal(est.params["ekf.Q"], 2.0 * np.eye(M4))
     assert_array_equal(est.params["ekf.R"], np.diag(np.arange(1.0, 5.0)))
-    assert_array_equal(est.x0[M4:].reshape(M4, M4), 3.0 * np.eye(M4))
+    assert_array_equal(covariance_matrix(est.x0[M4:], M4), 3.0 * np.eye(M4))
+
+
+def test_covariance_states_round_trip():
+    rng = np.random.default_rng(11)
+    P = np.stack([_spd(rng, M4) for _ in range(3)])
+    states = covariance_states(P)
+    assert states.shape == (3, NP)
+    labels = ekf_signal_labels(N)["states"][M4:]
+    for k, label in enumerate(labels):  # state P[i,j] holds P[i, j], i <= j
+        i, j = (int(v) for v in label[2:-1].split(","))
+        assert i <= j
+        assert_array_equal(states[:, k], P[:, i, j])
+    assert_array_equal(covariance_matrix(states, M4), P)
+    with pytest.raises(ValueError, match="P must have shape"):
+        covariance_states(np.ones((3, 4)))
+    with pytest.raises(ValueError, match="states must have 36 entries"):
+        covariance_matrix(np.ones(35), M4)
 
 
 def test_initial_estimate(robot):
@@ -114,31 +134,20 @@ def test_update_matches_equations(robot, state, form, seed, loops):
     theta = est.block.pack(est.params)
     form_used = "exact" if state == "conventional" else form
     update, _ = _ekf_kernels(robot.kernels(jit=False), state, form_used, loops=loops)
-    rhs = update(0.0, np.concatenate([x, P.ravel()]), np.concatenate([y, u]), theta)
+    rhs = update(0.0, np.concatenate([x, covariance_states(P)]), np.concatenate([y, u]), theta)
     dx, dP = _reference_rhs(robot, state, form, x, P, y, u, Q, R)
     # Round-off only: different summation orders and products with H written out.
+    assert rhs.shape == (M4 + NP,)
     assert_allclose(rhs[:M4], dx, rtol=1e-12, atol=1e-12 * np.abs(dx).max())
-    assert_allclose(rhs[M4:].reshape(M4, M4), dP, rtol=1e-12, atol=1e-12 * np.abs(dP).max())
-    assert_array_equal(rhs[M4:].reshape(M4, M4), rhs[M4:].reshape(M4, M4).T)  # exactly
-
-
-def test_update_uses_symmetric_part_of_P(robot):
-    rng = np.random.default_rng(3)
-    est = ekf(robot, "new", "exact")
-    theta = est.block.pack(est.params)
-    x, P = _random_state(robot, rng, "new"), _spd(rng, M4)
-    A = rng.normal(size=(M4, M4))
-    u = rng.normal(size=3 * N)
-    sym = est.block.update(0.0, np.concatenate([x, P.ravel()]), u, theta)
-    skewed = est.block.update(0.0, np.concatenate([x, (P + 1e-3 * (A - A.T)).ravel()]), u, theta)
-    assert_allclose(skewed, sym, rtol=1e-12, atol=1e-12 * np.abs(sym).max())
+    assert_allclose(covariance_matrix(rhs[M4:], M4), dP, rtol=1e-12,
+                    atol=1e-12 * np.abs(dP).max())
 
 
 def test_conventional_paper_is_exact(robot):
     """(40) as printed is the exact derivative of (39): both forms give one filter."""
     rng = np.random.default_rng(4)
     a, b = ekf(robot, "conventional", "exact"), ekf(robot, "conventional", "paper")
-    X = np.concatenate([_random_state(robot, rng, "conventional"), _spd(rng, M4).ravel()])
+    X = np.concatenate([_random_state(robot, rng, "conventional"), covariance_states(_spd(rng, M4))])
     u = rng.normal(size=3 * N)
     theta = a.block.pack(a.params)
     assert_array_equal(a.block.update(0.0, X, u, theta), b.block.update(0.0, X, u, theta))
@@ -149,7 +158,7 @@ def test_new_state_outputs(robot):
     rng = np.random.default_rng(5)
     est = ekf(robot, "new")
     x_conv = _random_state(robot, rng, "conventional")
-    X = np.concatenate([robot.conventional_to_new(x_conv), np.eye(M4).ravel()])
+    X = np.concatenate([robot.conventional_to_new(x_conv), covariance_states(np.eye(M4))])
     out = est.block.output(0.0, X, np.zeros(3 * N), est.block.pack(est.params))
     assert_allclose(out[:M4], X[:M4], rtol=0, atol=0)
     # (3): q_hat = theta_hat + Z_hat/K, dq_hat = dtheta_hat + dZ_hat/K
@@ -170,7 +179,7 @@ def test_jit_matches_interpreted(robot, state, form):
     plain, fast = ekf(robot, state, form), ekf(robot, state, form, jit=True)
     theta = plain.block.pack(plain.params)
     for _ in range(3):
-        X = np.concatenate([_random_state(robot, rng, state), _spd(rng, M4, 5.0).ravel()])
+        X = np.concatenate([_random_state(robot, rng, state), covariance_states(_spd(rng, M4, 5.0))])
         u = rng.normal(size=3 * N)
         ref = plain.block.update(0.0, X, u, theta)
         assert_allclose(fast.block.update(0.0, X, u, theta), ref, rtol=1e-12,
@@ -185,12 +194,12 @@ def test_jit_matches_interpreted(robot, state, form):
 def test_params_override_takes_effect(robot):
     rng = np.random.default_rng(8)
     est = ekf(robot, "new", "paper")
-    X = np.concatenate([_random_state(robot, rng, "new"), np.eye(M4).ravel()])
+    X = np.concatenate([_random_state(robot, rng, "new"), covariance_states(np.eye(M4))])
     u = rng.normal(size=3 * N)
     base = est.updfcn(0.0, X, u, {})
     scaled = est.updfcn(0.0, X, u, {"ekf.Q": 3.0 * np.eye(M4)})
     # Q enters (43) additively: the covariance rate moves by exactly 2 I.
-    assert_allclose((scaled - base)[M4:].reshape(M4, M4), 2.0 * np.eye(M4), atol=1e-9)
+    assert_allclose(covariance_matrix((scaled - base)[M4:], M4), 2.0 * np.eye(M4), atol=1e-9)
     assert_array_equal(scaled[:M4], base[:M4])
     # R enters through the gain (44): halving R doubles the innovation term of (42).
     f = robot.dynamics(X[:M4], u[2 * N :], state="new")
@@ -309,7 +318,7 @@ def runs(robot):
         )
         # Absolute tolerances in each state's own units (Z = K (q - theta) is 1e4 times
         # an angle), so both coordinates ask the solver for the same accuracy.
-        atol = 1e-9 * np.concatenate([np.ones(M4), scale, np.outer(scale, scale).ravel()])
+        atol = 1e-9 * np.concatenate([np.ones(M4), scale, covariance_states(np.outer(scale, scale))])
         res = ct.input_output_response(
             loop, T, U, np.concatenate([P_sys.x0, est.x0]), return_x=True,
             solve_ivp_method="LSODA", solve_ivp_kwargs={"rtol": 1e-7, "atol": atol},
@@ -321,7 +330,7 @@ def runs(robot):
             "e_dq": np.linalg.norm(y[N : 2 * N] - y[3 * N :], axis=0),
             "q_hat": y[2 * N : 3 * N],
             "dq_hat": y[3 * N :],
-            "P": res.states[M4 + M4 :].T.reshape(-1, M4, M4),
+            "P": covariance_matrix(res.states[M4 + M4 :].T, M4),
         }
     return out
 
@@ -342,10 +351,10 @@ def test_converges_from_wrong_estimate(runs, state, form):
 
 @pytest.mark.parametrize(("state", "form"), VARIANTS)
 def test_covariance_stays_spd(runs, state, form):
+    # P is symmetric by construction (its upper triangle is the state); the
+    # Riccati flow (43) must keep it positive definite along the run.
     P = runs[state, form]["P"]
-    asym = np.abs(P - P.transpose(0, 2, 1)).max(axis=(1, 2)) / np.abs(P).max(axis=(1, 2))
-    assert asym.max() < 1e-12
-    assert np.linalg.eigvalsh(0.5 * (P + P.transpose(0, 2, 1))).min() > 0.0
+    assert np.linalg.eigvalsh(P).min() > 0.0
 
 
 def test_conventional_and_new_exact_coincide(runs):
