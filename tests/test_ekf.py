@@ -147,7 +147,8 @@ def test_conventional_paper_is_exact(robot):
     """(40) as printed is the exact derivative of (39): both forms give one filter."""
     rng = np.random.default_rng(4)
     a, b = ekf(robot, "conventional", "exact"), ekf(robot, "conventional", "paper")
-    X = np.concatenate([_random_state(robot, rng, "conventional"), covariance_states(_spd(rng, M4))])
+    X = np.concatenate([_random_state(robot, rng, "conventional"),
+                        covariance_states(_spd(rng, M4))])
     u = rng.normal(size=3 * N)
     theta = a.block.pack(a.params)
     assert_array_equal(a.block.update(0.0, X, u, theta), b.block.update(0.0, X, u, theta))
@@ -179,7 +180,8 @@ def test_jit_matches_interpreted(robot, state, form):
     plain, fast = ekf(robot, state, form), ekf(robot, state, form, jit=True)
     theta = plain.block.pack(plain.params)
     for _ in range(3):
-        X = np.concatenate([_random_state(robot, rng, state), covariance_states(_spd(rng, M4, 5.0))])
+        X = np.concatenate([_random_state(robot, rng, state),
+                            covariance_states(_spd(rng, M4, 5.0))])
         u = rng.normal(size=3 * N)
         ref = plain.block.update(0.0, X, u, theta)
         assert_allclose(fast.block.update(0.0, X, u, theta), ref, rtol=1e-12,
@@ -318,7 +320,8 @@ def runs(robot):
         )
         # Absolute tolerances in each state's own units (Z = K (q - theta) is 1e4 times
         # an angle), so both coordinates ask the solver for the same accuracy.
-        atol = 1e-9 * np.concatenate([np.ones(M4), scale, covariance_states(np.outer(scale, scale))])
+        atol = 1e-9 * np.concatenate([np.ones(M4), scale,
+                                      covariance_states(np.outer(scale, scale))])
         res = ct.input_output_response(
             loop, T, U, np.concatenate([P_sys.x0, est.x0]), return_x=True,
             solve_ivp_method="LSODA", solve_ivp_kwargs={"rtol": 1e-7, "atol": atol},

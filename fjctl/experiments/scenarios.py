@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ..ekf import covariance_matrix
 from ..models import paper_two_link
 from ..robot import FlexibleJointRobot
 from .analysis import (
@@ -261,9 +262,10 @@ def _timing_samples(run: RunResult) -> dict[str, np.ndarray]:
     samples: dict[str, np.ndarray] = {}
     for name, state, _jac, _label in EKF_VARIANTS:
         x = run.final_states[name]
-        m = int(round((-1.0 + np.sqrt(1.0 + 4.0 * x.size)) / 2.0))  # x = [xhat (m), P (m*m)]
+        # x = [xhat (m), upper triangle of P (m (m + 1) / 2)]
+        m = int(round((-3.0 + np.sqrt(9.0 + 8.0 * x.size)) / 2.0))
         samples.setdefault(f"{state}_xhat", x[:m])
-        samples.setdefault(f"{state}_P", x[m:].reshape(m, m))
+        samples.setdefault(f"{state}_P", covariance_matrix(x[m:], m))
     theta_m = run["theta"][:, -1] + run["n_theta"][:, -1]
     samples["u"] = np.concatenate([theta_m, run["dtheta"][:, -1], run["u"][:, -1]])
     return samples

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..ekf import ekf
+from ..ekf import covariance_states, ekf
 from ..robot import FlexibleJointRobot
 
 __all__ = ["time_ekf_evaluations"]
@@ -46,7 +46,7 @@ def _case_state(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(x, u)`` of a filter of kind ``state``: estimate, covariance and inputs."""
     xhat, P, u = samples[f"{state}_xhat"], samples[f"{state}_P"], samples["u"]
-    return np.concatenate([xhat, P.reshape(-1)]), np.asarray(u, dtype=float)
+    return np.concatenate([xhat, covariance_states(P)]), np.asarray(u, dtype=float)
 
 
 def _dispatch_baseline(
