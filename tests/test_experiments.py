@@ -257,6 +257,12 @@ def test_plan_groups_runs_by_structure_and_validates_sections():
     requests = [r for t in full for r in t.requests]
     assert len(requests) == len(set(requests)) == 11
     assert [t.cost for t in full] == sorted((t.cost for t in full), reverse=True)
+    # a section is analysed as soon as the tasks tagged with it are done: those
+    # must be exactly the tasks a reproduction of that section alone plans
+    for section in ("7.1", "7.2", "7.3"):
+        tagged = {t.name for t in plan(CFG) if section in t.sections}
+        assert tagged == {t.name for t in plan(CFG, [section])}
+        assert all(t.sections == (section,) for t in plan(CFG, [section]))
 
 
 @pytest.mark.slow

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from ..models import paper_two_link
@@ -82,12 +82,16 @@ class Task:
         comparison run, whose compiled filters it reuses).
     cost : float
         Rough relative cost, to start the longest tasks first.
+    sections : tuple of str
+        The sections whose scenarios use these runs: a section can be
+        analysed (and its figures drawn) once all its tasks are done.
     """
 
     name: str
     requests: tuple[RunRequest, ...]
     timing: bool = False
     cost: float = 1.0
+    sections: tuple[str, ...] = ()
 
 
 def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
@@ -118,24 +122,31 @@ def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
         reqs = [RunRequest("tracking", rbf, with_ekf=True)]
         if cfg.variants:
             reqs.append(RunRequest("tracking", rbf, with_ekf=True, reading="per_sample"))
-        tasks.append(Task("SMC+RBF+EKF", tuple(reqs), cost=4.0 + 3.0 * cfg.variants))
+        tasks.append(Task("SMC+RBF+EKF", tuple(reqs), cost=4.0 + 3.0 * cfg.variants,
+                          sections=_among(wanted, "7.2", "7.3")))
     if "7.2" in wanted:
         reqs = [RunRequest("ekf_comparison"), RunRequest("ekf_comparison", plant_scale=1.0)]
         if cfg.variants:
             reqs.append(RunRequest("ekf_comparison", reading="per_sample"))
-        tasks.append(Task("EKF comparison", tuple(reqs), timing=True, cost=3.0))
+        tasks.append(Task("EKF comparison", tuple(reqs), timing=True, cost=3.0,
+                          sections=("7.2",)))
     if "7.1" in wanted:
         plain = tuple(RunRequest("tracking", ControllerSpec("smc", eps_s=e))
                       for e in cfg.eps_s_values)
-        tasks.append(Task("SMC", plain, cost=2.0))
+        tasks.append(Task("SMC", plain, cost=2.0, sections=("7.1",)))
     if wanted & {"7.1", "7.2"}:
-        tasks.append(Task("SMC+RBF", (RunRequest("tracking", rbf),), cost=1.5))
+        tasks.append(Task("SMC+RBF", (RunRequest("tracking", rbf),), cost=1.5,
+                          sections=_among(wanted, "7.1", "7.2")))
     if "7.3" in wanted:
         tasks.append(Task("SMC+DO", (RunRequest("tracking", ControllerSpec("smc_do")),),
-                          cost=1.2))
+                          cost=1.2, sections=("7.3",)))
         tasks.append(Task("SPC+FFC", (RunRequest("tracking", ControllerSpec("spc_ffc")),),
-                          cost=1.0))
+                          cost=1.0, sections=("7.3",)))
     return sorted(tasks, key=lambda t: -t.cost)
+
+
+def _among(wanted: set[str], *sections: str) -> tuple[str, ...]:
+    return tuple(s for s in sections if s in wanted)
 
 
 def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None) -> RunCache:
@@ -157,6 +168,7 @@ def execute(
     jobs: int = 1,
     progress: Progress = print,
     numba_opt: int | None = None,
+    task_done: Callable[[Task, RunCache], None] | None = None,
 ) -> RunCache:
     """Simulate every run of ``tasks``; return them in one cache.
 
@@ -177,6 +189,11 @@ def execute(
         once, at import, so a level other than this process's runs the tasks
         in worker processes started with ``NUMBA_OPT`` set (also for
         ``jobs=1``).  Default: this process's level.
+    task_done : callable, optional
+        ``task_done(task, cache)`` is called in this process as each task
+        finishes (in the order they finish), with the cache of every run
+        done so far: a caller can analyse a section while the workers
+        simulate the next.
 
     Returns
     -------
@@ -191,7 +208,7 @@ def execute(
         # variable set for the pool's lifetime, then restore this process's.
         os.environ["NUMBA_OPT"] = str(numba_opt)
         try:
-            return _execute_in_pool(tasks, cfg, max(1, jobs), cache)
+            return _execute_in_pool(tasks, cfg, max(1, jobs), cache, task_done)
         finally:
             if saved is None:
                 del os.environ["NUMBA_OPT"]
@@ -201,20 +218,28 @@ def execute(
         for task in tasks:
             progress(f"[{task.name}]")
             cache.update(_run_task(task, cfg, progress))
+            if task_done is not None:
+                task_done(task, cache)
         return cache
-    return _execute_in_pool(tasks, cfg, jobs, cache)
+    return _execute_in_pool(tasks, cfg, jobs, cache, task_done)
 
 
 def _execute_in_pool(
-    tasks: Sequence[Task], cfg: Section7Config, jobs: int, cache: RunCache
+    tasks: Sequence[Task],
+    cfg: Section7Config,
+    jobs: int,
+    cache: RunCache,
+    task_done: Callable[[Task, RunCache], None] | None = None,
 ) -> RunCache:
     # "spawn": a fresh interpreter per worker; forking a process that has
     # initialised LLVM and numba's threads is not safe.
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-        futures = [pool.submit(_run_task, task, cfg) for task in tasks]
-        for future in futures:
+        futures = {pool.submit(_run_task, task, cfg): task for task in tasks}
+        for future in as_completed(futures):
             cache.update(future.result())
+            if task_done is not None:
+                task_done(futures[future], cache)
     return cache
 
 

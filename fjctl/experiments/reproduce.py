@@ -11,12 +11,15 @@ from typing import Any
 
 from .config import Section7Config
 from .figures import write_figures
-from .plan import SECTIONS, execute, numba_opt_level, plan
+from .plan import SECTIONS, Task, execute, numba_opt_level, plan
 from .report import machine, write_outputs
-from .runner import Progress
+from .runner import Progress, RunCache
 from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
 
 __all__ = ["reproduce"]
+
+#: The argument of :func:`write_figures` that takes each section's results.
+_FIGURE_ARG = {"7.1": "s71", "7.2": "s72", "7.3": "s73"}
 
 
 def reproduce(
@@ -74,19 +77,35 @@ def reproduce(
     tasks = plan(cfg, wanted)
     opt = numba_opt_level() if numba_opt is None else numba_opt
     progress(f"numba optimisation level {opt}")
-    cache = execute(tasks, cfg, jobs=jobs, progress=progress, numba_opt=numba_opt)
-    sim_done = time.perf_counter()
-    progress(f"simulations done in {sim_done - start:.1f} s")
 
     def say(line: str) -> None:
         # The scenario functions find every run cached; keep their headers.
         if not line.startswith("  "):
             progress(line)
 
-    s71 = scenario_7_1(config=cfg, cache=cache, progress=say) if "7.1" in wanted else None
-    s72 = scenario_7_2(config=cfg, cache=cache, progress=say) if "7.2" in wanted else None
-    s73 = scenario_7_3(config=cfg, cache=cache, progress=say) if "7.3" in wanted else None
-    figures = write_figures(out, s71, s72, s73, formats=tuple(formats))
+    scenario_of = {"7.1": scenario_7_1, "7.2": scenario_7_2, "7.3": scenario_7_3}
+    waiting = {s: {t.name for t in tasks if s in t.sections} for s in wanted}
+    done: dict[str, Any] = {}
+    figures: list[Path] = []
+
+    def analyse_ready(task: Task | None, cache: RunCache) -> None:
+        # A section is analysed, and its figures drawn, as soon as its runs
+        # are in: with worker processes that overlaps the slowest tasks.
+        for section in wanted:
+            if task is not None:
+                waiting[section].discard(task.name)
+            if not waiting[section] and section not in done:
+                done[section] = scenario_of[section](config=cfg, cache=cache, progress=say)
+                figures.extend(write_figures(out, **{_FIGURE_ARG[section]: done[section]},
+                                             formats=tuple(formats)))
+
+    cache = execute(tasks, cfg, jobs=jobs, progress=progress, numba_opt=numba_opt,
+                    task_done=analyse_ready)
+    sim_done = time.perf_counter()
+    progress(f"simulations done in {sim_done - start:.1f} s")
+    analyse_ready(None, cache)
+    s71, s72, s73 = (done.get(s) for s in SECTIONS)
+    figures.sort()
     progress(f"wrote {len(figures)} figure files to {out}")
     runs = cache.runs()
     total = time.perf_counter() - start
