@@ -88,9 +88,13 @@ def reproduce(
     done: dict[str, Any] = {}
     figures: list[Path] = []
 
+    finished = [start]  # when the last task finished
+
     def analyse_ready(task: Task | None, cache: RunCache) -> None:
         # A section is analysed, and its figures drawn, as soon as its runs
         # are in: with worker processes that overlaps the slowest tasks.
+        if task is not None:
+            finished[0] = time.perf_counter()
         for section in wanted:
             if task is not None:
                 waiting[section].discard(task.name)
@@ -101,7 +105,7 @@ def reproduce(
 
     cache = execute(tasks, cfg, jobs=jobs, progress=progress, numba_opt=numba_opt,
                     task_done=analyse_ready)
-    sim_done = time.perf_counter()
+    sim_done = finished[0]
     progress(f"simulations done in {sim_done - start:.1f} s")
     analyse_ready(None, cache)
     s71, s72, s73 = (done.get(s) for s in SECTIONS)
