@@ -27,7 +27,20 @@ _SCRIPT = textwrap.dedent(
     """
     import json, sys
     import numpy as np
+    from numba.core import event
     import fjctl
+
+    compiled_names = []
+
+    class Names(event.Listener):
+        def on_start(self, ev):
+            d = ev.data["dispatcher"]
+            compiled_names.append(getattr(d, "py_func", d).__qualname__)
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", Names())
     from fjctl.baselines import spc_ffc_controller
     from fjctl.closedloop import SolverSettings, closed_loop, closed_loop_x0, simulate
     from fjctl.fused import fuse
@@ -40,6 +53,7 @@ _SCRIPT = textwrap.dedent(
     dx = fused._rhs(0.1, x0, np.zeros(0))
     # the compiled BDF (fjctl.integrators) copied into the fused module
     resp = simulate(loop, 0.02, x0, solver=SolverSettings("BDF"))
+    simulate(loop, 0.002, x0, solver=SolverSettings("RK45"))
     stats = [fused._compiled[name].stats for name in ("fused_eval", "fused_bdf_advance")]
     # helpers inlined into the solver's loop are never compiled apart
     inlined = [fused._compiled[name].stats for name in ("fused_initial_step",
@@ -50,6 +64,9 @@ _SCRIPT = textwrap.dedent(
         "misses": [sum(s.cache_misses.values()) for s in stats],
         "inlined": [sum(s.cache_hits.values()) + sum(s.cache_misses.values()) for s in inlined],
         "dx": dx.tolist(),
+        # numba's formatted shape-error message of a slice assignment
+        "shape_error_message": any("raise_with_shape_context" in n for n in compiled_names),
+        "compiled": len(compiled_names),
         "x_end": resp.states[:, -1].tolist(),
     }))
     """
@@ -81,6 +98,9 @@ def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
     assert all(m >= 1 for m in first["misses"]) and not any(first["hits"])
     assert all(h >= 1 for h in second["hits"]) and not any(second["misses"])
     assert not any(first["inlined"]) and not any(second["inlined"])
+    # compiled code copies arrays element by element: compiling the formatted
+    # error message of a slice assignment took 12-15 s in every process
+    assert first["compiled"] > 0 and not first["shape_error_message"]
     # the cached machine code computes the same right-hand side and solution
     np.testing.assert_allclose(second["dx"], first["dx"], rtol=1e-12, atol=0.0)
     np.testing.assert_allclose(second["x_end"], first["x_end"], rtol=1e-12, atol=0.0)
