@@ -59,7 +59,15 @@ from .blocks import compiled as compiled_kernel
 from .gains import PAPER_GAINS, PaperGains
 from .robot import FlexibleJointRobot
 from .saturation import saturation_code
-from .smc import _FAST_KEYS, _MODEL_KEYS, _SLOW_KEYS, _fast_stage, _jitable, _slow_stage
+from .smc import (
+    _FAST_KEYS,
+    _MODEL_KEYS,
+    _SLOW_KEYS,
+    _fast_stage,
+    _jitable,
+    _kernels_from_evaluate,
+    _slow_stage,
+)
 
 __all__ = ["smc_do_controller", "spc_ffc_controller", "spc_ffc_default_gains"]
 
@@ -72,15 +80,21 @@ def _split(u: Any, n: int) -> tuple[Any, ...]:
 
 def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any, Any]:
     layout = (*_MODEL_KEYS, *_SLOW_KEYS, *_FAST_KEYS, "K_o") + (("tau_f",) if filtered else ())
-    slow = _slow_stage(rk, kind, False, layout)
-    fast = _fast_stage(rk, kind, False, filtered, layout)
+    slow = _slow_stage(rk, kind)
+    fast = _fast_stage(rk, kind)
     mass_matrix, coriolis, gravity = rk.scaled_mass_matrix, rk.coriolis_matrix, rk.gravity
     matvec = rk.matvec
+    i_a, i_b, i_eps, i_fac = (layout.index(k) for k in _SLOW_KEYS)
+    i_af, i_epsp, i_kp, i_kd, i_facf = (layout.index(k) for k in _FAST_KEYS)
     i_ko = layout.index("K_o")
+    i_tau = layout.index("tau_f") if filtered else -1
 
-    def run(x, u, theta):
+    @_jitable
+    def evaluate(t, x, u, theta):
         p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
         n = k.shape[0]
+        no_nodes = np.zeros((2, 0))  # the paper's SMC: no RBF networks
+        tau = theta[i_tau] if filtered else np.zeros(0)
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, th, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[5 * n : 6 * n], u[6 * n :]
         sigma = x[:n]
@@ -89,30 +103,20 @@ def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any, Any]:
             mass_j[i, i] += j[i]
         # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
         d_hat = theta[i_ko] * (matvec(mass_j, dq) - sigma)
-        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, theta)
+        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale, theta[i_a],
+                                  theta[i_b], theta[i_eps], theta[i_fac], no_nodes, j, j)
         u_s = u_s0 - d_hat
         # x = [sigma, w]: w is the filtered-derivative state of h_s (if any)
-        u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, theta)
+        u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, p, k, j, scale,
+                                       theta[i_af], theta[i_epsp], theta[i_kp], theta[i_kd],
+                                       theta[i_facf], no_nodes, k, k, tau)
         torque = u_s + u_f
         c_t = scale[1] * coriolis(q, dq, p).T.copy()
         dsigma = torque + matvec(c_t, dq) - scale[2] * gravity(q, p) + d_hat
-        return torque, u_s, u_f, s_s, s_f, eta, d_hat, e, np.concatenate((dsigma, dw))
+        return (np.concatenate((dsigma, dw)),
+                np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e)))
 
-    # shared by update and output: callable from compiled code
-    run = _jitable(run)
-
-    def update(t, x, u, theta):
-        return run(x, u, theta)[8]
-
-    def output(t, x, u, theta):
-        torque, u_s, u_f, s_s, s_f, eta, d_hat, e, _ = run(x, u, theta)
-        return np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e))
-
-    def evaluate(t, x, u, theta):
-        torque, u_s, u_f, s_s, s_f, eta, d_hat, e, dx = run(x, u, theta)
-        return dx, np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e))
-
-    return update, output, evaluate
+    return _kernels_from_evaluate(evaluate)
 
 
 def smc_do_controller(

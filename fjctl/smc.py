@@ -326,159 +326,174 @@ def _index(layout: tuple[str, ...], key: str) -> int:
     return layout.index(key) if key in layout else -1
 
 
-def _slow_stage(rk: Any, kind: int, use_rbf: bool, layout: tuple[str, ...]) -> Any:
-    """``stage(weights, qd, dqd, ddqd, q, dq, theta)`` -> outputs of :func:`slow_law`."""
+def _slow_stage(rk: Any, kind: int) -> Any:
+    """``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps, factor, centres,
+    width, gain)`` -> outputs of :func:`slow_law`, with ``M + J`` and the bias of the
+    nominal model.
+
+    The stages take arrays, not the parameter tuple: with the tuple of ~20
+    parameter arrays passed down through them, numba compiled the composite
+    controller's kernel in 9.3 s instead of 6.3 s (measured in one process).
+    """
     mass_matrix, bias = rk.scaled_mass_matrix, rk.bias
-    # Tuple indices must be compile-time constants for numba: plain ints here.
-    i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
-    i_t, i_u, i_g = (_index(layout, k) for k in _RBF_S_KEYS)
 
     @_jitable
-    def stage(weights, qd, dqd, ddqd, q, dq, theta):
-        p, j, scale = theta[0], theta[2], theta[3]
-        if use_rbf:
-            centres, width, gain = theta[i_t], theta[i_u], theta[i_g]
-        else:  # m = 0 nodes: no compensation, no weight states
-            centres, width, gain = np.zeros((2, 0)), j, j
+    def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps, factor, centres, width,
+              gain):
         mass_j = mass_matrix(q, p, scale)
         for i in range(j.shape[0]):
             mass_j[i, i] += j[i]
-        return slow_law(
-            qd, dqd, ddqd, q, dq, weights, mass_j, bias(q, dq, p, scale),
-            theta[i_a], theta[i_b], theta[i_eps], kind, theta[i_fac], centres, width, gain,
-        )
+        return slow_law(qd, dqd, ddqd, q, dq, weights, mass_j, bias(q, dq, p, scale), A, B,
+                        eps, kind, factor, centres, width, gain)
 
     return stage
 
 
-def _fast_stage(
-    rk: Any, kind: int, use_rbf: bool, filtered: bool, layout: tuple[str, ...]
-) -> Any:
-    """``stage(weights, w, q, dq, theta_m, dtheta_m, u_s, theta)`` -> fast outputs + ``dw``."""
+def _fast_stage(rk: Any, kind: int) -> Any:
+    """``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A, eps_prime, K_p, K_d,
+    factor, centres, width, gain, tau)`` -> outputs of :func:`fast_law` and ``dw``.
+
+    ``tau`` holds the time constants of the ``h_s`` filter, or is empty in the
+    ``"dZ"`` mode (no filter states ``w``; ``dh_s/dt`` neglected).
+    """
     slow_manifold = rk.slow_manifold
-    i_a, i_eps, i_kp, i_kd, i_fac = (_index(layout, k) for k in _FAST_KEYS)
-    i_t, i_u, i_g = (_index(layout, k) for k in _RBF_F_KEYS)
-    i_tau = _index(layout, _TAU_KEY)
 
     @_jitable
-    def stage(weights, w, q, dq, th, dth, u_s, theta):
-        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+    def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A, eps_prime, K_p, K_d, factor,
+              centres, width, gain, tau):
+        n = k.shape[0]
         hs = slow_manifold(q, dq, u_s, p, j, scale)
-        if filtered:
-            rate = (hs - w) / theta[i_tau]
-            dw = rate
-        else:  # "dZ": dh_s/dt neglected, no filter states
-            rate = np.zeros(hs.shape[0])
-            dw = np.zeros(0)
-        if use_rbf:
-            centres, width, gain = theta[i_t], theta[i_u], theta[i_g]
-        else:
-            centres, width, gain = np.zeros((2, 0)), k, k
+        Z, dZ, j_mu, rate = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
+        dw = np.empty(tau.shape[0])
+        for i in range(n):
+            Z[i] = k[i] * (q[i] - th[i])
+            dZ[i] = k[i] * (dq[i] - dth[i])
+            j_mu[i] = j[i] / k[i]
+        for i in range(tau.shape[0]):
+            rate[i] = (hs[i] - w[i]) / tau[i]
+            dw[i] = rate[i]
         u_f, s_f, eta, comp, d_weights = fast_law(
-            k * (q - th), k * (dq - dth), hs, rate, weights,
-            theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], kind, theta[i_fac],
-            j / k, centres, width, gain,
+            Z, dZ, hs, rate, weights, A, eps_prime, K_p, K_d, kind, factor, j_mu, centres,
+            width, gain,
         )
         return u_f, s_f, eta, comp, d_weights, dw
 
     return stage
 
 
-def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any, Any]:
-    layout = _layout(True, False, use_rbf, False)
-    slow = _slow_stage(rk, kind, use_rbf, layout)
+def _rbf_settings(use_rbf: bool, layout: tuple[str, ...], keys: tuple[str, ...]) -> Any:
+    """``select(theta)`` -> ``(centres, width, gain)`` of one network, or an empty network."""
+    i_t, i_u, i_g = (_index(layout, key) for key in keys)
+
+    @_jitable
+    def select(theta):
+        if use_rbf:
+            return theta[i_t], theta[i_u], theta[i_g]
+        j = theta[2]  # m = 0 nodes: no compensation, no weight states
+        return np.zeros((2, 0)), j, j
+
+    return select
+
+
+def _kernels_from_evaluate(evaluate: Any) -> tuple[Any, Any, Any]:
+    """``(update, output, evaluate)`` of a block from its one-pass ``evaluate``.
+
+    ``evaluate(t, x, u, theta)`` returns ``(dx/dt, y)``; it must be jitable
+    (:func:`numba.extending.register_jitable`) for compiled ``update`` and
+    ``output``.  A fused diagram calls ``evaluate`` itself.
+    """
 
     def update(t, x, u, theta):
-        n = theta[2].shape[0]
-        res = slow(x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta)
-        return res[4]
+        return evaluate(t, x, u, theta)[0]
 
+    def output(t, x, u, theta):
+        return evaluate(t, x, u, theta)[1]
+
+    return update, output, evaluate
+
+
+def _fast_indices(layout: tuple[str, ...]) -> tuple[int, ...]:
+    """Positions of ``A_f, eps_prime, K_p, K_d, sat_factor_f, tau_f`` in ``theta``."""
+    return tuple(_index(layout, k) for k in (*_FAST_KEYS, _TAU_KEY))
+
+
+def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any, Any]:
+    layout = _layout(True, False, use_rbf, False)
+    slow = _slow_stage(rk, kind)
+    network = _rbf_settings(use_rbf, layout, _RBF_S_KEYS)
+    i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
+
+    @_jitable
     def evaluate(t, x, u, theta):
-        n = theta[2].shape[0]
+        p, j, scale = theta[0], theta[2], theta[3]
+        n = j.shape[0]
+        centres, width, gain = network(theta)
         u_s, s_s, comp, e, dw = slow(
-            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta
+            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], p, j,
+            scale, theta[i_a], theta[i_b], theta[i_eps], theta[i_fac], centres, width, gain,
         )
         return dw, np.concatenate((u_s, s_s, comp, e))
 
-    def output(t, x, u, theta):
-        n = theta[2].shape[0]
-        u_s, s_s, comp, e, _ = slow(
-            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], theta
-        )
-        return np.concatenate((u_s, s_s, comp, e))
-
-    return update, output, evaluate
+    return _kernels_from_evaluate(evaluate)
 
 
 def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any, Any]:
     layout = _layout(False, True, use_rbf, filtered)
-    fast = _fast_stage(rk, kind, use_rbf, filtered, layout)
-    i_t = _index(layout, "T_f")
+    fast = _fast_stage(rk, kind)
+    network = _rbf_settings(use_rbf, layout, _RBF_F_KEYS)
+    i_a, i_eps, i_kp, i_kd, i_fac, i_tau = _fast_indices(layout)
 
-    def run(x, u, theta):
-        n = theta[2].shape[0]
-        nw = n * theta[i_t].shape[1] if use_rbf else 0
-        return fast(
-            x[:nw], x[nw:], u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n],
-            u[4 * n :], theta,
-        )
-
-    run = _jitable(run)
-
-    def update(t, x, u, theta):
-        res = run(x, u, theta)
-        return np.concatenate((res[4], res[5]))
-
-    def output(t, x, u, theta):
-        u_f, s_f, eta, comp, _, _ = run(x, u, theta)
-        return np.concatenate((u_f, s_f, eta, comp))
-
+    @_jitable
     def evaluate(t, x, u, theta):
-        u_f, s_f, eta, comp, d_weights, dw = run(x, u, theta)
+        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        n = k.shape[0]
+        centres, width, gain = network(theta)
+        tau = theta[i_tau] if filtered else np.zeros(0)
+        nw = n * centres.shape[1]
+        u_f, s_f, eta, comp, d_weights, dw = fast(
+            x[:nw], x[nw:], u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :],
+            p, k, j, scale, theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], theta[i_fac],
+            centres, width, gain, tau,
+        )
         return np.concatenate((d_weights, dw)), np.concatenate((u_f, s_f, eta, comp))
 
-    return update, output, evaluate
+    return _kernels_from_evaluate(evaluate)
 
 
 def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any, Any]:
     layout = _layout(True, True, use_rbf, filtered)
-    slow = _slow_stage(rk, kind, use_rbf, layout)
-    fast = _fast_stage(rk, kind, use_rbf, filtered, layout)
-    i_ts, i_tf = _index(layout, "T_s"), _index(layout, "T_f")
+    slow = _slow_stage(rk, kind)
+    fast = _fast_stage(rk, kind)
+    slow_network = _rbf_settings(use_rbf, layout, _RBF_S_KEYS)
+    fast_network = _rbf_settings(use_rbf, layout, _RBF_F_KEYS)
+    i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
+    i_af, i_epsp, i_kp, i_kd, i_facf, i_tau = _fast_indices(layout)
 
-    def run(x, u, theta):
-        n = theta[2].shape[0]
-        if use_rbf:
-            n_s, n_f = n * theta[i_ts].shape[1], n * theta[i_tf].shape[1]
-        else:
-            n_s, n_f = 0, 0
-        q, dq = u[3 * n : 4 * n], u[4 * n : 5 * n]
-        slow_out = slow(x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, theta)
-        # h_s (11) is evaluated at the full slow torque, RBF term included.
-        fast_out = fast(
-            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :],
-            slow_out[0], theta,
-        )
-        return slow_out, fast_out
-
-    run = _jitable(run)
-
-    def update(t, x, u, theta):
-        slow_out, fast_out = run(x, u, theta)
-        return np.concatenate((slow_out[4], fast_out[4], fast_out[5]))
-
-    def output(t, x, u, theta):
-        (u_s, s_s, comp_s, e, _), (u_f, s_f, eta, comp_f, _, _) = run(x, u, theta)
-        return np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e))
-
+    @_jitable
     def evaluate(t, x, u, theta):
-        (u_s, s_s, comp_s, e, dw_s), (u_f, s_f, eta, comp_f, dw_f, dw) = run(x, u, theta)
+        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        n = k.shape[0]
+        c_s, w_s, g_s = slow_network(theta)
+        c_f, w_f, g_f = fast_network(theta)
+        tau = theta[i_tau] if filtered else np.zeros(0)
+        n_s, n_f = n * c_s.shape[1], n * c_f.shape[1]
+        q, dq = u[3 * n : 4 * n], u[4 * n : 5 * n]
+        u_s, s_s, comp_s, e, dw_s = slow(
+            x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, p, j, scale,
+            theta[i_a], theta[i_b], theta[i_eps], theta[i_fac], c_s, w_s, g_s,
+        )
+        # h_s (11) is evaluated at the full slow torque, RBF term included.
+        u_f, s_f, eta, comp_f, dw_f, dw = fast(
+            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :], u_s,
+            p, k, j, scale, theta[i_af], theta[i_epsp], theta[i_kp], theta[i_kd],
+            theta[i_facf], c_f, w_f, g_f, tau,
+        )
         return (
             np.concatenate((dw_s, dw_f, dw)),
             np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e)),
         )
 
-    return update, output, evaluate
+    return _kernels_from_evaluate(evaluate)
 
 
 # -- validation helpers ----------------------------------------------------------------
