@@ -35,6 +35,7 @@ The filter uses the *nominal* robot it is built from (its ``M``, ``C``,
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Literal
 
 import numpy as np
@@ -268,6 +269,19 @@ def _check_options(state: str, jacobian: str) -> None:
 # -- public API ----------------------------------------------------------------------
 
 
+@functools.cache
+def _upper_triangle(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of the upper triangle of an ``m x m`` matrix, row by row.
+
+    Cached: ``np.triu_indices`` costs about 30 us, as much as the conversion
+    it serves, and the interpreted EKF converts twice per evaluation.
+    """
+    rows, cols = np.triu_indices(m)
+    rows.setflags(write=False)
+    cols.setflags(write=False)
+    return rows, cols
+
+
 def covariance_states(P: Any) -> np.ndarray:
     """The EKF states of a symmetric covariance: its upper triangle, row by row.
 
@@ -285,7 +299,7 @@ def covariance_states(P: Any) -> np.ndarray:
     arr = np.asarray(P, dtype=float)
     if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:
         raise ValueError(f"P must have shape (..., m, m), got shape {arr.shape}")
-    rows, cols = np.triu_indices(arr.shape[-1])
+    rows, cols = _upper_triangle(arr.shape[-1])
     return arr[..., rows, cols]
 
 
@@ -311,7 +325,7 @@ def covariance_matrix(states: Any, m: int) -> np.ndarray:
             f"states must have {size} entries along the last axis for m = {m}, "
             f"got shape {arr.shape}"
         )
-    rows, cols = np.triu_indices(m)
+    rows, cols = _upper_triangle(m)
     P = np.empty(arr.shape[:-1] + (m, m))
     P[..., rows, cols] = arr
     P[..., cols, rows] = arr

@@ -178,6 +178,7 @@ def rk45_advance(
         h_abs = initial_step(fun, t, y, f, t_bound, max_step, 4, rtol, atol, TH)
         counters[0] += 2
     y_new = np.empty(n)
+    ys = np.empty(n)
     scale = np.empty(n)
     err = np.empty(n)
     for k in range(max_steps):
@@ -198,11 +199,14 @@ def rk45_advance(
             # rk_step: stages in the rows of K, K[0] = f, K[-1] = f_new
             _copy(K[0], f)
             for s in range(1, n_stages):
-                ys = y.copy()
-                for j in range(s):
-                    a = A[s, j] * h
-                    if a != 0.0:
-                        ys += a * K[j]
+                # ys = y + h sum_j A[s, j] K[j], in place (no temporaries per stage)
+                for i in range(n):
+                    acc = y[i]
+                    for j in range(s):
+                        a = A[s, j] * h
+                        if a != 0.0:
+                            acc += a * K[j, i]
+                    ys[i] = acc
                 _copy(K[s], fun(t + C[s] * h, ys, TH))
             for i in range(n):
                 acc = 0.0
