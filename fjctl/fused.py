@@ -192,103 +192,11 @@ def _generate_source(
         "    return jac",
         "",
     ]
-    src += _integrator_wrappers()
     return "\n".join(src) + "\n"
 
 
-def _integrator_wrappers() -> list[str]:
-    """Source of the compiled integrators bound to this module's derivative.
-
-    The loops of :mod:`fjctl.integrators` take the derivative (and its
-    Jacobian) as arguments, but numba does not cache a function that calls
-    a function argument together with several arrays (it reports "dynamic
-    globals").  Their source is therefore copied here with those arguments
-    removed and their calls bound to ``fused_deriv`` / ``fused_deriv_jac``,
-    module globals like the block kernels, which numba caches.
-    """
-    # Derivative and Jacobian with the integrators' arguments (the compiled
-    # solvers serve systems without inputs).
-    lines = [
-        "def fused_deriv(t, x, TH):",
-        "    return fused_eval(t, x, np.zeros(0), TH)[0]",
-        "",
-        "def fused_deriv_jac(t, x, TH, sparsity):",
-        "    return fused_grouped_fd_jacobian(t, x, TH, sparsity[0], sparsity[1], sparsity[2])",
-        "",
-    ]
-    for wrapper, generic in _INTEGRATOR_COPIES.items():
-        lines += [_bound_copy(generic, wrapper), ""]
-    return lines
-
-
-#: Integrator loops of :mod:`fjctl.integrators` copied into a fused module.
-_INTEGRATOR_COPIES = {
-    "fused_grouped_fd_jacobian": "grouped_fd_jacobian",
-    "fused_initial_step": "initial_step",
-    "fused_rk45_advance": "rk45_advance",
-    "fused_bdf_advance": "bdf_advance",
-}
-_BOUND_ARGUMENTS = {"fun": "fused_deriv", "jac": "fused_deriv_jac"}
-#: Helpers numba inlines into their compiled callers instead of compiling
-#: them apart: each function compiled apart links and optimises the whole
-#: fused evaluation again, which costs as much as compiling it.
-_INLINED = ("fused_deriv", "fused_deriv_jac", "fused_grouped_fd_jacobian", "fused_initial_step")
-
-
-def _bound_copy(generic: str, name: str) -> str:
-    """Source of ``fjctl.integrators.<generic>`` as ``name``, its ``fun``/``jac`` bound.
-
-    Calls to other copied loops inside it are redirected to their copies,
-    without the bound arguments.
-    """
-    import ast
-
-    from . import integrators
-
-    copies = {g: w for w, g in _INTEGRATOR_COPIES.items()}
-    module = ast.parse(integrators._MODULE_SOURCE)
-    func = next(
-        node for node in module.body if isinstance(node, ast.FunctionDef) and node.name == generic
-    )
-    tree = ast.Module(body=[func], type_ignores=[])
-    func.name = name
-    func.decorator_list = []
-    func.returns = None
-    func.args.args = [a for a in func.args.args if a.arg not in _BOUND_ARGUMENTS]
-
-    class Bind(ast.NodeTransformer):
-        def visit_Call(self, node: ast.Call) -> ast.Call:
-            if isinstance(node.func, ast.Name) and node.func.id in copies:
-                node.func = ast.copy_location(ast.Name(copies[node.func.id], ast.Load()), node)
-                node.args = [
-                    a for a in node.args
-                    if not (isinstance(a, ast.Name) and a.id in _BOUND_ARGUMENTS)
-                ]
-            self.generic_visit(node)
-            return node
-
-        def visit_Name(self, node: ast.Name) -> ast.Name:
-            if node.id in _BOUND_ARGUMENTS:
-                return ast.copy_location(ast.Name(_BOUND_ARGUMENTS[node.id], node.ctx), node)
-            return node
-
-    return ast.unparse(Bind().visit(tree))
-
-
-def _integrator_globals() -> dict[str, Any]:
-    """The module-level names of :mod:`fjctl.integrators` its copied loops refer to."""
-    from . import integrators
-
-    return {
-        name: value
-        for name, value in vars(integrators).items()
-        if (name.startswith("_") and not name.startswith("__") and isinstance(value, (int, float)))
-        or name in integrators._LOOP_HELPERS
-    }
-
-
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "2"
+_FUSED_FORMAT = "3"
 
 
 @functools.cache
@@ -413,35 +321,19 @@ def _compile(
     namespace.update(globals_)
     # Compiled callers look their callees up in the module's globals.  numba
     # compiles each function on its first call: the Jacobian only for
-    # implicit solvers.
-    namespace.update(_integrator_globals())
+    # SciPy's implicit solvers.
+    import numba
+
     for fn in _COMPILED_FUNCTIONS:
-        namespace[fn] = _jit_options(fn, cache)(namespace[fn])
+        namespace[fn] = numba.njit(cache=cache)(namespace[fn])
     cache_file = Path(module.__file__) if module is not None and module.__file__ else None
     functions = {fn: namespace[fn] for fn in _COMPILED_FUNCTIONS}
     namespace["__fjctl_compiled__"] = (functions, cache_file)
     return namespace["__fjctl_compiled__"]
 
 
-def _jit_options(fn: str, cache: bool) -> Any:
-    """The numba decorator of function ``fn`` of a fused module."""
-    import numba
-
-    # the integrators' loops divide as numpy does (inf, not an exception)
-    if fn in _INTEGRATOR_COPIES and fn in _INLINED:
-        return numba.njit(cache=cache, error_model="numpy", inline="always")
-    if fn in _INTEGRATOR_COPIES:
-        return numba.njit(cache=cache, error_model="numpy")
-    if fn in _INLINED:
-        return numba.njit(cache=cache, inline="always")
-    return numba.njit(cache=cache)
-
-
 #: The functions of a fused module, each compiled by numba on its first call.
-_COMPILED_FUNCTIONS = (
-    "fused_eval", "fused_jac", "fused_deriv", "fused_deriv_jac", "fused_grouped_fd_jacobian",
-    "fused_initial_step", "fused_rk45_advance", "fused_bdf_advance",
-)
+_COMPILED_FUNCTIONS = ("fused_eval", "fused_jac")
 
 
 class FusedSystem(ct.NonlinearIOSystem):
@@ -604,17 +496,8 @@ class FusedSystem(ct.NonlinearIOSystem):
             raise ValueError(
                 f"compiled solvers need a system without inputs; {self.name!r} has {self.ninputs}"
             )
-        advance = {"RK45": "fused_rk45_advance", "BDF": "fused_bdf_advance"}.get(method)
-        deriv, jac = self._compiled["fused_deriv"], self._compiled["fused_deriv_jac"]
-        if advance is None:
-            return compiled_method(deriv, jac, method)  # raises ValueError
         return compiled_method(
-            deriv,
-            jac,
-            method,
-            theta=lambda: self._thetas,
-            advance=self._compiled[advance],
-            jac_setup=self.jacobian_sparsity,
+            self._eval_fn, method, theta=lambda: self._thetas, jac_setup=self.jacobian_sparsity
         )
 
     def jacobian_sparsity(

@@ -20,14 +20,17 @@ to :func:`scipy.integrate.solve_ivp` -- and through
 is piecewise, one interpolant per internal step, the same polynomials
 SciPy's solvers return.
 
-The compiled loops call a compiled derivative ``fun(t, x, TH) -> dx``
-(and, for BDF, its Jacobian ``jac(t, x, TH, jac_args)``) directly, ``TH`` being a
-flat parameter vector; :meth:`fjctl.fused.FusedSystem.ode_method` binds
-them to a fused system without inputs, with the parameters in force at
-the start of the integration.  A fused module holds copies of these loops
-bound to its own derivative (numba caches those on disk; it does not
-cache a function that calls a function argument together with several
-arrays).  The ports differ from SciPy's in arithmetic details only (LAPACK
+The compiled loops call the system's compiled evaluation ``evaluate(t, x,
+u, TH) -> (dx, y)`` (and, for BDF, optionally an analytic Jacobian
+``jacobian(t, x, u, TH)``; by default a forward-difference one grouped by
+the Jacobian's sparsity) through a function pointer, ``TH`` being a flat
+parameter vector and ``u`` empty: numba compiles each loop once, for any
+system, and caches it on disk.  A loop that called the evaluation directly
+would be compiled again for every system, and each compilation optimises
+and emits the whole evaluation again (about 10 s per closed loop).
+:meth:`fjctl.fused.FusedSystem.ode_method` binds the loops to a fused
+system without inputs, with the parameters in force at the start of the
+integration.  The ports differ from SciPy's in arithmetic details only (LAPACK
 ``getrf`` through numba's binding, sums in loop order), so step sequences
 agree with SciPy's except where a decision is within round-off of its
 threshold; ``tests/test_integrators.py`` checks
@@ -36,8 +39,8 @@ both against SciPy.
 
 from __future__ import annotations
 
+import functools
 import warnings
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numba
@@ -48,6 +51,9 @@ __all__ = [
     "COMPILED_METHODS",
     "CompiledBDF",
     "CompiledRK45",
+    "EVALUATION_TYPE",
+    "JACOBIAN_TYPE",
+    "compiled_loop",
     "compiled_method",
     "sparsity_pattern",
 ]
@@ -66,34 +72,54 @@ _GAMMA = np.hstack((0.0, np.cumsum(1.0 / np.arange(1, _BDF_MAX_ORDER + 1))))
 _ALPHA = (1.0 - _KAPPA) * _GAMMA
 _ERROR_CONST = _KAPPA * _GAMMA + 1.0 / np.arange(1, _BDF_MAX_ORDER + 2)
 
-#: This module's source as imported: fused modules copy loops from it (a
-#: copy read from disk later could belong to an edited file).
-_MODULE_SOURCE = Path(__file__).read_text(encoding="utf-8")
-
 #: Status codes of the compiled loops.
 RUNNING, FINISHED, STEP_TOO_SMALL = 0, 1, -1
 
-#: Compiled helpers the integrator loops call; :mod:`fjctl.fused` copies the
-#: loops into a fused module and gives it these names too.
-_LOOP_HELPERS = (
-    "np", "_rms", "_min_step", "_copy", "_copy2", "_lu_factor", "_lu_solve", "_change_d",
-    "RUNNING", "FINISHED", "STEP_TOO_SMALL",
-)
-
+# numba caches optimised code only: unoptimised code (NUMBA_OPT=0) refers to
+# run-time addresses, and numba would warn for every function it cannot cache.
+_CACHE = int(getattr(numba.config, "OPT", 3)) > 0
 # error_model="numpy": a division by zero gives inf or nan, as in SciPy's
 # numpy code (a zero error norm, say), instead of raising.
-_jit = numba.njit(cache=True, error_model="numpy")
-# Functions that take the evaluation as an argument are not cached here:
-# numba would record every specialisation (one per fused system) in this
-# module's cache index, and reading the index back needs each of those
-# systems' modules.  A fused module's wrappers call them and are cached
-# with their code.
-_jit_generic = numba.njit(cache=False, error_model="numpy")
+_jit = numba.njit(cache=_CACHE, error_model="numpy")
+# Helpers of the loops that take the evaluation as an argument: inlined
+# into the loops (compiled apart only when called from Python).
+_jit_generic = numba.njit(error_model="numpy", inline="always")
 # Copies written as loops and inlined into the loops: numba compiles an
 # array assigned to a slice (``a[:] = b``, ``K[0] = f``) with a formatted
 # shape-error message, and compiling that string formatting took 12-15 s in
 # every process.
-_jit_inline = numba.njit(cache=True, error_model="numpy", inline="always")
+_jit_inline = numba.njit(cache=_CACHE, error_model="numpy", inline="always")
+
+
+_F8, _I8, _BOOL = numba.types.float64, numba.types.int64, numba.types.boolean
+_VEC, _IVEC = numba.types.float64[::1], numba.types.int64[::1]
+_MAT, _CUBE = numba.types.float64[:, ::1], numba.types.float64[:, :, ::1]
+
+#: numba type of the evaluation the compiled loops call,
+#: ``evaluate(t, x, u, TH) -> (dx, y)``: float64 C-contiguous vectors, ``u``
+#: the (empty) inputs, ``TH`` the flat parameters, ``y`` the outputs (unused).
+#: A fused system's ``fused_eval`` has this form.
+EVALUATION_TYPE = numba.types.FunctionType(numba.types.UniTuple(_VEC, 2)(_F8, _VEC, _VEC, _VEC))
+#: numba type of an analytic Jacobian, ``jacobian(t, x, u, TH) -> ndarray (n, n)``.
+JACOBIAN_TYPE = numba.types.FunctionType(_MAT(_F8, _VEC, _VEC, _VEC))
+
+# The loops take the evaluation as a function pointer (a value of type
+# EVALUATION_TYPE), not as a dispatcher: with a dispatcher argument numba
+# specialises the loop for each system, compiling it again -- and, with it,
+# optimising and emitting the whole evaluation it calls again -- for every
+# closed loop (about 10 s each).  Explicit signatures fix the one
+# specialisation, which numba caches on disk.
+_LOOP_SIGNATURES = {
+    "RK45": numba.types.Tuple((_I8, _I8, _F8, _F8))(
+        EVALUATION_TYPE, _BOOL, _F8, _VEC, _VEC, _F8, _F8, _F8, _F8, _VEC, _VEC,
+        _MAT, _VEC, _VEC, _VEC, _MAT, _MAT, _I8, _VEC, _VEC, _MAT, _CUBE, _IVEC,
+    ),
+    "BDF": numba.types.Tuple((_I8, _I8, _F8, _I8, _I8, _F8, _BOOL))(
+        EVALUATION_TYPE, JACOBIAN_TYPE, _BOOL, _BOOL, _F8, _MAT, _I8, _I8, _F8, _MAT, _MAT,
+        numba.types.int32[::1], _BOOL, _F8, _F8, _F8, _VEC, _F8, _VEC, _IVEC, _IVEC, _IVEC,
+        _VEC, _VEC, _VEC, _I8, _VEC, _VEC, _VEC, _IVEC, _CUBE, _IVEC,
+    ),
+}
 
 
 @_jit_inline
@@ -127,7 +153,7 @@ def _min_step(t: float) -> float:
 
 
 @_jit_generic
-def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, TH):
+def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, U, TH):
     """Hairer's initial step (``scipy.integrate._ivp.common.select_initial_step``).
 
     Returns the step size; costs one evaluation of ``fun``.
@@ -142,7 +168,7 @@ def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, TH):
     d1 = _rms(f0, scale)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, interval)
-    f1 = fun(t0 + h0, y0 + h0 * f0, TH)
+    f1 = fun(t0 + h0, y0 + h0 * f0, U, TH)[0]
     d2 = _rms(f1 - f0, scale) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
@@ -151,7 +177,6 @@ def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, TH):
     return min(100.0 * h0, h1, interval, max_step)
 
 
-@_jit_generic
 def rk45_advance(
     fun, start, t, y, f, h_abs, t_bound, max_step, rtol, atol, TH,
     A, B, C, E, P, K, max_steps, t_old_out, t_out, y_old_out, q_out, counters,
@@ -160,7 +185,8 @@ def rk45_advance(
 
     With ``start`` it first does what ``RK45.__init__`` does: ``f =
     fun(t, y)`` and the initial step (so that one compiled function holds
-    the whole integration).  ``y`` and ``f`` are updated in place; the
+    the whole integration).  ``fun(t, x, u, TH)`` returns ``(dx, y)``
+    (:data:`EVALUATION_TYPE`); ``u`` is empty.  ``y`` and ``f`` are updated in place; the
     dense output of step ``k``
     is ``(t_old_out[k], t_out[k], y_old_out[k], q_out[k])`` as in
     ``RkDenseOutput``.  ``counters[0]`` counts evaluations of ``fun``.
@@ -173,9 +199,10 @@ def rk45_advance(
     n = y.shape[0]
     n_stages = B.shape[0]
     error_exponent = -1.0 / 5.0  # error estimator of order 4
+    U = np.zeros(0)  # no inputs
     if start:
-        _copy(f, fun(t, y, TH))
-        h_abs = initial_step(fun, t, y, f, t_bound, max_step, 4, rtol, atol, TH)
+        _copy(f, fun(t, y, U, TH)[0])
+        h_abs = initial_step(fun, t, y, f, t_bound, max_step, 4, rtol, atol, U, TH)
         counters[0] += 2
     y_new = np.empty(n)
     ys = np.empty(n)
@@ -207,13 +234,13 @@ def rk45_advance(
                         if a != 0.0:
                             acc += a * K[j, i]
                     ys[i] = acc
-                _copy(K[s], fun(t + C[s] * h, ys, TH))
+                _copy(K[s], fun(t + C[s] * h, ys, U, TH)[0])
             for i in range(n):
                 acc = 0.0
                 for j in range(n_stages):
                     acc += K[j, i] * B[j]
                 y_new[i] = y[i] + h * acc
-            f_new = fun(t + h, y_new, TH)
+            f_new = fun(t + h, y_new, U, TH)[0]
             counters[0] += n_stages
             _copy(K[n_stages], f_new)
             for i in range(n):
@@ -401,10 +428,9 @@ def _change_d(D, order, factor):
     _copy2(D[:m], new)
 
 
-@_jit_generic
 def bdf_advance(
-    fun, jac, start, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
-    t_bound, max_step, rtol, atol, newton_tol, TH, jac_args,
+    fun, jac, analytic_jac, start, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
+    t_bound, max_step, rtol, atol, newton_tol, TH, col_ptr, rows, group,
     alpha, gamma, error_const, max_steps, t_old_out, t_out, h_out, order_out, d_out, counters,
 ):
     """Up to ``max_steps`` accepted steps of ``BDF._step_impl``.
@@ -414,7 +440,11 @@ def bdf_advance(
     output of step ``k`` is ``BdfDenseOutput(t_old_out[k], t_out[k],
     h_out[k], order_out[k], d_out[k, :order_out[k] + 1])``.
     ``counters`` counts ``[fun evaluations, Jacobians, LU factorisations]``.
-    ``jac_args`` is passed to ``jac`` unchanged (a sparsity pattern, say).
+    ``fun(t, x, u, TH)`` returns ``(dx, y)`` (:data:`EVALUATION_TYPE`), ``u``
+    being empty.  The Jacobian is ``jac(t, x, u, TH)`` when
+    ``analytic_jac``, otherwise the forward differences of
+    :func:`grouped_fd_jacobian` with the pattern ``(col_ptr, rows, group)``
+    (``jac`` is then not called).
     With ``start`` (``D[0]`` holding the initial state) it first does what
     ``BDF.__init__`` does: the derivative, the initial step, ``D[1]`` and
     the Jacobian.
@@ -431,12 +461,13 @@ def bdf_advance(
     d = np.empty(n)
     dy = np.empty(n)
     err = np.empty(n)
+    U = np.zeros(0)  # no inputs
     if start:
-        f0 = fun(t, D[0], TH)
-        h_abs = initial_step(fun, t, D[0], f0, t_bound, max_step, 1, rtol, atol, TH)
+        f0 = fun(t, D[0], U, TH)[0]
+        h_abs = initial_step(fun, t, D[0], f0, t_bound, max_step, 1, rtol, atol, U, TH)
         for i in range(n):
             D[1, i] = f0[i] * h_abs
-        _copy2(J, jac(t, D[0], TH, jac_args))
+        _copy2(J, _bdf_jacobian(fun, jac, analytic_jac, t, D[0], U, TH, col_ptr, rows, group))
         counters[0] += 2
         counters[1] += 1
     for k in range(max_steps):
@@ -490,7 +521,7 @@ def bdf_advance(
                 dy_norm_old = -1.0
                 for it in range(_NEWTON_MAXITER):
                     n_iter = it + 1
-                    f = fun(t_new, y_new, TH)
+                    f = fun(t_new, y_new, U, TH)[0]
                     counters[0] += 1
                     if not np.all(np.isfinite(f)):
                         break
@@ -513,7 +544,8 @@ def bdf_advance(
                 if not converged:
                     if current_jac:
                         break
-                    _copy2(J, jac(t_new, y_predict, TH, jac_args))
+                    _copy2(J, _bdf_jacobian(fun, jac, analytic_jac, t_new, y_predict, U, TH,
+                                        col_ptr, rows, group))
                     counters[1] += 1
                     have_lu = False
                     current_jac = True
@@ -580,8 +612,16 @@ def bdf_advance(
 
 
 @_jit_generic
-def grouped_fd_jacobian(fun, t, x, TH, col_ptr, rows, group):
-    """Forward-difference Jacobian of ``fun(t, x, TH)`` with a known sparsity.
+def _bdf_jacobian(fun, jac, analytic, t, x, U, TH, col_ptr, rows, group):
+    """The Jacobian BDF uses: ``jac``'s, or grouped forward differences of ``fun``."""
+    if analytic:
+        return jac(t, x, U, TH)
+    return grouped_fd_jacobian(fun, t, x, U, TH, col_ptr, rows, group)
+
+
+@_jit_generic
+def grouped_fd_jacobian(fun, t, x, U, TH, col_ptr, rows, group):
+    """Forward-difference Jacobian of the derivative ``fun(t, x, U, TH)[0]`` with a known sparsity.
 
     Columns in one group (``group[j]``) have no row in common, so one
     evaluation perturbs all of them (Curtis, Powell and Reid, 1974).  The
@@ -591,7 +631,7 @@ def grouped_fd_jacobian(fun, t, x, TH, col_ptr, rows, group):
     Costs ``1 + group.max() + 1`` evaluations.
     """
     n = x.shape[0]
-    f0 = fun(t, x, TH)
+    f0 = fun(t, x, U, TH)[0]
     jac_out = np.zeros((n, n))
     step = np.empty(n)
     for j in range(n):
@@ -604,7 +644,7 @@ def grouped_fd_jacobian(fun, t, x, TH, col_ptr, rows, group):
         for j in range(n):
             if group[j] == g:
                 xp[j] = x[j] + step[j]
-        f = fun(t, xp, TH)
+        f = fun(t, xp, U, TH)[0]
         for j in range(n):
             if group[j] == g:
                 xp[j] = x[j]
@@ -672,6 +712,54 @@ def bdf_dense_eval(ts, t_old, t_new, h, order, d, out):
                 row[i] += dj[i] * p
 
 
+def compiled_loop(method: str) -> Any:
+    """The compiled step loop of ``method`` (:func:`rk45_advance` or :func:`bdf_advance`).
+
+    Compiled on first use in a process, or loaded from numba's disk cache
+    (one specialisation: the evaluation is a function pointer of
+    :data:`EVALUATION_TYPE`, so every system shares it).
+
+    Parameters
+    ----------
+    method : {"RK45", "BDF"}
+
+    Returns
+    -------
+    numba dispatcher
+    """
+    if method not in _LOOP_SIGNATURES:
+        raise ValueError(f"method must be one of {COMPILED_METHODS}, got {method!r}")
+    return _compiled_loop(method)
+
+
+@functools.cache
+def _compiled_loop(method: str) -> Any:
+    py_func = rk45_advance if method == "RK45" else bdf_advance
+    return numba.njit(_LOOP_SIGNATURES[method], cache=_CACHE, error_model="numpy")(py_func)
+
+
+@_jit
+def _no_jacobian(t, x, u, TH):
+    """Placeholder of :data:`JACOBIAN_TYPE` for BDF with forward differences (never called)."""
+    return np.zeros((0, 0))
+
+
+def dense_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(col_ptr, rows, group)`` of a dense ``n x n`` Jacobian, one column per group.
+
+    Parameters
+    ----------
+    n : int
+        Number of states.
+
+    Returns
+    -------
+    col_ptr, rows, group : ndarray of int64
+        As :func:`sparsity_pattern` returns them.
+    """
+    return sparsity_pattern(np.ones((n, n), dtype=bool))
+
+
 class _PiecewiseDense(DenseOutput):
     """Dense output of one ``step`` call: one SciPy interpolant per internal step."""
 
@@ -694,14 +782,14 @@ class _CompiledSolver(OdeSolver):
     """Common part of the compiled solvers: validation, binding and counters.
 
     Subclasses are made by :func:`compiled_method`, which sets the class
-    attributes ``_advance`` (:func:`rk45_advance` or :func:`bdf_advance`
-    with the derivative and Jacobian bound), ``_jac_setup`` and
-    ``_theta_source``.
+    attributes ``_evaluate`` (the compiled evaluation), ``_jacobian`` (an
+    analytic Jacobian or None), ``_jac_setup`` and ``_theta_source``.
     """
 
     t: float
     y: np.ndarray
-    _advance: ClassVar[Any] = None
+    _evaluate: ClassVar[Any] = None
+    _jacobian: ClassVar[Any] = None
     _jac_setup: ClassVar[Any] = None
     _theta_source: ClassVar[Any] = np.zeros(0)
     #: Accepted steps advanced in compiled code per ``step`` call.
@@ -712,7 +800,7 @@ class _CompiledSolver(OdeSolver):
         max_step: float = np.inf, rtol: float = 1e-3, atol: Any = 1e-6,
         first_step: float | None = None, **extraneous: Any,
     ) -> None:
-        if self._advance is None:
+        if self._evaluate is None:
             raise TypeError(
                 f"{type(self).__name__} must be bound to a fused system: use "
                 "fjctl.integrators.compiled_method(fused, method) or FusedSystem.ode_method"
@@ -781,9 +869,9 @@ class CompiledRK45(_CompiledSolver):
         if self._failed:
             return False, self.TOO_SMALL_STEP
         A, B, C, E, P = self._tableau
-        status, steps, t, h_abs = self._advance(
-            self._start_pending, float(self.t), self.y, self.f, self.h_abs, float(self.t_bound),
-            self.max_step, self.rtol, self.atol, self._theta,
+        status, steps, t, h_abs = compiled_loop("RK45")(
+            self._evaluate, self._start_pending, float(self.t), self.y, self.f, self.h_abs,
+            float(self.t_bound), self.max_step, self.rtol, self.atol, self._theta,
             A, B, C, E, P, self._K, self.chunk, self._t_old, self._t_new, self._y_old,
             self._q, self.counters,
         )
@@ -836,8 +924,9 @@ _CONSTRUCTOR_DOC = """
 class CompiledBDF(_CompiledSolver):
     """:class:`scipy.integrate.BDF` with its step loop compiled (see the module doc).
 
-    The Jacobian is the bound compiled one (``jac`` options are ignored);
-    it is evaluated at the start and again only when Newton's iterations
+    The Jacobian is the bound analytic one, or forward differences of the
+    evaluation grouped by its sparsity (``jac`` options are ignored); it is
+    evaluated at the start and again only when Newton's iterations
     fail to converge, as in SciPy.
     """
 
@@ -845,7 +934,14 @@ class CompiledBDF(_CompiledSolver):
         super().__init__(fun, t0, y0, t_bound, **options)
         TH = self._theta
         self.newton_tol = max(10 * _EPS / self.rtol, min(0.03, self.rtol**0.5))
-        self.jac_args = self._jac_setup(float(t0), self.y, TH)
+        if self._jacobian is None:
+            # forward differences grouped by the pattern jac_setup finds
+            self.jac_args = tuple(
+                np.ascontiguousarray(a, dtype=np.int64)
+                for a in self._jac_setup(float(t0), self.y, TH)
+            )
+        else:
+            self.jac_args = (np.zeros(0, dtype=np.int64),) * 3
         # the derivative, the initial step, D[1] and the Jacobian are
         # computed by the first compiled call
         self.h_abs = 0.0
@@ -867,10 +963,12 @@ class CompiledBDF(_CompiledSolver):
     def _step_impl(self) -> tuple[bool, str | None]:
         if self._failed:
             return False, self.TOO_SMALL_STEP
-        status, steps, t, order, n_equal, h_abs, have_lu = self._advance(
+        analytic = self._jacobian is not None
+        status, steps, t, order, n_equal, h_abs, have_lu = compiled_loop("BDF")(
+            self._evaluate, self._jacobian if analytic else _no_jacobian, analytic,
             self._start_pending, float(self.t), self.D, self.order, self.n_equal_steps,
             self.h_abs, self.J, self._LU, self._piv, self._have_lu, float(self.t_bound),
-            self.max_step, self.rtol, self.atol, self.newton_tol, self._theta, self.jac_args,
+            self.max_step, self.rtol, self.atol, self.newton_tol, self._theta, *self.jac_args,
             _ALPHA, _GAMMA, _ERROR_CONST, self.chunk, self._t_old, self._t_new, self._h,
             self._orders, self._d, self.counters,
         )
@@ -899,11 +997,10 @@ for _solver in (CompiledRK45, CompiledBDF):
 
 def compiled_method(
     evaluate: Any,
-    jacobian: Any,
     method: str,
     theta: Any = (),
     *,
-    advance: Any = None,
+    jacobian: Any = None,
     jac_setup: Any = None,
 ) -> type[_CompiledSolver]:
     """An :class:`~scipy.integrate.OdeSolver` class bound to a compiled evaluation.
@@ -911,26 +1008,23 @@ def compiled_method(
     Parameters
     ----------
     evaluate : numba dispatcher
-        ``evaluate(t, x, TH) -> dx``, the compiled derivative.
-    jacobian : numba dispatcher
-        ``jacobian(t, x, TH, jac_args) -> ndarray (n, n)``; used by BDF only,
-        ``jac_args`` being what ``jac_setup`` returns.
+        ``evaluate(t, x, u, TH) -> (dx, y)`` (:data:`EVALUATION_TYPE`): the
+        compiled derivative ``dx`` (and outputs ``y``, unused), called with
+        an empty ``u``.  A fused system's ``fused_eval``.
     method : {"RK45", "BDF"}
         The SciPy method to run compiled.
     theta : array_like or callable
         The parameter vector ``TH`` passed to ``evaluate``, or a function
         without arguments returning it when the solver is created (a fused
         system's parameters change when a simulation overrides them).
-    advance : numba dispatcher, optional
-        :func:`rk45_advance` / :func:`bdf_advance` with ``evaluate`` (and
-        ``jacobian``) already bound, compiled where numba can cache it (a
-        fused system's module does this).  By default the generic function
-        is called with ``evaluate`` as an argument, which numba compiles
-        again in every process.
+    jacobian : numba dispatcher, optional
+        ``jacobian(t, x, u, TH) -> ndarray (n, n)`` (:data:`JACOBIAN_TYPE`),
+        for BDF.  By default BDF takes forward differences of ``evaluate``,
+        grouped by the sparsity pattern ``jac_setup`` returns.
     jac_setup : callable, optional
-        ``jac_setup(t0, y0, TH) -> jac_args``, called once when a BDF solver
-        is created (a fused system detects its Jacobian's sparsity there);
-        by default ``jac_args`` is an empty tuple of arrays.
+        ``jac_setup(t0, y0, TH) -> (col_ptr, rows, group)``, called once when
+        a BDF solver without ``jacobian`` is created (a fused system detects
+        its Jacobian's sparsity there); by default :func:`dense_pattern`.
 
     Returns
     -------
@@ -943,23 +1037,26 @@ def compiled_method(
     ------
     ValueError
         If ``method`` has no compiled port.
+    TypeError
+        If ``evaluate`` or ``jacobian`` is not a numba dispatcher.
     """
+    from numba.core.dispatcher import Dispatcher
+
     bases = {"RK45": CompiledRK45, "BDF": CompiledBDF}
     if method not in bases:
         raise ValueError(f"method must be one of {COMPILED_METHODS}, got {method!r}")
-    if advance is None:
-        if method == "RK45":
-            def advance(*args: Any) -> tuple[Any, ...]:
-                return tuple(rk45_advance(evaluate, *args))
-        else:
-            def advance(*args: Any) -> tuple[Any, ...]:
-                return tuple(bdf_advance(evaluate, jacobian, *args))
+    for name, fn in (("evaluate", evaluate), ("jacobian", jacobian)):
+        if fn is not None and not isinstance(fn, Dispatcher):
+            raise TypeError(
+                f"{name} must be a numba-compiled function (numba.njit), got {type(fn).__name__}"
+            )
     if jac_setup is None:
         def jac_setup(t0: float, y0: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, ...]:
-            return (np.zeros(0, dtype=np.int64),) * 3
+            return dense_pattern(y0.size)
     attrs = {
+        "_evaluate": staticmethod(evaluate),
+        "_jacobian": None if jacobian is None else staticmethod(jacobian),
         "_jac_setup": staticmethod(jac_setup),
-        "_advance": staticmethod(advance),
         "_theta_source": staticmethod(theta) if callable(theta) else np.asarray(theta, float),
     }
     return type(f"Compiled{method}Bound", (bases[method],), attrs)

@@ -21,6 +21,7 @@ from fjctl.closedloop import (
 )
 from fjctl.ekf import ekf, physical_covariances
 from fjctl.fused import fuse
+from fjctl.integrators import grouped_fd_jacobian
 from fjctl.plant import plant
 from fjctl.reference import paper_trajectory_74, sinusoid
 from fjctl.signals import disturbance_pulse, measurement_noise
@@ -218,11 +219,11 @@ def test_sparse_jacobian_of_a_fused_loop_equals_the_dense_one():
     pattern = fused.jacobian_sparsity(0.0, x0)
     assert pattern[2].max() + 1 < x0.size  # fewer evaluations than columns
     resp = simulate(loop, 0.2, solver=SolverSettings("RK45"))
-    sparse = fused._compiled["fused_grouped_fd_jacobian"]
+    no_inputs = np.zeros(0)
     for k in (0, 50, 120, 200):
         t, x = resp.time[k], np.ascontiguousarray(resp.states[:, k])
-        np.testing.assert_array_equal(sparse(t, x, fused._thetas, *pattern),
-                                      fused.jacobian(t, x))
+        sparse = grouped_fd_jacobian(fused._eval_fn, t, x, no_inputs, fused._thetas, *pattern)
+        np.testing.assert_array_equal(sparse, fused.jacobian(t, x))
 
 
 def test_compiled_bdf_is_accurate_on_the_loop_with_ekf():

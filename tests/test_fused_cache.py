@@ -51,18 +51,20 @@ _SCRIPT = textwrap.dedent(
     fused._update_params({})
     x0 = closed_loop_x0(loop)
     dx = fused._rhs(0.1, x0, np.zeros(0))
-    # the compiled BDF (fjctl.integrators) copied into the fused module
+    # the compiled BDF and RK45 loops of fjctl.integrators
     resp = simulate(loop, 0.02, x0, solver=SolverSettings("BDF"))
     simulate(loop, 0.002, x0, solver=SolverSettings("RK45"))
-    stats = [fused._compiled[name].stats for name in ("fused_eval", "fused_bdf_advance")]
-    # helpers inlined into the solver's loop are never compiled apart
-    inlined = [fused._compiled[name].stats for name in ("fused_initial_step",
-                                                         "fused_grouped_fd_jacobian")]
+    from fjctl.integrators import compiled_loop
+
+    stats = [fused._compiled["fused_eval"].stats,
+             compiled_loop("BDF").stats, compiled_loop("RK45").stats]
     print(json.dumps({
         "cache_file": str(fused.cache_file),
         "hits": [sum(s.cache_hits.values()) for s in stats],
         "misses": [sum(s.cache_misses.values()) for s in stats],
-        "inlined": [sum(s.cache_hits.values()) + sum(s.cache_misses.values()) for s in inlined],
+        # helpers inlined into the solvers' loops are never compiled apart
+        "inlined": [n for n in compiled_names
+                    if n in ("initial_step", "grouped_fd_jacobian", "_bdf_jacobian")],
         "dx": dx.tolist(),
         # numba's formatted shape-error message of a slice assignment
         "shape_error_message": any("raise_with_shape_context" in n for n in compiled_names),
@@ -94,7 +96,7 @@ def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
     second = _run(cache)
     assert first["cache_file"].startswith(cache)
     assert first["cache_file"] == second["cache_file"]
-    # the evaluation and the compiled integrator miss first, then hit
+    # the evaluation and the compiled integrators miss first, then hit
     assert all(m >= 1 for m in first["misses"]) and not any(first["hits"])
     assert all(h >= 1 for h in second["hits"]) and not any(second["misses"])
     assert not any(first["inlined"]) and not any(second["inlined"])
@@ -162,3 +164,39 @@ def test_fusing_a_cached_structure_again_in_one_process_reuses_its_functions(
     second = fuse(closed_loop(robot, spc_ffc_controller(robot)))
     assert second.cache_file == first.cache_file is not None
     assert second._eval_fn is first._eval_fn
+
+
+def test_a_new_structure_reuses_the_compiled_integrator_loop():
+    # the loops take the evaluation as a function pointer: a second closed
+    # loop compiles its own evaluation but not the solver's loop again
+    from numba.core import event
+
+    from fjctl.baselines import spc_ffc_controller
+    from fjctl.closedloop import SolverSettings, simulate
+    from fjctl.integrators import compiled_loop
+    from fjctl.smc import smc_controller
+
+    robot = fjctl.models.paper_two_link()
+    simulate(closed_loop(robot, spc_ffc_controller(robot)), 0.01, solver=SolverSettings("BDF"))
+    names: list[str] = []
+
+    class Names(event.Listener):
+        def on_start(self, ev):
+            d = ev.data["dispatcher"]
+            names.append(getattr(d, "py_func", d).__qualname__)
+
+        def on_end(self, ev):
+            pass
+
+    listener = Names()
+    event.register("numba:compile", listener)
+    try:
+        # a structure no other test builds: its evaluation is compiled here
+        loop = closed_loop(robot, smc_controller(robot, rbf=False, deta="dZ",
+                                                 saturation="sigmoid"))
+        simulate(loop, 0.01, solver=SolverSettings("BDF"))
+    finally:
+        event.unregister("numba:compile", listener)
+    assert "fused_eval" in names
+    assert not [n for n in names if "advance" in n], names
+    assert len(compiled_loop("BDF").signatures) == 1

@@ -16,41 +16,44 @@ from scipy.integrate import solve_ivp
 from fjctl.integrators import (
     CompiledBDF,
     compiled_method,
+    dense_pattern,
     grouped_fd_jacobian,
     sparsity_pattern,
 )
 
+# Evaluations in the compiled loops' form: (t, x, u, th) -> (dx, outputs).
+
 
 @numba.njit
-def _vdp(t, x, th):
+def _vdp(t, x, u, th):
     mu = th[0]
-    return np.array([x[1], mu * (1 - x[0] ** 2) * x[1] - x[0]])
+    return np.array([x[1], mu * (1 - x[0] ** 2) * x[1] - x[0]]), np.zeros(0)
 
 
 @numba.njit
-def _vdp_jac(t, x, th, args):
+def _vdp_jac(t, x, u, th):
     mu = th[0]
     return np.array([[0.0, 1.0], [-2 * mu * x[0] * x[1] - 1, mu * (1 - x[0] ** 2)]])
 
 
 @numba.njit
-def _linear(t, x, th):
+def _linear(t, x, u, th):
     # dx/dt = A x with A = [[-1, 2], [-2, -1]] plus a forcing sin(t) on x0
-    return np.array([-x[0] + 2 * x[1] + np.sin(t), -2 * x[0] - x[1]])
+    return np.array([-x[0] + 2 * x[1] + np.sin(t), -2 * x[0] - x[1]]), np.zeros(0)
 
 
 @numba.njit
-def _blow_up(t, x, th):
-    return x * x  # x(t) = 1 / (1 - t) from x(0) = 1: infinite at t = 1
+def _blow_up(t, x, u, th):
+    return x * x, np.zeros(0)  # x(t) = 1 / (1 - t) from x(0) = 1: infinite at t = 1
 
 
 @numba.njit
-def _blow_up_jac(t, x, th, args):
+def _blow_up_jac(t, x, u, th):
     return np.array([[2.0 * x[0]]])
 
 
 @numba.njit
-def _chain(t, x, th):
+def _chain(t, x, u, th):
     # tridiagonal coupling: a reaction-diffusion chain
     n = x.shape[0]
     out = np.empty(n)
@@ -58,25 +61,22 @@ def _chain(t, x, th):
         left = x[i - 1] if i > 0 else 0.0
         right = x[i + 1] if i < n - 1 else 0.0
         out[i] = th[0] * (left - 2 * x[i] + right) - x[i] ** 3
-    return out
+    return out, np.zeros(0)
 
 
-def dense_pattern(n):
-    """``(col_ptr, rows, group)`` of a dense ``n x n`` Jacobian, one column per group."""
-    col_ptr = np.arange(0, n * n + 1, n, dtype=np.int64)
-    rows = np.tile(np.arange(n, dtype=np.int64), n)
-    return col_ptr, rows, np.arange(n, dtype=np.int64)
+_NO_INPUT = np.zeros(0)
 
 
 def _scipy(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
     th = np.array([mu])
     if jac is not None:
-        kw["jac"] = lambda t, x: jac(t, x, th, ())
-    return solve_ivp(lambda t, x: fun(t, x, th), t_span, y0, method=method, t_eval=t_eval, **kw)
+        kw["jac"] = lambda t, x: jac(t, np.asarray(x, float), _NO_INPUT, th)
+    return solve_ivp(lambda t, x: fun(t, np.asarray(x, float), _NO_INPUT, th)[0], t_span, y0,
+                     method=method, t_eval=t_eval, **kw)
 
 
 def _compiled(fun, method, mu, t_span, y0, t_eval, jac=None, **kw):
-    cls = compiled_method(fun, jac if jac is not None else _vdp_jac, method, [mu])
+    cls = compiled_method(fun, method, [mu], jacobian=jac)
     return solve_ivp(lambda t, x: None, t_span, y0, method=cls, t_eval=t_eval, **kw)
 
 
@@ -160,12 +160,27 @@ def test_bdf_is_as_accurate_as_scipys_where_round_off_changes_its_steps():
     assert abs(got.nfev - ref.nfev) <= 0.05 * ref.nfev
 
 
+def test_bdf_with_finite_differences_is_as_accurate_as_scipys():
+    # without an analytic Jacobian the compiled BDF differences the
+    # evaluation (dense pattern by default), SciPy its own way (num_jac):
+    # different Jacobians, so other step sequences, but the same accuracy
+    t_eval = np.linspace(0, 20, 401)
+    kw = dict(rtol=1e-6, atol=1e-8)
+    exact = _scipy(_vdp, "DOP853", 1.0, (0, 20), [2.0, 0.0], t_eval, rtol=1e-12, atol=1e-12)
+    ref = _scipy(_vdp, "BDF", 1.0, (0, 20), [2.0, 0.0], t_eval, **kw)
+    got = _compiled(_vdp, "BDF", 1.0, (0, 20), [2.0, 0.0], t_eval, **kw)
+    assert got.success and got.njev >= 1
+    err_ref = np.abs(ref.y - exact.y).max()
+    err_got = np.abs(got.y - exact.y).max()
+    assert err_got < 2 * err_ref, (err_got, err_ref)
+
+
 @pytest.mark.parametrize("method", ["RK45", "BDF"])
 def test_failure_is_reported_like_scipys(method):
     # finite-time blow-up: both give up with a too-small step before t = 1
     kw = dict(rtol=1e-6, atol=1e-9)
     ref = solve_ivp(lambda t, x: x * x, (0, 2), [1.0], method=method, **kw)
-    cls = compiled_method(_blow_up, _blow_up_jac, method)
+    cls = compiled_method(_blow_up, method, jacobian=_blow_up_jac)
     got = solve_ivp(lambda t, x: None, (0, 2), [1.0], method=cls, **kw)
     assert not ref.success and not got.success
     assert got.status == -1
@@ -209,18 +224,22 @@ def test_grouped_jacobian_equals_the_analytic_one():
     th = np.array([0.7])
     analytic = th[0] * (np.eye(n, k=1) + np.eye(n, k=-1) - 2 * np.eye(n)) - np.diag(3 * x**2)
     nonzero = analytic != 0
-    sparse = grouped_fd_jacobian(_chain, 0.0, x, th, *sparsity_pattern(nonzero))
-    dense = grouped_fd_jacobian(_chain, 0.0, x, th, *dense_pattern(n))
+    sparse = grouped_fd_jacobian(_chain, 0.0, x, _NO_INPUT, th, *sparsity_pattern(nonzero))
+    dense = grouped_fd_jacobian(_chain, 0.0, x, _NO_INPUT, th, *dense_pattern(n))
     np.testing.assert_allclose(sparse, analytic, rtol=0, atol=1e-6)
     np.testing.assert_allclose(sparse, dense, rtol=0, atol=1e-12)
 
 
 def test_errors_name_what_is_wrong():
     with pytest.raises(ValueError, match="method must be one of"):
-        compiled_method(_vdp, _vdp_jac, "LSODA")
+        compiled_method(_vdp, "LSODA")
+    with pytest.raises(TypeError, match="evaluate must be a numba-compiled function"):
+        compiled_method(lambda t, x, u, th: (x, u), "RK45")
+    with pytest.raises(TypeError, match="jacobian must be a numba-compiled function"):
+        compiled_method(_vdp, "BDF", jacobian=lambda t, x, u, th: None)
     with pytest.raises(TypeError, match="must be bound to a fused system"):
         CompiledBDF(lambda t, x: x, 0.0, [1.0], 1.0)
-    cls = compiled_method(_vdp, _vdp_jac, "RK45", [1.0])
+    cls = compiled_method(_vdp, "RK45", [1.0])
     with pytest.raises(ValueError, match="forward in time"):
         cls(None, 1.0, [2.0, 0.0], 0.0)
     with pytest.raises(ValueError, match="max_step must be positive"):
@@ -237,7 +256,7 @@ def test_parameters_are_read_when_the_solver_starts():
     # a callable theta is read at construction (input_output_response
     # updates the fused system's parameters just before it integrates)
     current = {"mu": 1.0}
-    cls = compiled_method(_vdp, _vdp_jac, "RK45", lambda: np.array([current["mu"]]))
+    cls = compiled_method(_vdp, "RK45", lambda: np.array([current["mu"]]))
     current["mu"] = 3.0
     got = solve_ivp(lambda t, x: None, (0, 5), [2.0, 0.0], method=cls, rtol=1e-8, atol=1e-10)
     ref = _scipy(_vdp, "RK45", 3.0, (0, 5), [2.0, 0.0], None, rtol=1e-8, atol=1e-10)
@@ -245,12 +264,12 @@ def test_parameters_are_read_when_the_solver_starts():
 
 
 @numba.njit
-def _empty(t, x, th):
-    return np.zeros(0)
+def _empty(t, x, u, th):
+    return np.zeros(0), np.zeros(0)
 
 
 @pytest.mark.parametrize("method", ["RK45", "BDF"])
 def test_a_system_without_states_integrates_trivially(method):
-    cls = compiled_method(_empty, _vdp_jac, method)
+    cls = compiled_method(_empty, method)
     got = solve_ivp(lambda t, x: None, (0, 1), np.zeros(0), method=cls, t_eval=[0.0, 0.5, 1.0])
     assert got.success and got.y.shape == (0, 3)
