@@ -17,6 +17,9 @@ Measured side by side in one run:
 * the plain ``control.interconnect`` of the same blocks with interpreted
   kernels (one run: it is slow);
 * wall times, RHS call counts and microseconds per RHS call, and the ratio;
+* the CPU time of the warm fused runs, and the CPU time the hypervisor gave
+  other guests during the benchmark (steal, Linux): on a shared virtual
+  machine steal lengthens wall times, not the work;
 * with ``--methods``, every listed solve_ivp method on the fused system
   (RK45 and BDF run compiled by :mod:`fjctl.integrators`, ``BDF/scipy``
   is SciPy's own; median wall of ``--repeats`` warm runs, RHS and Jacobian
@@ -41,6 +44,7 @@ import numpy as np
 import fjctl
 from fjctl.closedloop import SolverSettings, closed_loop, closed_loop_x0, signal, simulate
 from fjctl.ekf import ekf, physical_covariances
+from fjctl.experiments.report import cpu_usage
 from fjctl.signals import disturbance_pulse
 from fjctl.smc import smc_controller
 
@@ -71,16 +75,20 @@ def compare_methods(loop, x0, args) -> dict:
         method, _, variant = entry.partition("/")
         solver = SolverSettings(method=method, compiled=variant != "scipy")
         simulate(loop, args.horizon, x0, solver=solver, fused=True)  # compiles the Jacobian
-        walls, resp = [], None
+        walls, cpus, resp = [], [], None
         for _ in range(args.repeats):
+            cpu = time.process_time()
             resp = simulate(loop, args.horizon, x0, solver=solver, fused=True)
+            cpus.append(time.process_time() - cpu)
             walls.append(resp.wall_time)
         deviation = float(np.max(np.abs(signal(resp, "q") - q_ref)))
         table[entry] = {"wall_s_median": statistics.median(walls), "wall_s": walls,
+                        "cpu_s_median": statistics.median(cpus),
                         "rhs_calls": resp.rhs_calls, "jac_calls": resp.jac_calls,
                         "compiled": resp.solver["compiled"],
                         "max_q_deviation_rad": deviation}
-        print(f"{entry:10s} {statistics.median(walls):7.2f} s  {resp.rhs_calls:7d} RHS  "
+        print(f"{entry:10s} {statistics.median(walls):7.2f} s ({statistics.median(cpus):.2f} s CPU)"
+              f"  {resp.rhs_calls:7d} RHS  "
               f"{resp.jac_calls:5d} Jacobians  max |q - q_ref| = {deviation:.1e} rad")
     return table
 
@@ -95,6 +103,7 @@ def main() -> None:
                         help="comma-separated solve_ivp methods to compare on the fused loop")
     args = parser.parse_args()
     solver = SolverSettings(method=args.method)
+    usage_at_start = cpu_usage()
     loop = build_loop()
     x0 = closed_loop_x0(loop)
 
@@ -102,12 +111,14 @@ def main() -> None:
     first = simulate(loop, args.horizon, x0, solver=solver, fused=True)
     cold = time.perf_counter() - start
     print(f"fused, first run (compiles): {cold:.2f} s wall, {first.rhs_calls} RHS calls")
-    warm = []
+    warm, warm_cpu = [], []
     for i in range(args.repeats):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         resp = simulate(loop, args.horizon, x0, solver=solver, fused=True)
         warm.append(time.perf_counter() - start)
-        print(f"fused, warm run {i + 1}: {warm[-1]:.2f} s wall, {resp.rhs_calls} RHS calls")
+        warm_cpu.append(time.process_time() - cpu)
+        print(f"fused, warm run {i + 1}: {warm[-1]:.2f} s wall ({warm_cpu[-1]:.2f} s CPU), "
+              f"{resp.rhs_calls} RHS calls")
     fused_wall = statistics.median(warm)
     fused_calls = resp.rhs_calls
 
@@ -133,6 +144,7 @@ def main() -> None:
         "solver": first.solver,
         "horizon_s": args.horizon,
         "fused": {"cold_wall_s": cold, "warm_wall_s_median": fused_wall, "warm_wall_s": warm,
+                  "warm_cpu_s_median": statistics.median(warm_cpu), "warm_cpu_s": warm_cpu,
                   "rhs_calls": fused_calls, "us_per_rhs_call_incl_solver": per_call_fused},
         "interconnect": {"horizon_s": args.interconnect_horizon, "wall_s": icon_wall,
                          "rhs_calls": slow.rhs_calls, "us_per_rhs_call_incl_solver": per_call_icon},
@@ -147,6 +159,11 @@ def main() -> None:
           f"speed-up {ratio:.1f}x ({results['speedup_basis']}; fused {fused_same:.2f} s)")
     if args.methods:
         results["methods"] = compare_methods(loop, x0, args)
+    usage = cpu_usage()
+    if "steal_s" in usage:
+        results["steal_s_during_benchmark"] = usage["steal_s"] - usage_at_start["steal_s"]
+        print(f"steal during the benchmark: {results['steal_s_during_benchmark']:.1f} s of CPU "
+              "time given to other guests")
     out = Path(__file__).parent / "results" / "closed_loop.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=2))

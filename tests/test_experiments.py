@@ -293,3 +293,20 @@ def test_execute_validates_the_numba_level_and_leaves_the_environment_alone(monk
     assert "NUMBA_OPT" not in os.environ
     # this process's own level: no worker process, nothing to run
     assert execute([], CFG, numba_opt=numba_opt_level()).runs() == {}
+
+
+def test_cpu_usage_counts_finished_child_processes():
+    # a child that burns about 0.4 s of CPU: counted once it has been waited for
+    import subprocess
+    import sys
+
+    from fjctl.experiments.report import cpu_usage
+
+    before = cpu_usage()
+    subprocess.run([sys.executable, "-c",
+                    "import time\nt = time.process_time()\n"
+                    "while time.process_time() - t < 0.4: pass"], check=True)
+    after = cpu_usage()
+    assert after["cpu_s"] - before["cpu_s"] >= 0.35
+    if "steal_s" in before:  # Linux: a monotone counter
+        assert after["steal_s"] >= before["steal_s"]

@@ -263,7 +263,7 @@ def report_markdown(
         f"Wall time: {meta.get('total_wall_time_s', float('nan')):.1f} s in total "
         f"(numba compilation {meta.get('compile_wall_time_s', float('nan')):.1f} s, "
         f"integration {meta.get('simulation_wall_time_s', float('nan')):.1f} s) on "
-        f"{meta.get('machine', {}).get('cpu_count', '?')} CPUs.",
+        f"{meta.get('machine', {}).get('cpu_count', '?')} CPUs" + _cpu_note(meta) + ".",
         "",
         "Verdicts: " + ", ".join(f"{v}: {n}" for v, n in counts.items()),
         "",
@@ -341,6 +341,48 @@ def write_outputs(
     results = build_results(config, s71, s72, s73, runs, claims, meta, files)
     (out_dir / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False))
     return results
+
+
+def _cpu_note(meta: Mapping[str, Any]) -> str:
+    """``"; CPU time ... s (... s stolen ...)"`` for the report's timing line."""
+    if "cpu_time_s" not in meta:
+        return ""
+    note = f"; CPU time {meta['cpu_time_s']:.1f} s"
+    if "steal_time_s" in meta:
+        note += (f", and the hypervisor ran other guests for {meta['steal_time_s']:.1f} s "
+                 "of CPU time meanwhile (steal)")
+    return note
+
+
+def cpu_usage() -> dict[str, float]:
+    """CPU seconds so far, of this process and its finished child processes, and the steal.
+
+    Returns
+    -------
+    dict
+        ``cpu_s``: user plus system time of this process and of the child
+        processes it has waited for (finished worker processes).
+        ``steal_s`` (Linux only): time the hypervisor gave other guests while
+        this machine's virtual CPUs had work, summed over CPUs, from
+        ``/proc/stat``.  On a shared virtual machine steal is why one run
+        takes longer than the same run at another time; the CPU time is the
+        work itself.
+    """
+    import os
+    import resource
+
+    usage = {"cpu_s": 0.0}
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        usage["cpu_s"] += r.ru_utime + r.ru_stime
+    try:
+        with open("/proc/stat", encoding="ascii") as stat:
+            fields = stat.readline().split()
+    except OSError:
+        return usage
+    if len(fields) > 8 and fields[0] == "cpu":
+        usage["steal_s"] = int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    return usage
 
 
 def machine() -> dict[str, Any]:

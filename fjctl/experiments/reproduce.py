@@ -12,7 +12,7 @@ from typing import Any
 from .config import Section7Config
 from .figures import write_figures
 from .plan import SECTIONS, Task, execute, numba_opt_level, plan
-from .report import machine, write_outputs
+from .report import cpu_usage, machine, write_outputs
 from .runner import Progress, RunCache
 from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
 
@@ -65,6 +65,7 @@ def reproduce(
         The content of ``results.json``.
     """
     start = time.perf_counter()
+    usage_at_start = cpu_usage()
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     out = Path(out_dir)
     wanted = [s for s in SECTIONS if s in set(sections)]
@@ -113,6 +114,8 @@ def reproduce(
     progress(f"wrote {len(figures)} figure files to {out}")
     runs = cache.runs()
     total = time.perf_counter() - start
+    # the workers have exited: their CPU time is counted
+    usage = {k: v - usage_at_start[k] for k, v in cpu_usage().items() if k in usage_at_start}
     meta = {
         "command": command,
         "quick": quick,
@@ -127,12 +130,18 @@ def reproduce(
         "rhs_calls": sum(r.rhs_calls for r in runs.values()),
         "wall_time_note": "compile and simulation sums add over runs (and over worker "
         "processes when jobs > 1); total_wall_time_s is the elapsed time",
+        "cpu_time_s": usage["cpu_s"],
+        **({"steal_time_s": usage["steal_s"]} if "steal_s" in usage else {}),
+        "cpu_time_note": "user + system time of this process and its worker processes; "
+        "steal_time_s: CPU time the hypervisor gave other guests meanwhile, summed over "
+        "this machine's CPUs (Linux /proc/stat), which lengthens the elapsed time only",
         "numba_opt_level": str(opt),
         "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
     }
     results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures)
     for claim in results["claims"]:
         progress(f"  {claim['id']:6s} {claim['verdict']:18s} {claim['why']}")
-    progress(f"fjctl reproduce: done in {time.perf_counter() - start:.1f} s; see "
-             f"{out / 'report.md'}")
+    stolen = f", {usage['steal_s']:.0f} s stolen by the hypervisor" if "steal_s" in usage else ""
+    progress(f"fjctl reproduce: done in {time.perf_counter() - start:.1f} s "
+             f"(CPU time {usage['cpu_s']:.0f} s{stolen}); see {out / 'report.md'}")
     return results
