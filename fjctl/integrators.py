@@ -666,8 +666,11 @@ def sparsity_pattern(nonzero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     -------
     col_ptr, rows, group : ndarray of int64
         As :func:`grouped_fd_jacobian` takes them.  Columns are grouped
-        greedily in order: a column joins the first group none of whose
-        columns shares a row with it.
+        greedily, the columns with most non-zeros first (the largest-first
+        ordering of Coleman and More, 1983; ties in column order): a column
+        joins the first group none of whose columns shares a row with it.
+        On the paper's loop with the new-state EKF that makes 38 groups of
+        74 columns, where column order made 43.
     """
     nonzero = np.asarray(nonzero, dtype=bool)
     if nonzero.ndim != 2 or nonzero.shape[0] != nonzero.shape[1]:
@@ -680,7 +683,7 @@ def sparsity_pattern(nonzero: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     )
     group = np.empty(n, dtype=np.int64)
     taken: list[np.ndarray] = []  # rows covered by each group so far
-    for j in range(n):
+    for j in np.argsort(-counts, kind="stable"):
         for g, covered in enumerate(taken):
             if not np.any(covered & nonzero[:, j]):
                 covered |= nonzero[:, j]
