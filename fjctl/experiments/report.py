@@ -70,7 +70,8 @@ DEFINITIONS: dict[str, dict[str, str]] = {
     "disturbance_peak": {"definition": "the maximum deviation window's peak |e_i| (7.1, 7.2)",
                          "unit": "rad"},
     "computation period": {"definition": "one call of an EKF block's update kernel, median of "
-                           "interleaved repeats (fjctl.experiments.timing)", "unit": "us"},
+                           "interleaved repeats, in CPU time of the calling thread "
+                           "(fjctl.experiments.timing)", "unit": "us"},
     "inf": {"definition": "written as the string 'inf': the error did not settle into the band "
             "within the window", "unit": "-"},
 }

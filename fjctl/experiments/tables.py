@@ -71,8 +71,8 @@ def table1_markdown(s72: Scenario72) -> str:
     lines += [
         "",
         "Computation period (one EKF evaluation: one call of the block's update kernel, "
-        f"median of {timing['repeats']} interleaved repeats; paper: ms on an Intel i3 M 380 "
-        "laptop, ours: microseconds on this machine).",
+        f"median of {timing['repeats']} interleaved repeats, in CPU time of the calling thread; "
+        "paper: ms on an Intel i3 M 380 laptop, ours: microseconds on this machine).",
         "",
         "| | conventional | new (47) | new exact | ratio new (47) / conv. |",
         "|---|---|---|---|---|",

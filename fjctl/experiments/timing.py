@@ -8,7 +8,11 @@ one call of the block's update kernel ``block.update(t, x, u, theta)``
 :mod:`fjctl.ekf` documents.  The kernels are timed side by side in one run,
 interleaved (so that a change of machine load hits all of them alike),
 interpreted and numba-compiled, at a state taken from the Section 7.2 (a)
-simulation; medians of the repeats are reported.  Absolute times depend on
+simulation; medians of the repeats are reported.  The clock is the
+calling thread's CPU time (:func:`time.thread_time`), not the wall clock:
+on a shared machine the time the operating system or the hypervisor gives
+to other work would otherwise land on whichever case was running, and
+one such interruption was enough to invert the ratio of two 20 ms repeats.  Absolute times depend on
 the machine; the ratio new / conventional is what compares with the paper.
 
 A compiled kernel called from Python also pays numba's dispatch (unboxing
@@ -20,6 +24,7 @@ filter.  A compiled no-op with the same argument types measures it; the
 from __future__ import annotations
 
 import statistics
+import time
 import timeit
 from collections.abc import Mapping, Sequence
 from functools import partial
@@ -60,7 +65,7 @@ def _dispatch_baseline(
     x, u = _case_state(robot, "conventional", samples)
     noop = numba.njit(cache=False)(_noop)
     noop(0.0, x, u, theta)
-    timer = timeit.Timer(partial(noop, 0.0, x, u, theta))
+    timer = timeit.Timer(partial(noop, 0.0, x, u, theta), timer=time.thread_time)
     number = 20000
     return statistics.median(timer.timeit(number=number) / number * 1e6 for _ in range(repeats))
 
@@ -77,7 +82,7 @@ def time_ekf_evaluations(
     repeats: int = 7,
     target_s: float = 0.02,
 ) -> dict[str, Any]:
-    """Median wall time of one EKF update-kernel call, per filter and mode.
+    """Median CPU time of one EKF update-kernel call, per filter and mode.
 
     Parameters
     ----------
@@ -105,7 +110,8 @@ def time_ekf_evaluations(
         ``new_exact / conventional``; for the compiled mode also the
         dispatch baseline and the net times and ratios.
     """
-    out: dict[str, Any] = {"unit": "microseconds per update-kernel call", "repeats": repeats}
+    out: dict[str, Any] = {"unit": "microseconds per update-kernel call", "repeats": repeats,
+                           "clock": "time.thread_time (CPU time of the calling thread)"}
     for mode, jit in (("interpreted", False), ("compiled", True)):
         timers: dict[str, Any] = {}
         for key, state, jac in cases:
@@ -114,7 +120,7 @@ def time_ekf_evaluations(
             x, u = _case_state(robot, state, samples)
             update: Any = block.update
             update(0.0, x, u, theta)  # compile (jit) / warm up
-            timers[key] = timeit.Timer(partial(update, 0.0, x, u, theta))
+            timers[key] = timeit.Timer(partial(update, 0.0, x, u, theta), timer=time.thread_time)
         # Calls per repeat from a short calibration of each case.
         numbers = {}
         for key, timer in timers.items():
