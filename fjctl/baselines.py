@@ -62,10 +62,12 @@ from .saturation import saturation_code
 from .smc import (
     _FAST_KEYS,
     _MODEL_KEYS,
+    _RBF_S_KEYS,
     _SLOW_KEYS,
     _fast_stage,
     _jitable,
     _kernels_from_evaluate,
+    _rbf_settings,
     _slow_stage,
 )
 
@@ -88,12 +90,13 @@ def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any, Any]:
     i_af, i_epsp, i_kp, i_kd, i_facf = (layout.index(k) for k in _FAST_KEYS)
     i_ko = layout.index("K_o")
     i_tau = layout.index("tau_f") if filtered else -1
+    no_network = _rbf_settings(False, layout, _RBF_S_KEYS)  # the paper's SMC: no RBF networks
 
     @_jitable
     def evaluate(t, x, u, theta):
         p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
         n = k.shape[0]
-        no_nodes = np.zeros((2, 0))  # the paper's SMC: no RBF networks
+        centres, width, gain = no_network(theta)
         tau = theta[i_tau] if filtered else np.zeros(0)
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, th, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[5 * n : 6 * n], u[6 * n :]
@@ -104,12 +107,12 @@ def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any, Any]:
         # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
         d_hat = theta[i_ko] * (matvec(mass_j, dq) - sigma)
         u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale, theta[i_a],
-                                  theta[i_b], theta[i_eps], theta[i_fac], no_nodes, j, j)
+                                  theta[i_b], theta[i_eps], theta[i_fac], centres, width, gain)
         u_s = u_s0 - d_hat
         # x = [sigma, w]: w is the filtered-derivative state of h_s (if any)
         u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, p, k, j, scale,
                                        theta[i_af], theta[i_epsp], theta[i_kp], theta[i_kd],
-                                       theta[i_facf], no_nodes, k, k, tau)
+                                       theta[i_facf], centres, width, gain, tau)
         torque = u_s + u_f
         c_t = scale[1] * coriolis(q, dq, p).T.copy()
         dsigma = torque + matvec(c_t, dq) - scale[2] * gravity(q, p) + d_hat

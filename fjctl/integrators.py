@@ -806,7 +806,7 @@ class _CompiledSolver(OdeSolver):
         if self._evaluate is None:
             raise TypeError(
                 f"{type(self).__name__} must be bound to a fused system: use "
-                "fjctl.integrators.compiled_method(fused, method) or FusedSystem.ode_method"
+                "fjctl.integrators.compiled_method(evaluate, method) or FusedSystem.ode_method"
             )
         extraneous.pop("jac", None)  # the compiled Jacobian is used instead
         if extraneous:

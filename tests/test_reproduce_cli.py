@@ -7,6 +7,7 @@ the session are reused.
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -45,7 +46,8 @@ def test_results_json_has_every_top_level_key(quick_run):
     assert meta["quick"] is True and meta["total_wall_time_s"] > 0
     # workers included: a quick run compiles and simulates for many CPU seconds
     assert meta["cpu_time_s"] > 1.0
-    assert meta.get("steal_time_s", 0.0) >= 0.0
+    # steal is read from /proc/stat where there is one
+    assert ("steal_time_s" in meta) == os.path.exists("/proc/stat")
     assert {"fjctl", "python-control", "numpy"} <= set(meta["versions"])
     assert set(results["scenarios"]) == {"7.1", "7.2", "7.3"}
     assert results["tables"]["table1"] is not None and results["tables"]["table2"] is not None

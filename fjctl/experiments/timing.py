@@ -11,9 +11,10 @@ interpreted and numba-compiled, at a state taken from the Section 7.2 (a)
 simulation; medians of the repeats are reported.  The clock is the
 calling thread's CPU time (:func:`time.thread_time`), not the wall clock:
 on a shared machine the time the operating system or the hypervisor gives
-to other work would otherwise land on whichever case was running, and
-one such interruption was enough to invert the ratio of two 20 ms repeats.  Absolute times depend on
-the machine; the ratio new / conventional is what compares with the paper.
+to other work would otherwise land on whichever case was running, and one
+such interruption was enough to invert the ratio of two 20 ms repeats.
+Absolute times depend on the machine; the ratio new / conventional is what
+compares with the paper.
 
 A compiled kernel called from Python also pays numba's dispatch (unboxing
 the state, the input and the six parameter arrays), the same for every
