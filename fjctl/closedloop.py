@@ -399,7 +399,10 @@ def _kinks_per_second(sys: ct.InputOutputSystem) -> float:
 
 def _can_fuse(sys: ct.InputOutputSystem) -> bool:
     from .blocks import KernelBlock
+    from .fused import FusedSystem
 
+    if isinstance(sys, FusedSystem):
+        return True
     return isinstance(sys, ct.InterconnectedSystem) and all(
         isinstance(getattr(s, "block", None), KernelBlock)
         and getattr(s.block, "compiled_kernels", None) is not None
@@ -436,7 +439,10 @@ def simulate(
         Integrator settings; default :class:`SolverSettings()`.
     fused : bool, optional
         Simulate the fused, compiled system (:func:`fjctl.fused.fuse`).
-        Default: fuse when every block is an fjctl block.
+        Default: fuse when every block is an fjctl block (a
+        :class:`~fjctl.fused.FusedSystem` is simulated as it is).  ``False``
+        simulates the interconnected diagram, also the one a
+        :class:`~fjctl.fused.FusedSystem` was fused from.
 
     Returns
     -------
@@ -469,6 +475,10 @@ def simulate(
         raise ValueError(
             f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
         )
+    from .fused import FusedSystem, fuse
+
+    if fused is False and isinstance(sys, FusedSystem):
+        sys = sys.diagram
     x_init = closed_loop_x0(sys, params) if x0 is None else np.asarray(x0, dtype=float)
     if x_init.shape != (sys.nstates,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({sys.nstates},), got {x_init.shape}")
@@ -476,8 +486,6 @@ def simulate(
     use_fused = _can_fuse(sys) if fused is None else fused
     target = sys
     if use_fused:
-        from .fused import FusedSystem, fuse
-
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
 
     solve_kwargs = settings.kwargs()

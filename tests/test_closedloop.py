@@ -208,6 +208,26 @@ def test_compiled_solver_takes_scipys_steps_on_a_fused_loop(method):
         assert gap <= 5 * error, (gap, error)
 
 
+def test_a_fused_system_passed_to_simulate_takes_the_compiled_path():
+    # simulate(fuse(loop)) must run exactly what simulate(loop) runs (the
+    # compiled BDF on the same fused system), and fused=False must simulate
+    # the diagram the fused system came from
+    loop = closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT)
+    fused = fuse(loop)
+    from_diagram = simulate(loop, 0.2)
+    from_fused = simulate(fused, 0.2)
+    assert from_fused.fused and from_fused.solver["compiled"]
+    assert from_fused.solver["method"] == from_diagram.solver["method"] == "BDF"
+    assert from_fused.rhs_calls == from_diagram.rhs_calls
+    np.testing.assert_array_equal(from_fused.states, from_diagram.states)
+    interconnected = simulate(fused, 0.2, fused=False)
+    assert not interconnected.fused and interconnected.solver["method"] == "RK45"
+    assert list(interconnected.output_labels) == list(from_fused.output_labels)
+    # two methods, each within its tolerance of the true trajectory
+    gap = np.abs(signal(interconnected, "q") - signal(from_fused, "q")).max()
+    assert gap < 1e-5, gap
+
+
 def test_sparse_jacobian_of_a_fused_loop_equals_the_dense_one():
     # the pattern (NaN probes plus sampled non-zeros) must hold every entry
     # the dense finite differences see along a trajectory, including the

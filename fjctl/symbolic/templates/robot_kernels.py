@@ -220,9 +220,13 @@ KERNEL_NAMES = (
 # A loader that wants compiled kernels sets the global __fjctl_jit__ before
 # executing this module; every kernel is then rebound to a numba dispatcher
 # before any of them is called, so calls between kernels resolve to compiled
-# code and the whole module is cached on disk (cache=True).
+# code and the whole module is cached on disk.  Unoptimised code
+# (NUMBA_OPT=0) keeps run-time addresses ("dynamic globals"), which numba
+# cannot cache and warns about once per kernel: it is compiled for the
+# process only.
 if globals().get("__fjctl_jit__", False):
     import numba as _numba
 
+    _cache = int(_numba.config.OPT) > 0
     for _name in KERNEL_NAMES:
-        globals()[_name] = _numba.njit(cache=True)(globals()[_name])
+        globals()[_name] = _numba.njit(cache=_cache)(globals()[_name])
