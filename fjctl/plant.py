@@ -46,15 +46,24 @@ def _plant_kernels(rk: Any) -> tuple[Any, Any]:
     def update(t, x, u, theta):
         p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
         n = k.shape[0]
-        q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
-        torque, d_link, d_motor = u[:n], u[n : 2 * n], u[2 * n :]
-        Z = k * (q - th)
-        # (1) with an external link torque: M ddq + C dq + G + Z = d_link
-        ddq = link_acceleration(q, dq, Z - d_link, p, scale)
-        # (2) with a motor-side disturbance: J ddtheta - Z = u + d_motor
-        ddtheta = (torque + d_motor + Z) / j
-        # concatenate, not slice stores: much faster for numba to compile
-        return np.concatenate((dq, ddq, dth, ddtheta))
+        # x = [q, dq, theta, dtheta], u = [torque, d_link, d_motor].  Element
+        # loops rather than array expressions: compiled, every temporary
+        # array is an allocation, and element stores compile quickly.
+        q, dq = x[:n], x[n : 2 * n]
+        Z, load = np.empty(n), np.empty(n)
+        for i in range(n):
+            Z[i] = k[i] * (q[i] - x[2 * n + i])
+            # (1) with an external link torque: M ddq + C dq + G + Z = d_link
+            load[i] = Z[i] - u[n + i]
+        ddq = link_acceleration(q, dq, load, p, scale)
+        out = np.empty(4 * n)
+        for i in range(n):
+            out[i] = dq[i]
+            out[n + i] = ddq[i]
+            out[2 * n + i] = x[3 * n + i]
+            # (2) with a motor-side disturbance: J ddtheta - Z = u + d_motor
+            out[3 * n + i] = (u[i] + u[2 * n + i] + Z[i]) / j[i]
+        return out
 
     def output(t, x, u, theta):
         return x.copy()

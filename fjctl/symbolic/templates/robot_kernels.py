@@ -58,10 +58,64 @@ def lu_solve_vector(lu, piv, b):
     return x
 
 
+def lu_factor_in_place(a):
+    """lu_factor overwriting a with its factors; returns the pivots.
+
+    For the composition kernels below, which factor matrices they have just
+    built: one allocation fewer per solve (in compiled code every small
+    array is an allocation, which costs about as much as the arithmetic)."""
+    n = a.shape[0]
+    piv = np.arange(n)
+    for c in range(n):
+        best = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[best, c]):
+                best = r
+        if best != c:
+            for cc in range(n):
+                tmp = a[c, cc]
+                a[c, cc] = a[best, cc]
+                a[best, cc] = tmp
+            tmp_i = piv[c]
+            piv[c] = piv[best]
+            piv[best] = tmp_i
+        for r in range(c + 1, n):
+            a[r, c] = a[r, c] / a[c, c]
+            for cc in range(c + 1, n):
+                a[r, cc] -= a[r, c] * a[c, cc]
+    return piv
+
+
 def solve(A, b):
     """Solve A x = b for a vector b of shape (n,)."""
     lu, piv = lu_factor(A)
     return lu_solve_vector(lu, piv, b)
+
+
+def solve_owned(A, b):
+    """solve(A, b) for an A the caller no longer needs (it is overwritten)."""
+    return lu_solve_vector(A, lu_factor_in_place(A), b)
+
+
+def inverse_owned(A):
+    """A^-1, overwriting A with its LU factors."""
+    n = A.shape[0]
+    piv = lu_factor_in_place(A)
+    X = np.empty((n, n))
+    for c in range(n):
+        # column c of the inverse solves A x = e_c; P e_c has its 1 in row r
+        # where piv[r] == c
+        for r in range(n):
+            acc = 1.0 if piv[r] == c else 0.0
+            for s in range(r):
+                acc -= A[r, s] * X[s, c]
+            X[r, c] = acc
+        for r in range(n - 1, -1, -1):
+            acc = X[r, c]
+            for s in range(r + 1, n):
+                acc -= A[r, s] * X[s, c]
+            X[r, c] = acc / A[r, r]
+    return X
 
 
 def solve_matrix(A, B):
@@ -88,19 +142,41 @@ def matvec(A, x):
     return out
 
 
+# The composition kernels scale, add and assemble in place, element by
+# element: compiled, each array expression would allocate a temporary (the
+# right-hand side of a closed loop evaluated ~150 of them per call, a third
+# of its cost), and element stores compile as quickly as np.concatenate.
+
+
 def scaled_mass_matrix(q, p, scale):
     """M(q), scaled by s_M."""
-    return scale[0] * mass_matrix(q, p)
+    M = mass_matrix(q, p)
+    n = M.shape[0]
+    for r in range(n):
+        for c in range(n):
+            M[r, c] *= scale[0]
+    return M
 
 
 def bias(q, dq, p, scale):
     """C(q, dq) dq + G(q), scaled by s_C and s_G."""
-    return scale[1] * matvec(coriolis_matrix(q, dq, p), dq) + scale[2] * gravity(q, p)
+    C = coriolis_matrix(q, dq, p)
+    out = gravity(q, p)
+    n = out.shape[0]
+    for r in range(n):
+        acc = 0.0
+        for c in range(n):
+            acc += C[r, c] * dq[c]
+        out[r] = scale[1] * acc + scale[2] * out[r]
+    return out
 
 
 def link_acceleration(q, dq, Z, p, scale):
     """ddq = -M^{-1} (C dq + G + Z), from (1)."""
-    return solve(scaled_mass_matrix(q, p, scale), -(bias(q, dq, p, scale) + Z))
+    rhs = bias(q, dq, p, scale)
+    for i in range(rhs.shape[0]):
+        rhs[i] = -(rhs[i] + Z[i])
+    return solve_owned(scaled_mass_matrix(q, p, scale), rhs)
 
 
 def link_acceleration_partials(q, dq, ddq, p, scale):
@@ -116,22 +192,38 @@ def link_acceleration_partials(q, dq, ddq, p, scale):
 def dynamics_conventional(x, u, p, k, j, scale):
     """f(x) of (39), x = [q, dq, theta, dtheta]."""
     n = k.shape[0]
-    q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
-    Z = k * (q - th)
-    # np.concatenate rather than slice stores: numba compiles it much faster
-    return np.concatenate((dq, link_acceleration(q, dq, Z, p, scale), dth, (u + Z) / j))
+    q, dq = x[:n], x[n : 2 * n]
+    Z = np.empty(n)
+    for i in range(n):
+        Z[i] = k[i] * (q[i] - x[2 * n + i])
+    ddq = link_acceleration(q, dq, Z, p, scale)
+    out = np.empty(4 * n)
+    for i in range(n):
+        out[i] = dq[i]
+        out[n + i] = ddq[i]
+        out[2 * n + i] = x[3 * n + i]
+        out[3 * n + i] = (u[i] + Z[i]) / j[i]
+    return out
 
 
 def dynamics_new(x, u, p, k, j, scale):
     """f(x) of (46), x = [Z, dZ, theta, dtheta], q = theta + Z/K."""
     n = k.shape[0]
-    Z, dZ, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
-    q = th + Z / k
-    dq = dth + dZ / k
-    ddtheta = (u + Z) / j
-    # (46): ddZ = -K[(M^-1 + J^-1) Z + M^-1 (C dq + G) + J^-1 u] = K (ddq - ddtheta)
-    ddZ = k * (link_acceleration(q, dq, Z, p, scale) - ddtheta)
-    return np.concatenate((dZ, ddZ, dth, ddtheta))
+    Z = x[:n]
+    q, dq = np.empty(n), np.empty(n)
+    for i in range(n):
+        q[i] = x[2 * n + i] + Z[i] / k[i]
+        dq[i] = x[3 * n + i] + x[n + i] / k[i]
+    ddq = link_acceleration(q, dq, Z, p, scale)
+    out = np.empty(4 * n)
+    for i in range(n):
+        ddtheta = (u[i] + Z[i]) / j[i]
+        out[i] = x[n + i]
+        # (46): ddZ = -K[(M^-1 + J^-1) Z + M^-1 (C dq + G) + J^-1 u] = K (ddq - ddtheta)
+        out[n + i] = k[i] * (ddq[i] - ddtheta)
+        out[2 * n + i] = x[3 * n + i]
+        out[3 * n + i] = ddtheta
+    return out
 
 
 def jacobian_conventional(x, u, p, k, j, scale):
@@ -164,7 +256,7 @@ def jacobian_new_exact(x, u, p, k, j, scale):
     dq = dth + dZ / k
     ddq = link_acceleration(q, dq, Z, p, scale)
     a_q, a_dq, Mq = link_acceleration_partials(q, dq, ddq, p, scale)
-    Minv = solve_matrix(Mq, np.eye(n))
+    Minv = inverse_owned(Mq)
     F = np.zeros((4 * n, 4 * n))
     for i in range(n):
         F[i, n + i] = 1.0
@@ -184,9 +276,10 @@ def jacobian_new_exact(x, u, p, k, j, scale):
 def jacobian_new_paper(x, u, p, k, j, scale):
     """The new-state Jacobian (47) as printed: M^-1, C, G held constant."""
     n = k.shape[0]
-    Z, th = x[:n], x[2 * n : 3 * n]
-    q = th + Z / k
-    Minv = solve_matrix(scaled_mass_matrix(q, p, scale), np.eye(n))
+    q = np.empty(n)
+    for i in range(n):
+        q[i] = x[2 * n + i] + x[i] / k[i]
+    Minv = inverse_owned(scaled_mass_matrix(q, p, scale))
     F = np.zeros((4 * n, 4 * n))
     for i in range(n):
         F[i, n + i] = 1.0
@@ -202,15 +295,26 @@ def jacobian_new_paper(x, u, p, k, j, scale):
 def slow_manifold(q, dq, u_s, p, j, scale):
     """h_s of (11), using (M^-1 + J^-1)^-1 = J (M + J)^-1 M:
     h_s = -J (M + J)^-1 [C dq + G + M J^-1 u_s]."""
-    Mq = scaled_mass_matrix(q, p, scale)
-    MJ = Mq + np.diag(j)
-    rhs = bias(q, dq, p, scale) + matvec(Mq, u_s / j)
-    return -j * solve(MJ, rhs)
+    MJ = scaled_mass_matrix(q, p, scale)
+    rhs = bias(q, dq, p, scale)
+    n = rhs.shape[0]
+    for r in range(n):
+        acc = 0.0
+        for c in range(n):
+            acc += MJ[r, c] * (u_s[c] / j[c])
+        rhs[r] += acc
+    for r in range(n):
+        MJ[r, r] += j[r]
+    h = solve_owned(MJ, rhs)
+    for r in range(n):
+        h[r] = -j[r] * h[r]
+    return h
 
 
 KERNEL_NAMES = (
     "mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
-    "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_solve_vector", "solve", "solve_matrix", "matvec",
+    "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_factor_in_place", "lu_solve_vector",
+    "solve", "solve_owned", "inverse_owned", "solve_matrix", "matvec",
     "scaled_mass_matrix", "bias",
     "link_acceleration", "link_acceleration_partials", "dynamics_conventional",
     "dynamics_new", "jacobian_conventional", "jacobian_new_exact", "jacobian_new_paper",
