@@ -47,23 +47,8 @@ needs_numpydoc = pytest.mark.skipif(
 
 #: Names whose docstrings are known not to satisfy the checks yet, with the
 #: reason; each is marked xfail (strict, so a fix shows up as XPASS).
-_HASHED = (
-    "defined in a derivation source whose bytes are hashed into the freshness check of "
-    "fjctl/_generated; completing the docstring needs a regeneration (fjctl derive)"
-)
-KNOWN_FAILURES: dict[str, str] = {
-    f"{prefix}.{name}": _HASHED
-    for prefix, names in {
-        "fjctl.symbolic": (
-            "gravity_from_potential", "potential_from_gravity", "paper_two_link_symbolic",
-            "inputs_hash", "write_module",
-        ),
-        "fjctl.symbolic.mechanics": ("gravity_from_potential", "potential_from_gravity"),
-        "fjctl.symbolic.builtins": ("paper_two_link_symbolic",),
-        "fjctl.symbolic.codegen": ("inputs_hash", "write_module"),
-    }.items()
-    for name in names
-}
+#: Empty when every public docstring is complete.
+KNOWN_FAILURES: dict[str, str] = {}
 #: Known failures that may be fixed at any time without failing the suite
 #: (xfail without ``strict``); empty when every such docstring is complete.
 NOT_STRICT: set[str] = set()

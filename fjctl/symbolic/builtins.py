@@ -19,6 +19,11 @@ def paper_two_link_symbolic() -> SymbolicArm:
     ``G = [79.38 sin q1 + 11.074 sin(q1 + q2), 11.074 sin(q2 + q1)]``
     (the paper's ``q1, q2`` are ``q0, q1`` here).  Coefficients are exact
     rationals of the printed decimals.
+
+    Returns
+    -------
+    SymbolicArm
+        The arm, with its specification text for the freshness hash.
     """
     q = sp.symbols("q0:2", real=True)
     dq = sp.symbols("dq0:2", real=True)

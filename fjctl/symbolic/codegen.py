@@ -49,7 +49,19 @@ def _template_text() -> str:
 
 
 def inputs_hash(arm: SymbolicArm) -> str:
-    """SHA-256 of the derivation's inputs (see :func:`fjctl._specs.inputs_hash`)."""
+    """SHA-256 of the derivation's inputs (see :func:`fjctl._specs.inputs_hash`).
+
+    Parameters
+    ----------
+    arm : SymbolicArm
+        The symbolic arm (its ``spec`` text enters the hash, with the code
+        generator's version and sources).
+
+    Returns
+    -------
+    str
+        Hexadecimal digest, as recorded in a generated module's header.
+    """
     return _spec_hash(arm.spec)
 
 
@@ -209,7 +221,20 @@ def generate_module_source(arm: SymbolicArm) -> str:
 
 
 def write_module(arm: SymbolicArm, path: str | Path) -> Path:
-    """Write the generated module for ``arm`` to ``path`` and return the path."""
+    """Write the generated module for ``arm`` to ``path`` and return the path.
+
+    Parameters
+    ----------
+    arm : SymbolicArm
+        The symbolic arm.
+    path : str or pathlib.Path
+        Destination file; missing parent directories are created.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(generate_module_source(arm))

@@ -125,7 +125,20 @@ def christoffel_coriolis(
 
 
 def gravity_from_potential(V: sp.Expr, q: Sequence[sp.Symbol]) -> sp.Matrix:
-    """Gravity torque ``G = dV/dq`` as a column vector."""
+    """Gravity torque ``G = dV/dq`` of (1) as a column vector.
+
+    Parameters
+    ----------
+    V : sympy.Expr
+        Potential energy ``V(q)``.
+    q : sequence of sympy.Symbol
+        Joint coordinates.
+
+    Returns
+    -------
+    sympy.Matrix, shape (n, 1)
+        ``G[i] = dV/dq[i]``.
+    """
     return sp.Matrix([sp.diff(V, qi) for qi in q])
 
 
@@ -134,6 +147,19 @@ def potential_from_gravity(G: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Expr | No
 
     ``G`` is a gradient exactly when its Jacobian is symmetric; then
     ``V(q) = int_0^1 G(s q) . q ds`` (the line integral along the ray).
+
+    Parameters
+    ----------
+    G : sympy.Matrix, shape (n, 1)
+        Gravity torque of (1) as a function of ``q``.
+    q : sequence of sympy.Symbol
+        Joint coordinates.
+
+    Returns
+    -------
+    sympy.Expr or None
+        The potential, or None when ``G`` is not a gradient (its Jacobian
+        is not symmetric) or SymPy cannot integrate it in closed form.
     """
     n = len(q)
     jac = G.jacobian(sp.Matrix(q))
