@@ -96,9 +96,17 @@ def _generate_source(
     out_owner = [(b, k) for b, blk in enumerate(blocks) for k in range(len(blk.outputs))]
     in_owner = [(b, k) for b, blk in enumerate(blocks) for k in range(len(blk.inputs))]
 
+    def borrowed(base: str, start: int, shape: tuple[int, ...]) -> str:
+        size = int(np.prod(shape))
+        return f"carray(_data_pointer({base}[{start}:{start + size}]), {shape!r})"
+
+    def input_view(b: int) -> str:
+        # every block's inputs are a view of one zeroed buffer, ubuf
+        return f"    u{b} = {borrowed('ubuf', in_off[b], (len(blocks[b].inputs),))}"
+
     def block_inputs(b: int) -> list[str]:
         blk = blocks[b]
-        lines = [f"    u{b} = np.zeros({len(blk.inputs)})"]
+        lines = [input_view(b)]
         for i in range(len(blk.inputs)):
             row = in_off[b] + i
             terms = [
@@ -111,30 +119,33 @@ def _generate_source(
         return lines
 
     # Parameters arrive as one flat vector (one array to unbox per call
-    # instead of one per parameter); each block's tuple is rebuilt from views.
+    # instead of one per parameter); each block's tuple is rebuilt from
+    # views.  The views of TH, x and of the block inputs' buffer are
+    # borrowed arrays (carray, no reference count) rather than slices: every slice holds a counted
+    # reference to its base, and every array a kernel passes on is counted
+    # again at each call, with an atomic operation each time -- a third of
+    # the run time of the paper's loop -- while the arrays live only as long
+    # as this call, whose caller owns TH and x.
     offset = 0
     theta_lines = []
     for b, blk in enumerate(blocks):
         views = []
         for value in blk.params.values():
-            size = value.size
-            view = f"TH[{offset}:{offset + size}]"
-            if value.ndim > 1:
-                view += f".reshape({value.shape!r})"
-            views.append(view)
-            offset += size
+            views.append(borrowed("TH", offset, tuple(value.shape)))
+            offset += value.size
         joined = ", ".join(views) + ("," if len(views) == 1 else "")
         theta_lines.append(f"    th{b} = ({joined})")
 
     def outputs_body() -> list[str]:
         lines = list(theta_lines)
+        lines.append(f"    ubuf = np.zeros({ni})")
         for b in range(nblk):
-            lines.append(f"    x{b} = x[{st_off[b]}:{st_off[b] + len(blocks[b].states)}]")
+            lines.append(f"    x{b} = {borrowed('x', st_off[b], (len(blocks[b].states),))}")
         for b in order:
             blk = blocks[b]
-            lines += (
-                block_inputs(b) if blk.feedthrough else [f"    u{b} = np.zeros({len(blk.inputs)})"]
-            )
+            # a block without feedthrough gives its outputs before its inputs
+            # are wired (its part of ubuf is still zero then)
+            lines += block_inputs(b) if blk.feedthrough else [input_view(b)]
             if one_pass[b]:
                 lines.append(f"    dx{b}, y{b} = ev{b}(t, x{b}, u{b}, th{b})")
             else:
@@ -196,7 +207,26 @@ def _generate_source(
 
 
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "3"
+_FUSED_FORMAT = "4"
+
+
+def _data_pointer_intrinsic() -> Any:
+    """``_data_pointer(a)``: the data pointer of a numba array, for :func:`numba.carray`.
+
+    numba offers ``a.ctypes.data`` only as an integer, which ``carray`` does
+    not take.
+    """
+    from numba.core import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _data_pointer(typingctx: Any, arr: Any) -> Any:
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            return context.make_array(arr)(context, builder, value=args[0]).data
+
+        return types.CPointer(arr.dtype)(arr), codegen
+
+    return _data_pointer
 
 
 @functools.cache
@@ -332,6 +362,8 @@ def _compile(
     return namespace["__fjctl_compiled__"]
 
 
+_DATA_POINTER = functools.cache(_data_pointer_intrinsic)
+
 #: The functions of a fused module, each compiled by numba on its first call.
 _COMPILED_FUNCTIONS = ("fused_eval", "fused_jac")
 
@@ -377,7 +409,9 @@ class FusedSystem(ct.NonlinearIOSystem):
         ]
         one_pass = [ev is not None for ev in evaluators]
         self.source = _generate_source(diagram, self.blocks, one_pass)
-        globals_ = {"np": np}
+        import numba
+
+        globals_ = {"np": np, "carray": numba.carray, "_data_pointer": _DATA_POINTER()}
         for b, ((upd, out), ev) in enumerate(zip(kernels, evaluators, strict=True)):
             globals_[f"upd{b}"], globals_[f"out{b}"] = upd, out
             if ev is not None:
