@@ -97,6 +97,26 @@ def solve_owned(A, b):
     return lu_solve_vector(A, lu_factor_in_place(A), b)
 
 
+def lu_solve_columns_in_place(lu, piv, B):
+    """Overwrite B (n x m) with the solution X of A X = B, A factored by lu_factor_in_place."""
+    n = lu.shape[0]
+    x = np.empty(n)
+    for c in range(B.shape[1]):
+        for r in range(n):
+            acc = B[piv[r], c]
+            for s in range(r):
+                acc -= lu[r, s] * x[s]
+            x[r] = acc
+        for r in range(n - 1, -1, -1):
+            acc = x[r]
+            for s in range(r + 1, n):
+                acc -= lu[r, s] * x[s]
+            x[r] = acc / lu[r, r]
+        for r in range(n):
+            B[r, c] = x[r]
+    return B
+
+
 def inverse_owned(A):
     """A^-1, overwriting A with its LU factors."""
     n = A.shape[0]
@@ -183,10 +203,21 @@ def link_acceleration_partials(q, dq, ddq, p, scale):
     """d ddq/dq and d ddq/d dq at fixed Z, by implicit differentiation of (1):
     M ddq + C dq + G + Z = 0  =>  d ddq = -M^{-1} d(M a + C dq + G)|_{a = ddq}."""
     Mq = scaled_mass_matrix(q, p, scale)
-    tau_q = scale[0] * d_mass_a_dq(q, ddq, p) + scale[1] * d_coriolis_dq(q, dq, p)
-    tau_q = tau_q + scale[2] * d_gravity_dq(q, p)
-    tau_dq = scale[1] * d_coriolis_ddq(q, dq, p)
-    return -solve_matrix(Mq, tau_q), -solve_matrix(Mq, tau_dq), Mq
+    n = Mq.shape[0]
+    tau_q = d_mass_a_dq(q, ddq, p)
+    dC = d_coriolis_dq(q, dq, p)
+    dG = d_gravity_dq(q, p)
+    tau_dq = d_coriolis_ddq(q, dq, p)
+    for r in range(n):
+        for c in range(n):
+            tau_q[r, c] = -(scale[0] * tau_q[r, c] + scale[1] * dC[r, c] + scale[2] * dG[r, c])
+            tau_dq[r, c] = -scale[1] * tau_dq[r, c]
+    # one factorisation for both right-hand sides; Mq itself is returned
+    lu = Mq.copy()
+    piv = lu_factor_in_place(lu)
+    lu_solve_columns_in_place(lu, piv, tau_q)
+    lu_solve_columns_in_place(lu, piv, tau_dq)
+    return tau_q, tau_dq, Mq
 
 
 def dynamics_conventional(x, u, p, k, j, scale):
@@ -229,11 +260,16 @@ def dynamics_new(x, u, p, k, j, scale):
 def jacobian_conventional(x, u, p, k, j, scale):
     """Exact F of (40): the derivative of (39)."""
     n = k.shape[0]
-    q, dq, th = x[:n], x[n : 2 * n], x[2 * n : 3 * n]
-    Z = k * (q - th)
+    q, dq = x[:n], x[n : 2 * n]
+    Z = np.empty(n)
+    for i in range(n):
+        Z[i] = k[i] * (q[i] - x[2 * n + i])
     ddq = link_acceleration(q, dq, Z, p, scale)
     a_q, a_dq, Mq = link_acceleration_partials(q, dq, ddq, p, scale)
-    Minv_K = solve_matrix(Mq, np.diag(k))
+    Minv_K = inverse_owned(Mq)  # M^-1, then M^-1 K column by column
+    for r in range(n):
+        for c in range(n):
+            Minv_K[r, c] *= k[c]
     F = np.zeros((4 * n, 4 * n))
     for i in range(n):
         F[i, n + i] = 1.0
@@ -251,9 +287,11 @@ def jacobian_conventional(x, u, p, k, j, scale):
 def jacobian_new_exact(x, u, p, k, j, scale):
     """Exact df/dx of (46): M, C, G depend on q = theta + Z/K, dq = dtheta + dZ/K."""
     n = k.shape[0]
-    Z, dZ, th, dth = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
-    q = th + Z / k
-    dq = dth + dZ / k
+    Z = x[:n]
+    q, dq = np.empty(n), np.empty(n)
+    for i in range(n):
+        q[i] = x[2 * n + i] + Z[i] / k[i]
+        dq[i] = x[3 * n + i] + x[n + i] / k[i]
     ddq = link_acceleration(q, dq, Z, p, scale)
     a_q, a_dq, Mq = link_acceleration_partials(q, dq, ddq, p, scale)
     Minv = inverse_owned(Mq)
@@ -314,6 +352,7 @@ def slow_manifold(q, dq, u_s, p, j, scale):
 KERNEL_NAMES = (
     "mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
     "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_factor_in_place", "lu_solve_vector",
+    "lu_solve_columns_in_place",
     "solve", "solve_owned", "inverse_owned", "solve_matrix", "matvec",
     "scaled_mass_matrix", "bias",
     "link_acceleration", "link_acceleration_partials", "dynamics_conventional",
