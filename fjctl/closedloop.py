@@ -303,11 +303,10 @@ class SolverSettings:
     therefore uses BDF, for a fused system the compiled port of
     :mod:`fjctl.integrators` with its sparse finite-difference Jacobian.
     Measured on the 10 s SMC+RBF+EKF scenario
-    (``benchmarks/bench_closed_loop.py --methods``, the ranges over runs
-    on a machine whose speed drifts): compiled BDF 1.7-2.8 s (24,359
-    calls, 438 Jacobians), SciPy's BDF on the same fused system 5.3-7.1 s,
-    compiled RK45 6.7-9.1 s (306,668 calls), SciPy's RK45 23.3 s; an
-    earlier run had SciPy's Radau at 11.9 s and LSODA at 17.9 s.  All kept
+    (``benchmarks/bench_closed_loop.py --methods``, one run): compiled BDF
+    1.37 s (25,532 calls, 453 Jacobians), SciPy's BDF on the same fused
+    system 5.09 s, compiled RK45 4.71 s (315,596 calls); earlier runs had
+    SciPy's RK45 at 23.3 s, Radau at 11.9 s and LSODA at 17.9 s.  All kept
     the link positions within 1e-6 rad of a run at ``rtol = 1e-9``.  It uses
     RK45 for a diagram that cannot be fused (a Jacobian would cost one
     interpreted call per state) and for a
