@@ -210,6 +210,7 @@ def _generate_source(
 _FUSED_FORMAT = "4"
 
 
+@functools.cache
 def _data_pointer_intrinsic() -> Any:
     """``_data_pointer(a)``: the data pointer of a numba array, for :func:`numba.carray`.
 
@@ -362,8 +363,6 @@ def _compile(
     return namespace["__fjctl_compiled__"]
 
 
-_DATA_POINTER = functools.cache(_data_pointer_intrinsic)
-
 #: The functions of a fused module, each compiled by numba on its first call.
 _COMPILED_FUNCTIONS = ("fused_eval", "fused_jac")
 
@@ -411,7 +410,7 @@ class FusedSystem(ct.NonlinearIOSystem):
         self.source = _generate_source(diagram, self.blocks, one_pass)
         import numba
 
-        globals_ = {"np": np, "carray": numba.carray, "_data_pointer": _DATA_POINTER()}
+        globals_ = {"np": np, "carray": numba.carray, "_data_pointer": _data_pointer_intrinsic()}
         for b, ((upd, out), ev) in enumerate(zip(kernels, evaluators, strict=True)):
             globals_[f"upd{b}"], globals_[f"out{b}"] = upd, out
             if ev is not None:

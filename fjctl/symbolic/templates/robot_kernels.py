@@ -18,27 +18,8 @@ def lu_factor(A):
 
     For the n <= 6 matrices of this model a hand-written elimination is far
     cheaper than a LAPACK call, interpreted or compiled."""
-    n = A.shape[0]
     a = A.copy()
-    piv = np.arange(n)
-    for c in range(n):
-        best = c
-        for r in range(c + 1, n):
-            if abs(a[r, c]) > abs(a[best, c]):
-                best = r
-        if best != c:
-            for cc in range(n):
-                tmp = a[c, cc]
-                a[c, cc] = a[best, cc]
-                a[best, cc] = tmp
-            tmp_i = piv[c]
-            piv[c] = piv[best]
-            piv[best] = tmp_i
-        for r in range(c + 1, n):
-            a[r, c] = a[r, c] / a[c, c]
-            for cc in range(c + 1, n):
-                a[r, cc] -= a[r, c] * a[c, cc]
-    return a, piv
+    return a, lu_factor_in_place(a)
 
 
 def lu_solve_vector(lu, piv, b):
@@ -119,34 +100,7 @@ def lu_solve_columns_in_place(lu, piv, B):
 
 def inverse_owned(A):
     """A^-1, overwriting A with its LU factors."""
-    n = A.shape[0]
-    piv = lu_factor_in_place(A)
-    X = np.empty((n, n))
-    for c in range(n):
-        # column c of the inverse solves A x = e_c; P e_c has its 1 in row r
-        # where piv[r] == c
-        for r in range(n):
-            acc = 1.0 if piv[r] == c else 0.0
-            for s in range(r):
-                acc -= A[r, s] * X[s, c]
-            X[r, c] = acc
-        for r in range(n - 1, -1, -1):
-            acc = X[r, c]
-            for s in range(r + 1, n):
-                acc -= A[r, s] * X[s, c]
-            X[r, c] = acc / A[r, r]
-    return X
-
-
-def solve_matrix(A, B):
-    """Solve A X = B for a matrix B of shape (n, m)."""
-    lu, piv = lu_factor(A)
-    X = np.empty(B.shape)
-    for c in range(B.shape[1]):
-        col = lu_solve_vector(lu, piv, B[:, c].copy())
-        for r in range(B.shape[0]):
-            X[r, c] = col[r]
-    return X
+    return lu_solve_columns_in_place(A, lu_factor_in_place(A), np.eye(A.shape[0]))
 
 
 def matvec(A, x):
@@ -353,7 +307,7 @@ KERNEL_NAMES = (
     "mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
     "d_coriolis_ddq", "d_gravity_dq", "lu_factor", "lu_factor_in_place", "lu_solve_vector",
     "lu_solve_columns_in_place",
-    "solve", "solve_owned", "inverse_owned", "solve_matrix", "matvec",
+    "solve", "solve_owned", "inverse_owned", "matvec",
     "scaled_mass_matrix", "bias",
     "link_acceleration", "link_acceleration_partials", "dynamics_conventional",
     "dynamics_new", "jacobian_conventional", "jacobian_new_exact", "jacobian_new_paper",
