@@ -34,16 +34,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+# numpydoc is part of the test extra: a missing numpydoc is an installation
+# error, not a reason to skip the docstring checks silently.
+from numpydoc.docscrape import NumpyDocString
+
 import fjctl
-
-try:  # numpydoc comes with the docs extra; the doctests run without it
-    from numpydoc.docscrape import NumpyDocString
-except ImportError:  # pragma: no cover - depends on the installation
-    NumpyDocString = None
-
-needs_numpydoc = pytest.mark.skipif(
-    NumpyDocString is None, reason="numpydoc is not installed (pip install -e '.[docs]')"
-)
 
 #: Names whose docstrings are known not to satisfy the checks yet, with the
 #: reason; each is marked xfail (strict, so a fix shows up as XPASS).
@@ -299,7 +294,6 @@ def _attribute_docs() -> set[str]:
 _ATTRIBUTE_DOCS = _attribute_docs()
 
 
-@needs_numpydoc
 @pytest.mark.parametrize(("modname", "name"), PUBLIC_NAMES)
 def test_public_name_is_documented(modname: str, name: str) -> None:
     module = _import(modname)
