@@ -23,6 +23,7 @@ and Python versions, so a changed block or a new release compiles afresh.
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import importlib.util
@@ -121,11 +122,21 @@ def _generate_source(
     # Parameters arrive as one flat vector (one array to unbox per call
     # instead of one per parameter); each block's tuple is rebuilt from
     # views.  The views of TH, x and of the block inputs' buffer are
-    # borrowed arrays (carray, no reference count) rather than slices: every slice holds a counted
-    # reference to its base, and every array a kernel passes on is counted
-    # again at each call, with an atomic operation each time -- a third of
-    # the run time of the paper's loop -- while the arrays live only as long
-    # as this call, whose caller owns TH and x.
+    # borrowed arrays (carray, no reference count) rather than slices: every
+    # slice holds a counted reference to its base, and every array a kernel
+    # passes on is counted again at each call, with an atomic operation each
+    # time.
+    #
+    # The invariant that makes borrowing safe (checked by
+    # _check_borrowing_invariant on every generated source): a borrowed view
+    # is only ever taken of an *argument* of the function that takes it.
+    # The caller holds its own reference to an argument until the call
+    # returns, so no view outlives its memory.  A view of a local array would
+    # not be safe: numba frees a local after its last *direct* use, which
+    # may come before the last use of the views -- the block inputs' buffer
+    # was once such a local, and later blocks read freed memory.  The buffer
+    # is therefore allocated by fused_eval and passed to fused_core.  Nothing
+    # borrowed is returned: the results are fresh arrays (concatenate, zeros).
     offset = 0
     theta_lines = []
     for b, blk in enumerate(blocks):
@@ -138,7 +149,6 @@ def _generate_source(
 
     def outputs_body() -> list[str]:
         lines = list(theta_lines)
-        lines.append(f"    ubuf = np.zeros({ni})")
         for b in range(nblk):
             lines.append(f"    x{b} = {borrowed('x', st_off[b], (len(blocks[b].states),))}")
         for b in order:
@@ -162,7 +172,7 @@ def _generate_source(
     # a literal from compiled callers, once as a plain bool from Python.)
     # Assembling the outputs costs a few scalar products per call,
     # negligible next to the blocks' kernels.
-    src = ["def fused_eval(t, x, U, TH):"] + outputs_body()
+    src = ["def fused_core(t, x, U, TH, ubuf):"] + outputs_body()
     parts = [
         f"dx{b}" if one_pass[b] else f"upd{b}(t, x{b}, u{b}, th{b})"
         for b, blk in enumerate(blocks)
@@ -183,6 +193,13 @@ def _generate_source(
             src.append(f"    out[{r}] = " + " + ".join(terms))
     src.append(f"    return {dx_expr}, out")
     src.append("")
+    src += [
+        "def fused_eval(t, x, U, TH):",
+        "    # the block inputs' buffer, owned here for the whole call of fused_core",
+        f"    ubuf = np.zeros({ni})",
+        "    return fused_core(t, x, U, TH, ubuf)",
+        "",
+    ]
     # Forward-difference Jacobian of the fused right-hand side, evaluated in
     # compiled code: an implicit solver then pays one call instead of one
     # Python round trip per state.
@@ -203,11 +220,99 @@ def _generate_source(
         "    return jac",
         "",
     ]
-    return "\n".join(src) + "\n"
+    source = "\n".join(src) + "\n"
+    _check_borrowing_invariant(source)
+    return source
+
+
+#: Names of the generated functions that hand out borrowed views.
+_BORROWING = "_data_pointer"
+
+
+def _check_borrowing_invariant(source: str) -> None:
+    """Raise if generated source could let a borrowed view outlive its memory.
+
+    Every ``_data_pointer(base[...])`` must take the pointer of an argument
+    of the enclosing function that the function never rebinds, and no
+    function may return a name bound to a borrowed view or to anything
+    computed in the function other than fresh arrays.  See the comment in
+    :func:`_generate_source`.
+
+    Raises
+    ------
+    AssertionError
+        Naming the function and the offending line (a bug in the generator).
+    """
+
+    tree = ast.parse(source)
+    generated = {fn.name for fn in tree.body if isinstance(fn, ast.FunctionDef)}
+    for fn in tree.body:
+        if not isinstance(fn, ast.FunctionDef):
+            continue
+        args = {a.arg for a in fn.args.args}
+        rebound = {
+            name for node in ast.walk(fn) if isinstance(node, ast.Assign) for name in _bound(node)
+        }
+        for node in ast.walk(fn):
+            if not (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name)
+                and node.func.id == _BORROWING
+            ):
+                continue
+            base = node.args[0]
+            while isinstance(base, ast.Subscript):
+                base = base.value
+            if not isinstance(base, ast.Name) or base.id not in args or base.id in rebound:
+                raise AssertionError(
+                    f"{fn.name}: borrowed view of {ast.unparse(node.args[0])!r}, which is not "
+                    f"an argument the caller owns (line {node.lineno})"
+                )
+        # What a function returns must be fresh: an array it allocates, or
+        # the result of another generated function (checked the same way).
+        fresh_names, assigned_elsewhere = set(), set()
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Assign):
+                fresh = _allocates(node.value, generated)
+                (fresh_names if fresh else assigned_elsewhere).update(_bound(node))
+        for node in ast.walk(fn):
+            if not isinstance(node, ast.Return) or node.value is None:
+                continue
+            values = node.value.elts if isinstance(node.value, ast.Tuple) else [node.value]
+            for value in values:
+                fresh = _allocates(value, generated) or (
+                    isinstance(value, ast.Name)
+                    and value.id in fresh_names
+                    and value.id not in assigned_elsewhere
+                )
+                if not fresh:
+                    raise AssertionError(
+                        f"{fn.name}: returns {ast.unparse(value)!r}, which is not a fresh "
+                        f"array (line {node.lineno})"
+                    )
+
+
+def _bound(node: ast.Assign) -> set[str]:
+    """Names an assignment binds (``a = ...``, ``a, b = ...``; not ``a[i] = ...``)."""
+    names = set()
+    for target in node.targets:
+        elts = target.elts if isinstance(target, ast.Tuple) else [target]
+        names |= {e.id for e in elts if isinstance(e, ast.Name)}
+    return names
+
+
+def _allocates(node: ast.expr, generated: set[str]) -> bool:
+    """Whether ``node`` is a call that returns a newly allocated array."""
+    if not isinstance(node, ast.Call):
+        return False
+    func = node.func
+    if isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name):
+        return func.value.id == "np" and func.attr in ("zeros", "empty", "concatenate")
+    return isinstance(func, ast.Name) and func.id in generated
 
 
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "4"
+_FUSED_FORMAT = "5"
 
 
 @functools.cache
@@ -364,7 +469,7 @@ def _compile(
 
 
 #: The functions of a fused module, each compiled by numba on its first call.
-_COMPILED_FUNCTIONS = ("fused_eval", "fused_jac")
+_COMPILED_FUNCTIONS = ("fused_core", "fused_eval", "fused_jac")
 
 
 class FusedSystem(ct.NonlinearIOSystem):
