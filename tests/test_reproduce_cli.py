@@ -77,3 +77,195 @@ def test_reproduce_only_one_section(tmp_path):
     assert results["scenarios"]["7.2"] is None and results["tables"]["table1"] is None
     verdicts = {c["id"]: c["verdict"] for c in results["claims"]}
     assert verdicts["7.2-a"] == "not evaluated" and verdicts["7.1-a"] != "not evaluated"
+
+
+def test_verdicts_that_do_not_reproduce_are_results_not_failures(quick_run):
+    # the quick run has claims that do not reproduce (7.2-d at least) and still exits 0
+    status, out = quick_run
+    verdicts = {c["id"]: c["verdict"] for c in json.loads((out / "results.json").read_text())
+                ["claims"]}
+    assert verdicts["7.2-d"] == "not reproduced"
+    assert status == 0
+
+
+def test_a_failing_simulation_exits_one_with_the_error(tmp_path, monkeypatch, capsys):
+    from fjctl.closedloop import SimulationError
+
+    def failing_run(key, *args, **kwargs):
+        raise SimulationError(f"{key}: non-finite state at t = 0.25 s (stand-in)")
+
+    monkeypatch.setattr("fjctl.experiments.runs.run_loop", failing_run)
+    status = main(["reproduce", "--quick", "--only", "7.1", "--out", str(tmp_path / "o"),
+                   "--jobs", "1", "--formats", "png"])
+    assert status == 1
+    err = capsys.readouterr().err
+    assert "a simulation failed" in err and "t = 0.25 s" in err
+    # nothing was written as if the reproduction had succeeded
+    assert not (tmp_path / "o" / "results.json").exists()
+
+
+def test_a_worker_process_that_dies_exits_one(tmp_path, monkeypatch, capsys):
+    from concurrent.futures.process import BrokenProcessPool
+
+    def crash(*args, **kwargs):
+        raise BrokenProcessPool("A child process terminated abruptly")
+
+    monkeypatch.setattr("fjctl.experiments.reproduce.execute", crash)
+    status = main(["reproduce", "--quick", "--only", "7.1", "--out", str(tmp_path / "o"),
+                   "--jobs", "2", "--formats", "png"])
+    assert status == 1
+    assert "BrokenProcessPool: A child process terminated abruptly" in capsys.readouterr().err
+
+
+# -- arguments are validated before any simulation starts -----------------------------------
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Make any start of the reproduction fail the test."""
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the reproduction started despite bad arguments")
+
+    monkeypatch.setattr("fjctl.experiments.reproduce.reproduce", forbidden)
+    monkeypatch.setattr("fjctl.experiments.reproduce.execute", forbidden)
+    monkeypatch.setattr("fjctl.experiments.plan.execute", forbidden)
+
+
+def _usage_error(argv, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    return info.value.code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [
+        ("--jobs", "0", "expected an integer >= 1, got 0"),
+        ("--jobs", "-3", "expected an integer >= 1, got -3"),
+        ("--jobs", "two", "expected an integer >= 1, got 'two'"),
+        ("--formats", ",", "without empty entries"),
+        ("--formats", "", "without empty entries"),
+        ("--formats", "png,,pdf", "without empty entries"),
+        ("--formats", "bmpx", "unsupported figure format(s) bmpx"),
+        ("--formats", "png,bmpx", "unsupported figure format(s) bmpx"),
+    ],
+)
+def test_bad_option_is_a_usage_error_before_any_simulation(
+    option, value, message, tmp_path, capsys, no_simulation
+):
+    code, err = _usage_error(["reproduce", "--quick", "--out", str(tmp_path / "o"),
+                              option, value], capsys)
+    assert code == 2
+    assert f"argument {option}: " in err and message in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_unwritable_output_directory_is_a_usage_error_before_any_simulation(
+    tmp_path, capsys, no_simulation
+):
+    # below a regular file: not writable whoever runs the test (root included)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    code, err = _usage_error(["reproduce", "--quick", "--out", str(blocker / "out")], capsys)
+    assert code == 2
+    assert "argument --out: " in err and "not a writable directory" in err
+    code, err = _usage_error(["reproduce", "--quick", "--out", str(blocker)], capsys)
+    assert code == 2 and "argument --out: " in err
+
+
+def test_formats_accept_what_matplotlib_writes(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from fjctl.experiments.figures import check_formats
+
+    seen = {}
+
+    def record(out_dir, **kwargs):
+        seen.update(kwargs)
+        return {"claims": []}
+
+    monkeypatch.setattr("fjctl.experiments.reproduce.reproduce", record)
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--jobs", "3",
+                 "--formats", " SVG ,png,svg"]) == 0
+    assert seen["formats"] == ("svg", "png") and seen["jobs"] == 3
+    supported = matplotlib.figure.Figure().canvas.get_supported_filetypes()
+    assert check_formats(list(supported)) == tuple(supported)
+
+
+def test_the_python_entry_validates_too(tmp_path, monkeypatch):
+    from fjctl.experiments.reproduce import reproduce
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the reproduction started despite bad arguments")
+
+    monkeypatch.setattr("fjctl.experiments.reproduce.execute", forbidden)
+    (tmp_path / "f").write_text("")
+    cases = [
+        ({"jobs": 0}, ValueError, "jobs must be an integer >= 1"),
+        ({"jobs": 1.5}, TypeError, "jobs must be an integer >= 1"),
+        ({"jobs": True}, TypeError, "jobs must be an integer >= 1"),
+        ({"formats": []}, ValueError, "formats must name at least one"),
+        ({"formats": "png"}, TypeError, "formats must be a sequence"),
+        ({"formats": ["bmpx"]}, ValueError, "unsupported figure format"),
+        ({"sections": ["7.4"]}, ValueError, "sections must be"),
+        ({"sections": []}, ValueError, "sections must be"),
+        ({"out_dir": tmp_path / "f" / "o"}, ValueError, "out_dir .* is not a writable directory"),
+    ]
+    for kwargs, error, message in cases:
+        kwargs.setdefault("out_dir", tmp_path / "o")
+        with pytest.raises(error, match=message):
+            reproduce(quick=True, progress=lambda line: None, **kwargs)
+
+
+# -- fjctl derive ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def regenerated(tmp_path_factory):
+    """``fjctl derive planar_2`` into a temporary copy of the generated package."""
+    root = tmp_path_factory.mktemp("generated")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("fjctl.derive.generated_path", lambda name: root / f"{name}.py")
+        status = main(["derive", "planar_2"])
+    return status, root
+
+
+def _derive(argv, root, monkeypatch, capsys):
+    monkeypatch.setattr("fjctl.derive.generated_path", lambda name: root / f"{name}.py")
+    status = main(["derive", *argv])
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+def test_derive_writes_a_module_that_check_finds_fresh(regenerated, monkeypatch, capsys):
+    status, root = regenerated
+    assert status == 0
+    text = (root / "planar_2.py").read_text()
+    assert "# inputs-sha256: " in text and "def " in text
+    status, out, _ = _derive(["--check", "planar_2"], root, monkeypatch, capsys)
+    assert status == 0 and out.startswith("ok    planar_2: fresh")
+
+
+def test_derive_check_reports_a_stale_module(regenerated, tmp_path, monkeypatch, capsys):
+    _, root = regenerated
+    stale = tmp_path / "planar_2.py"
+    text = (root / "planar_2.py").read_text()
+    header = text.split("# inputs-sha256: ", 1)[1][:64]
+    stale.write_text(text.replace(header, "0" * 64))
+    status, out, err = _derive(["--check", "planar_2"], tmp_path, monkeypatch, capsys)
+    assert status == 1
+    assert f"STALE planar_2: stale (header {'0' * 64}, derivation {header})" in out
+    assert "regenerate with: fjctl derive" in err
+
+
+def test_derive_check_reports_a_missing_module(tmp_path, monkeypatch, capsys):
+    status, out, _ = _derive(["--check", "planar_2"], tmp_path, monkeypatch, capsys)
+    assert status == 1 and "STALE planar_2: missing" in out
+
+
+def test_derive_rejects_an_unknown_model(tmp_path, monkeypatch, capsys):
+    for argv in (["--check", "planar_9"], ["planar_9"], ["planar_2", "nope"]):
+        status, out, err = _derive(argv, tmp_path, monkeypatch, capsys)
+        assert status == 2 and "unknown model(s)" in err and "paper_two_link" in err
+        assert out == ""
+    assert not list(tmp_path.iterdir())  # nothing derived, nothing written

@@ -1,9 +1,23 @@
-"""``fjctl reproduce``: the command-line entry of the Section 7 reproduction."""
+"""``fjctl reproduce``: the command-line entry of the Section 7 reproduction.
+
+Exit status of ``fjctl reproduce``:
+
+* 0: every simulation ran and every output (figures, tables, results,
+  report) was written.  Claims whose verdict is "not reproduced" are
+  results of the reproduction, not failures: they do not change the status.
+* 1: the reproduction failed: a simulation raised (solver failure,
+  non-finite state, a worker process died) or an output could not be
+  written.  The error is printed; nothing after the failure is run.
+* 2: bad command-line arguments (argparse's convention), reported before
+  any simulation starts.
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
+import traceback
 from typing import Any
 
 from .plan import SECTIONS
@@ -11,9 +25,40 @@ from .plan import SECTIONS
 __all__ = ["add_commands"]
 
 
-def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+def _jobs(text: str) -> int:
+    # argparse reports a ValueError/TypeError from a type function as
+    # "argument --jobs: invalid _jobs value"; ArgumentTypeError carries our text.
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
 
+
+def _formats(text: str) -> tuple[str, ...]:
+    from .figures import check_formats, supported_formats
+
+    names = [f.strip() for f in text.split(",")]
+    if not any(names) or not all(names):
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list of figure formats without empty entries "
+            f"(supported: {', '.join(supported_formats())}), got {text!r}")
+    try:
+        return check_formats(names)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("formats: ")) from None
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..closedloop import SimulationError
+    from .reproduce import check_output_dir, reproduce
+
+    try:
+        check_output_dir(args.out)
+    except ValueError as exc:
+        args.parser.error(f"argument --out: {str(exc).removeprefix('out_dir ')}")
     sections = args.only or list(SECTIONS)
     parts = ["fjctl reproduce", f"--out {args.out}"]
     parts += [f"--only {s}" for s in args.only or []]
@@ -21,16 +66,24 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     parts += ["--no-variants"] if args.no_variants else []
     parts += [f"--jobs {args.jobs}"]
     parts += [f"--numba-opt {args.numba_opt}"] if args.numba_opt is not None else []
-    reproduce(
-        args.out,
-        sections=sections,
-        quick=args.quick,
-        variants=not args.no_variants,
-        jobs=args.jobs,
-        formats=[f.strip() for f in args.formats.split(",") if f.strip()],
-        command=" ".join(parts),
-        numba_opt=args.numba_opt,
-    )
+    try:
+        reproduce(
+            args.out,
+            sections=sections,
+            quick=args.quick,
+            variants=not args.no_variants,
+            jobs=args.jobs,
+            formats=args.formats,
+            command=" ".join(parts),
+            numba_opt=args.numba_opt,
+        )
+    except SimulationError as exc:
+        print(f"fjctl reproduce: a simulation failed: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # a worker's crash, an output that cannot be written
+        traceback.print_exc(file=sys.stderr)
+        print(f"fjctl reproduce: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -65,7 +118,7 @@ def add_commands(subparsers: Any) -> None:
                      help="run only this section (repeatable; default: all)")
     rep.add_argument("--quick", action="store_true",
                      help="shortened runs (3 s, disturbance at 1.5-2.0 s), for tests")
-    rep.add_argument("--jobs", type=int, default=_default_jobs(),
+    rep.add_argument("--jobs", type=_jobs, default=_default_jobs(),
                      help="worker processes for the simulations (default: %(default)s)")
     rep.add_argument("--no-variants", action="store_true",
                      help="skip the runs with the per-sample reading of the EKF covariances "
@@ -74,6 +127,7 @@ def add_commands(subparsers: Any) -> None:
                      help="numba optimisation level of the simulations (default: 1, or "
                      "NUMBA_OPT when set; 1 compiles about a quarter faster than numba's 3 "
                      "and the compiled loops ran as fast)")
-    rep.add_argument("--formats", default="png,pdf",
-                     help="comma-separated figure formats (default: png,pdf)")
-    rep.set_defaults(func=_cmd_reproduce)
+    rep.add_argument("--formats", type=_formats, default=("png", "pdf"),
+                     help="comma-separated figure formats, any that matplotlib writes "
+                     "(default: png,pdf)")
+    rep.set_defaults(func=_cmd_reproduce, parser=rep)

@@ -9,7 +9,7 @@ paper's figure numbers.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +20,7 @@ from .runner import RunResult
 from .runs import EKF_VARIANTS
 from .scenarios import Scenario71, Scenario72, Scenario73
 
-__all__ = ["FIGURE_NAMES", "write_figures"]
+__all__ = ["FIGURE_NAMES", "check_formats", "supported_formats", "write_figures"]
 
 #: File stems, by the paper's figure number.
 FIGURE_NAMES: dict[int, str] = {
@@ -255,6 +255,56 @@ def fig15(s73: Scenario73) -> Figure:
     return _per_link(list(s73.runs.values()), lambda r: r["u"], "u (N m)",
                      "Figure 15. Torque control inputs (Section 7.3)",
                      zoom=_zoom(c.t_on, c.t_off, c.horizon))
+
+
+def supported_formats() -> tuple[str, ...]:
+    """The figure file formats matplotlib can write here (``"png"``, ``"pdf"`` ...).
+
+    Returns
+    -------
+    tuple of str
+        Sorted extensions, as :meth:`matplotlib.figure.Figure.savefig` takes them.
+    """
+    return tuple(sorted(Figure().canvas.get_supported_filetypes()))
+
+
+def check_formats(formats: Iterable[str]) -> tuple[str, ...]:
+    """Validate figure formats before any figure is drawn.
+
+    Parameters
+    ----------
+    formats : iterable of str
+        Requested formats; case is ignored, repeats are dropped.
+
+    Returns
+    -------
+    tuple of str
+        The formats in lower case, in the order given.
+
+    Raises
+    ------
+    TypeError
+        If ``formats`` is a single string or holds something else than strings.
+    ValueError
+        If it is empty or names a format matplotlib cannot write.
+    """
+    if isinstance(formats, str):
+        # a bare "png" would otherwise be read as the formats "p", "n", "g"
+        raise TypeError(f"formats must be a sequence of format names, got the string {formats!r}")
+    names = list(formats)
+    bad_type = [f for f in names if not isinstance(f, str)]
+    if bad_type:
+        raise TypeError(f"formats must hold strings, got {bad_type!r}")
+    wanted = list(dict.fromkeys(f.strip().lower() for f in names))
+    if not wanted or "" in wanted:
+        raise ValueError(f"formats must name at least one figure format and no empty one, "
+                         f"got {names!r}")
+    known = supported_formats()
+    unknown = [f for f in wanted if f not in known]
+    if unknown:
+        raise ValueError(f"formats: unsupported figure format(s) {', '.join(unknown)}; "
+                         f"supported: {', '.join(known)}")
+    return tuple(wanted)
 
 
 def write_figures(

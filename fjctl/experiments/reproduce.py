@@ -4,22 +4,88 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import operator
+import os
+import tempfile
 import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 from .config import Section7Config
-from .figures import write_figures
+from .figures import check_formats, write_figures
 from .plan import SECTIONS, Task, execute, numba_opt_level, plan
 from .report import cpu_usage, machine, write_outputs
 from .runner import Progress, RunCache
 from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
 
-__all__ = ["reproduce"]
+__all__ = ["check_jobs", "check_output_dir", "reproduce"]
 
 #: The argument of :func:`write_figures` that takes each section's results.
 _FIGURE_ARG = {"7.1": "s71", "7.2": "s72", "7.3": "s73"}
+
+
+def check_jobs(jobs: object) -> int:
+    """Validate a number of worker processes.
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes (1: everything in this process).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    TypeError
+        If ``jobs`` is not an integer (``True`` included).
+    ValueError
+        If it is below 1.
+    """
+    if isinstance(jobs, bool):
+        raise TypeError(f"jobs must be an integer >= 1, got {jobs!r}")
+    try:
+        value = operator.index(jobs)  # type: ignore[arg-type]
+    except TypeError:
+        raise TypeError(f"jobs must be an integer >= 1, got {jobs!r}") from None
+    if value < 1:
+        raise ValueError(f"jobs must be an integer >= 1, got {value}")
+    return value
+
+
+def check_output_dir(out_dir: str | Path) -> Path:
+    """Create the output directory if needed and check that files can be written in it.
+
+    A file is created and removed there: permission bits alone do not say
+    whether a write succeeds (a read-only file system, another user's
+    directory, a path below a regular file).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The output directory.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        If the directory cannot be created or written, with the reason.
+    """
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".fjctl-write-check-", dir=out)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as exc:
+        raise ValueError(f"out_dir {str(out)!r} is not a writable directory: "
+                         f"{exc.strerror or exc}") from None
+    return out
 
 
 def reproduce(
@@ -63,12 +129,31 @@ def reproduce(
     -------
     dict
         The content of ``results.json``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad arguments, before any simulation starts: ``sections`` not
+        among :data:`~fjctl.experiments.plan.SECTIONS` (or empty), ``jobs``
+        not an integer >= 1, ``formats`` empty or not writable by matplotlib,
+        ``out_dir`` not a writable directory.
+    fjctl.closedloop.SimulationError
+        When a simulation fails (the remaining work is abandoned).
     """
     start = time.perf_counter()
     usage_at_start = cpu_usage()
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-    out = Path(out_dir)
-    wanted = [s for s in SECTIONS if s in set(sections)]
+    # Everything is checked before the first simulation: a bad argument must
+    # not surface only after minutes of work.
+    requested = [sections] if isinstance(sections, str) else list(sections)
+    unknown = [s for s in requested if s not in SECTIONS]
+    if unknown or not requested:
+        raise ValueError(f"sections must be a non-empty selection of {SECTIONS}, "
+                         f"got {requested!r}")
+    jobs = check_jobs(jobs)
+    formats = check_formats(formats)
+    out = check_output_dir(out_dir)
+    wanted = [s for s in SECTIONS if s in set(requested)]
     cfg = Section7Config.quick() if quick else Section7Config()
     if not variants:
         cfg = dataclasses.replace(cfg, variants=False)
