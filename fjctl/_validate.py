@@ -1,31 +1,303 @@
-"""Input validation shared by the numeric modules (clear errors, no NaN leaks)."""
+"""Input validation shared by the public API (clear errors, no NaN leaks).
+
+Every public factory converts its numeric arguments with these helpers, so
+that bad input fails at the call that received it, with an exception naming
+the argument and what was expected:
+
+* :class:`TypeError` for values of the wrong kind: strings, ``None``,
+  booleans, complex numbers, arbitrary objects;
+* :class:`ValueError` for numbers of the wrong shape, sign or finiteness.
+
+Booleans are rejected where numbers are expected, although Python treats
+``True`` as ``1``: ``gain=True`` is almost always a mistake, and silently
+reading it as a gain of one hides it.
+"""
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
 
-__all__ = ["as_positive_vector", "as_vector"]
+__all__ = [
+    "as_float",
+    "as_float_array",
+    "as_int",
+    "as_name",
+    "as_positive_vector",
+    "as_seed",
+    "as_spd_matrix",
+    "as_vector",
+    "check_bool",
+]
+
+#: Sequences longer than this are not scanned element by element for
+#: booleans (numpy has already converted them; this only bounds the cost).
+_SCAN_LIMIT = 10_000
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _scan_kinds(value: Any, name: str, budget: list[int]) -> None:
+    """TypeError for a bool, string, None or complex anywhere in nested lists/tuples."""
+    if budget[0] <= 0:
+        return
+    budget[0] -= 1
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a real number or an array of them, got a boolean")
+    if isinstance(value, (str, bytes)):
+        raise TypeError(
+            f"{name} must be a real number or an array of them, got the string {_describe(value)}"
+        )
+    if value is None:
+        raise TypeError(f"{name} must be a real number or an array of them, got None")
+    if isinstance(value, (complex, np.complexfloating)):
+        raise TypeError(f"{name} must be real, got the complex number {value!r}")
+    if isinstance(value, (list, tuple)):
+        for item in value:
+            _scan_kinds(item, name, budget)
+
+
+def as_float_array(
+    value: Any,
+    name: str,
+    *,
+    shape: tuple[int, ...] | None = None,
+    ndim: int | None = None,
+    positive: bool = False,
+    nonnegative: bool = False,
+    finite: bool = True,
+    allow_empty: bool = True,
+) -> np.ndarray:
+    """``value`` as a new float64 array, checked; errors name ``name``.
+
+    Parameters
+    ----------
+    value : array_like
+        A real number or a (nested) sequence or array of them.
+    name : str
+        The argument's name, used in error messages.
+    shape : tuple of int, optional
+        Required shape.
+    ndim : int, optional
+        Required number of dimensions (when ``shape`` is not given).
+    positive, nonnegative : bool
+        Require every entry ``> 0`` (or ``>= 0``).
+    finite : bool
+        Require every entry finite (no NaN or inf).
+    allow_empty : bool
+        Whether an array with no entries is acceptable.
+
+    Returns
+    -------
+    ndarray
+        A float64 copy of ``value``.
+
+    Raises
+    ------
+    TypeError
+        For strings, ``None``, booleans, complex numbers or objects that are
+        not real numbers.
+    ValueError
+        For a ragged sequence, a wrong shape, an empty array (unless
+        allowed), or entries that are not finite or of the wrong sign.
+    """
+    _scan_kinds(value, name, [_SCAN_LIMIT])
+    if isinstance(value, np.ndarray):
+        kind = value.dtype.kind
+        if kind == "b":
+            raise TypeError(f"{name} must be real numbers, got a boolean array")
+        if kind == "c":
+            raise TypeError(f"{name} must be real, got a complex array")
+        if kind in "USV":
+            raise TypeError(f"{name} must be real numbers, got an array of dtype {value.dtype}")
+    try:
+        arr = np.array(value, dtype=float)
+    except ValueError as exc:
+        # numpy's ValueError here is a ragged nesting ("inhomogeneous shape")
+        # or an element that converts to no float.
+        raise ValueError(
+            f"{name} must be a real number or a rectangular array of them, got "
+            f"{_describe(value)}"
+        ) from exc
+    except TypeError as exc:
+        raise TypeError(
+            f"{name} must be a real number or an array of them, got {type(value).__name__} "
+            f"{_describe(value)}"
+        ) from exc
+    if shape is not None and arr.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got shape {arr.shape}")
+    if shape is None and ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    if not allow_empty and arr.size == 0:
+        raise ValueError(f"{name} must not be empty")
+    if finite and not np.all(np.isfinite(arr)):
+        sign = "positive and " if positive else "non-negative and " if nonnegative else ""
+        raise ValueError(f"{name} must be {sign}finite, got {arr}")
+    if positive and np.any(~(arr > 0)):
+        raise ValueError(f"{name} must be positive, got {arr}")
+    if nonnegative and np.any(~(arr >= 0)):
+        raise ValueError(f"{name} must be non-negative, got {arr}")
+    return arr
+
+
+def as_float(
+    value: Any,
+    name: str,
+    *,
+    positive: bool = False,
+    nonnegative: bool = False,
+    finite: bool = True,
+) -> float:
+    """A real scalar as ``float``; TypeError/ValueError naming ``name`` otherwise.
+
+    Parameters
+    ----------
+    value : float
+        A real number (a 0-d or one-element array is not accepted: a scalar
+        argument given an array is usually a mix-up of arguments).
+    name : str
+        The argument's name.
+    positive, nonnegative, finite : bool
+        As in :func:`as_float_array`.
+
+    Returns
+    -------
+    float
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):
+        if isinstance(value, (complex, np.complexfloating)):
+            raise TypeError(f"{name} must be real, got the complex number {value!r}")
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} "
+                        f"{_describe(value)}")
+    return float(
+        as_float_array(value, name, shape=(), positive=positive, nonnegative=nonnegative,
+                       finite=finite)
+    )
+
+
+def as_int(value: Any, name: str, *, minimum: int | None = None) -> int:
+    """An integer (not a bool, not a float), optionally ``>= minimum``.
+
+    Parameters
+    ----------
+    value : int
+        Python or numpy integer.
+    name : str
+        The argument's name.
+    minimum : int, optional
+        Smallest allowed value.
+
+    Returns
+    -------
+    int
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} "
+                        f"{_describe(value)}")
+    out = int(value)
+    if minimum is not None and out < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {out}")
+    return out
+
+
+def as_seed(value: Any, name: str = "seed") -> int:
+    """A seed for :func:`numpy.random.default_rng`: a non-negative integer."""
+    return as_int(value, name, minimum=0)
+
+
+def as_name(value: Any, name: str) -> str:
+    """A non-empty string without dots (block and signal names).
+
+    Dots are reserved: parameter keys are ``"<block>.<key>"`` and signals
+    ``"<block>.<signal>"``.
+    """
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a string, got {type(value).__name__} {_describe(value)}")
+    if not value or "." in value or value != value.strip():
+        raise ValueError(f"{name} must be a non-empty string without dots or surrounding "
+                         f"spaces, got {value!r}")
+    return value
+
+
+def check_bool(value: Any, name: str) -> bool:
+    """``value`` if it is a bool (Python or numpy), else TypeError naming ``name``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {type(value).__name__} "
+                        f"{_describe(value)}")
+    return bool(value)
 
 
 def as_vector(value: Any, n: int, name: str, *, finite: bool = True) -> np.ndarray:
-    """``value`` as a float array of shape ``(n,)``, or ValueError naming ``name``."""
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got shape {arr.shape}")
-    if finite and not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr}")
-    return arr
+    """``value`` as a float array of shape ``(n,)``, or TypeError/ValueError naming ``name``."""
+    return as_float_array(value, name, shape=(n,), finite=finite)
 
 
 def as_positive_vector(value: Any, n: int, name: str) -> np.ndarray:
     """A scalar or length-``n`` array of positive finite floats, as shape ``(n,)``."""
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, name, finite=False)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a scalar or have length {n}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+    if not np.all(np.isfinite(arr)) or np.any(~(arr > 0)):
         raise ValueError(f"{name} must be positive and finite, got {arr}")
+    return arr
+
+
+def as_spd_matrix(value: Any, n: int, name: str, *, semidefinite: bool = False) -> np.ndarray:
+    """A symmetric positive (semi)definite ``n x n`` matrix.
+
+    A scalar ``s`` means ``s I`` and a length-``n`` vector a diagonal.
+
+    Parameters
+    ----------
+    value : float, array_like of shape (n,) or (n, n)
+        The matrix, its diagonal, or a multiple of the identity.
+    n : int
+        Size.
+    name : str
+        The argument's name.
+    semidefinite : bool
+        Accept positive semidefinite matrices (eigenvalues ``>= 0``).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+
+    Raises
+    ------
+    TypeError
+        For non-numeric input.
+    ValueError
+        For a wrong shape, non-finite entries, an asymmetric matrix (beyond
+        ``1e-10`` relative), or one that is not positive (semi)definite.
+    """
+    arr = as_float_array(value, name)
+    if arr.ndim == 0:
+        arr = np.eye(n) * float(arr)
+    elif arr.shape == (n,):
+        arr = np.diag(arr)
+    if arr.shape != (n, n):
+        raise ValueError(
+            f"{name} must be a scalar, a length-{n} diagonal or an {n} x {n} matrix, "
+            f"got shape {arr.shape}"
+        )
+    scale = max(float(np.max(np.abs(arr))), 1e-300)
+    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-10 * scale):
+        raise ValueError(f"{name} must be symmetric")
+    if semidefinite:
+        if np.min(np.linalg.eigvalsh(arr)) < -1e-12 * scale:
+            raise ValueError(f"{name} must be positive semidefinite")
+    else:
+        try:
+            np.linalg.cholesky(arr)
+        except np.linalg.LinAlgError:
+            raise ValueError(f"{name} must be positive definite") from None
     return arr

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._specs import planar_spec
-from ._validate import as_positive_vector
+from ._validate import as_float, as_float_array, as_positive_vector
 from .derive import BUILTIN_MODELS, derive_and_load, load_generated, load_or_derive
 from .robot import FlexibleJointRobot
 
@@ -60,13 +60,13 @@ def paper_two_link(K: Any = 1.0e4, J: Any = 0.1) -> FlexibleJointRobot:
 def _link_parameters(
     masses: Any, lengths: Any, com_distances: Any, inertias: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    m = np.atleast_1d(np.asarray(masses, dtype=float))
+    m = np.atleast_1d(as_float_array(masses, "masses", finite=False))
     if m.ndim != 1 or m.size < 1:
         raise ValueError(f"masses must be a 1-D array of length n >= 1, got shape {m.shape}")
     n = m.size
     m = as_positive_vector(m, n, "masses")
     length = as_positive_vector(lengths, n, "lengths")
-    lc = length / 2 if com_distances is None else np.asarray(com_distances, dtype=float)
+    lc = length / 2 if com_distances is None else as_float_array(com_distances, "com_distances", finite=False)
     if lc.ndim == 0:
         lc = np.full(n, float(lc))
     if lc.shape != (n,) or not np.all(np.isfinite(lc)):
@@ -129,9 +129,9 @@ def planar_arm(
     ``n`` are derived with SymPy on first use and cached.
     """
     m, length, lc, inertia = _link_parameters(masses, lengths, com_distances, inertias)
-    g = float(gravity)
-    if not np.isfinite(g) or g < 0:
-        raise ValueError(f"gravity must be non-negative and finite, got {gravity!r}")
+    g = as_float(gravity, "gravity", nonnegative=True)
+    if name is not None and not isinstance(name, str):
+        raise TypeError(f"name must be a string or None, got {type(name).__name__}")
     n = m.size
     module_name = f"planar_{n}"
     if module_name in BUILTIN_MODELS:
@@ -202,7 +202,9 @@ def custom_robot(
     ----------
     M, G, C : sympy matrices
         As in :func:`fjctl.symbolic.custom_arm` (``C`` from the Christoffel
-        symbols of ``M`` if omitted).
+        symbols of ``M`` if omitted): SymPy matrices, or nested lists of
+        SymPy expressions and numbers.  Text is never parsed: a string
+        entry raises TypeError (SymPy's parsers would run it as code).
     q, dq : sequence of sympy.Symbol
         The coordinates used in ``M``, ``C``, ``G``.
     K, J : float or array_like, shape (n,)
@@ -215,10 +217,34 @@ def custom_robot(
     Returns
     -------
     FlexibleJointRobot
+
+    Raises
+    ------
+    TypeError
+        For strings or other non-SymPy, non-numeric entries, symbols that
+        are not ``sympy.Symbol``, or non-numeric parameter values.
+    ValueError
+        For wrong shapes, an asymmetric ``M``, unknown free symbols, or an
+        ``M(q)`` that is not positive definite at the sampled configurations
+        (see :class:`fjctl.robot.FlexibleJointRobot`).
     """
+    import sympy as sp
+
     from .symbolic import custom_arm
 
-    params = dict(parameters or {})
+    if parameters is None:
+        parameters = {}
+    if not isinstance(parameters, Mapping):
+        raise TypeError(
+            "parameters must be a mapping of sympy.Symbol to float, got "
+            f"{type(parameters).__name__}"
+        )
+    params: dict[Any, float] = {}
+    for sym, value in parameters.items():
+        if not isinstance(sym, sp.Symbol):
+            # A string key would reach SymPy's parser (which evaluates text).
+            raise TypeError(f"parameters keys must be sympy.Symbol objects, got {sym!r}")
+        params[sym] = as_float(value, f"parameters[{sym}]")
     arm = custom_arm(M, G, q, dq, C, name=name, parameters=tuple(params))
     module = derive_and_load(arm)
     return FlexibleJointRobot(module, K, J, list(params.values()), name=name)

@@ -13,13 +13,47 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._validate import as_positive_vector, as_vector
+from ._validate import as_float, as_positive_vector, as_vector, check_bool
 from .kernels import robot_kernels
 
 __all__ = ["FlexibleJointRobot"]
 
 State = Literal["conventional", "new"]
 Form = Literal["exact", "paper"]
+
+#: Configurations at which :class:`FlexibleJointRobot` checks that ``M(q)``
+#: is positive definite (``q = 0`` and this many seeded random ones).
+INERTIA_SAMPLES = 64
+#: Smallest accepted ratio of the extreme eigenvalues of ``M(q)``.
+INERTIA_CONDITION = 1.0e-12
+
+_MODULE_ATTRIBUTES = ("N", "PARAMETERS", "MODEL_NAME", "mass_matrix", "gravity")
+
+
+def _check_planar_parameters(names: tuple[str, ...], values: np.ndarray) -> None:
+    """Physical ranges of a planar arm's ``(m, l, lc, I, g)`` parameters.
+
+    Masses are positive, lengths, centre-of-mass distances and inertias
+    non-negative (a point mass has ``I = 0``), ``lc <= l``, and gravity
+    non-negative.
+    """
+    by_name = dict(zip(names, values, strict=True))
+    for key, val in by_name.items():
+        kind = key.rstrip("0123456789")
+        if kind == "m" and not val > 0:
+            raise ValueError(f"parameters: link mass {key} must be positive, got {val}")
+        if kind in ("l", "lc", "I") and not val >= 0:
+            label = {"l": "link length", "lc": "centre-of-mass distance", "I": "link inertia"}
+            raise ValueError(f"parameters: {label[kind]} {key} must be non-negative, got {val}")
+        if kind == "g" and not val >= 0:
+            raise ValueError(f"parameters: gravity g must be non-negative, got {val}")
+        if kind == "lc":
+            length = by_name.get("l" + key[2:])
+            if length is not None and val > length:
+                raise ValueError(
+                    f"parameters: centre-of-mass distance {key} = {val} exceeds the link "
+                    f"length l{key[2:]} = {length}"
+                )
 
 
 class FlexibleJointRobot:
@@ -63,6 +97,14 @@ class FlexibleJointRobot:
         name: str | None = None,
         scale: Any = (1.0, 1.0, 1.0),
     ) -> None:
+        missing = [a for a in _MODULE_ATTRIBUTES if not hasattr(module, a)]
+        if not isinstance(module, ModuleType) or missing:
+            raise TypeError(
+                "module must be a generated arm module (fjctl._generated.* or from "
+                f"fjctl.derive), got {type(module).__name__} {module!r}"
+            )
+        if name is not None and not isinstance(name, str):
+            raise TypeError(f"name must be a string or None, got {type(name).__name__}")
         self.module = module
         self.n: int = int(module.N)
         self.K = as_positive_vector(K, self.n, "K")
@@ -71,8 +113,55 @@ class FlexibleJointRobot:
         self.parameters = as_vector(parameters, n_par, "parameters")
         self.scale = as_positive_vector(scale, 3, "scale")
         self.name = name or str(module.MODEL_NAME)
+        if str(module.MODEL_NAME).startswith("planar_"):
+            _check_planar_parameters(tuple(module.PARAMETERS), self.parameters)
+        self._check_inertia()
         for arr in (self.K, self.J, self.parameters, self.scale):
             arr.setflags(write=False)
+
+    def _check_inertia(self) -> None:
+        """ValueError unless ``M(q)`` is symmetric positive definite where sampled.
+
+        ``M`` is checked (Cholesky factorisation, and the ratio of its
+        extreme eigenvalues against :data:`INERTIA_CONDITION`) at ``q = 0``
+        and at :data:`INERTIA_SAMPLES` configurations drawn uniformly from
+        ``[-pi, pi]^n`` by ``numpy.random.default_rng(0)``.  An inertia matrix
+        of a revolute arm is ``2 pi``-periodic in each joint, so this box
+        covers every configuration; non-physical parameters (a negative mass
+        or inertia, an indefinite user ``M``) make ``M`` indefinite on a
+        whole region, not at isolated points, and a region covering a
+        tenth of the box is missed by 64 samples with probability
+        ``0.9 ** 64 < 0.2 %``.  A sampled check is not a proof of definiteness
+        everywhere; it costs a few milliseconds once per robot, and the
+        seed makes it deterministic.  ``G(q)`` must be finite at the same
+        configurations.
+        """
+        rng = np.random.default_rng(0)
+        samples = rng.uniform(-np.pi, np.pi, (INERTIA_SAMPLES, self.n))
+        configs = np.vstack([np.zeros(self.n), samples])
+        for q in configs:
+            with np.errstate(all="ignore"):
+                Mq = self.scale[0] * np.asarray(self.module.mass_matrix(q, self.parameters), float)
+                Gq = np.asarray(self.module.gravity(q, self.parameters), float)
+            where = f"at q = {np.array2string(q, precision=3)}"
+            if Mq.shape != (self.n, self.n) or not np.all(np.isfinite(Mq)):
+                raise ValueError(f"{self.name}: the inertia matrix M(q) is not finite {where}")
+            if not np.all(np.isfinite(Gq)):
+                raise ValueError(f"{self.name}: the gravity torque G(q) is not finite {where}")
+            if not np.allclose(Mq, Mq.T, rtol=1e-10, atol=0.0):
+                raise ValueError(f"{self.name}: the inertia matrix M(q) is not symmetric {where}")
+            eig = np.linalg.eigvalsh(Mq)
+            try:
+                np.linalg.cholesky(Mq)
+                ok = eig[0] > INERTIA_CONDITION * eig[-1]
+            except np.linalg.LinAlgError:
+                ok = False
+            if not ok:
+                raise ValueError(
+                    f"{self.name}: the inertia matrix M(q) must be positive definite, but "
+                    f"{where} its eigenvalues are {eig}; check the masses, inertias and "
+                    "lengths (parameters) or the symbolic M"
+                )
 
     # -- construction helpers ---------------------------------------------------
     def perturbed(
@@ -94,7 +183,11 @@ class FlexibleJointRobot:
         -------
         FlexibleJointRobot
         """
-        factors = as_positive_vector([mass, coriolis, gravity], 3, "perturbation factors")
+        factors = np.array([
+            as_float(mass, "mass", positive=True),
+            as_float(coriolis, "coriolis", positive=True),
+            as_float(gravity, "gravity", positive=True),
+        ])
         return FlexibleJointRobot(
             self.module,
             self.K,
@@ -116,8 +209,12 @@ class FlexibleJointRobot:
         )
 
     def kernels(self, jit: bool = False) -> ModuleType:
-        """The kernel functions of this robot's arm (see :mod:`fjctl.kernels`)."""
-        return robot_kernels(self.module, jit)
+        """The kernel functions of this robot's arm (see :mod:`fjctl.kernels`).
+
+        These are the raw kernels: they do not check the shapes of their
+        arguments (the methods of this class do).
+        """
+        return robot_kernels(self.module, check_bool(jit, "jit"))
 
     @property
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -171,7 +268,7 @@ class FlexibleJointRobot:
 
     @staticmethod
     def _check_state_name(state: str) -> None:
-        if state not in ("conventional", "new"):
+        if not isinstance(state, str) or state not in ("conventional", "new"):
             raise ValueError(f"state must be 'conventional' or 'new', got {state!r}")
 
     def dynamics(self, x: Any, u: Any, state: State = "conventional") -> np.ndarray:
@@ -220,7 +317,7 @@ class FlexibleJointRobot:
         ndarray, shape (4n, 4n)
         """
         self._check_state_name(state)
-        if form not in ("exact", "paper"):
+        if not isinstance(form, str) or form not in ("exact", "paper"):
             raise ValueError(f"form must be 'exact' or 'paper', got {form!r}")
         x, u = self._state(x), as_vector(u, self.n, "u")
         ker = self.kernels()

@@ -453,7 +453,7 @@ STATE_ERROR = "state must be 'conventional' or 'new'"
         ("M", (np.zeros(3),), r"q must have shape \(2,\)"),
         ("C", (Z2, np.zeros(1)), r"dq must have shape \(2,\)"),
         ("total_energy", (np.zeros(4),), r"x must have shape \(8,\)"),
-        ("perturbed", (1.2, 0.0, 1.2), "perturbation factors must be positive"),
+        ("perturbed", (1.2, 0.0, 1.2), "coriolis must be positive"),
         ("with_joints", ([1e4, -1.0],), "K must be positive"),
         ("with_joints", (None, [0.1, 0.1, 0.1]), "J must be a scalar or have length 2"),
     ],

@@ -13,9 +13,14 @@ that every controller in the paper relies on).
 from __future__ import annotations
 
 import hashlib
+import keyword
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Any
 
+import numpy as np
 import sympy as sp
 
 from .._specs import planar_spec
@@ -34,6 +39,105 @@ def _state_symbols(n: int) -> tuple[tuple[sp.Symbol, ...], tuple[sp.Symbol, ...]
     q = sp.symbols(f"q0:{n}", real=True)
     dq = sp.symbols(f"dq0:{n}", real=True)
     return tuple(q), tuple(dq)
+
+
+def _sympy_entry(value: Any, name: str) -> sp.Expr:
+    """One matrix entry as a SymPy expression, without evaluating any text.
+
+    Only SymPy expressions and real numbers are accepted.  A string is
+    refused: ``sympy.Matrix``, ``sympify`` and ``parse_expr`` evaluate text
+    as Python code, so a string entry could run arbitrary commands.
+    """
+    if isinstance(value, (str, bytes)):
+        raise TypeError(
+            f"{name} entries must be SymPy expressions or numbers, got the string {value!r}; "
+            "build expressions from symbols instead (for example "
+            "q0 = sympy.Symbol('q0'); M = sympy.Matrix([[1 + sympy.cos(q0)]]))"
+        )
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} entries must be SymPy expressions or numbers, got a boolean")
+    if isinstance(value, sp.Basic):
+        if not isinstance(value, sp.Expr):
+            raise TypeError(
+                f"{name} entries must be SymPy expressions, got {type(value).__name__} {value}"
+            )
+        if value.has(sp.I) or value.has(sp.zoo) or value.has(sp.nan) or value.has(sp.oo):
+            raise ValueError(f"{name} entries must be real and finite, got {value}")
+        return value
+    if isinstance(value, (numbers.Integral, np.integer)):
+        return sp.Integer(int(value))
+    if isinstance(value, Fraction):
+        return sp.Rational(value.numerator, value.denominator)
+    if isinstance(value, (numbers.Real, np.floating)):
+        if not np.isfinite(float(value)):
+            raise ValueError(f"{name} entries must be finite, got {value!r}")
+        return sp.Float(float(value))
+    raise TypeError(
+        f"{name} entries must be SymPy expressions or real numbers, got {type(value).__name__}"
+    )
+
+
+def _sympy_matrix(value: Any, name: str) -> sp.Matrix:
+    """A SymPy matrix from SymPy objects and numbers only (no text is parsed).
+
+    Accepts a SymPy matrix, a SymPy expression or number (a 1 x 1 matrix),
+    or a (nested) list, tuple or numpy array of them, at most two levels
+    deep.  Every entry goes through :func:`_sympy_entry` before SymPy sees
+    it, so ``sympy.Matrix`` only ever receives SymPy objects.
+    """
+    if isinstance(value, sp.MatrixBase):
+        rows = [[value[i, j] for j in range(value.cols)] for i in range(value.rows)]
+    elif isinstance(value, (str, bytes)):
+        raise TypeError(
+            f"{name} must be a SymPy matrix or a nested list of SymPy expressions and numbers, "
+            f"got the string {value!r}; text is never parsed (it would be evaluated)"
+        )
+    elif isinstance(value, np.ndarray):
+        if value.ndim > 2:
+            raise ValueError(f"{name} must have at most 2 dimensions, got shape {value.shape}")
+        rows = value.reshape(value.shape[0] if value.ndim else 1, -1).tolist()
+    elif isinstance(value, (list, tuple)):
+        if all(isinstance(r, (list, tuple, np.ndarray)) for r in value) and value:
+            rows = [list(r) for r in value]
+        elif any(isinstance(r, (list, tuple, np.ndarray, sp.MatrixBase)) for r in value):
+            raise ValueError(f"{name} must be a rectangular nested list")
+        else:
+            rows = [[r] for r in value]
+    else:
+        rows = [[value]]
+    if not rows or any(len(r) != len(rows[0]) for r in rows) or not rows[0]:
+        raise ValueError(f"{name} must be a non-empty rectangular matrix")
+    for r in rows:
+        for entry in r:
+            if isinstance(entry, (list, tuple, np.ndarray, sp.MatrixBase)):
+                raise ValueError(f"{name} must have at most 2 dimensions")
+    return sp.Matrix([[_sympy_entry(e, name) for e in r] for r in rows])
+
+
+def _symbol_tuple(value: Any, name: str) -> tuple[sp.Symbol, ...]:
+    """A tuple of distinct ``sympy.Symbol`` (strings refused: SymPy would parse them)."""
+    if isinstance(value, (str, bytes, sp.Basic)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise TypeError(
+            f"{name} must be a sequence of sympy.Symbol, got {type(value).__name__} {value!r}"
+        )
+    out = tuple(value)
+    for s in out:
+        if not isinstance(s, sp.Symbol):
+            raise TypeError(
+                f"{name} must contain sympy.Symbol objects (for example sympy.symbols('q0:2')), "
+                f"got {type(s).__name__} {s!r}"
+            )
+    if len(set(out)) != len(out):
+        raise ValueError(f"{name} must not repeat a symbol, got {out}")
+    return out
+
+
+def _check_identifier(value: Any, name: str) -> str:
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a string, got {type(value).__name__}")
+    if not value.isidentifier() or keyword.iskeyword(value):
+        raise ValueError(f"{name} must be a Python identifier, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -109,7 +213,11 @@ def christoffel_coriolis(
     -------
     sympy.Matrix, shape (n, n)
     """
+    q, dq = _symbol_tuple(q, "q"), _symbol_tuple(dq, "dq")
+    M = _sympy_matrix(M, "M")
     n = len(q)
+    if M.shape != (n, n) or len(dq) != n:
+        raise ValueError(f"M must be {n} x {n} and dq of length {n} for {n} coordinates q")
     C = sp.zeros(n, n)
     for k in range(n):
         for j in range(n):
@@ -139,6 +247,8 @@ def gravity_from_potential(V: sp.Expr, q: Sequence[sp.Symbol]) -> sp.Matrix:
     sympy.Matrix, shape (n, 1)
         ``G[i] = dV/dq[i]``.
     """
+    q = _symbol_tuple(q, "q")
+    V = _sympy_entry(V, "V")
     return sp.Matrix([sp.diff(V, qi) for qi in q])
 
 
@@ -161,7 +271,12 @@ def potential_from_gravity(G: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Expr | No
         The potential, or None when ``G`` is not a gradient (its Jacobian
         is not symmetric) or SymPy cannot integrate it in closed form.
     """
+    q = _symbol_tuple(q, "q")
+    G = _sympy_matrix(G, "G")
     n = len(q)
+    if G.shape not in ((n, 1), (1, n)):
+        raise ValueError(f"G must have length {n}, got shape {G.shape}")
+    G = G.reshape(n, 1)
     jac = G.jacobian(sp.Matrix(q))
     for i in range(n):
         for j in range(i + 1, n):
@@ -268,17 +383,20 @@ def custom_arm(
 
     Parameters
     ----------
-    M : sympy matrix-like, shape (n, n)
-        Symmetric inertia matrix in ``q`` (and ``parameters``).
-    G : sympy matrix-like, length n
-        Gravity torque in ``q``.
+    M : sympy.Matrix or nested sequence, shape (n, n)
+        Symmetric inertia matrix in ``q`` (and ``parameters``): a SymPy
+        matrix, or nested lists/tuples/arrays of SymPy expressions and real
+        numbers.  Strings are refused (TypeError): SymPy's text parsers
+        evaluate their input as Python code.
+    G : sympy.Matrix or sequence, length n
+        Gravity torque in ``q``, of the same kinds as ``M``.
     q, dq : sequence of sympy.Symbol, length n
         The coordinates and rates used in ``M``, ``C``, ``G``.  They are
         renamed to the canonical ``q0.., dq0..`` internally.
-    C : sympy matrix-like, shape (n, n), optional
-        Coriolis matrix; derived from the Christoffel symbols of ``M`` if
-        omitted.  A given ``C`` is used as is (the printed model of the
-        paper's Section 7 is built this way).
+    C : sympy.Matrix or nested sequence, shape (n, n), optional
+        Coriolis matrix, of the same kinds as ``M``; derived from the
+        Christoffel symbols of ``M`` if omitted.  A given ``C`` is used as
+        is (the printed model of the paper's Section 7 is built this way).
     name : str
         A Python identifier naming the model.
     parameters : sequence of sympy.Symbol
@@ -292,24 +410,45 @@ def custom_arm(
 
     Raises
     ------
+    TypeError
+        For entries that are not SymPy expressions or real numbers -- in
+        particular strings, which are never parsed (SymPy's parsers evaluate
+        text as Python code) -- and for ``q``, ``dq``, ``parameters`` that
+        are not ``sympy.Symbol`` objects.
     ValueError
         For non-square or non-symmetric ``M``, wrong shapes, or free symbols
         other than ``q``, ``dq`` and ``parameters``.
     """
-    if not name.isidentifier():
-        raise ValueError(f"name must be a Python identifier, got {name!r}")
-    q_in, dq_in = tuple(q), tuple(dq)
+    # Every user input is checked for type before SymPy sees it: strings
+    # are never passed on, because sympy.Matrix, sympify and subs would
+    # evaluate them as Python code.
+    _check_identifier(name, "name")
+    q_in, dq_in = _symbol_tuple(q, "q"), _symbol_tuple(dq, "dq")
     n = len(q_in)
     if n < 1 or len(dq_in) != n:
         raise ValueError(
             f"q and dq must be sequences of the same length >= 1, got {n} and {len(dq_in)}"
         )
-    Mm = sp.Matrix(M)
-    Gm = sp.Matrix(G).reshape(n, 1) if sp.Matrix(G).shape in ((n, 1), (1, n)) else None
+    if set(q_in) & set(dq_in):
+        raise ValueError("q and dq must be different symbols")
+    params_in = _symbol_tuple(parameters, "parameters")
+    if set(params_in) & (set(q_in) | set(dq_in)):
+        raise ValueError("parameters must not include symbols of q or dq")
+    if defaults is not None:
+        if not isinstance(defaults, Mapping):
+            raise TypeError(f"defaults must be a mapping, got {type(defaults).__name__}")
+        for key, val in defaults.items():
+            if not isinstance(key, str):
+                raise TypeError(f"defaults keys must be parameter names (str), got {key!r}")
+            if isinstance(val, (bool, np.bool_)) or not isinstance(val, numbers.Real):
+                raise TypeError(f"defaults[{key!r}] must be a real number, got {val!r}")
+    Mm = _sympy_matrix(M, "M")
+    G_raw = _sympy_matrix(G, "G")
+    Gm = G_raw.reshape(n, 1) if G_raw.shape in ((n, 1), (1, n)) else None
     if Mm.shape != (n, n):
         raise ValueError(f"M must have shape ({n}, {n}), got {Mm.shape}")
     if Gm is None:
-        raise ValueError(f"G must have length {n}, got shape {sp.Matrix(G).shape}")
+        raise ValueError(f"G must have length {n}, got shape {G_raw.shape}")
     qc, dqc = _state_symbols(n)
     rename = {**dict(zip(q_in, qc, strict=True)), **dict(zip(dq_in, dqc, strict=True))}
     Mm = Mm.subs(rename, simultaneous=True)
@@ -319,11 +458,11 @@ def custom_arm(
     if C is None:
         Cm = christoffel_coriolis(Mm, qc, dqc)
     else:
-        Cm = sp.Matrix(C)
+        Cm = _sympy_matrix(C, "C")
         if Cm.shape != (n, n):
             raise ValueError(f"C must have shape ({n}, {n}), got {Cm.shape}")
         Cm = Cm.subs(rename, simultaneous=True)
-    params = tuple(parameters)
+    params = params_in
     allowed = set(qc) | set(dqc) | set(params)
     for label, mat in (("M", Mm), ("C", Cm), ("G", Gm)):
         extra = mat.free_symbols - allowed
