@@ -11,6 +11,38 @@ tracking error and its rate (``[e_i, de_i]`` for the slow controller,
 an output (34) ``delta_hat_i = W_i^T phi_i`` and the adaptation law (35)
 ``dW_i/dt = gamma_i s_i phi_i`` driven by the sliding variable ``s_i``.
 
+Robust adaptation (beyond the paper)
+------------------------------------
+(35) is a pure integrator of ``gamma_i s_i phi_i``: nothing pulls the weights
+back.  The Lyapunov argument (48)-(50) shows only that ``V_1`` does not grow
+when ``s`` is driven by the modelled uncertainty alone; with measurement
+noise, unmodelled dynamics or a disturbance outside the span of the
+network, ``s`` keeps a small residual whose correlation with ``phi`` does not
+average to zero, and without persistent excitation nothing identifies the
+weights, so they drift (Ioannou & Sun, *Robust Adaptive Control*, 1996,
+Ch. 8).  :class:`RobustAdaptation` adds the three classical remedies, all
+off by default (the paper's law then holds bit for bit), per joint ``i``:
+
+* sigma-modification (leakage; Ioannou & Kokotovic 1983, Ioannou & Sun
+  Ch. 8): ``dW_i = gamma_i s_i phi_i - sigma_i W_i``;
+* e-modification: ``dW_i = gamma_i s_i phi_i
+  - sigma_e_i |s_i| W_i``, a leakage that fades as the sliding variable
+  does, so the ideal weights are not biased towards zero at perfect
+  tracking (Narendra & Annaswamy, IEEE TAC 32(2), 1987);
+* projection onto the ball ``||W_i|| <= W_max_i`` (parameter projection,
+  Ioannou & Sun Ch. 8), applied to the (possibly leaky) law ``rho_i``: the
+  *discontinuous* projection, which removes the outward radial component
+  ``(W_i^T rho_i / ||W_i||^2) W_i`` when ``||W_i|| >= W_max_i`` and
+  ``W_i^T rho_i > 0``, and leaves ``rho_i`` unchanged otherwise.  In
+  continuous time the ball is then invariant; a numerical integrator can
+  step at most one step's radial increment beyond it, and the removal of
+  the outward component keeps it there.
+
+Each bound is per joint (row ``W_i``), matching the per-joint terms
+``W~_i^T W~_i / (2 gamma_i)`` of (48): projecting each row in the Euclidean
+norm keeps ``W~_i^T (Proj(rho_i) - rho_i) <= 0`` whenever the ideal row lies
+in its ball, so (50) becomes an inequality instead of being lost.
+
 The weights ``W`` are *states* of the controller block that owns the network
 (labels ``W_s[i,j]`` or ``W_f[i,j]``), stored row-major as a flat vector:
 ``W[i, j]`` is element ``i * m + j``.  Nothing here keeps hidden state, so the
@@ -26,7 +58,10 @@ Two layers are provided:
   them, yet callable as ordinary Python;
 * :class:`RBFConfig`, the validated network description (centres ``T``,
   width ``U``, adaptation gain ``gamma``), with the paper's Section 7 values in
-  :meth:`RBFConfig.paper_slow` and :meth:`RBFConfig.paper_fast`.
+  :meth:`RBFConfig.paper_slow` and :meth:`RBFConfig.paper_fast`;
+* :func:`rbf_leakage`, :func:`rbf_projection` (kernels) and
+  :class:`RobustAdaptation` (their validated options), the robust
+  modifications above.
 """
 
 from __future__ import annotations
@@ -57,8 +92,11 @@ except ImportError:  # pragma: no cover - exercised only without numba
 __all__ = [
     "PAPER_CENTRES",
     "RBFConfig",
+    "RobustAdaptation",
     "rbf_activations",
+    "rbf_leakage",
     "rbf_output",
+    "rbf_projection",
     "rbf_weight_rate",
     "weight_labels",
 ]
@@ -159,6 +197,94 @@ def rbf_weight_rate(s: FloatArray, phi: FloatArray, gain: FloatArray) -> FloatAr
         for j in range(m):
             out[i * m + j] = g * phi[i, j]
     return out
+
+
+@_jitable
+def rbf_leakage(
+    rate: FloatArray, weights: FloatArray, s: FloatArray, sigma: FloatArray, sigma_e: FloatArray
+) -> FloatArray:
+    """Sigma- and e-modification of an adaptation law, in place (beyond the paper).
+
+    ``rate_i <- rate_i - (sigma_i + sigma_e_i |s_i|) W_i`` for every joint
+    ``i`` with a non-zero leakage; joints whose leakage is zero are not
+    touched, so with ``sigma = sigma_e = 0`` the law (35) is returned bit for
+    bit.
+
+    Numeric kernel: no validation, numba nopython compatible.
+
+    Parameters
+    ----------
+    rate : ndarray, shape (n * m,)
+        ``dW/dt`` of (35) from :func:`rbf_weight_rate`; overwritten.
+    weights : ndarray, shape (n * m,)
+        Current weights ``W`` (row-major).
+    s : ndarray, shape (n,)
+        Sliding variable of the subsystem, (19) or (23).
+    sigma : ndarray, shape (n,) or (0,)
+        Leakage rates of the sigma-modification (1/s); empty: none.
+    sigma_e : ndarray, shape (n,) or (0,)
+        Gains of the e-modification (per unit of ``|s_i|``, 1/s); empty: none.
+
+    Returns
+    -------
+    ndarray, shape (n * m,)
+        ``rate``, modified.
+    """
+    n = sigma.shape[0]
+    if n == 0 or rate.shape[0] == 0:
+        return rate
+    m = rate.shape[0] // n
+    for i in range(n):
+        leak = sigma[i] + sigma_e[i] * abs(s[i])
+        if leak != 0.0:
+            for j in range(m):
+                rate[i * m + j] -= leak * weights[i * m + j]
+    return rate
+
+
+@_jitable
+def rbf_projection(rate: FloatArray, weights: FloatArray, bound: FloatArray) -> FloatArray:
+    """Projection of an adaptation law onto ``||W_i|| <= W_max_i``, in place (beyond the paper).
+
+    The discontinuous parameter projection (Ioannou & Sun, Ch. 8) per joint:
+    where ``||W_i|| >= W_max_i`` and the law points outward
+    (``W_i^T rate_i > 0``), the radial component is removed,
+    ``rate_i <- rate_i - (W_i^T rate_i / ||W_i||^2) W_i``; elsewhere the law
+    is left as it is.
+
+    Numeric kernel: no validation, numba nopython compatible.
+
+    Parameters
+    ----------
+    rate : ndarray, shape (n * m,)
+        Adaptation law (35), possibly with :func:`rbf_leakage`; overwritten.
+    weights : ndarray, shape (n * m,)
+        Current weights ``W`` (row-major).
+    bound : ndarray, shape (n,) or (0,)
+        Positive bounds ``W_max_i`` on the row norms; empty: no projection.
+
+    Returns
+    -------
+    ndarray, shape (n * m,)
+        ``rate``, projected.
+    """
+    n = bound.shape[0]
+    if n == 0 or rate.shape[0] == 0:
+        return rate
+    m = rate.shape[0] // n
+    for i in range(n):
+        norm2 = 0.0
+        radial = 0.0
+        for j in range(m):
+            w = weights[i * m + j]
+            norm2 += w * w
+            radial += w * rate[i * m + j]
+        # bound > 0, so norm2 > 0 here: no division by zero.
+        if norm2 >= bound[i] * bound[i] and radial > 0.0:
+            c = radial / norm2
+            for j in range(m):
+                rate[i * m + j] -= c * weights[i * m + j]
+    return rate
 
 
 def weight_labels(base: str, n: int, m: int) -> list[str]:
@@ -349,4 +475,136 @@ class RBFConfig:
 
     def __hash__(self) -> int:
         arrays = (np.asarray(self.centres), np.asarray(self.width), np.asarray(self.gain))
+        return hash(tuple((a.shape, a.tobytes()) for a in arrays))
+
+
+def _nonnegative(value: ArrayLike, name: str) -> FloatArray:
+    """`value` as a read-only float array (scalar or 1-D), non-negative and finite."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a non-negative finite scalar or 1-D array") from None
+    if arr.ndim > 1 or arr.size == 0:
+        raise ValueError(f"{name} must be a scalar or a 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be non-negative and finite, got {arr}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class RobustAdaptation:
+    """Robust modifications of the adaptation law (35), beyond the paper.
+
+    With every option at its default the law is the paper's (35) exactly;
+    see the module notes for the theory and :func:`rbf_leakage`,
+    :func:`rbf_projection` for the arithmetic.  Per joint ``i``, with
+    ``rho_i = gamma_i s_i phi_i - (sigma_i + sigma_e_i |s_i|) W_i``, the
+    weights follow ``dW_i/dt = rho_i``, projected onto ``||W_i|| <= W_max_i``
+    if a bound is given.
+
+    Parameters
+    ----------
+    sigma : float or array_like, shape (n,)
+        Sigma-modification leakage rate (1/s), non-negative; default 0 (off).
+        ``1 / sigma`` is the time over which unexcited weights are forgotten.
+    sigma_e : float or array_like, shape (n,)
+        e-modification gain (1/s per unit of ``|s_i|``), non-negative;
+        default 0 (off).
+    weight_bound : float or array_like, shape (n,), optional
+        Bound ``W_max_i`` (positive) on the norm of each joint's weight row;
+        None (default): no projection.  Choose it above the norm of the
+        weights the law is expected to need, since the projection only
+        guarantees boundedness if the ideal weights lie inside the ball.
+
+    Raises
+    ------
+    ValueError
+        If ``sigma`` or ``sigma_e`` is negative or not finite, or
+        ``weight_bound`` is not positive and finite (each error names the
+        option).
+
+    Notes
+    -----
+    In a controller block the options become parameters
+    (``<name>.sigma_s``, ``.sigma_e_s``, ``.W_max_s`` and the ``_f``
+    counterparts of the fast network), so ``params=`` overrides change them
+    without rebuilding; whether a bound exists at all is structural (the
+    block has a ``W_max`` parameter only when built with one).
+
+    Examples
+    --------
+    >>> from fjctl.rbf import RobustAdaptation
+    >>> RobustAdaptation(sigma_e=0.05).active
+    True
+    >>> RobustAdaptation().active
+    False
+    """
+
+    sigma: ArrayLike = 0.0
+    sigma_e: ArrayLike = 0.0
+    weight_bound: ArrayLike | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sigma", _nonnegative(self.sigma, "sigma"))
+        object.__setattr__(self, "sigma_e", _nonnegative(self.sigma_e, "sigma_e"))
+        if self.weight_bound is not None:
+            object.__setattr__(
+                self, "weight_bound", _positive(self.weight_bound, "weight_bound")
+            )
+
+    @property
+    def bounded(self) -> bool:
+        """Whether the weights are projected onto a bound."""
+        return self.weight_bound is not None
+
+    @property
+    def active(self) -> bool:
+        """Whether the law differs from the paper's (35) at all."""
+        return bool(
+            self.bounded or np.any(np.asarray(self.sigma) > 0)
+            or np.any(np.asarray(self.sigma_e) > 0)
+        )
+
+    def vectors(self, n: int) -> dict[str, FloatArray]:
+        """The options broadcast to ``n`` joints.
+
+        Parameters
+        ----------
+        n : int
+            Number of joints.
+
+        Returns
+        -------
+        dict
+            ``"sigma"``, ``"sigma_e"`` and, with a bound, ``"W_max"``, each of
+            shape (n,).
+
+        Raises
+        ------
+        ValueError
+            If a per-joint option does not have length ``n``.
+        """
+        out = {
+            "sigma": _broadcast(np.asarray(self.sigma), n, "sigma"),
+            "sigma_e": _broadcast(np.asarray(self.sigma_e), n, "sigma_e"),
+        }
+        if self.weight_bound is not None:
+            out["W_max"] = _broadcast(np.asarray(self.weight_bound), n, "weight_bound")
+        return out
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, RobustAdaptation):
+            return NotImplemented
+        if self.bounded != other.bounded:
+            return False
+        pairs: list[tuple[Any, Any]] = [(self.sigma, other.sigma), (self.sigma_e, other.sigma_e)]
+        if self.bounded:
+            pairs.append((self.weight_bound, other.weight_bound))
+        return all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in pairs)
+
+    def __hash__(self) -> int:
+        arrays = [np.asarray(self.sigma), np.asarray(self.sigma_e)]
+        if self.weight_bound is not None:
+            arrays.append(np.asarray(self.weight_bound))
         return hash(tuple((a.shape, a.tobytes()) for a in arrays))

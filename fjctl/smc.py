@@ -79,10 +79,11 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import as_positive_vector
+from ._validate import as_float_array, as_name, as_positive_vector, check_bool
 from .blocks import (
     KernelBlock,
     KernelSystem,
+    check_nonnegative,
     check_positive,
     compiled_pair,
     indexed,
@@ -90,7 +91,16 @@ from .blocks import (
 )
 from .blocks import compiled as compiled_kernel
 from .gains import PAPER_GAINS, PaperGains
-from .rbf import RBFConfig, rbf_activations, rbf_output, rbf_weight_rate, weight_labels
+from .rbf import (
+    RBFConfig,
+    RobustAdaptation,
+    rbf_activations,
+    rbf_leakage,
+    rbf_output,
+    rbf_projection,
+    rbf_weight_rate,
+    weight_labels,
+)
 from .robot import FlexibleJointRobot
 from .saturation import saturate, saturation_code
 
@@ -130,6 +140,14 @@ _FAST_KEYS = ("A_f", "eps_prime", "K_p", "K_d", "sat_factor_f")
 _RBF_S_KEYS = ("T_s", "U_s", "gamma_s")
 _RBF_F_KEYS = ("T_f", "U_f", "gamma_f")
 _TAU_KEY = "tau_f"
+# Robust adaptation (beyond the paper; fjctl.rbf.RobustAdaptation): leakage
+# rates, always present with RBF (zero: the paper's law), and the weight
+# bound, present only when the block was built with one.
+_LEAK_S_KEYS = ("sigma_s", "sigma_e_s")
+_LEAK_F_KEYS = ("sigma_f", "sigma_e_f")
+_BOUND_S_KEY = "W_max_s"
+_BOUND_F_KEY = "W_max_f"
+_NONNEGATIVE_KEYS = _LEAK_S_KEYS + _LEAK_F_KEYS
 
 _SLOW_INPUTS = ("qd", "dqd", "ddqd", "q", "dq")
 _FAST_INPUTS = ("q", "dq", "theta", "dtheta", "u_s")
@@ -306,7 +324,14 @@ def fast_law(
 # -- kernel factories ------------------------------------------------------------------
 
 
-def _layout(slow: bool, fast: bool, use_rbf: bool, filtered: bool) -> tuple[str, ...]:
+def _layout(
+    slow: bool,
+    fast: bool,
+    use_rbf: bool,
+    filtered: bool,
+    bounded_s: bool = False,
+    bounded_f: bool = False,
+) -> tuple[str, ...]:
     """Parameter keys of a block, in kernel (``theta``) order.
 
     Optional groups come last so that the indices of the fixed ones do not
@@ -318,6 +343,10 @@ def _layout(slow: bool, fast: bool, use_rbf: bool, filtered: bool) -> tuple[str,
     keys += list(_RBF_S_KEYS) if (slow and use_rbf) else []
     keys += list(_RBF_F_KEYS) if (fast and use_rbf) else []
     keys += [_TAU_KEY] if (fast and filtered) else []
+    keys += list(_LEAK_S_KEYS) if (slow and use_rbf) else []
+    keys += [_BOUND_S_KEY] if (slow and use_rbf and bounded_s) else []
+    keys += list(_LEAK_F_KEYS) if (fast and use_rbf) else []
+    keys += [_BOUND_F_KEY] if (fast and use_rbf and bounded_f) else []
     return tuple(keys)
 
 
@@ -395,6 +424,33 @@ def _rbf_settings(use_rbf: bool, layout: tuple[str, ...], keys: tuple[str, ...])
     return select
 
 
+def _adaptation(
+    use_rbf: bool, bounded: bool, layout: tuple[str, ...], keys: tuple[str, str], bound_key: str
+) -> Any:
+    """``adapt(theta, rate, weights, s)`` -> the robust law of one network.
+
+    Applies :func:`fjctl.rbf.rbf_leakage` (sigma- and e-modification) and,
+    for a block built with a weight bound, :func:`fjctl.rbf.rbf_projection`
+    to the paper's ``dW/dt`` (35).  With zero leakage and no bound it
+    returns ``rate`` untouched (bit-identical to (35)); without RBF there
+    are no weights and nothing to do.
+    """
+    i_sig, i_sig_e = (_index(layout, key) for key in keys)
+    i_bound = _index(layout, bound_key)
+
+    @_jitable
+    def adapt(theta, rate, weights, s):
+        # use_rbf and bounded are compile-time constants: numba prunes the
+        # branches whose parameter indices are -1.
+        if use_rbf:
+            rate = rbf_leakage(rate, weights, s, theta[i_sig], theta[i_sig_e])
+            if bounded:
+                rate = rbf_projection(rate, weights, theta[i_bound])
+        return rate
+
+    return adapt
+
+
 def _kernels_from_evaluate(evaluate: Any) -> tuple[Any, Any, Any]:
     """``(update, output, evaluate)`` of a block from its one-pass ``evaluate``.
 
@@ -417,10 +473,11 @@ def _fast_indices(layout: tuple[str, ...]) -> tuple[int, ...]:
     return tuple(_index(layout, k) for k in (*_FAST_KEYS, _TAU_KEY))
 
 
-def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any, Any]:
-    layout = _layout(True, False, use_rbf, False)
+def _slow_kernels(rk: Any, kind: int, use_rbf: bool, bounded: bool) -> tuple[Any, Any, Any]:
+    layout = _layout(True, False, use_rbf, False, bounded_s=bounded)
     slow = _slow_stage(rk, kind)
     network = _rbf_settings(use_rbf, layout, _RBF_S_KEYS)
+    adapt = _adaptation(use_rbf, bounded, layout, _LEAK_S_KEYS, _BOUND_S_KEY)
     i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
 
     @_jitable
@@ -432,15 +489,18 @@ def _slow_kernels(rk: Any, kind: int, use_rbf: bool) -> tuple[Any, Any, Any]:
             x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], p, j,
             scale, theta[i_a], theta[i_b], theta[i_eps], theta[i_fac], centres, width, gain,
         )
-        return dw, np.concatenate((u_s, s_s, comp, e))
+        return adapt(theta, dw, x, s_s), np.concatenate((u_s, s_s, comp, e))
 
     return _kernels_from_evaluate(evaluate)
 
 
-def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any, Any]:
-    layout = _layout(False, True, use_rbf, filtered)
+def _fast_kernels(
+    rk: Any, kind: int, use_rbf: bool, filtered: bool, bounded: bool
+) -> tuple[Any, Any, Any]:
+    layout = _layout(False, True, use_rbf, filtered, bounded_f=bounded)
     fast = _fast_stage(rk, kind)
     network = _rbf_settings(use_rbf, layout, _RBF_F_KEYS)
+    adapt = _adaptation(use_rbf, bounded, layout, _LEAK_F_KEYS, _BOUND_F_KEY)
     i_a, i_eps, i_kp, i_kd, i_fac, i_tau = _fast_indices(layout)
 
     @_jitable
@@ -455,17 +515,22 @@ def _fast_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[An
             p, k, j, scale, theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], theta[i_fac],
             centres, width, gain, tau,
         )
+        d_weights = adapt(theta, d_weights, x[:nw], s_f)
         return np.concatenate((d_weights, dw)), np.concatenate((u_f, s_f, eta, comp))
 
     return _kernels_from_evaluate(evaluate)
 
 
-def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any, Any, Any]:
-    layout = _layout(True, True, use_rbf, filtered)
+def _smc_kernels(
+    rk: Any, kind: int, use_rbf: bool, filtered: bool, bounded_s: bool, bounded_f: bool
+) -> tuple[Any, Any, Any]:
+    layout = _layout(True, True, use_rbf, filtered, bounded_s, bounded_f)
     slow = _slow_stage(rk, kind)
     fast = _fast_stage(rk, kind)
     slow_network = _rbf_settings(use_rbf, layout, _RBF_S_KEYS)
     fast_network = _rbf_settings(use_rbf, layout, _RBF_F_KEYS)
+    slow_adapt = _adaptation(use_rbf, bounded_s, layout, _LEAK_S_KEYS, _BOUND_S_KEY)
+    fast_adapt = _adaptation(use_rbf, bounded_f, layout, _LEAK_F_KEYS, _BOUND_F_KEY)
     i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
     i_af, i_epsp, i_kp, i_kd, i_facf, i_tau = _fast_indices(layout)
 
@@ -488,6 +553,8 @@ def _smc_kernels(rk: Any, kind: int, use_rbf: bool, filtered: bool) -> tuple[Any
             p, k, j, scale, theta[i_af], theta[i_epsp], theta[i_kp], theta[i_kd],
             theta[i_facf], c_f, w_f, g_f, tau,
         )
+        dw_s = slow_adapt(theta, dw_s, x[:n_s], s_s)
+        dw_f = fast_adapt(theta, dw_f, x[n_s : n_s + n_f], s_f)
         return (
             np.concatenate((dw_s, dw_f, dw)),
             np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e)),
@@ -531,8 +598,29 @@ def _rbf_params(rbf: RBFConfig, n: int, suffix: str) -> dict[str, FloatArray]:
     }
 
 
+def _check_adaptation(adaptation: Any, name: str, use_rbf: bool) -> RobustAdaptation:
+    """``adaptation`` validated (None: the paper's law (35))."""
+    if adaptation is None:
+        return RobustAdaptation()
+    if not isinstance(adaptation, RobustAdaptation):
+        raise TypeError(
+            f"{name} must be None or a fjctl.rbf.RobustAdaptation, got {type(adaptation).__name__}"
+        )
+    if adaptation.active and not use_rbf:
+        raise ValueError(
+            f"{name} modifies the RBF adaptation law, but the block has no RBF network"
+        )
+    return adaptation
+
+
+def _adaptation_params(adaptation: RobustAdaptation, n: int, suffix: str) -> dict[str, FloatArray]:
+    """Parameters ``sigma_<suffix>``, ``sigma_e_<suffix>`` (and ``W_max_<suffix>``)."""
+    vectors = adaptation.vectors(n)
+    return {f"{key}_{suffix}": value for key, value in vectors.items()}
+
+
 def _initial(x0: Any, states: list[str]) -> FloatArray:
-    x = np.zeros(len(states)) if x0 is None else np.asarray(x0, dtype=float)
+    x = np.zeros(len(states)) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x.shape != (len(states),) or not np.all(np.isfinite(x)):
         raise ValueError(f"x0 must be finite with shape ({len(states)},), got shape {x.shape}")
     return x
@@ -554,6 +642,8 @@ def _build(
     layout: tuple[str, ...],
 ) -> KernelSystem:
     """Assemble a controller block (the factories differ only in these pieces)."""
+    as_name(name, "name")
+    jit = check_bool(jit, "jit")
     n = robot.n
     full_params = {"p": robot.parameters, "K": robot.K, "J": robot.J, "scale": robot.scale}
     full_params.update(params)
@@ -568,7 +658,11 @@ def _build(
         return compiled_kernel(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
 
     update, output = compiled() if jit else factory(robot.kernels(jit=False))[:2]
-    validators = {k: check_positive(k) for k in full_params if k not in ("p", "T_s", "T_f")}
+    validators = {
+        k: check_nonnegative(k) if k in _NONNEGATIVE_KEYS else check_positive(k)
+        for k in full_params
+        if k not in ("p", "T_s", "T_f")
+    }
     block = KernelBlock(
         name=name,
         states=states,
@@ -610,6 +704,7 @@ def slow_smc(
     saturation: str = "atan",
     saturation_factor: ArrayLike = 1.0,
     rbf: RBFConfig | None = None,
+    adaptation: RobustAdaptation | None = None,
     name: str = "slow_smc",
     x0: ArrayLike | None = None,
     jit: bool = False,
@@ -637,6 +732,9 @@ def slow_smc(
         Positive saturation factor(s).
     rbf : RBFConfig, optional
         RBF network (36), e.g. ``RBFConfig.paper_slow()``; none by default.
+    adaptation : RobustAdaptation, optional
+        Robust modification of the weight law (35) (sigma-, e-modification,
+        projection; beyond the paper).  None (default): the paper's law.
     name : str
         Block name (prefix of parameter keys).
     x0 : array_like, optional
@@ -652,37 +750,45 @@ def slow_smc(
         zero without RBF), ``e[i]``; states ``W_s[i,j]`` with RBF (none
         without).  Parameters ``<name>.p, .K, .J, .scale`` (nominal model),
         ``.A_s, .B_s, .eps_s, .sat_factor_s`` and, with RBF,
-        ``.T_s`` (shape (2, m)), ``.U_s``, ``.gamma_s``.
+        ``.T_s`` (shape (2, m)), ``.U_s``, ``.gamma_s``, ``.sigma_s``,
+        ``.sigma_e_s`` (zero unless ``adaptation`` says otherwise) and, with
+        a weight bound, ``.W_max_s``.
 
     Raises
     ------
     TypeError
-        If ``robot`` is not a FlexibleJointRobot or ``rbf`` not an RBFConfig.
+        If ``robot`` is not a FlexibleJointRobot, ``rbf`` not an RBFConfig or
+        ``adaptation`` not a RobustAdaptation.
     ValueError
         For a non-positive, non-finite or wrongly shaped gain (named), an
-        unknown saturation name (the valid names are listed), or a bad ``x0``.
+        unknown saturation name (the valid names are listed), a bad ``x0``,
+        or an active ``adaptation`` without ``rbf``.
     """
     robot = _check_robot(robot)
     rbf = _check_rbf(rbf)
     kind = saturation_code(saturation)
     n, use_rbf = robot.n, rbf is not None
+    robust = _check_adaptation(adaptation, "adaptation", use_rbf)
+    bounded = use_rbf and robust.bounded
     params = _gain_vectors(n, A_s=A_s, B_s=B_s, eps_s=eps_s, sat_factor_s=saturation_factor)
     if rbf is not None:
         params.update(_rbf_params(rbf, n, "s"))
+        params.update(_adaptation_params(robust, n, "s"))
     states = weight_labels("W_s", n, rbf.nodes) if rbf is not None else []
     return _build(
         robot,
         name=name,
-        key=("slow_smc", robot.module.__name__, kind, use_rbf),
-        factory=lambda rk: _slow_kernels(rk, kind, use_rbf),
+        key=("slow_smc", robot.module.__name__, kind, use_rbf, bounded),
+        factory=lambda rk: _slow_kernels(rk, kind, use_rbf, bounded),
         params=params,
         states=states,
         inputs=_SLOW_INPUTS,
         outputs=("u_s", "s_s", "rbf_s", "e"),
         x0=x0,
         jit=jit,
-        info={"controller": "slow_smc", "rbf": use_rbf, "deta": None, "saturation": saturation},
-        layout=_layout(True, False, use_rbf, False),
+        info={"controller": "slow_smc", "rbf": use_rbf, "deta": None, "saturation": saturation,
+              "adaptation_s": robust},
+        layout=_layout(True, False, use_rbf, False, bounded_s=bounded),
     )
 
 
@@ -697,6 +803,7 @@ def fast_smc(
     saturation: str = "atan",
     saturation_factor: ArrayLike = 1.0,
     rbf: RBFConfig | None = None,
+    adaptation: RobustAdaptation | None = None,
     deta: str = "filtered",
     filter_time_constant: ArrayLike = 1.0e-3,
     name: str = "fast_smc",
@@ -731,6 +838,9 @@ def fast_smc(
         Positive saturation factor(s).
     rbf : RBFConfig, optional
         RBF network (37), e.g. ``RBFConfig.paper_fast()``; none by default.
+    adaptation : RobustAdaptation, optional
+        Robust modification of the weight law (35), driven by ``s_f``
+        (beyond the paper).  None (default): the paper's law.
     deta : {"dZ", "filtered"}
         How ``deta = dZ - dh_s/dt`` is obtained (see the module notes);
         default ``"filtered"``.
@@ -752,14 +862,16 @@ def fast_smc(
         delta_hat_f``); states ``W_f[i,j]`` (RBF) then ``hs_filt[i]``
         (filtered mode).  Parameters ``<name>.p, .K, .J, .scale``, ``.A_f,
         .eps_prime, .K_p, .K_d, .sat_factor_f``, with RBF ``.T_f, .U_f,
-        .gamma_f`` and in the filtered mode ``.tau_f``.
+        .gamma_f``, in the filtered mode ``.tau_f``, with RBF ``.sigma_f,
+        .sigma_e_f`` and, with a weight bound, ``.W_max_f``.
 
     Raises
     ------
     TypeError
-        If ``robot`` or ``rbf`` has the wrong type.
+        If ``robot``, ``rbf`` or ``adaptation`` has the wrong type.
     ValueError
-        For an invalid gain (named), saturation name, ``deta`` mode or ``x0``.
+        For an invalid gain (named), saturation name, ``deta`` mode or
+        ``x0``, or an active ``adaptation`` without ``rbf``.
 
     Notes
     -----
@@ -774,6 +886,8 @@ def fast_smc(
     kind = saturation_code(saturation)
     filtered = _check_deta(deta)
     n, use_rbf = robot.n, rbf is not None
+    robust = _check_adaptation(adaptation, "adaptation", use_rbf)
+    bounded = use_rbf and robust.bounded
     b_f = as_positive_vector(B_f, n, "B_f")
     params = _gain_vectors(
         n, A_f=A_f, eps_prime=eps_prime, K_p=K_p, K_d=K_d, sat_factor_f=saturation_factor
@@ -785,11 +899,13 @@ def fast_smc(
     if filtered:
         params.update(_gain_vectors(n, tau_f=filter_time_constant))
         states += indexed("hs_filt", n)
+    if rbf is not None:
+        params.update(_adaptation_params(robust, n, "f"))
     return _build(
         robot,
         name=name,
-        key=("fast_smc", robot.module.__name__, kind, use_rbf, filtered),
-        factory=lambda rk: _fast_kernels(rk, kind, use_rbf, filtered),
+        key=("fast_smc", robot.module.__name__, kind, use_rbf, filtered, bounded),
+        factory=lambda rk: _fast_kernels(rk, kind, use_rbf, filtered, bounded),
         params=params,
         states=states,
         inputs=_FAST_INPUTS,
@@ -797,8 +913,8 @@ def fast_smc(
         x0=x0,
         jit=jit,
         info={"controller": "fast_smc", "rbf": use_rbf, "deta": deta, "B_f": b_f,
-              "saturation": saturation},
-        layout=_layout(False, True, use_rbf, filtered),
+              "saturation": saturation, "adaptation_f": robust},
+        layout=_layout(False, True, use_rbf, filtered, bounded_f=bounded),
     )
 
 
@@ -807,6 +923,8 @@ def smc_controller(
     gains: PaperGains = PAPER_GAINS,
     *,
     rbf: bool = True,
+    adaptation_s: RobustAdaptation | None = None,
+    adaptation_f: RobustAdaptation | None = None,
     deta: str = "filtered",
     saturation: str | None = None,
     filter_time_constant: ArrayLike = 1.0e-3,
@@ -830,6 +948,15 @@ def smc_controller(
     rbf : bool
         Include the RBF networks (slow: ``centres, U, gamma_s``; fast:
         ``centres, U, gamma_f`` of ``gains``).
+    adaptation_s, adaptation_f : RobustAdaptation, optional
+        Robust modifications of the slow and fast weight laws (35) (sigma-,
+        e-modification, projection; beyond the paper, see
+        :class:`fjctl.rbf.RobustAdaptation`).  None (default): the paper's
+        law.  The leakage rates are parameters (``smc.sigma_s``,
+        ``smc.sigma_e_s``, ``smc.sigma_f``, ``smc.sigma_e_f``, zero by
+        default), so ``params=`` overrides switch them on in a block built
+        without them; a weight bound (``smc.W_max_s``, ``smc.W_max_f``)
+        exists only in a block built with one.
     deta : {"dZ", "filtered"}
         How ``deta`` is obtained (see the module notes); default ``"filtered"``.
     saturation : str, optional
@@ -860,9 +987,11 @@ def smc_controller(
     Raises
     ------
     TypeError
-        For a wrong ``robot`` or ``gains`` type, or an unknown override.
+        For a wrong ``robot``, ``gains`` or ``adaptation_s`` /
+        ``adaptation_f`` type, or an unknown override.
     ValueError
-        For invalid gains, saturation name, ``deta`` mode or ``x0``.
+        For invalid gains, saturation name, ``deta`` mode or ``x0``, or an
+        active adaptation option with ``rbf=False``.
 
     Notes
     -----
@@ -895,7 +1024,10 @@ def smc_controller(
     gains = gains.replace(**overrides) if overrides else gains
     kind = saturation_code(gains.saturation)
     filtered = _check_deta(deta)
-    n, use_rbf = robot.n, bool(rbf)
+    n, use_rbf = robot.n, check_bool(rbf, "rbf")
+    robust_s = _check_adaptation(adaptation_s, "adaptation_s", use_rbf)
+    robust_f = _check_adaptation(adaptation_f, "adaptation_f", use_rbf)
+    bounded_s, bounded_f = use_rbf and robust_s.bounded, use_rbf and robust_f.bounded
     params = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
     params["sat_factor_s"] = gains.diagonal("saturation_factor", n)
     params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
@@ -909,12 +1041,15 @@ def smc_controller(
     if filtered:
         params.update(_gain_vectors(n, tau_f=filter_time_constant))
         states += indexed("hs_filt", n)
+    if use_rbf:
+        params.update(_adaptation_params(robust_s, n, "s"))
+        params.update(_adaptation_params(robust_f, n, "f"))
     gains.diagonal("B_f", n)  # shape check: B_f is used by the stability conditions
     return _build(
         robot,
         name=name,
-        key=("smc", robot.module.__name__, kind, use_rbf, filtered),
-        factory=lambda rk: _smc_kernels(rk, kind, use_rbf, filtered),
+        key=("smc", robot.module.__name__, kind, use_rbf, filtered, bounded_s, bounded_f),
+        factory=lambda rk: _smc_kernels(rk, kind, use_rbf, filtered, bounded_s, bounded_f),
         params=params,
         states=states,
         inputs=_SMC_INPUTS,
@@ -922,8 +1057,9 @@ def smc_controller(
         x0=x0,
         jit=jit,
         info={"controller": "smc", "rbf": use_rbf, "deta": deta, "gains": gains,
-              "saturation": gains.saturation},
-        layout=_layout(True, True, use_rbf, filtered),
+              "saturation": gains.saturation, "adaptation_s": robust_s,
+              "adaptation_f": robust_f},
+        layout=_layout(True, True, use_rbf, filtered, bounded_s, bounded_f),
     )
 
 

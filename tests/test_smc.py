@@ -329,8 +329,11 @@ def test_composite_signals_and_parameters(robot):
     assert sys.state_labels[-2:] == ["hs_filt[0]", "hs_filt[1]"]
     keys = ["p", "K", "J", "scale", "A_s", "B_s", "eps_s", "sat_factor_s", "A_f", "eps_prime",
             "K_p", "K_d", "sat_factor_f", "T_s", "U_s", "gamma_s", "T_f", "U_f", "gamma_f",
-            "tau_f"]
+            "tau_f", "sigma_s", "sigma_e_s", "sigma_f", "sigma_e_f"]
     assert list(sys.params) == [f"smc.{k}" for k in keys]
+    # the robust adaptation options (beyond the paper) default to off
+    assert all(np.all(sys.params[f"smc.{k}"] == 0.0)
+               for k in ("sigma_s", "sigma_e_s", "sigma_f", "sigma_e_f"))
     plain = smc_controller(robot, rbf=False, deta="dZ", name="plain")
     assert plain.nstates == 0
     assert "plain.T_s" not in plain.params and "plain.tau_f" not in plain.params
