@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_positive_vector
+from ._validate import as_float_array, as_name, as_positive_vector, check_bool
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .blocks import compiled as compiled_kernel
 from .gains import PAPER_GAINS, PaperGains
@@ -173,6 +173,8 @@ def smc_do_controller(
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     if not isinstance(gains, PaperGains):
         raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
+    as_name(name, "name")
+    jit = check_bool(jit, "jit")
     gains = gains.replace(**overrides) if overrides else gains
     n = robot.n
     kind = saturation_code(gains.saturation)
@@ -187,7 +189,7 @@ def smc_do_controller(
     params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
     params["sat_factor_f"] = gains.diagonal("saturation_factor", n)
     params["K_o"] = as_positive_vector(observer_gain, n, "observer_gain")
-    if deta not in ("filtered", "dZ"):
+    if not isinstance(deta, str) or deta not in ("filtered", "dZ"):
         raise ValueError(f"deta must be 'filtered' or 'dZ', got {deta!r}")
     filtered = deta == "filtered"
     if filtered:
@@ -233,7 +235,7 @@ def smc_do_controller(
     def initializer(u0: Any, params: Any = None) -> np.ndarray:
         # sigma(0) = (M + J) dq(0) (so d_hat(0) = 0) and w(0) = h_s(0)
         theta = block.pack(dict(sys.params, **dict(params or {})))
-        u0 = np.asarray(u0, dtype=float)
+        u0 = as_float_array(u0, "u0", shape=(len(block.inputs),))
         q0, dq0 = u0[3 * n : 4 * n], u0[4 * n : 5 * n]
         p, _, j, scale = theta[0], theta[1], theta[2], theta[3]
         sigma0 = (rk.scaled_mass_matrix(q0, p, scale) + np.diag(j)) @ dq0
@@ -290,6 +292,8 @@ def spc_ffc_default_gains(robot: FlexibleJointRobot) -> dict[str, np.ndarray]:
     dict
         ``{"K_P": ..., "K_D": ..., "K_v": ...}``, arrays of shape (n,).
     """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     m0 = robot.M(np.zeros(robot.n))
     inertia = np.diag(m0) + robot.J
     omega_f = np.sqrt(robot.K * (np.diag(np.linalg.inv(m0)) + 1.0 / robot.J))
@@ -330,6 +334,8 @@ def spc_ffc_controller(
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    as_name(name, "name")
+    jit = check_bool(jit, "jit")
     n = robot.n
     defaults = spc_ffc_default_gains(robot)
     gains = {

@@ -21,6 +21,20 @@ parameter tuple is packed (and validated) once per simulation, in
 
 Output functions have no side effects (python-control may evaluate them
 several times per step), and adaptive quantities are states.
+
+Checked and raw kernels
+-----------------------
+``block.update`` and ``block.output`` check their arguments: ``x`` must
+have one entry per state, ``u`` one per input, and ``theta`` the block's
+parameter shapes; otherwise they raise :class:`KernelArgumentError` (a
+ValueError) naming the block, the argument, and the expected and actual
+lengths.  A compiled kernel does not check bounds, so without this check a
+short state would be read past its end.  For compiled blocks the check is
+itself compiled (a few integer comparisons before the kernel runs), so
+timing ``block.update`` measures the kernel, not the check.  The unchecked
+kernels are ``block.raw_update`` and ``block.raw_output``; fused evaluation
+(:meth:`KernelBlock.kernels_for_fusion`) uses them, since the fused code
+builds every argument itself.
 """
 
 from __future__ import annotations
@@ -32,7 +46,10 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from ._validate import as_float_array
+
 __all__ = [
+    "KernelArgumentError",
     "KernelBlock",
     "KernelSystem",
     "check_nonnegative",
@@ -45,6 +62,107 @@ __all__ = [
 ]
 
 _COMPILED: dict[tuple[Any, ...], Any] = {}
+
+
+class KernelArgumentError(ValueError):
+    """A kernel called with an argument of the wrong length.
+
+    Raised (also from compiled code) as
+    ``KernelArgumentError(where, argument, expected, got)``.
+    """
+
+    def __str__(self) -> str:
+        if len(self.args) == 4:
+            where, argument, expected, got = self.args
+            return f"{where}: {argument} must have length {expected}, got length {got}"
+        return super().__str__()
+
+
+def _theta_labels(block_name: str, keys: list[str]) -> list[str]:
+    return [f"theta[{i}] (parameter {block_name}.{k})" for i, k in enumerate(keys)]
+
+
+def _python_checked(
+    raw: Callable[..., Any], where: str, nx: int, nu: int,
+    theta_shapes: tuple[tuple[int, ...], ...], theta_labels: list[str],
+) -> Callable[..., Any]:
+    """``raw`` behind a Python check of the lengths of ``x``, ``u`` and ``theta``."""
+
+    def checked(t: float, x: Any, u: Any, theta: Any) -> Any:
+        for label, arr, expected in (("x", x, nx), ("u", u, nu)):
+            if not isinstance(arr, np.ndarray):
+                raise TypeError(f"{where}: {label} must be a float64 numpy array, "
+                                f"got {type(arr).__name__}")
+            if arr.ndim != 1:
+                raise ValueError(f"{where}: {label} must be 1-D of length {expected}, "
+                                 f"got shape {arr.shape}")
+            if arr.shape[0] != expected:
+                raise KernelArgumentError(where, label, expected, arr.shape[0])
+        _check_theta(where, theta, theta_shapes, theta_labels)
+        return raw(t, x, u, theta)
+
+    checked._fjctl_raw = raw  # type: ignore[attr-defined]
+    checked.__doc__ = getattr(raw, "__doc__", None)
+    return checked
+
+
+def _check_theta(
+    where: str, theta: Any, shapes: tuple[tuple[int, ...], ...], labels: list[str]
+) -> None:
+    if not isinstance(theta, tuple) or len(theta) != len(shapes):
+        raise TypeError(
+            f"{where}: theta must be a tuple of {len(shapes)} arrays (from block.pack), "
+            f"got {type(theta).__name__}"
+            + (f" of length {len(theta)}" if isinstance(theta, tuple) else "")
+        )
+    for label, arr, shape in zip(labels, theta, shapes, strict=True):
+        if not isinstance(arr, np.ndarray) or arr.shape != shape:
+            got = arr.shape if isinstance(arr, np.ndarray) else type(arr).__name__
+            raise ValueError(f"{where}: {label} must have shape {shape}, got {got}")
+
+
+_CHECKED_SOURCE = """
+def checked(t, x, u, theta):
+    if x.shape[0] != NX:
+        raise KernelArgumentError(WHERE, "x", NX, x.shape[0])
+    if u.shape[0] != NU:
+        raise KernelArgumentError(WHERE, "u", NU, u.shape[0])
+{theta_checks}    return raw(t, x, u, theta)
+"""
+
+
+def _compiled_checked(
+    raw: Any, where: str, nx: int, nu: int,
+    theta_shapes: tuple[tuple[int, ...], ...], theta_labels: list[str],
+) -> Any:
+    """A numba-compiled check of the argument lengths in front of the dispatcher ``raw``.
+
+    Compiled, the check costs a few integer comparisons and no extra Python
+    call, so the kernel's measured cost is unchanged.  The number of
+    ``theta`` entries is part of numba's type of the tuple, so a tuple of
+    the wrong length fails at dispatch (numba's typing error).
+    """
+    key = ("checked", raw, where, nx, nu, theta_shapes, tuple(theta_labels))
+    fn = _COMPILED.get(key)
+    if fn is None:
+        import numba
+
+        lines = []
+        for i, (shape, label) in enumerate(zip(theta_shapes, theta_labels, strict=True)):
+            for d, size in enumerate(shape):
+                lines.append(
+                    f"    if theta[{i}].shape[{d}] != {size}:\n"
+                    f"        raise KernelArgumentError(WHERE, {label!r} + ' axis {d}', "
+                    f"{size}, theta[{i}].shape[{d}])\n"
+                )
+        namespace: dict[str, Any] = {
+            "raw": raw, "NX": nx, "NU": nu, "WHERE": where,
+            "KernelArgumentError": KernelArgumentError,
+        }
+        exec(_CHECKED_SOURCE.format(theta_checks="".join(lines)), namespace)  # noqa: S102
+        fn = numba.njit(cache=False)(namespace["checked"])
+        _COMPILED[key] = fn
+    return fn
 
 
 def compiled(key: tuple[Any, ...], factory: Callable[[], Callable[..., Any]]) -> Any:
@@ -210,12 +328,32 @@ class KernelBlock:
     state_scale: np.ndarray | None = None
     validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    raw_update: Callable[..., Any] | None = field(default=None, init=False, repr=False)
+    raw_output: Callable[..., Any] = field(default=None, init=False, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or "." in self.name:
+            raise ValueError(f"block name must be a non-empty string without dots, "
+                             f"got {self.name!r}")
+        for label, labels in (("states", self.states), ("inputs", self.inputs),
+                              ("outputs", self.outputs)):
+            if not isinstance(labels, (list, tuple)) or not all(
+                isinstance(x, str) for x in labels
+            ):
+                raise TypeError(f"{label} of block {self.name!r} must be a list of strings")
+        if not callable(self.output):
+            raise TypeError(f"output of block {self.name!r} must be callable, "
+                            f"got {type(self.output).__name__}")
+        if self.update is not None and not callable(self.update):
+            raise TypeError(f"update of block {self.name!r} must be callable or None, "
+                            f"got {type(self.update).__name__}")
         # Parameters are arrays of at least one dimension (scalars become
         # shape (1,)), so that a fused system can pass them as views of one
         # flat vector.
-        self.params = {k: np.atleast_1d(np.array(v, dtype=float)) for k, v in self.params.items()}
+        self.params = {
+            k: np.atleast_1d(as_float_array(v, f"parameter {self.prefixed(k)!r}", finite=False))
+            for k, v in self.params.items()
+        }
         if self.x0 is None:
             self.x0 = np.zeros(len(self.states))
         if self.state_scale is None:
@@ -223,6 +361,28 @@ class KernelBlock:
         self.state_scale = np.asarray(self.state_scale, dtype=float)
         if self.state_scale.shape != (len(self.states),) or np.any(self.state_scale <= 0):
             raise ValueError(f"state_scale of block {self.name!r} must be positive, one per state")
+        self._wrap_kernels()
+
+    def _wrap_kernels(self) -> None:
+        """Keep the given kernels as ``raw_*`` and expose argument-checking ones."""
+        # A block rebuilt from a checked kernel (dataclasses.replace) keeps
+        # the raw one underneath, never a check of a check.
+        raw_update = getattr(self.update, "_fjctl_raw", self.update)
+        raw_output = getattr(self.output, "_fjctl_raw", self.output)
+        self.raw_update, self.raw_output = raw_update, raw_output
+        nx, nu = len(self.states), len(self.inputs)
+        shapes = tuple(v.shape for v in self.params.values())
+        labels = _theta_labels(self.name, list(self.params))
+        for kind, raw in (("update", raw_update), ("output", raw_output)):
+            if raw is None:
+                continue
+            where = f"block {self.name!r} {kind}"
+            if self.jit and _is_dispatcher(raw):
+                checked = _compiled_checked(raw, where, nx, nu, shapes, labels)
+                checked._fjctl_raw = raw
+            else:
+                checked = _python_checked(raw, where, nx, nu, shapes, labels)
+            setattr(self, kind, checked)
 
     def prefixed(self, key: str) -> str:
         """The key of parameter ``key`` in ``sys.params``: ``"<name>.<key>"``."""
@@ -240,7 +400,7 @@ class KernelBlock:
         for key, default in self.params.items():
             full = self.prefixed(key)
             value = params.get(full, default) if params else default
-            arr = np.array(value, dtype=float)
+            arr = as_float_array(value, f"parameter {full!r}", finite=False)
             if arr.shape != default.shape:
                 if arr.size == 1 and default.ndim <= 1 and default.size > 0:
                     arr = np.full(default.shape, float(arr.reshape(-1)[0]))
@@ -257,16 +417,22 @@ class KernelBlock:
         return tuple(theta)
 
     def kernels_for_fusion(self) -> tuple[Any, Any]:
-        """``(update, output)`` as numba dispatchers."""
+        """``(update, output)`` as numba dispatchers (the raw, unchecked kernels)."""
         if self.compiled_kernels is not None:
             return self.compiled_kernels()
         if self.jit:
-            return self.update or _COMPILED_NO_UPDATE(), self.output
+            return self.raw_update or _COMPILED_NO_UPDATE(), self.raw_output
         raise TypeError(f"block {self.name!r} has no compiled kernels")
 
     def evaluate_for_fusion(self) -> Any:
         """The compiled one-pass ``evaluate`` kernel, or None if the block has none."""
         return self.compiled_evaluate() if self.compiled_evaluate is not None else None
+
+
+def _is_dispatcher(fn: Any) -> bool:
+    from numba.core.dispatcher import Dispatcher
+
+    return isinstance(fn, Dispatcher)
 
 
 def _COMPILED_NO_UPDATE() -> Any:
@@ -334,10 +500,14 @@ class KernelSystem(ct.NonlinearIOSystem):
     """
 
     def __init__(self, block: KernelBlock, **kwargs: Any) -> None:
+        if not isinstance(block, KernelBlock):
+            raise TypeError(f"block must be a KernelBlock, got {type(block).__name__}")
         self.block = block
         self._theta = block.pack({})
         update = block.update
 
+        # block.update/block.output check the lengths of x and u (see the
+        # module notes), so a wrong-length state never reaches a kernel.
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
             assert update is not None
             return update(t, _f64(x), _f64(u), block.pack(params))
@@ -376,7 +546,10 @@ class KernelSystem(ct.NonlinearIOSystem):
 
 
 def _f64(v: Any) -> np.ndarray:
-    arr = np.asarray(v, dtype=float)
+    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+        arr = v  # what python-control passes: no conversion, no copy
+    else:
+        arr = as_float_array(v, "state or input", finite=False)
     return arr if arr.ndim == 1 else arr.reshape(-1)
 
 

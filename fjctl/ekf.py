@@ -40,6 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ._validate import as_float, as_float_array, as_int, as_name, check_bool
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .robot import FlexibleJointRobot
 
@@ -240,7 +241,7 @@ def _covariance(value: Any, m: int, name: str) -> np.ndarray:
     """``value`` as an SPD ``(m, m)`` matrix: None -> I, scalar -> s I, vector -> diag."""
     if value is None:
         return np.eye(m)
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, name, finite=False)
     if arr.ndim == 0:
         arr = float(arr) * np.eye(m)
     elif arr.ndim == 1 and arr.shape == (m,):
@@ -259,10 +260,15 @@ def _covariance(value: Any, m: int, name: str) -> np.ndarray:
     return 0.5 * (arr + arr.T)
 
 
+def _check_robot(robot: Any) -> None:
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+
+
 def _check_options(state: str, jacobian: str) -> None:
-    if state not in _STATES:
+    if not isinstance(state, str) or state not in _STATES:
         raise ValueError(f"state must be 'conventional' or 'new', got {state!r}")
-    if jacobian not in _JACOBIANS:
+    if not isinstance(jacobian, str) or jacobian not in _JACOBIANS:
         raise ValueError(f"jacobian must be 'exact' or 'paper', got {jacobian!r}")
 
 
@@ -296,7 +302,7 @@ def covariance_states(P: Any) -> np.ndarray:
         ``P[..., i, j]`` for ``i <= j``, in the order of the states
         ``P[i,j]`` of :func:`ekf`.
     """
-    arr = np.asarray(P, dtype=float)
+    arr = as_float_array(P, "P", finite=False)
     if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2]:
         raise ValueError(f"P must have shape (..., m, m), got shape {arr.shape}")
     rows, cols = _upper_triangle(arr.shape[-1])
@@ -318,7 +324,8 @@ def covariance_matrix(states: Any, m: int) -> np.ndarray:
     -------
     ndarray, shape (..., m, m)
     """
-    arr = np.asarray(states, dtype=float)
+    arr = as_float_array(states, "states", finite=False)
+    m = as_int(m, "m", minimum=1)
     size = m * (m + 1) // 2
     if arr.ndim < 1 or arr.shape[-1] != size:
         raise ValueError(
@@ -353,6 +360,7 @@ def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
         dtheta_hat[i], q_hat[i], dq_hat[i]`` (new).
     """
     _check_options(state, "exact")
+    n = as_int(n, "n", minimum=1)
     m = 4 * n
     states = indexed("xhat", m) + [f"P[{i},{j}]" for i in range(m) for j in range(i, m)]
     inputs = indexed("theta_m", n) + indexed("dtheta_m", n) + indexed("u", n)
@@ -405,11 +413,16 @@ def physical_covariances(
     dict
         ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``, for :func:`ekf`.
     """
+    _check_robot(robot)
     _check_options(state, "exact")
     n = robot.n
-    variances = [position_var, link_acceleration_var, position_var, motor_acceleration_var]
-    Q = np.diag(np.repeat(np.asarray(variances, dtype=float), n))
-    R = np.diag(np.repeat([encoder_position_var, encoder_velocity_var], n))
+    pos = as_float(position_var, "position_var", positive=True)
+    link = as_float(link_acceleration_var, "link_acceleration_var", positive=True)
+    motor = as_float(motor_acceleration_var, "motor_acceleration_var", positive=True)
+    enc_p = as_float(encoder_position_var, "encoder_position_var", positive=True)
+    enc_v = as_float(encoder_velocity_var, "encoder_velocity_var", positive=True)
+    Q = np.diag(np.repeat([pos, link, pos, motor], n))
+    R = np.diag(np.repeat([enc_p, enc_v], n))
     P0 = np.eye(4 * n)
     if state == "new":
         K, I_n, O_n = np.diag(robot.K), np.eye(n), np.zeros((n, n))
@@ -440,11 +453,12 @@ def initial_estimate(
         ``[q, dq, theta, dtheta]`` (38), or ``[Z, dZ, theta, dtheta]`` (45)
         with ``Z = K (q - theta)`` and ``dZ = K (dq - dtheta)`` by (3).
     """
+    _check_robot(robot)
     _check_options(state, "exact")
     n = robot.n
     parts = []
     for name, v in (("q", q), ("dq", dq), ("theta", theta), ("dtheta", dtheta)):
-        arr = np.asarray(v, dtype=float)
+        arr = as_float_array(v, name, finite=False)
         if arr.shape != (n,) or not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite with shape ({n},), got shape {arr.shape}")
         parts.append(arr)
@@ -545,9 +559,10 @@ def ekf(
     >>> est.block.update(0.0, est.x0, np.zeros(6), theta).shape
     (44,)
     """
-    if not isinstance(robot, FlexibleJointRobot):
-        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    _check_robot(robot)
     _check_options(state, jacobian)
+    as_name(name, "name")
+    jit = check_bool(jit, "jit")
     n = robot.n
     m = 4 * n
     # Same kernel either way for the conventional state: share compiled code.
@@ -555,7 +570,7 @@ def ekf(
     Qm = _covariance(Q, m, "Q")
     Rm = _covariance(R, 2 * n, "R")
     P0m = _covariance(P0, m, "P0")
-    xh0 = np.zeros(m) if xhat0 is None else np.asarray(xhat0, dtype=float)
+    xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
     if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
         raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
 

@@ -42,7 +42,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .rbf import PAPER_CENTRES, RBFConfig, _positive
+from ._validate import as_float, as_float_array, as_int, as_seed
+from .rbf import PAPER_CENTRES, RBFConfig
 from .robot import FlexibleJointRobot
 from .saturation import saturation_code
 
@@ -67,6 +68,20 @@ DIAGONAL_GAINS: tuple[str, ...] = (
     "A_s", "B_s", "eps_s", "A_f", "B_f", "K_p", "K_d", "eps_prime", "gamma_s", "gamma_f", "U",
     "saturation_factor",
 )
+
+
+def _positive(value: ArrayLike, name: str) -> FloatArray:
+    """`value` as a read-only float array (scalar or 1-D), positive and finite.
+
+    Strings, booleans and other non-numbers raise TypeError naming `name`.
+    """
+    arr = as_float_array(value, name, finite=False)
+    if arr.ndim > 1 or arr.size == 0:
+        raise ValueError(f"{name} must be a scalar or a 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(~(arr > 0)):
+        raise ValueError(f"{name} must be positive and finite, got {arr}")
+    arr.setflags(write=False)
+    return arr
 
 
 def _paper_centres() -> FloatArray:
@@ -158,8 +173,9 @@ class PaperGains:
             If ``name`` is not a numeric gain or a per-joint gain does not have
             length ``n``.
         """
-        if name not in DIAGONAL_GAINS:
+        if not isinstance(name, str) or name not in DIAGONAL_GAINS:
             raise ValueError(f"unknown gain {name!r}; gains are {', '.join(DIAGONAL_GAINS)}")
+        n = as_int(n, "n", minimum=1)
         arr = np.asarray(getattr(self, name))
         if arr.ndim == 0:
             return np.full(n, float(arr))
@@ -232,7 +248,7 @@ PAPER_GAINS = PaperGains()
 
 def _as_matrix(gain: ArrayLike, name: str) -> FloatArray:
     """A gain as a square matrix: scalars and 1-D arrays are diagonals."""
-    arr = np.asarray(gain, dtype=float)
+    arr = as_float_array(gain, name, finite=False)
     if arr.ndim <= 1:
         arr = np.diag(np.atleast_1d(arr))
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.size == 0:
@@ -288,8 +304,9 @@ def condition_57(
     float
         Positive when (57) holds (``D2`` of (61) is positive definite).
     """
+    bound = as_float(sigma_max_minv, "sigma_max_minv", positive=True)
     a_min = _lambda_min(A_f, "A_f")
-    return _lambda_min(B_s, "B_s") * _lambda_min(B_f, "B_f") * a_min**2 - sigma_max_minv**2
+    return _lambda_min(B_s, "B_s") * _lambda_min(B_f, "B_f") * a_min**2 - bound**2
 
 
 def condition_58(A_f: ArrayLike, B_f: ArrayLike) -> float:
@@ -370,10 +387,14 @@ def inverse_mass_bound(
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     if q is None:
-        rng = np.random.default_rng(seed)
-        configs = rng.uniform(bounds[0], bounds[1], size=(int(samples), robot.n))
+        count = as_int(samples, "samples", minimum=1)
+        rng = np.random.default_rng(as_seed(seed))
+        lo_hi = as_float_array(bounds, "bounds", shape=(2,))
+        if not lo_hi[0] < lo_hi[1]:
+            raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
+        configs = rng.uniform(lo_hi[0], lo_hi[1], size=(count, robot.n))
     else:
-        configs = np.asarray(q, dtype=float)
+        configs = as_float_array(q, "q")
         if configs.ndim != 2 or configs.shape[1] != robot.n or configs.shape[0] == 0:
             raise ValueError(f"q must have shape (N, {robot.n}), got {configs.shape}")
     smallest = min(float(np.linalg.eigvalsh(robot.M(c))[0]) for c in configs)
@@ -448,15 +469,15 @@ def stability_conditions(
         If neither or both of ``robot`` and ``sigma_max_minv`` are given, or
         the bound is not positive and finite.
     """
+    if not isinstance(gains, PaperGains):
+        raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
     if (robot is None) == (sigma_max_minv is None):
         raise ValueError("give exactly one of robot and sigma_max_minv")
     if sigma_max_minv is None:
         assert robot is not None
         bound = inverse_mass_bound(robot, q, samples=samples, seed=seed)
     else:
-        bound = float(sigma_max_minv)
-        if not (np.isfinite(bound) and bound > 0):
-            raise ValueError(f"sigma_max_minv must be positive and finite, got {sigma_max_minv}")
+        bound = as_float(sigma_max_minv, "sigma_max_minv", positive=True)
     margins = {
         "51": condition_51(gains.A_f, gains.B_f),
         "57": condition_57(gains.B_s, gains.B_f, gains.A_f, bound),
@@ -502,6 +523,8 @@ def printed_fast_gains(
     ``0.0065`` against the paper's ``0.065``; ``eps' = 1e-4`` corresponds to
     ``eps_f = 10``.
     """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     n = robot.n
     jmu = robot.J / robot.K
     a = _broadcast_positive(A_f, n, "A_f")

@@ -28,6 +28,8 @@ from typing import Literal, TypeAlias
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._validate import as_float, as_float_array, check_bool
+
 __all__ = [
     "ChatteringMeasures",
     "TrackingSummary",
@@ -54,7 +56,7 @@ _CLAMP_REL_TOL = 1e-9
 
 
 def _check_time(t: ArrayLike) -> FloatArray:
-    ta = np.asarray(t, dtype=float)
+    ta = as_float_array(t, "t", finite=False)
     if ta.ndim != 1 or ta.size < 2:
         raise ValueError(f"t must be a 1-D array with at least 2 samples, got shape {ta.shape}")
     if not np.all(np.isfinite(ta)):
@@ -66,7 +68,7 @@ def _check_time(t: ArrayLike) -> FloatArray:
 
 def _check_signal(t: FloatArray, x: ArrayLike, name: str) -> tuple[FloatArray, bool]:
     """Return the signal as shape (N, n) and whether the input was 1-D."""
-    xa = np.asarray(x, dtype=float)
+    xa = as_float_array(x, name, finite=False)
     if xa.ndim not in (1, 2) or xa.shape[0] != t.size or xa.size == 0:
         raise ValueError(
             f"{name} must have shape ({t.size},) or ({t.size}, n) to match t, got {xa.shape}"
@@ -82,8 +84,8 @@ def _check_window(
     """Default bounds to the data span, clamp rounding, check t[0] <= start < stop <= t[-1]."""
     lo, hi = float(t[0]), float(t[-1])
     slack = _CLAMP_REL_TOL * (hi - lo)
-    start = lo if t_start is None else float(t_start)
-    stop = hi if t_stop is None else float(t_stop)
+    start = lo if t_start is None else as_float(t_start, names[0], finite=False)
+    stop = hi if t_stop is None else as_float(t_stop, names[1], finite=False)
     for value, name in ((start, names[0]), (stop, names[1])):
         if not np.isfinite(value) or value < lo - slack or value > hi + slack:
             raise ValueError(f"{name} must lie inside the data [{lo:g}, {hi:g}] s, got {value!r}")
@@ -94,7 +96,8 @@ def _check_window(
 
 
 def _check_band(band: ArrayLike, n: int, relative: bool) -> FloatArray:
-    ba = np.asarray(band, dtype=float)
+    check_bool(relative, "relative")
+    ba = as_float_array(band, "band", finite=False)
     if ba.ndim > 1 or (ba.ndim == 1 and ba.size != n):
         raise ValueError(f"band must be a scalar or have shape ({n},), got {ba.shape}")
     if not np.all(np.isfinite(ba)) or not np.all(ba > 0):
@@ -105,7 +108,7 @@ def _check_band(band: ArrayLike, n: int, relative: bool) -> FloatArray:
 
 
 def _positive(value: float, name: str) -> float:
-    v = float(value)
+    v = as_float(value, name, finite=False)
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return v
@@ -403,7 +406,7 @@ def steady_state_error(
     ta = _check_time(t)
     x, one_d = _check_signal(ta, e, "e")
     w = _positive(window, "window")
-    stop = float(ta[-1]) if t_stop is None else float(t_stop)
+    stop = float(ta[-1]) if t_stop is None else as_float(t_stop, "t_stop", finite=False)
     start, stop = _check_window(ta, stop - w, stop, ("t_stop - window", "t_stop"))
     tw, xw = _clip(ta, x, start, stop)
     if statistic == "mean_abs":

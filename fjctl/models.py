@@ -66,7 +66,11 @@ def _link_parameters(
     n = m.size
     m = as_positive_vector(m, n, "masses")
     length = as_positive_vector(lengths, n, "lengths")
-    lc = length / 2 if com_distances is None else as_float_array(com_distances, "com_distances", finite=False)
+    lc = (
+        length / 2
+        if com_distances is None
+        else as_float_array(com_distances, "com_distances", finite=False)
+    )
     if lc.ndim == 0:
         lc = np.full(n, float(lc))
     if lc.shape != (n,) or not np.all(np.isfinite(lc)):

@@ -28,6 +28,8 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._validate import as_float, as_float_array, as_name
+
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
@@ -118,11 +120,12 @@ def trajectory_kernel(
 
 
 def _finite_array(value: ArrayLike, name: str, ndim: int, shape: str = "") -> FloatArray:
-    """Read-only float copy of `value`, checked for dimension and finiteness."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real numeric array") from None
+    """Read-only float copy of `value`, checked for dimension and finiteness.
+
+    Strings, booleans, complex numbers and other non-numbers raise TypeError
+    (:func:`fjctl._validate.as_float_array`), ragged nestings ValueError.
+    """
+    arr = as_float_array(value, name, finite=False)
     if arr.ndim != ndim:
         shape = shape or ("(n,)" if ndim == 1 else "(n, K)")
         raise ValueError(f"{name} must have shape {shape}, got shape {arr.shape}")
@@ -274,15 +277,14 @@ class Trajectory:
 
         Raises
         ------
+        TypeError
+            If `t` is not a real number.
         ValueError
-            If `t` is not a finite real scalar.
+            If `t` is not a finite scalar.
         """
         if np.ndim(t) != 0:
             raise ValueError(f"t must be a scalar, got shape {np.shape(t)}")
-        try:
-            tf = float(t)
-        except (TypeError, ValueError):
-            raise ValueError(f"t must be a finite real scalar, got {t!r}") from None
+        tf = as_float(t, "t", finite=False)
         if not np.isfinite(tf):
             raise ValueError(f"t must be finite, got {t!r}")
         return trajectory_kernel(tf, *self.kernel_args())
@@ -306,7 +308,7 @@ class Trajectory:
         ValueError
             If `t` is not one-dimensional or has non-finite entries.
         """
-        ts = np.array(t, dtype=float)
+        ts = as_float_array(t, "t", finite=False)
         if ts.ndim != 1:
             raise ValueError(f"t must have shape (N,), got shape {ts.shape}")
         if not np.all(np.isfinite(ts)):
@@ -393,6 +395,8 @@ def sinusoid(
 
     Raises
     ------
+    TypeError
+        For values that are not real numbers (strings, booleans, ...).
     ValueError
         For wrong shapes, non-finite values, or not exactly one of
         `frequency_hz` and `omega`.
@@ -428,6 +432,8 @@ def polynomial(coefficients: ArrayLike) -> Trajectory:
 
     Raises
     ------
+    TypeError
+        For values that are not real numbers.
     ValueError
         For a wrong shape or non-finite values.
     """
@@ -513,6 +519,7 @@ def reference_system(
     """
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
+    as_name(name, "name")
     from .blocks import KernelBlock, KernelSystem, compiled_pair, no_update
 
     n = trajectory.n

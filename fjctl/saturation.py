@@ -49,6 +49,8 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ._validate import as_float_array
+
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
@@ -190,7 +192,9 @@ def _check_factor(factor: Any) -> float:
 
 def _apply(s: ArrayLike, kind: int, factor: Any) -> Any:
     value = _check_factor(factor)
-    arr = np.asarray(s, dtype=float)
+    # Strings, booleans and complex values raise TypeError naming `s`
+    # (NaN is allowed through: saturation of NaN is NaN, as numpy's).
+    arr = as_float_array(s, "s", finite=False)
     # factor * s may overflow to +-inf for huge |s|; every kind saturates,
     # so the inf maps to the correct limit and the warning is noise.
     with np.errstate(over="ignore"):

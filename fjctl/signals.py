@@ -11,17 +11,27 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_vector
+from ._validate import as_float, as_float_array, as_int, as_name, as_seed
 from .blocks import (
     KernelBlock,
     KernelSystem,
-    check_nonnegative,
+    check_positive,
     compiled_pair,
     indexed,
     no_update,
 )
 
 __all__ = ["disturbance_pulse", "measurement_noise"]
+
+
+def _amplitudes(value: Any, n: int, name: str) -> np.ndarray:
+    """A finite scalar or length-``n`` vector of torques, as shape ``(n,)``."""
+    arr = as_float_array(value, name)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {arr.shape}")
+    return arr
 
 
 def _pulse_output(t, x, u, theta):
@@ -66,13 +76,23 @@ def disturbance_pulse(
     KernelSystem
         Outputs ``d_link[i]``, ``d_motor[i]``; parameters ``<name>.link``,
         ``<name>.motor``, ``<name>.window``.
+
+    Raises
+    ------
+    TypeError
+        For non-numeric amplitudes or times.
+    ValueError
+        For amplitudes of the wrong shape, non-finite values, or
+        ``t_on >= t_off``.
     """
-    if not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    link_a = as_vector(np.broadcast_to(np.asarray(link, dtype=float), (n,)), n, "link")
-    motor_a = as_vector(np.broadcast_to(np.asarray(motor, dtype=float), (n,)), n, "motor")
-    if not (np.isfinite(t_on) and np.isfinite(t_off) and t_on < t_off):
-        raise ValueError(f"need finite t_on < t_off, got t_on={t_on}, t_off={t_off}")
+    n = as_int(n, "n", minimum=1)
+    link_a = _amplitudes(link, n, "link")
+    motor_a = _amplitudes(motor, n, "motor")
+    t_on = as_float(t_on, "t_on")
+    t_off = as_float(t_off, "t_off")
+    if not t_on < t_off:
+        raise ValueError(f"need t_on < t_off, got t_on={t_on}, t_off={t_off}")
+    as_name(name, "name")
     key = ("disturbance_pulse",)
     block = KernelBlock(
         name=name,
@@ -130,7 +150,7 @@ def measurement_noise(
     rate : float
         Sample rate of the noise sequence (Hz).
     seed : int
-        Seed of the generator.
+        Seed of the generator, a non-negative integer.
     velocity_amplitude : float
         Velocity-noise amplitude (rad/s); 0 by default (the paper adds
         noise to positions only).
@@ -142,16 +162,28 @@ def measurement_noise(
     KernelSystem
         Outputs ``n_theta[i]``, ``n_dtheta[i]``; parameters
         ``<name>.samples`` (shape ``(N, 2n)``) and ``<name>.rate``.
+
+    Raises
+    ------
+    TypeError
+        For non-numeric amplitudes, duration or rate, or a seed that is not
+        an integer.
+    ValueError
+        For negative amplitudes, a non-positive or non-finite duration or
+        rate, or more than 1e8 samples.
     """
-    if not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    for label, v in (("amplitude", amplitude), ("velocity_amplitude", velocity_amplitude)):
-        if not np.isfinite(v) or v < 0:
-            raise ValueError(f"{label} must be non-negative and finite, got {v!r}")
-    if not np.isfinite(duration) or duration <= 0:
-        raise ValueError(f"duration must be positive and finite, got {duration!r}")
-    if not np.isfinite(rate) or rate <= 0:
-        raise ValueError(f"rate must be positive and finite, got {rate!r}")
+    n = as_int(n, "n", minimum=1)
+    amplitude = as_float(amplitude, "amplitude", nonnegative=True)
+    velocity_amplitude = as_float(velocity_amplitude, "velocity_amplitude", nonnegative=True)
+    duration = as_float(duration, "duration", positive=True)
+    rate = as_float(rate, "rate", positive=True)
+    seed = as_seed(seed)
+    as_name(name, "name")
+    if duration * rate > 1e8:
+        # The whole sample sequence is stored: refuse an accidental huge one.
+        raise ValueError(
+            f"duration * rate must be at most 1e8 samples, got {duration} s at {rate} Hz"
+        )
     rng = np.random.default_rng(seed)
     count = int(np.ceil(duration * rate)) + 2
     samples = np.zeros((count, 2 * n))
@@ -169,7 +201,7 @@ def measurement_noise(
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _noise_output)),
         kernel_key=key,
-        validators={"rate": check_nonnegative("rate")},
+        validators={"rate": check_positive(f"{name}.rate")},
         # Piecewise linear in time: a kink at every sample, where implicit
         # multistep solvers drop their order (see SolverSettings).
         info={"seed": seed, "amplitude": amplitude, "kinks_per_second": rate},

@@ -209,7 +209,6 @@ def test_trajectory_pickles_and_copies():
         ({"poly": [[1.0, 2.0]]}, "poly must have shape"),
         ({"poly": [1.0, 2.0]}, r"poly must have shape \(n, P\)"),
         ({"poly": [[1.0], [np.nan]]}, "poly must contain only finite"),
-        ({"amplitudes": [["a"], ["b"]]}, "amplitudes must be a real numeric array"),
     ],
 )
 def test_trajectory_validation(kwargs, match):
@@ -243,7 +242,6 @@ def test_constructor_validation(call, match):
         (np.nan, "t must be finite"),
         (np.inf, "t must be finite"),
         ([0.1, 0.2], "t must be a scalar"),
-        ("x", "t must be a finite real scalar"),
     ],
 )
 def test_evaluate_validation(t, match):
