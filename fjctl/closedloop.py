@@ -138,12 +138,69 @@ def closed_loop(
 
     Raises
     ------
+    TypeError
+        For a block argument that is not a python-control system (or, for
+        ``plant`` and ``reference``, a robot or a trajectory).
     ValueError
-        For blocks with duplicate names, a controller input the loop cannot
-        provide, mismatched signal sizes, or noise without an estimator.
+        For blocks with duplicate names, a block without the signals of its
+        role (a controller without ``u``, a plant without ``q, dq, theta,
+        dtheta``, ...), a controller input the loop cannot provide,
+        mismatched signal sizes, or noise without an estimator.
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    # Every block argument is checked for its kind and its signals here:
+    # otherwise a wrong value fails deep inside python-control with a
+    # message that does not say which argument was wrong.
+    kinds = {"plant": (FlexibleJointRobot,), "reference": (Trajectory,)}
+    given = {"controller": controller, "plant": plant, "estimator": estimator,
+             "reference": reference, "disturbance": disturbance, "noise": noise}
+    for label, value in given.items():
+        extra = kinds.get(label, ())
+        if value is not None and not isinstance(value, (ct.InputOutputSystem, *extra)):
+            expected = " or ".join(["a control.InputOutputSystem", *(k.__name__ for k in extra)])
+            raise TypeError(f"{label} must be {expected} or None, got {type(value).__name__}")
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"name must be a non-empty string, got {name!r}")
+    needs = {
+        "controller": ("outputs", ("u",)),
+        "plant": ("outputs", ("q", "dq", "theta", "dtheta")),
+        "estimator": ("outputs", ("q_hat", "dq_hat", "theta_hat", "dtheta_hat")),
+        "reference": ("outputs", ("qd", "dqd", "ddqd")),
+    }
+    for label, (which, bases) in needs.items():
+        value = given[label]
+        if isinstance(value, ct.InputOutputSystem):
+            have = _labels_by_base(value, which)
+            missing = [b for b in bases if len(have.get(b, [])) != robot.n]
+            if missing:
+                signals = ", ".join(f"{b}[0..{robot.n - 1}]" for b in bases)
+                raise ValueError(
+                    f"{label} must have {which} {signals}"
+                    f" for the {robot.n}-link robot; {value.name!r} lacks {missing} "
+                    f"(its {which}: {getattr(value, which[:-1] + '_labels')})"
+                )
+    if isinstance(plant, ct.InputOutputSystem) and len(
+        _labels_by_base(plant, "inputs").get("u", [])
+    ) != robot.n:
+        raise ValueError(f"plant must have inputs u[0..{robot.n - 1}], got {plant.input_labels}")
+    if isinstance(estimator, ct.InputOutputSystem):
+        have = _labels_by_base(estimator, "inputs")
+        if any(len(have.get(b, [])) != robot.n for b in ("theta_m", "dtheta_m")):
+            raise ValueError(
+                f"estimator must have inputs theta_m[i] and dtheta_m[i] for the {robot.n}-link "
+                f"robot, got {estimator.input_labels}"
+            )
+    exogenous = (("disturbance", ("d_link", "d_motor")), ("noise", ("n_theta", "n_dtheta")))
+    for label, bases in exogenous:
+        value = given[label]
+        if isinstance(value, ct.InputOutputSystem):
+            have = _labels_by_base(value, "outputs")
+            if not any(b in have for b in bases):
+                raise ValueError(
+                    f"{label} must have outputs {bases[0]}[i] and/or {bases[1]}[i], "
+                    f"got {value.output_labels}"
+                )
     if controller is None:
         from .smc import smc_controller
 
