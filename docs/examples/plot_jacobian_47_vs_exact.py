@@ -78,8 +78,50 @@ for ax, data, title in (
 fig.colorbar(image, ax=axes, label="log10 of magnitude (zero entries blank)")
 
 # %%
+# We check it.  Outside the rows of :math:`\ddot Z` the two Jacobians agree
+# to round-off (1e-12 of the largest entry); there, (47)'s :math:`\theta`
+# columns are exactly zero, while the exact ones are within a factor of ten
+# of :math:`K\,\|\partial G/\partial q\|` (Frobenius norms along the
+# trajectory; the gravity gradient by central differences of
+# :meth:`~fjctl.robot.FlexibleJointRobot.G`, step 1e-6 rad).
+n = robot.n
+rows_dz, cols_theta = slice(n, 2 * n), slice(2 * n, 3 * n)
+others = np.arange(4 * n) // n != 1  # every row but those of ddZ
+scale = np.abs(exact).max()
+if np.abs(exact - paper)[:, others].max() > 1e-12 * scale:
+    raise AssertionError(f"the Jacobians differ outside the rows of ddZ by "
+                         f"{np.abs(exact - paper)[:, others].max():.3g}")
+if np.any(paper[:, rows_dz, cols_theta] != 0.0):
+    raise AssertionError("(47) has nonzero theta columns in the rows of ddZ")
+h = 1e-6
+ratio = []
+for k in range(t.size):
+    q = x_conv[:n, k]
+    grad = np.column_stack([(robot.G(q + h * e) - robot.G(q - h * e)) / (2 * h)
+                            for e in np.eye(n)])
+    ratio.append(np.linalg.norm(exact[k, rows_dz, cols_theta])
+                 / (np.mean(robot.K) * np.linalg.norm(grad)))
+print(f"||theta columns of the ddZ rows|| / (K ||dG/dq||): "
+      f"{min(ratio):.2f}-{max(ratio):.2f}")
+if not 0.1 < min(ratio) <= max(ratio) < 10.0:
+    raise AssertionError(f"theta columns not of the order of K dG/dq: {min(ratio):.3g}-"
+                         f"{max(ratio):.3g}")
+
+# %%
 # The blocks (47) drops are as large as the block it keeps: (47) is a
 # different linearisation, not an approximation of the exact one.  Whether
 # the filter still works is a question of its gain: the EKF example runs
 # (47) in the loop, and ``fjctl.ekf(robot, "new", jacobian="exact")`` is
 # the exact filter.
+#
+# We check the first sentence on the trajectory: the dropped block (the
+# :math:`\theta` columns of the :math:`\ddot Z` rows) against the kept
+# :math:`Z` columns of the same rows, in mean magnitude, and the relative
+# distance, which a good approximation would keep well below 1.
+dropped = np.abs(exact[:, rows_dz, cols_theta]).mean()
+kept = np.abs(paper[:, rows_dz, slice(0, n)]).mean()
+print(f"mean |dropped| / mean |kept| = {dropped / kept:.2f}; "
+      f"smallest relative distance {distance.min():.2f}")
+if not (0.1 < dropped / kept < 10.0 and distance.min() > 0.5):
+    raise AssertionError(f"(47) looks like an approximation after all: dropped/kept "
+                         f"{dropped / kept:.3g}, relative distance down to {distance.min():.3g}")

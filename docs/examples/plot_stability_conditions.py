@@ -57,3 +57,23 @@ ax.legend(loc="lower right", fontsize="small")
 # Section 7's :math:`A_f = 400`, :math:`B_f = 250` sits inside the wedge.
 for key, f in conditions.items():
     print(key, f"margin at Section 7: {f(PAPER_GAINS.A_f, PAPER_GAINS.B_f):.4g}")
+
+# %%
+# We check these statements on the grid.  The margins of (58) and (59)
+# agree point by point with the two inequalities (no grid point lies on a
+# boundary: the ratios 2 and 4/3 are not powers of the grid's step
+# :math:`10^{1/30}`); wherever both hold, (51) and (57) hold too, so the
+# shaded region is the wedge; and every margin is positive at Section 7's
+# gains.
+a_grid, b_grid = np.meshgrid(A_f, B_f)  # rows follow B_f, as in ``holds``
+wedge = (b_grid > a_grid / 2) & (b_grid < 0.75 * a_grid)
+for key, expected in (("(58)", b_grid > a_grid / 2), ("(59)", b_grid < 0.75 * a_grid)):
+    wrong = np.count_nonzero(holds[key] != expected)
+    if wrong:
+        raise AssertionError(f"{key} disagrees with its scalar form at {wrong} grid points")
+if not np.array_equal(every, wedge):
+    raise AssertionError(f"the conditions together are not the wedge: "
+                         f"{np.count_nonzero(every != wedge)} grid points differ")
+margins = {key: f(PAPER_GAINS.A_f, PAPER_GAINS.B_f) for key, f in conditions.items()}
+if min(margins.values()) <= 0:
+    raise AssertionError(f"a condition fails at Section 7's gains: {margins}")
