@@ -115,6 +115,9 @@ def as_float_array(
             raise TypeError(f"{name} must be real, got a complex array")
         if kind in "USV":
             raise TypeError(f"{name} must be real numbers, got an array of dtype {value.dtype}")
+        if kind == "O":
+            # numpy turns None into NaN in an object array: scan the entries.
+            _scan_kinds(value.ravel().tolist(), name, [_SCAN_LIMIT])
     try:
         arr = np.array(value, dtype=float)
     except ValueError as exc:

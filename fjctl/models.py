@@ -250,5 +250,8 @@ def custom_robot(
             raise TypeError(f"parameters keys must be sympy.Symbol objects, got {sym!r}")
         params[sym] = as_float(value, f"parameters[{sym}]")
     arm = custom_arm(M, G, q, dq, C, name=name, parameters=tuple(params))
+    # Joint parameters are checked before the (slow) code generation.
+    as_positive_vector(K, arm.n, "K")
+    as_positive_vector(J, arm.n, "J")
     module = derive_and_load(arm)
     return FlexibleJointRobot(module, K, J, list(params.values()), name=name)

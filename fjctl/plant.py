@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validate import as_float_array, as_name, check_bool
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .robot import FlexibleJointRobot
 
@@ -104,6 +105,8 @@ def plant(
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    as_name(name, "name")
+    jit = check_bool(jit, "jit")
     n = robot.n
     labels = plant_state_labels(n)
     key = ("plant", robot.module.__name__)
@@ -111,7 +114,7 @@ def plant(
         update, output = compiled_pair(key, lambda: _plant_kernels(robot.kernels(jit=True)))
     else:
         update, output = _plant_kernels(robot.kernels(jit=False))
-    x_init = np.zeros(4 * n) if x0 is None else np.asarray(x0, dtype=float)
+    x_init = np.zeros(4 * n) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (4 * n,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({4 * n},), got {x_init.shape}")
     block = KernelBlock(

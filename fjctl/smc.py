@@ -587,7 +587,11 @@ def _check_deta(deta: Any) -> bool:
 
 def _gain_vectors(n: int, **gains: Any) -> dict[str, FloatArray]:
     """Each gain as a positive, finite shape-(n,) diagonal (ValueError names it)."""
-    return {key: as_positive_vector(value, n, key) for key, value in gains.items()}
+    # Errors name the factory's argument, not the parameter key it fills.
+    argument = {"tau_f": "filter_time_constant"}
+    return {
+        key: as_positive_vector(value, n, argument.get(key, key)) for key, value in gains.items()
+    }
 
 
 def _rbf_params(rbf: RBFConfig, n: int, suffix: str) -> dict[str, FloatArray]:

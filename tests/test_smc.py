@@ -522,7 +522,7 @@ def test_slow_smc_rejects_bad_arguments(robot, kwargs, match):
         ({"B_f": -250.0}, "B_f must be positive"),
         ({"K_d": np.inf}, "K_d must be positive and finite"),
         ({"deta": "exact"}, "deta must be one of 'dZ', 'filtered'"),
-        ({"filter_time_constant": -1.0}, "tau_f must be positive"),
+        ({"filter_time_constant": -1.0}, "filter_time_constant must be positive"),
         ({"saturation": "heaviside"}, "valid names are"),
     ],
 )
