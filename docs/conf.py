@@ -114,8 +114,14 @@ sphinx_gallery_conf = {
     "min_reported_time": 1,
     "matplotlib_animations": False,
     "image_srcset": [],
+    # The examples check the relations their text states and raise when one
+    # stops holding.  A failing example fails the build: sphinx-gallery runs
+    # the remaining ones (no abort, so one build reports every failure) and
+    # then raises instead of warning.  Examples are re-run even when their
+    # source is unchanged, since what they check is the library's behaviour.
     "abort_on_example_error": False,
     "only_warn_on_example_error": False,
+    "run_stale_examples": True,
     "capture_repr": (),
 }
 
