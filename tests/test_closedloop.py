@@ -300,11 +300,17 @@ def test_bad_parameter_override_names_the_key():
 # -- user blocks -------------------------------------------------------------------------
 
 
-def _user_pd(n=2, name="user_pd"):
-    """A user's own block: motor-side PD with gravity compensation at q_d."""
+def _user_pd(n=2, name="user_pd", gain=1.0):
+    """A user's own block: motor-side PD with gravity compensation at q_d.
+
+    ``gain=0`` gives the same block with zero torque, the baseline that
+    shows the controller does something.  Gains 4000 N m/rad and 400 N m s/rad:
+    with a tenth of them the first link lags the 0.5 Hz reference by a third
+    of its amplitude.
+    """
     def out(t, x, u, params):
         qd, dqd, th, dth = u[:n], u[n:2 * n], u[2 * n:3 * n], u[3 * n:]
-        return 400.0 * (qd - th) + 40.0 * (dqd - dth) + ROBOT.G(qd)
+        return gain * (4000.0 * (qd - th) + 400.0 * (dqd - dth) + ROBOT.G(qd))
 
     inputs = ([f"qd[{i}]" for i in range(n)] + [f"dqd[{i}]" for i in range(n)]
               + [f"theta[{i}]" for i in range(n)] + [f"dtheta[{i}]" for i in range(n)])
@@ -319,7 +325,19 @@ def test_a_user_block_replaces_the_controller():
     resp = simulate(loop, 0.3)  # falls back to the interconnected diagram
     assert resp.fused is False
     e = _error(resp)
-    assert np.all(np.isfinite(e)) and np.abs(e).max() < 0.05
+    assert np.all(np.isfinite(e))
+    # Without torque the arm stays at rest (G(0) = 0) and the error is q_d
+    # itself: the user's controller must track far better than that.
+    idle = closed_loop(ROBOT, _user_pd(gain=0.0),
+                       reference=sinusoid([0.05, 0.05], frequency_hz=0.5))
+    e_idle = _error(simulate(idle, 0.3))
+    assert np.abs(e_idle).max() > 0.03
+
+    def rms(err):
+        return np.sqrt(np.mean(err**2, axis=1))
+
+    # per link, at most a quarter of the idle RMS error (measured 0.16 and 0.04)
+    assert np.all(rms(e) < 0.25 * rms(e_idle))
 
 
 # -- errors ------------------------------------------------------------------------------
