@@ -117,3 +117,29 @@ for ax in axes:
 # adaptive compensation adds torque activity of its own.  The paper judges
 # chattering by eye (Figures 4-7); ``fjctl reproduce`` runs the full 10 s
 # scenario and reports how its claims fare.
+#
+# We check each of these statements on both links.  "A little" is less than
+# 10 %; "far better" is an RMS error and a largest deviation at least three
+# times smaller than those of the best plain SMC.
+smc_rows, (_, rbf_rms, rbf_dev, rbf_tv) = rows[:3], rows[3]
+for (lo, lo_rms, lo_dev, lo_tv), (hi, hi_rms, hi_dev, hi_tv) in zip(smc_rows[:-1], smc_rows[1:],
+                                                                  strict=True):
+    if not (np.all(hi_rms < lo_rms) and np.all(hi_dev < lo_dev)):
+        raise AssertionError(f"{hi} does not track better than {lo}: RMS {hi_rms} vs {lo_rms}, "
+                             f"max deviation {hi_dev} vs {lo_dev} (rad)")
+    if not np.all(hi_tv > lo_tv):
+        raise AssertionError(f"the torque of {hi} varies less than that of {lo}: "
+                             f"{hi_tv} vs {lo_tv} N m/s")
+growth = smc_rows[-1][3] / smc_rows[0][3] - 1.0
+if not np.all(growth < 0.1):
+    raise AssertionError(f"the torque's variation grows by {100 * growth} % from eps_s = 10 to 50")
+best_rms, best_dev = smc_rows[-1][1], smc_rows[-1][2]
+if not (np.all(rbf_rms < best_rms / 3) and np.all(rbf_dev < best_dev / 3)):
+    raise AssertionError(f"SMC+RBF does not track far better: RMS {rbf_rms} vs {best_rms}, "
+                         f"max deviation {rbf_dev} vs {best_dev} (rad)")
+if not np.all(rbf_tv > smc_rows[0][3]):
+    raise AssertionError(f"SMC+RBF's torque varies less than the plain SMC's at the same gain: "
+                         f"{rbf_tv} vs {smc_rows[0][3]} N m/s; the text says otherwise")
+print(f"from eps_s = 10 to 50 the torque's variation grows by "
+      f"{np.round(100 * growth, 1)} %; SMC+RBF's RMS error is "
+      f"{np.round(best_rms / rbf_rms, 1)} times below the best plain SMC's")

@@ -36,6 +36,10 @@ print(loop.name, "with blocks", [s.name for s in loop.syslist])
 # :class:`control.TimeResponseData` with every block's signals as outputs.
 resp = simulate(loop, 1.5)
 print(f"{resp.rhs_calls} right-hand-side calls, {resp.wall_time:.1f} s wall time")
+missing = [f"{block.name}.{lab}" for block in loop.syslist for lab in block.output_labels
+           if lab not in resp.output_labels]
+if missing:
+    raise AssertionError(f"signals missing from the response: {missing}")
 
 t = resp.time
 e = signal(resp, "qd") - signal(resp, "q")
@@ -54,9 +58,21 @@ axes[1].set_xlabel("t (s)")
 fig.suptitle("SMC+RBF, 20 % heavier plant, disturbance pulse (grey)")
 
 # %%
-# The error after the initial transient and the largest deviation caused by
-# the pulse:
+# The error after the initial transient, and from the pulse's onset to the
+# end:
 before = (t > 0.4) & (t < 0.8)
-print("max |e| on 0.4-0.8 s (mrad):", np.round(1e3 * np.abs(e[:, before]).max(axis=1), 3))
+e_before = np.abs(e[:, before]).max(axis=1)
+print("max |e| on 0.4-0.8 s (mrad):", np.round(1e3 * e_before, 3))
 after = t >= 0.8
-print("max |e| after 0.8 s  (mrad):", np.round(1e3 * np.abs(e[:, after]).max(axis=1), 3))
+e_after = np.abs(e[:, after]).max(axis=1)
+print("max |e| after 0.8 s  (mrad):", np.round(1e3 * e_after, 3))
+
+# %%
+# After the initial transient both links are within 5 mrad of the reference
+# (8 % of the 64 mrad amplitude of (74)).  The pulse pushes link 1's error
+# above its level before the pulse, while link 0's error keeps shrinking
+# through it.  We check it:
+if not np.all(e_before < 5e-3):
+    raise AssertionError(f"max |e| on 0.4-0.8 s is {e_before} rad, not within 5 mrad")
+if not (e_after[1] > e_before[1] and e_after[0] < e_before[0]):
+    raise AssertionError(f"max |e| before the pulse {e_before}, after its onset {e_after} (rad)")
