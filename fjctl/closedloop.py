@@ -162,6 +162,11 @@ def closed_loop(
             raise TypeError(f"{label} must be {expected} or None, got {type(value).__name__}")
     if not isinstance(name, str) or not name:
         raise TypeError(f"name must be a non-empty string, got {name!r}")
+    for label, value in (("plant", plant), ("reference", reference)):
+        if isinstance(value, (FlexibleJointRobot, Trajectory)) and value.n != robot.n:
+            raise ValueError(
+                f"{label} must be for {robot.n} joints like the robot, got {value.n} joints"
+            )
     needs = {
         "controller": ("outputs", ("u",)),
         "plant": ("outputs", ("q", "dq", "theta", "dtheta")),

@@ -538,6 +538,10 @@ CLOSED_LOOP_CASES = [
      "controller must have outputs u"),
     ("plant of another arm", lambda: closed_loop(ROBOT, SMC, plant=PLANT3), ValueError,
      "plant must have outputs"),
+    ("plant robot of another arm", lambda: closed_loop(ROBOT, SMC, plant=models.three_link_arm()),
+     ValueError, "plant must be for 2 joints"),
+    ("reference of another arm", lambda: closed_loop(ROBOT, SMC, reference=sinusoid(
+        [0.1, 0.1, 0.1], omega=1.0)), ValueError, "reference must be for 2 joints"),
     ("estimator without estimates", lambda: closed_loop(ROBOT, SMC, estimator=plant(
         ROBOT, name="p2")), ValueError, "estimator must have outputs q_hat"),
     ("reference without qd", lambda: closed_loop(ROBOT, SMC, reference=disturbance_pulse(2)),
