@@ -502,7 +502,10 @@ def reference_system(
     Raises
     ------
     TypeError
-        If `trajectory` is not a :class:`Trajectory`.
+        If `trajectory` is not a :class:`Trajectory` or `name` not a string.
+    ValueError
+        For a `name` containing a dot, or a `dt` that is not 0, a positive
+        period, True or None.
 
     Notes
     -----
@@ -520,6 +523,11 @@ def reference_system(
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
     as_name(name, "name")
+    if not (dt is None or dt is True or (
+        not isinstance(dt, bool) and isinstance(dt, (int, float, np.integer, np.floating))
+        and np.isfinite(dt) and dt >= 0
+    )):
+        raise ValueError(f"dt must be 0, a positive sampling period, True or None, got {dt!r}")
     from .blocks import KernelBlock, KernelSystem, compiled_pair, no_update
 
     n = trajectory.n

@@ -223,6 +223,8 @@ def flexible_joint_model(arm: SymbolicArm, stiffness: str = "diagonal") -> Flexi
     -------
     FlexibleJointModel
     """
+    if not isinstance(arm, SymbolicArm):
+        raise TypeError(f"arm must be a SymbolicArm, got {type(arm).__name__}")
     n = arm.n
     if stiffness == "scalar":
         k = (sp.Symbol("k", positive=True),) * n
