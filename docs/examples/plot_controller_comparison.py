@@ -14,7 +14,9 @@ The 10 s run is shortened to 1.5 s, with the pulse at 0.8-1.1 s.
 The EKF of SMC+RBF+EKF is the new-state filter with (47).  With the paper's
 :math:`Q = R = I` taken literally in the continuous-time filter (42)-(44), it
 trusts its model so much more than the motor measurements that it loses the
-links while the disturbance acts (which the model does not know).  Here the
+links when the disturbance acts (which the model does not know) and does
+not regain them before the end of the 10 s run (the reproduction's Table 2).
+Here the
 covariances are read as the paper's per sample of a filter run once per
 1 ms control cycle, :math:`Q = I/T_s`, :math:`R = T_s I` in continuous time;
 ``fjctl reproduce`` reports both readings.
@@ -95,10 +97,11 @@ criteria = dict(
 header = ("adjusting (s)", "recovery (s)", "steady (1e-4 rad)", "max dev (1e-4 rad)",
           "RMS (rad)", "TV of u (N m/s)")
 print(f"{'':21s}" + "".join(f"{h:>22s}" for h in header))
+summaries, variations = {}, {}
 for label, resp in runs.items():
     e = (signal(resp, "qd") - signal(resp, "q")).T
-    s = summarize(resp.time, e, **criteria)
-    tv = total_variation_rate(resp.time, signal(resp, "u").T, 0.4, PULSE[0])
+    s = summaries[label] = summarize(resp.time, e, **criteria)
+    tv = variations[label] = total_variation_rate(resp.time, signal(resp, "u").T, 0.4, PULSE[0])
     cells = [
         s.adjusting_time, s.recovery_time, 1e4 * s.steady_state_error,
         1e4 * s.maximum_deviation, s.rms, tv,
@@ -115,3 +118,29 @@ for label, resp in runs.items():
 # the estimates.  ``inf`` marks a link whose error is not inside the band for
 # good by the end of the window: before the pulse for the adjusting time,
 # while the 0.3 s pulse acts for the recovery time.
+
+#
+# We check the ordering on both links: the proposed controller's adjusting
+# time, largest error between 0.5 s and the pulse ("before"), largest
+# deviation ("during"), steady-state error ("after") and RMS error are the
+# smallest of the three (an ``inf`` counts as larger than any time), and the
+# total variation of its torque the largest.
+proposed, baselines = "SMC+RBF+EKF", ("SMC+DO", "SPC+FFC")
+before = {}
+for label, resp in runs.items():
+    window = (resp.time >= 0.5) & (resp.time < PULSE[0])
+    before[label] = np.abs(signal(resp, "qd") - signal(resp, "q"))[:, window].max(axis=1)
+for other in baselines:
+    if not np.all(before[proposed] < before[other]):
+        raise AssertionError(f"before the pulse {proposed}'s largest error {before[proposed]} "
+                             f"is not below {other}'s {before[other]} (rad)")
+for criterion in ("adjusting_time", "maximum_deviation", "steady_state_error", "rms"):
+    ours = getattr(summaries[proposed], criterion)
+    for other in baselines:
+        theirs = getattr(summaries[other], criterion)
+        if not np.all(ours < theirs):
+            raise AssertionError(f"{criterion}: {proposed} {ours} is not below {other} {theirs}")
+for other in baselines:
+    if not np.all(variations[proposed] > variations[other]):
+        raise AssertionError(f"{proposed}'s torque varies less than {other}'s: "
+                             f"{variations[proposed]} vs {variations[other]} N m/s")
