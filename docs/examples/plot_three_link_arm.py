@@ -24,7 +24,25 @@ from fjctl.smc import smc_controller
 arm = fjctl.models.three_link_arm()
 print(arm)
 print("M(0) =\n", np.round(arm.M(np.zeros(3)), 4))
-print(stability_conditions(PAPER_GAINS, arm))
+report = stability_conditions(PAPER_GAINS, arm)
+print(report)
+
+# %%
+# The conditions hold for this arm: every margin is positive.  (57) is the
+# one that depends on the inertia, through :math:`\sigma_{max}(M(q)^{-1})`
+# over the workspace, which :func:`~fjctl.gains.inverse_mass_bound`
+# estimates from sampled configurations.  We take the larger of that
+# estimate and the value at the hanging configuration,
+# :math:`1/\lambda_{min}(M(0))`; with it, (57) reads
+# :math:`B_s B_f A_f^2 > \sigma_{max}^2` for the scalar gains of Section 7,
+# and we check by hand that it holds by more than three orders of magnitude.
+at_rest = 1.0 / np.linalg.eigvalsh(arm.M(np.zeros(3))).min()
+worst = max(report.sigma_max_minv, at_rest)
+lhs_57 = float(PAPER_GAINS.B_s) * float(PAPER_GAINS.B_f) * float(PAPER_GAINS.A_f) ** 2
+print(f"sigma_max(M(0)^-1) = {at_rest:.4g}; (57): {lhs_57:.3g} against {worst**2:.3g}")
+if not (report.all_hold and lhs_57 > 1e3 * worst**2):
+    raise AssertionError(f"stability conditions for the arm: margins {report.margins}; (57) "
+                         f"{lhs_57:.4g} against sigma_max^2 = {worst**2:.4g}")
 
 # %%
 # Closed loop
@@ -57,4 +75,13 @@ for ax in axes:
     ax.legend(fontsize="small", loc="upper left")
 
 e = qd - q
-print("max |e| over 0.5-1.0 s (mrad):", np.round(1e3 * np.abs(e[:, t > 0.5]).max(axis=1), 3))
+late = np.abs(e[:, t > 0.5]).max(axis=1)
+print("max |e| over 0.5-1.0 s (mrad):", np.round(1e3 * late, 3))
+
+# %%
+# After the first half second every joint tracks its sinusoid to within
+# 0.5 % of its amplitude; we check it:
+amplitude = np.array([0.3, 0.4, 0.5])
+if not np.all(late < 0.005 * amplitude):
+    raise AssertionError(f"max |e| over 0.5-1.0 s {late} rad is not within 0.5 % of the "
+                         f"amplitudes {amplitude} rad")
