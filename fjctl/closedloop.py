@@ -519,6 +519,10 @@ def simulate(
     SimulationError
         If the solver fails or any state or output is non-finite (SciPy's
         solvers can report success on a NaN trajectory).
+    fjctl.fused.FusionError
+        If the fused system's evaluation at the initial state differs from
+        the interpreted diagram's (:meth:`fjctl.fused.FusedSystem.verify`):
+        a fused result is never returned unchecked.
     """
     import time
 
@@ -548,6 +552,10 @@ def simulate(
     target = sys
     if use_fused:
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
+        # The compiled wiring must reproduce the interpreted diagram: one
+        # evaluation of each at the initial state (a few milliseconds)
+        # before the integration trusts the fused one.
+        target.verify(float(t_eval[0]), x_init, params)
 
     solve_kwargs = settings.kwargs()
     # Absolute tolerance per state: Z-type states are K times an angle and

@@ -30,6 +30,7 @@ import importlib.util
 import os
 import sys
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -39,7 +40,7 @@ import numpy as np
 
 from .blocks import KernelBlock, kernel_block_of
 
-__all__ = ["FusedSystem", "fuse"]
+__all__ = ["FUSED_RTOL", "FusedComparison", "FusedSystem", "FusionError", "fuse"]
 
 _FUSED_CACHE: dict[tuple[Any, ...], tuple[Any, ...]] = {}
 
@@ -270,7 +271,8 @@ def _check_borrowing_invariant(source: str) -> None:
                 )
         # What a function returns must be fresh: an array it allocates, or
         # the result of another generated function (checked the same way).
-        fresh_names, assigned_elsewhere = set(), set()
+        fresh_names: set[str] = set()
+        assigned_elsewhere: set[str] = set()
         for node in ast.walk(fn):
             if isinstance(node, ast.Assign):
                 fresh = _allocates(node.value, generated)
@@ -472,6 +474,89 @@ def _compile(
 _COMPILED_FUNCTIONS = ("fused_core", "fused_eval", "fused_jac")
 
 
+#: Relative difference allowed between a fused and an interpreted evaluation.
+#: Both run the same compiled kernels on the same inputs; they differ only
+#: where the wiring sums three or more signals in another order (python-control
+#: multiplies by the connection matrix), an error of a few ulps of the sum that
+#: the kernels propagate.  A difference is measured against the largest
+#: magnitude in its group (one block's state derivative; the outputs that share
+#: a base name), the normwise form that covers cancellation inside a kernel.
+FUSED_RTOL = 1e-12
+
+
+class FusionError(RuntimeError):
+    """A fused evaluation differs from the interpreted diagram it came from."""
+
+
+@dataclass(frozen=True)
+class FusedComparison:
+    """One evaluation of a fused system beside the interpreted diagram's.
+
+    Attributes
+    ----------
+    t : float
+        Time of the evaluation.
+    rhs, rhs_interpreted : ndarray, shape (nstates,)
+        State derivatives, fused and interpreted.
+    rhs_error : ndarray, shape (nstates,)
+        ``|fused - interpreted|`` over the largest magnitude of the
+        interpreted derivative of the same block (0 where both agree
+        exactly, NaN and infinities included).
+    outputs, outputs_interpreted, output_error : ndarray, shape (noutputs,)
+        The same for the outputs, grouped by base name (``u[0]``, ``u[1]``).
+    state_labels, output_labels : list of str
+        Labels of the entries.
+    """
+
+    t: float
+    rhs: np.ndarray
+    rhs_interpreted: np.ndarray
+    rhs_error: np.ndarray
+    outputs: np.ndarray
+    outputs_interpreted: np.ndarray
+    output_error: np.ndarray
+    state_labels: list[str]
+    output_labels: list[str]
+
+    @property
+    def max_error(self) -> float:
+        """The largest relative difference of any derivative or output."""
+        both = np.concatenate((self.rhs_error, self.output_error, [0.0]))
+        return float(np.max(both))
+
+    def mismatch(self, rtol: float = FUSED_RTOL) -> str | None:
+        """A description of the worst difference above ``rtol``, or None."""
+        for what, err, fused, ref, labels in (
+            ("derivative of state", self.rhs_error, self.rhs, self.rhs_interpreted,
+             self.state_labels),
+            ("output", self.output_error, self.outputs, self.outputs_interpreted,
+             self.output_labels),
+        ):
+            if err.size and np.max(err) > rtol:
+                i = int(np.argmax(err))
+                return (
+                    f"fused and interpreted evaluations differ at t = {self.t:.6g} s: "
+                    f"{what} {labels[i]!r} is {fused[i]!r} fused against {ref[i]!r} "
+                    f"interpreted (relative difference {err[i]:.3g} > {rtol:.3g}); "
+                    "simulate with fused=False for the interpreted result"
+                )
+        return None
+
+
+def _relative_error(a: np.ndarray, b: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """``|a - b|`` over the largest finite ``|b|`` of each entry's group (see FUSED_RTOL)."""
+    if a.shape != b.shape:
+        return np.full(max(a.size, b.size), np.inf)
+    same = (a == b) | (np.isnan(a) & np.isnan(b))
+    finite = np.where(np.isfinite(b), np.abs(b), 0.0)
+    scale = np.zeros(groups.max() + 1 if groups.size else 0)
+    np.maximum.at(scale, groups, finite)
+    denominator = np.maximum(np.maximum(scale[groups], np.abs(a)), np.finfo(float).tiny)
+    with np.errstate(invalid="ignore"):
+        err = np.abs(a - b) / denominator
+    return np.where(same, 0.0, np.where(np.isnan(err), np.inf, err))
+
+
 class FusedSystem(ct.NonlinearIOSystem):
     """One compiled system equivalent to an interconnection of kernel blocks.
 
@@ -582,6 +667,87 @@ class FusedSystem(ct.NonlinearIOSystem):
 
     def _out(self, t: float, x: Any, u: Any) -> np.ndarray:
         return self._evaluate(t, x, u)[1]
+
+    def compare(
+        self, t: float, x: Any, params: Mapping[str, Any] | None = None
+    ) -> FusedComparison:
+        """Evaluate the fused system and the diagram it came from at ``(t, x)``.
+
+        The interpreted diagram (python-control's
+        :class:`~control.InterconnectedSystem`, block by block) is the
+        reference the compiled wiring must reproduce.
+
+        Parameters
+        ----------
+        t : float
+            Time.
+        x : array_like, shape (nstates,)
+            State.
+        params : dict, optional
+            Parameter overrides (prefixed keys), applied to both.
+
+        Returns
+        -------
+        FusedComparison
+        """
+        x = _vector(x)
+        if x.shape != (self.nstates,):
+            raise ValueError(f"x must have shape ({self.nstates},), got {x.shape}")
+        no_inputs = np.zeros(0)
+        self._update_params(params)
+        self.diagram._update_params(dict(params or {}))
+        with np.errstate(all="ignore"):
+            dx, y = (np.asarray(v) for v in self._evaluate(t, x, no_inputs))
+            dx_ref = np.asarray(self.diagram._rhs(t, x, no_inputs), dtype=float)
+            y_ref = np.asarray(self.diagram._out(t, x, no_inputs), dtype=float)
+        state_groups = np.repeat(np.arange(len(self.blocks)),
+                                 [len(blk.states) for blk in self.blocks])
+        bases = [label.split("[", 1)[0] for label in self.output_labels]
+        output_groups = np.array([bases.index(b) for b in bases], dtype=int)
+        return FusedComparison(
+            t=float(t),
+            rhs=dx, rhs_interpreted=dx_ref, rhs_error=_relative_error(dx, dx_ref, state_groups),
+            outputs=y, outputs_interpreted=y_ref,
+            output_error=_relative_error(y, y_ref, output_groups),
+            state_labels=list(self.state_labels), output_labels=list(self.output_labels),
+        )
+
+    def verify(
+        self, t: float, x: Any, params: Mapping[str, Any] | None = None, *,
+        rtol: float = FUSED_RTOL,
+    ) -> FusedComparison:
+        """Raise :class:`FusionError` unless fused and interpreted evaluations agree.
+
+        :func:`fjctl.simulate` calls this once per simulation, at the
+        initial state, before it integrates the fused system.
+
+        Parameters
+        ----------
+        t : float
+            Time.
+        x : array_like, shape (nstates,)
+            State.
+        params : dict, optional
+            Parameter overrides (prefixed keys).
+        rtol : float
+            Largest relative difference allowed (see :data:`FUSED_RTOL`).
+
+        Returns
+        -------
+        FusedComparison
+            The comparison, when it passes.
+
+        Raises
+        ------
+        FusionError
+            Naming the worst state derivative or output, both values and the
+            block it belongs to.
+        """
+        comparison = self.compare(t, x, params)
+        message = comparison.mismatch(rtol)
+        if message is not None:
+            raise FusionError(f"{self.name}: {message}")
+        return comparison
 
     def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
         """Forward-difference Jacobian ``d(dx/dt)/dx`` of the fused system (compiled).

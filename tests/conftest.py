@@ -4,6 +4,15 @@ The suite compiles many small numba kernels once each and runs them briefly,
 so LLVM optimisation costs more than it saves: tests compile at optimisation
 level 0 unless NUMBA_OPT is set (this must happen before numba is imported).
 Benchmarks and ``fjctl reproduce`` run with numba's defaults.
+
+Memory checks for the compiled code: numba counts its allocations
+(``NUMBA_NRT_STATS``, read when numba is imported), so a test can check that
+a compiled evaluation frees what it allocates, and glibc's malloc
+perturbation (``mallopt(M_PERTURB)``, what ``MALLOC_PERTURB_`` sets) fills
+every freed block with a byte pattern at once, so compiled code that reads
+freed memory sees the pattern (or whatever reused the memory) rather than
+the old, still plausible values, and the fused-against-interpreted tests
+catch it.
 """
 
 from __future__ import annotations
@@ -11,6 +20,22 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("NUMBA_OPT", "0")
+os.environ.setdefault("NUMBA_NRT_STATS", "1")
+
+
+def _perturb_malloc(byte: int = 0xA5) -> bool:
+    """Turn on glibc's malloc perturbation for this process; False elsewhere."""
+    import ctypes
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    m_perturb = -6  # from glibc's malloc.h
+    return bool(ctypes.CDLL(None).mallopt(m_perturb, byte))
+
+
+#: Whether freed memory is overwritten at once in this test process.
+MALLOC_PERTURBED = _perturb_malloc()
 
 import pytest  # noqa: E402
 

@@ -1,0 +1,340 @@
+"""Diagrams for the fused-against-interpreted differential tests.
+
+Every diagram the package builds (``closed_loop`` with and without an
+estimator, with noise and disturbance, the baselines, the 3-link arm, the
+reproduction's loops exactly as :mod:`fjctl.experiments.runs` wires them),
+the gallery's diagrams, and randomly assembled ones: the same blocks in
+shuffled orders, with duplicated estimators and with outputs left
+unconnected.  Each entry is a zero-argument factory returning a
+:class:`Case` so that a test only builds (and compiles) what it uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import control as ct
+import numpy as np
+
+import fjctl
+from fjctl.baselines import smc_do_controller, spc_ffc_controller
+from fjctl.ekf import ekf
+from fjctl.plant import plant as make_plant
+from fjctl.reference import (
+    paper_trajectory_74,
+    paper_trajectory_75,
+    reference_system,
+    sinusoid,
+)
+from fjctl.signals import disturbance_pulse, measurement_noise
+from fjctl.smc import smc_controller
+
+
+@dataclass
+class Case:
+    """A diagram, the state it starts from and the parameters it runs with."""
+
+    diagram: ct.InterconnectedSystem
+    x0: np.ndarray
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _robot() -> fjctl.FlexibleJointRobot:
+    return fjctl.models.paper_two_link()
+
+
+def _case(diagram: ct.InterconnectedSystem, params: Mapping[str, Any] | None = None) -> Case:
+    return Case(diagram, fjctl.closed_loop_x0(diagram, params), dict(params or {}))
+
+
+def _noise(n: int, duration: float = 1.0) -> ct.InputOutputSystem:
+    return measurement_noise(n, 1e-3, duration=duration, seed=0)
+
+
+# -- diagrams fjctl.closed_loop builds -------------------------------------
+
+
+def closed_loop_smc_rbf() -> Case:
+    return _case(fjctl.closed_loop(_robot()))
+
+
+def closed_loop_smc_disturbed() -> Case:
+    robot = _robot()
+    return _case(
+        fjctl.closed_loop(
+            robot,
+            smc_controller(robot, rbf=False, deta="filtered", eps_s=40.0),
+            plant=robot.perturbed(1.2, 1.2, 1.2),
+            disturbance=disturbance_pulse(robot.n),
+        ),
+        {"smc.eps_s": 50.0},
+    )
+
+
+def _with_estimator(state: str, jacobian: str | None) -> Case:
+    robot = _robot()
+    args = (robot, state) if jacobian is None else (robot, state, jacobian)
+    return _case(
+        fjctl.closed_loop(
+            robot,
+            plant=robot.perturbed(1.2, 1.2, 1.2),
+            estimator=ekf(*args),  # type: ignore[arg-type]
+            noise=_noise(robot.n),
+            disturbance=disturbance_pulse(robot.n),
+        )
+    )
+
+
+def closed_loop_ekf_new_paper() -> Case:
+    return _with_estimator("new", "paper")
+
+
+def closed_loop_ekf_new_exact() -> Case:
+    return _with_estimator("new", "exact")
+
+
+def closed_loop_ekf_conventional() -> Case:
+    return _with_estimator("conventional", None)
+
+
+def closed_loop_smc_do() -> Case:
+    robot = _robot()
+    return _case(
+        fjctl.closed_loop(robot, smc_do_controller(robot, deta="filtered"),
+                          plant=robot.perturbed(1.2, 1.2, 1.2),
+                          disturbance=disturbance_pulse(robot.n))
+    )
+
+
+def closed_loop_spc_ffc() -> Case:
+    robot = _robot()
+    return _case(
+        fjctl.closed_loop(robot, spc_ffc_controller(robot), plant=robot.perturbed(1.2, 1.2, 1.2),
+                          disturbance=disturbance_pulse(robot.n))
+    )
+
+
+def three_link_smc_rbf() -> Case:
+    """plot_three_link_arm.py, with a disturbance and an EKF in the loop as well."""
+    robot = fjctl.models.three_link_arm()
+    return _case(
+        fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2),
+                          reference=sinusoid([0.3, 0.4, 0.5], frequency_hz=0.5, phase=0.0),
+                          estimator=ekf(robot, "new", "paper"), noise=_noise(robot.n),
+                          disturbance=disturbance_pulse(robot.n))
+    )
+
+
+def twin_ekf() -> Case:
+    from fjctl.experiments.loops import twin_ekf_loop
+
+    robot = _robot()
+    estimators = [ekf(robot, "conventional", name="ekf_conv"),
+                  ekf(robot, "new", "paper", name="ekf_new"),
+                  ekf(robot, "new", "exact", name="ekf_exact")]
+    loop = twin_ekf_loop(smc_controller(robot, deta="filtered"), robot.perturbed(1.2, 1.2, 1.2),
+                         paper_trajectory_75(), estimators, _noise(robot.n, 0.6))
+    return _case(loop)
+
+
+# -- the gallery's diagrams (docs/examples) ---------------------------------
+
+
+def gallery_ekf_comparison() -> Case:
+    """plot_ekf_comparison.py: both EKFs observing one full-state loop, hand-wired."""
+    robot = _robot()
+    n = robot.n
+    reference = reference_system(paper_trajectory_75())
+    controller = smc_controller(robot)
+    true_plant = make_plant(robot.perturbed(1.2, 1.2, 1.2))
+    noise = _noise(n, 0.6)
+    filters = [ekf(robot, "conventional", name="ekf_conv"), ekf(robot, "new", "paper",
+                                                                 name="ekf_new")]
+
+    def wire(dst: str, base: str, *sources: tuple[str, str]) -> list[list[str]]:
+        return [[f"{dst}.{base}[{i}]"] + [f"{src}.{sb}[{i}]" for src, sb in sources]
+                for i in range(n)]
+
+    connections: list[list[str]] = []
+    for s in ("qd", "dqd", "ddqd"):
+        connections += wire("smc", s, ("reference", s))
+    for s in ("q", "dq", "theta", "dtheta"):
+        connections += wire("smc", s, ("plant", s))
+    connections += wire("plant", "u", ("smc", "u"))
+    for f in filters:
+        connections += wire(f.name, "theta_m", ("plant", "theta"), ("noise", "n_theta"))
+        connections += wire(f.name, "dtheta_m", ("plant", "dtheta"), ("noise", "n_dtheta"))
+        connections += wire(f.name, "u", ("smc", "u"))
+    outlist, outputs = [], []
+    for block in (reference, controller, true_plant):
+        outlist += [f"{block.name}.{lab}" for lab in block.output_labels]
+        outputs += list(block.output_labels)
+    for block in filters:
+        outlist += [f"{block.name}.{lab}" for lab in block.output_labels]
+        outputs += [f"{block.name}_{lab}" for lab in block.output_labels]
+    diagram = ct.interconnect(
+        [reference, controller, true_plant, noise, *filters], connections=connections,
+        inplist=[], outlist=outlist, outputs=outputs, name="twin_ekf", check_unused=False,
+    )
+    return _case(diagram)
+
+
+def gallery_jacobian_47() -> Case:
+    """plot_jacobian_47_vs_exact.py and plot_quickstart.py: SMC+RBF+EKF with noise."""
+    robot = _robot()
+    return _case(
+        fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2),
+                          estimator=ekf(robot, "new", "paper"), noise=_noise(robot.n, 1.5))
+    )
+
+
+def gallery_chattering() -> Case:
+    """plot_chattering_switching_gain.py: SMC without RBF at a raised switching gain."""
+    robot = _robot()
+    return _case(
+        fjctl.closed_loop(robot, smc_controller(robot, rbf=False), plant=robot.perturbed(1.2, 1.2,
+                                                                                        1.2),
+                          disturbance=disturbance_pulse(robot.n)),
+        {"smc.eps_s": 40.0},
+    )
+
+
+# -- the reproduction's diagrams, captured from fjctl.experiments.runs -------
+
+
+class _Captured(Exception):
+    def __init__(self, loop: ct.InterconnectedSystem, x0: np.ndarray) -> None:
+        super().__init__("captured")
+        self.loop, self.x0 = loop, x0
+
+
+def _capture(run: Callable[..., Any], *args: Any, **kwargs: Any) -> Case:
+    """The diagram and initial state a reproduction run would simulate."""
+    import fjctl.experiments.runs as runs
+    from fjctl.experiments.config import Section7Config
+    from fjctl.experiments.runner import RunCache
+
+    def stop(key: str, label: str, loop: Any, x0: Any, *a: Any, **k: Any) -> Any:
+        raise _Captured(loop, np.asarray(x0, dtype=float))
+
+    original = runs.run_loop
+    runs.run_loop = stop
+    try:
+        run(RunCache(), Section7Config(), _robot(), *args, **kwargs)
+    except _Captured as captured:
+        return Case(captured.loop, captured.x0)
+    finally:
+        runs.run_loop = original
+    raise AssertionError("the run did not simulate a loop")
+
+
+def reproduction_tracking(kind: str, rbf: bool, with_ekf: bool, reading: str = "printed") -> Case:
+    from fjctl.experiments.runs import ControllerSpec, tracking_run
+
+    return _capture(tracking_run, ControllerSpec(kind, rbf=rbf), with_ekf=with_ekf,
+                    reading=reading, progress=lambda *_: None)
+
+
+def reproduction_ekf_comparison() -> Case:
+    from fjctl.experiments.runs import ekf_comparison_run
+
+    return _capture(ekf_comparison_run, progress=lambda *_: None)
+
+
+# -- randomly assembled diagrams -------------------------------------------
+
+
+def _labels(sys: ct.InputOutputSystem, base: str, which: str) -> list[str]:
+    labels = sys.input_labels if which == "inputs" else sys.output_labels
+    return [lab for lab in labels if lab.split("[", 1)[0] == base]
+
+
+def random_diagram(seed: int) -> Case:
+    """A closed loop of the paper's blocks assembled at random.
+
+    The blocks come in a shuffled order; one to three EKFs (duplicates of
+    the same kind among them) observe the plant, one of them or none feeds
+    the controller; noise and disturbance are present or not; a random
+    subset of the outputs is exposed (the rest left unconnected), in a
+    shuffled order.
+    """
+    rng = np.random.default_rng(seed)
+    robot = _robot()
+    kinds = [("conventional", None), ("new", "paper"), ("new", "exact")]
+    picks = rng.integers(0, len(kinds), size=int(rng.integers(1, 4)))
+    estimators = []
+    for k, pick in enumerate(picks):
+        state, jac = kinds[int(pick)]
+        args = (robot, state) if jac is None else (robot, state, jac)
+        estimators.append(ekf(*args, name=f"ekf{k}"))  # type: ignore[arg-type]
+    feedback = estimators[int(rng.integers(0, len(estimators)))] if rng.random() < 0.6 else None
+    reference = reference_system(paper_trajectory_74())
+    controller = smc_controller(robot, rbf=bool(rng.random() < 0.7), deta="filtered")
+    plant = make_plant(robot.perturbed(*rng.uniform(0.8, 1.3, size=3)))
+    noise = _noise(robot.n) if rng.random() < 0.7 else None
+    disturbance = disturbance_pulse(robot.n) if rng.random() < 0.7 else None
+
+    rows: list[list[str]] = []
+
+    def connect(dst: Any, dst_base: str, *sources: tuple[Any, str]) -> None:
+        for i, lab in enumerate(_labels(dst, dst_base, "inputs")):
+            rows.append([f"{dst.name}.{lab}"]
+                        + [f"{src.name}.{_labels(src, sb, 'outputs')[i]}" for src, sb in sources])
+
+    for base in ("qd", "dqd", "ddqd"):
+        connect(controller, base, (reference, base))
+    for base in ("q", "dq", "theta", "dtheta"):
+        if feedback is None:
+            connect(controller, base, (plant, base))
+        else:
+            connect(controller, base, (feedback, base + "_hat"))
+    connect(plant, "u", (controller, "u"))
+    if disturbance is not None:
+        connect(plant, "d_link", (disturbance, "d_link"))
+        connect(plant, "d_motor", (disturbance, "d_motor"))
+    for est in estimators:
+        for meas, state in (("theta_m", "theta"), ("dtheta_m", "dtheta")):
+            sources: list[tuple[Any, str]] = [(plant, state)]
+            if noise is not None:
+                sources.append((noise, f"n_{state}"))
+            connect(est, meas, *sources)
+        connect(est, "u", (controller, "u"))
+
+    blocks = [b for b in (reference, controller, plant, noise, disturbance, *estimators)
+              if b is not None]
+    blocks = [blocks[i] for i in rng.permutation(len(blocks))]
+    every = [f"{b.name}.{lab}" for b in blocks for lab in b.output_labels]
+    keep = rng.random(len(every)) < 0.5
+    keep[int(rng.integers(0, len(every)))] = True  # at least one output
+    outlist = [every[i] for i in rng.permutation(len(every)) if keep[i]]
+    diagram = ct.interconnect(blocks, connections=rows, inplist=[], outlist=outlist,
+                              outputs=[s.replace(".", "_") for s in outlist],
+                              name=f"random{seed}", check_unused=False)
+    return _case(diagram)
+
+
+#: Every fixed diagram, by name.
+CATALOGUE: dict[str, Callable[[], Case]] = {
+    "closed_loop_smc_rbf": closed_loop_smc_rbf,
+    "closed_loop_smc_disturbed": closed_loop_smc_disturbed,
+    "closed_loop_ekf_new_paper": closed_loop_ekf_new_paper,
+    "closed_loop_ekf_new_exact": closed_loop_ekf_new_exact,
+    "closed_loop_ekf_conventional": closed_loop_ekf_conventional,
+    "closed_loop_smc_do": closed_loop_smc_do,
+    "closed_loop_spc_ffc": closed_loop_spc_ffc,
+    "three_link_smc_rbf": three_link_smc_rbf,
+    "twin_ekf": twin_ekf,
+    "gallery_ekf_comparison": gallery_ekf_comparison,
+    "gallery_jacobian_47": gallery_jacobian_47,
+    "gallery_chattering": gallery_chattering,
+    "reproduction_smc_eps10": lambda: reproduction_tracking("smc", False, False),
+    "reproduction_smc_rbf": lambda: reproduction_tracking("smc", True, False),
+    "reproduction_smc_rbf_ekf": lambda: reproduction_tracking("smc", True, True),
+    "reproduction_smc_rbf_ekf_per_sample": lambda: reproduction_tracking(
+        "smc", True, True, "per_sample"),
+    "reproduction_smc_do": lambda: reproduction_tracking("smc_do", False, False),
+    "reproduction_spc_ffc": lambda: reproduction_tracking("spc_ffc", False, False),
+    "reproduction_ekf_comparison": reproduction_ekf_comparison,
+}

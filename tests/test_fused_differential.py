@@ -1,0 +1,204 @@
+"""The fused path against the interpreted one, evaluation by evaluation.
+
+A fused diagram (:func:`fjctl.fused.fuse`) must compute exactly what the
+interpreted :class:`control.InterconnectedSystem` computes: the same state
+derivative and the same outputs, to :data:`fjctl.fused.FUSED_RTOL`, at any
+state, time and parameters.  This is checked on every diagram the package
+builds, on the gallery's diagrams and on randomly assembled ones
+(``tests/diagram_catalogue.py``), at seeded random states.
+
+The suite runs with glibc's malloc perturbation on (``tests/conftest.py``):
+freed memory is overwritten at once, so a compiled read of freed memory
+sees that pattern (or whatever reused the memory), never the old values.
+With the generator's former layout (a local input buffer, freed after its
+last direct use) these tests fail on the gallery's EKF comparison and on
+random diagram 1; whether a diagram shows it depends on its allocations,
+hence the many diagrams.  With numba's allocation statistics on, each diagram is also checked
+to free everything it allocates.
+"""
+
+from __future__ import annotations
+
+import ast
+import gc
+import platform
+
+import numpy as np
+import pytest
+from diagram_catalogue import CATALOGUE, Case, random_diagram
+
+import fjctl
+from fjctl.fused import (
+    FUSED_RTOL,
+    FusedSystem,
+    FusionError,
+    _check_borrowing_invariant,
+    _generate_source,
+    fuse,
+)
+
+#: Random evaluation points per diagram.
+POINTS = 12
+
+
+def _random_points(case: Case, fused: FusedSystem, seed: int) -> list[tuple[float, np.ndarray]]:
+    """Seeded ``(t, x)``: the initial state perturbed by 10 % of each state's scale.
+
+    Times cover the first 0.6 s (reference, noise) and the disturbance
+    window of 5.5-6.5 s.
+    """
+    rng = np.random.default_rng(seed)
+    scale = np.concatenate([np.asarray(blk.state_scale, dtype=float) for blk in fused.blocks])
+    size = np.maximum(np.abs(case.x0), scale)
+    points = [(0.0, case.x0.copy())]
+    for k in range(POINTS - 1):
+        t = float(rng.uniform(0.0, 0.6) if k % 3 else rng.uniform(5.5, 6.5))
+        points.append((t, case.x0 + 0.1 * size * rng.standard_normal(case.x0.size)))
+    return points
+
+
+def _check_diagram(case: Case, seed: int) -> float:
+    """Largest relative difference over the random points (asserts each one)."""
+    fused = fuse(case.diagram)
+    worst = 0.0
+    for t, x in _random_points(case, fused, seed):
+        comparison = fused.compare(t, x, case.params)
+        assert comparison.mismatch() is None, comparison.mismatch()
+        assert np.all(np.isfinite(comparison.rhs)), f"non-finite derivative at t = {t}"
+        worst = max(worst, comparison.max_error)
+    return worst
+
+
+@pytest.mark.parametrize("name", sorted(CATALOGUE))
+def test_fused_equals_interpreted_on_every_diagram_the_package_builds(name):
+    case = CATALOGUE[name]()
+    assert _check_diagram(case, seed=len(name)) <= FUSED_RTOL
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fused_equals_interpreted_on_random_diagrams(seed):
+    assert _check_diagram(random_diagram(seed), seed) <= FUSED_RTOL
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(4, 24))
+def test_fused_equals_interpreted_on_more_random_diagrams(seed):
+    assert _check_diagram(random_diagram(seed), seed) <= FUSED_RTOL
+
+
+def test_a_fused_evaluation_frees_what_it_allocates():
+    from numba.core.runtime import rtsys
+
+    case = CATALOGUE["twin_ekf"]()
+    fused = fuse(case.diagram)
+    fused._update_params({})
+    fused._evaluate(0.0, case.x0, np.zeros(0))  # compiled before counting
+    gc.collect()
+    before = rtsys.get_allocation_stats()
+    for _ in range(50):
+        fused._evaluate(0.1, case.x0, np.zeros(0))
+        fused.jacobian(0.1, case.x0)
+    gc.collect()
+    after = rtsys.get_allocation_stats()
+    allocated = after.alloc - before.alloc
+    assert allocated > 0  # the counters are live
+    assert after.free - before.free == allocated
+    assert after.mi_free - before.mi_free == after.mi_alloc - before.mi_alloc
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="malloc perturbation is glibc's")
+def test_malloc_perturbation_is_on_for_the_suite():
+    # conftest turns it on; without it, a read of freed memory may still see
+    # the old values and the differential tests above could pass by luck.
+    import conftest
+
+    assert conftest.MALLOC_PERTURBED, "glibc malloc perturbation could not be enabled"
+
+
+# -- the invariant the generator states and checks ----------------------------------
+
+_LOCAL_BUFFER = """
+def fused_eval(t, x, U, TH):
+    ubuf = np.zeros(4)
+    u0 = carray(_data_pointer(ubuf[0:2]), (2,))
+    y0 = out0(t, x, u0, TH)
+    return np.zeros(0), y0
+"""
+
+_RETURNS_A_VIEW = """
+def fused_core(t, x, U, TH, ubuf):
+    u0 = carray(_data_pointer(ubuf[0:2]), (2,))
+    return np.zeros(0), u0
+"""
+
+_REBINDS_ITS_ARGUMENT = """
+def fused_core(t, x, U, TH, ubuf):
+    ubuf = np.zeros(2)
+    u0 = carray(_data_pointer(ubuf[0:2]), (2,))
+    return np.zeros(0), np.zeros(1)
+"""
+
+
+@pytest.mark.parametrize(
+    "source, message",
+    [
+        (_LOCAL_BUFFER, "not an argument"),  # the layout that read freed memory
+        (_RETURNS_A_VIEW, "not a fresh array"),
+        (_REBINDS_ITS_ARGUMENT, "not an argument"),
+    ],
+)
+def test_the_borrowing_invariant_rejects_views_that_could_outlive_their_memory(source, message):
+    with pytest.raises(AssertionError, match=message):
+        _check_borrowing_invariant(source)
+
+
+def test_generated_sources_take_views_only_of_arguments():
+    case = CATALOGUE["twin_ekf"]()
+    fused = fuse(case.diagram)
+    tree = ast.parse(fused.source)
+    functions = {fn.name: fn for fn in tree.body if isinstance(fn, ast.FunctionDef)}
+    core_args = [a.arg for a in functions["fused_core"].args.args]
+    assert core_args == ["t", "x", "U", "TH", "ubuf"]
+    bases = {
+        ast.unparse(node.args[0]).split("[", 1)[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_data_pointer"
+    }
+    assert bases == {"TH", "x", "ubuf"}
+    # the same holds when no block is evaluated in one pass
+    blocks = fused.blocks
+    _check_borrowing_invariant(_generate_source(case.diagram, blocks, [False] * len(blocks)))
+
+
+# -- the runtime self-check of simulate ---------------------------------------------
+
+
+def test_simulate_refuses_a_fused_system_that_disagrees_with_its_diagram():
+    case = CATALOGUE["closed_loop_smc_rbf"]()
+    fused = fuse(case.diagram)
+    good = fused._eval_fn
+
+    def off_by_a_bit(t, x, U, TH):
+        dx, y = good(t, x, U, TH)
+        y = y.copy()
+        y[np.argmax(np.abs(y))] *= 1 + 1e-9
+        return dx, y
+
+    fused._eval_fn = off_by_a_bit
+    try:
+        with pytest.raises(FusionError, match=r"output .* differ|differ at t = 0 s"):
+            fjctl.simulate(fused, 0.01)
+    finally:
+        fused._eval_fn = good
+    resp = fjctl.simulate(fused, 0.01)
+    assert resp.fused
+
+
+def test_compare_reports_the_worst_entry_with_its_label():
+    case = CATALOGUE["closed_loop_smc_rbf"]()
+    fused = fuse(case.diagram)
+    comparison = fused.compare(0.0, case.x0)
+    assert comparison.max_error <= FUSED_RTOL
+    assert len(comparison.state_labels) == fused.nstates
+    with pytest.raises(ValueError, match="x must have shape"):
+        fused.compare(0.0, case.x0[:-1])
