@@ -305,6 +305,10 @@ class KernelBlock:
     state_scale : ndarray, optional
         Typical magnitude of each state (ones by default); scales the
         absolute tolerance of :func:`fjctl.closedloop.simulate`.
+    state_bound : ndarray, optional
+        Largest physically meaningful magnitude of each state (``inf``, no
+        bound, by default): :func:`fjctl.closedloop.simulate` stops with a
+        ``SimulationError`` when a state leaves ``[-bound, bound]``.
     validators : dict, optional
         Per-key checks ``f(value) -> None`` raising ValueError.
     info : dict, optional
@@ -326,6 +330,7 @@ class KernelBlock:
     kernel_key: tuple[Any, ...] | None = None
     x0: np.ndarray | None = None
     state_scale: np.ndarray | None = None
+    state_bound: np.ndarray | None = None
     validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     raw_update: Callable[..., Any] | None = field(default=None, init=False, repr=False)
@@ -361,6 +366,12 @@ class KernelBlock:
         self.state_scale = np.asarray(self.state_scale, dtype=float)
         if self.state_scale.shape != (len(self.states),) or np.any(self.state_scale <= 0):
             raise ValueError(f"state_scale of block {self.name!r} must be positive, one per state")
+        bound = np.full(len(self.states), np.inf) if self.state_bound is None else self.state_bound
+        self.state_bound = np.asarray(bound, dtype=float)
+        if self.state_bound.shape != (len(self.states),) or not np.all(self.state_bound > 0):
+            raise ValueError(
+                f"state_bound of block {self.name!r} must be positive (inf for none), one per state"
+            )
         self._wrap_kernels()
 
     def _wrap_kernels(self) -> None:

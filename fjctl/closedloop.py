@@ -27,12 +27,15 @@ non-finite.
 
 from __future__ import annotations
 
+import difflib
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import control as ct
 import numpy as np
+import scipy.integrate
 
 from .plant import plant as make_plant
 from .reference import Trajectory, paper_trajectory_74, reference_system
@@ -352,6 +355,21 @@ def closed_loop_x0(
     return x0
 
 
+#: Methods of :class:`SolverSettings`: SciPy's, plus "auto".
+_METHODS = ("auto", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+# Default budgets (see SolverSettings): calls and wall seconds, a base plus
+# a rate per simulated second.
+_CALLS_BASE, _CALLS_PER_SECOND = 200_000, 500_000
+_WALL_BASE, _WALL_PER_SECOND = 600.0, 120.0
+
+
+def _real(value: Any, name: str) -> float:
+    """``value`` as a float, or TypeError naming ``name`` (strings and bools are no numbers)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class SolverSettings:
     """Integrator settings recorded with every simulation.
@@ -381,6 +399,17 @@ class SolverSettings:
     (1e-4 rad scale, scaled per state by the blocks) keep every method
     there.
 
+    The budgets stop a runaway run (a diverging loop, or one so stiff that
+    its steps collapse) with a :class:`SimulationError`.  By default a run
+    of ``T`` simulated seconds may make ``200,000 + 500,000 T`` right-hand
+    side calls: the loops of ``fjctl reproduce`` need 500-75,000 per
+    simulated second (the 10 s scenario above 2,600 with BDF and 31,600
+    with RK45, the noisy EKF loop with per-sample covariances 75,300), so
+    the heaviest has a margin of 6.6, and a compiled run that exhausts the
+    budget stops within tens of seconds.  Its wall time may be ``600 + 120 T`` seconds, a guard
+    against hangs (interpreted blocks cost 10-100 times a compiled call)
+    rather than a performance limit.
+
     Parameters
     ----------
     method : str
@@ -397,6 +426,22 @@ class SolverSettings:
         loop compiled (:mod:`fjctl.integrators`, a port of SciPy's): the
         same steps without the Python overhead of each step and call.
         ``False`` uses SciPy's own solver.
+    max_rhs_calls : int, optional
+        Budget of right-hand-side evaluations (with those of the compiled
+        BDF's finite-difference Jacobians); default ``200,000 + 500,000 T``
+        for ``T`` simulated seconds.
+    max_wall_time : float, optional
+        Budget of wall time for the integration (s, ``inf`` for none);
+        default ``600 + 120 T``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method, a tolerance that is negative, zero (``rtol``)
+        or not finite, a ``max_step`` that is not positive, or a budget that
+        is not positive.
+    TypeError
+        For a value of the wrong type (a string for a tolerance, say).
     """
 
     method: str = "auto"
@@ -404,6 +449,72 @@ class SolverSettings:
     atol: float = 1e-8
     max_step: float = np.inf
     compiled: bool = True
+    max_rhs_calls: int | None = None
+    max_wall_time: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.method, str) or self.method not in _METHODS:
+            raise ValueError(
+                f"SolverSettings.method must be one of {sorted(_METHODS)}, got {self.method!r}"
+            )
+        rtol = _real(self.rtol, "SolverSettings.rtol")
+        if not (np.isfinite(rtol) and rtol > 0):
+            raise ValueError(f"SolverSettings.rtol must be finite and positive, got {rtol!r}")
+        atol = _real(self.atol, "SolverSettings.atol")
+        if not (np.isfinite(atol) and atol >= 0):
+            raise ValueError(f"SolverSettings.atol must be finite and non-negative, got {atol!r}")
+        max_step = _real(self.max_step, "SolverSettings.max_step")
+        if not max_step > 0:
+            raise ValueError(
+                f"SolverSettings.max_step must be positive (inf for none), got {max_step!r}"
+            )
+        if not isinstance(self.compiled, (bool, np.bool_)):
+            raise TypeError(
+                f"SolverSettings.compiled must be a bool, got {type(self.compiled).__name__}"
+            )
+        if self.max_rhs_calls is not None and not (
+            isinstance(self.max_rhs_calls, (int, np.integer))
+            and not isinstance(self.max_rhs_calls, (bool, np.bool_))
+        ):
+            raise TypeError(
+                "SolverSettings.max_rhs_calls must be an int or None, got "
+                f"{type(self.max_rhs_calls).__name__}"
+            )
+        if self.max_rhs_calls is not None and self.max_rhs_calls <= 0:
+            raise ValueError(
+                f"SolverSettings.max_rhs_calls must be positive, got {self.max_rhs_calls}"
+            )
+        if self.max_wall_time is not None:
+            wall = _real(self.max_wall_time, "SolverSettings.max_wall_time")
+            if not wall > 0:
+                raise ValueError(
+                    f"SolverSettings.max_wall_time must be positive (inf for none), got {wall!r}"
+                )
+        for name, value in (("rtol", rtol), ("atol", atol), ("max_step", max_step)):
+            object.__setattr__(self, name, value)
+
+    def budgets(self, horizon: float) -> tuple[int, float]:
+        """``(max_rhs_calls, max_wall_time)`` for a run of ``horizon`` simulated seconds.
+
+        Parameters
+        ----------
+        horizon : float
+            Simulated time span (s).
+
+        Returns
+        -------
+        tuple of (int, float)
+            The settings' budgets, or the defaults (see the class notes).
+        """
+        calls = (
+            _CALLS_BASE + int(np.ceil(_CALLS_PER_SECOND * horizon))
+            if self.max_rhs_calls is None else int(self.max_rhs_calls)
+        )
+        wall = (
+            _WALL_BASE + _WALL_PER_SECOND * horizon
+            if self.max_wall_time is None else float(self.max_wall_time)
+        )
+        return calls, wall
 
     def resolved(self, fused: bool, kinks_per_second: float = 0.0) -> str:
         """The method used: ``method``, or what ``"auto"`` stands for.
@@ -427,7 +538,7 @@ class SolverSettings:
         return "BDF" if fused and kinks_per_second <= 100.0 else "RK45"
 
     def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for :func:`scipy.integrate.solve_ivp`."""
+        """Keyword arguments for :func:`scipy.integrate.solve_ivp` (tolerances as requested)."""
         out: dict[str, Any] = {"rtol": self.rtol, "atol": self.atol}
         if np.isfinite(self.max_step):
             out["max_step"] = self.max_step
@@ -480,8 +591,28 @@ def simulate(
     rate: float = 1000.0,
     solver: SolverSettings | None = None,
     fused: bool | None = None,
+    bounds: Mapping[str, float] | Any = None,
 ) -> ct.TimeResponseData:
     """Simulate a closed loop with :func:`control.input_output_response`.
+
+    A run is stopped with :class:`SimulationError` when it diverges or runs
+    away:
+
+    * **State bounds.**  Every accepted state is compared with its bound,
+      ``|x| <= bound``: the bounds blocks declare
+      (:attr:`fjctl.blocks.KernelBlock.state_bound`; the plant's are one
+      revolution, ``2 pi``, for ``q`` and ``theta``, and ``2 pi sqrt(K/J)``
+      for ``dq`` and ``dtheta``, see :func:`fjctl.plant.plant`), or those of
+      ``bounds``.  A non-finite state always stops the run.  The message
+      names the time, the block, the state, its value and its bound.  The
+      compiled solvers check in their step loop, SciPy's after each step.
+    * **Budgets.**  ``SolverSettings.max_rhs_calls`` right-hand-side calls
+      and ``SolverSettings.max_wall_time`` seconds (defaults proportional to
+      the simulated time, see :class:`SolverSettings`); the message says
+      which budget, how much was used and the time reached.
+    * **Solver failures** (a step size below the spacing of floating-point
+      numbers, say) report the time reached and the state largest against
+      its scale.
 
     Parameters
     ----------
@@ -504,21 +635,41 @@ def simulate(
         :class:`~fjctl.fused.FusedSystem` is simulated as it is).  ``False``
         simulates the interconnected diagram, also the one a
         :class:`~fjctl.fused.FusedSystem` was fused from.
+    bounds : dict or array_like or False, optional
+        State bounds replacing the blocks' own: a dict by block name
+        (``{"plant": 50.0}``: every state of the block), by block and state
+        label (``"plant.q[0]"``) or by block and base (``"plant.dtheta"``:
+        ``dtheta[0], dtheta[1], ...``), positive values, ``inf`` for no
+        bound; or one positive value per state; or ``False`` for no bounds
+        (non-finite states still stop the run).
 
     Returns
     -------
     control.TimeResponseData
-        With extra attributes ``solver`` (the settings, as a dict),
-        ``rhs_calls`` (number of right-hand-side evaluations), ``jac_calls``
-        (evaluations of the compiled Jacobian by an implicit method; a
-        solver's own finite differences count as right-hand-side calls),
-        ``fused`` (bool) and ``wall_time`` (s).
+        With extra attributes ``solver`` (the settings as used, as a dict:
+        the effective ``rtol``, which SciPy and the compiled solvers raise
+        to ``100 eps`` if smaller, the budgets ``max_rhs_calls`` and
+        ``max_wall_time``, and ``state_bounds``, the finite bounds by
+        ``"block.label"``), ``rhs_calls`` (number of right-hand-side
+        evaluations), ``jac_calls`` (evaluations of the compiled Jacobian by
+        an implicit method; a solver's own finite differences count as
+        right-hand-side calls), ``fused`` (bool) and ``wall_time`` (s).
 
     Raises
     ------
     SimulationError
-        If the solver fails or any state or output is non-finite (SciPy's
-        solvers can report success on a NaN trajectory).
+        If a state leaves its bound or is non-finite, a budget is exhausted,
+        the solver fails, or an output is non-finite (SciPy's solvers can
+        report success on a NaN trajectory).
+    ValueError
+        For a non-finite, non-increasing or non-positive ``T``, a ``rate``
+        that is not positive and finite, unknown ``params`` keys (the
+        message lists the valid ones), a bad ``x0`` (wrong shape, not
+        finite, outside its bounds) or bad ``bounds``.
+    TypeError
+        For strings or other non-numbers where numbers belong (``T``,
+        ``x0``, ``rate``, ``params`` values, ``bounds``) and a ``solver``
+        that is not a :class:`SolverSettings`.
     fjctl.fused.FusionError
         If the fused system's evaluation at the initial state differs from
         the interpreted diagram's (:meth:`fjctl.fused.FusedSystem.verify`):
@@ -526,16 +677,17 @@ def simulate(
     """
     import time
 
-    settings = solver or SolverSettings()
-    if np.isscalar(T):
-        t_final = float(T)  # type: ignore[arg-type]
-        if not np.isfinite(t_final) or t_final <= 0:
-            raise ValueError(f"T must be a positive final time or an array of times, got {T!r}")
-        t_eval = np.linspace(0.0, t_final, int(round(t_final * rate)) + 1)
+    if solver is None:
+        settings = SolverSettings()
+    elif isinstance(solver, SolverSettings):
+        settings = solver
     else:
-        t_eval = np.asarray(T, dtype=float)
-        if t_eval.ndim != 1 or t_eval.size < 2 or np.any(np.diff(t_eval) <= 0):
-            raise ValueError("T must be strictly increasing with at least two points")
+        raise TypeError(f"solver must be a SolverSettings or None, got {type(solver).__name__}")
+    if not isinstance(sys, ct.InputOutputSystem):
+        raise TypeError(f"sys must be a control.InputOutputSystem, got {type(sys).__name__}")
+    if fused is not None and not isinstance(fused, (bool, np.bool_)):
+        raise TypeError(f"fused must be True, False or None, got {fused!r}")
+    t_eval = _time_points(T, rate)
     if sys.ninputs:
         raise ValueError(
             f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
@@ -544,9 +696,21 @@ def simulate(
 
     if fused is False and isinstance(sys, FusedSystem):
         sys = sys.diagram
-    x_init = closed_loop_x0(sys, params) if x0 is None else np.asarray(x0, dtype=float)
+    params = _checked_params(sys, params)
+    x_init = closed_loop_x0(sys, params) if x0 is None else _numbers(x0, "x0").reshape(-1)
     if x_init.shape != (sys.nstates,) or not np.all(np.isfinite(x_init)):
-        raise ValueError(f"x0 must be finite with shape ({sys.nstates},), got {x_init.shape}")
+        raise ValueError(
+            f"x0 must be finite with shape ({sys.nstates},), got shape {np.shape(x0)}"
+        )
+    names = _state_names(sys)
+    state_bound = _state_bounds(sys, bounds, names)
+    outside = ~(np.abs(x_init) <= state_bound)
+    if np.any(outside):
+        i = int(np.argmax(outside))
+        raise ValueError(
+            f"x0: state {names[i]} = {x_init[i]:.6g} is outside its bound {state_bound[i]:.6g}; "
+            "pass bounds={...} to simulate to widen it"
+        )
 
     use_fused = _can_fuse(sys) if fused is None else fused
     target = sys
@@ -557,38 +721,52 @@ def simulate(
         # before the integration trusts the fused one.
         target.verify(float(t_eval[0]), x_init, params)
 
+    horizon = float(t_eval[-1] - t_eval[0])
+    max_calls, max_wall = settings.budgets(horizon)
+    from .integrators import COMPILED_METHODS, IntegrationLimits, IntegrationStopped
+
+    limits = IntegrationLimits(state_bound, max_calls, max_wall)
     solve_kwargs = settings.kwargs()
     # Absolute tolerance per state: Z-type states are K times an angle and
     # covariances are products of state scales (blocks declare the scales).
-    solve_kwargs["atol"] = settings.atol * _state_scales(sys)
+    scales = _state_scales(sys)
+    solve_kwargs["atol"] = settings.atol * scales
     method = settings.resolved(use_fused, _kinks_per_second(sys))
-    from .integrators import COMPILED_METHODS
 
     compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
     jac_calls = calls = 0
     solvers: list[Any] = []
-    solve_ivp_method: Any = method
+    solve_ivp_method: Any
     if compiled:
+        # bounds and the evaluation budget are checked in the compiled loop
         solve_ivp_method = _recording(target.ode_method(method), solvers)
-    elif use_fused and method in ("LSODA", "BDF", "Radau"):
-        # Implicit methods get the compiled Jacobian of the fused system
-        # instead of approximating it with one Python call per state.
-        def jacobian(t: float, y: Any) -> np.ndarray:
-            nonlocal jac_calls
-            jac_calls += 1
-            return target.jacobian(t, y)
+        solve_kwargs["limits"] = limits
+    else:
+        solve_ivp_method = _guarded(_SCIPY_METHODS[method], solvers, limits)
+        if use_fused and method in ("LSODA", "BDF", "Radau"):
+            # Implicit methods get the compiled Jacobian of the fused system
+            # instead of approximating it with one Python call per state.
+            def jacobian(t: float, y: Any) -> np.ndarray:
+                nonlocal jac_calls
+                jac_calls += 1
+                return target.jacobian(t, y)
 
-        solve_kwargs["jac"] = jacobian
+            solve_kwargs["jac"] = jacobian
     inner = target._rhs
+    start = time.perf_counter()
 
     def counting_rhs(t: float, x: Any, u: Any) -> np.ndarray:
         nonlocal calls
+        # budgets of a solver in Python: every call counts, the clock is
+        # read every 64 calls (a fraction of a microsecond each)
+        if calls >= max_calls or (calls & 63 == 0 and time.perf_counter() - start > max_wall):
+            t_reached = float(solvers[-1].t) if solvers else float(t)
+            limits.check_budgets(t_reached, calls, time.perf_counter() - start)
         calls += 1
         return inner(t, x, u)
 
     if not compiled:  # a compiled solver never calls the right-hand side from Python
         target._rhs = counting_rhs
-    start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
             resp = ct.input_output_response(
@@ -602,15 +780,239 @@ def simulate(
                 t_eval=t_eval,
                 return_x=True,
             )
+    except IntegrationStopped as exc:
+        raise SimulationError(_stopped_message(sys, exc, names, horizon, solvers, scales)) from exc
     except RuntimeError as exc:
-        raise SimulationError(f"{sys.name}: {exc}") from exc
+        # a solver failure ("Required step size is less than spacing between
+        # numbers"): where it happened, and the state that looks worst
+        where = _largest_state(solvers, names, scales)
+        raise SimulationError(f"{sys.name}: {exc}{where}") from exc
     finally:
         if not compiled:
             del target._rhs
     wall = time.perf_counter() - start
     if compiled:
         calls, jac_calls = int(solvers[-1].nfev), int(solvers[-1].njev)
-    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall, compiled)
+    record: dict[str, Any] = {}
+    rtol_used: Any = getattr(solvers[-1], "rtol", None) if solvers else None
+    if rtol_used is not None and np.ndim(rtol_used) == 0:
+        record["rtol"] = float(rtol_used)  # as the solver clamped it
+    record |= {
+        "max_rhs_calls": max_calls,
+        "max_wall_time": max_wall,
+        "state_bounds": {
+            name: float(b) for name, b in zip(names, state_bound, strict=True) if np.isfinite(b)
+        },
+    }
+    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall, compiled,
+                   record)
+
+
+#: SciPy's solver classes by name (the methods of SolverSettings but "auto").
+_SCIPY_METHODS: dict[str, type] = {
+    "RK45": scipy.integrate.RK45,
+    "RK23": scipy.integrate.RK23,
+    "DOP853": scipy.integrate.DOP853,
+    "Radau": scipy.integrate.Radau,
+    "BDF": scipy.integrate.BDF,
+    "LSODA": scipy.integrate.LSODA,
+}
+
+
+def _time_points(T: Any, rate: Any) -> np.ndarray:
+    """The output times of :func:`simulate` from ``T`` and ``rate``, validated."""
+    rate_f = _real(rate, "rate")
+    if not (np.isfinite(rate_f) and rate_f > 0):
+        raise ValueError(f"rate must be a positive, finite sample rate (Hz), got {rate!r}")
+    if np.ndim(T) == 0:
+        t_final = _real(T, "T")
+        if not np.isfinite(t_final) or t_final <= 0:
+            raise ValueError(f"T must be a positive final time or an array of times, got {T!r}")
+        samples = int(round(t_final * rate_f)) + 1
+        if samples < 2:
+            raise ValueError(
+                f"T * rate must give at least two output times, got T = {T!r}, rate = {rate!r}"
+            )
+        if samples > _MAX_SAMPLES:
+            raise ValueError(
+                f"T * rate gives {samples} output times (more than {_MAX_SAMPLES}); "
+                "lower rate or pass the output times as T"
+            )
+        return np.linspace(0.0, t_final, samples)
+    t_eval = _numbers(T, "T")
+    if t_eval.ndim != 1 or t_eval.size < 2:
+        raise ValueError(f"T must be a 1-D array of at least two times, got shape {t_eval.shape}")
+    finite = np.isfinite(t_eval)
+    if not np.all(finite):
+        i = int(np.argmin(finite))
+        raise ValueError(f"T must be finite: T[{i}] = {t_eval[i]}")
+    if np.any(np.diff(t_eval) <= 0):
+        raise ValueError("T must be strictly increasing with at least two points")
+    return t_eval
+
+
+#: Most output times :func:`simulate` makes from a final time and a rate.
+_MAX_SAMPLES = 100_000_000
+
+
+def _numbers(value: Any, name: str) -> np.ndarray:
+    """``value`` as a float array; TypeError naming ``name`` for strings or other objects."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested sequences
+        raise TypeError(f"{name} must be numbers, got {value!r}") from exc
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be real numbers, got {arr.dtype} ({value!r})")
+    return arr.astype(float)
+
+
+def _checked_params(sys: ct.InputOutputSystem, params: Any) -> dict[str, Any]:
+    """``params`` if every key is a parameter of ``sys`` and every value numeric."""
+    if params is None:
+        return {}
+    if not isinstance(params, Mapping):
+        raise TypeError(f"params must be a dict, got {type(params).__name__}")
+    valid = sorted(getattr(sys, "params", {}) or {})
+    unknown = [key for key in params if key not in valid]
+    if unknown:
+        hints = []
+        for key in unknown:
+            if not isinstance(key, str):
+                raise TypeError(f"params keys must be strings, got {key!r}")
+            prefixed = [k for k in valid if k.split(".", 1)[-1] == key]
+            close = prefixed or difflib.get_close_matches(key, valid, n=3)
+            hint = f"{key!r}"
+            if prefixed:
+                hint += f" (keys are prefixed with the block name: {', '.join(map(repr, close))})"
+            elif close:
+                hint += f" (did you mean {', '.join(map(repr, close))}?)"
+            hints.append(hint)
+        raise ValueError(
+            f"params: unknown key{'s' if len(unknown) > 1 else ''} {'; '.join(hints)}; "
+            f"the parameters of {sys.name!r} are {valid}"
+        )
+    for key, value in params.items():
+        try:
+            kind = np.asarray(value).dtype.kind
+        except (TypeError, ValueError):
+            kind = "O"
+        if kind not in "biuf":
+            raise TypeError(f"params[{key!r}] must be a number or an array of numbers, "
+                            f"got {type(value).__name__} {value!r}")
+    return dict(params)
+
+
+def _state_names(sys: ct.InputOutputSystem) -> list[str]:
+    """``"block.label"`` of every state of ``sys``, in state order."""
+    names = [f"{s.name}.{lab}" for s in _subsystems(sys) for lab in s.state_labels]
+    return names if len(names) == sys.nstates else list(sys.state_labels)
+
+
+def _state_bounds(sys: ct.InputOutputSystem, bounds: Any, names: list[str]) -> np.ndarray:
+    """Per-state bounds: the blocks' ``state_bound`` (inf if none), or ``bounds``."""
+    if bounds is None:
+        parts = []
+        for s in _subsystems(sys):
+            declared = getattr(getattr(s, "block", None), "state_bound", None)
+            parts.append(np.full(s.nstates, np.inf) if declared is None
+                         else np.asarray(declared, dtype=float))
+        out = np.concatenate(parts) if parts else np.zeros(0)
+        return out if out.shape == (sys.nstates,) else np.full(sys.nstates, np.inf)
+    if bounds is False:
+        return np.full(sys.nstates, np.inf)
+    if isinstance(bounds, Mapping):
+        out = _state_bounds(sys, None, names)
+        for key, value in bounds.items():
+            if not isinstance(key, str):
+                raise TypeError(f"bounds keys must be strings, got {key!r}")
+            rows = [i for i, n in enumerate(names)
+                    if key in (n, n.split(".", 1)[0], _base(n))]
+            if not rows:
+                blocks = sorted({n.split(".", 1)[0] for n in names})
+                bases = sorted({_base(n) for n in names})
+                close = difflib.get_close_matches(key, blocks + bases + names, n=3)
+                hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+                more = "..." if len(bases) > 8 else ""
+                raise ValueError(
+                    f"bounds: no block or state {key!r}{hint}; keys are a block name "
+                    f"({blocks}), a block and state base ({bases[:8]}{more}) "
+                    "or a block and state label (such as 'plant.q[0]')"
+                )
+            bound = _real(value, f"bounds[{key!r}]")
+            if not bound > 0:
+                raise ValueError(f"bounds[{key!r}] must be positive (inf for none), got {value!r}")
+            out[rows] = bound
+        return out
+    arr = _numbers(bounds, "bounds").reshape(-1) if np.ndim(bounds) else None
+    if arr is None or arr.shape != (sys.nstates,):
+        raise ValueError(
+            f"bounds must be a dict, False or one value per state ({sys.nstates}), got {bounds!r}"
+        )
+    if not np.all(arr > 0):
+        raise ValueError("bounds must be positive (inf for none)")
+    return arr
+
+
+def _guarded(base: type, solvers: list[Any], limits: Any) -> type:
+    """SciPy's solver class ``base``, recorded in ``solvers`` and bounded by ``limits``.
+
+    Every accepted state is checked (``limits.check_state``); the budgets
+    are checked in the right-hand side :func:`simulate` passes.
+    """
+
+    class Guarded(base):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            solvers.append(self)
+
+        def _step_impl(self) -> tuple[bool, str | None]:
+            success, message = super()._step_impl()
+            if success:
+                limits.check_state(float(self.t), self.y)
+            return success, message
+
+    Guarded.__name__ = f"Guarded{base.__name__}"
+    return Guarded
+
+
+def _largest_state(solvers: list[Any], names: list[str], scales: np.ndarray) -> str:
+    """`` at t = ...; largest state ...`` from the last solver's state, or ``""``."""
+    if not solvers:
+        return ""
+    solver = solvers[-1]
+    y = np.asarray(getattr(solver, "y", np.zeros(0)), dtype=float)
+    if y.size == 0 or y.size != len(names):
+        return f" (at t = {float(solver.t):.6g} s)"
+    ratio = np.abs(y) / scales
+    ratio[~np.isfinite(ratio)] = np.inf
+    i = int(np.argmax(ratio))
+    return (f" (at t = {float(solver.t):.6g} s; largest state against its scale: "
+            f"{names[i]} = {y[i]:.6g}, scale {scales[i]:.3g})")
+
+
+def _stopped_message(
+    sys: ct.InputOutputSystem, exc: Any, names: list[str], horizon: float,
+    solvers: list[Any], scales: np.ndarray,
+) -> str:
+    """The :class:`SimulationError` message for an ``IntegrationStopped``."""
+    if exc.reason in ("bound", "non-finite"):
+        name = names[exc.index]
+        block, label = name.split(".", 1) if "." in name else (sys.name, name)
+        if exc.reason == "non-finite":
+            return (f"{sys.name}: state {label!r} of block {block!r} is non-finite "
+                    f"({exc.value}) at t = {exc.t:.6g} s")
+        return (f"{sys.name}: diverging: state {label!r} of block {block!r} = {exc.value:.6g} "
+                f"exceeds its bound {exc.bound:.6g} at t = {exc.t:.6g} s "
+                "(bounds: the blocks' state_bound, or simulate(..., bounds=...))")
+    where = _largest_state(solvers, names, scales)
+    if exc.reason == "rhs_calls":
+        return (f"{sys.name}: budget of right-hand-side calls exhausted: {int(exc.used)} "
+                "evaluations (finite-difference Jacobians' included) "
+                f"(SolverSettings.max_rhs_calls = {int(exc.limit)}) by t = {exc.t:.6g} s of "
+                f"{horizon:.6g} s{where}")
+    return (f"{sys.name}: wall-time budget exhausted: {exc.used:.3g} s "
+            f"(SolverSettings.max_wall_time = {exc.limit:.3g} s) by t = {exc.t:.6g} s of "
+            f"{horizon:.6g} s{where}")
 
 
 def _recording(base: type, solvers: list[Any]) -> type:
@@ -631,15 +1033,29 @@ def _recording(base: type, solvers: list[Any]) -> type:
 def _finish(
     sys: ct.InputOutputSystem, resp: ct.TimeResponseData, method: str,
     settings: SolverSettings, calls: int, jac_calls: int, fused: bool, wall: float,
-    compiled: bool = False,
+    compiled: bool = False, record: Mapping[str, Any] | None = None,
 ) -> ct.TimeResponseData:
-    """Check a response for non-finite values and attach the run's record."""
+    """Check a response for non-finite values and attach the run's record.
+
+    ``resp.solver`` holds the settings as used: the effective ``rtol``
+    (SciPy's ``validate_tol`` and the compiled solvers raise it to
+    ``100 eps``) and the entries of ``record`` (budgets, bounds).
+    """
     bad = ~np.all(np.isfinite(resp.states), axis=0) | ~np.all(np.isfinite(resp.outputs), axis=0)
     if np.any(bad):
-        t_bad = float(resp.time[np.argmax(bad)])
-        raise SimulationError(f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s")
-    resp.solver = {"method": method, **settings.kwargs(), "atol_scaled_per_state": True,
-                   "compiled": compiled}
+        k = int(np.argmax(bad))
+        t_bad = float(resp.time[k])
+        rows = [name for name, ok in zip(
+            list(resp.state_labels) + list(resp.output_labels),
+            np.concatenate([np.isfinite(resp.states[:, k]), np.isfinite(resp.outputs[:, k])]),
+            strict=True) if not ok]
+        raise SimulationError(
+            f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s ({', '.join(rows[:6])})"
+        )
+    used = settings.kwargs()
+    used["rtol"] = max(float(settings.rtol), 100 * float(np.finfo(float).eps))
+    resp.solver = {"method": method, **used, "atol_scaled_per_state": True,
+                   "compiled": compiled, **(record or {})}
     resp.rhs_calls = calls
     resp.jac_calls = jac_calls
     resp.fused = fused

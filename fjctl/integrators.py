@@ -40,7 +40,9 @@ both against SciPy.
 from __future__ import annotations
 
 import functools
+import time
 import warnings
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numba
@@ -52,6 +54,8 @@ __all__ = [
     "CompiledBDF",
     "CompiledRK45",
     "EVALUATION_TYPE",
+    "IntegrationLimits",
+    "IntegrationStopped",
     "JACOBIAN_TYPE",
     "compiled_loop",
     "compiled_method",
@@ -72,8 +76,16 @@ _GAMMA = np.hstack((0.0, np.cumsum(1.0 / np.arange(1, _BDF_MAX_ORDER + 1))))
 _ALPHA = (1.0 - _KAPPA) * _GAMMA
 _ERROR_CONST = _KAPPA * _GAMMA + 1.0 / np.arange(1, _BDF_MAX_ORDER + 2)
 
-#: Status codes of the compiled loops.
-RUNNING, FINISHED, STEP_TOO_SMALL = 0, 1, -1
+#: Status codes of the compiled loops: ``OUT_OF_BOUNDS`` when an accepted
+#: state leaves its bound or is not finite (its index in ``counters[3]``),
+#: ``BUDGET_EXHAUSTED`` when the evaluations reach ``fev_budget``.
+RUNNING, FINISHED, STEP_TOO_SMALL, OUT_OF_BOUNDS, BUDGET_EXHAUSTED = 0, 1, -1, -2, -3
+
+#: Evaluations after which a compiled loop returns to Python at the next
+#: accepted step (the wall-time budget is checked there): at a few
+#: microseconds per evaluation about 0.1 s of work.  Normal steps return
+#: sooner, after ``chunk`` accepted steps.
+PAUSE_EVALUATIONS = 20_000
 
 # numba caches optimised code only: unoptimised code (NUMBA_OPT=0) refers to
 # run-time addresses, and numba would warn for every function it cannot cache.
@@ -113,11 +125,13 @@ _LOOP_SIGNATURES = {
     "RK45": numba.types.Tuple((_I8, _I8, _F8, _F8))(
         EVALUATION_TYPE, _BOOL, _F8, _VEC, _VEC, _F8, _F8, _F8, _F8, _VEC, _VEC,
         _MAT, _VEC, _VEC, _VEC, _MAT, _MAT, _I8, _VEC, _VEC, _MAT, _CUBE, _IVEC,
+        _VEC, _I8, _I8,
     ),
     "BDF": numba.types.Tuple((_I8, _I8, _F8, _I8, _I8, _F8, _BOOL))(
         EVALUATION_TYPE, JACOBIAN_TYPE, _BOOL, _BOOL, _F8, _MAT, _I8, _I8, _F8, _MAT, _MAT,
         numba.types.int32[::1], _BOOL, _F8, _F8, _F8, _VEC, _F8, _VEC, _IVEC, _IVEC, _IVEC,
         _VEC, _VEC, _VEC, _I8, _VEC, _VEC, _VEC, _IVEC, _CUBE, _IVEC,
+        _VEC, _I8, _I8,
     ),
 }
 
@@ -145,6 +159,18 @@ def _rms(v: np.ndarray, scale: np.ndarray) -> float:
         r = v[i] / scale[i]
         acc += r * r
     return np.sqrt(acc / v.shape[0])
+
+
+@_jit_inline
+def _first_out_of_bounds(y: np.ndarray, bound: np.ndarray) -> int:
+    """Index of the first ``|y[i]| > bound[i]`` or non-finite ``y[i]``, or -1.
+
+    One compare per state (``not <=`` is also true for NaN).
+    """
+    for i in range(y.shape[0]):
+        if not abs(y[i]) <= bound[i]:
+            return i
+    return -1
 
 
 @_jit
@@ -180,6 +206,7 @@ def initial_step(fun, t0, y0, f0, t_bound, max_step, order, rtol, atol, U, TH):
 def rk45_advance(
     fun, start, t, y, f, h_abs, t_bound, max_step, rtol, atol, TH,
     A, B, C, E, P, K, max_steps, t_old_out, t_out, y_old_out, q_out, counters,
+    bound, fev_pause, fev_budget,
 ):
     """Up to ``max_steps`` accepted steps of ``RK45._step_impl``.
 
@@ -191,10 +218,20 @@ def rk45_advance(
     is ``(t_old_out[k], t_out[k], y_old_out[k], q_out[k])`` as in
     ``RkDenseOutput``.  ``counters[0]`` counts evaluations of ``fun``.
 
+    Limits (not in SciPy): every accepted state is compared with ``bound``
+    (``|y| <= bound``; ``inf`` for none); on the first state outside, or not
+    finite, the loop returns ``OUT_OF_BOUNDS`` with the step taken and the
+    state's index in ``counters[3]``.  With ``spent = counters[0] +
+    counters[4]`` (``counters[4]``: evaluations inside finite-difference
+    Jacobians, BDF only), it returns ``BUDGET_EXHAUSTED`` before a step
+    attempt once ``spent >= fev_budget``, and ``RUNNING`` after an accepted
+    step once ``spent >= fev_pause`` (so that Python can check the time).
+
     Returns
     -------
     (status, steps, t, h_abs)
-        ``status`` is ``RUNNING``, ``FINISHED`` or ``STEP_TOO_SMALL``.
+        ``status`` is ``RUNNING``, ``FINISHED``, ``STEP_TOO_SMALL``,
+        ``OUT_OF_BOUNDS`` or ``BUDGET_EXHAUSTED``.
     """
     n = y.shape[0]
     n_stages = B.shape[0]
@@ -216,6 +253,8 @@ def rk45_advance(
             h_abs = min_step
         step_rejected = False
         while True:
+            if counters[0] + counters[4] >= fev_budget:
+                return BUDGET_EXHAUSTED, k, t, h_abs
             if h_abs < min_step:
                 return STEP_TOO_SMALL, k, t, h_abs
             t_new = t + h_abs
@@ -273,8 +312,14 @@ def rk45_advance(
         t = t_new
         _copy(y, y_new)
         _copy(f, f_new)
+        bad = _first_out_of_bounds(y, bound)
+        if bad >= 0:
+            counters[3] = bad
+            return OUT_OF_BOUNDS, k + 1, t, h_abs
         if t - t_bound >= 0:
             return FINISHED, k + 1, t, h_abs
+        if counters[0] + counters[4] >= fev_pause:
+            return RUNNING, k + 1, t, h_abs
     return RUNNING, max_steps, t, h_abs
 
 
@@ -432,6 +477,7 @@ def bdf_advance(
     fun, jac, analytic_jac, start, t, D, order, n_equal_steps, h_abs, J, LU, piv, have_lu,
     t_bound, max_step, rtol, atol, newton_tol, TH, col_ptr, rows, group,
     alpha, gamma, error_const, max_steps, t_old_out, t_out, h_out, order_out, d_out, counters,
+    bound, fev_pause, fev_budget,
 ):
     """Up to ``max_steps`` accepted steps of ``BDF._step_impl``.
 
@@ -447,7 +493,10 @@ def bdf_advance(
     (``jac`` is then not called).
     With ``start`` (``D[0]`` holding the initial state) it first does what
     ``BDF.__init__`` does: the derivative, the initial step, ``D[1]`` and
-    the Jacobian.
+    the Jacobian.  ``bound``, ``fev_pause`` and ``fev_budget`` limit the
+    states and evaluations as in :func:`rk45_advance` (``counters[3]`` the
+    index of a state out of bounds, ``counters[4]`` the evaluations made by
+    finite-difference Jacobians, ``1 + group.max() + 1`` each).
 
     Returns
     -------
@@ -462,6 +511,11 @@ def bdf_advance(
     dy = np.empty(n)
     err = np.empty(n)
     U = np.zeros(0)  # no inputs
+    jac_evals = 0  # evaluations per Jacobian (grouped_fd_jacobian's count)
+    if not analytic_jac:
+        jac_evals = 1
+        for j in range(group.shape[0]):
+            jac_evals = max(jac_evals, group[j] + 2)
     if start:
         f0 = fun(t, D[0], U, TH)[0]
         h_abs = initial_step(fun, t, D[0], f0, t_bound, max_step, 1, rtol, atol, U, TH)
@@ -470,6 +524,7 @@ def bdf_advance(
         _copy2(J, _bdf_jacobian(fun, jac, analytic_jac, t, D[0], U, TH, col_ptr, rows, group))
         counters[0] += 2
         counters[1] += 1
+        counters[4] += jac_evals
     for k in range(max_steps):
         min_step = _min_step(t)
         if h_abs > max_step:
@@ -483,6 +538,8 @@ def bdf_advance(
         current_jac = False
         n_iter = 0
         while True:  # until a step is accepted
+            if counters[0] + counters[4] >= fev_budget:
+                return BUDGET_EXHAUSTED, k, t, order, n_equal_steps, h_abs, have_lu
             if h_abs < min_step:
                 return STEP_TOO_SMALL, k, t, order, n_equal_steps, h_abs, have_lu
             t_new = t + h_abs
@@ -547,6 +604,7 @@ def bdf_advance(
                     _copy2(J, _bdf_jacobian(fun, jac, analytic_jac, t_new, y_predict, U, TH,
                                         col_ptr, rows, group))
                     counters[1] += 1
+                    counters[4] += jac_evals
                     have_lu = False
                     current_jac = True
             if not converged:
@@ -606,8 +664,14 @@ def bdf_advance(
         h_out[k] = h_abs
         order_out[k] = order
         _copy2(d_out[k, : order + 1], D[: order + 1])
+        bad = _first_out_of_bounds(D[0], bound)
+        if bad >= 0:
+            counters[3] = bad
+            return OUT_OF_BOUNDS, k + 1, t, order, n_equal_steps, h_abs, have_lu
         if t - t_bound >= 0:
             return FINISHED, k + 1, t, order, n_equal_steps, h_abs, have_lu
+        if counters[0] + counters[4] >= fev_pause:
+            return RUNNING, k + 1, t, order, n_equal_steps, h_abs, have_lu
     return RUNNING, max_steps, t, order, n_equal_steps, h_abs, have_lu
 
 
@@ -763,6 +827,119 @@ def dense_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return sparsity_pattern(np.ones((n, n), dtype=bool))
 
 
+class IntegrationStopped(RuntimeError):
+    """An integration stopped by one of its :class:`IntegrationLimits`.
+
+    Parameters
+    ----------
+    reason : {"bound", "non-finite", "rhs_calls", "wall_time"}
+        Which limit: a state left its bound, a state is not finite, or a
+        budget (right-hand-side evaluations, wall time) is exhausted.
+    t : float
+        Time reached (s): that of the offending state, or of the last
+        accepted step when a budget ran out.
+    index : int
+        Index of the offending state (-1 for a budget).
+    value : float
+        The offending state's value (NaN for a budget).
+    bound : float
+        Its bound (NaN for a budget).
+    used, limit : float
+        Budget used and allowed (0 for a state).
+    """
+
+    def __init__(
+        self, reason: str, t: float, *, index: int = -1, value: float = np.nan,
+        bound: float = np.nan, used: float = 0.0, limit: float = 0.0,
+    ) -> None:
+        self.reason, self.t, self.index = reason, float(t), int(index)
+        self.value, self.bound = float(value), float(bound)
+        self.used, self.limit = used, limit
+        if reason in ("bound", "non-finite"):
+            text = (f"state {index} = {value:.6g} (bound {bound:.6g}) at t = {t:.6g} s")
+        else:
+            text = f"{reason} budget exhausted ({used:.6g} of {limit:.6g}) at t = {t:.6g} s"
+        super().__init__(text)
+
+
+@dataclass(frozen=True)
+class IntegrationLimits:
+    """Bounds on the states and budgets of one integration.
+
+    Parameters
+    ----------
+    state_bound : ndarray, shape (n,), optional
+        ``|y[i]| <= state_bound[i]`` for every accepted state (``inf``: no
+        bound).  A non-finite state is out of bounds for any bound.  Default:
+        no bounds, only the finiteness check.
+    max_rhs_calls : int, optional
+        Largest number of right-hand-side evaluations, those of a compiled
+        BDF's finite-difference Jacobians included (default: none).
+    max_wall_time : float, optional
+        Largest wall time (s) of the integration (default: none).  The
+        compiled loops check it each time they return to Python (after
+        ``chunk`` accepted steps or :data:`PAUSE_EVALUATIONS` evaluations).
+
+    Raises
+    ------
+    ValueError
+        If a bound or budget is not positive (or NaN).
+    """
+
+    state_bound: np.ndarray | None = None
+    max_rhs_calls: int | None = None
+    max_wall_time: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.state_bound is not None:
+            bound = np.asarray(self.state_bound, dtype=float).reshape(-1)
+            if not np.all(bound > 0):
+                raise ValueError(f"state_bound must be positive (inf for none), got {bound}")
+            object.__setattr__(self, "state_bound", bound)
+        if self.max_rhs_calls is not None and not (
+            isinstance(self.max_rhs_calls, (int, np.integer))
+            and not isinstance(self.max_rhs_calls, bool) and self.max_rhs_calls > 0
+        ):
+            raise ValueError(
+                f"max_rhs_calls must be a positive integer, got {self.max_rhs_calls!r}"
+            )
+        if self.max_wall_time is not None and not float(self.max_wall_time) > 0:
+            raise ValueError(f"max_wall_time must be positive, got {self.max_wall_time!r}")
+
+    def bound_vector(self, n: int) -> np.ndarray:
+        """``state_bound`` as a contiguous vector of ``n`` entries (``inf`` if unset)."""
+        if self.state_bound is None:
+            return np.full(n, np.inf)
+        if self.state_bound.shape != (n,):
+            raise ValueError(
+                f"state_bound must have {n} entries (one per state), got {self.state_bound.size}"
+            )
+        return np.ascontiguousarray(self.state_bound)
+
+    def rhs_budget(self) -> int:
+        """``max_rhs_calls``, or the largest int64 when unset."""
+        return int(np.iinfo(np.int64).max if self.max_rhs_calls is None else self.max_rhs_calls)
+
+    def check_state(self, t: float, y: np.ndarray) -> None:
+        """Raise :class:`IntegrationStopped` if ``y`` is out of bounds or not finite."""
+        y = np.asarray(y, dtype=float)
+        bound = self.bound_vector(y.size)
+        bad = ~(np.abs(y) <= bound)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            reason = "bound" if np.isfinite(y[i]) else "non-finite"
+            raise IntegrationStopped(reason, t, index=i, value=float(y[i]), bound=float(bound[i]))
+
+    def check_budgets(self, t: float, calls: int, elapsed: float) -> None:
+        """Raise :class:`IntegrationStopped` if a budget is exhausted."""
+        if calls >= self.rhs_budget():
+            raise IntegrationStopped("rhs_calls", t, used=calls, limit=self.rhs_budget())
+        if self.max_wall_time is not None and elapsed > self.max_wall_time:
+            raise IntegrationStopped(
+                "wall_time", t, used=elapsed, limit=float(self.max_wall_time)
+            )
+
+
 class _PiecewiseDense(DenseOutput):
     """Dense output of one ``step`` call: one SciPy interpolant per internal step."""
 
@@ -801,7 +978,8 @@ class _CompiledSolver(OdeSolver):
     def __init__(
         self, fun: Any, t0: float, y0: Any, t_bound: float, vectorized: bool = False,
         max_step: float = np.inf, rtol: float = 1e-3, atol: Any = 1e-6,
-        first_step: float | None = None, **extraneous: Any,
+        first_step: float | None = None, limits: IntegrationLimits | None = None,
+        **extraneous: Any,
     ) -> None:
         if self._evaluate is None:
             raise TypeError(
@@ -835,13 +1013,47 @@ class _CompiledSolver(OdeSolver):
         self._theta = np.ascontiguousarray(
             np.asarray(theta() if callable(theta) else theta, dtype=float).reshape(-1)
         )
-        self.counters = np.zeros(3, dtype=np.int64)  # fun, Jacobian, LU
+        # fun, Jacobian, LU; [3]: index of a state out of bounds; [4]:
+        # evaluations inside finite-difference Jacobians
+        self.counters = np.zeros(5, dtype=np.int64)
+        if limits is None:
+            limits = IntegrationLimits()
+        elif not isinstance(limits, IntegrationLimits):
+            raise TypeError(f"limits must be IntegrationLimits, got {type(limits).__name__}")
+        self.limits = limits
+        self._bound = limits.bound_vector(self.n)
+        self._started: float | None = None  # wall clock, from the first step
         self._dense: DenseOutput | None = None
         self._start_pending = True  # the first compiled call initialises
         self._failed = False
 
     def _sync_counters(self) -> None:
-        self.nfev, self.njev, self.nlu = (int(c) for c in self.counters)
+        self.nfev, self.njev, self.nlu = (int(c) for c in self.counters[:3])
+
+    @property
+    def evaluations(self) -> int:
+        """Evaluations so far, the finite-difference Jacobians' included (the budgeted count)."""
+        return int(self.counters[0] + self.counters[4])
+
+    def _fev_limits(self) -> tuple[int, int]:
+        """``(fev_pause, fev_budget)`` for the next compiled call; starts the clock."""
+        if self._started is None:
+            self._started = time.perf_counter()
+        budget = self.limits.rhs_budget()
+        return min(budget, self.evaluations + PAUSE_EVALUATIONS), budget
+
+    def _check_limits(self, status: int, t: float, y: np.ndarray) -> None:
+        """Raise :class:`IntegrationStopped` for a state out of bounds or a spent budget."""
+        if status == OUT_OF_BOUNDS:
+            i = int(self.counters[3])
+            reason = "bound" if np.isfinite(y[i]) else "non-finite"
+            raise IntegrationStopped(
+                reason, t, index=i, value=float(y[i]), bound=float(self._bound[i])
+            )
+        assert self._started is not None
+        if status == FINISHED:
+            return
+        self.limits.check_budgets(t, self.evaluations, time.perf_counter() - self._started)
 
     def _dense_output_impl(self) -> DenseOutput:
         assert self._dense is not None
@@ -872,13 +1084,16 @@ class CompiledRK45(_CompiledSolver):
         if self._failed:
             return False, self.TOO_SMALL_STEP
         A, B, C, E, P = self._tableau
-        status, steps, t, h_abs = compiled_loop("RK45")(
+        loop = compiled_loop("RK45")  # compiled (or loaded) before the clock starts
+        fev_pause, fev_budget = self._fev_limits()
+        status, steps, t, h_abs = loop(
             self._evaluate, self._start_pending, float(self.t), self.y, self.f, self.h_abs,
             float(self.t_bound), self.max_step, self.rtol, self.atol, self._theta,
             A, B, C, E, P, self._K, self.chunk, self._t_old, self._t_new, self._y_old,
-            self._q, self.counters,
+            self._q, self.counters, self._bound, fev_pause, fev_budget,
         )
         self._sync_counters()
+        self._check_limits(status, float(t), self.y)
         self._start_pending = False
         self.h_abs = float(h_abs)
         if steps == 0:
@@ -912,12 +1127,16 @@ _CONSTRUCTOR_DOC = """
     **options
         ``rtol``, ``atol`` (scalar or per state), ``max_step`` and
         ``vectorized`` (ignored), as for SciPy's solver; ``jac`` is ignored.
+        ``limits`` (:class:`IntegrationLimits`): state bounds and budgets,
+        checked in the compiled loop (bounds, evaluations) and after each
+        compiled call (wall time); exceeding one raises
+        :class:`IntegrationStopped`.
 
     Raises
     ------
     TypeError
-        If the class is not bound (use :func:`compiled_method`) or an option
-        is unknown.
+        If the class is not bound (use :func:`compiled_method`), an option
+        is unknown or ``limits`` is not :class:`IntegrationLimits`.
     ValueError
         If ``t_bound <= t0``, ``max_step`` is not positive, ``atol`` is
         negative or ``first_step`` is given.
@@ -967,15 +1186,18 @@ class CompiledBDF(_CompiledSolver):
         if self._failed:
             return False, self.TOO_SMALL_STEP
         analytic = self._jacobian is not None
-        status, steps, t, order, n_equal, h_abs, have_lu = compiled_loop("BDF")(
+        loop = compiled_loop("BDF")  # compiled (or loaded) before the clock starts
+        fev_pause, fev_budget = self._fev_limits()
+        status, steps, t, order, n_equal, h_abs, have_lu = loop(
             self._evaluate, self._jacobian if analytic else _no_jacobian, analytic,
             self._start_pending, float(self.t), self.D, self.order, self.n_equal_steps,
             self.h_abs, self.J, self._LU, self._piv, self._have_lu, float(self.t_bound),
             self.max_step, self.rtol, self.atol, self.newton_tol, self._theta, *self.jac_args,
             _ALPHA, _GAMMA, _ERROR_CONST, self.chunk, self._t_old, self._t_new, self._h,
-            self._orders, self._d, self.counters,
+            self._orders, self._d, self.counters, self._bound, fev_pause, fev_budget,
         )
         self._sync_counters()
+        self._check_limits(status, float(t), self.D[0])
         self._start_pending = False
         self.order, self.n_equal_steps = int(order), int(n_equal)
         self.h_abs, self._have_lu = float(h_abs), bool(have_lu)

@@ -102,6 +102,9 @@ def plant(
         (disturbance torques, N m).  Parameters ``<name>.p``, ``<name>.K``,
         ``<name>.J``, ``<name>.scale`` (arm parameters, stiffness, motor
         inertia, factors on ``M, C, G``).
+        ``sys.block.state_bound`` holds the divergence bounds of
+        :func:`fjctl.closedloop.simulate`: ``2 pi`` for ``q`` and ``theta``,
+        ``2 pi sqrt(K/J)`` for ``dq`` and ``dtheta``.
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
@@ -117,6 +120,14 @@ def plant(
     x_init = np.zeros(4 * n) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (4 * n,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({4 * n},), got {x_init.shape}")
+    # Divergence bounds (simulate stops beyond them): one revolution for the
+    # link and motor angles (the arms are 2 pi-periodic, so a tracking loop
+    # never needs more, and a joint past a full turn has lost its
+    # reference), and for the speeds that revolution at the motor's elastic
+    # frequency sqrt(K/J) (160 times the fastest motion of the paper's loop).
+    turn = 2.0 * np.pi
+    speed = turn * np.sqrt(robot.K / robot.J)
+    bound = np.concatenate([np.full(n, turn), speed, np.full(n, turn), speed])
     block = KernelBlock(
         name=name,
         states=labels,
@@ -132,6 +143,7 @@ def plant(
         ),
         kernel_key=key,
         x0=x_init,
+        state_bound=bound,
         validators={
             "K": check_positive("K"),
             "J": check_positive("J"),
