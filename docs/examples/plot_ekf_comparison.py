@@ -169,9 +169,10 @@ print(f"(numba optimisation level {int(numba.config.OPT)}; 3 is numba's default)
 # (``docs/_static/reproduction/results.json``, key
 # ``scenarios/7.2/table1/uncertain_plant``, in rad: per link, then the
 # norm).  Across machines and optimisation levels round-off may change the
-# solver's steps; with ``rtol = 1e-6`` on states of order 0.01-1 the
-# integration error of :math:`q - \hat q` is near 1e-7 rad, 1e-4 of the
-# RMS, so we allow 1e-3 relative.
+# solver's steps, which moves these values by about their integration
+# error: running the reproduction's diagram with ``rtol = 1e-8`` instead of
+# the reproduction's 1e-6 changes them by less than 1e-6 relative, so we
+# allow 1e-5.
 PUBLISHED = {
     "ekf_conv": (0.0033353727670648488, 0.00404772123066315, 0.005244879279491476),
     "ekf_new": (0.0037373156014846426, 0.0033424502713253093, 0.00501393076551553),
@@ -195,7 +196,7 @@ for name in table:
     if not np.allclose(table[name], theirs, rtol=1e-9, atol=0.0):
         raise AssertionError(f"{name}: the example's Table 1 entry {table[name]} differs from "
                              f"the reproduction's {theirs} (rad)")
-    if not np.allclose(theirs, PUBLISHED[name], rtol=1e-3, atol=0.0):
+    if not np.allclose(theirs, PUBLISHED[name], rtol=1e-5, atol=0.0):
         raise AssertionError(f"{name}: the reproduction's Table 1 entry {theirs} no longer "
                              f"matches the published {PUBLISHED[name]} (rad)")
 
