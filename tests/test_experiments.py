@@ -11,6 +11,7 @@ tests pin down those findings too, so that a change that would overturn a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
@@ -134,14 +135,16 @@ def test_7_2_table1_rms_is_of_the_papers_order(s72):
         assert 1.37e-2 / 5 < value < 1.37e-2 * 5
 
 
-def test_7_2_new_state_ekf_is_cheaper_interpreted(s72):
-    # The new state with (47) is cheaper per evaluation; interpreted the margin is
-    # wide (measured ~0.55, paper 0.74; margin 0.9).  The compiled ratio (~0.8) is
-    # close to the run-to-run noise of a loaded machine and is not asserted.
-    assert s72.timing["interpreted"]["ratio_new_paper_to_conventional"] < 0.9
+def test_7_2_ekf_timing_is_recorded_for_every_kernel(s72):
+    # The ratio itself (claim 7.2-c) is a measurement of speed, which depends
+    # on the machine and its load: benchmarks/bench_ekf_timing.py measures it.
     for mode in ("interpreted", "compiled"):
         for case in ("conventional", "new_paper", "new_exact"):
             assert s72.timing[mode][case]["median_us"] > 0
+        ratio = s72.timing[mode]["ratio_new_paper_to_conventional"]
+        assert ratio == pytest.approx(s72.timing[mode]["new_paper"]["median_us"]
+                                      / s72.timing[mode]["conventional"]["median_us"],
+                                      rel=1e-12)
 
 
 def test_7_2_ekf_loop_with_printed_covariances_does_not_match_full_state(s72):
@@ -225,6 +228,22 @@ def test_results_are_json_with_every_top_level_key(section7):
 # -- pieces -------------------------------------------------------------------------------
 
 
+def test_quick_runs_take_the_path_of_the_full_reproduction(section7):
+    # The shortened settings differ from the full ones in the horizon and what
+    # depends on it only: same diagrams, fused and compiled, same solvers.
+    full = Section7Config()
+    differ = {f.name for f in dataclasses.fields(Section7Config)
+              if getattr(CFG, f.name) != getattr(full, f.name)}
+    assert differ == {"horizon", "disturbance_window", "variants", "timing_repeats",
+                      "criteria", "quick_mode"}
+    runs = section7[3].runs()
+    assert {"smc_do", "spc_ffc", "smc_eps10", "smc_rbf", "smc_rbf_ekf", "ekf_twin"} <= set(runs)
+    for key, run in runs.items():
+        assert run.fused, key
+        expected = full.solver_ekf if ("ekf" in key) else full.solver
+        assert run.solver["method"] == expected.method, key
+
+
 def test_quick_config_keeps_the_disturbance_inside_the_run():
     assert 0 < CFG.t_on < CFG.t_off < CFG.horizon - CFG.criteria.steady_window
     full = Section7Config()
@@ -293,6 +312,35 @@ def test_execute_validates_the_numba_level_and_leaves_the_environment_alone(monk
     assert "NUMBA_OPT" not in os.environ
     # this process's own level: no worker process, nothing to run
     assert execute([], CFG, numba_opt=numba_opt_level()).runs() == {}
+
+
+def test_worker_processes_give_the_results_of_this_process():
+    # The worker path of execute (spawned processes, tasks and results pickled
+    # across) on two real, short runs.  Interpreted, so that the workers need
+    # no compilation: the path under test is the process pool, not numba.
+    from fjctl.experiments.plan import RunRequest, Task, execute
+    from fjctl.experiments.runs import ControllerSpec
+
+    cfg = dataclasses.replace(CFG, horizon=0.2, disturbance_window=(0.05, 0.1),
+                              interpreted=("smc_do", "spc_ffc"))
+    tasks = [Task(kind, (RunRequest("tracking", ControllerSpec(kind)),), sections=("7.3",))
+             for kind in ("smc_do", "spc_ffc")]
+    finished: list[str] = []
+    pooled = execute(tasks, cfg, jobs=2, progress=_quiet,
+                     task_done=lambda task, cache: finished.append(task.name))
+    local = execute(tasks, cfg, jobs=1, progress=_quiet)
+    assert sorted(finished) == ["smc_do", "spc_ffc"]
+    assert set(pooled.runs()) == set(local.runs()) == {"smc_do", "spc_ffc"}
+    for key, here in local.runs().items():
+        there = pooled.runs()[key]
+        assert not there.fused and there.rhs_calls == here.rhs_calls > 0
+        np.testing.assert_array_equal(there.time, here.time)
+        assert set(there.signals) == set(here.signals)
+        for name, values in here.signals.items():
+            # same code, same inputs, same machine: identical to the last bit
+            np.testing.assert_array_equal(there.signals[name], values, err_msg=name)
+        # the runs moved: the disturbance acted inside the short horizon
+        assert np.abs(here.error()).max() > 1e-4
 
 
 def test_cpu_usage_counts_finished_child_processes():

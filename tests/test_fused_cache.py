@@ -166,18 +166,27 @@ def test_fusing_a_cached_structure_again_in_one_process_reuses_its_functions(
     assert second._eval_fn is first._eval_fn
 
 
-def test_a_new_structure_reuses_the_compiled_integrator_loop():
+def test_a_new_structure_reuses_the_compiled_integrator_loop(monkeypatch):
     # the loops take the evaluation as a function pointer: a second closed
     # loop compiles its own evaluation but not the solver's loop again
     from numba.core import event
 
+    from fjctl import fused as fused_module
     from fjctl.baselines import spc_ffc_controller
     from fjctl.closedloop import SolverSettings, simulate
     from fjctl.integrators import compiled_loop
-    from fjctl.smc import smc_controller
 
     robot = fjctl.models.paper_two_link()
-    simulate(closed_loop(robot, spc_ffc_controller(robot)), 0.01, solver=SolverSettings("BDF"))
+    first = simulate(closed_loop(robot, spc_ffc_controller(robot)), 0.01,
+                     solver=SolverSettings("BDF"))
+    assert first.fused and first.solver["compiled"]
+    loop_before = compiled_loop("BDF")
+    # Whatever other tests built in this process: with the memo of fused
+    # diagrams emptied and the on-disk cache off (level 0: no digest, no
+    # reuse of an imported module), the next diagram's evaluation is compiled
+    # afresh here, as that of a structure never seen before would be.
+    monkeypatch.setattr(fused_module, "_FUSED_CACHE", {})
+    monkeypatch.setattr("fjctl.fused._optimisation_level", lambda: 0)
     names: list[str] = []
 
     class Names(event.Listener):
@@ -191,12 +200,13 @@ def test_a_new_structure_reuses_the_compiled_integrator_loop():
     listener = Names()
     event.register("numba:compile", listener)
     try:
-        # a structure no other test builds: its evaluation is compiled here
-        loop = closed_loop(robot, smc_controller(robot, rbf=False, deta="dZ",
-                                                 saturation="sigmoid"))
-        simulate(loop, 0.01, solver=SolverSettings("BDF"))
+        second = simulate(closed_loop(robot, spc_ffc_controller(robot)), 0.01,
+                          solver=SolverSettings("BDF"))
     finally:
         event.unregister("numba:compile", listener)
-    assert "fused_eval" in names
-    assert not [n for n in names if "advance" in n], names
-    assert len(compiled_loop("BDF").signatures) == 1
+    assert "fused_eval" in names  # the evaluation was compiled ...
+    assert not [n for n in names if "advance" in n], names  # ... the step loop was not
+    assert compiled_loop("BDF") is loop_before
+    assert second.solver["compiled"] and second.rhs_calls == first.rhs_calls
+    # the fresh compilation computes what the first one did
+    np.testing.assert_allclose(second.states, first.states, rtol=1e-12, atol=0.0)

@@ -150,8 +150,8 @@ class Section7Config:
         None by default: the compiled loops are cached on disk, so their
         compilation (20-60 s) is paid once per machine, after which the
         baselines' 10 s runs take seconds instead of 10-40 s interpreted.
-        The shortened variant (:meth:`quick`) interprets the two baselines,
-        whose ~1e4 right-hand-side calls then cost less than a compilation.
+        The shortened variant (:meth:`quick`) keeps the default too, so
+        that it exercises the path of the full reproduction.
     timing_repeats : int
         Repeats of the EKF evaluation timing (medians reported).
     criteria : Table2Criteria
@@ -189,7 +189,9 @@ class Section7Config:
         to 1.5-2.0 s so that it and the recovery from its removal fall
         inside the shorter run, the steady-state window shortens to the
         last 0.5 s, the chattering window is ``[1, 1.5]`` s, the per-sample
-        variants are skipped and the timing has fewer repeats.
+        variants are skipped and the timing has fewer repeats.  Every run
+        takes the path of the full reproduction: the same diagrams, fused
+        and compiled, with the same solvers.
 
         Returns
         -------
@@ -201,7 +203,6 @@ class Section7Config:
             variants=False,
             timing_repeats=9,
             criteria=Table2Criteria(steady_window=0.5, deviation_after=0.5),
-            interpreted=("smc_do", "spc_ffc"),
             quick_mode=True,
         )
 
