@@ -28,7 +28,8 @@ feedback path.
 # explicit RK45 solver (the sampled noise puts 1000 kinks per second into
 # the right-hand side, at each of which BDF drops to first order), output
 # at 1 kHz.
-import timeit
+import functools
+import time
 
 import control as ct
 import matplotlib.pyplot as plt
@@ -129,26 +130,41 @@ axes[1].set_xlabel("t (s)")
 # machine.
 
 
-def evaluation_time(estimator, number=2000):
-    """Seconds per call of the filter's compiled right-hand side, best of five."""
-    block = estimator.block
-    update = block.kernels_for_fusion()[0]  # compiled when the diagram was fused
-    theta = block.pack(estimator.params)
-    x, u = block.x0, np.zeros(3 * n)
-    update(0.0, x, u, theta)
-    return min(timeit.repeat(lambda: update(0.0, x, u, theta), number=number, repeat=5)) / number
+def evaluation_times(estimators, number=2000, repeats=7):
+    """Seconds per call of each filter's compiled right-hand side.
+
+    CPU time of this thread, so that other processes on the machine do not
+    count; the filters take turns in every repeat, and each keeps its best.
+    """
+    calls = {}
+    for estimator in estimators:
+        block = estimator.block
+        update = block.kernels_for_fusion()[0]  # compiled when the diagram was fused
+        theta = block.pack(estimator.params)
+        x, u = block.x0, np.zeros(3 * n)
+        update(0.0, x, u, theta)
+        calls[estimator.name] = functools.partial(update, 0.0, x, u, theta)
+    best = dict.fromkeys(calls, np.inf)
+    for _ in range(repeats):
+        for name, call in calls.items():
+            start = time.thread_time()
+            for _ in range(number):
+                call()
+            best[name] = min(best[name], (time.thread_time() - start) / number)
+    return best
 
 
 t = resp.time
 q = signal(resp, "q").T
 print(f"{'':30s} {'RMS q_0 - q_hat_0':>18s} {'q_1 - q_hat_1':>14s} {'|q - q_hat|':>12s}"
       f" {'max |q_i - q_hat_i|':>20s}   {'one evaluation':>15s}")
-table, largest, times = {}, {}, {}
+table, largest = {}, {}
+# (fewer calls when numba's optimisation is off: each is much slower then)
+times = evaluation_times(filters.values(), number=2000 if int(numba.config.OPT) else 200)
 for label, estimator in filters.items():
     est = q - signal(resp, f"{estimator.name}_q_hat").T
     table[estimator.name] = np.append(rms(t, est), rms_norm(t, est))
     largest[estimator.name] = np.abs(est).max()
-    times[estimator.name] = evaluation_time(estimator)
     e1, e2, e = 1e2 * table[estimator.name]
     print(f"{label:30s} {e1:12.4f} e-2 {e2:10.4f} e-2 {e:8.4f} e-2"
           f" {1e3 * largest[estimator.name]:15.2f} mrad   {1e6 * times[estimator.name]:11.2f} us")
