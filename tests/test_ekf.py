@@ -379,3 +379,102 @@ def test_paper_jacobian_close_to_exact(runs):
     assert ddq_diff < 3e-6
     # Neither form is uniformly better here: (47) ends 8 % below the exact form.
     assert b["e_q"][-1] < 1.2 * a["e_q"][-1]
+
+
+# -- the covariance along a noisy closed loop, and its steady state ---------------------------
+
+
+@pytest.fixture(scope="module")
+def noisy_loop(robot):
+    """SMC with the new-state EKF (Q = R = P0 = I) on the 20 %-heavier plant, 0.3 s.
+
+    Position noise of 1 mrad and velocity noise of 10 mrad/s on the
+    measurements, a disturbance pulse at 0.1-0.2 s; the default (fused) path.
+    """
+    from fjctl.closedloop import closed_loop, simulate
+    from fjctl.signals import disturbance_pulse, measurement_noise
+    from fjctl.smc import smc_controller
+
+    loop = closed_loop(
+        robot, smc_controller(robot), plant=robot.perturbed(1.2, 1.2, 1.2),
+        estimator=ekf(robot, state="new"),
+        disturbance=disturbance_pulse(N, t_on=0.1, t_off=0.2),
+        noise=measurement_noise(N, 1e-3, duration=0.3, seed=11, velocity_amplitude=1e-2),
+    )
+    resp = simulate(loop, 0.3)
+    names = [s.name for s in loop.syslist]
+    offset = loop.state_offset[names.index("ekf")]
+    states = np.asarray(resp.states)
+    return resp, states[offset : offset + M4], states[offset + M4 : offset + M4 + NP]
+
+
+def test_covariance_stays_spd_along_a_noisy_closed_loop(robot, noisy_loop):
+    resp, xhat, p_states = noisy_loop
+    assert resp.time.size >= 300 and resp.time[-1] == pytest.approx(0.3)
+    # the loop is not at rest: the estimate moves and the measurements are noisy
+    assert np.abs(xhat[2 * N : 3 * N]).max() > 1e-2
+    P = covariance_matrix(p_states.T, M4)  # (samples, 8, 8)
+    # Only the upper triangle is a state, so P is symmetric by construction;
+    # what the Riccati flow (43) must preserve is definiteness.  Z and dZ are
+    # K times angles: P is compared in the units of angles, D^-1 P D^-1.
+    scale = np.r_[robot.K, robot.K, np.ones(2 * N)]
+    Ps = P / np.outer(scale, scale)
+    assert np.abs(Ps - np.swapaxes(Ps, 1, 2)).max() <= 1e-15 * np.abs(Ps).max()
+    eig = np.linalg.eigvalsh(Ps)
+    # at every output sample: positive, and far above the round-off level of
+    # the largest eigenvalue (measured smallest / largest: 4e-12)
+    assert np.all(np.isfinite(eig))
+    assert np.all(eig[:, 0] > 1e3 * np.finfo(float).eps * eig[:, -1])
+    np.linalg.cholesky(Ps)  # raises unless every sample is positive definite
+
+
+def _rest_jacobian(robot, state):
+    """F = df/dx of the filter's model at rest (x = 0, u = 0), by central differences."""
+    dynamics = (robot.kernels(jit=False).dynamics_conventional if state == "conventional"
+                else robot.kernels(jit=False).dynamics_new)
+    args = (robot.parameters, robot.K, robot.J, robot.scale)
+    scale = np.r_[robot.K, robot.K, np.ones(2 * N)] if state == "new" else np.ones(M4)
+    F = np.empty((M4, M4))
+    for i in range(M4):
+        h = np.zeros(M4)
+        h[i] = 1e-6 * scale[i]
+        F[:, i] = (dynamics(h, np.zeros(N), *args) - dynamics(-h, np.zeros(N), *args)) / (2 * h[i])
+    return F
+
+
+@pytest.mark.parametrize("state", ["conventional", "new"])
+def test_steady_covariance_at_rest_solves_the_riccati_equation(robot, state):
+    """At rest the EKF's Jacobians are constant, and (43) is the Riccati ODE
+
+    dP/dt = F P + P F^T + Q - P H^T R^-1 H P,
+
+    whose limit is the stabilising solution of the continuous algebraic
+    Riccati equation of (F^T, H^T, Q, R).  The filter block alone, fed the
+    rest measurement and zero torque, stays at xhat = 0 (G(0) = 0), so its
+    covariance follows exactly that ODE.
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.linalg import solve_continuous_are
+
+    from fjctl.ekf import physical_covariances
+
+    cov = physical_covariances(robot, state)
+    est = ekf(robot, state, "exact", Q=cov["Q"], R=cov["R"], P0=cov["P0"])
+    theta = est.block.pack(est.params)
+    u = np.zeros(3 * N)
+    H = np.zeros((2 * N, M4))
+    H[:, 2 * N :] = np.eye(2 * N)
+    F = _rest_jacobian(robot, state)
+    X = solve_continuous_are(F.T, H.T, cov["Q"], cov["R"])
+    # closed-loop filter dynamics F - X H^T R^-1 H decay at 10 /s (measured), so
+    # 4 s take the initial P0 - X below e^-80 of itself
+    rate = -np.linalg.eigvals(F - X @ H.T @ np.linalg.solve(cov["R"], H)).real.max()
+    assert rate > 5.0
+    sol = solve_ivp(lambda t, x: est.block.update(t, x, u, theta), (0.0, 4.0), est.x0,
+                    method="BDF", rtol=1e-10, atol=1e-12)
+    assert sol.success
+    assert np.all(sol.y[:M4] == 0.0)  # the state stays frozen at rest
+    P = covariance_matrix(sol.y[M4:, -1], M4)
+    # measured 3e-14 (conventional) and 1e-11 (new state) relative
+    assert np.linalg.norm(P - X) <= 1e-8 * np.linalg.norm(X)
+    assert np.linalg.norm(P - cov["P0"]) > 1e-2 * np.linalg.norm(X)  # it did move
