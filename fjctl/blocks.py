@@ -361,9 +361,11 @@ class KernelBlock:
         }
         if self.x0 is None:
             self.x0 = np.zeros(len(self.states))
+        self.x0 = as_float_array(self.x0, f"x0 of block {self.name!r}",
+                                 shape=(len(self.states),))
         if self.state_scale is None:
             self.state_scale = np.ones(len(self.states))
-        self.state_scale = np.asarray(self.state_scale, dtype=float)
+        self.state_scale = as_float_array(self.state_scale, f"state_scale of block {self.name!r}")
         if self.state_scale.shape != (len(self.states),) or np.any(self.state_scale <= 0):
             raise ValueError(f"state_scale of block {self.name!r} must be positive, one per state")
         bound = np.full(len(self.states), np.inf) if self.state_bound is None else self.state_bound

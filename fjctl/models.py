@@ -248,6 +248,8 @@ def custom_robot(
         if not isinstance(sym, sp.Symbol):
             # A string key would reach SymPy's parser (which evaluates text).
             raise TypeError(f"parameters keys must be sympy.Symbol objects, got {sym!r}")
+        if isinstance(value, sp.Basic) and value.is_number and value.is_real:
+            value = float(value)  # a SymPy constant such as sympy.pi
         params[sym] = as_float(value, f"parameters[{sym}]")
     arm = custom_arm(M, G, q, dq, C, name=name, parameters=tuple(params))
     # Joint parameters are checked before the (slow) code generation.

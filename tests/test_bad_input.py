@@ -146,6 +146,11 @@ SYMBOLIC_CASES = [
 ]
 
 
+def test_sympy_constants_are_accepted_as_parameter_values():
+    robot = _pendulum(M=[[A]], parameters={A: sp.pi}, name="bad_input_pi")
+    np.testing.assert_allclose(robot.M([0.3]), [[np.pi]], rtol=1e-15, atol=0)
+
+
 # --------------------------------------------------------------------------- inertia
 
 INERTIA_CASES = [
@@ -288,6 +293,12 @@ BLOCK_CASES = [
     ("block name dot", lambda: KernelBlock(name="a.b", states=[], inputs=[], outputs=["y"],
                                            output=lambda t, x, u, th: x), ValueError,
      "block name"),
+    ("block x0 string", lambda: KernelBlock(name="b", states=["s"], inputs=[], outputs=["y"],
+                                            output=lambda t, x, u, th: x, x0="zero"), TypeError,
+     "x0 of block 'b'"),
+    ("block x0 shape", lambda: KernelBlock(name="b", states=["s"], inputs=[], outputs=["y"],
+                                           output=lambda t, x, u, th: x, x0=[0.0, 1.0]),
+     ValueError, "x0 of block 'b' must have shape"),
     ("block output not callable", lambda: KernelBlock(name="b", states=[], inputs=[],
                                                       outputs=["y"], output=3), TypeError,
      "output of block"),
