@@ -43,7 +43,11 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    derive = sub.add_parser("derive", help="regenerate (or --check) the generated arm modules")
+    derive = sub.add_parser(
+        "derive", help="regenerate (or --check) the generated arm modules",
+        epilog="Exit status: 0 when done (with --check: every module is fresh); 1 with "
+        "--check when a module is stale or missing; 2 for an unknown model or bad "
+        "arguments.")
     derive.add_argument("models", nargs="*", help="built-in models (default: all)")
     derive.add_argument("--check", action="store_true",
                         help="only check that the committed modules are fresh (exit 1 if stale)")

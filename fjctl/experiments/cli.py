@@ -112,6 +112,11 @@ def add_commands(subparsers: Any) -> None:
         description="Simulate the scenarios of Section 7, write Figures 4-15 (PNG and PDF), "
         "tables.md (Tables 1 and 2 beside the paper's), results.json (every number with its "
         "settings) and report.md (each claim of Section 7 with a verdict).",
+        epilog="Exit status: 0 when every simulation ran and every output was written, "
+        "whatever the verdicts (a claim that does not reproduce is a result, not a "
+        "failure); 1 when a simulation or the writing of an output failed (the error is "
+        "printed and the rest abandoned); 2 for bad arguments, reported before any "
+        "simulation starts.",
     )
     rep.add_argument("--out", default="section7", help="output directory (default: section7)")
     rep.add_argument("--only", action="append", choices=SECTIONS,
