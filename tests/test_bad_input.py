@@ -45,8 +45,11 @@ from fjctl.smc import smc_controller
 from fjctl.symbolic import (
     christoffel_coriolis,
     custom_arm,
+    elastic_rhs,
+    flexible_joint_model,
     gravity_from_potential,
     potential_from_gravity,
+    slow_manifold,
 )
 
 ROBOT = models.paper_two_link()
@@ -141,6 +144,13 @@ SYMBOLIC_CASES = [
     ("G from potential, V string", lambda: gravity_from_potential("q0**2", Q1), TypeError, "V"),
     ("potential, q strings", lambda: potential_from_gravity([sp.sin(Q1[0])], ["q0"]), TypeError,
      "q must contain"),
+    ("slow manifold u_s string", lambda: slow_manifold(
+        flexible_joint_model(custom_arm([[1]], [0], Q1, DQ1)), ["u"]), TypeError, "u_s"),
+    ("elastic rhs Z shape", lambda: elastic_rhs(
+        flexible_joint_model(custom_arm([[1]], [0], Q1, DQ1)), sp.Matrix([1, 2]), [0]),
+     ValueError, "Z must have length 1"),
+    ("elastic rhs model", lambda: elastic_rhs("model", [0], [0]), TypeError, "model"),
+    ("flexible model arm", lambda: flexible_joint_model("arm"), TypeError, "arm"),
     ("christoffel, dq strings", lambda: christoffel_coriolis(sp.eye(1), Q1, ["dq0"]), TypeError,
      "dq must contain"),
 ]

@@ -16,6 +16,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .flexible import FlexibleJointModel
+from .mechanics import _sympy_matrix
 
 __all__ = [
     "elastic_rhs",
@@ -23,6 +24,19 @@ __all__ = [
     "slow_manifold",
     "slow_subsystem_acceleration",
 ]
+
+
+def _check_model(model: object) -> None:
+    if not isinstance(model, FlexibleJointModel):
+        raise TypeError(f"model must be a FlexibleJointModel, got {type(model).__name__}")
+
+
+def _column(value: object, n: int, name: str) -> sp.Matrix:
+    """A user vector as an ``(n, 1)`` SymPy column, never parsing text."""
+    col = _sympy_matrix(value, name)
+    if col.shape not in ((n, 1), (1, n)):
+        raise ValueError(f"{name} must have length {n}, got shape {col.shape}")
+    return col.reshape(n, 1)
 
 
 def _u_s(model: FlexibleJointModel) -> sp.Matrix:
@@ -51,8 +65,9 @@ def slow_manifold(model: FlexibleJointModel, u_s: sp.Matrix | None = None) -> sp
     sympy.Matrix, shape (n, 1)
         In ``q``, ``dq``, ``u_s`` and the parameters.
     """
+    _check_model(model)
     arm = model.arm
-    u_s = _u_s(model) if u_s is None else u_s
+    u_s = _u_s(model) if u_s is None else _column(u_s, model.n, "u_s")
     Minv = arm.M.inv()
     Jinv = model.J.inv()
     A = Minv + Jinv
@@ -76,6 +91,7 @@ def slow_subsystem_acceleration(model: FlexibleJointModel) -> tuple[sp.Matrix, s
     Their difference simplifies to zero (for any invertible ``J``; see
     ``tests/test_symbolic.py``).
     """
+    _check_model(model)
     arm = model.arm
     h_s = slow_manifold(model)
     from_10_11 = -arm.M.LUsolve(arm.C * model.dq + arm.G + h_s)
@@ -96,6 +112,8 @@ def elastic_rhs(model: FlexibleJointModel, Z: sp.Matrix, u: sp.Matrix) -> sp.Mat
     -------
     sympy.Matrix, shape (n, 1)
     """
+    _check_model(model)
+    Z, u = _column(Z, model.n, "Z"), _column(u, model.n, "u")
     arm = model.arm
     Minv = arm.M.inv()
     Jinv = model.J.inv()
@@ -120,6 +138,7 @@ def fast_subsystem_rhs(model: FlexibleJointModel) -> tuple[sp.Matrix, sp.Matrix]
     ``exact - fast`` simplifies to zero; the neglected term of the exact
     ``mu d^2 eta/dt^2`` is ``-mu d^2 h_s/dt^2``, of order ``mu``.
     """
+    _check_model(model)
     h_s = slow_manifold(model)
     eta, u_s, u_f = _eta(model), _u_s(model), _u_f(model)
     exact = elastic_rhs(model, h_s + eta, u_s + u_f) - elastic_rhs(model, h_s, u_s)
