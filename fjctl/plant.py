@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_float_array, as_name, check_bool
+from ._validate import as_float_array, as_int, as_name, check_bool
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .robot import FlexibleJointRobot
 
@@ -38,6 +38,7 @@ def plant_state_labels(n: int) -> list[str]:
     list of str
         ``4 n`` labels.
     """
+    n = as_int(n, "n", minimum=1)
     return indexed("q", n) + indexed("dq", n) + indexed("theta", n) + indexed("dtheta", n)
 
 

@@ -30,7 +30,7 @@ from fjctl.gains import (
     printed_fast_gains,
     stability_conditions,
 )
-from fjctl.plant import plant
+from fjctl.plant import plant, plant_state_labels
 from fjctl.reference import (
     Trajectory,
     paper_trajectory_74,
@@ -350,6 +350,7 @@ BLOCK_CASES = [
 
 FACTORY_CASES = [
     ("plant robot", lambda: plant("robot"), TypeError, "robot"),
+    ("plant labels n", lambda: plant_state_labels(2.0), TypeError, "n must be an integer"),
     ("plant x0 shape", lambda: plant(ROBOT, x0=np.zeros(3)), ValueError, "x0"),
     ("plant x0 string", lambda: plant(ROBOT, x0="rest"), TypeError, "x0"),
     ("plant name", lambda: plant(ROBOT, name="p.q"), ValueError, "name"),
