@@ -6,6 +6,8 @@ process) and short horizons; tolerances are stated where they are used.
 
 from __future__ import annotations
 
+import re
+
 import control as ct
 import numpy as np
 import pytest
@@ -363,17 +365,37 @@ def test_noise_without_estimator_and_duplicate_names_are_rejected():
         closed_loop(ROBOT, smc_controller(ROBOT, name="plant"))
 
 
-def test_non_finite_state_raises_simulation_error():
-    def out(t, x, u, params):
-        return np.full(2, np.nan) if t > 0.01 else np.zeros(2)
+def test_non_finite_derivative_raises_simulation_error_naming_the_time():
+    # dx/dt = 1 until t = 0.02 s, then NaN: no step past 0.02 s is accepted
+    # (the error estimate is NaN), the step collapses there and the failure
+    # names the time reached and the state (x = t, 0.02 there)
+    def deriv(t, x, u, params):
+        return np.array([np.nan if t >= 0.02 else 1.0])
 
-    nan_ctrl = ct.nlsys(None, out, inputs=["qd[0]", "qd[1]"], outputs=["u[0]", "u[1]"],
-                        name="nan_ctrl")
-    loop = closed_loop(ROBOT, nan_ctrl)
-    # python-control's static-signal iteration never settles on NaN and
-    # reports an algebraic loop; either way the simulation must not pass
-    with pytest.raises(SimulationError, match="non-finite|failed|algebraic loop"):
-        simulate(loop, 0.05)
+    nan_block = ct.nlsys(deriv, None, states=1, inputs=0, outputs=1, name="nan_block")
+    for method in ("RK45", "Radau"):
+        with pytest.raises(SimulationError) as info:
+            simulate(nan_block, 0.05, [0.0], solver=SolverSettings(method))
+        message = str(info.value)
+        assert "algebraic loop" not in message
+        match = re.search(r"at t = (\S+) s; largest state against its scale: "
+                          r"nan_block\.x\[0\] = (\S+),", message)
+        assert match, message
+        assert float(match[1]) == pytest.approx(0.02, rel=1e-4)
+        assert float(match[2]) == pytest.approx(0.02, rel=1e-4)
+
+
+def test_non_finite_output_raises_simulation_error_naming_the_time():
+    # a finite state whose output turns NaN at t = 0.02 s: the solver
+    # succeeds, and the check of the response names the first bad sample
+    def out(t, x, u, params):
+        return x if t < 0.0195 else x * np.nan
+
+    nan_out = ct.nlsys(lambda t, x, u, p: -x, out, states=1, inputs=0, outputs=1,
+                       name="nan_out")
+    with pytest.raises(SimulationError, match=r"non-finite state or output from "
+                                              r"t = 0\.02 s \(y\[0\]\)"):
+        simulate(nan_out, 0.05, [1.0])
 
 
 def test_simulate_validates_its_arguments():

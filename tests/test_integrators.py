@@ -13,8 +13,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from fjctl import integrators
 from fjctl.integrators import (
     CompiledBDF,
+    IntegrationLimits,
+    IntegrationStopped,
     compiled_method,
     dense_pattern,
     grouped_fd_jacobian,
@@ -273,3 +276,93 @@ def test_a_system_without_states_integrates_trivially(method):
     cls = compiled_method(_empty, method)
     got = solve_ivp(lambda t, x: None, (0, 1), np.zeros(0), method=cls, t_eval=[0.0, 0.5, 1.0])
     assert got.success and got.y.shape == (0, 3)
+
+
+# -- limits: state bounds and budgets, checked in the compiled loops ----------------------
+
+
+def _drive(solver):
+    """Step a solver to its end; returns the accepted times."""
+    times = [solver.t]
+    while solver.status == "running":
+        solver.step()
+        times.append(solver.t)
+    return np.array(times)
+
+
+@pytest.mark.parametrize("method", ["RK45", "BDF"])
+def test_a_state_bound_stops_at_the_first_accepted_step_beyond_it(method):
+    # Van der Pol from (0.5, 0): x0 grows to the limit cycle's amplitude 2;
+    # SciPy's accepted steps (the same steps) say where it first passes 1.5
+    kw = dict(rtol=1e-6, atol=1e-9)
+    ref = _scipy(_vdp, method, 1.0, (0, 20), [0.5, 0.0], None,
+                 jac=_vdp_jac if method == "BDF" else None, **kw)
+    first = int(np.argmax(np.abs(ref.y[0]) > 1.5))
+    cls = compiled_method(_vdp, method, [1.0], jacobian=_vdp_jac if method == "BDF" else None)
+    limits = IntegrationLimits(state_bound=np.array([1.5, np.inf]))
+    solver = cls(None, 0.0, [0.5, 0.0], 20.0, limits=limits, **kw)
+    with pytest.raises(IntegrationStopped) as info:
+        _drive(solver)
+    stop = info.value
+    assert (stop.reason, stop.index, stop.bound) == ("bound", 0, 1.5)
+    assert abs(stop.value) > 1.5
+    # the same step to round-off (which shifts the step sizes by ~1e-8 here)
+    np.testing.assert_allclose([stop.t, stop.value], [ref.t[first], ref.y[0, first]],
+                               rtol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["RK45", "BDF"])
+def test_the_evaluation_budget_counts_finite_difference_jacobians(method):
+    cls = compiled_method(_vdp, method, [1.0])  # BDF: forward differences, dense
+    free = cls(None, 0.0, [2.0, 0.0], 20.0, rtol=1e-6, atol=1e-9)
+    _drive(free)
+    # a dense 2 x 2 pattern is two groups: 1 + 2 evaluations per Jacobian
+    per_jacobian = 3 if method == "BDF" else 0
+    assert free.evaluations == free.nfev + per_jacobian * free.njev
+    budget = free.evaluations // 2
+    limited = cls(None, 0.0, [2.0, 0.0], 20.0, rtol=1e-6, atol=1e-9,
+                  limits=IntegrationLimits(max_rhs_calls=budget))
+    with pytest.raises(IntegrationStopped) as info:
+        _drive(limited)
+    stop = info.value
+    assert stop.reason == "rhs_calls" and stop.limit == budget
+    # stopped before the first step attempt past the budget: at most one
+    # attempt's evaluations over (RK45: 6; BDF: a Jacobian and 2 x 4 Newton)
+    assert budget <= stop.used <= budget + 12
+    assert 0 < stop.t < 20.0
+
+
+def test_returning_to_python_for_the_clock_changes_no_step(monkeypatch):
+    cls = compiled_method(_vdp, "BDF", [1.0], jacobian=_vdp_jac)
+    steady = cls(None, 0.0, [2.0, 0.0], 20.0, rtol=1e-6, atol=1e-9)
+    steady_calls = _drive(steady).size - 1
+    monkeypatch.setattr(integrators, "PAUSE_EVALUATIONS", 5)
+    paused = cls(None, 0.0, [2.0, 0.0], 20.0, rtol=1e-6, atol=1e-9)
+    paused_calls = _drive(paused).size - 1
+    # each call now returns after a step or two instead of up to 256 steps
+    assert paused_calls > 10 * steady_calls
+    assert (paused.nfev, paused.njev, paused.nlu) == (steady.nfev, steady.njev, steady.nlu)
+    np.testing.assert_array_equal(paused.y, steady.y)
+
+
+def test_the_wall_time_budget_is_checked_between_compiled_calls():
+    cls = compiled_method(_vdp, "RK45", [1.0])
+    solver = cls(None, 0.0, [2.0, 0.0], 1e4, rtol=1e-10, atol=1e-12,
+                 limits=IntegrationLimits(max_wall_time=1e-9))
+    with pytest.raises(IntegrationStopped, match="wall_time budget exhausted") as info:
+        _drive(solver)
+    assert info.value.used > 1e-9 and info.value.t < 1e4
+
+
+def test_limits_are_validated():
+    with pytest.raises(ValueError, match="state_bound must be positive"):
+        IntegrationLimits(state_bound=np.array([1.0, 0.0]))
+    with pytest.raises(ValueError, match="max_rhs_calls must be a positive integer"):
+        IntegrationLimits(max_rhs_calls=0)
+    with pytest.raises(ValueError, match="max_wall_time must be positive"):
+        IntegrationLimits(max_wall_time=-1.0)
+    cls = compiled_method(_vdp, "RK45", [1.0])
+    with pytest.raises(ValueError, match="state_bound must have 2 entries"):
+        cls(None, 0.0, [2.0, 0.0], 1.0, limits=IntegrationLimits(state_bound=np.ones(3)))
+    with pytest.raises(TypeError, match="limits must be IntegrationLimits"):
+        cls(None, 0.0, [2.0, 0.0], 1.0, limits={"max_rhs_calls": 10})
