@@ -207,7 +207,20 @@ def run_loop(
             system.jacobian(0.0, x0)
         target = system
     compile_time = time.perf_counter() - start
-    resp = simulate(target, horizon, x0, params=params, rate=rate, solver=solver, fused=fused)
+    # A loop that loses its links (the printed covariances of Section 7.3
+    # settle a link about 7 rad from its reference) is a result to record:
+    # joint angles may make four revolutions instead of simulate's default
+    # one, while the speed bounds and the budgets still stop a divergence.
+    bounds: dict[str, float] = {}
+    for sub in loop.syslist:
+        declared = getattr(getattr(sub, "block", None), "state_bound", None)
+        if declared is None:
+            continue
+        for lab, bound in zip(sub.state_labels, declared, strict=True):
+            if np.isfinite(bound) and lab.split("[", 1)[0] in ("q", "theta"):
+                bounds[f"{sub.name}.{lab}"] = 4.0 * float(bound)
+    resp = simulate(target, horizon, x0, params=params, rate=rate, solver=solver, fused=fused,
+                    bounds=bounds or None)
     labels = list(resp.output_labels)
     outputs = np.asarray(resp.outputs)
     groups: dict[str, list[int]] = {}
