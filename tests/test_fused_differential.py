@@ -202,3 +202,28 @@ def test_compare_reports_the_worst_entry_with_its_label():
     assert len(comparison.state_labels) == fused.nstates
     with pytest.raises(ValueError, match="x must have shape"):
         fused.compare(0.0, case.x0[:-1])
+
+
+@pytest.mark.slow
+def test_fused_diagrams_index_in_bounds():
+    """The EKF diagrams again, compiled with numba's bounds checking on.
+
+    An index past an array's end in a kernel or in the generated wiring
+    raises IndexError instead of reading a neighbour's memory.  A separate
+    process: bounds checking is fixed when numba compiles.
+    """
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1")
+    selection = "twin_ekf or gallery_ekf or three_link or random_diagrams"
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not slow",
+         "-k", selection, str(here / "test_fused_differential.py")],
+        cwd=here.parent, env=env, capture_output=True, text=True, timeout=3000,
+    )
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
+    assert " passed" in result.stdout and "failed" not in result.stdout
