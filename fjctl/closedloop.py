@@ -180,12 +180,16 @@ def closed_loop(
         value = given[label]
         if isinstance(value, ct.InputOutputSystem):
             have = _labels_by_base(value, which)
-            missing = [b for b in bases if len(have.get(b, [])) != robot.n]
-            if missing:
+            problems = [
+                f"{b} has {len(have[b])} signals, expected {robot.n}" if b in have
+                else f"{b} is missing"
+                for b in bases if len(have.get(b, [])) != robot.n
+            ]
+            if problems:
                 signals = ", ".join(f"{b}[0..{robot.n - 1}]" for b in bases)
                 raise ValueError(
-                    f"{label} must have {which} {signals}"
-                    f" for the {robot.n}-link robot; {value.name!r} lacks {missing} "
+                    f"{label} must have {which} {signals} for the {robot.n}-link robot; "
+                    f"in {value.name!r} {'; '.join(problems)} "
                     f"(its {which}: {getattr(value, which[:-1] + '_labels')})"
                 )
     if isinstance(plant, ct.InputOutputSystem) and len(

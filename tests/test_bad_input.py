@@ -561,7 +561,7 @@ CLOSED_LOOP_CASES = [
      "noise"),
     ("name", lambda: closed_loop(ROBOT, SMC, name=3), TypeError, "name"),
     ("controller without u", lambda: closed_loop(ROBOT, plant(ROBOT, name="p2")), ValueError,
-     "controller must have outputs u"),
+     "controller must have outputs u.*u is missing"),
     ("plant of another arm", lambda: closed_loop(ROBOT, SMC, plant=PLANT3), ValueError,
      "plant must have outputs"),
     ("plant robot of another arm", lambda: closed_loop(ROBOT, SMC, plant=models.three_link_arm()),

@@ -354,7 +354,7 @@ def test_wrong_signal_name_is_reported():
 
 def test_wrong_signal_size_is_reported():
     three = fjctl.models.three_link_arm()
-    with pytest.raises(ValueError, match="has 2 signals but smc.qd has 3"):
+    with pytest.raises(ValueError, match="in .smc. u has 3 signals, expected 2"):
         closed_loop(ROBOT, smc_controller(three))
 
 
