@@ -21,8 +21,9 @@ controller's ``u``; the disturbance block drives the plant's ``d_link`` and
 :func:`simulate` runs :func:`control.input_output_response` with solver
 settings chosen for the stiff elastic modes (``K = 1e4``), fuses the
 diagram into one compiled system when every block is an fjctl block, and
-raises :class:`SimulationError` when the solver fails or the state becomes
-non-finite.
+raises :class:`SimulationError` when a state leaves its bound (a diverging
+loop), a budget of evaluations or wall time runs out, the solver fails, or a
+state or output becomes non-finite.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ __all__ = [
 
 
 class SimulationError(RuntimeError):
-    """The solver failed, or the simulated state became non-finite."""
+    """The run diverged (a state beyond its bound, or non-finite), ran out of budget, or failed."""
 
 
 def _base(label: str) -> str:
@@ -409,8 +410,8 @@ class SolverSettings:
     side calls: the loops of ``fjctl reproduce`` need 500-75,000 per
     simulated second (the 10 s scenario above 2,600 with BDF and 31,600
     with RK45, the noisy EKF loop with per-sample covariances 75,300), so
-    the heaviest has a margin of 6.6, and a compiled run that exhausts the
-    budget stops within tens of seconds.  Its wall time may be ``600 + 120 T`` seconds, a guard
+    the heaviest has a margin of 6.6 and only a run whose steps have
+    collapsed reaches the budget.  Its wall time may be ``600 + 120 T`` seconds, a guard
     against hangs (interpreted blocks cost 10-100 times a compiled call)
     rather than a performance limit.
 
@@ -970,7 +971,12 @@ def _guarded(base: type, solvers: list[Any], limits: Any) -> type:
             solvers.append(self)
 
         def _step_impl(self) -> tuple[bool, str | None]:
-            success, message = super()._step_impl()
+            try:
+                success, message = super()._step_impl()
+            except ValueError as exc:
+                # SciPy's implicit methods factorise a Jacobian that a NaN
+                # derivative made non-finite (scipy.linalg's finiteness check)
+                raise RuntimeError(f"solver step failed: {exc}") from exc
             if success:
                 limits.check_state(float(self.t), self.y)
             return success, message

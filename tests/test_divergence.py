@@ -129,6 +129,16 @@ def test_huge_sliding_gains_raise_on_the_bounds_and_without_them_on_the_budget(l
     assert float(match[2]) < 0.2
 
 
+def test_the_evaluation_budget_of_a_solver_in_python_is_exact(loops):
+    # SciPy's RK45 on the fused system: every call goes through simulate's
+    # counter, which refuses the call after the budget
+    params = {"smc.eps_s": 1e6, "smc.B_s": 1e6}
+    settings = SolverSettings("RK45", compiled=False, max_rhs_calls=3000)
+    message = _raises_in_time(loops["nominal"], 0.2, params=params, bounds=False,
+                              solver=settings)
+    assert re.search(r"exhausted: 3000 evaluations .*max_rhs_calls = 3000\) by t = ", message)
+
+
 def test_the_wall_time_budget_stops_a_runaway_run(loops):
     params = {"smc.eps_s": 1e6, "smc.B_s": 1e6}
     settings = SolverSettings(max_wall_time=0.5)
