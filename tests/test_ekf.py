@@ -422,7 +422,7 @@ def test_covariance_stays_spd_along_a_noisy_closed_loop(robot, noisy_loop):
     assert np.abs(Ps - np.swapaxes(Ps, 1, 2)).max() <= 1e-15 * np.abs(Ps).max()
     eig = np.linalg.eigvalsh(Ps)
     # at every output sample: positive, and far above the round-off level of
-    # the largest eigenvalue (measured smallest / largest: 4e-12)
+    # the largest eigenvalue (measured smallest / largest: 5.6e-12)
     assert np.all(np.isfinite(eig))
     assert np.all(eig[:, 0] > 1e3 * np.finfo(float).eps * eig[:, -1])
     np.linalg.cholesky(Ps)  # raises unless every sample is positive definite
