@@ -606,8 +606,8 @@ def simulate(
     * **State bounds.**  Every accepted state is compared with its bound,
       ``|x| <= bound``: the bounds blocks declare
       (:attr:`fjctl.blocks.KernelBlock.state_bound`; the plant's are one
-      revolution, ``2 pi``, for ``q`` and ``theta``, and ``2 pi sqrt(K/J)``
-      for ``dq`` and ``dtheta``, see :func:`fjctl.plant.plant`), or those of
+      revolution, ``2 pi``, for ``q`` and ``theta``, and ``2 pi sqrt(K/J)``,
+      at least 100 rad/s, for ``dq`` and ``dtheta``, see :func:`fjctl.plant.plant`), or those of
       ``bounds``.  A non-finite state always stops the run.  The message
       names the time, the block, the state, its value and its bound.  The
       compiled solvers check in their step loop, SciPy's after each step.

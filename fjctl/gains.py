@@ -373,9 +373,12 @@ def inverse_mass_bound(
     Returns
     -------
     float
-        The largest ``sigma_max(M(q)^-1)`` found (a lower estimate of the true
-        supremum; for the paper's arm ``M`` depends on ``q_2`` only, so a few
-        thousand draws resolve it finely).
+        The largest ``sigma_max(M(q)^-1)`` found: over ``q`` as given, or,
+        by default, over the random draws and ``q = 0``, refined by a
+        bounded local search (L-BFGS-B) from the best few draws.  A lower
+        estimate of the true supremum, as any search is; the local search
+        makes it exact wherever the supremum is the local maximum next to
+        the best draws.
 
     Raises
     ------
@@ -393,12 +396,35 @@ def inverse_mass_bound(
         if not lo_hi[0] < lo_hi[1]:
             raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
         configs = rng.uniform(lo_hi[0], lo_hi[1], size=(count, robot.n))
+        if lo_hi[0] <= 0.0 <= lo_hi[1]:
+            # the hanging configuration, where an arm's inertia is often
+            # smallest (it is for the built-in arms)
+            configs = np.vstack([np.zeros(robot.n), configs])
     else:
         configs = as_float_array(q, "q")
         if configs.ndim != 2 or configs.shape[1] != robot.n or configs.shape[0] == 0:
             raise ValueError(f"q must have shape (N, {robot.n}), got {configs.shape}")
-    smallest = min(float(np.linalg.eigvalsh(robot.M(c))[0]) for c in configs)
+
+    def smallest_eigenvalue(c: np.ndarray) -> float:
+        return float(np.linalg.eigvalsh(robot.M(c))[0])
+
+    values = np.array([smallest_eigenvalue(c) for c in configs])
+    smallest = float(values.min())
+    if q is None:
+        # Random draws fall short of the supremum; a bounded local search
+        # from the best few draws closes the gap (lambda_min is smooth away
+        # from eigenvalue crossings).
+        from scipy.optimize import minimize
+
+        for start in configs[np.argsort(values)[:_REFINED_STARTS]]:
+            result = minimize(smallest_eigenvalue, start, method="L-BFGS-B",
+                              bounds=[(float(lo_hi[0]), float(lo_hi[1]))] * robot.n)
+            smallest = min(smallest, float(result.fun))
     return 1.0 / smallest
+
+
+#: Best random configurations that :func:`inverse_mass_bound` refines locally.
+_REFINED_STARTS = 4
 
 
 @dataclass(frozen=True)

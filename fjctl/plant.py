@@ -22,7 +22,11 @@ from ._validate import as_float_array, as_int, as_name, check_bool
 from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
 from .robot import FlexibleJointRobot
 
-__all__ = ["plant", "plant_state_labels"]
+__all__ = ["MIN_SPEED_BOUND", "plant", "plant_state_labels"]
+
+#: Smallest default divergence bound on the plant's speeds (rad/s): about
+#: 950 revolutions per minute of a link, beyond any manipulator's motion.
+MIN_SPEED_BOUND = 100.0
 
 
 def plant_state_labels(n: int) -> list[str]:
@@ -105,7 +109,8 @@ def plant(
         inertia, factors on ``M, C, G``).
         ``sys.block.state_bound`` holds the divergence bounds of
         :func:`fjctl.closedloop.simulate`: ``2 pi`` for ``q`` and ``theta``,
-        ``2 pi sqrt(K/J)`` for ``dq`` and ``dtheta``.
+        ``2 pi sqrt(K/J)``, and at least :data:`MIN_SPEED_BOUND`, for ``dq``
+        and ``dtheta``.
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
@@ -125,9 +130,11 @@ def plant(
     # link and motor angles (the arms are 2 pi-periodic, so a tracking loop
     # never needs more, and a joint past a full turn has lost its
     # reference), and for the speeds that revolution at the motor's elastic
-    # frequency sqrt(K/J) (160 times the fastest motion of the paper's loop).
+    # frequency sqrt(K/J) (160 times the fastest motion of the paper's loop),
+    # but never below MIN_SPEED_BOUND: a soft joint's low frequency says
+    # nothing about how fast its arm may legitimately move.
     turn = 2.0 * np.pi
-    speed = turn * np.sqrt(robot.K / robot.J)
+    speed = np.maximum(turn * np.sqrt(robot.K / robot.J), MIN_SPEED_BOUND)
     bound = np.concatenate([np.full(n, turn), speed, np.full(n, turn), speed])
     block = KernelBlock(
         name=name,

@@ -26,6 +26,7 @@ from fjctl.closedloop import (
     simulate,
 )
 from fjctl.fused import fuse
+from fjctl.plant import MIN_SPEED_BOUND
 from fjctl.signals import disturbance_pulse
 
 ROBOT = fjctl.models.paper_two_link()
@@ -97,9 +98,13 @@ def test_stiffness_1e_2_raises_on_a_motor_speed(loops):
     message = _raises_in_time(loops["stiffness"], 1.0)
     block, label, value, bound, t = _bound_trip(message)
     assert block == "plant" and label.startswith(("dtheta", "theta", "dq", "q"))
-    # a speed bound is 2 pi sqrt(K/J) with this robot's K = 1e-2, J = 0.1
+    # 2 pi sqrt(K/J) is only 2 rad/s with this robot's K = 1e-2, J = 0.1: the
+    # speed bound is the floor then, and an angle or a speed beyond it trips
+    assert TURN * np.sqrt(1e-2 / 0.1) < MIN_SPEED_BOUND
     if label.startswith("d"):
-        assert bound == pytest.approx(TURN * np.sqrt(1e-2 / 0.1), rel=1e-5)
+        assert bound == pytest.approx(MIN_SPEED_BOUND, rel=1e-5)
+    else:
+        assert bound == pytest.approx(TURN, rel=1e-5)
     assert abs(value) > bound and t < 1.0
 
 

@@ -693,3 +693,24 @@ def test_closed_loop_tracking_error_decreases(robot):
     early, late = e[:, T <= 0.05].max(axis=1), e[:, T >= 0.4].max(axis=1)
     assert np.all(late < 0.5 * early), (early, late)
     assert np.abs(resp.outputs[2:]).max() < 1e3
+
+
+def test_inverse_mass_bound_reaches_the_supremum_of_the_three_link_arm():
+    # An independent search: multi-start Nelder-Mead on lambda_min(M(q)) from
+    # a coarse grid.  The default bound must reach its optimum (random draws
+    # alone fell short by 0.3 %), and can never exceed it by more than the
+    # two searches' tolerances.
+    from scipy.optimize import minimize
+
+    arm = three_link_arm()
+
+    def lam(q):
+        return float(np.linalg.eigvalsh(arm.M(np.clip(q, -np.pi, np.pi)))[0])
+
+    grid = np.linspace(-np.pi, np.pi, 7)
+    starts = np.array(np.meshgrid(grid, grid, grid)).reshape(3, -1).T
+    best = min(lam(s) for s in starts)
+    best_start = starts[np.argmin([lam(s) for s in starts])]
+    best = min(best, minimize(lam, best_start, method="Nelder-Mead",
+                              options={"xatol": 1e-10, "fatol": 1e-14}).fun)
+    assert_allclose(GN.inverse_mass_bound(arm), 1.0 / best, rtol=1e-7)
