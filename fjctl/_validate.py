@@ -27,7 +27,6 @@ __all__ = [
     "as_name",
     "as_positive_vector",
     "as_seed",
-    "as_spd_matrix",
     "as_vector",
     "check_bool",
 ]
@@ -251,56 +250,4 @@ def as_positive_vector(value: Any, n: int, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a scalar or have length {n}, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)) or np.any(~(arr > 0)):
         raise ValueError(f"{name} must be positive and finite, got {arr}")
-    return arr
-
-
-def as_spd_matrix(value: Any, n: int, name: str, *, semidefinite: bool = False) -> np.ndarray:
-    """A symmetric positive (semi)definite ``n x n`` matrix.
-
-    A scalar ``s`` means ``s I`` and a length-``n`` vector a diagonal.
-
-    Parameters
-    ----------
-    value : float, array_like of shape (n,) or (n, n)
-        The matrix, its diagonal, or a multiple of the identity.
-    n : int
-        Size.
-    name : str
-        The argument's name.
-    semidefinite : bool
-        Accept positive semidefinite matrices (eigenvalues ``>= 0``).
-
-    Returns
-    -------
-    ndarray, shape (n, n)
-
-    Raises
-    ------
-    TypeError
-        For non-numeric input.
-    ValueError
-        For a wrong shape, non-finite entries, an asymmetric matrix (beyond
-        ``1e-10`` relative), or one that is not positive (semi)definite.
-    """
-    arr = as_float_array(value, name)
-    if arr.ndim == 0:
-        arr = np.eye(n) * float(arr)
-    elif arr.shape == (n,):
-        arr = np.diag(arr)
-    if arr.shape != (n, n):
-        raise ValueError(
-            f"{name} must be a scalar, a length-{n} diagonal or an {n} x {n} matrix, "
-            f"got shape {arr.shape}"
-        )
-    scale = max(float(np.max(np.abs(arr))), 1e-300)
-    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-10 * scale):
-        raise ValueError(f"{name} must be symmetric")
-    if semidefinite:
-        if np.min(np.linalg.eigvalsh(arr)) < -1e-12 * scale:
-            raise ValueError(f"{name} must be positive semidefinite")
-    else:
-        try:
-            np.linalg.cholesky(arr)
-        except np.linalg.LinAlgError:
-            raise ValueError(f"{name} must be positive definite") from None
     return arr

@@ -87,6 +87,10 @@ def _python_checked(
     theta_shapes: tuple[tuple[int, ...], ...], theta_labels: list[str],
 ) -> Callable[..., Any]:
     """``raw`` behind a Python check of the lengths of ``x``, ``u`` and ``theta``."""
+    # A block's theta is the tuple KernelBlock.pack made once per simulation
+    # (and validated then); checking the same tuple again on every
+    # right-hand-side call would cost more than a small kernel.
+    last_checked: list[Any] = [None]
 
     def checked(t: float, x: Any, u: Any, theta: Any) -> Any:
         for label, arr, expected in (("x", x, nx), ("u", u, nu)):
@@ -98,7 +102,9 @@ def _python_checked(
                                  f"got shape {arr.shape}")
             if arr.shape[0] != expected:
                 raise KernelArgumentError(where, label, expected, arr.shape[0])
-        _check_theta(where, theta, theta_shapes, theta_labels)
+        if theta is not last_checked[0]:
+            _check_theta(where, theta, theta_shapes, theta_labels)
+            last_checked[0] = theta
         return raw(t, x, u, theta)
 
     checked._fjctl_raw = raw  # type: ignore[attr-defined]

@@ -29,7 +29,6 @@ state or output becomes non-finite.
 from __future__ import annotations
 
 import difflib
-import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +37,7 @@ import control as ct
 import numpy as np
 import scipy.integrate
 
+from ._validate import as_float
 from .plant import plant as make_plant
 from .reference import Trajectory, paper_trajectory_74, reference_system
 from .robot import FlexibleJointRobot
@@ -368,13 +368,6 @@ _CALLS_BASE, _CALLS_PER_SECOND = 200_000, 500_000
 _WALL_BASE, _WALL_PER_SECOND = 600.0, 120.0
 
 
-def _real(value: Any, name: str) -> float:
-    """``value`` as a float, or TypeError naming ``name`` (strings and bools are no numbers)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
-    return float(value)
-
-
 @dataclass(frozen=True)
 class SolverSettings:
     """Integrator settings recorded with every simulation.
@@ -462,13 +455,13 @@ class SolverSettings:
             raise ValueError(
                 f"SolverSettings.method must be one of {sorted(_METHODS)}, got {self.method!r}"
             )
-        rtol = _real(self.rtol, "SolverSettings.rtol")
+        rtol = as_float(self.rtol, "SolverSettings.rtol", finite=False)
         if not (np.isfinite(rtol) and rtol > 0):
             raise ValueError(f"SolverSettings.rtol must be finite and positive, got {rtol!r}")
-        atol = _real(self.atol, "SolverSettings.atol")
+        atol = as_float(self.atol, "SolverSettings.atol", finite=False)
         if not (np.isfinite(atol) and atol >= 0):
             raise ValueError(f"SolverSettings.atol must be finite and non-negative, got {atol!r}")
-        max_step = _real(self.max_step, "SolverSettings.max_step")
+        max_step = as_float(self.max_step, "SolverSettings.max_step", finite=False)
         if not max_step > 0:
             raise ValueError(
                 f"SolverSettings.max_step must be positive (inf for none), got {max_step!r}"
@@ -490,7 +483,7 @@ class SolverSettings:
                 f"SolverSettings.max_rhs_calls must be positive, got {self.max_rhs_calls}"
             )
         if self.max_wall_time is not None:
-            wall = _real(self.max_wall_time, "SolverSettings.max_wall_time")
+            wall = as_float(self.max_wall_time, "SolverSettings.max_wall_time", finite=False)
             if not wall > 0:
                 raise ValueError(
                     f"SolverSettings.max_wall_time must be positive (inf for none), got {wall!r}"
@@ -798,11 +791,7 @@ def simulate(
     wall = time.perf_counter() - start
     if compiled:
         calls, jac_calls = int(solvers[-1].nfev), int(solvers[-1].njev)
-    record: dict[str, Any] = {}
-    rtol_used: Any = getattr(solvers[-1], "rtol", None) if solvers else None
-    if rtol_used is not None and np.ndim(rtol_used) == 0:
-        record["rtol"] = float(rtol_used)  # as the solver clamped it
-    record |= {
+    record: dict[str, Any] = {
         "max_rhs_calls": max_calls,
         "max_wall_time": max_wall,
         "state_bounds": {
@@ -826,11 +815,11 @@ _SCIPY_METHODS: dict[str, type] = {
 
 def _time_points(T: Any, rate: Any) -> np.ndarray:
     """The output times of :func:`simulate` from ``T`` and ``rate``, validated."""
-    rate_f = _real(rate, "rate")
+    rate_f = as_float(rate, "rate", finite=False)
     if not (np.isfinite(rate_f) and rate_f > 0):
         raise ValueError(f"rate must be a positive, finite sample rate (Hz), got {rate!r}")
     if np.ndim(T) == 0:
-        t_final = _real(T, "T")
+        t_final = as_float(T, "T", finite=False)
         if not np.isfinite(t_final) or t_final <= 0:
             raise ValueError(f"T must be a positive final time or an array of times, got {T!r}")
         samples = int(round(t_final * rate_f)) + 1
@@ -943,7 +932,7 @@ def _state_bounds(sys: ct.InputOutputSystem, bounds: Any, names: list[str]) -> n
                     f"({blocks}), a block and state base ({bases[:8]}{more}) "
                     "or a block and state label (such as 'plant.q[0]')"
                 )
-            bound = _real(value, f"bounds[{key!r}]")
+            bound = as_float(value, f"bounds[{key!r}]", finite=False)
             if not bound > 0:
                 raise ValueError(f"bounds[{key!r}] must be positive (inf for none), got {value!r}")
             out[rows] = bound
@@ -965,11 +954,7 @@ def _guarded(base: type, solvers: list[Any], limits: Any) -> type:
     are checked in the right-hand side :func:`simulate` passes.
     """
 
-    class Guarded(base):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            solvers.append(self)
-
+    class Guarded(_recording(base, solvers)):  # type: ignore[misc]
         def _step_impl(self) -> tuple[bool, str | None]:
             try:
                 success, message = super()._step_impl()

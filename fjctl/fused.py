@@ -79,7 +79,7 @@ def _evaluation_order(
 def _generate_source(
     sys: ct.InterconnectedSystem, blocks: list[KernelBlock], one_pass: list[bool]
 ) -> str:
-    """Python source of ``fused_eval`` (derivative and outputs) and ``fused_jac``.
+    """Python source of ``fused_core``, ``fused_eval`` (derivative and outputs) and ``fused_jac``.
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
@@ -226,7 +226,7 @@ def _generate_source(
     return source
 
 
-#: Names of the generated functions that hand out borrowed views.
+#: The intrinsic through which generated code takes borrowed views.
 _BORROWING = "_data_pointer"
 
 
@@ -475,10 +475,10 @@ _COMPILED_FUNCTIONS = ("fused_core", "fused_eval", "fused_jac")
 
 
 #: Relative difference allowed between a fused and an interpreted evaluation.
-#: Both run the same compiled kernels on the same inputs; they differ only
-#: where the wiring sums three or more signals in another order (python-control
-#: multiplies by the connection matrix), an error of a few ulps of the sum that
-#: the kernels propagate.  A difference is measured against the largest
+#: Both run the same compiled kernels; they differ only in how the wiring forms
+#: the blocks' inputs (python-control multiplies by the connection matrix, the
+#: fused code adds the connected signals one by one), by a few ulps of an input
+#: that the kernels propagate.  A difference is measured against the largest
 #: magnitude in its group (one block's state derivative; the outputs that share
 #: a base name), the normwise form that covers cancellation inside a kernel.
 FUSED_RTOL = 1e-12

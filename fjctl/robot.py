@@ -122,8 +122,8 @@ class FlexibleJointRobot:
     def _check_inertia(self) -> None:
         """ValueError unless ``M(q)`` is symmetric positive definite where sampled.
 
-        ``M`` is checked (Cholesky factorisation, and the ratio of its
-        extreme eigenvalues against :data:`INERTIA_CONDITION`) at ``q = 0``
+        ``M`` is checked (finite, symmetric, and the ratio of its extreme
+        eigenvalues above :data:`INERTIA_CONDITION`) at ``q = 0``
         and at :data:`INERTIA_SAMPLES` configurations drawn uniformly from
         ``[-pi, pi]^n`` by ``numpy.random.default_rng(0)``.  An inertia matrix
         of a revolute arm is ``2 pi``-periodic in each joint, so this box
@@ -151,12 +151,8 @@ class FlexibleJointRobot:
             if not np.allclose(Mq, Mq.T, rtol=1e-10, atol=0.0):
                 raise ValueError(f"{self.name}: the inertia matrix M(q) is not symmetric {where}")
             eig = np.linalg.eigvalsh(Mq)
-            try:
-                np.linalg.cholesky(Mq)
-                ok = eig[0] > INERTIA_CONDITION * eig[-1]
-            except np.linalg.LinAlgError:
-                ok = False
-            if not ok:
+            # eig[0] <= eig[-1], so this also fails for eig[-1] <= 0
+            if not eig[0] > INERTIA_CONDITION * eig[-1]:
                 raise ValueError(
                     f"{self.name}: the inertia matrix M(q) must be positive definite, but "
                     f"{where} its eigenvalues are {eig}; check the masses, inertias and "

@@ -344,9 +344,9 @@ def _layout(
     keys += list(_RBF_F_KEYS) if (fast and use_rbf) else []
     keys += [_TAU_KEY] if (fast and filtered) else []
     keys += list(_LEAK_S_KEYS) if (slow and use_rbf) else []
-    keys += [_BOUND_S_KEY] if (slow and use_rbf and bounded_s) else []
+    keys += [_BOUND_S_KEY] if (slow and bounded_s) else []
     keys += list(_LEAK_F_KEYS) if (fast and use_rbf) else []
-    keys += [_BOUND_F_KEY] if (fast and use_rbf and bounded_f) else []
+    keys += [_BOUND_F_KEY] if (fast and bounded_f) else []
     return tuple(keys)
 
 
@@ -773,7 +773,7 @@ def slow_smc(
     kind = saturation_code(saturation)
     n, use_rbf = robot.n, rbf is not None
     robust = _check_adaptation(adaptation, "adaptation", use_rbf)
-    bounded = use_rbf and robust.bounded
+    bounded = robust.bounded  # _check_adaptation refuses a bound without RBF
     params = _gain_vectors(n, A_s=A_s, B_s=B_s, eps_s=eps_s, sat_factor_s=saturation_factor)
     if rbf is not None:
         params.update(_rbf_params(rbf, n, "s"))
@@ -891,7 +891,7 @@ def fast_smc(
     filtered = _check_deta(deta)
     n, use_rbf = robot.n, rbf is not None
     robust = _check_adaptation(adaptation, "adaptation", use_rbf)
-    bounded = use_rbf and robust.bounded
+    bounded = robust.bounded  # _check_adaptation refuses a bound without RBF
     b_f = as_positive_vector(B_f, n, "B_f")
     params = _gain_vectors(
         n, A_f=A_f, eps_prime=eps_prime, K_p=K_p, K_d=K_d, sat_factor_f=saturation_factor
@@ -1031,7 +1031,7 @@ def smc_controller(
     n, use_rbf = robot.n, check_bool(rbf, "rbf")
     robust_s = _check_adaptation(adaptation_s, "adaptation_s", use_rbf)
     robust_f = _check_adaptation(adaptation_f, "adaptation_f", use_rbf)
-    bounded_s, bounded_f = use_rbf and robust_s.bounded, use_rbf and robust_f.bounded
+    bounded_s, bounded_f = robust_s.bounded, robust_f.bounded
     params = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
     params["sat_factor_s"] = gains.diagonal("saturation_factor", n)
     params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})

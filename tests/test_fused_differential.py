@@ -22,6 +22,7 @@ from __future__ import annotations
 import ast
 import gc
 import platform
+import re
 
 import numpy as np
 import pytest
@@ -30,10 +31,12 @@ from diagram_catalogue import CATALOGUE, Case, random_diagram
 import fjctl
 from fjctl.fused import (
     FUSED_RTOL,
+    FusedComparison,
     FusedSystem,
     FusionError,
     _check_borrowing_invariant,
     _generate_source,
+    _relative_error,
     fuse,
 )
 
@@ -185,8 +188,13 @@ def test_simulate_refuses_a_fused_system_that_disagrees_with_its_diagram():
         return dx, y
 
     fused._eval_fn = off_by_a_bit
+    x0 = fjctl.closed_loop_x0(case.diagram)
+    fused._update_params({})
+    label = fused.output_labels[int(np.argmax(np.abs(good(0.0, x0, np.zeros(0),
+                                                          fused._thetas)[1])))]
+    expected = rf"differ at t = 0 s: output {re.escape(repr(label))}"
     try:
-        with pytest.raises(FusionError, match=r"output .* differ|differ at t = 0 s"):
+        with pytest.raises(FusionError, match=expected):
             fjctl.simulate(fused, 0.01)
     finally:
         fused._eval_fn = good
@@ -194,12 +202,30 @@ def test_simulate_refuses_a_fused_system_that_disagrees_with_its_diagram():
     assert resp.fused
 
 
-def test_compare_reports_the_worst_entry_with_its_label():
+def test_a_comparison_reports_the_worst_entry_with_its_label():
+    # two blocks' derivatives: the second block's entry "b[0]" is off by 1e-9
+    # of its block's largest magnitude (2.0), the first block's by 1e-14
+    fused = np.array([1.0 + 1e-14, 2.0, 2.0 - 2e-9])
+    reference = np.array([1.0, 2.0, 2.0])
+    error = _relative_error(fused, reference, np.array([0, 1, 1]))
+    np.testing.assert_allclose(error, [1e-14, 0.0, 1e-9], rtol=1e-3)
+    comparison = FusedComparison(
+        t=0.25, rhs=fused, rhs_interpreted=reference, rhs_error=error,
+        outputs=np.zeros(0), outputs_interpreted=np.zeros(0), output_error=np.zeros(0),
+        state_labels=["a[0]", "b[0]", "b[1]"], output_labels=[],
+    )
+    assert comparison.max_error == pytest.approx(1e-9, rel=1e-3)
+    message = comparison.mismatch(FUSED_RTOL)
+    assert message is not None and "t = 0.25 s" in message and "'b[1]'" in message
+    assert comparison.mismatch(1e-8) is None
+    # NaN against NaN agrees, NaN against a number does not
+    both = _relative_error(np.array([np.nan, np.nan]), np.array([np.nan, 1.0]), np.array([0, 0]))
+    assert both[0] == 0.0 and both[1] == np.inf
+
+
+def test_compare_checks_the_state_shape():
     case = CATALOGUE["closed_loop_smc_rbf"]()
     fused = fuse(case.diagram)
-    comparison = fused.compare(0.0, case.x0)
-    assert comparison.max_error <= FUSED_RTOL
-    assert len(comparison.state_labels) == fused.nstates
     with pytest.raises(ValueError, match="x must have shape"):
         fused.compare(0.0, case.x0[:-1])
 

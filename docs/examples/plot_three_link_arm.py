@@ -31,18 +31,19 @@ print(report)
 # The conditions hold for this arm: every margin is positive.  (57) is the
 # one that depends on the inertia, through :math:`\sigma_{max}(M(q)^{-1})`
 # over the workspace, which :func:`~fjctl.gains.inverse_mass_bound`
-# estimates from sampled configurations.  We take the larger of that
-# estimate and the value at the hanging configuration,
-# :math:`1/\lambda_{min}(M(0))`; with it, (57) reads
+# estimates from sampled configurations, the hanging one among them, refined
+# by a local search: the estimate is at least
+# :math:`1/\lambda_{min}(M(0))`.  With it, (57) reads
 # :math:`B_s B_f A_f^2 > \sigma_{max}^2` for the scalar gains of Section 7,
 # and we check by hand that it holds by more than three orders of magnitude.
 at_rest = 1.0 / np.linalg.eigvalsh(arm.M(np.zeros(3))).min()
-worst = max(report.sigma_max_minv, at_rest)
+bound = report.sigma_max_minv
 lhs_57 = float(PAPER_GAINS.B_s) * float(PAPER_GAINS.B_f) * float(PAPER_GAINS.A_f) ** 2
-print(f"sigma_max(M(0)^-1) = {at_rest:.4g}; (57): {lhs_57:.3g} against {worst**2:.3g}")
-if not (report.all_hold and lhs_57 > 1e3 * worst**2):
-    raise AssertionError(f"stability conditions for the arm: margins {report.margins}; (57) "
-                         f"{lhs_57:.4g} against sigma_max^2 = {worst**2:.4g}")
+print(f"sigma_max(M(0)^-1) = {at_rest:.4g}; (57): {lhs_57:.3g} against {bound**2:.3g}")
+if not (report.all_hold and bound >= at_rest * (1 - 1e-12) and lhs_57 > 1e3 * bound**2):
+    raise AssertionError(f"stability conditions for the arm: margins {report.margins}; bound "
+                         f"{bound:.4g} against {at_rest:.4g} at rest; (57) {lhs_57:.4g} "
+                         f"against sigma_max^2 = {bound**2:.4g}")
 
 # %%
 # Closed loop
@@ -50,7 +51,8 @@ if not (report.all_hold and lhs_57 > 1e3 * worst**2):
 # A 0.5 Hz sinusoid of 0.3, 0.4 and 0.5 rad on the three joints, from rest at
 # the hanging configuration; the plant is 20 % heavier than the controller's
 # model, as in the paper.
-reference = sinusoid([0.3, 0.4, 0.5], frequency_hz=0.5, phase=0.0)
+amplitude = np.array([0.3, 0.4, 0.5])
+reference = sinusoid(amplitude, frequency_hz=0.5, phase=0.0)
 loop = closed_loop(
     arm,
     smc_controller(arm),
@@ -81,7 +83,6 @@ print("max |e| over 0.5-1.0 s (mrad):", np.round(1e3 * late, 3))
 # %%
 # After the first half second every joint tracks its sinusoid to within
 # 0.5 % of its amplitude; we check it:
-amplitude = np.array([0.3, 0.4, 0.5])
 if not np.all(late < 0.005 * amplitude):
     raise AssertionError(f"max |e| over 0.5-1.0 s {late} rad is not within 0.5 % of the "
                          f"amplitudes {amplitude} rad")
