@@ -43,34 +43,16 @@ def _windows(t):
 def simulate_soak(horizon: float, out: Path) -> None:
     """Build the loop as the reproduction does, simulate both laws, save the traces."""
     from fjctl.closedloop import simulate
-    from fjctl.ekf import ekf
     from fjctl.experiments.config import Section7Config
-    from fjctl.experiments.loops import full_state_loop, loop_x0
-    from fjctl.experiments.runs import PROPOSED_EKF, ekf_covariances
+    from fjctl.experiments.runs import ControllerSpec, tracking_loop
     from fjctl.fused import fuse
     from fjctl.models import paper_two_link
-    from fjctl.reference import paper_trajectory_74
-    from fjctl.signals import disturbance_pulse, measurement_noise
-    from fjctl.smc import smc_controller
 
     cfg = Section7Config(horizon=horizon)
     robot = paper_two_link()
     n = robot.n
-    trajectory = paper_trajectory_74()
-    controller = smc_controller(robot, rbf=True, deta="filtered")
-    name, state, jacobian = PROPOSED_EKF
-    Q, R, _ = ekf_covariances(cfg, n, "per_sample")
-    estimator = ekf(robot, state, jacobian, Q=Q, R=R, P0=None, name=name)
-    loop = full_state_loop(
-        robot, controller, robot.perturbed(*[cfg.uncertainty] * 3), trajectory,
-        disturbance=disturbance_pulse(n, link=cfg.d_link, motor=cfg.d_motor, t_on=cfg.t_on,
-                                      t_off=cfg.t_off),
-        estimator=estimator,
-        noise=measurement_noise(n, cfg.noise_amplitude, duration=horizon, seed=cfg.seed),
-    )
-    zeros = np.zeros(n)
-    x0 = loop_x0(loop, controller, trajectory,
-                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    loop, x0, solver, _ = tracking_loop(cfg, robot, ControllerSpec("smc", rbf=True), with_ekf=True,
+                                   reading="per_sample")
     start = time.perf_counter()
     system = fuse(loop)
     system._update_params({})
@@ -85,7 +67,7 @@ def simulate_soak(horizon: float, out: Path) -> None:
 
     for key, params in (("paper", {}), ("robust", ROBUST)):
         start = time.perf_counter()
-        resp = simulate(system, horizon, x0, params=params, solver=cfg.solver_ekf, rate=cfg.rate)
+        resp = simulate(system, horizon, x0, params=params, solver=solver, rate=cfg.rate)
         X = np.asarray(resp.states)
         outputs = dict(zip(resp.output_labels, np.asarray(resp.outputs), strict=True))
         saved.update({

@@ -17,10 +17,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import control as ct
 import numpy as np
 
 from ..baselines import smc_do_controller, spc_ffc_controller, spc_ffc_default_gains
 from ..blocks import KernelSystem
+from ..closedloop import SolverSettings
 from ..ekf import ekf
 from ..gains import PAPER_GAINS, gain_names
 from ..reference import Trajectory, paper_trajectory_74, paper_trajectory_75
@@ -37,6 +39,7 @@ __all__ = [
     "EKF_VARIANTS",
     "ekf_comparison_run",
     "ekf_covariances",
+    "tracking_loop",
     "tracking_run",
 ]
 
@@ -186,6 +189,69 @@ def _noise_record(cfg: Section7Config) -> dict[str, Any]:
             "sample_rate_hz": 1000.0, "between_samples": "linear interpolation"}
 
 
+def tracking_loop(
+    cfg: Section7Config,
+    robot: FlexibleJointRobot,
+    spec: ControllerSpec,
+    *,
+    with_ekf: bool = False,
+    reading: str = "printed",
+) -> tuple[ct.InterconnectedSystem, np.ndarray, SolverSettings, dict[str, Any]]:
+    """The diagram of a tracking run (:func:`tracking_run`), before it is simulated.
+
+    Parameters
+    ----------
+    cfg : Section7Config
+        Scenario settings.
+    robot : FlexibleJointRobot
+        The nominal robot.
+    spec : ControllerSpec
+        The controller.
+    with_ekf : bool
+        Feed the controller from the new-state EKF with (47), which sees the
+        motor states with seeded position noise.
+    reading : {"printed", "per_sample"}
+        Covariances of the EKF (:func:`ekf_covariances`).
+
+    Returns
+    -------
+    loop : control.InterconnectedSystem
+        The closed loop on (74) with uncertainty and disturbances.
+    x0 : ndarray
+        Its initial state (arm at rest, the SMC filter at ``h_s(0)``).
+    solver : SolverSettings
+        The settings the reproduction simulates it with.
+    settings : dict
+        The run's JSON record.
+    """
+    n = robot.n
+    trajectory = paper_trajectory_74()
+    controller = spec.build(robot)
+    estimator = noise = None
+    settings = _common_settings(cfg, "(74)", cfg.uncertainty)
+    settings["controller"] = spec.record(robot)
+    settings["disturbance"] = {"d1_link_side_Nm": cfg.d_link, "d2_motor_side_Nm": cfg.d_motor,
+                               "window_s": [cfg.t_on, cfg.t_off]}
+    if with_ekf:
+        name, state, jac = PROPOSED_EKF
+        Q, R, cov = ekf_covariances(cfg, n, reading)
+        estimator = ekf(robot, state, jac, Q=Q, R=R, P0=None, name=name)  # type: ignore[arg-type]
+        noise = _noise(cfg, n, cfg.horizon)
+        settings["estimator"] = {"state": state, "jacobian": jac, **cov,
+                                 "xhat0": "true initial state (zeros)"}
+        settings["noise"] = _noise_record(cfg)
+        solver = cfg.solver_ekf
+    else:
+        settings["estimator"] = None
+        solver = cfg.solver
+    loop = full_state_loop(robot, controller, robot.perturbed(*[cfg.uncertainty] * 3), trajectory,
+                           disturbance=_disturbance(cfg, n), estimator=estimator, noise=noise)
+    zeros = np.zeros(n)
+    x0 = loop_x0(loop, controller, trajectory,
+                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    return loop, x0, solver, settings
+
+
 def tracking_run(
     cache: RunCache,
     cfg: Section7Config,
@@ -227,31 +293,8 @@ def tracking_run(
     cached = cache.get(key)
     if cached is not None:
         return cached
-    n = robot.n
-    trajectory = paper_trajectory_74()
-    controller = spec.build(robot)
-    estimator = noise = None
-    settings = _common_settings(cfg, "(74)", cfg.uncertainty)
-    settings["controller"] = spec.record(robot)
-    settings["disturbance"] = {"d1_link_side_Nm": cfg.d_link, "d2_motor_side_Nm": cfg.d_motor,
-                               "window_s": [cfg.t_on, cfg.t_off]}
-    if with_ekf:
-        name, state, jac = PROPOSED_EKF
-        Q, R, cov = ekf_covariances(cfg, n, reading)
-        estimator = ekf(robot, state, jac, Q=Q, R=R, P0=None, name=name)  # type: ignore[arg-type]
-        noise = _noise(cfg, n, cfg.horizon)
-        settings["estimator"] = {"state": state, "jacobian": jac, **cov,
-                                 "xhat0": "true initial state (zeros)"}
-        settings["noise"] = _noise_record(cfg)
-        solver = cfg.solver_ekf
-    else:
-        settings["estimator"] = None
-        solver = cfg.solver
-    loop = full_state_loop(robot, controller, robot.perturbed(*[cfg.uncertainty] * 3), trajectory,
-                           disturbance=_disturbance(cfg, n), estimator=estimator, noise=noise)
-    zeros = np.zeros(n)
-    x0 = loop_x0(loop, controller, trajectory,
-                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    loop, x0, solver, settings = tracking_loop(cfg, robot, spec, with_ekf=with_ekf,
+                                               reading=reading)
     label = spec.label + ("+EKF" if with_ekf else "")
     label += " (Q, R per 1 ms sample)" if key.endswith("_per_sample") else ""
     fused = with_ekf or spec.kind not in cfg.interpreted
