@@ -305,16 +305,17 @@ def weight_labels(base: str, n: int, m: int) -> list[str]:
     return [f"{base}[{i},{j}]" for i in range(n) for j in range(m)]
 
 
-def _positive(value: ArrayLike, name: str) -> FloatArray:
-    """`value` as a read-only float array (scalar or 1-D), positive and finite."""
+def _positive(value: ArrayLike, name: str, *, allow_zero: bool = False) -> FloatArray:
+    """`value` as a read-only float array (scalar or 1-D), positive (or >= 0) and finite."""
+    sign = "non-negative" if allow_zero else "positive"
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive finite scalar or 1-D array") from None
+        raise ValueError(f"{name} must be a {sign} finite scalar or 1-D array") from None
     if arr.ndim > 1 or arr.size == 0:
         raise ValueError(f"{name} must be a scalar or a 1-D array, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{name} must be positive and finite, got {arr}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0 if allow_zero else arr <= 0):
+        raise ValueError(f"{name} must be {sign} and finite, got {arr}")
     arr.setflags(write=False)
     return arr
 
@@ -478,20 +479,6 @@ class RBFConfig:
         return hash(tuple((a.shape, a.tobytes()) for a in arrays))
 
 
-def _nonnegative(value: ArrayLike, name: str) -> FloatArray:
-    """`value` as a read-only float array (scalar or 1-D), non-negative and finite."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a non-negative finite scalar or 1-D array") from None
-    if arr.ndim > 1 or arr.size == 0:
-        raise ValueError(f"{name} must be a scalar or a 1-D array, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"{name} must be non-negative and finite, got {arr}")
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True, eq=False)
 class RobustAdaptation:
     """Robust modifications of the adaptation law (35), beyond the paper.
@@ -546,8 +533,8 @@ class RobustAdaptation:
     weight_bound: ArrayLike | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "sigma", _nonnegative(self.sigma, "sigma"))
-        object.__setattr__(self, "sigma_e", _nonnegative(self.sigma_e, "sigma_e"))
+        object.__setattr__(self, "sigma", _positive(self.sigma, "sigma", allow_zero=True))
+        object.__setattr__(self, "sigma_e", _positive(self.sigma_e, "sigma_e", allow_zero=True))
         if self.weight_bound is not None:
             object.__setattr__(
                 self, "weight_bound", _positive(self.weight_bound, "weight_bound")

@@ -587,11 +587,7 @@ def _check_deta(deta: Any) -> bool:
 
 def _gain_vectors(n: int, **gains: Any) -> dict[str, FloatArray]:
     """Each gain as a positive, finite shape-(n,) diagonal (ValueError names it)."""
-    # Errors name the factory's argument, not the parameter key it fills.
-    argument = {"tau_f": "filter_time_constant"}
-    return {
-        key: as_positive_vector(value, n, argument.get(key, key)) for key, value in gains.items()
-    }
+    return {key: as_positive_vector(value, n, key) for key, value in gains.items()}
 
 
 def _rbf_params(rbf: RBFConfig, n: int, suffix: str) -> dict[str, FloatArray]:
@@ -901,7 +897,7 @@ def fast_smc(
         params.update(_rbf_params(rbf, n, "f"))
         states += weight_labels("W_f", n, rbf.nodes)
     if filtered:
-        params.update(_gain_vectors(n, tau_f=filter_time_constant))
+        params["tau_f"] = as_positive_vector(filter_time_constant, n, "filter_time_constant")
         states += indexed("hs_filt", n)
     if rbf is not None:
         params.update(_adaptation_params(robust, n, "f"))
@@ -1043,7 +1039,7 @@ def smc_controller(
         params.update(_rbf_params(fast_rbf, n, "f"))
         states += weight_labels("W_s", n, slow_rbf.nodes) + weight_labels("W_f", n, fast_rbf.nodes)
     if filtered:
-        params.update(_gain_vectors(n, tau_f=filter_time_constant))
+        params["tau_f"] = as_positive_vector(filter_time_constant, n, "filter_time_constant")
         states += indexed("hs_filt", n)
     if use_rbf:
         params.update(_adaptation_params(robust_s, n, "s"))
