@@ -414,9 +414,9 @@ def test_auto_method_picks_bdf_only_for_smooth_fused_loops():
     assert auto.resolved(fused=True, kinks_per_second=1000.0) == "RK45"
     assert SolverSettings("Radau").resolved(fused=False, kinks_per_second=1e3) == "Radau"
     # the sampled noise block declares its kinks; simulate reads them
-    from fjctl.closedloop import _kinks_per_second
+    from fjctl.closedloop import kinks_per_second
 
     noisy = closed_loop(ROBOT, smc_controller(ROBOT), estimator=ekf(ROBOT),
                         noise=measurement_noise(2, duration=0.1, rate=500.0))
-    assert _kinks_per_second(noisy) == 500.0
-    assert _kinks_per_second(closed_loop(ROBOT, smc_controller(ROBOT))) == 0.0
+    assert kinks_per_second(noisy) == 500.0
+    assert kinks_per_second(closed_loop(ROBOT, smc_controller(ROBOT))) == 0.0

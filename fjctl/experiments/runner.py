@@ -19,7 +19,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from ..closedloop import SolverSettings, _kinks_per_second, simulate
+from ..closedloop import SolverSettings, kinks_per_second, simulate
 from ..fused import fuse
 from ..integrators import COMPILED_METHODS
 
@@ -198,7 +198,7 @@ def run_loop(
         system._update_params(dict(params or {}))
         system._rhs(0.0, x0, np.zeros(0))
         system._out(0.0, x0, np.zeros(0))
-        method = solver.resolved(True, _kinks_per_second(loop))
+        method = solver.resolved(True, kinks_per_second(loop))
         if solver.compiled and method in COMPILED_METHODS:
             # the compiled solver's loop (fjctl.integrators), on a tiny step
             simulate(system, [0.0, 1e-9], x0, params=params, solver=solver, fused=True)

@@ -1,0 +1,341 @@
+"""The closed loop of Figure 2: its wiring and its initial state.
+
+:func:`closed_loop` wires reference, controller, optional estimator, plant
+and optional exogenous signals (disturbance torques, measurement noise)
+with :func:`control.interconnect`, by signal name:
+
+=====================  =============================================
+controller input       comes from
+=====================  =============================================
+``qd, dqd, ddqd``      the reference
+``q, dq``              the plant (full state) or ``q_hat, dq_hat``
+``theta, dtheta``      the plant (full state) or ``theta_hat, dtheta_hat``
+=====================  =============================================
+
+The plant's ``u`` comes from the controller's ``u``; the estimator sees
+``theta_m = theta (+ n_theta)``, ``dtheta_m = dtheta (+ n_dtheta)`` and the
+controller's ``u``; the disturbance block drives the plant's ``d_link`` and
+``d_motor``.  Any block can be replaced by a user's own
+:class:`control.NonlinearIOSystem` with the same signal names.
+:func:`closed_loop_x0` gives the diagram's initial state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from ..plant import plant as make_plant
+from ..reference import Trajectory, paper_trajectory_74, reference_system
+from ..robot import FlexibleJointRobot
+
+__all__ = ["closed_loop", "closed_loop_x0"]
+
+
+def base_name(label: str) -> str:
+    """The base of a signal label: ``"q"`` for ``"q[1]"``, the label itself if not indexed."""
+    return label.split("[", 1)[0]
+
+
+def _labels_by_base(sys: ct.InputOutputSystem, which: str) -> dict[str, list[str]]:
+    labels = sys.input_labels if which == "inputs" else sys.output_labels
+    groups: dict[str, list[str]] = {}
+    for lab in labels:
+        groups.setdefault(base_name(lab), []).append(lab)
+    return groups
+
+
+def _wire(
+    connections: list[list[str]],
+    dst: ct.InputOutputSystem,
+    dst_base: str,
+    sources: Sequence[tuple[ct.InputOutputSystem, str]],
+) -> None:
+    """Connect ``dst.dst_base[i]`` to the sum of ``src.src_base[i]`` over sources."""
+    dst_labels = _labels_by_base(dst, "inputs").get(dst_base, [])
+    for src, src_base in sources:
+        src_labels = _labels_by_base(src, "outputs").get(src_base)
+        if src_labels is None:
+            raise ValueError(
+                f"block {src.name!r} has no output {src_base!r}[i] for input "
+                f"{dst.name}.{dst_base}; its outputs are {src.output_labels}"
+            )
+        if len(src_labels) != len(dst_labels):
+            raise ValueError(
+                f"{src.name}.{src_base} has {len(src_labels)} signals but "
+                f"{dst.name}.{dst_base} has {len(dst_labels)}"
+            )
+    for i, lab in enumerate(dst_labels):
+        row = [f"{dst.name}.{lab}"]
+        for src, src_base in sources:
+            row.append(f"{src.name}.{_labels_by_base(src, 'outputs')[src_base][i]}")
+        connections.append(row)
+
+
+def closed_loop(
+    robot: FlexibleJointRobot,
+    controller: ct.InputOutputSystem | None = None,
+    *,
+    plant: ct.InputOutputSystem | FlexibleJointRobot | None = None,
+    estimator: ct.InputOutputSystem | None = None,
+    reference: ct.InputOutputSystem | Trajectory | None = None,
+    disturbance: ct.InputOutputSystem | None = None,
+    noise: ct.InputOutputSystem | None = None,
+    name: str = "closed_loop",
+) -> ct.InterconnectedSystem:
+    """The closed loop of the paper's Figure 2 as one interconnected system.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot (used for the default controller and plant).
+    controller : control.InputOutputSystem, optional
+        Inputs among ``qd, dqd, ddqd, q, dq, theta, dtheta`` (indexed),
+        output ``u[i]``.  Default: :func:`fjctl.smc.smc_controller` with the
+        paper's gains (SMC + RBF).
+    plant : control.InputOutputSystem or FlexibleJointRobot, optional
+        The plant block, or the true robot to build it from (for example
+        ``robot.perturbed(1.2, 1.2, 1.2)``).  Default: the nominal robot.
+    estimator : control.InputOutputSystem, optional
+        An estimator with inputs ``theta_m, dtheta_m, u`` and outputs
+        ``q_hat, dq_hat, theta_hat, dtheta_hat`` (for example
+        :func:`fjctl.ekf.ekf`).  ``None`` means full-state feedback.
+    reference : control.InputOutputSystem or Trajectory, optional
+        Outputs ``qd, dqd, ddqd``; default trajectory (74).
+    disturbance : control.InputOutputSystem, optional
+        Outputs ``d_link``, ``d_motor`` (see :func:`fjctl.signals.disturbance_pulse`).
+    noise : control.InputOutputSystem, optional
+        Outputs ``n_theta``, ``n_dtheta`` added to the estimator's
+        measurements (needs an estimator).
+    name : str
+        Name of the interconnected system.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        No external inputs; outputs are every block's outputs, labelled by
+        their signal names (``"q[0]"``, ``"u[1]"``, ``"q_hat[0]"``, ...); a
+        name that two blocks share is labelled ``"<block>_<signal>[i]"``.
+
+    Raises
+    ------
+    TypeError
+        For a block argument that is not a python-control system (or, for
+        ``plant`` and ``reference``, a robot or a trajectory).
+    ValueError
+        For blocks with duplicate names, a block without the signals of its
+        role (a controller without ``u``, a plant without ``q, dq, theta,
+        dtheta``, ...), a controller input the loop cannot provide,
+        mismatched signal sizes, or noise without an estimator.
+    """
+    if not isinstance(robot, FlexibleJointRobot):
+        raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
+    # Every block argument is checked for its kind and its signals here:
+    # otherwise a wrong value fails deep inside python-control with a
+    # message that does not say which argument was wrong.
+    kinds = {"plant": (FlexibleJointRobot,), "reference": (Trajectory,)}
+    given = {"controller": controller, "plant": plant, "estimator": estimator,
+             "reference": reference, "disturbance": disturbance, "noise": noise}
+    for label, value in given.items():
+        extra = kinds.get(label, ())
+        if value is not None and not isinstance(value, (ct.InputOutputSystem, *extra)):
+            expected = " or ".join(["a control.InputOutputSystem", *(k.__name__ for k in extra)])
+            raise TypeError(f"{label} must be {expected} or None, got {type(value).__name__}")
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"name must be a non-empty string, got {name!r}")
+    for label, value in (("plant", plant), ("reference", reference)):
+        if isinstance(value, (FlexibleJointRobot, Trajectory)) and value.n != robot.n:
+            raise ValueError(
+                f"{label} must be for {robot.n} joints like the robot, got {value.n} joints"
+            )
+    needs = {
+        "controller": ("outputs", ("u",)),
+        "plant": ("outputs", ("q", "dq", "theta", "dtheta")),
+        "estimator": ("outputs", ("q_hat", "dq_hat", "theta_hat", "dtheta_hat")),
+        "reference": ("outputs", ("qd", "dqd", "ddqd")),
+    }
+    for label, (which, bases) in needs.items():
+        value = given[label]
+        if isinstance(value, ct.InputOutputSystem):
+            have = _labels_by_base(value, which)
+            problems = [
+                f"{b} has {len(have[b])} signals, expected {robot.n}" if b in have
+                else f"{b} is missing"
+                for b in bases if len(have.get(b, [])) != robot.n
+            ]
+            if problems:
+                signals = ", ".join(f"{b}[0..{robot.n - 1}]" for b in bases)
+                raise ValueError(
+                    f"{label} must have {which} {signals} for the {robot.n}-link robot; "
+                    f"in {value.name!r} {'; '.join(problems)} "
+                    f"(its {which}: {getattr(value, which[:-1] + '_labels')})"
+                )
+    if isinstance(plant, ct.InputOutputSystem) and len(
+        _labels_by_base(plant, "inputs").get("u", [])
+    ) != robot.n:
+        raise ValueError(f"plant must have inputs u[0..{robot.n - 1}], got {plant.input_labels}")
+    if isinstance(estimator, ct.InputOutputSystem):
+        have = _labels_by_base(estimator, "inputs")
+        if any(len(have.get(b, [])) != robot.n for b in ("theta_m", "dtheta_m")):
+            raise ValueError(
+                f"estimator must have inputs theta_m[i] and dtheta_m[i] for the {robot.n}-link "
+                f"robot, got {estimator.input_labels}"
+            )
+    exogenous = (("disturbance", ("d_link", "d_motor")), ("noise", ("n_theta", "n_dtheta")))
+    for label, bases in exogenous:
+        value = given[label]
+        if isinstance(value, ct.InputOutputSystem):
+            have = _labels_by_base(value, "outputs")
+            if not any(b in have for b in bases):
+                raise ValueError(
+                    f"{label} must have outputs {bases[0]}[i] and/or {bases[1]}[i], "
+                    f"got {value.output_labels}"
+                )
+    if controller is None:
+        from ..smc import smc_controller
+
+        controller = smc_controller(robot)
+    if plant is None:
+        plant = make_plant(robot)
+    elif isinstance(plant, FlexibleJointRobot):
+        plant = make_plant(plant)
+    ref_sys: ct.InputOutputSystem
+    if reference is None:
+        ref_sys = reference_system(paper_trajectory_74())
+    elif isinstance(reference, Trajectory):
+        ref_sys = reference_system(reference)
+    else:
+        ref_sys = reference
+
+    if noise is not None and estimator is None:
+        raise ValueError("noise enters the estimator's measurements; give an estimator too")
+
+    candidates = (ref_sys, controller, estimator, plant, disturbance, noise)
+    blocks: list[ct.InputOutputSystem] = [b for b in candidates if b is not None]
+    names = [b.name for b in blocks]
+    if len(set(names)) != len(names):
+        raise ValueError(f"block names must be unique, got {names}")
+
+    conn: list[list[str]] = []
+    ctrl_inputs = _labels_by_base(controller, "inputs")
+    feedback = estimator if estimator is not None else plant
+    suffix = "_hat" if estimator is not None else ""
+    sources = {
+        "qd": (ref_sys, "qd"),
+        "dqd": (ref_sys, "dqd"),
+        "ddqd": (ref_sys, "ddqd"),
+        "q": (feedback, "q" + suffix),
+        "dq": (feedback, "dq" + suffix),
+        "theta": (feedback, "theta" + suffix),
+        "dtheta": (feedback, "dtheta" + suffix),
+    }
+    for base in ctrl_inputs:
+        if base not in sources:
+            raise ValueError(
+                f"controller input {base!r} is not provided by the loop; "
+                f"available signals: {sorted(sources)}"
+            )
+        _wire(conn, controller, base, [sources[base]])
+    _wire(conn, plant, "u", [(controller, "u")])
+    if disturbance is not None:
+        for base in ("d_link", "d_motor"):
+            if base in _labels_by_base(disturbance, "outputs"):
+                _wire(conn, plant, base, [(disturbance, base)])
+    if estimator is not None:
+        for meas, state in (("theta_m", "theta"), ("dtheta_m", "dtheta")):
+            srcs: list[tuple[ct.InputOutputSystem, str]] = [(plant, state)]
+            if noise is not None and f"n_{state}" in _labels_by_base(noise, "outputs"):
+                srcs.append((noise, f"n_{state}"))
+            _wire(conn, estimator, meas, srcs)
+        _wire(conn, estimator, "u", [(controller, "u")])
+
+    outlist = [f"{b.name}.{lab}" for b in blocks for lab in b.output_labels]
+    # Output labels are the blocks' own signal names ("q[0]", "u[1]", ...);
+    # a name used by two blocks is prefixed with the block name instead.
+    counts: dict[str, int] = {}
+    for b in blocks:
+        for lab in b.output_labels:
+            counts[lab] = counts.get(lab, 0) + 1
+    labels = [
+        lab if counts[lab] == 1 else f"{b.name}_{lab}" for b in blocks for lab in b.output_labels
+    ]
+    return ct.interconnect(
+        blocks,
+        connections=conn,
+        inplist=[],
+        outlist=outlist,
+        outputs=labels,
+        name=name,
+        check_unused=False,
+    )
+
+
+def closed_loop_x0(
+    sys: ct.InterconnectedSystem, params: Mapping[str, Any] | None = None, **overrides: Any
+) -> np.ndarray:
+    """Initial state of a diagram from its blocks' natural initial states.
+
+    Each block contributes its ``x0`` attribute (fjctl blocks define one:
+    the plant's rest state, an EKF's ``[xhat0, P0]``, zero RBF weights) or
+    zeros; keyword arguments override blocks by name.  A block whose
+    natural initial state depends on its inputs at ``t = 0`` (the
+    sliding-mode controller's filtered ``dh_s/dt``, started at ``h_s(0)``)
+    is then initialised from the diagram's signals at ``t = 0``.
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+        A diagram (or a fused system's ``diagram``).
+    params : dict, optional
+        The parameter overrides the simulation will use (initial states
+        computed from the signals at ``t = 0`` depend on them).
+    **overrides : array_like
+        ``block_name=x0`` replacements.
+
+    Returns
+    -------
+    ndarray, shape (sys.nstates,)
+    """
+    diagram = getattr(sys, "diagram", sys)
+    names = [s.name for s in diagram.syslist]
+    unknown = set(overrides) - set(names)
+    if unknown:
+        raise ValueError(f"no blocks named {sorted(unknown)}; blocks are {names}")
+    parts = []
+    for s in diagram.syslist:
+        if s.name in overrides:
+            x = np.asarray(overrides[s.name], dtype=float).reshape(-1)
+        else:
+            x = np.asarray(getattr(s, "x0", np.zeros(s.nstates)), dtype=float).reshape(-1)
+        if x.shape != (s.nstates,):
+            raise ValueError(
+                f"initial state of {s.name!r} must have {s.nstates} entries, got {x.size}"
+            )
+        parts.append(x)
+    x0 = np.concatenate(parts) if parts else np.zeros(0)
+    # Blocks whose natural initial state depends on their inputs at t = 0
+    # (a filtered derivative started at h_s(0), say) declare an
+    # "initializer"; evaluate the diagram's signals at t = 0 and apply it.
+    pending = [
+        i
+        for i, s in enumerate(diagram.syslist)
+        if s.name not in overrides
+        and callable(getattr(getattr(s, "block", None), "info", {}).get("initializer"))
+    ]
+    if pending and isinstance(diagram, ct.InterconnectedSystem):
+        diagram._update_params(dict(params or {}))
+        ulist, _ = diagram._compute_static_io(0.0, x0, np.zeros(diagram.ninputs))
+        for i in pending:
+            s = diagram.syslist[i]
+            start = diagram.input_offset[i]
+            inputs = ulist[start : start + s.ninputs]
+            x_block = np.asarray(
+                s.block.info["initializer"](inputs, params=dict(params or {})), dtype=float
+            )
+            offset = diagram.state_offset[i]
+            x0[offset : offset + s.nstates] = x_block
+    return x0
+
