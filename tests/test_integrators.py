@@ -336,7 +336,7 @@ def test_returning_to_python_for_the_clock_changes_no_step(monkeypatch):
     cls = compiled_method(_vdp, "BDF", [1.0], jacobian=_vdp_jac)
     steady = cls(None, 0.0, [2.0, 0.0], 20.0, rtol=1e-6, atol=1e-9)
     steady_calls = _drive(steady).size - 1
-    monkeypatch.setattr(integrators, "PAUSE_EVALUATIONS", 5)
+    monkeypatch.setattr(integrators.solvers, "PAUSE_EVALUATIONS", 5)
     paused = cls(None, 0.0, [2.0, 0.0], 20.0, rtol=1e-6, atol=1e-9)
     paused_calls = _drive(paused).size - 1
     # each call now returns after a step or two instead of up to 256 steps
