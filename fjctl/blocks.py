@@ -46,6 +46,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from ._linearize import NamedLinearization
 from ._validate import as_float_array
 
 __all__ = [
@@ -500,7 +501,7 @@ def check_nonnegative(key: str) -> Callable[[np.ndarray], None]:
     return check
 
 
-class KernelSystem(ct.NonlinearIOSystem):
+class KernelSystem(NamedLinearization, ct.NonlinearIOSystem):
     """A :class:`control.NonlinearIOSystem` evaluated through a :class:`KernelBlock`.
 
     Parameters
