@@ -18,6 +18,11 @@ Environment variables:
     ``section7/report.md`` when present).
 ``FJCTL_DOCS_REPRODUCE=quick``
     Run ``fjctl reproduce --quick`` first and include its report (minutes).
+
+Equations are typeset in the reader's browser by the copy of MathJax that
+``sphinx-mathjax-offline`` ships (the ``docs`` extra): it is copied to
+``_static/mathjax`` of the built site, so neither the build nor a reader
+needs a network, and no LaTeX installation is involved.
 """
 
 from __future__ import annotations
@@ -61,6 +66,10 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
+    # Copies its bundled MathJax 3 to _static/mathjax after a successful
+    # build; without it sphinx.ext.mathjax loads the script from a CDN and a
+    # reader offline sees raw TeX.
+    "sphinx-mathjax-offline",
     "sphinx.ext.viewcode",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
@@ -141,5 +150,9 @@ html_theme_options = {
     "footer_end": ["sphinx-version"],
 }
 html_show_sourcelink = False
+# Relative to _static: the script sphinx-mathjax-offline copies there.  Set
+# here as well as by the extension, so that the page template's path and
+# the copied files cannot drift apart unnoticed (tests/test_papercuts.py).
+mathjax_path = "mathjax/tex-chtml.js"
 math_number_all = False
 math_eqref_format = "({number})"

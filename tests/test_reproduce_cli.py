@@ -6,6 +6,8 @@ the session are reused.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 
@@ -19,10 +21,36 @@ VERDICTS = {"reproduced", "partly reproduced", "not reproduced", "not evaluated"
 
 
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
+def quick_run_streams(tmp_path_factory):
+    """The quick reproduction, with what it wrote to stdout and stderr."""
     out = tmp_path_factory.mktemp("section7")
-    status = main(["reproduce", "--quick", "--out", str(out), "--jobs", "1"])
-    return status, out
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        status = main(["reproduce", "--quick", "--out", str(out), "--jobs", "1"])
+    return status, out, stdout.getvalue(), stderr.getvalue()
+
+
+@pytest.fixture(scope="module")
+def quick_run(quick_run_streams):
+    return quick_run_streams[:2]
+
+
+def test_progress_goes_to_stderr_as_lines_without_a_bar(quick_run_streams):
+    status, out, stdout, stderr = quick_run_streams
+    assert status == 0
+    assert stdout == ""
+    lines = stderr.splitlines()
+    assert lines[0].startswith("fjctl reproduce: sections 7.1, 7.2, 7.3, quick settings")
+    assert any(line.endswith("simulating 3 s ...") for line in lines)
+    assert any(line.startswith("Section 7.3:") for line in lines)
+    # every claim's verdict is listed, as in report.md
+    results = json.loads((out / "results.json").read_text())
+    for claim in results["claims"]:
+        assert any(line.split()[:1] == [claim["id"]] and claim["verdict"] in line
+                   for line in lines), claim["id"]
+    assert lines[-1].startswith("fjctl reproduce: done in") and "report.md" in lines[-1]
+    # stderr is not a terminal here: no progress bar (no carriage returns)
+    assert "\r" not in stderr
 
 
 def test_reproduce_quick_exits_zero_and_writes_every_file(quick_run):

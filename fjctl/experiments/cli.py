@@ -10,6 +10,10 @@ Exit status of ``fjctl reproduce``:
   written.  The error is printed; nothing after the failure is run.
 * 2: bad command-line arguments (argparse's convention), reported before
   any simulation starts.
+
+Progress (a line per section and per run, a bar over the runs when standard
+error is a terminal, the verdicts at the end) goes to standard error;
+``--quiet`` silences it and ``--progress-bar`` draws the bar on any stream.
 """
 
 from __future__ import annotations
@@ -76,6 +80,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             formats=args.formats,
             command=" ".join(parts),
             numba_opt=args.numba_opt,
+            quiet=args.quiet,
+            bar=True if args.progress_bar else None,
         )
     except SimulationError as exc:
         print(f"fjctl reproduce: a simulation failed: {exc}", file=sys.stderr)
@@ -135,4 +141,11 @@ def add_commands(subparsers: Any) -> None:
     rep.add_argument("--formats", type=_formats, default=("png", "pdf"),
                      help="comma-separated figure formats, any that matplotlib writes "
                      "(default: png,pdf)")
+    shown = rep.add_mutually_exclusive_group()
+    shown.add_argument("-q", "--quiet", action="store_true",
+                       help="no progress output (errors are still reported on stderr)")
+    shown.add_argument("--progress-bar", action="store_true",
+                       help="draw the progress bar even when stderr is not a terminal "
+                       "(by default it is drawn on a terminal only; progress lines are "
+                       "written either way)")
     rep.set_defaults(func=_cmd_reproduce, parser=rep)

@@ -7,20 +7,27 @@ three plain-SMC gains together, the EKF comparison runs with the EKF
 timing, ...).  :func:`execute` runs the tasks in this process or in worker
 processes (``jobs > 1``, one task per worker at a time, longest first) and
 returns one :class:`~fjctl.experiments.runner.RunCache` with every result;
-the scenario functions then find their runs there.
+the scenario functions then find their runs there.  Worker processes send
+their progress lines, and each finished run, back to this process through a
+queue, so that one :class:`~fjctl.experiments.progress.ProgressReport` shows
+the whole reproduction.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import queue
+import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from typing import Any
 
 from ..models import paper_two_link
 from .config import Section7Config
-from .runner import Progress, RunCache, RunResult
+from .progress import Progress, ProgressSink, advance, write_line
+from .runner import RunCache, RunResult
 from .runs import ControllerSpec, ekf_comparison_run, tracking_run
 from .scenarios import ekf_timing
 
@@ -149,13 +156,53 @@ def _among(wanted: set[str], *sections: str) -> tuple[str, ...]:
     return tuple(s for s in sections if s in wanted)
 
 
+#: A worker process's end of the progress queue (set by _init_worker).
+_WORKER_QUEUE: Any = None
+
+
+def _init_worker(progress_queue: Any) -> None:
+    global _WORKER_QUEUE
+    _WORKER_QUEUE = progress_queue
+
+
+class _WorkerProgress(ProgressSink):
+    """A worker's progress: lines (prefixed with the task) and finished runs, to the parent."""
+
+    def __init__(self, task_name: str) -> None:
+        self.task_name = task_name
+
+    def __call__(self, line: str) -> None:
+        text = f"[{self.task_name}] {line.strip()}"
+        if _WORKER_QUEUE is None:  # a worker started without the queue
+            print(text, file=sys.stderr, flush=True)
+        else:
+            _WORKER_QUEUE.put(("line", text))
+
+    def advance(self, runs: int = 1) -> None:
+        if _WORKER_QUEUE is not None:
+            _WORKER_QUEUE.put(("advance", runs))
+
+
+def _relay(progress_queue: Any, progress: Progress) -> None:
+    """Pass what the workers queued to ``progress`` (lines and finished runs)."""
+    while True:
+        try:
+            kind, value = progress_queue.get_nowait()
+        except queue.Empty:
+            return
+        if kind == "line":
+            progress(value)
+        else:
+            advance(progress, value)
+
+
 def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None) -> RunCache:
-    """Execute one task; in a worker process, progress goes to its stdout."""
-    say: Progress = progress or (lambda line: print(f"[{task.name}] {line.strip()}",
-                                                    flush=True))
+    """Execute one task; in a worker process (no ``progress``), progress goes to the parent."""
+    say: Progress = _WorkerProgress(task.name) if progress is None else progress
     cache = RunCache()
     for request in task.requests:
         request.execute(cache, cfg, say)
+        advance(say)
     if task.timing:
         ekf_timing(cache, cfg, paper_two_link(), say)
     return cache
@@ -166,7 +213,7 @@ def execute(
     cfg: Section7Config,
     *,
     jobs: int = 1,
-    progress: Progress = print,
+    progress: Progress = write_line,
     numba_opt: int | None = None,
     task_done: Callable[[Task, RunCache], None] | None = None,
 ) -> RunCache:
@@ -182,8 +229,10 @@ def execute(
         Worker processes; 1 runs everything in this process (compiled
         kernels then stay available to later calls in the process).
     progress : callable
-        Progress lines (in-process runs; workers print their own, prefixed
-        with the task name).
+        Progress lines (default: standard error), those of worker processes
+        prefixed with the task name.  A
+        :class:`~fjctl.experiments.progress.ProgressReport` also counts each
+        finished run on its bar.
     numba_opt : int, optional
         numba optimisation level (0-3) of the simulations.  numba reads it
         once, at import, so a level other than this process's runs the tasks
@@ -208,7 +257,7 @@ def execute(
         # variable set for the pool's lifetime, then restore this process's.
         os.environ["NUMBA_OPT"] = str(numba_opt)
         try:
-            return _execute_in_pool(tasks, cfg, max(1, jobs), cache, task_done)
+            return _execute_in_pool(tasks, cfg, max(1, jobs), cache, progress, task_done)
         finally:
             if saved is None:
                 del os.environ["NUMBA_OPT"]
@@ -221,7 +270,7 @@ def execute(
             if task_done is not None:
                 task_done(task, cache)
         return cache
-    return _execute_in_pool(tasks, cfg, jobs, cache, task_done)
+    return _execute_in_pool(tasks, cfg, jobs, cache, progress, task_done)
 
 
 def _execute_in_pool(
@@ -229,17 +278,30 @@ def _execute_in_pool(
     cfg: Section7Config,
     jobs: int,
     cache: RunCache,
+    progress: Progress,
     task_done: Callable[[Task, RunCache], None] | None = None,
 ) -> RunCache:
     # "spawn": a fresh interpreter per worker; forking a process that has
     # initialised LLVM and numba's threads is not safe.
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    # The workers' progress comes back through a queue that this process
+    # drains between waits: one writer to stderr, so the bar and the lines
+    # of several workers do not overwrite each other.
+    progress_queue = context.Queue()
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                             initializer=_init_worker, initargs=(progress_queue,)) as pool:
         futures = {pool.submit(_run_task, task, cfg): task for task in tasks}
-        for future in as_completed(futures):
-            cache.update(future.result())
-            if task_done is not None:
-                task_done(futures[future], cache)
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            _relay(progress_queue, progress)
+            for future in finished:
+                cache.update(future.result())
+                if task_done is not None:
+                    task_done(futures[future], cache)
+    # the workers have exited and flushed the queue: its last lines
+    _relay(progress_queue, progress)
+    progress_queue.close()
     return cache
 
 

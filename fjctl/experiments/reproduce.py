@@ -1,4 +1,11 @@
-"""One call that reproduces Section 7: runs, figures, tables, results, report."""
+"""One call that reproduces Section 7: runs, figures, tables, results, report.
+
+Progress goes to standard error through tqdm
+(:class:`~fjctl.experiments.progress.ProgressReport`): a line per section
+and per run, a bar over the planned runs when stderr is a terminal, and at
+the end the verdict of each claim.  What is written to the output
+directory does not depend on it.
+"""
 
 from __future__ import annotations
 
@@ -15,8 +22,9 @@ from typing import Any
 from .config import Section7Config
 from .figures import check_formats, write_figures
 from .plan import SECTIONS, Task, execute, numba_opt_level, plan
+from .progress import Progress, ProgressReport
 from .report import cpu_usage, machine, write_outputs
-from .runner import Progress, RunCache
+from .runner import RunCache
 from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
 
 __all__ = ["check_jobs", "check_output_dir", "reproduce"]
@@ -97,8 +105,10 @@ def reproduce(
     jobs: int = 1,
     formats: Iterable[str] = ("png", "pdf"),
     command: str = "fjctl reproduce",
-    progress: Progress = print,
+    progress: Progress | None = None,
     numba_opt: int | None = None,
+    quiet: bool = False,
+    bar: bool | None = None,
 ) -> dict[str, Any]:
     """Run the scenarios of Section 7 and write figures, tables, results and report.
 
@@ -119,11 +129,16 @@ def reproduce(
         Figure formats.
     command : str
         Recorded in ``results.json`` and ``report.md``.
-    progress : callable
-        Progress lines.
+    progress : callable, optional
+        Receives the progress lines instead of standard error.
     numba_opt : int, optional
         numba optimisation level of the simulations (see
         :func:`fjctl.experiments.plan.execute`); default this process's.
+    quiet : bool
+        No progress lines and no bar.
+    bar : bool, optional
+        Draw a progress bar over the runs on standard error (True), or not
+        (False); default only when standard error is a terminal.
 
     Returns
     -------
@@ -136,7 +151,8 @@ def reproduce(
         For bad arguments, before any simulation starts: ``sections`` not
         among :data:`~fjctl.experiments.plan.SECTIONS` (or empty), ``jobs``
         not an integer >= 1, ``formats`` empty or not writable by matplotlib,
-        ``out_dir`` not a writable directory.
+        ``out_dir`` not a writable directory, ``quiet`` not a bool, ``bar``
+        not a bool or None, ``progress`` not callable.
     fjctl.closedloop.SimulationError
         When a simulation fails (the remaining work is abandoned).
     """
@@ -152,81 +168,88 @@ def reproduce(
                          f"got {requested!r}")
     jobs = check_jobs(jobs)
     formats = check_formats(formats)
-    out = check_output_dir(out_dir)
     wanted = [s for s in SECTIONS if s in set(requested)]
     cfg = Section7Config.quick() if quick else Section7Config()
     if not variants:
         cfg = dataclasses.replace(cfg, variants=False)
-    host = machine()
-    progress(f"fjctl reproduce: sections {', '.join(wanted)}, "
-             f"{'quick' if quick else 'full'} settings, {jobs} job(s), output {out}")
     tasks = plan(cfg, wanted)
-    opt = numba_opt_level() if numba_opt is None else numba_opt
-    progress(f"numba optimisation level {opt}")
+    # The bar counts runs; closing it (also on a failure) removes it, so an
+    # error message starts on a line of its own.
+    with ProgressReport(sum(len(t.requests) for t in tasks), quiet=quiet, bar=bar,
+                        sink=progress, desc="simulations") as report:
+        out = check_output_dir(out_dir)
+        host = machine()
+        report(f"fjctl reproduce: sections {', '.join(wanted)}, "
+               f"{'quick' if quick else 'full'} settings, {jobs} job(s), output {out}")
+        opt = numba_opt_level() if numba_opt is None else numba_opt
+        report(f"numba optimisation level {opt}")
 
-    def say(line: str) -> None:
-        # The scenario functions find every run cached; keep their headers.
-        if not line.startswith("  "):
-            progress(line)
+        def say(line: str) -> None:
+            # The scenario functions find every run cached; keep their headers.
+            if not line.startswith("  "):
+                report(line)
 
-    scenario_of = {"7.1": scenario_7_1, "7.2": scenario_7_2, "7.3": scenario_7_3}
-    waiting = {s: {t.name for t in tasks if s in t.sections} for s in wanted}
-    done: dict[str, Any] = {}
-    figures: list[Path] = []
+        scenario_of = {"7.1": scenario_7_1, "7.2": scenario_7_2, "7.3": scenario_7_3}
+        waiting = {s: {t.name for t in tasks if s in t.sections} for s in wanted}
+        done: dict[str, Any] = {}
+        figures: list[Path] = []
 
-    finished = [start]  # when the last task finished
+        finished = [start]  # when the last task finished
 
-    def analyse_ready(task: Task | None, cache: RunCache) -> None:
-        # A section is analysed, and its figures drawn, as soon as its runs
-        # are in: with worker processes that overlaps the slowest tasks.
-        if task is not None:
-            finished[0] = time.perf_counter()
-        for section in wanted:
+        def analyse_ready(task: Task | None, cache: RunCache) -> None:
+            # A section is analysed, and its figures drawn, as soon as its
+            # runs are in: with worker processes that overlaps the slowest
+            # tasks.
             if task is not None:
-                waiting[section].discard(task.name)
-            if not waiting[section] and section not in done:
-                done[section] = scenario_of[section](config=cfg, cache=cache, progress=say)
-                figures.extend(write_figures(out, **{_FIGURE_ARG[section]: done[section]},
-                                             formats=tuple(formats)))
+                finished[0] = time.perf_counter()
+            for section in wanted:
+                if task is not None:
+                    waiting[section].discard(task.name)
+                if not waiting[section] and section not in done:
+                    done[section] = scenario_of[section](config=cfg, cache=cache, progress=say)
+                    figures.extend(write_figures(out, **{_FIGURE_ARG[section]: done[section]},
+                                                 formats=formats))
 
-    cache = execute(tasks, cfg, jobs=jobs, progress=progress, numba_opt=numba_opt,
-                    task_done=analyse_ready)
-    sim_done = finished[0]
-    progress(f"simulations done in {sim_done - start:.1f} s")
-    analyse_ready(None, cache)
-    s71, s72, s73 = (done.get(s) for s in SECTIONS)
-    figures.sort()
-    progress(f"wrote {len(figures)} figure files to {out}")
-    runs = cache.runs()
-    total = time.perf_counter() - start
-    # the workers have exited: their CPU time is counted
-    usage = {k: v - usage_at_start[k] for k, v in cpu_usage().items() if k in usage_at_start}
-    meta = {
-        "command": command,
-        "quick": quick,
-        "sections": wanted,
-        "jobs": jobs,
-        "started_utc": started,
-        "total_wall_time_s": total,
-        "simulations_wall_time_s": sim_done - start,
-        "compile_wall_time_s": sum(r.compile_time for r in runs.values()),
-        "simulation_wall_time_s": sum(r.wall_time for r in runs.values()),
-        "simulated_time_s": sum(r.horizon for r in runs.values()),
-        "rhs_calls": sum(r.rhs_calls for r in runs.values()),
-        "wall_time_note": "compile and simulation sums add over runs (and over worker "
-        "processes when jobs > 1); total_wall_time_s is the elapsed time",
-        "cpu_time_s": usage["cpu_s"],
-        **({"steal_time_s": usage["steal_s"]} if "steal_s" in usage else {}),
-        "cpu_time_note": "user + system time of this process and its worker processes; "
-        "steal_time_s: CPU time the hypervisor gave other guests meanwhile, summed over "
-        "this machine's CPUs (Linux /proc/stat), which lengthens the elapsed time only",
-        "numba_opt_level": str(opt),
-        "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
-    }
-    results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures)
-    for claim in results["claims"]:
-        progress(f"  {claim['id']:6s} {claim['verdict']:18s} {claim['why']}")
-    stolen = f", {usage['steal_s']:.0f} s stolen by the hypervisor" if "steal_s" in usage else ""
-    progress(f"fjctl reproduce: done in {time.perf_counter() - start:.1f} s "
-             f"(CPU time {usage['cpu_s']:.0f} s{stolen}); see {out / 'report.md'}")
-    return results
+        cache = execute(tasks, cfg, jobs=jobs, progress=report, numba_opt=numba_opt,
+                        task_done=analyse_ready)
+        sim_done = finished[0]
+        report.close()  # the bar goes; the lines below stay
+        report(f"simulations done in {sim_done - start:.1f} s")
+        analyse_ready(None, cache)
+        s71, s72, s73 = (done.get(s) for s in SECTIONS)
+        figures.sort()
+        report(f"wrote {len(figures)} figure files to {out}")
+        runs = cache.runs()
+        total = time.perf_counter() - start
+        # the workers have exited: their CPU time is counted
+        usage = {k: v - usage_at_start[k] for k, v in cpu_usage().items() if k in usage_at_start}
+        meta = {
+            "command": command,
+            "quick": quick,
+            "sections": wanted,
+            "jobs": jobs,
+            "started_utc": started,
+            "total_wall_time_s": total,
+            "simulations_wall_time_s": sim_done - start,
+            "compile_wall_time_s": sum(r.compile_time for r in runs.values()),
+            "simulation_wall_time_s": sum(r.wall_time for r in runs.values()),
+            "simulated_time_s": sum(r.horizon for r in runs.values()),
+            "rhs_calls": sum(r.rhs_calls for r in runs.values()),
+            "wall_time_note": "compile and simulation sums add over runs (and over worker "
+            "processes when jobs > 1); total_wall_time_s is the elapsed time",
+            "cpu_time_s": usage["cpu_s"],
+            **({"steal_time_s": usage["steal_s"]} if "steal_s" in usage else {}),
+            "cpu_time_note": "user + system time of this process and its worker processes; "
+            "steal_time_s: CPU time the hypervisor gave other guests meanwhile, summed over "
+            "this machine's CPUs (Linux /proc/stat), which lengthens the elapsed time only",
+            "numba_opt_level": str(opt),
+            "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
+        }
+        results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures)
+        for claim in results["claims"]:
+            report(f"  {claim['id']:6s} {claim['verdict']:18s} {claim['why']}")
+        stolen = (f", {usage['steal_s']:.0f} s stolen by the hypervisor"
+                  if "steal_s" in usage else "")
+        report(f"fjctl reproduce: done in {time.perf_counter() - start:.1f} s "
+               f"(CPU time {usage['cpu_s']:.0f} s{stolen}); see {out / 'report.md'}")
+        return results

@@ -12,7 +12,7 @@ Section 7.3 the SMC+RBF+EKF run of Section 7.2 (b)).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,12 +22,9 @@ import numpy as np
 from ..closedloop import SolverSettings, kinks_per_second, simulate
 from ..fused import fuse
 from ..integrators import COMPILED_METHODS
+from .progress import Progress, write_line
 
 __all__ = ["Progress", "RunCache", "RunResult", "run_loop"]
-
-#: Where progress lines go: ``print`` by default, a no-op in tests.
-Progress = Callable[[str], None]
-
 
 def _base(label: str) -> str:
     return label.split("[", 1)[0]
@@ -153,7 +150,7 @@ def run_loop(
     solver: SolverSettings,
     rate: float,
     settings: Mapping[str, Any],
-    progress: Progress = print,
+    progress: Progress = write_line,
     params: Mapping[str, Any] | None = None,
     fused: bool = True,
 ) -> RunResult:
@@ -176,7 +173,8 @@ def run_loop(
     settings : mapping
         Description of the run (recorded as is).
     progress : callable
-        Receives one line at the start and one at the end of the run.
+        Receives one line at the start and one at the end of the run
+        (default: standard error, :func:`~fjctl.experiments.progress.write_line`).
     params : mapping, optional
         Parameter overrides for the simulation.
     fused : bool

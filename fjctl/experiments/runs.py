@@ -31,7 +31,8 @@ from ..signals import disturbance_pulse, measurement_noise
 from ..smc import smc_controller
 from .config import Section7Config
 from .loops import full_state_loop, loop_x0, twin_ekf_loop
-from .runner import Progress, RunCache, RunResult, run_loop
+from .progress import Progress, write_line
+from .runner import RunCache, RunResult, run_loop
 
 __all__ = [
     "COVARIANCE_READINGS",
@@ -260,7 +261,7 @@ def tracking_run(
     *,
     with_ekf: bool = False,
     reading: str = "printed",
-    progress: Progress = print,
+    progress: Progress = write_line,
 ) -> RunResult:
     """A tracking run on (74) with uncertainty and disturbances (Sections 7.1-7.3).
 
@@ -281,7 +282,7 @@ def tracking_run(
     reading : {"printed", "per_sample"}
         Covariances of the EKF (:func:`ekf_covariances`).
     progress : callable
-        Progress lines.
+        Progress lines (default: standard error).
 
     Returns
     -------
@@ -310,7 +311,7 @@ def ekf_comparison_run(
     plant_scale: float | None = None,
     variants: Sequence[tuple[str, str, str, str]] = EKF_VARIANTS,
     reading: str = "printed",
-    progress: Progress = print,
+    progress: Progress = write_line,
 ) -> RunResult:
     """Section 7.2 (a): the EKFs side by side on trajectory (75).
 
@@ -338,7 +339,7 @@ def ekf_comparison_run(
     reading : {"printed", "per_sample"}
         Covariances of the EKFs (:func:`ekf_covariances`).
     progress : callable
-        Progress lines.
+        Progress lines (default: standard error).
 
     Returns
     -------

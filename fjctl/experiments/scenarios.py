@@ -40,7 +40,8 @@ from .analysis import (
     tracking_rms,
 )
 from .config import Section7Config
-from .runner import Progress, RunCache, RunResult
+from .progress import Progress, write_line
+from .runner import RunCache, RunResult
 from .runs import EKF_VARIANTS, ControllerSpec, ekf_comparison_run, tracking_run
 from .timing import time_ekf_evaluations
 
@@ -112,7 +113,7 @@ def scenario_7_1(
     *,
     config: Section7Config | None = None,
     cache: RunCache | None = None,
-    progress: Progress = print,
+    progress: Progress = write_line,
 ) -> Scenario71:
     """Section 7.1: SMC at three switching gains against SMC+RBF, full-state feedback.
 
@@ -125,7 +126,7 @@ def scenario_7_1(
     cache : RunCache, optional
         Shared runs.
     progress : callable
-        Progress lines.
+        Progress lines (default: standard error).
 
     Returns
     -------
@@ -226,7 +227,7 @@ class Scenario72:
 
 
 def ekf_timing(
-    cache: RunCache, cfg: Section7Config, robot: FlexibleJointRobot, progress: Progress = print
+    cache: RunCache, cfg: Section7Config, robot: FlexibleJointRobot, progress: Progress = write_line
 ) -> dict[str, Any]:
     """The computation-period measurement of Table 1, computed once per cache.
 
@@ -241,7 +242,7 @@ def ekf_timing(
     robot : FlexibleJointRobot
         Nominal robot.
     progress : callable
-        Progress lines.
+        Progress lines (default: standard error).
 
     Returns
     -------
@@ -276,7 +277,7 @@ def scenario_7_2(
     *,
     config: Section7Config | None = None,
     cache: RunCache | None = None,
-    progress: Progress = print,
+    progress: Progress = write_line,
 ) -> Scenario72:
     """Section 7.2: conventional- vs new-state EKF, then SMC+RBF+EKF vs SMC+RBF.
 
@@ -289,7 +290,7 @@ def scenario_7_2(
     cache : RunCache, optional
         Shared runs (SMC+RBF is the run of Section 7.1).
     progress : callable
-        Progress lines.
+        Progress lines (default: standard error).
 
     Returns
     -------
@@ -399,7 +400,7 @@ def scenario_7_3(
     *,
     config: Section7Config | None = None,
     cache: RunCache | None = None,
-    progress: Progress = print,
+    progress: Progress = write_line,
 ) -> Scenario73:
     """Section 7.3: SMC+RBF+EKF against SMC+DO and SPC+FFC (full-state feedback).
 
@@ -412,7 +413,7 @@ def scenario_7_3(
     cache : RunCache, optional
         Shared runs (SMC+RBF+EKF is the run of Section 7.2 (b)).
     progress : callable
-        Progress lines.
+        Progress lines (default: standard error).
 
     Returns
     -------
