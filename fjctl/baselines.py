@@ -53,75 +53,130 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_float_array, as_name, as_positive_vector, check_bool
-from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
-from .blocks import compiled as compiled_kernel
+from ._validate import as_float_array, as_name, check_bool
+from .blocks import KernelBlock, KernelSystem, compiled, compiled_pair, indexed
+from .contract import (
+    MODEL,
+    Contract,
+    Param,
+    States,
+    block_factory,
+    combine,
+    jitable,
+    model_args,
+    model_dims,
+    model_values,
+)
 from .gains import PAPER_GAINS, PaperGains
+from .laws import (
+    DERIVATIVE_FILTER,
+    FAST_GAINS,
+    FAST_RBF,
+    SLOW_GAINS,
+    SLOW_RBF,
+    fast_gains,
+    fast_stage,
+    kernels_from_evaluate,
+    mass_plus_inertia,
+    rbf_network,
+    slow_gains,
+    slow_stage,
+)
 from .robot import FlexibleJointRobot
 from .saturation import saturation_code
-from .smc import (
-    _FAST_KEYS,
-    _MODEL_KEYS,
-    _RBF_S_KEYS,
-    _SLOW_KEYS,
-    _fast_stage,
-    _jitable,
-    _kernels_from_evaluate,
-    _rbf_settings,
-    _slow_stage,
-)
 
-__all__ = ["smc_do_controller", "spc_ffc_controller", "spc_ffc_default_gains"]
+__all__ = [
+    "smc_do_contract",
+    "smc_do_controller",
+    "spc_ffc_contract",
+    "spc_ffc_controller",
+    "spc_ffc_default_gains",
+]
 
 _INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
 
+#: The disturbance observer's bandwidth (the paper's SMC + DO comparison).
+OBSERVER_GAIN: tuple[Param, ...] = (
+    Param("K_o", "bandwidth of the momentum disturbance observer (rad/s)",
+          argument="observer_gain"),
+)
 
-def _split(u: Any, n: int) -> tuple[Any, ...]:
-    return tuple(u[i * n : (i + 1) * n] for i in range(7))
+#: The SPC + FFC gains: link PD and fast damping.
+SPC_FFC_GAINS: tuple[Param, ...] = (
+    Param("K_P", "link proportional gain (N m/rad)"),
+    Param("K_D", "link derivative gain (N m s/rad)"),
+    Param("K_v", "fast damping on dq - dtheta (N m s/rad)"),
+)
 
 
-def _smc_do_kernels(rk: Any, kind: int, filtered: bool) -> tuple[Any, Any, Any]:
-    layout = (*_MODEL_KEYS, *_SLOW_KEYS, *_FAST_KEYS, "K_o") + (("tau_f",) if filtered else ())
-    slow = _slow_stage(rk, kind)
-    fast = _fast_stage(rk, kind)
-    mass_matrix, coriolis, gravity = rk.scaled_mass_matrix, rk.coriolis_matrix, rk.gravity
+def smc_do_contract(filtered: bool) -> Contract:
+    """Declared parameters and states of :func:`smc_do_controller`.
+
+    Parameters
+    ----------
+    filtered : bool
+        The ``"filtered"`` ``deta`` mode (adds ``tau_f`` and the ``hs_filt`` states).
+
+    Returns
+    -------
+    Contract
+    """
+    return combine(
+        "smc_do", MODEL, SLOW_GAINS, FAST_GAINS, OBSERVER_GAIN,
+        DERIVATIVE_FILTER if filtered else None,
+        states=(States("sigma", "momentum integral of the disturbance observer"),
+                States("hs_filt", "filtered h_s (11) of the dh_s/dt estimate")
+                if filtered else None),
+    )
+
+
+def spc_ffc_contract() -> Contract:
+    """Declared parameters of :func:`spc_ffc_controller` (no states)."""
+    return combine("spc_ffc", MODEL, SPC_FFC_GAINS)
+
+
+def _smc_do_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
+    slow = slow_stage(rk, kind)
+    fast = fast_stage(rk, kind)
+    s_gains, f_gains = slow_gains(contract), fast_gains(contract)
+    mj = mass_plus_inertia(rk)
+    coriolis, gravity = rk.coriolis_matrix, rk.gravity
     matvec = rk.matvec
-    i_a, i_b, i_eps, i_fac = (layout.index(k) for k in _SLOW_KEYS)
-    i_af, i_epsp, i_kp, i_kd, i_facf = (layout.index(k) for k in _FAST_KEYS)
-    i_ko = layout.index("K_o")
-    i_tau = layout.index("tau_f") if filtered else -1
-    no_network = _rbf_settings(False, layout, _RBF_S_KEYS)  # the paper's SMC: no RBF networks
+    i_ko = contract.index("K_o")
+    # The paper's SMC: the contract declares no RBF networks, so both are empty.
+    no_network = rbf_network(contract, SLOW_RBF)
+    assert contract.find(FAST_RBF[0].key) < 0
 
-    @_jitable
+    @jitable
     def evaluate(t, x, u, theta):
-        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        p, k, j, scale = model_args(theta)
         n = k.shape[0]
+        A_s, B_s, eps_s, fac_s = s_gains(theta)
+        A_f, eps_prime, K_p, K_d, fac_f, tau = f_gains(theta)
         centres, width, gain = no_network(theta)
-        tau = theta[i_tau] if filtered else np.zeros(0)
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, th, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[5 * n : 6 * n], u[6 * n :]
         sigma = x[:n]
-        mass_j = mass_matrix(q, p, scale)
-        for i in range(n):
-            mass_j[i, i] += j[i]
+        mass_j = mj(q, p, j, scale)
         # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
         d_hat = theta[i_ko] * (matvec(mass_j, dq) - sigma)
-        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale, theta[i_a],
-                                  theta[i_b], theta[i_eps], theta[i_fac], centres, width, gain)
+        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale, A_s, B_s,
+                                  eps_s, fac_s, centres, width, gain)
         u_s = u_s0 - d_hat
         # x = [sigma, w]: w is the filtered-derivative state of h_s (if any)
         u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, p, k, j, scale,
-                                       theta[i_af], theta[i_epsp], theta[i_kp], theta[i_kd],
-                                       theta[i_facf], centres, width, gain, tau)
+                                       A_f, eps_prime, K_p, K_d, fac_f, centres, width, gain,
+                                       tau)
         torque = u_s + u_f
         c_t = scale[1] * coriolis(q, dq, p).T.copy()
         dsigma = torque + matvec(c_t, dq) - scale[2] * gravity(q, p) + d_hat
         return (np.concatenate((dsigma, dw)),
                 np.concatenate((torque, u_s, u_f, s_s, s_f, eta, d_hat, e)))
 
-    return _kernels_from_evaluate(evaluate)
+    return kernels_from_evaluate(evaluate)
 
 
+@block_factory
 def smc_do_controller(
     robot: FlexibleJointRobot,
     gains: PaperGains = PAPER_GAINS,
@@ -178,44 +233,40 @@ def smc_do_controller(
     gains = gains.replace(**overrides) if overrides else gains
     n = robot.n
     kind = saturation_code(gains.saturation)
-    params: dict[str, Any] = {
-        "p": robot.parameters,
-        "K": robot.K,
-        "J": robot.J,
-        "scale": robot.scale,
-    }
-    params.update({k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")})
-    params["sat_factor_s"] = gains.diagonal("saturation_factor", n)
-    params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
-    params["sat_factor_f"] = gains.diagonal("saturation_factor", n)
-    params["K_o"] = as_positive_vector(observer_gain, n, "observer_gain")
     if not isinstance(deta, str) or deta not in ("filtered", "dZ"):
         raise ValueError(f"deta must be 'filtered' or 'dZ', got {deta!r}")
     filtered = deta == "filtered"
+    contract = smc_do_contract(filtered)
+    values: dict[str, Any] = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
+    values["sat_factor_s"] = gains.diagonal("saturation_factor", n)
+    values.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
+    values["sat_factor_f"] = gains.diagonal("saturation_factor", n)
+    values["K_o"] = observer_gain
     if filtered:
-        params["tau_f"] = as_positive_vector(filter_time_constant, n, "filter_time_constant")
+        values["tau_f"] = filter_time_constant
+    dims = model_dims(robot)
+    params = contract.values(dims, **model_values(robot), **values)
     key = ("smc_do", robot.module.__name__, kind, filtered)
 
-    def compiled() -> tuple[Any, Any]:
+    def compiled_kernels() -> tuple[Any, Any]:
         return compiled_pair(
-            key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind, filtered)[:2]
+            key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind, contract)[:2]
         )
 
     def compiled_evaluate() -> Any:
-        return compiled_kernel(
+        return compiled(
             key + ("evaluate",),
-            lambda: _smc_do_kernels(robot.kernels(jit=True), kind, filtered)[2],
+            lambda: _smc_do_kernels(robot.kernels(jit=True), kind, contract)[2],
         )
 
     if jit:
-        update, output = compiled()
+        update, output = compiled_kernels()
     else:
-        update, output = _smc_do_kernels(robot.kernels(jit=False), kind, filtered)[:2]
-    states = indexed("sigma", n) + (indexed("hs_filt", n) if filtered else [])
+        update, output = _smc_do_kernels(robot.kernels(jit=False), kind, contract)[:2]
     outputs = ("u", "u_s", "u_f", "s_s", "s_f", "eta", "d_hat", "e")
     block = KernelBlock(
         name=name,
-        states=states,
+        states=contract.state_labels(dims),
         inputs=[lab for base in _INPUTS for lab in indexed(base, n)],
         outputs=[lab for base in outputs for lab in indexed(base, n)],
         update=update,
@@ -223,11 +274,12 @@ def smc_do_controller(
         params=params,
         feedthrough=True,
         jit=jit,
-        compiled_kernels=compiled,
+        compiled_kernels=compiled_kernels,
         compiled_evaluate=compiled_evaluate,
         kernel_key=key,
-        validators={k: check_positive(k) for k in params if k != "p"},
-        info={"robot": robot, "controller": "smc_do", "gains": gains, "deta": deta},
+        validators=contract.validators(name),
+        info={"robot": robot, "controller": "smc_do", "gains": gains, "deta": deta,
+              "contract": contract},
     )
     sys = KernelSystem(block)
     rk = robot.kernels(jit=False)
@@ -237,7 +289,7 @@ def smc_do_controller(
         theta = block.pack(dict(sys.params, **dict(params or {})))
         u0 = as_float_array(u0, "u0", shape=(len(block.inputs),))
         q0, dq0 = u0[3 * n : 4 * n], u0[4 * n : 5 * n]
-        p, _, j, scale = theta[0], theta[1], theta[2], theta[3]
+        p, _, j, scale = model_args(theta)
         sigma0 = (rk.scaled_mass_matrix(q0, p, scale) + np.diag(j)) @ dq0
         x_try = np.concatenate((sigma0, np.zeros(n if filtered else 0)))
         u_s0 = output(0.0, x_try, u0, theta)[n : 2 * n]
@@ -248,22 +300,21 @@ def smc_do_controller(
     return sys
 
 
-def _spc_ffc_kernels(rk: Any) -> tuple[Any, Any]:
-    mass_matrix, bias = rk.scaled_mass_matrix, rk.bias
+def _spc_ffc_kernels(rk: Any, contract: Contract) -> tuple[Any, Any]:
+    mj, bias = mass_plus_inertia(rk), rk.bias
+    i_kp, i_kd, i_kv = (contract.index(p.key) for p in SPC_FFC_GAINS)
 
     def update(t, x, u, theta):
         return np.zeros(0)
 
     def output(t, x, u, theta):
-        p, j, scale = theta[0], theta[2], theta[3]
-        kp, kd, kv = theta[4], theta[5], theta[6]
+        p, _, j, scale = model_args(theta)
+        kp, kd, kv = theta[i_kp], theta[i_kd], theta[i_kv]
         n = j.shape[0]
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[6 * n :]
         # Rigid-model feedforward along the desired trajectory, (12) at q_d.
-        mass_j = mass_matrix(qd, p, scale)
-        for i in range(n):
-            mass_j[i, i] += j[i]
+        mass_j = mj(qd, p, j, scale)
         e = qd - q
         de = dqd - dq
         u_s = mass_j @ ddqd + bias(qd, dqd, p, scale) + kp * e + kd * de
@@ -300,6 +351,7 @@ def spc_ffc_default_gains(robot: FlexibleJointRobot) -> dict[str, np.ndarray]:
     return {"K_P": 400.0 * inertia, "K_D": 40.0 * inertia, "K_v": 1.4 * robot.J * omega_f}
 
 
+@block_factory
 def spc_ffc_controller(
     robot: FlexibleJointRobot,
     *,
@@ -338,24 +390,19 @@ def spc_ffc_controller(
     jit = check_bool(jit, "jit")
     n = robot.n
     defaults = spc_ffc_default_gains(robot)
-    gains = {
-        "K_P": as_positive_vector(defaults["K_P"] if K_P is None else K_P, n, "K_P"),
-        "K_D": as_positive_vector(defaults["K_D"] if K_D is None else K_D, n, "K_D"),
-        "K_v": as_positive_vector(defaults["K_v"] if K_v is None else K_v, n, "K_v"),
-    }
-    params: dict[str, Any] = {
-        "p": robot.parameters,
-        "K": robot.K,
-        "J": robot.J,
-        "scale": robot.scale,
-        **gains,
-    }
+    contract = spc_ffc_contract()
+    values = {key: defaults[key] if given is None else given
+              for key, given in (("K_P", K_P), ("K_D", K_D), ("K_v", K_v))}
+    params = contract.values(model_dims(robot), **model_values(robot), **values)
     key = ("spc_ffc", robot.module.__name__)
 
-    def compiled() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: _spc_ffc_kernels(robot.kernels(jit=True)))
+    def compiled_kernels() -> tuple[Any, Any]:
+        return compiled_pair(key, lambda: _spc_ffc_kernels(robot.kernels(jit=True), contract))
 
-    update, output = compiled() if jit else _spc_ffc_kernels(robot.kernels(jit=False))
+    if jit:
+        update, output = compiled_kernels()
+    else:
+        update, output = _spc_ffc_kernels(robot.kernels(jit=False), contract)
     block = KernelBlock(
         name=name,
         states=[],
@@ -366,9 +413,9 @@ def spc_ffc_controller(
         params=params,
         feedthrough=True,
         jit=jit,
-        compiled_kernels=compiled,
+        compiled_kernels=compiled_kernels,
         kernel_key=key,
-        validators={k: check_positive(k) for k in params if k != "p"},
-        info={"robot": robot, "controller": "spc_ffc"},
+        validators=contract.validators(name),
+        info={"robot": robot, "controller": "spc_ffc", "contract": contract},
     )
     return KernelSystem(block)

@@ -564,6 +564,17 @@ class KernelSystem(NamedLinearization, ct.NonlinearIOSystem):
         assert self.block.x0 is not None
         return self.block.x0.copy()
 
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        # The kernels are closures over compiled code and the robot's module,
+        # which neither pickle nor deep-copy: a block made by an fjctl factory
+        # pickles and copies as that factory call, then restores its name and
+        # current params (fjctl.contract.block_factory).  Other blocks keep
+        # the default reduction.
+        from .contract import reduce_block
+
+        reduced = reduce_block(self)
+        return reduced if reduced is not None else super().__reduce_ex__(protocol)
+
 
 def _f64(v: Any) -> np.ndarray:
     if isinstance(v, np.ndarray) and v.dtype == np.float64:

@@ -41,13 +41,26 @@ from typing import Any, Literal
 import numpy as np
 
 from ._validate import as_float, as_float_array, as_int, as_name, check_bool
-from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
+from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
+from .contract import (
+    MODEL,
+    Contract,
+    Param,
+    States,
+    block_factory,
+    model_args,
+    model_dims,
+    model_values,
+    spd_problem,
+)
 from .robot import FlexibleJointRobot
 
 __all__ = [
+    "EKF_CONTRACT",
     "covariance_matrix",
     "covariance_states",
     "ekf",
+    "ekf_kernels",
     "ekf_signal_labels",
     "initial_estimate",
     "physical_covariances",
@@ -59,20 +72,54 @@ JacobianForm = Literal["exact", "paper"]
 _STATES = ("conventional", "new")
 _JACOBIANS = ("exact", "paper")
 
+#: Parameters (the nominal robot, ``Q`` and ``R`` of (43)-(44)) and states of
+#: the filter; ``m = 4n`` estimated states, ``ny = 2n`` measurements (41).
+EKF_CONTRACT = Contract("ekf", MODEL + (
+    Param("Q", "process-noise covariance Q of (43)", shape=("m", "m"), check="spd"),
+    Param("R", "measurement-noise covariance R of (44)", shape=("ny", "ny"), check="spd"),
+), [
+    States("xhat", "state estimate, (38) or (45)", shape=("m",)),
+    States("P", "error covariance P of (43), upper triangle", shape=("m", "m"), upper=True),
+])
+
 
 # -- kernels -------------------------------------------------------------------------
 
 
-def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple[Any, Any]:
-    """``(update, output)`` of the EKF (42)-(44) on the robot kernels ``rk``.
+def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple[Any, Any]:
+    """``(update, output)`` kernels of the EKF (42)-(44) on the robot kernels ``rk``.
 
+    Parameters
+    ----------
+    rk : module
+        Robot kernels (:meth:`fjctl.robot.FlexibleJointRobot.kernels`).
+    state : {"conventional", "new"}
+        State coordinates, (38) or (45).
+    jacobian : {"exact", "paper"}
+        ``F`` of (43): exact, or (47) as printed (new state only).
+    loops : bool
+        The update written as explicit loops (what numba compiles) or as the
+        same formulas in numpy array expressions (interpreted, several times
+        faster than the loops there).
+
+    Returns
+    -------
+    update, output : callable
+        ``f(t, x, u, theta)`` with ``theta`` packed by :data:`EKF_CONTRACT`
+        (``p, K, J, scale, Q, R``).
+
+    Notes
+    -----
     ``state`` and ``jacobian`` choose, once, which dynamics and Jacobian
     kernels the closures call, so the compiled code has no run-time branch
-    on them.  ``theta = (p, K, J, scale, Q, R)``.  ``loops`` selects the
-    update written as explicit loops (for numba) or the same formulas as
-    numpy array expressions (interpreted: several times faster than loops
-    there); the test suite checks one against the other.
+    on them.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``state`` or ``jacobian``.
     """
+    _check_options(state, jacobian)
     if state == "conventional":
         dynamics = rk.dynamics_conventional
         jac = rk.jacobian_conventional  # (40) printed == exact; see robot.jacobian
@@ -80,8 +127,11 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
         dynamics = rk.dynamics_new
         jac = rk.jacobian_new_exact if jacobian == "exact" else rk.jacobian_new_paper
 
+    i_q, i_r = EKF_CONTRACT.index("Q"), EKF_CONTRACT.index("R")
+
     def update(t, x, u, theta):
-        p, k, j, scale, Qm, Rm = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
+        p, k, j, scale = model_args(theta)
+        Qm, Rm = theta[i_q], theta[i_r]
         n = k.shape[0]
         m = 4 * n
         ny = 2 * n  # H of (41) measures the last 2n states, [theta, dtheta]
@@ -163,7 +213,8 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
         return out
 
     def update_numpy(t, x, u, theta):
-        p, k, j, scale, Qm, Rm = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
+        p, k, j, scale = model_args(theta)
+        Qm, Rm = theta[i_q], theta[i_r]
         n = k.shape[0]
         m = 4 * n
         xh = x[:m]
@@ -181,13 +232,13 @@ def _ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tupl
     if state == "conventional":
 
         def output(t, x, u, theta):
-            n = theta[1].shape[0]
+            n = model_args(theta)[1].shape[0]
             return x[: 4 * n].copy()
 
     else:
 
         def output(t, x, u, theta):
-            k = theta[1]
+            k = model_args(theta)[1]
             n = k.shape[0]
             # (3): q = theta + Z/K, and its derivative dq = dtheta + dZ/K
             q = x[2 * n : 3 * n] + x[:n] / k
@@ -214,29 +265,6 @@ def _state_scale(robot: FlexibleJointRobot, state: str) -> np.ndarray:
     return np.concatenate([per_state, covariance_states(np.outer(per_state, per_state))])
 
 
-def _spd_problem(arr: np.ndarray) -> str | None:
-    """Why ``arr`` is not symmetric positive definite, or None if it is."""
-    tol = 1e-12 * max(1.0, float(np.max(np.abs(arr))))
-    if np.max(np.abs(arr - arr.T)) > tol:
-        return "symmetric"
-    try:
-        np.linalg.cholesky(arr)
-    except np.linalg.LinAlgError:
-        return "positive definite"
-    return None
-
-
-def _check_spd(full_key: str) -> Any:
-    """Validator for a covariance overridden through ``params``."""
-
-    def check(arr: np.ndarray) -> None:
-        problem = _spd_problem(arr)
-        if problem is not None:
-            raise ValueError(f"parameter {full_key!r} must be {problem}, got {arr}")
-
-    return check
-
-
 def _covariance(value: Any, m: int, name: str) -> np.ndarray:
     """``value`` as an SPD ``(m, m)`` matrix: None -> I, scalar -> s I, vector -> diag."""
     if value is None:
@@ -253,7 +281,7 @@ def _covariance(value: Any, m: int, name: str) -> np.ndarray:
         )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr}")
-    problem = _spd_problem(arr)
+    problem = spd_problem(arr)
     if problem is not None:
         raise ValueError(f"{name} must be {problem}, got {arr}")
     # Exactly symmetric from here on (the tolerance above allows round-off).
@@ -362,7 +390,7 @@ def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
     _check_options(state, "exact")
     n = as_int(n, "n", minimum=1)
     m = 4 * n
-    states = indexed("xhat", m) + [f"P[{i},{j}]" for i in range(m) for j in range(i, m)]
+    states = EKF_CONTRACT.state_labels({"m": m})
     inputs = indexed("theta_m", n) + indexed("dtheta_m", n) + indexed("u", n)
     motors = indexed("theta_hat", n) + indexed("dtheta_hat", n)
     links = indexed("q_hat", n) + indexed("dq_hat", n)
@@ -466,6 +494,7 @@ def initial_estimate(
     return x if state == "conventional" else robot.conventional_to_new(x)
 
 
+@block_factory
 def ekf(
     robot: FlexibleJointRobot,
     state: State = "new",
@@ -577,14 +606,15 @@ def ekf(
     key = ("ekf", robot.module.__name__, state, jac_form)
 
     def factory() -> tuple[Any, Any]:
-        return _ekf_kernels(robot.kernels(jit=True), state, jac_form)
+        return ekf_kernels(robot.kernels(jit=True), state, jac_form)
 
     if jit:
         update, output = compiled_pair(key, factory)
     else:
-        update, output = _ekf_kernels(robot.kernels(jit=False), state, jac_form, loops=False)
+        update, output = ekf_kernels(robot.kernels(jit=False), state, jac_form, loops=False)
 
     labels = ekf_signal_labels(n, state)
+    dims = {**model_dims(robot), "m": m, "ny": 2 * n}
     block = KernelBlock(
         name=name,
         states=labels["states"],
@@ -592,27 +622,14 @@ def ekf(
         outputs=labels["outputs"],
         update=update,
         output=output,
-        params={
-            "p": robot.parameters,
-            "K": robot.K,
-            "J": robot.J,
-            "scale": robot.scale,
-            "Q": Qm,
-            "R": Rm,
-        },
+        params=EKF_CONTRACT.values(dims, **model_values(robot), Q=Qm, R=Rm),
         feedthrough=False,
         jit=jit,
         compiled_kernels=lambda: compiled_pair(key, factory),
         kernel_key=key,
         x0=np.concatenate([xh0, covariance_states(P0m)]),
         state_scale=_state_scale(robot, state),
-        validators={
-            "K": check_positive(f"{name}.K"),
-            "J": check_positive(f"{name}.J"),
-            "scale": check_positive(f"{name}.scale"),
-            "Q": _check_spd(f"{name}.Q"),
-            "R": _check_spd(f"{name}.R"),
-        },
-        info={"robot": robot, "state": state, "jacobian": jacobian},
+        validators=EKF_CONTRACT.validators(name),
+        info={"robot": robot, "state": state, "jacobian": jacobian, "contract": EKF_CONTRACT},
     )
     return KernelSystem(block)

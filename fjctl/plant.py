@@ -19,10 +19,19 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_float_array, as_int, as_name, check_bool
-from .blocks import KernelBlock, KernelSystem, check_positive, compiled_pair, indexed
+from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
+from .contract import MODEL, Contract, States, block_factory, model_args, model_dims, model_values
 from .robot import FlexibleJointRobot
 
-__all__ = ["MIN_SPEED_BOUND", "plant", "plant_state_labels"]
+__all__ = ["MIN_SPEED_BOUND", "PLANT_CONTRACT", "plant", "plant_state_labels"]
+
+#: The plant's parameters (the true robot) and its conventional state (38).
+PLANT_CONTRACT = Contract("plant", MODEL, [
+    States("q", "link positions (rad)"),
+    States("dq", "link velocities (rad/s)"),
+    States("theta", "motor positions (rad)"),
+    States("dtheta", "motor velocities (rad/s)"),
+])
 
 #: Smallest default divergence bound on the plant's speeds (rad/s): about
 #: 950 revolutions per minute of a link, beyond any manipulator's motion.
@@ -43,14 +52,14 @@ def plant_state_labels(n: int) -> list[str]:
         ``4 n`` labels.
     """
     n = as_int(n, "n", minimum=1)
-    return indexed("q", n) + indexed("dq", n) + indexed("theta", n) + indexed("dtheta", n)
+    return PLANT_CONTRACT.state_labels({"n": n})
 
 
 def _plant_kernels(rk: Any) -> tuple[Any, Any]:
     link_acceleration = rk.link_acceleration
 
     def update(t, x, u, theta):
-        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        p, k, j, scale = model_args(theta)
         n = k.shape[0]
         # x = [q, dq, theta, dtheta], u = [torque, d_link, d_motor].  Element
         # loops rather than array expressions: compiled, every temporary
@@ -77,6 +86,7 @@ def _plant_kernels(rk: Any) -> tuple[Any, Any]:
     return update, output
 
 
+@block_factory
 def plant(
     robot: FlexibleJointRobot,
     *,
@@ -143,7 +153,7 @@ def plant(
         outputs=labels,
         update=update,
         output=output,
-        params={"p": robot.parameters, "K": robot.K, "J": robot.J, "scale": robot.scale},
+        params=PLANT_CONTRACT.values(model_dims(robot), **model_values(robot)),
         feedthrough=False,
         jit=jit,
         compiled_kernels=lambda: compiled_pair(
@@ -152,11 +162,7 @@ def plant(
         kernel_key=key,
         x0=x_init,
         state_bound=bound,
-        validators={
-            "K": check_positive("K"),
-            "J": check_positive("J"),
-            "scale": check_positive("scale"),
-        },
-        info={"robot": robot},
+        validators=PLANT_CONTRACT.validators(name),
+        info={"robot": robot, "contract": PLANT_CONTRACT},
     )
     return KernelSystem(block)

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_float, as_float_array, as_name
+from .contract import Contract, Param, block_factory
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -58,6 +59,17 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: Parameters of :func:`reference_system`: the arrays of :func:`trajectory_kernel`.
+REFERENCE_CONTRACT = Contract("reference", [
+    Param("amplitudes", "sinusoid amplitudes A_ik (rad)", shape=("n", "k"), check="finite"),
+    Param("omegas", "sinusoid angular frequencies w_ik (rad/s)", shape=("n", "k"),
+          check="finite"),
+    Param("phases", "sinusoid phases phi_ik (rad)", shape=("n", "k"), check="finite"),
+    Param("offsets", "constant offsets o_i (rad)", check="finite"),
+    Param("poly", "polynomial coefficients, poly[i, p] multiplies t**p",
+          shape=("n", "P"), check="finite"),
+])
 
 
 @_jitable
@@ -472,6 +484,7 @@ def paper_trajectory_75() -> Trajectory:
     return sinusoid(np.full(2, 1.0 / (10.0 * np.pi)), omega=10.0 * np.pi)
 
 
+@block_factory
 def reference_system(
     trajectory: Trajectory, name: str = "reference", *, dt: Any = 0
 ) -> control.NonlinearIOSystem:
@@ -541,17 +554,14 @@ def reference_system(
         outputs=outputs,
         output=_reference_output,
         update=None,
-        params={
-            "amplitudes": amplitudes,
-            "omegas": omegas,
-            "phases": phases,
-            "offsets": offsets,
-            "poly": poly,
-        },
+        params=REFERENCE_CONTRACT.values(
+            {"n": n, "k": amplitudes.shape[1], "P": poly.shape[1]},
+            amplitudes=amplitudes, omegas=omegas, phases=phases, offsets=offsets, poly=poly,
+        ),
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _reference_output)),
         kernel_key=key,
-        info={"trajectory": trajectory},
+        info={"trajectory": trajectory, "contract": REFERENCE_CONTRACT},
     )
     sys = KernelSystem(block, dt=dt)
     sys.trajectory = trajectory

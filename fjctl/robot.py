@@ -8,6 +8,10 @@ one; :mod:`fjctl.models` builds them.
 
 from __future__ import annotations
 
+import importlib
+import os
+import sys
+from pathlib import Path
 from types import ModuleType
 from typing import Any, Literal
 
@@ -220,6 +224,16 @@ class FlexibleJointRobot:
     def __repr__(self) -> str:
         return f"FlexibleJointRobot(name={self.name!r}, n={self.n}, K={self.K}, J={self.J})"
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # A module object does not pickle: the robot pickles as its model's
+        # module name and file (a built-in arm, or a derived one in the
+        # cache) and its numbers, and is rebuilt (and checked) on loading.
+        return (
+            _restore_robot,
+            (self.module.__name__, getattr(self.module, "__file__", None), self.K.copy(),
+             self.J.copy(), self.parameters.copy(), self.name, self.scale.copy()),
+        )
+
     # -- link-side dynamics -------------------------------------------------------
     def M(self, q: Any) -> np.ndarray:
         """Inertia matrix ``M(q)``, shape (n, n)."""
@@ -347,3 +361,30 @@ class FlexibleJointRobot:
         out[:n] = x[2 * n : 3 * n] + x[:n] / self.K
         out[n : 2 * n] = x[3 * n :] + x[n : 2 * n] / self.K
         return out
+
+
+def _model_module(name: str, path: str | None) -> ModuleType:
+    """The arm module ``name``: already imported, a built-in one, or the cached file ``path``."""
+    module = sys.modules.get(name)
+    if module is not None:
+        return module
+    if name.startswith("fjctl._generated."):
+        return importlib.import_module(name)
+    if path is None or not os.path.isfile(path):
+        raise ValueError(
+            f"cannot restore a robot of model module {name!r}: its file {path!r} does not "
+            "exist (a derived model is cached per machine; derive it again with "
+            "fjctl.models or fjctl.derive)"
+        )
+    from ._cache import import_file
+
+    return import_file(name, Path(path))
+
+
+def _restore_robot(
+    module_name: str, path: str | None, K: np.ndarray, J: np.ndarray, parameters: np.ndarray,
+    name: str, scale: np.ndarray,
+) -> FlexibleJointRobot:
+    """Rebuild a pickled :class:`FlexibleJointRobot` (see its ``__reduce__``)."""
+    return FlexibleJointRobot(_model_module(module_name, path), K, J, parameters, name=name,
+                              scale=scale)

@@ -12,16 +12,24 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_float, as_float_array, as_int, as_name, as_seed
-from .blocks import (
-    KernelBlock,
-    KernelSystem,
-    check_positive,
-    compiled_pair,
-    indexed,
-    no_update,
-)
+from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, no_update
+from .contract import Contract, Param, block_factory
 
-__all__ = ["disturbance_pulse", "measurement_noise"]
+__all__ = ["DISTURBANCE_CONTRACT", "NOISE_CONTRACT", "disturbance_pulse", "measurement_noise"]
+
+#: Parameters of :func:`disturbance_pulse`.
+DISTURBANCE_CONTRACT = Contract("disturbance_pulse", [
+    Param("link", "link-side torque amplitudes d1 (N m), Section 7", check="finite"),
+    Param("motor", "motor-side torque amplitudes d2 (N m), Section 7", check="finite"),
+    Param("window", "[t_on, t_off] of the pulse (s)", shape=(2,), check="finite"),
+])
+
+#: Parameters of :func:`measurement_noise`.
+NOISE_CONTRACT = Contract("measurement_noise", [
+    Param("samples", "noise samples of [theta, dtheta], one row per sample",
+          shape=("count", "2n"), check="finite"),
+    Param("rate", "sample rate of the sequence (Hz)", shape=(1,)),
+])
 
 
 def _amplitudes(value: Any, n: int, name: str) -> np.ndarray:
@@ -44,6 +52,7 @@ def _pulse_output(t, x, u, theta):
     return out
 
 
+@block_factory
 def disturbance_pulse(
     n: int,
     link: Any = 15.0,
@@ -100,10 +109,13 @@ def disturbance_pulse(
         inputs=[],
         outputs=indexed("d_link", n) + indexed("d_motor", n),
         output=_pulse_output,
-        params={"link": link_a, "motor": motor_a, "window": [t_on, t_off]},
+        params=DISTURBANCE_CONTRACT.values({"n": n}, link=link_a, motor=motor_a,
+                                           window=[t_on, t_off]),
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _pulse_output)),
         kernel_key=key,
+        validators=DISTURBANCE_CONTRACT.validators(name),
+        info={"contract": DISTURBANCE_CONTRACT},
     )
     return KernelSystem(block)
 
@@ -121,6 +133,7 @@ def _noise_output(t, x, u, theta):
     return (1.0 - frac) * samples[i] + frac * samples[i + 1]
 
 
+@block_factory
 def measurement_noise(
     n: int,
     amplitude: float = 1.0e-3,
@@ -197,13 +210,15 @@ def measurement_noise(
         inputs=[],
         outputs=indexed("n_theta", n) + indexed("n_dtheta", n),
         output=_noise_output,
-        params={"samples": samples, "rate": [rate]},
+        params=NOISE_CONTRACT.values({"count": count, "2n": 2 * n}, samples=samples,
+                                     rate=[rate]),
         feedthrough=False,
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _noise_output)),
         kernel_key=key,
-        validators={"rate": check_positive(f"{name}.rate")},
+        validators=NOISE_CONTRACT.validators(name),
         # Piecewise linear in time: a kink at every sample, where implicit
         # multistep solvers drop their order (see SolverSettings).
-        info={"seed": seed, "amplitude": amplitude, "kinks_per_second": rate},
+        info={"seed": seed, "amplitude": amplitude, "kinks_per_second": rate,
+              "contract": NOISE_CONTRACT},
     )
     return KernelSystem(block)

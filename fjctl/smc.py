@@ -66,15 +66,19 @@ Kernels
 As everywhere in fjctl, each block is a pair of kernels ``update(t, x, u,
 theta)``, ``output(t, x, u, theta)`` on float64 arrays that run interpreted
 and compile with numba (``jit=True``, or through
-``block.kernels_for_fusion()``).  The control-law arithmetic lives in the
-jitable helpers :func:`slow_law` and :func:`fast_law`, shared by all three
-blocks.
+``block.kernels_for_fusion()``).  The control-law arithmetic lives in
+:mod:`fjctl.laws` (:func:`~fjctl.laws.slow_law`,
+:func:`~fjctl.laws.fast_law` and their stages), shared by all three blocks
+and by the baselines.  The parameters of each block are declared by
+:func:`smc_contract` (:mod:`fjctl.contract`); ``sys.block.info["contract"]``
+holds a block's contract, and ``print(contract.describe())`` lists its
+parameters in ``theta`` order.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -83,41 +87,46 @@ from ._validate import as_float_array, as_name, as_positive_vector, check_bool
 from .blocks import (
     KernelBlock,
     KernelSystem,
-    check_nonnegative,
-    check_positive,
+    compiled,
     compiled_pair,
     indexed,
     kernel_block_of,
 )
-from .blocks import compiled as compiled_kernel
-from .gains import PAPER_GAINS, PaperGains
-from .rbf import (
-    RBFConfig,
-    RobustAdaptation,
-    rbf_activations,
-    rbf_leakage,
-    rbf_output,
-    rbf_projection,
-    rbf_weight_rate,
-    weight_labels,
+from .contract import (
+    MODEL,
+    Contract,
+    States,
+    block_factory,
+    combine,
+    jitable,
+    model_args,
+    model_dims,
+    model_values,
 )
+from .gains import PAPER_GAINS, PaperGains
+from .laws import (
+    DERIVATIVE_FILTER,
+    FAST_BOUND,
+    FAST_GAINS,
+    FAST_LEAKAGE,
+    FAST_RBF,
+    SLOW_BOUND,
+    SLOW_GAINS,
+    SLOW_LEAKAGE,
+    SLOW_RBF,
+    fast_gains,
+    fast_law,
+    fast_stage,
+    kernels_from_evaluate,
+    rbf_network,
+    robust_adaptation,
+    slow_gains,
+    slow_law,
+    slow_stage,
+)
+from .rbf import RBFConfig, RobustAdaptation
 from .robot import FlexibleJointRobot
-from .saturation import saturate, saturation_code
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _plain(fn: _F) -> _F:
-    return fn
-
-
-_jitable: Callable[[_F], _F]
-try:  # numba is a dependency, but the kernels must also run without it.
-    from numba.extending import register_jitable
-
-    _jitable = register_jitable
-except ImportError:  # pragma: no cover - exercised only without numba
-    _jitable = _plain
+from .saturation import saturation_code
 
 __all__ = [
     "DETA_MODES",
@@ -126,6 +135,7 @@ __all__ = [
     "initial_state",
     "slow_law",
     "slow_smc",
+    "smc_contract",
     "smc_controller",
 ]
 
@@ -134,424 +144,150 @@ FloatArray = NDArray[np.float64]
 #: Ways of obtaining ``deta`` for (23), (27); see the module notes.
 DETA_MODES: tuple[str, ...] = ("dZ", "filtered")
 
-_MODEL_KEYS = ("p", "K", "J", "scale")
-_SLOW_KEYS = ("A_s", "B_s", "eps_s", "sat_factor_s")
-_FAST_KEYS = ("A_f", "eps_prime", "K_p", "K_d", "sat_factor_f")
-_RBF_S_KEYS = ("T_s", "U_s", "gamma_s")
-_RBF_F_KEYS = ("T_f", "U_f", "gamma_f")
-_TAU_KEY = "tau_f"
-# Robust adaptation (beyond the paper; fjctl.rbf.RobustAdaptation): leakage
-# rates, always present with RBF (zero: the paper's law), and the weight
-# bound, present only when the block was built with one.
-_LEAK_S_KEYS = ("sigma_s", "sigma_e_s")
-_LEAK_F_KEYS = ("sigma_f", "sigma_e_f")
-_BOUND_S_KEY = "W_max_s"
-_BOUND_F_KEY = "W_max_f"
-_NONNEGATIVE_KEYS = _LEAK_S_KEYS + _LEAK_F_KEYS
-
 _SLOW_INPUTS = ("qd", "dqd", "ddqd", "q", "dq")
 _FAST_INPUTS = ("q", "dq", "theta", "dtheta", "u_s")
 _SMC_INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
 
-
-# -- control laws (jitable, shared by all blocks) --------------------------------------
-
-
-@_jitable
-def _matvec(A: FloatArray, x: FloatArray) -> FloatArray:
-    """``A @ x`` as loops: for n <= 6 cheaper than BLAS, and quick to compile."""
-    n, m = A.shape
-    out = np.zeros(n)
-    for r in range(n):
-        acc = 0.0
-        for c in range(m):
-            acc += A[r, c] * x[c]
-        out[r] = acc
-    return out
+_SLOW_WEIGHTS = States("W_s", "slow RBF weights W_s, (35), row-major", ("n", "m_s"))
+_FAST_WEIGHTS = States("W_f", "fast RBF weights W_f, (35), row-major", ("n", "m_f"))
+_FILTER_STATES = States("hs_filt", "filtered h_s (11) of the dh_s/dt estimate")
 
 
-@_jitable
-def slow_law(
-    qd: FloatArray,
-    dqd: FloatArray,
-    ddqd: FloatArray,
-    q: FloatArray,
-    dq: FloatArray,
-    weights: FloatArray,
-    mass_j: FloatArray,
-    bias: FloatArray,
-    A: FloatArray,
-    B: FloatArray,
-    eps: FloatArray,
-    kind: int,
-    factor: FloatArray,
-    centres: FloatArray,
-    width: FloatArray,
-    gain: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Slow control law (22)/(36) and the slow RBF adaptation (35).
+# -- declarations ----------------------------------------------------------------------
 
-    Numeric kernel: no validation, numba nopython compatible.
+
+def smc_contract(
+    block_type: str,
+    *,
+    rbf: bool,
+    filtered: bool = False,
+    bounded_s: bool = False,
+    bounded_f: bool = False,
+) -> Contract:
+    """The declared parameters and states of a sliding-mode controller block.
 
     Parameters
     ----------
-    qd, dqd, ddqd : ndarray, shape (n,)
-        Desired position, velocity, acceleration.
-    q, dq : ndarray, shape (n,)
-        Link position and velocity.
-    weights : ndarray, shape (n * m,)
-        RBF weights ``W_s`` (row-major); empty with ``m = 0`` (no RBF).
-    mass_j : ndarray, shape (n, n)
-        ``M(q) + J`` of the nominal model.
-    bias : ndarray, shape (n,)
-        ``C(q, dq) dq + G(q)`` of the nominal model.
-    A, B, eps : ndarray, shape (n,)
-        Diagonals of ``A_s`` (19), ``B_s`` and ``eps_s`` (21).
-    kind : int
-        Saturation code (:func:`fjctl.saturation.saturation_code`).
-    factor : ndarray, shape (n,)
-        Saturation factors.
-    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
-        RBF centres ``T``, widths ``U`` and adaptation gains ``gamma_s``.
+    block_type : {"slow_smc", "fast_smc", "smc"}
+        The slow law (22)/(36), the fast law (27)/(37), or both (8).
+    rbf : bool
+        With the RBF networks (33)-(35) and their leakage rates.
+    filtered : bool
+        The ``"filtered"`` ``deta`` mode (a fast law's derivative filter).
+    bounded_s, bounded_f : bool
+        A weight bound (projection) on the slow / fast network.
 
     Returns
     -------
-    u_s : ndarray, shape (n,)
-        Slow torque (36) (equal to (22) when ``m = 0``).
-    s_s : ndarray, shape (n,)
-        Sliding variable (19).
-    compensation : ndarray, shape (n,)
-        ``(M + J) delta_hat_s``, the RBF term of (36).
-    e : ndarray, shape (n,)
-        Tracking error (18).
-    dW : ndarray, shape (n * m,)
-        ``dW_s/dt`` of (35).
+    Contract
+        :data:`fjctl.contract.MODEL` first, then the gains of each law,
+        then the optional groups (their positions do not shift the fixed
+        ones).
+
+    Examples
+    --------
+    >>> from fjctl.smc import smc_contract
+    >>> c = smc_contract("smc", rbf=False, filtered=True)
+    >>> c.keys[:6], c.index("K_d"), c.index("tau_f")
+    (('p', 'K', 'J', 'scale', 'A_s', 'B_s'), 11, 13)
     """
-    # Scalar loops rather than array expressions: numba compiles them much
-    # faster, and saturate() is then typed for scalars only.
-    n = q.shape[0]
-    e, de, s, reaching = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    for i in range(n):
-        e[i] = qd[i] - q[i]
-        de[i] = dqd[i] - dq[i]
-        s[i] = A[i] * e[i] + de[i]
-        # (22): A_s (dq_d - dq) is A_s de.
-        sat = saturate(s[i], kind, factor[i])
-        reaching[i] = eps[i] * sat + B[i] * s[i] + A[i] * de[i] + ddqd[i]
-    # (32): the slow network sees E_i = [e_i, de_i].
-    phi = rbf_activations(e, de, centres, width)
-    compensation = _matvec(mass_j, rbf_output(weights, phi))
-    u = _matvec(mass_j, reaching)
-    for i in range(n):
-        u[i] += bias[i] + compensation[i]
-    return u, s, compensation, e, rbf_weight_rate(s, phi, gain)
+    if block_type not in ("slow_smc", "fast_smc", "smc"):
+        raise ValueError(f"block_type must be 'slow_smc', 'fast_smc' or 'smc', got {block_type!r}")
+    slow, fast = block_type != "fast_smc", block_type != "slow_smc"
+    filtered = fast and filtered
 
+    def only(flag: bool, group: Any) -> Any:
+        return group if flag else None
 
-@_jitable
-def fast_law(
-    Z: FloatArray,
-    dZ: FloatArray,
-    hs: FloatArray,
-    dhs: FloatArray,
-    weights: FloatArray,
-    A: FloatArray,
-    eps_prime: FloatArray,
-    K_p: FloatArray,
-    K_d: FloatArray,
-    kind: int,
-    factor: FloatArray,
-    j_mu: FloatArray,
-    centres: FloatArray,
-    width: FloatArray,
-    gain: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Fast control law (27)/(37) and the fast RBF adaptation (35).
-
-    Numeric kernel: no validation, numba nopython compatible.
-
-    Parameters
-    ----------
-    Z, dZ : ndarray, shape (n,)
-        Elastic torque ``K (q - theta)`` (3) and its rate ``K (dq - dtheta)``.
-    hs, dhs : ndarray, shape (n,)
-        Slow manifold ``h_s`` (11) and the estimate of its rate used for
-        ``deta`` (zero in the ``"dZ"`` mode).
-    weights : ndarray, shape (n * m,)
-        RBF weights ``W_f`` (row-major); empty with ``m = 0`` (no RBF).
-    A : ndarray, shape (n,)
-        Diagonal of ``A_f`` (23).
-    eps_prime, K_p, K_d : ndarray, shape (n,)
-        Diagonals of ``eps'``, ``K_p``, ``K_d`` of (27).
-    kind : int
-        Saturation code.
-    factor : ndarray, shape (n,)
-        Saturation factors.
-    j_mu : ndarray, shape (n,)
-        ``J mu = J / K`` of (37).
-    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
-        RBF centres, widths and adaptation gains ``gamma_f``.
-
-    Returns
-    -------
-    u_f : ndarray, shape (n,)
-        Fast torque (37) (equal to (27) when ``m = 0``).
-    s_f : ndarray, shape (n,)
-        Sliding variable (23).
-    eta : ndarray, shape (n,)
-        Fast variable (13).
-    compensation : ndarray, shape (n,)
-        ``J mu delta_hat_f``, the RBF term of (37).
-    dW : ndarray, shape (n * m,)
-        ``dW_f/dt`` of (35).
-    """
-    n = Z.shape[0]
-    eta, deta, s = np.empty(n), np.empty(n), np.empty(n)
-    for i in range(n):
-        eta[i] = Z[i] - hs[i]
-        deta[i] = dZ[i] - dhs[i]
-        s[i] = A[i] * eta[i] + deta[i]
-    # (32): the fast network sees E_i = [eta_i, deta_i].
-    phi = rbf_activations(eta, deta, centres, width)
-    delta_hat = rbf_output(weights, phi)
-    u, compensation = np.empty(n), np.empty(n)
-    for i in range(n):
-        compensation[i] = j_mu[i] * delta_hat[i]
-        sat = saturate(s[i], kind, factor[i])
-        u[i] = eps_prime[i] * sat + K_p[i] * eta[i] + K_d[i] * deta[i] + compensation[i]
-    return u, s, eta, compensation, rbf_weight_rate(s, phi, gain)
+    return combine(
+        block_type,
+        MODEL,
+        only(slow, SLOW_GAINS),
+        only(fast, FAST_GAINS),
+        only(slow and rbf, SLOW_RBF),
+        only(fast and rbf, FAST_RBF),
+        only(filtered, DERIVATIVE_FILTER),
+        only(slow and rbf, SLOW_LEAKAGE),
+        only(slow and rbf and bounded_s, SLOW_BOUND),
+        only(fast and rbf, FAST_LEAKAGE),
+        only(fast and rbf and bounded_f, FAST_BOUND),
+        states=(only(slow and rbf, _SLOW_WEIGHTS), only(fast and rbf, _FAST_WEIGHTS),
+                only(filtered, _FILTER_STATES)),
+    )
 
 
 # -- kernel factories ------------------------------------------------------------------
 
 
-def _layout(
-    slow: bool,
-    fast: bool,
-    use_rbf: bool,
-    filtered: bool,
-    bounded_s: bool = False,
-    bounded_f: bool = False,
-) -> tuple[str, ...]:
-    """Parameter keys of a block, in kernel (``theta``) order.
+def _slow_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
+    slow = slow_stage(rk, kind)
+    gains = slow_gains(contract)
+    network = rbf_network(contract, SLOW_RBF)
+    adapt = robust_adaptation(contract, SLOW_LEAKAGE, SLOW_BOUND)
 
-    Optional groups come last so that the indices of the fixed ones do not
-    depend on the options.
-    """
-    keys = list(_MODEL_KEYS)
-    keys += list(_SLOW_KEYS) if slow else []
-    keys += list(_FAST_KEYS) if fast else []
-    keys += list(_RBF_S_KEYS) if (slow and use_rbf) else []
-    keys += list(_RBF_F_KEYS) if (fast and use_rbf) else []
-    keys += [_TAU_KEY] if (fast and filtered) else []
-    keys += list(_LEAK_S_KEYS) if (slow and use_rbf) else []
-    keys += [_BOUND_S_KEY] if (slow and bounded_s) else []
-    keys += list(_LEAK_F_KEYS) if (fast and use_rbf) else []
-    keys += [_BOUND_F_KEY] if (fast and bounded_f) else []
-    return tuple(keys)
-
-
-def _index(layout: tuple[str, ...], key: str) -> int:
-    """Position of ``key`` in ``theta``; -1 if absent (its branch is then pruned)."""
-    return layout.index(key) if key in layout else -1
-
-
-def _slow_stage(rk: Any, kind: int) -> Any:
-    """``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps, factor, centres,
-    width, gain)`` -> outputs of :func:`slow_law`, with ``M + J`` and the bias of the
-    nominal model.
-
-    The stages take arrays, not the parameter tuple: with the tuple of ~20
-    parameter arrays passed down through them, numba compiled the composite
-    controller's kernel in 9.3 s instead of 6.3 s (measured in one process).
-    """
-    mass_matrix, bias = rk.scaled_mass_matrix, rk.bias
-
-    @_jitable
-    def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps, factor, centres, width,
-              gain):
-        mass_j = mass_matrix(q, p, scale)
-        for i in range(j.shape[0]):
-            mass_j[i, i] += j[i]
-        return slow_law(qd, dqd, ddqd, q, dq, weights, mass_j, bias(q, dq, p, scale), A, B,
-                        eps, kind, factor, centres, width, gain)
-
-    return stage
-
-
-def _fast_stage(rk: Any, kind: int) -> Any:
-    """``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A, eps_prime, K_p, K_d,
-    factor, centres, width, gain, tau)`` -> outputs of :func:`fast_law` and ``dw``.
-
-    ``tau`` holds the time constants of the ``h_s`` filter, or is empty in the
-    ``"dZ"`` mode (no filter states ``w``; ``dh_s/dt`` neglected).
-    """
-    slow_manifold = rk.slow_manifold
-
-    @_jitable
-    def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A, eps_prime, K_p, K_d, factor,
-              centres, width, gain, tau):
-        n = k.shape[0]
-        hs = slow_manifold(q, dq, u_s, p, j, scale)
-        Z, dZ, j_mu, rate = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
-        dw = np.empty(tau.shape[0])
-        for i in range(n):
-            Z[i] = k[i] * (q[i] - th[i])
-            dZ[i] = k[i] * (dq[i] - dth[i])
-            j_mu[i] = j[i] / k[i]
-        for i in range(tau.shape[0]):
-            rate[i] = (hs[i] - w[i]) / tau[i]
-            dw[i] = rate[i]
-        u_f, s_f, eta, comp, d_weights = fast_law(
-            Z, dZ, hs, rate, weights, A, eps_prime, K_p, K_d, kind, factor, j_mu, centres,
-            width, gain,
-        )
-        return u_f, s_f, eta, comp, d_weights, dw
-
-    return stage
-
-
-def _rbf_settings(use_rbf: bool, layout: tuple[str, ...], keys: tuple[str, ...]) -> Any:
-    """``select(theta)`` -> ``(centres, width, gain)`` of one network, or an empty network."""
-    i_t, i_u, i_g = (_index(layout, key) for key in keys)
-
-    @_jitable
-    def select(theta):
-        if use_rbf:
-            return theta[i_t], theta[i_u], theta[i_g]
-        j = theta[2]  # m = 0 nodes: no compensation, no weight states
-        return np.zeros((2, 0)), j, j
-
-    return select
-
-
-def _adaptation(
-    use_rbf: bool, bounded: bool, layout: tuple[str, ...], keys: tuple[str, str], bound_key: str
-) -> Any:
-    """``adapt(theta, rate, weights, s)`` -> the robust law of one network.
-
-    Applies :func:`fjctl.rbf.rbf_leakage` (sigma- and e-modification) and,
-    for a block built with a weight bound, :func:`fjctl.rbf.rbf_projection`
-    to the paper's ``dW/dt`` (35).  With zero leakage and no bound it
-    returns ``rate`` untouched (bit-identical to (35)); without RBF there
-    are no weights and nothing to do.
-    """
-    i_sig, i_sig_e = (_index(layout, key) for key in keys)
-    i_bound = _index(layout, bound_key)
-
-    @_jitable
-    def adapt(theta, rate, weights, s):
-        # use_rbf and bounded are compile-time constants: numba prunes the
-        # branches whose parameter indices are -1.
-        if use_rbf:
-            rate = rbf_leakage(rate, weights, s, theta[i_sig], theta[i_sig_e])
-            if bounded:
-                rate = rbf_projection(rate, weights, theta[i_bound])
-        return rate
-
-    return adapt
-
-
-def _kernels_from_evaluate(evaluate: Any) -> tuple[Any, Any, Any]:
-    """``(update, output, evaluate)`` of a block from its one-pass ``evaluate``.
-
-    ``evaluate(t, x, u, theta)`` returns ``(dx/dt, y)``; it must be jitable
-    (:func:`numba.extending.register_jitable`) for compiled ``update`` and
-    ``output``.  A fused diagram calls ``evaluate`` itself.
-    """
-
-    def update(t, x, u, theta):
-        return evaluate(t, x, u, theta)[0]
-
-    def output(t, x, u, theta):
-        return evaluate(t, x, u, theta)[1]
-
-    return update, output, evaluate
-
-
-def _fast_indices(layout: tuple[str, ...]) -> tuple[int, ...]:
-    """Positions of ``A_f, eps_prime, K_p, K_d, sat_factor_f, tau_f`` in ``theta``."""
-    return tuple(_index(layout, k) for k in (*_FAST_KEYS, _TAU_KEY))
-
-
-def _slow_kernels(rk: Any, kind: int, use_rbf: bool, bounded: bool) -> tuple[Any, Any, Any]:
-    layout = _layout(True, False, use_rbf, False, bounded_s=bounded)
-    slow = _slow_stage(rk, kind)
-    network = _rbf_settings(use_rbf, layout, _RBF_S_KEYS)
-    adapt = _adaptation(use_rbf, bounded, layout, _LEAK_S_KEYS, _BOUND_S_KEY)
-    i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
-
-    @_jitable
+    @jitable
     def evaluate(t, x, u, theta):
-        p, j, scale = theta[0], theta[2], theta[3]
+        p, _, j, scale = model_args(theta)
         n = j.shape[0]
+        A, B, eps, factor = gains(theta)
         centres, width, gain = network(theta)
         u_s, s_s, comp, e, dw = slow(
             x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], p, j,
-            scale, theta[i_a], theta[i_b], theta[i_eps], theta[i_fac], centres, width, gain,
+            scale, A, B, eps, factor, centres, width, gain,
         )
         return adapt(theta, dw, x, s_s), np.concatenate((u_s, s_s, comp, e))
 
-    return _kernels_from_evaluate(evaluate)
+    return kernels_from_evaluate(evaluate)
 
 
-def _fast_kernels(
-    rk: Any, kind: int, use_rbf: bool, filtered: bool, bounded: bool
-) -> tuple[Any, Any, Any]:
-    layout = _layout(False, True, use_rbf, filtered, bounded_f=bounded)
-    fast = _fast_stage(rk, kind)
-    network = _rbf_settings(use_rbf, layout, _RBF_F_KEYS)
-    adapt = _adaptation(use_rbf, bounded, layout, _LEAK_F_KEYS, _BOUND_F_KEY)
-    i_a, i_eps, i_kp, i_kd, i_fac, i_tau = _fast_indices(layout)
+def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
+    fast = fast_stage(rk, kind)
+    gains = fast_gains(contract)
+    network = rbf_network(contract, FAST_RBF)
+    adapt = robust_adaptation(contract, FAST_LEAKAGE, FAST_BOUND)
 
-    @_jitable
+    @jitable
     def evaluate(t, x, u, theta):
-        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        p, k, j, scale = model_args(theta)
         n = k.shape[0]
+        A, eps_prime, K_p, K_d, factor, tau = gains(theta)
         centres, width, gain = network(theta)
-        tau = theta[i_tau] if filtered else np.zeros(0)
         nw = n * centres.shape[1]
         u_f, s_f, eta, comp, d_weights, dw = fast(
             x[:nw], x[nw:], u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :],
-            p, k, j, scale, theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], theta[i_fac],
-            centres, width, gain, tau,
+            p, k, j, scale, A, eps_prime, K_p, K_d, factor, centres, width, gain, tau,
         )
         d_weights = adapt(theta, d_weights, x[:nw], s_f)
         return np.concatenate((d_weights, dw)), np.concatenate((u_f, s_f, eta, comp))
 
-    return _kernels_from_evaluate(evaluate)
+    return kernels_from_evaluate(evaluate)
 
 
-def _smc_kernels(
-    rk: Any, kind: int, use_rbf: bool, filtered: bool, bounded_s: bool, bounded_f: bool
-) -> tuple[Any, Any, Any]:
-    layout = _layout(True, True, use_rbf, filtered, bounded_s, bounded_f)
-    slow = _slow_stage(rk, kind)
-    fast = _fast_stage(rk, kind)
-    slow_network = _rbf_settings(use_rbf, layout, _RBF_S_KEYS)
-    fast_network = _rbf_settings(use_rbf, layout, _RBF_F_KEYS)
-    slow_adapt = _adaptation(use_rbf, bounded_s, layout, _LEAK_S_KEYS, _BOUND_S_KEY)
-    fast_adapt = _adaptation(use_rbf, bounded_f, layout, _LEAK_F_KEYS, _BOUND_F_KEY)
-    i_a, i_b, i_eps, i_fac = (_index(layout, k) for k in _SLOW_KEYS)
-    i_af, i_epsp, i_kp, i_kd, i_facf, i_tau = _fast_indices(layout)
+def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
+    slow, fast = slow_stage(rk, kind), fast_stage(rk, kind)
+    s_gains, f_gains = slow_gains(contract), fast_gains(contract)
+    slow_network, fast_network = rbf_network(contract, SLOW_RBF), rbf_network(contract, FAST_RBF)
+    slow_adapt = robust_adaptation(contract, SLOW_LEAKAGE, SLOW_BOUND)
+    fast_adapt = robust_adaptation(contract, FAST_LEAKAGE, FAST_BOUND)
 
-    @_jitable
+    @jitable
     def evaluate(t, x, u, theta):
-        p, k, j, scale = theta[0], theta[1], theta[2], theta[3]
+        p, k, j, scale = model_args(theta)
         n = k.shape[0]
+        A_s, B_s, eps_s, fac_s = s_gains(theta)
+        A_f, eps_prime, K_p, K_d, fac_f, tau = f_gains(theta)
         c_s, w_s, g_s = slow_network(theta)
         c_f, w_f, g_f = fast_network(theta)
-        tau = theta[i_tau] if filtered else np.zeros(0)
         n_s, n_f = n * c_s.shape[1], n * c_f.shape[1]
         q, dq = u[3 * n : 4 * n], u[4 * n : 5 * n]
         u_s, s_s, comp_s, e, dw_s = slow(
             x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, p, j, scale,
-            theta[i_a], theta[i_b], theta[i_eps], theta[i_fac], c_s, w_s, g_s,
+            A_s, B_s, eps_s, fac_s, c_s, w_s, g_s,
         )
         # h_s (11) is evaluated at the full slow torque, RBF term included.
         u_f, s_f, eta, comp_f, dw_f, dw = fast(
             x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :], u_s,
-            p, k, j, scale, theta[i_af], theta[i_epsp], theta[i_kp], theta[i_kd],
-            theta[i_facf], c_f, w_f, g_f, tau,
+            p, k, j, scale, A_f, eps_prime, K_p, K_d, fac_f, c_f, w_f, g_f, tau,
         )
         dw_s = slow_adapt(theta, dw_s, x[:n_s], s_s)
         dw_f = fast_adapt(theta, dw_f, x[n_s : n_s + n_f], s_f)
@@ -560,7 +296,14 @@ def _smc_kernels(
             np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e)),
         )
 
-    return _kernels_from_evaluate(evaluate)
+    return kernels_from_evaluate(evaluate)
+
+
+_KERNELS: dict[str, Callable[[Any, int, Contract], tuple[Any, Any, Any]]] = {
+    "slow_smc": _slow_kernels,
+    "fast_smc": _fast_kernels,
+    "smc": _smc_kernels,
+}
 
 
 # -- validation helpers ----------------------------------------------------------------
@@ -585,12 +328,7 @@ def _check_deta(deta: Any) -> bool:
     return bool(deta == "filtered")
 
 
-def _gain_vectors(n: int, **gains: Any) -> dict[str, FloatArray]:
-    """Each gain as a positive, finite shape-(n,) diagonal (ValueError names it)."""
-    return {key: as_positive_vector(value, n, key) for key, value in gains.items()}
-
-
-def _rbf_params(rbf: RBFConfig, n: int, suffix: str) -> dict[str, FloatArray]:
+def _rbf_values(rbf: RBFConfig, n: int, suffix: str) -> dict[str, Any]:
     return {
         f"T_{suffix}": np.array(rbf.centres),
         f"U_{suffix}": rbf.width_vector(n),
@@ -613,10 +351,9 @@ def _check_adaptation(adaptation: Any, name: str, use_rbf: bool) -> RobustAdapta
     return adaptation
 
 
-def _adaptation_params(adaptation: RobustAdaptation, n: int, suffix: str) -> dict[str, FloatArray]:
-    """Parameters ``sigma_<suffix>``, ``sigma_e_<suffix>`` (and ``W_max_<suffix>``)."""
-    vectors = adaptation.vectors(n)
-    return {f"{key}_{suffix}": value for key, value in vectors.items()}
+def _adaptation_values(adaptation: RobustAdaptation, n: int, suffix: str) -> dict[str, Any]:
+    """Values of ``sigma_<suffix>``, ``sigma_e_<suffix>`` (and ``W_max_<suffix>``)."""
+    return {f"{key}_{suffix}": value for key, value in adaptation.vectors(n).items()}
 
 
 def _initial(x0: Any, states: list[str]) -> FloatArray:
@@ -628,41 +365,38 @@ def _initial(x0: Any, states: list[str]) -> FloatArray:
 
 def _build(
     robot: FlexibleJointRobot,
+    contract: Contract,
+    values: dict[str, Any],
     *,
+    dims: dict[str, int],
     name: str,
+    kind: int,
     key: tuple[Any, ...],
-    factory: Callable[[Any], tuple[Any, Any, Any]],
-    params: dict[str, FloatArray],
-    states: list[str],
     inputs: tuple[str, ...],
     outputs: tuple[str, ...],
     x0: Any,
     jit: bool,
     info: dict[str, Any],
-    layout: tuple[str, ...],
 ) -> KernelSystem:
     """Assemble a controller block (the factories differ only in these pieces)."""
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     n = robot.n
-    full_params = {"p": robot.parameters, "K": robot.K, "J": robot.J, "scale": robot.scale}
-    full_params.update(params)
-    # The kernels index theta by position: the dict order must be the layout.
-    if tuple(full_params) != layout:  # pragma: no cover - guards future edits
-        raise RuntimeError(f"parameter order {tuple(full_params)} != kernel layout {layout}")
+    dims = {**model_dims(robot), **dims}
+    params = contract.values(dims, **model_values(robot), **values)
+    states = contract.state_labels(dims)
+    make = _KERNELS[contract.block_type]
 
-    def compiled() -> tuple[Any, Any]:
+    def factory(rk: Any) -> tuple[Any, Any, Any]:
+        return make(rk, kind, contract)
+
+    def compiled_kernels() -> tuple[Any, Any]:
         return compiled_pair(key, lambda: factory(robot.kernels(jit=True))[:2])
 
     def compiled_evaluate() -> Any:
-        return compiled_kernel(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
+        return compiled(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
 
-    update, output = compiled() if jit else factory(robot.kernels(jit=False))[:2]
-    validators = {
-        k: check_nonnegative(k) if k in _NONNEGATIVE_KEYS else check_positive(k)
-        for k in full_params
-        if k not in ("p", "T_s", "T_f")
-    }
+    update, output = compiled_kernels() if jit else factory(robot.kernels(jit=False))[:2]
     block = KernelBlock(
         name=name,
         states=states,
@@ -670,15 +404,15 @@ def _build(
         outputs=[lab for base in outputs for lab in indexed(base, n)],
         update=update if states else None,
         output=output,
-        params=full_params,
+        params=params,
         feedthrough=True,
         jit=jit,
-        compiled_kernels=compiled,
+        compiled_kernels=compiled_kernels,
         compiled_evaluate=compiled_evaluate if states else None,
         kernel_key=key,
         x0=_initial(x0, states),
-        validators=validators,
-        info={"robot": robot, **info},
+        validators=contract.validators(name),
+        info={"robot": robot, "contract": contract, **info},
     )
     sys = KernelSystem(block)
     if info.get("deta") == "filtered":
@@ -695,6 +429,7 @@ def _build(
 # -- public factories ------------------------------------------------------------------
 
 
+@block_factory
 def slow_smc(
     robot: FlexibleJointRobot,
     *,
@@ -770,28 +505,29 @@ def slow_smc(
     n, use_rbf = robot.n, rbf is not None
     robust = _check_adaptation(adaptation, "adaptation", use_rbf)
     bounded = robust.bounded  # _check_adaptation refuses a bound without RBF
-    params = _gain_vectors(n, A_s=A_s, B_s=B_s, eps_s=eps_s, sat_factor_s=saturation_factor)
+    values: dict[str, Any] = {"A_s": A_s, "B_s": B_s, "eps_s": eps_s,
+                              "sat_factor_s": saturation_factor}
     if rbf is not None:
-        params.update(_rbf_params(rbf, n, "s"))
-        params.update(_adaptation_params(robust, n, "s"))
-    states = weight_labels("W_s", n, rbf.nodes) if rbf is not None else []
+        values.update(_rbf_values(rbf, n, "s"))
+        values.update(_adaptation_values(robust, n, "s"))
     return _build(
         robot,
+        smc_contract("slow_smc", rbf=use_rbf, bounded_s=bounded),
+        values,
+        dims={"m_s": rbf.nodes if rbf is not None else 0},
         name=name,
+        kind=kind,
         key=("slow_smc", robot.module.__name__, kind, use_rbf, bounded),
-        factory=lambda rk: _slow_kernels(rk, kind, use_rbf, bounded),
-        params=params,
-        states=states,
         inputs=_SLOW_INPUTS,
         outputs=("u_s", "s_s", "rbf_s", "e"),
         x0=x0,
         jit=jit,
         info={"controller": "slow_smc", "rbf": use_rbf, "deta": None, "saturation": saturation,
               "adaptation_s": robust},
-        layout=_layout(True, False, use_rbf, False, bounded_s=bounded),
     )
 
 
+@block_factory
 def fast_smc(
     robot: FlexibleJointRobot,
     *,
@@ -889,35 +625,31 @@ def fast_smc(
     robust = _check_adaptation(adaptation, "adaptation", use_rbf)
     bounded = robust.bounded  # _check_adaptation refuses a bound without RBF
     b_f = as_positive_vector(B_f, n, "B_f")
-    params = _gain_vectors(
-        n, A_f=A_f, eps_prime=eps_prime, K_p=K_p, K_d=K_d, sat_factor_f=saturation_factor
-    )
-    states = []
+    values: dict[str, Any] = {"A_f": A_f, "eps_prime": eps_prime, "K_p": K_p, "K_d": K_d,
+                              "sat_factor_f": saturation_factor}
     if rbf is not None:
-        params.update(_rbf_params(rbf, n, "f"))
-        states += weight_labels("W_f", n, rbf.nodes)
+        values.update(_rbf_values(rbf, n, "f"))
+        values.update(_adaptation_values(robust, n, "f"))
     if filtered:
-        params["tau_f"] = as_positive_vector(filter_time_constant, n, "filter_time_constant")
-        states += indexed("hs_filt", n)
-    if rbf is not None:
-        params.update(_adaptation_params(robust, n, "f"))
+        values["tau_f"] = filter_time_constant
     return _build(
         robot,
+        smc_contract("fast_smc", rbf=use_rbf, filtered=filtered, bounded_f=bounded),
+        values,
+        dims={"m_f": rbf.nodes if rbf is not None else 0},
         name=name,
+        kind=kind,
         key=("fast_smc", robot.module.__name__, kind, use_rbf, filtered, bounded),
-        factory=lambda rk: _fast_kernels(rk, kind, use_rbf, filtered, bounded),
-        params=params,
-        states=states,
         inputs=_FAST_INPUTS,
         outputs=("u_f", "s_f", "eta", "rbf_f"),
         x0=x0,
         jit=jit,
         info={"controller": "fast_smc", "rbf": use_rbf, "deta": deta, "B_f": b_f,
               "saturation": saturation, "adaptation_f": robust},
-        layout=_layout(False, True, use_rbf, filtered, bounded_f=bounded),
     )
 
 
+@block_factory
 def smc_controller(
     robot: FlexibleJointRobot,
     gains: PaperGains = PAPER_GAINS,
@@ -1028,30 +760,30 @@ def smc_controller(
     robust_s = _check_adaptation(adaptation_s, "adaptation_s", use_rbf)
     robust_f = _check_adaptation(adaptation_f, "adaptation_f", use_rbf)
     bounded_s, bounded_f = robust_s.bounded, robust_f.bounded
-    params = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
-    params["sat_factor_s"] = gains.diagonal("saturation_factor", n)
-    params.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
-    params["sat_factor_f"] = gains.diagonal("saturation_factor", n)
-    states: list[str] = []
+    values: dict[str, Any] = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
+    values["sat_factor_s"] = gains.diagonal("saturation_factor", n)
+    values.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
+    values["sat_factor_f"] = gains.diagonal("saturation_factor", n)
+    dims = {"m_s": 0, "m_f": 0}
     if use_rbf:
         slow_rbf, fast_rbf = gains.slow_rbf(), gains.fast_rbf()
-        params.update(_rbf_params(slow_rbf, n, "s"))
-        params.update(_rbf_params(fast_rbf, n, "f"))
-        states += weight_labels("W_s", n, slow_rbf.nodes) + weight_labels("W_f", n, fast_rbf.nodes)
+        values.update(_rbf_values(slow_rbf, n, "s"))
+        values.update(_rbf_values(fast_rbf, n, "f"))
+        values.update(_adaptation_values(robust_s, n, "s"))
+        values.update(_adaptation_values(robust_f, n, "f"))
+        dims = {"m_s": slow_rbf.nodes, "m_f": fast_rbf.nodes}
     if filtered:
-        params["tau_f"] = as_positive_vector(filter_time_constant, n, "filter_time_constant")
-        states += indexed("hs_filt", n)
-    if use_rbf:
-        params.update(_adaptation_params(robust_s, n, "s"))
-        params.update(_adaptation_params(robust_f, n, "f"))
+        values["tau_f"] = filter_time_constant
     gains.diagonal("B_f", n)  # shape check: B_f is used by the stability conditions
     return _build(
         robot,
+        smc_contract("smc", rbf=use_rbf, filtered=filtered, bounded_s=bounded_s,
+                     bounded_f=bounded_f),
+        values,
+        dims=dims,
         name=name,
+        kind=kind,
         key=("smc", robot.module.__name__, kind, use_rbf, filtered, bounded_s, bounded_f),
-        factory=lambda rk: _smc_kernels(rk, kind, use_rbf, filtered, bounded_s, bounded_f),
-        params=params,
-        states=states,
         inputs=_SMC_INPUTS,
         outputs=("u", "u_s", "u_f", "s_s", "s_f", "eta", "rbf_s", "rbf_f", "e"),
         x0=x0,
@@ -1059,7 +791,6 @@ def smc_controller(
         info={"controller": "smc", "rbf": use_rbf, "deta": deta, "gains": gains,
               "saturation": gains.saturation, "adaptation_s": robust_s,
               "adaptation_f": robust_f},
-        layout=_layout(True, True, use_rbf, filtered, bounded_s, bounded_f),
     )
 
 
@@ -1166,6 +897,7 @@ def initial_state(
         u_s = np.asarray(block.output(0.0, x, u, theta))[n : 2 * n]
     q = u[3 * n : 4 * n] if controller == "smc" else u[:n]
     dq = u[4 * n : 5 * n] if controller == "smc" else u[n : 2 * n]
-    hs = robot.kernels(jit=False).slow_manifold(q, dq, u_s, theta[0], theta[2], theta[3])
+    p, _, j, scale = model_args(theta)
+    hs = robot.kernels(jit=False).slow_manifold(q, dq, u_s, p, j, scale)
     _put(x, block.states, "hs_filt", hs)
     return x

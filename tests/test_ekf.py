@@ -123,7 +123,7 @@ def test_initial_estimate(robot):
 def test_update_matches_equations(robot, state, form, seed, loops):
     # Both implementations of the update: numpy expressions (the interpreted
     # block) and explicit loops (what numba compiles), here run uncompiled.
-    from fjctl.ekf import _ekf_kernels
+    from fjctl.ekf import ekf_kernels
 
     rng = np.random.default_rng(seed)
     Q, R, P = _spd(rng, M4), _spd(rng, 2 * N, 0.1), _spd(rng, M4, 10.0)
@@ -133,7 +133,7 @@ def test_update_matches_equations(robot, state, form, seed, loops):
     est = ekf(robot, state, form, Q=Q, R=R)
     theta = est.block.pack(est.params)
     form_used = "exact" if state == "conventional" else form
-    update, _ = _ekf_kernels(robot.kernels(jit=False), state, form_used, loops=loops)
+    update, _ = ekf_kernels(robot.kernels(jit=False), state, form_used, loops=loops)
     rhs = update(0.0, np.concatenate([x, covariance_states(P)]), np.concatenate([y, u]), theta)
     dx, dP = _reference_rhs(robot, state, form, x, P, y, u, Q, R)
     # Round-off only: different summation orders and products with H written out.

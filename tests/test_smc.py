@@ -506,7 +506,7 @@ def test_initial_state_rejects_other_blocks(robot):
         ({"B_s": np.nan}, "B_s must be positive and finite"),
         ({"eps_s": [1.0, 2.0, 3.0]}, "eps_s must be a scalar or have length 2"),
         ({"saturation": "arctan"}, "valid names are atan, tanh, sat, sigmoid, sign"),
-        ({"saturation_factor": 0.0}, "sat_factor_s must be positive"),
+        ({"saturation_factor": 0.0}, "saturation_factor must be positive"),
         ({"x0": np.zeros(3)}, r"x0 must be finite with shape \(0,\)"),
     ],
 )

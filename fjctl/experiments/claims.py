@@ -371,10 +371,6 @@ def _chatter_ratios(m: dict[str, Any], key: str, ref: str) -> dict[str, list[flo
             for name in ("total_variation_rate", "hf_power_share")}
 
 
-def _ratio_text(ratios: dict[str, list[float]]) -> str:
-    return "; ".join(f"{k}: " + ", ".join(f"{v:.3g}" for v in r) for k, r in ratios.items())
-
-
 def _chatter_text(m: dict[str, Any], key: str, ref: str) -> str:
     """Total-variation ratio and both high-frequency shares (a ratio of two
     near-zero shares says little)."""

@@ -1,0 +1,545 @@
+r"""The sliding-mode control laws of Sections 3 and 4, as reusable kernel pieces.
+
+Everything here is numeric and numba-compilable (``register_jitable``): no
+validation, float64 arrays in and out.  The blocks of :mod:`fjctl.smc` and
+:mod:`fjctl.baselines` are assembled from these pieces, and so can a
+user's own controller block.
+
+Laws
+----
+:func:`slow_law`
+    The slow (rigid-body) law (22), with the RBF compensation of (36) and
+    the weight rate (35): ``e = q_d - q`` (18), ``s_s = A_s e + de`` (19),
+
+    .. math::
+
+        u_s = (M + J)[\epsilon_s \mathrm{sat}(s_s) + B_s s_s + A_s \dot e + \ddot q_d]
+              + C \dot q + G + (M + J)\hat\delta_s ,
+
+    which imposes the reaching law (21) ``ds_s/dt = -eps_s sat(s_s) - B_s s_s``
+    on the rigid model (12).
+:func:`fast_law`
+    The fast (elastic) law (27) (the reaching law (25)-(26) with ``B_f``
+    folded into ``K_p``, ``K_d``), with the RBF term of (37):
+    ``eta = Z - h_s`` (13), ``s_f = A_f eta + deta`` (23),
+
+    .. math::
+
+        u_f = \epsilon' \mathrm{sat}(s_f) + K_p \eta + K_d \dot\eta + J\mu\hat\delta_f .
+
+Stages
+------
+:func:`slow_stage` and :func:`fast_stage` bind a law to a robot's kernels
+(``M + J`` and ``C dq + G`` of the nominal model for (22); ``h_s`` of (11)
+and ``Z = K (q - theta)`` of (3) for (27)) and a saturation function.
+:func:`slow_gains`, :func:`fast_gains`, :func:`rbf_network` and
+:func:`robust_adaptation` read a block's parameters from ``theta`` at the
+positions its :class:`fjctl.contract.Contract` declares.
+
+Parameter declarations
+----------------------
+The gains of each law are declared once, as groups of
+:class:`fjctl.contract.Param`: :data:`SLOW_GAINS`, :data:`FAST_GAINS`,
+:data:`SLOW_RBF`, :data:`FAST_RBF`, :data:`DERIVATIVE_FILTER`, and the
+robust adaptation groups (beyond the paper) :data:`SLOW_LEAKAGE`,
+:data:`FAST_LEAKAGE`, :data:`SLOW_BOUND`, :data:`FAST_BOUND`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .contract import Contract, Param, jitable
+from .rbf import rbf_activations, rbf_leakage, rbf_output, rbf_projection, rbf_weight_rate
+from .saturation import saturate
+
+__all__ = [
+    "DERIVATIVE_FILTER",
+    "FAST_BOUND",
+    "FAST_GAINS",
+    "FAST_LEAKAGE",
+    "FAST_RBF",
+    "SLOW_BOUND",
+    "SLOW_GAINS",
+    "SLOW_LEAKAGE",
+    "SLOW_RBF",
+    "fast_gains",
+    "fast_law",
+    "fast_stage",
+    "kernels_from_evaluate",
+    "mass_plus_inertia",
+    "matvec",
+    "rbf_network",
+    "robust_adaptation",
+    "slow_gains",
+    "slow_law",
+    "slow_stage",
+]
+
+FloatArray = NDArray[np.float64]
+
+# -- declarations ------------------------------------------------------------------------
+
+#: Gains of the slow law (22): ``A_s`` (19), ``B_s`` and ``eps_s`` (21).
+SLOW_GAINS: tuple[Param, ...] = (
+    Param("A_s", "slow surface gain diagonal A_s, (19)"),
+    Param("B_s", "slow reaching-law gain diagonal B_s, (21)"),
+    Param("eps_s", "slow switching gain diagonal eps_s, (21)"),
+    Param("sat_factor_s", "saturation factor of sat(s_s), (21)", argument="saturation_factor"),
+)
+
+#: Gains of the fast law (27): ``A_f`` (23), ``eps'``, ``K_p``, ``K_d``.
+FAST_GAINS: tuple[Param, ...] = (
+    Param("A_f", "fast surface gain diagonal A_f, (23)"),
+    Param("eps_prime", "fast switching gain diagonal eps', (27)"),
+    Param("K_p", "fast proportional gain diagonal K_p, (27)"),
+    Param("K_d", "fast derivative gain diagonal K_d, (27)"),
+    Param("sat_factor_f", "saturation factor of sat(s_f), (25)", argument="saturation_factor"),
+)
+
+#: The slow network (32)-(35) on ``E_i = [e_i, de_i]``.
+SLOW_RBF: tuple[Param, ...] = (
+    Param("T_s", "slow RBF centres T, (33)", shape=(2, "m_s"), check="finite"),
+    Param("U_s", "slow RBF widths U, (33)"),
+    Param("gamma_s", "slow adaptation gain gamma_s, (35)"),
+)
+
+#: The fast network (32)-(35) on ``E_i = [eta_i, deta_i]``.
+FAST_RBF: tuple[Param, ...] = (
+    Param("T_f", "fast RBF centres T, (33)", shape=(2, "m_f"), check="finite"),
+    Param("U_f", "fast RBF widths U, (33)"),
+    Param("gamma_f", "fast adaptation gain gamma_f, (35)"),
+)
+
+#: Time constant of the filtered derivative of ``h_s`` (11) (see :mod:`fjctl.smc`).
+DERIVATIVE_FILTER: tuple[Param, ...] = (
+    Param("tau_f", "time constant of the filtered dh_s/dt (s)",
+          argument="filter_time_constant"),
+)
+
+#: Leakage rates of the slow weight law (sigma-, e-modification; zero: (35)).
+SLOW_LEAKAGE: tuple[Param, ...] = (
+    Param("sigma_s", "sigma-modification rate of the slow weights", check="nonnegative"),
+    Param("sigma_e_s", "e-modification rate of the slow weights", check="nonnegative"),
+)
+
+#: Leakage rates of the fast weight law.
+FAST_LEAKAGE: tuple[Param, ...] = (
+    Param("sigma_f", "sigma-modification rate of the fast weights", check="nonnegative"),
+    Param("sigma_e_f", "e-modification rate of the fast weights", check="nonnegative"),
+)
+
+#: Bound of the slow weights' projection (present only when built with one).
+SLOW_BOUND: tuple[Param, ...] = (
+    Param("W_max_s", "projection bound on each row of the slow weights"),
+)
+
+#: Bound of the fast weights' projection.
+FAST_BOUND: tuple[Param, ...] = (
+    Param("W_max_f", "projection bound on each row of the fast weights"),
+)
+
+
+# -- linear algebra ----------------------------------------------------------------------
+
+
+@jitable
+def matvec(A: FloatArray, x: FloatArray) -> FloatArray:
+    """``A @ x`` as loops: for the small matrices of a manipulator cheaper than BLAS.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, m)
+    x : ndarray, shape (m,)
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    n, m = A.shape
+    out = np.zeros(n)
+    for r in range(n):
+        acc = 0.0
+        for c in range(m):
+            acc += A[r, c] * x[c]
+        out[r] = acc
+    return out
+
+
+def mass_plus_inertia(rk: Any) -> Any:
+    """``mj(q, p, j, scale) -> M(q) + J``, the inertia of the rigid model (12).
+
+    Parameters
+    ----------
+    rk : module
+        Robot kernels (:meth:`fjctl.robot.FlexibleJointRobot.kernels`).
+
+    Returns
+    -------
+    callable
+        Jitable; ``M`` scaled by ``scale[0]``, ``J`` added on the diagonal.
+    """
+    mass_matrix = rk.scaled_mass_matrix
+
+    @jitable
+    def mj(q, p, j, scale):
+        out = mass_matrix(q, p, scale)
+        for i in range(j.shape[0]):
+            out[i, i] += j[i]
+        return out
+
+    return mj
+
+
+# -- laws --------------------------------------------------------------------------------
+
+
+@jitable
+def slow_law(
+    qd: FloatArray,
+    dqd: FloatArray,
+    ddqd: FloatArray,
+    q: FloatArray,
+    dq: FloatArray,
+    weights: FloatArray,
+    mass_j: FloatArray,
+    bias: FloatArray,
+    A: FloatArray,
+    B: FloatArray,
+    eps: FloatArray,
+    kind: int,
+    factor: FloatArray,
+    centres: FloatArray,
+    width: FloatArray,
+    gain: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Slow control law (22)/(36) and the slow RBF adaptation (35).
+
+    Numeric kernel: no validation, numba nopython compatible.
+
+    Parameters
+    ----------
+    qd, dqd, ddqd : ndarray, shape (n,)
+        Desired position, velocity, acceleration.
+    q, dq : ndarray, shape (n,)
+        Link position and velocity.
+    weights : ndarray, shape (n * m,)
+        RBF weights ``W_s`` (row-major); empty with ``m = 0`` (no RBF).
+    mass_j : ndarray, shape (n, n)
+        ``M(q) + J`` of the nominal model.
+    bias : ndarray, shape (n,)
+        ``C(q, dq) dq + G(q)`` of the nominal model.
+    A, B, eps : ndarray, shape (n,)
+        Diagonals of ``A_s`` (19), ``B_s`` and ``eps_s`` (21).
+    kind : int
+        Saturation code (:func:`fjctl.saturation.saturation_code`).
+    factor : ndarray, shape (n,)
+        Saturation factors.
+    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
+        RBF centres ``T``, widths ``U`` and adaptation gains ``gamma_s``.
+
+    Returns
+    -------
+    u_s : ndarray, shape (n,)
+        Slow torque (36) (equal to (22) when ``m = 0``).
+    s_s : ndarray, shape (n,)
+        Sliding variable (19).
+    compensation : ndarray, shape (n,)
+        ``(M + J) delta_hat_s``, the RBF term of (36).
+    e : ndarray, shape (n,)
+        Tracking error (18).
+    dW : ndarray, shape (n * m,)
+        ``dW_s/dt`` of (35).
+    """
+    # Scalar loops rather than array expressions: numba compiles them much
+    # faster, and saturate() is then typed for scalars only.
+    n = q.shape[0]
+    e, de, s, reaching = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        e[i] = qd[i] - q[i]
+        de[i] = dqd[i] - dq[i]
+        s[i] = A[i] * e[i] + de[i]
+        # (22): A_s (dq_d - dq) is A_s de.
+        sat = saturate(s[i], kind, factor[i])
+        reaching[i] = eps[i] * sat + B[i] * s[i] + A[i] * de[i] + ddqd[i]
+    # (32): the slow network sees E_i = [e_i, de_i].
+    phi = rbf_activations(e, de, centres, width)
+    compensation = matvec(mass_j, rbf_output(weights, phi))
+    u = matvec(mass_j, reaching)
+    for i in range(n):
+        u[i] += bias[i] + compensation[i]
+    return u, s, compensation, e, rbf_weight_rate(s, phi, gain)
+
+
+@jitable
+def fast_law(
+    Z: FloatArray,
+    dZ: FloatArray,
+    hs: FloatArray,
+    dhs: FloatArray,
+    weights: FloatArray,
+    A: FloatArray,
+    eps_prime: FloatArray,
+    K_p: FloatArray,
+    K_d: FloatArray,
+    kind: int,
+    factor: FloatArray,
+    j_mu: FloatArray,
+    centres: FloatArray,
+    width: FloatArray,
+    gain: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Fast control law (27)/(37) and the fast RBF adaptation (35).
+
+    Numeric kernel: no validation, numba nopython compatible.
+
+    Parameters
+    ----------
+    Z, dZ : ndarray, shape (n,)
+        Elastic torque ``K (q - theta)`` (3) and its rate ``K (dq - dtheta)``.
+    hs, dhs : ndarray, shape (n,)
+        Slow manifold ``h_s`` (11) and the estimate of its rate used for
+        ``deta`` (zero in the ``"dZ"`` mode).
+    weights : ndarray, shape (n * m,)
+        RBF weights ``W_f`` (row-major); empty with ``m = 0`` (no RBF).
+    A : ndarray, shape (n,)
+        Diagonal of ``A_f`` (23).
+    eps_prime, K_p, K_d : ndarray, shape (n,)
+        Diagonals of ``eps'``, ``K_p``, ``K_d`` of (27).
+    kind : int
+        Saturation code.
+    factor : ndarray, shape (n,)
+        Saturation factors.
+    j_mu : ndarray, shape (n,)
+        ``J mu = J / K`` of (37).
+    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
+        RBF centres, widths and adaptation gains ``gamma_f``.
+
+    Returns
+    -------
+    u_f : ndarray, shape (n,)
+        Fast torque (37) (equal to (27) when ``m = 0``).
+    s_f : ndarray, shape (n,)
+        Sliding variable (23).
+    eta : ndarray, shape (n,)
+        Fast variable (13).
+    compensation : ndarray, shape (n,)
+        ``J mu delta_hat_f``, the RBF term of (37).
+    dW : ndarray, shape (n * m,)
+        ``dW_f/dt`` of (35).
+    """
+    n = Z.shape[0]
+    eta, deta, s = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        eta[i] = Z[i] - hs[i]
+        deta[i] = dZ[i] - dhs[i]
+        s[i] = A[i] * eta[i] + deta[i]
+    # (32): the fast network sees E_i = [eta_i, deta_i].
+    phi = rbf_activations(eta, deta, centres, width)
+    delta_hat = rbf_output(weights, phi)
+    u, compensation = np.empty(n), np.empty(n)
+    for i in range(n):
+        compensation[i] = j_mu[i] * delta_hat[i]
+        sat = saturate(s[i], kind, factor[i])
+        u[i] = eps_prime[i] * sat + K_p[i] * eta[i] + K_d[i] * deta[i] + compensation[i]
+    return u, s, eta, compensation, rbf_weight_rate(s, phi, gain)
+
+
+# -- stages: a law bound to a robot model ------------------------------------------------
+
+
+def slow_stage(rk: Any, kind: int) -> Any:
+    """The slow law (22)/(36) on the nominal model of the robot kernels ``rk``.
+
+    Parameters
+    ----------
+    rk : module
+        Robot kernels (:meth:`fjctl.robot.FlexibleJointRobot.kernels`).
+    kind : int
+        Saturation code (:func:`fjctl.saturation.saturation_code`).
+
+    Returns
+    -------
+    callable
+        Jitable ``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps,
+        factor, centres, width, gain)`` returning the outputs of
+        :func:`slow_law` with ``M + J`` and ``C dq + G`` evaluated at ``q``,
+        ``dq``.
+
+    Notes
+    -----
+    The stages take arrays, not the parameter tuple: numba compiles a
+    kernel that passes a long tuple of parameter arrays down through
+    nested calls noticeably more slowly.
+    """
+    mj = mass_plus_inertia(rk)
+    bias = rk.bias
+
+    @jitable
+    def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps, factor, centres, width,
+              gain):
+        return slow_law(qd, dqd, ddqd, q, dq, weights, mj(q, p, j, scale),
+                        bias(q, dq, p, scale), A, B, eps, kind, factor, centres, width, gain)
+
+    return stage
+
+
+def fast_stage(rk: Any, kind: int) -> Any:
+    """The fast law (27)/(37) with ``h_s`` (11) and ``Z`` (3) of the robot kernels ``rk``.
+
+    Parameters
+    ----------
+    rk : module
+        Robot kernels.
+    kind : int
+        Saturation code.
+
+    Returns
+    -------
+    callable
+        Jitable ``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A,
+        eps_prime, K_p, K_d, factor, centres, width, gain, tau)`` returning
+        ``(u_f, s_f, eta, compensation, dW_f, dw)``: the outputs of
+        :func:`fast_law` and the rate of the derivative-filter states ``w``.
+        ``h_s`` is evaluated at the slow torque ``u_s``.  ``tau`` holds the
+        filter time constants, ``dh_s/dt ~= (h_s - w) / tau``; an empty
+        ``tau`` (the ``"dZ"`` mode) means no filter states and ``dh_s/dt``
+        neglected.
+    """
+    slow_manifold = rk.slow_manifold
+
+    @jitable
+    def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A, eps_prime, K_p, K_d, factor,
+              centres, width, gain, tau):
+        n = k.shape[0]
+        hs = slow_manifold(q, dq, u_s, p, j, scale)
+        Z, dZ, j_mu, rate = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
+        dw = np.empty(tau.shape[0])
+        for i in range(n):
+            Z[i] = k[i] * (q[i] - th[i])
+            dZ[i] = k[i] * (dq[i] - dth[i])
+            j_mu[i] = j[i] / k[i]
+        for i in range(tau.shape[0]):
+            rate[i] = (hs[i] - w[i]) / tau[i]
+            dw[i] = rate[i]
+        u_f, s_f, eta, comp, d_weights = fast_law(
+            Z, dZ, hs, rate, weights, A, eps_prime, K_p, K_d, kind, factor, j_mu, centres,
+            width, gain,
+        )
+        return u_f, s_f, eta, comp, d_weights, dw
+
+    return stage
+
+
+# -- parameter selectors (positions from the block's contract) ---------------------------
+
+
+def slow_gains(contract: Contract) -> Any:
+    """Jitable ``select(theta) -> (A_s, B_s, eps_s, sat_factor_s)`` for ``contract``."""
+    i_a, i_b, i_eps, i_fac = (contract.index(p.key) for p in SLOW_GAINS)
+
+    @jitable
+    def select(theta):
+        return theta[i_a], theta[i_b], theta[i_eps], theta[i_fac]
+
+    return select
+
+
+def fast_gains(contract: Contract) -> Any:
+    """Jitable ``select(theta) -> (A_f, eps_prime, K_p, K_d, sat_factor_f, tau)``.
+
+    ``tau`` is the derivative filter's time constants (:data:`DERIVATIVE_FILTER`),
+    or empty when the contract has none (the ``"dZ"`` mode).
+    """
+    i_a, i_eps, i_kp, i_kd, i_fac = (contract.index(p.key) for p in FAST_GAINS)
+    i_tau = contract.find(DERIVATIVE_FILTER[0].key)
+    filtered = i_tau >= 0
+
+    @jitable
+    def select(theta):
+        tau = theta[i_tau] if filtered else np.zeros(0)
+        return theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], theta[i_fac], tau
+
+    return select
+
+
+def rbf_network(contract: Contract, group: tuple[Param, ...]) -> Any:
+    """Jitable ``select(theta) -> (centres, width, gain)`` of one network.
+
+    Parameters
+    ----------
+    contract : Contract
+        The block's contract.
+    group : tuple of Param
+        :data:`SLOW_RBF` or :data:`FAST_RBF`.  When the contract does not
+        declare it, the network is empty (``m = 0`` nodes: no compensation,
+        no weight states), the paper's plain SMC.
+    """
+    i_t, i_u, i_g = (contract.find(p.key) for p in group)
+    use_rbf = i_t >= 0
+    i_j = contract.index("J")
+
+    @jitable
+    def select(theta):
+        if use_rbf:
+            return theta[i_t], theta[i_u], theta[i_g]
+        j = theta[i_j]  # any shape-(n,) array: unused with m = 0
+        return np.zeros((2, 0)), j, j
+
+    return select
+
+
+def robust_adaptation(
+    contract: Contract, leakage: tuple[Param, ...], bound: tuple[Param, ...]
+) -> Any:
+    """Jitable ``adapt(theta, rate, weights, s)``: the robust weight law of one network.
+
+    Applies :func:`fjctl.rbf.rbf_leakage` (sigma- and e-modification) when
+    the contract declares ``leakage`` (:data:`SLOW_LEAKAGE` or
+    :data:`FAST_LEAKAGE`) and :func:`fjctl.rbf.rbf_projection` when it
+    declares ``bound`` (:data:`SLOW_BOUND` or :data:`FAST_BOUND`) to the
+    paper's ``dW/dt`` (35).  With zero leakage and no bound it returns
+    ``rate`` untouched (bit-identical to (35)).
+    """
+    i_sig, i_sig_e = (contract.find(p.key) for p in leakage)
+    i_bound = contract.find(bound[0].key)
+    leaky, bounded = i_sig >= 0, i_bound >= 0
+
+    @jitable
+    def adapt(theta, rate, weights, s):
+        # leaky and bounded are compile-time constants: numba prunes the
+        # branches whose parameter indices are -1.
+        if leaky:
+            rate = rbf_leakage(rate, weights, s, theta[i_sig], theta[i_sig_e])
+        if bounded:
+            rate = rbf_projection(rate, weights, theta[i_bound])
+        return rate
+
+    return adapt
+
+
+def kernels_from_evaluate(evaluate: Any) -> tuple[Any, Any, Any]:
+    """``(update, output, evaluate)`` of a block from its one-pass ``evaluate``.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(t, x, u, theta) -> (dx/dt, y)``; jitable for compiled
+        ``update`` and ``output``.  A fused diagram calls ``evaluate``
+        itself (see :class:`fjctl.blocks.KernelBlock`).
+
+    Returns
+    -------
+    update, output, evaluate : callable
+    """
+
+    def update(t, x, u, theta):
+        return evaluate(t, x, u, theta)[0]
+
+    def output(t, x, u, theta):
+        return evaluate(t, x, u, theta)[1]
+
+    return update, output, evaluate
