@@ -192,9 +192,10 @@ def test_a_page_with_an_equation_loads_mathjax_from_static(tmp_path):
     conf = _conf_assignments()
     src, out = tmp_path / "src", tmp_path / "html"
     src.mkdir()
+    # the math extensions of docs/conf.py, and its mathjax_path
+    math_extensions = [e for e in conf["extensions"] if "math" in e]
     (src / "conf.py").write_text(
-        f"extensions = {['sphinx.ext.mathjax', 'sphinx-mathjax-offline']!r}\n"
-        f"mathjax_path = {conf['mathjax_path']!r}\n")
+        f"extensions = {math_extensions!r}\nmathjax_path = {conf['mathjax_path']!r}\n")
     (src / "index.rst").write_text("Title\n=====\n\n.. math::\n\n   M(q) \\ddot q + G(q) = 0\n")
     assert sphinx_build.build_main(["-q", "-b", "html", str(src), str(out)]) == 0
     page = (out / "index.html").read_text()
