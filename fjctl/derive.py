@@ -9,14 +9,14 @@ cache outside the installed package).
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import os
 import re
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING
+
+from ._cache import cache_dir, import_file
 
 if TYPE_CHECKING:
     from .symbolic import SymbolicArm
@@ -140,23 +140,6 @@ def check_builtin(name: str) -> tuple[bool, str]:
     return True, f"{name}: fresh ({expected[:12]})"
 
 
-def cache_dir() -> Path:
-    """Directory for modules derived at run time.
-
-    ``$FJCTL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/fjctl`` or
-    ``~/.cache/fjctl``.  Never inside the installed package.
-
-    Returns
-    -------
-    pathlib.Path
-    """
-    env = os.environ.get("FJCTL_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "fjctl"
-
-
 def derive_and_load(arm: SymbolicArm) -> ModuleType:
     """Generate (or reuse from the cache) and import the module of a user's arm.
 
@@ -204,13 +187,4 @@ def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> Mo
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         write_module(build(), tmp)
         os.replace(tmp, path)
-    mod_name = f"fjctl_cache_{name}_{digest[:16]}"
-    if mod_name in sys.modules:
-        return sys.modules[mod_name]
-    mod_spec = importlib.util.spec_from_file_location(mod_name, path)
-    if mod_spec is None or mod_spec.loader is None:  # pragma: no cover - importlib contract
-        raise ImportError(f"cannot import generated module {path}")
-    module = importlib.util.module_from_spec(mod_spec)
-    sys.modules[mod_name] = module
-    mod_spec.loader.exec_module(module)
-    return module
+    return import_file(f"fjctl_cache_{name}_{digest[:16]}", path)

@@ -12,13 +12,22 @@ compiles it.  The result is still a :class:`control.NonlinearIOSystem`
 with the same states, inputs, outputs and parameters as the diagram, so
 :func:`control.input_output_response` simulates it unchanged.
 
-Compiling a fused loop takes tens of seconds to minutes, so the compiled
-code is cached on disk when every block has a stable ``kernel_key``: the
+The blocks' kernels are compiled once per block type and cached on disk
+(:mod:`fjctl.blocks`), so fusing a diagram compiles only its wiring.  The
+wiring is cached too, when every block has a stable ``kernel_key``: the
 generated source is written to ``<cache_dir>/fused/<digest>.py`` (see
-:func:`fjctl.derive.cache_dir`) and numba caches its machine code beside it
+:func:`fjctl._cache.cache_dir`) and numba caches its machine code beside it
 (or under ``NUMBA_CACHE_DIR``).  The digest covers the generated source,
-the blocks' kernel keys, the source of fjctl itself and the numba, numpy
-and Python versions, so a changed block or a new release compiles afresh.
+the content digests of the blocks' kernels (each covering exactly the
+sources its code depends on), this module and the numba, numpy and Python
+versions, so a changed block or a new release compiles afresh, while an
+edit elsewhere in fjctl keeps every cached diagram.
+
+Blocks that are not fjctl's stay inside the compiled loop
+(:mod:`fjctl.foreign`): a linear python-control block is evaluated from its
+matrices by a compiled kernel, any other one is called from the compiled
+code in Python.  :attr:`FusedSystem.kinds` and
+:meth:`FusedSystem.fusion_report` say which block runs how.
 """
 
 from __future__ import annotations
@@ -26,9 +35,6 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
-import importlib.util
-import os
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +44,8 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from .blocks import KernelBlock, kernel_block_of
+from ._cache import cache_dir, digest, import_file, optimisation_level, toolchain, write_once
+from .blocks import KernelBlock, kernel_block_of, kernel_digest
 
 __all__ = ["FUSED_RTOL", "FusedComparison", "FusedSystem", "FusionError", "fuse"]
 
@@ -77,7 +84,10 @@ def _evaluation_order(
 
 
 def _generate_source(
-    sys: ct.InterconnectedSystem, blocks: list[KernelBlock], one_pass: list[bool]
+    sys: ct.InterconnectedSystem,
+    blocks: list[KernelBlock],
+    one_pass: list[bool],
+    in_python: list[bool] | None = None,
 ) -> str:
     """Python source of ``fused_core``, ``fused_eval`` (derivative and outputs) and ``fused_jac``.
 
@@ -86,7 +96,12 @@ def _generate_source(
     with a shape check each, which makes compilation several times slower.
     Blocks flagged in ``one_pass`` are evaluated once by their ``evaluate``
     kernel (``ev<b>``), which returns the state derivative and the outputs.
+    Blocks flagged in ``in_python`` (foreign nonlinear blocks, see
+    :mod:`fjctl.foreign`) are called in numba's object mode: ``pyout<b>``
+    and ``pyupd<b>`` take copies of their state and inputs (so Python never
+    holds a borrowed view) and return fresh vectors.
     """
+    in_python = in_python or [False] * len(blocks)
     connect, inmap, outmap = sys.connect_map, sys.input_map, sys.output_map
     nblk = len(blocks)
     in_off, out_off, st_off = [0] * nblk, [0] * nblk, [0] * nblk
@@ -148,6 +163,13 @@ def _generate_source(
         joined = ", ".join(views) + ("," if len(views) == 1 else "")
         theta_lines.append(f"    th{b} = ({joined})")
 
+    def python_call(target: str, function: str, b: int) -> list[str]:
+        return [
+            f"    xc{b}, uc{b} = x{b}.copy(), u{b}.copy()",
+            f'    with objmode({target}="float64[::1]"):',
+            f"        {target} = {function}(t, xc{b}, uc{b})",
+        ]
+
     def outputs_body() -> list[str]:
         lines = list(theta_lines)
         for b in range(nblk):
@@ -157,7 +179,9 @@ def _generate_source(
             # a block without feedthrough gives its outputs before its inputs
             # are wired (its part of ubuf is still zero then)
             lines += block_inputs(b) if blk.feedthrough else [input_view(b)]
-            if one_pass[b]:
+            if in_python[b]:
+                lines += python_call(f"y{b}", f"pyout{b}", b)
+            elif one_pass[b]:
                 lines.append(f"    dx{b}, y{b} = ev{b}(t, x{b}, u{b}, th{b})")
             else:
                 lines.append(f"    y{b} = out{b}(t, x{b}, u{b}, th{b})")
@@ -174,8 +198,11 @@ def _generate_source(
     # Assembling the outputs costs a few scalar products per call,
     # negligible next to the blocks' kernels.
     src = ["def fused_core(t, x, U, TH, ubuf):"] + outputs_body()
+    for b, blk in enumerate(blocks):
+        if in_python[b] and blk.states:
+            src += python_call(f"dx{b}", f"pyupd{b}", b)
     parts = [
-        f"dx{b}" if one_pass[b] else f"upd{b}(t, x{b}, u{b}, th{b})"
+        f"dx{b}" if (one_pass[b] or in_python[b]) else f"upd{b}(t, x{b}, u{b}, th{b})"
         for b, blk in enumerate(blocks)
         if blk.states
     ]
@@ -314,7 +341,7 @@ def _allocates(node: ast.expr, generated: set[str]) -> bool:
 
 
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "5"
+_FUSED_FORMAT = "6"
 
 
 @functools.cache
@@ -337,66 +364,47 @@ def _data_pointer_intrinsic() -> Any:
     return _data_pointer
 
 
-@functools.cache
-def _package_fingerprint() -> str:
-    """SHA-256 of every source file of fjctl (kernels, templates, generated arms).
-
-    The compiled code of a fused diagram depends on the block kernels'
-    source, so any change to the package invalidates the on-disk cache.
-    """
-    root = Path(__file__).parent
-    digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()
-
-
 def _optimisation_level() -> int:
-    """numba's optimisation level (``NUMBA_OPT``), 0 to 3."""
-    import numba
-
-    return int(getattr(numba.config, "OPT", 3))
+    """numba's optimisation level (``NUMBA_OPT``), 0 to 3 (a seam for the tests)."""
+    return optimisation_level()
 
 
-def _disk_digest(source: str, blocks: list[KernelBlock]) -> str | None:
+def _disk_digest(
+    source: str, kernels: list[tuple[Any, Any]], evaluators: list[Any], blocks: list[KernelBlock]
+) -> str | None:
     """Key of the on-disk cache entry of a fused diagram, or None if it cannot be cached.
 
     A diagram is cacheable when every block describes its compiled kernels
-    with a stable ``kernel_key`` and numba optimises (``NUMBA_OPT`` > 0).
-    The key covers the generated source, the blocks' keys, fjctl's source,
-    the numba/numpy/python versions and numba's optimisation level (which
-    numba's own cache index ignores).
+    with a stable ``kernel_key``, every kernel was compiled by
+    :func:`fjctl.blocks.compiled` (so it has a content digest), and numba
+    optimises (``NUMBA_OPT`` > 0).  The key covers the generated wiring, the
+    kernels' digests (each covering exactly the sources its code depends
+    on), this module's own source (the wiring's intrinsics) and the
+    toolchain -- not the rest of fjctl, so editing an unrelated module keeps
+    every compiled diagram.
     """
-    import numba
-
-    keys = [blk.kernel_key for blk in blocks]
-    if any(k is None for k in keys):
+    if any(blk.kernel_key is None for blk in blocks):
         return None
-    opt = _optimisation_level()
-    if opt == 0:
+    if _optimisation_level() == 0:
         # Unoptimised code keeps references to run-time addresses ("dynamic
         # globals"), which numba refuses to cache (with a warning per
         # function); the test suite compiles at this level.
         return None
-
-    digest = hashlib.sha256()
-    for part in (
-        _FUSED_FORMAT,
-        source,
-        repr(keys),
-        _package_fingerprint(),
-        numba.__version__,
-        np.__version__,
-        sys.version,
-        str(opt),
-    ):
-        digest.update(part.encode())
-        digest.update(b"\0")
-    return digest.hexdigest()
+    parts = [_FUSED_FORMAT, source, hashlib.sha256(Path(__file__).read_bytes()).hexdigest(),
+             *toolchain()]
+    for (upd, out), ev in zip(kernels, evaluators, strict=True):
+        for kernel in (upd, out, ev):
+            if kernel is None:
+                parts.append("-")
+                continue
+            part = kernel_digest(kernel)
+            if part is None:
+                return None  # a kernel compiled elsewhere: its sources are unknown
+            parts.append(part)
+    return digest(parts)
 
 
-def _fused_module(source: str, digest: str) -> ModuleType | None:
+def _fused_module(source: str, key: str) -> ModuleType | None:
     """Import the cached source file of a fused diagram, writing it first if needed.
 
     numba caches compiled code only for functions defined in files, so the
@@ -405,45 +413,30 @@ def _fused_module(source: str, digest: str) -> ModuleType | None:
     invalidate numba's cache index).  None when the directory is not
     writable.
     """
-    from .derive import cache_dir
-
-    name = f"fjctl_fused_{digest[:24]}"
-    if name in sys.modules:
-        return sys.modules[name]
+    name = f"fjctl_fused_{key[:24]}"
     path = cache_dir() / "fused" / f"{name}.py"
-    try:
-        if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            header = (
-                "# GENERATED by fjctl.fused - DO NOT EDIT; the block kernels it calls\n"
-                "# (upd<b>, out<b>, ev<b>) are set as module globals before compilation.\n"
-                "import numpy as np\n\n"
-            )
-            tmp.write_text(header + source)
-            os.replace(tmp, path)
-    except OSError:
+    header = (
+        "# GENERATED by fjctl.fused - DO NOT EDIT; the block kernels it calls\n"
+        "# (upd<b>, out<b>, ev<b>) are set as module globals before compilation.\n"
+        "import numpy as np\n\n"
+    )
+    if not write_once(path, header + source):
         return None
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:  # pragma: no cover - importlib contract
-        return None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    sys.modules[name] = module
-    return module
+    return import_file(name, path)
 
 
 def _compile(
-    source: str, globals_: dict[str, Any], digest: str | None, label: str
+    source: str, globals_: dict[str, Any], key: str | None, label: str
 ) -> tuple[dict[str, Any], Path | None]:
     """``(functions, cache_file)``: the fused functions compiled with numba, by name.
 
-    With a ``digest`` the functions come from a module file and use numba's
-    on-disk cache (a later process loads the machine code instead of
-    compiling); without one they are compiled in this process only.
+    With a ``key`` (the digest of :func:`_disk_digest`) the functions come
+    from a module file and use numba's on-disk cache (a later process loads
+    the machine code instead of compiling); without one they are compiled
+    in this process only.
     """
 
-    module = _fused_module(source, digest) if digest is not None else None
+    module = _fused_module(source, key) if key is not None else None
     if module is not None:
         namespace = module.__dict__
         compiled = namespace.get("__fjctl_compiled__")
@@ -586,22 +579,45 @@ class FusedSystem(ct.NonlinearIOSystem):
     """
 
     def __init__(self, diagram: ct.InterconnectedSystem, name: str | None = None) -> None:
+        from .foreign import classify, linear_block, python_caller
+
         self.diagram = diagram
-        self.blocks = [kernel_block_of(s) for s in diagram.syslist]
-        kernels = [blk.kernels_for_fusion() for blk in self.blocks]
+        #: How each subsystem is evaluated: "fjctl", "linear" or "python".
+        self.kinds = [classify(s) for s in diagram.syslist]
+        self.blocks = [
+            kernel_block_of(s) if kind == "fjctl"
+            else linear_block(s) if kind == "linear"
+            else _python_stand_in(s)
+            for s, kind in zip(diagram.syslist, self.kinds, strict=True)
+        ]
+        in_python = [kind == "python" for kind in self.kinds]
+        kernels = [
+            (None, None) if py else blk.kernels_for_fusion()
+            for blk, py in zip(self.blocks, in_python, strict=True)
+        ]
         # A controller (feedthrough, with states) is evaluated in one pass
         # when it offers a kernel for that: its update and output kernels
         # would repeat the same control-law computation.
         evaluators = [
-            blk.evaluate_for_fusion() if (blk.feedthrough and blk.states) else None
-            for blk in self.blocks
+            blk.evaluate_for_fusion() if (blk.feedthrough and blk.states and not py) else None
+            for blk, py in zip(self.blocks, in_python, strict=True)
         ]
         one_pass = [ev is not None for ev in evaluators]
-        self.source = _generate_source(diagram, self.blocks, one_pass)
+        self.source = _generate_source(diagram, self.blocks, one_pass, in_python)
         import numba
 
-        globals_ = {"np": np, "carray": numba.carray, "_data_pointer": _data_pointer_intrinsic()}
+        globals_: dict[str, Any] = {
+            "np": np, "carray": numba.carray, "_data_pointer": _data_pointer_intrinsic(),
+        }
+        if any(in_python):
+            globals_["objmode"] = numba.objmode
         for b, ((upd, out), ev) in enumerate(zip(kernels, evaluators, strict=True)):
+            if in_python[b]:
+                sub = diagram.syslist[b]
+                globals_[f"pyout{b}"] = python_caller(sub, "out")
+                if sub.nstates:
+                    globals_[f"pyupd{b}"] = python_caller(sub, "rhs")
+                continue
             globals_[f"upd{b}"], globals_[f"out{b}"] = upd, out
             if ev is not None:
                 globals_[f"ev{b}"] = ev
@@ -609,11 +625,12 @@ class FusedSystem(ct.NonlinearIOSystem):
         # kernels) share one compiled function: only parameters differ.  The
         # digest is part of the key: the same kernels without a kernel_key
         # must not hand their process-only compilation to a cacheable diagram.
-        digest = _disk_digest(self.source, self.blocks)
-        key = (self.source, tuple(id(k) for k in globals_.values()), digest)
+        disk_key = None if any(in_python) else _disk_digest(self.source, kernels, evaluators,
+                                                            self.blocks)
+        key = (self.source, tuple(id(k) for k in globals_.values()), disk_key)
         compiled = _FUSED_CACHE.get(key)
         if compiled is None:
-            functions = _compile(self.source, globals_, digest, diagram.name)
+            functions = _compile(self.source, globals_, disk_key, diagram.name)
             # keep the kernels alive: the key holds their ids
             compiled = (*functions, globals_)
             _FUSED_CACHE[key] = compiled
@@ -648,13 +665,43 @@ class FusedSystem(ct.NonlinearIOSystem):
         # Same precedence as InterconnectedSystem: block defaults, then the
         # diagram's parameters, then those passed to the simulation.
         thetas = []
-        for sub, blk in zip(self.diagram.syslist, self.blocks, strict=True):
+        for sub, blk, kind in zip(self.diagram.syslist, self.blocks, self.kinds, strict=True):
             local = dict(sub.params)
             local.update(self.params)
             if params:
                 local.update(params)
+            if kind == "python":
+                # called from the compiled code as python-control would call it
+                sub._update_params(local)
             thetas.append(blk.pack(local))
         self._thetas = _flatten(thetas)
+
+    def fusion_report(self) -> dict[str, Any]:
+        """What runs compiled and what runs in Python (recorded by :func:`fjctl.simulate`).
+
+        Returns
+        -------
+        dict
+            ``"compiled"``: names of the fjctl blocks (compiled kernels);
+            ``"linear"``: names of the linear python-control blocks
+            (compiled from their matrices); ``"python"``: names of the other
+            python-control blocks, called from the compiled loop in Python;
+            ``"python_states"``: how many of the states those blocks hold;
+            ``"cached"``: whether the wiring is cached on disk.
+        """
+        by_kind: dict[str, list[str]] = {"fjctl": [], "linear": [], "python": []}
+        for sub, kind in zip(self.diagram.syslist, self.kinds, strict=True):
+            by_kind[kind].append(sub.name)
+        return {
+            "compiled": by_kind["fjctl"],
+            "linear": by_kind["linear"],
+            "python": by_kind["python"],
+            "python_states": int(sum(
+                sub.nstates for sub, kind in zip(self.diagram.syslist, self.kinds, strict=True)
+                if kind == "python"
+            )),
+            "cached": self.cache_file is not None,
+        }
 
     def _evaluate(self, t: float, x: Any, u: Any) -> tuple[np.ndarray, np.ndarray]:
         # Contiguous float64 vectors always: numba compiles one
@@ -871,6 +918,28 @@ class FusedSystem(ct.NonlinearIOSystem):
                 noise = rng.standard_normal((2, x.size))
                 nonzero |= dense_jacobian(x * (1 + 0.1 * noise[0]) + 1e-3 * size * noise[1]) != 0
         return sparsity_pattern(nonzero)
+
+
+def _never_called(t: float, x: Any, u: Any, theta: Any) -> np.ndarray:
+    raise AssertionError("the stand-in of a Python block is never evaluated")  # pragma: no cover
+
+
+def _python_stand_in(sys: ct.InputOutputSystem) -> KernelBlock:
+    """What the generator needs to know of a block called in Python: its signals.
+
+    Treated as feedthrough (its output may depend on its inputs), without
+    parameters of its own in the flat parameter vector.
+    """
+    return KernelBlock(
+        name=sys.name,
+        states=list(sys.state_labels),
+        inputs=list(sys.input_labels),
+        outputs=list(sys.output_labels),
+        output=_never_called,
+        update=_never_called if sys.nstates else None,
+        feedthrough=True,
+        info={"foreign": "python"},
+    )
 
 
 def _vector(v: Any) -> np.ndarray:

@@ -19,27 +19,12 @@ Kernels take plain float64 numpy arrays and share the trailing arguments
 
 from __future__ import annotations
 
-import importlib.util
-import sys
+from pathlib import Path
 from types import ModuleType
 
-__all__ = ["KERNEL_NAMES", "robot_kernels"]
+from ._cache import import_file
 
-#: Functions every generated arm module provides.
-KERNEL_NAMES = (
-    "mass_matrix",
-    "coriolis_matrix",
-    "gravity",
-    "bias",
-    "link_acceleration",
-    "dynamics_conventional",
-    "dynamics_new",
-    "jacobian_conventional",
-    "jacobian_new_exact",
-    "jacobian_new_paper",
-    "slow_manifold",
-    "solve",
-)
+__all__ = ["robot_kernels"]
 
 _COMPILED: dict[str, ModuleType] = {}
 
@@ -59,7 +44,8 @@ def robot_kernels(module: ModuleType, jit: bool = False) -> ModuleType:
     Returns
     -------
     module
-        A module whose attributes include :data:`KERNEL_NAMES`.
+        A module whose attributes include every function listed in its
+        ``KERNEL_NAMES``.
     """
     if not jit:
         return module
@@ -69,14 +55,8 @@ def robot_kernels(module: ModuleType, jit: bool = False) -> ModuleType:
         path = module.__file__
         if path is None:  # pragma: no cover - generated modules are files
             raise ValueError(f"module {key} has no source file to compile")
-        spec = importlib.util.spec_from_file_location(f"{key}__jit", path)
-        if spec is None or spec.loader is None:  # pragma: no cover - importlib contract
-            raise ImportError(f"cannot load {path}")
-        compiled = importlib.util.module_from_spec(spec)
-        compiled.__dict__["__fjctl_jit__"] = True
-        # numba's disk cache re-imports a kernel's module by name when it
-        # loads a cached overload, so the twin must be in sys.modules.
-        sys.modules[spec.name] = compiled
-        spec.loader.exec_module(compiled)
+        # A second copy of the same file, told to compile its kernels; numba's
+        # disk cache re-imports it by name, so it is registered in sys.modules.
+        compiled = import_file(f"{key}__jit", Path(path), preset={"__fjctl_jit__": True})
         _COMPILED[key] = compiled
     return compiled

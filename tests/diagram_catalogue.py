@@ -246,6 +246,123 @@ def reproduction_ekf_comparison() -> Case:
 # -- randomly assembled diagrams -------------------------------------------
 
 
+# -- diagrams with python-control blocks of a user's (fjctl.foreign) ---------
+
+
+def _pairs(dst: str, src: str, n: int) -> list[list[str]]:
+    """``[dst[i], src[i]]`` for every i: one connection per signal."""
+    return [[f"{dst}[{i}]", f"{src}[{i}]"] for i in range(n)]
+
+
+def ekf_loop_with_measurement_filter(tau: float = 2e-4) -> ct.InterconnectedSystem:
+    """SMC+RBF+EKF of the paper with a user's ``control.ss`` low-pass on the measured motor angles.
+
+    The filter ``tau dtheta_f/dt = theta - theta_f`` sits between the plant's
+    ``theta`` and the EKF's ``theta_m``; everything else is wired as
+    :func:`fjctl.closed_loop` wires it.
+    """
+    robot = _robot()
+    n = robot.n
+    reference = reference_system(paper_trajectory_74(), name="reference")
+    controller = smc_controller(robot, rbf=True, name="smc")
+    estimator = ekf(robot, "new", name="ekf")
+    plant = make_plant(robot, jit=True)
+    lowpass = ct.ss(
+        -np.eye(n) / tau, np.eye(n) / tau, np.eye(n), np.zeros((n, n)),
+        states=[f"theta_f[{i}]" for i in range(n)],
+        inputs=[f"theta[{i}]" for i in range(n)],
+        outputs=[f"theta_f[{i}]" for i in range(n)],
+        name="lowpass",
+    )
+    connections = []
+    for sig in ("qd", "dqd", "ddqd"):
+        connections += _pairs(f"smc.{sig}", f"reference.{sig}", n)
+    for sig in ("q", "dq", "theta", "dtheta"):
+        connections += _pairs(f"smc.{sig}", f"ekf.{sig}_hat", n)
+    connections += _pairs("plant.u", "smc.u", n)
+    connections += _pairs("lowpass.theta", "plant.theta", n)
+    connections += _pairs("ekf.theta_m", "lowpass.theta_f", n)
+    connections += _pairs("ekf.dtheta_m", "plant.dtheta", n)
+    connections += _pairs("ekf.u", "smc.u", n)
+    return ct.interconnect(
+        [reference, controller, estimator, lowpass, plant],
+        connections=connections,
+        outlist=[f"plant.q[{i}]" for i in range(n)] + [f"smc.u[{i}]" for i in range(n)]
+        + [f"ekf.q_hat[{i}]" for i in range(n)],
+        name="ekf_with_lowpass",
+        check_unused=False,
+    )
+
+
+def user_pd_controller(n: int, kp: float = 200.0, kd: float = 20.0) -> ct.NonlinearIOSystem:
+    """A user's motor-side PD law as a plain ``control.nlsys``.
+
+    ``u = kp (qd - theta) + kd (dqd - dtheta)``.
+
+    Its gains are python-control parameters (``"kp"``, ``"kd"``), so a
+    simulation can override them.
+    """
+
+    def output(t, x, u, params):
+        qd, dqd = u[:n], u[n : 2 * n]
+        theta, dtheta = u[5 * n : 6 * n], u[6 * n :]
+        return params["kp"] * (qd - theta) + params["kd"] * (dqd - dtheta)
+
+    inputs = [f"{sig}[{i}]" for sig in ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
+              for i in range(n)]
+    return ct.nlsys(None, output, inputs=inputs, outputs=[f"u[{i}]" for i in range(n)],
+                    params={"kp": kp, "kd": kd}, name="pd")
+
+
+def ekf_loop_with_user_pd() -> ct.InterconnectedSystem:
+    """The EKF loop of :func:`fjctl.closed_loop`, :func:`user_pd_controller` as its controller."""
+    robot = _robot()
+    return fjctl.closed_loop(robot, user_pd_controller(robot.n), estimator=ekf(robot, "new"),
+                             name="ekf_with_user_pd")
+
+
+def foreign_blocks_mixed() -> Case:
+    """A stateful user ``nlsys`` and a transfer function (realised by python-control) in one loop.
+
+    The nlsys filters the measured link speeds (``tau dv/dt = dq - v``) and
+    feeds them, through a static gain, to a PD law ``u = kp (qd - theta) -
+    kd v`` built from ``control.tf`` gains; the plant carries a disturbance.
+    """
+    robot = _robot()
+    n = robot.n
+    reference = reference_system(paper_trajectory_74(), name="reference")
+    plant = make_plant(robot, jit=True)
+    tau = 5e-3
+
+    def speed_update(t, x, u, params):
+        return (u - x) / params["tau"]
+
+    speed = ct.nlsys(speed_update, lambda t, x, u, params: x, states=[f"v[{i}]" for i in range(n)],
+                     inputs=[f"dq[{i}]" for i in range(n)], outputs=[f"v[{i}]" for i in range(n)],
+                     params={"tau": tau}, name="speed")
+    # u = 150 (qd - theta) - 15 v as transfer functions of one input each (static gains)
+    gains = ct.ss(ct.tf([[[150.0], [0.0], [-15.0], [0.0]], [[0.0], [150.0], [0.0], [-15.0]]],
+                        [[[1.0]] * 4] * 2))
+    gains = ct.ss(gains.A, gains.B, gains.C, gains.D,
+                  inputs=[f"e[{i}]" for i in range(n)] + [f"v[{i}]" for i in range(n)],
+                  outputs=[f"u[{i}]" for i in range(n)], name="gains")
+    connections = []
+    for i in range(n):
+        connections.append([f"gains.e[{i}]", f"reference.qd[{i}]", f"-plant.theta[{i}]"])
+    connections += _pairs("gains.v", "speed.v", n)
+    connections += _pairs("speed.dq", "plant.dq", n)
+    connections += _pairs("plant.u", "gains.u", n)
+    disturbance = disturbance_pulse(n)
+    connections += _pairs("plant.d_link", "disturbance.d_link", n)
+    connections += _pairs("plant.d_motor", "disturbance.d_motor", n)
+    diagram = ct.interconnect(
+        [reference, speed, gains, disturbance, plant], connections=connections,
+        outlist=[f"plant.q[{i}]" for i in range(n)] + [f"gains.u[{i}]" for i in range(n)],
+        name="foreign_mixed", check_unused=False,
+    )
+    return _case(diagram)
+
+
 def _labels(sys: ct.InputOutputSystem, base: str, which: str) -> list[str]:
     labels = sys.input_labels if which == "inputs" else sys.output_labels
     return [lab for lab in labels if lab.split("[", 1)[0] == base]
@@ -337,4 +454,7 @@ CATALOGUE: dict[str, Callable[[], Case]] = {
     "reproduction_smc_do": lambda: reproduction_tracking("smc_do", False, False),
     "reproduction_spc_ffc": lambda: reproduction_tracking("spc_ffc", False, False),
     "reproduction_ekf_comparison": reproduction_ekf_comparison,
+    "foreign_ekf_with_lowpass": lambda: _case(ekf_loop_with_measurement_filter()),
+    "foreign_ekf_with_user_pd": lambda: _case(ekf_loop_with_user_pd()),
+    "foreign_mixed": foreign_blocks_mixed,
 }

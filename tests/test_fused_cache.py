@@ -58,7 +58,22 @@ _SCRIPT = textwrap.dedent(
 
     stats = [fused._compiled["fused_eval"].stats,
              compiled_loop("BDF").stats, compiled_loop("RK45").stats]
+    kernels = [k for sub in loop.syslist for k in sub.block.kernels_for_fusion()]
+    kernel_stats = [k.stats for k in kernels if k.stats.cache_hits or k.stats.cache_misses]
+    # a diagram of block types compiled before, wired differently (with a disturbance)
+    from fjctl.signals import disturbance_pulse
+
+    pulse = disturbance_pulse(robot.n)
+    for kernel in pulse.block.kernels_for_fusion():
+        kernel(0.0, np.zeros(0), np.zeros(0), pulse.block.pack({}))
+    before = len(compiled_names)
+    other = fuse(closed_loop(robot, spc_ffc_controller(robot), disturbance=pulse))
+    other._update_params({})
+    other._rhs(0.1, x0, np.zeros(0))
     print(json.dumps({
+        "kernel_hits": [sum(s.cache_hits.values()) for s in kernel_stats],
+        "kernel_misses": [sum(s.cache_misses.values()) for s in kernel_stats],
+        "other_compiled": compiled_names[before:],
         "cache_file": str(fused.cache_file),
         "hits": [sum(s.cache_hits.values()) for s in stats],
         "misses": [sum(s.cache_misses.values()) for s in stats],
@@ -103,6 +118,15 @@ def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
     # compiled code copies arrays element by element: compiling the formatted
     # error message of a slice assignment took 12-15 s in every process
     assert first["compiled"] > 0 and not first["shape_error_message"]
+    # the block kernels: compiled once, then loaded by the next process
+    assert first["kernel_misses"] and all(m >= 1 for m in first["kernel_misses"])
+    assert all(h >= 1 for h in second["kernel_hits"]) and not any(second["kernel_misses"])
+    # a second diagram of the same block types compiles nothing but its wiring
+    # (in the first process; in the second even that comes from the cache)
+    assert first["other_compiled"] and all(
+        name.startswith("fused_") for name in first["other_compiled"]
+    ), first["other_compiled"]
+    assert not second["other_compiled"]
     # the cached machine code computes the same right-hand side and solution
     np.testing.assert_allclose(second["dx"], first["dx"], rtol=1e-12, atol=0.0)
     np.testing.assert_allclose(second["x_end"], first["x_end"], rtol=1e-12, atol=0.0)
@@ -124,7 +148,7 @@ def test_diagram_with_a_block_without_kernel_key_is_compiled_in_process_only(
     assert not (cache_dir / "fused").exists()
 
 
-@pytest.mark.parametrize("change", ["source", "kernel_key"])
+@pytest.mark.parametrize("change", ["source", "kernel"])
 def test_cache_key_changes_with_the_structure_and_the_kernels(change, monkeypatch):
     from fjctl.fused import _disk_digest
 
@@ -134,16 +158,15 @@ def test_cache_key_changes_with_the_structure_and_the_kernels(change, monkeypatc
     robot = fjctl.models.paper_two_link()
     loop = closed_loop(robot, spc_ffc_controller(robot))
     blocks = [s.block for s in loop.syslist]
-    base = _disk_digest("source", blocks)
+    kernels = [blk.kernels_for_fusion() for blk in blocks]
+    evaluators = [None] * len(blocks)
+    base = _disk_digest("source", kernels, evaluators, blocks)
     if change == "source":
-        other = _disk_digest("source ", blocks)
+        other = _disk_digest("source ", kernels, evaluators, blocks)
     else:
-        saved = blocks[0].kernel_key
-        blocks[0].kernel_key = (*saved, "other")
-        try:
-            other = _disk_digest("source", blocks)
-        finally:
-            blocks[0].kernel_key = saved
+        # another block type's kernel in the first block's place
+        swapped = [kernels[1], *kernels[1:]]
+        other = _disk_digest("source", swapped, evaluators, blocks)
     assert base is not None and other is not None and other != base
     json.dumps(base)  # a plain string, usable as a file name
 

@@ -1,0 +1,165 @@
+"""python-control blocks that are not fjctl's, inside fused diagrams.
+
+A user's diagram may mix fjctl blocks with python-control's own: a
+``control.ss`` or ``control.tf`` filter on the measured positions, a
+``control.nlsys`` controller of the user's.  :func:`fjctl.fused.fuse` keeps
+such a diagram compiled:
+
+* a **linear** block (:class:`control.StateSpace`, and a transfer function,
+  which :func:`control.interconnect` realises as one) becomes a kernel block
+  of the generic linear kernels below, ``dx/dt = A x + B u``, ``y = C x + D
+  u``, with its matrices as parameters: compiled once for every linear
+  block, and cached on disk like fjctl's own kernels;
+* any other **nonlinear** block runs as it is, in Python: the compiled
+  evaluation calls its ``_out`` and ``_rhs`` once per evaluation (through
+  numba's object mode), with the parameters python-control would give it.
+
+Everything else in the diagram stays compiled.  :func:`classify` says which
+of the three a subsystem is.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import control as ct
+import numpy as np
+
+from .blocks import KernelBlock, compiled_pair
+
+__all__ = ["BlockKind", "classify", "linear_block", "python_caller"]
+
+#: How a subsystem of a fused diagram is evaluated.
+BlockKind = Literal["fjctl", "linear", "python"]
+
+
+def classify(sys: Any) -> BlockKind:
+    """``"fjctl"`` (a compiled kernel block), ``"linear"`` (state-space matrices) or ``"python"``.
+
+    A kernel block without compiled kernels (a user's, with plain Python
+    kernels) is a ``"python"`` block too.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A subsystem of a diagram.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    TypeError
+        For a subsystem that is neither continuous-time nor a
+        python-control input/output system (a discrete-time block: its
+        update is a state transition, not a derivative).
+    """
+    block = getattr(sys, "block", None)
+    if isinstance(block, KernelBlock) and (block.jit or block.compiled_kernels is not None):
+        return "fjctl"
+    if not isinstance(sys, (ct.NonlinearIOSystem, ct.TransferFunction)):
+        raise TypeError(
+            f"subsystem {getattr(sys, 'name', sys)!r} is a {type(sys).__name__}, not a "
+            "python-control input/output system"
+        )
+    if sys.dt not in (0, None):
+        raise TypeError(
+            f"subsystem {sys.name!r} is discrete-time (dt = {sys.dt}); a fused diagram "
+            "integrates continuous-time blocks only"
+        )
+    if isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
+        return "linear"
+    return "python"
+
+
+def linear_update(t, x, u, theta):
+    """``A x + B u`` with ``theta = (A, B, C, D)`` (loops: cheap for small blocks)."""
+    A, B = theta[0], theta[1]
+    out = np.zeros(A.shape[0])
+    for r in range(A.shape[0]):
+        acc = 0.0
+        for c in range(A.shape[1]):
+            acc += A[r, c] * x[c]
+        for c in range(B.shape[1]):
+            acc += B[r, c] * u[c]
+        out[r] = acc
+    return out
+
+
+def linear_output(t, x, u, theta):
+    """``C x + D u`` with ``theta = (A, B, C, D)``."""
+    C, D = theta[2], theta[3]
+    out = np.zeros(C.shape[0])
+    for r in range(C.shape[0]):
+        acc = 0.0
+        for c in range(C.shape[1]):
+            acc += C[r, c] * x[c]
+        for c in range(D.shape[1]):
+            acc += D[r, c] * u[c]
+        out[r] = acc
+    return out
+
+
+def _linear_kernels() -> tuple[Any, Any]:
+    return compiled_pair(("linear",), lambda: (linear_update, linear_output))
+
+
+def linear_block(sys: ct.StateSpace | ct.TransferFunction) -> KernelBlock:
+    """The kernel block of a continuous-time linear system, its matrices as parameters.
+
+    Parameters
+    ----------
+    sys : control.StateSpace or control.TransferFunction
+        Continuous-time (``dt = 0``); a transfer function is realised with
+        :func:`control.ss`, as :func:`control.interconnect` realises it.
+
+    Returns
+    -------
+    KernelBlock
+        Same name and signals; parameters ``A, B, C, D`` (the block is
+        feedthrough when ``D`` is not zero).
+    """
+    if not isinstance(sys, ct.StateSpace):
+        sys = ct.ss(sys)
+    A, B, C, D = (np.array(m, dtype=float, ndmin=2) for m in (sys.A, sys.B, sys.C, sys.D))
+    nx, nu, ny = sys.nstates, sys.ninputs, sys.noutputs
+    # python-control stores the matrices of a system without states as (0, 0) arrays;
+    # the kernels loop over explicit shapes
+    A, B = A.reshape(nx, nx), B.reshape(nx, nu)
+    C, D = C.reshape(ny, nx), D.reshape(ny, nu)
+    return KernelBlock(
+        name=sys.name,
+        states=list(sys.state_labels),
+        inputs=list(sys.input_labels),
+        outputs=list(sys.output_labels),
+        update=linear_update,
+        output=linear_output,
+        params={"A": A, "B": B, "C": C, "D": D},
+        feedthrough=bool(np.any(D != 0)),
+        compiled_kernels=_linear_kernels,
+        kernel_key=("linear",),
+        info={"foreign": "linear"},
+    )
+
+
+def python_caller(sys: ct.NonlinearIOSystem, which: Literal["rhs", "out"]) -> Any:
+    """``f(t, x, u) -> ndarray``: ``sys._rhs`` or ``sys._out`` as a float64 vector, checked.
+
+    Called from compiled code (numba's object mode) once per evaluation, so
+    a wrong-length result raises here, naming the block, instead of being
+    read past its end.
+    """
+    size = sys.nstates if which == "rhs" else sys.noutputs
+    what = "state derivative" if which == "rhs" else "output"
+    method = sys._rhs if which == "rhs" else sys._out
+
+    def call(t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        value = np.ascontiguousarray(method(t, x, u), dtype=np.float64).reshape(-1)
+        if value.shape != (size,):
+            raise ValueError(
+                f"block {sys.name!r}: its {what} has {value.size} entries, expected {size}"
+            )
+        return value
+
+    return call
