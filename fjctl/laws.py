@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .blocks import kernels_from_evaluate
 from .contract import Contract, Param, jitable
 from .rbf import rbf_activations, rbf_leakage, rbf_output, rbf_projection, rbf_weight_rate
 from .saturation import saturate
@@ -364,23 +365,25 @@ def slow_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        Jitable ``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps,
-        factor, centres, width, gain)`` returning the outputs of
-        :func:`slow_law` with ``M + J`` and ``C dq + G`` evaluated at ``q``,
-        ``dq``.
+        Jitable ``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains,
+        centres, width, gain)`` returning the outputs of :func:`slow_law`
+        with ``M + J`` and ``C dq + G`` evaluated at ``q``, ``dq``;
+        ``gains`` is the tuple :func:`slow_gains` selects.
 
     Notes
     -----
-    The stages take arrays, not the parameter tuple: numba compiles a
-    kernel that passes a long tuple of parameter arrays down through
-    nested calls noticeably more slowly.
+    The stages take the arrays they use, not the whole parameter tuple:
+    numba compiles a kernel that passes a long tuple of parameter arrays
+    down through nested calls noticeably more slowly.  The gains travel as
+    one short tuple, so a gain added to a law is added here and in the
+    law, not in every kernel that calls the stage.
     """
     mj = mass_plus_inertia(rk)
     bias = rk.bias
 
     @jitable
-    def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, A, B, eps, factor, centres, width,
-              gain):
+    def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains, centres, width, gain):
+        A, B, eps, factor = gains
         return slow_law(qd, dqd, ddqd, q, dq, weights, mj(q, p, j, scale),
                         bias(q, dq, p, scale), A, B, eps, kind, factor, centres, width, gain)
 
@@ -400,20 +403,20 @@ def fast_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        Jitable ``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A,
-        eps_prime, K_p, K_d, factor, centres, width, gain, tau)`` returning
-        ``(u_f, s_f, eta, compensation, dW_f, dw)``: the outputs of
-        :func:`fast_law` and the rate of the derivative-filter states ``w``.
-        ``h_s`` is evaluated at the slow torque ``u_s``.  ``tau`` holds the
-        filter time constants, ``dh_s/dt ~= (h_s - w) / tau``; an empty
-        ``tau`` (the ``"dZ"`` mode) means no filter states and ``dh_s/dt``
-        neglected.
+        Jitable ``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains,
+        centres, width, gain)`` returning ``(u_f, s_f, eta, compensation,
+        dW_f, dw)``: the outputs of :func:`fast_law` and the rate of the
+        derivative-filter states ``w``.  ``gains`` is the tuple
+        :func:`fast_gains` selects.  ``h_s`` is evaluated at the slow torque
+        ``u_s``.  Its last entry ``tau`` holds the filter time constants,
+        ``dh_s/dt ~= (h_s - w) / tau``; an empty ``tau`` (the ``"dZ"`` mode)
+        means no filter states and ``dh_s/dt`` neglected.
     """
     slow_manifold = rk.slow_manifold
 
     @jitable
-    def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, A, eps_prime, K_p, K_d, factor,
-              centres, width, gain, tau):
+    def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains, centres, width, gain):
+        A, eps_prime, K_p, K_d, factor, tau = gains
         n = k.shape[0]
         hs = slow_manifold(q, dq, u_s, p, j, scale)
         Z, dZ, j_mu, rate = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
@@ -519,27 +522,3 @@ def robust_adaptation(
         return rate
 
     return adapt
-
-
-def kernels_from_evaluate(evaluate: Any) -> tuple[Any, Any, Any]:
-    """``(update, output, evaluate)`` of a block from its one-pass ``evaluate``.
-
-    Parameters
-    ----------
-    evaluate : callable
-        ``evaluate(t, x, u, theta) -> (dx/dt, y)``; jitable for compiled
-        ``update`` and ``output``.  A fused diagram calls ``evaluate``
-        itself (see :class:`fjctl.blocks.KernelBlock`).
-
-    Returns
-    -------
-    update, output, evaluate : callable
-    """
-
-    def update(t, x, u, theta):
-        return evaluate(t, x, u, theta)[0]
-
-    def output(t, x, u, theta):
-        return evaluate(t, x, u, theta)[1]
-
-    return update, output, evaluate

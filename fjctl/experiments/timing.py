@@ -3,12 +3,13 @@
 The paper times "the EKF computing for the two links in every sampling
 period" on a 2010 laptop (6.8 ms conventional, 5.0 ms new state, "about
 26 %" cheaper).  fjctl's EKFs are continuous-time blocks; one evaluation is
-one call of the block's update kernel ``block.update(t, x, u, theta)``
+one call of the block's update kernel ``block.raw_update(t, x, u, theta)``
 (dynamics, Jacobian, gain and Riccati right-hand side, (42)-(44)), the unit
-:mod:`fjctl.ekf` documents.  The kernels are timed side by side in one run,
-interleaved (so that a change of machine load hits all of them alike),
-interpreted and numba-compiled, at a state taken from the Section 7.2 (a)
-simulation; medians of the repeats are reported.  The clock is the
+:mod:`fjctl.ekf` documents; the raw kernel, without the argument checks of
+``block.update``, which are no part of an EKF cycle.  The kernels are
+timed side by side in one run, interleaved (so that a change of machine
+load hits all of them alike), interpreted and numba-compiled, at a state
+taken from the Section 7.2 (a) simulation; medians of the repeats are reported.  The clock is the
 calling thread's CPU time (:func:`time.thread_time`), not the wall clock:
 on a shared machine the time the operating system or the hypervisor gives
 to other work would otherwise land on whichever case was running, and one
@@ -119,7 +120,7 @@ def time_ekf_evaluations(
             block = ekf(robot, state, jac, jit=jit).block  # type: ignore[arg-type]
             theta = block.pack({})
             x, u = _case_state(robot, state, samples)
-            update: Any = block.update
+            update: Any = block.raw_update
             update(0.0, x, u, theta)  # compile (jit) / warm up
             timers[key] = timeit.Timer(partial(update, 0.0, x, u, theta), timer=time.thread_time)
         # Calls per repeat from a short calibration of each case.
