@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import io
+import queue
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,13 @@ import numpy as np
 import pytest
 
 from fjctl.experiments.plan import Task, execute
-from fjctl.experiments.progress import ProgressReport, advance, write_line
+from fjctl.experiments.progress import (
+    ProgressReport,
+    QueueProgress,
+    advance,
+    relay,
+    write_line,
+)
 from fjctl.models import paper_two_link
 from fjctl.plant import plant
 
@@ -267,6 +274,20 @@ def test_default_progress_goes_to_stderr(capsys):
     advance(write_line)  # plain callables take lines only
     captured = capsys.readouterr()
     assert captured.out == "" and captured.err == "a progress line\n"
+
+
+def test_queued_progress_is_relayed_in_order_and_counted():
+    shared: queue.Queue = queue.Queue()
+    worker = QueueProgress(shared, prefix="[SMC] ")
+    worker("  SMC (eps_s = 10): simulating 3 s ...")
+    advance(worker)
+    worker("  SMC (eps_s = 10): done")
+    lines: list[str] = []
+    report = ProgressReport(1, sink=lines.append, bar=False)
+    assert relay(shared, report) == 3
+    assert lines == ["[SMC] SMC (eps_s = 10): simulating 3 s ...", "[SMC] SMC (eps_s = 10): done"]
+    assert report.done == 1
+    assert relay(shared, report) == 0  # nothing left, and no waiting
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import queue
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -26,7 +24,7 @@ from typing import Any
 
 from ..models import paper_two_link
 from .config import Section7Config
-from .progress import Progress, ProgressSink, advance, write_line
+from .progress import Progress, QueueProgress, advance, relay, write_line
 from .runner import RunCache, RunResult
 from .runs import ControllerSpec, ekf_comparison_run, tracking_run
 from .scenarios import ekf_timing
@@ -165,40 +163,16 @@ def _init_worker(progress_queue: Any) -> None:
     _WORKER_QUEUE = progress_queue
 
 
-class _WorkerProgress(ProgressSink):
-    """A worker's progress: lines (prefixed with the task) and finished runs, to the parent."""
-
-    def __init__(self, task_name: str) -> None:
-        self.task_name = task_name
-
-    def __call__(self, line: str) -> None:
-        text = f"[{self.task_name}] {line.strip()}"
-        if _WORKER_QUEUE is None:  # a worker started without the queue
-            print(text, file=sys.stderr, flush=True)
-        else:
-            _WORKER_QUEUE.put(("line", text))
-
-    def advance(self, runs: int = 1) -> None:
-        if _WORKER_QUEUE is not None:
-            _WORKER_QUEUE.put(("advance", runs))
-
-
-def _relay(progress_queue: Any, progress: Progress) -> None:
-    """Pass what the workers queued to ``progress`` (lines and finished runs)."""
-    while True:
-        try:
-            kind, value = progress_queue.get_nowait()
-        except queue.Empty:
-            return
-        if kind == "line":
-            progress(value)
-        else:
-            advance(progress, value)
-
-
 def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None) -> RunCache:
     """Execute one task; in a worker process (no ``progress``), progress goes to the parent."""
-    say: Progress = _WorkerProgress(task.name) if progress is None else progress
+    say: Progress
+    if progress is not None:
+        say = progress
+    elif _WORKER_QUEUE is not None:
+        say = QueueProgress(_WORKER_QUEUE, prefix=f"[{task.name}] ")
+    else:  # a process started without the queue: lines straight to stderr
+        def say(line: str) -> None:
+            write_line(f"[{task.name}] {line.strip()}")
     cache = RunCache()
     for request in task.requests:
         request.execute(cache, cfg, say)
@@ -294,13 +268,13 @@ def _execute_in_pool(
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            _relay(progress_queue, progress)
+            relay(progress_queue, progress)
             for future in finished:
                 cache.update(future.result())
                 if task_done is not None:
                     task_done(futures[future], cache)
     # the workers have exited and flushed the queue: its last lines
-    _relay(progress_queue, progress)
+    relay(progress_queue, progress)
     progress_queue.close()
     return cache
 

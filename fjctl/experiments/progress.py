@@ -11,18 +11,20 @@ line (``lambda line: None`` silences them); the default, :func:`write_line`,
 writes it to stderr through :func:`tqdm.tqdm.write`, which keeps an active
 bar intact.  :class:`ProgressReport` is such a callable that also owns the
 bar: :func:`fjctl.experiments.plan.execute` advances it by one as each run
-finishes, in this process or in a worker process.
+finishes.  A worker process reports through a :class:`QueueProgress`, whose
+lines and finished runs the parent passes on with :func:`relay`.
 """
 
 from __future__ import annotations
 
+import queue
 import sys
 from collections.abc import Callable
 from typing import IO, Any
 
 from tqdm import tqdm
 
-__all__ = ["Progress", "ProgressReport", "ProgressSink", "advance", "write_line"]
+__all__ = ["Progress", "ProgressReport", "QueueProgress", "advance", "relay", "write_line"]
 
 #: Receives progress lines (any callable of one string).
 Progress = Callable[[str], None]
@@ -41,41 +43,96 @@ def write_line(line: str) -> None:
     tqdm.write(line, file=sys.stderr)
 
 
-class ProgressSink:
-    """A progress callable that can also count finished runs.
-
-    Calling it reports a line; :meth:`advance` counts runs.  This base class
-    drops both; :class:`ProgressReport` shows them.
-    """
+class _CountsRuns:
+    """Base of the progress callables that also count finished runs."""
 
     def __call__(self, line: str) -> None:
-        """Report one line (dropped here)."""
+        raise NotImplementedError
 
     def advance(self, runs: int = 1) -> None:
-        """Count ``runs`` finished runs (dropped here).
+        raise NotImplementedError
+
+
+def advance(progress: Progress, runs: int = 1) -> None:
+    """Count finished runs on ``progress`` if it counts them.
+
+    Parameters
+    ----------
+    progress : callable
+        Any progress callable; a :class:`ProgressReport` or
+        :class:`QueueProgress` counts the runs, a plain function only takes
+        lines and is left alone.
+    runs : int
+        Number of runs that finished.
+    """
+    if isinstance(progress, _CountsRuns):
+        progress.advance(runs)
+
+
+class QueueProgress(_CountsRuns):
+    """Progress of a worker process: lines and finished runs put on a queue.
+
+    The parent process drains the queue with :func:`relay` into its own
+    :class:`ProgressReport`, so that one process writes to stderr and the
+    workers' lines do not break its bar.
+
+    Parameters
+    ----------
+    progress_queue : multiprocessing.Queue
+        Shared with the parent (passed to the worker when it starts).
+    prefix : str
+        Put before each line (the task's name, for example ``"[SMC] "``).
+    """
+
+    def __init__(self, progress_queue: Any, prefix: str = "") -> None:
+        self.progress_queue = progress_queue
+        self.prefix = prefix
+
+    def __call__(self, line: str) -> None:
+        """Queue one line (stripped of its indentation, behind the prefix)."""
+        self.progress_queue.put(("line", self.prefix + line.strip()))
+
+    def advance(self, runs: int = 1) -> None:
+        """Queue ``runs`` finished runs.
 
         Parameters
         ----------
         runs : int
             Number of runs that finished.
         """
+        self.progress_queue.put(("advance", runs))
 
 
-def advance(progress: Progress, runs: int = 1) -> None:
-    """Count finished runs on ``progress`` if it counts them (a :class:`ProgressSink`).
+def relay(progress_queue: Any, progress: Progress) -> int:
+    """Pass what :class:`QueueProgress` objects queued on to ``progress``; do not wait.
 
     Parameters
     ----------
+    progress_queue : multiprocessing.Queue
+        The workers' queue.
     progress : callable
-        Any progress callable; plain functions only take lines.
-    runs : int
-        Number of runs that finished.
+        Receives the lines; finished runs are counted on it with
+        :func:`advance`.
+
+    Returns
+    -------
+    int
+        Number of queued items passed on.
     """
-    if isinstance(progress, ProgressSink):
-        progress.advance(runs)
+    count = 0
+    while True:
+        try:
+            kind, value = progress_queue.get_nowait()
+        except queue.Empty:
+            return count
+        count += 1
+        if kind == "line":
+            progress(value)
+        else:
+            advance(progress, value)
 
 
-class ProgressReport(ProgressSink):
+class ProgressReport(_CountsRuns):
     """Progress lines and a bar over the planned runs, on standard error through tqdm.
 
     Parameters
