@@ -1,20 +1,38 @@
 """The closed loop of Figure 2 and its simulation.
 
-:mod:`fjctl.closedloop.wiring` builds the diagram (:func:`closed_loop`) and
+:mod:`fjctl.closedloop.wiring` builds the diagram (:func:`closed_loop`, with
+python-control's connections checked by :func:`checked_connections`) and
 its initial state (:func:`closed_loop_x0`); :mod:`fjctl.closedloop.simulation`
 runs it (:func:`simulate`, :class:`SolverSettings`, :class:`SimulationError`)
 and reads its signals (:func:`signal`).  The names are re-exported here.
 """
 
-from .simulation import SimulationError, SolverSettings, kinks_per_second, signal, simulate
-from .wiring import closed_loop, closed_loop_x0
+from .simulation import (
+    PerformanceWarning,
+    SimulationError,
+    SolverSettings,
+    kinks_per_second,
+    signal,
+    simulate,
+)
+from .wiring import (
+    checked_connections,
+    checked_params,
+    closed_loop,
+    closed_loop_x0,
+    signal_labels,
+)
 
 __all__ = [
+    "PerformanceWarning",
     "SimulationError",
     "SolverSettings",
+    "checked_connections",
+    "checked_params",
     "closed_loop",
     "closed_loop_x0",
     "kinks_per_second",
     "signal",
+    "signal_labels",
     "simulate",
 ]

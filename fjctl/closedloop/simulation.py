@@ -21,7 +21,7 @@ import numpy as np
 import scipy.integrate
 
 from .._validate import as_float
-from .wiring import base_name, closed_loop_x0
+from .wiring import base_name, checked_params, closed_loop_x0
 
 __all__ = [
     "SimulationError",
@@ -384,7 +384,7 @@ def simulate(
 
     if fused is False and isinstance(sys, FusedSystem):
         sys = sys.diagram
-    params = _checked_params(sys, params)
+    params = checked_params(sys, params)
     x_init = closed_loop_x0(sys, params) if x0 is None else _numbers(x0, "x0").reshape(-1)
     if x_init.shape != (sys.nstates,) or not np.all(np.isfinite(x_init)):
         raise ValueError(
@@ -550,42 +550,6 @@ def _numbers(value: Any, name: str) -> np.ndarray:
     return arr.astype(float)
 
 
-def _checked_params(sys: ct.InputOutputSystem, params: Any) -> dict[str, Any]:
-    """``params`` if every key is a parameter of ``sys`` and every value numeric."""
-    if params is None:
-        return {}
-    if not isinstance(params, Mapping):
-        raise TypeError(f"params must be a dict, got {type(params).__name__}")
-    valid = sorted(getattr(sys, "params", {}) or {})
-    unknown = [key for key in params if key not in valid]
-    if unknown:
-        hints = []
-        for key in unknown:
-            if not isinstance(key, str):
-                raise TypeError(f"params keys must be strings, got {key!r}")
-            prefixed = [k for k in valid if k.split(".", 1)[-1] == key]
-            close = prefixed or difflib.get_close_matches(key, valid, n=3)
-            hint = f"{key!r}"
-            if prefixed:
-                hint += f" (keys are prefixed with the block name: {', '.join(map(repr, close))})"
-            elif close:
-                hint += f" (did you mean {', '.join(map(repr, close))}?)"
-            hints.append(hint)
-        raise ValueError(
-            f"params: unknown key{'s' if len(unknown) > 1 else ''} {'; '.join(hints)}; "
-            f"the parameters of {sys.name!r} are {valid}"
-        )
-    for key, value in params.items():
-        try:
-            kind = np.asarray(value).dtype.kind
-        except (TypeError, ValueError):
-            kind = "O"
-        if kind not in "biuf":
-            raise TypeError(f"params[{key!r}] must be a number or an array of numbers, "
-                            f"got {type(value).__name__} {value!r}")
-    return dict(params)
-
-
 def _state_names(sys: ct.InputOutputSystem) -> list[str]:
     """``"block.label"`` of every state of ``sys``, in state order."""
     names = [f"{s.name}.{lab}" for s in _subsystems(sys) for lab in s.state_labels]
@@ -739,6 +703,9 @@ def _finish(
         )
     used = settings.kwargs()
     used["rtol"] = max(float(settings.rtol), 100 * float(np.finfo(float).eps))
+    # A closed loop has no inputs, and python-control's plot() would ask
+    # for their axes (TimeResponseData.plot_inputs) and fail.
+    resp.plot_inputs = resp.ninputs > 0
     resp.solver = {"method": method, **used, "atol_scaled_per_state": True,
                    "compiled": compiled, **(record or {})}
     resp.rhs_calls = calls

@@ -22,6 +22,8 @@ controller's ``u``; the disturbance block drives the plant's ``d_link`` and
 
 from __future__ import annotations
 
+import difflib
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -32,7 +34,13 @@ from ..plant import plant as make_plant
 from ..reference import Trajectory, paper_trajectory_74, reference_system
 from ..robot import FlexibleJointRobot
 
-__all__ = ["closed_loop", "closed_loop_x0"]
+__all__ = [
+    "checked_connections",
+    "checked_params",
+    "closed_loop",
+    "closed_loop_x0",
+    "signal_labels",
+]
 
 
 def base_name(label: str) -> str:
@@ -48,31 +56,99 @@ def _labels_by_base(sys: ct.InputOutputSystem, which: str) -> dict[str, list[str
     return groups
 
 
-def _wire(
-    connections: list[list[str]],
-    dst: ct.InputOutputSystem,
-    dst_base: str,
-    sources: Sequence[tuple[ct.InputOutputSystem, str]],
-) -> None:
-    """Connect ``dst.dst_base[i]`` to the sum of ``src.src_base[i]`` over sources."""
-    dst_labels = _labels_by_base(dst, "inputs").get(dst_base, [])
-    for src, src_base in sources:
-        src_labels = _labels_by_base(src, "outputs").get(src_base)
-        if src_labels is None:
+def signal_labels(sys: ct.InputOutputSystem, name: str, which: str) -> list[str]:
+    """The labels ``"block.name"`` stands for in python-control's connections.
+
+    As :func:`control.interconnect` expands a signal name: the label
+    ``name`` itself if the block has it, else every ``name[i]`` in label
+    order (a base name).
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        The block.
+    name : str
+        A label (``"u[0]"``) or a base name (``"u"``).
+    which : {"inputs", "outputs"}
+        Whether ``name`` is one of the block's inputs or outputs.
+
+    Returns
+    -------
+    list of str
+        The matching labels (empty if there are none).
+    """
+    labels = list(sys.input_labels if which == "inputs" else sys.output_labels)
+    if name in labels:
+        return [name]
+    indexed = re.compile(re.escape(name) + r"\[\d+\]$")
+    return [lab for lab in labels if indexed.match(lab)]
+
+
+def checked_connections(
+    blocks: Sequence[ct.InputOutputSystem], connections: Sequence[Sequence[str]]
+) -> list[list[str]]:
+    """Connections in python-control's syntax, checked against the blocks' signals.
+
+    Each row is ``["dst.sig", "src1.sig", "src2.sig", ...]``: the input
+    signal (a label or a base name, such as ``"plant.u"`` for ``u[0]``,
+    ``u[1]``, ...) is the sum of the listed outputs, as
+    :func:`control.interconnect` reads it.  python-control's own errors name
+    neither the role of a missing signal nor the sizes that disagree; these
+    do.
+
+    Parameters
+    ----------
+    blocks : sequence of control.InputOutputSystem
+        The blocks of the diagram.
+    connections : sequence of sequence of str
+        Rows of ``"block.signal"`` specifications, the input first.
+
+    Returns
+    -------
+    list of list of str
+        The rows, for ``control.interconnect(..., connections=...)``.
+
+    Raises
+    ------
+    ValueError
+        For a block name that is not among ``blocks``, an input or output
+        signal a block does not have (the message lists the block's
+        signals), or a source whose number of signals differs from the
+        input's.
+    """
+    by_name = {b.name: b for b in blocks}
+
+    def parse(spec: str) -> tuple[ct.InputOutputSystem, str]:
+        block, _, sig = spec.partition(".")
+        if block not in by_name or not sig:
             raise ValueError(
-                f"block {src.name!r} has no output {src_base!r}[i] for input "
-                f"{dst.name}.{dst_base}; its outputs are {src.output_labels}"
+                f"connection {spec!r} must be 'block.signal' with a block among {sorted(by_name)}"
             )
-        if len(src_labels) != len(dst_labels):
+        return by_name[block], sig
+
+    rows = []
+    for row in connections:
+        dst, dst_sig = parse(row[0])
+        dst_labels = signal_labels(dst, dst_sig, "inputs")
+        if not dst_labels:
             raise ValueError(
-                f"{src.name}.{src_base} has {len(src_labels)} signals but "
-                f"{dst.name}.{dst_base} has {len(dst_labels)}"
+                f"block {dst.name!r} has no input {dst_sig!r}[i]; its inputs are {dst.input_labels}"
             )
-    for i, lab in enumerate(dst_labels):
-        row = [f"{dst.name}.{lab}"]
-        for src, src_base in sources:
-            row.append(f"{src.name}.{_labels_by_base(src, 'outputs')[src_base][i]}")
-        connections.append(row)
+        for spec in row[1:]:
+            src, src_sig = parse(spec)
+            src_labels = signal_labels(src, src_sig, "outputs")
+            if not src_labels:
+                raise ValueError(
+                    f"block {src.name!r} has no output {src_sig!r}[i] for input "
+                    f"{dst.name}.{dst_sig}; its outputs are {src.output_labels}"
+                )
+            if len(src_labels) != len(dst_labels):
+                raise ValueError(
+                    f"{src.name}.{src_sig} has {len(src_labels)} signals but "
+                    f"{dst.name}.{dst_sig} has {len(dst_labels)}"
+                )
+        rows.append(list(row))
+    return rows
 
 
 def closed_loop(
@@ -238,19 +314,20 @@ def closed_loop(
                 f"controller input {base!r} is not provided by the loop; "
                 f"available signals: {sorted(sources)}"
             )
-        _wire(conn, controller, base, [sources[base]])
-    _wire(conn, plant, "u", [(controller, "u")])
+        src, src_base = sources[base]
+        conn.append([f"{controller.name}.{base}", f"{src.name}.{src_base}"])
+    conn.append([f"{plant.name}.u", f"{controller.name}.u"])
     if disturbance is not None:
         for base in ("d_link", "d_motor"):
             if base in _labels_by_base(disturbance, "outputs"):
-                _wire(conn, plant, base, [(disturbance, base)])
+                conn.append([f"{plant.name}.{base}", f"{disturbance.name}.{base}"])
     if estimator is not None:
         for meas, state in (("theta_m", "theta"), ("dtheta_m", "dtheta")):
-            srcs: list[tuple[ct.InputOutputSystem, str]] = [(plant, state)]
+            row = [f"{estimator.name}.{meas}", f"{plant.name}.{state}"]
             if noise is not None and f"n_{state}" in _labels_by_base(noise, "outputs"):
-                srcs.append((noise, f"n_{state}"))
-            _wire(conn, estimator, meas, srcs)
-        _wire(conn, estimator, "u", [(controller, "u")])
+                row.append(f"{noise.name}.n_{state}")
+            conn.append(row)
+        conn.append([f"{estimator.name}.u", f"{controller.name}.u"])
 
     outlist = [f"{b.name}.{lab}" for b in blocks for lab in b.output_labels]
     # Output labels are the blocks' own signal names ("q[0]", "u[1]", ...);
@@ -264,13 +341,77 @@ def closed_loop(
     ]
     return ct.interconnect(
         blocks,
-        connections=conn,
+        connections=checked_connections(blocks, conn),
         inplist=[],
         outlist=outlist,
         outputs=labels,
         name=name,
         check_unused=False,
     )
+
+
+def checked_params(sys: ct.InputOutputSystem, params: Any) -> dict[str, Any]:
+    """``params`` checked against the parameters of ``sys``.
+
+    :func:`fjctl.closedloop.simulate` and :func:`closed_loop_x0` check
+    their ``params=`` here: python-control ignores a key that is no
+    parameter of the system, so a misspelt gain would silently keep its
+    default.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        The diagram (or fused system) whose ``params`` are the valid keys.
+    params : dict or None
+        Overrides by prefixed key (``"smc.eps_s"``).
+
+    Returns
+    -------
+    dict
+        A copy of ``params`` (empty for None).
+
+    Raises
+    ------
+    ValueError
+        For keys that are no parameter of ``sys``; the message lists the
+        valid keys and suggests close matches (a key without its block
+        prefix is told the prefixed ones).
+    TypeError
+        For ``params`` that is not a mapping, a key that is not a string or
+        a value that is not a number or an array of numbers.
+    """
+    if params is None:
+        return {}
+    if not isinstance(params, Mapping):
+        raise TypeError(f"params must be a dict, got {type(params).__name__}")
+    valid = sorted(getattr(sys, "params", {}) or {})
+    unknown = [key for key in params if key not in valid]
+    if unknown:
+        hints = []
+        for key in unknown:
+            if not isinstance(key, str):
+                raise TypeError(f"params keys must be strings, got {key!r}")
+            prefixed = [k for k in valid if k.split(".", 1)[-1] == key]
+            close = prefixed or difflib.get_close_matches(key, valid, n=3)
+            hint = f"{key!r}"
+            if prefixed:
+                hint += f" (keys are prefixed with the block name: {', '.join(map(repr, close))})"
+            elif close:
+                hint += f" (did you mean {', '.join(map(repr, close))}?)"
+            hints.append(hint)
+        raise ValueError(
+            f"params: unknown key{'s' if len(unknown) > 1 else ''} {'; '.join(hints)}; "
+            f"the parameters of {sys.name!r} are {valid}"
+        )
+    for key, value in params.items():
+        try:
+            kind = np.asarray(value).dtype.kind
+        except (TypeError, ValueError):
+            kind = "O"
+        if kind not in "biuf":
+            raise TypeError(f"params[{key!r}] must be a number or an array of numbers, "
+                            f"got {type(value).__name__} {value!r}")
+    return dict(params)
 
 
 def closed_loop_x0(
@@ -298,8 +439,24 @@ def closed_loop_x0(
     Returns
     -------
     ndarray, shape (sys.nstates,)
+
+    Raises
+    ------
+    TypeError
+        For a ``sys`` that is neither a diagram nor a fused system, and bad
+        ``params`` (see :func:`checked_params`).
+    ValueError
+        For ``params`` keys that are no parameter of ``sys`` (listing the
+        valid ones), overrides naming no block, or an override of the wrong
+        size.
     """
     diagram = getattr(sys, "diagram", sys)
+    if not isinstance(diagram, ct.InterconnectedSystem):
+        raise TypeError(
+            "sys must be a diagram (control.InterconnectedSystem) or a fused system, "
+            f"got {type(sys).__name__}"
+        )
+    params = checked_params(sys, params)
     names = [s.name for s in diagram.syslist]
     unknown = set(overrides) - set(names)
     if unknown:
@@ -325,15 +482,15 @@ def closed_loop_x0(
         if s.name not in overrides
         and callable(getattr(getattr(s, "block", None), "info", {}).get("initializer"))
     ]
-    if pending and isinstance(diagram, ct.InterconnectedSystem):
-        diagram._update_params(dict(params or {}))
+    if pending:
+        diagram._update_params(params)
         ulist, _ = diagram._compute_static_io(0.0, x0, np.zeros(diagram.ninputs))
         for i in pending:
             s = diagram.syslist[i]
             start = diagram.input_offset[i]
             inputs = ulist[start : start + s.ninputs]
             x_block = np.asarray(
-                s.block.info["initializer"](inputs, params=dict(params or {})), dtype=float
+                s.block.info["initializer"](inputs, params=dict(params)), dtype=float
             )
             offset = diagram.state_offset[i]
             x0[offset : offset + s.nstates] = x_block

@@ -4,7 +4,8 @@ Full-state loops and single-estimator loops come from
 :func:`fjctl.closedloop.closed_loop`.  Section 7.2 (a) compares two EKFs on
 the *same* measurements, which :func:`closed_loop` (one estimator slot) does
 not wire; :func:`twin_ekf_loop` builds that diagram with
-:func:`control.interconnect` by signal name, in the same conventions.
+:func:`control.interconnect` by base signal name (``"plant.u"`` for
+``u[0], u[1], ...``), in the same conventions.
 """
 
 from __future__ import annotations
@@ -15,32 +16,13 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from ..closedloop import closed_loop, closed_loop_x0
+from ..closedloop import checked_connections, closed_loop, closed_loop_x0
 from ..plant import plant as make_plant
 from ..reference import Trajectory, reference_system
 from ..robot import FlexibleJointRobot
 from ..smc import initial_state
 
 __all__ = ["controller_inputs_t0", "full_state_loop", "loop_x0", "twin_ekf_loop"]
-
-
-def _labels(sys: ct.InputOutputSystem, base: str, which: str) -> list[str]:
-    labels = sys.input_labels if which == "inputs" else sys.output_labels
-    return [lab for lab in labels if lab.split("[", 1)[0] == base]
-
-
-def _connect(
-    rows: list[list[str]],
-    dst: ct.InputOutputSystem,
-    dst_base: str,
-    sources: Sequence[tuple[ct.InputOutputSystem, str]],
-) -> None:
-    """Wire ``dst.dst_base[i]`` to the sum of ``src.src_base[i]`` over ``sources``."""
-    for i, lab in enumerate(_labels(dst, dst_base, "inputs")):
-        row = [f"{dst.name}.{lab}"]
-        for src, src_base in sources:
-            row.append(f"{src.name}.{_labels(src, src_base, 'outputs')[i]}")
-        rows.append(row)
 
 
 def twin_ekf_loop(
@@ -84,17 +66,18 @@ def twin_ekf_loop(
     """
     ref = reference_system(trajectory)
     plant = make_plant(plant_robot)
-    rows: list[list[str]] = []
-    for base in ("qd", "dqd", "ddqd"):
-        _connect(rows, controller, base, [(ref, base)])
-    for base in ("q", "dq", "theta", "dtheta"):
-        _connect(rows, controller, base, [(plant, base)])
-    _connect(rows, plant, "u", [(controller, "u")])
+    rows = [[f"{controller.name}.{base}", f"{ref.name}.{base}"] for base in ("qd", "dqd", "ddqd")]
+    rows += [[f"{controller.name}.{base}", f"{plant.name}.{base}"]
+             for base in ("q", "dq", "theta", "dtheta")]
+    rows.append([f"{plant.name}.u", f"{controller.name}.u"])
     for est in estimators:
-        _connect(rows, est, "theta_m", [(plant, "theta"), (noise, "n_theta")])
-        _connect(rows, est, "dtheta_m", [(plant, "dtheta"), (noise, "n_dtheta")])
-        _connect(rows, est, "u", [(controller, "u")])
+        rows += [
+            [f"{est.name}.theta_m", f"{plant.name}.theta", f"{noise.name}.n_theta"],
+            [f"{est.name}.dtheta_m", f"{plant.name}.dtheta", f"{noise.name}.n_dtheta"],
+            [f"{est.name}.u", f"{controller.name}.u"],
+        ]
     blocks = [ref, controller, plant, *estimators, noise]
+    rows = checked_connections(blocks, rows)
     outlist, labels = [], []
     est_names = {est.name for est in estimators}
     for blk in blocks:
