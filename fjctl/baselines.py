@@ -54,7 +54,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_float_array, as_name, check_bool
-from .blocks import KernelBlock, KernelSystem, compiled, compiled_pair, indexed
+from .blocks import (
+    KernelBlock,
+    KernelSystem,
+    compiled,
+    compiled_pair,
+    indexed,
+    kernels_from_evaluate,
+)
 from .contract import (
     MODEL,
     Contract,
@@ -76,7 +83,6 @@ from .laws import (
     SLOW_RBF,
     fast_gains,
     fast_stage,
-    kernels_from_evaluate,
     mass_plus_inertia,
     rbf_network,
     slow_gains,
@@ -131,7 +137,13 @@ def smc_do_contract(filtered: bool) -> Contract:
 
 
 def spc_ffc_contract() -> Contract:
-    """Declared parameters of :func:`spc_ffc_controller` (no states)."""
+    """Declared parameters of :func:`spc_ffc_controller` (a stateless block).
+
+    Returns
+    -------
+    Contract
+        :data:`fjctl.contract.MODEL`, then ``K_P, K_D, K_v``.
+    """
     return combine("spc_ffc", MODEL, SPC_FFC_GAINS)
 
 
@@ -151,8 +163,6 @@ def _smc_do_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, A
     def evaluate(t, x, u, theta):
         p, k, j, scale = model_args(theta)
         n = k.shape[0]
-        A_s, B_s, eps_s, fac_s = s_gains(theta)
-        A_f, eps_prime, K_p, K_d, fac_f, tau = f_gains(theta)
         centres, width, gain = no_network(theta)
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, th, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[5 * n : 6 * n], u[6 * n :]
@@ -160,13 +170,12 @@ def _smc_do_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, A
         mass_j = mj(q, p, j, scale)
         # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
         d_hat = theta[i_ko] * (matvec(mass_j, dq) - sigma)
-        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale, A_s, B_s,
-                                  eps_s, fac_s, centres, width, gain)
+        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale,
+                                  s_gains(theta), centres, width, gain)
         u_s = u_s0 - d_hat
         # x = [sigma, w]: w is the filtered-derivative state of h_s (if any)
         u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, p, k, j, scale,
-                                       A_f, eps_prime, K_p, K_d, fac_f, centres, width, gain,
-                                       tau)
+                                       f_gains(theta), centres, width, gain)
         torque = u_s + u_f
         c_t = scale[1] * coriolis(q, dq, p).T.copy()
         dsigma = torque + matvec(c_t, dq) - scale[2] * gravity(q, p) + d_hat
@@ -237,10 +246,8 @@ def smc_do_controller(
         raise ValueError(f"deta must be 'filtered' or 'dZ', got {deta!r}")
     filtered = deta == "filtered"
     contract = smc_do_contract(filtered)
-    values: dict[str, Any] = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
-    values["sat_factor_s"] = gains.diagonal("saturation_factor", n)
-    values.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
-    values["sat_factor_f"] = gains.diagonal("saturation_factor", n)
+    # Each declared gain's argument names its PaperGains field.
+    values: dict[str, Any] = {p.key: gains.diagonal(p.label, n) for p in SLOW_GAINS + FAST_GAINS}
     values["K_o"] = observer_gain
     if filtered:
         values["tau_f"] = filter_time_constant

@@ -106,8 +106,16 @@ except ImportError:  # pragma: no cover - exercised only without numba
 def jitable(fn: _F) -> _F:
     """Mark a kernel helper callable from numba-compiled code (and from Python).
 
-    :func:`numba.extending.register_jitable` when numba is installed, the
-    function unchanged otherwise.
+    Parameters
+    ----------
+    fn : callable
+        A numba nopython-compatible function.
+
+    Returns
+    -------
+    callable
+        ``fn`` registered with :func:`numba.extending.register_jitable` when
+        numba is installed, unchanged otherwise.
     """
     return _jitable(fn)
 
@@ -241,20 +249,51 @@ def model_values(robot: Any) -> dict[str, np.ndarray]:
 
 
 def model_dims(robot: Any) -> dict[str, int]:
-    """The dimensions :data:`MODEL` needs for ``robot``: ``n`` and ``np``."""
+    """The dimensions :data:`MODEL` needs for a robot.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+
+    Returns
+    -------
+    dict
+        ``{"n": joints, "np": length of the arm parameter vector}``.
+    """
     return {"n": int(robot.n), "np": int(len(robot.parameters))}
 
 
 
 @jitable
 def model_args(theta: Any) -> Any:
-    """``(p, K, J, scale)`` of a block whose contract starts with :data:`MODEL`."""
+    """The robot model's arrays in a block's parameter tuple (jitable).
+
+    Parameters
+    ----------
+    theta : tuple of ndarray
+        The packed parameters of a block whose contract starts with :data:`MODEL`.
+
+    Returns
+    -------
+    p, K, J, scale : ndarray
+        The trailing arguments of every robot kernel (:mod:`fjctl.kernels`).
+    """
     return theta[0], theta[1], theta[2], theta[3]
 
 
 def spd_problem(arr: np.ndarray) -> str | None:
-    """Why the square ``arr`` is not symmetric positive definite (``"symmetric"``,
-    ``"positive definite"``), or None if it is."""
+    """Why a square matrix is not symmetric positive definite.
+
+    Parameters
+    ----------
+    arr : ndarray, shape (m, m)
+
+    Returns
+    -------
+    str or None
+        ``"symmetric"`` (asymmetric beyond round-off), ``"positive definite"``
+        (no Cholesky factor), or None if ``arr`` is SPD.
+    """
     tol = 1e-12 * max(1.0, float(np.max(np.abs(arr)))) if arr.size else 0.0
     if np.max(np.abs(arr - arr.T), initial=0.0) > tol:
         return "symmetric"
@@ -457,7 +496,22 @@ def _convert(p: Param, value: Any, shape: tuple[int, ...]) -> np.ndarray:
 
 def combine(block_type: str, *groups: Sequence[Param] | None,
             states: Iterable[States | None] = ()) -> Contract:
-    """A :class:`Contract` from parameter groups, skipping ``None`` (absent options)."""
+    """A :class:`Contract` from groups of parameters and states.
+
+    Parameters
+    ----------
+    block_type : str
+        Name of the block type.
+    *groups : sequence of Param or None
+        Parameter groups in kernel order; ``None`` (an option that is off)
+        is skipped.
+    states : iterable of States or None
+        State groups in order; ``None`` is skipped.
+
+    Returns
+    -------
+    Contract
+    """
     params = [p for g in groups if g is not None for p in g]
     return Contract(block_type, params, [s for s in states if s is not None])
 
@@ -470,9 +524,14 @@ def combine(block_type: str, *groups: Sequence[Param] | None,
 class Recipe:
     """How a block was built: ``factory(*args, **kwargs)``.
 
-    ``factory`` is a module-level public factory (pickled by reference);
-    array arguments are copies taken when the block was built, so later
-    changes to the caller's arrays do not change a rebuilt block.
+    Parameters
+    ----------
+    factory : callable
+        A module-level public factory (pickled by reference).
+    args, kwargs : tuple, dict
+        Its arguments; arrays among them are copies taken when the block
+        was built, so later changes to the caller's arrays do not change a
+        rebuilt block.
     """
 
     factory: Callable[..., Any]
@@ -480,7 +539,12 @@ class Recipe:
     kwargs: dict[str, Any]
 
     def build(self) -> Any:
-        """Call the factory again."""
+        """Call the factory again.
+
+        Returns
+        -------
+        KernelSystem
+        """
         return self.factory(*self.args, **self.kwargs)
 
 
@@ -491,8 +555,17 @@ def _frozen_copy(value: Any) -> Any:
 def block_factory(fn: _F) -> _F:
     """Decorator of a public block factory: record a :class:`Recipe` on each block.
 
-    The decorated function is what the module exports, so pickle finds the
-    recipe's factory by its module and name.
+    Parameters
+    ----------
+    fn : callable
+        A factory returning a :class:`fjctl.blocks.KernelSystem`.
+
+    Returns
+    -------
+    callable
+        ``fn`` with the same signature, storing the call in
+        ``block.info["recipe"]``.  The decorated function is what the module
+        exports, so pickle finds the recipe's factory by its module and name.
     """
 
     @functools.wraps(fn)
@@ -510,6 +583,15 @@ def reduce_block(sys: Any) -> tuple[Any, ...] | None:
     """The pickle reduction of a kernel block, or None if it has no recipe.
 
     Used by :meth:`fjctl.blocks.KernelSystem.__reduce_ex__`.
+
+    Parameters
+    ----------
+    sys : KernelSystem
+
+    Returns
+    -------
+    tuple or None
+        ``(rebuild_block, (recipe, name, params))``.
     """
     recipe = sys.block.info.get(RECIPE_KEY)
     if recipe is None:

@@ -52,7 +52,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .blocks import kernels_from_evaluate
 from .contract import Contract, Param, jitable
 from .rbf import rbf_activations, rbf_leakage, rbf_output, rbf_projection, rbf_weight_rate
 from .saturation import saturate
@@ -70,7 +69,6 @@ __all__ = [
     "fast_gains",
     "fast_law",
     "fast_stage",
-    "kernels_from_evaluate",
     "mass_plus_inertia",
     "matvec",
     "rbf_network",
@@ -441,7 +439,19 @@ def fast_stage(rk: Any, kind: int) -> Any:
 
 
 def slow_gains(contract: Contract) -> Any:
-    """Jitable ``select(theta) -> (A_s, B_s, eps_s, sat_factor_s)`` for ``contract``."""
+    """The gains of the slow law (22), read from ``theta`` at the contract's positions.
+
+    Parameters
+    ----------
+    contract : Contract
+        The block's contract; it must declare :data:`SLOW_GAINS`.
+
+    Returns
+    -------
+    callable
+        Jitable ``select(theta) -> (A_s, B_s, eps_s, sat_factor_s)``, the
+        ``gains`` argument of :func:`slow_stage`.
+    """
     i_a, i_b, i_eps, i_fac = (contract.index(p.key) for p in SLOW_GAINS)
 
     @jitable
@@ -452,10 +462,21 @@ def slow_gains(contract: Contract) -> Any:
 
 
 def fast_gains(contract: Contract) -> Any:
-    """Jitable ``select(theta) -> (A_f, eps_prime, K_p, K_d, sat_factor_f, tau)``.
+    """The gains of the fast law (27), read from ``theta`` at the contract's positions.
 
-    ``tau`` is the derivative filter's time constants (:data:`DERIVATIVE_FILTER`),
-    or empty when the contract has none (the ``"dZ"`` mode).
+    Parameters
+    ----------
+    contract : Contract
+        The block's contract; it must declare :data:`FAST_GAINS`, and may
+        declare :data:`DERIVATIVE_FILTER`.
+
+    Returns
+    -------
+    callable
+        Jitable ``select(theta) -> (A_f, eps_prime, K_p, K_d, sat_factor_f,
+        tau)``, the ``gains`` argument of :func:`fast_stage`; ``tau`` is
+        the derivative filter's time constants, or empty when the contract
+        has none (the ``"dZ"`` mode).
     """
     i_a, i_eps, i_kp, i_kd, i_fac = (contract.index(p.key) for p in FAST_GAINS)
     i_tau = contract.find(DERIVATIVE_FILTER[0].key)
@@ -470,7 +491,7 @@ def fast_gains(contract: Contract) -> Any:
 
 
 def rbf_network(contract: Contract, group: tuple[Param, ...]) -> Any:
-    """Jitable ``select(theta) -> (centres, width, gain)`` of one network.
+    """The settings of one RBF network (33)-(35), read from ``theta``.
 
     Parameters
     ----------
@@ -480,6 +501,11 @@ def rbf_network(contract: Contract, group: tuple[Param, ...]) -> Any:
         :data:`SLOW_RBF` or :data:`FAST_RBF`.  When the contract does not
         declare it, the network is empty (``m = 0`` nodes: no compensation,
         no weight states), the paper's plain SMC.
+
+    Returns
+    -------
+    callable
+        Jitable ``select(theta) -> (centres, width, gain)``.
     """
     i_t, i_u, i_g = (contract.find(p.key) for p in group)
     use_rbf = i_t >= 0
@@ -498,7 +524,7 @@ def rbf_network(contract: Contract, group: tuple[Param, ...]) -> Any:
 def robust_adaptation(
     contract: Contract, leakage: tuple[Param, ...], bound: tuple[Param, ...]
 ) -> Any:
-    """Jitable ``adapt(theta, rate, weights, s)``: the robust weight law of one network.
+    """The weight law (35) of one network with its robust modifications.
 
     Applies :func:`fjctl.rbf.rbf_leakage` (sigma- and e-modification) when
     the contract declares ``leakage`` (:data:`SLOW_LEAKAGE` or
@@ -506,6 +532,18 @@ def robust_adaptation(
     declares ``bound`` (:data:`SLOW_BOUND` or :data:`FAST_BOUND`) to the
     paper's ``dW/dt`` (35).  With zero leakage and no bound it returns
     ``rate`` untouched (bit-identical to (35)).
+
+    Parameters
+    ----------
+    contract : Contract
+        The block's contract.
+    leakage, bound : tuple of Param
+        The leakage and bound groups of the network.
+
+    Returns
+    -------
+    callable
+        Jitable ``adapt(theta, rate, weights, s) -> dW/dt``.
     """
     i_sig, i_sig_e = (contract.find(p.key) for p in leakage)
     i_bound = contract.find(bound[0].key)

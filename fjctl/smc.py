@@ -91,6 +91,7 @@ from .blocks import (
     compiled_pair,
     indexed,
     kernel_block_of,
+    kernels_from_evaluate,
 )
 from .contract import (
     MODEL,
@@ -117,7 +118,6 @@ from .laws import (
     fast_gains,
     fast_law,
     fast_stage,
-    kernels_from_evaluate,
     rbf_network,
     robust_adaptation,
     slow_gains,
@@ -229,11 +229,10 @@ def _slow_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
     def evaluate(t, x, u, theta):
         p, _, j, scale = model_args(theta)
         n = j.shape[0]
-        A, B, eps, factor = gains(theta)
         centres, width, gain = network(theta)
         u_s, s_s, comp, e, dw = slow(
             x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], p, j,
-            scale, A, B, eps, factor, centres, width, gain,
+            scale, gains(theta), centres, width, gain,
         )
         return adapt(theta, dw, x, s_s), np.concatenate((u_s, s_s, comp, e))
 
@@ -250,12 +249,11 @@ def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
     def evaluate(t, x, u, theta):
         p, k, j, scale = model_args(theta)
         n = k.shape[0]
-        A, eps_prime, K_p, K_d, factor, tau = gains(theta)
         centres, width, gain = network(theta)
         nw = n * centres.shape[1]
         u_f, s_f, eta, comp, d_weights, dw = fast(
             x[:nw], x[nw:], u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :],
-            p, k, j, scale, A, eps_prime, K_p, K_d, factor, centres, width, gain, tau,
+            p, k, j, scale, gains(theta), centres, width, gain,
         )
         d_weights = adapt(theta, d_weights, x[:nw], s_f)
         return np.concatenate((d_weights, dw)), np.concatenate((u_f, s_f, eta, comp))
@@ -274,20 +272,18 @@ def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]
     def evaluate(t, x, u, theta):
         p, k, j, scale = model_args(theta)
         n = k.shape[0]
-        A_s, B_s, eps_s, fac_s = s_gains(theta)
-        A_f, eps_prime, K_p, K_d, fac_f, tau = f_gains(theta)
         c_s, w_s, g_s = slow_network(theta)
         c_f, w_f, g_f = fast_network(theta)
         n_s, n_f = n * c_s.shape[1], n * c_f.shape[1]
         q, dq = u[3 * n : 4 * n], u[4 * n : 5 * n]
         u_s, s_s, comp_s, e, dw_s = slow(
             x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, p, j, scale,
-            A_s, B_s, eps_s, fac_s, c_s, w_s, g_s,
+            s_gains(theta), c_s, w_s, g_s,
         )
         # h_s (11) is evaluated at the full slow torque, RBF term included.
         u_f, s_f, eta, comp_f, dw_f, dw = fast(
             x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :], u_s,
-            p, k, j, scale, A_f, eps_prime, K_p, K_d, fac_f, c_f, w_f, g_f, tau,
+            p, k, j, scale, f_gains(theta), c_f, w_f, g_f,
         )
         dw_s = slow_adapt(theta, dw_s, x[:n_s], s_s)
         dw_f = fast_adapt(theta, dw_f, x[n_s : n_s + n_f], s_f)
@@ -760,10 +756,8 @@ def smc_controller(
     robust_s = _check_adaptation(adaptation_s, "adaptation_s", use_rbf)
     robust_f = _check_adaptation(adaptation_f, "adaptation_f", use_rbf)
     bounded_s, bounded_f = robust_s.bounded, robust_f.bounded
-    values: dict[str, Any] = {k: gains.diagonal(k, n) for k in ("A_s", "B_s", "eps_s")}
-    values["sat_factor_s"] = gains.diagonal("saturation_factor", n)
-    values.update({k: gains.diagonal(k, n) for k in ("A_f", "eps_prime", "K_p", "K_d")})
-    values["sat_factor_f"] = gains.diagonal("saturation_factor", n)
+    # Each declared gain's argument names its PaperGains field.
+    values: dict[str, Any] = {p.key: gains.diagonal(p.label, n) for p in SLOW_GAINS + FAST_GAINS}
     dims = {"m_s": 0, "m_f": 0}
     if use_rbf:
         slow_rbf, fast_rbf = gains.slow_rbf(), gains.fast_rbf()

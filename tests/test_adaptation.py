@@ -351,10 +351,10 @@ def test_bad_option_values_are_rejected(kwargs, match):
 @pytest.mark.parametrize(
     "key, value, match",
     [
-        ("smc.sigma_s", -0.1, "'sigma_s' must be non-negative"),
-        ("smc.sigma_e_f", [0.0, -2.0], "'sigma_e_f' must be non-negative"),
-        ("smc.W_max_s", 0.0, "'W_max_s' must be positive"),
-        ("smc.W_max_f", -1.0, "'W_max_f' must be positive"),
+        ("smc.sigma_s", -0.1, "'smc.sigma_s' must be non-negative"),
+        ("smc.sigma_e_f", [0.0, -2.0], "'smc.sigma_e_f' must be non-negative"),
+        ("smc.W_max_s", 0.0, "'smc.W_max_s' must be positive"),
+        ("smc.W_max_f", -1.0, "'smc.W_max_f' must be positive"),
     ],
 )
 def test_bad_parameter_overrides_are_rejected(key, value, match):

@@ -36,14 +36,14 @@ ROUND_TRIPS = {
 }
 
 BLOCKS = {
-    "plant": lambda: plant(ROBOT.perturbed(1.2, 1.2, 1.2), x0=np.full(8, 0.01)),
+    "plant": lambda: plant(ROBOT.perturbed(1.2, 1.2, 1.2), x0=np.full(8, 0.01), jit=True),
     "reference": lambda: reference_system(paper_trajectory_74()),
     "slow_smc": lambda: slow_smc(ROBOT, A_s=5.0, B_s=2.0, eps_s=10.0,
                                  rbf=RBFConfig.paper_slow(), adaptation=ROBUST),
     "fast_smc": lambda: fast_smc(ROBOT, A_f=5.0, B_f=1.0, eps_prime=1.0, K_p=0.1, K_d=0.06,
                                  rbf=RBFConfig.paper_fast(), deta="filtered"),
     "smc": lambda: smc_controller(ROBOT, eps_s=12.0),
-    "smc_plain": lambda: smc_controller(ROBOT, rbf=False, deta="dZ", jit=True),
+    "smc_plain": lambda: smc_controller(ROBOT, rbf=False, deta="dZ"),
     "ekf": lambda: ekf(ROBOT, "new", "paper", Q=2.0, xhat0=np.full(8, 0.1)),
     "smc_do": lambda: smc_do_controller(ROBOT, observer_gain=40.0),
     "spc_ffc": lambda: spc_ffc_controller(ROBOT, K_P=300.0),
@@ -127,6 +127,30 @@ def test_robot_round_trip():
     q = np.array([0.3, -0.2])
     np.testing.assert_array_equal(other.M(q), perturbed.M(q))
     np.testing.assert_array_equal(copy.deepcopy(perturbed).G(q), perturbed.G(q))
+
+
+def test_derived_robot_pickles_to_a_fresh_process(tmp_path):
+    import sympy as sp
+
+    q, dq, m = sp.Symbol("q0"), sp.Symbol("dq0"), sp.Symbol("m")
+    robot = fjctl.models.custom_robot(
+        sp.Matrix([[m]]), sp.Matrix([m * 9.81 * sp.cos(q)]), [q], [dq], K=100.0, J=0.01,
+        parameters={m: 2.0}, name="pickled_pendulum",
+    )
+    arm = plant(robot, name="arm")
+    x, u = np.array([0.3, -0.1, 0.25, 0.2]), np.array([1.5, 0.2, -0.1])
+    expected = arm.block.update(0.0, x, u, arm.block.pack(arm.params))
+    (tmp_path / "arm.pkl").write_bytes(pickle.dumps(arm))
+    script = textwrap.dedent(f"""
+        import pickle, sys, numpy as np
+        arm = pickle.loads(open({str(tmp_path / "arm.pkl")!r}, "rb").read())
+        assert arm.block.info["robot"].module.__name__ in sys.modules
+        dx = arm.block.update(0.0, np.array({x.tolist()!r}), np.array({u.tolist()!r}),
+                              arm.block.pack(arm.params))
+        np.save({str(tmp_path / "dx.npy")!r}, dx)
+    """)
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=300)
+    np.testing.assert_array_equal(np.load(tmp_path / "dx.npy"), expected)
 
 
 def test_robot_of_a_missing_derived_module_fails_clearly():
