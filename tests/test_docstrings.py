@@ -306,6 +306,8 @@ def test_public_name_is_documented(modname: str, name: str) -> None:
         problems = _check_class(obj, qualified)
     elif inspect.isfunction(obj) or inspect.isbuiltin(obj):
         problems = _check_function(obj, qualified)
+    elif inspect.isfunction(getattr(obj, "py_func", None)):  # a numba dispatcher
+        problems = _check_function(obj.py_func, qualified)
     else:
         if name.startswith("__") and name.endswith("__"):
             return  # __version__ and friends

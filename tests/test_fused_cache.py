@@ -78,8 +78,8 @@ _SCRIPT = textwrap.dedent(
         "hits": [sum(s.cache_hits.values()) for s in stats],
         "misses": [sum(s.cache_misses.values()) for s in stats],
         # helpers inlined into the solvers' loops are never compiled apart
-        "inlined": [n for n in compiled_names
-                    if n in ("initial_step", "grouped_fd_jacobian", "_bdf_jacobian")],
+        # (the finite-difference Jacobian is compiled apart, once, and cached)
+        "inlined": [n for n in compiled_names if n in ("initial_step", "bdf_jacobian")],
         "dx": dx.tolist(),
         # numba's formatted shape-error message of a slice assignment
         "shape_error_message": any("raise_with_shape_context" in n for n in compiled_names),

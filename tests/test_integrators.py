@@ -8,6 +8,9 @@ flip a step decision the comparison is against the integration error.
 
 from __future__ import annotations
 
+import json
+import os
+
 import numba
 import numpy as np
 import pytest
@@ -233,6 +236,202 @@ def test_grouped_jacobian_equals_the_analytic_one():
     np.testing.assert_allclose(sparse, dense, rtol=0, atol=1e-12)
 
 
+# -- the forward-difference Jacobian, dense and grouped -----------------------------------
+
+_SQRT_EPS = float(np.sqrt(np.finfo(float).eps))
+
+
+def _step(x):
+    """The step rule, written here independently: sqrt(eps) max(|x|, 1), made representable."""
+    h = _SQRT_EPS * np.maximum(np.abs(x), 1.0)
+    return (x + h) - x
+
+
+@numba.njit
+def _affine(t, x, u, th):
+    # dx/dt = A x + b with A (n x n, row-major) then b in th
+    n = x.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        acc = th[n * n + i]
+        for k in range(n):
+            acc += th[i * n + k] * x[k]
+        out[i] = acc
+    return out, np.zeros(0)
+
+
+@numba.njit
+def _nonlinear(t, x, u, th):
+    return np.array([
+        np.sin(x[0]) * x[1],
+        x[0] ** 2 * x[1] + np.exp(x[1] / 3.0),
+        x[0] * x[2] - x[2] ** 3 / 3.0,
+    ]), np.zeros(0)
+
+
+@numba.njit
+def _sparse_tanh(t, x, u, th):
+    # f_i = tanh(sum_k A_ik x_k) - x_i^3 / 4: the pattern of A (plus the
+    # diagonal) is the Jacobian's; a zero A_ik adds an exact zero, so f_i is
+    # bitwise independent of x_k
+    n = x.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += th[i * n + k] * x[k]
+        out[i] = np.tanh(acc) - x[i] ** 3 / 4.0
+    return out, np.zeros(0)
+
+
+@numba.njit
+def _compiled_path(t, x, u, th, col_ptr, rows, group):
+    # the evaluation a dispatcher in this function's globals, as a fused
+    # system's generated Jacobian calls it
+    return (integrators.dense_fd_jacobian(_sparse_tanh, t, x, u, th),
+            integrators.grouped_fd_jacobian(_sparse_tanh, t, x, u, th, col_ptr, rows, group))
+
+
+def test_fd_jacobian_of_an_affine_system_is_its_matrix_to_round_off():
+    # forward differences of an affine map have no truncation error: what
+    # is left is the rounding of the two evaluations, each within
+    # (n + 1) eps S_i (S_i = sum_k |A_ik x_k| + |b_i|), divided by the step
+    # h_j >= sqrt(eps) max(|x_j|, 1) (to a relative sqrt(eps)), plus the
+    # division's own rounding
+    n = 6
+    rng = np.random.default_rng(11)
+    A = rng.standard_normal((n, n)) * 10.0 ** rng.integers(-2, 3, (n, n))
+    b = rng.standard_normal(n)
+    x = rng.standard_normal(n) * np.array([1e-3, 0.5, 1.0, 20.0, 300.0, -4e4])
+    th = np.concatenate([A.ravel(), b])
+    got = integrators.fd_jacobian(_affine, 0.0, x, theta=th)
+    eps = np.finfo(float).eps
+    S = np.abs(A) @ np.abs(x) + np.abs(b)
+    bound = (2.1 * (n + 1) * eps * S[:, None] / (_SQRT_EPS * np.maximum(np.abs(x), 1.0))[None, :]
+             + 2 * eps * np.abs(A))
+    err = np.abs(got - A)
+    assert np.all(err <= bound), np.max(err / bound)
+    # the same for the grouped form with the dense pattern
+    np.testing.assert_array_equal(
+        integrators.fd_jacobian(_affine, 0.0, x, theta=th, pattern=dense_pattern(n)), got)
+
+
+def test_the_step_is_rounded_so_that_an_identity_is_differenced_exactly():
+    # f(x) = x: (fl(x_j + h) - x_j) / h is exactly 1 only if h is the step
+    # actually taken, h = (x_j + h) - x_j; with the nominal step it is not
+    x = np.array([0.1, -0.7, 3.3, 1e-9, 123.456, -9.87e5])
+    n = x.size
+    th = np.concatenate([np.eye(n).ravel(), np.zeros(n)])
+    nominal = _SQRT_EPS * np.maximum(np.abs(x), 1.0)
+    assert np.any(((x + nominal) - x) != nominal)  # the rounding matters at these x
+    for pattern in (None, dense_pattern(n)):
+        got = integrators.fd_jacobian(_affine, 0.0, x, theta=th, pattern=pattern)
+        np.testing.assert_array_equal(got, np.eye(n))
+
+
+def test_fd_jacobian_of_a_nonlinear_system_is_within_its_truncation_and_rounding_bound():
+    # |J_fd - J| <= h_j / 2 max|d^2 f_i / dx_j^2| (Taylor, over [x_j, x_j + h_j])
+    # + 2 r_i / h_j (r_i: rounding of one evaluation of f_i, 8 eps times the
+    # magnitudes of its terms); the second derivatives barely change over a
+    # step of 1e-8, hence the 1.01 and the absolute slack
+    rng = np.random.default_rng(21)
+    eps = np.finfo(float).eps
+    for _ in range(5):
+        x = rng.uniform(-3.0, 3.0, 3)
+        x0, x1, x2 = x
+        exact = np.array([
+            [np.cos(x0) * x1, np.sin(x0), 0.0],
+            [2 * x0 * x1, x0**2 + np.exp(x1 / 3) / 3, 0.0],
+            [x2, 0.0, x0 - x2**2],
+        ])
+        second = np.abs(np.array([
+            [-np.sin(x0) * x1, 0.0, 0.0],
+            [2 * x1, np.exp(x1 / 3) / 9, 0.0],
+            [0.0, 0.0, -2 * x2],
+        ]))
+        terms = np.array([abs(np.sin(x0) * x1), x0**2 * abs(x1) + np.exp(x1 / 3),
+                          abs(x0 * x2) + abs(x2) ** 3 / 3])
+        h = _step(x)
+        bound = (h[None, :] / 2 * (1.01 * second + 1e-6)
+                 + 2 * 8 * eps * terms[:, None] / h[None, :])
+        for pattern in (None, dense_pattern(3), sparsity_pattern(exact != 0)):
+            got = integrators.fd_jacobian(_nonlinear, 0.0, x, pattern=pattern)
+            err = np.abs(got - exact)
+            assert np.all(err <= bound), (pattern is None, np.max(err / bound))
+
+
+def test_grouped_equals_dense_for_a_random_sparse_pattern():
+    rng = np.random.default_rng(8)
+    n = 30
+    A = np.where(rng.random((n, n)) < 0.08, rng.standard_normal((n, n)), 0.0)
+    nonzero = (A != 0) | np.eye(n, dtype=bool)
+    pattern = sparsity_pattern(nonzero)
+    assert pattern[2].max() + 1 < n // 2  # fewer evaluations: a real grouping
+    th = A.ravel()
+    for _ in range(3):
+        x = rng.standard_normal(n)
+        dense = integrators.fd_jacobian(_sparse_tanh, 0.0, x, theta=th)
+        grouped = integrators.fd_jacobian(_sparse_tanh, 0.0, x, theta=th, pattern=pattern)
+        # entries outside the pattern are exact zeros in the dense form, and
+        # every entry is the same difference of the same two numbers
+        assert not np.any(dense[~nonzero])
+        np.testing.assert_array_equal(grouped, dense)
+
+
+def test_python_and_compiled_calls_give_identical_jacobians():
+    rng = np.random.default_rng(13)
+    n = 12
+    A = np.where(rng.random((n, n)) < 0.2, rng.standard_normal((n, n)), 0.0)
+    pattern = sparsity_pattern((A != 0) | np.eye(n, dtype=bool))
+    x, th = rng.standard_normal(n), A.ravel()
+    in_compiled = _compiled_path(0.5, x, _NO_INPUT, th, *pattern)
+    from_python = (integrators.dense_fd_jacobian(_sparse_tanh, 0.5, x, _NO_INPUT, th),
+                   integrators.grouped_fd_jacobian(_sparse_tanh, 0.5, x, _NO_INPUT, th, *pattern))
+    checked = (integrators.fd_jacobian(_sparse_tanh, 0.5, list(x), theta=list(th)),
+               integrators.fd_jacobian(_sparse_tanh, 0.5, x, theta=th, pattern=pattern))
+    for a, b, c in zip(in_compiled, from_python, checked, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+
+
+@numba.njit
+def _vdp_fd_jac(t, x, u, th):
+    return integrators.dense_fd_jacobian(_vdp, t, x, u, th)
+
+
+def test_bdf_differences_with_the_shared_jacobian():
+    # BDF's own finite differences (grouped, dense pattern by default) and
+    # the dense Jacobian bound as an "analytic" one must be the same
+    # matrices, hence the same steps and the same solution, bit for bit
+    kw = dict(rtol=1e-6, atol=1e-9)
+    own = _compiled(_vdp, "BDF", 5.0, (0, 20), [2.0, 0.0], None, **kw)
+    bound = _compiled(_vdp, "BDF", 5.0, (0, 20), [2.0, 0.0], None, jac=_vdp_fd_jac, **kw)
+    assert own.success and own.njev >= 2
+    assert (own.nfev, own.njev, own.nlu) == (bound.nfev, bound.njev, bound.nlu)
+    np.testing.assert_array_equal(own.y, bound.y)
+
+
+def test_fd_jacobian_checks_its_arguments():
+    with pytest.raises(TypeError, match="evaluate must be a numba-compiled function"):
+        integrators.fd_jacobian(lambda t, x, u, th: (x, u), 0.0, [1.0])
+    with pytest.raises(ValueError, match="x must be a state vector"):
+        integrators.fd_jacobian(_vdp, 0.0, np.ones((2, 1)), theta=[1.0])
+    col_ptr, rows, group = dense_pattern(2)
+    with pytest.raises(ValueError, match="pattern's rows must hold"):
+        integrators.fd_jacobian(_vdp, 0.0, [1.0, 2.0], theta=[1.0],
+                                pattern=(col_ptr, rows + 1, group))
+    with pytest.raises(ValueError, match="pattern's col_ptr must be 3"):
+        integrators.fd_jacobian(_vdp, 0.0, [1.0, 2.0], theta=[1.0], pattern=dense_pattern(3))
+    with pytest.raises(ValueError, match="pattern's group must hold 2"):
+        integrators.fd_jacobian(_vdp, 0.0, [1.0, 2.0], theta=[1.0],
+                                pattern=(col_ptr, rows, group[:1]))
+    with pytest.raises(ValueError, match="pattern's group must hold integers"):
+        integrators.fd_jacobian(_vdp, 0.0, [1.0, 2.0], theta=[1.0],
+                                pattern=(col_ptr, rows, group + 0.5))
+    with pytest.raises(ValueError, match="pattern must be a tuple"):
+        integrators.fd_jacobian(_vdp, 0.0, [1.0, 2.0], theta=[1.0], pattern=3)
+
+
 def test_errors_name_what_is_wrong():
     with pytest.raises(ValueError, match="method must be one of"):
         compiled_method(_vdp, "LSODA")
@@ -366,3 +565,59 @@ def test_limits_are_validated():
         cls(None, 0.0, [2.0, 0.0], 1.0, limits=IntegrationLimits(state_bound=np.ones(3)))
     with pytest.raises(TypeError, match="limits must be IntegrationLimits"):
         cls(None, 0.0, [2.0, 0.0], 1.0, limits={"max_rhs_calls": 10})
+
+
+# -- numba's disk cache: keyed by every module of the package -----------------------------
+
+_CACHE_SCRIPT = """
+import json, sys
+import numba, numpy as np
+import integrators
+
+@numba.njit
+def rotation(t, x, u, th):
+    return np.array([th[0] * x[1], -th[0] * x[0]]), np.zeros(0)
+
+jac = integrators.fd_jacobian(rotation, 0.0, [1.0, 2.0], theta=[3.0])
+stats = [integrators.dense_fd_jacobian.stats, integrators.grouped_fd_jacobian.stats]
+print(json.dumps({
+    "enabled": integrators.disk_cache_enabled(),
+    "hits": [sum(s.cache_hits.values()) for s in stats],
+    "misses": [sum(s.cache_misses.values()) for s in stats],
+    "jac": jac.tolist(),
+}))
+"""
+
+
+@pytest.mark.slow
+def test_an_edit_to_any_module_of_the_package_invalidates_its_disk_cache(tmp_path):
+    # numba checks a cached function against its own file only; the
+    # Jacobians live in jacobian.py, and an edit to linalg.py (which they do
+    # not call) must still recompile them, as it must the BDF loop that
+    # compiles linalg's functions into itself.  The package is copied, so
+    # that its files can be edited; it imports only its own modules.
+    import shutil
+    import subprocess
+    import sys
+
+    package = tmp_path / "integrators"
+    shutil.copytree(integrators.PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__"))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), NUMBA_OPT="1",
+               PYTHONPATH=str(tmp_path))
+
+    def run() -> dict:
+        done = subprocess.run([sys.executable, "-c", _CACHE_SCRIPT], env=env, cwd=tmp_path,
+                              capture_output=True, text=True, check=False, timeout=300)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    first, second = run(), run()
+    assert first["enabled"]
+    assert first["misses"] == [1, 1] and first["hits"] == [0, 0]
+    assert second["hits"] == [1, 1] and second["misses"] == [0, 0]
+    with open(package / "linalg.py", "a") as f:
+        f.write("\n# an edit\n")
+    third = run()
+    assert third["misses"] == [1, 1] and third["hits"] == [0, 0]
+    np.testing.assert_array_equal(third["jac"], first["jac"])
+    np.testing.assert_allclose(first["jac"], [[0.0, 3.0], [-3.0, 0.0]], rtol=0, atol=1e-7)
