@@ -67,27 +67,13 @@ Two layers are provided:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _plain(fn: _F) -> _F:
-    return fn
-
-
-_jitable: Callable[[_F], _F]
-try:  # numba is a dependency, but the kernels must also run without it.
-    from numba.extending import register_jitable
-
-    _jitable = register_jitable
-except ImportError:  # pragma: no cover - exercised only without numba
-    _jitable = _plain
+from .contract import jitable
 
 __all__ = [
     "PAPER_CENTRES",
@@ -111,7 +97,7 @@ PAPER_CENTRES: FloatArray = np.array(
 PAPER_CENTRES.setflags(write=False)
 
 
-@_jitable
+@jitable
 def rbf_activations(
     x1: FloatArray, x2: FloatArray, centres: FloatArray, width: FloatArray
 ) -> FloatArray:
@@ -146,7 +132,7 @@ def rbf_activations(
     return phi
 
 
-@_jitable
+@jitable
 def rbf_output(weights: FloatArray, phi: FloatArray) -> FloatArray:
     """Network output (34), ``delta_hat_i = W_i^T phi_i``, of all joints.
 
@@ -172,7 +158,7 @@ def rbf_output(weights: FloatArray, phi: FloatArray) -> FloatArray:
     return out
 
 
-@_jitable
+@jitable
 def rbf_weight_rate(s: FloatArray, phi: FloatArray, gain: FloatArray) -> FloatArray:
     """Adaptation law (35), ``dW_i/dt = gamma_i s_i phi_i``, of all joints.
 
@@ -199,7 +185,7 @@ def rbf_weight_rate(s: FloatArray, phi: FloatArray, gain: FloatArray) -> FloatAr
     return out
 
 
-@_jitable
+@jitable
 def rbf_leakage(
     rate: FloatArray, weights: FloatArray, s: FloatArray, sigma: FloatArray, sigma_e: FloatArray
 ) -> FloatArray:
@@ -242,7 +228,7 @@ def rbf_leakage(
     return rate
 
 
-@_jitable
+@jitable
 def rbf_projection(rate: FloatArray, weights: FloatArray, bound: FloatArray) -> FloatArray:
     """Projection of an adaptation law onto ``||W_i|| <= W_max_i``, in place (beyond the paper).
 

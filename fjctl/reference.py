@@ -21,31 +21,14 @@ stateless, inputless :class:`control.NonlinearIOSystem`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
 import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_float, as_float_array, as_name
-from .contract import Contract, Param, block_factory
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _plain(fn: _F) -> _F:
-    return fn
-
-
-_jitable: Callable[[_F], _F]
-try:  # numba is a dependency, but the kernel must also run without it.
-    from numba.extending import register_jitable
-
-    _jitable = register_jitable
-except ImportError:  # pragma: no cover - exercised only without numba
-    _jitable = _plain
-
+from .contract import Contract, Param, block_factory, jitable
 
 __all__ = [
     "Trajectory",
@@ -72,7 +55,7 @@ REFERENCE_CONTRACT = Contract("reference", [
 ])
 
 
-@_jitable
+@jitable
 def trajectory_kernel(
     t: float,
     amplitudes: FloatArray,

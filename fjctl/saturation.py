@@ -44,28 +44,13 @@ function, and any ``numba.njit`` function that calls it compiles it inline.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_float_array
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _plain(fn: _F) -> _F:
-    return fn
-
-
-_jitable: Callable[[_F], _F]
-try:  # numba is a dependency, but the kernels must also run without it.
-    from numba.extending import register_jitable
-
-    _jitable = register_jitable
-except ImportError:  # pragma: no cover - exercised only without numba
-    _jitable = _plain
-
+from .contract import jitable
 
 __all__ = [
     "SATURATION_KINDS",
@@ -128,7 +113,7 @@ def saturation_code(name: str) -> int:
     )
 
 
-@_jitable
+@jitable
 def saturate(s: Any, kind: int, factor: float) -> Any:
     """Elementwise smooth saturation used in the reaching laws (21) and (25).
 
