@@ -231,3 +231,14 @@ def test_a_block_without_a_recipe_keeps_the_default_reduction():
     assert other.block is sys_.block
     with pytest.raises((AttributeError, pickle.PicklingError), match="local object"):
         pickle.dumps(sys_)
+
+
+def test_interconnect_copies_a_block_listed_twice():
+    # python-control copies (deep-copies) a system that appears twice in a
+    # diagram's list; that copy used to fail on the kernels' closures.
+    import control as ct
+
+    arm = plant(ROBOT, name="arm")
+    with pytest.warns(UserWarning, match=r"created copy: arm\$copy"):
+        diagram = ct.interconnect([arm, arm], inputs=[], outputs=[], check_unused=False)
+    assert diagram.nstates == 16
