@@ -45,6 +45,7 @@ import control as ct
 import numpy as np
 
 from ._cache import cache_dir, digest, import_file, optimisation_level, toolchain, write_once
+from ._linearize import NamedLinearization
 from .blocks import KernelBlock, kernel_block_of, kernel_digest
 
 __all__ = ["FUSED_RTOL", "FusedComparison", "FusedSystem", "FusionError", "fuse"]
@@ -89,7 +90,7 @@ def _generate_source(
     one_pass: list[bool],
     in_python: list[bool] | None = None,
 ) -> str:
-    """Python source of ``fused_core``, ``fused_eval`` (derivative and outputs) and ``fused_jac``.
+    """Python source of ``fused_core`` and ``fused_eval`` (the derivative and the outputs).
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
@@ -226,26 +227,6 @@ def _generate_source(
         "    # the block inputs' buffer, owned here for the whole call of fused_core",
         f"    ubuf = np.zeros({ni})",
         "    return fused_core(t, x, U, TH, ubuf)",
-        "",
-    ]
-    # Forward-difference Jacobian of the fused right-hand side, evaluated in
-    # compiled code: an implicit solver then pays one call instead of one
-    # Python round trip per state.
-    src += [
-        "def fused_jac(t, x, U, TH):",
-        "    f0 = fused_eval(t, x, U, TH)[0]",
-        "    nx = x.shape[0]",
-        "    jac = np.empty((nx, nx))",
-        "    xp = x.copy()",
-        "    for i in range(nx):",
-        "        h = 1.4901161193847656e-08 * max(abs(x[i]), 1.0)",
-        "        xp[i] = x[i] + h",
-        "        h = xp[i] - x[i]",
-        "        col = fused_eval(t, xp, U, TH)[0]",
-        "        for r in range(nx):",
-        "            jac[r, i] = (col[r] - f0[r]) / h",
-        "        xp[i] = x[i]",
-        "    return jac",
         "",
     ]
     source = "\n".join(src) + "\n"
@@ -464,7 +445,7 @@ def _compile(
 
 
 #: The functions of a fused module, each compiled by numba on its first call.
-_COMPILED_FUNCTIONS = ("fused_core", "fused_eval", "fused_jac")
+_COMPILED_FUNCTIONS = ("fused_core", "fused_eval")
 
 
 #: Relative difference allowed between a fused and an interpreted evaluation.
@@ -550,7 +531,7 @@ def _relative_error(a: np.ndarray, b: np.ndarray, groups: np.ndarray) -> np.ndar
     return np.where(same, 0.0, np.where(np.isnan(err), np.inf, err))
 
 
-class FusedSystem(ct.NonlinearIOSystem):
+class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
     """One compiled system equivalent to an interconnection of kernel blocks.
 
     Created by :func:`fuse`; has the diagram's states, inputs, outputs and
@@ -638,7 +619,6 @@ class FusedSystem(ct.NonlinearIOSystem):
         self.cache_file: Path | None = compiled[1]
         self._compiled: dict[str, Any] = compiled[0]
         self._eval_fn = self._compiled["fused_eval"]
-        self._jac_fn = self._compiled["fused_jac"]
         self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
@@ -799,6 +779,10 @@ class FusedSystem(ct.NonlinearIOSystem):
     def jacobian(self, t: float, x: Any, u: Any = ()) -> np.ndarray:
         """Forward-difference Jacobian ``d(dx/dt)/dx`` of the fused system (compiled).
 
+        The integrators' one forward-difference Jacobian
+        (:func:`fjctl.integrators.jacobian.dense_fd_jacobian`) of the
+        compiled evaluation.
+
         With the parameters of the last ``_update_params`` call (python-control
         calls it once per simulation).  Passed as ``jac`` to implicit solvers.
 
@@ -815,7 +799,9 @@ class FusedSystem(ct.NonlinearIOSystem):
         -------
         ndarray, shape (nstates, nstates)
         """
-        return self._jac_fn(float(t), _vector(x), _vector(u), self._thetas)
+        from .integrators.jacobian import dense_fd_jacobian
+
+        return dense_fd_jacobian(self._eval_fn, float(t), _vector(x), _vector(u), self._thetas)
 
     def ode_method(self, method: str) -> type:
         """A compiled SciPy solver bound to this system (:mod:`fjctl.integrators`).
@@ -891,19 +877,16 @@ class FusedSystem(ct.NonlinearIOSystem):
         x = _vector(x)
         no_inputs = np.zeros(0)
 
+        from .integrators.jacobian import dense_fd_jacobian
+
         def deriv(state: np.ndarray) -> np.ndarray:
             # the compiled evaluation, called from Python: a few hundred
             # calls, and nothing more to compile
             return np.asarray(self._eval_fn(float(t), state, no_inputs, th)[0])
 
         def dense_jacobian(state: np.ndarray) -> np.ndarray:
-            f0 = deriv(state)
-            jac = np.empty((state.size, state.size))
-            for j in range(state.size):
-                probe = state.copy()
-                probe[j] = state[j] + 1.4901161193847656e-08 * max(abs(state[j]), 1.0)
-                jac[:, j] = (deriv(probe) - f0) / (probe[j] - state[j])
-            return jac
+            state = np.ascontiguousarray(state, dtype=float)
+            return dense_fd_jacobian(self._eval_fn, float(t), state, no_inputs, th)
 
         rng = np.random.default_rng(seed)
         with np.errstate(all="ignore"):
@@ -912,7 +895,10 @@ class FusedSystem(ct.NonlinearIOSystem):
             for j in range(x.size):
                 probe = x.copy()
                 probe[j] = np.nan
-                nonzero[:, j] |= ~np.isfinite(deriv(probe)) | unknown
+                try:
+                    nonzero[:, j] |= ~np.isfinite(deriv(probe)) | unknown
+                except Exception:  # noqa: BLE001 - a Python block refusing NaN
+                    nonzero[:, j] = True  # its dependence is unknown: keep the column dense
             for _ in range(samples):
                 size = np.maximum(np.abs(x), 1.0)
                 noise = rng.standard_normal((2, x.size))

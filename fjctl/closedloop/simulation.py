@@ -12,6 +12,7 @@ a response.
 from __future__ import annotations
 
 import difflib
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,6 +25,7 @@ from .._validate import as_float
 from .wiring import base_name, checked_params, closed_loop_x0
 
 __all__ = [
+    "PerformanceWarning",
     "SimulationError",
     "SolverSettings",
     "signal",
@@ -257,17 +259,45 @@ def kinks_per_second(sys: ct.InputOutputSystem) -> float:
     return max(rates, default=0.0)
 
 
-def _can_fuse(sys: ct.InputOutputSystem) -> bool:
-    from ..blocks import KernelBlock
+def _fusion_obstacle(sys: ct.InputOutputSystem) -> str | None:
+    """Why ``sys`` cannot be fused (:func:`fjctl.fused.fuse`), or None when it can.
+
+    Every continuous-time python-control block can: fjctl's and linear
+    blocks compiled, any other one called from the compiled loop in Python
+    (:mod:`fjctl.foreign`).
+    """
+    from ..foreign import classify
     from ..fused import FusedSystem
 
     if isinstance(sys, FusedSystem):
-        return True
-    return isinstance(sys, ct.InterconnectedSystem) and all(
-        isinstance(getattr(s, "block", None), KernelBlock)
-        and getattr(s.block, "compiled_kernels", None) is not None
-        for s in sys.syslist
-    )
+        return None
+    if not isinstance(sys, ct.InterconnectedSystem):
+        return f"{sys.name!r} is a single system, not a diagram"
+    for sub in sys.syslist:
+        try:
+            classify(sub)
+        except TypeError as exc:
+            return str(exc)
+    return None
+
+
+#: Diagrams already warned about (by name and the blocks concerned): once per process.
+_WARNED: set[tuple[str, ...]] = set()
+
+
+def _warn_once(key: tuple[str, ...], message: str) -> None:
+    if key not in _WARNED:
+        _WARNED.add(key)
+        warnings.warn(message, PerformanceWarning, stacklevel=3)
+
+
+def _blocks_text(names: list[str]) -> str:
+    listed = ", ".join(map(repr, names))
+    return f"the python-control block{'s' if len(names) > 1 else ''} {listed}"
+
+
+class PerformanceWarning(UserWarning):
+    """A simulation runs (partly) in Python: correct, but many times slower than compiled."""
 
 
 def simulate(
@@ -319,9 +349,14 @@ def simulate(
         Integrator settings; default :class:`SolverSettings()`.
     fused : bool, optional
         Simulate the fused, compiled system (:func:`fjctl.fused.fuse`).
-        Default: fuse when every block is an fjctl block (a
-        :class:`~fjctl.fused.FusedSystem` is simulated as it is).  ``False``
-        simulates the interconnected diagram, also the one a
+        Default: fuse every diagram of continuous-time blocks (a
+        :class:`~fjctl.fused.FusedSystem` is simulated as it is).  fjctl's
+        blocks and linear python-control blocks run compiled; any other
+        python-control block is called from the compiled loop in Python,
+        with a :class:`PerformanceWarning` (once per diagram and process).
+        A diagram that cannot be fused (a discrete-time block) runs
+        interpreted, with the same warning.  ``False`` simulates the
+        interconnected diagram, also the one a
         :class:`~fjctl.fused.FusedSystem` was fused from.
     bounds : dict or array_like or False, optional
         State bounds replacing the blocks' own: a dict by block name
@@ -337,8 +372,11 @@ def simulate(
         With extra attributes ``solver`` (the settings as used, as a dict:
         the effective ``rtol``, which SciPy and the compiled solvers raise
         to ``100 eps`` if smaller, the budgets ``max_rhs_calls`` and
-        ``max_wall_time``, and ``state_bounds``, the finite bounds by
-        ``"block.label"``), ``rhs_calls`` (number of right-hand-side
+        ``max_wall_time``, ``state_bounds``, the finite bounds by
+        ``"block.label"``, and ``fusion``, which blocks ran how: see
+        :meth:`fjctl.fused.FusedSystem.fusion_report`; an interpreted run
+        lists every block under ``"python"`` and gives the ``"reason"``),
+        ``rhs_calls`` (number of right-hand-side
         evaluations), ``jac_calls`` (evaluations of the compiled Jacobian by
         an implicit method; a solver's own finite differences count as
         right-hand-side calls), ``fused`` (bool) and ``wall_time`` (s).
@@ -400,7 +438,8 @@ def simulate(
             "pass bounds={...} to simulate to widen it"
         )
 
-    use_fused = _can_fuse(sys) if fused is None else fused
+    obstacle = _fusion_obstacle(sys)
+    use_fused = obstacle is None if fused is None else fused
     target = sys
     if use_fused:
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
@@ -408,6 +447,25 @@ def simulate(
         # evaluation of each at the initial state (a few milliseconds)
         # before the integration trusts the fused one.
         target.verify(float(t_eval[0]), x_init, params)
+        fusion = target.fusion_report()
+        if fusion["python"]:
+            _warn_once(
+                (target.diagram.name, *fusion["python"]),
+                f"simulate: in {sys.name!r}, {_blocks_text(fusion['python'])} fjctl cannot "
+                "compile: the compiled loop calls it in Python at every evaluation "
+                "(resp.solver['fusion'] lists what runs how)",
+            )
+    else:
+        subsystems = [s.name for s in _subsystems(sys)]
+        fusion = {"compiled": [], "linear": [], "python": subsystems,
+                  "python_states": int(sys.nstates), "cached": False,
+                  "reason": "fused=False" if fused is False else obstacle}
+        if fused is None and isinstance(sys, ct.InterconnectedSystem):
+            _warn_once(
+                (sys.name, "interpreted"),
+                f"simulate: {sys.name!r} runs interpreted by python-control, block by block "
+                f"in Python ({obstacle}); simulate(..., fused=False) says so on purpose",
+            )
 
     horizon = float(t_eval[-1] - t_eval[0])
     max_calls, max_wall = settings.budgets(horizon)
@@ -482,6 +540,7 @@ def simulate(
     if compiled:
         calls, jac_calls = int(solvers[-1].nfev), int(solvers[-1].njev)
     record: dict[str, Any] = {
+        "fusion": fusion,
         "max_rhs_calls": max_calls,
         "max_wall_time": max_wall,
         "state_bounds": {

@@ -1,0 +1,244 @@
+"""Cold and warm start, and foreign blocks in compiled loops: the block kit's speed targets.
+
+Every measurement runs in a fresh Python process, so "cold" means what a
+new user meets: ``FJCTL_CACHE_DIR`` and ``NUMBA_CACHE_DIR`` point at empty
+folders.  With ``--base REV`` the same measurements run side by side on an
+older commit of fjctl (checked out in a temporary git worktree; the
+process imports the package from there), so ratios compare like with like.
+
+Measured (wall time, and the CPU time of the whole process):
+
+* ``cold_first_simulate``: the first :func:`fjctl.simulate` (0.1 s of
+  simulated time) of the paper's SMC+RBF+EKF loop (20 % model uncertainty,
+  disturbances, covariances of :func:`fjctl.ekf.physical_covariances`),
+  empty caches; the process's whole wall time, imports included, and the
+  part from building the loop to the result;
+* ``new_diagram``: then, in a new process with the caches the first one
+  left, a diagram of the same block types wired differently (without the
+  disturbance block), to its first result;
+* ``warm_10s``: the 10 s paper scenario with warm caches, median of
+  ``--repeats`` runs in one process;
+* ``foreign`` (current code only): the EKF loop of :func:`fjctl.closed_loop`
+  against the same loop with a user's ``control.ss`` low-pass on the
+  measured motor angles, and with a user's ``control.nlsys`` PD controller
+  in place of the SMC (the diagrams of ``tests/diagram_catalogue.py``),
+  1 s each, warm, median of ``--repeats``; wall time, RHS calls and time
+  per RHS call;
+* ``cold_reproduce`` (with ``--reproduce``): ``fjctl reproduce`` with empty
+  caches.
+
+Run:  python benchmarks/bench_block_kit.py [--base 969d07e] [--repeats 3] [--reproduce]
+
+Writes benchmarks/results/block_kit.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+_PRELUDE = textwrap.dedent(
+    """
+    import json, resource, sys, time
+    start = time.perf_counter()
+    import numpy as np
+    import fjctl
+    from fjctl.closedloop import closed_loop, closed_loop_x0, simulate
+    from fjctl.ekf import ekf, physical_covariances
+    from fjctl.signals import disturbance_pulse
+    from fjctl.smc import smc_controller
+    imported = time.perf_counter() - start
+
+    def paper_loop(disturbed=True):
+        robot = fjctl.models.paper_two_link()
+        return closed_loop(
+            robot, smc_controller(robot, rbf=True), plant=robot.perturbed(1.2, 1.2, 1.2),
+            estimator=ekf(robot, state="new", **physical_covariances(robot, "new")),
+            disturbance=disturbance_pulse(robot.n) if disturbed else None,
+        )
+
+    def cpu():
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return usage.ru_utime + usage.ru_stime
+
+    def report(**values):
+        values.update(process_wall=time.perf_counter() - start, process_cpu=cpu(),
+                      imported=imported, fjctl=fjctl.__file__)
+        print("RESULT " + json.dumps(values))
+    """
+)
+
+_FIRST = _PRELUDE + textwrap.dedent(
+    """
+    built = time.perf_counter()
+    loop = paper_loop(DISTURBED)
+    resp = simulate(loop, 0.1, closed_loop_x0(loop))
+    report(to_result=time.perf_counter() - built, rhs_calls=resp.rhs_calls)
+    """
+)
+
+_WARM = _PRELUDE + textwrap.dedent(
+    """
+    loop = paper_loop()
+    x0 = closed_loop_x0(loop)
+    simulate(loop, 0.1, x0)  # loads (or compiles) once
+    walls, cpus = [], []
+    for _ in range(REPEATS):
+        c = cpu()
+        resp = simulate(loop, 10.0, x0)
+        walls.append(resp.wall_time)
+        cpus.append(cpu() - c)
+    report(walls=walls, cpus=cpus, rhs_calls=resp.rhs_calls)
+    """
+)
+
+_FOREIGN = _PRELUDE + textwrap.dedent(
+    """
+    import warnings
+    sys.path.insert(0, TESTS)
+    from diagram_catalogue import ekf_loop_with_measurement_filter, ekf_loop_with_user_pd
+    warnings.simplefilter("ignore")
+    robot = fjctl.models.paper_two_link()
+    loops = {
+        "all_fjctl": closed_loop(robot, estimator=ekf(robot, "new"), name="all_fjctl"),
+        "user_ss_lowpass": ekf_loop_with_measurement_filter(),
+        "user_nlsys_pd": ekf_loop_with_user_pd(),
+    }
+    results = {}
+    for name, loop in loops.items():
+        x0 = closed_loop_x0(loop)
+        simulate(loop, 0.05, x0)  # compiles the wiring
+        walls, calls = [], 0
+        for _ in range(REPEATS):
+            resp = simulate(loop, 1.0, x0)
+            walls.append(resp.wall_time)
+            calls = resp.rhs_calls
+        results[name] = {"walls": walls, "rhs_calls": calls,
+                         "fusion": resp.solver["fusion"], "method": resp.solver["method"]}
+    report(loops=results)
+    """
+)
+
+
+def _run(code: str, cwd: Path, cache: Path) -> dict:
+    env = dict(os.environ, FJCTL_CACHE_DIR=str(cache), NUMBA_CACHE_DIR=str(cache / "numba"))
+    env.pop("NUMBA_OPT", None)
+    done = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
+                          text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"benchmark process failed in {cwd}:\n{done.stderr[-3000:]}")
+    line = [x for x in done.stdout.splitlines() if x.startswith("RESULT ")][-1]
+    result = json.loads(line[len("RESULT "):])
+    if not result["fjctl"].startswith(str(cwd)):
+        raise RuntimeError(f"imported {result['fjctl']}, not the fjctl of {cwd}")
+    return result
+
+
+def _substitute(code: str, **values: object) -> str:
+    for key, value in values.items():
+        code = code.replace(key, repr(value))
+    return code
+
+
+def measure(tree: Path, repeats: int, label: str) -> dict:
+    """The cold, new-diagram and warm figures of the fjctl in ``tree``."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
+        cache = Path(tmp)
+        first = _run(_substitute(_FIRST, DISTURBED=True), tree, cache)
+        out["cold_first_simulate"] = first
+        print(f"[{label}] cold first simulate: {first['process_wall']:.1f} s wall "
+              f"({first['process_cpu']:.1f} s CPU; {first['to_result']:.1f} s from building "
+              f"the loop, {first['imported']:.1f} s imports)")
+        new = _run(_substitute(_FIRST, DISTURBED=False), tree, cache)
+        out["new_diagram"] = new
+        print(f"[{label}] new diagram of cached block types: {new['to_result']:.2f} s to the "
+              f"first result ({new['process_wall']:.1f} s wall and {new['process_cpu']:.1f} s "
+              "CPU for the process)")
+        warm = _run(_substitute(_WARM, REPEATS=repeats), tree, cache)
+        out["warm_10s"] = warm
+        print(f"[{label}] warm 10 s scenario: median {statistics.median(warm['walls']):.2f} s "
+              f"wall ({statistics.median(warm['cpus']):.2f} s CPU), {warm['rhs_calls']} RHS")
+    return out
+
+
+def foreign(repeats: int) -> dict:
+    with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
+        result = _run(_substitute(_FOREIGN, REPEATS=repeats, TESTS=str(ROOT / "tests")), ROOT,
+                      Path(tmp))
+    loops = result["loops"]
+    base = statistics.median(loops["all_fjctl"]["walls"])
+    for name, entry in loops.items():
+        wall = statistics.median(entry["walls"])
+        entry["wall_median"] = wall
+        entry["ratio_to_all_fjctl"] = wall / base
+        entry["us_per_rhs_call"] = 1e6 * wall / max(entry["rhs_calls"], 1)
+        print(f"[foreign] {name:16s} {wall:6.2f} s for 1 s ({entry['ratio_to_all_fjctl']:.2f}x), "
+              f"{entry['rhs_calls']} RHS, {entry['us_per_rhs_call']:.1f} us per RHS call; "
+              f"python: {entry['fusion']['python']}, linear: {entry['fusion']['linear']}")
+    return loops
+
+
+def cold_reproduce(tree: Path) -> dict:
+    with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
+        env = dict(os.environ, FJCTL_CACHE_DIR=str(Path(tmp) / "cache"),
+                   NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
+        env.pop("NUMBA_OPT", None)
+        before = os.times()
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "fjctl", "reproduce", "--out",
+                               str(Path(tmp) / "out"), "--quiet"], cwd=tree, env=env,
+                              capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - start
+        after = os.times()
+    cpu = (after.children_user - before.children_user) + (after.children_system
+                                                          - before.children_system)
+    print(f"cold fjctl reproduce: {wall:.1f} s wall, {cpu:.1f} s CPU (exit {done.returncode})")
+    return {"wall": wall, "cpu": cpu, "returncode": done.returncode}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--base", help="git revision to measure side by side")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--reproduce", action="store_true", help="also a cold fjctl reproduce")
+    args = parser.parse_args()
+    results: dict = {"current": measure(ROOT, args.repeats, "current")}
+    if args.base:
+        with tempfile.TemporaryDirectory(prefix="fjctl-base-") as tmp:
+            tree = Path(tmp) / "tree"
+            subprocess.run(["git", "worktree", "add", "--detach", str(tree), args.base],
+                           cwd=ROOT, check=True, capture_output=True)
+            try:
+                results["base"] = {"revision": args.base,
+                                   **measure(tree, args.repeats, f"base {args.base}")}
+            finally:
+                subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT,
+                               check=False, capture_output=True)
+        for key in ("cold_first_simulate", "new_diagram"):
+            cur, old = results["current"][key], results["base"][key]
+            print(f"{key}: {old['to_result']:.1f} s -> {cur['to_result']:.1f} s to the result")
+        cur = statistics.median(results["current"]["warm_10s"]["walls"])
+        old = statistics.median(results["base"]["warm_10s"]["walls"])
+        print(f"warm 10 s scenario: {old:.2f} s -> {cur:.2f} s (ratio {cur / old:.2f})")
+    results["foreign"] = foreign(args.repeats)
+    if args.reproduce:
+        results["cold_reproduce"] = cold_reproduce(ROOT)
+    out = ROOT / "benchmarks" / "results" / "block_kit.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
