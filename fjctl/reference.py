@@ -53,6 +53,10 @@ REFERENCE_CONTRACT = Contract("reference", [
     Param("poly", "polynomial coefficients, poly[i, p] multiplies t**p",
           shape=("n", "P"), check="finite"),
 ])
+# Positions in theta (numba reads module-level ints as compile-time constants).
+_AMPLITUDES, _OMEGAS, _PHASES, _OFFSETS, _POLY = (
+    REFERENCE_CONTRACT.index(k) for k in ("amplitudes", "omegas", "phases", "offsets", "poly")
+)
 
 
 @jitable
@@ -553,7 +557,8 @@ def reference_system(
 
 def _reference_output(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -> FloatArray:
     """Output kernel of :func:`reference_system`: ``[q_d, dq_d, ddq_d]`` at ``t``."""
-    qd, dqd, ddqd = trajectory_kernel(t, theta[0], theta[1], theta[2], theta[3], theta[4])
+    qd, dqd, ddqd = trajectory_kernel(t, theta[_AMPLITUDES], theta[_OMEGAS], theta[_PHASES],
+                                      theta[_OFFSETS], theta[_POLY])
     n = qd.shape[0]
     # element loops, not slice assignments: numba compiles the shape-error
     # message of every slice assignment (string formatting, seconds)

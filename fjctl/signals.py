@@ -42,8 +42,14 @@ def _amplitudes(value: Any, n: int, name: str) -> np.ndarray:
     return arr
 
 
+# Positions in theta, from the declarations (numba reads module-level ints
+# as compile-time constants).
+_LINK, _MOTOR, _WINDOW = (DISTURBANCE_CONTRACT.index(k) for k in ("link", "motor", "window"))
+_SAMPLES, _RATE = (NOISE_CONTRACT.index(k) for k in ("samples", "rate"))
+
+
 def _pulse_output(t, x, u, theta):
-    link, motor, window = theta[0], theta[1], theta[2]
+    link, motor, window = theta[_LINK], theta[_MOTOR], theta[_WINDOW]
     n = link.shape[0]
     out = np.zeros(2 * n)
     if window[0] <= t < window[1]:
@@ -121,7 +127,7 @@ def disturbance_pulse(
 
 
 def _noise_output(t, x, u, theta):
-    samples, rate = theta[0], theta[1][0]
+    samples, rate = theta[_SAMPLES], theta[_RATE][0]
     count = samples.shape[0]
     pos = t * rate
     if pos <= 0.0:
