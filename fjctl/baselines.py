@@ -64,6 +64,7 @@ from .blocks import (
 )
 from .contract import (
     MODEL,
+    MODEL_POSITIONS,
     Contract,
     Param,
     States,
@@ -98,6 +99,9 @@ __all__ = [
     "spc_ffc_controller",
     "spc_ffc_default_gains",
 ]
+
+# Positions of the robot model in theta (ints: compile-time constants in numba).
+_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 _INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
 
@@ -161,7 +165,7 @@ def _smc_do_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, A
 
     @jitable
     def evaluate(t, x, u, theta):
-        p, k, j, scale = model_args(theta)
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
         centres, width, gain = no_network(theta)
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
@@ -315,7 +319,7 @@ def _spc_ffc_kernels(rk: Any, contract: Contract) -> tuple[Any, Any]:
         return np.zeros(0)
 
     def output(t, x, u, theta):
-        p, _, j, scale = model_args(theta)
+        p, j, scale = theta[_P], theta[_J], theta[_SCALE]
         kp, kd, kv = theta[i_kp], theta[i_kd], theta[i_kv]
         n = j.shape[0]
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]

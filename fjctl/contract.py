@@ -64,6 +64,7 @@ from ._validate import as_float_array
 __all__ = [
     "CHECKS",
     "MODEL",
+    "MODEL_POSITIONS",
     "Contract",
     "Param",
     "Recipe",
@@ -233,6 +234,13 @@ MODEL: tuple[Param, ...] = (
 )
 
 
+#: Positions of ``p, K, J, scale`` in ``theta`` of a block whose contract
+#: starts with :data:`MODEL`.  Kernels unpack them as module-level ints
+#: (numba's compile-time constants), so their compiled code refers to no
+#: function of this module.
+MODEL_POSITIONS: tuple[int, int, int, int] = (0, 1, 2, 3)
+
+
 def model_values(robot: Any) -> dict[str, np.ndarray]:
     """The :data:`MODEL` parameter values of a robot, in kernel order.
 
@@ -364,6 +372,11 @@ class Contract:
         dupes = sorted({k for k in keys if keys.count(k) > 1})
         if dupes:
             raise ValueError(f"contract {block_type!r}: duplicate parameter keys {dupes}")
+        model_keys = [p.key for p in MODEL]
+        if any(k in keys for k in model_keys) and keys[:len(model_keys)] != model_keys:
+            # Robot kernels read the model at MODEL_POSITIONS.
+            raise ValueError(f"contract {block_type!r}: the model parameters "
+                             f"{model_keys} must come first, in that order")
         self._index = {k: i for i, k in enumerate(keys)}
         self._by_key = {p.key: p for p in self.params}
 

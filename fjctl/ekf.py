@@ -44,11 +44,11 @@ from ._validate import as_float, as_float_array, as_int, as_name, check_bool
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
 from .contract import (
     MODEL,
+    MODEL_POSITIONS,
     Contract,
     Param,
     States,
     block_factory,
-    model_args,
     model_dims,
     model_values,
     spd_problem,
@@ -65,6 +65,9 @@ __all__ = [
     "initial_estimate",
     "physical_covariances",
 ]
+
+# Positions of the robot model in theta (ints: compile-time constants in numba).
+_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 State = Literal["conventional", "new"]
 JacobianForm = Literal["exact", "paper"]
@@ -130,7 +133,7 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
     i_q, i_r = EKF_CONTRACT.index("Q"), EKF_CONTRACT.index("R")
 
     def update(t, x, u, theta):
-        p, k, j, scale = model_args(theta)
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         Qm, Rm = theta[i_q], theta[i_r]
         n = k.shape[0]
         m = 4 * n
@@ -213,7 +216,7 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
         return out
 
     def update_numpy(t, x, u, theta):
-        p, k, j, scale = model_args(theta)
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         Qm, Rm = theta[i_q], theta[i_r]
         n = k.shape[0]
         m = 4 * n
@@ -232,13 +235,13 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
     if state == "conventional":
 
         def output(t, x, u, theta):
-            n = model_args(theta)[1].shape[0]
+            n = theta[_K].shape[0]
             return x[: 4 * n].copy()
 
     else:
 
         def output(t, x, u, theta):
-            k = model_args(theta)[1]
+            k = theta[_K]
             n = k.shape[0]
             # (3): q = theta + Z/K, and its derivative dq = dtheta + dZ/K
             q = x[2 * n : 3 * n] + x[:n] / k

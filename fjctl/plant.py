@@ -20,10 +20,21 @@ import numpy as np
 
 from ._validate import as_float_array, as_int, as_name, check_bool
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
-from .contract import MODEL, Contract, States, block_factory, model_args, model_dims, model_values
+from .contract import (
+    MODEL,
+    MODEL_POSITIONS,
+    Contract,
+    States,
+    block_factory,
+    model_dims,
+    model_values,
+)
 from .robot import FlexibleJointRobot
 
 __all__ = ["MIN_SPEED_BOUND", "PLANT_CONTRACT", "plant", "plant_state_labels"]
+
+# Positions of the robot model in theta (ints: compile-time constants in numba).
+_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 #: The plant's parameters (the true robot) and its conventional state (38).
 PLANT_CONTRACT = Contract("plant", MODEL, [
@@ -59,7 +70,7 @@ def _plant_kernels(rk: Any) -> tuple[Any, Any]:
     link_acceleration = rk.link_acceleration
 
     def update(t, x, u, theta):
-        p, k, j, scale = model_args(theta)
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
         # x = [q, dq, theta, dtheta], u = [torque, d_link, d_motor].  Element
         # loops rather than array expressions: compiled, every temporary

@@ -95,6 +95,7 @@ from .blocks import (
 )
 from .contract import (
     MODEL,
+    MODEL_POSITIONS,
     Contract,
     States,
     block_factory,
@@ -138,6 +139,9 @@ __all__ = [
     "smc_contract",
     "smc_controller",
 ]
+
+# Positions of the robot model in theta (ints: compile-time constants in numba).
+_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 FloatArray = NDArray[np.float64]
 
@@ -227,7 +231,7 @@ def _slow_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
 
     @jitable
     def evaluate(t, x, u, theta):
-        p, _, j, scale = model_args(theta)
+        p, j, scale = theta[_P], theta[_J], theta[_SCALE]
         n = j.shape[0]
         centres, width, gain = network(theta)
         u_s, s_s, comp, e, dw = slow(
@@ -247,7 +251,7 @@ def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
 
     @jitable
     def evaluate(t, x, u, theta):
-        p, k, j, scale = model_args(theta)
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
         centres, width, gain = network(theta)
         nw = n * centres.shape[1]
@@ -270,7 +274,7 @@ def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]
 
     @jitable
     def evaluate(t, x, u, theta):
-        p, k, j, scale = model_args(theta)
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
         c_s, w_s, g_s = slow_network(theta)
         c_f, w_f, g_f = fast_network(theta)
