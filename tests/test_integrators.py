@@ -286,10 +286,20 @@ def _sparse_tanh(t, x, u, th):
 
 @numba.njit
 def _compiled_path(t, x, u, th, col_ptr, rows, group):
-    # the evaluation a dispatcher in this function's globals, as a fused
-    # system's generated Jacobian calls it
+    # the evaluation a dispatcher in this function's globals
     return (integrators.dense_fd_jacobian(_sparse_tanh, t, x, u, th),
             integrators.grouped_fd_jacobian(_sparse_tanh, t, x, u, th, col_ptr, rows, group))
+
+
+_F, _V, _IV = numba.types.float64, numba.types.float64[::1], numba.types.int64[::1]
+
+
+@numba.njit(numba.types.UniTuple(numba.types.float64[:, ::1], 2)(
+    integrators.EVALUATION_TYPE, _F, _V, _V, _V, _IV, _IV, _IV))
+def _compiled_path_with_pointer(fun, t, x, u, th, col_ptr, rows, group):
+    # the evaluation a function value passed in, as the compiled BDF has it
+    return (integrators.dense_fd_jacobian(fun, t, x, u, th),
+            integrators.grouped_fd_jacobian(fun, t, x, u, th, col_ptr, rows, group))
 
 
 def test_fd_jacobian_of_an_affine_system_is_its_matrix_to_round_off():
@@ -385,13 +395,15 @@ def test_python_and_compiled_calls_give_identical_jacobians():
     pattern = sparsity_pattern((A != 0) | np.eye(n, dtype=bool))
     x, th = rng.standard_normal(n), A.ravel()
     in_compiled = _compiled_path(0.5, x, _NO_INPUT, th, *pattern)
+    through_pointer = _compiled_path_with_pointer(_sparse_tanh, 0.5, x, _NO_INPUT, th, *pattern)
     from_python = (integrators.dense_fd_jacobian(_sparse_tanh, 0.5, x, _NO_INPUT, th),
                    integrators.grouped_fd_jacobian(_sparse_tanh, 0.5, x, _NO_INPUT, th, *pattern))
     checked = (integrators.fd_jacobian(_sparse_tanh, 0.5, list(x), theta=list(th)),
                integrators.fd_jacobian(_sparse_tanh, 0.5, x, theta=th, pattern=pattern))
-    for a, b, c in zip(in_compiled, from_python, checked, strict=True):
+    for a, b, c, d in zip(in_compiled, from_python, checked, through_pointer, strict=True):
         np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(a, c)
+        np.testing.assert_array_equal(a, d)
 
 
 @numba.njit

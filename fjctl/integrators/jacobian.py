@@ -6,21 +6,25 @@ function), so :func:`dense_fd_jacobian` and :func:`grouped_fd_jacobian`
 are compiled once, with that one signature, and cached on disk.  They are
 called
 
-* from compiled code -- the compiled BDF's Newton matrix, or a fused
-  system's generated Jacobian -- with the evaluation a function value or a
-  numba dispatcher in the caller's globals::
+* from compiled code, with the evaluation a function value the caller
+  received as an argument of that type, as the compiled BDF does::
 
-      @numba.njit
-      def jac(t, x, u, theta):
-          return dense_fd_jacobian(evaluate, t, x, u, theta)
+      @numba.njit(MAT(EVALUATION_TYPE, F8, VEC, VEC, VEC), cache=True)
+      def newton_matrix(fun, t, x, u, theta):
+          return dense_fd_jacobian(fun, t, x, u, theta)
+
+  A numba dispatcher from the caller's globals is accepted too
+  (``dense_fd_jacobian(evaluate, t, x, u, theta)`` inside a jitted
+  function), but numba then embeds the dispatcher's address in the
+  caller's machine code and will not cache the caller on disk;
 
 * from Python with the evaluation's dispatcher itself,
   ``dense_fd_jacobian(evaluate, t, x, u, theta)``: numba accepts a
-  dispatcher for an argument of function type, looking up its compiled
+  dispatcher for an argument of function type and looks up its compiled
   address at each call (a small cost beside the Jacobian's evaluations).
   The arrays must then be float64 (the pattern int64) and C-contiguous;
-  :func:`fd_jacobian` converts and checks its arguments first, and should be
-  preferred from Python.
+  :func:`fd_jacobian` converts and checks its arguments first, and should
+  be preferred from Python.
 
 Both forms take the same step for state ``j``, ``h = sqrt(eps) *
 max(|x_j|, 1)`` (the square root of machine precision balances the
