@@ -121,6 +121,18 @@ def jitable(fn: _F) -> _F:
     return _jitable(fn)
 
 
+def _resolve(shape: tuple[str | int, ...], dims: Mapping[str, int], what: str) -> tuple[int, ...]:
+    """``shape`` with its named dimensions looked up in ``dims``."""
+    out = []
+    for d in shape:
+        if isinstance(d, str):
+            if d not in dims:
+                raise ValueError(f"{what}: dimension {d!r} not given (have {sorted(dims)})")
+            out.append(int(dims[d]))
+        else:
+            out.append(int(d))
+    return tuple(out)
+
 
 @dataclass(frozen=True)
 class Param:
@@ -176,17 +188,18 @@ class Param:
         return self.argument or self.key
 
     def resolve(self, dims: Mapping[str, int]) -> tuple[int, ...]:
-        """The concrete shape for the block's dimensions ``dims``."""
-        out = []
-        for d in self.shape:
-            if isinstance(d, str):
-                if d not in dims:
-                    raise ValueError(f"Param {self.key!r}: dimension {d!r} not given "
-                                     f"(have {sorted(dims)})")
-                out.append(int(dims[d]))
-            else:
-                out.append(int(d))
-        return tuple(out)
+        """The concrete shape for the block's dimensions ``dims``.
+
+        Parameters
+        ----------
+        dims : mapping
+            Sizes of the named dimensions.
+
+        Returns
+        -------
+        tuple of int
+        """
+        return _resolve(self.shape, dims, f"Param {self.key!r}")
 
 
 @dataclass(frozen=True)
@@ -212,10 +225,17 @@ class States:
     shape: tuple[str | int, ...] = ("n",)
     upper: bool = False
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.shape, tuple) or len(self.shape) not in (1, 2):
+            raise ValueError(f"States {self.base!r}: shape must be (rows,) or (rows, cols), "
+                             f"got {self.shape!r}")
+        if self.upper and (len(self.shape) != 2 or self.shape[0] != self.shape[1]):
+            raise ValueError(f"States {self.base!r}: an upper triangle needs a square shape, "
+                             f"got {self.shape!r}")
+
     def labels(self, dims: Mapping[str, int]) -> list[str]:
         """State labels for the block's dimensions ``dims``."""
-        size = Param(self.base if self.base.isidentifier() else "s", self.doc,
-                     self.shape, "finite").resolve(dims)
+        size = _resolve(self.shape, dims, f"States {self.base!r}")
         if len(size) == 1:
             return [f"{self.base}[{i}]" for i in range(size[0])]
         rows, cols = size

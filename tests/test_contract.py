@@ -44,6 +44,8 @@ def test_positions_follow_the_declaration():
     (lambda: Param("a b", "x"), "identifier"),
     (lambda: Contract("d", ["a"]), "Param entries"),
     (lambda: Contract("d", [Param("g", "x"), *MODEL]), "model parameters .* must come first"),
+    (lambda: States("w", "x", ("n", "m", "k")), r"\(rows,\) or \(rows, cols\)"),
+    (lambda: States("P", "x", ("n", "m"), upper=True), "needs a square shape"),
 ])
 def test_bad_declarations_are_refused(make, match):
     with pytest.raises((ValueError, TypeError), match=match):
