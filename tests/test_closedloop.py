@@ -119,6 +119,82 @@ def test_simulation_records_solver_settings_and_call_count(full_state_runs):
     assert resp.wall_time > 0
 
 
+# 32 stacked axes are too many for matplotlib's tight layout, which says so
+@pytest.mark.filterwarnings("ignore:Tight layout not applied:UserWarning")
+def test_a_response_plots_its_outputs_without_arguments(full_state_runs):
+    mpl = pytest.importorskip("matplotlib")
+    mpl.use("Agg")
+    import matplotlib.pyplot as plt
+
+    resp = full_state_runs[False]
+    assert resp.ninputs == 0
+    cplt = resp.plot()
+    try:
+        # one axes per output, each with the one line of that output
+        assert cplt.lines.shape == (resp.noutputs, 1)
+        for k in range(resp.noutputs):
+            (line,) = cplt.lines[k, 0]
+            np.testing.assert_array_equal(line.get_xdata(), resp.time)
+            np.testing.assert_array_equal(line.get_ydata(), resp.outputs[k])
+    finally:
+        plt.close(cplt.figure)
+
+
+def _torque_t0(resp):
+    return signal(resp, "u")[:, 0]
+
+
+def test_initial_state_comes_from_the_simulated_parameters():
+    # The same structure as full_state_runs[False]: its compiled code is reused.
+    loop = closed_loop(ROBOT, smc_controller(ROBOT, rbf=False), plant=TRUE_ROBOT,
+                       disturbance=disturbance_pulse(2, t_on=1.0, t_off=1.5))
+    params = {"smc.eps_s": 40.0}
+    t = [0.0, 1e-4]
+    implicit = simulate(loop, t, params=params)
+    explicit = simulate(loop, t, closed_loop_x0(loop, params=params), params=params)
+    default_start = simulate(loop, t, closed_loop_x0(loop), params=params)
+    np.testing.assert_allclose(_torque_t0(implicit), _torque_t0(explicit), rtol=1e-12)
+    np.testing.assert_allclose(implicit.states[:, 0], explicit.states[:, 0], rtol=1e-12)
+    # The filtered dh_s/dt started at h_s(0) of other gains kicks the fast
+    # law: the start-up torque is an order of magnitude larger.
+    assert np.all(np.abs(_torque_t0(default_start)) > 10 * np.abs(_torque_t0(implicit)))
+
+
+def test_smc_do_initial_state_comes_from_the_simulated_parameters():
+    from fjctl.baselines import smc_do_controller
+
+    loop = closed_loop(ROBOT, smc_do_controller(ROBOT), plant=TRUE_ROBOT)
+    params = {"smc_do.eps_s": 40.0}
+    t = [0.0, 1e-6]
+    implicit = simulate(loop, t, params=params, fused=False)
+    explicit = simulate(loop, t, closed_loop_x0(loop, params=params), params=params, fused=False)
+    np.testing.assert_allclose(_torque_t0(implicit), _torque_t0(explicit), rtol=1e-12)
+    default_x0 = closed_loop_x0(loop)
+    assert not np.allclose(implicit.states[:, 0], default_x0, rtol=1e-3)
+    default_start = simulate(loop, t, default_x0, params=params, fused=False)
+    assert not np.allclose(_torque_t0(default_start), _torque_t0(implicit), rtol=1e-3)
+
+
+def test_closed_loop_x0_rejects_unknown_params_like_simulate():
+    loop = closed_loop(ROBOT, smc_controller(ROBOT))
+    cases = [
+        ({"eps_s": 40.0}, r"unknown key 'eps_s' \(keys are prefixed with the block name: "
+                          r"'smc\.eps_s'\)"),
+        ({"smc.eps_ss": 40.0}, r"unknown key 'smc\.eps_ss' \(did you mean 'smc\.eps_s'"),
+    ]
+    for params, match in cases:
+        with pytest.raises(ValueError, match=match) as from_x0:
+            closed_loop_x0(loop, params=params)
+        with pytest.raises(ValueError, match=match) as from_simulate:
+            simulate(loop, 0.1, params=params)
+        assert str(from_x0.value) == str(from_simulate.value)
+        assert "'smc.A_s'" in str(from_x0.value)  # the valid keys are listed
+    with pytest.raises(TypeError, match=r"params\['smc\.eps_s'\] must be a number"):
+        closed_loop_x0(loop, params={"smc.eps_s": "40"})
+    with pytest.raises(TypeError, match="sys must be a diagram"):
+        closed_loop_x0(smc_controller(ROBOT))
+
+
 def test_closed_loop_with_ekf_stays_close_to_full_state():
     dist = {"t_on": 1.0, "t_off": 1.5}
     fs = simulate(closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT,
