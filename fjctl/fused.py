@@ -90,7 +90,11 @@ def _generate_source(
     one_pass: list[bool],
     in_python: list[bool] | None = None,
 ) -> str:
-    """Python source of ``fused_core`` and ``fused_eval`` (the derivative and the outputs).
+    """Python source of ``fused_eval(t, x, U, TH)``: the derivative and the outputs.
+
+    ``TH`` holds the blocks' parameters, flattened in block order, followed
+    by one entry per block input: the scratch space the wiring writes the
+    blocks' inputs to (:func:`_flatten` appends it).
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
@@ -118,9 +122,12 @@ def _generate_source(
         size = int(np.prod(shape))
         return f"carray(_data_pointer({base}[{start}:{start + size}]), {shape!r})"
 
+    n_params = sum(value.size for blk in blocks for value in blk.params.values())
+
     def input_view(b: int) -> str:
-        # every block's inputs are a view of one zeroed buffer, ubuf
-        return f"    u{b} = {borrowed('ubuf', in_off[b], (len(blocks[b].inputs),))}"
+        # every block's inputs are a view of the scratch tail of TH (zeroed
+        # at the start of each evaluation), after the n_params parameters
+        return f"    u{b} = {borrowed('TH', n_params + in_off[b], (len(blocks[b].inputs),))}"
 
     def block_inputs(b: int) -> list[str]:
         blk = blocks[b]
@@ -152,8 +159,12 @@ def _generate_source(
     # not be safe: numba frees a local after its last *direct* use, which
     # may come before the last use of the views -- the block inputs' buffer
     # was once such a local, and later blocks read freed memory.  The buffer
-    # is therefore allocated by fused_eval and passed to fused_core.  Nothing
-    # borrowed is returned: the results are fresh arrays (concatenate, zeros).
+    # is therefore scratch space at the end of the argument TH (see
+    # FusedSystem: the parameters, then one entry per block input), zeroed
+    # at the start of every evaluation.  One function, not a wrapper owning
+    # a buffer around a core: numba links a callee's code into its caller and
+    # compiles it again there.  Nothing borrowed is returned: the results are
+    # fresh arrays (concatenate, zeros).
     offset = 0
     theta_lines = []
     for b, blk in enumerate(blocks):
@@ -198,7 +209,11 @@ def _generate_source(
     # a literal from compiled callers, once as a plain bool from Python.)
     # Assembling the outputs costs a few scalar products per call,
     # negligible next to the blocks' kernels.
-    src = ["def fused_core(t, x, U, TH, ubuf):"] + outputs_body()
+    src = [
+        "def fused_eval(t, x, U, TH):",
+        f"    for i in range({n_params}, {n_params + ni}):",
+        "        TH[i] = 0.0",
+    ] + outputs_body()
     for b, blk in enumerate(blocks):
         if in_python[b] and blk.states:
             src += python_call(f"dx{b}", f"pyupd{b}", b)
@@ -222,13 +237,6 @@ def _generate_source(
             src.append(f"    out[{r}] = " + " + ".join(terms))
     src.append(f"    return {dx_expr}, out")
     src.append("")
-    src += [
-        "def fused_eval(t, x, U, TH):",
-        "    # the block inputs' buffer, owned here for the whole call of fused_core",
-        f"    ubuf = np.zeros({ni})",
-        "    return fused_core(t, x, U, TH, ubuf)",
-        "",
-    ]
     source = "\n".join(src) + "\n"
     _check_borrowing_invariant(source)
     return source
@@ -322,7 +330,7 @@ def _allocates(node: ast.expr, generated: set[str]) -> bool:
 
 
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "6"
+_FUSED_FORMAT = "7"
 
 
 @functools.cache
@@ -445,7 +453,7 @@ def _compile(
 
 
 #: The functions of a fused module, each compiled by numba on its first call.
-_COMPILED_FUNCTIONS = ("fused_core", "fused_eval")
+_COMPILED_FUNCTIONS = ("fused_eval",)
 
 
 #: Relative difference allowed between a fused and an interpreted evaluation.
@@ -619,7 +627,9 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         self.cache_file: Path | None = compiled[1]
         self._compiled: dict[str, Any] = compiled[0]
         self._eval_fn = self._compiled["fused_eval"]
-        self._thetas = _flatten([blk.pack({}) for blk in self.blocks])
+        #: Entries of the scratch tail of the parameter vector (one per block input).
+        self._scratch = sum(len(blk.inputs) for blk in self.blocks)
+        self._thetas = _flatten([blk.pack({}) for blk in self.blocks], self._scratch)
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
             self._update_params(params)
@@ -654,7 +664,7 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
                 # called from the compiled code as python-control would call it
                 sub._update_params(local)
             thetas.append(blk.pack(local))
-        self._thetas = _flatten(thetas)
+        self._thetas = _flatten(thetas, self._scratch)
 
     def fusion_report(self) -> dict[str, Any]:
         """What runs compiled and what runs in Python (recorded by :func:`fjctl.simulate`).
@@ -860,7 +870,8 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         x : array_like, shape (nstates,)
             State (the initial state of a simulation).
         theta : array_like, optional
-            Parameter vector; default the current parameters.
+            The fused evaluation's ``TH`` (parameters and scratch entries, as
+            the compiled solvers pass it); default the current one.
         samples : int
             Perturbed states besides ``x``.
         seed : int
@@ -873,7 +884,10 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         """
         from .integrators import sparsity_pattern
 
-        th = self._thetas if theta is None else _vector(theta)
+        th = self._thetas if theta is None else _vector(theta).copy()
+        if th.shape != self._thetas.shape:
+            raise ValueError(f"theta must have shape {self._thetas.shape} (the parameters and the "
+                             f"scratch entries of the fused system), got {th.shape}")
         x = _vector(x)
         no_inputs = np.zeros(0)
 
@@ -932,9 +946,10 @@ def _vector(v: Any) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))
 
 
-def _flatten(thetas: list[tuple[np.ndarray, ...]]) -> np.ndarray:
+def _flatten(thetas: list[tuple[np.ndarray, ...]], scratch: int) -> np.ndarray:
+    """The fused evaluation's ``TH``: every parameter, flattened, then ``scratch`` zeros."""
     parts = [arr.reshape(-1) for theta in thetas for arr in theta]
-    return np.concatenate(parts) if parts else np.zeros(0)
+    return np.concatenate([*parts, np.zeros(scratch)])
 
 
 def fuse(diagram: ct.InterconnectedSystem, name: str | None = None) -> FusedSystem:

@@ -160,14 +160,16 @@ def test_generated_sources_take_views_only_of_arguments():
     fused = fuse(case.diagram)
     tree = ast.parse(fused.source)
     functions = {fn.name: fn for fn in tree.body if isinstance(fn, ast.FunctionDef)}
-    core_args = [a.arg for a in functions["fused_core"].args.args]
-    assert core_args == ["t", "x", "U", "TH", "ubuf"]
+    assert list(functions) == ["fused_eval"]
+    args = [a.arg for a in functions["fused_eval"].args.args]
+    assert args == ["t", "x", "U", "TH"]
     bases = {
         ast.unparse(node.args[0]).split("[", 1)[0]
         for node in ast.walk(tree)
         if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_data_pointer"
     }
-    assert bases == {"TH", "x", "ubuf"}
+    # the block inputs live in the scratch tail of TH, an argument
+    assert bases == {"TH", "x"}
     # the same holds when no block is evaluated in one pass
     blocks = fused.blocks
     _check_borrowing_invariant(_generate_source(case.diagram, blocks, [False] * len(blocks)))
