@@ -97,7 +97,7 @@ def test_full_state_smc_tracks_with_bounded_error(full_state_runs):
     e = _error(resp)
     # 20 % model uncertainty, eps_s = 10: after the start-up transient the
     # error stays bounded, below 15 % of the 0.064 rad amplitude of (74)
-    # (measured: about 7 mrad) and well below its initial value
+    # and well below its initial value
     window = (resp.time >= 0.7) & (resp.time < 1.0)
     assert np.abs(e[:, window]).max() < 0.15 * 0.0637
     assert np.abs(e[:, window]).max() < 0.5 * np.abs(e[:, : window.argmax()]).max()
@@ -208,8 +208,7 @@ def test_closed_loop_with_ekf_stays_close_to_full_state():
     e_ekf = _error(with_ekf)
     late = fs.time >= 0.5
     # The EKF knows neither the model error nor the disturbance, so its link
-    # estimate is biased by about 2 mrad (measured) and tracking degrades:
-    # measured RMS about 3e-3 and 1.3e-2 rad against 4e-4 with full state.
+    # estimate is biased and tracking degrades against full state.
     # Asserted: estimation error below 4 mrad, RMS error below a third of
     # the 0.064 rad amplitude, the error stays bounded.
     q_err = signal(with_ekf, "q") - signal(with_ekf, "q_hat")
@@ -411,7 +410,7 @@ def test_a_user_block_replaces_the_controller():
     def rms(err):
         return np.sqrt(np.mean(err**2, axis=1))
 
-    # per link, at most a quarter of the idle RMS error (measured 0.16 and 0.04)
+    # per link, at most a quarter of the idle RMS error
     assert np.all(rms(e) < 0.25 * rms(e_idle))
 
 

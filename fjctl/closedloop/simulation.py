@@ -51,39 +51,33 @@ class SolverSettings:
 
     The defaults were chosen on the paper's loop.  The loop is stiff: the
     fast controller's damping pole (``K_d K / J`` ~ 6500 1/s), the 1 ms
-    derivative filter and the EKF's gains hold an explicit method to steps
-    of ~2e-4 s, and the fast RBF network, whose centres span +-1 while
-    ``eta`` and ``deta`` are tens to thousands of N m, adapts in short
-    bursts whenever they pass through that window.  ``method="auto"``
-    therefore uses BDF, for a fused system the compiled port of
-    :mod:`fjctl.integrators` with its sparse finite-difference Jacobian.
-    Measured on the 10 s SMC+RBF+EKF scenario
-    (``benchmarks/bench_closed_loop.py --methods``, one run): compiled BDF
-    1.37 s (25,532 calls, 453 Jacobians), SciPy's BDF on the same fused
-    system 5.09 s, compiled RK45 4.71 s (315,596 calls); earlier runs had
-    SciPy's RK45 at 23.3 s, Radau at 11.9 s and LSODA at 17.9 s.  All kept
-    the link positions within 1e-6 rad of a run at ``rtol = 1e-9``.  It uses
-    RK45 for a diagram that cannot be fused (a Jacobian would cost one
-    interpreted call per state) and for a
-    diagram with a block that has kinks in time at a high rate
-    (``block.info["kinks_per_second"]`` above 100, as the sampled
-    measurement noise of :func:`fjctl.signals.measurement_noise` has): BDF
-    falls back to first order at every kink, and in ``fjctl reproduce`` the
-    noisy EKF loops took 3-5 times longer with it than with RK45.
+    derivative filter and the EKF's gains hold an explicit method to small
+    steps, and the fast RBF network, whose centres span +-1 while ``eta``
+    and ``deta`` are far larger, adapts in short bursts whenever they pass
+    through that window.  ``method="auto"`` therefore uses BDF, for a fused
+    system the compiled port of :mod:`fjctl.integrators` with its sparse
+    finite-difference Jacobian, the fastest of the methods on the paper's
+    SMC+RBF+EKF scenario at the same accuracy
+    (``benchmarks/bench_closed_loop.py --methods`` times them and compares
+    the link positions with a run at ``rtol = 1e-9``).  It uses RK45 for a
+    diagram that cannot be fused (a Jacobian would cost one interpreted
+    call per state) and for a diagram with a block that has kinks in time
+    at a high rate (``block.info["kinks_per_second"]`` above 100, as the
+    sampled measurement noise of :func:`fjctl.signals.measurement_noise`
+    has): BDF falls back to first order at every kink, which makes the
+    noisy EKF loops of ``fjctl reproduce`` several times slower than RK45.
     ``rtol = 1e-6`` and an absolute tolerance small against the link errors
-    (1e-4 rad scale, scaled per state by the blocks) keep every method
-    there.
+    (scaled per state by the blocks) keep every method there.
 
     The budgets stop a runaway run (a diverging loop, or one so stiff that
     its steps collapse) with a :class:`SimulationError`.  By default a run
     of ``T`` simulated seconds may make ``200,000 + 500,000 T`` right-hand
-    side calls: the loops of ``fjctl reproduce`` need 500-75,000 per
-    simulated second (the 10 s scenario above 2,600 with BDF and 31,600
-    with RK45, the noisy EKF loop with per-sample covariances 75,300), so
-    the heaviest has a margin of 6.6 and only a run whose steps have
-    collapsed reaches the budget.  Its wall time may be ``600 + 120 T`` seconds, a guard
-    against hangs (interpreted blocks cost 10-100 times a compiled call)
-    rather than a performance limit.
+    side calls, several times what the heaviest loop of ``fjctl
+    reproduce`` needs (the noisy EKF loop with per-sample covariances,
+    under RK45), so only a run whose steps have collapsed reaches the
+    budget.  Its wall time may be ``600 + 120 T`` seconds, a guard against
+    hangs (an interpreted block costs many times a compiled call) rather
+    than a performance limit.
 
     Parameters
     ----------
@@ -340,7 +334,10 @@ def simulate(
         Final time (s; output sampled at ``rate`` Hz from 0) or the output
         time points.
     x0 : array_like, optional
-        Initial state; default :func:`closed_loop_x0`.
+        Initial state; default ``closed_loop_x0(sys, params=params)``, so
+        that initial states depending on the gains (the SMC's filtered
+        ``dh_s/dt``, SMC+DO's filter and integral) are those of the
+        parameters simulated.
     params : dict, optional
         Parameter overrides (prefixed keys such as ``"smc.eps_s"``).
     rate : float
@@ -503,8 +500,8 @@ def simulate(
 
     def counting_rhs(t: float, x: Any, u: Any) -> np.ndarray:
         nonlocal calls
-        # budgets of a solver in Python: every call counts, the clock is
-        # read every 64 calls (a fraction of a microsecond each)
+        # budgets of a solver in Python: every call counts; the clock is
+        # read only every 64 calls, so that timing costs little against them
         if calls >= max_calls or (calls & 63 == 0 and time.perf_counter() - start > max_wall):
             t_reached = float(solvers[-1].t) if solvers else float(t)
             limits.check_budgets(t_reached, calls, time.perf_counter() - start)
