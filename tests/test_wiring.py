@@ -176,12 +176,24 @@ def test_signal_labels_expand_as_control_interconnect_does():
     assert signal_labels(src, "u[0]", "outputs") == ["u[0]"]
     assert signal_labels(dst, "v", "inputs") == ["v[0]", "v[1]"]
     assert signal_labels(dst, "x", "inputs") == []
-    rows = checked_connections([src, dst], [["dst.v", "src.u"], ["dst.w", "src.s"]])
+    assert signal_labels(src, "u_hat[1:]", "outputs") == ["u_hat[1]"]
+    assert signal_labels(src, "u[:1]", "outputs") == ["u[0]"]
+    rows = [["dst.v", "src.u", "-src.u_hat"], ["dst.w", "src.s"]]
+    assert checked_connections([src, dst], rows) == rows
     sys = ct.interconnect([src, dst], connections=rows, inplist=[], outlist=[],
                           check_unused=False)
-    # v[0] <- u[1] (output 0), v[1] <- u[0] (output 1), w <- s (output 4)
+    # v[0] <- u[1] - u_hat[0] (outputs 0, 2), v[1] <- u[0] - u_hat[1]
+    # (outputs 1, 3), w <- s (output 4)
     expected = np.zeros((3, 5))
     expected[0, 0] = expected[1, 1] = expected[2, 4] = 1.0
+    expected[0, 2] = expected[1, 3] = -1.0
+    np.testing.assert_array_equal(sys.connect_map, expected)
+    # a slice: v[0] <- u_hat[1]; python-control counts the same one signal
+    rows = checked_connections([src, dst], [["dst.v[0:1]", "src.u_hat[1:2]"]])
+    sys = ct.interconnect([src, dst], connections=rows, inplist=[], outlist=[],
+                          check_unused=False)
+    expected = np.zeros((3, 5))
+    expected[0, 3] = 1.0
     np.testing.assert_array_equal(sys.connect_map, expected)
 
 
@@ -197,6 +209,8 @@ def test_missing_signals_and_size_mismatches_name_block_and_signal():
         checked_connections([src, dst], [["dst.v", "src.u", "src.y"]])
     with pytest.raises(ValueError, match=r"'nope\.v' must be 'block\.signal' with a block among"):
         checked_connections([src, dst], [["nope.v", "src.u"]])
+    with pytest.raises(TypeError, match=r"'block\.signal' strings, got \(1, 0\)"):
+        checked_connections([src, dst], [["dst.v", (1, 0)]])
     # closed_loop reports them too: a user plant without disturbance inputs
     bare = ct.nlsys(lambda t, x, u, p: np.zeros(8), lambda t, x, u, p: x, states=8,
                     inputs=["u[0]", "u[1]"], name="bare",

@@ -59,16 +59,17 @@ def _labels_by_base(sys: ct.InputOutputSystem, which: str) -> dict[str, list[str
 def signal_labels(sys: ct.InputOutputSystem, name: str, which: str) -> list[str]:
     """The labels ``"block.name"`` stands for in python-control's connections.
 
-    As :func:`control.interconnect` expands a signal name: the label
-    ``name`` itself if the block has it, else every ``name[i]`` in label
-    order (a base name).
+    As :func:`control.interconnect` expands a signal name: a slice
+    ``"u[i:j]"`` stands for the labels ``u[k]``, ``i <= k < j``; otherwise
+    the label ``name`` itself if the block has it, else every ``name[k]``
+    (a base name).  Labels come in the block's order.
 
     Parameters
     ----------
     sys : control.InputOutputSystem
         The block.
     name : str
-        A label (``"u[0]"``) or a base name (``"u"``).
+        A label (``"u[0]"``), a base name (``"u"``) or a slice (``"u[0:2]"``).
     which : {"inputs", "outputs"}
         Whether ``name`` is one of the block's inputs or outputs.
 
@@ -78,10 +79,22 @@ def signal_labels(sys: ct.InputOutputSystem, name: str, which: str) -> list[str]
         The matching labels (empty if there are none).
     """
     labels = list(sys.input_labels if which == "inputs" else sys.output_labels)
+    sliced = re.fullmatch(r"(\w+)\[(\d*):(\d*)\]", name)
+    if sliced:
+        base, start, stop = sliced.groups()
+        low, high = int(start or 0), int(stop) if stop else None
+        indices = [(lab, _index(lab, base)) for lab in labels]
+        return [lab for lab, k in indices
+                if k is not None and k >= low and (high is None or k < high)]
     if name in labels:
         return [name]
-    indexed = re.compile(re.escape(name) + r"\[\d+\]$")
-    return [lab for lab in labels if indexed.match(lab)]
+    return [lab for lab in labels if _index(lab, name) is not None]
+
+
+def _index(label: str, base: str) -> int | None:
+    """``k`` for a label ``base[k]``, else None."""
+    m = re.fullmatch(re.escape(base) + r"\[(\d+)\]", label)
+    return int(m.group(1)) if m else None
 
 
 def checked_connections(
@@ -90,8 +103,9 @@ def checked_connections(
     """Connections in python-control's syntax, checked against the blocks' signals.
 
     Each row is ``["dst.sig", "src1.sig", "src2.sig", ...]``: the input
-    signal (a label or a base name, such as ``"plant.u"`` for ``u[0]``,
-    ``u[1]``, ...) is the sum of the listed outputs, as
+    signal (a label, a base name such as ``"plant.u"`` for ``u[0]``,
+    ``u[1]``, ..., or a slice, see :func:`signal_labels`) is the sum of the
+    listed outputs (``"-src.sig"`` subtracts one), as
     :func:`control.interconnect` reads it.  python-control's own errors name
     neither the role of a missing signal nor the sizes that disagree; these
     do.
@@ -115,11 +129,16 @@ def checked_connections(
         signal a block does not have (the message lists the block's
         signals), or a source whose number of signals differs from the
         input's.
+    TypeError
+        For a specification that is not a string.
     """
     by_name = {b.name: b for b in blocks}
 
     def parse(spec: str) -> tuple[ct.InputOutputSystem, str]:
-        block, _, sig = spec.partition(".")
+        if not isinstance(spec, str):
+            raise TypeError(f"connections must hold 'block.signal' strings, got {spec!r}")
+        # "-block.signal" is python-control's source with gain -1
+        block, _, sig = spec.removeprefix("-").partition(".")
         if block not in by_name or not sig:
             raise ValueError(
                 f"connection {spec!r} must be 'block.signal' with a block among {sorted(by_name)}"
