@@ -28,6 +28,7 @@ __all__ = [
     "PerformanceWarning",
     "SimulationError",
     "SolverSettings",
+    "kinks_per_second",
     "signal",
     "simulate",
 ]
