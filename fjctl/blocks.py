@@ -172,6 +172,17 @@ def kernel_digest(kernel: Any) -> str | None:
     content of every source file its compiled code depends on (see
     :func:`fjctl._cache.kernel_dependencies`), the numba, numpy and Python
     versions and numba's optimisation level.
+
+    Parameters
+    ----------
+    kernel : numba dispatcher
+        A kernel from :func:`compiled` or :func:`compiled_pair`.
+
+    Returns
+    -------
+    str or None
+        The hex digest (the name of the kernel's cache file); None for a
+        function this module did not compile.
     """
     return _DIGEST_OF.get(id(kernel))
 
@@ -183,6 +194,17 @@ def kernels_from_evaluate(evaluate: Callable[..., Any]) -> tuple[Any, Any, Any]:
     numba-jitable.  Compiled with :func:`compiled_pair`, ``update`` and
     ``output`` call the one compiled ``evaluate`` instead of compiling the
     control law again each; a fused diagram calls ``evaluate`` itself.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(t, x, u, theta) -> (dx/dt, y)``.
+
+    Returns
+    -------
+    update, output, evaluate : callable
+        ``update`` returns ``evaluate(...)[0]``, ``output`` returns
+        ``evaluate(...)[1]``.
     """
 
     def update(t, x, u, theta):

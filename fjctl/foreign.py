@@ -149,6 +149,24 @@ def python_caller(sys: ct.NonlinearIOSystem, which: Literal["rhs", "out"]) -> An
     Called from compiled code (numba's object mode) once per evaluation, so
     a wrong-length result raises here, naming the block, instead of being
     read past its end.
+
+    Parameters
+    ----------
+    sys : control.NonlinearIOSystem
+        The block; its parameters are those of its last ``_update_params``.
+    which : {"rhs", "out"}
+        The state derivative or the outputs.
+
+    Returns
+    -------
+    callable
+        ``f(t, x, u)`` returning a float64 vector of ``sys.nstates`` or
+        ``sys.noutputs`` entries.
+
+    Raises
+    ------
+    ValueError
+        From ``f``, when the block returns the wrong number of entries.
     """
     size = sys.nstates if which == "rhs" else sys.noutputs
     what = "state derivative" if which == "rhs" else "output"

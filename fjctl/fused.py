@@ -119,8 +119,7 @@ def _generate_source(
     in_owner = [(b, k) for b, blk in enumerate(blocks) for k in range(len(blk.inputs))]
 
     def borrowed(base: str, start: int, shape: tuple[int, ...]) -> str:
-        size = int(np.prod(shape))
-        return f"carray(_data_pointer({base}[{start}:{start + size}]), {shape!r})"
+        return f"_borrow({base}, {start}, {shape!r})"
 
     n_params = sum(value.size for blk in blocks for value in blk.params.values())
 
@@ -146,7 +145,7 @@ def _generate_source(
     # Parameters arrive as one flat vector (one array to unbox per call
     # instead of one per parameter); each block's tuple is rebuilt from
     # views.  The views of TH, x and of the block inputs' buffer are
-    # borrowed arrays (carray, no reference count) rather than slices: every
+    # borrowed arrays (_borrow, no reference count) rather than slices: every
     # slice holds a counted reference to its base, and every array a kernel
     # passes on is counted again at each call, with an atomic operation each
     # time.
@@ -243,13 +242,13 @@ def _generate_source(
 
 
 #: The intrinsic through which generated code takes borrowed views.
-_BORROWING = "_data_pointer"
+_BORROWING = "_borrow"
 
 
 def _check_borrowing_invariant(source: str) -> None:
     """Raise if generated source could let a borrowed view outlive its memory.
 
-    Every ``_data_pointer(base[...])`` must take the pointer of an argument
+    Every ``_borrow(base, ...)`` must take a view of an argument
     of the enclosing function that the function never rebinds, and no
     function may return a name bound to a borrowed view or to anything
     computed in the function other than fresh arrays.  See the comment in
@@ -330,27 +329,57 @@ def _allocates(node: ast.expr, generated: set[str]) -> bool:
 
 
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "7"
+_FUSED_FORMAT = "8"
 
 
 @functools.cache
-def _data_pointer_intrinsic() -> Any:
-    """``_data_pointer(a)``: the data pointer of a numba array, for :func:`numba.carray`.
+def _borrow_intrinsic() -> Any:
+    """``_borrow(base, offset, shape)``: a C-ordered view of ``base[offset:]`` that owns nothing.
 
-    numba offers ``a.ctypes.data`` only as an integer, which ``carray`` does
-    not take.
+    The view a :func:`numba.carray` of the data pointer would give, built
+    directly (one intrinsic per view instead of a slice, a pointer and
+    carray's overload, which made the wiring of a diagram slow to compile).
+    It holds no reference to ``base`` (see the invariant in
+    :func:`_generate_source`).  ``offset`` and the entries of ``shape`` are
+    integer literals of the generated code.
     """
-    from numba.core import types
+    from numba.core import cgutils, types
     from numba.extending import intrinsic
+    from numba.np.arrayobj import make_array, populate_array
 
     @intrinsic
-    def _data_pointer(typingctx: Any, arr: Any) -> Any:
+    def _borrow(typingctx: Any, base: Any, offset: Any, shape: Any) -> Any:
+        ndim = len(shape) if isinstance(shape, types.BaseTuple) else 1
+        result = types.Array(base.dtype, ndim, "C")
+
         def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-            return context.make_array(arr)(context, builder, value=args[0]).data
+            base_value, offset_value, shape_value = args
+            source = make_array(signature.args[0])(context, builder, value=base_value)
+            data = builder.gep(source.data, [context.cast(builder, offset_value,
+                                                          signature.args[1], types.intp)])
+            shape_type = signature.args[2]
+            if isinstance(shape_type, types.BaseTuple):
+                values = cgutils.unpack_tuple(builder, shape_value)
+                members: Any = shape_type
+                dims = [context.cast(builder, v, t, types.intp)
+                        for v, t in zip(values, members, strict=True)]
+            else:
+                dims = [context.cast(builder, shape_value, shape_type, types.intp)]
+            itemsize = cgutils.intp_t(context.get_abi_sizeof(
+                context.get_data_type(signature.return_type.dtype)))
+            strides, step = [], itemsize
+            for dim in reversed(dims):
+                strides.append(step)
+                step = builder.mul(step, dim)
+            strides.reverse()
+            view = make_array(signature.return_type)(context, builder)
+            populate_array(view, data=data, shape=dims, strides=strides, itemsize=itemsize,
+                           meminfo=None)
+            return view._getvalue()
 
-        return types.CPointer(arr.dtype)(arr), codegen
+        return result(base, offset, shape), codegen
 
-    return _data_pointer
+    return _borrow
 
 
 def _optimisation_level() -> int:
@@ -595,9 +624,7 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         self.source = _generate_source(diagram, self.blocks, one_pass, in_python)
         import numba
 
-        globals_: dict[str, Any] = {
-            "np": np, "carray": numba.carray, "_data_pointer": _data_pointer_intrinsic(),
-        }
+        globals_: dict[str, Any] = {"np": np, "_borrow": _borrow_intrinsic()}
         if any(in_python):
             globals_["objmode"] = numba.objmode
         for b, ((upd, out), ev) in enumerate(zip(kernels, evaluators, strict=True)):

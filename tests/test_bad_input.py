@@ -614,12 +614,14 @@ def test_compiled_kernels_check_lengths_and_fusion_keeps_the_raw_ones():
         ((np.zeros(1), u, theta), "x must have length 2, got length 1"),
         ((np.zeros(50), u, theta), "x must have length 2, got length 50"),
         ((x, np.zeros(0), theta), "u must have length 1, got length 0"),
-        ((x, u, (np.zeros(1),)), r"theta\[0\] \(parameter tiny\.w\) axis 0 must have length 2"),
     ]
     for args, match in cases:
         with pytest.raises(KernelArgumentError, match=match) as info:
             block.update(0.0, *args)
         assert isinstance(info.value, ValueError)
+    with pytest.raises(ValueError, match=r"theta\[0\] \(parameter tiny\.w\) must have shape "
+                                         r"\(2,\), got \(1,\)"):
+        block.update(0.0, x, u, (np.zeros(1),))
     with pytest.raises(KernelArgumentError, match="block 'tiny' output: x must have length 2"):
         block.output(0.0, np.zeros(3), u, theta)
     # Fusion receives the unchecked dispatchers given to the block.

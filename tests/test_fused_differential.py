@@ -123,21 +123,21 @@ def test_malloc_perturbation_is_on_for_the_suite():
 _LOCAL_BUFFER = """
 def fused_eval(t, x, U, TH):
     ubuf = np.zeros(4)
-    u0 = carray(_data_pointer(ubuf[0:2]), (2,))
+    u0 = _borrow(ubuf, 0, (2,))
     y0 = out0(t, x, u0, TH)
     return np.zeros(0), y0
 """
 
 _RETURNS_A_VIEW = """
-def fused_core(t, x, U, TH, ubuf):
-    u0 = carray(_data_pointer(ubuf[0:2]), (2,))
+def fused_eval(t, x, U, TH):
+    u0 = _borrow(TH, 0, (2,))
     return np.zeros(0), u0
 """
 
 _REBINDS_ITS_ARGUMENT = """
-def fused_core(t, x, U, TH, ubuf):
-    ubuf = np.zeros(2)
-    u0 = carray(_data_pointer(ubuf[0:2]), (2,))
+def fused_eval(t, x, U, TH):
+    TH = np.zeros(2)
+    u0 = _borrow(TH, 0, (2,))
     return np.zeros(0), np.zeros(1)
 """
 
@@ -166,7 +166,7 @@ def test_generated_sources_take_views_only_of_arguments():
     bases = {
         ast.unparse(node.args[0]).split("[", 1)[0]
         for node in ast.walk(tree)
-        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_data_pointer"
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_borrow"
     }
     # the block inputs live in the scratch tail of TH, an argument
     assert bases == {"TH", "x"}
