@@ -693,6 +693,11 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
             thetas.append(blk.pack(local))
         self._thetas = _flatten(thetas, self._scratch)
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Rebuilt by fusing its (picklable) diagram again: the compiled code
+        # comes from the on-disk cache or is compiled where it is unpickled.
+        return (_refused, (self.diagram, self.name, dict(self.params)))
+
     def fusion_report(self) -> dict[str, Any]:
         """What runs compiled and what runs in Python (recorded by :func:`fjctl.simulate`).
 
@@ -945,6 +950,15 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
                 noise = rng.standard_normal((2, x.size))
                 nonzero |= dense_jacobian(x * (1 + 0.1 * noise[0]) + 1e-3 * size * noise[1]) != 0
         return sparsity_pattern(nonzero)
+
+
+def _refused(
+    diagram: ct.InterconnectedSystem, name: str, params: dict[str, Any]
+) -> FusedSystem:
+    """A pickled :class:`FusedSystem` rebuilt: the diagram fused again, its parameters restored."""
+    fused = FusedSystem(diagram, name=name)
+    fused.params = params
+    return fused
 
 
 def _never_called(t: float, x: Any, u: Any, theta: Any) -> np.ndarray:

@@ -242,3 +242,20 @@ def test_interconnect_copies_a_block_listed_twice():
     with pytest.warns(UserWarning, match=r"created copy: arm\$copy"):
         diagram = ct.interconnect([arm, arm], inputs=[], outputs=[], check_unused=False)
     assert diagram.nstates == 16
+
+
+def test_a_fused_system_pickles_by_fusing_its_diagram_again():
+    from fjctl.fused import FusedSystem, fuse
+
+    robot = fjctl.models.paper_two_link()
+    fused = fuse(fjctl.closed_loop(robot, spc_ffc_controller(robot)), name="fused_spc")
+    fused.params = {**fused.params, "plant.scale": np.array([1.1, 1.1, 1.1])}
+    again = pickle.loads(pickle.dumps(fused))
+    assert isinstance(again, FusedSystem) and again.name == "fused_spc"
+    assert again.params.keys() == fused.params.keys()
+    np.testing.assert_array_equal(again.params["plant.scale"], [1.1, 1.1, 1.1])
+    x0 = fjctl.closed_loop_x0(fused.diagram)
+    fused._update_params({})
+    again._update_params({})
+    no_inputs = np.zeros(0)
+    np.testing.assert_array_equal(again._rhs(0.3, x0, no_inputs), fused._rhs(0.3, x0, no_inputs))

@@ -323,7 +323,8 @@ API_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
       "fjctl.smc", "fjctl.gains", "fjctl.ekf", "fjctl.baselines", "fjctl.signals",
       "fjctl.blocks", "fjctl.contract")),
     ("Diagrams, simulation and measures",
-     ("fjctl.closedloop", "fjctl.fused", "fjctl.integrators", "fjctl.metrics")),
+     ("fjctl.closedloop", "fjctl.fused", "fjctl.foreign", "fjctl.integrators",
+      "fjctl.metrics")),
     ("Reproduction and command line", ("fjctl.experiments", "fjctl.cli")),
 )
 

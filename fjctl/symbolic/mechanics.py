@@ -32,6 +32,7 @@ __all__ = [
     "gravity_from_potential",
     "planar_arm_symbolic",
     "potential_from_gravity",
+    "sympy_matrix",
 ]
 
 
@@ -77,13 +78,31 @@ def _sympy_entry(value: Any, name: str) -> sp.Expr:
     )
 
 
-def _sympy_matrix(value: Any, name: str) -> sp.Matrix:
+def sympy_matrix(value: Any, name: str) -> sp.Matrix:
     """A SymPy matrix from SymPy objects and numbers only (no text is parsed).
 
     Accepts a SymPy matrix, a SymPy expression or number (a 1 x 1 matrix),
     or a (nested) list, tuple or numpy array of them, at most two levels
-    deep.  Every entry goes through :func:`_sympy_entry` before SymPy sees
-    it, so ``sympy.Matrix`` only ever receives SymPy objects.
+    deep.  Every entry is checked before SymPy sees it, so ``sympy.Matrix``
+    only ever receives SymPy objects.
+
+    Parameters
+    ----------
+    value : sympy.MatrixBase, sympy.Expr, number, or nested sequence of them
+        The matrix entries; strings are refused.
+    name : str
+        Name of the argument in error messages.
+
+    Returns
+    -------
+    sympy.Matrix
+
+    Raises
+    ------
+    TypeError
+        For text or an entry that is neither a SymPy object nor a number.
+    ValueError
+        For more than two levels of nesting or ragged rows.
     """
     if isinstance(value, sp.MatrixBase):
         rows = [[value[i, j] for j in range(value.cols)] for i in range(value.rows)]
@@ -214,7 +233,7 @@ def christoffel_coriolis(
     sympy.Matrix, shape (n, n)
     """
     q, dq = _symbol_tuple(q, "q"), _symbol_tuple(dq, "dq")
-    M = _sympy_matrix(M, "M")
+    M = sympy_matrix(M, "M")
     n = len(q)
     if M.shape != (n, n) or len(dq) != n:
         raise ValueError(f"M must be {n} x {n} and dq of length {n} for {n} coordinates q")
@@ -272,7 +291,7 @@ def potential_from_gravity(G: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.Expr | No
         is not symmetric) or SymPy cannot integrate it in closed form.
     """
     q = _symbol_tuple(q, "q")
-    G = _sympy_matrix(G, "G")
+    G = sympy_matrix(G, "G")
     n = len(q)
     if G.shape not in ((n, 1), (1, n)):
         raise ValueError(f"G must have length {n}, got shape {G.shape}")
@@ -442,8 +461,8 @@ def custom_arm(
                 raise TypeError(f"defaults keys must be parameter names (str), got {key!r}")
             if isinstance(val, (bool, np.bool_)) or not isinstance(val, numbers.Real):
                 raise TypeError(f"defaults[{key!r}] must be a real number, got {val!r}")
-    Mm = _sympy_matrix(M, "M")
-    G_raw = _sympy_matrix(G, "G")
+    Mm = sympy_matrix(M, "M")
+    G_raw = sympy_matrix(G, "G")
     Gm = G_raw.reshape(n, 1) if G_raw.shape in ((n, 1), (1, n)) else None
     if Mm.shape != (n, n):
         raise ValueError(f"M must have shape ({n}, {n}), got {Mm.shape}")
@@ -458,7 +477,7 @@ def custom_arm(
     if C is None:
         Cm = christoffel_coriolis(Mm, qc, dqc)
     else:
-        Cm = _sympy_matrix(C, "C")
+        Cm = sympy_matrix(C, "C")
         if Cm.shape != (n, n):
             raise ValueError(f"C must have shape ({n}, {n}), got {Cm.shape}")
         Cm = Cm.subs(rename, simultaneous=True)

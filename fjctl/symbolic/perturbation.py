@@ -16,7 +16,7 @@ from __future__ import annotations
 import sympy as sp
 
 from .flexible import FlexibleJointModel
-from .mechanics import _sympy_matrix
+from .mechanics import sympy_matrix
 
 __all__ = [
     "elastic_rhs",
@@ -33,7 +33,7 @@ def _check_model(model: object) -> None:
 
 def _column(value: object, n: int, name: str) -> sp.Matrix:
     """A user vector as an ``(n, 1)`` SymPy column, never parsing text."""
-    col = _sympy_matrix(value, name)
+    col = sympy_matrix(value, name)
     if col.shape not in ((n, 1), (1, n)):
         raise ValueError(f"{name} must have length {n}, got shape {col.shape}")
     return col.reshape(n, 1)
