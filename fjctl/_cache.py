@@ -255,6 +255,23 @@ def kernel_dependencies(functions: Iterable[Any]) -> tuple[list[Path], list[str]
                     stack.append(value)
         else:
             text = _constant(obj)
-            if text is not None:
-                constants.append(text)
+            constants.append(text if text is not None else _description(obj))
     return sorted(files), constants
+
+
+def _description(obj: Any) -> str:
+    """Text of another object a kernel's code reaches (a dict, a dataclass, a numba type).
+
+    Its ``repr`` when that is deterministic (no memory address in it), else
+    its type: an object numba compiles in as a constant changes the key
+    whenever its ``repr`` does.
+    """
+    kind = f"{type(obj).__module__}.{type(obj).__qualname__}"
+    if isinstance(obj, (set, frozenset)):
+        # sorted: a set's order depends on the process's string hashing seed
+        return f"{kind}: {sorted(map(repr, obj))}"
+    try:
+        text = repr(obj)
+    except Exception:  # noqa: BLE001 - a broken __repr__ must not break compilation
+        return kind
+    return kind if " at 0x" in text else f"{kind}: {text}"

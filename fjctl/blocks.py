@@ -254,12 +254,13 @@ def _compile_kernel(fn: Callable[..., Any], cacheable: bool) -> Any:
             f"_evaluate(t, x, u, theta)[{part_of[1]}]")
     else:
         key = _content_digest(fn)
-        impl = fn if isinstance(fn, Dispatcher) else register_jitable(fn)
-        what, body = "_impl (the kernel's implementation)", "_impl(t, x, u, theta)"
+        impl, what, body = fn, "_impl (the kernel's implementation)", "_impl(t, x, u, theta)"
     memo_key = f"{key}:{int(cacheable)}"
     kernel = _BY_DIGEST.get(memo_key)
     if kernel is not None:
         return kernel
+    if part_of is None and not isinstance(fn, Dispatcher):
+        impl = register_jitable(fn)
     source = _KERNEL_SOURCE.format(what=what, body=body)
     namespace: dict[str, Any] | None = None
     # Unoptimised code keeps run-time addresses ("dynamic globals"), which
