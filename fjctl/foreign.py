@@ -26,6 +26,7 @@ import control as ct
 import numpy as np
 
 from .blocks import KernelBlock, compiled_pair
+from .contract import jitable
 
 __all__ = ["BlockKind", "classify", "linear_block", "python_caller"]
 
@@ -73,32 +74,28 @@ def classify(sys: Any) -> BlockKind:
     return "python"
 
 
-def linear_update(t, x, u, theta):
-    """``A x + B u`` with ``theta = (A, B, C, D)`` (loops: cheap for small blocks)."""
-    A, B = theta[0], theta[1]
-    out = np.zeros(A.shape[0])
-    for r in range(A.shape[0]):
+@jitable
+def _affine(P, a, Q, b):
+    """``P a + Q b`` as loops (cheap for small blocks, quick to compile)."""
+    out = np.zeros(P.shape[0])
+    for r in range(P.shape[0]):
         acc = 0.0
-        for c in range(A.shape[1]):
-            acc += A[r, c] * x[c]
-        for c in range(B.shape[1]):
-            acc += B[r, c] * u[c]
+        for c in range(P.shape[1]):
+            acc += P[r, c] * a[c]
+        for c in range(Q.shape[1]):
+            acc += Q[r, c] * b[c]
         out[r] = acc
     return out
+
+
+def linear_update(t, x, u, theta):
+    """``dx/dt = A x + B u`` with ``theta = (A, B, C, D)``."""
+    return _affine(theta[0], x, theta[1], u)
 
 
 def linear_output(t, x, u, theta):
-    """``C x + D u`` with ``theta = (A, B, C, D)``."""
-    C, D = theta[2], theta[3]
-    out = np.zeros(C.shape[0])
-    for r in range(C.shape[0]):
-        acc = 0.0
-        for c in range(C.shape[1]):
-            acc += C[r, c] * x[c]
-        for c in range(D.shape[1]):
-            acc += D[r, c] * u[c]
-        out[r] = acc
-    return out
+    """``y = C x + D u`` with ``theta = (A, B, C, D)``."""
+    return _affine(theta[2], x, theta[3], u)
 
 
 def _linear_kernels() -> tuple[Any, Any]:
