@@ -38,6 +38,7 @@ __all__ = [
     "COVARIANCE_READINGS",
     "ControllerSpec",
     "EKF_VARIANTS",
+    "ekf_comparison_loop",
     "ekf_comparison_run",
     "ekf_covariances",
     "tracking_loop",
@@ -303,6 +304,55 @@ def tracking_run(
                               settings=settings, progress=progress, fused=fused))
 
 
+def ekf_comparison_loop(
+    cfg: Section7Config,
+    robot: FlexibleJointRobot,
+    *,
+    plant_scale: float | None = None,
+    variants: Sequence[tuple[str, str, str, str]] = EKF_VARIANTS,
+    reading: str = "printed",
+) -> tuple[ct.InterconnectedSystem, np.ndarray, dict[str, Any]]:
+    """The diagram of an EKF comparison run (:func:`ekf_comparison_run`), before it is simulated.
+
+    Parameters
+    ----------
+    cfg : Section7Config
+        Settings.
+    robot : FlexibleJointRobot
+        The nominal robot.
+    plant_scale : float, optional
+        Factor on the plant's ``M, C, G``; default ``cfg.uncertainty``.
+    variants : sequence
+        ``(name, state, jacobian, label)`` of the EKFs.
+    reading : {"printed", "per_sample"}
+        Covariances of the EKFs (:func:`ekf_covariances`).
+
+    Returns
+    -------
+    loop : control.InterconnectedSystem
+        SMC+RBF on (75) with full-state feedback, the EKFs observing.
+    x0 : ndarray
+        Its initial state (arm at rest).
+    covariances : dict
+        The covariance record of :func:`ekf_covariances`.
+    """
+    scale = cfg.uncertainty if plant_scale is None else float(plant_scale)
+    n = robot.n
+    trajectory: Trajectory = paper_trajectory_75()
+    controller = ControllerSpec("smc", rbf=True).build(robot)
+    Q, R, cov = ekf_covariances(cfg, n, reading)
+    estimators = [
+        ekf(robot, st, jac, Q=Q, R=R, name=name)  # type: ignore[arg-type]
+        for name, st, jac, _ in variants
+    ]
+    loop = twin_ekf_loop(controller, robot.perturbed(scale, scale, scale), trajectory, estimators,
+                         _noise(cfg, n, cfg.ekf_horizon))
+    zeros = np.zeros(n)
+    x0 = loop_x0(loop, controller, trajectory,
+                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    return loop, x0, cov
+
+
 def ekf_comparison_run(
     cache: RunCache,
     cfg: Section7Config,
@@ -353,19 +403,8 @@ def ekf_comparison_run(
     cached = cache.get(key)
     if cached is not None:
         return cached
-    n = robot.n
-    trajectory: Trajectory = paper_trajectory_75()
-    controller = ControllerSpec("smc", rbf=True).build(robot)
-    Q, R, cov = ekf_covariances(cfg, n, reading)
-    estimators = [
-        ekf(robot, st, jac, Q=Q, R=R, name=name)  # type: ignore[arg-type]
-        for name, st, jac, _ in variants
-    ]
-    loop = twin_ekf_loop(controller, robot.perturbed(scale, scale, scale), trajectory, estimators,
-                         _noise(cfg, n, cfg.ekf_horizon))
-    zeros = np.zeros(n)
-    x0 = loop_x0(loop, controller, trajectory,
-                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    loop, x0, cov = ekf_comparison_loop(cfg, robot, plant_scale=plant_scale, variants=variants,
+                                        reading=reading)
     settings = _common_settings(cfg, "(75)", scale)
     settings["controller"] = ControllerSpec("smc", rbf=True).record(robot)
     settings["controller"]["feedback"] = "full state (the EKFs only observe)"
