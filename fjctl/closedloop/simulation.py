@@ -442,8 +442,8 @@ def simulate(
     if use_fused:
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
         # The compiled wiring must reproduce the interpreted diagram: one
-        # evaluation of each at the initial state (a few milliseconds)
-        # before the integration trusts the fused one.
+        # evaluation of each at the initial state, cheap beside a
+        # simulation, before the integration trusts the fused one.
         target.verify(float(t_eval[0]), x_init, params)
         fusion = target.fusion_report()
         if fusion["python"]:
