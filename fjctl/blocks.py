@@ -228,15 +228,15 @@ def _content_digest(fn: Any) -> str:
     return digest(parts)
 
 
-def _compile_kernel(fn: Callable[..., Any], cacheable: bool) -> Any:
-    """``fn(t, x, u, theta)`` compiled once per content digest, cached on disk if ``cacheable``.
+def _compile_kernel(fn: Callable[..., Any]) -> Any:
+    """``fn(t, x, u, theta)`` compiled once per content digest, and cached on disk.
 
     The kernel is compiled as the function ``kernel`` of a small generated
     module in ``<cache_dir>/kernels/`` named by the digest, so numba caches
     its machine code (numba caches only functions defined in files, and its
     index checks only the time stamp of that file: the digest in the name
     is what notices a change of any source the kernel calls into).  Without
-    a usable cache (``cacheable`` false, ``NUMBA_OPT=0``, an unwritable
+    a usable cache (``NUMBA_OPT=0``, an unwritable
     directory) it is compiled for this process only.
     """
     import numba
@@ -248,15 +248,14 @@ def _compile_kernel(fn: Callable[..., Any], cacheable: bool) -> Any:
     part_of = getattr(fn, "_fjctl_part_of", None)
     if part_of is not None:
         # update or output of a one-pass kernel: a call of the compiled evaluate
-        parent = _compile_kernel(part_of[0], cacheable)
+        parent = _compile_kernel(part_of[0])
         key = digest([_KERNEL_FORMAT, "part", str(part_of[1]), _DIGEST_OF[id(parent)]])
         impl, what, body = parent, "_evaluate (the compiled one-pass kernel)", (
             f"_evaluate(t, x, u, theta)[{part_of[1]}]")
     else:
         key = _content_digest(fn)
         impl, what, body = fn, "_impl (the kernel's implementation)", "_impl(t, x, u, theta)"
-    memo_key = f"{key}:{int(cacheable)}"
-    kernel = _BY_DIGEST.get(memo_key)
+    kernel = _BY_DIGEST.get(key)
     if kernel is not None:
         return kernel
     if part_of is None and not isinstance(fn, Dispatcher):
@@ -265,7 +264,7 @@ def _compile_kernel(fn: Callable[..., Any], cacheable: bool) -> Any:
     namespace: dict[str, Any] | None = None
     # Unoptimised code keeps run-time addresses ("dynamic globals"), which
     # numba refuses to cache (with a warning per function).
-    if cacheable and optimisation_level() > 0:
+    if optimisation_level() > 0:
         name = f"fjctl_kernel_{key[:32]}"
         path = cache_dir() / "kernels" / f"{name}.py"
         if write_once(path, source):
@@ -276,13 +275,13 @@ def _compile_kernel(fn: Callable[..., Any], cacheable: bool) -> Any:
         exec(compile(source, f"<fjctl kernel {key[:12]}>", "exec"), namespace)  # noqa: S102
     namespace["_evaluate" if part_of is not None else "_impl"] = impl
     kernel = numba.njit(cache=disk)(namespace["kernel"])
-    _BY_DIGEST[memo_key] = kernel
+    _BY_DIGEST[key] = kernel
     _DIGEST_OF[id(kernel)] = key
     return kernel
 
 
 def compiled(
-    key: tuple[Any, ...], factory: Callable[[], Callable[..., Any]], *, cacheable: bool = True
+    key: tuple[Any, ...], factory: Callable[[], Callable[..., Any]]
 ) -> Any:
     """A numba-compiled kernel, built once per ``key`` in this process and cached on disk.
 
@@ -300,26 +299,22 @@ def compiled(
     factory : callable
         ``factory()`` returns the Python function ``f(t, x, u, theta)`` to
         compile (jitable); called only on a miss of the memo.
-    cacheable : bool
-        Whether the machine code may be kept on disk.
 
     Returns
     -------
     numba dispatcher
         The compiled function (the same object for the same ``key``).
     """
-    fn = _COMPILED.get((key, cacheable))
+    fn = _COMPILED.get(key)
     if fn is None:
-        fn = _compile_kernel(factory(), cacheable)
-        _COMPILED[(key, cacheable)] = fn
+        fn = _compile_kernel(factory())
+        _COMPILED[key] = fn
     return fn
 
 
 def compiled_pair(
     key: tuple[Any, ...],
     factory: Callable[[], tuple[Callable[..., Any], Callable[..., Any]]],
-    *,
-    cacheable: bool = True,
 ) -> tuple[Any, Any]:
     """``(update, output)`` compiled with numba, built once per ``key`` (see :func:`compiled`).
 
@@ -331,19 +326,17 @@ def compiled_pair(
         ``factory()`` returns the two kernels (closures over compiled robot
         kernels, ``robot.kernels(jit=True)``, for example, or the pair of
         :func:`kernels_from_evaluate`); called only on a miss of the memo.
-    cacheable : bool
-        Whether the machine code may be kept on disk.
 
     Returns
     -------
     update, output : numba dispatcher
         The compiled kernels.
     """
-    pair = _COMPILED.get((key, cacheable))
+    pair = _COMPILED.get(key)
     if pair is None:
         upd, out = factory()
-        pair = (_compile_kernel(upd, cacheable), _compile_kernel(out, cacheable))
-        _COMPILED[(key, cacheable)] = pair
+        pair = (_compile_kernel(upd), _compile_kernel(out))
+        _COMPILED[key] = pair
     return pair
 
 

@@ -108,9 +108,9 @@ def test_a_captured_constant_is_part_of_the_key():
 
         return kernel
 
-    a = compiled(("test-constant", 1.0), lambda: make(1.0), cacheable=False)
-    b = compiled(("test-constant", 2.0), lambda: make(2.0), cacheable=False)
-    again = compiled(("test-constant", "same", 1.0), lambda: make(1.0), cacheable=False)
+    a = compiled(("test-constant", 1.0), lambda: make(1.0))
+    b = compiled(("test-constant", 2.0), lambda: make(2.0))
+    again = compiled(("test-constant", "same", 1.0), lambda: make(1.0))
     assert kernel_digest(a) != kernel_digest(b)
     # the same code and constants under another memo key: the same compiled kernel
     assert again is a
@@ -123,9 +123,9 @@ def test_update_and_output_of_a_one_pass_kernel_call_its_compiled_evaluate():
         return -x, np.concatenate((x, u))
 
     update, output, ev = kernels_from_evaluate(evaluate)
-    upd = compiled(("test-one-pass", "update"), lambda: update, cacheable=False)
-    out = compiled(("test-one-pass", "output"), lambda: output, cacheable=False)
-    whole = compiled(("test-one-pass", "evaluate"), lambda: ev, cacheable=False)
+    upd = compiled(("test-one-pass", "update"), lambda: update)
+    out = compiled(("test-one-pass", "output"), lambda: output)
+    whole = compiled(("test-one-pass", "evaluate"), lambda: ev)
     x, u = np.array([1.0, -2.0]), np.array([0.5])
     np.testing.assert_array_equal(upd(0.0, x, u, ()), -x)
     np.testing.assert_array_equal(out(0.0, x, u, ()), [1.0, -2.0, 0.5])

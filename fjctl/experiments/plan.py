@@ -286,6 +286,6 @@ def numba_opt_level() -> int:
     -------
     int
     """
-    from numba.core import config as numba_config
+    from .._cache import optimisation_level
 
-    return int(getattr(numba_config, "OPT", 3))
+    return optimisation_level()

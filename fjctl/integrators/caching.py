@@ -21,6 +21,9 @@ from typing import Any
 
 import numba
 
+from .._cache import digest as files_digest
+from .._cache import optimisation_level
+
 __all__ = ["PACKAGE_DIR", "disk_cache_enabled", "source_digest", "source_files"]
 
 #: Directory of the integrators package, whose modules make the source stamp.
@@ -44,11 +47,7 @@ def source_digest() -> str:
     """SHA-256 (hex) of the names and contents of :func:`source_files`.
 
     Recomputed when a file's modification time or size changes, so a file
-    edited while the process runs is seen by the next compilation.  Code
-    generated elsewhere that compiles the integrators' functions into itself
-    (a fused system's Jacobian calling
-    :func:`~fjctl.integrators.dense_fd_jacobian`) keys its own cache with
-    this digest.
+    edited while the process runs is seen by the next compilation.
 
     Returns
     -------
@@ -58,13 +57,9 @@ def source_digest() -> str:
     stats = tuple((f.name, *_stat(f)) for f in files)
     digest = _DIGESTS.get(stats)
     if digest is None:
-        h = hashlib.sha256()
-        for f in files:
-            h.update(f.name.encode())
-            h.update(b"\0")
-            h.update(f.read_bytes())
-            h.update(b"\0")
-        digest = _DIGESTS[stats] = h.hexdigest()
+        parts = (part for f in files
+                 for part in (f.name, hashlib.sha256(f.read_bytes()).hexdigest()))
+        digest = _DIGESTS[stats] = files_digest(parts)
     return digest
 
 
@@ -151,4 +146,4 @@ def disk_cache_enabled() -> bool:
     return _ENABLED
 
 
-_ENABLED = int(getattr(numba.config, "OPT", 3)) > 0 and _install()
+_ENABLED = optimisation_level() > 0 and _install()
