@@ -21,9 +21,6 @@ from typing import Any
 
 import numba
 
-from .._cache import digest as files_digest
-from .._cache import optimisation_level
-
 __all__ = ["PACKAGE_DIR", "disk_cache_enabled", "source_digest", "source_files"]
 
 #: Directory of the integrators package, whose modules make the source stamp.
@@ -47,7 +44,8 @@ def source_digest() -> str:
     """SHA-256 (hex) of the names and contents of :func:`source_files`.
 
     Recomputed when a file's modification time or size changes, so a file
-    edited while the process runs is seen by the next compilation.
+    edited while the process runs is seen by the next compilation.  The
+    package imports nothing else of fjctl, so this digest is its own.
 
     Returns
     -------
@@ -57,9 +55,13 @@ def source_digest() -> str:
     stats = tuple((f.name, *_stat(f)) for f in files)
     digest = _DIGESTS.get(stats)
     if digest is None:
-        parts = (part for f in files
-                 for part in (f.name, hashlib.sha256(f.read_bytes()).hexdigest()))
-        digest = _DIGESTS[stats] = files_digest(parts)
+        h = hashlib.sha256()
+        for f in files:
+            h.update(f.name.encode())
+            h.update(b"\0")
+            h.update(f.read_bytes())
+            h.update(b"\0")
+        digest = _DIGESTS[stats] = h.hexdigest()
     return digest
 
 
@@ -146,4 +148,4 @@ def disk_cache_enabled() -> bool:
     return _ENABLED
 
 
-_ENABLED = optimisation_level() > 0 and _install()
+_ENABLED = int(getattr(numba.config, "OPT", 3)) > 0 and _install()
