@@ -431,6 +431,12 @@ class KernelBlock:
     info : dict, optional
         Free-form metadata (the robot, the options the block was built
         with); read by helpers such as :func:`fjctl.smc.initial_state`.
+    dt : float
+        Timebase, python-control's convention: ``0`` (default) for a
+        continuous-time block, whose ``update`` returns ``dx/dt``; a
+        sampling period ``Ts > 0`` for a discrete-time block, whose
+        ``update(t, x, u, theta)`` returns the state at the next sample
+        ``t + Ts`` (see :mod:`fjctl.digital`).
     """
 
     name: str
@@ -450,6 +456,7 @@ class KernelBlock:
     state_bound: np.ndarray | None = None
     validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    dt: float = 0.0
     raw_update: Callable[..., Any] | None = field(default=None, init=False, repr=False)
     raw_output: Callable[..., Any] = field(default=None, init=False, repr=False)  # type: ignore[assignment]
 
@@ -491,6 +498,12 @@ class KernelBlock:
             raise ValueError(
                 f"state_bound of block {self.name!r} must be positive (inf for none), one per state"
             )
+        dt = self.dt
+        if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)) \
+                or not np.isfinite(dt) or dt < 0:
+            raise ValueError(f"dt of block {self.name!r} must be 0 (continuous time) or a "
+                             f"positive sampling period in seconds, got {dt!r}")
+        self.dt = float(dt)
         self._wrap_kernels()
 
     def _wrap_kernels(self) -> None:
@@ -622,6 +635,14 @@ class KernelSystem(NamedLinearization, ct.NonlinearIOSystem):
         if not isinstance(block, KernelBlock):
             raise TypeError(f"block must be a KernelBlock, got {type(block).__name__}")
         self.block = block
+        # A discrete block's kernels step by block.dt, so its system's
+        # timebase is that period; a continuous or static block may be given
+        # python-control's timebase (0, a period, True or None: a reference
+        # sampled by a discrete loop).
+        dt = kwargs.pop("dt", block.dt)
+        if block.dt > 0 and dt != block.dt:
+            raise ValueError(f"block {block.name!r} is discrete with dt = {block.dt}; "
+                             f"its system's dt must be the same, got {dt!r}")
         self._theta = block.pack({})
         update = block.update
 
@@ -642,7 +663,7 @@ class KernelSystem(NamedLinearization, ct.NonlinearIOSystem):
             inputs=list(block.inputs),
             outputs=list(block.outputs),
             name=block.name,
-            dt=kwargs.pop("dt", 0),
+            dt=dt,
             **kwargs,
         )
 
