@@ -431,6 +431,13 @@ class KernelBlock:
     info : dict, optional
         Free-form metadata (the robot, the options the block was built
         with); read by helpers such as :func:`fjctl.smc.initial_state`.
+    direct_inputs : list of str, optional
+        For a feedthrough block whose outputs depend on some of its inputs
+        only, those inputs (a discrete EKF's estimate depends on the
+        measurement of the same sample, not on the torque it predicts
+        with).  Orders a fused diagram's evaluation without reporting an
+        algebraic loop that is not there.  None: every input, if
+        ``feedthrough``.
     dt : float
         Timebase, python-control's convention: ``0`` (default) for a
         continuous-time block, whose ``update`` returns ``dx/dt``; a
@@ -456,6 +463,7 @@ class KernelBlock:
     state_bound: np.ndarray | None = None
     validators: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    direct_inputs: list[str] | None = None
     dt: float = 0.0
     raw_update: Callable[..., Any] | None = field(default=None, init=False, repr=False)
     raw_output: Callable[..., Any] = field(default=None, init=False, repr=False)  # type: ignore[assignment]
@@ -504,6 +512,14 @@ class KernelBlock:
             raise ValueError(f"dt of block {self.name!r} must be 0 (continuous time) or a "
                              f"positive sampling period in seconds, got {dt!r}")
         self.dt = float(dt)
+        if self.direct_inputs is not None:
+            unknown = [x for x in self.direct_inputs if x not in self.inputs]
+            if not self.feedthrough or unknown:
+                raise ValueError(
+                    f"direct_inputs of block {self.name!r} must be inputs of a feedthrough "
+                    f"block; not inputs: {unknown}" if unknown else
+                    f"direct_inputs of block {self.name!r} needs feedthrough=True")
+            self.direct_inputs = list(self.direct_inputs)
         self._wrap_kernels()
 
     def _wrap_kernels(self) -> None:
