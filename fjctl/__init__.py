@@ -6,7 +6,8 @@ Cheng, Liu and Lu, "Chattering-Suppressed Sliding Mode Control for Flexible-Join
 Robot Manipulators" (Actuators, 2022).
 
 The most used names are available at the top level: :func:`closed_loop`,
-:func:`simulate`, :func:`signal`, :func:`fuse`, and the block factories
+:func:`simulate`, :func:`signal`, :func:`fuse`, :func:`interconnect` (python-control's,
+with a check that names blocks of different timebases), and the block factories
 :func:`plant`, :func:`smc_controller`, :func:`ekf`; robots come from
 :mod:`fjctl.models`.
 """
@@ -17,6 +18,7 @@ from .closedloop import (
     SolverSettings,
     closed_loop,
     closed_loop_x0,
+    interconnect,
     signal,
     simulate,
 )
@@ -37,6 +39,7 @@ __all__ = [
     "closed_loop_x0",
     "ekf",
     "fuse",
+    "interconnect",
     "models",
     "plant",
     "signal",

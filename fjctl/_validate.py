@@ -251,3 +251,37 @@ def as_positive_vector(value: Any, n: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)) or np.any(~(arr > 0)):
         raise ValueError(f"{name} must be positive and finite, got {arr}")
     return arr
+
+
+def as_timebase(value: Any, name: str = "dt", *, unspecified: bool = False) -> Any:
+    """A python-control timebase: ``0`` (continuous) or a sampling period ``> 0`` (s).
+
+    Parameters
+    ----------
+    value : float
+        The timebase.
+    name : str
+        Argument name used in error messages.
+    unspecified : bool
+        Also accept python-control's ``True`` (discrete, period unspecified)
+        and ``None`` (either), for static blocks.
+
+    Returns
+    -------
+    float, True or None
+        ``value`` as a float (or the accepted ``True`` / ``None``).
+
+    Raises
+    ------
+    ValueError
+        For a negative, non-finite or non-numeric value.
+    """
+    if unspecified and (value is None or value is True):
+        return value
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ) or not np.isfinite(value) or value < 0:
+        accepted = "0, a positive sampling period, True or None" if unspecified else \
+            "0 (continuous time) or a positive sampling period in seconds"
+        raise ValueError(f"{name} must be {accepted}, got {value!r}")
+    return float(value)

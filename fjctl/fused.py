@@ -65,7 +65,7 @@ def _evaluation_order(
     for b, blk in enumerate(blocks):
         if not blk.feedthrough:
             continue
-        rows = connect[in_off[b] : in_off[b] + len(blk.inputs)]
+        rows = connect[in_off[b] + np.asarray(_direct_rows(blk), dtype=int)]
         for col in np.nonzero(np.any(rows != 0, axis=0))[0]:
             deps[b].add(int(out_owner[col]))
     order: list[int] = []
@@ -82,6 +82,18 @@ def _evaluation_order(
             done.add(b)
         pending = [b for b in pending if b not in done]
     return order
+
+
+def _direct_rows(blk: KernelBlock) -> list[int]:
+    """Indices of the inputs ``blk``'s outputs depend on (all, unless it declares some)."""
+    if blk.direct_inputs is None:
+        return list(range(len(blk.inputs)))
+    return [blk.inputs.index(label) for label in blk.direct_inputs]
+
+
+def _partly_direct(blk: KernelBlock) -> bool:
+    """A feedthrough block whose outputs depend on some of its inputs only."""
+    return blk.feedthrough and len(_direct_rows(blk)) < len(blk.inputs)
 
 
 def _generate_source(
@@ -128,10 +140,10 @@ def _generate_source(
         # at the start of each evaluation), after the n_params parameters
         return f"    u{b} = {borrowed('TH', n_params + in_off[b], (len(blocks[b].inputs),))}"
 
-    def block_inputs(b: int) -> list[str]:
+    def block_inputs(b: int, rows: list[int] | None = None) -> list[str]:
         blk = blocks[b]
         lines = [input_view(b)]
-        for i in range(len(blk.inputs)):
+        for i in range(len(blk.inputs)) if rows is None else rows:
             row = in_off[b] + i
             terms = [
                 f"{float(connect[row, j])!r} * y{out_owner[j][0]}[{out_owner[j][1]}]"
@@ -189,7 +201,12 @@ def _generate_source(
             blk = blocks[b]
             # a block without feedthrough gives its outputs before its inputs
             # are wired (its part of ubuf is still zero then)
-            lines += block_inputs(b) if blk.feedthrough else [input_view(b)]
+            # a block whose outputs depend on some inputs only (a discrete
+            # EKF) gets those first; the rest are wired for its update below
+            if blk.feedthrough:
+                lines += block_inputs(b, _direct_rows(blk) if _partly_direct(blk) else None)
+            else:
+                lines.append(input_view(b))
             if in_python[b]:
                 lines += python_call(f"y{b}", f"pyout{b}", b)
             elif one_pass[b]:
@@ -197,7 +214,7 @@ def _generate_source(
             else:
                 lines.append(f"    y{b} = out{b}(t, x{b}, u{b}, th{b})")
         for b in range(nblk):
-            if not blocks[b].feedthrough:
+            if not blocks[b].feedthrough or _partly_direct(blocks[b]):
                 lines += block_inputs(b)
         return lines
 
@@ -616,8 +633,11 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         # A controller (feedthrough, with states) is evaluated in one pass
         # when it offers a kernel for that: its update and output kernels
         # would repeat the same control-law computation.
+        # (Not a block whose outputs need only some inputs: its update needs
+        # all of them, which are complete only after every block's outputs.)
         evaluators = [
-            blk.evaluate_for_fusion() if (blk.feedthrough and blk.states and not py) else None
+            blk.evaluate_for_fusion()
+            if (blk.feedthrough and blk.states and not py and not _partly_direct(blk)) else None
             for blk, py in zip(self.blocks, in_python, strict=True)
         ]
         one_pass = [ev is not None for ev in evaluators]
@@ -871,6 +891,11 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         """
         from .integrators import compiled_method
 
+        if self.dt:
+            raise ValueError(
+                f"{self.name!r} is a discrete-time system (dt = {self.dt}): it is stepped "
+                "sample by sample (fjctl.simulate), not integrated"
+            )
         if self.ninputs:
             raise ValueError(
                 f"compiled solvers need a system without inputs; {self.name!r} has {self.ninputs}"

@@ -27,7 +27,7 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import as_float, as_float_array, as_name
+from ._validate import as_float, as_float_array, as_name, as_timebase
 from .contract import Contract, Param, block_factory, jitable
 
 __all__ = [
@@ -523,11 +523,7 @@ def reference_system(
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
     as_name(name, "name")
-    if not (dt is None or dt is True or (
-        not isinstance(dt, bool) and isinstance(dt, (int, float, np.integer, np.floating))
-        and np.isfinite(dt) and dt >= 0
-    )):
-        raise ValueError(f"dt must be 0, a positive sampling period, True or None, got {dt!r}")
+    dt = as_timebase(dt, "dt", unspecified=True)
     from .blocks import KernelBlock, KernelSystem, compiled_pair, no_update
 
     n = trajectory.n

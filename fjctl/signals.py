@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_float, as_float_array, as_int, as_name, as_seed
+from ._validate import as_float, as_float_array, as_int, as_name, as_seed, as_timebase
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, no_update
 from .contract import Contract, Param, block_factory
 
@@ -67,6 +67,7 @@ def disturbance_pulse(
     t_off: float = 6.5,
     *,
     name: str = "disturbance",
+    dt: Any = 0,
 ) -> KernelSystem:
     """Rectangular disturbance torques during ``t_on <= t < t_off``.
 
@@ -85,6 +86,11 @@ def disturbance_pulse(
         Window of the pulse (s), ``t_on < t_off``.
     name : str
         System name.
+    dt : float, True or None
+        Timebase of the system (python-control's convention): ``0``
+        (default) for a continuous-time loop, the sampling period ``Ts``
+        for a sampled-data loop (:mod:`fjctl.digital`), which evaluates
+        the signal at its samples.
 
     Returns
     -------
@@ -108,6 +114,7 @@ def disturbance_pulse(
     if not t_on < t_off:
         raise ValueError(f"need t_on < t_off, got t_on={t_on}, t_off={t_off}")
     as_name(name, "name")
+    dt = as_timebase(dt, "dt", unspecified=True)
     key = ("disturbance_pulse",)
     block = KernelBlock(
         name=name,
@@ -123,7 +130,7 @@ def disturbance_pulse(
         validators=DISTURBANCE_CONTRACT.validators(name),
         info={"contract": DISTURBANCE_CONTRACT},
     )
-    return KernelSystem(block)
+    return KernelSystem(block, dt=dt)
 
 
 def _noise_output(t, x, u, theta):
@@ -149,6 +156,7 @@ def measurement_noise(
     seed: int = 0,
     velocity_amplitude: float = 0.0,
     name: str = "noise",
+    dt: Any = 0,
 ) -> KernelSystem:
     """Seeded uniform noise for the motor measurements ``y = [theta, dtheta]``.
 
@@ -176,6 +184,11 @@ def measurement_noise(
     name : str
         System name.
 
+    dt : float, True or None
+        Timebase of the system (python-control's convention): ``0``
+        (default) for a continuous-time loop, the sampling period ``Ts``
+        for a sampled-data loop (:mod:`fjctl.digital`), which evaluates
+        the signal at its samples.
     Returns
     -------
     KernelSystem
@@ -198,6 +211,7 @@ def measurement_noise(
     rate = as_float(rate, "rate", positive=True)
     seed = as_seed(seed)
     as_name(name, "name")
+    dt = as_timebase(dt, "dt", unspecified=True)
     if duration * rate > 1e8:
         # The whole sample sequence is stored: refuse an accidental huge one.
         raise ValueError(
@@ -227,4 +241,4 @@ def measurement_noise(
         info={"seed": seed, "amplitude": amplitude, "kinks_per_second": rate,
               "contract": NOISE_CONTRACT},
     )
-    return KernelSystem(block)
+    return KernelSystem(block, dt=dt)

@@ -16,10 +16,12 @@ from .simulation import (
     simulate,
 )
 from .wiring import (
+    check_timebases,
     checked_connections,
     checked_params,
     closed_loop,
     closed_loop_x0,
+    interconnect,
     signal_labels,
 )
 
@@ -27,10 +29,12 @@ __all__ = [
     "PerformanceWarning",
     "SimulationError",
     "SolverSettings",
+    "check_timebases",
     "checked_connections",
     "checked_params",
     "closed_loop",
     "closed_loop_x0",
+    "interconnect",
     "kinks_per_second",
     "signal",
     "signal_labels",

@@ -22,6 +22,7 @@ import numpy as np
 import scipy.integrate
 
 from .._validate import as_float
+from .sampled import sample_times
 from .wiring import base_name, checked_params, closed_loop_x0
 
 __all__ = [
@@ -301,7 +302,7 @@ def simulate(
     x0: Any = None,
     *,
     params: Mapping[str, Any] | None = None,
-    rate: float = 1000.0,
+    rate: float | None = None,
     solver: SolverSettings | None = None,
     fused: bool | None = None,
     bounds: Mapping[str, float] | Any = None,
@@ -411,7 +412,12 @@ def simulate(
         raise TypeError(f"sys must be a control.InputOutputSystem, got {type(sys).__name__}")
     if fused is not None and not isinstance(fused, (bool, np.bool_)):
         raise TypeError(f"fused must be True, False or None, got {fused!r}")
-    t_eval = _time_points(T, rate)
+    discrete = _sampling_period(sys)
+    if discrete:
+        times, stride = sample_times(T, discrete, rate)
+        t_eval = times[::stride]
+    else:
+        t_eval = _time_points(T, _DEFAULT_RATE if rate is None else rate)
     if sys.ninputs:
         raise ValueError(
             f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
@@ -470,6 +476,9 @@ def simulate(
     from ..integrators import COMPILED_METHODS, IntegrationLimits, IntegrationStopped
 
     limits = IntegrationLimits(state_bound, max_calls, max_wall)
+    if discrete:
+        return _simulate_sampled(sys, target, use_fused, times, stride, x_init, params, limits,
+                                 names, horizon, fusion, discrete)
     solve_kwargs = settings.kwargs()
     # Absolute tolerance per state: Z-type states are K times an angle and
     # covariances are products of state scales (blocks declare the scales).
@@ -547,6 +556,63 @@ def simulate(
     }
     return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall, compiled,
                    record)
+
+
+#: Output sample rate (Hz) of a continuous-time run when ``rate`` is None.
+_DEFAULT_RATE = 1000.0
+
+
+def _sampling_period(sys: ct.InputOutputSystem) -> float:
+    """``sys.dt`` of a discrete-time loop, 0.0 for a continuous one."""
+    dt = sys.dt
+    if dt is None or dt is False or dt == 0:
+        return 0.0
+    if dt is True:
+        raise ValueError(
+            f"{sys.name!r} is discrete-time with an unspecified sampling period (dt=True); "
+            "simulate needs the period: build its blocks with dt=Ts"
+        )
+    return float(dt)
+
+
+def _simulate_sampled(
+    sys: ct.InputOutputSystem, target: ct.InputOutputSystem, use_fused: bool,
+    times: np.ndarray, stride: int, x_init: np.ndarray, params: dict[str, Any], limits: Any,
+    names: list[str], horizon: float, fusion: dict[str, Any], dt: float,
+) -> ct.TimeResponseData:
+    """The discrete-time branch of :func:`simulate` (:mod:`fjctl.closedloop.sampled`)."""
+    import time
+
+    from ..integrators import IntegrationStopped
+    from .sampled import step_fused, step_interpreted
+
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            if use_fused:
+                resp, steps = step_fused(sys, target, times, stride, x_init, params, limits)
+            else:
+                resp, steps = step_interpreted(sys, times, stride, x_init, params, limits)
+    except IntegrationStopped as exc:
+        scales = _state_scales(sys)
+        raise SimulationError(_stopped_message(sys, exc, names, horizon, [], scales)) from exc
+    wall = time.perf_counter() - start
+    _check_finite(sys, resp)
+    resp.plot_inputs = False
+    resp.solver = {
+        "method": "discrete", "dt": dt, "stride": stride, "compiled": bool(use_fused),
+        "fusion": fusion, "max_rhs_calls": limits.max_rhs_calls,
+        "max_wall_time": limits.max_wall_time,
+        "state_bounds": {
+            name: float(b) for name, b in zip(names, limits.bound_vector(sys.nstates), strict=True)
+            if np.isfinite(b)
+        },
+    }
+    resp.rhs_calls = steps
+    resp.jac_calls = 0
+    resp.fused = bool(use_fused)
+    resp.wall_time = wall
+    return resp
 
 
 #: SciPy's solver classes by name (the methods of SolverSettings but "auto").
@@ -736,17 +802,8 @@ def _recording(base: type, solvers: list[Any]) -> type:
     return Recorded
 
 
-def _finish(
-    sys: ct.InputOutputSystem, resp: ct.TimeResponseData, method: str,
-    settings: SolverSettings, calls: int, jac_calls: int, fused: bool, wall: float,
-    compiled: bool = False, record: Mapping[str, Any] | None = None,
-) -> ct.TimeResponseData:
-    """Check a response for non-finite values and attach the run's record.
-
-    ``resp.solver`` holds the settings as used: the effective ``rtol``
-    (SciPy's ``validate_tol`` and the compiled solvers raise it to
-    ``100 eps``) and the entries of ``record`` (budgets, bounds).
-    """
+def _check_finite(sys: ct.InputOutputSystem, resp: ct.TimeResponseData) -> None:
+    """Raise :class:`SimulationError` at the first sample with a non-finite state or output."""
     bad = ~np.all(np.isfinite(resp.states), axis=0) | ~np.all(np.isfinite(resp.outputs), axis=0)
     if np.any(bad):
         k = int(np.argmax(bad))
@@ -758,6 +815,20 @@ def _finish(
         raise SimulationError(
             f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s ({', '.join(rows[:6])})"
         )
+
+
+def _finish(
+    sys: ct.InputOutputSystem, resp: ct.TimeResponseData, method: str,
+    settings: SolverSettings, calls: int, jac_calls: int, fused: bool, wall: float,
+    compiled: bool = False, record: Mapping[str, Any] | None = None,
+) -> ct.TimeResponseData:
+    """Check a response for non-finite values and attach the run's record.
+
+    ``resp.solver`` holds the settings as used: the effective ``rtol``
+    (SciPy's ``validate_tol`` and the compiled solvers raise it to
+    ``100 eps``) and the entries of ``record`` (budgets, bounds).
+    """
+    _check_finite(sys, resp)
     used = settings.kwargs()
     used["rtol"] = max(float(settings.rtol), 100 * float(np.finfo(float).eps))
     # A closed loop has no inputs, and python-control's plot() would ask

@@ -18,6 +18,13 @@ controller's ``u``; the disturbance block drives the plant's ``d_link`` and
 ``d_motor``.  Any block can be replaced by a user's own
 :class:`control.NonlinearIOSystem` with the same signal names.
 :func:`closed_loop_x0` gives the diagram's initial state.
+
+With ``dt=Ts`` the loop is a sampled-data one (:mod:`fjctl.digital`): every
+block is discrete-time with that period, the plant integrates the robot over
+each period with the torque held, and a disturbance acts inside the period
+as the continuous function of time it is.  A loop has one timebase:
+:func:`check_timebases` (also behind :func:`interconnect`) names the blocks
+whose timebases differ, where python-control only says that some do.
 """
 
 from __future__ import annotations
@@ -35,12 +42,91 @@ from ..reference import Trajectory, paper_trajectory_74, reference_system
 from ..robot import FlexibleJointRobot
 
 __all__ = [
+    "check_timebases",
     "checked_connections",
     "checked_params",
     "closed_loop",
     "closed_loop_x0",
+    "interconnect",
     "signal_labels",
 ]
+
+
+def _timebase_text(dt: Any) -> str:
+    if dt is None:
+        return "dt=None (any)"
+    if dt is True:
+        return "dt=True (discrete, period unspecified)"
+    return "dt=0 (continuous)" if dt == 0 else f"dt={dt:g} s"
+
+
+def check_timebases(
+    systems: Sequence[ct.InputOutputSystem], dt: Any = None, *, where: str = "the diagram"
+) -> Any:
+    """The common timebase of ``systems``, or a ValueError naming the blocks that differ.
+
+    python-control cannot interconnect continuous- and discrete-time blocks,
+    nor discrete blocks of different periods ("Systems have incompatible
+    timebases"); this check says which blocks are which.
+
+    Parameters
+    ----------
+    systems : sequence of control.InputOutputSystem
+        The blocks of one diagram.
+    dt : float, True or None, optional
+        The timebase the diagram must have (None: whatever the blocks agree on).
+    where : str
+        What the blocks are, for the message.
+
+    Returns
+    -------
+    float, True or None
+        The common timebase (python-control's convention).
+
+    Raises
+    ------
+    ValueError
+        Listing every block with its timebase, when they are not compatible
+        (with each other, or with ``dt``).
+    """
+    common = dt
+    try:
+        for sys in systems:
+            common = ct.iosys.common_timebase(common, sys.dt)
+    except ValueError:
+        listing = ", ".join(f"{s.name!r} {_timebase_text(s.dt)}" for s in systems)
+        wanted = "" if dt is None else f" ({_timebase_text(dt)} was asked for)"
+        raise ValueError(
+            f"the blocks of {where} have incompatible timebases{wanted}: {listing}. A diagram "
+            "has one timebase: build every block continuous (dt=0) or every block "
+            "sampled with the same dt=Ts (fjctl's factories take dt=Ts)"
+        ) from None
+    return common
+
+
+def interconnect(syslist: Sequence[ct.InputOutputSystem], *args: Any,
+                 **kwargs: Any) -> ct.InterconnectedSystem:
+    """:func:`control.interconnect`, after :func:`check_timebases` of ``syslist``.
+
+    Parameters
+    ----------
+    syslist : sequence of control.InputOutputSystem
+        The blocks.
+    *args, **kwargs
+        Passed to :func:`control.interconnect`.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+
+    Raises
+    ------
+    ValueError
+        Naming the blocks, for incompatible timebases; otherwise whatever
+        :func:`control.interconnect` raises.
+    """
+    check_timebases(list(syslist), kwargs.get("dt"), where=repr(kwargs.get("name", "the diagram")))
+    return ct.interconnect(syslist, *args, **kwargs)
 
 
 def base_name(label: str) -> str:
@@ -180,6 +266,7 @@ def closed_loop(
     disturbance: ct.InputOutputSystem | None = None,
     noise: ct.InputOutputSystem | None = None,
     name: str = "closed_loop",
+    dt: float | None = None,
 ) -> ct.InterconnectedSystem:
     """The closed loop of the paper's Figure 2 as one interconnected system.
 
@@ -207,6 +294,14 @@ def closed_loop(
         measurements (needs an estimator).
     name : str
         Name of the interconnected system.
+    dt : float, optional
+        Timebase of the loop: ``0`` for continuous time, a sampling period
+        ``Ts > 0`` (s) for a sampled-data loop, whose default blocks are the
+        discrete ones of :mod:`fjctl.digital` (``smc_controller(robot,
+        dt=Ts)``, ``plant(robot, dt=Ts, disturbance=disturbance)``: the
+        disturbance then acts inside each period) and whose given blocks
+        must all have ``dt = Ts``.  None (default): the timebase of the
+        given blocks, continuous if none is discrete.
 
     Returns
     -------
@@ -224,7 +319,8 @@ def closed_loop(
         For blocks with duplicate names, a block without the signals of its
         role (a controller without ``u``, a plant without ``q, dq, theta,
         dtheta``, ...), a controller input the loop cannot provide,
-        mismatched signal sizes, or noise without an estimator.
+        mismatched signal sizes, noise without an estimator, or blocks of
+        different timebases (the message names them).
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
@@ -289,19 +385,39 @@ def closed_loop(
                     f"{label} must have outputs {bases[0]}[i] and/or {bases[1]}[i], "
                     f"got {value.output_labels}"
                 )
+    given_systems = [v for v in given.values() if isinstance(v, ct.InputOutputSystem)]
+    if dt is not None:
+        from .._validate import as_timebase
+
+        dt = as_timebase(dt, "dt")
+    # The disturbance of a sampled loop goes into the plant fjctl builds
+    # (evaluated inside each period); a given plant takes it as sampled inputs.
+    embedded = {"disturbance": disturbance} if (
+        disturbance is not None and not isinstance(plant, ct.InputOutputSystem)) else {}
+    timed = [s for s in given_systems if not (s is disturbance and embedded)]
+    loop_dt = check_timebases(timed, dt, where=f"closed_loop {name!r}")
+    loop_dt = 0.0 if loop_dt is None else loop_dt
+    if loop_dt is True:
+        raise ValueError("dt=True (a discrete loop without a period) cannot be simulated; "
+                         "give the sampling period, dt=Ts")
+    sampled = {"dt": loop_dt} if loop_dt else {}
+    if not sampled:
+        embedded = {}
     if controller is None:
         from ..smc import smc_controller
 
-        controller = smc_controller(robot)
+        controller = smc_controller(robot, **sampled)
     if plant is None:
-        plant = make_plant(robot)
+        plant = make_plant(robot, **sampled, **embedded)
     elif isinstance(plant, FlexibleJointRobot):
-        plant = make_plant(plant)
+        plant = make_plant(plant, **sampled, **embedded)
+    if embedded:
+        disturbance = None
     ref_sys: ct.InputOutputSystem
     if reference is None:
-        ref_sys = reference_system(paper_trajectory_74())
+        ref_sys = reference_system(paper_trajectory_74(), **sampled)
     elif isinstance(reference, Trajectory):
-        ref_sys = reference_system(reference)
+        ref_sys = reference_system(reference, **sampled)
     else:
         ref_sys = reference
 

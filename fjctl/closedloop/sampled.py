@@ -1,0 +1,183 @@
+"""Simulation of a discrete-time (sampled-data) loop, sample by sample.
+
+A loop of discrete-time blocks (:mod:`fjctl.digital`) has no differential
+equation to integrate: its state at the next sample is a function of the
+state and time now, ``x[k+1] = F(t_k, x[k])``, and its outputs are
+``y[k] = G(t_k, x[k])`` (python-control's convention for a discrete
+:class:`control.NonlinearIOSystem`; the sampled plant integrates the
+continuous robot inside ``F``).  :func:`fjctl.simulate` steps that map:
+the fused, compiled evaluation of the whole diagram once per sample, or
+python-control's own :func:`control.input_output_response` for an
+interpreted run, which is the reference the fused steps must reproduce.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from .._validate import as_float
+
+__all__ = ["sample_times", "step_fused", "step_interpreted"]
+
+#: Most samples one simulation records.
+_MAX_RECORDED = 20_000_000
+
+
+def sample_times(T: Any, dt: float, rate: Any) -> tuple[np.ndarray, int]:
+    """The sample times of a discrete loop's run and the recording stride.
+
+    Parameters
+    ----------
+    T : float or array_like
+        Final time (s): the samples ``t_k = k dt`` for ``k = 0 ... floor(T /
+        dt)``; or the sample times themselves, evenly spaced by ``dt``.
+    dt : float
+        The loop's sampling period (s).
+    rate : float or None
+        Recording rate (Hz): every ``round(1 / (rate dt))``-th sample is kept,
+        which must be a whole number of samples; None keeps every sample.
+
+    Returns
+    -------
+    times : ndarray
+        Every sample time of the run (recorded or not).
+    stride : int
+        Keep the samples ``0, stride, 2 stride, ...``.
+
+    Raises
+    ------
+    ValueError
+        For a non-positive or non-finite ``T``, times not spaced by ``dt``,
+        fewer than two samples, or a ``rate`` that is not a whole fraction
+        of the sampling rate.
+    """
+    if np.ndim(T) == 0:
+        t_final = as_float(T, "T", finite=False)
+        if not np.isfinite(t_final) or t_final <= 0:
+            raise ValueError(f"T must be a positive final time or an array of times, got {T!r}")
+        # a final time a rounding error short of a sample still reaches it
+        steps = int(np.floor(t_final / dt * (1 + 1e-12) + 1e-9))
+        times = np.arange(steps + 1) * dt
+    else:
+        times = np.asarray(T, dtype=float).reshape(-1)
+        if times.size >= 2 and not np.all(np.isfinite(times)):
+            raise ValueError("T must be finite")
+        if times.size >= 2 and not np.allclose(np.diff(times), dt, rtol=1e-9, atol=0.0):
+            raise ValueError(
+                f"T must be sample times spaced by the loop's dt = {dt} s (a discrete loop "
+                "is evaluated at its samples only)"
+            )
+    if times.size < 2:
+        raise ValueError(f"T must span at least one sampling period dt = {dt} s, got T = {T!r}")
+    if rate is None:
+        stride = 1
+    else:
+        rate_f = as_float(rate, "rate", finite=False)
+        if not (np.isfinite(rate_f) and rate_f > 0):
+            raise ValueError(f"rate must be a positive, finite sample rate (Hz), got {rate!r}")
+        ratio = 1.0 / (rate_f * dt)
+        stride = int(round(ratio))
+        if stride < 1 or abs(ratio - stride) > 1e-9 * ratio:
+            raise ValueError(
+                f"rate must divide the sampling rate 1/dt = {1.0 / dt:.6g} Hz by a whole "
+                f"number (record every k-th sample), got rate = {rate!r}; None records "
+                "every sample"
+            )
+    if (times.size - 1) // stride + 1 > _MAX_RECORDED:
+        raise ValueError(
+            f"the run would record {(times.size - 1) // stride + 1} samples (more than "
+            f"{_MAX_RECORDED}); pass a lower rate"
+        )
+    return times, stride
+
+
+def _response(
+    sys: ct.InputOutputSystem, times: np.ndarray, states: np.ndarray, outputs: np.ndarray,
+    params: dict[str, Any],
+) -> ct.TimeResponseData:
+    return ct.TimeResponseData(
+        times, outputs, states, np.zeros((0, times.size)),
+        output_labels=list(sys.output_labels), state_labels=list(sys.state_labels),
+        input_labels=[], sysname=sys.name, params=params, return_x=True, issiso=False,
+        plot_inputs=False,
+    )
+
+
+def step_fused(
+    sys: ct.InputOutputSystem, fused: Any, times: np.ndarray, stride: int, x0: np.ndarray,
+    params: dict[str, Any], limits: Any,
+) -> tuple[ct.TimeResponseData, int]:
+    """Step a fused discrete loop from ``x0`` over ``times``, recording every ``stride``-th sample.
+
+    One compiled evaluation per sample gives the outputs at ``t_k`` and the
+    state at ``t_{k+1}``; the state is checked against ``limits`` (bounds,
+    finiteness and the wall-time budget: an
+    :class:`fjctl.integrators.IntegrationStopped`) before the next step.
+
+    Returns
+    -------
+    resp : control.TimeResponseData
+        The recorded samples.
+    steps : int
+        Evaluations made.
+    """
+    fused._update_params(params)
+    evaluate, theta = fused._eval_fn, fused._thetas
+    kept = np.arange(0, times.size, stride)
+    states = np.empty((fused.nstates, kept.size))
+    outputs = np.empty((fused.noutputs, kept.size))
+    no_inputs = np.zeros(0)
+    x = np.ascontiguousarray(x0, dtype=float)
+    bound = limits.bound_vector(fused.nstates)
+    start = time.perf_counter()
+    column = 0
+    last = times.size - 1
+    for k in range(times.size):
+        t = float(times[k])
+        x_next, y = evaluate(t, x, no_inputs, theta)
+        if k % stride == 0:
+            states[:, column] = x
+            outputs[:, column] = y
+            column += 1
+        if k == last:
+            break
+        if not np.all(np.abs(x_next) <= bound):
+            limits.check_state(float(times[k + 1]), x_next)
+        if k & 1023 == 1023:
+            limits.check_budgets(t, k + 1, time.perf_counter() - start)
+        x = x_next
+    return _response(sys, times[kept], states, outputs, params), times.size
+
+
+def step_interpreted(
+    sys: ct.InputOutputSystem, times: np.ndarray, stride: int, x0: np.ndarray,
+    params: dict[str, Any], limits: Any,
+) -> tuple[ct.TimeResponseData, int]:
+    """:func:`control.input_output_response` of the discrete diagram, then its checks.
+
+    python-control steps the diagram block by block in Python; the states
+    are checked against ``limits`` afterwards, sample by sample, so a
+    diverging run reports the first sample beyond a bound.
+
+    Returns
+    -------
+    resp : control.TimeResponseData
+        The recorded samples.
+    steps : int
+        Samples stepped.
+    """
+    with np.errstate(all="ignore"):
+        full = ct.input_output_response(sys, times, 0, x0, params=params, return_x=True)
+    states = np.asarray(full.states, dtype=float).reshape(sys.nstates, times.size)
+    outputs = np.asarray(full.outputs, dtype=float).reshape(sys.noutputs, times.size)
+    bound = limits.bound_vector(sys.nstates)
+    outside = ~np.all(np.abs(states) <= bound[:, None], axis=0)
+    if np.any(outside):
+        k = int(np.argmax(outside))
+        limits.check_state(float(times[k]), states[:, k])
+    kept = np.arange(0, times.size, stride)
+    return _response(sys, times[kept], states[:, kept], outputs[:, kept], params), times.size
