@@ -8,8 +8,9 @@ such a diagram compiled:
 * a **linear** block (:class:`control.StateSpace`, and a transfer function,
   which :func:`control.interconnect` realises as one) becomes a kernel block
   of the generic linear kernels below, ``dx/dt = A x + B u``, ``y = C x + D
-  u``, with its matrices as parameters: compiled once for every linear
-  block, and cached on disk like fjctl's own kernels;
+  u`` (``x[k+1] = A x + B u`` in discrete time), with its matrices as
+  parameters: compiled once for every linear block, and cached on disk like
+  fjctl's own kernels;
 * any other **nonlinear** block runs as it is, in Python: the compiled
   evaluation calls its ``_out`` and ``_rhs`` once per evaluation (through
   numba's object mode), with the parameters python-control would give it.
@@ -52,9 +53,14 @@ def classify(sys: Any) -> BlockKind:
     Raises
     ------
     TypeError
-        For a subsystem that is neither continuous-time nor a
-        python-control input/output system (a discrete-time block: its
-        update is a state transition, not a derivative).
+        For a subsystem that is not a python-control input/output system.
+
+    Notes
+    -----
+    Discrete-time blocks classify the same way: the kernels compute
+    ``update`` whatever it means, the derivative of a continuous block or
+    the next state of a discrete one (``x[k+1] = A x + B u`` for a linear
+    one), and a diagram has one timebase.
     """
     block = getattr(sys, "block", None)
     if isinstance(block, KernelBlock) and (block.jit or block.compiled_kernels is not None):
@@ -63,11 +69,6 @@ def classify(sys: Any) -> BlockKind:
         raise TypeError(
             f"subsystem {getattr(sys, 'name', sys)!r} is a {type(sys).__name__}, not a "
             "python-control input/output system"
-        )
-    if sys.dt not in (0, None):
-        raise TypeError(
-            f"subsystem {sys.name!r} is discrete-time (dt = {sys.dt}); a fused diagram "
-            "integrates continuous-time blocks only"
         )
     if isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
         return "linear"
@@ -103,12 +104,12 @@ def _linear_kernels() -> tuple[Any, Any]:
 
 
 def linear_block(sys: ct.StateSpace | ct.TransferFunction) -> KernelBlock:
-    """The kernel block of a continuous-time linear system, its matrices as parameters.
+    """The kernel block of a linear system, its matrices as parameters.
 
     Parameters
     ----------
     sys : control.StateSpace or control.TransferFunction
-        Continuous-time (``dt = 0``); a transfer function is realised with
+        Continuous- or discrete-time; a transfer function is realised with
         :func:`control.ss`, as :func:`control.interconnect` realises it.
 
     Returns
@@ -137,6 +138,7 @@ def linear_block(sys: ct.StateSpace | ct.TransferFunction) -> KernelBlock:
         compiled_kernels=_linear_kernels,
         kernel_key=("linear",),
         info={"foreign": "linear"},
+        dt=sys.dt if isinstance(sys.dt, (int, float)) and not isinstance(sys.dt, bool) else 0.0,
     )
 
 

@@ -33,8 +33,8 @@ def test_blocks_are_classified_by_how_they_can_run():
     assert classify(user_pd_controller(2)) == "python"
     discrete = ct.nlsys(lambda t, x, u, p: x, None, states=1, inputs=1, outputs=1, dt=0.01,
                         name="zoh")
-    with pytest.raises(TypeError, match="'zoh' is discrete-time"):
-        classify(discrete)
+    assert classify(discrete) == "python"  # its update is the next state: called as it is
+    assert classify(ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=0.01)) == "linear"
     with pytest.raises(TypeError, match="not a python-control input/output system"):
         classify(object())
 
@@ -143,15 +143,21 @@ def test_an_error_inside_a_python_block_surfaces_from_the_compiled_loop():
             simulate(loop, 0.05, np.zeros(loop.nstates), solver=SolverSettings("RK45"))
 
 
-def test_fusing_a_discrete_block_names_it():
-    discrete = ct.nlsys(lambda t, x, u, p: x, None, states=1, inputs=1, outputs=1, dt=0.01,
-                        name="zoh")
-    other = ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=1, outputs=1, dt=0.01,
-                     name="other")
-    diagram = ct.interconnect([discrete, other], connections=[["zoh.u[0]", "other.y[0]"],
-                                                              ["other.u[0]", "zoh.y[0]"]])
-    with pytest.raises(TypeError, match="'zoh' is discrete-time"):
-        fuse(diagram)
+def test_a_discrete_diagram_of_foreign_blocks_fuses_and_steps_as_python_control_does():
+    # x[k+1] = x[k] + 0.1 u (Python), a discrete linear filter, in a loop
+    integrator = ct.nlsys(lambda t, x, u, p: x + 0.1 * u, None, states=1, inputs=1, outputs=1,
+                          dt=0.01, name="zoh")
+    lowpass = ct.ss([[0.8]], [[0.2]], [[-1.0]], [[0.0]], dt=0.01, name="other")
+    diagram = ct.interconnect([integrator, lowpass], connections=[["zoh.u[0]", "other.y[0]"],
+                                                                  ["other.u[0]", "zoh.y[0]"]],
+                              inplist=[], outlist=["zoh.y[0]"], name="foreign_discrete")
+    fused = fuse(diagram)
+    assert fused.dt == 0.01 and fused.kinds == ["python", "linear"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PerformanceWarning)
+        resp = simulate(fused, 1.0, [1.0, 0.0])
+    ref = ct.input_output_response(diagram, np.arange(101) * 0.01, 0, [1.0, 0.0])
+    np.testing.assert_allclose(resp.states, ref.states, rtol=1e-14, atol=1e-15)
 
 
 def test_user_pd_loop_runs_compiled_with_the_pd_in_python():

@@ -258,9 +258,9 @@ def kinks_per_second(sys: ct.InputOutputSystem) -> float:
 def _fusion_obstacle(sys: ct.InputOutputSystem) -> str | None:
     """Why ``sys`` cannot be fused (:func:`fjctl.fused.fuse`), or None when it can.
 
-    Every continuous-time python-control block can: fjctl's and linear
-    blocks compiled, any other one called from the compiled loop in Python
-    (:mod:`fjctl.foreign`).
+    Every python-control block can, continuous or discrete: fjctl's and
+    linear blocks compiled, any other one called from the compiled loop in
+    Python (:mod:`fjctl.foreign`).
     """
     from ..foreign import classify
     from ..fused import FusedSystem
@@ -353,8 +353,8 @@ def simulate(
         blocks and linear python-control blocks run compiled; any other
         python-control block is called from the compiled loop in Python,
         with a :class:`PerformanceWarning` (once per diagram and process).
-        A diagram that cannot be fused (a discrete-time block) runs
-        interpreted, with the same warning.  ``False`` simulates the
+        A diagram that cannot be fused runs interpreted, with the same
+        warning.  ``False`` simulates the
         interconnected diagram, also the one a
         :class:`~fjctl.fused.FusedSystem` was fused from.
     bounds : dict or array_like or False, optional
