@@ -40,7 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._validate import as_float, as_float_array, as_int, as_name, check_bool
+from ._validate import as_float, as_float_array, as_int, as_name, as_timebase, check_bool
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
 from .contract import (
     MODEL,
@@ -509,8 +509,9 @@ def ekf(
     xhat0: Any = None,
     name: str = "ekf",
     jit: bool = False,
+    dt: float = 0.0,
 ) -> KernelSystem:
-    r"""The continuous-time EKF (42)-(44) of a flexible-joint robot.
+    r"""The continuous-time EKF (42)-(44) of a flexible-joint robot, or its sampled form.
 
     Parameters
     ----------
@@ -545,10 +546,18 @@ def ekf(
         System name (prefix of parameter keys).
     jit : bool
         Evaluate with numba-compiled kernels.
+    dt : float
+        Timebase: ``0`` (default) for this continuous filter; a sampling
+        period ``Ts > 0`` (s) for the discrete filter of
+        :func:`fjctl.digital.ekf.discrete_ekf` (update with the sample,
+        predict over one period), with the same signals, whose ``Q`` and
+        ``R`` are covariances *per sample* (``Q Ts`` and ``R / Ts`` match
+        this filter's ``Q`` and ``R``).
 
     Returns
     -------
     KernelSystem
+        With ``dt > 0`` see :func:`fjctl.digital.ekf.discrete_ekf`.
         Inputs ``theta_m[i], dtheta_m[i]`` (the measurement ``y`` of (42),
         possibly noisy) and ``u[i]`` (the applied motor torque
         ``u = u_s + u_f`` of (8)).  States ``xhat[i]`` (``4n``) then
@@ -566,7 +575,8 @@ def ekf(
     ------
     ValueError
         For an unknown ``state`` or ``jacobian``, a ``Q``, ``R`` or ``P0``
-        that is not SPD of the right shape, or an ``xhat0`` of wrong shape.
+        that is not SPD of the right shape, an ``xhat0`` of wrong shape, or
+        a ``dt`` that is negative or not finite.
 
     Notes
     -----
@@ -592,6 +602,11 @@ def ekf(
     (44,)
     """
     _check_robot(robot)
+    if as_timebase(dt, "dt"):
+        from .digital.ekf import discrete_ekf
+
+        return discrete_ekf(robot, state, jacobian, dt=dt, Q=Q, R=R, P0=P0, xhat0=xhat0,
+                            name=name, jit=jit)
     _check_options(state, jacobian)
     as_name(name, "name")
     jit = check_bool(jit, "jit")

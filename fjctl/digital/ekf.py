@@ -69,12 +69,17 @@ O(Ts^2)``, applied before the prediction, a Lie splitting).
 State prediction
 ----------------
 The model is integrated over the period with ``u_k`` held (a zero-order
-hold) by the classical fourth-order Runge-Kutta method with ``substeps``
-equal steps (a parameter, default :data:`DEFAULT_SUBSTEPS`): the prediction's
-error is then ``O((Ts / substeps)^4)`` per period.  A fixed step keeps one
-filter cycle's cost constant, which a real-time estimator needs, and the
-steps per period stay in a parameter so that one compiled kernel serves
-every ``Ts``.
+hold) by :func:`fjctl.digital.zoh.period_integrator`, the Dormand-Prince
+5(4) pair with error control, to the tolerances ``rtol`` and ``atol``
+(parameters, defaults :data:`DEFAULT_RTOL`, :data:`DEFAULT_ATOL`; the
+error norm is that of SciPy's ``RK45``, so ``atol`` is in the units of the
+state: radians, rad/s, and N m for ``Z`` of (45)).  The same integrator
+samples the plant (``fjctl.plant(robot, dt=Ts)``), so the filter's
+prediction is the sampled model exactly when the filter's robot is the
+plant's.  The tolerances and the period are parameters, not compile-time
+constants: one compiled kernel serves every ``Ts``.  A period the
+integrator cannot complete (the estimate blows up) gives a NaN prior,
+which stops a discrete simulation with the block named.
 
 Covariance prediction
 ---------------------
@@ -94,7 +99,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_float_array, as_int
+from .._validate import as_float, as_float_array, as_name, check_bool
 from ..blocks import KernelBlock, KernelSystem, compiled_pair
 from ..contract import (
     MODEL,
@@ -107,10 +112,21 @@ from ..contract import (
     model_dims,
     model_values,
 )
+from ..ekf import (
+    JacobianForm,
+    State,
+    _check_options,
+    _check_robot,
+    _covariance,
+    _state_scale,
+    ekf_signal_labels,
+)
 from .expm import expm, expm_numpy
+from .zoh import period_integrator
 
 __all__ = [
-    "DEFAULT_SUBSTEPS",
+    "DEFAULT_ATOL",
+    "DEFAULT_RTOL",
     "DISCRETE_EKF_CONTRACT",
     "continuous_covariances",
     "discrete_covariances",
@@ -121,8 +137,11 @@ __all__ = [
 # Positions of the robot model in theta (ints: compile-time constants in numba).
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
-#: Default number of RK4 steps per period of the state prediction.
-DEFAULT_SUBSTEPS = 4
+#: Default tolerances of the state prediction (:mod:`fjctl.digital.zoh`):
+#: the prediction then adds far less error than the model mismatch and the
+#: noise the filter copes with, at one or two steps per period of 0.1 ms.
+DEFAULT_RTOL = 1e-8
+DEFAULT_ATOL = 1e-10
 
 #: Parameters (the nominal robot, ``Q_d``, ``R_d``, the period and the
 #: prediction's steps) and states (prior estimate and covariance) of the
@@ -133,8 +152,10 @@ DISCRETE_EKF_CONTRACT = Contract("discrete_ekf", MODEL + (
     Param("R", "measurement-noise covariance per sample R_d (R / Ts for the R of (44))",
           shape=("ny", "ny"), check="spd"),
     Param("Ts", "sampling period (s), the block's dt", shape=(1,), check="positive"),
-    Param("substeps", "RK4 steps per period of the state prediction",
-          shape=(1,), check="positive", default=float(DEFAULT_SUBSTEPS)),
+    Param("rtol", "relative tolerance of the state prediction's integration",
+          shape=(1,), check="positive", default=DEFAULT_RTOL),
+    Param("atol", "absolute tolerance of the state prediction's integration",
+          shape=(1,), check="positive", default=DEFAULT_ATOL),
 ), [
     States("xhat", "prior state estimate x^-_k, (38) or (45)", shape=("m",)),
     States("P", "prior error covariance P^-_k, upper triangle", shape=("m", "m"), upper=True),
@@ -143,7 +164,8 @@ DISCRETE_EKF_CONTRACT = Contract("discrete_ekf", MODEL + (
 _IQ = DISCRETE_EKF_CONTRACT.index("Q")
 _IR = DISCRETE_EKF_CONTRACT.index("R")
 _ITS = DISCRETE_EKF_CONTRACT.index("Ts")
-_ISUB = DISCRETE_EKF_CONTRACT.index("substeps")
+_IRTOL = DISCRETE_EKF_CONTRACT.index("rtol")
+_IATOL = DISCRETE_EKF_CONTRACT.index("atol")
 
 
 # -- kernels -------------------------------------------------------------------------
@@ -177,8 +199,6 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         ``output`` the posterior ``x^+_k`` (with ``q, dq`` for the new
         state).
     """
-    from ..ekf import _check_options
-
     _check_options(state, jacobian)
     if state == "conventional":
         dynamics = rk.dynamics_conventional
@@ -237,32 +257,18 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         return xp
 
     @jitable
-    def predict_state(xp, tau, Ts, nsub, p, k, j, scale):
-        """RK4 over one period with the torque held (zero-order hold)."""
-        m = xp.shape[0]
-        h = Ts / nsub
-        xs = xp.copy()
-        tmp = np.empty(m)
-        for _ in range(nsub):
-            k1 = dynamics(xs, tau, p, k, j, scale)
-            for i in range(m):
-                tmp[i] = xs[i] + 0.5 * h * k1[i]
-            k2 = dynamics(tmp, tau, p, k, j, scale)
-            for i in range(m):
-                tmp[i] = xs[i] + 0.5 * h * k2[i]
-            k3 = dynamics(tmp, tau, p, k, j, scale)
-            for i in range(m):
-                tmp[i] = xs[i] + h * k3[i]
-            k4 = dynamics(tmp, tau, p, k, j, scale)
-            for i in range(m):
-                xs[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-        return xs
+    def model_rhs(t, x, tau, theta):
+        """The filter's model (39) or (46) with the torque ``tau`` (held by the caller)."""
+        return dynamics(x, tau, theta[_P], theta[_K], theta[_J], theta[_SCALE])
+
+    # One period of the model with the torque held (Dormand-Prince with
+    # error control, tolerances from theta); NaN if the period fails.
+    predict_state = period_integrator(model_rhs, jit=loops)
 
     def update(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         Qm, Rm = theta[_IQ], theta[_IR]
         Ts = theta[_ITS][0]
-        nsub = int(theta[_ISUB][0] + 0.5)
         n = k.shape[0]
         m = 4 * n
         ny = 2 * n
@@ -299,9 +305,9 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
                 for c in range(m):
                     APA[r, c] += a * Lt[s, c]
         # Prediction: the state over the period, the covariance through Phi.
-        tau = u[ny : ny + n]
+        tau = u[ny : ny + n].copy()
         out = np.empty(m + m * (m + 1) // 2)
-        xn = predict_state(xp, tau, Ts, nsub, p, k, j, scale)
+        xn = predict_state(t, xp, tau, theta, Ts, theta[_IRTOL][0], theta[_IATOL][0])
         for r in range(m):
             out[r] = xn[r]
         F = jac(xp, tau, p, k, j, scale)
@@ -363,15 +369,15 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         Qm, Rm = theta[_IQ], theta[_IR]
         Ts = float(theta[_ITS][0])
-        nsub = int(theta[_ISUB][0] + 0.5)
         n = k.shape[0]
         m, ny = 4 * n, 2 * n
         Pm, L, xp = posterior_numpy(x, u, theta)
         A = np.eye(m)
         A[:, ny:] -= L  # I - L H
         Pp = A @ Pm @ A.T + L @ Rm @ L.T  # Joseph form
-        tau = u[ny : ny + n]
-        xn = predict_state(xp, tau, Ts, nsub, p, k, j, scale)
+        tau = u[ny : ny + n].copy()
+        xn = predict_state(t, xp, tau, theta, Ts, float(theta[_IRTOL][0]),
+                           float(theta[_IATOL][0]))
         Phi = expm_numpy(Ts * jac(xp, tau, p, k, j, scale))
         Pn = Phi @ Pp @ Phi.T
         Pn = 0.5 * (Pn + Pn.T) + 0.5 * (Qm + Qm.T)
@@ -398,3 +404,231 @@ def _matrix(states: np.ndarray, m: int) -> np.ndarray:
     P[rows, cols] = states
     P[cols, rows] = states
     return P
+
+
+# -- noise covariances -----------------------------------------------------------------
+
+
+def _period(Ts: Any, name: str = "Ts") -> float:
+    value = as_float(Ts, name)
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a positive, finite sampling period in seconds, "
+                         f"got {Ts!r}")
+    return value
+
+
+def discrete_covariances(Q: Any, R: Any, Ts: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample covariances ``Q_d = Q Ts``, ``R_d = R / Ts`` of continuous ``Q``, ``R``.
+
+    Parameters
+    ----------
+    Q : array_like
+        Process-noise spectral density of the continuous filter (43) (any
+        shape the filters accept: scalar, diagonal vector or matrix).
+    R : array_like
+        Measurement-noise spectral density of (44).
+    Ts : float
+        Sampling period (s), positive.
+
+    Returns
+    -------
+    Q_d, R_d : ndarray
+        The covariances of the discrete filter (:func:`discrete_ekf`) that
+        make it tend to the continuous filter with ``Q``, ``R`` as ``Ts ->
+        0`` (see the module notes), in the shapes given.
+
+    Raises
+    ------
+    ValueError
+        For a ``Ts`` that is not positive and finite, or non-finite ``Q``, ``R``.
+
+    Examples
+    --------
+    >>> from fjctl.digital.ekf import discrete_covariances
+    >>> Qd, Rd = discrete_covariances(1.0, 1.0, 1e-3)
+    >>> float(Qd), float(Rd)
+    (0.001, 1000.0)
+    """
+    ts = _period(Ts)
+    return as_float_array(Q, "Q") * ts, as_float_array(R, "R") / ts
+
+
+def continuous_covariances(Q_d: Any, R_d: Any, Ts: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`discrete_covariances`: ``Q = Q_d / Ts``, ``R = R_d Ts``.
+
+    Parameters
+    ----------
+    Q_d, R_d : array_like
+        Per-sample covariances of the discrete filter.
+    Ts : float
+        Sampling period (s), positive.
+
+    Returns
+    -------
+    Q, R : ndarray
+        Spectral densities of the corresponding continuous filter (43)-(44).
+    """
+    ts = _period(Ts)
+    return as_float_array(Q_d, "Q_d") / ts, as_float_array(R_d, "R_d") * ts
+
+
+# -- the block -------------------------------------------------------------------------
+
+
+def _period_check(key: str, dt: float) -> Any:
+    def check(arr: np.ndarray) -> None:
+        # The block's python-control timebase is dt; a prediction over
+        # another period would silently desynchronise the filter.
+        if arr.shape != (1,) or float(arr[0]) != dt:
+            raise ValueError(f"parameter {key!r} must equal the block's dt = {dt!r} "
+                             f"(build the filter with dt=Ts to change the period), got {arr}")
+    return check
+
+
+@block_factory
+def discrete_ekf(
+    robot: Any,
+    state: State = "new",
+    jacobian: JacobianForm = "exact",
+    *,
+    dt: float,
+    Q: Any = None,
+    R: Any = None,
+    P0: Any = None,
+    xhat0: Any = None,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    name: str = "ekf",
+    jit: bool = False,
+) -> KernelSystem:
+    r"""The discrete-time EKF of a flexible-joint robot, one cycle per period ``dt``.
+
+    Usually built as ``fjctl.ekf(robot, state, jacobian, dt=Ts, ...)``.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot the filter believes in.
+    state : {"new", "conventional"}
+        State coordinates, (45) or (38), as in :func:`fjctl.ekf.ekf`.
+    jacobian : {"exact", "paper"}
+        The ``F`` of the covariance prediction: exact, or (47) as printed
+        (new state; the conventional (40) is exact either way).
+    dt : float
+        Sampling period ``Ts`` (s), positive and finite; the system's
+        python-control timebase.
+    Q : float, array_like of shape (4n,) or (4n, 4n), optional
+        Process-noise covariance *per sample* ``Q_d``, SPD; default ``I``.
+        ``Q_d = Q Ts`` matches a continuous filter's ``Q``
+        (:func:`discrete_covariances`).
+    R : float, array_like of shape (2n,) or (2n, 2n), optional
+        Measurement-noise covariance of one sample ``R_d``, SPD; default
+        ``I``.  ``R_d = R / Ts`` matches a continuous filter's ``R``.
+    P0 : float, array_like of shape (4n,) or (4n, 4n), optional
+        Prior covariance ``P^-_0`` at the first sample, SPD; default ``I``.
+    xhat0 : array_like, shape (4n,), optional
+        Prior estimate ``x^-_0``; default zeros.
+    rtol, atol : float
+        Tolerances of the state prediction's integration over one period
+        (parameters ``<name>.rtol``, ``<name>.atol``), positive.
+    name : str
+        System name (prefix of parameter keys).
+    jit : bool
+        Evaluate with numba-compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+        A discrete-time system with ``dt = Ts``.  Inputs, states and outputs
+        are named as the continuous filter's (:func:`fjctl.ekf.ekf_signal_labels`):
+        inputs ``theta_m[i], dtheta_m[i]`` (the sample ``y_k``) and ``u[i]``
+        (the torque ``u_k`` held over the next period); states the prior
+        ``xhat[i]`` and the upper triangle ``P[i,j]`` of ``P^-_k``; outputs
+        the posterior ``x^+_k`` (and ``q_hat``, ``dq_hat`` by (3) for the
+        new state), which depend on ``y_k`` only (``block.direct_inputs``).
+        Parameters ``<name>.p, K, J, scale`` (the nominal robot),
+        ``<name>.Q``, ``<name>.R`` (per sample), ``<name>.Ts`` (equal to
+        ``dt``), ``<name>.rtol`` and ``<name>.atol``.
+
+    Raises
+    ------
+    TypeError
+        For a robot that is not a :class:`fjctl.robot.FlexibleJointRobot`.
+    ValueError
+        For a ``dt`` that is not positive and finite, an unknown ``state``
+        or ``jacobian``, a ``Q``, ``R`` or ``P0`` that is not SPD of the
+        right shape, an ``xhat0`` of the wrong shape, or tolerances that
+        are not positive and finite.
+
+    Notes
+    -----
+    The cycle, the correspondence to the continuous filter and the two
+    discretisations (the model integrated with the torque held for the
+    state, ``expm(F Ts)`` for the covariance) are stated in :mod:`fjctl.digital.ekf`.  One
+    evaluation of ``block.update`` is one complete filter cycle (update
+    with ``y_k``, predict to ``k + 1``): what the paper times per sampling
+    period.
+
+    Examples
+    --------
+    >>> import numpy as np, fjctl
+    >>> from fjctl.digital.ekf import discrete_ekf
+    >>> robot = fjctl.models.paper_two_link()
+    >>> est = discrete_ekf(robot, "new", "paper", dt=1e-3)
+    >>> est.dt, est.ninputs, est.nstates, est.noutputs
+    (0.001, 6, 44, 12)
+    """
+    _check_robot(robot)
+    _check_options(state, jacobian)
+    ts = _period(dt, "dt")
+    as_name(name, "name")
+    jit = check_bool(jit, "jit")
+    rt = as_float(rtol, "rtol", positive=True)
+    at = as_float(atol, "atol", positive=True)
+    n = robot.n
+    m = 4 * n
+    jac_form = "exact" if state == "conventional" else jacobian
+    Qm = _covariance(Q, m, "Q")
+    Rm = _covariance(R, 2 * n, "R")
+    P0m = _covariance(P0, m, "P0")
+    xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
+    if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
+        raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
+
+    key = ("discrete_ekf", robot.module.__name__, state, jac_form)
+
+    def factory() -> tuple[Any, Any]:
+        return discrete_ekf_kernels(robot.kernels(jit=True), state, jac_form)
+
+    if jit:
+        update, output = compiled_pair(key, factory)
+    else:
+        update, output = discrete_ekf_kernels(robot.kernels(jit=False), state, jac_form,
+                                              loops=False)
+    labels = ekf_signal_labels(n, state)
+    dims = {**model_dims(robot), "m": m, "ny": 2 * n}
+    validators = DISCRETE_EKF_CONTRACT.validators(name)
+    validators["Ts"] = _period_check(f"{name}.Ts", ts)
+    rows, cols = np.triu_indices(m)
+    block = KernelBlock(
+        name=name,
+        states=labels["states"],
+        inputs=labels["inputs"],
+        outputs=labels["outputs"],
+        update=update,
+        output=output,
+        params=DISCRETE_EKF_CONTRACT.values(
+            dims, **model_values(robot), Q=Qm, R=Rm, Ts=ts, rtol=rt, atol=at),
+        feedthrough=True,
+        direct_inputs=labels["inputs"][: 2 * n],
+        jit=jit,
+        compiled_kernels=lambda: compiled_pair(key, factory),
+        kernel_key=key,
+        x0=np.concatenate([xh0, P0m[rows, cols]]),
+        state_scale=_state_scale(robot, state),
+        validators=validators,
+        info={"robot": robot, "state": state, "jacobian": jacobian,
+              "contract": DISCRETE_EKF_CONTRACT},
+        dt=ts,
+    )
+    return KernelSystem(block)
