@@ -199,6 +199,9 @@ def smc_do_controller(
     filter_time_constant: ArrayLike = 1.0e-3,
     name: str = "smc_do",
     jit: bool = False,
+    dt: float = 0.0,
+    delay: bool = False,
+    quantisation: ArrayLike | None = None,
     **overrides: Any,
 ) -> KernelSystem:
     """The paper's SMC ((22), (27)) with a generalised-momentum disturbance observer.
@@ -224,6 +227,20 @@ def smc_do_controller(
         Block name.
     jit : bool
         Evaluate with numba-compiled kernels.
+    dt : float
+        Timebase: ``0`` (default) for the continuous controller; a sampling
+        period ``Ts > 0`` (s) for the digital one, a discrete-time block
+        that evaluates the law once per period from the sampled signals and
+        advances the observer's ``sigma`` and the ``dh_s/dt`` filter to the
+        next sample (both exactly: first-order lags of the held signals)
+        (see :mod:`fjctl.digital.controllers`).
+    delay : bool
+        With ``dt > 0``: a one-sample computational delay (the torque
+        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough).
+    quantisation : float or array_like, shape (n,), optional
+        With ``dt > 0``: encoder resolution of the measured ``q`` and
+        ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
+        encoder), the parameter ``<name>.resolution``; None: none.
     **overrides
         Gains replacing those of ``gains`` (for example ``eps_s=10``).
 
@@ -243,6 +260,16 @@ def smc_do_controller(
         raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
+    # imported here: the digital package builds on this module's blocks
+    from .digital.controllers import check_sampling_period, discrete_controller
+
+    dt = check_sampling_period(dt)
+    if dt or delay is not False or quantisation is not None:
+        cont = smc_do_controller(robot, gains, observer_gain=observer_gain, deta=deta,
+                                 filter_time_constant=filter_time_constant, name=name,
+                                 jit=False, **overrides)
+        return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
+                                   quantisation=quantisation, jit=jit)
     gains = gains.replace(**overrides) if overrides else gains
     n = robot.n
     kind = saturation_code(gains.saturation)
@@ -290,7 +317,8 @@ def smc_do_controller(
         kernel_key=key,
         validators=contract.validators(name),
         info={"robot": robot, "controller": "smc_do", "gains": gains, "deta": deta,
-              "contract": contract},
+              "contract": contract,
+              "kernels": lambda rk: _smc_do_kernels(rk, kind, contract)},
     )
     sys = KernelSystem(block)
     rk = robot.kernels(jit=False)
@@ -371,6 +399,9 @@ def spc_ffc_controller(
     K_v: ArrayLike | None = None,
     name: str = "spc_ffc",
     jit: bool = False,
+    dt: float = 0.0,
+    delay: bool = False,
+    quantisation: ArrayLike | None = None,
 ) -> KernelSystem:
     """Nonlinear feedforward plus linear singular-perturbation control (SPC + FFC).
 
@@ -387,6 +418,19 @@ def spc_ffc_controller(
         Block name.
     jit : bool
         Evaluate with numba-compiled kernels.
+    dt : float
+        Timebase: ``0`` (default) for the continuous controller; a sampling
+        period ``Ts > 0`` (s) for the digital one, a discrete-time block
+        that evaluates the law once per period from the sampled signals (the law
+        has no states; with ``delay`` the block holds its previous outputs)
+        (see :mod:`fjctl.digital.controllers`).
+    delay : bool
+        With ``dt > 0``: a one-sample computational delay (the torque
+        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough).
+    quantisation : float or array_like, shape (n,), optional
+        With ``dt > 0``: encoder resolution of the measured ``q`` and
+        ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
+        encoder), the parameter ``<name>.resolution``; None: none.
 
     Returns
     -------
@@ -399,6 +443,13 @@ def spc_ffc_controller(
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
+    from .digital.controllers import check_sampling_period, discrete_controller
+
+    dt = check_sampling_period(dt)
+    if dt or delay is not False or quantisation is not None:
+        cont = spc_ffc_controller(robot, K_P=K_P, K_D=K_D, K_v=K_v, name=name, jit=False)
+        return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
+                                   quantisation=quantisation, jit=jit)
     n = robot.n
     defaults = spc_ffc_default_gains(robot)
     contract = spc_ffc_contract()
@@ -427,6 +478,7 @@ def spc_ffc_controller(
         compiled_kernels=compiled_kernels,
         kernel_key=key,
         validators=contract.validators(name),
-        info={"robot": robot, "controller": "spc_ffc", "contract": contract},
+        info={"robot": robot, "controller": "spc_ffc", "contract": contract,
+              "kernels": lambda rk: _spc_ffc_kernels(rk, contract)},
     )
     return KernelSystem(block)

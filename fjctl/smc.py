@@ -412,7 +412,7 @@ def _build(
         kernel_key=key,
         x0=_initial(x0, states),
         validators=contract.validators(name),
-        info={"robot": robot, "contract": contract, **info},
+        info={"robot": robot, "contract": contract, "kernels": factory, **info},
     )
     sys = KernelSystem(block)
     if info.get("deta") == "filtered":
@@ -663,6 +663,9 @@ def smc_controller(
     name: str = "smc",
     x0: ArrayLike | None = None,
     jit: bool = False,
+    dt: float = 0.0,
+    delay: bool = False,
+    quantisation: ArrayLike | None = None,
     **overrides: Any,
 ) -> KernelSystem:
     """The composite controller ``u = u_s + u_f`` (8) with (36) and (37), one block.
@@ -702,6 +705,20 @@ def smc_controller(
         :func:`initial_state`).
     jit : bool
         Evaluate with numba-compiled kernels.
+    dt : float
+        Timebase: ``0`` (default) for the continuous controller; a sampling
+        period ``Ts > 0`` (s) for the digital one, a discrete-time block
+        that evaluates the laws once per period from the sampled signals
+        and advances ``W_s``, ``W_f`` (forward Euler of (35)) and the
+        ``dh_s/dt`` filter (exact ZOH) to the next sample (see
+        :mod:`fjctl.digital.controllers`).
+    delay : bool
+        With ``dt > 0``: a one-sample computational delay (the torque
+        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough).
+    quantisation : float or array_like, shape (n,), optional
+        With ``dt > 0``: encoder resolution of the measured ``q`` and
+        ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
+        encoder), the parameter ``<name>.resolution``; None: none.
     **overrides
         Fields of :class:`~fjctl.gains.PaperGains` to change, e.g.
         ``eps_s=40.0``.
@@ -751,6 +768,18 @@ def smc_controller(
     robot = _check_robot(robot)
     if not isinstance(gains, PaperGains):
         raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
+    # imported here: the digital package builds on this module's blocks
+    from .digital.controllers import check_sampling_period, discrete_controller
+
+    dt = check_sampling_period(dt)
+    if dt or delay is not False or quantisation is not None:
+        # the digital controller: the continuous block's declaration, sampled
+        cont = smc_controller(
+            robot, gains, rbf=rbf, adaptation_s=adaptation_s, adaptation_f=adaptation_f,
+            deta=deta, saturation=saturation, filter_time_constant=filter_time_constant,
+            name=name, x0=x0, jit=False, **overrides)
+        return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
+                                   quantisation=quantisation, jit=jit)
     if saturation is not None:
         overrides["saturation"] = saturation
     gains = gains.replace(**overrides) if overrides else gains
@@ -876,6 +905,9 @@ def initial_state(
         For inputs or weights of the wrong shape.
     """
     block = kernel_block_of(sys)
+    digital = block.info.get("initial_state")
+    if digital is not None:  # a discrete controller (fjctl.digital.controllers)
+        return np.asarray(digital(inputs, W_s=W_s, W_f=W_f, params=params))
     controller = block.info.get("controller")
     if controller not in ("slow_smc", "fast_smc", "smc"):
         raise TypeError(f"system {block.name!r} is not an fjctl sliding-mode controller")
