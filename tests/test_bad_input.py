@@ -575,9 +575,6 @@ CLOSED_LOOP_CASES = [
     ("disturbance without torques", lambda: closed_loop(
         ROBOT, SMC, disturbance=reference_system(paper_trajectory_74(), name="r2")), ValueError,
      "disturbance must have outputs d_link"),
-    ("noise without estimator", lambda: closed_loop(
-        ROBOT, SMC, noise=measurement_noise(2, duration=1.0)), ValueError,
-     "noise enters the estimator"),
     ("noise without noise outputs", lambda: closed_loop(
         ROBOT, SMC, estimator=EKF, noise=disturbance_pulse(2)), ValueError,
      "noise must have outputs n_theta"),

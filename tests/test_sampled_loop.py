@@ -210,3 +210,23 @@ def test_a_kernel_block_and_its_system_share_a_timebase():
         KernelSystem(block, dt=0.02)
     with pytest.raises(ValueError, match="dt of block 'b' must be 0"):
         KernelBlock(name="b", states=[], inputs=[], outputs=["y"], output=_plant_output, dt=-1.0)
+
+
+def test_noise_without_an_estimator_is_added_to_the_controllers_feedback():
+    robot = fjctl.models.paper_two_link()
+    loop = fjctl.closed_loop(robot, noise=measurement_noise(2, duration=1.0))
+    names = [s.name for s in loop.syslist]
+    ctrl, plant, noise = (loop.syslist[names.index(k)] for k in ("smc", "plant", "noise"))
+    offsets_in = np.cumsum([0] + [s.ninputs for s in loop.syslist])
+    offsets_out = np.cumsum([0] + [s.noutputs for s in loop.syslist])
+
+    def column(sys, label):
+        return offsets_out[loop.syslist.index(sys)] + sys.output_labels.index(label)
+
+    for i in range(2):
+        row = offsets_in[loop.syslist.index(ctrl)] + ctrl.input_labels.index(f"theta[{i}]")
+        wired = np.nonzero(loop.connect_map[row])[0]
+        expected = [column(plant, f"theta[{i}]"), column(noise, f"n_theta[{i}]")]
+        assert sorted(wired) == sorted(expected)
+        row_q = offsets_in[loop.syslist.index(ctrl)] + ctrl.input_labels.index(f"q[{i}]")
+        assert list(np.nonzero(loop.connect_map[row_q])[0]) == [column(plant, f"q[{i}]")]

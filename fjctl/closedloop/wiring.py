@@ -14,7 +14,8 @@ controller input       comes from
 
 The plant's ``u`` comes from the controller's ``u``; the estimator sees
 ``theta_m = theta (+ n_theta)``, ``dtheta_m = dtheta (+ n_dtheta)`` and the
-controller's ``u``; the disturbance block drives the plant's ``d_link`` and
+controller's ``u`` (without an estimator the noise is added to the
+controller's feedback of the same signals); the disturbance block drives the plant's ``d_link`` and
 ``d_motor``.  Any block can be replaced by a user's own
 :class:`control.NonlinearIOSystem` with the same signal names.
 :func:`closed_loop_x0` gives the diagram's initial state.
@@ -290,8 +291,10 @@ def closed_loop(
     disturbance : control.InputOutputSystem, optional
         Outputs ``d_link``, ``d_motor`` (see :func:`fjctl.signals.disturbance_pulse`).
     noise : control.InputOutputSystem, optional
-        Outputs ``n_theta``, ``n_dtheta`` added to the estimator's
-        measurements (needs an estimator).
+        Outputs ``n_theta``, ``n_dtheta`` (and, for full-state feedback,
+        optionally ``n_q``, ``n_dq``): measurement noise added to the
+        estimator's measurements, or, without an estimator, to the
+        controller's feedback of those signals.
     name : str
         Name of the interconnected system.
     dt : float, optional
@@ -319,8 +322,7 @@ def closed_loop(
         For blocks with duplicate names, a block without the signals of its
         role (a controller without ``u``, a plant without ``q, dq, theta,
         dtheta``, ...), a controller input the loop cannot provide,
-        mismatched signal sizes, noise without an estimator, or blocks of
-        different timebases (the message names them).
+        mismatched signal sizes, or blocks of different timebases (the message names them).
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
@@ -375,7 +377,8 @@ def closed_loop(
                 f"estimator must have inputs theta_m[i] and dtheta_m[i] for the {robot.n}-link "
                 f"robot, got {estimator.input_labels}"
             )
-    exogenous = (("disturbance", ("d_link", "d_motor")), ("noise", ("n_theta", "n_dtheta")))
+    exogenous = (("disturbance", ("d_link", "d_motor")),
+                 ("noise", ("n_theta", "n_dtheta", "n_q", "n_dq")))
     for label, bases in exogenous:
         value = given[label]
         if isinstance(value, ct.InputOutputSystem):
@@ -421,8 +424,6 @@ def closed_loop(
     else:
         ref_sys = reference
 
-    if noise is not None and estimator is None:
-        raise ValueError("noise enters the estimator's measurements; give an estimator too")
 
     candidates = (ref_sys, controller, estimator, plant, disturbance, noise)
     blocks: list[ct.InputOutputSystem] = [b for b in candidates if b is not None]
@@ -450,7 +451,11 @@ def closed_loop(
                 f"available signals: {sorted(sources)}"
             )
         src, src_base = sources[base]
-        conn.append([f"{controller.name}.{base}", f"{src.name}.{src_base}"])
+        row = [f"{controller.name}.{base}", f"{src.name}.{src_base}"]
+        if noise is not None and estimator is None and base in ("q", "dq", "theta", "dtheta") \
+                and f"n_{base}" in _labels_by_base(noise, "outputs"):
+            row.append(f"{noise.name}.n_{base}")  # a noisy full-state measurement
+        conn.append(row)
     conn.append([f"{plant.name}.u", f"{controller.name}.u"])
     if disturbance is not None:
         for base in ("d_link", "d_motor"):
