@@ -410,7 +410,7 @@ def _matrix(states: np.ndarray, m: int) -> np.ndarray:
 
 
 def _period(Ts: Any, name: str = "Ts") -> float:
-    value = as_float(Ts, name)
+    value = as_float(Ts, name, finite=False)
     if not np.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a positive, finite sampling period in seconds, "
                          f"got {Ts!r}")

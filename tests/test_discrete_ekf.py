@@ -1,0 +1,477 @@
+"""Tests of the discrete-time EKFs (fjctl.digital.ekf) and the matrix exponential (fjctl.digital.expm)."""
+
+from __future__ import annotations
+
+import pickle
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from numpy.testing import assert_allclose, assert_array_equal
+from scipy.integrate import solve_ivp
+
+import fjctl
+from fjctl.digital.ekf import (
+    DISCRETE_EKF_CONTRACT,
+    continuous_covariances,
+    discrete_covariances,
+    discrete_ekf,
+    discrete_ekf_kernels,
+)
+from fjctl.digital.expm import PADE_THETA, expm, expm_numpy, pade_degree
+from fjctl.ekf import covariance_matrix, covariance_states, ekf, ekf_signal_labels
+
+N = 2
+M4 = 4 * N
+NY = 2 * N
+VARIANTS = [("conventional", "exact"), ("new", "exact"), ("new", "paper")]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return fjctl.models.paper_two_link()
+
+
+def _spd(rng, m, scale=1.0):
+    A = rng.normal(size=(m, m))
+    return scale * (A @ A.T / m + 0.5 * np.eye(m))
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b) / np.linalg.norm(b)
+
+
+# -- the matrix exponential -------------------------------------------------------------
+
+NORMS = [1e-3, 0.1, 0.5, 1.5, 4.0, 20.0, 100.0]
+
+
+def _expm_40_digits(A):
+    mp = pytest.importorskip("mpmath")
+    with mp.workdps(40):
+        return np.array(mp.expm(mp.matrix(A.tolist())).tolist(), dtype=float)
+
+
+@pytest.mark.parametrize("impl", [expm, expm_numpy], ids=["loops", "numpy"])
+def test_expm_against_scipy(impl):
+    rng = np.random.default_rng(20261217)
+    degrees = set()
+    for norm in NORMS:
+        for m in (2, 5, 8):
+            A = rng.normal(size=(m, m))
+            A *= norm / np.abs(A).sum(axis=0).max()
+            degrees.add(pade_degree(norm)[0])
+            E = impl(A)
+            # Against exp computed in 40 digits, and against SciPy, whose
+            # own error reaches 2e-12 on one of these matrices (its
+            # Al-Mohy-Higham 2009 variant squares fewer times).
+            assert _rel(E, _expm_40_digits(A)) < 1e-13, (norm, m)
+            assert _rel(E, sla.expm(A)) < 1e-11, (norm, m)
+    # The norms cover every Pade degree of Algorithm 2.3, and scaling.
+    assert degrees == {3, 5, 7, 9, 13}
+    assert pade_degree(20.0) == (13, 2)  # 20 / 2^2 <= theta_13 < 20 / 2
+
+
+def test_pade_degree_bounds():
+    # The degree switches exactly at Higham's theta_m, and the scaled norm
+    # never exceeds theta_13.
+    for theta, deg in zip(PADE_THETA[:4], (3, 5, 7, 9), strict=True):
+        assert pade_degree(theta) == (deg, 0)
+        assert pade_degree(np.nextafter(theta, np.inf))[0] > deg
+    for norm in (PADE_THETA[4], 2 * PADE_THETA[4], np.nextafter(2 * PADE_THETA[4], 10), 1e4):
+        m, s = pade_degree(norm)
+        assert m == 13 and norm / 2.0**s <= PADE_THETA[4] < norm / 2.0 ** (s - 1) if s else True
+
+
+@pytest.mark.parametrize("a", [1e-3, 1.0, 50.0])
+def test_expm_nilpotent(a):
+    # exp(a N) of the 4x4 shift N is the truncated series I + aN + (aN)^2/2 + (aN)^3/6.
+    Nm = a * np.eye(4, k=1)
+    exact = np.eye(4) + Nm + Nm @ Nm / 2 + Nm @ Nm @ Nm / 6
+    for impl in (expm, expm_numpy):
+        assert_allclose(impl(Nm), exact, rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("w", [1e-2, 1.0, 30.0])
+def test_expm_rotation_generators(w):
+    c, s = np.cos(w), np.sin(w)
+    R2 = np.array([[c, -s], [s, c]])
+    for impl in (expm, expm_numpy):
+        assert_allclose(impl(np.array([[0.0, -w], [w, 0.0]])), R2, rtol=0, atol=1e-13)
+    # Rodrigues' formula for a rotation by w about a unit axis k.
+    k = np.array([1.0, 2.0, -2.0]) / 3.0
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    R3 = np.eye(3) + s * Kx + (1 - c) * Kx @ Kx
+    for impl in (expm, expm_numpy):
+        assert_allclose(impl(w * Kx), R3, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize(("state", "form"), VARIANTS)
+@pytest.mark.parametrize("Ts", [1e-4, 1e-3])
+def test_expm_of_the_filter_jacobian(robot, state, form, Ts):
+    # The matrices the filter exponentiates: F Ts of (40), the exact
+    # new-state Jacobian and (47), stiff (entries of order K/J).
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-1, 1, N), rng.uniform(-2, 2, N),
+                        rng.uniform(-1, 1, N), rng.uniform(-2, 2, N)])
+    x[2 * N : 3 * N] = x[:N] + rng.uniform(-0.01, 0.01, N)
+    if state == "new":
+        x = robot.conventional_to_new(x)
+    F = robot.jacobian(x, rng.normal(size=N), state=state, form=form) * Ts
+    assert np.abs(F).sum(axis=0).max() > 5.0  # scaling and squaring is exercised
+    E = _expm_40_digits(F)
+    assert _rel(expm(F), E) < 1e-13
+    assert _rel(expm_numpy(F), E) < 1e-13
+    assert _rel(expm(F), sla.expm(F)) < 1e-12
+
+
+def test_expm_compiled_equals_interpreted():
+    numba = pytest.importorskip("numba")
+    compiled = numba.njit(expm)
+    rng = np.random.default_rng(5)
+    for norm in (1e-3, 0.2, 0.9, 2.0, 40.0):
+        A = rng.normal(size=(8, 8))
+        A *= norm / np.abs(A).sum(axis=0).max()
+        assert_allclose(compiled(A), expm(A), rtol=1e-13, atol=1e-15 * np.abs(expm(A)).max())
+
+
+# -- a linear model against a textbook Kalman filter ------------------------------------
+
+
+@pytest.fixture(scope="module")
+def linear():
+    """A flexible-joint robot with constant M, C = 0 and linear G: a linear plant."""
+    sp = pytest.importorskip("sympy")
+    q, dq = sp.symbols("q0:2"), sp.symbols("dq0:2")
+    Msym = sp.Matrix([[2, sp.Rational(3, 10)], [sp.Rational(3, 10), 1]])
+    rob = fjctl.models.custom_robot(Msym, sp.Matrix([3 * q[0], q[1]]), q, dq,
+                                    K=[50.0, 80.0], J=[0.1, 0.2], name="linear_two_link")
+    # The same model written out: M ddq + G0 q + K (q - theta) = 0 (1),
+    # J ddtheta - K (q - theta) = u (2), in the conventional state (38).
+    M, G0 = np.array([[2.0, 0.3], [0.3, 1.0]]), np.diag([3.0, 1.0])
+    K, J = np.diag([50.0, 80.0]), np.diag([0.1, 0.2])
+    Mi, Ji, I, O = np.linalg.inv(M), np.linalg.inv(J), np.eye(N), np.zeros((N, N))
+    A = np.block([[O, I, O, O], [-Mi @ (G0 + K), O, Mi @ K, O],
+                  [O, O, O, I], [Ji @ K, O, -Ji @ K, O]])
+    B = np.vstack([O, O, O, Ji])
+    # (3): the new state [Z, dZ, theta, dtheta] = T x
+    T = np.block([[K, O, -K, O], [O, K, O, -K], [O, O, I, O], [O, O, O, I]])
+    return rob, A, B, T
+
+
+def _textbook_kf(Ad, Bd, H, Qd, Rd, x0, P0, Y, U):
+    """Posterior estimates of the standard Kalman filter (short form P+ = (I - L H) P)."""
+    x, P, posts, priors = x0.copy(), P0.copy(), [], []
+    for y, u in zip(Y, U, strict=True):
+        priors.append((x.copy(), P.copy()))
+        S = H @ P @ H.T + Rd
+        L = P @ H.T @ np.linalg.inv(S)
+        x = x + L @ (y - H @ x)
+        P = (np.eye(len(x)) - L @ H) @ P
+        posts.append(x.copy())
+        x = Ad @ x + Bd @ u
+        P = Ad @ P @ Ad.T + Qd
+    return np.array(posts), priors
+
+
+@pytest.mark.parametrize("state", ["conventional", "new"])
+def test_linear_model_equals_textbook_kalman_filter(linear, state):
+    rob, A, B, T = linear
+    Ts, steps = 0.01, 12
+    if state == "new":
+        A, B = T @ A @ np.linalg.inv(T), T @ B
+    # Zero-order hold of (A, B) through the augmented exponential.
+    aug = np.zeros((M4 + N, M4 + N))
+    aug[:M4, :M4], aug[:M4, M4:] = A, B
+    E = sla.expm(aug * Ts)
+    Ad, Bd = E[:M4, :M4], E[:M4, M4:]
+    H = np.hstack([np.zeros((NY, NY)), np.eye(NY)])
+    rng = np.random.default_rng(8)
+    Qd, Rd, P0 = _spd(rng, M4, 1e-2), _spd(rng, NY, 1e-3), _spd(rng, M4)
+    x0 = rng.normal(size=M4)
+    Y, U = rng.normal(size=(steps, NY)), rng.normal(size=(steps, N))
+    est = discrete_ekf(rob, state, "exact", dt=Ts, Q=Qd, R=Rd, P0=P0, xhat0=x0,
+                       rtol=1e-13, atol=1e-13)
+    theta = est.block.pack(est.params)
+    posts, priors = _textbook_kf(Ad, Bd, H, Qd, Rd, x0, P0, Y, U)
+    x = est.x0
+    for k in range(steps):
+        xm, Pm = priors[k]
+        assert_allclose(x[:M4], xm, rtol=1e-10, atol=1e-10 * np.abs(xm).max())
+        assert_allclose(covariance_matrix(x[M4:], M4), Pm, rtol=1e-10,
+                        atol=1e-10 * np.abs(Pm).max())
+        u = np.concatenate([Y[k], U[k]])
+        out = est.block.output(k * Ts, x, u, theta)
+        assert_allclose(out[:M4], posts[k], rtol=1e-10, atol=1e-10 * np.abs(posts[k]).max())
+        x = est.block.update(k * Ts, x, u, theta)
+
+
+# -- the continuous limit ----------------------------------------------------------------
+
+TORQUE = np.array([3.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def recording(robot):
+    """A plant trajectory (dense output) from a start away from rest, torque held."""
+    x0 = np.array([0.3, -0.2, 0.5, 0.0, 0.3, -0.2, 0.5, 0.0])
+    sol = solve_ivp(lambda t, x: robot.dynamics(x, TORQUE), (0.0, 0.05), x0,
+                    method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+    assert sol.success
+    return sol
+
+
+def _continuous_filter(robot, state, Q, R, P0, xh0, y_of_t, T_end):
+    est = ekf(robot, state, "exact", Q=Q, R=R, P0=P0, xhat0=xh0)
+    theta = est.block.pack(est.params)
+
+    def rhs(t, z):
+        return est.block.update(t, z, np.concatenate([y_of_t(t), TORQUE]), theta)
+
+    sol = solve_ivp(rhs, (0.0, T_end), est.x0, method="DOP853", rtol=1e-11, atol=1e-11)
+    assert sol.success
+    return sol.y[:, -1]
+
+
+def _discrete_filter(robot, state, Q, R, P0, xh0, y_of_t, T_end, Ts):
+    Qd, Rd = discrete_covariances(Q, R, Ts)
+    est = discrete_ekf(robot, state, "exact", dt=Ts, Q=Qd, R=Rd, P0=P0, xhat0=xh0,
+                       rtol=1e-11, atol=1e-11)
+    theta = est.block.pack(est.params)
+    x = est.x0
+    steps = int(round(T_end / Ts))
+    for k in range(steps):
+        x = est.block.update(k * Ts, x, np.concatenate([y_of_t(k * Ts), TORQUE]), theta)
+    return x  # the prior at T_end
+
+
+@pytest.mark.parametrize("state", ["conventional", "new"])
+def test_discrete_filter_tends_to_continuous_filter(state):
+    """With Q_d = Q Ts and R_d = R / Ts the error to the continuous filter is O(Ts).
+
+    A softer joint (K = 200 N m/rad) than the paper's puts Ts = 1 ms to
+    0.25 ms in the asymptotic range; with K = 1e4 the same first order
+    appears only below about 0.1 ms (the stiff covariance dynamics make
+    the second-order terms dominant above).
+    """
+    soft = fjctl.models.paper_two_link(K=200.0)
+    x0 = np.array([0.3, -0.2, 0.5, 0.0, 0.3, -0.2, 0.5, 0.0])
+    T_end = 0.03
+    rec = solve_ivp(lambda t, x: soft.dynamics(x, TORQUE), (0.0, T_end), x0,
+                    method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+    Q, R, P0 = np.eye(M4), 1e-3 * np.eye(NY), 1e-2 * np.eye(M4)
+    xh0 = rec.sol(0.0) + np.array([0.05, -0.05, 0.0, 0.0, 0.01, 0.0, 0.2, -0.1])
+    if state == "new":
+        K, I, O = np.diag(soft.K), np.eye(N), np.zeros((N, N))
+        T = np.block([[K, O, -K, O], [O, K, O, -K], [O, O, I, O], [O, O, O, I]])
+        Q, P0, xh0 = T @ Q @ T.T, T @ P0 @ T.T, T @ xh0
+
+    def y_of_t(t):
+        return rec.sol(t)[2 * N :]
+
+    ref = _continuous_filter(soft, state, Q, R, P0, xh0, y_of_t, T_end)
+    errors = []
+    for Ts in (1e-3, 5e-4, 2.5e-4):
+        z = _discrete_filter(soft, state, Q, R, P0, xh0, y_of_t, T_end, Ts)
+        errors.append((_rel(z[:M4], ref[:M4]),
+                       _rel(covariance_matrix(z[M4:], M4), covariance_matrix(ref[M4:], M4))))
+    errors = np.array(errors)
+    orders = np.log2(errors[:-1] / errors[1:])
+    # First order (the update is the continuous innovation term over one
+    # period applied before the prediction, a Lie splitting), in the
+    # estimate and in the covariance.
+    assert np.all(orders > 0.9) and np.all(orders < 1.2), (errors, orders)
+    # The measurements matter: the continuous filter is far from the
+    # model's open-loop prediction, compared with the error at 0.25 ms.
+    f = (lambda t, x: soft.dynamics(x, TORQUE)) if state == "conventional" else (
+        lambda t, x: soft.dynamics(x, TORQUE, state="new"))
+    open_loop = solve_ivp(f, (0.0, T_end), xh0, rtol=1e-10, atol=1e-10).y[:, -1]
+    assert errors[-1, 0] < 0.05 * _rel(open_loop, ref[:M4])
+
+
+# -- the three variants in a loop of samples ---------------------------------------------
+
+
+@pytest.mark.parametrize(("state", "form"), VARIANTS)
+def test_variants_run_and_stay_spd(robot, recording, state, form):
+    Ts, steps = 5e-4, 60
+    rng = np.random.default_rng(13)
+    truth = recording.sol(np.arange(steps) * Ts).T  # conventional states at the samples
+    Y = truth[:, 2 * N :] + rng.normal(scale=[1e-3] * N + [1e-2] * N, size=(steps, NY))
+    x_start = truth[0] + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    xh0 = x_start if state == "conventional" else robot.conventional_to_new(x_start)
+    # Per-sample Q and R as in the paper's Section 7.2 (I, read per sample).
+    est = fjctl.ekf(robot, state, form, dt=Ts, xhat0=xh0)
+    theta = est.block.pack(est.params)
+    x = est.x0
+    for k in range(steps):
+        u = np.concatenate([Y[k], TORQUE])
+        out = est.block.output(k * Ts, x, u, theta)
+        x = est.block.update(k * Ts, x, u, theta)
+        P = covariance_matrix(x[M4:], M4)
+        assert np.all(np.isfinite(x))
+        assert np.linalg.eigvalsh(P).min() > 0.0, k
+    # The posterior motor estimates follow the measured motors: with R = I
+    # per sample against 1e-3 rad of noise the filter trusts its model, but
+    # the estimate stays within the tracked motion.
+    motors = out[2 * N : 4 * N]
+    assert np.abs(motors[:N] - truth[-1, 2 * N : 3 * N]).max() < 0.05
+
+
+def test_input_output_response_runs_the_cycle(robot, recording):
+    """python-control's discrete simulation of the block is the block's own cycle."""
+    Ts, steps = 1e-3, 8
+    est = fjctl.ekf(robot, "new", "paper", dt=Ts, Q=1e-2, R=1e-3)
+    T = np.arange(steps) * Ts
+    Y = recording.sol(T)[2 * N :]
+    U = np.vstack([Y, np.repeat(TORQUE[:, None], steps, axis=1)])
+    resp = ct.input_output_response(est, T, U, est.x0)
+    theta = est.block.pack(est.params)
+    x = est.x0
+    for k in range(steps):
+        assert_allclose(resp.states[:, k], x, rtol=1e-14, atol=1e-14)
+        assert_allclose(resp.outputs[:, k], est.block.output(T[k], x, U[:, k], theta),
+                        rtol=1e-14, atol=1e-14)
+        x = est.block.update(T[k], x, U[:, k], theta)
+
+
+# -- structure, timing and the compiled twin ----------------------------------------------
+
+
+def test_signals_timing_and_direct_inputs(robot):
+    est = fjctl.ekf(robot, "new", "exact", dt=2e-4, name="obs")
+    labels = ekf_signal_labels(N, "new")
+    assert est.dt == 2e-4 and est.block.dt == 2e-4
+    assert est.input_labels == labels["inputs"] and est.output_labels == labels["outputs"]
+    assert est.state_labels == labels["states"]
+    assert est.block.direct_inputs == labels["inputs"][:NY]
+    assert set(est.params) == {f"obs.{k}" for k in DISCRETE_EKF_CONTRACT.keys}
+    assert_array_equal(est.params["obs.Ts"], [2e-4])
+    # The output (the posterior) depends on the measurement, not on the torque.
+    rng = np.random.default_rng(2)
+    theta = est.block.pack(est.params)
+    x = est.x0
+    x[:M4] = robot.conventional_to_new(rng.normal(size=M4) * 0.1)
+    y = rng.normal(size=NY)
+    a = est.block.output(0.0, x, np.concatenate([y, [1.0, 2.0]]), theta)
+    b = est.block.output(0.0, x, np.concatenate([y, [-5.0, 7.0]]), theta)
+    c = est.block.output(0.0, x, np.concatenate([y + 0.1, [1.0, 2.0]]), theta)
+    assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 1e-3
+    # q_hat = theta_hat + Z_hat / K, dq_hat likewise (3).
+    assert_allclose(a[M4 : M4 + N], a[NY : NY + N] + a[:N] / robot.K, rtol=1e-14)
+    assert_allclose(a[M4 + N :], a[NY + N : M4] + a[N:NY] / robot.K, rtol=1e-14)
+
+
+@pytest.mark.parametrize(("state", "form"), VARIANTS)
+def test_loops_equal_numpy_kernels(robot, state, form):
+    rng = np.random.default_rng(21)
+    est = discrete_ekf(robot, state, form, dt=1e-3, Q=_spd(rng, M4, 1e-2),
+                       R=_spd(rng, NY, 1e-3), P0=_spd(rng, M4))
+    theta = est.block.pack(est.params)
+    upd, out = discrete_ekf_kernels(robot.kernels(jit=False), state,
+                                    "exact" if state == "conventional" else form)
+    x = est.x0
+    xc = rng.normal(size=M4) * 0.2
+    x[:M4] = xc if state == "conventional" else robot.conventional_to_new(xc)
+    u = np.concatenate([rng.normal(size=NY) * 0.2, TORQUE])
+    a, b = est.block.update(0.0, x, u, theta), upd(0.0, x, u, theta)
+    assert _rel(b[:M4], a[:M4]) < 1e-12
+    assert _rel(covariance_matrix(b[M4:], M4), covariance_matrix(a[M4:], M4)) < 1e-12
+    assert _rel(out(0.0, x, u, theta), est.block.output(0.0, x, u, theta)) < 1e-13
+
+
+def test_compiled_equals_interpreted(robot, recording):
+    """A fast path needs a twin: the compiled cycle against the interpreted one."""
+    pytest.importorskip("numba")
+    Ts, steps = 5e-4, 6
+    kw = dict(dt=Ts, Q=1e-2, R=1e-3, xhat0=robot.conventional_to_new(recording.sol(0.0)))
+    fast, slow = fjctl.ekf(robot, "new", "exact", jit=True, **kw), fjctl.ekf(robot, "new", "exact", **kw)
+    theta = slow.block.pack(slow.params)
+    x = slow.x0
+    for k in range(steps):
+        u = np.concatenate([recording.sol(k * Ts)[2 * N :], TORQUE])
+        assert_allclose(fast.block.output(k * Ts, x, u, theta),
+                        slow.block.output(k * Ts, x, u, theta), rtol=1e-12)
+        xf, xs = fast.block.update(k * Ts, x, u, theta), slow.block.update(k * Ts, x, u, theta)
+        assert_allclose(xf[:M4], xs[:M4], rtol=1e-12, atol=1e-12 * np.abs(xs[:M4]).max())
+        Pf, Ps = covariance_matrix(xf[M4:], M4), covariance_matrix(xs[M4:], M4)
+        assert _rel(Pf, Ps) < 1e-12
+        x = xs
+
+
+# -- covariance conversion, bad input, pickling -------------------------------------------
+
+
+def test_covariance_conversion():
+    rng = np.random.default_rng(4)
+    Q, R = _spd(rng, M4), _spd(rng, NY)
+    Qd, Rd = discrete_covariances(Q, R, 1e-3)
+    assert_allclose(Qd, Q * 1e-3, rtol=1e-15)
+    assert_allclose(Rd, R * 1e3, rtol=1e-15)
+    Q2, R2 = continuous_covariances(Qd, Rd, 1e-3)
+    assert_allclose(Q2, Q, rtol=1e-15)
+    assert_allclose(R2, R, rtol=1e-15)
+    for bad in (0.0, -1e-3, np.inf, np.nan):
+        with pytest.raises(ValueError, match="Ts must be a positive, finite sampling period"):
+            discrete_covariances(Q, R, bad)
+
+
+@pytest.mark.parametrize(("kwargs", "error", "match"), [
+    (dict(dt=-1e-3), ValueError, "dt must be 0"),
+    (dict(dt=np.nan), ValueError, "dt must be 0"),
+    (dict(dt=np.inf), ValueError, "dt must be 0"),
+    (dict(dt="1e-3"), ValueError, "dt must be 0"),
+    (dict(dt=1e-3, Q=-np.eye(M4)), ValueError, "Q must be positive definite"),
+    (dict(dt=1e-3, Q=np.triu(np.ones((M4, M4)))), ValueError, "Q must be symmetric"),
+    (dict(dt=1e-3, R=np.zeros(NY)), ValueError, "R must be positive definite"),
+    (dict(dt=1e-3, Q=np.eye(M4 - 1)), ValueError, r"Q must be a scalar, a vector of length 8"),
+    (dict(dt=1e-3, R=np.eye(M4)), ValueError, r"R must be a scalar, a vector of length 4"),
+    (dict(dt=1e-3, P0=np.ones(3)), ValueError, "P0 must be a scalar"),
+    (dict(dt=1e-3, xhat0=np.zeros(3)), ValueError, r"xhat0 must be finite with shape \(8,\)"),
+    (dict(dt=1e-3, state="links"), ValueError, "state must be"),
+    (dict(dt=1e-3, jacobian="numeric"), ValueError, "jacobian must be"),
+])
+def test_bad_input(robot, kwargs, error, match):
+    kwargs = dict(kwargs)
+    state, jacobian = kwargs.pop("state", "new"), kwargs.pop("jacobian", "exact")
+    with pytest.raises(error, match=match):
+        fjctl.ekf(robot, state, jacobian, **kwargs)
+
+
+def test_bad_tolerances_and_overrides(robot):
+    for key in ("rtol", "atol"):
+        with pytest.raises(ValueError, match=f"{key} must be positive"):
+            discrete_ekf(robot, dt=1e-3, **{key: 0.0})
+    with pytest.raises(ValueError, match="dt must be a positive, finite sampling period"):
+        discrete_ekf(robot, dt=0.0)
+    est = fjctl.ekf(robot, "new", "paper", dt=1e-3)
+    # Ts is a parameter of the kernel but must stay the system's timebase.
+    with pytest.raises(ValueError, match=r"'ekf.Ts' must equal the block's dt = 0.001"):
+        est.block.pack({"ekf.Ts": 2e-3})
+    with pytest.raises(ValueError, match="'ekf.R' must be positive definite"):
+        est.block.pack({"ekf.R": -np.eye(NY)})
+    with pytest.raises(ValueError, match="'ekf.rtol' must be positive"):
+        est.block.pack({"ekf.rtol": -1.0})
+    with pytest.raises(ValueError, match="must have shape"):
+        est.block.pack({"ekf.Q": np.eye(3)})
+
+
+def test_pickle_round_trip(robot):
+    est = fjctl.ekf(robot, "new", "paper", dt=1e-3, Q=2e-3, R=0.5, xhat0=np.full(M4, 0.1),
+                    name="obs")
+    est.params["obs.R"] = 0.25 * np.eye(NY)
+    back = pickle.loads(pickle.dumps(est))
+    assert back.dt == est.dt and back.name == "obs"
+    assert back.block.direct_inputs == est.block.direct_inputs
+    assert set(back.params) == set(est.params)
+    for key, value in est.params.items():
+        assert_array_equal(back.params[key], value)
+    rng = np.random.default_rng(9)
+    x = est.x0
+    u = np.concatenate([rng.normal(size=NY) * 0.1, TORQUE])
+    theta = est.block.pack(est.params)
+    assert_array_equal(back.block.update(0.0, x, u, back.block.pack(back.params)),
+                       est.block.update(0.0, x, u, theta))
+    assert_array_equal(covariance_states(covariance_matrix(back.x0[M4:], M4)), est.x0[M4:])
