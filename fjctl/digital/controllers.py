@@ -389,7 +389,8 @@ def discrete_kernels(
     if len(kernels) == 3:
         cont_evaluate = kernels[2]
     else:
-        cont_output = kernels[1]
+        # a stateless block's output kernel may be a plain function
+        cont_output = jitable(kernels[1])
 
         @jitable
         def cont_evaluate(t, x, u, theta):
