@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_float_array, as_int, as_name, check_bool
+from ._validate import as_float_array, as_int, as_name, as_timebase, check_bool
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
 from .contract import (
     MODEL,
@@ -104,6 +104,8 @@ def plant(
     name: str = "plant",
     x0: Any = None,
     jit: bool = False,
+    dt: Any = 0,
+    **sampled: Any,
 ) -> KernelSystem:
     """The flexible-joint robot (1)-(3) as a :class:`control.NonlinearIOSystem`.
 
@@ -119,6 +121,15 @@ def plant(
         ``sys.x0``); zeros by default.
     jit : bool
         Evaluate with numba-compiled kernels.
+    dt : float
+        Timebase: ``0`` (default) for the continuous plant; a sampling
+        period ``Ts > 0`` (s) for the plant sampled with a zero-order hold,
+        a discrete-time system whose update integrates (1)-(3) over one
+        period with the inputs held (:func:`fjctl.digital.plant.sampled_plant`).
+    **sampled
+        Options of the sampled plant only (``tolerance``, ``rtol``,
+        ``atol``, ``disturbance``, ``intersample``, ``max_steps``; see
+        :func:`fjctl.digital.plant.sampled_plant`).
 
     Returns
     -------
@@ -133,6 +144,13 @@ def plant(
         ``2 pi sqrt(K/J)``, and at least :data:`MIN_SPEED_BOUND`, for ``dq``
         and ``dtheta``.
     """
+    if as_timebase(dt, "dt"):
+        from .digital.plant import sampled_plant
+
+        return sampled_plant(robot, dt, name=name, x0=x0, jit=jit, **sampled)
+    if sampled:
+        raise ValueError(f"{', '.join(sorted(sampled))}: options of the sampled plant, "
+                         f"which needs dt > 0 (got dt={dt!r})")
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     as_name(name, "name")

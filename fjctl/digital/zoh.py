@@ -24,7 +24,8 @@ Factories
 Each takes an optional ``forcing(t, theta)``: a continuous-time function
 whose value is added to ``u[forcing_offset:]`` at every time the
 integrator evaluates ``rhs``, so a disturbance acts as a function of time
-inside the period while the rest of ``u`` is held.
+inside the period while the rest of ``u`` is held; and an optional
+``breakpoints(theta)``, the instants where ``forcing`` jumps.
 
 Failure
 -------
@@ -67,10 +68,17 @@ rejected one.  The first step is the estimate of [2]_ (II.4, the
 algorithm of SciPy's ``select_initial_step``).  Steps end exactly on the
 intersample instants and on ``t + Ts``: a step that would pass an instant is
 clipped to it, and one that would leave less than one percent of itself
-before the instant is stretched to it (no sliver step).  Discontinuities of
-``forcing`` inside the period (a pulse edge) are handled by the error
-control, which shrinks the step around the edge; the result is accurate
-to the tolerance, at the price of some rejected steps.
+before the instant is stretched to it (no sliver step).
+
+Discontinuities of ``forcing`` (a pulse edge) are declared by
+``breakpoints(theta)``: steps end on every breakpoint inside the period,
+the stages of a step that ends on one are evaluated at the left limit
+(the largest float below the edge), and the next step starts from the
+right limit (one extra evaluation instead of FSAL).  Each step then
+integrates a smooth piece, at the method's full accuracy.  An undeclared
+jump is left to the error control, which shrinks the steps around it; the
+embedded estimate can be fooled by a jump between its stages, so the
+error there may exceed the tolerance by an order of magnitude or more.
 
 References
 ----------
@@ -216,6 +224,7 @@ def period_solver(
     *,
     forcing: Callable[..., Any] | None = None,
     forcing_offset: int = 0,
+    breakpoints: Callable[..., Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     jit: bool = False,
 ) -> Callable[..., Any]:
@@ -233,6 +242,14 @@ def period_solver(
         evaluated (jitable as ``rhs``).  None: ``u`` is held as given.
     forcing_offset : int
         First entry of ``u`` that ``forcing`` adds to.
+    breakpoints : callable, optional
+        ``breakpoints(theta) -> times``, a 1-D array of the instants where
+        ``forcing`` jumps (a pulse's edges).  Steps end on those inside the
+        period; a step ending on one evaluates its last stages at the left
+        limit, the next starts from the right limit, so a jump costs one
+        evaluation and no loss of accuracy.  Without it a jump is left to
+        the error control, which shrinks the steps around it but whose
+        estimate a discontinuity can fool (errors of tens of tolerances).
     max_steps : int
         Cap on the attempted steps (accepted and rejected) of one period; a
         compile-time constant of the returned function.
@@ -275,8 +292,18 @@ def period_solver(
     (True, True)
     """
     _check_factory(rhs, forcing, forcing_offset, max_steps, jit)
+    if breakpoints is not None and not callable(breakpoints):
+        raise TypeError(f"breakpoints must be None or a callable breakpoints(theta), "
+                        f"got {type(breakpoints).__name__}")
     fun = _evaluator(rhs, forcing, int(forcing_offset), jit)
     cap = int(max_steps)
+    if breakpoints is None:
+        def breaks(theta):
+            return np.empty(0)
+    else:
+        breaks = breakpoints
+    if jit:
+        jitable(breaks)
 
     def solve(t, x, u, theta, Ts, rtol, atol, m):
         n = x.shape[0]
@@ -285,6 +312,16 @@ def period_solver(
             return X, BAD_ARGUMENT, 0
         if not _all_finite(x):
             return X, NONFINITE, 0
+        t_end = t + Ts
+        # The forcing's discontinuities inside (t, t + Ts], in order.
+        raw = breaks(theta)
+        count = 0
+        inside = np.empty(raw.shape[0])
+        for i in range(raw.shape[0]):
+            if t < raw[i] <= t_end:
+                inside[count] = raw[i]
+                count += 1
+        cuts = np.sort(inside[:count])
         ue = u.copy()
         y = x.copy()
         tc = t
@@ -298,6 +335,8 @@ def period_solver(
         d0 = _rms_scaled(y, scale)
         d1 = _rms_scaled(f, scale)
         span = Ts / m
+        if count > 0:
+            span = min(span, cuts[0] - t)
         if d0 < 1e-5 or d1 < 1e-5:
             h0 = 1e-6
         else:
@@ -312,11 +351,15 @@ def period_solver(
             h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
         h_abs = min(100.0 * h0, h1, span)
         steps = 0
+        cut = 0
         yn = np.empty(n)
         err = np.empty(n)
         for j in range(m):
-            t_bound = t + Ts if j == m - 1 else t + Ts * (j + 1) / m
-            while tc < t_bound:
+            t_sample = t_end if j == m - 1 else t + Ts * (j + 1) / m
+            while tc < t_sample:
+                # The next instant a step must end on: a breakpoint or the sample.
+                at_break = cut < count and cuts[cut] <= t_sample
+                t_bound = cuts[cut] if at_break else t_sample
                 rejected = False
                 nonfinite = False
                 while True:
@@ -331,6 +374,10 @@ def period_solver(
                     if t_new + 0.01 * h_abs >= t_bound:
                         t_new = t_bound
                     h = t_new - tc
+                    # A step ending on a discontinuity of the forcing sees its
+                    # left limit there (the value just before the edge).
+                    t_last = np.nextafter(t_new, -np.inf) if t_new == t_bound and at_break \
+                        else t_new
                     k1 = f
                     k2 = fun(tc + _C2 * h, y + h * (_A21 * k1), u, ue, theta)
                     k3 = fun(tc + _C3 * h, y + h * (_A31 * k1 + _A32 * k2), u, ue, theta)
@@ -339,13 +386,13 @@ def period_solver(
                     k5 = fun(tc + _C5 * h,
                              y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4),
                              u, ue, theta)
-                    k6 = fun(t_new,
+                    k6 = fun(t_last,
                              y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4
                                       + _A65 * k5), u, ue, theta)
                     for i in range(n):
                         yn[i] = y[i] + h * (_B1 * k1[i] + _B3 * k3[i] + _B4 * k4[i]
                                             + _B5 * k5[i] + _B6 * k6[i])
-                    k7 = fun(t_new, yn, u, ue, theta)
+                    k7 = fun(t_last, yn, u, ue, theta)
                     for i in range(n):
                         err[i] = h * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i]
                                       + _E6 * k6[i] + _E7 * k7[i])
@@ -374,7 +421,13 @@ def period_solver(
                 tc = t_new
                 for i in range(n):
                     y[i] = yn[i]
-                f = k7
+                if t_new == t_bound and at_break:
+                    # Past the edge: the next step starts from the right limit.
+                    while cut < count and cuts[cut] <= tc:
+                        cut += 1
+                    f = fun(tc, y, u, ue, theta)
+                else:
+                    f = k7
             for i in range(n):
                 X[j, i] = y[i]
         return X, OK, steps
@@ -389,6 +442,7 @@ def period_samples(
     *,
     forcing: Callable[..., Any] | None = None,
     forcing_offset: int = 0,
+    breakpoints: Callable[..., Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     jit: bool = False,
 ) -> Callable[..., Any]:
@@ -396,7 +450,7 @@ def period_samples(
 
     Parameters
     ----------
-    rhs, forcing, forcing_offset, max_steps, jit
+    rhs, forcing, forcing_offset, breakpoints, max_steps, jit
         As for :func:`period_solver`.
 
     Returns
@@ -413,7 +467,7 @@ def period_samples(
         As for :func:`period_solver`.
     """
     solve = period_solver(rhs, forcing=forcing, forcing_offset=forcing_offset,
-                          max_steps=max_steps, jit=jit)
+                          breakpoints=breakpoints, max_steps=max_steps, jit=jit)
 
     def samples(t, x, u, theta, Ts, rtol, atol, m):
         return solve(t, x, u, theta, Ts, rtol, atol, m)[0]
@@ -428,6 +482,7 @@ def period_integrator(
     *,
     forcing: Callable[..., Any] | None = None,
     forcing_offset: int = 0,
+    breakpoints: Callable[..., Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     jit: bool = False,
 ) -> Callable[..., Any]:
@@ -435,7 +490,7 @@ def period_integrator(
 
     Parameters
     ----------
-    rhs, forcing, forcing_offset, max_steps, jit
+    rhs, forcing, forcing_offset, breakpoints, max_steps, jit
         As for :func:`period_solver`.
 
     Returns
@@ -461,7 +516,7 @@ def period_integrator(
     True
     """
     solve = period_solver(rhs, forcing=forcing, forcing_offset=forcing_offset,
-                          max_steps=max_steps, jit=jit)
+                          breakpoints=breakpoints, max_steps=max_steps, jit=jit)
 
     def step(t, x, u, theta, Ts, rtol, atol):
         return solve(t, x, u, theta, Ts, rtol, atol, 1)[0][0]
