@@ -1,4 +1,4 @@
-"""Tests of the discrete-time EKFs (fjctl.digital.ekf) and the matrix exponential (fjctl.digital.expm)."""
+"""Tests of the discrete EKFs (fjctl.digital.ekf) and expm (fjctl.digital.expm)."""
 
 from __future__ import annotations
 
@@ -81,7 +81,8 @@ def test_pade_degree_bounds():
         assert pade_degree(np.nextafter(theta, np.inf))[0] > deg
     for norm in (PADE_THETA[4], 2 * PADE_THETA[4], np.nextafter(2 * PADE_THETA[4], 10), 1e4):
         m, s = pade_degree(norm)
-        assert m == 13 and norm / 2.0**s <= PADE_THETA[4] < norm / 2.0 ** (s - 1) if s else True
+        assert m == 13 and norm / 2.0**s <= PADE_THETA[4]
+        assert s == 0 or norm / 2.0 ** (s - 1) > PADE_THETA[4]  # the fewest squarings
 
 
 @pytest.mark.parametrize("a", [1e-3, 1.0, 50.0])
@@ -151,13 +152,18 @@ def linear():
     # J ddtheta - K (q - theta) = u (2), in the conventional state (38).
     M, G0 = np.array([[2.0, 0.3], [0.3, 1.0]]), np.diag([3.0, 1.0])
     K, J = np.diag([50.0, 80.0]), np.diag([0.1, 0.2])
-    Mi, Ji, I, O = np.linalg.inv(M), np.linalg.inv(J), np.eye(N), np.zeros((N, N))
-    A = np.block([[O, I, O, O], [-Mi @ (G0 + K), O, Mi @ K, O],
-                  [O, O, O, I], [Ji @ K, O, -Ji @ K, O]])
-    B = np.vstack([O, O, O, Ji])
-    # (3): the new state [Z, dZ, theta, dtheta] = T x
-    T = np.block([[K, O, -K, O], [O, K, O, -K], [O, O, I, O], [O, O, O, I]])
-    return rob, A, B, T
+    Mi, Ji, eye, zero = np.linalg.inv(M), np.linalg.inv(J), np.eye(N), np.zeros((N, N))
+    A = np.block([[zero, eye, zero, zero], [-Mi @ (G0 + K), zero, Mi @ K, zero],
+                  [zero, zero, zero, eye], [Ji @ K, zero, -Ji @ K, zero]])
+    B = np.vstack([zero, zero, zero, Ji])
+    return rob, A, B, _new_state_map(K)
+
+
+def _new_state_map(K):
+    """``T`` of (3): the new state ``[Z, dZ, theta, dtheta] = T [q, dq, theta, dtheta]``."""
+    eye, zero = np.eye(N), np.zeros((N, N))
+    return np.block([[K, zero, -K, zero], [zero, K, zero, -K],
+                     [zero, zero, eye, zero], [zero, zero, zero, eye]])
 
 
 def _textbook_kf(Ad, Bd, H, Qd, Rd, x0, P0, Y, U):
@@ -263,8 +269,7 @@ def test_discrete_filter_tends_to_continuous_filter(state):
     Q, R, P0 = np.eye(M4), 1e-3 * np.eye(NY), 1e-2 * np.eye(M4)
     xh0 = rec.sol(0.0) + np.array([0.05, -0.05, 0.0, 0.0, 0.01, 0.0, 0.2, -0.1])
     if state == "new":
-        K, I, O = np.diag(soft.K), np.eye(N), np.zeros((N, N))
-        T = np.block([[K, O, -K, O], [O, K, O, -K], [O, O, I, O], [O, O, O, I]])
+        T = _new_state_map(np.diag(soft.K))
         Q, P0, xh0 = T @ Q @ T.T, T @ P0 @ T.T, T @ xh0
 
     def y_of_t(t):
@@ -387,7 +392,8 @@ def test_compiled_equals_interpreted(robot, recording):
     pytest.importorskip("numba")
     Ts, steps = 5e-4, 6
     kw = dict(dt=Ts, Q=1e-2, R=1e-3, xhat0=robot.conventional_to_new(recording.sol(0.0)))
-    fast, slow = fjctl.ekf(robot, "new", "exact", jit=True, **kw), fjctl.ekf(robot, "new", "exact", **kw)
+    fast = fjctl.ekf(robot, "new", "exact", jit=True, **kw)
+    slow = fjctl.ekf(robot, "new", "exact", **kw)
     theta = slow.block.pack(slow.params)
     x = slow.x0
     for k in range(steps):
