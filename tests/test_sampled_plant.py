@@ -110,6 +110,11 @@ def test_pulse_edge_inside_the_period(robot, rhs_c, edge):
         x1 = plant.block.update(t0, X0, U0, theta)
         ref = reference(rhs_c, t0, X0, U0, Ts, window, link, motor)
         assert_allclose(x1, ref, rtol=0, atol=1e-9)
+    # The edge is a breakpoint: steps end on it with the left limit and
+    # restart from the right one, so it costs next to no extra steps.
+    steps_edge = diagnose_period(plant, t0, X0, U0)[2]
+    steps_none = diagnose_period(fjctl.plant(robot, dt=Ts), t0, X0, U0)[2]
+    assert steps_edge <= steps_none + 4, (steps_edge, steps_none)
     # The held-at-the-sample reading differs by far more than the tolerance.
     at_sample = reference(rhs_c, t0, X0, U0 + np.r_[0, 0, pulse_value(t0, 15.0, 5.0, window)],
                           Ts)
@@ -198,6 +203,13 @@ def test_integrator_failure_returns_nan_with_a_reason():
     solve = zoh.period_solver(lambda t, x, u, theta: x * x)  # x = 1/(1 - t): blows up at 1
     X, status, _ = solve(0.0, np.array([1.0]), np.zeros(0), (), 2.0, 1e-8, 1e-10, 2)
     assert np.all(np.isnan(X)) and status in (zoh.NONFINITE, zoh.STEP_UNDERFLOW)
+    # A model undefined beyond x = 2 (reached at t = 1/2): every step into
+    # that region is retried smaller, and the period fails as non-finite.
+    undefined = zoh.period_solver(
+        lambda t, x, u, theta: x * x if x[0] < 2.0 else np.array([np.nan]))
+    X, status, _ = undefined(0.0, np.array([1.0]), np.zeros(0), (), 2.0, 1e-8, 1e-10, 1)
+    assert np.all(np.isnan(X)) and status == zoh.NONFINITE
+    assert "non-finite" in zoh.failure_reason(status)
     stiff = zoh.period_solver(lambda t, x, u, theta: -1e8 * x, max_steps=50)
     X, status, steps = stiff(0.0, np.array([1.0]), np.zeros(0), (), 1.0, 1e-8, 1e-10, 1)
     assert np.all(np.isnan(X)) and status == zoh.MAX_STEPS and steps == 50

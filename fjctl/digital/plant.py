@@ -446,7 +446,7 @@ def diagnose_period(
         A plant from :func:`sampled_plant`.
     t : float
         Sample time.
-    x : array_like
+    x : array_like, shape (4n,) or (len(sys.state_labels),)
         The plant's state (its first ``4n`` entries are used).
     u : array_like, shape (3n,)
         The held inputs ``[u, d_link, d_motor]``.
@@ -473,7 +473,11 @@ def diagnose_period(
     solve = block.info["period_solver"]
     n = block.info["robot"].n
     theta = block.pack({**sys.params, **(params or {})})
-    xv = as_float_array(x, "x", shape=(len(block.states),))[:4 * n]
+    xv = as_float_array(x, "x")
+    if xv.shape not in ((4 * n,), (len(block.states),)):
+        raise ValueError(f"x must have shape ({4 * n},) or ({len(block.states)},), "
+                         f"got shape {xv.shape}")
+    xv = xv[:4 * n]
     uv = as_float_array(u, "u", shape=(3 * n,))
     _, status, steps = solve(float(t), xv, uv, theta, theta[_TS][0], theta[_RTOL][0],
                              theta[_ATOL][0], block.info["intersample"])
