@@ -227,6 +227,11 @@ def test_delay_applies_the_previous_samples_output(kind):
     assert_array_equal(ys_later[1:], ys_now[:-1])
     assert_array_equal(xs_later[:, :nc], xs_now)
     assert ys_later.shape == (steps, ny)
+    # the one-pass kernel (what a fused diagram may call) gives the held outputs too
+    evaluate = later.block.raw_update._fjctl_part_of[0]
+    x_next, y = evaluate(0.0, xs_later[2], signals(2 * ts), later.block.pack({}))
+    assert_array_equal(y, ys_later[2])
+    assert_array_equal(x_next, xs_later[3])
 
 
 def encoder(u: np.ndarray, res) -> np.ndarray:
@@ -274,7 +279,9 @@ def test_initial_state_starts_the_filter_at_the_measured_positions():
     res = 1e-2
     cont = FACTORIES["smc_rbf"]()
     coarse = FACTORIES["smc_rbf"](dt=1e-3, quantisation=res)
-    x_q = initial_state(coarse, signals(0.0))
+    u0 = signals(0.0)
+    x_q = initial_state(coarse, u0)
+    assert_array_equal(u0, signals(0.0))  # the caller's inputs are not quantised in place
     assert_allclose(x_q, initial_state(cont, encoder(signals(0.0), res)), rtol=1e-14)
     assert not np.allclose(x_q, initial_state(cont, signals(0.0)), rtol=1e-6)
     assert_array_equal(coarse.block.info["initializer"](signals(0.0)), x_q)
@@ -304,8 +311,7 @@ def test_compiled_kernels_match_interpreted(kind, options):
             assert_allclose(fast.block.update(0.0, x, u, theta), x_next, rtol=1e-12, atol=1e-12)
             e_next, e_y = evaluate(0.0, x, u, theta)
             assert_allclose(e_next, x_next, rtol=1e-12, atol=1e-12)
-            if not options.get("delay"):
-                assert_allclose(e_y, y, rtol=1e-12, atol=1e-12)
+            assert_allclose(e_y, y, rtol=1e-12, atol=1e-12)
             x = x_next
 
 
@@ -318,6 +324,8 @@ def test_compiled_kernels_match_interpreted(kind, options):
     ({"dt": np.nan}, ValueError, "dt"),
     ({"dt": np.inf}, ValueError, "dt"),
     ({"dt": "1e-3"}, ValueError, "dt"),
+    ({"dt": None}, ValueError, "dt"),
+    ({"dt": False}, ValueError, "dt"),
     ({"dt": 1e-3, "quantisation": 0.0}, ValueError, "quantisation"),
     ({"dt": 1e-3, "quantisation": [1e-3, -1e-3]}, ValueError, "quantisation"),
     ({"dt": 1e-3, "quantisation": np.nan}, ValueError, "quantisation"),

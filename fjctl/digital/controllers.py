@@ -222,9 +222,6 @@ def check_sampling_period(dt: Any) -> float:
 def _check_options(dt: float, delay: Any, quantisation: Any, n: int) -> tuple[bool, Any]:
     delay = check_bool(delay, "delay")
     if quantisation is not None:
-        if isinstance(quantisation, (bool, np.bool_, str)):
-            raise TypeError("quantisation must be None or an encoder resolution in rad per "
-                            f"count (a scalar or one per joint), got {quantisation!r}")
         quantisation = as_positive_vector(quantisation, n, "quantisation")
     if not dt and (delay or quantisation is not None):
         option = "delay" if delay else "quantisation"
@@ -630,7 +627,7 @@ def initial_state(
     continuous: KernelSystem = block.info["continuous"]
     cont = continuous.block
     n = block.info["robot"].n
-    u = _input_vector(continuous, inputs, n)
+    u = np.array(_input_vector(continuous, inputs, n), dtype=float)  # a copy: quantised below
     theta = block.pack(dict(params or {}))
     if block.info["quantisation"] is not None:
         res = theta[discrete_contract(cont.info["contract"], quantised=True).index("resolution")]
