@@ -378,3 +378,32 @@ def test_pickle_round_trip(kind):
     u = signals(0.05)
     th, th_back = sys.block.pack(sys.params), back.block.pack(back.params)
     assert_array_equal(back.block.update(0.0, x, u, th_back), sys.block.update(0.0, x, u, th))
+
+
+@pytest.mark.parametrize("options", [{}, {"delay": True}])
+def test_python_control_steps_the_block_as_the_kernels_do(options):
+    """input_output_response of the discrete block: x[k+1] = update, y[k] = output."""
+    import control as ct
+
+    ts, steps = 1.0e-3, 6
+    sys = FACTORIES["smc_rbf"](dt=ts, quantisation=1e-3, **options)
+    x0 = sys.block.info["initializer"](signals(0.0))
+    time = ts * np.arange(steps)
+    u = np.array([signals(t) for t in time]).T
+    resp = ct.input_output_response(sys, time, u, x0)
+    xs, ys = discrete_run(sys, x0, ts, steps)
+    assert_allclose(resp.states, xs[:-1].T, rtol=1e-13, atol=1e-13)
+    assert_allclose(resp.outputs, ys.T, rtol=1e-13, atol=1e-13)
+
+
+def test_each_state_group_must_declare_its_discretisation():
+    from fjctl.contract import Contract, Param, States
+    from fjctl.digital.controllers import describe, discrete_kernels
+
+    contract = Contract("lag", [Param("tau", "time constant")], [States("y", "filtered")])
+    with pytest.raises(ValueError, match="'y' declares no discretisation"):
+        discrete_kernels(lambda rk: (None, None, None), None, contract, {"n": 2}, ["x[0]"],
+                         quantised=False, delayed=False)
+    text = describe(FACTORIES["smc_do"](dt=1e-3))
+    assert "sigma: exact_linear" in text and "hs_filt: exact_linear" in text
+    assert "W_s: euler" in describe(FACTORIES["smc_rbf"](dt=1e-3))
