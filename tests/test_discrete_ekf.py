@@ -79,7 +79,9 @@ def test_pade_degree_bounds():
     for theta, deg in zip(PADE_THETA[:4], (3, 5, 7, 9), strict=True):
         assert pade_degree(theta) == (deg, 0)
         assert pade_degree(np.nextafter(theta, np.inf))[0] > deg
-    for norm in (PADE_THETA[4], 2 * PADE_THETA[4], np.nextafter(2 * PADE_THETA[4], 10), 1e4):
+    # Just above theta_13 2^k, where log2 of the ratio rounds down to k.
+    above = [PADE_THETA[4] * 2.0**k * (1 + j * 2.2e-16) for k in range(1, 6) for j in (1, 2, 3)]
+    for norm in (PADE_THETA[4], 2 * PADE_THETA[4], 1e4, *above):
         m, s = pade_degree(norm)
         assert m == 13 and norm / 2.0**s <= PADE_THETA[4]
         assert s == 0 or norm / 2.0 ** (s - 1) > PADE_THETA[4]  # the fewest squarings
