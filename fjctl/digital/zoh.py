@@ -321,14 +321,19 @@ def period_solver(
             if t < raw[i] <= t_end:
                 inside[count] = raw[i]
                 count += 1
-        cuts = np.sort(inside[:count])
+        cuts = np.sort(inside[:count]) if count > 1 else inside[:count]
         ue = u.copy()
-        y = x.copy()
+        # One work buffer (views of it cost no allocation): the state, the
+        # stage state, the candidate, the error and the error scale.
+        work = np.empty(5 * n)
+        y, ys, yn, err, scale = (work[:n], work[n:2 * n], work[2 * n:3 * n],
+                                 work[3 * n:4 * n], work[4 * n:])
+        for i in range(n):
+            y[i] = x[i]
         tc = t
         f = fun(tc, y, u, ue, theta)
         if not _all_finite(f):
             return X, NONFINITE, 0
-        scale = np.empty(n)
         for i in range(n):
             scale[i] = atol + abs(y[i]) * rtol
         # Initial step (Hairer, Norsett and Wanner II.4; SciPy's select_initial_step).
@@ -342,9 +347,12 @@ def period_solver(
         else:
             h0 = 0.01 * d0 / d1
         h0 = min(h0, span)
-        y1 = y + h0 * f
-        f1 = fun(tc + h0, y1, u, ue, theta)
-        d2 = _rms_scaled(f1 - f, scale) / h0 if _all_finite(f1) else np.inf
+        for i in range(n):
+            ys[i] = y[i] + h0 * f[i]
+        f1 = fun(tc + h0, ys, u, ue, theta)
+        for i in range(n):
+            err[i] = f1[i] - f[i]
+        d2 = _rms_scaled(err, scale) / h0 if _all_finite(f1) else np.inf
         if d1 <= 1e-15 and d2 <= 1e-15:
             h1 = max(1e-6, h0 * 1e-3)
         else:
@@ -352,8 +360,6 @@ def period_solver(
         h_abs = min(100.0 * h0, h1, span)
         steps = 0
         cut = 0
-        yn = np.empty(n)
-        err = np.empty(n)
         for j in range(m):
             t_sample = t_end if j == m - 1 else t + Ts * (j + 1) / m
             while tc < t_sample:
@@ -378,17 +384,26 @@ def period_solver(
                     # left limit there (the value just before the edge).
                     t_last = np.nextafter(t_new, -np.inf) if t_new == t_bound and at_break \
                         else t_new
+                    # Stage states in one buffer, element by element: array
+                    # expressions would allocate temporaries at every stage.
                     k1 = f
-                    k2 = fun(tc + _C2 * h, y + h * (_A21 * k1), u, ue, theta)
-                    k3 = fun(tc + _C3 * h, y + h * (_A31 * k1 + _A32 * k2), u, ue, theta)
-                    k4 = fun(tc + _C4 * h, y + h * (_A41 * k1 + _A42 * k2 + _A43 * k3),
-                             u, ue, theta)
-                    k5 = fun(tc + _C5 * h,
-                             y + h * (_A51 * k1 + _A52 * k2 + _A53 * k3 + _A54 * k4),
-                             u, ue, theta)
-                    k6 = fun(t_last,
-                             y + h * (_A61 * k1 + _A62 * k2 + _A63 * k3 + _A64 * k4
-                                      + _A65 * k5), u, ue, theta)
+                    for i in range(n):
+                        ys[i] = y[i] + h * (_A21 * k1[i])
+                    k2 = fun(tc + _C2 * h, ys, u, ue, theta)
+                    for i in range(n):
+                        ys[i] = y[i] + h * (_A31 * k1[i] + _A32 * k2[i])
+                    k3 = fun(tc + _C3 * h, ys, u, ue, theta)
+                    for i in range(n):
+                        ys[i] = y[i] + h * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+                    k4 = fun(tc + _C4 * h, ys, u, ue, theta)
+                    for i in range(n):
+                        ys[i] = y[i] + h * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i]
+                                            + _A54 * k4[i])
+                    k5 = fun(tc + _C5 * h, ys, u, ue, theta)
+                    for i in range(n):
+                        ys[i] = y[i] + h * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i]
+                                            + _A64 * k4[i] + _A65 * k5[i])
+                    k6 = fun(t_last, ys, u, ue, theta)
                     for i in range(n):
                         yn[i] = y[i] + h * (_B1 * k1[i] + _B3 * k3[i] + _B4 * k4[i]
                                             + _B5 * k5[i] + _B6 * k6[i])
