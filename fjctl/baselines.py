@@ -234,9 +234,10 @@ def smc_do_controller(
         advances the observer's ``sigma`` and the ``dh_s/dt`` filter to the
         next sample (both exactly: first-order lags of the held signals)
         (see :mod:`fjctl.digital.controllers`).
-    delay : bool
+    delay : bool or int
         With ``dt > 0``: a one-sample computational delay (the torque
-        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough).
+        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough), or
+        a delay of that many samples.
     quantisation : float or array_like, shape (n,), optional
         With ``dt > 0``: encoder resolution of the measured ``q`` and
         ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
@@ -261,10 +262,10 @@ def smc_do_controller(
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     # imported here: the digital package builds on this module's blocks
-    from .digital.controllers import check_sampling_period, discrete_controller
+    from .digital.controllers import check_delay, check_sampling_period, discrete_controller
 
     dt = check_sampling_period(dt)
-    if dt or delay is not False or quantisation is not None:
+    if dt or check_delay(delay) or quantisation is not None:
         cont = smc_do_controller(robot, gains, observer_gain=observer_gain, deta=deta,
                                  filter_time_constant=filter_time_constant, name=name,
                                  jit=False, **overrides)
@@ -424,9 +425,10 @@ def spc_ffc_controller(
         that evaluates the law once per period from the sampled signals (the law
         has no states; with ``delay`` the block holds its previous outputs)
         (see :mod:`fjctl.digital.controllers`).
-    delay : bool
+    delay : bool or int
         With ``dt > 0``: a one-sample computational delay (the torque
-        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough).
+        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough), or
+        a delay of that many samples.
     quantisation : float or array_like, shape (n,), optional
         With ``dt > 0``: encoder resolution of the measured ``q`` and
         ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
@@ -443,10 +445,10 @@ def spc_ffc_controller(
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
-    from .digital.controllers import check_sampling_period, discrete_controller
+    from .digital.controllers import check_delay, check_sampling_period, discrete_controller
 
     dt = check_sampling_period(dt)
-    if dt or delay is not False or quantisation is not None:
+    if dt or check_delay(delay) or quantisation is not None:
         cont = spc_ffc_controller(robot, K_P=K_P, K_D=K_D, K_v=K_v, name=name, jit=False)
         return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
                                    quantisation=quantisation, jit=jit)

@@ -712,9 +712,10 @@ def smc_controller(
         and advances ``W_s``, ``W_f`` (forward Euler of (35)) and the
         ``dh_s/dt`` filter (exact ZOH) to the next sample (see
         :mod:`fjctl.digital.controllers`).
-    delay : bool
+    delay : bool or int
         With ``dt > 0``: a one-sample computational delay (the torque
-        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough).
+        computed at ``t_k`` is applied at ``t_{k+1}``; no feedthrough), or
+        a delay of that many samples.
     quantisation : float or array_like, shape (n,), optional
         With ``dt > 0``: encoder resolution of the measured ``q`` and
         ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
@@ -769,10 +770,10 @@ def smc_controller(
     if not isinstance(gains, PaperGains):
         raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
     # imported here: the digital package builds on this module's blocks
-    from .digital.controllers import check_sampling_period, discrete_controller
+    from .digital.controllers import check_delay, check_sampling_period, discrete_controller
 
     dt = check_sampling_period(dt)
-    if dt or delay is not False or quantisation is not None:
+    if dt or check_delay(delay) or quantisation is not None:
         # the digital controller: the continuous block's declaration, sampled
         cont = smc_controller(
             robot, gains, rbf=rbf, adaptation_s=adaptation_s, adaptation_f=adaptation_f,

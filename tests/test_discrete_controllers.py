@@ -206,15 +206,18 @@ def test_observer_step_solves_the_observer_with_the_held_torque():
 # -- options ------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kind", ["smc_rbf", "smc_do", "spc_ffc"])
-def test_delay_applies_the_previous_samples_output(kind):
-    ts, steps = 1.0e-3, 5
-    now, later = FACTORIES[kind](dt=ts), FACTORIES[kind](dt=ts, delay=True)
+@pytest.mark.parametrize(("kind", "delay"), [
+    ("smc_rbf", True), ("smc_do", True), ("spc_ffc", True), ("smc_do", 3),
+])
+def test_delay_applies_the_output_of_an_earlier_sample(kind, delay):
+    ts, steps, d = 1.0e-3, 6, int(delay)
+    now, later = FACTORIES[kind](dt=ts), FACTORIES[kind](dt=ts, delay=delay)
     assert now.block.feedthrough and not later.block.feedthrough
     nc, ny = now.nstates, now.noutputs
     assert later.state_labels[:nc] == now.state_labels
-    assert later.state_labels[nc:] == [f"{lab.split('[')[0]}_held[{lab.split('[')[1]}"
-                                       for lab in now.output_labels]
+    tags = ["_held"] if d == 1 else [f"_held{j}" for j in range(1, d + 1)]
+    assert later.state_labels[nc:] == [f"{lab.split('[')[0]}{tag}[{lab.split('[')[1]}"
+                                       for tag in tags for lab in now.output_labels]
     init = later.block.info["initializer"]
     x0_later = init(signals(0.0))
     x0_now = x0_later[:nc]
@@ -223,8 +226,9 @@ def test_delay_applies_the_previous_samples_output(kind):
     xs_now, ys_now = discrete_run(now, x0_now, ts, steps)
     xs_later, ys_later = discrete_run(later, x0_later, ts, steps)
     # the held outputs start as those computed from the initial samples
-    assert_array_equal(x0_later[nc:], ys_now[0])
-    assert_array_equal(ys_later[1:], ys_now[:-1])
+    assert_array_equal(x0_later[nc:], np.tile(ys_now[0], d))
+    assert_array_equal(ys_later[d:], ys_now[:-d])
+    assert_array_equal(ys_later[:d], np.tile(ys_now[0], (d, 1)))
     assert_array_equal(xs_later[:, :nc], xs_now)
     assert ys_later.shape == (steps, ny)
     # the one-pass kernel (what a fused diagram may call) gives the held outputs too
@@ -332,8 +336,11 @@ def test_compiled_kernels_match_interpreted(kind, options):
     ({"dt": 1e-3, "quantisation": [1e-3, 1e-3, 1e-3]}, ValueError, "quantisation"),
     ({"dt": 1e-3, "quantisation": True}, TypeError, "quantisation"),
     ({"dt": 1e-3, "quantisation": "12 bit"}, TypeError, "quantisation"),
-    ({"dt": 1e-3, "delay": "yes"}, TypeError, "delay"),
-    ({"dt": 1e-3, "delay": 1}, TypeError, "delay"),
+    ({"dt": 1e-3, "delay": "yes"}, ValueError, "delay"),
+    ({"dt": 1e-3, "delay": -1}, ValueError, "delay"),
+    ({"dt": 1e-3, "delay": 1.5}, ValueError, "delay"),
+    ({"dt": 1e-3, "delay": None}, ValueError, "delay"),
+    ({"delay": 0.0}, ValueError, "delay"),
     ({"delay": True}, ValueError, "delay needs a discrete controller"),
     ({"quantisation": 1e-3}, ValueError, "quantisation needs a discrete controller"),
 ])

@@ -74,11 +74,14 @@ Options
     (``<output>_held[i]`` after the controller's own states), its output at
     a sample is the held value, and it has no feedthrough
     (``feedthrough=False``), as in a real implementation that writes the
-    drive command at the start of the next period.  The natural initial
-    state ``sys.x0`` holds zeros; the block's initializer (applied by
-    :func:`fjctl.closedloop.closed_loop_x0`) holds the outputs computed from
-    the initial samples instead, as for a controller that was already
-    running on them.
+    drive command at the start of the next period.  ``delay=d``, an
+    integer, delays by ``d`` samples (states ``<output>_held1[i]`` ...
+    ``<output>_held<d>[i]``, the outputs of the ``1`` ... ``d`` previous
+    samples; ``delay=1`` is ``delay=True``, ``0`` is ``False``).  The
+    natural initial state ``sys.x0`` holds zeros; the block's initializer
+    (applied by :func:`fjctl.closedloop.closed_loop_x0`) holds the outputs
+    computed from the initial samples instead, as for a controller that was
+    already running on them.
 ``quantisation=res``, encoder quantisation of the measured positions
     The law sees ``round(q / res) res`` and ``round(theta / res) res`` (link
     and motor positions; velocities are not quantised).  ``res`` is the
@@ -115,6 +118,10 @@ __all__ = [
     "DISCRETISATION_KINDS",
     "STATE_DISCRETISATIONS",
     "StateDiscretisation",
+    "QUANTISATION",
+    "QUANTISED_SIGNALS",
+    "SAMPLING",
+    "check_delay",
     "check_sampling_period",
     "describe",
     "discrete_contract",
@@ -219,8 +226,34 @@ def check_sampling_period(dt: Any) -> float:
     return float(as_timebase(dt, "dt"))
 
 
-def _check_options(dt: float, delay: Any, quantisation: Any, n: int) -> tuple[bool, Any]:
-    delay = check_bool(delay, "delay")
+def check_delay(delay: Any) -> int:
+    """``delay`` as a number of samples: ``False``/``True`` or an integer ``>= 0``.
+
+    Parameters
+    ----------
+    delay : bool or int
+        The factories' ``delay`` argument.
+
+    Returns
+    -------
+    int
+        ``0`` (none), ``1`` for ``True``, else ``delay``.
+
+    Raises
+    ------
+    ValueError
+        For anything but a bool or a non-negative integer (named).
+    """
+    if isinstance(delay, (bool, np.bool_)):
+        return int(bool(delay))
+    if isinstance(delay, (int, np.integer)) and delay >= 0:
+        return int(delay)
+    raise ValueError(f"delay must be True, False or a non-negative integer number of "
+                     f"samples, got {delay!r}")
+
+
+def _check_options(dt: float, delay: Any, quantisation: Any, n: int) -> tuple[int, Any]:
+    delay = check_delay(delay)
     if quantisation is not None:
         quantisation = as_positive_vector(quantisation, n, "quantisation")
     if not dt and (delay or quantisation is not None):
@@ -331,7 +364,7 @@ def discrete_contract(contract: Contract, *, quantised: bool,
     quantised : bool
         Add the encoder resolution :data:`QUANTISATION`.
     held : tuple of States
-        State groups of the held outputs (``delay=True``), after the
+        State groups of the held outputs (with a delay), after the
         controller's own.
 
     Returns
@@ -353,7 +386,7 @@ def discrete_kernels(
     inputs: list[str],
     *,
     quantised: bool,
-    delayed: bool,
+    delayed: int,
 ) -> tuple[Any, Any, Any]:
     """``(update, output, evaluate)`` of a discrete controller from its continuous kernels.
 
@@ -372,8 +405,10 @@ def discrete_kernels(
         The block's dimensions.
     inputs : list of str
         The block's input labels (to find the encoder signals).
-    quantised, delayed : bool
-        The compile-time options (see the module notes).
+    quantised : bool
+        Quantisation on (a compile-time option, see the module notes).
+    delayed : int
+        The delay in samples (a compile-time option; 0: none).
 
     Returns
     -------
@@ -408,15 +443,20 @@ def discrete_kernels(
         dx, y = cont_evaluate(t, xc, measure(u, theta), theta)
         x_next = step(xc, dx, theta[i_ts][0], theta)
         if delayed:
-            # the outputs of this sample are applied at the next one
-            return np.concatenate((x_next, y)), x[nc:].copy()
+            # the outputs of this sample are applied ``delayed`` samples
+            # later: a shift register [y_{k-1}, ..., y_{k-d}] of held outputs
+            ny = (x.shape[0] - nc) // delayed
+            held = x[nc:]
+            return (np.concatenate((x_next, y, held[: (delayed - 1) * ny])),
+                    held[(delayed - 1) * ny :].copy())
         return x_next, y
 
     update, output, evaluate = kernels_from_evaluate(evaluate)
     if delayed:
 
         def held_output(t, x, u, theta):
-            return x[nc:].copy()
+            # the oldest entry of the register (no control law to evaluate)
+            return x[x.shape[0] - (x.shape[0] - nc) // delayed :].copy()
 
         output = held_output
     return update, output, evaluate
@@ -425,12 +465,15 @@ def discrete_kernels(
 # -- the factory -------------------------------------------------------------------------
 
 
-def _held_groups(outputs: list[str], n: int) -> tuple[States, ...]:
+def _held_groups(outputs: list[str], n: int, delay: int) -> tuple[States, ...]:
     bases = list(dict.fromkeys(lab.split("[", 1)[0] for lab in outputs))
     if [f"{b}[{i}]" for b in bases for i in range(n)] != list(outputs):
         raise ValueError("outputs must be indexed signals of length n, base by base")
-    return tuple(States(f"{b}_held", f"{b} computed at the previous sample (delay=True)")
-                 for b in bases)
+    if delay == 1:
+        return tuple(States(f"{b}_held", f"{b} computed at the previous sample")
+                     for b in bases)
+    return tuple(States(f"{b}_held{j}", f"{b} computed {j} samples before")
+                 for j in range(1, delay + 1) for b in bases)
 
 
 def _ts_validator(key: str, dt: float) -> Callable[[np.ndarray], None]:
@@ -467,8 +510,9 @@ def discrete_controller(
         kernels ``rk`` (see :func:`discrete_kernels`).
     dt : float
         Sampling period ``Ts > 0`` (s).
-    delay : bool
-        A one-sample computational delay (see the module notes).
+    delay : bool or int
+        A one-sample computational delay (``True``), or one of ``delay``
+        samples (see the module notes).
     quantisation : float or array_like, shape (n,), optional
         Encoder resolution of ``q`` and ``theta`` in rad per count
         (``2 pi / 2^N`` for a ``2^N``-count encoder); None (default): no
@@ -487,10 +531,11 @@ def discrete_controller(
     Raises
     ------
     TypeError
-        For a ``delay`` that is not a bool or a ``quantisation`` that is not
+        For a ``quantisation`` that is not
         a number or array of them.
     ValueError
-        For ``dt`` not positive and finite, a non-positive or non-finite
+        For ``dt`` not positive and finite, a ``delay`` that is not a bool
+        or a non-negative integer, a non-positive or non-finite
         resolution, or a wrongly shaped one.
     """
     cont = continuous.block
@@ -505,7 +550,7 @@ def discrete_controller(
     quantised = resolution is not None
     contract: Contract = cont.info["contract"]
     dims = {"n": n, "np": len(robot.parameters), **_group_dims(contract, cont)}
-    held = _held_groups(list(cont.outputs), n) if delay else ()
+    held = _held_groups(list(cont.outputs), n, delay) if delay else ()
     full = discrete_contract(contract, quantised=quantised, held=held)
     params = dict(cont.params)
     params["Ts"] = np.array([dt])
@@ -528,7 +573,7 @@ def discrete_controller(
 
     update, output = compiled_kernels() if jit else factory(robot.kernels(jit=False))[:2]
     states = full.state_labels(dims)
-    n_out = len(cont.outputs)
+    n_held = len(cont.outputs) * delay
     validators = dict(cont.validators)
     validators.update(full.validators(cont.name))
     validators["Ts"] = _ts_validator(cont.prefixed("Ts"), dt)
@@ -550,9 +595,9 @@ def discrete_controller(
         compiled_kernels=compiled_kernels,
         compiled_evaluate=compiled_evaluate if states else None,
         kernel_key=key,
-        x0=np.concatenate((cont.x0, np.zeros(n_out if delay else 0))),
-        state_scale=np.concatenate((cont.state_scale, np.ones(n_out if delay else 0))),
-        state_bound=np.concatenate((cont.state_bound, np.full(n_out if delay else 0, np.inf))),
+        x0=np.concatenate((cont.x0, np.zeros(n_held))),
+        state_scale=np.concatenate((cont.state_scale, np.ones(n_held))),
+        state_bound=np.concatenate((cont.state_bound, np.full(n_held, np.inf))),
         validators=validators,
         info=info,
         dt=dt,
@@ -601,7 +646,7 @@ def initial_state(
     The controller's own states start as the continuous block's (its
     ``initializer``: the ``dh_s/dt`` filter at ``h_s(0)``, SMC+DO's
     ``sigma(0) = (M + J) dq(0)``) evaluated at the *measured* (quantised)
-    inputs; with ``delay=True`` the held outputs are those computed from
+    inputs; with a delay the held outputs are those computed from
     the initial samples (a controller already running on them).
 
     Parameters
@@ -645,7 +690,7 @@ def initial_state(
         x = cont.x0.copy()
     if block.info["delay"]:
         y = cont.output(0.0, x, u, cont.pack(dict(params or {})))
-        x = np.concatenate((x, y))
+        x = np.concatenate((x, *[y] * block.info["delay"]))
     return x
 
 
