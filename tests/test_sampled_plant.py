@@ -122,6 +122,39 @@ def test_pulse_edge_inside_the_period(robot, rhs_c, edge):
         > 1e-5
 
 
+def _step_output(t, x, u, theta):
+    # d_link = a for t >= t_step, d_motor = 0 (a user's signal kernel)
+    a, t_step = theta[0], theta[1][0]
+    out = np.zeros(4)
+    if t >= t_step:
+        out[0], out[1] = a[0], a[1]
+    return out
+
+
+def _step_block(breakpoints):
+    from fjctl.blocks import KernelBlock, KernelSystem, indexed
+
+    info = {} if breakpoints is None else {"breakpoints": breakpoints}
+    return KernelSystem(KernelBlock(
+        name="step", states=[], inputs=[], outputs=indexed("d_link", 2) + indexed("d_motor", 2),
+        output=_step_output, params={"a": [30.0, -20.0], "t_step": [1.0006]},
+        feedthrough=False, info=info))
+
+
+def test_a_signal_block_declares_its_breakpoints(robot, rhs_c):
+    """A user's static block names the parameter holding its jump times."""
+    Ts, t0 = 1e-3, 1.0
+    plant = fjctl.plant(robot, dt=Ts, disturbance=_step_block(("t_step",)))
+    assert "plant.disturbance_t_step" in plant.params
+    x1 = plant.block.update(t0, X0, U0, plant.block.pack({}))
+    u_after = U0 + np.r_[0, 0, 30.0, -20.0, 0, 0]
+    mid = reference(rhs_c, t0, X0, U0, 0.6 * Ts)
+    ref = reference(rhs_c, t0 + 0.6 * Ts, mid, u_after, 0.4 * Ts)
+    assert_allclose(x1, ref, rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="breakpoints"):
+        fjctl.plant(robot, dt=Ts, disturbance=_step_block(("t_jump",)))
+
+
 # -- a linear plant against control.sample_system -----------------------------------------
 
 

@@ -31,10 +31,15 @@ controller's sampling, not the plant's discretisation.  For a linear plant
 the map equals the matrix-exponential ZOH discretisation
 (``control.sample_system(..., method="zoh")``) to the tolerance.
 
-**Defaults.**  ``rtol = 1e-10`` and ``atol = 1e-12``: the error per period
-is then some orders of magnitude below the joint-angle errors (1e-5 rad and
-more) and torque variations a controller study reads, and the cost stays a
-few steps per period at the paper's arm and ``Ts`` of 0.05-1 ms.
+**Defaults.**  ``rtol = 1e-10`` and ``atol = 1e-12``: a period's own error
+is then of the order of the tolerance times the state, orders of magnitude
+below the joint-angle errors and torque variations a controller study
+reads (the tests hold it to 1e-9 against SciPy's DOP853 at rtol 1e-12).  A
+looser tolerance saves steps only at long periods (the step count grows
+like ``rtol^(-1/5)``); at short periods one step meets either.
+``tolerance=tol`` sets ``rtol = tol`` and ``atol = tol / 100``: the plant's
+states are angles and speeds of order 1e-2 to 10, so the absolute floor
+matters only for states near zero.
 
 **Disturbances as functions of time.**  The inputs ``d_link``, ``d_motor``
 are held like ``u``.  A static signal block passed as ``disturbance=``
