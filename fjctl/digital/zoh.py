@@ -235,7 +235,8 @@ def period_solver(
     rhs : callable
         ``rhs(t, x, u, theta) -> dx/dt``, a continuous kernel (numba-jitable
         for compiled use: a plain function over compiled helpers, or a numba
-        dispatcher).
+        dispatcher).  It must return a new array, not ``x`` or a view of it
+        (the integrator reuses its stage buffers), as fjctl's kernels do.
     forcing : callable, optional
         ``forcing(t, theta) -> f``, a continuous-time input added to
         ``u[forcing_offset : forcing_offset + len(f)]`` wherever ``rhs`` is
