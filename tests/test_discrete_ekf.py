@@ -215,6 +215,27 @@ def test_linear_model_equals_textbook_kalman_filter(linear, state):
         x = est.block.update(k * Ts, x, u, theta)
 
 
+def test_fixed_step_prediction_is_fourth_order(linear):
+    """substeps = N: N RK4 steps per period, error O((Ts / N)^4) against the exact ZOH step."""
+    rob, A, B, _ = linear
+    Ts = 0.05
+    aug = np.zeros((M4 + N, M4 + N))
+    aug[:M4, :M4], aug[:M4, M4:] = A, B
+    E = sla.expm(aug * Ts)
+    rng = np.random.default_rng(17)
+    x0, u = rng.normal(size=M4), np.concatenate([rng.normal(size=NY), [1.5, -0.5]])
+    errors = []
+    for nsub in (1, 2, 4):
+        est = discrete_ekf(rob, "conventional", dt=Ts, xhat0=x0, substeps=nsub)
+        theta = est.block.pack(est.params)
+        post = est.block.output(0.0, est.x0, u, theta)
+        prior = est.block.update(0.0, est.x0, u, theta)[:M4]
+        exact = E[:M4, :M4] @ post + E[:M4, M4:] @ u[NY:]
+        errors.append(_rel(prior, exact))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(orders > 3.7) and np.all(orders < 4.4), (errors, orders)
+
+
 # -- the continuous limit ----------------------------------------------------------------
 
 TORQUE = np.array([3.0, 1.0])
@@ -407,6 +428,11 @@ def test_compiled_equals_interpreted(robot, recording):
         Pf, Ps = covariance_matrix(xf[M4:], M4), covariance_matrix(xs[M4:], M4)
         assert _rel(Pf, Ps) < 1e-12
         x = xs
+    # The fixed-step prediction is a branch of the same compiled kernel.
+    theta = slow.block.pack({**slow.params, "ekf.substeps": 2.0})
+    xf, xs = fast.block.update(0.0, x, u, theta), slow.block.update(0.0, x, u, theta)
+    assert_allclose(xf[:M4], xs[:M4], rtol=1e-12, atol=1e-12 * np.abs(xs[:M4]).max())
+    assert _rel(covariance_matrix(xf[M4:], M4), covariance_matrix(xs[M4:], M4)) < 1e-12
 
 
 # -- covariance conversion, bad input, pickling -------------------------------------------
@@ -464,6 +490,11 @@ def test_bad_tolerances_and_overrides(robot):
         est.block.pack({"ekf.rtol": -1.0})
     with pytest.raises(ValueError, match="must have shape"):
         est.block.pack({"ekf.Q": np.eye(3)})
+    with pytest.raises(ValueError, match="'ekf.substeps' must be a non-negative integer"):
+        est.block.pack({"ekf.substeps": 1.5})
+    for bad in (-1, 1.5):
+        with pytest.raises((ValueError, TypeError), match="substeps"):
+            discrete_ekf(robot, dt=1e-3, substeps=bad)
 
 
 def test_pickle_round_trip(robot):

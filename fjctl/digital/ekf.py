@@ -81,6 +81,16 @@ constants: one compiled kernel serves every ``Ts``.  A period the
 integrator cannot complete (the estimate blows up) gives a NaN prior,
 which stops a discrete simulation with the block named.
 
+With ``substeps = N >= 1`` the prediction is instead ``N`` steps of the
+classical fourth-order Runge-Kutta method (error ``O((Ts/N)^4)``, four
+model evaluations a step, no error control): a fixed cost per cycle, as a
+real-time estimator needs.  The adaptive integration starts every period
+afresh with Hairer's initial-step estimate; in the new state (45) the
+spring torque ``Z`` and its rate are measured to ``rtol`` relative to
+``Z`` itself (not to the link angles, as in (38)), so it takes several
+steps where one RK4 step at ``Ts = 0.1`` ms is accurate to about
+``(omega Ts)^5 / 120``, ``omega = sqrt(K/J)`` the joint frequency.
+
 Covariance prediction
 ---------------------
 ``Phi = expm(F Ts)`` (:func:`fjctl.digital.expm.expm`, scaling and
@@ -99,7 +109,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_float_array, as_name, check_bool
+from .._validate import as_float, as_float_array, as_int, as_name, check_bool
 from ..blocks import KernelBlock, KernelSystem, compiled_pair
 from ..contract import (
     MODEL,
@@ -156,6 +166,8 @@ DISCRETE_EKF_CONTRACT = Contract("discrete_ekf", MODEL + (
           shape=(1,), check="positive", default=DEFAULT_RTOL),
     Param("atol", "absolute tolerance of the state prediction's integration",
           shape=(1,), check="positive", default=DEFAULT_ATOL),
+    Param("substeps", "0: adaptive state prediction; N >= 1: N fixed RK4 steps per period",
+          shape=(1,), check="nonnegative", default=0.0),
 ), [
     States("xhat", "prior state estimate x^-_k, (38) or (45)", shape=("m",)),
     States("P", "prior error covariance P^-_k, upper triangle", shape=("m", "m"), upper=True),
@@ -166,6 +178,7 @@ _IR = DISCRETE_EKF_CONTRACT.index("R")
 _ITS = DISCRETE_EKF_CONTRACT.index("Ts")
 _IRTOL = DISCRETE_EKF_CONTRACT.index("rtol")
 _IATOL = DISCRETE_EKF_CONTRACT.index("atol")
+_ISUB = DISCRETE_EKF_CONTRACT.index("substeps")
 
 
 # -- kernels -------------------------------------------------------------------------
@@ -263,7 +276,31 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
 
     # One period of the model with the torque held (Dormand-Prince with
     # error control, tolerances from theta); NaN if the period fails.
-    predict_state = period_integrator(model_rhs, jit=loops)
+    adaptive_step = period_integrator(model_rhs, jit=loops)
+
+    @jitable
+    def predict_state(t, xp, tau, theta, Ts, rtol, atol, nsub):
+        """The model over one period: adaptive (nsub = 0) or nsub RK4 steps."""
+        if nsub == 0:
+            return adaptive_step(t, xp, tau, theta, Ts, rtol, atol)
+        m = xp.shape[0]
+        h = Ts / nsub
+        xs = xp.copy()
+        tmp = np.empty(m)
+        for _ in range(nsub):
+            k1 = model_rhs(t, xs, tau, theta)
+            for i in range(m):
+                tmp[i] = xs[i] + 0.5 * h * k1[i]
+            k2 = model_rhs(t, tmp, tau, theta)
+            for i in range(m):
+                tmp[i] = xs[i] + 0.5 * h * k2[i]
+            k3 = model_rhs(t, tmp, tau, theta)
+            for i in range(m):
+                tmp[i] = xs[i] + h * k3[i]
+            k4 = model_rhs(t, tmp, tau, theta)
+            for i in range(m):
+                xs[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        return xs
 
     def update(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
@@ -307,7 +344,8 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         # Prediction: the state over the period, the covariance through Phi.
         tau = u[ny : ny + n].copy()
         out = np.empty(m + m * (m + 1) // 2)
-        xn = predict_state(t, xp, tau, theta, Ts, theta[_IRTOL][0], theta[_IATOL][0])
+        xn = predict_state(t, xp, tau, theta, Ts, theta[_IRTOL][0], theta[_IATOL][0],
+                           int(theta[_ISUB][0]))
         for r in range(m):
             out[r] = xn[r]
         F = jac(xp, tau, p, k, j, scale)
@@ -377,7 +415,7 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         Pp = A @ Pm @ A.T + L @ Rm @ L.T  # Joseph form
         tau = u[ny : ny + n].copy()
         xn = predict_state(t, xp, tau, theta, Ts, float(theta[_IRTOL][0]),
-                           float(theta[_IATOL][0]))
+                           float(theta[_IATOL][0]), int(theta[_ISUB][0]))
         Phi = expm_numpy(Ts * jac(xp, tau, p, k, j, scale))
         Pn = Phi @ Pp @ Phi.T
         Pn = 0.5 * (Pn + Pn.T) + 0.5 * (Qm + Qm.T)
@@ -485,6 +523,15 @@ def _period_check(key: str, dt: float) -> Any:
     return check
 
 
+def _substeps_check(key: str) -> Any:
+    def check(arr: np.ndarray) -> None:
+        # The kernel truncates to an int: a fraction would silently change.
+        if arr.shape != (1,) or not (arr[0] >= 0 and float(arr[0]).is_integer()):
+            raise ValueError(f"parameter {key!r} must be a non-negative integer "
+                             f"(0: adaptive prediction), got {arr}")
+    return check
+
+
 @block_factory
 def discrete_ekf(
     robot: Any,
@@ -498,6 +545,7 @@ def discrete_ekf(
     xhat0: Any = None,
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
+    substeps: int = 0,
     name: str = "ekf",
     jit: bool = False,
 ) -> KernelSystem:
@@ -531,6 +579,11 @@ def discrete_ekf(
     rtol, atol : float
         Tolerances of the state prediction's integration over one period
         (parameters ``<name>.rtol``, ``<name>.atol``), positive.
+    substeps : int
+        ``0`` (default): the adaptive prediction to ``rtol``, ``atol``;
+        ``N >= 1``: ``N`` steps of the classical Runge-Kutta method per
+        period instead (parameter ``<name>.substeps``), a fixed cost per
+        cycle (see the module notes).
     name : str
         System name (prefix of parameter keys).
     jit : bool
@@ -548,7 +601,7 @@ def discrete_ekf(
         new state), which depend on ``y_k`` only (``block.direct_inputs``).
         Parameters ``<name>.p, K, J, scale`` (the nominal robot),
         ``<name>.Q``, ``<name>.R`` (per sample), ``<name>.Ts`` (equal to
-        ``dt``), ``<name>.rtol`` and ``<name>.atol``.
+        ``dt``), ``<name>.rtol``, ``<name>.atol`` and ``<name>.substeps``.
 
     Raises
     ------
@@ -557,8 +610,9 @@ def discrete_ekf(
     ValueError
         For a ``dt`` that is not positive and finite, an unknown ``state``
         or ``jacobian``, a ``Q``, ``R`` or ``P0`` that is not SPD of the
-        right shape, an ``xhat0`` of the wrong shape, or tolerances that
-        are not positive and finite.
+        right shape, an ``xhat0`` of the wrong shape, tolerances that are
+        not positive and finite, or a ``substeps`` that is not a
+        non-negative integer.
 
     Notes
     -----
@@ -585,6 +639,7 @@ def discrete_ekf(
     jit = check_bool(jit, "jit")
     rt = as_float(rtol, "rtol", positive=True)
     at = as_float(atol, "atol", positive=True)
+    nsub = as_int(substeps, "substeps", minimum=0)
     n = robot.n
     m = 4 * n
     jac_form = "exact" if state == "conventional" else jacobian
@@ -609,6 +664,7 @@ def discrete_ekf(
     dims = {**model_dims(robot), "m": m, "ny": 2 * n}
     validators = DISCRETE_EKF_CONTRACT.validators(name)
     validators["Ts"] = _period_check(f"{name}.Ts", ts)
+    validators["substeps"] = _substeps_check(f"{name}.substeps")
     rows, cols = np.triu_indices(m)
     block = KernelBlock(
         name=name,
@@ -618,7 +674,7 @@ def discrete_ekf(
         update=update,
         output=output,
         params=DISCRETE_EKF_CONTRACT.values(
-            dims, **model_values(robot), Q=Qm, R=Rm, Ts=ts, rtol=rt, atol=at),
+            dims, **model_values(robot), Q=Qm, R=Rm, Ts=ts, rtol=rt, atol=at, substeps=float(nsub)),
         feedthrough=True,
         direct_inputs=labels["inputs"][: 2 * n],
         jit=jit,
