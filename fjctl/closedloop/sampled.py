@@ -6,9 +6,10 @@ state and time now, ``x[k+1] = F(t_k, x[k])``, and its outputs are
 ``y[k] = G(t_k, x[k])`` (python-control's convention for a discrete
 :class:`control.NonlinearIOSystem`; the sampled plant integrates the
 continuous robot inside ``F``).  :func:`fjctl.simulate` steps that map:
-the fused, compiled evaluation of the whole diagram once per sample, or
-python-control's own :func:`control.input_output_response` for an
-interpreted run, which is the reference the fused steps must reproduce.
+the fused, compiled evaluation of the whole diagram once per sample, or,
+for an interpreted run, the interconnected diagram block by block, with
+the calls python-control's :func:`control.input_output_response` makes for
+a discrete system: the reference the fused steps must reproduce.
 """
 
 from __future__ import annotations
@@ -157,11 +158,14 @@ def step_interpreted(
     sys: ct.InputOutputSystem, times: np.ndarray, stride: int, x0: np.ndarray,
     params: dict[str, Any], limits: Any,
 ) -> tuple[ct.TimeResponseData, int]:
-    """:func:`control.input_output_response` of the discrete diagram, then its checks.
+    """Step the interconnected diagram as python-control does, with the checks of each step.
 
-    python-control steps the diagram block by block in Python; the states
-    are checked against ``limits`` afterwards, sample by sample, so a
-    diverging run reports the first sample beyond a bound.
+    The same calls as :func:`control.input_output_response` for a
+    discrete-time system (``y = sys._out(t, x, u)``, then ``x = sys._rhs(t,
+    x, u)``, after ``sys._update_params(params)``), block by block in
+    Python, with the state checked against ``limits`` after every step, so
+    that a diverging run stops at its first sample beyond a bound instead of
+    running on into overflow.
 
     Returns
     -------
@@ -170,14 +174,27 @@ def step_interpreted(
     steps : int
         Samples stepped.
     """
-    with np.errstate(all="ignore"):
-        full = ct.input_output_response(sys, times, 0, x0, params=params, return_x=True)
-    states = np.asarray(full.states, dtype=float).reshape(sys.nstates, times.size)
-    outputs = np.asarray(full.outputs, dtype=float).reshape(sys.noutputs, times.size)
-    bound = limits.bound_vector(sys.nstates)
-    outside = ~np.all(np.abs(states) <= bound[:, None], axis=0)
-    if np.any(outside):
-        k = int(np.argmax(outside))
-        limits.check_state(float(times[k]), states[:, k])
+    sys._update_params(params)
     kept = np.arange(0, times.size, stride)
-    return _response(sys, times[kept], states[:, kept], outputs[:, kept], params), times.size
+    states = np.empty((sys.nstates, kept.size))
+    outputs = np.empty((sys.noutputs, kept.size))
+    no_inputs = np.zeros(0)
+    x = np.array(x0, dtype=float)
+    bound = limits.bound_vector(sys.nstates)
+    start = time.perf_counter()
+    column = 0
+    last = times.size - 1
+    for k in range(times.size):
+        t = float(times[k])
+        if k % stride == 0:
+            states[:, column] = x
+            outputs[:, column] = np.asarray(sys._out(t, x, no_inputs), dtype=float).reshape(-1)
+            column += 1
+        if k == last:
+            break
+        x = np.asarray(sys._rhs(t, x, no_inputs), dtype=float).reshape(-1)
+        if not np.all(np.abs(x) <= bound):
+            limits.check_state(float(times[k + 1]), x)
+        if k & 63 == 63:
+            limits.check_budgets(t, k + 1, time.perf_counter() - start)
+    return _response(sys, times[kept], states, outputs, params), times.size

@@ -304,7 +304,11 @@ def closed_loop(
         dt=Ts)``, ``plant(robot, dt=Ts, disturbance=disturbance)``: the
         disturbance then acts inside each period) and whose given blocks
         must all have ``dt = Ts``.  None (default): the timebase of the
-        given blocks, continuous if none is discrete.
+        given blocks, continuous if none is discrete.  A sampled loop
+        whose fjctl controller, linearised at rest with its nominal robot,
+        is unstable at ``Ts`` warns
+        (:class:`fjctl.digital.stability.SamplingPeriodWarning`, with the
+        largest stable period, :func:`fjctl.digital.stability.sampling_limit`).
 
     Returns
     -------
@@ -395,7 +399,7 @@ def closed_loop(
         dt = as_timebase(dt, "dt")
     # The disturbance of a sampled loop goes into the plant fjctl builds
     # (evaluated inside each period); a given plant takes it as sampled inputs.
-    embedded = {"disturbance": disturbance} if (
+    embedded: dict[str, Any] = {"disturbance": disturbance} if (
         disturbance is not None and not isinstance(plant, ct.InputOutputSystem)) else {}
     timed = [s for s in given_systems if not (s is disturbance and embedded)]
     loop_dt = check_timebases(timed, dt, where=f"closed_loop {name!r}")
@@ -403,24 +407,31 @@ def closed_loop(
     if loop_dt is True:
         raise ValueError("dt=True (a discrete loop without a period) cannot be simulated; "
                          "give the sampling period, dt=Ts")
-    sampled = {"dt": loop_dt} if loop_dt else {}
+    sampled = bool(loop_dt)
     if not sampled:
         embedded = {}
     if controller is None:
         from ..smc import smc_controller
 
-        controller = smc_controller(robot, **sampled)
+        controller = smc_controller(robot, dt=loop_dt)
     if plant is None:
-        plant = make_plant(robot, **sampled, **embedded)
+        plant = make_plant(robot, dt=loop_dt, **embedded)
     elif isinstance(plant, FlexibleJointRobot):
-        plant = make_plant(plant, **sampled, **embedded)
+        plant = make_plant(plant, dt=loop_dt, **embedded)
     if embedded:
         disturbance = None
+    if sampled:
+        # Like the stability conditions, the sampling period is checked
+        # where the loop is built: a loop linearised at rest that is
+        # unstable at Ts warns, with the largest stable period.
+        from ..digital.stability import check_sampling_period
+
+        check_sampling_period(controller, loop_dt)
     ref_sys: ct.InputOutputSystem
     if reference is None:
-        ref_sys = reference_system(paper_trajectory_74(), **sampled)
+        ref_sys = reference_system(paper_trajectory_74(), dt=loop_dt)
     elif isinstance(reference, Trajectory):
-        ref_sys = reference_system(reference, **sampled)
+        ref_sys = reference_system(reference, dt=loop_dt)
     else:
         ref_sys = reference
 
