@@ -73,10 +73,10 @@ hold) by :func:`fjctl.digital.zoh.period_integrator`, the Dormand-Prince
 5(4) pair with error control, to the tolerances ``rtol`` and ``atol``
 (parameters, defaults :data:`DEFAULT_RTOL`, :data:`DEFAULT_ATOL`; the
 error norm is that of SciPy's ``RK45``, so ``atol`` is in the units of the
-state: radians, rad/s, and N m for ``Z`` of (45)).  The same integrator
-samples the plant (``fjctl.plant(robot, dt=Ts)``), so the filter's
-prediction is the sampled model exactly when the filter's robot is the
-plant's.  The tolerances and the period are parameters, not compile-time
+state: radians, rad/s, and N m for ``Z`` of (45)).  It is the method
+that samples the plant (``fjctl.plant(robot, dt=Ts)``), so a filter whose
+robot is the plant's predicts the sampled plant to the tolerances.  The
+tolerances and the period are parameters, not compile-time
 constants: one compiled kernel serves every ``Ts``.  A period the
 integrator cannot complete (the estimate blows up) gives a NaN prior,
 which stops a discrete simulation with the block named.
@@ -148,8 +148,8 @@ __all__ = [
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
 #: Default tolerances of the state prediction (:mod:`fjctl.digital.zoh`):
-#: the prediction then adds far less error than the model mismatch and the
-#: noise the filter copes with, at one or two steps per period of 0.1 ms.
+#: far below the model mismatch (20 % in Section 7) and the encoder noise
+#: the filter copes with, so the prediction's own error never matters.
 DEFAULT_RTOL = 1e-8
 DEFAULT_ATOL = 1e-10
 
