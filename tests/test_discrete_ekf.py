@@ -347,6 +347,35 @@ def test_variants_run_and_stay_spd(robot, recording, state, form):
     assert np.abs(motors[:N] - truth[-1, 2 * N : 3 * N]).max() < 0.05
 
 
+def test_joseph_form_keeps_the_covariance_positive_definite(robot):
+    """A huge prior against a very precise sample: the short form P+ = (I - L H) P loses
+    positive definiteness to round-off, the Joseph form of the filter does not."""
+    upd_loops, _ = discrete_ekf_kernels(robot.kernels(jit=False), "conventional", "exact")
+    H = np.hstack([np.zeros((NY, NY)), np.eye(NY)])
+    short_form_broke = 0
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        P0 = _spd(rng, M4, 1e6)
+        est = discrete_ekf(robot, "conventional", dt=1e-7, Q=1e-14, R=1e-10, P0=P0)
+        theta = est.block.pack(est.params)
+        for update in (est.block.update, upd_loops):
+            x = est.x0
+            for k in range(4):
+                x = update(0.0, x, np.zeros(NY + N), theta)
+                # After the first sample P is of the order of R: round-off of
+                # the first cancellation (1e6 against 1e-10) is gone.
+                if k:
+                    assert np.linalg.eigvalsh(covariance_matrix(x[M4:], M4)).min() > 0, (seed, k)
+        # The same cycles with the short form (Phi = I to first order at 0.1 us).
+        P = P0.copy()
+        for _ in range(4):
+            L = P @ H.T @ np.linalg.inv(H @ P @ H.T + 1e-10 * np.eye(NY))
+            P = (np.eye(M4) - L @ H) @ P
+            P = 0.5 * (P + P.T) + 1e-14 * np.eye(M4)
+        short_form_broke += np.linalg.eigvalsh(P).min() < 0
+    assert short_form_broke >= 3  # the case is a real test of the form
+
+
 def test_input_output_response_runs_the_cycle(robot, recording):
     """python-control's discrete simulation of the block is the block's own cycle."""
     Ts, steps = 1e-3, 8
