@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_float_array, as_name, check_bool
+from ._validate import as_float_array, as_name, as_timebase, check_bool
 from .blocks import (
     KernelBlock,
     KernelSystem,
@@ -262,9 +262,9 @@ def smc_do_controller(
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     # imported here: the digital package builds on this module's blocks
-    from .digital.controllers import check_delay, check_sampling_period, discrete_controller
+    from .digital.controllers import check_delay, discrete_controller
 
-    dt = check_sampling_period(dt)
+    dt = float(as_timebase(dt, "dt"))
     if dt or check_delay(delay) or quantisation is not None:
         cont = smc_do_controller(robot, gains, observer_gain=observer_gain, deta=deta,
                                  filter_time_constant=filter_time_constant, name=name,
@@ -445,9 +445,9 @@ def spc_ffc_controller(
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
-    from .digital.controllers import check_delay, check_sampling_period, discrete_controller
+    from .digital.controllers import check_delay, discrete_controller
 
-    dt = check_sampling_period(dt)
+    dt = float(as_timebase(dt, "dt"))
     if dt or check_delay(delay) or quantisation is not None:
         cont = spc_ffc_controller(robot, K_P=K_P, K_D=K_D, K_v=K_v, name=name, jit=False)
         return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,

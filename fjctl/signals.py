@@ -128,7 +128,9 @@ def disturbance_pulse(
         compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _pulse_output)),
         kernel_key=key,
         validators=DISTURBANCE_CONTRACT.validators(name),
-        info={"contract": DISTURBANCE_CONTRACT},
+        # the pulse jumps at its window's ends: a sampled plant that
+        # integrates it inside a period ends its steps there
+        info={"contract": DISTURBANCE_CONTRACT, "breakpoints": ("window",)},
     )
     return KernelSystem(block, dt=dt)
 
@@ -183,12 +185,12 @@ def measurement_noise(
         noise to positions only).
     name : str
         System name.
-
     dt : float, True or None
         Timebase of the system (python-control's convention): ``0``
         (default) for a continuous-time loop, the sampling period ``Ts``
         for a sampled-data loop (:mod:`fjctl.digital`), which evaluates
         the signal at its samples.
+
     Returns
     -------
     KernelSystem

@@ -83,7 +83,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import as_float_array, as_name, as_positive_vector, check_bool
+from ._validate import as_float_array, as_name, as_positive_vector, as_timebase, check_bool
 from .blocks import (
     KernelBlock,
     KernelSystem,
@@ -770,9 +770,9 @@ def smc_controller(
     if not isinstance(gains, PaperGains):
         raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
     # imported here: the digital package builds on this module's blocks
-    from .digital.controllers import check_delay, check_sampling_period, discrete_controller
+    from .digital.controllers import check_delay, discrete_controller
 
-    dt = check_sampling_period(dt)
+    dt = float(as_timebase(dt, "dt"))
     if dt or check_delay(delay) or quantisation is not None:
         # the digital controller: the continuous block's declaration, sampled
         cont = smc_controller(

@@ -119,6 +119,23 @@ def step_fused(
     finiteness and the wall-time budget: an
     :class:`fjctl.integrators.IntegrationStopped`) before the next step.
 
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        The discrete-time diagram (named in the response).
+    fused : fjctl.fused.FusedSystem
+        Its fused system.
+    times : ndarray
+        Every sample time of the run (:func:`sample_times`).
+    stride : int
+        Record every ``stride``-th sample.
+    x0 : ndarray
+        State at ``times[0]``.
+    params : dict
+        Parameter overrides (prefixed keys).
+    limits : fjctl.integrators.IntegrationLimits
+        State bounds and the wall-time budget.
+
     Returns
     -------
     resp : control.TimeResponseData
@@ -166,6 +183,21 @@ def step_interpreted(
     Python, with the state checked against ``limits`` after every step, so
     that a diverging run stops at its first sample beyond a bound instead of
     running on into overflow.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        The discrete-time diagram (named in the response).
+    times : ndarray
+        Every sample time of the run (:func:`sample_times`).
+    stride : int
+        Record every ``stride``-th sample.
+    x0 : ndarray
+        State at ``times[0]``.
+    params : dict
+        Parameter overrides (prefixed keys).
+    limits : fjctl.integrators.IntegrationLimits
+        State bounds and the wall-time budget.
 
     Returns
     -------

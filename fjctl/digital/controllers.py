@@ -122,7 +122,6 @@ __all__ = [
     "QUANTISED_SIGNALS",
     "SAMPLING",
     "check_delay",
-    "check_sampling_period",
     "describe",
     "discrete_contract",
     "discrete_controller",
@@ -204,26 +203,6 @@ QUANTISATION: tuple[Param, ...] = (
 
 #: The signals an encoder measures (quantised with ``quantisation=``).
 QUANTISED_SIGNALS: tuple[str, ...] = ("q", "theta")
-
-
-def check_sampling_period(dt: Any) -> float:
-    """``dt`` checked: ``0`` (continuous time) or a positive, finite period in seconds.
-
-    Parameters
-    ----------
-    dt : float
-        The factories' ``dt`` argument.
-
-    Returns
-    -------
-    float
-
-    Raises
-    ------
-    ValueError
-        For a negative, non-finite or non-numeric ``dt`` (named).
-    """
-    return float(as_timebase(dt, "dt"))
 
 
 def check_delay(delay: Any) -> int:
@@ -539,7 +518,7 @@ def discrete_controller(
         resolution, or a wrongly shaped one.
     """
     cont = continuous.block
-    dt = check_sampling_period(dt)
+    dt = float(as_timebase(dt, "dt"))
     robot = cont.info["robot"]
     n = robot.n
     delay, resolution = _check_options(dt, delay, quantisation, n)

@@ -86,7 +86,6 @@ from ..contract import (
 )
 from ..plant import MIN_SPEED_BOUND, PLANT_CONTRACT, _plant_kernels
 from ..robot import FlexibleJointRobot
-from ..signals import DISTURBANCE_CONTRACT
 from .zoh import DEFAULT_MAX_STEPS, failure_reason, period_solver
 
 __all__ = [
@@ -143,10 +142,7 @@ def intersample_labels(n: int, m: int) -> list[str]:
 
 def _breakpoint_keys(block: KernelBlock) -> tuple[str, ...]:
     """The disturbance's parameters that hold the times where it jumps."""
-    keys = block.info.get("breakpoints")
-    if keys is None and block.info.get("contract") is DISTURBANCE_CONTRACT:
-        keys = ("window",)  # a rectangular pulse jumps at t_on and t_off
-    keys = tuple(keys or ())
+    keys = tuple(block.info.get("breakpoints") or ())
     unknown = [k for k in keys if k not in block.params]
     if unknown or not all(isinstance(k, str) for k in keys):
         raise ValueError(f"disturbance block {block.name!r}: info['breakpoints'] must name "
