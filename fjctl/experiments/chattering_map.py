@@ -110,9 +110,11 @@ class ChatteringMapSpec:
         reading's 25 Hz, ten times the 2.5 Hz of trajectory (74).
     noise_amplitude : float
         Amplitude (rad) of the uniform noise on the measured motor angles,
-        drawn afresh at every sample (:func:`fjctl.signals.measurement_noise`).
+        drawn afresh at every sample (:func:`fjctl.signals.measurement_noise`);
+        the 1e-3 rad of the reproduction's EKF runs by default.
     velocity_noise : float
-        Amplitude (rad/s) of the noise on the measured motor speeds.
+        Amplitude (rad/s) of the noise on the measured motor speeds (none by
+        default: the paper adds noise to positions only).
     uncertainty : float
         Factor on ``M``, ``C`` and ``G`` of the true arm (Section 7.1: 1.2).
     seed : int
@@ -128,7 +130,7 @@ class ChatteringMapSpec:
     window: tuple[float, float] = (1.0, 3.0)
     cutoff_hz: float = 25.0
     noise_amplitude: float = 1e-3
-    velocity_noise: float = 1e-2
+    velocity_noise: float = 0.0
     uncertainty: float = 1.2
     seed: int = 0
 
