@@ -49,8 +49,8 @@ def _case(diagram: ct.InterconnectedSystem, params: Mapping[str, Any] | None = N
     return Case(diagram, fjctl.closed_loop_x0(diagram, params), dict(params or {}))
 
 
-def _noise(n: int, duration: float = 1.0) -> ct.InputOutputSystem:
-    return measurement_noise(n, 1e-3, duration=duration, seed=0)
+def _noise(n: int, duration: float = 1.0, dt: float = 0.0) -> ct.InputOutputSystem:
+    return measurement_noise(n, 1e-3, duration=duration, seed=0, dt=dt)
 
 
 # -- diagrams fjctl.closed_loop builds -------------------------------------
@@ -368,14 +368,16 @@ def _labels(sys: ct.InputOutputSystem, base: str, which: str) -> list[str]:
     return [lab for lab in labels if lab.split("[", 1)[0] == base]
 
 
-def random_diagram(seed: int) -> Case:
+def random_diagram(seed: int, dt: float = 0.0) -> Case:
     """A closed loop of the paper's blocks assembled at random.
 
     The blocks come in a shuffled order; one to three EKFs (duplicates of
     the same kind among them) observe the plant, one of them or none feeds
     the controller; noise and disturbance are present or not; a random
     subset of the outputs is exposed (the rest left unconnected), in a
-    shuffled order.
+    shuffled order.  With ``dt > 0`` every block is discrete at that
+    period (and the controller may have a computational delay and
+    quantised encoders); the same seed draws the same structure.
     """
     rng = np.random.default_rng(seed)
     robot = _robot()
@@ -385,13 +387,19 @@ def random_diagram(seed: int) -> Case:
     for k, pick in enumerate(picks):
         state, jac = kinds[int(pick)]
         args = (robot, state) if jac is None else (robot, state, jac)
-        estimators.append(ekf(*args, name=f"ekf{k}"))  # type: ignore[arg-type]
+        estimators.append(ekf(*args, name=f"ekf{k}", dt=dt))  # type: ignore[arg-type]
     feedback = estimators[int(rng.integers(0, len(estimators)))] if rng.random() < 0.6 else None
-    reference = reference_system(paper_trajectory_74())
-    controller = smc_controller(robot, rbf=bool(rng.random() < 0.7), deta="filtered")
-    plant = make_plant(robot.perturbed(*rng.uniform(0.8, 1.3, size=3)))
-    noise = _noise(robot.n) if rng.random() < 0.7 else None
-    disturbance = disturbance_pulse(robot.n) if rng.random() < 0.7 else None
+    reference = reference_system(paper_trajectory_74(), dt=dt)
+    options: dict[str, Any] = {}
+    sampled_draws = rng.random(2)  # drawn for every dt: the structure stays the seed's
+    if dt:
+        options = {"delay": bool(sampled_draws[0] < 0.5),
+                   "quantisation": 2 * np.pi / 2**16 if sampled_draws[1] < 0.5 else None}
+    controller = smc_controller(robot, rbf=bool(rng.random() < 0.7), deta="filtered", dt=dt,
+                                **options)
+    plant = make_plant(robot.perturbed(*rng.uniform(0.8, 1.3, size=3)), dt=dt)
+    noise = _noise(robot.n, dt=dt) if rng.random() < 0.7 else None
+    disturbance = disturbance_pulse(robot.n, dt=dt) if rng.random() < 0.7 else None
 
     rows: list[list[str]] = []
 
@@ -428,8 +436,47 @@ def random_diagram(seed: int) -> Case:
     outlist = [every[i] for i in rng.permutation(len(every)) if keep[i]]
     diagram = ct.interconnect(blocks, connections=rows, inplist=[], outlist=outlist,
                               outputs=[s.replace(".", "_") for s in outlist],
-                              name=f"random{seed}", check_unused=False)
+                              name=f"random{seed}" + ("_sampled" if dt else ""),
+                              check_unused=False)
     return _case(diagram)
+
+
+# -- sampled-data loops (fjctl.digital) ---------------------------------------
+
+#: Sampling period of the sampled-data diagrams (s).
+TS = 1e-4
+
+
+def sampled_smc_rbf_disturbed() -> Case:
+    """closed_loop(..., dt=Ts): the ZOH plant with the disturbance inside the period."""
+    robot = _robot()
+    return _case(fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2),
+                                   disturbance=disturbance_pulse(robot.n), dt=TS))
+
+
+def sampled_ekf_loop() -> Case:
+    """A discrete EKF feeding a delayed, quantised SMC+RBF; noise; intersample states."""
+    robot = _robot()
+    return _case(fjctl.closed_loop(
+        robot,
+        smc_controller(robot, dt=TS, delay=True, quantisation=2 * np.pi / 2**16),
+        plant=make_plant(robot.perturbed(1.2, 1.2, 1.2), dt=TS, intersample=3,
+                         disturbance=disturbance_pulse(robot.n)),
+        estimator=ekf(robot, "new", "paper", dt=TS), noise=_noise(robot.n, dt=TS), dt=TS))
+
+
+def sampled_smc_do() -> Case:
+    robot = _robot()
+    return _case(fjctl.closed_loop(robot, smc_do_controller(robot, deta="filtered", dt=TS),
+                                   plant=robot.perturbed(1.2, 1.2, 1.2),
+                                   disturbance=disturbance_pulse(robot.n), dt=TS))
+
+
+def sampled_spc_ffc() -> Case:
+    robot = _robot()
+    return _case(fjctl.closed_loop(robot, spc_ffc_controller(robot, dt=TS),
+                                   plant=robot.perturbed(1.2, 1.2, 1.2),
+                                   disturbance=disturbance_pulse(robot.n), dt=TS))
 
 
 #: Every fixed diagram, by name.
@@ -457,4 +504,13 @@ CATALOGUE: dict[str, Callable[[], Case]] = {
     "foreign_ekf_with_lowpass": lambda: _case(ekf_loop_with_measurement_filter()),
     "foreign_ekf_with_user_pd": lambda: _case(ekf_loop_with_user_pd()),
     "foreign_mixed": foreign_blocks_mixed,
+    "sampled_smc_rbf_disturbed": sampled_smc_rbf_disturbed,
+    "sampled_ekf_loop": sampled_ekf_loop,
+    "sampled_smc_do": sampled_smc_do,
+    "sampled_spc_ffc": sampled_spc_ffc,
 }
+
+#: Diagrams whose compilation is long enough to leave them to the slow run
+#: (each sampled-data loop compiles its own discrete kernels; the default run
+#: keeps the one that holds every discrete block type and option).
+SLOW_CATALOGUE = frozenset({"sampled_smc_rbf_disturbed", "sampled_smc_do", "sampled_spc_ffc"})

@@ -26,7 +26,7 @@ import re
 
 import numpy as np
 import pytest
-from diagram_catalogue import CATALOGUE, Case, random_diagram
+from diagram_catalogue import CATALOGUE, SLOW_CATALOGUE, Case, random_diagram
 
 import fjctl
 from fjctl.fused import (
@@ -72,7 +72,9 @@ def _check_diagram(case: Case, seed: int) -> float:
     return worst
 
 
-@pytest.mark.parametrize("name", sorted(CATALOGUE))
+@pytest.mark.parametrize("name", [
+    pytest.param(name, marks=pytest.mark.slow) if name in SLOW_CATALOGUE else name
+    for name in sorted(CATALOGUE)])
 def test_fused_equals_interpreted_on_every_diagram_the_package_builds(name):
     case = CATALOGUE[name]()
     assert _check_diagram(case, seed=len(name)) <= FUSED_RTOL
@@ -81,6 +83,16 @@ def test_fused_equals_interpreted_on_every_diagram_the_package_builds(name):
 @pytest.mark.parametrize("seed", range(4))
 def test_fused_equals_interpreted_on_random_diagrams(seed):
     assert _check_diagram(random_diagram(seed), seed) <= FUSED_RTOL
+
+
+def test_fused_equals_interpreted_on_a_random_sampled_diagram():
+    assert _check_diagram(random_diagram(1, dt=1e-4), 1) <= FUSED_RTOL
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 2, 3, 4, 5])
+def test_fused_equals_interpreted_on_more_random_sampled_diagrams(seed):
+    assert _check_diagram(random_diagram(seed, dt=1e-4), seed) <= FUSED_RTOL
 
 
 @pytest.mark.slow

@@ -23,7 +23,9 @@ whose matrix follows from the blocks themselves, without simulating:
 * the discrete controller at ``Ts`` (:mod:`fjctl.digital`): ``x_c[k+1] =
   f(x_c, y_k)``, ``u_k = g(x_c, y_k)``, linearised by central differences
   of its own kernels, so whatever discretisation and options the
-  controller was built with (a one-sample delay, say) are those analysed;
+  controller was built with (a one-sample delay, say) are those analysed,
+  quantised encoders excepted (piecewise constant, they have no
+  derivative: the loop is analysed with exact measurements);
 * the loop ``[[Phi + Gamma D_c, Gamma C_c], [B_c, A_c]]``.
 
 The loop is stable when the spectral radius ``rho(Ts)`` of that matrix is
@@ -81,7 +83,11 @@ def _rebuilt(controller: Any, dt: float) -> Any:
             "fjctl factory (smc_controller, smc_do_controller, spc_ffc_controller), which can "
             "be rebuilt at each sampling period"
         )
+    # Quantised encoders have no derivative to linearise (their readings are
+    # piecewise constant): the loop is analysed with exact measurements.
     kwargs = {**recipe.kwargs, "dt": dt, "jit": False}
+    if kwargs.get("quantisation") is not None:
+        kwargs["quantisation"] = None
     sys = recipe.factory(*recipe.args, **kwargs)
     # the gains and options as the given block has them; its period is the new one
     period_key = f"{sys.name}.Ts"
