@@ -235,8 +235,7 @@ def test_noise_without_an_estimator_is_added_to_the_controllers_feedback():
 def test_the_sampled_loop_converges_to_the_continuous_loop_at_first_order():
     # The torque is held over each period (a zero-order hold), an O(Ts)
     # perturbation of the continuous law: the error of the sampled loop at a
-    # fixed time should fall as Ts, and it does (orders 1.009, 1.005, 1.002
-    # from 0.1 ms down to 12.5 us on this loop).
+    # fixed time should fall as Ts.
     robot = fjctl.models.paper_two_link()
     horizon = 0.02
     continuous = fjctl.closed_loop(robot, fjctl.smc_controller(robot, rbf=False))
