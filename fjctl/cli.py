@@ -59,6 +59,9 @@ def _build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_commands(sub)
+    from .experiments.chattering_map import add_command as add_chattering_map
+
+    add_chattering_map(sub)
     return parser
 
 

@@ -48,6 +48,8 @@ __all__ = [
     "CONTROLLERS",
     "Cell",
     "ChatteringMapSpec",
+    "QUICK_SPEC",
+    "add_command",
     "claims_by_cell",
     "map_figure",
     "run_cell",
@@ -119,6 +121,10 @@ class ChatteringMapSpec:
         Factor on ``M``, ``C`` and ``G`` of the true arm (Section 7.1: 1.2).
     seed : int
         Seed of the noise.
+    jit : bool
+        Simulate the fused, compiled loops (the blocks' compiled kernels);
+        False steps the interpreted diagrams (no compilation: for a few
+        short runs).
     """
 
     eps_s: tuple[float, ...] = (10.0, 40.0, 50.0)
@@ -133,6 +139,7 @@ class ChatteringMapSpec:
     velocity_noise: float = 0.0
     uncertainty: float = 1.2
     seed: int = 0
+    jit: bool = True
 
     def __post_init__(self) -> None:
         for name in ("eps_s", "periods", "widths"):
@@ -171,7 +178,7 @@ def _loop(cell: Cell, spec: ChatteringMapSpec) -> Any:
     robot = fjctl.models.paper_two_link()
     controller = fjctl.smc_controller(
         robot, rbf=cell.controller == "smc_rbf", eps_s=cell.eps_s,
-        saturation_factor=1.0 / cell.width, dt=cell.Ts, jit=True)
+        saturation_factor=1.0 / cell.width, dt=cell.Ts, jit=spec.jit)
     noise = measurement_noise(
         robot.n, spec.noise_amplitude, duration=spec.horizon + cell.Ts, rate=1.0 / cell.Ts,
         seed=spec.seed, velocity_amplitude=spec.velocity_noise, dt=cell.Ts,
@@ -183,7 +190,8 @@ def _loop(cell: Cell, spec: ChatteringMapSpec) -> Any:
 
         warnings.simplefilter("ignore", SamplingPeriodWarning)
         return fjctl.closed_loop(robot, controller,
-                                 plant=fjctl.plant(robot.perturbed(u, u, u), dt=cell.Ts, jit=True),
+                                 plant=fjctl.plant(robot.perturbed(u, u, u), dt=cell.Ts,
+                                                   jit=spec.jit),
                                  noise=noise, dt=cell.Ts)
 
 
@@ -219,7 +227,7 @@ def run_cell(cell: Cell, spec: ChatteringMapSpec) -> dict[str, Any]:
     start = time.perf_counter()
     loop = _loop(cell, spec)
     try:
-        resp = fjctl.simulate(loop, spec.horizon)
+        resp = fjctl.simulate(loop, spec.horizon, fused=spec.jit)
     except fjctl.SimulationError as exc:
         row.update(status="diverged", reason=str(exc), wall_time_s=time.perf_counter() - start)
         return row
@@ -522,3 +530,57 @@ def main_map(spec: ChatteringMapSpec, out: Path | str, *, workers: int = 1,
     with ProgressReport(len(spec.cells()), quiet=quiet, bar=bar, desc="cells") as progress:
         rows = run_map(spec, workers=workers, progress=progress)
     return write_map(rows, spec, out)
+
+
+#: The map of ``fjctl chattering-map --quick``: 16 short runs, a smoke test of the whole path.
+QUICK_SPEC = ChatteringMapSpec(eps_s=(10.0, 50.0), periods=(1e-4, 4e-4), widths=(1.0, 1e-2),
+                               noise=(False,), horizon=0.5, window=(0.2, 0.5))
+
+
+def _cmd_map(args: Any) -> int:
+    import sys
+
+    import fjctl
+
+    spec = QUICK_SPEC if args.quick else ChatteringMapSpec()
+    try:
+        workers = as_int(args.workers, "--workers", minimum=1)
+    except (TypeError, ValueError) as exc:
+        print(f"fjctl chattering-map: {exc}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    try:
+        written = main_map(spec, args.out, workers=workers, quiet=args.quiet)
+    except (fjctl.SimulationError, OSError) as exc:
+        print(f"fjctl chattering-map: failed: {exc}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print(f"fjctl chattering-map: {len(spec.cells())} runs in "
+              f"{time.perf_counter() - start:.0f} s; wrote {len(written)} files to {args.out}",
+              file=sys.stderr)
+    return 0
+
+
+def add_command(sub: Any) -> None:
+    """Register ``chattering-map`` on the ``fjctl`` sub-command parser.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The parser's sub-commands.
+    """
+    parser = sub.add_parser(
+        "chattering-map",
+        help="map chattering of the sampled loops over eps_s x Ts x boundary-layer width",
+        description="Simulate SMC and SMC+RBF in sampled data over the grid of "
+        "ChatteringMapSpec (eps_s, the sampling period, the width of sat, with and without "
+        "noise); write chattering_map.json, chattering_map.csv and heatmaps to --out.",
+        epilog="Exit status: 0 when the map was written (diverged runs are results of the "
+        "map); 1 when a run failed otherwise or the output could not be written; 2 for bad "
+        "arguments.")
+    parser.add_argument("--out", default="chattering_map", help="output directory")
+    parser.add_argument("--quick", action="store_true",
+                        help="16 runs of 0.5 s (a smoke test of the whole path)")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.set_defaults(func=_cmd_map)
