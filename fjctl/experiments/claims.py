@@ -4,6 +4,11 @@ A verdict is one of ``"reproduced"``, ``"partly reproduced"``, ``"not
 reproduced"`` (or ``"not evaluated"`` when its scenario was not run).  The
 rule behind each verdict is stated with the claim and uses the thresholds
 below; nothing is tuned to match the paper.
+
+The same claim functions evaluate both readings of the reproduction: given
+the scenarios of the continuous-time loop or those of the sampled loop
+(``scenario.reading``), they apply one rule to that reading's numbers.
+:func:`evaluate_readings` puts the two verdicts of each claim side by side.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import numpy as np
 from .paper import PAPER_TABLE1, PAPER_TABLE2, TABLE2_CONTROLLERS
 from .scenarios import Scenario71, Scenario72, Scenario73
 
-__all__ = ["Claim", "evaluate_claims"]
+__all__ = ["Claim", "evaluate_claims", "evaluate_readings"]
 
 REPRODUCED, PARTLY, NOT, SKIPPED = (
     "reproduced",
@@ -57,6 +62,8 @@ class Claim:
         evaluated``.
     why : str
         The reason, in words.
+    reading : {"continuous", "sampled"}
+        The loop whose numbers these are.
     """
 
     id: str
@@ -66,6 +73,7 @@ class Claim:
     numbers: dict[str, Any] = field(default_factory=dict)
     verdict: str = SKIPPED
     why: str = ""
+    reading: str = "continuous"
 
     def record(self) -> dict[str, Any]:
         """JSON form."""
@@ -83,6 +91,14 @@ def _monotone_up(values: Sequence[float]) -> bool:
 
 def _monotone_down(values: Sequence[float]) -> bool:
     return all(b < a for a, b in zip(values, values[1:], strict=False))
+
+
+def _loop_text(scenario: Any) -> str:
+    """``"the continuous-time loop"`` or ``"the sampled loop (Ts = ...)"``."""
+    if getattr(scenario, "reading", "continuous") == "sampled":
+        cfg = scenario.config
+        return f"the sampled loop (Ts = {cfg.Ts:g} s, sat width {cfg.sat_width:g})"
+    return "the continuous-time loop"
 
 
 def _grade(flags: Sequence[bool]) -> str:
@@ -150,7 +166,7 @@ def claim_chattering_grows_with_gain(s71: Scenario71) -> Claim:
         verdict = PARTLY
         why = (f"both measures grow with eps_s, but by less than {CHATTER_MIN_CHANGE:.0%} from "
                "10 to 50 on some link: the torque is smooth at every gain (no chattering to "
-               "speak of in the continuous-time loop)")
+               f"speak of in {_loop_text(s71)})")
     else:
         verdict = NOT
         why = "the measures do not grow monotonically with eps_s"
@@ -333,11 +349,15 @@ def claim_ekf_cheaper(s72: Scenario72) -> Claim:
     cheaper = [ratios[k] < 0.95 for k in ("interpreted", "compiled")]
     near = any(0.64 <= ratios[k] <= 0.84 for k in ("interpreted", "compiled"))
     verdict = REPRODUCED if all(cheaper) and near else (PARTLY if any(cheaper) else NOT)
+    unit = ("one discrete filter cycle (raw_update of the discrete EKF: update with the "
+            f"sample and prediction over Ts = {s72.config.Ts:g} s)"
+            if getattr(s72, "reading", "continuous") == "sampled"
+            else "one update-kernel call")
     return Claim(
         "7.2-c", "7.2, Table 1, abstract",
         "The computation period is shortened from 6.8 to 5.0 ms: the efficiency increased "
         "by about 26 %.",
-        "Median time of one update-kernel call, new state with (47) / conventional, "
+        f"Median time of {unit}, new state with (47) / conventional, "
         "interpreted and compiled (and compiled net of the call overhead): cheaper (ratio "
         "< 0.95) in both modes and one ratio within 0.74 +- 0.10: reproduced; cheaper in one "
         "mode: partly; otherwise not.",
@@ -588,7 +608,8 @@ _CLAIMS_73: tuple[tuple[str, Check73], ...] = (
 
 
 def evaluate_claims(
-    s71: Scenario71 | None, s72: Scenario72 | None, s73: Scenario73 | None
+    s71: Scenario71 | None, s72: Scenario72 | None, s73: Scenario73 | None,
+    *, reading: str | None = None,
 ) -> list[Claim]:
     """Every claim of Section 7 with our numbers and a verdict.
 
@@ -596,11 +617,30 @@ def evaluate_claims(
     ----------
     s71, s72, s73 : scenario results or None
         Claims of a scenario that was not run are returned "not evaluated".
+        All of one reading (``scenario.reading``).
+    reading : {"continuous", "sampled"}, optional
+        The reading of the scenarios; default theirs (continuous if none
+        was run).
 
     Returns
     -------
     list of Claim
+        Each with ``reading`` set.
+
+    Raises
+    ------
+    ValueError
+        If the scenarios are of different readings, or ``reading``
+        contradicts theirs.
     """
+    found = {getattr(s, "reading", "continuous") for s in (s71, s72, s73) if s is not None}
+    if reading is not None:
+        if reading not in ("continuous", "sampled"):
+            raise ValueError(f"reading must be 'continuous' or 'sampled', got {reading!r}")
+        found.add(reading)
+    if len(found) > 1:
+        raise ValueError(f"the scenarios must be of one reading, got {sorted(found)}")
+    which = found.pop() if found else "continuous"
     out: list[Claim] = []
     groups: tuple[tuple[Any, Sequence[tuple[str, Any]], str], ...] = (
         (s71, _CLAIMS_71, "7.1"), (s72, _CLAIMS_72, "7.2"), (s73, _CLAIMS_73, "7.3"))
@@ -609,7 +649,33 @@ def evaluate_claims(
             if scen is None:
                 doc = (check.__doc__ or "").strip().splitlines()[0]
                 out.append(Claim(cid, sec, doc.split(": ", 1)[-1], "", verdict=SKIPPED,
-                                 why=f"Section {sec} was not run (--only)"))
+                                 why=f"Section {sec} was not run (--only)", reading=which))
             else:
-                out.append(check(scen))
+                claim = check(scen)
+                claim.reading = which
+                out.append(claim)
     return out
+
+
+def evaluate_readings(
+    continuous: Sequence[Any], sampled: Sequence[Any] | None
+) -> list[dict[str, Any]]:
+    """Both verdicts of every claim, side by side.
+
+    Parameters
+    ----------
+    continuous : (s71, s72, s73)
+        The continuous-time scenarios (any None).
+    sampled : (s71, s72, s73) or None
+        The sampled scenarios; None when the sampled reading is off.
+
+    Returns
+    -------
+    list of dict
+        Per claim, in order: ``"id"``, ``"continuous"`` (a :class:`Claim`)
+        and ``"sampled"`` (a :class:`Claim`, or None).
+    """
+    cont = evaluate_claims(*continuous, reading="continuous")
+    samp = evaluate_claims(*sampled, reading="sampled") if sampled is not None else None
+    return [{"id": c.id, "continuous": c, "sampled": None if samp is None else samp[i]}
+            for i, c in enumerate(cont)]

@@ -68,6 +68,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     parts += [f"--only {s}" for s in args.only or []]
     parts += ["--quick"] if args.quick else []
     parts += ["--no-variants"] if args.no_variants else []
+    parts += ["--no-sampled"] if args.no_sampled else []
     parts += [f"--jobs {args.jobs}"]
     parts += [f"--numba-opt {args.numba_opt}"] if args.numba_opt is not None else []
     try:
@@ -82,6 +83,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             numba_opt=args.numba_opt,
             quiet=args.quiet,
             bar=True if args.progress_bar else None,
+            sampled=not args.no_sampled,
         )
     except SimulationError as exc:
         print(f"fjctl reproduce: a simulation failed: {exc}", file=sys.stderr)
@@ -134,6 +136,9 @@ def add_commands(subparsers: Any) -> None:
     rep.add_argument("--no-variants", action="store_true",
                      help="skip the runs with the per-sample reading of the EKF covariances "
                      "(Q/Ts, R Ts), which explain the EKF verdicts but take a third of the time")
+    rep.add_argument("--no-sampled", action="store_true",
+                     help="skip the sampled reading (every run again with every block discrete "
+                     "at the sampling period Ts; figures in OUT/sampled/)")
     rep.add_argument("--numba-opt", type=int, choices=(0, 1, 2, 3), default=_default_numba_opt(),
                      help="numba optimisation level of the simulations (default: 1, or "
                      "NUMBA_OPT when set; 1 compiles about a quarter faster than numba's 3 "

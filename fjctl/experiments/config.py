@@ -6,7 +6,11 @@ and :class:`Table2Criteria` the bands and windows of the five criteria of
 Table 2, which the paper takes from its reference [39] without definitions.
 Both are frozen dataclasses recorded in ``results.json``;
 :meth:`Section7Config.quick` is the shortened variant used by tests and
-``fjctl reproduce --quick``.
+``fjctl reproduce --quick``.  The sampled setting (``sampled``, ``Ts``,
+``sat_width``) defines the second reading of every claim, the loop run in
+sampled data (:mod:`fjctl.digital`); its two numbers are the class
+defaults :data:`SAMPLED_TS` and :data:`SAMPLED_SAT_WIDTH`, which the full
+and the quick reproduction both use.
 """
 
 from __future__ import annotations
@@ -17,12 +21,25 @@ from typing import Any
 
 import numpy as np
 
+from .._validate import as_float
 from ..closedloop import SolverSettings
 
-__all__ = ["Section7Config", "Table2Criteria", "TRAJECTORY_74_AMPLITUDE"]
+__all__ = [
+    "SAMPLED_SAT_WIDTH",
+    "SAMPLED_TS",
+    "Section7Config",
+    "Table2Criteria",
+    "TRAJECTORY_74_AMPLITUDE",
+]
 
 #: Amplitude of trajectory (74), ``1 / (5 pi)`` rad.
 TRAJECTORY_74_AMPLITUDE = 1.0 / (5.0 * np.pi)
+
+#: Sampling period (s) of the sampled reading (``Section7Config.Ts``).
+SAMPLED_TS = 1.0e-4
+#: Boundary-layer width of ``sat`` in the sampled reading
+#: (``Section7Config.sat_width``; 1 is the paper's ``atan``).
+SAMPLED_SAT_WIDTH = 1.0
 
 
 @dataclass(frozen=True)
@@ -158,6 +175,26 @@ class Section7Config:
         Bands and windows of Table 2.
     quick_mode : bool
         Whether this is the shortened variant (:meth:`quick`).
+    sampled : bool
+        Also evaluate every claim in the sampled reading: each run of
+        Sections 7.1-7.3 built again with every block discrete at ``Ts``
+        (:func:`fjctl.closed_loop` with ``dt=Ts``).  On by default, in the
+        full and in the quick reproduction.
+    Ts : float
+        Sampling period (s) of the sampled reading, positive and finite;
+        default :data:`SAMPLED_TS`.
+    sat_width : float
+        Boundary-layer width of ``sat`` in (21) and (25) of every SMC-type
+        controller of the sampled reading (SMC, SMC+RBF, SMC+DO): the
+        saturation factor is ``1 / sat_width``; 1 is the paper's ``atan``
+        (default :data:`SAMPLED_SAT_WIDTH`).  The continuous reading keeps
+        the paper's factor 1 whatever this says (it is today's loop).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a ``Ts`` or ``sat_width`` that is not a positive finite number,
+        or a ``sampled`` that is not a bool.
     """
 
     horizon: float = 10.0
@@ -180,6 +217,52 @@ class Section7Config:
     timing_repeats: int = 31
     criteria: Table2Criteria = field(default_factory=Table2Criteria)
     quick_mode: bool = False
+    sampled: bool = True
+    Ts: float = SAMPLED_TS
+    sat_width: float = SAMPLED_SAT_WIDTH
+
+    def __post_init__(self) -> None:
+        # Checked here: a bad period would otherwise surface only when the
+        # first sampled loop is built, minutes into a reproduction.
+        as_float(self.Ts, "Ts", positive=True)
+        as_float(self.sat_width, "sat_width", positive=True)
+        if not isinstance(self.sampled, bool):
+            raise TypeError(f"sampled must be a bool, got {self.sampled!r}")
+
+    @property
+    def saturation_factor(self) -> float:
+        """Saturation factor of the sampled reading's SMC-type controllers, ``1 / sat_width``."""
+        return 1.0 / float(self.sat_width)
+
+    @property
+    def noise_rate(self) -> float:
+        """Rate (Hz) of the measurement noise in the sampled reading: ``1 / Ts``.
+
+        A sampled sensor delivers one reading per period, each with its own
+        error: one independent draw per sample (the continuous reading's
+        1 kHz sequence, linearly interpolated, would repeat correlated
+        values between its draws when ``Ts`` is shorter than 1 ms).  At
+        ``Ts = 1 ms`` the draws are those of the continuous reading (same
+        seed and rate).
+        """
+        return 1.0 / float(self.Ts)
+
+    def sampled_record(self) -> dict[str, Any]:
+        """The setting of the sampled reading, for ``results.json``."""
+        return {
+            "enabled": self.sampled,
+            "Ts_s": float(self.Ts),
+            "sat_width": float(self.sat_width),
+            "saturation_factor": self.saturation_factor,
+            "saturation_factor_applies_to": ["smc", "smc_rbf", "smc_do"],
+            "blocks": "every block discrete at Ts: ZOH-sampled plant with the disturbance "
+            "evaluated inside each period, control laws evaluated once per period, reference "
+            "sampled at t_k, discrete EKFs (fjctl.closed_loop(..., dt=Ts))",
+            "ekf_covariances": "Q = R = P(0) = I per sample (the filter runs once per period)",
+            "noise_rate_hz": self.noise_rate,
+            "measures": "computed from the samples t_k = k Ts (every sample recorded); u is "
+            "held over each period, so its total variation over the samples is exact",
+        }
 
     @classmethod
     def quick(cls) -> Section7Config:
@@ -226,6 +309,7 @@ class Section7Config:
     def record(self) -> dict[str, Any]:
         """JSON-serialisable description of these settings."""
         out = dataclasses.asdict(self)
+        out["sampled_reading"] = self.sampled_record()
         out["chattering_window"] = list(self.chattering)
         out["solver"] = dataclasses.asdict(self.solver)
         out["solver_ekf"] = dataclasses.asdict(self.solver_ekf)

@@ -17,7 +17,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from .runner import RunResult
-from .runs import EKF_VARIANTS
+from .runs import EKF_VARIANTS, SAMPLED_SUFFIX
 from .scenarios import Scenario71, Scenario72, Scenario73
 
 __all__ = ["FIGURE_NAMES", "check_formats", "supported_formats", "write_figures"]
@@ -58,6 +58,11 @@ _STYLES = {"smc_rbf_ekf_per_sample": "--"}
 Getter = Callable[[RunResult], np.ndarray]
 
 
+def _base_key(run: RunResult) -> str:
+    """The run's name in its scenario (a sampled run's key without ``"_sampled"``)."""
+    return run.key.removesuffix(SAMPLED_SUFFIX)
+
+
 def _labels(label: str) -> str:
     return label.replace("eps_s", r"$\epsilon_s$")
 
@@ -84,7 +89,8 @@ def _per_link(
     limits = np.zeros((n, cols, 2))
     limits[..., 0], limits[..., 1] = np.inf, -np.inf
     for run, values, off in zip(runs, data, off_scale, strict=True):
-        style = {**_STYLES, **(styles or {})}.get(run.key, "-")
+        key = _base_key(run)
+        style = {**_STYLES, **(styles or {})}.get(key, "-")
         label = _labels(run.label) + (" (off scale)" if off else "")
         for i in range(n):
             for c in range(cols):
@@ -93,7 +99,7 @@ def _per_link(
                 if c == 1 and zoom is not None:
                     mask = (t >= zoom[0]) & (t <= zoom[1])
                     t, v = t[mask], v[mask]
-                ax.plot(t, v, style, lw=0.9, color=_COLORS.get(run.key), label=label)
+                ax.plot(t, v, style, lw=0.9, color=_COLORS.get(key), label=label)
                 if not off and v.size:
                     limits[i, c] = (min(limits[i, c, 0], v.min()), max(limits[i, c, 1], v.max()))
     if np.any(off_scale):
@@ -217,7 +223,7 @@ def _surface(s73: Scenario73, name: str) -> Getter:
     def get(run: RunResult) -> np.ndarray:
         if name in run.signals:
             return run[name]
-        return s73.surfaces[run.key][name]
+        return s73.surfaces[_base_key(run)][name]
 
     return get
 
@@ -315,6 +321,7 @@ def write_figures(
     *,
     formats: Sequence[str] = ("png", "pdf"),
     dpi: int = 130,
+    subtitle: str | None = None,
 ) -> list[Path]:
     """Draw and save the figures of the scenarios given.
 
@@ -328,6 +335,9 @@ def write_figures(
         File formats (matplotlib names).
     dpi : int
         Resolution of raster formats.
+    subtitle : str, optional
+        A second title line (the sampled reading's figures, written to the
+        ``sampled/`` subdirectory of the reproduction, say their period).
 
     Returns
     -------
@@ -348,6 +358,8 @@ def write_figures(
     written = []
     for number, make in makers:
         fig = make()
+        if subtitle:
+            fig.suptitle(f"{fig.get_suptitle()}\n{subtitle}")
         for fmt in formats:
             path = out_dir / f"{FIGURE_NAMES[number]}.{fmt}"
             fig.savefig(path, dpi=dpi)

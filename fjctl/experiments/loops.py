@@ -17,6 +17,7 @@ import control as ct
 import numpy as np
 
 from ..closedloop import checked_connections, closed_loop, closed_loop_x0
+from ..closedloop.wiring import check_timebases
 from ..plant import plant as make_plant
 from ..reference import Trajectory, reference_system
 from ..robot import FlexibleJointRobot
@@ -33,6 +34,7 @@ def twin_ekf_loop(
     noise: ct.InputOutputSystem,
     *,
     name: str = "twin_ekf",
+    dt: float = 0.0,
 ) -> ct.InterconnectedSystem:
     """Full-state feedback loop with several EKFs observing the same measurements.
 
@@ -56,6 +58,11 @@ def twin_ekf_loop(
         Measurement noise block (:func:`fjctl.signals.measurement_noise`).
     name : str
         Name of the diagram.
+    dt : float
+        Timebase: 0 (continuous) or the sampling period ``Ts`` of a sampled
+        loop, whose reference and plant are then built discrete at ``Ts``
+        (the ZOH-sampled plant of :mod:`fjctl.digital`); the given
+        controller, estimators and noise must have the same timebase.
 
     Returns
     -------
@@ -64,8 +71,13 @@ def twin_ekf_loop(
         names (``q[0]``, ``u[1]``, ...), estimator signals prefixed with the
         estimator's name (``ekf_new_q_hat[0]``), noise ``n_theta[i]``.
     """
-    ref = reference_system(trajectory)
-    plant = make_plant(plant_robot)
+    if dt:
+        ref = reference_system(trajectory, dt=dt)
+        plant = make_plant(plant_robot, dt=dt)
+        check_timebases([controller, *estimators, noise], dt, where=f"twin_ekf_loop {name!r}")
+    else:  # the continuous diagram exactly as before
+        ref = reference_system(trajectory)
+        plant = make_plant(plant_robot)
     rows = [[f"{controller.name}.{base}", f"{ref.name}.{base}"] for base in ("qd", "dqd", "ddqd")]
     rows += [[f"{controller.name}.{base}", f"{plant.name}.{base}"]
              for base in ("q", "dq", "theta", "dtheta")]
@@ -170,6 +182,7 @@ def full_state_loop(
     disturbance: ct.InputOutputSystem | None = None,
     estimator: ct.InputOutputSystem | None = None,
     noise: ct.InputOutputSystem | None = None,
+    dt: float = 0.0,
 ) -> ct.InterconnectedSystem:
     """:func:`fjctl.closedloop.closed_loop` with the Section 7 blocks.
 
@@ -185,11 +198,18 @@ def full_state_loop(
         Desired trajectory.
     disturbance, estimator, noise : control.InputOutputSystem, optional
         As in :func:`fjctl.closedloop.closed_loop`.
+    dt : float
+        0 (continuous) or the sampling period ``Ts``: ``closed_loop(...,
+        dt=Ts)`` then builds the ZOH-sampled plant with the disturbance
+        inside it and the sampled reference.
 
     Returns
     -------
     control.InterconnectedSystem
     """
+    if dt:
+        return closed_loop(robot, controller, plant=plant_robot, reference=trajectory,
+                           disturbance=disturbance, estimator=estimator, noise=noise, dt=dt)
     return closed_loop(
         robot,
         controller,

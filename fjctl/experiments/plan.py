@@ -52,6 +52,8 @@ class RunRequest:
         Covariance reading of the EKFs.
     plant_scale : float, optional
         Plant factor of an EKF comparison run (default the uncertainty).
+    sampled : bool
+        The sampled reading (every block discrete at ``cfg.Ts``).
     """
 
     kind: str
@@ -59,17 +61,19 @@ class RunRequest:
     with_ekf: bool = False
     reading: str = "printed"
     plant_scale: float | None = None
+    sampled: bool = False
 
     def execute(self, cache: RunCache, cfg: Section7Config, progress: Progress) -> RunResult:
         """Simulate (or fetch from ``cache``) this run."""
         robot = paper_two_link()
         if self.kind == "ekf_comparison":
             return ekf_comparison_run(cache, cfg, robot, plant_scale=self.plant_scale,
-                                      reading=self.reading, progress=progress)
+                                      reading=self.reading, progress=progress,
+                                      sampled=self.sampled)
         if self.spec is None:
             raise ValueError("a tracking run needs a controller spec")
         return tracking_run(cache, cfg, robot, self.spec, with_ekf=self.with_ekf,
-                            reading=self.reading, progress=progress)
+                            reading=self.reading, progress=progress, sampled=self.sampled)
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,9 @@ class Task:
     sections : tuple of str
         The sections whose scenarios use these runs: a section can be
         analysed (and its figures drawn) once all its tasks are done.
+    sampled : bool
+        Runs of the sampled reading (the sections' sampled scenarios wait
+        for these tasks, the continuous ones for the others).
     """
 
     name: str
@@ -97,6 +104,12 @@ class Task:
     timing: bool = False
     cost: float = 1.0
     sections: tuple[str, ...] = ()
+    sampled: bool = False
+
+    @property
+    def reading(self) -> str:
+        """``"sampled"`` or ``"continuous"``."""
+        return "sampled" if self.sampled else "continuous"
 
 
 def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
@@ -105,13 +118,17 @@ def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
     Parameters
     ----------
     cfg : Section7Config
-        Settings (``eps_s_values``, ``variants``).
+        Settings (``eps_s_values``, ``variants``, ``sampled``).
     sections : iterable of str
         Any of ``"7.1"``, ``"7.2"``, ``"7.3"``.
 
     Returns
     -------
     list of Task
+        The continuous reading's tasks, and with ``cfg.sampled`` those of
+        the sampled reading (same grouping by structure, names prefixed
+        ``"sampled "``; no per-sample variants, the sampled EKFs already
+        read ``Q = R = I`` per sample).
     """
     wanted = set(sections)
     unknown = wanted - set(SECTIONS)
@@ -147,7 +164,41 @@ def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
                           cost=1.2, sections=("7.3",)))
         tasks.append(Task("SPC+FFC", (RunRequest("tracking", ControllerSpec("spc_ffc")),),
                           cost=1.0, sections=("7.3",)))
+    if cfg.sampled:
+        tasks += _sampled_tasks(cfg, wanted)
     return sorted(tasks, key=lambda t: -t.cost)
+
+
+def _sampled_tasks(cfg: Section7Config, wanted: set[str]) -> list[Task]:
+    """The tasks of the sampled reading (one per loop structure, as in :func:`plan`)."""
+    rbf = ControllerSpec("smc", rbf=True)
+    # Stepping sample by sample costs about the same for every loop
+    # structure; the loops with EKFs carry the most states.
+    tasks: list[Task] = []
+    if "7.2" in wanted or "7.3" in wanted:
+        tasks.append(Task("sampled SMC+RBF+EKF",
+                          (RunRequest("tracking", rbf, with_ekf=True, sampled=True),),
+                          cost=2.5, sections=_among(wanted, "7.2", "7.3"), sampled=True))
+    if "7.2" in wanted:
+        tasks.append(Task("sampled EKF comparison",
+                          (RunRequest("ekf_comparison", sampled=True),
+                           RunRequest("ekf_comparison", plant_scale=1.0, sampled=True)),
+                          timing=True, cost=2.0, sections=("7.2",), sampled=True))
+    if "7.1" in wanted:
+        plain = tuple(RunRequest("tracking", ControllerSpec("smc", eps_s=e), sampled=True)
+                      for e in cfg.eps_s_values)
+        tasks.append(Task("sampled SMC", plain, cost=1.8, sections=("7.1",), sampled=True))
+    if wanted & {"7.1", "7.2"}:
+        tasks.append(Task("sampled SMC+RBF", (RunRequest("tracking", rbf, sampled=True),),
+                          cost=1.4, sections=_among(wanted, "7.1", "7.2"), sampled=True))
+    if "7.3" in wanted:
+        tasks.append(Task("sampled SMC+DO",
+                          (RunRequest("tracking", ControllerSpec("smc_do"), sampled=True),),
+                          cost=1.1, sections=("7.3",), sampled=True))
+        tasks.append(Task("sampled SPC+FFC",
+                          (RunRequest("tracking", ControllerSpec("spc_ffc"), sampled=True),),
+                          cost=0.9, sections=("7.3",), sampled=True))
+    return tasks
 
 
 def _among(wanted: set[str], *sections: str) -> tuple[str, ...]:
@@ -178,7 +229,7 @@ def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None)
         request.execute(cache, cfg, say)
         advance(say)
     if task.timing:
-        ekf_timing(cache, cfg, paper_two_link(), say)
+        ekf_timing(cache, cfg, paper_two_link(), say, sampled=task.sampled)
     return cache
 
 

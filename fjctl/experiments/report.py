@@ -9,6 +9,13 @@
   fjctl, python-control, numpy, scipy, numba and matplotlib;
 * ``tables.md`` -- Tables 1 and 2 as the paper prints them beside ours;
 * ``report.md`` -- each claim of Section 7 with our numbers and a verdict.
+
+With the sampled reading (``Section7Config.sampled``) every claim has two
+verdicts, side by side: the continuous-time loop's and the sampled loop's.
+``results.json`` keeps the continuous reading where it always was (each
+claim record gains a ``"sampled"`` entry with the same fields) and adds the
+top-level ``"sampled"`` (setting, scenarios, tables); ``tables.md`` shows
+the sampled tables after the continuous ones.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .claims import Claim, evaluate_claims
+from .claims import Claim, evaluate_readings
 from .config import Section7Config
 from .runner import RunResult
 from .scenarios import Scenario71, Scenario72, Scenario73
@@ -41,6 +48,7 @@ TOP_LEVEL_KEYS = (
     "scenarios",
     "tables",
     "claims",
+    "sampled",
     "files",
 )
 
@@ -102,17 +110,24 @@ CHOICES: dict[str, str] = {
     "Q, R": "Q = R = P(0) = I in each filter's own coordinates, as printed (continuous-time "
             "filter); note that for a filter discretised at a sampling period Ts the same "
             "printed values correspond to Q/Ts and R Ts in continuous time",
+    "9 sampled reading": "every run built again with every block discrete at Ts "
+                         "(settings.sampled_reading): ZOH plant with the disturbance inside "
+                         "each period, control laws and reference at the samples, sat factor "
+                         "1 / sat_width for SMC, SMC+RBF and SMC+DO, discrete EKFs with "
+                         "Q = R = P(0) = I per sample (the filter runs once per sampling "
+                         "period), noise drawn once per sample; measures from every sample",
 }
 
 
 #: What explains the verdicts that are not "reproduced" (true of the setting,
 #: whatever the numbers of a particular run).
 NOTES: tuple[str, ...] = (
-    "Chattering (7.1-b, 7.1-c, 7.1-f, 7.2-e, 7.3-c): the loop is simulated in continuous time "
-    "and sat = atan is smooth; for the small sliding variables of tracking, eps_s atan(s_s) "
-    "is a linear feedback term, not a switching one, so u has no chattering whose growth "
-    "could be measured. The paper speaks of sampling periods; chattering of this kind needs "
-    "a sampled-data loop (zero-order hold of u), which this reproduction does not simulate.",
+    "Chattering (7.1-b, 7.1-c, 7.1-f, 7.2-e, 7.3-c), continuous reading: the loop is "
+    "simulated in continuous time and sat = atan is smooth; for the small sliding variables "
+    "of tracking, eps_s atan(s_s) is a linear feedback term, not a switching one, so u has no "
+    "chattering whose growth could be measured. The paper speaks of sampling periods; "
+    "chattering of this kind needs a sampled-data loop (zero-order hold of u): the sampled "
+    "reading simulates it, at the period and sat width of settings.sampled_reading.",
     "Q = R = I (7.2-d, 7.3-a/b/d): in the continuous-time EKF (42)-(44) R = I means a "
     "measurement noise of 1 rad^2 per unit bandwidth; the filter then corrects its model "
     "slowly and drifts when the unmodelled disturbances act on the plant (the new-state "
@@ -177,6 +192,8 @@ def build_results(
     claims: Sequence[Claim],
     meta: Mapping[str, Any],
     files: Sequence[str],
+    sampled: Sequence[Any] | None = None,
+    sampled_claims: Sequence[Claim] | None = None,
 ) -> dict[str, Any]:
     """The content of ``results.json``.
 
@@ -194,22 +211,18 @@ def build_results(
         Command, wall times, machine.
     files : sequence of str
         Files written (relative to the output directory).
+    sampled : (s71, s72, s73), optional
+        The sampled reading's scenarios (None: the reading is off).
+    sampled_claims : sequence of Claim, optional
+        Their claims, in the order of ``claims``.
 
     Returns
     -------
     dict
-        With the keys :data:`TOP_LEVEL_KEYS`.
+        With the keys :data:`TOP_LEVEL_KEYS`; each claim record has a
+        ``"sampled"`` entry (its sampled reading's record, or None).
     """
-    tables: dict[str, Any] = {"table1": None, "table2": None}
-    if s72 is not None:
-        from .paper import PAPER_TABLE1
-
-        tables["table1"] = {"paper": PAPER_TABLE1, "ours": s72.table1,
-                            "computation_period": s72.timing}
-    if s73 is not None:
-        from .paper import PAPER_TABLE2
-
-        tables["table2"] = {"paper": PAPER_TABLE2, "ours": s73.table2}
+    tables = _tables(s72, s73)
     results = {
         "meta": {**meta, "versions": _versions()},
         "settings": config.record(),
@@ -222,10 +235,34 @@ def build_results(
             "7.3": s73.record() if s73 is not None else None,
         },
         "tables": tables,
-        "claims": [c.record() for c in claims],
+        "claims": [
+            {**c.record(), "sampled": None if sampled_claims is None
+             else sampled_claims[i].record()}
+            for i, c in enumerate(claims)
+        ],
+        "sampled": None if sampled is None else {
+            "setting": config.sampled_record(),
+            "scenarios": {sec: (scen.record() if scen is not None else None)
+                          for sec, scen in zip(("7.1", "7.2", "7.3"), sampled, strict=True)},
+            "tables": _tables(sampled[1], sampled[2]),
+        },
         "files": list(files),
     }
     return _clean(results)
+
+
+def _tables(s72: Scenario72 | None, s73: Scenario73 | None) -> dict[str, Any]:
+    tables: dict[str, Any] = {"table1": None, "table2": None}
+    if s72 is not None:
+        from .paper import PAPER_TABLE1
+
+        tables["table1"] = {"paper": PAPER_TABLE1, "ours": s72.table1,
+                            "computation_period": s72.timing}
+    if s73 is not None:
+        from .paper import PAPER_TABLE2
+
+        tables["table2"] = {"paper": PAPER_TABLE2, "ours": s73.table2}
+    return tables
 
 
 def _fmt_numbers(numbers: Mapping[str, Any]) -> str:
@@ -234,24 +271,29 @@ def _fmt_numbers(numbers: Mapping[str, Any]) -> str:
 
 
 def report_markdown(
-    claims: Sequence[Claim], meta: Mapping[str, Any], config: Section7Config
+    claims: Sequence[Claim], meta: Mapping[str, Any], config: Section7Config,
+    sampled_claims: Sequence[Claim] | None = None,
 ) -> str:
     """``report.md``: the claims of Section 7 with our numbers and verdicts.
 
     Parameters
     ----------
     claims : sequence of Claim
-        Evaluated claims.
+        Evaluated claims (the continuous reading).
     meta : mapping
         Wall times and command.
     config : Section7Config
         The settings.
+    sampled_claims : sequence of Claim, optional
+        The same claims in the sampled reading, shown beside each.
 
     Returns
     -------
     str
         Markdown.
     """
+    if sampled_claims is not None:
+        return _report_both(claims, sampled_claims, meta, config)
     counts: dict[str, int] = {}
     for c in claims:
         counts[c.verdict] = counts.get(c.verdict, 0) + 1
@@ -299,6 +341,83 @@ def report_markdown(
     return "\n".join(lines)
 
 
+def _header_lines(meta: Mapping[str, Any], config: Section7Config) -> list[str]:
+    return [
+        "# Section 7 of the paper, reproduced with fjctl",
+        "",
+        f"Command: `{meta.get('command', '')}`"
+        + (" (quick: shortened runs, not the paper's setting)" if config.quick_mode else ""),
+        "",
+        f"Wall time: {meta.get('total_wall_time_s', float('nan')):.1f} s in total "
+        f"(numba compilation {meta.get('compile_wall_time_s', float('nan')):.1f} s, "
+        f"integration {meta.get('simulation_wall_time_s', float('nan')):.1f} s) on "
+        f"{meta.get('machine', {}).get('cpu_count', '?')} CPUs" + _cpu_note(meta) + ".",
+        "",
+    ]
+
+
+def _counts(claims: Sequence[Claim]) -> str:
+    counts: dict[str, int] = {}
+    for c in claims:
+        counts[c.verdict] = counts.get(c.verdict, 0) + 1
+    return ", ".join(f"{v}: {n}" for v, n in counts.items())
+
+
+def _report_both(
+    claims: Sequence[Claim], sampled: Sequence[Claim], meta: Mapping[str, Any],
+    config: Section7Config,
+) -> str:
+    """``report.md`` with the two readings of every claim side by side."""
+    setting = (f"Ts = {config.Ts:g} s, sat width {config.sat_width:g} (saturation factor "
+               f"{config.saturation_factor:g})")
+    lines = _header_lines(meta, config) + [
+        "Every claim is judged in two readings by the same rule: **continuous** (the loop "
+        "in continuous time) and **sampled** (the same runs with every block discrete at "
+        f"{setting}: ZOH plant, control laws and EKFs once per period, EKF Q = R = I per "
+        "sample; `results.json` settings.sampled_reading).",
+        "",
+        "Verdicts, continuous: " + _counts(claims) + ".  Sampled: " + _counts(sampled) + ".",
+        "",
+        "Every number below is in `results.json`; the tables are in `tables.md`.  The rule "
+        "behind each verdict is stated with the claim; no model, gain or setting was tuned "
+        "to match the paper's numbers.",
+        "",
+        "| claim | section | continuous | sampled | why (continuous) | why (sampled) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c, d in zip(claims, sampled, strict=True):
+        lines.append(f"| {c.id} | {c.section} | **{c.verdict}** | **{d.verdict}** | {c.why} "
+                     f"| {d.why} |")
+    lines.append("")
+    for c, d in zip(claims, sampled, strict=True):
+        lines += [
+            f"## {c.id} ({c.section}): {c.verdict} (continuous), {d.verdict} (sampled)",
+            "",
+            f"> {c.statement}",
+            "",
+            f"Test (continuous): {c.test}",
+            "",
+        ]
+        if d.test != c.test:
+            lines += [f"Test (sampled): {d.test}", ""]
+        lines += [
+            f"Measured, continuous: {c.why}.",
+            "",
+            f"Measured, sampled: {d.why}.",
+            "",
+            f"Numbers, continuous: `{_fmt_numbers(c.numbers)}`",
+            "",
+            f"Numbers, sampled: `{_fmt_numbers(d.numbers)}`",
+            "",
+        ]
+    lines += ["## Notes on the verdicts", ""]
+    lines += [f"* {note}" for note in NOTES]
+    lines += ["", "## Choices the paper leaves open", ""]
+    lines += [f"* {k}: {v}" for k, v in CHOICES.items()]
+    lines.append("")
+    return "\n".join(lines)
+
+
 def write_outputs(
     out_dir: Path,
     config: Section7Config,
@@ -308,6 +427,7 @@ def write_outputs(
     runs: Mapping[str, RunResult],
     meta: dict[str, Any],
     figure_files: Sequence[Path],
+    sampled: Sequence[Any] | None = None,
 ) -> dict[str, Any]:
     """Write ``tables.md``, ``report.md`` and ``results.json``; return the results.
 
@@ -324,7 +444,9 @@ def write_outputs(
     meta : dict
         Command, wall times, machine (completed here with the file list).
     figure_files : sequence of Path
-        Figures already written.
+        Figures already written (paths under ``out_dir``).
+    sampled : (s71, s72, s73), optional
+        The sampled reading's scenarios; None when it is off.
 
     Returns
     -------
@@ -332,16 +454,35 @@ def write_outputs(
         The content of ``results.json``.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    claims = evaluate_claims(s71, s72, s73)
+    paired = evaluate_readings((s71, s72, s73), sampled)
+    claims = [p["continuous"] for p in paired]
+    sampled_claims = None if sampled is None else [p["sampled"] for p in paired]
     parts = ["# Tables 1 and 2: the paper beside fjctl", ""]
     parts.append(table1_markdown(s72) if s72 is not None else "Table 1: Section 7.2 not run.\n")
     parts.append(table2_markdown(s73) if s73 is not None else "Table 2: Section 7.3 not run.\n")
+    if sampled is not None:
+        parts += ["", f"# The sampled reading (Ts = {config.Ts:g} s, sat width "
+                  f"{config.sat_width:g})", ""]
+        parts.append(table1_markdown(sampled[1]) if sampled[1] is not None
+                     else "Table 1: Section 7.2 not run.\n")
+        parts.append(table2_markdown(sampled[2]) if sampled[2] is not None
+                     else "Table 2: Section 7.3 not run.\n")
     (out_dir / "tables.md").write_text("\n".join(parts))
-    (out_dir / "report.md").write_text(report_markdown(claims, meta, config))
-    files = [p.name for p in figure_files] + ["tables.md", "report.md", "results.json"]
-    results = build_results(config, s71, s72, s73, runs, claims, meta, files)
+    (out_dir / "report.md").write_text(report_markdown(claims, meta, config, sampled_claims))
+    files = [_relative(p, out_dir) for p in figure_files] + ["tables.md", "report.md",
+                                                             "results.json"]
+    results = build_results(config, s71, s72, s73, runs, claims, meta, files, sampled,
+                            sampled_claims)
     (out_dir / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False))
     return results
+
+
+def _relative(path: Path, out_dir: Path) -> str:
+    """A figure's path relative to the output directory (``sampled/fig04_...png``)."""
+    try:
+        return Path(path).relative_to(out_dir).as_posix()
+    except ValueError:
+        return Path(path).name
 
 
 def _cpu_note(meta: Mapping[str, Any]) -> str:

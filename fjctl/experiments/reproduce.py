@@ -5,6 +5,12 @@ Progress goes to standard error through tqdm
 and per run, a bar over the planned runs when stderr is a terminal, and at
 the end the verdict of each claim.  What is written to the output
 directory does not depend on it.
+
+With the sampled reading on (the default, ``Section7Config.sampled``)
+every section is also run in sampled data at ``Ts``: its figures go to the
+``sampled/`` subdirectory of the output (same file names), its tables after
+the continuous ones in ``tables.md``, its verdicts beside the continuous
+ones in ``report.md`` and ``results.json``.
 """
 
 from __future__ import annotations
@@ -27,10 +33,13 @@ from .report import cpu_usage, machine, write_outputs
 from .runner import RunCache
 from .scenarios import scenario_7_1, scenario_7_2, scenario_7_3
 
-__all__ = ["check_jobs", "check_output_dir", "reproduce"]
+__all__ = ["SAMPLED_DIR", "check_jobs", "check_output_dir", "reproduce"]
 
 #: The argument of :func:`write_figures` that takes each section's results.
 _FIGURE_ARG = {"7.1": "s71", "7.2": "s72", "7.3": "s73"}
+
+#: Subdirectory of the output directory with the sampled reading's figures.
+SAMPLED_DIR = "sampled"
 
 
 def check_jobs(jobs: object) -> int:
@@ -109,6 +118,7 @@ def reproduce(
     numba_opt: int | None = None,
     quiet: bool = False,
     bar: bool | None = None,
+    sampled: bool = True,
 ) -> dict[str, Any]:
     """Run the scenarios of Section 7 and write figures, tables, results and report.
 
@@ -139,6 +149,10 @@ def reproduce(
     bar : bool, optional
         Draw a progress bar over the runs on standard error (True), or not
         (False); default only when standard error is a terminal.
+    sampled : bool
+        Also evaluate the sampled reading (``Section7Config.sampled``; on by
+        default in the full and the quick reproduction): figures in
+        ``<out_dir>/sampled/``, verdicts beside the continuous ones.
 
     Returns
     -------
@@ -152,7 +166,7 @@ def reproduce(
         among :data:`~fjctl.experiments.plan.SECTIONS` (or empty), ``jobs``
         not an integer >= 1, ``formats`` empty or not writable by matplotlib,
         ``out_dir`` not a writable directory, ``quiet`` not a bool, ``bar``
-        not a bool or None, ``progress`` not callable.
+        not a bool or None, ``progress`` not callable, ``sampled`` not a bool.
     fjctl.closedloop.SimulationError
         When a simulation fails (the remaining work is abandoned).
     """
@@ -169,9 +183,13 @@ def reproduce(
     jobs = check_jobs(jobs)
     formats = check_formats(formats)
     wanted = [s for s in SECTIONS if s in set(requested)]
+    if not isinstance(sampled, bool):
+        raise TypeError(f"sampled must be a bool, got {sampled!r}")
     cfg = Section7Config.quick() if quick else Section7Config()
     if not variants:
         cfg = dataclasses.replace(cfg, variants=False)
+    if not sampled:
+        cfg = dataclasses.replace(cfg, sampled=False)
     tasks = plan(cfg, wanted)
     # The bar counts runs; closing it (also on a failure) removes it, so an
     # error message starts on a line of its own.
@@ -190,9 +208,13 @@ def reproduce(
                 report(line)
 
         scenario_of = {"7.1": scenario_7_1, "7.2": scenario_7_2, "7.3": scenario_7_3}
-        waiting = {s: {t.name for t in tasks if s in t.sections} for s in wanted}
-        done: dict[str, Any] = {}
+        readings = ["continuous"] + (["sampled"] if cfg.sampled else [])
+        waiting = {(s, r): {t.name for t in tasks if s in t.sections and t.reading == r}
+                   for s in wanted for r in readings}
+        done: dict[tuple[str, str], Any] = {}
         figures: list[Path] = []
+        subtitle = (f"sampled: Ts = {cfg.Ts:g} s, sat width {cfg.sat_width:g}"
+                    if cfg.sampled else None)
 
         finished = [start]  # when the last task finished
 
@@ -202,13 +224,18 @@ def reproduce(
             # tasks.
             if task is not None:
                 finished[0] = time.perf_counter()
-            for section in wanted:
+            for item, names in waiting.items():
                 if task is not None:
-                    waiting[section].discard(task.name)
-                if not waiting[section] and section not in done:
-                    done[section] = scenario_of[section](config=cfg, cache=cache, progress=say)
-                    figures.extend(write_figures(out, **{_FIGURE_ARG[section]: done[section]},
-                                                 formats=formats))
+                    names.discard(task.name)
+                if not names and item not in done:
+                    section, reading = item
+                    is_sampled = reading == "sampled"
+                    done[item] = scenario_of[section](config=cfg, cache=cache, progress=say,
+                                                      sampled=is_sampled)
+                    figures.extend(write_figures(
+                        out / SAMPLED_DIR if is_sampled else out,
+                        **{_FIGURE_ARG[section]: done[item]}, formats=formats,
+                        subtitle=subtitle if is_sampled else None))
 
         cache = execute(tasks, cfg, jobs=jobs, progress=report, numba_opt=numba_opt,
                         task_done=analyse_ready)
@@ -216,7 +243,9 @@ def reproduce(
         report.close()  # the bar goes; the lines below stay
         report(f"simulations done in {sim_done - start:.1f} s")
         analyse_ready(None, cache)
-        s71, s72, s73 = (done.get(s) for s in SECTIONS)
+        s71, s72, s73 = (done.get((s, "continuous")) for s in SECTIONS)
+        sampled_scenarios = (tuple(done.get((s, "sampled")) for s in SECTIONS)
+                             if cfg.sampled else None)
         figures.sort()
         report(f"wrote {len(figures)} figure files to {out}")
         runs = cache.runs()
@@ -226,6 +255,7 @@ def reproduce(
         meta = {
             "command": command,
             "quick": quick,
+            "sampled_reading": cfg.sampled,
             "sections": wanted,
             "jobs": jobs,
             "started_utc": started,
@@ -245,9 +275,13 @@ def reproduce(
             "numba_opt_level": str(opt),
             "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
         }
-        results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures)
+        results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures,
+                                sampled=sampled_scenarios)
         for claim in results["claims"]:
             report(f"  {claim['id']:6s} {claim['verdict']:18s} {claim['why']}")
+            if claim["sampled"] is not None:
+                report(f"  {'':6s} sampled: {claim['sampled']['verdict']:18s} "
+                       f"{claim['sampled']['why']}")
         stolen = (f", {usage['steal_s']:.0f} s stolen by the hypervisor"
                   if "steal_s" in usage else "")
         report(f"fjctl reproduce: done in {time.perf_counter() - start:.1f} s "

@@ -50,7 +50,8 @@ class RunResult:
     solver : dict
         Integrator settings as recorded by :func:`fjctl.closedloop.simulate`.
     rhs_calls : int
-        Right-hand-side evaluations of the integration.
+        Right-hand-side evaluations of the integration (a discrete loop: the
+        samples stepped, one evaluation each).
     compile_time : float
         Wall time (s) of fusing the diagram and compiling (or fetching) its
         kernels; zero-ish when a diagram of the same structure was compiled
@@ -148,7 +149,7 @@ def run_loop(
     horizon: float,
     *,
     solver: SolverSettings,
-    rate: float,
+    rate: float | None,
     settings: Mapping[str, Any],
     progress: Progress = write_line,
     params: Mapping[str, Any] | None = None,
@@ -168,8 +169,10 @@ def run_loop(
         Final time (s).
     solver : SolverSettings
         Integrator settings.
-    rate : float
-        Output sample rate (Hz).
+    rate : float or None
+        Output sample rate (Hz); for a discrete loop (``loop.dt = Ts > 0``,
+        stepped sample by sample) None records every sample, a rate every
+        ``1 / (rate Ts)``-th.  The solver settings then do not apply.
     settings : mapping
         Description of the run (recorded as is).
     progress : callable
@@ -189,7 +192,14 @@ def run_loop(
     progress(f"  {label}: simulating {horizon:g} s ...")
     start = time.perf_counter()
     target: ct.InputOutputSystem = loop
-    if fused:
+    discrete = bool(loop.dt) and loop.dt is not True
+    if fused and discrete:
+        system = fuse(loop)
+        # Compile (or fetch) the one-step kernel on two samples, so that the
+        # compilation is reported apart from the run.
+        simulate(system, 2.0 * float(loop.dt), x0, params=params, fused=True)
+        target = system
+    elif fused:
         system = fuse(loop)
         # Compile (or fetch) the derivative and output functions before
         # timing the integration, so the two costs are reported apart.
@@ -217,8 +227,8 @@ def run_loop(
         for lab, bound in zip(sub.state_labels, declared, strict=True):
             if np.isfinite(bound) and lab.split("[", 1)[0] in ("q", "theta"):
                 bounds[f"{sub.name}.{lab}"] = 4.0 * float(bound)
-    resp = simulate(target, horizon, x0, params=params, rate=rate, solver=solver, fused=fused,
-                    bounds=bounds or None)
+    resp = simulate(target, horizon, x0, params=params, rate=rate,
+                    solver=None if discrete else solver, fused=fused, bounds=bounds or None)
     labels = list(resp.output_labels)
     outputs = np.asarray(resp.outputs)
     groups: dict[str, list[int]] = {}

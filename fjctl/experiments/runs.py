@@ -9,6 +9,19 @@ RBF weights start at zero; the SMC's filtered ``dh_s/dt`` starts on the slow
 manifold (:func:`fjctl.smc.initial_state`); SMC+DO's momentum integral
 starts at ``(M + J) dq(0) = 0``.  EKFs start at the true initial state with
 ``P(0) = I`` and use ``Q = R = I`` (Section 7.2).
+
+Every run exists in two readings.  The continuous reading is the loop in
+continuous time.  The sampled reading (``sampled=True``; key suffix
+:data:`SAMPLED_SUFFIX`) builds the same run with every block discrete at
+``cfg.Ts`` (:func:`fjctl.closed_loop` with ``dt=Ts``): the plant sampled
+with a zero-order hold, the disturbance evaluated inside each period, the
+control laws and the reference evaluated at the samples ``t_k = k Ts``, the
+SMC-type controllers with the saturation factor ``1 / cfg.sat_width``, the
+discrete EKFs with the paper's ``Q = R = I`` read per sample (a filter run
+"in every sampling period" with ``Q = R = I`` has these covariances per
+sample, not per unit time), and the noise drawn once per sample (rate
+``1 / Ts``, :attr:`~fjctl.experiments.config.Section7Config.noise_rate`).
+Sampled runs record every sample.
 """
 
 from __future__ import annotations
@@ -36,6 +49,7 @@ from .runner import RunCache, RunResult, run_loop
 
 __all__ = [
     "COVARIANCE_READINGS",
+    "SAMPLED_SUFFIX",
     "ControllerSpec",
     "EKF_VARIANTS",
     "ekf_comparison_loop",
@@ -48,6 +62,9 @@ __all__ = [
 #: How the paper's "Q = I, R = I" is read: as printed for the continuous-time
 #: filter (42)-(44), or per sample of a filter run once per closed-loop cycle.
 COVARIANCE_READINGS = ("printed", "per_sample")
+
+#: Suffix of the run keys of the sampled reading (``"smc_rbf_sampled"``).
+SAMPLED_SUFFIX = "_sampled"
 
 #: The EKFs of Section 7.2: (block name, state, Jacobian, legend label).
 EKF_VARIANTS: tuple[tuple[str, str, str, str], ...] = (
@@ -101,8 +118,33 @@ class ControllerSpec:
             return "SMC+RBF" if self.rbf else f"SMC, eps_s = {self.eps_s:g}"
         return {"smc_do": "SMC+DO", "spc_ffc": "SPC+FFC"}[self.kind]
 
-    def build(self, robot: FlexibleJointRobot) -> KernelSystem:
-        """The controller block for the nominal ``robot``."""
+    def build(
+        self, robot: FlexibleJointRobot, *, dt: float = 0.0, saturation_factor: float = 1.0
+    ) -> KernelSystem:
+        """The controller block for the nominal ``robot``.
+
+        Parameters
+        ----------
+        robot : FlexibleJointRobot
+            The nominal robot.
+        dt : float
+            0: the continuous block (as in the paper's continuous reading);
+            ``Ts > 0``: the discrete block at ``Ts``.
+        saturation_factor : float
+            Factor of ``sat`` in (21) and (25) of the SMC-type controllers
+            of a discrete block (``1 / width``); the continuous block keeps
+            the paper's gains.
+        """
+        if dt:
+            if self.kind == "smc":
+                return smc_controller(robot, rbf=self.rbf, deta="filtered", eps_s=self.eps_s,
+                                      saturation_factor=saturation_factor, dt=dt)
+            if self.kind == "smc_do":
+                return smc_do_controller(robot, eps_s=self.eps_s, deta="filtered",
+                                         saturation_factor=saturation_factor, dt=dt)
+            if self.kind == "spc_ffc":  # no sat: nothing to widen
+                return spc_ffc_controller(robot, dt=dt)
+            raise ValueError(f"unknown controller kind {self.kind!r}")
         if self.kind == "smc":
             # deta="filtered": the "dZ" mode makes u_f carry K_d dh_s/dt and
             # the loop oscillates with the paper's K_d (see fjctl.smc).
@@ -114,8 +156,10 @@ class ControllerSpec:
             return spc_ffc_controller(robot)
         raise ValueError(f"unknown controller kind {self.kind!r}")
 
-    def record(self, robot: FlexibleJointRobot) -> dict[str, Any]:
-        """JSON description (gains included)."""
+    def record(
+        self, robot: FlexibleJointRobot, saturation_factor: float | None = None
+    ) -> dict[str, Any]:
+        """JSON description (gains included; ``saturation_factor`` that of a sampled block)."""
         if self.kind == "spc_ffc":
             gains = {k: _jsonable(v) for k, v in spc_ffc_default_gains(robot).items()}
             return {"kind": self.kind, "label": self.label, "gains": gains,
@@ -123,6 +167,8 @@ class ControllerSpec:
         paper = PAPER_GAINS.replace(eps_s=self.eps_s)
         gains = {k: _jsonable(getattr(paper, k)) for k in gain_names() if k != "saturation"}
         gains["saturation"] = paper.saturation
+        if saturation_factor is not None:
+            gains["saturation_factor"] = float(saturation_factor)
         out: dict[str, Any] = {"kind": self.kind, "label": self.label, "gains": gains}
         if self.kind == "smc":
             out.update(rbf=self.rbf, deta="filtered", filter_time_constant_s=1.0e-3,
@@ -181,14 +227,63 @@ def _common_settings(cfg: Section7Config, trajectory: str, plant_scale: float) -
     }
 
 
-def _noise(cfg: Section7Config, n: int, duration: float) -> KernelSystem:
+def _noise(cfg: Section7Config, n: int, duration: float, sampled: bool = False) -> KernelSystem:
+    if sampled:
+        # one draw per sample, evaluated at the samples (see Section7Config.noise_rate);
+        # one period more than the run so that its last sample has its own draw
+        return measurement_noise(n, cfg.noise_amplitude, duration=duration + cfg.Ts,
+                                 rate=cfg.noise_rate, seed=cfg.seed, dt=cfg.Ts)
     return measurement_noise(n, cfg.noise_amplitude, duration=duration, seed=cfg.seed)
 
 
-def _noise_record(cfg: Section7Config) -> dict[str, Any]:
+def _noise_record(cfg: Section7Config, sampled: bool = False) -> dict[str, Any]:
+    if sampled:
+        return {"distribution": "uniform", "amplitude_rad": cfg.noise_amplitude,
+                "on": "measured motor positions theta (not velocities)", "seed": cfg.seed,
+                "sample_rate_hz": cfg.noise_rate, "between_samples": "one draw per sample"}
     return {"distribution": "uniform", "amplitude_rad": cfg.noise_amplitude,
             "on": "measured motor positions theta (not velocities)", "seed": cfg.seed,
             "sample_rate_hz": 1000.0, "between_samples": "linear interpolation"}
+
+
+def _reading_record(cfg: Section7Config, sampled: bool) -> dict[str, Any]:
+    """The ``settings["reading"]`` of a run."""
+    if not sampled:
+        return {"reading": "continuous", "dt_s": 0.0}
+    return {"reading": "sampled", "dt_s": float(cfg.Ts), "sat_width": float(cfg.sat_width),
+            "saturation_factor": cfg.saturation_factor, "recorded": "every sample"}
+
+
+def sampled_ekf(
+    cfg: Section7Config, robot: FlexibleJointRobot, state: str, jacobian: str, name: str,
+    *, jit: bool = False,
+) -> KernelSystem:
+    """The discrete EKF of the sampled reading: ``Q = R = P(0) = I`` per sample, period ``cfg.Ts``.
+
+    Parameters
+    ----------
+    cfg : Section7Config
+        Gives ``Ts``.
+    robot : FlexibleJointRobot
+        The nominal robot.
+    state, jacobian : str
+        As in :func:`fjctl.ekf.ekf`.
+    name : str
+        Block name.
+    jit : bool
+        Compiled kernels.
+
+    Returns
+    -------
+    KernelSystem
+    """
+    n = robot.n
+    return ekf(robot, state, jacobian, dt=cfg.Ts, Q=np.eye(4 * n),  # type: ignore[arg-type]
+               R=np.eye(2 * n), P0=None, name=name, jit=jit)
+
+
+_SAMPLED_COVARIANCES = {"Q": "I per sample", "R": "I per sample", "P0": "I",
+                        "reading": "per sample (discrete filter)"}
 
 
 def tracking_loop(
@@ -198,6 +293,7 @@ def tracking_loop(
     *,
     with_ekf: bool = False,
     reading: str = "printed",
+    sampled: bool = False,
 ) -> tuple[ct.InterconnectedSystem, np.ndarray, SolverSettings, dict[str, Any]]:
     """The diagram of a tracking run (:func:`tracking_run`), before it is simulated.
 
@@ -213,7 +309,10 @@ def tracking_loop(
         Feed the controller from the new-state EKF with (47), which sees the
         motor states with seeded position noise.
     reading : {"printed", "per_sample"}
-        Covariances of the EKF (:func:`ekf_covariances`).
+        Covariances of the EKF (:func:`ekf_covariances`); the sampled
+        reading has one, ``Q = R = I`` per sample.
+    sampled : bool
+        Build the sampled-data loop at ``cfg.Ts`` (module notes).
 
     Returns
     -------
@@ -228,13 +327,25 @@ def tracking_loop(
     """
     n = robot.n
     trajectory = paper_trajectory_74()
-    controller = spec.build(robot)
+    dt = cfg.Ts if sampled else 0.0
+    controller = (spec.build(robot, dt=dt, saturation_factor=cfg.saturation_factor) if sampled
+                  else spec.build(robot))
     estimator = noise = None
     settings = _common_settings(cfg, "(74)", cfg.uncertainty)
-    settings["controller"] = spec.record(robot)
+    settings["reading"] = _reading_record(cfg, sampled)
+    settings["controller"] = spec.record(
+        robot, cfg.saturation_factor if sampled and spec.kind != "spc_ffc" else None)
     settings["disturbance"] = {"d1_link_side_Nm": cfg.d_link, "d2_motor_side_Nm": cfg.d_motor,
                                "window_s": [cfg.t_on, cfg.t_off]}
-    if with_ekf:
+    if with_ekf and sampled:
+        name, state, jac = PROPOSED_EKF
+        estimator = sampled_ekf(cfg, robot, state, jac, name)
+        noise = _noise(cfg, n, cfg.horizon, sampled=True)
+        settings["estimator"] = {"state": state, "jacobian": jac, **_SAMPLED_COVARIANCES,
+                                 "xhat0": "true initial state (zeros)"}
+        settings["noise"] = _noise_record(cfg, sampled=True)
+        solver = cfg.solver_ekf
+    elif with_ekf:
         name, state, jac = PROPOSED_EKF
         Q, R, cov = ekf_covariances(cfg, n, reading)
         estimator = ekf(robot, state, jac, Q=Q, R=R, P0=None, name=name)  # type: ignore[arg-type]
@@ -247,7 +358,8 @@ def tracking_loop(
         settings["estimator"] = None
         solver = cfg.solver
     loop = full_state_loop(robot, controller, robot.perturbed(*[cfg.uncertainty] * 3), trajectory,
-                           disturbance=_disturbance(cfg, n), estimator=estimator, noise=noise)
+                           disturbance=_disturbance(cfg, n), estimator=estimator, noise=noise,
+                           dt=dt)
     zeros = np.zeros(n)
     x0 = loop_x0(loop, controller, trajectory,
                  {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
@@ -263,6 +375,7 @@ def tracking_run(
     with_ekf: bool = False,
     reading: str = "printed",
     progress: Progress = write_line,
+    sampled: bool = False,
 ) -> RunResult:
     """A tracking run on (74) with uncertainty and disturbances (Sections 7.1-7.3).
 
@@ -284,24 +397,32 @@ def tracking_run(
         Covariances of the EKF (:func:`ekf_covariances`).
     progress : callable
         Progress lines (default: standard error).
+    sampled : bool
+        The sampled reading at ``cfg.Ts`` (module notes); ``reading`` is
+        then ignored (its EKF has ``Q = R = I`` per sample).
 
     Returns
     -------
     RunResult
-        Key ``spec.key`` (+ ``"_ekf"``, + ``"_per_sample"``).
+        Key ``spec.key`` (+ ``"_ekf"``, + ``"_per_sample"``, + ``"_sampled"``).
     """
     key = spec.key + ("_ekf" if with_ekf else "")
+    if sampled:
+        reading = "printed"
     key += "_per_sample" if (with_ekf and reading == "per_sample") else ""
+    key += SAMPLED_SUFFIX if sampled else ""
     cached = cache.get(key)
     if cached is not None:
         return cached
     loop, x0, solver, settings = tracking_loop(cfg, robot, spec, with_ekf=with_ekf,
-                                               reading=reading)
+                                               reading=reading, sampled=sampled)
     label = spec.label + ("+EKF" if with_ekf else "")
     label += " (Q, R per 1 ms sample)" if key.endswith("_per_sample") else ""
-    fused = with_ekf or spec.kind not in cfg.interpreted
-    return cache.put(run_loop(key, label, loop, x0, cfg.horizon, solver=solver, rate=cfg.rate,
-                              settings=settings, progress=progress, fused=fused))
+    label += f" (sampled, Ts = {cfg.Ts:g} s)" if sampled else ""
+    fused = with_ekf or sampled or spec.kind not in cfg.interpreted
+    return cache.put(run_loop(key, label, loop, x0, cfg.horizon, solver=solver,
+                              rate=None if sampled else cfg.rate, settings=settings,
+                              progress=progress, fused=fused))
 
 
 def ekf_comparison_loop(
@@ -311,6 +432,7 @@ def ekf_comparison_loop(
     plant_scale: float | None = None,
     variants: Sequence[tuple[str, str, str, str]] = EKF_VARIANTS,
     reading: str = "printed",
+    sampled: bool = False,
 ) -> tuple[ct.InterconnectedSystem, np.ndarray, dict[str, Any]]:
     """The diagram of an EKF comparison run (:func:`ekf_comparison_run`), before it is simulated.
 
@@ -326,6 +448,9 @@ def ekf_comparison_loop(
         ``(name, state, jacobian, label)`` of the EKFs.
     reading : {"printed", "per_sample"}
         Covariances of the EKFs (:func:`ekf_covariances`).
+    sampled : bool
+        The sampled loop at ``cfg.Ts`` with the discrete EKFs
+        (``Q = R = I`` per sample; ``reading`` ignored).
 
     Returns
     -------
@@ -339,6 +464,17 @@ def ekf_comparison_loop(
     scale = cfg.uncertainty if plant_scale is None else float(plant_scale)
     n = robot.n
     trajectory: Trajectory = paper_trajectory_75()
+    if sampled:
+        controller = ControllerSpec("smc", rbf=True).build(
+            robot, dt=cfg.Ts, saturation_factor=cfg.saturation_factor)
+        estimators = [sampled_ekf(cfg, robot, st, jac, name) for name, st, jac, _ in variants]
+        loop = twin_ekf_loop(controller, robot.perturbed(scale, scale, scale), trajectory,
+                             estimators, _noise(cfg, n, cfg.ekf_horizon, sampled=True),
+                             dt=cfg.Ts)
+        zeros = np.zeros(n)
+        x0 = loop_x0(loop, controller, trajectory,
+                     {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+        return loop, x0, dict(_SAMPLED_COVARIANCES)
     controller = ControllerSpec("smc", rbf=True).build(robot)
     Q, R, cov = ekf_covariances(cfg, n, reading)
     estimators = [
@@ -362,6 +498,7 @@ def ekf_comparison_run(
     variants: Sequence[tuple[str, str, str, str]] = EKF_VARIANTS,
     reading: str = "printed",
     progress: Progress = write_line,
+    sampled: bool = False,
 ) -> RunResult:
     """Section 7.2 (a): the EKFs side by side on trajectory (75).
 
@@ -390,23 +527,30 @@ def ekf_comparison_run(
         Covariances of the EKFs (:func:`ekf_covariances`).
     progress : callable
         Progress lines (default: standard error).
+    sampled : bool
+        The sampled reading at ``cfg.Ts`` (``reading`` ignored).
 
     Returns
     -------
     RunResult
-        Key ``"ekf_twin"`` (+ ``"_scale<factor>"``, + ``"_per_sample"``);
-        EKF signals are named ``<ekf name>_q_hat`` etc.
+        Key ``"ekf_twin"`` (+ ``"_scale<factor>"``, + ``"_per_sample"``, +
+        ``"_sampled"``); EKF signals are named ``<ekf name>_q_hat`` etc.
     """
     scale = cfg.uncertainty if plant_scale is None else float(plant_scale)
+    if sampled:
+        reading = "printed"
     key = "ekf_twin" if plant_scale is None else f"ekf_twin_scale{scale:g}"
     key += "_per_sample" if reading == "per_sample" else ""
+    key += SAMPLED_SUFFIX if sampled else ""
     cached = cache.get(key)
     if cached is not None:
         return cached
     loop, x0, cov = ekf_comparison_loop(cfg, robot, plant_scale=plant_scale, variants=variants,
-                                        reading=reading)
+                                        reading=reading, sampled=sampled)
     settings = _common_settings(cfg, "(75)", scale)
-    settings["controller"] = ControllerSpec("smc", rbf=True).record(robot)
+    settings["reading"] = _reading_record(cfg, sampled)
+    settings["controller"] = ControllerSpec("smc", rbf=True).record(
+        robot, cfg.saturation_factor if sampled else None)
     settings["controller"]["feedback"] = "full state (the EKFs only observe)"
     settings["disturbance"] = None
     settings["estimators"] = [
@@ -414,8 +558,10 @@ def ekf_comparison_run(
          "xhat0": "true initial state (zeros)"}
         for name, st, jac, label in variants
     ]
-    settings["noise"] = _noise_record(cfg)
+    settings["noise"] = _noise_record(cfg, sampled)
     label = "EKF comparison" + ("" if plant_scale is None else f" (plant scale {scale:g})")
     label += " (Q, R per 1 ms sample)" if reading == "per_sample" else ""
+    label += f" (sampled, Ts = {cfg.Ts:g} s)" if sampled else ""
     return cache.put(run_loop(key, label, loop, x0, cfg.ekf_horizon, solver=cfg.solver_ekf,
-                              rate=cfg.rate, settings=settings, progress=progress))
+                              rate=None if sampled else cfg.rate, settings=settings,
+                              progress=progress))

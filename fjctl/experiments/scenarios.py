@@ -19,6 +19,13 @@ the arm starts at rest at the origin.  Choices the paper leaves open are
 listed in each function's notes and recorded in every run's ``settings``.
 Each function takes a :class:`~fjctl.experiments.runner.RunCache` so that
 runs shared between scenarios are simulated once.
+
+Each function evaluates one reading: ``sampled=False`` the loop in
+continuous time, ``sampled=True`` the same runs in sampled data at
+``config.Ts`` (:mod:`fjctl.experiments.runs`).  A sampled scenario keeps
+the run names of the continuous one (``"smc_rbf"``, ``"smc_eps10"`` ...)
+for the runs whose cache keys end in ``"_sampled"``, so that the claim
+functions read both alike; its ``reading`` attribute says which it is.
 """
 
 from __future__ import annotations
@@ -42,10 +49,11 @@ from .analysis import (
 from .config import Section7Config
 from .progress import Progress, write_line
 from .runner import RunCache, RunResult
-from .runs import EKF_VARIANTS, ControllerSpec, ekf_comparison_run, tracking_run
+from .runs import EKF_VARIANTS, SAMPLED_SUFFIX, ControllerSpec, ekf_comparison_run, tracking_run
 from .timing import time_ekf_evaluations
 
 __all__ = [
+    "READINGS",
     "ekf_timing",
     "Scenario71",
     "Scenario72",
@@ -54,6 +62,14 @@ __all__ = [
     "scenario_7_2",
     "scenario_7_3",
 ]
+
+
+#: The two readings of every claim: the loop in continuous time, and in sampled data.
+READINGS = ("continuous", "sampled")
+
+
+def _reading(sampled: bool) -> str:
+    return READINGS[1] if sampled else READINGS[0]
 
 
 def _setup(
@@ -96,16 +112,20 @@ class Scenario71:
         The torque the compensation would have to supply for the 20 % model
         error along SMC+RBF's motion (N m; see
         :func:`~fjctl.experiments.analysis.lumped_model_error`).
+    reading : {"continuous", "sampled"}
+        Which loop the runs simulate.
     """
 
     config: Section7Config
     runs: dict[str, RunResult]
     metrics: dict[str, Any] = field(default_factory=dict)
     model_error: np.ndarray | None = None
+    reading: str = "continuous"
 
     def record(self) -> dict[str, Any]:
         """JSON-serialisable numbers (no signals)."""
-        return {"runs": list(self.runs), "metrics": self.metrics}
+        return {"reading": self.reading, "runs": [r.key for r in self.runs.values()],
+                "metrics": self.metrics}
 
 
 def scenario_7_1(
@@ -114,6 +134,7 @@ def scenario_7_1(
     config: Section7Config | None = None,
     cache: RunCache | None = None,
     progress: Progress = write_line,
+    sampled: bool = False,
 ) -> Scenario71:
     """Section 7.1: SMC at three switching gains against SMC+RBF, full-state feedback.
 
@@ -127,6 +148,8 @@ def scenario_7_1(
         Shared runs.
     progress : callable
         Progress lines (default: standard error).
+    sampled : bool
+        The sampled reading (every block discrete at ``config.Ts``).
 
     Returns
     -------
@@ -146,16 +169,22 @@ def scenario_7_1(
     """
     cfg, cache, robot = _setup(quick, config, cache)
     progress("Section 7.1: SMC (eps_s = " + ", ".join(f"{e:g}" for e in cfg.eps_s_values)
-             + ") and SMC+RBF (eps_s = 10), full-state feedback, trajectory (74)")
+             + ") and SMC+RBF (eps_s = 10), full-state feedback, trajectory (74)"
+             + _header(cfg, sampled))
     specs = [ControllerSpec("smc", eps_s=e) for e in cfg.eps_s_values]
     specs.append(ControllerSpec("smc", rbf=True, eps_s=10.0))
-    runs = {s.key: tracking_run(cache, cfg, robot, s, progress=progress) for s in specs}
-    out = Scenario71(cfg, runs)
+    runs = {s.key: tracking_run(cache, cfg, robot, s, progress=progress, sampled=sampled)
+            for s in specs}
+    out = Scenario71(cfg, runs, reading=_reading(sampled))
     for key, run in runs.items():
         out.metrics[key] = _tracking_metrics(run, cfg)
     out.metrics["smc_rbf"]["rbf_compensation"] = _rbf_compensation(runs["smc_rbf"], robot, cfg)
     out.model_error = lumped_model_error(runs["smc_rbf"], robot, cfg.uncertainty)
     return out
+
+
+def _header(cfg: Section7Config, sampled: bool) -> str:
+    return f" [sampled, Ts = {cfg.Ts:g} s, sat width {cfg.sat_width:g}]" if sampled else ""
 
 
 def _rbf_compensation(run: RunResult, robot: FlexibleJointRobot, cfg: Section7Config) -> dict:
@@ -205,6 +234,9 @@ class Scenario72:
         ``"smc_rbf"`` (full state) and ``"smc_rbf_ekf"`` on (74).
     metrics : dict
         Tracking RMS and chattering of both (Figures 10-11).
+    reading : {"continuous", "sampled"}
+        Which loop the runs simulate (sampled: the timing is that of one
+        discrete filter cycle).
     """
 
     config: Section7Config
@@ -214,24 +246,35 @@ class Scenario72:
     timing: dict[str, Any]
     runs: dict[str, RunResult]
     metrics: dict[str, Any] = field(default_factory=dict)
+    reading: str = "continuous"
 
     def record(self) -> dict[str, Any]:
         """JSON-serialisable numbers (no signals)."""
         return {
+            "reading": self.reading,
             "ekf_runs": [self.ekf_run.key, self.ekf_run_nominal.key],
             "table1": self.table1,
             "computation_period": self.timing,
-            "runs": list(self.runs),
+            "runs": [r.key for r in self.runs.values()],
             "metrics": self.metrics,
         }
 
 
 def ekf_timing(
-    cache: RunCache, cfg: Section7Config, robot: FlexibleJointRobot, progress: Progress = write_line
+    cache: RunCache,
+    cfg: Section7Config,
+    robot: FlexibleJointRobot,
+    progress: Progress = write_line,
+    *,
+    sampled: bool = False,
 ) -> dict[str, Any]:
     """The computation-period measurement of Table 1, computed once per cache.
 
-    Evaluated at the filters' final state of the EKF comparison run.
+    Evaluated at the filters' final state of the EKF comparison run.  In
+    the sampled reading the unit timed is one discrete filter cycle, the
+    ``raw_update`` of the discrete EKF at ``cfg.Ts``: the update with the
+    sample and the prediction over one period, which is what the paper
+    times ("the EKF computing ... in every sampling period").
 
     Parameters
     ----------
@@ -243,19 +286,29 @@ def ekf_timing(
         Nominal robot.
     progress : callable
         Progress lines (default: standard error).
+    sampled : bool
+        Time the discrete filters of the sampled reading (stored as
+        ``"ekf_timing_sampled"``).
 
     Returns
     -------
     dict
         See :func:`~fjctl.experiments.timing.time_ekf_evaluations`.
     """
-    if "ekf_timing" not in cache.extras:
-        run = ekf_comparison_run(cache, cfg, robot, progress=progress)
-        progress("  timing one EKF evaluation (update kernel), interpreted and compiled ...")
-        cache.extras["ekf_timing"] = time_ekf_evaluations(
-            robot, _timing_samples(run), repeats=cfg.timing_repeats
-        )
-    return dict(cache.extras["ekf_timing"])
+    name = "ekf_timing" + (SAMPLED_SUFFIX if sampled else "")
+    if name not in cache.extras:
+        run = ekf_comparison_run(cache, cfg, robot, progress=progress, sampled=sampled)
+        if sampled:
+            progress("  timing one discrete EKF cycle (update with the sample + prediction "
+                     f"over Ts = {cfg.Ts:g} s), interpreted and compiled ...")
+            cache.extras[name] = time_ekf_evaluations(
+                robot, _timing_samples(run), repeats=cfg.timing_repeats, dt=cfg.Ts)
+        else:
+            progress("  timing one EKF evaluation (update kernel), interpreted and compiled ...")
+            cache.extras[name] = time_ekf_evaluations(
+                robot, _timing_samples(run), repeats=cfg.timing_repeats
+            )
+    return dict(cache.extras[name])
 
 
 def _timing_samples(run: RunResult) -> dict[str, np.ndarray]:
@@ -278,6 +331,7 @@ def scenario_7_2(
     config: Section7Config | None = None,
     cache: RunCache | None = None,
     progress: Progress = write_line,
+    sampled: bool = False,
 ) -> Scenario72:
     """Section 7.2: conventional- vs new-state EKF, then SMC+RBF+EKF vs SMC+RBF.
 
@@ -291,6 +345,10 @@ def scenario_7_2(
         Shared runs (SMC+RBF is the run of Section 7.1).
     progress : callable
         Progress lines (default: standard error).
+    sampled : bool
+        The sampled reading: discrete EKFs with ``Q = R = I`` per sample
+        (so no separate per-sample variant), the timing of one discrete
+        filter cycle.
 
     Returns
     -------
@@ -323,9 +381,12 @@ def scenario_7_2(
     """
     cfg, cache, robot = _setup(quick, config, cache)
     progress(f"Section 7.2 (a): EKF conventional vs new state, trajectory (75), "
-             f"{cfg.ekf_horizon:g} s, noise {cfg.noise_amplitude:g} rad, seed {cfg.seed}")
-    ekf_run = ekf_comparison_run(cache, cfg, robot, progress=progress)
-    nominal = ekf_comparison_run(cache, cfg, robot, plant_scale=1.0, progress=progress)
+             f"{cfg.ekf_horizon:g} s, noise {cfg.noise_amplitude:g} rad, seed {cfg.seed}"
+             + _header(cfg, sampled))
+    ekf_run = ekf_comparison_run(cache, cfg, robot, progress=progress, sampled=sampled)
+    nominal = ekf_comparison_run(cache, cfg, robot, plant_scale=1.0, progress=progress,
+                                 sampled=sampled)
+    variants = cfg.variants and not sampled
     window = (0.0, cfg.ekf_horizon)
 
     def rms_of(run: RunResult) -> dict[str, Any]:
@@ -338,27 +399,28 @@ def scenario_7_2(
         "nominal_plant": rms_of(nominal),
         "tracking_rms_of_the_loop": tracking_rms(ekf_run, window),
     }
-    if cfg.variants:
+    if variants:
         per_sample = ekf_comparison_run(cache, cfg, robot, reading="per_sample",
                                         progress=progress)
         table1["uncertain_plant_per_sample_covariances"] = rms_of(per_sample)
-    timing = ekf_timing(cache, cfg, robot, progress)
+    timing = ekf_timing(cache, cfg, robot, progress, sampled=sampled)
     progress("  conventional {:.1f} us, new (47) {:.1f} us, new exact {:.1f} us (compiled); "
              "ratio new/conv {:.2f} (paper 5.0/6.8 = 0.74)".format(
                  timing["compiled"]["conventional"]["median_us"],
                  timing["compiled"]["new_paper"]["median_us"],
                  timing["compiled"]["new_exact"]["median_us"],
                  timing["compiled"]["ratio_new_paper_to_conventional"]))
-    progress("Section 7.2 (b): SMC+RBF+EKF vs SMC+RBF, trajectory (74)")
+    progress("Section 7.2 (b): SMC+RBF+EKF vs SMC+RBF, trajectory (74)" + _header(cfg, sampled))
     spec = ControllerSpec("smc", rbf=True, eps_s=10.0)
     runs = {
-        "smc_rbf": tracking_run(cache, cfg, robot, spec, progress=progress),
-        "smc_rbf_ekf": tracking_run(cache, cfg, robot, spec, with_ekf=True, progress=progress),
+        "smc_rbf": tracking_run(cache, cfg, robot, spec, progress=progress, sampled=sampled),
+        "smc_rbf_ekf": tracking_run(cache, cfg, robot, spec, with_ekf=True, progress=progress,
+                                    sampled=sampled),
     }
-    if cfg.variants:
+    if variants:
         runs["smc_rbf_ekf_per_sample"] = tracking_run(cache, cfg, robot, spec, with_ekf=True,
                                                       reading="per_sample", progress=progress)
-    out = Scenario72(cfg, ekf_run, nominal, table1, timing, runs)
+    out = Scenario72(cfg, ekf_run, nominal, table1, timing, runs, reading=_reading(sampled))
     for key, run in runs.items():
         out.metrics[key] = _tracking_metrics(run, cfg)
         if key.startswith("smc_rbf_ekf"):
@@ -382,6 +444,8 @@ class Scenario73:
         Per run: chattering of ``u``.
     surfaces : dict
         SPC+FFC's post-hoc ``s_s``, ``s_f`` (it has no sliding surfaces).
+    reading : {"continuous", "sampled"}
+        Which loop the runs simulate.
     """
 
     config: Section7Config
@@ -389,10 +453,12 @@ class Scenario73:
     table2: dict[str, Any]
     metrics: dict[str, Any] = field(default_factory=dict)
     surfaces: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    reading: str = "continuous"
 
     def record(self) -> dict[str, Any]:
         """JSON-serialisable numbers (no signals)."""
-        return {"runs": list(self.runs), "table2": self.table2, "metrics": self.metrics}
+        return {"reading": self.reading, "runs": [r.key for r in self.runs.values()],
+                "table2": self.table2, "metrics": self.metrics}
 
 
 def scenario_7_3(
@@ -401,6 +467,7 @@ def scenario_7_3(
     config: Section7Config | None = None,
     cache: RunCache | None = None,
     progress: Progress = write_line,
+    sampled: bool = False,
 ) -> Scenario73:
     """Section 7.3: SMC+RBF+EKF against SMC+DO and SPC+FFC (full-state feedback).
 
@@ -414,6 +481,9 @@ def scenario_7_3(
         Shared runs (SMC+RBF+EKF is the run of Section 7.2 (b)).
     progress : callable
         Progress lines (default: standard error).
+    sampled : bool
+        The sampled reading (every block discrete at ``config.Ts``; no
+        per-sample variant, its EKF already has ``Q = R = I`` per sample).
 
     Returns
     -------
@@ -433,18 +503,22 @@ def scenario_7_3(
     (DESIGN item 6).
     """
     cfg, cache, robot = _setup(quick, config, cache)
-    progress("Section 7.3: SMC+RBF+EKF vs SMC+DO vs SPC+FFC, trajectory (74)")
+    progress("Section 7.3: SMC+RBF+EKF vs SMC+DO vs SPC+FFC, trajectory (74)"
+             + _header(cfg, sampled))
     runs = {
         "smc_rbf_ekf": tracking_run(cache, cfg, robot, ControllerSpec("smc", rbf=True),
-                                    with_ekf=True, progress=progress),
-        "smc_do": tracking_run(cache, cfg, robot, ControllerSpec("smc_do"), progress=progress),
-        "spc_ffc": tracking_run(cache, cfg, robot, ControllerSpec("spc_ffc"), progress=progress),
+                                    with_ekf=True, progress=progress, sampled=sampled),
+        "smc_do": tracking_run(cache, cfg, robot, ControllerSpec("smc_do"), progress=progress,
+                               sampled=sampled),
+        "spc_ffc": tracking_run(cache, cfg, robot, ControllerSpec("spc_ffc"), progress=progress,
+                                sampled=sampled),
     }
-    if cfg.variants:
+    if cfg.variants and not sampled:
         runs["smc_rbf_ekf_per_sample"] = tracking_run(
             cache, cfg, robot, ControllerSpec("smc", rbf=True), with_ekf=True,
             reading="per_sample", progress=progress)
-    out = Scenario73(cfg, runs, {key: table2_criteria(run, cfg) for key, run in runs.items()})
+    out = Scenario73(cfg, runs, {key: table2_criteria(run, cfg) for key, run in runs.items()},
+                     reading=_reading(sampled))
     for key, run in runs.items():
         out.metrics[key] = _tracking_metrics(run, cfg)
     out.surfaces["spc_ffc"] = post_hoc_surfaces(runs["spc_ffc"], robot)

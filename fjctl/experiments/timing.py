@@ -83,6 +83,7 @@ def time_ekf_evaluations(
     ),
     repeats: int = 7,
     target_s: float = 0.02,
+    dt: float = 0.0,
 ) -> dict[str, Any]:
     """Median CPU time of one EKF update-kernel call, per filter and mode.
 
@@ -102,6 +103,11 @@ def time_ekf_evaluations(
     target_s : float
         Approximate duration of one repeat of one case (sets the number of
         calls per repeat).
+    dt : float
+        0: the continuous-time filters (one call evaluates (42)-(44)); a
+        sampling period ``Ts > 0``: the discrete filters at ``Ts`` with
+        ``Q = R = I`` per sample, whose ``raw_update`` is one filter cycle
+        (update with the sample, prediction over ``Ts``).
 
     Returns
     -------
@@ -117,7 +123,10 @@ def time_ekf_evaluations(
     for mode, jit in (("interpreted", False), ("compiled", True)):
         timers: dict[str, Any] = {}
         for key, state, jac in cases:
-            block = ekf(robot, state, jac, jit=jit).block  # type: ignore[arg-type]
+            # the discrete filter with the covariances of the sampled reading
+            per_sample = ({"dt": dt, "Q": np.eye(4 * robot.n), "R": np.eye(2 * robot.n)}
+                          if dt else {})
+            block = ekf(robot, state, jac, jit=jit, **per_sample).block  # type: ignore[arg-type]
             theta = block.pack({})
             x, u = _case_state(robot, state, samples)
             update: Any = block.raw_update
