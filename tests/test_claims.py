@@ -494,3 +494,55 @@ def test_claims_of_a_section_not_run_are_not_evaluated():
     verdicts = {c.id: c.verdict for c in out}
     assert {v for k, v in verdicts.items() if not k.startswith("7.1")} == {"not evaluated"}
     assert verdicts["7.1-a"] == NOT  # all-equal stand-in numbers: nothing decreases
+
+
+# -- the two readings ----------------------------------------------------------------------
+
+
+def _sampled(scenario: SimpleNamespace, Ts: float = 2e-4, width: float = 0.5) -> SimpleNamespace:
+    out = copy.deepcopy(scenario)
+    out.reading = "sampled"
+    out.config = SimpleNamespace(Ts=Ts, sat_width=width)
+    return out
+
+
+def test_claim_texts_name_the_loop_of_their_reading():
+    # 7.1-b "partly": monotone growth below 10 %: the reason names the loop
+    per_key = _three("tv", ((1.0, 1.0), (1.01, 1.01), (1.02, 1.02)))
+    for key, fields in _three("hf", ((1.0, 1.0), (1.01, 1.01), (1.02, 1.02))).items():
+        per_key[key].update(fields)
+    cont = C.claim_chattering_grows_with_gain(_s71(**per_key))
+    samp = C.claim_chattering_grows_with_gain(_sampled(_s71(**per_key)))
+    assert cont.verdict == samp.verdict == PART
+    assert "continuous-time loop" in cont.why and "sampled" not in cont.why
+    assert "sampled loop (Ts = 0.0002 s, sat width 0.5)" in samp.why
+    assert "continuous" not in samp.why
+
+
+def test_evaluate_claims_sets_the_reading_and_refuses_a_mix():
+    s71 = _s71()
+    assert {c.reading for c in C.evaluate_claims(s71, None, None)} == {"continuous"}
+    sampled = C.evaluate_claims(_sampled(s71), None, None)
+    assert {c.reading for c in sampled} == {"sampled"}
+    # the rule is the same: same verdicts and numbers on the same numbers
+    cont = C.evaluate_claims(s71, None, None)
+    assert [(c.verdict, c.numbers) for c in cont] == [(c.verdict, c.numbers) for c in sampled]
+    # skipped sections carry the reading they were asked for
+    assert {c.reading for c in C.evaluate_claims(None, None, None, reading="sampled")} == {
+        "sampled"}
+    with pytest.raises(ValueError, match="one reading"):
+        C.evaluate_claims(s71, None, None, reading="sampled")
+    with pytest.raises(ValueError, match="reading must be"):
+        C.evaluate_claims(None, None, None, reading="discrete")
+    paired = C.evaluate_readings((s71, None, None), (_sampled(s71), None, None))
+    assert [p["continuous"].reading for p in paired] == ["continuous"] * len(paired)
+    assert [p["sampled"].reading for p in paired] == ["sampled"] * len(paired)
+    assert all(p["sampled"] is None for p in C.evaluate_readings((s71, None, None), None))
+
+
+def test_7_2_c_in_the_sampled_reading_times_one_discrete_filter_cycle():
+    cont = C.claim_ekf_cheaper(_s72())
+    samp = C.claim_ekf_cheaper(_sampled(_s72(), Ts=1e-4))
+    assert cont.verdict == samp.verdict == REP
+    assert "one update-kernel call" in cont.test and "discrete" not in cont.test
+    assert "one discrete filter cycle" in samp.test and "Ts = 0.0001 s" in samp.test

@@ -43,6 +43,18 @@ def section7():
 
 
 @pytest.fixture(scope="module")
+def sampled7(section7):
+    """The sampled reading of Section 7.1, on the cache that holds the continuous runs.
+
+    Sections 7.2 and 7.3 in sampled data (discrete EKF loops: minutes of
+    compilation at NUMBA_OPT=0) are checked by the slow end-to-end test of
+    ``fjctl reproduce --quick`` (tests/test_reproduce_cli.py).
+    """
+    return (scenario_7_1(config=CFG, cache=section7[3], progress=_quiet, sampled=True),
+            None, None)
+
+
+@pytest.fixture(scope="module")
 def s71(section7):
     return section7[0]
 
@@ -240,6 +252,9 @@ def test_quick_runs_take_the_path_of_the_full_reproduction(section7):
     assert {"smc_do", "spc_ffc", "smc_eps10", "smc_rbf", "smc_rbf_ekf", "ekf_twin"} <= set(runs)
     for key, run in runs.items():
         assert run.fused, key
+        if key.endswith("_sampled"):  # stepped sample by sample, no solver
+            assert run.solver["method"] == "discrete" and run.solver["dt"] == full.Ts, key
+            continue
         expected = full.solver_ekf if ("ekf" in key) else full.solver
         assert run.solver["method"] == expected.method, key
 
@@ -264,9 +279,16 @@ def test_per_sample_covariances_scale_with_the_period():
 
 def test_plan_groups_runs_by_structure_and_validates_sections():
     names = [t.name for t in plan(CFG, ["7.1"])]
-    assert sorted(names) == ["SMC", "SMC+RBF"]
-    assert {t.name for t in plan(CFG)} == {"SMC+RBF+EKF", "EKF comparison", "SMC", "SMC+RBF",
-                                          "SMC+DO", "SPC+FFC"}
+    assert sorted(names) == ["SMC", "SMC+RBF", "sampled SMC", "sampled SMC+RBF"]
+    continuous = {"SMC+RBF+EKF", "EKF comparison", "SMC", "SMC+RBF", "SMC+DO", "SPC+FFC"}
+    assert {t.name for t in plan(CFG)} == continuous | {f"sampled {n}" for n in continuous}
+    # the sampled reading off: today's tasks only
+    off = dataclasses.replace(CFG, sampled=False)
+    assert {t.name for t in plan(off)} == continuous
+    assert not any(t.sampled or r.sampled for t in plan(off) for r in t.requests)
+    # a sampled task holds sampled requests only, and the other way round
+    for task in plan(CFG):
+        assert all(r.sampled == task.sampled for r in task.requests), task.name
     with pytest.raises(ValueError, match="unknown sections"):
         plan(CFG, ["7.4"])
     # every run of the full reproduction is requested exactly once, longest
@@ -274,7 +296,10 @@ def test_plan_groups_runs_by_structure_and_validates_sections():
     full = plan(Section7Config())
     assert full[0].name == "SMC+RBF+EKF" and len(full[0].requests) == 2
     requests = [r for t in full for r in t.requests]
-    assert len(requests) == len(set(requests)) == 11
+    # 11 continuous runs; the sampled reading repeats the 9 that are not per-sample variants
+    assert len(requests) == len(set(requests)) == 20
+    assert sum(r.sampled for r in requests) == 9
+    assert not any(r.sampled and r.reading == "per_sample" for r in requests)
     assert [t.cost for t in full] == sorted((t.cost for t in full), reverse=True)
     # a section is analysed as soon as the tasks tagged with it are done: those
     # must be exactly the tasks a reproduction of that section alone plans
@@ -282,6 +307,10 @@ def test_plan_groups_runs_by_structure_and_validates_sections():
         tagged = {t.name for t in plan(CFG) if section in t.sections}
         assert tagged == {t.name for t in plan(CFG, [section])}
         assert all(t.sections == (section,) for t in plan(CFG, [section]))
+        # and each reading of a section waits for its own tasks
+        for sampled in (False, True):
+            own = {t.name for t in plan(CFG, [section]) if t.sampled == sampled}
+            assert own and all(n.startswith("sampled ") == sampled for n in own)
 
 
 @pytest.mark.slow
@@ -358,3 +387,174 @@ def test_cpu_usage_counts_finished_child_processes():
     assert after["cpu_s"] - before["cpu_s"] >= 0.35
     if "steal_s" in before:  # Linux: a monotone counter
         assert after["steal_s"] >= before["steal_s"]
+
+
+# -- the sampled reading ------------------------------------------------------------------
+
+
+def test_every_claim_has_a_sampled_verdict_beside_the_continuous_one(section7, sampled7):
+    from fjctl.experiments.claims import evaluate_readings
+
+    s71, s72, s73, _ = section7
+    paired = evaluate_readings((s71, s72, s73), sampled7)
+    alone = evaluate_claims(s71, s72, s73)
+    assert [p["id"] for p in paired] == [c.id for c in alone]
+    verdicts = {"reproduced", "partly reproduced", "not reproduced"}
+    for pair, cont in zip(paired, alone, strict=True):
+        c, d = pair["continuous"], pair["sampled"]
+        # the continuous reading is what evaluating it alone gives
+        assert c.record() == cont.record()
+        assert c.reading == "continuous" and d.reading == "sampled"
+        if c.id.startswith("7.1"):
+            assert d.statement == c.statement and d.verdict in verdicts and d.numbers and d.why
+        else:  # not run in sampled data here
+            assert d.verdict == "not evaluated"
+    # the same rule judges both readings: where they differ, the numbers differ
+    a = {p["id"]: p for p in paired}["7.1-a"]
+    assert a["sampled"].numbers["rms_norm_rad"] != a["continuous"].numbers["rms_norm_rad"]
+
+
+def _rms_norm(run):
+    # an independent trapezoidal RMS of ||e|| over the whole run
+    t, e = run.time, run.error()
+    return float(np.sqrt(np.trapezoid(np.sum(e**2, axis=1), t) / (t[-1] - t[0])))
+
+
+def test_sampled_scenarios_read_the_sampled_runs(section7, sampled7):
+    # the continuous runs are in the same cache: a sampled scenario must not pick them
+    for scen in sampled7[:1]:
+        assert scen.reading == "sampled"
+        runs = scen.runs.values() if hasattr(scen, "runs") else []
+        for run in list(runs) + ([scen.ekf_run, scen.ekf_run_nominal]
+                                 if hasattr(scen, "ekf_run") else []):
+            assert run.key.endswith("_sampled"), run.key
+            assert run.settings["reading"] == {
+                "reading": "sampled", "dt_s": CFG.Ts, "sat_width": CFG.sat_width,
+                "saturation_factor": 1.0 / CFG.sat_width, "recorded": "every sample"}
+            # every sample recorded, t_k = k Ts
+            np.testing.assert_allclose(np.diff(run.time), CFG.Ts, rtol=1e-9, atol=0)
+            assert run.time[-1] == pytest.approx(run.horizon, rel=1e-12)
+    s71 = sampled7[0]
+    claim = {c.id: c for c in evaluate_claims(*sampled7)}["7.1-a"]
+    keys = [k for k in s71.runs if k.startswith("smc_eps")]
+    np.testing.assert_allclose(claim.numbers["rms_norm_rad"],
+                               [_rms_norm(s71.runs[k]) for k in keys], rtol=1e-12)
+    cont = section7[0]
+    assert all(_rms_norm(s71.runs[k]) != _rms_norm(cont.runs[k]) for k in keys)
+
+
+def test_the_sampled_torque_is_held_over_each_period(sampled7):
+    # u is constant between samples, so the total variation over the samples is that of
+    # the applied torque: the chattering measure is exact, and independent of a finer grid
+    from fjctl import metrics
+
+    run = sampled7[0].runs["smc_eps50"]
+    t, u = run.time, run["u"]
+    lo, hi = CFG.chattering
+    inside = (t >= lo) & (t <= hi)
+    by_hand = np.abs(np.diff(u[:, inside], axis=1)).sum(axis=1) / (hi - lo)
+    measured = sampled7[0].metrics["smc_eps50"]["chattering_u"]["total_variation_rate"]
+    np.testing.assert_allclose(measured, by_hand, rtol=1e-9)
+    np.testing.assert_allclose(metrics.total_variation_rate(t, u.T, lo, hi), by_hand, rtol=1e-9)
+
+
+def test_continuous_runs_are_the_loops_built_as_before(section7):
+    # the continuous reading is today's loop: a diagram built by hand from the factories
+    # (no sampled machinery), simulated the same way, gives the cached run bit for bit
+    from fjctl import closed_loop, smc_controller
+    from fjctl.experiments.loops import loop_x0
+    from fjctl.experiments.runner import run_loop
+    from fjctl.models import paper_two_link
+    from fjctl.reference import paper_trajectory_74
+    from fjctl.signals import disturbance_pulse
+
+    robot = paper_two_link()
+    traj = paper_trajectory_74()
+    ctrl = smc_controller(robot, rbf=False, deta="filtered", eps_s=10.0)
+    loop = closed_loop(robot, ctrl, plant=robot.perturbed(1.2, 1.2, 1.2), reference=traj,
+                       disturbance=disturbance_pulse(2, link=15.0, motor=5.0, t_on=CFG.t_on,
+                                                     t_off=CFG.t_off))
+    zeros = np.zeros(2)
+    x0 = loop_x0(loop, ctrl, traj, {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
+    here = run_loop("by_hand", "by hand", loop, x0, CFG.horizon, solver=CFG.solver,
+                    rate=CFG.rate, settings={}, progress=_quiet)
+    cached = section7[3].get("smc_eps10")
+    assert loop.dt == 0 and cached.settings["reading"] == {"reading": "continuous", "dt_s": 0.0}
+    np.testing.assert_array_equal(here.time, cached.time)
+    for name in ("q", "u", "s_s"):
+        np.testing.assert_array_equal(here[name], cached[name], err_msg=name)
+
+
+def test_the_sampled_setting_is_recorded(section7, sampled7):
+    from fjctl.experiments.claims import evaluate_readings
+
+    s71, s72, s73, cache = section7
+    paired = evaluate_readings((s71, s72, s73), sampled7)
+    results = build_results(CFG, s71, s72, s73, cache.runs(),
+                            [p["continuous"] for p in paired], {"command": "test"}, [],
+                            sampled7, [p["sampled"] for p in paired])
+    back = json.loads(json.dumps(results, allow_nan=False))
+    rec = back["settings"]["sampled_reading"]
+    assert (rec["enabled"], rec["Ts_s"], rec["sat_width"]) == (True, CFG.Ts, CFG.sat_width)
+    assert rec["saturation_factor"] == 1.0 / CFG.sat_width
+    assert rec["noise_rate_hz"] == pytest.approx(1.0 / CFG.Ts, rel=1e-12)
+    assert back["settings"]["Ts"] == CFG.Ts and back["settings"]["sampled"] is True
+    assert back["sampled"]["setting"] == rec
+    assert back["sampled"]["scenarios"]["7.1"]["reading"] == "sampled"
+    assert back["sampled"]["scenarios"]["7.1"]["runs"] == [
+        f"{k}_sampled" for k in ("smc_eps10", "smc_eps40", "smc_eps50", "smc_rbf")]
+    assert back["sampled"]["scenarios"]["7.2"] is None
+    assert back["sampled"]["tables"] == {"table1": None, "table2": None}
+    for claim in back["claims"]:
+        assert claim["reading"] == "continuous"
+        assert claim["sampled"]["id"] == claim["id"] and claim["sampled"]["reading"] == "sampled"
+    # the sampled runs are recorded with their period
+    run = back["runs"]["smc_rbf_sampled"]
+    assert run["solver"]["method"] == "discrete" and run["solver"]["dt"] == CFG.Ts
+    assert run["output_samples"] == round(CFG.horizon / CFG.Ts) + 1
+
+
+def test_sampled_loops_use_the_discrete_blocks_of_the_setting():
+    from fjctl.experiments.runs import ControllerSpec, ekf_comparison_loop, tracking_loop
+    from fjctl.models import paper_two_link
+
+    robot = paper_two_link()
+    cfg = dataclasses.replace(CFG, Ts=2e-4, sat_width=0.1)
+    for spec in (ControllerSpec("smc"), ControllerSpec("smc_do")):
+        loop, *_ = tracking_loop(cfg, robot, spec, sampled=True)
+        assert loop.dt == 2e-4 and all(sub.dt == 2e-4 for sub in loop.syslist)
+        ctrl = next(sub for sub in loop.syslist if sub.name == spec.kind)
+        for name in ("sat_factor_s", "sat_factor_f"):
+            np.testing.assert_allclose(ctrl.block.params[name], 10.0, rtol=1e-15)
+        # the continuous reading keeps the paper's factor whatever the width
+        cont, *_ = tracking_loop(cfg, robot, spec)
+        ctrl = next(sub for sub in cont.syslist if sub.name == spec.kind)
+        assert cont.dt == 0
+        np.testing.assert_allclose(ctrl.block.params["sat_factor_s"], 1.0, rtol=0)
+    loop, *_ = tracking_loop(cfg, robot, ControllerSpec("smc", rbf=True), with_ekf=True,
+                             sampled=True)
+    est = next(sub for sub in loop.syslist if sub.name == "ekf")
+    noise = next(sub for sub in loop.syslist if sub.name == "noise")
+    assert est.dt == noise.dt == 2e-4
+    # Q = R = I per sample, and one noise draw per sample
+    np.testing.assert_array_equal(est.block.params["Q"], np.eye(8))
+    np.testing.assert_array_equal(est.block.params["R"], np.eye(4))
+    assert float(np.ravel(noise.block.params["rate"])[0]) == pytest.approx(1 / 2e-4, rel=1e-12)
+    twin, _, cov = ekf_comparison_loop(cfg, robot, sampled=True)
+    assert twin.dt == 2e-4 and cov["Q"] == "I per sample"
+    assert {sub.name for sub in twin.syslist} >= {"ekf_conv", "ekf_new", "ekf_new_exact"}
+
+
+@pytest.mark.parametrize(("field", "value", "error"), [
+    ("Ts", 0.0, ValueError), ("Ts", -1e-4, ValueError), ("Ts", float("nan"), ValueError),
+    ("Ts", "1e-4", TypeError), ("sat_width", 0.0, ValueError),
+    ("sat_width", float("inf"), ValueError),
+])
+def test_the_sampled_setting_is_validated(field, value, error):
+    with pytest.raises(error, match=field):
+        Section7Config(**{field: value})
+
+
+def test_the_sampled_switch_must_be_a_bool():
+    with pytest.raises(TypeError, match="sampled must be a bool"):
+        Section7Config(sampled="yes")  # type: ignore[arg-type]

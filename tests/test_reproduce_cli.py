@@ -1,7 +1,10 @@
 """End to end: ``fjctl reproduce --quick`` writes every figure, table and result.
 
 Runs in this process (``--jobs 1``) so that kernels compiled by other tests of
-the session are reused.
+the session are reused.  The default tests run the continuous reading
+(``--no-sampled``); the quick reproduction with its sampled reading, whose
+discrete EKF loops take minutes to compile at the tests' optimisation level,
+is the slow test at the end of the reproduction tests.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ def quick_run_streams(tmp_path_factory):
     out = tmp_path_factory.mktemp("section7")
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
-        status = main(["reproduce", "--quick", "--out", str(out), "--jobs", "1"])
+        status = main(["reproduce", "--quick", "--out", str(out), "--jobs", "1",
+                       "--no-sampled"])
     return status, out, stdout.getvalue(), stderr.getvalue()
 
 
@@ -48,6 +52,7 @@ def test_progress_goes_to_stderr_as_lines_without_a_bar(quick_run_streams):
     for claim in results["claims"]:
         assert any(line.split()[:1] == [claim["id"]] and claim["verdict"] in line
                    for line in lines), claim["id"]
+        assert claim["sampled"] is None
     assert lines[-1].startswith("fjctl reproduce: done in") and "report.md" in lines[-1]
     # stderr is not a terminal here: no progress bar (no carriage returns)
     assert "\r" not in stderr
@@ -63,6 +68,7 @@ def test_reproduce_quick_exits_zero_and_writes_every_file(quick_run):
     assert FIGURE_NAMES[4] == "fig04_tracking_error"
     for name in ("tables.md", "results.json", "report.md"):
         assert (out / name).is_file()
+    assert not (out / "sampled").exists()
 
 
 def test_results_json_has_every_top_level_key(quick_run):
@@ -83,7 +89,8 @@ def test_results_json_has_every_top_level_key(quick_run):
         assert run["rhs_calls"] > 0 and "method" in run["solver"]
     assert {c["verdict"] for c in results["claims"]} <= VERDICTS
     listed = set(results["files"])
-    assert {p.name for p in out.iterdir()} == listed
+    assert {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} == listed
+    assert results["settings"]["sampled_reading"]["enabled"] is False
 
 
 def test_tables_and_report_show_paper_beside_ours(quick_run):
@@ -93,16 +100,75 @@ def test_tables_and_report_show_paper_beside_ours(quick_run):
     report = (out / "report.md").read_text()
     for cid in ("7.1-a", "7.2-a", "7.2-c", "7.3-b"):
         assert f"## {cid}" in report
+    assert "| claim | section | verdict | why |" in report  # one reading: one verdict
 
 
 def test_reproduce_only_one_section(tmp_path):
     out = tmp_path / "only71"
     assert main(["reproduce", "--quick", "--only", "7.1", "--out", str(out), "--jobs", "1",
-                 "--formats", "png"]) == 0
+                 "--formats", "png", "--no-sampled"]) == 0
     assert (out / "fig04_tracking_error.png").is_file()
     assert not (out / "fig08_ekf_position_link1.png").exists()
     results = json.loads((out / "results.json").read_text())
     assert results["scenarios"]["7.2"] is None and results["tables"]["table1"] is None
+    # --no-sampled: the continuous reading alone
+    assert not (out / "sampled").exists() and results["sampled"] is None
+    assert results["settings"]["sampled_reading"]["enabled"] is False
+    assert all(c["sampled"] is None for c in results["claims"])
+    assert "--no-sampled" in results["meta"]["command"]
+
+
+@pytest.mark.slow
+def test_quick_reproduction_with_the_sampled_reading(tmp_path, quick_run):
+    # The default command: both readings (cold at NUMBA_OPT=0 the discrete EKF loops
+    # compile for minutes).  Every claim has a sampled verdict beside the continuous one,
+    # and the continuous reading is that of the run without the sampled reading.
+    out = tmp_path / "both"
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        status = main(["reproduce", "--quick", "--out", str(out), "--jobs", "1"])
+    assert status == 0
+    results = json.loads((out / "results.json").read_text())
+    alone = json.loads((quick_run[1] / "results.json").read_text())
+    lines = stderr.getvalue().splitlines()
+    for claim, before in zip(results["claims"], alone["claims"], strict=True):
+        claim, before = dict(claim), dict(before)
+        sampled = claim.pop("sampled")
+        assert before.pop("sampled") is None
+        if claim["id"] != "7.2-c":  # a timing: a measurement of this moment
+            assert claim == before, claim["id"]
+        assert sampled["id"] == claim["id"] and sampled["reading"] == "sampled"
+        assert sampled["verdict"] in VERDICTS - {"not evaluated"}, claim["id"]
+        # the sampled verdict is on the line after the continuous one
+        at = next(i for i, line in enumerate(lines) if line.split()[:1] == [claim["id"]])
+        assert lines[at + 1].split()[:1] == ["sampled:"]
+        assert sampled["verdict"] in lines[at + 1], claim["id"]
+    for key, run in results["runs"].items():
+        assert key.endswith("_sampled") == (run["solver"]["method"] == "discrete"), key
+        if not key.endswith("_sampled"):
+            assert run["settings"] == alone["runs"][key]["settings"], key
+    assert results["sampled"]["setting"] == results["settings"]["sampled_reading"]
+    assert results["sampled"]["setting"]["enabled"] is True
+    assert results["meta"]["sampled_reading"] is True
+    assert {k: v["reading"] for k, v in results["sampled"]["scenarios"].items()} == {
+        "7.1": "sampled", "7.2": "sampled", "7.3": "sampled"}
+    assert all(results["sampled"]["tables"][t] is not None for t in ("table1", "table2"))
+    # the sampled figures: same names, in sampled/; every file listed
+    for number in range(4, 16):
+        for ext in ("png", "pdf"):
+            path = out / "sampled" / f"{FIGURE_NAMES[number]}.{ext}"
+            assert path.is_file() and path.stat().st_size > 1000, path
+    listed = set(results["files"])
+    assert {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} == listed
+    # report.md: both readings side by side, per claim
+    report = (out / "report.md").read_text()
+    assert "| claim | section | continuous | sampled | why (continuous) | why (sampled) |" \
+        in report
+    for claim in results["claims"]:
+        row = next(line for line in report.splitlines() if line.startswith(f"| {claim['id']} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[2:4] == [f"**{claim['verdict']}**", f"**{claim['sampled']['verdict']}**"]
+    assert "# The sampled reading" in (out / "tables.md").read_text()
     verdicts = {c["id"]: c["verdict"] for c in results["claims"]}
     assert verdicts["7.2-a"] == "not evaluated" and verdicts["7.1-a"] != "not evaluated"
 
@@ -237,6 +303,7 @@ def test_the_python_entry_validates_too(tmp_path, monkeypatch):
         ({"formats": ["bmpx"]}, ValueError, "unsupported figure format"),
         ({"sections": ["7.4"]}, ValueError, "sections must be"),
         ({"sections": []}, ValueError, "sections must be"),
+        ({"sampled": "yes"}, TypeError, "sampled must be a bool"),
         ({"out_dir": tmp_path / "f" / "o"}, ValueError, "out_dir .* is not a writable directory"),
     ]
     for kwargs, error, message in cases:
