@@ -131,11 +131,24 @@ def test_closed_loop_warns_beyond_the_limit():
 
 
 def test_a_loop_unstable_at_rest_has_no_stable_period():
-    # a thin boundary layer (width 1/100): the linearised law's slope makes the
-    # loop unstable at rest at every period, the continuous loop included
-    thin = sampling_limit(fjctl.smc_controller(ROBOT, rbf=False, saturation_factor=100.0))
-    assert thin.Ts_max == 0.0 and thin.spectral_radius > 1.0
-    assert "so is the continuous loop" in thin.summary()
+    # a slow-law gain B_s a thousand times the paper's: the rigid-body design
+    # outruns the elastic joints, and no sampling period can help, the
+    # continuous loop is unstable too (B_s s_s is linear: no boundary layer)
+    options = {"rbf": False, "B_s": 1e4}
+    none = sampling_limit(fjctl.smc_controller(ROBOT, **options), q_star=Q_STAR)
+    assert none.Ts_max == 0.0 and none.spectral_radius > 1.0
+    assert "so is the continuous loop" in none.summary()
+    # and the nonlinear loop leaves its rest from a tiny kick at a short period
+    loop, x_rest, offset = _at_rest_loop(5e-5, options)
+    p0 = offset["plant"]
+    kick = x_rest.copy()
+    kick[p0 + 3 * ROBOT.n] += 1e-6
+    try:
+        resp = fjctl.simulate(loop, 0.05, kick, fused=False)
+        deviation = np.abs(resp.states[p0:p0 + 4 * ROBOT.n] - x_rest[p0:p0 + 4 * ROBOT.n, None])
+        assert deviation.max(axis=0)[-1] > 30 * 1e-6
+    except fjctl.SimulationError as exc:
+        assert "diverging" in str(exc)
 
 
 def test_bad_arguments():

@@ -34,8 +34,21 @@ below one (neutral modes of adaptive weights aside: :func:`spectral_radius`).
 on a logarithmic grid and refines it by bisection;
 :func:`check_sampling_period` is the check :func:`fjctl.closed_loop` makes
 when a loop is built with ``dt=Ts``.  A linearisation holds near the
-equilibrium; tests and the reproduction cross-check the limit by
-simulating the nonlinear sampled loop on both sides of it.
+equilibrium; tests cross-check the limit by simulating the nonlinear
+sampled loop on both sides of it.
+
+Thin boundary layers
+--------------------
+The analysis is a small-signal one, and ``sat`` of width ``w`` is linear
+only for ``|s| << w``.  The fast sliding variable (23) moves by ``A_f K``
+(4e6 for Section 7) per radian of link position, so with a layer a hundred
+times thinner than the paper's the fast law is linear only over
+perturbations far below those of the differences here (about ``6e-6`` of
+each state's scale), and its term ``eps' sat(s_f)`` is at most
+``eps' pi / 2`` anyway (``1.6e-4 N m`` in Section 7).  The result then
+describes a secant of the law, not the loop: for boundary layers much
+thinner than the paper's, simulate the loop, or read the chattering map
+(:mod:`fjctl.experiments.chattering_map`).
 """
 
 from __future__ import annotations
@@ -108,7 +121,12 @@ def _analysable(controller: Any) -> bool:
 
 
 def _central_jacobian(f: Any, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """``df/dx`` by central differences, steps ``cbrt(eps) * scale`` per entry."""
+    """``df/dx`` by central differences, steps ``cbrt(eps) * scale`` per entry.
+
+    The slope over a perturbation of about ``6e-6`` of each state's scale:
+    the laws' slope while they are linear over that amplitude, as they are
+    with the paper's boundary layer (see the module notes for thin ones).
+    """
     step = np.cbrt(np.finfo(float).eps) * scale
     columns = []
     for j in range(x.size):
@@ -434,9 +452,8 @@ def sampling_limit(
     radii = np.array([rho(float(T)) for T in periods])
     if radii[0] >= 1.0:
         # unstable at rest even at the shortest period: so is the continuous
-        # loop, linearised (a thin boundary layer's high slope, say), which
-        # ends in a limit cycle of the saturated law -- chattering -- or
-        # divergence; no period makes it stable
+        # loop, linearised (a plant far from the controller's model, say);
+        # no period makes it stable
         return SamplingLimit(0.0, float(radii[0]), periods, radii, q, controller.name)
     unstable = np.nonzero(radii >= 1.0)[0]
     if unstable.size == 0:
