@@ -558,3 +558,31 @@ def test_the_sampled_setting_is_validated(field, value, error):
 def test_the_sampled_switch_must_be_a_bool():
     with pytest.raises(TypeError, match="sampled must be a bool"):
         Section7Config(sampled="yes")  # type: ignore[arg-type]
+
+
+def test_a_sampled_run_is_never_the_cached_continuous_one(monkeypatch):
+    # the two readings share one cache: their runs must be kept apart by key
+    from fjctl.experiments import runs as R
+    from fjctl.experiments.runner import RunResult
+    from fjctl.models import paper_two_link
+
+    made = []
+
+    def fake_run_loop(key, label, loop, x0, horizon, **kwargs):
+        made.append((key, loop.dt, kwargs["rate"]))
+        return RunResult(key, label, np.zeros(1), {}, horizon, {}, 0, 0.0, 0.0)
+
+    monkeypatch.setattr(R, "run_loop", fake_run_loop)
+    robot = paper_two_link()
+    cache = RunCache()
+    cont = cache.put(RunResult("smc_eps10", "c", np.zeros(1), {}, 1.0, {}, 0, 0.0, 0.0))
+    twin = cache.put(RunResult("ekf_twin", "c", np.zeros(1), {}, 1.0, {}, 0, 0.0, 0.0))
+    spec = R.ControllerSpec("smc", eps_s=10.0)
+    out = R.tracking_run(cache, CFG, robot, spec, sampled=True, progress=_quiet)
+    assert out is not cont and made == [("smc_eps10_sampled", CFG.Ts, None)]
+    # a second request is served from the cache; the continuous one still is the old run
+    assert R.tracking_run(cache, CFG, robot, spec, sampled=True, progress=_quiet) is out
+    assert R.tracking_run(cache, CFG, robot, spec, progress=_quiet) is cont
+    est = R.ekf_comparison_run(cache, CFG, robot, sampled=True, progress=_quiet)
+    assert est is not twin and made[-1] == ("ekf_twin_sampled", CFG.Ts, None)
+    assert len(made) == 2

@@ -61,7 +61,9 @@ DEFINITIONS: dict[str, dict[str, str]] = {
     "estimation error": {"definition": "q - q_hat, true minus estimated link position",
                          "unit": "rad"},
     "total_variation_rate": {"definition": "sum |u(t_k+1) - u(t_k)| / window length on the "
-                             "output grid (fjctl.metrics.total_variation_rate)",
+                             "output grid (fjctl.metrics.total_variation_rate); in the sampled "
+                             "reading the grid is every sample and u is held between samples, "
+                             "so the sum is the total variation of the applied torque",
                              "unit": "N m / s"},
     "hf_power_share": {"definition": "share of the fluctuating power of u above the cutoff, "
                        "Hann window, mean removed (fjctl.metrics.high_frequency_power_share)",
@@ -79,7 +81,9 @@ DEFINITIONS: dict[str, dict[str, str]] = {
                          "unit": "rad"},
     "computation period": {"definition": "one call of an EKF block's update kernel, median of "
                            "interleaved repeats, in CPU time of the calling thread "
-                           "(fjctl.experiments.timing)", "unit": "us"},
+                           "(fjctl.experiments.timing); in the sampled reading the discrete "
+                           "EKF's update kernel, one filter cycle (update with the sample and "
+                           "prediction over Ts)", "unit": "us"},
     "inf": {"definition": "written as the string 'inf': the error did not settle into the band "
             "within the window", "unit": "-"},
 }
