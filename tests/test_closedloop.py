@@ -436,9 +436,9 @@ def test_wrong_signal_size_is_reported():
         closed_loop(ROBOT, smc_controller(three))
 
 
-def test_noise_without_estimator_and_duplicate_names_are_rejected():
-    with pytest.raises(ValueError, match="noise"):
-        closed_loop(ROBOT, noise=measurement_noise(2, duration=1.0))
+def test_duplicate_block_names_are_rejected():
+    # (noise without an estimator is a noisy full-state measurement: see
+    # tests/test_sampled_loop.py)
     with pytest.raises(ValueError, match="unique"):
         closed_loop(ROBOT, smc_controller(ROBOT, name="plant"))
 

@@ -262,9 +262,11 @@ def test_rate_is_validated():
     for bad in (0, -5.0, np.nan, np.inf):
         with pytest.raises(ValueError, match="rate must be a positive, finite sample rate"):
             simulate(loop, 0.1, rate=bad)
-    for bad in ("x", None, True):
+    for bad in ("x", True):
         with pytest.raises(TypeError, match="rate must be a real number"):
             simulate(loop, 0.1, rate=bad)
+    # None is the default: 1000 Hz for a continuous loop, every sample of a discrete one
+    assert simulate(loop, 0.01, rate=None).time.size == 11
 
 
 def test_x0_and_solver_are_validated():
