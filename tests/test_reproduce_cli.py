@@ -75,7 +75,9 @@ def test_results_json_has_every_top_level_key(quick_run):
     _, out = quick_run
     results = json.loads((out / "results.json").read_text())
     for key in TOP_LEVEL_KEYS:
-        assert results.get(key) is not None, key
+        # "sampled" is null for the continuous reading alone (--no-sampled)
+        assert key in results and (key == "sampled" or results[key] is not None), key
+    assert results["sampled"] is None
     meta = results["meta"]
     assert meta["quick"] is True and meta["total_wall_time_s"] > 0
     # workers included: a quick run compiles and simulates for many CPU seconds
@@ -116,6 +118,8 @@ def test_reproduce_only_one_section(tmp_path):
     assert results["settings"]["sampled_reading"]["enabled"] is False
     assert all(c["sampled"] is None for c in results["claims"])
     assert "--no-sampled" in results["meta"]["command"]
+    verdicts = {c["id"]: c["verdict"] for c in results["claims"]}
+    assert verdicts["7.2-a"] == "not evaluated" and verdicts["7.1-a"] != "not evaluated"
 
 
 @pytest.mark.slow
@@ -147,6 +151,7 @@ def test_quick_reproduction_with_the_sampled_reading(tmp_path, quick_run):
         assert key.endswith("_sampled") == (run["solver"]["method"] == "discrete"), key
         if not key.endswith("_sampled"):
             assert run["settings"] == alone["runs"][key]["settings"], key
+    assert all(results[key] is not None for key in TOP_LEVEL_KEYS)
     assert results["sampled"]["setting"] == results["settings"]["sampled_reading"]
     assert results["sampled"]["setting"]["enabled"] is True
     assert results["meta"]["sampled_reading"] is True
@@ -169,8 +174,6 @@ def test_quick_reproduction_with_the_sampled_reading(tmp_path, quick_run):
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert cells[2:4] == [f"**{claim['verdict']}**", f"**{claim['sampled']['verdict']}**"]
     assert "# The sampled reading" in (out / "tables.md").read_text()
-    verdicts = {c["id"]: c["verdict"] for c in results["claims"]}
-    assert verdicts["7.2-a"] == "not evaluated" and verdicts["7.1-a"] != "not evaluated"
 
 
 def test_verdicts_that_do_not_reproduce_are_results_not_failures(quick_run):
