@@ -35,6 +35,7 @@ The filter uses the *nominal* robot it is built from (its ``M``, ``C``,
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any, Literal
 
@@ -57,11 +58,14 @@ from .robot import FlexibleJointRobot
 
 __all__ = [
     "EKF_CONTRACT",
+    "FilterSetup",
+    "check_options",
     "covariance_matrix",
     "covariance_states",
     "ekf",
     "ekf_kernels",
     "ekf_signal_labels",
+    "filter_setup",
     "initial_estimate",
     "physical_covariances",
 ]
@@ -122,7 +126,7 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
     ValueError
         For an unknown ``state`` or ``jacobian``.
     """
-    _check_options(state, jacobian)
+    check_options(state, jacobian)
     if state == "conventional":
         dynamics = rk.dynamics_conventional
         jac = rk.jacobian_conventional  # (40) printed == exact; see robot.jacobian
@@ -296,11 +300,94 @@ def _check_robot(robot: Any) -> None:
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
 
 
-def _check_options(state: str, jacobian: str) -> None:
+def check_options(state: str, jacobian: str) -> None:
+    """Raise ValueError unless ``state`` and ``jacobian`` name an EKF of this module.
+
+    Parameters
+    ----------
+    state : {"conventional", "new"}
+        The state choice, (38) or (45).
+    jacobian : {"exact", "paper"}
+        The Jacobian: exact, or (47) as printed (new state only).
+    """
     if not isinstance(state, str) or state not in _STATES:
         raise ValueError(f"state must be 'conventional' or 'new', got {state!r}")
     if not isinstance(jacobian, str) or jacobian not in _JACOBIANS:
         raise ValueError(f"jacobian must be 'exact' or 'paper', got {jacobian!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterSetup:
+    """The checked arguments every EKF factory (continuous or discrete) starts from.
+
+    Attributes
+    ----------
+    n, m : int
+        Joints and estimated states (``m = 4 n``).
+    jacobian : {"exact", "paper"}
+        The Jacobian form compiled (the conventional state has one).
+    Q, R, P0 : ndarray
+        Exactly symmetric positive definite covariances.
+    xhat0 : ndarray, shape (m,)
+        Initial estimate.
+    state_scale : ndarray
+        Typical magnitude of every block state (estimate, then the upper
+        triangle of ``P``), for the solver's absolute tolerance.
+    """
+
+    n: int
+    m: int
+    jacobian: str
+    Q: np.ndarray
+    R: np.ndarray
+    P0: np.ndarray
+    xhat0: np.ndarray
+    state_scale: np.ndarray
+
+
+def filter_setup(
+    robot: Any, state: Any, jacobian: Any, Q: Any, R: Any, P0: Any, xhat0: Any
+) -> FilterSetup:
+    """Check the arguments of an EKF factory, continuous or discrete (:func:`ekf`).
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot.
+    state, jacobian : str
+        As in :func:`ekf`.
+    Q, R, P0 : float, array_like or None
+        Covariances: None for ``I``, a scalar for ``s I``, a vector for a
+        diagonal, or a matrix.
+    xhat0 : array_like or None
+        Initial estimate (zeros when None).
+
+    Returns
+    -------
+    FilterSetup
+
+    Raises
+    ------
+    TypeError
+        For a robot that is not a :class:`FlexibleJointRobot`.
+    ValueError
+        For an unknown state or Jacobian, a covariance that is not SPD or of
+        the wrong shape, or a bad ``xhat0`` (each named).
+    """
+    _check_robot(robot)
+    check_options(state, jacobian)
+    n = robot.n
+    m = 4 * n
+    xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
+    if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
+        raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
+    return FilterSetup(
+        n=n, m=m,
+        # Same kernel either way for the conventional state: share compiled code.
+        jacobian="exact" if state == "conventional" else jacobian,
+        Q=_covariance(Q, m, "Q"), R=_covariance(R, 2 * n, "R"), P0=_covariance(P0, m, "P0"),
+        xhat0=xh0, state_scale=_state_scale(robot, state),
+    )
 
 
 # -- public API ----------------------------------------------------------------------
@@ -390,7 +477,7 @@ def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
         (conventional) or ``Z_hat[i], dZ_hat[i], theta_hat[i],
         dtheta_hat[i], q_hat[i], dq_hat[i]`` (new).
     """
-    _check_options(state, "exact")
+    check_options(state, "exact")
     n = as_int(n, "n", minimum=1)
     m = 4 * n
     states = EKF_CONTRACT.state_labels({"m": m})
@@ -445,7 +532,7 @@ def physical_covariances(
         ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``, for :func:`ekf`.
     """
     _check_robot(robot)
-    _check_options(state, "exact")
+    check_options(state, "exact")
     n = robot.n
     pos = as_float(position_var, "position_var", positive=True)
     link = as_float(link_acceleration_var, "link_acceleration_var", positive=True)
@@ -485,7 +572,7 @@ def initial_estimate(
         with ``Z = K (q - theta)`` and ``dZ = K (dq - dtheta)`` by (3).
     """
     _check_robot(robot)
-    _check_options(state, "exact")
+    check_options(state, "exact")
     n = robot.n
     parts = []
     for name, v in (("q", q), ("dq", dq), ("theta", theta), ("dtheta", dtheta)):
@@ -607,19 +694,11 @@ def ekf(
 
         return discrete_ekf(robot, state, jacobian, dt=dt, Q=Q, R=R, P0=P0, xhat0=xhat0,
                             name=name, jit=jit)
-    _check_options(state, jacobian)
+    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0)
     as_name(name, "name")
     jit = check_bool(jit, "jit")
-    n = robot.n
-    m = 4 * n
-    # Same kernel either way for the conventional state: share compiled code.
-    jac_form = "exact" if state == "conventional" else jacobian
-    Qm = _covariance(Q, m, "Q")
-    Rm = _covariance(R, 2 * n, "R")
-    P0m = _covariance(P0, m, "P0")
-    xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
-    if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
-        raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
+    n, m, jac_form = setup.n, setup.m, setup.jacobian
+    Qm, Rm, P0m, xh0 = setup.Q, setup.R, setup.P0, setup.xhat0
 
     key = ("ekf", robot.module.__name__, state, jac_form)
 
@@ -646,7 +725,7 @@ def ekf(
         compiled_kernels=lambda: compiled_pair(key, factory),
         kernel_key=key,
         x0=np.concatenate([xh0, covariance_states(P0m)]),
-        state_scale=_state_scale(robot, state),
+        state_scale=setup.state_scale,
         validators=EKF_CONTRACT.validators(name),
         info={"robot": robot, "state": state, "jacobian": jacobian, "contract": EKF_CONTRACT},
     )

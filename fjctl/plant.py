@@ -31,7 +31,7 @@ from .contract import (
 )
 from .robot import FlexibleJointRobot
 
-__all__ = ["MIN_SPEED_BOUND", "PLANT_CONTRACT", "plant", "plant_state_labels"]
+__all__ = ["MIN_SPEED_BOUND", "PLANT_CONTRACT", "plant", "plant_kernels", "plant_state_labels"]
 
 # Positions of the robot model in theta (ints: compile-time constants in numba).
 _P, _K, _J, _SCALE = MODEL_POSITIONS
@@ -66,7 +66,21 @@ def plant_state_labels(n: int) -> list[str]:
     return PLANT_CONTRACT.state_labels({"n": n})
 
 
-def _plant_kernels(rk: Any) -> tuple[Any, Any]:
+def plant_kernels(rk: Any) -> tuple[Any, Any]:
+    """``(update, output)`` kernels of the plant (1)-(3) on the robot kernels ``rk``.
+
+    Parameters
+    ----------
+    rk : module-like
+        ``robot.kernels(jit=...)``: the arm's generated functions.
+
+    Returns
+    -------
+    update, output : callable
+        ``update(t, x, u, theta) -> dx/dt`` (``u = [torque, d_link,
+        d_motor]``, ``theta`` the :data:`PLANT_CONTRACT` parameters) and
+        ``output(t, x, u, theta) -> x``; plain Python, numba-compilable.
+    """
     link_acceleration = rk.link_acceleration
 
     def update(t, x, u, theta):
@@ -159,9 +173,9 @@ def plant(
     labels = plant_state_labels(n)
     key = ("plant", robot.module.__name__)
     if jit:
-        update, output = compiled_pair(key, lambda: _plant_kernels(robot.kernels(jit=True)))
+        update, output = compiled_pair(key, lambda: plant_kernels(robot.kernels(jit=True)))
     else:
-        update, output = _plant_kernels(robot.kernels(jit=False))
+        update, output = plant_kernels(robot.kernels(jit=False))
     x_init = np.zeros(4 * n) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (4 * n,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({4 * n},), got {x_init.shape}")
@@ -186,7 +200,7 @@ def plant(
         feedthrough=False,
         jit=jit,
         compiled_kernels=lambda: compiled_pair(
-            key, lambda: _plant_kernels(robot.kernels(jit=True))
+            key, lambda: plant_kernels(robot.kernels(jit=True))
         ),
         kernel_key=key,
         x0=x_init,

@@ -134,6 +134,7 @@ __all__ = [
     "fast_law",
     "fast_smc",
     "initial_state",
+    "input_vector",
     "slow_law",
     "slow_smc",
     "smc_contract",
@@ -825,8 +826,28 @@ def smc_controller(
 # -- initial state -----------------------------------------------------------------------
 
 
-def _input_vector(sys: KernelSystem, inputs: Any, n: int) -> FloatArray:
-    """The block's input vector from an array or a mapping ``{"q": ..., ...}``."""
+def input_vector(sys: KernelSystem, inputs: Any, n: int) -> FloatArray:
+    """A controller's input vector from an array or a mapping ``{"q": ..., ...}``.
+
+    Parameters
+    ----------
+    sys : KernelSystem
+        The controller (its input labels set the order).
+    inputs : array_like or mapping
+        The vector itself, or one value (scalar or per joint) per input base.
+    n : int
+        Joints.
+
+    Returns
+    -------
+    ndarray
+        In ``sys.input_labels`` order.
+
+    Raises
+    ------
+    ValueError
+        For a missing base, a value of the wrong length, or a non-finite entry.
+    """
     labels = list(sys.input_labels)
     if isinstance(inputs, Mapping):
         bases = [lab.split("[")[0] for lab in labels[::n]]
@@ -914,7 +935,7 @@ def initial_state(
         raise TypeError(f"system {block.name!r} is not an fjctl sliding-mode controller")
     robot: FlexibleJointRobot = block.info["robot"]
     n = robot.n
-    u = _input_vector(sys, inputs, n)
+    u = input_vector(sys, inputs, n)
     assert block.x0 is not None
     x = np.array(block.x0, dtype=float)
     _put(x, block.states, "W_s", W_s)

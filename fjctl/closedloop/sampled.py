@@ -108,6 +108,42 @@ def _response(
     )
 
 
+def _steps(
+    sys: ct.InputOutputSystem, step: Any, times: np.ndarray, stride: int, x0: np.ndarray,
+    params: dict[str, Any], limits: Any, check_every: int,
+) -> tuple[ct.TimeResponseData, int]:
+    """Iterate ``x_next, y = step(t, x)`` over ``times``: the loop both steppers share.
+
+    The state is checked against ``limits`` (bounds and finiteness) after
+    every step, the wall-time budget every ``check_every`` steps (a power of
+    two); every ``stride``-th sample is recorded.
+    """
+    kept = np.arange(0, times.size, stride)
+    states = np.empty((sys.nstates, kept.size))
+    outputs = np.empty((sys.noutputs, kept.size))
+    x = np.array(x0, dtype=float)
+    bound = limits.bound_vector(sys.nstates)
+    start = time.perf_counter()
+    column = 0
+    last = times.size - 1
+    mask = check_every - 1
+    for k in range(times.size):
+        t = float(times[k])
+        x_next, y = step(t, x)
+        if k % stride == 0:
+            states[:, column] = x
+            outputs[:, column] = y
+            column += 1
+        if k == last:
+            break
+        if not np.all(np.abs(x_next) <= bound):
+            limits.check_state(float(times[k + 1]), x_next)
+        if k & mask == mask:
+            limits.check_budgets(t, k + 1, time.perf_counter() - start)
+        x = x_next
+    return _response(sys, times[kept], states, outputs, params), times.size
+
+
 def step_fused(
     sys: ct.InputOutputSystem, fused: Any, times: np.ndarray, stride: int, x0: np.ndarray,
     params: dict[str, Any], limits: Any,
@@ -145,30 +181,13 @@ def step_fused(
     """
     fused._update_params(params)
     evaluate, theta = fused._eval_fn, fused._thetas
-    kept = np.arange(0, times.size, stride)
-    states = np.empty((fused.nstates, kept.size))
-    outputs = np.empty((fused.noutputs, kept.size))
     no_inputs = np.zeros(0)
-    x = np.ascontiguousarray(x0, dtype=float)
-    bound = limits.bound_vector(fused.nstates)
-    start = time.perf_counter()
-    column = 0
-    last = times.size - 1
-    for k in range(times.size):
-        t = float(times[k])
-        x_next, y = evaluate(t, x, no_inputs, theta)
-        if k % stride == 0:
-            states[:, column] = x
-            outputs[:, column] = y
-            column += 1
-        if k == last:
-            break
-        if not np.all(np.abs(x_next) <= bound):
-            limits.check_state(float(times[k + 1]), x_next)
-        if k & 1023 == 1023:
-            limits.check_budgets(t, k + 1, time.perf_counter() - start)
-        x = x_next
-    return _response(sys, times[kept], states, outputs, params), times.size
+
+    def step(t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return evaluate(t, np.ascontiguousarray(x), no_inputs, theta)
+
+    # a compiled step takes microseconds: read the clock every 1024 of them
+    return _steps(sys, step, times, stride, x0, params, limits, 1024)
 
 
 def step_interpreted(
@@ -207,26 +226,10 @@ def step_interpreted(
         Samples stepped.
     """
     sys._update_params(params)
-    kept = np.arange(0, times.size, stride)
-    states = np.empty((sys.nstates, kept.size))
-    outputs = np.empty((sys.noutputs, kept.size))
     no_inputs = np.zeros(0)
-    x = np.array(x0, dtype=float)
-    bound = limits.bound_vector(sys.nstates)
-    start = time.perf_counter()
-    column = 0
-    last = times.size - 1
-    for k in range(times.size):
-        t = float(times[k])
-        if k % stride == 0:
-            states[:, column] = x
-            outputs[:, column] = np.asarray(sys._out(t, x, no_inputs), dtype=float).reshape(-1)
-            column += 1
-        if k == last:
-            break
-        x = np.asarray(sys._rhs(t, x, no_inputs), dtype=float).reshape(-1)
-        if not np.all(np.abs(x) <= bound):
-            limits.check_state(float(times[k + 1]), x)
-        if k & 63 == 63:
-            limits.check_budgets(t, k + 1, time.perf_counter() - start)
-    return _response(sys, times[kept], states, outputs, params), times.size
+
+    def step(t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        y = np.asarray(sys._out(t, x, no_inputs), dtype=float).reshape(-1)
+        return np.asarray(sys._rhs(t, x, no_inputs), dtype=float).reshape(-1), y
+
+    return _steps(sys, step, times, stride, x0, params, limits, 64)

@@ -644,14 +644,14 @@ def initial_state(
     ndarray
         Initial state in ``sys.state_labels`` order.
     """
-    from ..smc import _input_vector
     from ..smc import initial_state as smc_initial_state
+    from ..smc import input_vector
 
     block = sys.block
     continuous: KernelSystem = block.info["continuous"]
     cont = continuous.block
     n = block.info["robot"].n
-    u = np.array(_input_vector(continuous, inputs, n), dtype=float)  # a copy: quantised below
+    u = np.array(input_vector(continuous, inputs, n), dtype=float)  # a copy: quantised below
     theta = block.pack(dict(params or {}))
     if block.info["quantisation"] is not None:
         res = theta[discrete_contract(cont.info["contract"], quantised=True).index("resolution")]

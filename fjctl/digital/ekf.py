@@ -125,11 +125,9 @@ from ..contract import (
 from ..ekf import (
     JacobianForm,
     State,
-    _check_options,
-    _check_robot,
-    _covariance,
-    _state_scale,
+    check_options,
     ekf_signal_labels,
+    filter_setup,
 )
 from .expm import expm, expm_numpy
 from .zoh import period_integrator
@@ -212,7 +210,7 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         ``output`` the posterior ``x^+_k`` (with ``q, dq`` for the new
         state).
     """
-    _check_options(state, jacobian)
+    check_options(state, jacobian)
     if state == "conventional":
         dynamics = rk.dynamics_conventional
         jac = rk.jacobian_conventional
@@ -632,23 +630,15 @@ def discrete_ekf(
     >>> est.dt, est.ninputs, est.nstates, est.noutputs
     (0.001, 6, 44, 12)
     """
-    _check_robot(robot)
-    _check_options(state, jacobian)
+    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0)
     ts = _period(dt, "dt")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     rt = as_float(rtol, "rtol", positive=True)
     at = as_float(atol, "atol", positive=True)
     nsub = as_int(substeps, "substeps", minimum=0)
-    n = robot.n
-    m = 4 * n
-    jac_form = "exact" if state == "conventional" else jacobian
-    Qm = _covariance(Q, m, "Q")
-    Rm = _covariance(R, 2 * n, "R")
-    P0m = _covariance(P0, m, "P0")
-    xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
-    if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
-        raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
+    n, m, jac_form = setup.n, setup.m, setup.jacobian
+    Qm, Rm, P0m, xh0 = setup.Q, setup.R, setup.P0, setup.xhat0
 
     key = ("discrete_ekf", robot.module.__name__, state, jac_form)
 
@@ -681,7 +671,7 @@ def discrete_ekf(
         compiled_kernels=lambda: compiled_pair(key, factory),
         kernel_key=key,
         x0=np.concatenate([xh0, P0m[rows, cols]]),
-        state_scale=_state_scale(robot, state),
+        state_scale=setup.state_scale,
         validators=validators,
         info={"robot": robot, "state": state, "jacobian": jacobian,
               "contract": DISCRETE_EKF_CONTRACT},

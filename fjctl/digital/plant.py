@@ -84,7 +84,7 @@ from ..contract import (
     model_dims,
     model_values,
 )
-from ..plant import MIN_SPEED_BOUND, PLANT_CONTRACT, _plant_kernels
+from ..plant import MIN_SPEED_BOUND, PLANT_CONTRACT, plant_kernels
 from ..robot import FlexibleJointRobot
 from .zoh import DEFAULT_MAX_STEPS, failure_reason, period_solver
 
@@ -214,7 +214,7 @@ def _plant_solver(
     jit: bool,
 ) -> Any:
     """:func:`fjctl.digital.zoh.period_solver` of the plant and its disturbance."""
-    rhs, _ = _plant_kernels(rk)
+    rhs, _ = plant_kernels(rk)
     forcing = None
     if dist_output is not None:
         d1 = _DIST + n_dist
