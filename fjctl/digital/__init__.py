@@ -15,12 +15,13 @@ Modules: :mod:`~fjctl.digital.zoh` (the integrator over one period),
 :mod:`~fjctl.digital.plant` (the ZOH-sampled plant),
 :mod:`~fjctl.digital.controllers` (the discrete control laws),
 :mod:`~fjctl.digital.ekf` and :mod:`~fjctl.digital.expm` (the discrete
-EKFs), :mod:`~fjctl.digital.stability` (the largest stable sampling period).
+EKFs; the package's ``expm`` is that module, its function
+:func:`fjctl.digital.expm.expm`), :mod:`~fjctl.digital.stability` (the
+largest stable sampling period).
 """
 
 from .controllers import describe, discrete_controller
 from .ekf import continuous_covariances, discrete_covariances, discrete_ekf
-from .expm import expm
 from .plant import diagnose_period, intersample_labels, intersample_series, sampled_plant
 from .stability import (
     SamplingLimit,
@@ -44,7 +45,6 @@ __all__ = [
     "discrete_covariances",
     "discrete_ekf",
     "equilibrium",
-    "expm",
     "failure_reason",
     "intersample_labels",
     "intersample_series",
