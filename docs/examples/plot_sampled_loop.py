@@ -63,14 +63,21 @@ else:
 # -------------------------------
 # The same stable loop at ``eps_s = 50``, with ``sat = atan(s / width)``:
 # the paper's unit width, and a width of 0.001 (saturation factors 1 and
-# 1000 on both sliding variables, parameters of the block).
+# 1000 on both sliding variables, parameters of the block).  The thin
+# layer's chattering comes in bursts; the plot shows 10 ms around its
+# largest torque jump.
 thin = {"smc.eps_s": 50.0, "smc.sat_factor_s": 1e3, "smc.sat_factor_f": 1e3}
 wide = {"smc.eps_s": 50.0}
 runs = {label: fjctl.simulate(loop, T, params=p) for label, p in
         (("width 1 (atan, as printed)", wide), ("width 0.001", thin))}
 
+# Show 10 ms around the thin layer's largest jump of the torque after 0.5 s.
+thin_run = runs["width 0.001"]
+late = np.nonzero(thin_run.time[1:] > 0.5)[0] + 1
+jumps = np.abs(np.diff(fjctl.signal(thin_run, "u")[0]))[late - 1]
+centre = float(thin_run.time[late[int(np.argmax(jumps))]])
+window = (centre - 0.005, centre + 0.005)
 fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 4.5), constrained_layout=True)
-window = (0.6, 0.62)
 for ax, (label, r) in zip(axes, runs.items(), strict=True):
     keep = (r.time >= window[0]) & (r.time <= window[1])
     ax.step(r.time[keep] * 1e3, fjctl.signal(r, "u")[0, keep], where="post", lw=0.8)
@@ -80,7 +87,11 @@ axes[-1].set_xlabel("t (ms)")
 
 tv = {label: total_variation_rate(r.time, fjctl.signal(r, "u").T, 0.5, T).mean()
       for label, r in runs.items()}
+shown = {label: total_variation_rate(r.time, fjctl.signal(r, "u").T, *window).mean()
+         for label, r in runs.items()}
 for label, value in tv.items():
     print(f"{label}: total variation rate of u = {value:.3g} N m/s")
-# The thin layer chatters: its torque varies orders of magnitude faster.
+# The thin layer chatters: its torque varies orders of magnitude faster,
+# over the second and in the window plotted.
 assert tv["width 0.001"] > 100 * tv["width 1 (atan, as printed)"]
+assert shown["width 0.001"] > 100 * shown["width 1 (atan, as printed)"]
