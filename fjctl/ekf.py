@@ -50,6 +50,7 @@ from .contract import (
     Param,
     States,
     block_factory,
+    jitable,
     model_dims,
     model_values,
     spd_problem,
@@ -67,6 +68,7 @@ __all__ = [
     "ekf_signal_labels",
     "filter_setup",
     "initial_estimate",
+    "lu_solve_rows",
     "physical_covariances",
 ]
 
@@ -91,6 +93,51 @@ EKF_CONTRACT = Contract("ekf", MODEL + (
 
 
 # -- kernels -------------------------------------------------------------------------
+
+
+@jitable
+def lu_solve_rows(lu, piv, P, offset):
+    """``A^{-1} P[offset:offset + k, :]`` from the LU factors of the ``k x k`` matrix ``A``.
+
+    The gain of (44) in transposed form, ``L^T = R^{-1} H P``: ``H P`` is the
+    block of rows of ``P`` from ``offset`` on (``H`` of (41) selects states),
+    so no product with ``H`` is formed, and the forward and back
+    substitutions run on all columns of ``P`` at once.
+
+    Parameters
+    ----------
+    lu : ndarray, shape (k, k)
+        Unit-lower and upper factors in one array, as the robot modules'
+        ``lu_factor`` returns them.
+    piv : ndarray of int, shape (k,)
+        Row permutation of the factorisation.
+    P : ndarray, shape (m, m)
+        The matrix whose rows are solved for.
+    offset : int
+        First row of the block.
+
+    Returns
+    -------
+    ndarray, shape (k, m)
+    """
+    k, m = lu.shape[0], P.shape[1]
+    X = np.empty((k, m))
+    for r in range(k):
+        for c in range(m):
+            X[r, c] = P[offset + piv[r], c]
+        for s in range(r):
+            a = lu[r, s]
+            for c in range(m):
+                X[r, c] -= a * X[s, c]
+    for r in range(k - 1, -1, -1):
+        for s in range(r + 1, k):
+            a = lu[r, s]
+            for c in range(m):
+                X[r, c] -= a * X[s, c]
+        d = lu[r, r]
+        for c in range(m):
+            X[r, c] /= d
+    return X
 
 
 def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple[Any, Any]:
@@ -170,22 +217,7 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
         # call at this size), and the substitutions run on all 4n columns of
         # H P at once.
         lu, piv = rk.lu_factor(Rm)
-        Lt = np.empty((ny, m))
-        for r in range(ny):
-            for c in range(m):
-                Lt[r, c] = Ps[2 * n + piv[r], c]
-            for s in range(r):
-                a = lu[r, s]
-                for c in range(m):
-                    Lt[r, c] -= a * Lt[s, c]
-        for r in range(ny - 1, -1, -1):
-            for s in range(r + 1, ny):
-                a = lu[r, s]
-                for c in range(m):
-                    Lt[r, c] -= a * Lt[s, c]
-            d = lu[r, r]
-            for c in range(m):
-                Lt[r, c] /= d
+        Lt = lu_solve_rows(lu, piv, Ps, 2 * n)
         # (42): dxhat = f + L (y - H xhat), with y = u[:2n].
         out = np.empty(m + m * (m + 1) // 2)
         for r in range(m):

@@ -128,6 +128,7 @@ from ..ekf import (
     check_options,
     ekf_signal_labels,
     filter_setup,
+    lu_solve_rows,
 )
 from .expm import expm, expm_numpy
 from .zoh import period_integrator
@@ -237,24 +238,7 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
             for c in range(ny):
                 S[r, c] = Ps[off + r, off + c] + Rm[r, c]
         lu, piv = lu_factor(S)
-        # Forward and back substitution on all m columns of H P at once.
-        Lt = np.empty((ny, m))
-        for r in range(ny):
-            for c in range(m):
-                Lt[r, c] = Ps[off + piv[r], c]
-            for s in range(r):
-                a = lu[r, s]
-                for c in range(m):
-                    Lt[r, c] -= a * Lt[s, c]
-        for r in range(ny - 1, -1, -1):
-            for s in range(r + 1, ny):
-                a = lu[r, s]
-                for c in range(m):
-                    Lt[r, c] -= a * Lt[s, c]
-            d = lu[r, r]
-            for c in range(m):
-                Lt[r, c] /= d
-        return Ps, Lt
+        return Ps, lu_solve_rows(lu, piv, Ps, off)
 
     @jitable
     def posterior_estimate(x, u, Lt, m, ny):
