@@ -144,6 +144,11 @@ def _steps(
     return _response(sys, times[kept], states, outputs, params), times.size
 
 
+#: Samples per call of the compiled stepping loop: the budgets are checked
+#: between calls, every 1024 samples as the Python loop checks them.
+_CHUNK = 1024
+
+
 def step_fused(
     sys: ct.InputOutputSystem, fused: Any, times: np.ndarray, stride: int, x0: np.ndarray,
     params: dict[str, Any], limits: Any,
@@ -154,6 +159,11 @@ def step_fused(
     state at ``t_{k+1}``; the state is checked against ``limits`` (bounds,
     finiteness and the wall-time budget: an
     :class:`fjctl.integrators.IntegrationStopped`) before the next step.
+    The samples are stepped in compiled code
+    (:func:`fjctl.integrators.step_samples`), ``_CHUNK`` at a time, with
+    the budgets checked in between: the same evaluations, in the same
+    order, and the same exceptions at the same samples as the loop in
+    Python (``_steps``), hence the same response to the bit.
 
     Parameters
     ----------
@@ -178,6 +188,48 @@ def step_fused(
         The recorded samples.
     steps : int
         Evaluations made.
+    """
+    from ..integrators import stepping_loop
+    from ..integrators.common import OUT_OF_BOUNDS, RUNNING
+
+    fused._update_params(params)
+    evaluate, theta = fused._eval_fn, fused._thetas
+    times = np.ascontiguousarray(times, dtype=float)
+    kept = np.arange(0, times.size, stride)
+    states = np.empty((sys.nstates, kept.size))
+    outputs = np.empty((sys.noutputs, kept.size))
+    x = np.array(x0, dtype=float)
+    bound = limits.bound_vector(sys.nstates)
+    loop = stepping_loop()  # compiled (or loaded from the disk cache) before the clock starts
+    start = time.perf_counter()
+    k = 0
+    while True:
+        status, k, index = loop(evaluate, times, stride, x, theta, bound, states, outputs, k,
+                                _CHUNK)
+        if status == RUNNING:
+            # as the Python loop after sample k - 1: at its time, k evaluations made
+            limits.check_budgets(float(times[k - 1]), k, time.perf_counter() - start)
+            continue
+        if status == OUT_OF_BOUNDS:
+            # x holds the offending state of sample k: the Python loop's exception
+            limits.check_state(float(times[k]), x)
+            raise RuntimeError(  # pragma: no cover - the compiled and Python checks agree
+                f"the compiled stepping loop stopped on state {index} at t = {times[k]} s, "
+                "which the state bounds accept"
+            )
+        break
+    return _response(sys, times[kept], states, outputs, params), times.size
+
+
+def _step_fused_in_python(
+    sys: ct.InputOutputSystem, fused: Any, times: np.ndarray, stride: int, x0: np.ndarray,
+    params: dict[str, Any], limits: Any,
+) -> tuple[ct.TimeResponseData, int]:
+    """:func:`step_fused` with the loop over the samples in Python (``_steps``).
+
+    The reference the compiled stepping loop reproduces, kept for the tests
+    and the benchmarks: one call of the compiled evaluation per sample from
+    Python.
     """
     fused._update_params(params)
     evaluate, theta = fused._eval_fn, fused._thetas

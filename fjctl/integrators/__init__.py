@@ -37,6 +37,8 @@ Modules:
   :func:`compiled_method`, :func:`compiled_loop`;
 * :mod:`~fjctl.integrators.rk45`, :mod:`~fjctl.integrators.bdf`: the
   compiled step loops and dense outputs;
+* :mod:`~fjctl.integrators.stepping`: :func:`step_samples`, the
+  compiled loop over the samples of a discrete-time loop;
 * :mod:`~fjctl.integrators.jacobian`: the forward-difference Jacobian,
   dense and grouped, and the sparsity patterns;
 * :mod:`~fjctl.integrators.linalg`: LU factorisation and solve;
@@ -66,6 +68,7 @@ from .solvers import (
     compiled_loop,
     compiled_method,
 )
+from .stepping import step_samples, stepping_loop
 
 __all__ = [
     "COMPILED_METHODS",
@@ -88,4 +91,6 @@ __all__ = [
     "source_digest",
     "source_files",
     "sparsity_pattern",
+    "step_samples",
+    "stepping_loop",
 ]
