@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 #: Names of the built-in arms shipped in ``fjctl/_generated``.
-BUILTIN_MODELS = ("paper_two_link", "planar_2", "planar_3")
+BUILTIN_MODELS = ("paper_two_link", "paper_two_link_payload", "planar_2", "planar_3")
 
 _HASH_RE = re.compile(r"^# inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
 

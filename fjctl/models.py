@@ -1,11 +1,12 @@
 """Built-in robots and builders for your own.
 
 * :func:`paper_two_link` -- the two-link arm of the paper's Section 7.
+* :func:`paper_two_link_payload` -- that arm with a point-mass payload at its tip.
 * :func:`three_link_arm` -- a realistic planar three-link arm.
 * :func:`planar_arm` -- any planar n-link arm from physical link parameters.
 * :func:`custom_robot` -- a robot from your own symbolic ``M``, ``C``, ``G``.
 
-Built-in arms (``n = 2, 3`` planar and the paper's) use code generated in
+Built-in arms (``n = 2, 3`` planar, the paper's, with or without payload) use code generated in
 advance; other arms are derived with SymPy on first use and cached (see
 :func:`fjctl.derive.cache_dir`).
 """
@@ -22,7 +23,13 @@ from ._validate import as_float, as_float_array, as_positive_vector
 from .derive import BUILTIN_MODELS, derive_and_load, load_generated, load_or_derive
 from .robot import FlexibleJointRobot
 
-__all__ = ["custom_robot", "paper_two_link", "planar_arm", "three_link_arm"]
+__all__ = [
+    "custom_robot",
+    "paper_two_link",
+    "paper_two_link_payload",
+    "planar_arm",
+    "three_link_arm",
+]
 
 #: Standard gravity (m/s^2).
 STANDARD_GRAVITY = 9.80665
@@ -55,6 +62,60 @@ def paper_two_link(K: Any = 1.0e4, J: Any = 0.1) -> FlexibleJointRobot:
            [ 2.27,  1.12]])
     """
     return FlexibleJointRobot(load_generated("paper_two_link"), K, J, name="paper_two_link")
+
+
+def paper_two_link_payload(payload: Any = 0.0, K: Any = 1.0e4, J: Any = 0.1) -> FlexibleJointRobot:
+    """The paper's two-link arm carrying a point mass at the tip of link 2.
+
+    ``M``, ``C``, ``G`` of (1) are the printed ones of Section 7 plus the
+    payload's: ``M + m_p Jt^T Jt``, ``C`` plus the Christoffel symbols of
+    ``m_p Jt^T Jt`` (so ``dM/dt - 2 C`` stays skew-symmetric), and
+    ``G + dV_p/dq`` with ``V_p = -m_p g (l1 cos q0 + l2 cos(q0 + q1))``,
+    where ``Jt`` is the Jacobian of the tip position.  The paper gives no
+    link lengths; they are read off its coefficients with
+    ``g`` = :data:`STANDARD_GRAVITY` (see
+    :func:`fjctl.symbolic.paper_link_lengths`): ``m2 lc2 = 11.074 / g``,
+    ``l1 = 1.01 / (m2 lc2)`` (about 0.894 m) and, for a uniform link 2,
+    ``l2 = 3 * 1.12 / (2 m2 lc2)`` (about 1.488 m).
+
+    The payload is a parameter of one generated module, so every payload
+    shares the same compiled kernels; ``payload=0`` is
+    :func:`paper_two_link`.
+
+    Parameters
+    ----------
+    payload : float
+        Payload mass ``m_p`` (kg), finite and non-negative.
+    K : float or array_like, shape (2,)
+        Joint stiffness (N m/rad).
+    J : float or array_like, shape (2,)
+        Motor inertia (kg m^2).
+
+    Returns
+    -------
+    FlexibleJointRobot
+        With ``parameters = [payload]``.
+
+    Raises
+    ------
+    TypeError
+        For a payload that is not a real number.
+    ValueError
+        For a negative, infinite or NaN payload.
+
+    Examples
+    --------
+    >>> import fjctl
+    >>> robot = fjctl.models.paper_two_link_payload(1.0)
+    >>> robot.parameters
+    array([1.])
+    >>> bool(robot.M([0.0, 0.0])[1, 1] > fjctl.models.paper_two_link().M([0.0, 0.0])[1, 1])
+    True
+    """
+    m_p = as_float(payload, "payload", nonnegative=True)
+    return FlexibleJointRobot(
+        load_generated("paper_two_link_payload"), K, J, [m_p], name="paper_two_link_payload"
+    )
 
 
 def _link_parameters(

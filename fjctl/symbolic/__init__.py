@@ -4,7 +4,12 @@ its singular-perturbation decomposition, the EKF Jacobians and code generation.
 Importing this subpackage imports SymPy; the numeric runtime never does.
 """
 
-from .builtins import BUILTIN_ARMS, paper_two_link_symbolic
+from .builtins import (
+    BUILTIN_ARMS,
+    paper_link_lengths,
+    paper_two_link_payload_symbolic,
+    paper_two_link_symbolic,
+)
 from .codegen import CODEGEN_VERSION, generate_module_source, inputs_hash, write_module
 from .flexible import FlexibleJointModel, flexible_joint_model
 from .mechanics import (
@@ -35,6 +40,8 @@ __all__ = [
     "generate_module_source",
     "gravity_from_potential",
     "inputs_hash",
+    "paper_link_lengths",
+    "paper_two_link_payload_symbolic",
     "paper_two_link_symbolic",
     "planar_arm_symbolic",
     "potential_from_gravity",
