@@ -164,6 +164,17 @@ def test_summary_by_two_columns_and_per_link_metric(table):
         float(np.median(table.loc[mine, "rms_e[1]"])), rel=1e-12)
 
 
+def test_summary_group_without_value_is_null(table):
+    # a parameter that some runs lack (NaN) forms its own group, keyed None in the JSON
+    odd = table.copy()
+    odd.loc[odd["controller"] == "smc", "Ts"] = np.nan
+    summary = summarise(odd, metrics="rms_e", by=("controller", "Ts"))
+    json.dumps(summary, allow_nan=False)
+    keys = [g["key"] for g in summary["groups"]]
+    assert {"controller": "smc", "Ts": None} in keys
+    assert sum(g["runs"] for g in summary["groups"]) == len(odd)
+
+
 def test_summary_bad_input(table):
     with pytest.raises(ValueError, match="'no_such_metric'"):
         summarise(table, metrics=["no_such_metric"])
@@ -201,6 +212,13 @@ def test_parquet_and_json_round_trip_exact(table, tmp_path):
         if a.dtype.kind == "f":
             assert np.array_equal(a.view(np.int64), b.view(np.int64)), c
     assert summary_back == summary
+    # the index is not written: a filtered table comes back numbered 0..N-1
+    part = table[table["status"] == "ok"]
+    write_results(part, summarise(part), tmp_path / "part")
+    back, _ = read_results(tmp_path / "part")
+    assert list(back.columns) == list(part.columns)
+    assert back.index.equals(pd.RangeIndex(len(part)))
+    pd.testing.assert_frame_equal(back, part.reset_index(drop=True), check_exact=True)
 
 
 def test_files_bad_input(table, tmp_path):
