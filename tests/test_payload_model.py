@@ -63,7 +63,9 @@ def random_configurations(seed: int, count: int = 12) -> np.ndarray:
 
 def test_lengths_are_read_off_with_the_project_gravity():
     assert STANDARD_GRAVITY == G
-    from fjctl.symbolic import paper_link_lengths
+    from fjctl.symbolic import PAPER_GRAVITY, paper_link_lengths
+
+    assert float(PAPER_GRAVITY) == STANDARD_GRAVITY
 
     l1, l2, first_moment = (float(v) for v in paper_link_lengths())
     assert_allclose([l1, l2, first_moment], [L1, L2, FIRST_MOMENT], rtol=1e-15)

@@ -6,6 +6,7 @@ Importing this subpackage imports SymPy; the numeric runtime never does.
 
 from .builtins import (
     BUILTIN_ARMS,
+    PAPER_GRAVITY,
     paper_link_lengths,
     paper_two_link_payload_symbolic,
     paper_two_link_symbolic,
@@ -30,6 +31,7 @@ from .perturbation import (
 __all__ = [
     "BUILTIN_ARMS",
     "CODEGEN_VERSION",
+    "PAPER_GRAVITY",
     "FlexibleJointModel",
     "SymbolicArm",
     "christoffel_coriolis",
