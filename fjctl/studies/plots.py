@@ -362,10 +362,15 @@ def metric_heatmap(
         lo, hi = finite.min(), finite.max()
         norm = Normalize(lo, hi if hi > lo else lo + max(abs(lo), 1.0))
     if ax is None:
-        ncol = len(controllers)
-        fig = Figure(figsize=(0.75 * xs.size * ncol + 1.6 * ncol + 1.2, 0.45 * ys.size + 2.0),
+        # at most three panels a row, so that five controllers still fit a page
+        ncol = min(3, len(controllers))
+        nrow = -(-len(controllers) // ncol)
+        fig = Figure(figsize=(ncol * (0.75 * xs.size + 1.6) + 1.2, nrow * (0.45 * ys.size + 2.0)),
                      layout="constrained")
-        panels = list(fig.subplots(1, ncol, squeeze=False)[0])
+        grid = fig.subplots(nrow, ncol, squeeze=False).ravel()
+        for extra in grid[len(controllers):]:
+            extra.remove()
+        panels = list(grid[:len(controllers)])
     else:
         fig, single = _figure_and_axes(ax, (4.0, 3.0))
         panels = [single]
@@ -521,7 +526,9 @@ def pareto_front(
                      label=f"{label} ({gx.size})")
         idx = pareto_indices(gx, gy)
         order = idx[np.lexsort((gy[idx], gx[idx]))]
-        axes.step(gx[order], gy[order], where="post", color=colour, lw=1.4)
+        # markers: a front of a single run is a point, which a step line alone would not show
+        axes.step(gx[order], gy[order], where="post", color=colour, lw=1.4, marker="o",
+                  markersize=3.5)
     if log:
         axes.set_xscale("log")
         axes.set_yscale("log")
