@@ -1,4 +1,4 @@
-"""Command-line interface: ``fjctl derive``, ``fjctl simulate``, ``fjctl reproduce``."""
+"""Command-line interface: ``fjctl derive``, ``simulate``, ``reproduce``, ``study`` and others."""
 
 from __future__ import annotations
 
@@ -62,6 +62,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from .experiments.chattering_map import add_command as add_chattering_map
 
     add_chattering_map(sub)
+    from .studies.cli import add_command as add_study
+
+    add_study(sub)
     return parser
 
 

@@ -1,0 +1,399 @@
+r"""Run a study on Dask: chunks of runs on worker processes, resumable, reproducible.
+
+:func:`run_study` splits a study's runs (:meth:`fjctl.studies.space.Space.runs`)
+into chunks of ``spec.chunk_size`` runs and sends each chunk to a Dask
+worker as one task: tasks of a few seconds keep the scheduler's share of
+the time small, where one task per run would not.  By default the workers
+are a :class:`dask.distributed.LocalCluster` started for the study, one
+single-threaded worker process per core; ``scheduler="tcp://host:8786"``
+(or ``client=``) runs on a cluster started elsewhere (``dask scheduler``,
+``dask worker``; see the docs' guide to studies).
+
+**Compiled code.**  A worker process keeps what it compiles: the block
+kernels and the fused wiring of the study's loops are compiled (or loaded
+from fjctl's on-disk cache) by the first run that needs them, and every
+later run on that worker reuses them.  The on-disk caches
+(``FJCTL_CACHE_DIR``, ``NUMBA_CACHE_DIR``) are what carries compiled code
+from one process to the next: the workers of a local cluster share this
+machine's; on a cluster, point both variables at a shared directory, or
+let each machine compile once.
+
+**Reproducible.**  Every run's parameters, its noise seed included, are
+drawn on the client before any work starts, from per-sample seeds
+(``SeedSequence(seed).spawn(samples)``); a run's result depends on its
+parameters only, so the table is bit-identical for any number of workers
+and any order of completion (apart from the wall times and the worker
+names).
+
+**Failures.**  A run that diverges or raises is a row with its status and
+reason (:func:`fjctl.studies.scenario.run_one`); a chunk whose task is lost
+(a worker that dies) gives rows with status ``"failed"``.  Nothing stops
+the study.
+
+**Resume.**  With an output directory every finished chunk is written to
+``<out>/chunks/<digest>/`` as soon as it arrives; a second call with the
+same spec (the digest covers all of it) and directory reads those back and
+runs only the rest.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import resource
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .scenario import metric_columns, run_one
+from .space import PARAMETERS, Run
+from .spec import StudySpec
+
+__all__ = ["VOLATILE_COLUMNS", "StudyResult", "chunk_runs", "connect", "run_chunk", "run_study",
+           "study_runs"]
+
+#: Columns of the table that differ between two executions of the same study.
+VOLATILE_COLUMNS = ("wall_time_s", "worker")
+
+
+@dataclass
+class StudyResult:
+    """What :func:`run_study` returns.
+
+    Attributes
+    ----------
+    spec : StudySpec
+        The study.
+    table : pandas.DataFrame
+        One row per run, in the study's order (module
+        :mod:`fjctl.studies.results` lists the columns).
+    summary : dict
+        :func:`fjctl.studies.results.summarise` of the table, with the
+        execution's record (``"execution"``: workers, wall time, chunks run
+        and resumed, peak memory per worker).
+    out : pathlib.Path or None
+        Where the table, summary and figures were written.
+    """
+
+    spec: StudySpec
+    table: Any
+    summary: dict[str, Any]
+    out: Path | None
+
+
+def chunk_runs(runs: Sequence[Run], size: int) -> list[list[Run]]:
+    """``runs`` in consecutive chunks of ``size`` (the last may be shorter)."""
+    return [list(runs[i:i + size]) for i in range(0, len(runs), size)]
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return f"pid {os.getpid()}"
+
+
+def _inputs(run: Run, spec: StudySpec) -> dict[str, Any]:
+    """Every parameter's value in the run: varied, from the settings, or the default."""
+    out: dict[str, Any] = {}
+    for name, parameter in PARAMETERS.items():
+        if name in run.values:
+            out[name] = run.values[name]
+        elif name in ("Ts", "t_on"):
+            out[name] = float(getattr(spec.settings, name))
+        else:
+            out[name] = int(parameter.default) if parameter.integer else parameter.default
+    return out
+
+
+def run_chunk(spec: StudySpec, chunk: int, runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """Run one chunk (in a worker, or in this process): one row per run.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study.
+    chunk : int
+        The chunk's index (recorded in its rows).
+    runs : sequence of Run
+        Its runs.
+
+    Returns
+    -------
+    list of dict
+        Rows: identification, inputs, metrics and outcome columns.
+    """
+    scenario: Any = run_one if spec.scenario == "tracking" else spec.scenario
+    worker = _worker_name()
+    rows = []
+    for run in runs:
+        row: dict[str, Any] = {"run": run.index, "controller": run.controller, "cell": run.cell,
+                               "sample": run.sample, "chunk": chunk}
+        row.update(_inputs(run, spec))
+        try:
+            row.update(scenario(run.controller, run.values, spec.settings, spec.metrics))
+        except Exception as exc:  # noqa: BLE001 - a custom scenario's failure is a result
+            row.update(dict.fromkeys(metric_columns(spec.metrics), math.nan))
+            row.update(status="failed", reason=f"{type(exc).__name__}: {exc}", evaluations=0,
+                       solver="", wall_time_s=math.nan)
+        row["worker"] = worker
+        rows.append(row)
+    return rows
+
+
+def _lost_rows(spec: StudySpec, chunk: int, runs: Sequence[Run], reason: str) -> list[dict]:
+    """Rows of a chunk whose task did not come back (a worker died, say)."""
+    rows = []
+    for run in runs:
+        row: dict[str, Any] = {"run": run.index, "controller": run.controller, "cell": run.cell,
+                               "sample": run.sample, "chunk": chunk}
+        row.update(_inputs(run, spec))
+        row.update(dict.fromkeys(metric_columns(spec.metrics), math.nan))
+        row.update(status="failed", reason=reason, evaluations=0, solver="",
+                   wall_time_s=math.nan, worker="")
+        rows.append(row)
+    return rows
+
+
+def _first_chunks(chunks: Sequence[Sequence[Run]]) -> set[int]:
+    """The first chunk of each controller: scheduled before the others.
+
+    Runs are ordered by controller, so without priorities every worker
+    would start on the first controller's chunks and compile its loop at
+    the same time; the first chunk of each controller first spreads the
+    first compilations of different loops over the workers.
+    """
+    seen: dict[str, int] = {}
+    for c, chunk in enumerate(chunks):
+        for run in chunk:
+            seen.setdefault(run.controller, c)
+    return set(seen.values())
+
+
+def connect(scheduler: str, timeout: float = 10.0) -> Any:
+    """A :class:`distributed.Client` of the scheduler at ``scheduler``, or a clear error.
+
+    Raises
+    ------
+    TypeError
+        For an address that is not a string.
+    ConnectionError
+        When no scheduler answers at ``scheduler`` within ``timeout`` seconds.
+    """
+    if not isinstance(scheduler, str) or not scheduler:
+        raise TypeError(f"scheduler must be an address such as 'tcp://host:8786', got "
+                        f"{scheduler!r}")
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=f"{timeout}s")
+    except (OSError, TimeoutError) as exc:
+        raise ConnectionError(f"no Dask scheduler answers at {scheduler!r} within {timeout:g} s "
+                              f"({type(exc).__name__}: {exc}); start one with `dask scheduler` "
+                              "and workers with `dask worker <address>`") from None
+
+
+def _chunk_dir(out: Path, spec: StudySpec) -> Path:
+    return out / "chunks" / spec.digest()
+
+
+def _chunk_file(directory: Path, chunk: int) -> Path:
+    return directory / f"chunk-{chunk:06d}.parquet"
+
+
+def _write_chunk(directory: Path, chunk: int, rows: list[dict[str, Any]]) -> None:
+    import pandas as pd
+
+    directory.mkdir(parents=True, exist_ok=True)
+    target = _chunk_file(directory, chunk)
+    partial = target.with_suffix(".partial")
+    pd.DataFrame(rows).to_parquet(partial, engine="pyarrow", index=False)
+    partial.replace(target)  # a chunk file is complete or absent
+
+
+def _read_chunk(directory: Path, chunk: int) -> list[dict[str, Any]] | None:
+    import pandas as pd
+
+    path = _chunk_file(directory, chunk)
+    if not path.is_file():
+        return None
+    return pd.read_parquet(path, engine="pyarrow").to_dict("records")
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process (MB)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return float(peak) / 1024.0  # kilobytes on Linux
+
+
+def _progress_bar(total: int, enabled: bool, name: str) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=f"study {name}", unit="run", disable=not enabled,
+                dynamic_ncols=True)
+
+
+def _check_workers(workers: Any) -> int:
+    if workers is None:
+        return max(1, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer or None (one per core), got "
+                         f"{workers!r}")
+    return workers
+
+
+def study_runs(spec: StudySpec) -> list[Run]:
+    """Every run of ``spec``, in order (drawn before any work starts)."""
+    return list(spec.space.runs(spec.controllers, spec.samples, spec.seed))
+
+
+def run_study(
+    spec: StudySpec,
+    out: str | Path | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client: Any = None,
+    resume: bool = True,
+    progress: bool = True,
+    figures: bool = True,
+) -> StudyResult:
+    """Run every run of a study on Dask workers and collect the table.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study.
+    out : str or Path, optional
+        Output directory: ``runs.parquet``, ``summary.json``, ``spec.json``,
+        the finished chunks (for resuming) and ``figures/``.  None: nothing
+        is written, and nothing can be resumed.
+    workers : int, optional
+        Worker processes of the local cluster started for the study
+        (default: one per core).  Ignored with ``scheduler`` or ``client``.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``"tcp://host:8786"``).
+    client : distributed.Client, optional
+        A client to use (it is not closed).
+    resume : bool
+        Read back the chunks a previous call with the same spec and ``out``
+        finished, and run only the rest.
+    progress : bool
+        A progress bar (tqdm) on standard error.
+    figures : bool
+        Write the standard figures (:func:`fjctl.studies.plots.study_figures`)
+        with ``out``.
+
+    Returns
+    -------
+    StudyResult
+
+    Raises
+    ------
+    TypeError
+        For a spec that is not a :class:`StudySpec`.
+    ValueError
+        For a non-positive ``workers``, or an ``out`` that is a file.
+    ConnectionError
+        When ``scheduler`` does not answer; raised before any run starts.
+    """
+    if not isinstance(spec, StudySpec):
+        raise TypeError(f"spec must be a fjctl.studies.StudySpec, got {type(spec).__name__}")
+    n_workers = _check_workers(workers)
+    out_dir = None if out is None else Path(out)
+    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"out must be a directory, but {str(out_dir)!r} is a file")
+    runs = study_runs(spec)
+    chunks = chunk_runs(runs, spec.chunk_size)
+    own_client = own_cluster = None
+    if client is None:
+        if scheduler is not None:
+            client = own_client = connect(scheduler)
+        else:
+            import logging
+
+            from distributed import Client, LocalCluster
+
+            own_cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       silence_logs=logging.ERROR)
+            client = own_client = Client(own_cluster)
+    start = time.perf_counter()
+    rows: dict[int, list[dict[str, Any]]] = {}
+    chunk_dir = None if out_dir is None else _chunk_dir(out_dir, spec)
+    if out_dir is not None:
+        import json
+
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "spec.json").write_text(json.dumps(spec.record(), indent=2, sort_keys=True))
+        if resume and chunk_dir is not None:
+            for c in range(len(chunks)):
+                done = _read_chunk(chunk_dir, c)
+                if done is not None and len(done) == len(chunks[c]):
+                    rows[c] = done
+    resumed = len(rows)
+    bar = _progress_bar(len(runs), progress, spec.name)
+    bar.update(sum(len(r) for r in rows.values()))
+    try:
+        from distributed import as_completed
+
+        first = _first_chunks(chunks)
+        futures = {client.submit(run_chunk, spec, c, chunks[c], pure=False,
+                                 priority=1 if c in first else 0): c
+                   for c in range(len(chunks)) if c not in rows}
+        for future in as_completed(futures):
+            c = futures[future]
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - a lost task is recorded, not raised
+                result = _lost_rows(spec, c, chunks[c], f"task lost: {type(exc).__name__}: {exc}")
+            rows[c] = result
+            if chunk_dir is not None:
+                _write_chunk(chunk_dir, c, result)
+            bar.update(len(result))
+            bad = sum(1 for rs in rows.values() for r in rs if r["status"] != "ok")
+            bar.set_postfix_str(f"{bad} not ok" if bad else "", refresh=False)
+        memory = client.run(_peak_rss_mb) if futures else {}
+    finally:
+        bar.close()
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+    wall = time.perf_counter() - start
+    table = _table([r for c in range(len(chunks)) for r in rows[c]])
+    from .results import summarise, write_results
+
+    summary = summarise(table)
+    summary["study"] = spec.record()
+    summary["execution"] = {
+        "workers": len(memory) if memory else (n_workers if own_cluster else None),
+        "scheduler": scheduler or ("local cluster" if own_cluster else "given client"),
+        "wall_time_s": wall, "chunks": len(chunks), "chunks_resumed": resumed,
+        "peak_rss_mb_per_worker": {str(k): float(v) for k, v in memory.items()},
+    }
+    if out_dir is not None:
+        write_results(table, summary, out_dir)
+        if figures:
+            from .plots import study_figures
+
+            study_figures(table, out_dir)
+    return StudyResult(spec, table, summary, out_dir)
+
+
+def _table(rows: list[dict[str, Any]]) -> Any:
+    """The rows as a DataFrame in the study's order, with stable dtypes."""
+    import pandas as pd
+
+    table = pd.DataFrame(rows).sort_values("run", kind="stable").reset_index(drop=True)
+    for col in ("run", "cell", "sample", "chunk", "evaluations", "noise_seed"):
+        if col in table:
+            table[col] = table[col].astype("int64")
+    for col in ("controller", "status", "reason", "solver", "worker"):
+        if col in table:
+            table[col] = table[col].astype(str)
+    return table
