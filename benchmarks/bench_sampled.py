@@ -17,9 +17,20 @@ wall from building the loop to the result, and CPU of the process), the
 warm 10 s run (median of ``--repeats``, wall and CPU), and for the sampled
 loops the wall time per sample of the warm run.
 
-Run:  python benchmarks/bench_sampled.py [--ts 1e-4] [--repeats 3]
+The stepping measurement compares, for the sampled ``smc_rbf`` loop, the
+two ways of stepping its fused evaluation over the samples: the compiled
+loop :func:`fjctl.simulate` uses (:func:`fjctl.integrators.step_samples`,
+in chunks) and the former loop in Python around one compiled evaluation
+per sample (``fjctl.closedloop.sampled._step_fused_in_python``).  A cold
+process (empty caches) times the compilation of the stepping loop; a warm
+one runs the 10 s simulation with each, alternately, ``--repeats`` times
+(medians of wall time, CPU time and wall time per sample) and checks that
+the two responses are equal to the bit.
 
-Writes benchmarks/results/sampled.json.
+Run:  python benchmarks/bench_sampled.py [--ts 1e-4] [--repeats 3] [--stepping-only]
+
+Writes benchmarks/results/sampled.json (not with ``--stepping-only``) and
+benchmarks/results/sampled_stepping.json.
 """
 
 from __future__ import annotations
@@ -78,6 +89,68 @@ _CODE = textwrap.dedent(
 )
 
 
+_STEPPING_CODE = textwrap.dedent(
+    """
+    import json, resource, time
+    import numpy as np
+    import fjctl
+    from fjctl.closedloop import sampled
+    from fjctl.integrators import stepping_loop
+    from fjctl.signals import disturbance_pulse
+
+    def cpu():
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return usage.ru_utime + usage.ru_stime
+
+    start = time.perf_counter()
+    stepping_loop()  # compiled, or loaded from the disk cache
+    loop_s = time.perf_counter() - start
+    robot = fjctl.models.paper_two_link()
+    loop = fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2),
+                             disturbance=disturbance_pulse(robot.n), dt=DT)
+    fjctl.simulate(loop, 0.1)
+    compiled_step = sampled.step_fused
+    runs = {"compiled": [], "python": []}
+    last = {}
+    for _ in range(REPEATS):
+        for name, stepper in (("compiled", compiled_step),
+                              ("python", sampled._step_fused_in_python)):
+            sampled.step_fused = stepper
+            c = cpu()
+            resp = fjctl.simulate(loop, 10.0)
+            runs[name].append((resp.wall_time, cpu() - c))
+            last[name] = resp
+    sampled.step_fused = compiled_step
+    identical = bool(REPEATS) and all(
+        np.array_equal(getattr(last["compiled"], a), getattr(last["python"], a))
+        for a in ("time", "states", "outputs"))
+    steps = int(last["compiled"].rhs_calls) if REPEATS else 0
+    print("RESULT " + json.dumps({"loop_s": loop_s, "runs": runs, "steps": steps,
+                                  "identical": identical, "fjctl": fjctl.__file__}))
+    """
+)
+
+
+def measure_stepping(dt: float, repeats: int) -> dict:
+    """Compiled stepping against the loop in Python, on the sampled SMC+RBF loop.
+
+    Returns the cold compilation (or, warm, the disk-cache load) of the
+    stepping loop and, per stepper, the medians of the warm 10 s runs.
+    """
+    code = _STEPPING_CODE.replace("DT", repr(dt))
+    with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
+        cold = _run(code.replace("REPEATS", "0"), Path(tmp))
+        warm = _run(code.replace("REPEATS", repr(repeats)), Path(tmp))
+    out: dict = {"cold_stepping_loop_compile_s": cold["loop_s"],
+                 "warm_stepping_loop_load_s": warm["loop_s"], "samples": warm["steps"],
+                 "bit_identical": warm["identical"]}
+    for name, runs in warm["runs"].items():
+        wall = statistics.median(w for w, _ in runs)
+        out[name] = {"wall_s": wall, "cpu_s": statistics.median(c for _, c in runs),
+                     "us_per_sample": 1e6 * wall / warm["steps"], "runs": runs}
+    return out
+
+
 def _run(code: str, cache: Path) -> dict:
     env = dict(os.environ, FJCTL_CACHE_DIR=str(cache), NUMBA_CACHE_DIR=str(cache / "numba"))
     env.pop("NUMBA_OPT", None)
@@ -112,8 +185,26 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ts", type=float, default=1e-4, help="sampling period (s)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--stepping-only", action="store_true",
+                        help="only the compiled-against-Python stepping measurement")
     args = parser.parse_args()
     results: dict = {"ts": args.ts, "repeats": args.repeats, "load_before": os.getloadavg()}
+    stepping = measure_stepping(args.ts, args.repeats)
+    stepping.update(ts=args.ts, repeats=args.repeats, load_before=results["load_before"],
+                    load_after=os.getloadavg())
+    for name in ("compiled", "python"):
+        r = stepping[name]
+        print(f"stepping, {name:8s}: 10 s smc_rbf_sampled {r['wall_s']:.2f} s wall "
+              f"({r['cpu_s']:.2f} s CPU), {r['us_per_sample']:.2f} us per sample", flush=True)
+    print(f"stepping loop: cold compilation {stepping['cold_stepping_loop_compile_s']:.2f} s, "
+          f"warm load {stepping['warm_stepping_loop_load_s']:.3f} s; responses bit-identical: "
+          f"{stepping['bit_identical']}", flush=True)
+    out = ROOT / "benchmarks" / "results" / "sampled_stepping.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(stepping, indent=1))
+    print(f"wrote {out}")
+    if args.stepping_only:
+        return
     for with_ekf in (False, True):
         for dt in (0.0, args.ts):
             name = f"{'smc_rbf_ekf' if with_ekf else 'smc_rbf'}_{'sampled' if dt else 'continuous'}"
