@@ -325,6 +325,44 @@ def test_the_wall_time_budget_stops_a_simulation(small):
         fjctl.simulate(fused, 2000.0, X0, solver=SolverSettings(max_wall_time=1e-9))
 
 
+class _Failure(RuntimeError):
+    pass
+
+
+def test_a_python_block_runs_and_raises_through_the_compiled_loop():
+    # a python-control block in the fused loop is called from compiled code in Python;
+    # its exception reaches the caller through the compiled stepping loop
+    failing = {"after": np.inf}
+
+    def update(t, x, u, params):
+        if t > failing["after"]:
+            raise _Failure(f"law failed at t = {t:.4g} s")
+        return 0.5 * x - 0.05 * u[0]
+
+    def output(t, x, u, params):
+        return -2.0 * u[0] - 0.5 * u[1] + x[0] + 0.5 * t * np.sin(3.0 * t)
+
+    plant = _small_loop().syslist[0]
+    law = ct.nlsys(update, output, states=["m"], inputs=["y[0]", "y[1]"], outputs=["u[0]"],
+                   dt=TS, name="c")
+    loop = ct.interconnect([plant, law], connections=[
+        ["p.u[0]", "c.u[0]"], ["c.y[0]", "p.y[0]"], ["c.y[1]", "p.y[1]"]],
+        inplist=[], outlist=["p.y[0]", "c.u[0]"], name="mixed")
+    fused = fuse(loop)
+    assert fused.fusion_report()["python"] == ["c"]
+    (compiled, _), (python, _) = _both(loop, fused, 15.0, X0)
+    assert np.array_equal(compiled.states, python.states)
+    assert np.array_equal(compiled.outputs, python.outputs)
+    failing["after"] = 12.345
+    times, _ = sample_times(15.0, TS, None)
+    messages = []
+    for stepper in (step_fused, _step_fused_in_python):
+        with pytest.raises(_Failure) as info:
+            stepper(loop, fused, times, 1, X0, {}, IntegrationLimits())
+        messages.append(str(info.value))
+    assert messages[0] == messages[1] == "law failed at t = 12.35 s"
+
+
 def test_the_loop_is_compiled_once_for_every_diagram(small, unstable):
     loop = stepping_loop()
     assert loop is stepping_loop()
