@@ -6,8 +6,9 @@ state and time now, ``x[k+1] = F(t_k, x[k])``, and its outputs are
 ``y[k] = G(t_k, x[k])`` (python-control's convention for a discrete
 :class:`control.NonlinearIOSystem`; the sampled plant integrates the
 continuous robot inside ``F``).  :func:`fjctl.simulate` steps that map:
-the fused, compiled evaluation of the whole diagram once per sample, or,
-for an interpreted run, the interconnected diagram block by block, with
+the fused, compiled evaluation of the whole diagram once per sample, in a
+compiled loop over the samples (:func:`fjctl.integrators.step_samples`),
+or, for an interpreted run, the interconnected diagram block by block, with
 the calls python-control's :func:`control.input_output_response` makes for
 a discrete system: the reference the fused steps must reproduce.
 """
