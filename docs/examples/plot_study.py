@@ -114,9 +114,10 @@ assert (smc.max_deviation > 5.0 * rbf.max_deviation).all()
 # rate of ``u`` in the chattering window is higher than SMC's on every
 # plant.  Neither controller dominates
 # the other: on the Pareto front of tracking against chattering, SMC's
-# runs hold the low-chattering end and SMC+RBF's the low-error end, and
-# each controller's front (the line) joins its runs that no other of its
-# runs beats on both.
+# runs hold the low-chattering end and SMC+RBF's the low-error end.  Each
+# controller's front (the line) joins its runs that none of its other runs
+# beats on both criteria.  SMC+RBF's front is a single run: on the plant
+# with the lightest payload it tracks best and chatters least.
 fig, ax = plt.subplots(figsize=(6, 4.5), constrained_layout=True)
 plots.pareto_front(table, ax=ax)
 
@@ -126,6 +127,8 @@ assert (rbf.tv_u > smc.tv_u).all()
 assert smc.tv_u.max() < rbf.tv_u.min() and rbf.rms_e.max() < smc.rms_e.min()
 front = plots.pareto_indices(table.rms_e.to_numpy(), table.tv_u.to_numpy())
 assert set(table.controller.iloc[front]) == {"smc", "smc_rbf"}  # both on the joint front
+rbf_front = plots.pareto_indices(rbf.rms_e.to_numpy(), rbf.tv_u.to_numpy())
+assert rbf_front.tolist() == [int(np.argmin(rbf.payload.to_numpy()))]
 
 # %%
 # The summary
