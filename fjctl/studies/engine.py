@@ -84,7 +84,19 @@ class StudyResult:
 
 
 def chunk_runs(runs: Sequence[Run], size: int) -> list[list[Run]]:
-    """``runs`` in consecutive chunks of ``size`` (the last may be shorter)."""
+    """``runs`` in consecutive chunks of ``size`` (the last may be shorter).
+
+    Parameters
+    ----------
+    runs : sequence of Run
+        The study's runs, in order.
+    size : int
+        Runs per chunk.
+
+    Returns
+    -------
+    list of list of Run
+    """
     return [list(runs[i:i + size]) for i in range(0, len(runs), size)]
 
 
@@ -177,6 +189,17 @@ def _first_chunks(chunks: Sequence[Sequence[Run]]) -> set[int]:
 def connect(scheduler: str, timeout: float = 10.0) -> Any:
     """A :class:`distributed.Client` of the scheduler at ``scheduler``, or a clear error.
 
+    Parameters
+    ----------
+    scheduler : str
+        Address of the scheduler, ``"tcp://host:8786"``.
+    timeout : float
+        Seconds to wait for it.
+
+    Returns
+    -------
+    distributed.Client
+
     Raises
     ------
     TypeError
@@ -247,7 +270,18 @@ def _check_workers(workers: Any) -> int:
 
 
 def study_runs(spec: StudySpec) -> list[Run]:
-    """Every run of ``spec``, in order (drawn before any work starts)."""
+    """Every run of ``spec``, in order (drawn before any work starts).
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study.
+
+    Returns
+    -------
+    list of Run
+        :meth:`fjctl.studies.space.Space.runs` of its controllers, samples and seed.
+    """
     return list(spec.space.runs(spec.controllers, spec.samples, spec.seed))
 
 

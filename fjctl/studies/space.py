@@ -127,14 +127,34 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
 
 
 def unknown_name_error(name: str, valid: Sequence[str], what: str) -> ValueError:
-    """A ValueError for an unknown ``name``, listing the ``valid`` ones and the closest matches."""
+    """A ValueError for an unknown ``name``, listing the ``valid`` ones and the closest matches.
+
+    Parameters
+    ----------
+    name : str
+        The name given.
+    valid : sequence of str
+        The names accepted.
+    what : str
+        What the name names (``"study parameter"``, ``"metric"``).
+
+    Returns
+    -------
+    ValueError
+    """
     close = difflib.get_close_matches(name, list(valid), n=3)
     hint = f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
     return ValueError(f"unknown {what} {name!r}{hint} (valid: {', '.join(valid)})")
 
 
 class Distribution:
-    """A distribution a parameter is drawn from (one draw per sample)."""
+    """A distribution a parameter is drawn from (one draw per sample).
+
+    Attributes
+    ----------
+    low, high : float
+        Bounds of the values it gives (the distributions that have them).
+    """
 
     def draw(self, rng: np.random.Generator) -> float:
         """One value, from ``rng``."""
@@ -161,7 +181,13 @@ def _bounds(low: Any, high: Any, name: str) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class Uniform(Distribution):
-    """Uniform on ``[low, high)``."""
+    """Uniform on ``[low, high)``.
+
+    Parameters
+    ----------
+    low, high : float
+        Finite bounds, ``low < high``.
+    """
 
     low: float
     high: float
@@ -183,7 +209,13 @@ class Uniform(Distribution):
 
 @dataclass(frozen=True)
 class LogUniform(Distribution):
-    """``exp`` of a uniform draw on ``[log low, log high)``, ``0 < low < high``."""
+    """``exp`` of a uniform draw on ``[log low, log high)``.
+
+    Parameters
+    ----------
+    low, high : float
+        Finite bounds, ``0 < low < high``.
+    """
 
     low: float
     high: float
@@ -212,6 +244,14 @@ class Normal(Distribution):
     Redrawing keeps the draws a function of the sample's generator only; a
     window that holds less than 1e-3 of the probability is refused, since
     the redraws would then take long.
+
+    Parameters
+    ----------
+    mean, std : float
+        Mean and standard deviation (positive) before the truncation.
+    low, high : float
+        The window, ``low < high``; a parameter with a lower limit (a
+        positive factor) needs a finite ``low`` at or above it.
     """
 
     mean: float
@@ -260,7 +300,15 @@ class Normal(Distribution):
 
 @dataclass(frozen=True)
 class Choice(Distribution):
-    """One of ``values``, with equal probabilities or the given ``weights``."""
+    """One of ``values``, with equal probabilities or the given ``weights``.
+
+    Parameters
+    ----------
+    values : tuple of float
+        The values, at least one.
+    weights : tuple of float, optional
+        Non-negative weights, one per value, with a positive sum.
+    """
 
     values: tuple[float, ...]
     weights: tuple[float, ...] | None = None
@@ -295,7 +343,13 @@ class Choice(Distribution):
 
 @dataclass(frozen=True)
 class Grid:
-    """Explicit values of a parameter, one cell of the study each."""
+    """Explicit values of a parameter, one cell of the study each.
+
+    Parameters
+    ----------
+    values : tuple of float
+        The values, at least one.
+    """
 
     values: tuple[float, ...]
 

@@ -315,7 +315,17 @@ class StudySpec:
 
 
 def shipped_spec(name: str) -> Path:
-    """Path of a study spec shipped with fjctl (:data:`SPECS`)."""
+    """Path of a study spec shipped with fjctl (:data:`SPECS`).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SPECS`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     if name not in SPECS:
         raise unknown_name_error(name, list(SPECS), "shipped study spec")
     return Path(__file__).with_name("specs") / SPECS[name]
