@@ -256,7 +256,7 @@ def test_outputs_are_written_and_a_study_resumes_its_finished_chunks(toy_tables)
 def _inprocess_client():
     from distributed import Client
 
-    return Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None)
+    return Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0")
 
 
 def test_an_unreachable_scheduler_is_an_error_before_any_work(tmp_path):

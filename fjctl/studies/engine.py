@@ -353,7 +353,7 @@ def run_study(
             from distributed import Client, LocalCluster
 
             own_cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
+                                       processes=True, dashboard_address=":0",
                                        silence_logs=logging.ERROR)
             client = own_client = Client(own_cluster)
     start = time.perf_counter()

@@ -282,8 +282,8 @@ def metric_heatmap(
     metric : str
         Metric column.
     x, y : str
-        Numeric parameter columns of the two axes (default the sliding layer ``eps_s`` of
-        (28) and the sampling period ``Ts``).
+        Numeric parameter columns of the two axes (default the switching gain ``eps_s`` of
+        the slow law (22) and the sampling period ``Ts``).
     controller : str, optional
         One controller's panel; default one panel per controller in the table.
     agg : {"median", "mean", "min", "max"}
