@@ -60,6 +60,7 @@ from .blocks import (
     compiled,
     compiled_pair,
     indexed,
+    interpreted_pair,
     kernels_from_evaluate,
 )
 from .contract import (
@@ -301,7 +302,8 @@ def smc_do_controller(
     if jit:
         update, output = compiled_kernels()
     else:
-        update, output = _smc_do_kernels(robot.kernels(jit=False), kind, contract)[:2]
+        update, output = interpreted_pair(
+            key, lambda: _smc_do_kernels(robot.kernels(jit=False), kind, contract)[:2])
     outputs = ("u", "u_s", "u_f", "s_s", "s_f", "eta", "d_hat", "e")
     block = KernelBlock(
         name=name,
@@ -466,7 +468,8 @@ def spc_ffc_controller(
     if jit:
         update, output = compiled_kernels()
     else:
-        update, output = _spc_ffc_kernels(robot.kernels(jit=False), contract)
+        update, output = interpreted_pair(
+            key, lambda: _spc_ffc_kernels(robot.kernels(jit=False), contract))
     block = KernelBlock(
         name=name,
         states=[],

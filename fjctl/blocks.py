@@ -76,10 +76,12 @@ __all__ = [
     "kernel_block_of",
     "kernel_digest",
     "kernels_from_evaluate",
+    "interpreted_pair",
     "no_update",
 ]
 
 _COMPILED: dict[tuple[Any, ...], Any] = {}
+_INTERPRETED: dict[tuple[Any, ...], tuple[Any, ...]] = {}
 
 
 class KernelArgumentError(ValueError):
@@ -310,6 +312,39 @@ def compiled(
         fn = _compile_kernel(factory())
         _COMPILED[key] = fn
     return fn
+
+
+def interpreted_pair(
+    key: tuple[Any, ...],
+    factory: Callable[[], tuple[Callable[..., Any], ...]],
+) -> tuple[Callable[..., Any], ...]:
+    """The interpreted (Python) kernels of a block type, built once per ``key`` in this process.
+
+    A kernel factory makes closures and registers their helpers with numba
+    (:func:`fjctl.contract.jitable`), which keeps every registration for
+    the life of the process: building the kernels again for each block of
+    the same type would grow the memory of a process that builds many
+    blocks (a study builds several per run).
+
+    Parameters
+    ----------
+    key : tuple
+        Hashable description of the block's structure (the key of
+        :func:`compiled_pair`).
+    factory : callable
+        ``factory()`` returns the kernels (closures over
+        ``robot.kernels(jit=False)``, say); called only on a miss of the memo.
+
+    Returns
+    -------
+    tuple of callable
+        The kernels (the same objects for the same ``key``).
+    """
+    kernels = _INTERPRETED.get(key)
+    if kernels is None:
+        kernels = tuple(factory())
+        _INTERPRETED[key] = kernels
+    return kernels
 
 
 def compiled_pair(

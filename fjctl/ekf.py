@@ -42,7 +42,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ._validate import as_float, as_float_array, as_int, as_name, as_timebase, check_bool
-from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
+from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, interpreted_pair
 from .contract import (
     MODEL,
     MODEL_POSITIONS,
@@ -740,7 +740,8 @@ def ekf(
     if jit:
         update, output = compiled_pair(key, factory)
     else:
-        update, output = ekf_kernels(robot.kernels(jit=False), state, jac_form, loops=False)
+        update, output = interpreted_pair(
+            key, lambda: ekf_kernels(robot.kernels(jit=False), state, jac_form, loops=False))
 
     labels = ekf_signal_labels(n, state)
     dims = {**model_dims(robot), "m": m, "ny": 2 * n}

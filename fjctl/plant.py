@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_float_array, as_int, as_name, as_timebase, check_bool
-from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed
+from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, interpreted_pair
 from .contract import (
     MODEL,
     MODEL_POSITIONS,
@@ -175,7 +175,7 @@ def plant(
     if jit:
         update, output = compiled_pair(key, lambda: plant_kernels(robot.kernels(jit=True)))
     else:
-        update, output = plant_kernels(robot.kernels(jit=False))
+        update, output = interpreted_pair(key, lambda: plant_kernels(robot.kernels(jit=False)))
     x_init = np.zeros(4 * n) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (4 * n,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({4 * n},), got {x_init.shape}")

@@ -90,6 +90,7 @@ from .blocks import (
     compiled,
     compiled_pair,
     indexed,
+    interpreted_pair,
     kernel_block_of,
     kernels_from_evaluate,
 )
@@ -397,7 +398,8 @@ def _build(
     def compiled_evaluate() -> Any:
         return compiled(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
 
-    update, output = compiled_kernels() if jit else factory(robot.kernels(jit=False))[:2]
+    update, output = compiled_kernels() if jit else interpreted_pair(
+        key, lambda: factory(robot.kernels(jit=False))[:2])
     block = KernelBlock(
         name=name,
         states=states,

@@ -111,7 +111,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_positive_vector, as_timebase, check_bool
-from ..blocks import KernelBlock, KernelSystem, compiled, compiled_pair, kernels_from_evaluate
+from ..blocks import (
+    KernelBlock,
+    KernelSystem,
+    compiled,
+    compiled_pair,
+    interpreted_pair,
+    kernels_from_evaluate,
+)
 from ..contract import RECIPE_KEY, Contract, Param, States, combine, jitable
 
 __all__ = [
@@ -550,7 +557,8 @@ def discrete_controller(
     def compiled_evaluate() -> Any:
         return compiled(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
 
-    update, output = compiled_kernels() if jit else factory(robot.kernels(jit=False))[:2]
+    update, output = compiled_kernels() if jit else interpreted_pair(
+        key, lambda: factory(robot.kernels(jit=False))[:2])
     states = full.state_labels(dims)
     n_held = len(cont.outputs) * delay
     validators = dict(cont.validators)

@@ -110,7 +110,7 @@ from typing import Any
 import numpy as np
 
 from .._validate import as_float, as_float_array, as_int, as_name, check_bool
-from ..blocks import KernelBlock, KernelSystem, compiled_pair
+from ..blocks import KernelBlock, KernelSystem, compiled_pair, interpreted_pair
 from ..contract import (
     MODEL,
     MODEL_POSITIONS,
@@ -632,8 +632,8 @@ def discrete_ekf(
     if jit:
         update, output = compiled_pair(key, factory)
     else:
-        update, output = discrete_ekf_kernels(robot.kernels(jit=False), state, jac_form,
-                                              loops=False)
+        update, output = interpreted_pair(key, lambda: discrete_ekf_kernels(
+            robot.kernels(jit=False), state, jac_form, loops=False))
     labels = ekf_signal_labels(n, state)
     dims = {**model_dims(robot), "m": m, "ny": 2 * n}
     validators = DISCRETE_EKF_CONTRACT.validators(name)

@@ -72,7 +72,14 @@ from typing import Any
 import numpy as np
 
 from .._validate import as_float, as_float_array, as_int, as_name, check_bool
-from ..blocks import KernelBlock, KernelSystem, compiled_pair, indexed, kernel_block_of
+from ..blocks import (
+    KernelBlock,
+    KernelSystem,
+    compiled_pair,
+    indexed,
+    interpreted_pair,
+    kernel_block_of,
+)
 from ..contract import (
     MODEL,
     Contract,
@@ -394,8 +401,9 @@ def sampled_plant(
     if jit:
         update, output = build_compiled()
     else:
-        update, output = _sampled_kernels(robot.kernels(jit=False), n, m, dist_raw,
-                                          len(dist_params), breaks, max_steps, False)
+        update, output = interpreted_pair(key, lambda: _sampled_kernels(
+            robot.kernels(jit=False), n, m, dist_raw, len(dist_params), breaks, max_steps,
+            False))
     x_init = np.zeros(nx) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (nx,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({nx},), got {x_init.shape}")
@@ -428,8 +436,9 @@ def sampled_plant(
     )
     sys = KernelSystem(block)
     # The interpreted solver of the same period, for diagnose_period.
-    block.info["period_solver"] = _plant_solver(robot.kernels(jit=False), n, dist_raw,
-                                                len(dist_params), breaks, max_steps, False)
+    block.info["period_solver"] = interpreted_pair(key + ("period_solver",), lambda: (
+        _plant_solver(robot.kernels(jit=False), n, dist_raw, len(dist_params), breaks,
+                      max_steps, False),))[0]
     return sys
 
 
