@@ -386,6 +386,7 @@ def run_study(
             except Exception as exc:  # noqa: BLE001 - a lost task is recorded, not raised
                 result = _lost_rows(spec, c, chunks[c], f"task lost: {type(exc).__name__}: {exc}")
             rows[c] = result
+            future.release()  # the worker may drop its copy of the rows
             if chunk_dir is not None:
                 _write_chunk(chunk_dir, c, result)
             bar.update(len(result))
