@@ -122,6 +122,22 @@ def test_pulse_edge_inside_the_period(robot, rhs_c, edge):
         > 1e-5
 
 
+@pytest.mark.parametrize("Ts, k", [(1.5e-4, 10000), (3e-4, 5000)])
+def test_an_edge_on_a_sample_that_rounds_short_of_it(robot, rhs_c, Ts, k):
+    """``k Ts`` rounds to just below an onset placed on that sample (1.5 s at
+    Ts = 0.15 ms is 1.4999999999999998): the edge lies a sliver inside the
+    period starting there.  The period is the one with the pulse on from its
+    start, not a failed step across the sliver."""
+    t_k, t_on = k * Ts, 1.5
+    assert 0 < t_on - t_k < 1e-15  # the case: the sample falls short of the edge
+    dist = fjctl.signals.disturbance_pulse(2, link=15.0, motor=5.0, t_on=t_on, t_off=5.0)
+    plant = fjctl.plant(robot, dt=Ts, disturbance=dist)
+    x1 = plant.block.update(t_k, X0, U0, plant.block.pack({}))
+    assert np.all(np.isfinite(x1)), diagnose_period(plant, t_k, X0, U0)
+    ref = reference(rhs_c, t_k, X0, U0, Ts, (t_k, 5.0), 15.0, 5.0)
+    assert_allclose(x1, ref, rtol=0, atol=1e-9)
+
+
 def _step_output(t, x, u, theta):
     # d_link = a for t >= t_step, d_motor = 0 (a user's signal kernel)
     a, t_step = theta[0], theta[1][0]

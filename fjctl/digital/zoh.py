@@ -332,6 +332,15 @@ def period_solver(
         for i in range(n):
             y[i] = x[i]
         tc = t
+        cut = 0
+        # An edge a sliver after the period's start is an edge at its start:
+        # t = k Ts rounds to just short of an edge placed on a sample (an
+        # onset of 1.5 s at Ts = 0.15 ms), and a step across the sliver would
+        # underflow.  The state does not move across it; the period starts
+        # past the edge, from the forcing's right limit.
+        while cut < count and cuts[cut] - t <= _min_step(t, Ts):
+            tc = cuts[cut]
+            cut += 1
         f = fun(tc, y, u, ue, theta)
         if not _all_finite(f):
             return X, NONFINITE, 0
@@ -341,8 +350,8 @@ def period_solver(
         d0 = _rms_scaled(y, scale)
         d1 = _rms_scaled(f, scale)
         span = Ts / m
-        if count > 0:
-            span = min(span, cuts[0] - t)
+        if cut < count:
+            span = min(span, cuts[cut] - tc)
         if d0 < 1e-5 or d1 < 1e-5:
             h0 = 1e-6
         else:
@@ -360,7 +369,6 @@ def period_solver(
             h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
         h_abs = min(100.0 * h0, h1, span)
         steps = 0
-        cut = 0
         for j in range(m):
             t_sample = t_end if j == m - 1 else t + Ts * (j + 1) / m
             while tc < t_sample:
