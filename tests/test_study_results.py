@@ -21,7 +21,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import PathPatch, Rectangle  # noqa: E402
 
-from fjctl.studies import CONTROLLER_LABELS  # noqa: E402
+from fjctl.studies import CONTROLLER_LABELS, plots  # noqa: E402
 from fjctl.studies.plots import (  # noqa: E402
     controller_label,
     metric_distributions,
@@ -408,6 +408,27 @@ def test_study_figures_written(table, tmp_path):
     assert names == ["distribution_rms_e_0.png", "pareto_front.png"]
     with pytest.raises(ValueError, match="'nope'"):
         study_figures(table, tmp_path, metrics=["nope"])
+
+
+def test_study_figures_facet_other_grid_parameters(table, tmp_path, monkeypatch):
+    # a second grid parameter (a width of 1 or 0.001, alternating by run): one set of
+    # heatmaps per width, each the median over that width's runs only
+    wide = table.assign(sat_width=np.where(table["run"] % 2 == 0, 1.0, 1e-3))
+    seen = []
+    real = plots.metric_heatmap
+
+    def spy(part, metric, **kwargs):
+        seen.append((sorted(part["sat_width"].unique()), metric))
+        return real(part, metric, **kwargs)
+
+    monkeypatch.setattr(plots, "metric_heatmap", spy)
+    names = [p.name for p in study_figures(wide, tmp_path, metrics=["rms_e"],
+                                            facets=["sat_width", "eps_s"])]
+    assert names == ["distribution_rms_e.png", "heatmap_rms_e_sat_width=0.001.png",
+                     "heatmap_rms_e_sat_width=1.png", "pareto_front.png"]
+    assert seen == [([1e-3], "rms_e"), ([1.0], "rms_e")]
+    with pytest.raises(ValueError, match="facet 'nope'"):
+        study_figures(wide, tmp_path, metrics=["rms_e"], facets=["nope"])
 
 
 def test_controller_labels():

@@ -416,7 +416,9 @@ def run_study(
         if figures:
             from .plots import study_figures
 
-            study_figures(table, out_dir)
+            # grid parameters besides the heatmaps' axes get a set of heatmaps each
+            facets = [name for name, grid in spec.space.grids.items() if len(grid.values) > 1]
+            study_figures(table, out_dir, facets=facets)
     return StudyResult(spec, table, summary, out_dir)
 
 

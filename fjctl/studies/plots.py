@@ -12,7 +12,7 @@ The table is the one described in :mod:`fjctl.studies.results`.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -559,6 +559,7 @@ def study_figures(
     metrics: Iterable[str] | None = None,
     kind: Literal["box", "violin"] = "box",
     dpi: int = 120,
+    facets: Sequence[str] = (),
 ) -> list[Path]:
     """Write a study's standard figures as PNG files into ``out/figures/``.
 
@@ -582,6 +583,11 @@ def study_figures(
         Kind of the distribution plots.
     dpi : int
         Resolution of the PNG files.
+    facets : sequence of str
+        Other grid parameters of the study (a boundary-layer width, say): one
+        set of heatmaps per combination of their values,
+        ``heatmap_<metric>_<name>=<value>.png``, since a median over cells of
+        different widths would mix regimes.
 
     Returns
     -------
@@ -632,11 +638,24 @@ def study_figures(
         save(metric_distributions(table, m, kind=kind, log=_wants_log(table, m)),
              f"distribution_{_file_stem(m)}")
     grid = all(c in table.columns and table[c].nunique(dropna=True) > 1 for c in ("eps_s", "Ts"))
+    facet_names = [f for f in facets if f not in ("eps_s", "Ts")]
+    for f in facet_names:
+        if f not in table.columns:
+            raise ValueError(f"facet {f!r} is not a column of the table")
     if grid:
-        for m in names:
-            if m not in MARGIN_METRICS:
-                save(metric_heatmap(table, m, log=_wants_log(table, m)),
-                     f"heatmap_{_file_stem(m)}")
+        groups = (table.groupby(facet_names, sort=True, dropna=False) if facet_names
+                  else [((), table)])
+        for key, part in groups:
+            values = key if isinstance(key, tuple) else (key,)
+            label = ", ".join(f"{f} = {v:g}" for f, v in zip(facet_names, values, strict=True))
+            suffix = "".join(f"_{f}={v:g}" for f, v in zip(facet_names, values, strict=True))
+            for m in names:
+                if m in MARGIN_METRICS:
+                    continue
+                fig = metric_heatmap(part, m, log=_wants_log(part, m))
+                if label:
+                    fig.suptitle(label)
+                save(fig, f"heatmap_{_file_stem(m)}{suffix}")
     if "rms_e" in table.columns and "tv_u" in table.columns:
         log = _wants_log(table, "rms_e") and _wants_log(table, "tv_u")
         save(pareto_front(table, log=log), "pareto_front")
