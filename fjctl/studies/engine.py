@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .scenario import metric_columns, run_one
+from .scenario import failure_fields, parameter_value, run_one
 from .space import PARAMETERS, Run
 from .spec import StudySpec
 
@@ -109,17 +109,12 @@ def _worker_name() -> str:
         return f"pid {os.getpid()}"
 
 
-def _inputs(run: Run, spec: StudySpec) -> dict[str, Any]:
-    """Every parameter's value in the run: varied, from the settings, or the default."""
-    out: dict[str, Any] = {}
-    for name, parameter in PARAMETERS.items():
-        if name in run.values:
-            out[name] = run.values[name]
-        elif name in ("Ts", "t_on"):
-            out[name] = float(getattr(spec.settings, name))
-        else:
-            out[name] = int(parameter.default) if parameter.integer else parameter.default
-    return out
+def _row_head(spec: StudySpec, chunk: int, run: Run) -> dict[str, Any]:
+    """A row's identification, and every parameter's value in the run."""
+    row: dict[str, Any] = {"run": run.index, "controller": run.controller, "cell": run.cell,
+                           "sample": run.sample, "chunk": chunk}
+    row.update({name: parameter_value(run.values, name, spec.settings) for name in PARAMETERS})
+    return row
 
 
 def run_chunk(spec: StudySpec, chunk: int, runs: Sequence[Run]) -> list[dict[str, Any]]:
@@ -143,15 +138,12 @@ def run_chunk(spec: StudySpec, chunk: int, runs: Sequence[Run]) -> list[dict[str
     worker = _worker_name()
     rows = []
     for run in runs:
-        row: dict[str, Any] = {"run": run.index, "controller": run.controller, "cell": run.cell,
-                               "sample": run.sample, "chunk": chunk}
-        row.update(_inputs(run, spec))
+        row = _row_head(spec, chunk, run)
         try:
             row.update(scenario(run.controller, run.values, spec.settings, spec.metrics))
         except Exception as exc:  # noqa: BLE001 - a custom scenario's failure is a result
-            row.update(dict.fromkeys(metric_columns(spec.metrics), math.nan))
-            row.update(status="failed", reason=f"{type(exc).__name__}: {exc}", evaluations=0,
-                       solver="", wall_time_s=math.nan)
+            row.update(failure_fields(spec.metrics, "failed", f"{type(exc).__name__}: {exc}"),
+                       wall_time_s=math.nan)
         row["worker"] = worker
         rows.append(row)
     return rows
@@ -161,12 +153,9 @@ def _lost_rows(spec: StudySpec, chunk: int, runs: Sequence[Run], reason: str) ->
     """Rows of a chunk whose task did not come back (a worker died, say)."""
     rows = []
     for run in runs:
-        row: dict[str, Any] = {"run": run.index, "controller": run.controller, "cell": run.cell,
-                               "sample": run.sample, "chunk": chunk}
-        row.update(_inputs(run, spec))
-        row.update(dict.fromkeys(metric_columns(spec.metrics), math.nan))
-        row.update(status="failed", reason=reason, evaluations=0, solver="",
-                   wall_time_s=math.nan, worker="")
+        row = _row_head(spec, chunk, run)
+        row.update(failure_fields(spec.metrics, "failed", reason), wall_time_s=math.nan,
+                   worker="")
         rows.append(row)
     return rows
 

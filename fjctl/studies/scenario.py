@@ -57,6 +57,8 @@ __all__ = [
     "METRICS",
     "ScenarioSettings",
     "build_loop",
+    "failure_fields",
+    "parameter_value",
     "run_one",
 ]
 
@@ -158,23 +160,62 @@ def _default_band() -> float:
     return float(Table2Criteria().band)
 
 
-def _value(values: Mapping[str, float], name: str, settings: ScenarioSettings) -> float:
-    """The run's value of a parameter: varied, or the setting, or the parameter's default."""
+def parameter_value(values: Mapping[str, float], name: str,
+                    settings: ScenarioSettings) -> float:
+    """The run's value of a parameter: varied, or the setting, or the parameter's default.
+
+    Parameters
+    ----------
+    values : mapping
+        The parameters the run varies.
+    name : str
+        A key of :data:`fjctl.studies.PARAMETERS`.
+    settings : ScenarioSettings
+        Gives ``Ts`` and ``t_on`` when the run does not vary them.
+
+    Returns
+    -------
+    float
+        (An int for the integer parameter ``noise_seed``.)
+    """
+    parameter = PARAMETERS[name]
     if name in values:
-        return float(values[name])
-    if name in ("Ts", "t_on"):
-        return float(getattr(settings, name))
-    return float(PARAMETERS[name].default)
+        value = values[name]
+    elif name in ("Ts", "t_on"):
+        value = getattr(settings, name)
+    else:
+        value = parameter.default
+    return int(value) if parameter.integer else float(value)
+
+
+def failure_fields(metrics: Sequence[str], status: str, reason: str) -> dict[str, Any]:
+    """The metric and outcome columns of a run that did not finish (metrics NaN).
+
+    Parameters
+    ----------
+    metrics : sequence of str
+        The study's metrics.
+    status : {"diverged", "failed"}
+        Its status.
+    reason : str
+        Why.
+
+    Returns
+    -------
+    dict
+    """
+    row: dict[str, Any] = dict.fromkeys(metric_columns(metrics), math.nan)
+    row.update(status=status, reason=reason, evaluations=0, solver="")
+    return row
 
 
 def _plant_robot(values: Mapping[str, float], settings: ScenarioSettings) -> Any:
     from ..models import paper_two_link_payload
 
-    arm = paper_two_link_payload(_value(values, "payload", settings),
-                                 K=1.0e4 * _value(values, "scale_K", settings),
-                                 J=0.1 * _value(values, "scale_J", settings))
-    return arm.perturbed(_value(values, "scale_M", settings), _value(values, "scale_C", settings),
-                         _value(values, "scale_G", settings))
+    arm = paper_two_link_payload(parameter_value(values, "payload", settings),
+                                 K=1.0e4 * parameter_value(values, "scale_K", settings),
+                                 J=0.1 * parameter_value(values, "scale_J", settings))
+    return arm.perturbed(*(parameter_value(values, f"scale_{m}", settings) for m in "MCG"))
 
 
 def build_loop(controller: str, values: Mapping[str, float],
@@ -211,16 +252,16 @@ def build_loop(controller: str, values: Mapping[str, float],
         raise unknown_name_error(controller, list(CONTROLLERS), "controller")
     robot = fjctl.models.paper_two_link()
     n = robot.n
-    Ts = _value(values, "Ts", settings)
-    t_on = _value(values, "t_on", settings)
-    t_off = t_on + _value(values, "disturbance_duration", settings)
-    eps_s = _value(values, "eps_s", settings)
+    Ts = parameter_value(values, "Ts", settings)
+    t_on = parameter_value(values, "t_on", settings)
+    t_off = t_on + parameter_value(values, "disturbance_duration", settings)
+    eps_s = parameter_value(values, "eps_s", settings)
     kind = {"smc": "smc", "smc_rbf": "smc", "smc_rbf_ekf": "smc"}.get(controller, controller)
     spec = ControllerSpec(kind, rbf=controller in ("smc_rbf", "smc_rbf_ekf"), eps_s=eps_s)
-    block = (spec.build(robot, dt=Ts, saturation_factor=1.0 / _value(values, "sat_width",
+    block = (spec.build(robot, dt=Ts, saturation_factor=1.0 / parameter_value(values, "sat_width",
                                                                        settings))
              if Ts else spec.build(robot))
-    scale = _value(values, "disturbance_scale", settings)
+    scale = parameter_value(values, "disturbance_scale", settings)
     disturbance = disturbance_pulse(n, link=15.0 * scale, motor=5.0 * scale, t_on=t_on,
                                     t_off=t_off, dt=Ts)
     estimator = noise = None
