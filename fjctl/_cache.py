@@ -4,18 +4,19 @@ Three kinds of files live under :func:`cache_dir`:
 
 * arm modules derived at run time (:func:`fjctl.derive.load_or_derive`),
   named by the hash of the model's specification;
-* ``kernels/``: one small module per compiled block kernel
-  (:mod:`fjctl.blocks`), named by a digest of exactly the source files and
-  constants the kernel's code depends on (:func:`kernel_dependencies`);
+* ``kernels/``: the machine code of each compiled block kernel
+  (:mod:`fjctl.blocks`), one folder per digest of exactly the source files
+  and constants the kernel's code depends on (:func:`kernel_dependencies`),
+  written by numba's cache under that digest (:func:`cache_by_digest`);
 * ``fused/``: one module per fused diagram's wiring (:mod:`fjctl.fused`),
   named by a digest of its generated source and of its blocks' kernels.
 
-numba caches machine code only for functions defined in files, and its own
-index checks only the time stamp of the file that defines a function, not
-of the files the function calls into.  The digests in the file names are
-what make the cache exact: a file's name changes whenever anything its
-compiled code depends on changes, and a file, once written, never changes
-(rewriting it would change its time stamp and invalidate numba's index).
+numba's own index checks only the time stamp of the file that defines a
+function, not of the files the function calls into.  The digests are what
+make the cache exact: a kernel's digest, or a wiring module's name, changes
+whenever anything its compiled code depends on changes, and a file, once
+written, never changes (rewriting it would change its time stamp and
+invalidate numba's index).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "cache_by_digest",
     "cache_dir",
     "digest",
     "import_file",
@@ -275,3 +277,81 @@ def _description(obj: Any) -> str:
     except Exception:  # noqa: BLE001 - a broken __repr__ must not break compilation
         return kind
     return kind if " at 0x" in text else f"{kind}: {text}"
+
+
+def cache_by_digest(dispatcher: Any, folder: str, key: str) -> bool:
+    """Let numba cache the machine code of ``dispatcher`` under ``folder``, keyed by ``key``.
+
+    numba caches a function under its source file and qualified name, and
+    keys a closure's entries by a pickle of its captured values.  A block
+    kernel is a closure of a kernel factory, and ``key`` (its content
+    digest) already covers its code, the values it captures and every
+    source file its compiled code reaches.  Keying the entry by ``key``
+    alone, in a folder of its own, lets numba cache the kernel itself: no
+    wrapper module around it, whose compilation would optimise and emit
+    the kernel's whole machine code a second time.
+
+    This relies on numba's cache classes (``numba.core.caching``), which are
+    not public API; if they are not as expected, or the folder cannot be
+    written, the dispatcher is left to compile in this process only.
+
+    Parameters
+    ----------
+    dispatcher : numba dispatcher
+        Not compiled yet (``numba.njit(fn)`` without ``cache``).
+    folder : str
+        Subfolder of :func:`cache_dir`.
+    key : str
+        Hex digest of everything the compiled code depends on.
+
+    Returns
+    -------
+    bool
+        Whether the dispatcher now caches on disk.
+    """
+    try:
+        cache_class = _digest_cache_class(cache_dir() / folder / key[:32], key)
+        dispatcher._cache = cache_class(dispatcher.py_func)
+    except (ImportError, AttributeError, TypeError, RuntimeError, OSError):
+        return False
+    return True
+
+
+def _digest_cache_class(directory: Path, key: str) -> Any:
+    """A ``numba.core.caching.FunctionCache`` writing to ``directory``, keyed by ``key``."""
+    from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
+
+    class DigestLocator(_CacheLocator):
+        def __init__(self, py_func: Any, py_file: str) -> None:
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+
+        def get_cache_path(self) -> str:
+            return str(directory)
+
+        def get_source_stamp(self) -> str:
+            return key
+
+        def get_disambiguator(self) -> str:
+            return key[:16]
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> DigestLocator | None:
+            locator = cls(py_func, py_file)
+            try:
+                locator.ensure_cache_path()
+            except OSError:  # unwritable: numba then finds no locator
+                return None
+            return locator
+
+    class DigestCacheImpl(CompileResultCacheImpl):
+        _locator_classes = [DigestLocator]
+
+    class DigestCache(FunctionCache):
+        _impl_class = DigestCacheImpl
+
+        def _index_key(self, sig: Any, codegen: Any) -> tuple[Any, ...]:
+            # numba's key adds a pickle of the closure's cells: ``key`` covers them
+            return (sig, codegen.magic_tuple(), key)
+
+    return DigestCache

@@ -131,4 +131,4 @@ def test_update_and_output_of_a_one_pass_kernel_call_its_compiled_evaluate():
     np.testing.assert_array_equal(out(0.0, x, u, ()), [1.0, -2.0, 0.5])
     # the parts are keyed by the evaluate kernel they call
     assert kernel_digest(upd) != kernel_digest(out) != kernel_digest(whole)
-    assert upd.py_func.__globals__["_evaluate"] is whole
+    assert whole in [cell.cell_contents for cell in upd.py_func.__closure__]
