@@ -97,6 +97,9 @@ def _run(cache: str) -> dict:
         FJCTL_CACHE_DIR=cache,
         NUMBA_CACHE_DIR=os.path.join(cache, "numba"),
         NUMBA_OPT="1",
+        # this process compiles the step loops itself (tests/test_background_compile.py
+        # covers the helper process that otherwise compiles them)
+        FJCTL_BACKGROUND_COMPILE="0",
     )
     done = subprocess.run(
         [sys.executable, "-c", _SCRIPT], env=env, capture_output=True, text=True, check=False

@@ -422,7 +422,10 @@ def simulate(
         raise ValueError(
             f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
         )
+    from .._background import join as join_background
+    from .._background import start as start_background
     from ..fused import FusedSystem, fuse
+    from ..integrators import COMPILED_METHODS
 
     if fused is False and isinstance(sys, FusedSystem):
         sys = sys.diagram
@@ -444,6 +447,12 @@ def simulate(
 
     obstacle = _fusion_obstacle(sys)
     use_fused = obstacle is None if fused is None else fused
+    method = "" if discrete else settings.resolved(bool(use_fused), kinks_per_second(sys))
+    compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
+    if compiled:
+        # On a machine's first simulation the solver's step loop compiles in
+        # a second process while this one compiles the diagram (fjctl._background).
+        start_background(method)
     target = sys
     if use_fused:
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
@@ -473,7 +482,7 @@ def simulate(
 
     horizon = float(t_eval[-1] - t_eval[0])
     max_calls, max_wall = settings.budgets(horizon)
-    from ..integrators import COMPILED_METHODS, IntegrationLimits, IntegrationStopped
+    from ..integrators import IntegrationLimits, IntegrationStopped
 
     limits = IntegrationLimits(state_bound, max_calls, max_wall)
     if discrete:
@@ -484,9 +493,8 @@ def simulate(
     # covariances are products of state scales (blocks declare the scales).
     scales = _state_scales(sys)
     solve_kwargs["atol"] = settings.atol * scales
-    method = settings.resolved(use_fused, kinks_per_second(sys))
-
-    compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
+    if compiled:
+        join_background(method)  # the loop is then loaded, not compiled, on a first run
     jac_calls = calls = 0
     solvers: list[Any] = []
     solve_ivp_method: Any

@@ -22,6 +22,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
+from .._background import ENV_SWITCH as BACKGROUND_SWITCH
 from ..models import paper_two_link
 from .config import Section7Config
 from .progress import Progress, QueueProgress, advance, relay, write_line
@@ -212,6 +213,9 @@ _WORKER_QUEUE: Any = None
 def _init_worker(progress_queue: Any) -> None:
     global _WORKER_QUEUE
     _WORKER_QUEUE = progress_queue
+    # the pool's workers keep every core busy: a helper compiling a step
+    # loop beside them (fjctl._background) would only compete with them
+    os.environ[BACKGROUND_SWITCH] = "0"
 
 
 def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None) -> RunCache:
