@@ -1,6 +1,6 @@
 """fjctl's on-disk cache: where it is, how its files are written and imported, and their keys.
 
-Three kinds of files live under :func:`cache_dir`:
+Four kinds of files live under :func:`cache_dir`:
 
 * arm modules derived at run time (:func:`fjctl.derive.load_or_derive`),
   named by the hash of the model's specification;
@@ -9,7 +9,10 @@ Three kinds of files live under :func:`cache_dir`:
   and constants the kernel's code depends on (:func:`kernel_dependencies`),
   written by numba's cache under that digest (:func:`cache_by_digest`);
 * ``fused/``: one module per fused diagram's wiring (:mod:`fjctl.fused`),
-  named by a digest of its generated source and of its blocks' kernels.
+  named by a digest of its generated source and of its kernels' signatures
+  (it calls the kernels through their addresses);
+* ``integrators/``: markers of the solvers' step loops already in numba's
+  cache (:mod:`fjctl._background`).
 
 numba's own index checks only the time stamp of the file that defines a
 function, not of the files the function calls into.  The digests are what

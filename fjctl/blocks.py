@@ -173,8 +173,8 @@ def kernel_digest(kernel: Any) -> str | None:
     Returns
     -------
     str or None
-        The hex digest (the name of the kernel's cache file); None for a
-        function this module did not compile.
+        The hex digest (its first 32 digits name the kernel's folder in
+        the cache); None for a function this module did not compile.
     """
     return _DIGEST_OF.get(id(kernel))
 

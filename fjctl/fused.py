@@ -13,15 +13,15 @@ with the same states, inputs, outputs and parameters as the diagram, so
 :func:`control.input_output_response` simulates it unchanged.
 
 The blocks' kernels are compiled once per block type and cached on disk
-(:mod:`fjctl.blocks`), so fusing a diagram compiles only its wiring.  The
-wiring is cached too, when every block has a stable ``kernel_key``: the
-generated source is written to ``<cache_dir>/fused/<digest>.py`` (see
-:func:`fjctl._cache.cache_dir`) and numba caches its machine code beside it
-(or under ``NUMBA_CACHE_DIR``).  The digest covers the generated source,
-the content digests of the blocks' kernels (each covering exactly the
-sources its code depends on), this module and the numba, numpy and Python
-versions, so a changed block or a new release compiles afresh, while an
-edit elsewhere in fjctl keeps every cached diagram.
+(:mod:`fjctl.blocks`), so fusing a diagram compiles only its wiring, which
+calls the kernels through their addresses and holds none of their machine
+code.  The wiring is cached too: the generated source is written to
+``<cache_dir>/fused/<digest>.py`` (see :func:`fjctl._cache.cache_dir`) and
+numba caches its machine code beside it (or under ``NUMBA_CACHE_DIR``).
+The digest covers the generated source, the kernels' signatures, this
+module and the numba, numpy and Python versions, so a new structure or a
+new release compiles afresh, while an edit to a block's code recompiles
+that block's kernels only.
 
 Blocks that are not fjctl's stay inside the compiled loop
 (:mod:`fjctl.foreign`): a linear python-control block is evaluated from its
@@ -46,7 +46,7 @@ import numpy as np
 
 from ._cache import cache_dir, digest, import_file, optimisation_level, toolchain, write_once
 from ._linearize import NamedLinearization
-from .blocks import KernelBlock, kernel_block_of, kernel_digest
+from .blocks import KernelBlock, kernel_block_of
 
 __all__ = ["FUSED_RTOL", "FusedComparison", "FusedSystem", "FusionError", "fuse"]
 
@@ -96,6 +96,27 @@ def _partly_direct(blk: KernelBlock) -> bool:
     return blk.feedthrough and len(_direct_rows(blk)) < len(blk.inputs)
 
 
+def _kernel_names(
+    blocks: list[KernelBlock], one_pass: list[bool], in_python: list[bool]
+) -> list[str]:
+    """Names of the kernels the generated code calls, in the order of their addresses in ``TH``.
+
+    ``ev<b>`` for a block evaluated in one pass, else ``out<b>`` and (with
+    states) ``upd<b>``; none for a block called in Python.
+    """
+    names = []
+    for b, blk in enumerate(blocks):
+        if in_python[b]:
+            continue
+        if one_pass[b]:
+            names.append(f"ev{b}")
+        else:
+            names.append(f"out{b}")
+            if blk.states:
+                names.append(f"upd{b}")
+    return names
+
+
 def _generate_source(
     sys: ct.InterconnectedSystem,
     blocks: list[KernelBlock],
@@ -104,9 +125,12 @@ def _generate_source(
 ) -> str:
     """Python source of ``fused_eval(t, x, U, TH)``: the derivative and the outputs.
 
-    ``TH`` holds the blocks' parameters, flattened in block order, followed
-    by one entry per block input: the scratch space the wiring writes the
-    blocks' inputs to (:func:`_flatten` appends it).
+    ``TH`` holds the blocks' parameters, flattened in block order, then one
+    entry per block input: the scratch space the wiring writes the blocks'
+    inputs to, then the addresses of the kernels it calls, in the order of
+    :func:`_kernel_names` (:func:`_flatten` appends both).  The kernels are
+    called through these addresses (``_kernel_at``), with the signatures
+    set as the globals ``_fn_<name>``.
 
     Signals are wired with scalar assignments and results are joined with
     ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
@@ -134,6 +158,22 @@ def _generate_source(
         return f"_borrow({base}, {start}, {shape!r})"
 
     n_params = sum(value.size for blk in blocks for value in blk.params.values())
+    # The kernels are called through their addresses, read from TH where
+    # they are called: the wiring then holds none of their machine code.
+    # numba links a callee it calls directly into its caller, and optimises
+    # and emits all of it again there, for every diagram; an address known
+    # only at run time also keeps the wiring cacheable on disk (a constant
+    # address would not).
+    # A diagram with a block called in Python links its kernels: with numba
+    # 0.68, a call through an address in a function with an object-mode
+    # region fails LLVM's verifier.  Such a diagram is compiled for its
+    # process only anyway.
+    linked = any(in_python)
+    address_of = {name: n_params + ni + j
+                  for j, name in enumerate(_kernel_names(blocks, one_pass, in_python))}
+
+    def kernel(name: str) -> str:
+        return name if linked else f"_kernel_at(_fn_{name}, TH, {address_of[name]})"
 
     def input_view(b: int) -> str:
         # every block's inputs are a view of the scratch tail of TH (zeroed
@@ -210,9 +250,9 @@ def _generate_source(
             if in_python[b]:
                 lines += python_call(f"y{b}", f"pyout{b}", b)
             elif one_pass[b]:
-                lines.append(f"    dx{b}, y{b} = ev{b}(t, x{b}, u{b}, th{b})")
+                lines.append(f"    dx{b}, y{b} = {kernel(f'ev{b}')}(t, x{b}, u{b}, th{b})")
             else:
-                lines.append(f"    y{b} = out{b}(t, x{b}, u{b}, th{b})")
+                lines.append(f"    y{b} = {kernel(f'out{b}')}(t, x{b}, u{b}, th{b})")
         for b in range(nblk):
             if not blocks[b].feedthrough or _partly_direct(blocks[b]):
                 lines += block_inputs(b)
@@ -234,7 +274,7 @@ def _generate_source(
         if in_python[b] and blk.states:
             src += python_call(f"dx{b}", f"pyupd{b}", b)
     parts = [
-        f"dx{b}" if (one_pass[b] or in_python[b]) else f"upd{b}(t, x{b}, u{b}, th{b})"
+        f"dx{b}" if (one_pass[b] or in_python[b]) else f"{kernel(f'upd{b}')}(t, x{b}, u{b}, th{b})"
         for b, blk in enumerate(blocks)
         if blk.states
     ]
@@ -346,7 +386,7 @@ def _allocates(node: ast.expr, generated: set[str]) -> bool:
 
 
 #: Bumped when the layout of the generated fused module changes.
-_FUSED_FORMAT = "8"
+_FUSED_FORMAT = "9"
 
 
 @functools.cache
@@ -399,43 +439,93 @@ def _borrow_intrinsic() -> Any:
     return _borrow
 
 
+@functools.cache
+def _kernel_at_intrinsic() -> Any:
+    """``_kernel_at(signature, TH, index)``: the kernel whose address is ``TH[index]``.
+
+    ``signature`` is a global of the generated module, the
+    :class:`numba.types.FunctionType` of the kernel (numba types it as a
+    type reference); the result is a first-class function value of that
+    type, which numba calls through its C address.  Addresses are stored
+    as floats (exact: user-space addresses have fewer than 53 bits) by
+    :func:`_flatten`, so every copy of ``TH`` keeps them.
+    """
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+    from numba.np.arrayobj import make_array
+
+    @intrinsic
+    def _kernel_at(typingctx: Any, signature: Any, theta: Any, index: Any) -> Any:
+        function_type = signature.instance_type
+
+        def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+            _, theta_value, index_value = args
+            array = make_array(sig.args[1])(context, builder, value=theta_value)
+            entry = builder.gep(array.data, [context.cast(builder, index_value, sig.args[2],
+                                                          types.intp)])
+            address = builder.fptoui(builder.load(entry), ir.IntType(64))
+            function = cgutils.create_struct_proxy(function_type)(context, builder)
+            function.c_addr = builder.inttoptr(address, cgutils.voidptr_t)
+            function.py_addr = cgutils.voidptr_t(None)
+            return function._getvalue()
+
+        return function_type(signature, theta, index), codegen
+
+    return _kernel_at
+
+
+def _kernel_signature(kernel: Any, blk: KernelBlock) -> Any:
+    """The :class:`numba.types.FunctionType` of ``kernel`` as the wiring calls it.
+
+    The generated code passes ``t`` (float64), the block's states and inputs
+    as borrowed 1-d views and its parameters as a tuple of borrowed views of
+    their shapes, all C-ordered float64 arrays.  The kernel is compiled (or
+    loaded from the disk cache) for exactly these types.
+    """
+    from numba.core import types
+
+    vector = types.Array(types.float64, 1, "C")
+    theta = types.BaseTuple.from_types(
+        [types.Array(types.float64, value.ndim, "C") for value in blk.params.values()]
+    )
+    argtypes = (types.float64, vector, vector, theta)
+    kernel.compile(argtypes)
+    return types.FunctionType(kernel.overloads[argtypes].signature)
+
+
+def _kernel_address(kernel: Any, function_type: Any) -> int:
+    """The C address of ``kernel``'s compiled specialisation of ``function_type``."""
+    from numba.core.types.function_type import CompileResultWAP
+
+    compiled = kernel.overloads[function_type.signature.args]
+    return int(CompileResultWAP(compiled).__wrapper_address__())
+
+
 def _optimisation_level() -> int:
     """numba's optimisation level (``NUMBA_OPT``), 0 to 3 (a seam for the tests)."""
     return optimisation_level()
 
 
-def _disk_digest(
-    source: str, kernels: list[tuple[Any, Any]], evaluators: list[Any], blocks: list[KernelBlock]
-) -> str | None:
-    """Key of the on-disk cache entry of a fused diagram, or None if it cannot be cached.
+def _disk_digest(source: str, signatures: list[Any]) -> str | None:
+    """Key of the on-disk cache entry of a fused diagram's wiring, or None if it cannot be cached.
 
-    A diagram is cacheable when every block describes its compiled kernels
-    with a stable ``kernel_key``, every kernel was compiled by
-    :func:`fjctl.blocks.compiled` (so it has a content digest), and numba
-    optimises (``NUMBA_OPT`` > 0).  The key covers the generated wiring, the
-    kernels' digests (each covering exactly the sources its code depends
-    on), this module's own source (the wiring's intrinsics) and the
-    toolchain -- not the rest of fjctl, so editing an unrelated module keeps
-    every compiled diagram.
+    The wiring calls the blocks' kernels through addresses it is given at
+    run time, so its machine code depends on the generated source and the
+    kernels' signatures only, not on their code: a diagram is cacheable
+    whatever its kernels, when numba optimises (``NUMBA_OPT`` > 0).  The
+    key covers the source, the signatures, this module's own source (the
+    wiring's intrinsics) and the toolchain -- not the rest of fjctl, so
+    editing a module, even one a kernel calls into, keeps every compiled
+    wiring (the kernel is compiled again, under its own digest).
     """
-    if any(blk.kernel_key is None for blk in blocks):
-        return None
     if _optimisation_level() == 0:
         # Unoptimised code keeps references to run-time addresses ("dynamic
         # globals"), which numba refuses to cache (with a warning per
         # function); the test suite compiles at this level.
         return None
     parts = [_FUSED_FORMAT, source, hashlib.sha256(Path(__file__).read_bytes()).hexdigest(),
-             *toolchain()]
-    for (upd, out), ev in zip(kernels, evaluators, strict=True):
-        for kernel in (upd, out, ev):
-            if kernel is None:
-                parts.append("-")
-                continue
-            part = kernel_digest(kernel)
-            if part is None:
-                return None  # a kernel compiled elsewhere: its sources are unknown
-            parts.append(part)
+             *toolchain(), *(str(signature) for signature in signatures)]
     return digest(parts)
 
 
@@ -451,8 +541,8 @@ def _fused_module(source: str, key: str) -> ModuleType | None:
     name = f"fjctl_fused_{key[:24]}"
     path = cache_dir() / "fused" / f"{name}.py"
     header = (
-        "# GENERATED by fjctl.fused - DO NOT EDIT; the block kernels it calls\n"
-        "# (upd<b>, out<b>, ev<b>) are set as module globals before compilation.\n"
+        "# GENERATED by fjctl.fused - DO NOT EDIT; the signatures of the block\n"
+        "# kernels it calls (_fn_<name>) are set as module globals before compilation.\n"
         "import numpy as np\n\n"
     )
     if not write_once(path, header + source):
@@ -644,9 +734,11 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         self.source = _generate_source(diagram, self.blocks, one_pass, in_python)
         import numba
 
-        globals_: dict[str, Any] = {"np": np, "_borrow": _borrow_intrinsic()}
+        globals_: dict[str, Any] = {"np": np, "_borrow": _borrow_intrinsic(),
+                                    "_kernel_at": _kernel_at_intrinsic()}
         if any(in_python):
             globals_["objmode"] = numba.objmode
+        by_name: dict[str, tuple[Any, KernelBlock]] = {}
         for b, ((upd, out), ev) in enumerate(zip(kernels, evaluators, strict=True)):
             if in_python[b]:
                 sub = diagram.syslist[b]
@@ -654,20 +746,37 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
                 if sub.nstates:
                     globals_[f"pyupd{b}"] = python_caller(sub, "rhs")
                 continue
-            globals_[f"upd{b}"], globals_[f"out{b}"] = upd, out
+            by_name.update({f"upd{b}": (upd, self.blocks[b]), f"out{b}": (out, self.blocks[b])})
             if ev is not None:
-                globals_[f"ev{b}"] = ev
-        # Diagrams of the same structure (same generated source, same block
-        # kernels) share one compiled function: only parameters differ.  The
-        # digest is part of the key: the same kernels without a kernel_key
-        # must not hand their process-only compilation to a cacheable diagram.
-        disk_key = None if any(in_python) else _disk_digest(self.source, kernels, evaluators,
-                                                            self.blocks)
-        key = (self.source, tuple(id(k) for k in globals_.values()), disk_key)
+                by_name[f"ev{b}"] = (ev, self.blocks[b])
+        called = _kernel_names(self.blocks, one_pass, in_python)
+        #: The kernels the wiring calls, in the order of their addresses in TH
+        #: (held here, so that their machine code lives as long as this system).
+        self._kernels = [_as_dispatcher(by_name[k][0], k) for k in called]
+        signatures = [_kernel_signature(kernel, by_name[k][1])
+                      for k, kernel in zip(called, self._kernels, strict=True)]
+        if any(in_python):  # the kernels are linked (see _generate_source)
+            globals_.update(zip(called, self._kernels, strict=True))
+            self._addresses = np.zeros(0)
+        else:
+            for k, signature in zip(called, signatures, strict=True):
+                globals_[f"_fn_{k}"] = signature
+            self._addresses = np.array(
+                [_kernel_address(kernel, signature)
+                 for kernel, signature in zip(self._kernels, signatures, strict=True)],
+                dtype=float)
+        # Diagrams of the same structure (same generated source, same kernel
+        # signatures) share one compiled wiring, whatever their kernels and
+        # parameters: the kernels' addresses are data.  A block called in
+        # Python is a run-time object of the wiring, which is then compiled
+        # for this process only.
+        disk_key = None if any(in_python) else _disk_digest(self.source, signatures)
+        key = (self.source, tuple(str(g) for g in signatures),
+               tuple(id(g) for g in globals_.values()) if any(in_python) else (), disk_key)
         compiled = _FUSED_CACHE.get(key)
         if compiled is None:
             functions = _compile(self.source, globals_, disk_key, diagram.name)
-            # keep the kernels alive: the key holds their ids
+            # keep the globals alive: a diagram with a Python block keys by their ids
             compiled = (*functions, globals_)
             _FUSED_CACHE[key] = compiled
         #: Where the compiled functions are cached on disk (None: this process only).
@@ -676,7 +785,8 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         self._eval_fn = self._compiled["fused_eval"]
         #: Entries of the scratch tail of the parameter vector (one per block input).
         self._scratch = sum(len(blk.inputs) for blk in self.blocks)
-        self._thetas = _flatten([blk.pack({}) for blk in self.blocks], self._scratch)
+        self._thetas = _flatten([blk.pack({}) for blk in self.blocks], self._scratch,
+                                self._addresses)
 
         def updfcn(t: float, x: Any, u: Any, params: Mapping[str, Any]) -> np.ndarray:
             self._update_params(params)
@@ -711,7 +821,7 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
                 # called from the compiled code as python-control would call it
                 sub._update_params(local)
             thetas.append(blk.pack(local))
-        self._thetas = _flatten(thetas, self._scratch)
+        self._thetas = _flatten(thetas, self._scratch, self._addresses)
 
     def __reduce__(self) -> tuple[Any, ...]:
         # Rebuilt by fusing its (picklable) diagram again: the compiled code
@@ -927,8 +1037,10 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
         x : array_like, shape (nstates,)
             State (the initial state of a simulation).
         theta : array_like, optional
-            The fused evaluation's ``TH`` (parameters and scratch entries, as
-            the compiled solvers pass it); default the current one.
+            The fused evaluation's ``TH`` (parameters, scratch entries and
+            kernel addresses, as the compiled solvers pass it; the addresses
+            are this system's whatever ``theta`` holds); default the
+            current one.
         samples : int
             Perturbed states besides ``x``.
         seed : int
@@ -943,8 +1055,12 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
 
         th = self._thetas if theta is None else _vector(theta).copy()
         if th.shape != self._thetas.shape:
-            raise ValueError(f"theta must have shape {self._thetas.shape} (the parameters and the "
-                             f"scratch entries of the fused system), got {th.shape}")
+            raise ValueError(f"theta must have shape {self._thetas.shape} (the parameters, the "
+                             f"scratch entries and the kernel addresses of the fused system), "
+                             f"got {th.shape}")
+        if self._addresses.size:
+            # whatever was passed, the kernels are called at this process's addresses
+            th[-self._addresses.size:] = self._addresses
         x = _vector(x)
         no_inputs = np.zeros(0)
 
@@ -1012,10 +1128,26 @@ def _vector(v: Any) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))
 
 
-def _flatten(thetas: list[tuple[np.ndarray, ...]], scratch: int) -> np.ndarray:
-    """The fused evaluation's ``TH``: every parameter, flattened, then ``scratch`` zeros."""
+def _flatten(
+    thetas: list[tuple[np.ndarray, ...]], scratch: int, addresses: np.ndarray
+) -> np.ndarray:
+    """The fused evaluation's ``TH``: parameters (flattened), ``scratch`` zeros, addresses."""
     parts = [arr.reshape(-1) for theta in thetas for arr in theta]
-    return np.concatenate([*parts, np.zeros(scratch)])
+    return np.concatenate([*parts, np.zeros(scratch), addresses])
+
+
+def _as_dispatcher(kernel: Any, name: str) -> Any:
+    """``kernel`` as a numba dispatcher (a jitable Python function is compiled here)."""
+    from numba.core.dispatcher import Dispatcher
+
+    if isinstance(kernel, Dispatcher):
+        return kernel
+    if not callable(kernel):
+        raise TypeError(f"kernel {name} of a fused diagram must be callable, got "
+                        f"{type(kernel).__name__}")
+    import numba
+
+    return numba.njit(kernel)
 
 
 def fuse(diagram: ct.InterconnectedSystem, name: str | None = None) -> FusedSystem:

@@ -16,7 +16,6 @@ import sys
 import textwrap
 
 import numpy as np
-import pytest
 
 import fjctl
 from fjctl.closedloop import closed_loop
@@ -135,49 +134,52 @@ def test_second_process_loads_the_fused_diagram_from_the_disk_cache(tmp_path):
     np.testing.assert_allclose(second["x_end"], first["x_end"], rtol=1e-12, atol=0.0)
 
 
-def test_diagram_with_a_block_without_kernel_key_is_compiled_in_process_only(
-    cache_dir, monkeypatch
-):
+def test_a_block_without_kernel_key_keeps_the_wiring_cacheable(cache_dir, monkeypatch):
+    # The wiring calls the kernels through addresses passed at run time, so
+    # its machine code holds none of theirs: a block of the user's own
+    # (without a kernel_key, its kernels compiled in this process only)
+    # still gets a wiring cached on disk.
     from fjctl.baselines import spc_ffc_controller
 
-    # only the missing key disables the cache (not the suite's level 0)
     monkeypatch.setattr("fjctl.fused._optimisation_level", lambda: 3)
     robot = fjctl.models.paper_two_link()
     ref = reference_system(paper_trajectory_74())
-    assert ref.block.kernel_key is not None
     ref.block.kernel_key = None  # as for a user's block
     fused = fuse(closed_loop(robot, spc_ffc_controller(robot), reference=ref))
-    assert fused.cache_file is None
-    assert not (cache_dir / "fused").exists()
+    assert fused.cache_file is not None and fused.cache_file.parent == cache_dir / "fused"
 
 
-@pytest.mark.parametrize("change", ["source", "kernel"])
-def test_cache_key_changes_with_the_structure_and_the_kernels(change, monkeypatch):
+def _signatures(loop) -> list:
+    from fjctl.fused import _kernel_signature
+
+    return [_kernel_signature(kernel, sub.block)
+            for sub in loop.syslist for kernel in sub.block.kernels_for_fusion()]
+
+
+def test_cache_key_covers_the_structure_and_the_kernels_signatures_not_their_code(monkeypatch):
+    from fjctl.baselines import smc_do_controller, spc_ffc_controller
     from fjctl.fused import _disk_digest
 
     monkeypatch.setattr("fjctl.fused._optimisation_level", lambda: 3)
-    from fjctl.baselines import spc_ffc_controller
-
     robot = fjctl.models.paper_two_link()
-    loop = closed_loop(robot, spc_ffc_controller(robot))
-    blocks = [s.block for s in loop.syslist]
-    kernels = [blk.kernels_for_fusion() for blk in blocks]
-    evaluators = [None] * len(blocks)
-    base = _disk_digest("source", kernels, evaluators, blocks)
-    if change == "source":
-        other = _disk_digest("source ", kernels, evaluators, blocks)
-    else:
-        # another block type's kernel in the first block's place
-        swapped = [kernels[1], *kernels[1:]]
-        other = _disk_digest("source", swapped, evaluators, blocks)
-    assert base is not None and other is not None and other != base
+    signatures = _signatures(closed_loop(robot, spc_ffc_controller(robot)))
+    base = _disk_digest("source", signatures)
+    assert base is not None
     json.dumps(base)  # a plain string, usable as a file name
+    # another structure, or kernels of other signatures: another key
+    assert _disk_digest("source ", signatures) != base
+    assert _disk_digest("source", signatures[::-1]) != base
+    smc_do = closed_loop(robot, smc_do_controller(robot))
+    assert _disk_digest("source", _signatures(smc_do)) != base
+    # the key is a function of the source and the signatures alone
+    again = closed_loop(robot, spc_ffc_controller(robot))
+    assert _disk_digest("source", _signatures(again)) == base
 
 
 def test_fusing_a_cached_structure_again_in_one_process_reuses_its_functions(
     cache_dir, monkeypatch
 ):
-    # The in-process memo is keyed by the kernels' identities; when it misses
+    # When the in-process memo misses
     # for a structure whose module is already imported (same digest), the
     # already decorated functions are reused instead of decorated again.
     from fjctl import fused as fused_module

@@ -72,14 +72,15 @@ def test_a_docstring_edit_invalidates_exactly_the_kernels_that_depend_on_the_fil
     _edit_docstring(copy / "fjctl" / "experiments" / "report.py")
     assert _digests(copy, cache) == before
 
-    # the plant's module: its kernels (and the diagram using them) change, the
-    # reference's and the controller's do not
+    # the plant's module: its kernels change, the reference's and the
+    # controller's do not; nor does the wiring, which calls the kernels
+    # through addresses and holds none of their machine code
     _edit_docstring(copy / "fjctl" / "plant.py")
     after = _digests(copy, cache)
     assert after["plant"][0] != before["plant"][0] and after["plant"][1] != before["plant"][1]
-    assert after["fused"] != before["fused"]
+    assert after["fused"] == before["fused"]
     for name in before:
-        if name not in ("plant", "fused"):
+        if name != "plant":
             assert after[name] == before[name], name
 
 
