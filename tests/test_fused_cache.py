@@ -238,3 +238,48 @@ def test_a_new_structure_reuses_the_compiled_integrator_loop(monkeypatch):
     assert second.solver["compiled"] and second.rhs_calls == first.rhs_calls
     # the fresh compilation computes what the first one did
     np.testing.assert_allclose(second.states, first.states, rtol=1e-12, atol=0.0)
+
+
+
+def _user_block(name: str, output, inputs: list[str], value: float):
+    from fjctl.blocks import KernelBlock, KernelSystem
+
+    block = KernelBlock(name=name, states=[], inputs=inputs, outputs=["y"], output=output,
+                        params={"value": np.array([value])}, jit=True)
+    return KernelSystem(block)
+
+
+def test_diagrams_of_one_structure_share_the_wiring_and_call_their_own_kernels(cache_dir):
+    # The kernels' addresses are data of the wiring: two user blocks with
+    # kernels of the same signature, in diagrams of the same structure, run
+    # one compiled wiring, each calling its own kernel (checked against the
+    # interpreted diagram).
+    import control as ct
+    import numba
+
+    @numba.njit
+    def constant(t, x, u, theta):
+        return theta[0].copy()
+
+    @numba.njit
+    def sine(t, x, u, theta):
+        return theta[0] * np.sin(t + u)
+
+    @numba.njit
+    def cosine(t, x, u, theta):
+        return theta[0] * np.cos(t + u)
+
+    diagrams = {}
+    for shape, kernel in (("sin", sine), ("cos", cosine)):
+        phase = _user_block("phase", constant, [], 0.5)
+        wave = _user_block("wave", kernel, ["u"], 2.0)
+        diagrams[shape] = ct.interconnect([phase, wave], connections=[["wave.u", "phase.y"]],
+                                          outlist=["wave.y"], outputs=["y"], name="wave_loop")
+    fused = {shape: fuse(d) for shape, d in diagrams.items()}
+    assert fused["sin"]._eval_fn is fused["cos"]._eval_fn
+    for shape, f in fused.items():
+        f._update_params({})
+        for t in (0.0, 0.3, 1.7):
+            y = f._out(t, np.zeros(0), np.zeros(0))
+            np.testing.assert_allclose(y, [2.0 * getattr(np, shape)(t + 0.5)], rtol=1e-15)
+            np.testing.assert_array_equal(y, diagrams[shape].output(t, np.zeros(0), np.zeros(0)))
