@@ -11,8 +11,10 @@ Measured (wall time, and the CPU time of the whole process):
 * ``cold_first_simulate``: the first :func:`fjctl.simulate` (0.1 s of
   simulated time) of the paper's SMC+RBF+EKF loop (20 % model uncertainty,
   disturbances, covariances of :func:`fjctl.ekf.physical_covariances`),
-  empty caches; the process's whole wall time, imports included, and the
-  part from building the loop to the result;
+  empty caches; the process's whole wall time, imports included, the part
+  from building the loop to the result, and the CPU time of the process
+  with the helper processes it waited for; median of ``--repeats`` runs,
+  each from empty caches;
 * ``new_diagram``: then, in a new process with the caches the first one
   left, a diagram of the same block types wired differently (without the
   disturbance block), to its first result;
@@ -68,8 +70,9 @@ _PRELUDE = textwrap.dedent(
         )
 
     def cpu():
-        usage = resource.getrusage(resource.RUSAGE_SELF)
-        return usage.ru_utime + usage.ru_stime
+        # this process and the helper processes it waited for (fjctl._background)
+        return sum(u.ru_utime + u.ru_stime for u in (
+            resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)))
 
     def report(**values):
         values.update(process_wall=time.perf_counter() - start, process_cpu=cpu(),
@@ -150,21 +153,37 @@ def _substitute(code: str, **values: object) -> str:
     return code
 
 
+def _median_run(runs: list[dict]) -> dict:
+    """The run of median time to result, with every run's times beside it."""
+    ordered = sorted(runs, key=lambda r: r["to_result"])
+    return {**ordered[len(ordered) // 2],
+            "runs": [{k: r[k] for k in ("to_result", "process_wall", "process_cpu")}
+                     for r in runs]}
+
+
 def measure(tree: Path, repeats: int, label: str) -> dict:
-    """The cold, new-diagram and warm figures of the fjctl in ``tree``."""
+    """The cold, new-diagram and warm figures of the fjctl in ``tree`` (medians of ``repeats``)."""
     out: dict = {}
+    firsts, news = [], []
+    for _ in range(repeats):
+        # each repeat starts from empty caches
+        with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
+            cache = Path(tmp)
+            firsts.append(_run(_substitute(_FIRST, DISTURBED=True), tree, cache))
+            news.append(_run(_substitute(_FIRST, DISTURBED=False), tree, cache))
+    first = out["cold_first_simulate"] = _median_run(firsts)
+    print(f"[{label}] cold first simulate, median of {repeats}: {first['to_result']:.1f} s "
+          f"from building the loop ({first['process_wall']:.1f} s process wall, "
+          f"{first['process_cpu']:.1f} s CPU with helpers; {first['imported']:.1f} s imports); "
+          f"all: {', '.join(f'{r:.1f}' for r in sorted(x['to_result'] for x in firsts))} s")
+    new = out["new_diagram"] = _median_run(news)
+    print(f"[{label}] new diagram of cached block types, median of {repeats}: "
+          f"{new['to_result']:.2f} s to the first result ({new['process_wall']:.1f} s wall "
+          f"and {new['process_cpu']:.1f} s CPU for the process); "
+          f"all: {', '.join(f'{r:.2f}' for r in sorted(x['to_result'] for x in news))} s")
     with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
         cache = Path(tmp)
-        first = _run(_substitute(_FIRST, DISTURBED=True), tree, cache)
-        out["cold_first_simulate"] = first
-        print(f"[{label}] cold first simulate: {first['process_wall']:.1f} s wall "
-              f"({first['process_cpu']:.1f} s CPU; {first['to_result']:.1f} s from building "
-              f"the loop, {first['imported']:.1f} s imports)")
-        new = _run(_substitute(_FIRST, DISTURBED=False), tree, cache)
-        out["new_diagram"] = new
-        print(f"[{label}] new diagram of cached block types: {new['to_result']:.2f} s to the "
-              f"first result ({new['process_wall']:.1f} s wall and {new['process_cpu']:.1f} s "
-              "CPU for the process)")
+        _run(_substitute(_FIRST, DISTURBED=True), tree, cache)  # fills the caches
         warm = _run(_substitute(_WARM, REPEATS=repeats), tree, cache)
         out["warm_10s"] = warm
         print(f"[{label}] warm 10 s scenario: median {statistics.median(warm['walls']):.2f} s "
