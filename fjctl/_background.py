@@ -139,12 +139,10 @@ def join(method: str) -> None:
 
 
 def _write_marker(method: str) -> None:
-    path = marker(method)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.touch()
-    except OSError:  # an unwritable cache: the next process just compiles
-        pass
+    from ._cache import write_once
+
+    # an unwritable cache (write_once gives False): the next process just compiles
+    write_once(marker(method), "")
 
 
 def _main(argv: list[str]) -> int:

@@ -1136,8 +1136,12 @@ def _flatten(
     return np.concatenate([*parts, np.zeros(scratch), addresses])
 
 
+#: Dispatchers made for jitable Python kernels, by id of the function (kept alive here).
+_JITTED: dict[int, tuple[Any, Any]] = {}
+
+
 def _as_dispatcher(kernel: Any, name: str) -> Any:
-    """``kernel`` as a numba dispatcher (a jitable Python function is compiled here)."""
+    """``kernel`` as a numba dispatcher (a jitable Python function gets one, once per process)."""
     from numba.core.dispatcher import Dispatcher
 
     if isinstance(kernel, Dispatcher):
@@ -1145,9 +1149,12 @@ def _as_dispatcher(kernel: Any, name: str) -> Any:
     if not callable(kernel):
         raise TypeError(f"kernel {name} of a fused diagram must be callable, got "
                         f"{type(kernel).__name__}")
-    import numba
+    entry = _JITTED.get(id(kernel))
+    if entry is None:
+        import numba
 
-    return numba.njit(kernel)
+        entry = _JITTED[id(kernel)] = (kernel, numba.njit(kernel))
+    return entry[1]
 
 
 def fuse(diagram: ct.InterconnectedSystem, name: str | None = None) -> FusedSystem:

@@ -283,3 +283,21 @@ def test_diagrams_of_one_structure_share_the_wiring_and_call_their_own_kernels(c
             y = f._out(t, np.zeros(0), np.zeros(0))
             np.testing.assert_allclose(y, [2.0 * getattr(np, shape)(t + 0.5)], rtol=1e-15)
             np.testing.assert_array_equal(y, diagrams[shape].output(t, np.zeros(0), np.zeros(0)))
+
+
+def test_a_jitable_python_kernel_is_compiled_once_per_process(cache_dir):
+    # a user block may give plain (numba-jitable) Python functions as kernels:
+    # fusing its diagrams again reuses the one dispatcher made for each
+    import control as ct
+
+    def constant(t, x, u, theta):
+        return theta[0].copy()
+
+    def fuse_once():
+        block = _user_block("c", constant, [], 1.5)
+        return fuse(ct.interconnect([block], outlist=["c.y"], outputs=["y"], name="c_loop"))
+
+    first, second = fuse_once(), fuse_once()
+    assert first._kernels[0] is second._kernels[0]
+    first._update_params({})
+    np.testing.assert_array_equal(first._out(0.0, np.zeros(0), np.zeros(0)), [1.5])
