@@ -34,6 +34,23 @@ INERTIA_CONDITION = 1.0e-12
 _MODULE_ATTRIBUTES = ("N", "PARAMETERS", "MODEL_NAME", "mass_matrix", "gravity")
 
 
+def _check_builtin_parameters(model: str, names: tuple[str, ...], values: np.ndarray) -> None:
+    """Physical ranges of the parameters of a built-in arm model.
+
+    The planar arms' ``(m, l, lc, I, g)`` (:func:`_check_planar_parameters`)
+    and the payload mass ``m_p >= 0`` of ``paper_two_link_payload``.  A
+    negative payload small enough to leave ``M(q)`` positive definite
+    would pass the inertia check of :class:`FlexibleJointRobot` and
+    describe no physical arm.  Derived models have no known ranges.
+    """
+    if model.startswith("planar_"):
+        _check_planar_parameters(names, values)
+    elif model == "paper_two_link_payload":
+        for key, val in zip(names, values, strict=True):
+            if key == "m_p" and not val >= 0:
+                raise ValueError(f"parameters: payload mass m_p must be non-negative, got {val}")
+
+
 def _check_planar_parameters(names: tuple[str, ...], values: np.ndarray) -> None:
     """Physical ranges of a planar arm's ``(m, l, lc, I, g)`` parameters.
 
@@ -117,8 +134,8 @@ class FlexibleJointRobot:
         self.parameters = as_vector(parameters, n_par, "parameters")
         self.scale = as_positive_vector(scale, 3, "scale")
         self.name = name or str(module.MODEL_NAME)
-        if str(module.MODEL_NAME).startswith("planar_"):
-            _check_planar_parameters(tuple(module.PARAMETERS), self.parameters)
+        _check_builtin_parameters(str(module.MODEL_NAME), tuple(module.PARAMETERS),
+                                  self.parameters)
         self._check_inertia()
         for arr in (self.K, self.J, self.parameters, self.scale):
             arr.setflags(write=False)

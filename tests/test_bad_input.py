@@ -188,6 +188,9 @@ INERTIA_CASES = [
      "gravity"),
     ("robot nan parameter", lambda: _robot_from(_planar_params(m0=np.nan)), ValueError,
      "parameters must be finite"),
+    # small enough to leave M(q) positive definite: the range check catches it
+    ("robot negative payload", lambda: FlexibleJointRobot(
+        models.paper_two_link_payload().module, 1.0e4, 0.1, [-0.01]), ValueError, "m_p"),
     ("robot parameters wrong length", lambda: FlexibleJointRobot(PLANAR.module, 1.0, 1.0, [1.0]),
      ValueError, "parameters must have shape"),
     ("robot parameters string", lambda: FlexibleJointRobot(PLANAR.module, 1.0, 1.0, "p"),
