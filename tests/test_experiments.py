@@ -555,6 +555,24 @@ def test_the_sampled_setting_is_validated(field, value, error):
         Section7Config(**{field: value})
 
 
+@pytest.mark.parametrize(("value", "error"), [
+    (-0.1, ValueError), (5.5, ValueError), (float("nan"), ValueError), ("1", TypeError),
+])
+def test_the_settle_time_is_validated(value, error):
+    # the default disturbance starts at 5.5 s: the window [settle_time, t_on] must not be empty
+    with pytest.raises(error, match="settle_time"):
+        Section7Config(settle_time=value)
+
+
+def test_the_before_disturbance_window_follows_the_settle_time():
+    cfg = Section7Config(settle_time=2.0)
+    assert cfg.before_disturbance == (2.0, 5.5)
+    assert cfg.chattering == (2.0, 5.5)  # the default chattering window is the same
+    assert Section7Config(settle_time=2.0, chattering_window=(3.0, 4.0)).chattering == (3.0, 4.0)
+    assert Section7Config().before_disturbance == (1.0, 5.5)
+    assert Section7Config().record()["settle_time"] == 1.0
+
+
 def test_the_sampled_switch_must_be_a_bool():
     with pytest.raises(TypeError, match="sampled must be a bool"):
         Section7Config(sampled="yes")  # type: ignore[arg-type]

@@ -138,9 +138,15 @@ class Section7Config:
     rate : float
         Output sample rate (Hz); chattering measures are computed on this
         grid.
+    settle_time : float
+        End (s) of the initial transient from the arm at rest: the measures
+        "before the disturbance" (the tracking RMS, the statistics of the
+        RBF compensation of Figure 7, and the default chattering window)
+        use ``[settle_time, t_on]`` (:attr:`before_disturbance`); default
+        1 s, 2.5 periods of (74).  Non-negative and before ``t_on``.
     chattering_window : (float, float) or None
         Window (s) of the chattering measures: after the initial transient,
-        before the disturbance; None means ``[1, t_on]``.
+        before the disturbance; None means ``[settle_time, t_on]``.
     hf_cutoff_hz : float
         Cutoff of the high-frequency power share (Hz): 10 times the
         2.5 Hz of trajectory (74).
@@ -194,7 +200,8 @@ class Section7Config:
     ------
     TypeError, ValueError
         For a ``Ts`` or ``sat_width`` that is not a positive finite number,
-        or a ``sampled`` that is not a bool.
+        a ``settle_time`` that is negative or not before the disturbance
+        onset, or a ``sampled`` that is not a bool.
     """
 
     horizon: float = 10.0
@@ -207,6 +214,7 @@ class Section7Config:
     seed: int = 20220
     ekf_horizon: float = 0.6
     rate: float = 1000.0
+    settle_time: float = 1.0
     chattering_window: tuple[float, float] | None = None
     hf_cutoff_hz: float = 25.0
     solver: SolverSettings = field(default_factory=lambda: SolverSettings("BDF"))
@@ -226,6 +234,10 @@ class Section7Config:
         # first sampled loop is built, minutes into a reproduction.
         as_float(self.Ts, "Ts", positive=True)
         as_float(self.sat_width, "sat_width", positive=True)
+        settle = as_float(self.settle_time, "settle_time", nonnegative=True)
+        if not settle < self.t_on:
+            raise ValueError(f"settle_time must be before the disturbance onset t_on = "
+                             f"{self.t_on:g} s, got {settle:g} s")
         if not isinstance(self.sampled, bool):
             raise TypeError(f"sampled must be a bool, got {self.sampled!r}")
 
@@ -300,11 +312,16 @@ class Section7Config:
         return float(self.disturbance_window[1])
 
     @property
+    def before_disturbance(self) -> tuple[float, float]:
+        """``[settle_time, t_on]`` (s): after the initial transient, before the disturbance."""
+        return (float(self.settle_time), self.t_on)
+
+    @property
     def chattering(self) -> tuple[float, float]:
         """The chattering window (s)."""
         if self.chattering_window is not None:
             return (float(self.chattering_window[0]), float(self.chattering_window[1]))
-        return (1.0, self.t_on)
+        return self.before_disturbance
 
     def record(self) -> dict[str, Any]:
         """JSON-serialisable description of these settings."""

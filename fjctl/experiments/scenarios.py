@@ -85,7 +85,7 @@ def _tracking_metrics(run: RunResult, cfg: Section7Config) -> dict[str, Any]:
     peak = np.abs(run.error()[mask]).max(axis=0)
     return {
         "rms": tracking_rms(run),
-        "rms_before_disturbance": tracking_rms(run, (1.0, cfg.t_on)),
+        "rms_before_disturbance": tracking_rms(run, cfg.before_disturbance),
         "disturbance_peak": {"per_link": [float(v) for v in peak], "window_s": window},
         "chattering_u": chattering(run, "u", cfg.chattering, cfg.hf_cutoff_hz),
         "chattering_u_whole_run": chattering(run, "u", (0.0, run.horizon), cfg.hf_cutoff_hz),
@@ -103,7 +103,7 @@ class Scenario71:
     runs : dict of str to RunResult
         ``"smc_eps10"``, ``"smc_eps40"``, ``"smc_eps50"``, ``"smc_rbf"``.
     metrics : dict
-        Per run: tracking RMS on the whole run and on ``[1 s, t_on]``
+        Per run: tracking RMS on the whole run and on ``[settle_time, t_on]``
         (rad), chattering of ``u`` (total variation rate in N m/s,
         high-frequency power share above ``hf_cutoff_hz``) on the chattering
         window and on the whole run; for SMC+RBF also statistics of the RBF
@@ -164,7 +164,7 @@ def scenario_7_1(
     ``h_s`` started on the slow manifold (item 1); arm at rest at the
     origin, RBF weights zero, horizon 10 s (item 5).  Chattering is measured
     on ``u`` by its total variation rate and its power share above 25 Hz,
-    on ``[1 s, t_on]`` (after the initial transient, before the
+    on ``[settle_time, t_on]`` (after the initial transient, before the
     disturbance) -- the paper judges it by eye.
     """
     cfg, cache, robot = _setup(quick, config, cache)
@@ -191,7 +191,8 @@ def _rbf_compensation(run: RunResult, robot: FlexibleJointRobot, cfg: Section7Co
     """How much of the lumped uncertainty the slow RBF torque (Figure 7) supplies."""
     t, comp = run.time, run["rbf_s"]
     need = lumped_model_error(run, robot, cfg.uncertainty)
-    before = (t >= 1.0) & (t < cfg.t_on)
+    start, onset = cfg.before_disturbance
+    before = (t >= start) & (t < onset)
     # Skip the first 0.1 s of the pulse: the network needs the error to grow first.
     during = (t >= cfg.t_on + 0.1) & (t < cfg.t_off)
     corr = [float(np.corrcoef(comp[i, before], need[i, before])[0, 1]) for i in range(robot.n)]
@@ -201,6 +202,7 @@ def _rbf_compensation(run: RunResult, robot: FlexibleJointRobot, cfg: Section7Co
     return {
         "signal": "rbf_s = (M + J) delta_hat_s (N m)",
         "reference": "model error (factor - 1)(M ddq + C dq + G) along the true motion (N m)",
+        "before_disturbance_window_s": [start, onset],
         "rms_before_disturbance_Nm": [float(v) for v in np.sqrt(np.mean(comp[:, before] ** 2, 1))],
         "model_error_rms_before_disturbance_Nm": [
             float(v) for v in np.sqrt(np.mean(need[:, before] ** 2, 1))
