@@ -350,7 +350,7 @@ def test_worker_processes_give_the_results_of_this_process():
     from fjctl.experiments.plan import RunRequest, Task, execute
     from fjctl.experiments.runs import ControllerSpec
 
-    cfg = dataclasses.replace(CFG, horizon=0.2, disturbance_window=(0.05, 0.1),
+    cfg = dataclasses.replace(CFG, horizon=0.2, disturbance_window=(0.05, 0.1), settle_time=0.02,
                               interpreted=("smc_do", "spc_ffc"))
     tasks = [Task(kind, (RunRequest("tracking", ControllerSpec(kind)),), sections=("7.3",))
              for kind in ("smc_do", "spc_ffc")]

@@ -96,9 +96,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _default_numba_opt() -> int | None:
-    # Level 1 compiled the fused EKF loop in 27 s against 36 s at numba's
-    # default 3, and it ran as fast (26.6-28.0 against 26.4-27.9 us per
-    # evaluation).  A NUMBA_OPT set by the user wins.
+    # Compilation is most of a first reproduction: level 1 optimises less
+    # than numba's default 3, trading some speed of the compiled loops for
+    # shorter compiles.  A NUMBA_OPT set by the user wins.
     return None if "NUMBA_OPT" in os.environ else 1
 
 
@@ -141,8 +141,8 @@ def add_commands(subparsers: Any) -> None:
                      "at the sampling period Ts; figures in OUT/sampled/)")
     rep.add_argument("--numba-opt", type=int, choices=(0, 1, 2, 3), default=_default_numba_opt(),
                      help="numba optimisation level of the simulations (default: 1, or "
-                     "NUMBA_OPT when set; 1 compiles about a quarter faster than numba's 3 "
-                     "and the compiled loops ran as fast)")
+                     "NUMBA_OPT when set; 1 compiles with less work than numba's 3, whose "
+                     "loops can run faster once compiled)")
     rep.add_argument("--formats", type=_formats, default=("png", "pdf"),
                      help="comma-separated figure formats, any that matplotlib writes "
                      "(default: png,pdf)")
