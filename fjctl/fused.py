@@ -132,9 +132,11 @@ def _generate_source(
     called through these addresses (``_kernel_at``), with the signatures
     set as the globals ``_fn_<name>``.
 
-    Signals are wired with scalar assignments and results are joined with
-    ``np.concatenate``: numba compiles slice assignments (``a[i:j] = b``)
-    with a shape check each, which makes compilation several times slower.
+    Signals are wired with scalar assignments, a run of consecutive entries
+    copied from consecutive entries with one gain as a loop (see
+    :func:`_assignments`), and results are joined with ``np.concatenate``:
+    numba compiles slice assignments (``a[i:j] = b``) with a shape check
+    each, which makes compilation several times slower.
     Blocks flagged in ``one_pass`` are evaluated once by their ``evaluate``
     kernel (``ev<b>``), which returns the state derivative and the outputs.
     Blocks flagged in ``in_python`` (foreign nonlinear blocks, see
@@ -182,17 +184,14 @@ def _generate_source(
 
     def block_inputs(b: int, rows: list[int] | None = None) -> list[str]:
         blk = blocks[b]
-        lines = [input_view(b)]
+        wired = []
         for i in range(len(blk.inputs)) if rows is None else rows:
             row = in_off[b] + i
-            terms = [
-                f"{float(connect[row, j])!r} * y{out_owner[j][0]}[{out_owner[j][1]}]"
-                for j in np.nonzero(connect[row])[0]
-            ]
-            terms += [f"{float(inmap[row, j])!r} * U[{j}]" for j in np.nonzero(inmap[row])[0]]
-            if terms:
-                lines.append(f"    u{b}[{i}] = " + " + ".join(terms))
-        return lines
+            terms = [(float(connect[row, j]), f"y{out_owner[j][0]}", out_owner[j][1])
+                     for j in np.nonzero(connect[row])[0]]
+            terms += [(float(inmap[row, j]), "U", int(j)) for j in np.nonzero(inmap[row])[0]]
+            wired.append((i, terms))
+        return [input_view(b), *_assignments(f"u{b}", wired)]
 
     # Parameters arrive as one flat vector (one array to unbox per call
     # instead of one per parameter); each block's tuple is rebuilt from
@@ -280,22 +279,62 @@ def _generate_source(
     ]
     dx_expr = "np.concatenate((" + ", ".join(parts) + ",))" if parts else "np.zeros(0)"
     src.append(f"    out = np.zeros({outmap.shape[0]})")
+    rows_out = []
     for r in range(outmap.shape[0]):
         terms = []
         for j in np.nonzero(outmap[r])[0]:
             g = float(outmap[r, j])
             if j < no:
-                terms.append(f"{g!r} * y{out_owner[j][0]}[{out_owner[j][1]}]")
+                terms.append((g, f"y{out_owner[j][0]}", out_owner[j][1]))
             else:
                 b, k = in_owner[j - no]
-                terms.append(f"{g!r} * u{b}[{k}]")
-        if terms:
-            src.append(f"    out[{r}] = " + " + ".join(terms))
+                terms.append((g, f"u{b}", k))
+        rows_out.append((r, terms))
+    src += _assignments("out", rows_out)
     src.append(f"    return {dx_expr}, out")
     src.append("")
     source = "\n".join(src) + "\n"
     _check_borrowing_invariant(source)
     return source
+
+
+#: Shortest run of consecutive copies the wiring writes as a loop.
+_MIN_RUN = 4
+
+
+def _assignments(target: str, rows: list[tuple[int, list[tuple[float, str, int]]]]) -> list[str]:
+    """Lines of generated code setting ``target[r]`` to ``sum(gain * source[k])`` for each row.
+
+    ``rows`` holds ``(r, terms)`` with ``terms`` a list of ``(gain, source,
+    k)``; a row without terms is left as it is (zero).  A run of at least
+    :data:`_MIN_RUN` rows with one term each, consecutive in ``r`` and in
+    ``k``, from one source with one gain, is written as one loop: numba
+    types and lowers every statement of the wiring, so a loop over a block
+    of signals (a state estimate, an output vector) compiles faster than
+    one assignment per entry, and computes the same products.
+    """
+    lines: list[str] = []
+    i = 0
+    while i < len(rows):
+        r, terms = rows[i]
+        if not terms:
+            i += 1
+            continue
+        end = i + 1
+        if len(terms) == 1:
+            gain, source, k = terms[0]
+            while end < len(rows) and rows[end][1] == [(gain, source, k + end - i)] \
+                    and rows[end][0] == r + end - i:
+                end += 1
+        if end - i >= _MIN_RUN:
+            lines += [f"    for i in range({end - i}):",
+                      f"        {target}[{r} + i] = {gain!r} * {source}[{k} + i]"]
+            i = end
+            continue
+        lines.append(f"    {target}[{r}] = "
+                     + " + ".join(f"{g!r} * {src}[{idx}]" for g, src, idx in terms))
+        i += 1
+    return lines
 
 
 #: The intrinsic through which generated code takes borrowed views.

@@ -267,3 +267,62 @@ def test_fused_diagrams_index_in_bounds():
     )
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
     assert " passed" in result.stdout and "failed" not in result.stdout
+
+
+def _run_assignments(lines: list[str], size: int, sources: dict[str, np.ndarray]) -> np.ndarray:
+    target = np.zeros(size)
+    body = "\n".join(line[4:] for line in lines)  # the generator indents for a function body
+    exec(compile(body, "<wiring>", "exec"), {}, {"t": target, **sources})
+    return target
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_wiring_assignments_compute_every_row_as_its_terms_say(seed):
+    # An independent evaluation of the rows against the generated lines, on
+    # random rows mixing runs (with and without a common gain), gaps,
+    # several terms and rows left unwired.
+    from fjctl.fused import _MIN_RUN, _assignments
+
+    rng = np.random.default_rng(seed)
+    sources = {"a": rng.normal(size=40), "b": rng.normal(size=40)}
+    rows: list[tuple[int, list[tuple[float, str, int]]]] = []
+    r = 0
+    while r < 30:
+        kind = rng.integers(4)
+        if kind == 0:  # a run of copies from one source with one gain
+            length, gain = int(rng.integers(1, 9)), float(rng.choice([1.0, -2.5]))
+            src, k = str(rng.choice(["a", "b"])), int(rng.integers(0, 30))
+            rows += [(r + i, [(gain, src, k + i)]) for i in range(length)]
+            r += length
+        elif kind == 1:  # a sum of terms
+            rows.append((r, [(float(rng.normal()), "a", int(rng.integers(40))),
+                             (float(rng.normal()), "b", int(rng.integers(40)))]))
+            r += 1
+        elif kind == 2:  # an unwired row
+            rows.append((r, []))
+            r += 1
+        else:  # a gap in the rows
+            r += int(rng.integers(1, 3))
+    lines = _assignments("t", rows)
+    got = _run_assignments(lines, 40, sources)
+    want = np.zeros(40)
+    for row, terms in rows:
+        for gain, src, k in terms:
+            want[row] += gain * sources[src][k]
+    np.testing.assert_array_equal(got, want)
+    # every loop covers a run of at least _MIN_RUN rows
+    for line in lines:
+        if line.lstrip().startswith("for "):
+            assert int(line.split("range(")[1].split(")")[0]) >= _MIN_RUN
+
+
+def test_wiring_writes_a_long_run_of_copies_as_one_loop():
+    from fjctl.fused import _assignments
+
+    rows = [(3 + i, [(1.0, "y1", 2 + i)]) for i in range(6)]
+    assert _assignments("out", rows) == ["    for i in range(6):",
+                                         "        out[3 + i] = 1.0 * y1[2 + i]"]
+    # a run broken by another gain, another source or a skipped index stays scalar
+    short = [(0, [(1.0, "y1", 0)]), (1, [(2.0, "y1", 1)]), (2, [(1.0, "y2", 2)]),
+             (3, [(1.0, "y1", 4)])]
+    assert all(not line.lstrip().startswith("for") for line in _assignments("out", short))
