@@ -16,7 +16,8 @@ interpreted path.
 The flags are fixed (:data:`FLAGS`): ``-O2`` with floating-point contraction
 off, so that the compiled code rounds as numpy does, operation by operation,
 on every architecture (gcc contracts ``a * b + c`` into a fused multiply-add
-by default where the target has one).  No ``-ffast-math``: the twin tests
+by default where the target has one).  A call to an undeclared function is
+an error, not a symbol left for the loader to miss.  No ``-ffast-math``: the twin tests
 compare compiled and interpreted evaluations to 1e-12.
 """
 
@@ -36,7 +37,8 @@ from pathlib import Path
 __all__ = ["FLAGS", "Compiler", "CompilerError", "find_compiler"]
 
 #: Flags of every shared library fjctl builds (see the module docstring).
-FLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared")
+FLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared",
+                          "-Werror=implicit-function-declaration")
 
 #: Seconds a compiler may take to print its version or build one library.
 _VERSION_TIMEOUT = 60.0
