@@ -31,7 +31,8 @@ def _cmd_derive(args: argparse.Namespace) -> int:
     for name in names:
         start = time.perf_counter()
         path = regenerate_builtin(name)
-        print(f"{name}: wrote {path} in {time.perf_counter() - start:.2f} s")
+        print(f"{name}: wrote {path} and {path.with_suffix('.c').name} in "
+              f"{time.perf_counter() - start:.2f} s")
     return 0
 
 
@@ -44,7 +45,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     derive = sub.add_parser(
-        "derive", help="regenerate (or --check) the generated arm modules",
+        "derive", help="regenerate (or --check) the generated arm modules and their C twins",
         epilog="Exit status: 0 when done (with --check: every module is fresh); 1 with "
         "--check when a module is stale or missing; 2 for an unknown model or bad "
         "arguments.")

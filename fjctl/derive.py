@@ -1,9 +1,13 @@
-"""Regenerate, check and cache generated arm modules.
+"""Regenerate, check and cache generated arm modules and their C twins.
 
 This module imports SymPy only inside its functions, so importing it is
 cheap; the runtime uses :func:`load_generated` for built-in arms (no SymPy)
 and :func:`derive_and_load` for a user's own arm (SymPy, with an on-disk
 cache outside the installed package).
+
+Every generated module ``<name>.py`` has a C twin ``<name>.c`` beside it
+(:mod:`fjctl.symbolic.ccode`), with the same inputs hash in its header:
+committed for the built-in arms, written with the module for a derived one.
 """
 
 from __future__ import annotations
@@ -27,16 +31,23 @@ __all__ = [
     "cache_dir",
     "check_builtin",
     "derive_and_load",
+    "generated_c_path",
     "generated_path",
     "load_generated",
     "read_header_hash",
     "regenerate_builtin",
+    "write_c_twin",
 ]
 
 #: Names of the built-in arms shipped in ``fjctl/_generated``.
 BUILTIN_MODELS = ("paper_two_link", "paper_two_link_payload", "planar_2", "planar_3")
 
-_HASH_RE = re.compile(r"^# inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
+_HASH_RE = re.compile(r"^(?:#|//) inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
+
+#: Derivations of the modules derived (or loaded from the cache) in this
+#: process, by the module's path: what :func:`write_c_twin` needs to write a
+#: missing C twin.
+_BUILDERS: dict[str, tuple[str, Callable[[], SymbolicArm]]] = {}
 
 
 def generated_path(name: str) -> Path:
@@ -52,6 +63,21 @@ def generated_path(name: str) -> Path:
     pathlib.Path
     """
     return Path(__file__).parent / "_generated" / f"{name}.py"
+
+
+def generated_c_path(name: str) -> Path:
+    """Path of the committed C twin of a built-in arm's module.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BUILTIN_MODELS`.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    return generated_path(name).with_suffix(".c")
 
 
 def load_generated(name: str) -> ModuleType:
@@ -82,7 +108,7 @@ def read_header_hash(path: str | Path) -> str | None:
     Parameters
     ----------
     path : str or pathlib.Path
-        A generated module.
+        A generated module, or its C twin.
 
     Returns
     -------
@@ -93,7 +119,7 @@ def read_header_hash(path: str | Path) -> str | None:
 
 
 def regenerate_builtin(name: str) -> Path:
-    """Derive built-in arm ``name`` and rewrite its generated module.
+    """Derive built-in arm ``name`` and rewrite its generated module and C twin.
 
     Parameters
     ----------
@@ -103,20 +129,24 @@ def regenerate_builtin(name: str) -> Path:
     Returns
     -------
     pathlib.Path
-        The file written.
+        The module written (its C twin is :func:`generated_c_path`).
     """
     from .symbolic import BUILTIN_ARMS, write_module
+    from .symbolic.ccode import write_c_source
 
     if name not in BUILTIN_ARMS:
         raise ValueError(f"unknown built-in model {name!r}; expected one of {tuple(BUILTIN_ARMS)}")
-    return write_module(BUILTIN_ARMS[name](), generated_path(name))
+    arm = BUILTIN_ARMS[name]()
+    write_c_source(arm, generated_c_path(name))
+    return write_module(arm, generated_path(name))
 
 
 def check_builtin(name: str) -> tuple[bool, str]:
-    """Whether the committed module of ``name`` is fresh.
+    """Whether the committed module of ``name`` and its C twin are fresh.
 
-    Fresh means: the file exists and its header hash equals the hash of the
-    current derivation inputs (spec text and code-generator version).
+    Fresh means: both files exist and their header hashes equal the hash of
+    the current derivation inputs (spec text, code-generator version and
+    sources).
 
     Parameters
     ----------
@@ -130,14 +160,14 @@ def check_builtin(name: str) -> tuple[bool, str]:
     """
     from .symbolic import BUILTIN_ARMS, inputs_hash
 
-    path = generated_path(name)
-    if not path.exists():
-        return False, f"{name}: missing {path}"
-    recorded = read_header_hash(path)
     expected = inputs_hash(BUILTIN_ARMS[name]())
-    if recorded != expected:
-        return False, f"{name}: stale (header {recorded}, derivation {expected})"
-    return True, f"{name}: fresh ({expected[:12]})"
+    for path in (generated_path(name), generated_c_path(name)):
+        if not path.exists():
+            return False, f"{name}: missing {path}"
+        recorded = read_header_hash(path)
+        if recorded != expected:
+            return False, f"{name}: {path.name} stale (header {recorded}, derivation {expected})"
+    return True, f"{name}: fresh, .py and .c ({expected[:12]})"
 
 
 def derive_and_load(arm: SymbolicArm) -> ModuleType:
@@ -180,11 +210,76 @@ def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> Mo
 
     digest = inputs_hash(spec)
     path = cache_dir() / f"{name}_{digest[:16]}.py"
+    _BUILDERS[str(path)] = (name, build)
     if not path.exists() or read_header_hash(path) != digest:
         from .symbolic import write_module
 
         path.parent.mkdir(parents=True, exist_ok=True)
+        arm = build()
+        _write_c(arm, path.with_suffix(".c"), digest)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
-        write_module(build(), tmp)
+        write_module(arm, tmp)
         os.replace(tmp, path)
+    # A fresh module without its C twin (a cache older than the C) gets it
+    # when it is asked for: write_c_twin, from fjctl.ccore.model_c_source.
     return import_file(f"fjctl_cache_{name}_{digest[:16]}", path)
+
+
+def _write_c(arm: SymbolicArm, path: Path, digest: str) -> None:
+    """Write the C twin of a derived ``arm`` to ``path``, atomically.
+
+    Its prefix carries the digest: two derived models of one name (two
+    ``custom`` robots) can share a translation unit.
+    """
+    from .symbolic.ccode import c_prefix, write_c_source
+
+    tmp = path.with_suffix(f".tmp{os.getpid()}c")
+    write_c_source(arm, tmp, prefix=c_prefix(arm.name, digest[:16]))
+    os.replace(tmp, path)
+
+
+def write_c_twin(module: ModuleType) -> bool:
+    """Write the missing or stale C twin of a module derived at run time.
+
+    Parameters
+    ----------
+    module : module
+        An arm module from :func:`load_or_derive` (or :func:`derive_and_load`).
+
+    Returns
+    -------
+    bool
+        True when ``<module file>.c`` was written; False when this process
+        cannot derive the model: a built-in module (its C is committed, see
+        :func:`regenerate_builtin`), or a module whose derivation is unknown
+        here (loaded from a file, as in a worker that unpickled a robot) and
+        is not a planar arm.
+    """
+    from ._specs import inputs_hash, planar_spec
+
+    file = getattr(module, "__file__", None)
+    if file is None or module.__name__.startswith("fjctl._generated."):
+        return False
+    path = Path(file)
+    digest = str(module.INPUTS_SHA256)
+    entry = _BUILDERS.get(str(path))
+    if entry is not None:
+        build = entry[1]
+    else:
+        match = re.fullmatch(r"planar_(\d+)", str(module.MODEL_NAME))
+        if match is None or inputs_hash(planar_spec(int(match.group(1)))) != digest:
+            return False
+        n_links = int(match.group(1))
+
+        def build() -> SymbolicArm:
+            from .symbolic import planar_arm_symbolic
+
+            return planar_arm_symbolic(n_links)
+
+    from .symbolic import inputs_hash as arm_hash
+
+    arm = build()
+    if arm_hash(arm) != digest:
+        return False
+    _write_c(arm, path.with_suffix(".c"), digest)
+    return True

@@ -15,13 +15,16 @@ from __future__ import annotations
 
 from .build import Library, build_library, library_dir
 from .compiler import FLAGS, Compiler, CompilerError, find_compiler
+from .models import ModelSource, model_c_source
 
 __all__ = [
     "FLAGS",
     "Compiler",
     "CompilerError",
     "Library",
+    "ModelSource",
     "build_library",
     "find_compiler",
     "library_dir",
+    "model_c_source",
 ]
