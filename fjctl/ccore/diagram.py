@@ -1,0 +1,501 @@
+"""One C translation unit per diagram: its blocks, their wiring and its evaluation.
+
+:func:`diagram_source` reads a diagram of fjctl blocks -- the subsystems of a
+:class:`control.InterconnectedSystem` with its public ``connect_map``,
+``input_map`` and ``output_map`` -- and writes one C file: the robot models
+the blocks use, each block's law (:mod:`fjctl.ccore.emitters`, emitted once
+per distinct source), a params struct of the whole diagram with one member
+per block, and ``fjctl_eval``, which evaluates every block in dependency
+order and wires their signals with straight-line assignments.
+
+:func:`compile_diagram` compiles it (:func:`fjctl.ccore.build.build_library`)
+and returns a :class:`CDiagram`, whose :meth:`CDiagram.evaluate` gives the
+state derivative and the outputs of the diagram from C.  Before it is
+returned, it is checked against the interpreted evaluation
+(``diagram.dynamics`` and ``diagram.output``) at the initial state.
+
+Evaluation order
+----------------
+Pass one visits the blocks in an order where every feedthrough block
+follows the blocks its outputs depend on; a block whose outputs do not
+depend on its inputs (the plant) gives its outputs from its states alone.
+A feedthrough block whose every input is known by then is evaluated once,
+outputs and derivative together.  Pass two assembles the inputs of the
+remaining blocks with states, all outputs now known, and evaluates their
+derivatives.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from ..blocks import KernelBlock, kernel_block_of
+from .build import Library, build_library
+from .emitters import CBlock, NotCompilable, emit_block, field_size, params_struct, runtime_source
+from .models import ModelSource
+
+__all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source"]
+
+#: Largest relative difference between the compiled and the interpreted
+#: evaluation accepted by the check at the initial state: both compute the
+#: same operations, so they differ by rounding (a few ulps through the
+#: linear solves), far below this.
+CHECK_RTOL = 1e-10
+
+_CDEF = """
+size_t fjctl_params_size(void);
+void fjctl_eval(double t, const double *x, const double *U, const double *theta,
+                double *dx, double *y);
+"""
+
+_INTEGRATE_CDEF = """
+size_t fjctl_loop_size(void);
+void fjctl_loop_init(void *ctx, const double *theta);
+void fjctl_loop_rhs(void *ctx, double t, const double *x, double *dx);
+void fjctl_outputs(int n_eval, const double *t_eval, const double *x_eval,
+                   const double *theta, double *y_eval);
+"""
+
+
+@dataclass
+class DiagramLayout:
+    """Where each block's states, inputs, outputs and parameters sit.
+
+    Attributes
+    ----------
+    blocks : list of KernelBlock
+    state_offsets, input_offsets, output_offsets : list of int
+        Offsets of each block in the diagram's state vector and in the
+        concatenated block inputs and outputs (python-control's order).
+    param_fields : list of list of (str, int, int)
+        Per block, ``(key, offset, size)`` of each parameter in the flat
+        params buffer (the diagram struct's memory).
+    n_params : int
+        Length of that buffer, in doubles.
+    """
+
+    blocks: list[KernelBlock]
+    state_offsets: list[int]
+    input_offsets: list[int]
+    output_offsets: list[int]
+    param_fields: list[list[tuple[str, int, int]]] = field(default_factory=list)
+    n_params: int = 0
+
+
+def _offsets(sizes: list[int]) -> list[int]:
+    return [int(v) for v in np.concatenate([[0], np.cumsum(sizes)[:-1]])] if sizes else []
+
+
+def _subsystems(diagram: Any) -> list[Any]:
+    if isinstance(diagram, ct.InterconnectedSystem):
+        return list(diagram.syslist)
+    return [diagram]
+
+
+def _layout(diagram: Any) -> DiagramLayout:
+    subsystems = _subsystems(diagram)
+    blocks = []
+    for sys in subsystems:
+        try:
+            blocks.append(kernel_block_of(sys))
+        except TypeError as exc:
+            raise NotCompilable(f"subsystem {sys.name!r} is not an fjctl block") from exc
+    layout = DiagramLayout(
+        blocks,
+        _offsets([len(b.states) for b in blocks]),
+        _offsets([len(b.inputs) for b in blocks]),
+        _offsets([len(b.outputs) for b in blocks]),
+    )
+    offset = 0
+    for blk in blocks:
+        fields = []
+        for key, value in blk.params.items():
+            size = field_size(value)
+            fields.append((key, offset, size))
+            offset += size
+        if not blk.params:
+            offset += 1  # the struct's unused entry
+        layout.param_fields.append(fields)
+    layout.n_params = offset
+    return layout
+
+
+def _maps(diagram: Any, layout: DiagramLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if isinstance(diagram, ct.InterconnectedSystem):
+        return (np.asarray(diagram.connect_map, float), np.asarray(diagram.input_map, float),
+                np.asarray(diagram.output_map, float))
+    blk = layout.blocks[0]
+    nu, ny = len(blk.inputs), len(blk.outputs)
+    return np.zeros((nu, ny)), np.eye(nu), np.eye(ny)
+
+
+def _order(layout: DiagramLayout, connect: np.ndarray) -> list[int]:
+    """Blocks in an order where every feedthrough block follows its sources."""
+    from ..fused import _evaluation_order
+
+    return _evaluation_order(layout.blocks, connect, layout.input_offsets,
+                             layout.output_offsets)
+
+
+def _sum(terms: list[tuple[float, str]]) -> str:
+    if not terms:
+        return "0.0"
+    parts = []
+    for gain, ref in terms:
+        if gain == 1.0:
+            parts.append(ref)
+        elif gain == -1.0:
+            parts.append(f"-{ref}")
+        else:
+            parts.append(f"{gain!r} * {ref}")
+    return " + ".join(parts).replace("+ -", "- ")
+
+
+def _row_terms(connect_row: np.ndarray, input_row: np.ndarray) -> list[tuple[float, str]]:
+    terms = [(float(g), f"ys[{c}]") for c in np.nonzero(connect_row)[0]
+             for g in [connect_row[c]]]
+    terms += [(float(g), f"U[{c}]") for c in np.nonzero(input_row)[0] for g in [input_row[c]]]
+    return terms
+
+
+def _block_sources(layout: DiagramLayout) -> tuple[list[str], list[str], list[CBlock]]:
+    """Per block the C name of its law, and the distinct definitions, deduplicated."""
+    names, definitions, emitted = [], [], []
+    seen: dict[str, str] = {}
+    for blk in layout.blocks:
+        c = emit_block(blk)
+        text = params_struct(blk) + c.source
+        digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+        if text not in seen:
+            seen[text] = f"fjb_{digest}_"
+            definitions.append(text.replace("SELF_", seen[text]))
+        names.append(seen[text])
+        emitted.append(c)
+    return names, definitions, emitted
+
+
+def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, DiagramLayout]:
+    """The C translation unit of a diagram of fjctl blocks.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem or KernelSystem
+    integrators : bool
+        Include what the C integrators need (``fjctl_loop_*``) and
+        ``fjctl_outputs`` (for a diagram with states).
+
+    Returns
+    -------
+    source : str
+        C99 source exporting ``fjctl_params_size`` and ``fjctl_eval`` (and,
+        with ``integrators``, ``fjctl_work_size``, ``fjctl_integrate`` and
+        ``fjctl_outputs``).
+    layout : DiagramLayout
+
+    Raises
+    ------
+    NotCompilable
+        If a block has no C emitter.
+    ValueError
+        For an algebraic loop between feedthrough blocks.
+    """
+    layout = _layout(diagram)
+    connect, input_map, output_map = _maps(diagram, layout)
+    names, definitions, emitted = _block_sources(layout)
+    has_output = ["SELF_output(" in c.source for c in emitted]
+    models: dict[str, ModelSource] = {}
+    runtime: list[str] = []
+    for c in emitted:
+        for model in c.models:
+            models.setdefault(model.prefix, model)
+        runtime += [r for r in c.runtime if r not in runtime]
+    order = _order(layout, connect)
+    blocks = layout.blocks
+    nu_all = sum(len(b.inputs) for b in blocks)
+    ny_all = sum(len(b.outputs) for b in blocks)
+
+    def inputs_of(b: int) -> list[str]:
+        lines = []
+        for i in range(len(blocks[b].inputs)):
+            row = layout.input_offsets[b] + i
+            lines.append(f"    us[{row}] = {_sum(_row_terms(connect[row], input_map[row]))};")
+        return lines
+
+    def refs(b: int) -> tuple[str, str, str, str, str]:
+        x = f"x + {layout.state_offsets[b]}" if blocks[b].states else "x"
+        dx = f"dx + {layout.state_offsets[b]}" if blocks[b].states else "scratch"
+        return (x, dx, f"us + {layout.input_offsets[b]}", f"ys + {layout.output_offsets[b]}",
+                f"&P->b{b}")
+
+    out_owner = np.zeros(ny_all, dtype=int)
+    for b, blk in enumerate(blocks):
+        out_owner[layout.output_offsets[b]: layout.output_offsets[b] + len(blk.outputs)] = b
+    body: list[str] = []
+    known: set[int] = set()
+    deferred: list[int] = []
+    for b in order:
+        blk = blocks[b]
+        x, dx, u, y, p = refs(b)
+        if not blk.feedthrough and has_output[b]:
+            body.append(f"    {names[b]}output(t, {x}, {p}, {y});  /* {blk.name} */")
+            if blk.states:
+                deferred.append(b)
+        else:
+            body += inputs_of(b)
+            rows = connect[layout.input_offsets[b]: layout.input_offsets[b] + len(blk.inputs)]
+            sources = {int(out_owner[c]) for c in np.nonzero(np.any(rows != 0, axis=0))[0]}
+            ready = sources <= known
+            body.append(f"    {names[b]}eval(t, {x}, {u}, {p}, {dx if ready else 'scratch'}, "
+                        f"{y});  /* {blk.name} */")
+            if blk.states and not ready:
+                deferred.append(b)
+        known.add(b)
+    for b in deferred:
+        blk = blocks[b]
+        x, dx, u, y, p = refs(b)
+        body += inputs_of(b)
+        body.append(f"    {names[b]}eval(t, {x}, {u}, {p}, {dx}, yscratch);  /* {blk.name} */")
+    for r in range(output_map.shape[0]):
+        terms = [(float(output_map[r, c]), f"ys[{c}]") for c in np.nonzero(output_map[r])[0]]
+        body.append(f"    y[{r}] = {_sum(terms)};")
+
+    max_nx = max([len(b.states) for b in blocks] + [1])
+    max_ny = max([len(b.outputs) for b in blocks] + [1])
+    struct = "typedef struct {\n" + "".join(
+        f"    {names[b]}params b{b};  /* {blk.name} */\n" for b, blk in enumerate(blocks)
+    ) + "} fj_diagram_params;\n"
+    parts = [
+        "/* Generated by fjctl.ccore.diagram - one translation unit per diagram. */",
+        "#include <math.h>", "#include <stddef.h>", "#include <string.h>", "",
+        *[m.source for m in models.values()],
+        *[runtime_source(r) for r in runtime],
+        *definitions,
+        struct,
+        f"typedef char fj_params_are_doubles[(sizeof(fj_diagram_params) == "
+        f"{layout.n_params} * sizeof(double)) ? 1 : -1];",
+        "",
+        "size_t fjctl_params_size(void);",
+        f"size_t fjctl_params_size(void) {{ return {layout.n_params}; }}",
+        "",
+        "static void fj_diagram_eval(double t, const double *x, const double *U,",
+        "                            const fj_diagram_params *P, double *dx, double *y) {",
+        f"    double us[{max(nu_all, 1)}], ys[{max(ny_all, 1)}];",
+        f"    double scratch[{max_nx}], yscratch[{max_ny}];",
+        "    (void)U; (void)scratch; (void)yscratch; (void)x; (void)dx;",
+        *body,
+        "}",
+        "",
+        "void fjctl_eval(double t, const double *x, const double *U, const double *theta,",
+        "                double *dx, double *y);",
+        "void fjctl_eval(double t, const double *x, const double *U, const double *theta,",
+        "                double *dx, double *y) {",
+        "    fj_diagram_params P;",
+        "    memcpy(&P, theta, sizeof P);",
+        "    fj_diagram_eval(t, x, U, &P, dx, y);",
+        "}",
+        "",
+    ]
+    nx = sum(len(b.states) for b in blocks)
+    if integrators and nx:
+        parts += [_integration_glue(
+            nx, int(output_map.shape[0]),
+            int(input_map.shape[1]))]
+    return "\n".join(parts), layout
+
+
+def _integration_glue(nx: int, ny: int, nu: int) -> str:
+    """The closed loop's right-hand side for the integrators, and ``fjctl_outputs``.
+
+    The integrators live in a library of their own, compiled once per machine
+    (:func:`integrator_library`); they call ``fjctl_loop_rhs`` through its
+    address with a ``fj_loop`` context that ``fjctl_loop_init`` fills.  They
+    call the right-hand side through a pointer in any case, so keeping them
+    out of the diagram's translation unit costs no inlining, and a new
+    diagram compiles only its own code.
+    """
+    return f"""
+/* The closed loop: no external inputs (zeros). */
+typedef struct {{ fj_diagram_params P; double U[{max(nu, 1)}]; double y[{max(ny, 1)}]; }} fj_loop;
+
+size_t fjctl_loop_size(void);
+size_t fjctl_loop_size(void) {{ return sizeof(fj_loop); }}
+
+void fjctl_loop_init(void *ctx, const double *theta);
+void fjctl_loop_init(void *ctx, const double *theta) {{
+    fj_loop *loop = (fj_loop *)ctx;
+    memcpy(&loop->P, theta, sizeof loop->P);
+    memset(loop->U, 0, sizeof loop->U);
+}}
+
+void fjctl_loop_rhs(void *ctx, double t, const double *x, double *dx);
+void fjctl_loop_rhs(void *ctx, double t, const double *x, double *dx) {{
+    fj_loop *loop = (fj_loop *)ctx;
+    fj_diagram_eval(t, x, loop->U, &loop->P, dx, loop->y);
+}}
+
+void fjctl_outputs(int n_eval, const double *t_eval, const double *x_eval,
+                   const double *theta, double *y_eval);
+void fjctl_outputs(int n_eval, const double *t_eval, const double *x_eval,
+                   const double *theta, double *y_eval) {{
+    fj_loop loop;
+    double dx[{nx}];
+    fjctl_loop_init(&loop, theta);
+    for (int k = 0; k < n_eval; ++k)
+        fj_diagram_eval(t_eval[k], x_eval + (size_t)k * {nx}, loop.U, &loop.P, dx,
+                        y_eval + (size_t)k * {max(ny, 1)});
+}}
+"""
+
+
+class CDiagram:
+    """A diagram compiled to C.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem or KernelSystem
+        The diagram (kept: its ``params`` are the defaults).
+    library : Library
+    layout : DiagramLayout
+    source : str
+    """
+
+    def __init__(self, diagram: Any, library: Library, layout: DiagramLayout,
+                 source: str) -> None:
+        self.diagram = diagram
+        self.library = library
+        self.layout = layout
+        self.source = source
+        self.nstates = sum(len(b.states) for b in layout.blocks)
+        self.ninputs = int(diagram.ninputs)
+        self.noutputs = int(diagram.noutputs)
+        self._buffers: dict[str, np.ndarray] = {}
+
+    def pack(self, params: Mapping[str, Any] | None = None) -> np.ndarray:
+        """The flat params buffer (the C struct's memory) for ``params``.
+
+        Parameters
+        ----------
+        params : dict, optional
+            Overrides of ``diagram.params`` (prefixed keys, as for
+            :func:`control.input_output_response`); checked as each block
+            checks them.
+
+        Returns
+        -------
+        ndarray, shape (n_params,)
+        """
+        merged = dict(getattr(self.diagram, "params", {}) or {})
+        if params:
+            merged.update(params)
+        theta = np.zeros(self.layout.n_params)
+        for blk, fields in zip(self.layout.blocks, self.layout.param_fields, strict=True):
+            for (_key, offset, _size), value in zip(fields, blk.pack(merged), strict=True):
+                flat = value.reshape(-1)
+                theta[offset: offset + flat.size] = flat
+        return theta
+
+    def evaluate(self, t: float, x: Any, u: Any = (), theta: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``(dx/dt, y)`` of the diagram at ``(t, x, u)``, computed in C.
+
+        Parameters
+        ----------
+        t : float
+        x : array_like, shape (nstates,)
+        u : array_like, shape (ninputs,)
+        theta : ndarray, optional
+            From :meth:`pack`; default the diagram's own parameters.
+
+        Returns
+        -------
+        dx, y : ndarray
+        """
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(np.zeros(self.ninputs) if len(u) == 0 else u, dtype=float)
+        if x.shape != (self.nstates,):
+            raise ValueError(f"x must have shape ({self.nstates},), got {x.shape}")
+        if u.shape != (self.ninputs,):
+            raise ValueError(f"u must have shape ({self.ninputs},), got {u.shape}")
+        if theta is None:
+            theta = self._buffers.get("default")
+            if theta is None:
+                theta = self._buffers["default"] = self.pack()
+        dx = np.empty(max(self.nstates, 1))
+        y = np.empty(max(self.noutputs, 1))
+        ffi = self.library.ffi
+        ptr = ffi.cast
+        self.library.lib.fjctl_eval(
+            float(t), ptr("double *", x.ctypes.data), ptr("double *", u.ctypes.data),
+            ptr("double *", theta.ctypes.data), ptr("double *", dx.ctypes.data),
+            ptr("double *", y.ctypes.data))
+        return dx[: self.nstates], y[: self.noutputs]
+
+    def compare(self, t: float, x: Any, u: Any = (),
+                params: Mapping[str, Any] | None = None) -> float:
+        """Largest relative difference between the C and the interpreted evaluation.
+
+        Relative to the magnitude of each vector (derivative, outputs), so that
+        an entry that is zero by cancellation does not dominate.
+
+        Parameters
+        ----------
+        t : float
+        x, u : array_like
+        params : dict, optional
+
+        Returns
+        -------
+        float
+        """
+        u = np.zeros(self.ninputs) if len(u) == 0 else np.asarray(u, float)
+        dx, y = self.evaluate(t, x, u, self.pack(params))
+        ref_dx = np.asarray(self.diagram.dynamics(t, x, u, params), float).reshape(-1)
+        ref_y = np.asarray(self.diagram.output(t, x, u, params), float).reshape(-1)
+        worst = 0.0
+        for got, ref in ((dx, ref_dx), (y, ref_y)):
+            if ref.size:
+                scale = max(float(np.max(np.abs(ref))), np.finfo(float).tiny)
+                worst = max(worst, float(np.max(np.abs(got - ref))) / scale)
+        return worst
+
+
+def compile_diagram(diagram: Any, *, check: bool = True) -> CDiagram:
+    """Compile a diagram of fjctl blocks to C.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem or KernelSystem
+    check : bool
+        Compare the compiled evaluation with the interpreted one at the
+        initial state (``diagram``'s blocks' ``x0``) before returning.
+
+    Returns
+    -------
+    CDiagram
+
+    Raises
+    ------
+    NotCompilable
+        If a block has no C emitter.
+    RuntimeError
+        If the check finds the two evaluations apart by more than
+        :data:`CHECK_RTOL`.
+    """
+    source, layout = diagram_source(diagram)
+    library = build_library(source, _CDEF + _INTEGRATE_CDEF, name="diagram")
+    compiled = CDiagram(diagram, library, layout, source)
+    if int(library.lib.fjctl_params_size()) != layout.n_params:
+        raise RuntimeError("compiled diagram's params struct does not match its layout")
+    if check:
+        x0 = np.concatenate([b.x0 for b in layout.blocks]) if compiled.nstates else np.zeros(0)
+        error = compiled.compare(0.0, x0)
+        if not error <= CHECK_RTOL:
+            raise RuntimeError(f"compiled diagram differs from the interpreted one at x0: "
+                               f"relative error {error:.3g} > {CHECK_RTOL:g}")
+    return compiled

@@ -1,0 +1,491 @@
+"""C emitters of fjctl's block types: each block's law as a C function.
+
+Every emitter takes a :class:`fjctl.blocks.KernelBlock` and returns a
+:class:`CBlock`: C source that defines, with the placeholder prefix
+``SELF_`` (replaced by the diagram emitter with a name unique to the source),
+
+* ``SELF_eval(t, x, u, P, dx, y)``: the block's state derivative ``dx`` and
+  outputs ``y`` in one pass, from its states ``x``, inputs ``u`` and
+  parameters ``P`` (a ``const SELF_params *``);
+* for a block whose outputs do not depend on its inputs (``feedthrough``
+  false, the plant), also ``SELF_output(t, x, P, y)``, so that a diagram can
+  read its outputs before its inputs exist.
+
+``SELF_params`` is generated from the block's declared parameters
+(:func:`params_struct`): one named ``double`` array per parameter, so the C
+laws read ``P->eps_s[i]``, never a position.  Sizes (joints, RBF nodes) are
+compile-time constants of the source.
+
+Each emitter is the C twin of a block type's numpy kernels: the same
+operations in the same order.  :func:`fjctl.ccore.diagram.compile_diagram`
+checks every compiled diagram against the interpreted evaluation, and the
+twin tests do so on every diagram fjctl builds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from math import prod
+from pathlib import Path
+
+import numpy as np
+
+from ..blocks import KernelBlock
+from .models import ModelSource, model_c_source
+
+__all__ = ["CBlock", "NotCompilable", "emit_block", "emitter_for", "params_struct"]
+
+_RUNTIME = Path(__file__).parent / "runtime"
+
+
+class NotCompilable(TypeError):
+    """A block has no C emitter (the diagram runs interpreted or calls it back)."""
+
+
+@dataclass(frozen=True)
+class CBlock:
+    """The C of one block.
+
+    Attributes
+    ----------
+    source : str
+        Definitions of ``SELF_eval`` (and ``SELF_output``), with the prefix
+        placeholder ``SELF_``; the params struct is not part of it.
+    models : tuple of ModelSource
+        Robot models whose functions it calls.
+    runtime : tuple of str
+        Names of runtime C files it needs (``"laws"``).
+    """
+
+    source: str
+    models: tuple[ModelSource, ...] = ()
+    runtime: tuple[str, ...] = ()
+
+
+def runtime_source(name: str) -> str:
+    """The text of the runtime C file ``fjctl/ccore/runtime/<name>.c``."""
+    return (_RUNTIME / f"{name}.c").read_text()
+
+
+def field_size(value: np.ndarray) -> int:
+    """Entries a parameter takes in its struct: its size, at least 1 (C has no empty arrays)."""
+    return max(int(prod(value.shape)), 1)
+
+
+def params_struct(block: KernelBlock, prefix: str = "SELF_") -> str:
+    """The ``typedef struct {...} <prefix>params;`` of a block's declared parameters.
+
+    Parameters
+    ----------
+    block : KernelBlock
+    prefix : str
+
+    Returns
+    -------
+    str
+        One ``double`` array field per parameter, in declaration order, named
+        by its key; matrices flattened row-major; an empty parameter takes
+        one unused entry.
+    """
+    fields = [f"    double {key}[{field_size(value)}];" for key, value in block.params.items()]
+    if not fields:
+        fields = ["    double unused_[1];"]
+    return "typedef struct {\n" + "\n".join(fields) + f"\n}} {prefix}params;\n"
+
+
+_EMITTERS: dict[str, Callable[[KernelBlock], CBlock]] = {}
+
+
+def _emitter(*block_types: str) -> Callable[[Callable[[KernelBlock], CBlock]],
+                                             Callable[[KernelBlock], CBlock]]:
+    def register(fn: Callable[[KernelBlock], CBlock]) -> Callable[[KernelBlock], CBlock]:
+        for block_type in block_types:
+            _EMITTERS[block_type] = fn
+        return fn
+
+    return register
+
+
+def emitter_for(block: KernelBlock) -> Callable[[KernelBlock], CBlock] | None:
+    """The emitter of ``block``'s type (its ``kernel_key[0]``), or None."""
+    key = block.kernel_key
+    if not key or not isinstance(key[0], str):
+        return None
+    return _EMITTERS.get(key[0])
+
+
+def emit_block(block: KernelBlock) -> CBlock:
+    """The C of ``block``.
+
+    Raises
+    ------
+    NotCompilable
+        If its type has no emitter.
+    """
+    emit = emitter_for(block)
+    if emit is None:
+        raise NotCompilable(f"block {block.name!r} has no C emitter "
+                            f"(kernel key {block.kernel_key!r})")
+    return emit(block)
+
+
+def _robot_model(block: KernelBlock) -> ModelSource:
+    robot = block.info.get("robot")
+    if robot is None:
+        raise NotCompilable(f"block {block.name!r} records no robot in its info")
+    return model_c_source(robot)
+
+
+def _copy(target: str, source: str, count: int, offset: int = 0) -> str:
+    return (f"    for (int i = 0; i < {count}; ++i) {target}[i] = {source}[{offset} + i];\n"
+            if count else "")
+
+
+# -- signals ---------------------------------------------------------------------------
+
+
+@_emitter("reference")
+def _reference(block: KernelBlock) -> CBlock:
+    n = block.params["offsets"].shape[0]
+    harmonics = block.params["amplitudes"].shape[1]
+    degree = block.params["poly"].shape[1]
+    source = f"""
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    (void)x; (void)u; (void)dx;
+    for (int i = 0; i < {n}; ++i) {{
+        double q = P->offsets[i], dq = 0.0, ddq = 0.0;
+        double p0 = 0.0, p1 = 0.0, p2 = 0.0;
+        for (int k = 0; k < {harmonics}; ++k) {{
+            double w = P->omegas[i * {harmonics} + k];
+            double arg = w * t + P->phases[i * {harmonics} + k];
+            double a = P->amplitudes[i * {harmonics} + k];
+            double a_sin = a * sin(arg);
+            q += a_sin;
+            dq += a * w * cos(arg);
+            ddq -= w * w * a_sin;
+        }}
+        /* Horner's scheme carrying the first two derivatives along. */
+        for (int k = {degree} - 1; k >= 0; --k) {{
+            p2 = p2 * t + 2.0 * p1;
+            p1 = p1 * t + p0;
+            p0 = p0 * t + P->poly[i * {degree} + k];
+        }}
+        y[i] = q + p0;
+        y[{n} + i] = dq + p1;
+        y[{2 * n} + i] = ddq + p2;
+    }}
+}}
+"""
+    return CBlock(source)
+
+
+@_emitter("disturbance_pulse")
+def _disturbance_pulse(block: KernelBlock) -> CBlock:
+    n = block.params["link"].shape[0]
+    source = f"""
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    int on = P->window[0] <= t && t < P->window[1];
+    (void)x; (void)u; (void)dx;
+    for (int i = 0; i < {n}; ++i) {{
+        y[i] = on ? P->link[i] : 0.0;
+        y[{n} + i] = on ? P->motor[i] : 0.0;
+    }}
+}}
+"""
+    return CBlock(source)
+
+
+@_emitter("measurement_noise")
+def _measurement_noise(block: KernelBlock) -> CBlock:
+    count, width = block.params["samples"].shape
+    source = f"""
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    double pos = t * P->rate[0];
+    (void)x; (void)u; (void)dx;
+    if (pos <= 0.0) {{
+        for (int c = 0; c < {width}; ++c) y[c] = P->samples[c];
+    }} else if (pos >= {count - 1}.0) {{
+        for (int c = 0; c < {width}; ++c) y[c] = P->samples[{(count - 1) * width} + c];
+    }} else {{
+        int i = (int)pos;
+        double frac = pos - i;
+        for (int c = 0; c < {width}; ++c)
+            y[c] = (1.0 - frac) * P->samples[i * {width} + c]
+                   + frac * P->samples[(i + 1) * {width} + c];
+    }}
+}}
+"""
+    return CBlock(source)
+
+
+# -- plant -----------------------------------------------------------------------------
+
+
+@_emitter("plant")
+def _plant(block: KernelBlock) -> CBlock:
+    model = _robot_model(block)
+    n, f = model.n, model.prefix
+    source = f"""
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    (void)t; (void)P;
+    for (int i = 0; i < {4 * n}; ++i) y[i] = x[i];
+}}
+
+/* (1)-(3) with u = [torque, d_link, d_motor]: M ddq + C dq + G + Z = d_link,
+ * J ddtheta - Z = u + d_motor, Z = K (q - theta). */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    double Z[{n}], load[{n}], ddq[{n}];
+    for (int i = 0; i < {n}; ++i) {{
+        Z[i] = P->K[i] * (x[i] - x[{2 * n} + i]);
+        load[i] = Z[i] - u[{n} + i];
+    }}
+    {f}link_acceleration(x, x + {n}, load, P->p, P->scale, ddq);
+    for (int i = 0; i < {n}; ++i) {{
+        dx[i] = x[{n} + i];
+        dx[{n} + i] = ddq[i];
+        dx[{2 * n} + i] = x[{3 * n} + i];
+        dx[{3 * n} + i] = (u[i] + u[{2 * n} + i] + Z[i]) / P->J[i];
+    }}
+    SELF_output(t, x, P, y);
+}}
+"""
+    return CBlock(source, (model,))
+
+
+# -- sliding-mode controllers ----------------------------------------------------------
+
+
+def _nodes(block: KernelBlock, key: str) -> int:
+    value = block.params.get(key)
+    return 0 if value is None else int(value.shape[1])
+
+
+def _slow_part(block: KernelBlock, model: ModelSource, kind: int) -> str:
+    """``SELF_slow``: the slow law (22)/(36) and its weight law (35) with leakage/bound."""
+    n, f, m = model.n, model.prefix, _nodes(block, "T_s")
+    rbf = m > 0
+    adapt = ""
+    if rbf and "sigma_s" in block.params:
+        adapt += f"    fj_rbf_leakage({n}, {m}, dW, W, s, P->sigma_s, P->sigma_e_s);\n"
+    if rbf and "W_max_s" in block.params:
+        adapt += f"    fj_rbf_projection({n}, {m}, dW, W, P->W_max_s);\n"
+    network = (
+        f"    fj_rbf_activations({n}, {m}, e, de, P->T_s, P->U_s, phi);\n"
+        f"    fj_rbf_output({n}, {m}, W, phi, dhat);\n" if rbf else ""
+    )
+    rate = f"    fj_rbf_weight_rate({n}, {m}, s, phi, P->gamma_s, dW);\n" if rbf else ""
+    return f"""
+static void SELF_slow(const double *W, const double *qd, const double *dqd, const double *ddqd,
+                      const double *q, const double *dq, const SELF_params *P, double *u,
+                      double *s, double *comp, double *e, double *dW) {{
+    double mj[{n * n}], bias[{n}], de[{n}], reaching[{n}], dhat[{n}] = {{0.0}};
+    double phi[{max(n * m, 1)}];
+    (void)W; (void)dW; (void)phi;
+    {f}scaled_mass_matrix(q, P->p, P->scale, mj);
+    for (int i = 0; i < {n}; ++i) mj[i * {n} + i] += P->J[i];
+    {f}bias(q, dq, P->p, P->scale, bias);
+    for (int i = 0; i < {n}; ++i) {{
+        e[i] = qd[i] - q[i];
+        de[i] = dqd[i] - dq[i];
+        s[i] = P->A_s[i] * e[i] + de[i];
+        /* (22): A_s (dq_d - dq) is A_s de. */
+        reaching[i] = P->eps_s[i] * fj_saturate(s[i], {kind}, P->sat_factor_s[i])
+                      + P->B_s[i] * s[i] + P->A_s[i] * de[i] + ddqd[i];
+    }}
+{network}    fj_matvec({n}, {n}, mj, dhat, comp);
+    fj_matvec({n}, {n}, mj, reaching, u);
+    for (int i = 0; i < {n}; ++i) u[i] += bias[i] + comp[i];
+{rate}{adapt}}}
+"""
+
+
+def _fast_part(block: KernelBlock, model: ModelSource, kind: int) -> str:
+    """``SELF_fast``: the fast law (27)/(37), the filtered dh_s/dt and the weight law (35)."""
+    n, f, m = model.n, model.prefix, _nodes(block, "T_f")
+    rbf, filtered = m > 0, "tau_f" in block.params
+    adapt = ""
+    if rbf and "sigma_f" in block.params:
+        adapt += f"    fj_rbf_leakage({n}, {m}, dW, W, s, P->sigma_f, P->sigma_e_f);\n"
+    if rbf and "W_max_f" in block.params:
+        adapt += f"    fj_rbf_projection({n}, {m}, dW, W, P->W_max_f);\n"
+    network = (
+        f"    fj_rbf_activations({n}, {m}, eta, deta, P->T_f, P->U_f, phi);\n"
+        f"    fj_rbf_output({n}, {m}, W, phi, dhat);\n" if rbf else ""
+    )
+    rate = f"    fj_rbf_weight_rate({n}, {m}, s, phi, P->gamma_f, dW);\n" if rbf else ""
+    filt = (f"""    for (int i = 0; i < {n}; ++i) {{
+        rate[i] = (hs[i] - w[i]) / P->tau_f[i];
+        dw[i] = rate[i];
+    }}
+""" if filtered else "    (void)w; (void)dw;\n")
+    return f"""
+static void SELF_fast(const double *W, const double *w, const double *q, const double *dq,
+                      const double *th, const double *dth, const double *u_s,
+                      const SELF_params *P, double *u, double *s, double *eta, double *comp,
+                      double *dW, double *dw) {{
+    double hs[{n}], Z[{n}], dZ[{n}], j_mu[{n}], rate[{n}] = {{0.0}}, deta[{n}];
+    double dhat[{n}] = {{0.0}}, phi[{max(n * m, 1)}];
+    (void)W; (void)dW; (void)phi;
+    {f}slow_manifold(q, dq, u_s, P->p, P->J, P->scale, hs);
+    for (int i = 0; i < {n}; ++i) {{
+        Z[i] = P->K[i] * (q[i] - th[i]);
+        dZ[i] = P->K[i] * (dq[i] - dth[i]);
+        j_mu[i] = P->J[i] / P->K[i];
+    }}
+{filt}    for (int i = 0; i < {n}; ++i) {{
+        eta[i] = Z[i] - hs[i];
+        deta[i] = dZ[i] - rate[i];
+        s[i] = P->A_f[i] * eta[i] + deta[i];
+    }}
+{network}    for (int i = 0; i < {n}; ++i) {{
+        comp[i] = j_mu[i] * dhat[i];
+        u[i] = P->eps_prime[i] * fj_saturate(s[i], {kind}, P->sat_factor_f[i])
+               + P->K_p[i] * eta[i] + P->K_d[i] * deta[i] + comp[i];
+    }}
+{rate}{adapt}}}
+"""
+
+
+def _kind(block: KernelBlock) -> int:
+    """The saturation code (:func:`fjctl.saturation.saturation_code`) in the kernel key."""
+    assert block.kernel_key is not None
+    return int(block.kernel_key[2])
+
+
+@_emitter("slow_smc")
+def _slow_smc(block: KernelBlock) -> CBlock:
+    model = _robot_model(block)
+    n, m = model.n, _nodes(block, "T_s")
+    source = _slow_part(block, model, _kind(block)) + f"""
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    (void)t;
+    SELF_slow(x, u, u + {n}, u + {2 * n}, u + {3 * n}, u + {4 * n}, P, y, y + {n}, y + {2 * n},
+              y + {3 * n}, dx);
+    (void){n * m};
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
+
+
+@_emitter("fast_smc")
+def _fast_smc(block: KernelBlock) -> CBlock:
+    model = _robot_model(block)
+    n, m = model.n, _nodes(block, "T_f")
+    source = _fast_part(block, model, _kind(block)) + f"""
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    (void)t;
+    SELF_fast(x, x + {n * m}, u, u + {n}, u + {2 * n}, u + {3 * n}, u + {4 * n}, P, y, y + {n},
+              y + {2 * n}, y + {3 * n}, dx, dx + {n * m});
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
+
+
+@_emitter("smc")
+def _smc(block: KernelBlock) -> CBlock:
+    model = _robot_model(block)
+    kind = _kind(block)
+    n, ms, mf = model.n, _nodes(block, "T_s"), _nodes(block, "T_f")
+    ns, nf = n * ms, n * mf
+    source = _slow_part(block, model, kind) + _fast_part(block, model, kind) + f"""
+/* u = u_s + u_f (8); h_s (11) of the fast law at the full slow torque, RBF term included.
+ * y = [u, u_s, u_f, s_s, s_f, eta, rbf_s, rbf_f, e]. */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    const double *q = u + {3 * n}, *dq = u + {4 * n};
+    (void)t;
+    SELF_slow(x, u, u + {n}, u + {2 * n}, q, dq, P, y + {n}, y + {3 * n}, y + {6 * n},
+              y + {8 * n}, dx);
+    SELF_fast(x + {ns}, x + {ns + nf}, q, dq, u + {5 * n}, u + {6 * n}, y + {n}, P, y + {2 * n},
+              y + {4 * n}, y + {5 * n}, y + {7 * n}, dx + {ns}, dx + {ns + nf});
+    for (int i = 0; i < {n}; ++i) y[i] = y[{n} + i] + y[{2 * n} + i];
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
+
+
+# -- estimators ------------------------------------------------------------------------
+
+
+def _ekf_model_functions(block: KernelBlock, prefix: str) -> tuple[str, str]:
+    state = block.kernel_key[2] if block.kernel_key else "new"
+    form = block.kernel_key[3] if block.kernel_key else "exact"
+    if state == "conventional":
+        return f"{prefix}dynamics_conventional", f"{prefix}jacobian_conventional"
+    jac = "jacobian_new_exact" if form == "exact" else "jacobian_new_paper"
+    return f"{prefix}dynamics_new", f"{prefix}{jac}"
+
+
+def _ekf_outputs(n: int, state: str) -> str:
+    if state == "conventional":
+        return f"    for (int i = 0; i < {4 * n}; ++i) y[i] = x[i];\n"
+    return (f"    for (int i = 0; i < {4 * n}; ++i) y[i] = x[i];\n"
+            f"    /* (3): q = theta + Z/K, dq = dtheta + dZ/K */\n"
+            f"    for (int i = 0; i < {n}; ++i) {{\n"
+            f"        y[{4 * n} + i] = x[{2 * n} + i] + x[i] / P->K[i];\n"
+            f"        y[{5 * n} + i] = x[{3 * n} + i] + x[{n} + i] / P->K[i];\n"
+            f"    }}\n")
+
+
+@_emitter("ekf")
+def _ekf(block: KernelBlock) -> CBlock:
+    """The continuous EKF (42)-(44): estimate and upper triangle of P."""
+    model = _robot_model(block)
+    n = model.n
+    m, ny = 4 * n, 2 * n
+    state = str(block.kernel_key[2]) if block.kernel_key else "new"
+    dynamics, jacobian = _ekf_model_functions(block, model.prefix)
+    source = f"""
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    (void)t; (void)P;
+{_ekf_outputs(n, state)}}}
+
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    double f[{m}], F[{m * m}], Ps[{m * m}], lu[{ny * ny}], Lt[{ny * m}], G[{m * m}];
+    int piv[{ny}], idx = {m};
+    const double *tau = u + {2 * n};
+    {dynamics}(x, tau, P->p, P->K, P->J, P->scale, f);
+    {jacobian}(x, tau, P->p, P->K, P->J, P->scale, F);
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) Ps[r * {m} + c] = Ps[c * {m} + r] = x[idx];
+    /* (44): L^T = R^-1 H P, H P the rows of P from 2n on (H of (41)). */
+    for (int i = 0; i < {ny * ny}; ++i) lu[i] = P->R[i];
+    fj_pivoted_lu({ny}, lu, piv);
+    fj_pivoted_lu_solve_rows({ny}, {m}, lu, piv, Ps, {2 * n}, Lt);
+    /* (42): dxhat = f + L (y - H xhat). */
+    for (int r = 0; r < {m}; ++r) {{
+        double acc = f[r];
+        for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * (u[s] - x[{2 * n} + s]);
+        dx[r] = acc;
+    }}
+    /* (43) symmetrised: G + G^T + sym(Q) with G = F P - L H P / 2; structural
+     * zeros of F skipped. */
+    for (int i = 0; i < {m * m}; ++i) G[i] = 0.0;
+    for (int r = 0; r < {m}; ++r) {{
+        for (int s = 0; s < {m}; ++s) {{
+            double a = F[r * {m} + s];
+            if (a != 0.0)
+                for (int c = 0; c < {m}; ++c) G[r * {m} + c] += a * Ps[s * {m} + c];
+        }}
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = 0.5 * Lt[s * {m} + r];
+            for (int c = 0; c < {m}; ++c) G[r * {m} + c] -= a * Ps[({2 * n} + s) * {m} + c];
+        }}
+    }}
+    idx = {m};
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx)
+            dx[idx] = G[r * {m} + c] + G[c * {m} + r]
+                      + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
+    SELF_output(t, x, P, y);
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
