@@ -27,9 +27,12 @@
  *
  * Stops (not in SciPy) are those of rk45.c: the accepted state (SciPy's
  * y_new) is compared with the bounds; every RHS call or Jacobian is made
- * only if it fits in opt->max_rhs; and when the step becomes too small after
- * a Newton failure on a right-hand side that was not finite the status is
- * NON_FINITE, stats->index the first such component.
+ * only if it fits in opt->max_rhs; and when the step becomes too small in a
+ * step whose Newton iterations met a right-hand side that was not finite at
+ * a finite state, the status is NON_FINITE, stats->index the first such
+ * component.  (A Jacobian refreshed there may be NaN; SciPy keeps it while
+ * it halves the step, and so does this port, so the stop can come before
+ * the time from which the right-hand side is not finite.)
  */
 #include "fj_ivp.h"
 
@@ -394,7 +397,6 @@ int fj_bdf_solve(fj_rhs_fn rhs, void *ctx, int n, double t0, const double *y0, d
                 /* solve_bdf_system: simplified Newton iterations */
                 memcpy(y_new, y_predict, (size_t)n * sizeof(double));
                 memset(d, 0, (size_t)n * sizeof(double));
-                bad_index = -1;
                 for (k = 0; k < FJ_BDF_NEWTON_MAXITER; k++) {
                     double dy_norm, rate;
                     n_iter = k + 1;
@@ -404,9 +406,13 @@ int fj_bdf_solve(fj_rhs_fn rhs, void *ctx, int n, double t0, const double *y0, d
                     }
                     rhs(ctx, t_new, y_new, f);
                     stats->n_rhs += 1;
-                    bad_index = fj_first_non_finite(n, f);
-                    if (bad_index >= 0)
+                    i = fj_first_non_finite(n, f);
+                    if (i >= 0) {
+                        /* the first RHS value not finite at a finite state */
+                        if (bad_index < 0 && fj_first_non_finite(n, y_new) < 0)
+                            bad_index = i;
                         break;
+                    }
                     for (i = 0; i < n; i++)
                         dy[i] = c * f[i] - psi[i] - d[i];
                     fj_lu_solve(n, LU, piv, dy);
