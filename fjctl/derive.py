@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BUILTIN_MODELS",
+    "C_CHECK_TOLERANCE",
     "load_or_derive",
     "cache_dir",
     "check_builtin",
@@ -141,17 +142,22 @@ def regenerate_builtin(name: str) -> Path:
     return write_module(arm, generated_path(name))
 
 
-def check_builtin(name: str) -> tuple[bool, str]:
+def check_builtin(name: str, numeric: bool = True) -> tuple[bool, str]:
     """Whether the committed module of ``name`` and its C twin are fresh.
 
     Fresh means: both files exist and their header hashes equal the hash of
     the current derivation inputs (spec text, code-generator version and
-    sources).
+    sources); with ``numeric``, also that the committed C, compiled, agrees
+    with a fresh derivation's Python module at seeded random points (to
+    :data:`C_CHECK_TOLERANCE`, relative to each result's magnitude; skipped,
+    and said so in the message, when there is no C compiler).
 
     Parameters
     ----------
     name : str
         One of :data:`BUILTIN_MODELS`.
+    numeric : bool
+        Compile and compare the C (a few seconds per model on first use).
 
     Returns
     -------
@@ -160,14 +166,46 @@ def check_builtin(name: str) -> tuple[bool, str]:
     """
     from .symbolic import BUILTIN_ARMS, inputs_hash
 
-    expected = inputs_hash(BUILTIN_ARMS[name]())
+    arm = BUILTIN_ARMS[name]()
+    expected = inputs_hash(arm)
     for path in (generated_path(name), generated_c_path(name)):
         if not path.exists():
             return False, f"{name}: missing {path}"
         recorded = read_header_hash(path)
         if recorded != expected:
             return False, f"{name}: {path.name} stale (header {recorded}, derivation {expected})"
-    return True, f"{name}: fresh, .py and .c ({expected[:12]})"
+    message = f"{name}: fresh, .py and .c ({expected[:12]})"
+    if not numeric:
+        return True, message
+    from .ccore import find_compiler
+
+    if find_compiler() is None:
+        return True, message + "; C not compared (no C compiler)"
+    return _compare_c(arm, generated_c_path(name), message)
+
+
+#: Largest relative difference :func:`check_builtin` accepts between the
+#: committed C and a fresh derivation's Python module.
+C_CHECK_TOLERANCE = 1e-12
+
+
+def _compare_c(arm: SymbolicArm, c_path: Path, message: str) -> tuple[bool, str]:
+    """Compare the C at ``c_path`` with the Python module freshly generated for ``arm``."""
+    from .ccore.models import compare_with_module, read_model_source
+    from .symbolic import generate_module_source
+
+    fresh = ModuleType(f"fjctl_fresh_{arm.name}")
+    fresh.__file__ = str(c_path.with_suffix(".py"))
+    exec(compile(generate_module_source(arm), fresh.__file__, "exec"), fresh.__dict__)
+    model = read_model_source(c_path, fresh)
+    if model is None:
+        return False, f"{arm.name}: {c_path.name} has no prefix line or another inputs hash"
+    worst = compare_with_module(model, fresh, points=20, seed=20220513)
+    bad = {k: v for k, v in worst.items() if not v <= C_CHECK_TOLERANCE}
+    if bad:
+        listed = ", ".join(f"{k} {v:.1e}" for k, v in bad.items())
+        return False, f"{arm.name}: {c_path.name} differs from a fresh derivation ({listed})"
+    return True, message + f"; C matches a fresh derivation (to {max(worst.values()):.1e})"
 
 
 def derive_and_load(arm: SymbolicArm) -> ModuleType:

@@ -271,6 +271,22 @@ def test_committed_c_is_fresh(name):
     assert text == generate_c_source(arm)
 
 
+def test_check_builtin_compares_the_c_with_a_fresh_derivation(tmp_path, monkeypatch):
+    """A hand edit that keeps the header (one coefficient, 9.77 -> 9.78) is caught."""
+    fresh, message = derive.check_builtin("paper_two_link")
+    assert fresh, message
+    assert "C matches a fresh derivation" in message
+    committed = derive.generated_c_path("paper_two_link").read_text()
+    assert committed.count("9.77") == 1
+    edited = tmp_path / "paper_two_link.c"
+    edited.write_text(committed.replace("9.77", "9.78"))
+    monkeypatch.setattr(derive, "generated_c_path", lambda name: edited)
+    assert derive.check_builtin("paper_two_link", numeric=False)[0]
+    fresh, message = derive.check_builtin("paper_two_link")
+    assert not fresh
+    assert "differs from a fresh derivation" in message and "mass_matrix" in message
+
+
 def test_model_source_of_builtin_and_its_interface():
     robot = fjctl.models.planar_arm([1.0, 1.0], [0.5, 0.5])
     model = model_c_source(robot)

@@ -20,6 +20,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import numpy as np
+
 from .._c_interface import C_INTERFACE, c_parameters
 from .build import Library, build_library
 
@@ -27,8 +29,10 @@ __all__ = [
     "C_INTERFACE",
     "ModelSource",
     "build_model_library",
+    "compare_with_module",
     "export_source",
     "model_c_source",
+    "read_model_source",
 ]
 
 _PREFIX_RE = re.compile(r"^// prefix: ([A-Za-z_][A-Za-z0-9_]*)$", re.MULTILINE)
@@ -82,8 +86,23 @@ def _module_of(robot_or_module: Any) -> ModuleType:
     )
 
 
-def _read(path: Path, module: ModuleType) -> ModelSource | None:
-    """The source at ``path`` if it is the fresh twin of ``module``, else None."""
+def read_model_source(path: str | Path, module: ModuleType) -> ModelSource | None:
+    """The C source at ``path`` if it is the twin of ``module``, else None.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A ``.c`` file written by :mod:`fjctl.symbolic.ccode`.
+    module : module
+        A generated arm module.
+
+    Returns
+    -------
+    ModelSource or None
+        None when the file is missing, has no prefix line, or records
+        another inputs hash than ``module.INPUTS_SHA256``.
+    """
+    path = Path(path)
     if not path.exists():
         return None
     text = path.read_text()
@@ -134,7 +153,7 @@ def model_c_source(robot_or_module: Any) -> ModelSource:
     if file is None:
         raise FileNotFoundError(f"the arm module {module.__name__!r} has no file, so no C twin")
     path = Path(file).with_suffix(".c")
-    found = _read(path, module)
+    found = read_model_source(path, module)
     if found is not None:
         return found
     from ..derive import write_c_twin
@@ -146,7 +165,7 @@ def model_c_source(robot_or_module: Any) -> ModelSource:
                 else "construct the robot again in this process to derive it")
         raise FileNotFoundError(f"the C source {path} of model {module.MODEL_NAME!r} {state}; "
                                 f"{hint}")
-    found = _read(path, module)
+    found = read_model_source(path, module)
     if found is None:  # pragma: no cover - write_c_twin just wrote it
         raise FileNotFoundError(f"the C source {path} just written does not match its module")
     return found
@@ -209,3 +228,83 @@ def build_model_library(
     wrappers, cdef = export_source(model, export_prefix)
     return build_library(model.source + "\n" + wrappers, cdef,
                          name=model.prefix.rstrip("_"), extra_flags=extra_flags)
+
+
+#: The functions :func:`compare_with_module` evaluates (every other one is
+#: called by them).
+COMPARED = ("mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
+            "d_coriolis_ddq", "d_gravity_dq", "potential_energy", "dynamics_conventional",
+            "dynamics_new", "jacobian_conventional", "jacobian_new_exact",
+            "jacobian_new_paper", "slow_manifold")
+
+
+def compare_with_module(model: ModelSource, module: ModuleType, *, points: int = 20,
+                        seed: int = 0) -> dict[str, float]:
+    """Largest relative difference of the C functions from the module's, at random points.
+
+    At ``points`` states drawn by ``numpy.random.default_rng(seed)`` (with
+    random positive parameters, ``K``, ``J`` and scale factors), each
+    function of :data:`COMPARED` is evaluated in C and in ``module``.
+
+    Parameters
+    ----------
+    model : ModelSource
+        The C twin of ``module``.
+    module : module
+        A generated arm module.
+    points : int
+        Number of random points.
+    seed : int
+        Seed of the points.
+
+    Returns
+    -------
+    dict of str to float
+        For each function, ``max |c - python| / max |python|`` over its
+        entries and the points (absolute when the Python result is zero).
+
+    Raises
+    ------
+    CompilerError
+        When the model does not compile.
+    """
+    library = build_model_library(model)
+    ffi, lib = library.ffi, library.lib
+    n, n_par = model.n, model.n_parameters
+    rng = np.random.default_rng(seed)
+    worst = {name: 0.0 for name in COMPARED if name in model.functions}
+
+    def c(name: str, out_size: int, *arrays: np.ndarray) -> np.ndarray:
+        out = np.full(out_size, np.nan)
+        pointers = [ffi.from_buffer("double[]", np.ascontiguousarray(a, dtype=float))
+                    if np.size(a) else ffi.NULL for a in arrays]
+        getattr(lib, f"export_{model.prefix}{name}")(*pointers, ffi.from_buffer("double[]", out))
+        return out
+
+    for _ in range(points):
+        p = rng.uniform(0.5, 2.0, n_par)
+        k, j = rng.uniform(1.0e2, 1.0e4, n), rng.uniform(0.05, 0.5, n)
+        scale = rng.uniform(0.8, 1.2, 3)
+        q, dq, a = rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n), rng.uniform(-10, 10, n)
+        x = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n),
+                            rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n)])
+        u = rng.uniform(-20, 20, n)
+        cases = {
+            "mass_matrix": ((q, p), n * n), "coriolis_matrix": ((q, dq, p), n * n),
+            "gravity": ((q, p), n), "d_mass_a_dq": ((q, a, p), n * n),
+            "d_coriolis_dq": ((q, dq, p), n * n), "d_coriolis_ddq": ((q, dq, p), n * n),
+            "d_gravity_dq": ((q, p), n * n), "potential_energy": ((q, p), 1),
+            "slow_manifold": ((q, dq, u, p, j, scale), n),
+        }
+        for name in ("dynamics_conventional", "dynamics_new"):
+            cases[name] = ((x, u, p, k, j, scale), 4 * n)
+        for name in ("jacobian_conventional", "jacobian_new_exact", "jacobian_new_paper"):
+            cases[name] = ((x, u, p, k, j, scale), 16 * n * n)
+        for name in worst:
+            args, size = cases[name]
+            expected = np.asarray(getattr(module, name)(*args), dtype=float).ravel()
+            got = c(name, size, *args)
+            size_of = float(np.max(np.abs(expected)))
+            error = float(np.max(np.abs(got - expected))) / (size_of if size_of > 0 else 1.0)
+            worst[name] = max(worst[name], error if np.isfinite(error) else np.inf)
+    return worst
