@@ -489,3 +489,74 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
 }}
 """
     return CBlock(source, (model,), ("laws",))
+
+
+# -- baselines (fjctl.baselines) -------------------------------------------------------
+
+
+@_emitter("smc_do")
+def _smc_do(block: KernelBlock) -> CBlock:
+    """SMC with the generalised-momentum disturbance observer (the SMC + DO baseline)."""
+    model = _robot_model(block)
+    n, f, kind = model.n, model.prefix, _kind(block)
+    source = _slow_part(block, model, kind) + _fast_part(block, model, kind) + f"""
+/* d_hat = K_o ((M + J) dq - sigma), u_s = u_s(22) - d_hat, dsigma = u + C^T dq - G + d_hat;
+ * y = [u, u_s, u_f, s_s, s_f, eta, d_hat, e]. */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    const double *q = u + {3 * n}, *dq = u + {4 * n};
+    double mj[{n * n}], momentum[{n}], d_hat[{n}], u_s0[{n}], comp[{n}], none[1] = {{0.0}};
+    double C[{n * n}], c_t[{n * n}], ctdq[{n}], G[{n}];
+    (void)t;
+    {f}scaled_mass_matrix(q, P->p, P->scale, mj);
+    for (int i = 0; i < {n}; ++i) mj[i * {n} + i] += P->J[i];
+    fj_matvec({n}, {n}, mj, dq, momentum);
+    for (int i = 0; i < {n}; ++i) d_hat[i] = P->K_o[i] * (momentum[i] - x[i]);
+    SELF_slow(none, u, u + {n}, u + {2 * n}, q, dq, P, u_s0, y + {3 * n}, comp, y + {7 * n},
+              none);
+    for (int i = 0; i < {n}; ++i) y[{n} + i] = u_s0[i] - d_hat[i];
+    SELF_fast(none, x + {n}, q, dq, u + {5 * n}, u + {6 * n}, y + {n}, P, y + {2 * n},
+              y + {4 * n}, y + {5 * n}, comp, none, dx + {n});
+    {f}coriolis_matrix(q, dq, P->p, C);
+    {f}gravity(q, P->p, G);
+    for (int r = 0; r < {n}; ++r)
+        for (int c = 0; c < {n}; ++c) c_t[r * {n} + c] = P->scale[1] * C[c * {n} + r];
+    fj_matvec({n}, {n}, c_t, dq, ctdq);
+    for (int i = 0; i < {n}; ++i) {{
+        y[i] = y[{n} + i] + y[{2 * n} + i];
+        y[{6 * n} + i] = d_hat[i];
+        dx[i] = y[i] + ctdq[i] - P->scale[2] * G[i] + d_hat[i];
+    }}
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
+
+
+@_emitter("spc_ffc")
+def _spc_ffc(block: KernelBlock) -> CBlock:
+    """Rigid-model feedforward plus PD, and fast damping (the SPC + FFC baseline)."""
+    model = _robot_model(block)
+    n, f = model.n, model.prefix
+    source = f"""
+/* u_s = (M + J)(q_d) ddq_d + C(q_d, dq_d) dq_d + G(q_d) + K_P e + K_D de, u_f = K_v (dq - dth);
+ * y = [u, u_s, u_f, e]. */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    const double *qd = u, *dqd = u + {n}, *ddqd = u + {2 * n};
+    const double *q = u + {3 * n}, *dq = u + {4 * n}, *dth = u + {6 * n};
+    double mj[{n * n}], ff[{n}], bias[{n}];
+    (void)t; (void)x; (void)dx;
+    {f}scaled_mass_matrix(qd, P->p, P->scale, mj);
+    for (int i = 0; i < {n}; ++i) mj[i * {n} + i] += P->J[i];
+    fj_matvec({n}, {n}, mj, ddqd, ff);
+    {f}bias(qd, dqd, P->p, P->scale, bias);
+    for (int i = 0; i < {n}; ++i) {{
+        double e = qd[i] - q[i], de = dqd[i] - dq[i];
+        y[{n} + i] = ff[i] + bias[i] + P->K_P[i] * e + P->K_D[i] * de;
+        y[{2 * n} + i] = P->K_v[i] * (dq[i] - dth[i]);
+        y[i] = y[{n} + i] + y[{2 * n} + i];
+        y[{3 * n} + i] = e;
+    }}
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
