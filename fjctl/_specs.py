@@ -4,8 +4,9 @@ A generated module is fresh when the hash in its header equals
 :func:`inputs_hash` of its model's specification text.  The hash covers the
 specification (for a planar arm, the number of links; for a custom arm, the
 exact ``M``, ``C``, ``G``), the code generator's version, and the source of
-the derivation and code-generation modules and the kernel template, so any
-change to how code is derived marks every generated module stale.
+the derivation and code-generation modules and the kernel templates, Python
+and C, so any change to how code is derived marks every generated module
+and its C twin stale.
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ _SOURCES = (
     _SYMBOLIC / "builtins.py",
     _SYMBOLIC / "codegen.py",
     _SYMBOLIC / "templates" / "robot_kernels.py",
+    # the C twin (fjctl.symbolic.ccode) carries the same hash
+    _SYMBOLIC / "ccode.py",
+    _SYMBOLIC / "templates" / "robot_kernels.c",
+    Path(__file__).parent / "_c_interface.py",
 )
 
 
