@@ -16,22 +16,21 @@ import pytest
 from diagram_catalogue import CATALOGUE, Case, random_diagram
 
 import fjctl
-from fjctl.blocks import kernel_block_of
 from fjctl.ccore.diagram import compile_diagram, diagram_source
-from fjctl.ccore.emitters import NotCompilable, emitter_for
+from fjctl.ccore.emitters import NotCompilable, block_of, emitter_for
 
 RTOL = 1e-12
 POINTS = 12
 
 
 def _blocks(case: Case):
-    return [kernel_block_of(s) for s in case.diagram.syslist]
+    return [block_of(s) for s in case.diagram.syslist]
 
 
 def _compilable(case: Case) -> bool:
     try:
         return all(emitter_for(b) is not None for b in _blocks(case))
-    except TypeError:  # a foreign (python-control) block
+    except NotCompilable:  # a user's nonlinear python-control block
         return False
 
 
@@ -66,7 +65,9 @@ COMPILABLE = sorted(name for name, make in CATALOGUE.items()
 
 def test_the_paper_loops_are_covered():
     # The continuous SMC and SMC+RBF loops of Section 7 compile to C.
-    assert {"closed_loop_smc_rbf", "closed_loop_smc_disturbed"} <= set(COMPILABLE)
+    assert {"closed_loop_smc_rbf", "closed_loop_smc_disturbed", "closed_loop_smc_do",
+            "closed_loop_spc_ffc", "reproduction_smc_rbf_ekf", "foreign_ekf_with_lowpass",
+            "reproduction_ekf_comparison", "twin_ekf"} <= set(COMPILABLE)
 
 
 @pytest.mark.parametrize("name", COMPILABLE)

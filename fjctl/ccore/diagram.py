@@ -35,9 +35,16 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from ..blocks import KernelBlock, kernel_block_of
+from ..blocks import KernelBlock
 from .build import Library, build_library
-from .emitters import CBlock, NotCompilable, emit_block, field_size, params_struct, runtime_source
+from .emitters import (
+    CBlock,
+    block_of,
+    emit_block,
+    field_size,
+    params_struct,
+    runtime_source,
+)
 from .models import ModelSource
 
 __all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source"]
@@ -100,12 +107,7 @@ def _subsystems(diagram: Any) -> list[Any]:
 
 def _layout(diagram: Any) -> DiagramLayout:
     subsystems = _subsystems(diagram)
-    blocks = []
-    for sys in subsystems:
-        try:
-            blocks.append(kernel_block_of(sys))
-        except TypeError as exc:
-            raise NotCompilable(f"subsystem {sys.name!r} is not an fjctl block") from exc
+    blocks = [block_of(sys) for sys in subsystems]
     layout = DiagramLayout(
         blocks,
         _offsets([len(b.states) for b in blocks]),

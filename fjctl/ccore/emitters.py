@@ -28,13 +28,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from math import prod
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..blocks import KernelBlock
 from .models import ModelSource, model_c_source
 
-__all__ = ["CBlock", "NotCompilable", "emit_block", "emitter_for", "params_struct"]
+__all__ = ["CBlock", "NotCompilable", "block_of", "emit_block", "emitter_for", "params_struct"]
 
 _RUNTIME = Path(__file__).parent / "runtime"
 
@@ -105,6 +106,33 @@ def _emitter(*block_types: str) -> Callable[[Callable[[KernelBlock], CBlock]],
         return fn
 
     return register
+
+
+def block_of(sys: Any) -> KernelBlock:
+    """The :class:`KernelBlock` a subsystem compiles as.
+
+    An fjctl block's own; for a python-control linear system (``ss``, or a
+    ``tf``, realised as :func:`control.interconnect` realises it) the
+    kernel block of its matrices (:func:`fjctl.foreign.linear_block`).
+
+    Raises
+    ------
+    NotCompilable
+        For any other system (a user's ``nlsys``).
+    """
+    import control as ct
+
+    from ..blocks import kernel_block_of
+
+    if isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
+        from ..foreign import linear_block
+
+        return linear_block(sys)
+    try:
+        return kernel_block_of(sys)
+    except TypeError as exc:
+        raise NotCompilable(f"subsystem {getattr(sys, 'name', sys)!r} is not an fjctl block "
+                            "or a linear python-control system") from exc
 
 
 def emitter_for(block: KernelBlock) -> Callable[[KernelBlock], CBlock] | None:
@@ -560,3 +588,40 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
 }}
 """
     return CBlock(source, (model,), ("laws",))
+
+
+# -- python-control's linear systems (fjctl.foreign.linear_block) ----------------------
+
+
+@_emitter("linear")
+def _linear(block: KernelBlock) -> CBlock:
+    """``dx/dt = A x + B u``, ``y = C x + D u`` (fjctl.foreign's affine kernels)."""
+    nx, nu, ny = len(block.states), len(block.inputs), len(block.outputs)
+    source = f"""
+static void SELF_affine(int rows, int na, const double *Pm, const double *a, int nb,
+                        const double *Qm, const double *b, double *out) {{
+    for (int r = 0; r < rows; ++r) {{
+        double acc = 0.0;
+        for (int c = 0; c < na; ++c) acc += Pm[r * na + c] * a[c];
+        for (int c = 0; c < nb; ++c) acc += Qm[r * nb + c] * b[c];
+        out[r] = acc;
+    }}
+}}
+
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    (void)t;
+    SELF_affine({ny}, {nx}, P->C, x, 0, P->D, x, y);
+}}
+
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    (void)t;
+    SELF_affine({nx}, {nx}, P->A, x, {nu}, P->B, u, dx);
+    SELF_affine({ny}, {nx}, P->C, x, {nu}, P->D, u, y);
+}}
+"""
+    if block.feedthrough:
+        # y depends on u: no output from the states alone.
+        start = source.index("static void SELF_output")
+        source = source[:start] + source[source.index("static void SELF_eval"):]
+    return CBlock(source)
