@@ -393,7 +393,8 @@ def _compile(source, tmp_path, name, flags):
 
 @pytest.mark.parametrize("methods", [("RK45",), ("BDF",), ("RK45", "BDF")])
 def test_sources_compile_without_warnings(tmp_path, methods):
-    flags = ("-Wall", "-Wextra", "-Wpedantic", "-Werror")
+    flags = ("-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow", "-Wmissing-prototypes",
+             "-Wstrict-prototypes", "-Wdouble-promotion", "-Wundef")
     lib = _compile(integrator_source(*methods), tmp_path, "runtime", flags)
     nm = shutil.which("nm")
     if nm is None:
@@ -557,12 +558,15 @@ def test_bdf_is_as_accurate_as_scipy(library, problem):
     exact = _reference(problem, t_eval)
     got = _c_solve(library, "BDF", problem, t_eval)
     ref = _scipy_solve("BDF", problem, t_eval=t_eval)
-    stock = _scipy_solve("BDF", problem, t_eval=t_eval, jac=None if problem != "robertson"
-                         else fd_jacobian(np_robertson))
-    err_got, err_ref = np.abs(got.y - exact).max(), np.abs(ref.y - exact).max()
+    _, fun, span, y0, _, rtol, atol = PROBLEMS[problem]
+    # SciPy with its own Jacobian (num_jac's adaptive steps): other step
+    # sequences, the same accuracy
+    own = solve_ivp(fun, span, y0, method="BDF", t_eval=t_eval, rtol=rtol, atol=atol)
+    assert got.status == "success" and ref.success and own.success
+    err_got = np.abs(got.y - exact).max()
+    err_ref, err_own = np.abs(ref.y - exact).max(), np.abs(own.y - exact).max()
     assert err_got <= 1.01 * err_ref + 1e-12
-    assert stock.success
-    rtol = PROBLEMS[problem][5]
+    assert err_got <= 1.5 * err_own + 1e-12
     assert err_got < 1e3 * rtol * np.abs(exact).max()
 
 

@@ -5,7 +5,8 @@
  * Hairer's initial step, the smallest step).
  *
  * Plain C99 on <math.h>, <string.h> and <stddef.h>: no allocation, no global
- * state, no recursion.  Every array is the caller's; the integrators work in
+ * state (the only file-scope data are the constant Butcher tableau), no
+ * recursion.  Every array is the caller's; the integrators work in
  * a caller-owned array of doubles whose length fj_rk45_work_size(n) or
  * fj_bdf_work_size(n) gives.  Every symbol starts with fj_ (FJ_ for macros);
  * the helpers here are static, so a translation unit may hold both
@@ -27,6 +28,20 @@
  * from the dense output of the step whose interval (t_old, t_new] holds it
  * (the first step also covers t0), as scipy.integrate.solve_ivp does.
  * They return one of the FJ_IVP_* status codes below and fill *stats.
+ * When they stop early, y_eval holds the points up to the last accepted
+ * state inside its bounds (stats->n_eval of them), the rest is untouched.
+ *
+ * Limits, checked in C (SciPy has none of them):
+ * - bounds: after each accepted step, the first state with !(|y_i| <=
+ *   bound_i) stops the integration: OUT_OF_BOUNDS, or NON_FINITE for an
+ *   inf/NaN state, with its index, its value and its value at the step
+ *   before (stats->index, value, last_value; stats->t, t_last);
+ * - non-finite right-hand side: SciPy rejects such steps and shrinks the
+ *   step until it is too small; that failure is then NON_FINITE, with the
+ *   first component that was not finite;
+ * - budget: an RHS call (RK45: a step attempt of 6 calls; BDF: one call or
+ *   one forward-difference Jacobian) is made only if the calls so far plus
+ *   its own stay within opt->max_rhs, so n_rhs + n_jac_rhs <= max_rhs.
  */
 #ifndef FJ_IVP_H
 #define FJ_IVP_H
@@ -83,6 +98,20 @@ typedef struct fj_ivp_stats {
     double last_value;     /* its value at t_last: the last finite one */
 } fj_ivp_stats;
 
+/* The public functions (defined in rk45.c and bdf.c). */
+size_t fj_rk45_work_size(int n);
+int fj_rk45_solve(fj_rhs_fn rhs, void *ctx, int n, double t0, const double *y0, double t_end,
+                  int n_eval, const double *t_eval, double *y_eval, const fj_ivp_options *opt,
+                  double *work, fj_ivp_stats *stats);
+size_t fj_bdf_work_size(int n);
+int fj_bdf_solve(fj_rhs_fn rhs, void *ctx, int n, double t0, const double *y0, double t_end,
+                 int n_eval, const double *t_eval, double *y_eval, const fj_ivp_options *opt,
+                 double *work, fj_ivp_stats *stats);
+size_t fj_fd_jacobian_work_size(int n);
+int fj_fd_jacobian(fj_rhs_fn rhs, void *ctx, int n, double t, const double *x,
+                   const int *col_ptr, const int *rows, const int *group, double *jac,
+                   double *work);
+
 #define FJ_EPS 0x1p-52   /* machine epsilon of double */
 
 /* Python's min(a, b) and max(a, b): the first argument unless the second is
@@ -113,7 +142,7 @@ static int fj_first_out_of_bounds(int n, const double *y, const double *bound)
 {
     int i;
     for (i = 0; i < n; i++) {
-        double b = bound != NULL ? bound[i] : INFINITY;
+        double b = bound != NULL ? bound[i] : (double)INFINITY;
         if (!(fabs(y[i]) <= b))
             return i;
     }

@@ -17,9 +17,10 @@
  * outside (stats->t its time, stats->t_last that of the state before).
  * A step attempt (6 RHS calls) is made only if it fits in opt->max_rhs, so the
  * calls never exceed the budget.  SciPy rejects a step whose error estimate is
- * not finite and shrinks the step until it is too small; when that happens
- * here the status is NON_FINITE instead of STEP_TOO_SMALL, stats->index the
- * first component of the error estimate that is not finite.
+ * not finite and shrinks the step; when the step becomes too small right
+ * after such a rejection, the status here is NON_FINITE instead of
+ * STEP_TOO_SMALL, stats->index the first component of the error estimate
+ * that is not finite.
  */
 #include "fj_ivp.h"
 
