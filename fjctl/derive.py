@@ -230,6 +230,11 @@ def derive_and_load(arm: SymbolicArm) -> ModuleType:
 def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> ModuleType:
     """Import the cached module of model ``name``, deriving it with ``build()`` if needed.
 
+    A derivation writes the module and its C twin (same name, ``.c``) to
+    :func:`cache_dir`; ``build`` is remembered for this process, so a twin
+    found missing later (:func:`write_c_twin`) is derived without asking
+    again.
+
     Parameters
     ----------
     name : str
