@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import subprocess
 import types
@@ -40,7 +41,7 @@ from scipy.integrate._ivp import common as scipy_common
 from scipy.integrate._ivp import rk as scipy_rk
 
 from fjctl.ccore import CompilerError, build_library, find_compiler
-from fjctl.ccore.integrate import CDEF, METHODS, integrator_source, runtime_text, solve
+from fjctl.ccore.integrate import CDEF, METHODS, STATUS, integrator_source, runtime_text, solve
 from fjctl.integrators import sparsity_pattern
 
 # ---------------------------------------------------------------------------
@@ -419,6 +420,32 @@ def test_source_is_the_header_once_then_each_integrator():
     assert set(METHODS) == {"RK45", "BDF"}
     with pytest.raises(ValueError, match="no C integrator"):
         integrator_source("Radau")
+
+
+def _declarations(text):
+    """C declarations of ``text``: comments and directives dropped, whitespace collapsed."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.DOTALL)
+    text = re.sub(r"^#.*$", " ", text, flags=re.MULTILINE)
+    return {" ".join(part.split()) for part in text.split(";") if part.strip()}
+
+
+def test_cdef_declares_what_the_header_declares():
+    header = runtime_text("fj_ivp.h")
+    cdef = _declarations(CDEF)
+    public = header[header.index("/* The public functions"):header.index("#define FJ_EPS")]
+    prototypes = _declarations(public)
+    assert len(prototypes) == 6 and prototypes <= cdef
+    for name in ("fj_ivp_options", "fj_ivp_stats"):
+        struct = re.search(rf"typedef struct {name} \{{.*?\}} {name};", header, re.DOTALL)
+        assert struct is not None
+        assert _declarations(struct.group(0)) <= cdef, name
+    for name in ("fj_rhs_fn", "fj_jac_fn"):
+        typedef = re.search(rf"typedef void \(\*{name}\)[^;]*;", header)
+        assert typedef is not None and _declarations(typedef.group(0)) <= cdef
+    codes = dict(re.findall(r"#define (FJ_IVP_[A-Z_]+) (\d+)", header))
+    assert {int(v): k for k, v in codes.items()} == {
+        code: "FJ_IVP_" + text.upper() for code, text in STATUS.items()}
+    assert all(f"#define {k} {v}" in CDEF for k, v in codes.items())
 
 
 def test_the_runtime_uses_only_the_allowed_headers():
