@@ -203,8 +203,10 @@ PROBLEMS: dict[str, tuple[Any, ...]] = {
                   1e-10),
     "oscillator": ("fjt_oscillator", np_oscillator, (0.0, 10.0), [1.0, 0.0], None, 1e-7, 1e-9),
 }
+#: RK45's problems
 NON_STIFF = ["linear", "vdp1", "oscillator"]
-STIFF = ["vdp1", "vdp1000", "robertson"]
+#: BDF's problems: the stiff ones, and the linear system with its exact solution
+STIFF = ["linear", "vdp1", "vdp1000", "robertson"]
 
 
 @pytest.fixture(scope="module")
@@ -572,6 +574,8 @@ def test_bdf_with_the_analytic_jacobian_takes_scipys_steps(library, index_order_
 
 def _reference(problem, t_eval):
     _, fun, span, y0, param, _, _ = PROBLEMS[problem]
+    if problem == "linear":
+        return linear_exact(t_eval, y0)
     jac = np_vdp_jac(param) if problem.startswith("vdp") else None
     ref = solve_ivp(fun, span, y0, method="LSODA", t_eval=t_eval, jac=jac, rtol=1e-12,
                     atol=1e-14 if problem == "robertson" else 1e-12)
