@@ -340,6 +340,9 @@ def test_derive_writes_a_module_that_check_finds_fresh(regenerated, monkeypatch,
     assert status == 0
     text = (root / "planar_2.py").read_text()
     assert "# inputs-sha256: " in text and "def " in text
+    # and its C twin, with the same hash
+    c_text = (root / "planar_2.c").read_text()
+    assert f"// inputs-sha256: {text.split('# inputs-sha256: ', 1)[1][:64]}\n" in c_text
     status, out, _ = _derive(["--check", "planar_2"], root, monkeypatch, capsys)
     assert status == 0 and out.startswith("ok    planar_2: fresh")
 
@@ -352,7 +355,7 @@ def test_derive_check_reports_a_stale_module(regenerated, tmp_path, monkeypatch,
     stale.write_text(text.replace(header, "0" * 64))
     status, out, err = _derive(["--check", "planar_2"], tmp_path, monkeypatch, capsys)
     assert status == 1
-    assert f"STALE planar_2: stale (header {'0' * 64}, derivation {header})" in out
+    assert f"STALE planar_2: planar_2.py stale (header {'0' * 64}, derivation {header})" in out
     assert "regenerate with: fjctl derive" in err
 
 
