@@ -25,9 +25,13 @@ __all__ = [
     "as_float_array",
     "as_int",
     "as_name",
+    "as_period",
     "as_positive_vector",
     "as_seed",
+    "as_timebase",
     "as_vector",
+    "as_window",
+    "as_window_pair",
     "check_bool",
 ]
 
@@ -253,8 +257,134 @@ def as_positive_vector(value: Any, n: int, name: str) -> np.ndarray:
     return arr
 
 
+#: The smallest sampling period accepted (s): the smallest normal float64,
+#: whose inverse (the sampling rate) is still finite.
+_MIN_PERIOD = float(np.finfo(float).tiny)
+
+
+def as_period(value: Any, name: str = "Ts") -> float:
+    """A sampling period (s): a real number ``> 0``, finite, with a finite inverse.
+
+    The one check of every argument that *is* a period (a digital
+    controller's, a sampled plant's, a study's or the reproduction's
+    ``Ts``); a python-control *timebase*, where ``0`` means continuous
+    time, is :func:`as_timebase`.
+
+    Parameters
+    ----------
+    value : float
+        The period.
+    name : str
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    TypeError
+        For a value that is not a real number (a string, ``None``, a bool,
+        a complex number, an array).
+    ValueError
+        For ``value <= 0``, NaN, inf, or a period so small that its rate
+        ``1 / value`` overflows.
+
+    Examples
+    --------
+    >>> as_period(1e-4, "Ts")
+    0.0001
+    >>> as_period(0.0, "Ts")
+    Traceback (most recent call last):
+    ...
+    ValueError: Ts must be a positive, finite sampling period in seconds, got 0.0
+    """
+    period = as_float(value, name, finite=False)
+    if not (np.isfinite(period) and period >= _MIN_PERIOD):
+        raise ValueError(f"{name} must be a positive, finite sampling period in seconds, "
+                         f"got {_describe(value)}")
+    return period
+
+
+def as_window(start: Any, stop: Any, names: tuple[str, str] = ("t_on", "t_off"), *,
+              what: str = "the window") -> tuple[float, float]:
+    """A time window ``[start, stop)`` (s): two finite numbers with ``start < stop``.
+
+    Parameters
+    ----------
+    start, stop : float
+        Its ends.
+    names : (str, str)
+        The arguments' names, used in error messages.
+    what : str
+        What the window is ("the disturbance window", ...), used in error
+        messages.
+
+    Returns
+    -------
+    (float, float)
+
+    Raises
+    ------
+    TypeError
+        For an end that is not a real number.
+    ValueError
+        For a non-finite end, or a reversed (``start > stop``) or empty
+        (``start == stop``) window.
+
+    Examples
+    --------
+    >>> as_window(5.5, 6.5)
+    (5.5, 6.5)
+    >>> as_window(6.5, 5.5)
+    Traceback (most recent call last):
+    ...
+    ValueError: the window: need t_on < t_off, got t_on = 6.5 and t_off = 5.5 (a reversed window)
+    """
+    a, b = as_float(start, names[0]), as_float(stop, names[1])
+    if not a < b:
+        kind = "an empty window" if a == b else "a reversed window"
+        raise ValueError(f"{what}: need {names[0]} < {names[1]}, got {names[0]} = {a!r} and "
+                         f"{names[1]} = {b!r} ({kind})")
+    return a, b
+
+
+def as_window_pair(value: Any, name: str, *, ends: tuple[str, str] = ("t_on", "t_off"),
+                   what: str | None = None) -> tuple[float, float]:
+    """A window given as one pair ``(start, stop)``: :func:`as_window` of its two entries.
+
+    Parameters
+    ----------
+    value : sequence of two floats
+        The window.
+    name : str
+        The argument's name, used in error messages.
+    ends : (str, str)
+        Names of its ends in error messages.
+    what : str, optional
+        As in :func:`as_window` (default: ``name``).
+
+    Returns
+    -------
+    (float, float)
+    """
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise TypeError(f"{name} must be a pair ({ends[0]}, {ends[1]}) of times in seconds, "
+                        f"got {type(value).__name__} {_describe(value)}")
+    if len(value) != 2:
+        raise ValueError(f"{name} must be a pair ({ends[0]}, {ends[1]}) of times in seconds, "
+                         f"got {len(value)} entries: {_describe(value)}")
+    start = as_float(value[0], f"{name}[0] ({ends[0]})")
+    stop = as_float(value[1], f"{name}[1] ({ends[1]})")
+    return as_window(start, stop, ends, what=name if what is None else what)
+
+
 def as_timebase(value: Any, name: str = "dt", *, unspecified: bool = False) -> Any:
     """A python-control timebase: ``0`` (continuous) or a sampling period ``> 0`` (s).
+
+    ``0`` is python-control's mark of continuous time (the default of every
+    fjctl block factory), not a period of zero; a positive value is checked
+    as :func:`as_period` checks a period.
 
     Parameters
     ----------
@@ -274,14 +404,21 @@ def as_timebase(value: Any, name: str = "dt", *, unspecified: bool = False) -> A
     Raises
     ------
     ValueError
-        For a negative, non-finite or non-numeric value.
+        For a negative, non-finite or non-numeric value, or a positive one
+        whose rate ``1 / value`` overflows.
     """
     if unspecified and (value is None or value is True):
         return value
+    accepted = "0, a positive sampling period, True or None" if unspecified else \
+        "0 (continuous time) or a positive sampling period in seconds"
     if isinstance(value, (bool, np.bool_)) or not isinstance(
         value, (int, float, np.integer, np.floating)
     ) or not np.isfinite(value) or value < 0:
-        accepted = "0, a positive sampling period, True or None" if unspecified else \
-            "0 (continuous time) or a positive sampling period in seconds"
         raise ValueError(f"{name} must be {accepted}, got {value!r}")
-    return float(value)
+    if value == 0:
+        return 0.0
+    try:
+        return as_period(value, name)
+    except ValueError:
+        raise ValueError(f"{name} must be {accepted} (one with a finite inverse), "
+                         f"got {value!r}") from None

@@ -78,13 +78,15 @@ __all__ = [
     "rebuild_block",
     "reduce_block",
     "spd_problem",
+    "window_problem",
 ]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 #: Checks a parameter may declare: every entry positive, non-negative, any
-#: finite value, or (for a square matrix) symmetric positive definite.
-CHECKS: tuple[str, ...] = ("positive", "nonnegative", "finite", "spd")
+#: finite value, (for a square matrix) symmetric positive definite, or (for
+#: a shape ``(2,)`` time window ``[start, stop]``) ``start < stop``.
+CHECKS: tuple[str, ...] = ("positive", "nonnegative", "finite", "spd", "window")
 
 #: Key under which :func:`block_factory` records a block's :class:`Recipe`
 #: in ``block.info``.
@@ -180,6 +182,9 @@ class Param:
                              f"dimension names or ints, got {self.shape!r}")
         if self.check == "spd" and (len(self.shape) != 2 or self.shape[0] != self.shape[1]):
             raise ValueError(f"Param {self.key!r}: an 'spd' parameter must be square, "
+                             f"got shape {self.shape!r}")
+        if self.check == "window" and self.shape != (2,):
+            raise ValueError(f"Param {self.key!r}: a 'window' parameter has shape (2,), "
                              f"got shape {self.shape!r}")
 
     @property
@@ -309,6 +314,30 @@ def model_args(theta: Any) -> Any:
     return theta[0], theta[1], theta[2], theta[3]
 
 
+def window_problem(arr: np.ndarray) -> str | None:
+    """Why a pair ``[start, stop]`` is not a time window.
+
+    Parameters
+    ----------
+    arr : ndarray, shape (2,)
+
+    Returns
+    -------
+    str or None
+        ``"not finite"``, ``"reversed"`` (``start > stop``), ``"empty"``
+        (``start == stop``), or None for a window ``start < stop``.
+    """
+    if arr.shape != (2,):
+        return f"shape {arr.shape}, not (2,)"
+    if not np.all(np.isfinite(arr)):
+        return "not finite"
+    if arr[0] == arr[1]:
+        return "empty"
+    if arr[0] > arr[1]:
+        return "reversed"
+    return None
+
+
 def spd_problem(arr: np.ndarray) -> str | None:
     """Why a square matrix is not symmetric positive definite.
 
@@ -344,6 +373,13 @@ def _checker(check: str, full_key: str) -> Callable[[np.ndarray], None] | None:
             if np.any(~(arr >= 0)):
                 raise ValueError(f"parameter {full_key!r} must be non-negative, got {arr}")
         return nonnegative
+    if check == "window":
+        def window(arr: np.ndarray) -> None:
+            problem = window_problem(arr)
+            if problem is not None:
+                raise ValueError(f"parameter {full_key!r} must be a time window [start, stop] "
+                                 f"with start < stop, got {arr} ({problem})")
+        return window
     if check == "spd":
         def spd(arr: np.ndarray) -> None:
             problem = spd_problem(arr)
@@ -524,6 +560,11 @@ def _convert(p: Param, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         problem = spd_problem(arr)
         if problem is not None:
             raise ValueError(f"{p.label} must be {problem}, got {arr}")
+    if p.check == "window":
+        problem = window_problem(arr)
+        if problem is not None:
+            raise ValueError(f"{p.label} must be a time window [start, stop] with "
+                             f"start < stop, got {arr} ({problem})")
     return arr
 
 

@@ -312,12 +312,20 @@ class FlexibleJointRobot:
         Returns
         -------
         ndarray, shape (4n,)
+
+        Raises
+        ------
+        OverflowError
+            If ``dx/dt`` overflows float64 (a state or torque far outside
+            any physical range, e.g. ``x = 1e200``): never an ``inf``.
         """
         self._check_state_name(state)
         x, u = self._state(x), as_vector(u, self.n, "u")
         ker = self.kernels()
         f = ker.dynamics_conventional if state == "conventional" else ker.dynamics_new
-        return f(x, u, *self.kernel_args)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = f(x, u, *self.kernel_args)
+        return _finite_result(out, "FlexibleJointRobot.dynamics", x, u)
 
     def jacobian(
         self, x: Any, u: Any, state: State = "conventional", form: Form = "exact"
@@ -342,6 +350,11 @@ class FlexibleJointRobot:
         Returns
         -------
         ndarray, shape (4n, 4n)
+
+        Raises
+        ------
+        OverflowError
+            If the Jacobian overflows float64 (as :meth:`dynamics`).
         """
         self._check_state_name(state)
         if not isinstance(form, str) or form not in ("exact", "paper"):
@@ -352,7 +365,9 @@ class FlexibleJointRobot:
             f = ker.jacobian_conventional
         else:
             f = ker.jacobian_new_exact if form == "exact" else ker.jacobian_new_paper
-        return f(x, u, *self.kernel_args)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = f(x, u, *self.kernel_args)
+        return _finite_result(out, "FlexibleJointRobot.jacobian", x, u)
 
     def slow_manifold(self, q: Any, dq: Any, u_s: Any) -> np.ndarray:
         """``h_s`` of (11): the elastic torque on the slow manifold."""
@@ -378,6 +393,19 @@ class FlexibleJointRobot:
         out[:n] = x[2 * n : 3 * n] + x[:n] / self.K
         out[n : 2 * n] = x[3 * n :] + x[n : 2 * n] / self.K
         return out
+
+
+def _finite_result(out: np.ndarray, what: str, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``out``, or OverflowError if an entry is not finite (``x`` and ``u`` are finite)."""
+    out = np.asarray(out)
+    if not np.all(np.isfinite(out)):
+        bad = int(np.count_nonzero(~np.isfinite(out)))
+        raise OverflowError(
+            f"{what}: the result overflows float64 ({bad} of {out.size} entries inf or NaN) "
+            f"for finite x (largest |x| = {float(np.max(np.abs(x))):.3g}) and u (largest "
+            f"|u| = {float(np.max(np.abs(u), initial=0.0)):.3g}): the state or torque is far "
+            "outside the range the model is evaluated in")
+    return out
 
 
 def _model_module(name: str, path: str | None) -> ModuleType:

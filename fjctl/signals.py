@@ -11,7 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_float, as_float_array, as_int, as_name, as_seed, as_timebase
+from ._validate import (
+    as_float,
+    as_float_array,
+    as_int,
+    as_name,
+    as_seed,
+    as_timebase,
+    as_window,
+)
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, no_update
 from .contract import Contract, Param, block_factory
 
@@ -21,7 +29,8 @@ __all__ = ["DISTURBANCE_CONTRACT", "NOISE_CONTRACT", "disturbance_pulse", "measu
 DISTURBANCE_CONTRACT = Contract("disturbance_pulse", [
     Param("link", "link-side torque amplitudes d1 (N m), Section 7", check="finite"),
     Param("motor", "motor-side torque amplitudes d2 (N m), Section 7", check="finite"),
-    Param("window", "[t_on, t_off] of the pulse (s)", shape=(2,), check="finite"),
+    Param("window", "[t_on, t_off] of the pulse (s), t_on < t_off", shape=(2,),
+          check="window"),
 ])
 
 #: Parameters of :func:`measurement_noise`.
@@ -83,7 +92,8 @@ def disturbance_pulse(
     link, motor : float or array_like, shape (n,)
         Link-side and motor-side torque amplitudes (N m).
     t_on, t_off : float
-        Window of the pulse (s), ``t_on < t_off``.
+        Window of the pulse (s), ``t_on < t_off``: a reversed or empty
+        window is refused, here and as an override of ``<name>.window``.
     name : str
         System name.
     dt : float, True or None
@@ -104,15 +114,12 @@ def disturbance_pulse(
         For non-numeric amplitudes or times.
     ValueError
         For amplitudes of the wrong shape, non-finite values, or
-        ``t_on >= t_off``.
+        ``t_on >= t_off`` (a reversed or empty window).
     """
     n = as_int(n, "n", minimum=1)
     link_a = _amplitudes(link, n, "link")
     motor_a = _amplitudes(motor, n, "motor")
-    t_on = as_float(t_on, "t_on")
-    t_off = as_float(t_off, "t_off")
-    if not t_on < t_off:
-        raise ValueError(f"need t_on < t_off, got t_on={t_on}, t_off={t_off}")
+    t_on, t_off = as_window(t_on, t_off, ("t_on", "t_off"), what="disturbance_pulse window")
     as_name(name, "name")
     dt = as_timebase(dt, "dt", unspecified=True)
     key = ("disturbance_pulse",)

@@ -652,3 +652,257 @@ def test_compiled_plant_kernel_checks_lengths():
     assert isinstance(raw_update, numba.core.registry.CPUDispatcher)
     assert raw_update is not sys.block.update
 
+
+
+# ------------------------------------------------ disturbance windows, sampling periods
+
+def _study(**changes):
+    from fjctl.studies import StudySpec
+
+    base = dict(name="bad", controllers=["smc"], samples=1, space={},
+                settings={"horizon": 2.0, "t_on": 1.2, "Ts": 2e-4})
+    for key, value in changes.items():
+        base[key] = {**base[key], **value}
+    return StudySpec(**base)
+
+
+def _config(**changes):
+    from fjctl.experiments.config import Section7Config
+
+    return Section7Config(**changes)
+
+
+def _chattering(**changes):
+    from fjctl.experiments.chattering_map import ChatteringMapSpec
+
+    return ChatteringMapSpec(**changes)
+
+
+PULSE = disturbance_pulse(2)
+
+WINDOW_CASES = [
+    ("pulse window empty", lambda: disturbance_pulse(2, t_on=5.5, t_off=5.5), ValueError,
+     r"need t_on < t_off.*an empty window"),
+    ("pulse window reversed named", lambda: disturbance_pulse(2, t_on=6.5, t_off=5.5),
+     ValueError, r"disturbance_pulse window: need t_on < t_off.*reversed"),
+    ("pulse override reversed", lambda: PULSE.block.pack({"disturbance.window": [6.5, 5.5]}),
+     ValueError, r"parameter 'disturbance\.window' must be a time window.*reversed"),
+    ("pulse override empty", lambda: PULSE.block.pack({"disturbance.window": [5.5, 5.5]}),
+     ValueError, r"parameter 'disturbance\.window' must be a time window.*empty"),
+    ("pulse override nan", lambda: PULSE.block.pack({"disturbance.window": [np.nan, 5.5]}),
+     ValueError, r"disturbance\.window"),
+    ("sampled plant window override", lambda: plant(
+        ROBOT, dt=1e-3, disturbance=PULSE).block.pack({"plant.disturbance_window": [6.5, 5.5]}),
+     ValueError, r"parameter 'plant\.disturbance_window' must be a time window.*reversed"),
+    ("simulate window override", lambda: __import__("fjctl").simulate(
+        closed_loop(ROBOT, SMC, disturbance=PULSE), 0.01,
+        params={"disturbance.window": [6.5, 5.5]}, fused=False), ValueError,
+     r"parameter 'disturbance\.window' must be a time window.*reversed"),
+    ("config window reversed", lambda: _config(disturbance_window=(6.5, 5.5)), ValueError,
+     r"disturbance_window: need t_on < t_off, got t_on = 6\.5 and t_off = 5\.5 "
+     r"\(a reversed window\)"),
+    ("config window empty", lambda: _config(disturbance_window=(5.5, 5.5)), ValueError,
+     r"disturbance_window: need t_on < t_off.*an empty window"),
+    ("config window length", lambda: _config(disturbance_window=(5.5,)), ValueError,
+     r"disturbance_window must be a pair \(t_on, t_off\)"),
+    ("config window string", lambda: _config(disturbance_window="5.5-6.5"), TypeError,
+     "disturbance_window"),
+    ("config window past horizon", lambda: _config(disturbance_window=(11.0, 12.0)),
+     ValueError, "disturbance_window must start before the horizon"),
+    ("config chattering window reversed", lambda: _config(chattering_window=(5.0, 1.0)),
+     ValueError, r"chattering_window: need start < stop"),
+    ("criteria windows reversed", lambda: __import__(
+        "fjctl.experiments.config", fromlist=["Table2Criteria"]).Table2Criteria().windows(
+        6.5, 5.5, 10.0), ValueError, r"disturbance window: need t_on < t_off"),
+    ("chattering map window reversed", lambda: _chattering(window=(3.0, 1.0)), ValueError,
+     r"ChatteringMapSpec\.window: need start < stop"),
+    ("study duration zero", lambda: _study(space={"disturbance_duration": [0.0]}), ValueError,
+     r"disturbance_duration must be > 0 \(length of the disturbance: its window"),
+    ("study duration negative range", lambda: _study(
+        space={"disturbance_duration": {"uniform": [-1.0, 1.0]}}), ValueError,
+     "disturbance_duration must be > 0"),
+]
+
+
+def _discrete_smc(dt):
+    from fjctl.digital.controllers import discrete_controller
+
+    return discrete_controller(SMC, SMC.block.info["kernels"], dt=dt)
+
+
+def _period_cases(label, call, match):
+    """One case per bad period: 0, negative, NaN, inf and a denormal (its rate overflows)."""
+    return [(f"{label} {name}", (lambda v=value: call(v)), ValueError, match)
+            for name, value in (("zero", 0.0), ("negative", -1e-4), ("nan", np.nan),
+                                ("inf", np.inf), ("denormal", 1e-320))]
+
+
+def _timebase_cases(label, call, match):
+    """As :func:`_period_cases` without zero (a timebase of 0 is continuous time)."""
+    return [c for c in _period_cases(label, call, match) if not c[0].endswith(" zero")]
+
+
+def _sampled_plant(dt):
+    from fjctl.digital.plant import sampled_plant
+
+    return sampled_plant(ROBOT, dt)
+
+
+def _discrete_ekf(dt):
+    from fjctl.digital.ekf import discrete_ekf
+
+    return discrete_ekf(ROBOT, "new", "paper", dt=dt)
+
+
+def _loop_matrix(Ts):
+    from fjctl.digital.stability import sampled_loop_matrix
+
+    return sampled_loop_matrix(SMC, Ts)
+
+
+def _covariances(Ts):
+    from fjctl.digital.ekf import discrete_covariances
+
+    return discrete_covariances(1.0, 1.0, Ts)
+
+
+def _scenario_settings(Ts):
+    from fjctl.studies.scenario import ScenarioSettings
+
+    return ScenarioSettings(Ts=Ts)
+
+
+PERIOD_CASES = (
+    _period_cases("sampled plant dt", _sampled_plant,
+                  "dt must be a positive, finite sampling period in seconds")
+    + _period_cases("discrete ekf dt", _discrete_ekf,
+                    "dt must be a positive, finite sampling period in seconds")
+    + _period_cases("discrete controller dt", _discrete_smc, "dt must be")
+    + _period_cases("loop matrix Ts", _loop_matrix,
+                    "Ts must be a positive, finite sampling period in seconds")
+    + _period_cases("discrete covariances Ts", _covariances,
+                    "Ts must be a positive, finite sampling period in seconds")
+    + _period_cases("config Ts", lambda v: _config(Ts=v),
+                    "Ts must be a positive, finite sampling period in seconds")
+    + _period_cases("config ekf_sample_time", lambda v: _config(ekf_sample_time=v),
+                    "ekf_sample_time must be a positive, finite sampling period in seconds")
+    + _period_cases("chattering map periods", lambda v: _chattering(periods=(1e-4, v)),
+                    r"ChatteringMapSpec\.periods must be a positive, finite sampling period")
+    + _timebase_cases("plant dt", lambda v: plant(ROBOT, dt=v), "dt must be 0 .*or a positive")
+    + _timebase_cases("smc dt", lambda v: smc_controller(ROBOT, dt=v), "dt must be 0")
+    + _timebase_cases("ekf dt", lambda v: ekf(ROBOT, dt=v), "dt must be 0")
+    + _timebase_cases("spc_ffc dt", lambda v: spc_ffc_controller(ROBOT, dt=v), "dt must be 0")
+    + _timebase_cases("closed_loop dt", lambda v: closed_loop(ROBOT, dt=v), "dt must be 0")
+    + _timebase_cases("pulse dt", lambda v: disturbance_pulse(2, dt=v), "dt must be 0")
+    + _timebase_cases("scenario settings Ts", _scenario_settings, r"settings\.Ts must be")
+    + _timebase_cases("study Ts grid", lambda v: _study(space={"Ts": [1e-4, v]}), "Ts must be")
+    + [("config rate zero", lambda: _config(rate=0.0), ValueError, "rate must be positive"),
+       ("config rate nan", lambda: _config(rate=np.nan), ValueError, "rate must be"),
+       ("sampling limit Ts_min zero", lambda: __import__(
+           "fjctl.digital.stability", fromlist=["sampling_limit"]).sampling_limit(
+           SMC, Ts_min=0.0), ValueError, "Ts_min must be a positive, finite sampling period")]
+)
+
+OVERFLOW_CASES = [
+    ("dynamics overflow", lambda: ROBOT.dynamics(np.full(8, 1e200), U2), OverflowError,
+     r"FlexibleJointRobot\.dynamics: the result overflows float64.*largest \|x\| = 1e\+200"),
+    ("dynamics new overflow", lambda: ROBOT.dynamics(np.full(8, 1e200), U2, "new"),
+     OverflowError, r"dynamics: the result overflows"),
+    ("dynamics torque overflow", lambda: ROBOT.dynamics(X8, np.full(2, 1.7e308)),
+     OverflowError, r"largest \|u\| = 1\.7e\+308"),
+    ("jacobian overflow", lambda: ROBOT.jacobian(np.full(8, 1e200), U2), OverflowError,
+     r"FlexibleJointRobot\.jacobian: the result overflows float64"),
+    ("jacobian new overflow", lambda: ROBOT.jacobian(np.full(8, 1e200), U2, "new"),
+     OverflowError, r"jacobian: the result overflows"),
+]
+
+LATE_CASES = WINDOW_CASES + PERIOD_CASES + OVERFLOW_CASES
+
+
+@pytest.mark.parametrize(("call", "exc", "match"), [c[1:] for c in LATE_CASES],
+                         ids=[c[0] for c in LATE_CASES])
+def test_bad_windows_periods_and_overflow_raise(call, exc, match):
+    with pytest.raises(exc, match=match):
+        call()
+
+
+def test_late_case_labels_are_unique():
+    labels = [c[0] for c in ALL_CASES + LATE_CASES]
+    assert len(labels) == len(set(labels))
+
+
+def test_timebase_zero_is_continuous_time():
+    # dt=0 is python-control's continuous timebase (every factory's default), not a period
+    assert plant(ROBOT, dt=0.0).dt == 0
+    assert smc_controller(ROBOT, dt=0).dt == 0
+    assert disturbance_pulse(2, dt=0.0).dt == 0
+
+
+def test_dynamics_of_a_large_finite_state_is_finite_or_refused():
+    # a large but representable state still gives the model's finite derivative
+    x = np.zeros(8)
+    x[4:6] = 1e3  # motor angles 1000 rad against links at 0: Z = -1e7 N m
+    f = ROBOT.dynamics(x, U2)
+    assert np.all(np.isfinite(f))
+    np.testing.assert_allclose(f[6:], -1e4 * 1e3 / 0.1 * np.ones(2), rtol=1e-12)
+
+
+# --------------------------------------------------------- a state turning non-finite
+
+def _ramp_loop(dt: float):
+    """One state: finite up to t = 0.5 s then NaN (sampled), or growing as e^(10 t)."""
+    import control as ct
+
+    def update(t, x, u, theta):
+        out = np.empty(1)
+        if dt:
+            out[0] = x[0] + dt * theta[0][0] if t < 0.5 else np.nan
+        else:
+            out[0] = theta[0][0] * x[0]
+        return out
+
+    def output(t, x, u, theta):
+        return x.copy()
+
+    block = KernelBlock(name="ramp", states=["r"], inputs=[], outputs=["y"], update=update,
+                        output=output, params={"rate": [1.0 if dt else 10.0]},
+                        feedthrough=False)
+    return ct.interconnect([KernelSystem(block, dt=dt)], inplist=[], outlist=["ramp.y"],
+                           name="loop", dt=dt)
+
+
+@pytest.mark.filterwarnings("ignore:simulate.*cannot compile")  # the test's block is Python
+@pytest.mark.parametrize("fused", [False, True], ids=["interpreted", "fused"])
+def test_sampled_state_turning_nan_names_time_state_and_last_finite_value(fused):
+    import fjctl
+
+    with pytest.raises(fjctl.SimulationError,
+                       match=r"state 'r' of block 'ramp' is non-finite \(nan\) at t = 0\.501 s; "
+                             r"last finite value 0\.5 at t = 0\.5 s") as info:
+        fjctl.simulate(_ramp_loop(1e-3), 1.0, [0.0], fused=fused)
+    err = info.value
+    assert err.reason == "non-finite" and err.state == "ramp.r"
+    assert err.t == pytest.approx(0.501, abs=1e-12)
+    assert np.isnan(err.value)
+    # the ramp r_k = k dt at the sample before: 0.5 up to the rounding of 500 sums of 1e-3
+    assert err.last_finite == pytest.approx(0.5, abs=1e-12)
+    assert err.last_finite_t == pytest.approx(0.5, abs=1e-12)
+
+
+def test_continuous_state_overflowing_names_time_state_and_last_finite_value():
+    import fjctl
+    from fjctl.closedloop import SolverSettings
+
+    # dr/dt = 10 r from r = 1 overflows float64 at t = ln(1.8e308) / 10 = 71.0 s; the
+    # solver rejects the steps into inf until its step size collapses
+    with pytest.raises(fjctl.SimulationError,
+                       match=r"at t = 7\d\.\d+ s; largest state against its scale: ramp\.r = "
+                             r"\d\.\d+e\+30\d") as info:
+        fjctl.simulate(_ramp_loop(0.0), 100.0, [1.0], fused=False,
+                       solver=SolverSettings("RK45"))
+    err = info.value
+    assert err.reason == "solver" and err.state == "ramp.r"
+    assert 70.0 < err.t < 71.0
+    assert np.isfinite(err.value) and err.value > 1e300
+    # the last accepted state is the solution e^(10 t) at its time (to the solver's rtol 1e-6)
+    assert err.value == pytest.approx(np.exp(10.0 * err.t), rel=1e-3)

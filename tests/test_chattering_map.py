@@ -31,7 +31,7 @@ def test_the_grid_is_the_product_of_its_axes():
 
 @pytest.mark.parametrize("kwargs, message", [
     ({"eps_s": ()}, "eps_s must be non-empty and positive"),
-    ({"periods": (1e-4, -1e-4)}, "periods must be non-empty and positive"),
+    ({"periods": (1e-4, -1e-4)}, "periods must be a positive, finite sampling period"),
     ({"controllers": ("pid",)}, "controllers must be among"),
     ({"noise": (1,)}, "noise must be bools"),
     ({"window": (1.0, 5.0)}, "window must lie in"),

@@ -36,7 +36,43 @@ __all__ = [
 
 
 class SimulationError(RuntimeError):
-    """The run diverged (a state beyond its bound, or non-finite), ran out of budget, or failed."""
+    """The run diverged (a state beyond its bound, or non-finite), ran out of budget, or failed.
+
+    Parameters
+    ----------
+    message : str
+        What happened, where and when.
+    reason : str
+        ``"bound"`` (a state beyond its bound), ``"non-finite"`` (a state
+        or output NaN or inf), ``"rhs_calls"`` or ``"wall_time"`` (a
+        budget exhausted), or ``"solver"`` (the solver gave up).
+    t : float, optional
+        Time (s) of the offending state, or reached when a budget ran out.
+    state : str, optional
+        Name of the offending state (or output), ``"<block>.<label>"``; for
+        ``reason="solver"``, the state largest against its scale at ``t``.
+    value : float, optional
+        Its value at ``t``.
+    last_finite : float, optional
+        For ``reason="non-finite"``: the last finite value of that state
+        the run reached, at ``last_finite_t`` (None if none was recorded).
+    last_finite_t : float, optional
+        Its time (s): the sample before ``t`` in a sampled run, the step
+        before ``t`` for SciPy's solvers, and the start of the last batch of
+        steps for a compiled solver (which steps up to 256 times per batch).
+
+    Attributes
+    ----------
+    reason, t, state, value, last_finite, last_finite_t
+        As given.
+    """
+
+    def __init__(self, message: str, *, reason: str = "solver", t: float | None = None,
+                 state: str | None = None, value: float | None = None,
+                 last_finite: float | None = None, last_finite_t: float | None = None) -> None:
+        super().__init__(message)
+        self.reason, self.t, self.state, self.value = reason, t, state, value
+        self.last_finite, self.last_finite_t = last_finite, last_finite_t
 
 
 #: Methods of :class:`SolverSettings`: SciPy's, plus "auto".
@@ -449,6 +485,13 @@ def simulate(
     use_fused = obstacle is None if fused is None else fused
     method = "" if discrete else settings.resolved(bool(use_fused), kinks_per_second(sys))
     compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
+    if compiled and not discrete and not isinstance(sys, FusedSystem):
+        from .compiled import c_obstacle, simulate_in_c
+
+        if c_obstacle(sys) is None:
+            # The whole loop in one C translation unit, integrated in C.
+            return simulate_in_c(sys, t_eval, x_init, params, settings, method, state_bound,
+                                 names)
     if compiled:
         # On a machine's first simulation the solver's step loop compiles in
         # a second process while this one compiles the diagram (fjctl._background).
@@ -542,12 +585,21 @@ def simulate(
                 return_x=True,
             )
     except IntegrationStopped as exc:
-        raise SimulationError(_stopped_message(sys, exc, names, horizon, solvers, scales)) from exc
+        last = getattr(solvers[-1], "_last_accepted", None) if solvers else None
+        raise _stopped_error(sys, exc, names, horizon, solvers, scales, last) from exc
     except RuntimeError as exc:
         # a solver failure ("Required step size is less than spacing between
         # numbers"): where it happened, and the state that looks worst
+        # (a state that turns non-finite in continuous time ends here: the
+        # solvers reject a step to it, down to the smallest step size)
         where = _largest_state(solvers, names, scales)
-        raise SimulationError(f"{sys.name}: {exc}{where}") from exc
+        worst = _worst_state(solvers, names, scales)
+        raise SimulationError(
+            f"{sys.name}: {exc}{where}", reason="solver",
+            t=float(solvers[-1].t) if solvers else None,
+            state=None if worst is None else names[worst],
+            value=None if worst is None else float(solvers[-1].y[worst]),
+        ) from exc
     finally:
         if not compiled:
             del target._rhs
@@ -603,7 +655,9 @@ def _simulate_sampled(
                 resp, steps = step_interpreted(sys, times, stride, x_init, params, limits)
     except IntegrationStopped as exc:
         scales = _state_scales(sys)
-        raise SimulationError(_stopped_message(sys, exc, names, horizon, [], scales)) from exc
+        last = (_sample_before(sys, target, use_fused, times, x_init, params, exc.t)
+                if exc.reason == "non-finite" else None)
+        raise _stopped_error(sys, exc, names, horizon, [], scales, last) from exc
     wall = time.perf_counter() - start
     _check_finite(sys, resp)
     resp.plot_inputs = False
@@ -755,32 +809,96 @@ def _guarded(base: type, solvers: list[Any], limits: Any) -> type:
     return Guarded
 
 
+def _worst_state(solvers: list[Any], names: list[str], scales: np.ndarray) -> int | None:
+    """Index of the last solver's largest state against its scale (None if unknown)."""
+    y = np.asarray(getattr(solvers[-1], "y", np.zeros(0)) if solvers else [], dtype=float)
+    if y.size == 0 or y.size != len(names):
+        return None
+    ratio = np.abs(y) / scales
+    ratio[~np.isfinite(ratio)] = np.inf
+    return int(np.argmax(ratio))
+
+
 def _largest_state(solvers: list[Any], names: list[str], scales: np.ndarray) -> str:
     """`` at t = ...; largest state ...`` from the last solver's state, or ``""``."""
     if not solvers:
         return ""
     solver = solvers[-1]
-    y = np.asarray(getattr(solver, "y", np.zeros(0)), dtype=float)
-    if y.size == 0 or y.size != len(names):
+    i = _worst_state(solvers, names, scales)
+    if i is None:
         return f" (at t = {float(solver.t):.6g} s)"
-    ratio = np.abs(y) / scales
-    ratio[~np.isfinite(ratio)] = np.inf
-    i = int(np.argmax(ratio))
+    y = np.asarray(solver.y, dtype=float)
     return (f" (at t = {float(solver.t):.6g} s; largest state against its scale: "
             f"{names[i]} = {y[i]:.6g}, scale {scales[i]:.3g})")
 
 
+def _sample_before(
+    sys: ct.InputOutputSystem, target: Any, use_fused: bool, times: np.ndarray,
+    x_init: np.ndarray, params: dict[str, Any], t_bad: float,
+) -> tuple[float, np.ndarray] | None:
+    """``(t, x)`` at the sample before ``t_bad``, stepped again from ``x_init``.
+
+    The sampled loop is deterministic (the same evaluations in the same
+    order give the same state to the bit), so stepping the samples before
+    ``t_bad`` again, without budgets and recording only the last, gives the
+    state the failed run held there.  Paid only by a run that went
+    non-finite; None if that stepping fails.
+    """
+    from ..integrators import IntegrationLimits
+    from .sampled import step_fused, step_interpreted
+
+    j = int(np.searchsorted(times, t_bad))
+    if not 1 <= j < times.size or float(times[j]) != t_bad:
+        return None
+    head = times[:j]
+    stride = max(j - 1, 1)  # records samples 0 and j - 1
+    try:
+        with np.errstate(all="ignore"):
+            if use_fused:
+                resp, _ = step_fused(sys, target, head, stride, x_init, params,
+                                     IntegrationLimits())
+            else:
+                resp, _ = step_interpreted(sys, head, stride, x_init, params,
+                                           IntegrationLimits())
+    except Exception:  # noqa: BLE001 - a diagnosis only; the run has failed already
+        return None
+    return float(resp.time[-1]), np.asarray(resp.states[:, -1], dtype=float)
+
+
+def _stopped_error(
+    sys: ct.InputOutputSystem, exc: Any, names: list[str], horizon: float,
+    solvers: list[Any], scales: np.ndarray, last: tuple[float, np.ndarray] | None = None,
+) -> SimulationError:
+    """The :class:`SimulationError` for an ``IntegrationStopped``.
+
+    ``last`` is ``(t, x)``, the last accepted state before the stop, if known.
+    """
+    message = _stopped_message(sys, exc, names, horizon, solvers, scales, last)
+    if exc.reason not in ("bound", "non-finite"):
+        return SimulationError(message, reason=exc.reason, t=exc.t)
+    last_value = last_t = None
+    if exc.reason == "non-finite" and last is not None and np.isfinite(last[1][exc.index]):
+        last_t, last_value = float(last[0]), float(last[1][exc.index])
+    return SimulationError(message, reason=exc.reason, t=exc.t, state=names[exc.index],
+                           value=exc.value, last_finite=last_value, last_finite_t=last_t)
+
+
 def _stopped_message(
     sys: ct.InputOutputSystem, exc: Any, names: list[str], horizon: float,
-    solvers: list[Any], scales: np.ndarray,
+    solvers: list[Any], scales: np.ndarray, last: tuple[float, np.ndarray] | None = None,
 ) -> str:
     """The :class:`SimulationError` message for an ``IntegrationStopped``."""
     if exc.reason in ("bound", "non-finite"):
         name = names[exc.index]
         block, label = name.split(".", 1) if "." in name else (sys.name, name)
         if exc.reason == "non-finite":
+            if last is not None and np.isfinite(last[1][exc.index]):
+                before = (f"; last finite value {last[1][exc.index]:.6g} "
+                          f"at t = {last[0]:.6g} s")
+            else:
+                before = "; no finite value of it recorded before"
             return (f"{sys.name}: state {label!r} of block {block!r} is non-finite "
-                    f"({exc.value}) at t = {exc.t:.6g} s")
+                    f"({exc.value}) at t = {exc.t:.6g} s{before}")
         return (f"{sys.name}: diverging: state {label!r} of block {block!r} = {exc.value:.6g} "
                 f"exceeds its bound {exc.bound:.6g} at t = {exc.t:.6g} s "
                 "(bounds: the blocks' state_bound, or simulate(..., bounds=...))")
@@ -799,13 +917,22 @@ def _recording(base: type, solvers: list[Any]) -> type:
     """``base`` (an OdeSolver class) that appends each instance to ``solvers``.
 
     python-control does not return the solver, whose counters say how many
-    evaluations and Jacobians a compiled solver made.
+    evaluations and Jacobians a compiled solver made.  Each instance keeps
+    ``_last_accepted``, ``(t, y)`` at the start of its latest step (of its
+    latest batch of steps, for a compiled solver).
     """
 
     class Recorded(base):
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             solvers.append(self)
+            self._last_accepted: tuple[float, np.ndarray] | None = None
+
+        def _step_impl(self) -> tuple[bool, str | None]:
+            # the state a step starts from, accepted (finite, within its
+            # bounds): a SimulationError for a non-finite state reports it
+            self._last_accepted = (float(self.t), np.array(self.y, dtype=float))
+            return super()._step_impl()
 
     return Recorded
 
@@ -816,12 +943,21 @@ def _check_finite(sys: ct.InputOutputSystem, resp: ct.TimeResponseData) -> None:
     if np.any(bad):
         k = int(np.argmax(bad))
         t_bad = float(resp.time[k])
-        rows = [name for name, ok in zip(
-            list(resp.state_labels) + list(resp.output_labels),
-            np.concatenate([np.isfinite(resp.states[:, k]), np.isfinite(resp.outputs[:, k])]),
-            strict=True) if not ok]
+        values = np.concatenate([resp.states, resp.outputs])
+        labels = list(resp.state_labels) + list(resp.output_labels)
+        rows = [i for i in range(len(labels)) if not np.isfinite(values[i, k])]
+        first = rows[0]
+        if k > 0:
+            before = (f"; last finite value of {labels[first]}: {values[first, k - 1]:.6g} at "
+                      f"t = {float(resp.time[k - 1]):.6g} s")
+            last_value, last_t = float(values[first, k - 1]), float(resp.time[k - 1])
+        else:
+            before, last_value, last_t = "", None, None
         raise SimulationError(
-            f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s ({', '.join(rows[:6])})"
+            f"{sys.name}: non-finite state or output from t = {t_bad:.6g} s "
+            f"({', '.join(labels[i] for i in rows[:6])}){before}",
+            reason="non-finite", t=t_bad, state=labels[first], value=float(values[first, k]),
+            last_finite=last_value, last_finite_t=last_t,
         )
 
 

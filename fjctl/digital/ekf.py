@@ -109,7 +109,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_float_array, as_int, as_name, check_bool
+from .._validate import as_float, as_float_array, as_int, as_name, as_period, check_bool
 from ..blocks import KernelBlock, KernelSystem, compiled_pair, interpreted_pair
 from ..contract import (
     MODEL,
@@ -429,14 +429,6 @@ def _matrix(states: np.ndarray, m: int) -> np.ndarray:
 # -- noise covariances -----------------------------------------------------------------
 
 
-def _period(Ts: Any, name: str = "Ts") -> float:
-    value = as_float(Ts, name, finite=False)
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a positive, finite sampling period in seconds, "
-                         f"got {Ts!r}")
-    return value
-
-
 def discrete_covariances(Q: Any, R: Any, Ts: Any) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample covariances ``Q_d = Q Ts``, ``R_d = R / Ts`` of continuous ``Q``, ``R``.
 
@@ -469,7 +461,7 @@ def discrete_covariances(Q: Any, R: Any, Ts: Any) -> tuple[np.ndarray, np.ndarra
     >>> float(Qd), float(Rd)
     (0.001, 1000.0)
     """
-    ts = _period(Ts)
+    ts = as_period(Ts, "Ts")
     return as_float_array(Q, "Q") * ts, as_float_array(R, "R") / ts
 
 
@@ -488,7 +480,7 @@ def continuous_covariances(Q_d: Any, R_d: Any, Ts: Any) -> tuple[np.ndarray, np.
     Q, R : ndarray
         Spectral densities of the corresponding continuous filter (43)-(44).
     """
-    ts = _period(Ts)
+    ts = as_period(Ts, "Ts")
     return as_float_array(Q_d, "Q_d") / ts, as_float_array(R_d, "R_d") * ts
 
 
@@ -615,7 +607,7 @@ def discrete_ekf(
     (0.001, 6, 44, 12)
     """
     setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0)
-    ts = _period(dt, "dt")
+    ts = as_period(dt, "dt")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     rt = as_float(rtol, "rtol", positive=True)

@@ -71,7 +71,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_float_array, as_int, as_name, check_bool
+from .._validate import as_float, as_float_array, as_int, as_name, as_period, check_bool
 from ..blocks import (
     KernelBlock,
     KernelSystem,
@@ -355,7 +355,7 @@ def sampled_plant(
     """
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
-    Ts = as_float(dt, "dt", positive=True)
+    Ts = as_period(dt, "dt")
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     if tolerance is not None:

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from .._validate import as_float, as_float_array
+from .._validate import as_float_array, as_period
 
 __all__ = [
     "SamplingLimit",
@@ -260,9 +260,7 @@ def sampled_loop_matrix(
         ``[[Phi + Gamma D_c, Gamma C_c], [B_c, A_c]]`` (module notes), plant
         states first.
     """
-    Ts = as_float(Ts, "Ts")
-    if not Ts > 0:
-        raise ValueError(f"Ts must be a positive sampling period (s), got {Ts!r}")
+    Ts = as_period(Ts, "Ts")
     robot = _robot_of(controller) if robot is None else robot
     q_star = _operating_point(robot, q_star)
     ctrl = _rebuilt(controller, Ts)
@@ -436,7 +434,7 @@ def sampling_limit(
     TypeError
         For a controller not made by an fjctl factory.
     """
-    lo_end, hi_end = as_float(Ts_min, "Ts_min"), as_float(Ts_max, "Ts_max")
+    lo_end, hi_end = as_period(Ts_min, "Ts_min"), as_period(Ts_max, "Ts_max")
     if not 0 < lo_end < hi_end:
         raise ValueError(f"need 0 < Ts_min < Ts_max, got Ts_min={Ts_min!r}, Ts_max={Ts_max!r}")
     if not isinstance(points, (int, np.integer)) or points < 2:

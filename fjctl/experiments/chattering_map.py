@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_int
+from .._validate import as_float, as_int, as_period, as_window_pair
 from .claims import CHATTER_MIN_CHANGE, TRACKING_MIN_GAIN
 from .progress import Progress, ProgressReport, advance, write_line
 
@@ -143,7 +143,8 @@ class ChatteringMapSpec:
 
     def __post_init__(self) -> None:
         for name in ("eps_s", "periods", "widths"):
-            values = tuple(as_float(v, f"ChatteringMapSpec.{name}") for v in getattr(self, name))
+            check = as_period if name == "periods" else as_float
+            values = tuple(check(v, f"ChatteringMapSpec.{name}") for v in getattr(self, name))
             if not values or any(v <= 0 for v in values):
                 raise ValueError(f"ChatteringMapSpec.{name} must be non-empty and positive, "
                                  f"got {getattr(self, name)!r}")
@@ -155,7 +156,8 @@ class ChatteringMapSpec:
         if not self.noise or any(not isinstance(v, bool) for v in self.noise):
             raise ValueError(f"ChatteringMapSpec.noise must be bools, got {self.noise!r}")
         horizon = as_float(self.horizon, "ChatteringMapSpec.horizon")
-        start, stop = (as_float(v, "ChatteringMapSpec.window") for v in self.window)
+        start, stop = as_window_pair(self.window, "ChatteringMapSpec.window",
+                                     ends=("start", "stop"))
         if not 0 <= start < stop <= horizon:
             raise ValueError(f"ChatteringMapSpec.window must lie in [0, horizon = {horizon}] "
                              f"with start < stop, got {self.window!r}")

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float
+from .._validate import as_float, as_period, as_window, as_window_pair
 from ..closedloop import SolverSettings
 
 __all__ = [
@@ -88,7 +88,7 @@ class Table2Criteria:
         Parameters
         ----------
         t_on, t_off : float
-            Disturbance window (s).
+            Disturbance window (s), ``t_on < t_off``.
         horizon : float
             Simulated time (s).
 
@@ -96,7 +96,13 @@ class Table2Criteria:
         -------
         dict
             ``band`` (rad) and one ``[start, stop]`` per criterion.
+
+        Raises
+        ------
+        ValueError
+            For a reversed or empty disturbance window.
         """
+        t_on, t_off = as_window(t_on, t_off, what="Table2Criteria.windows: disturbance window")
         return {
             "band_rad": self.band,
             "adjusting_time": [0.0, t_on],
@@ -119,6 +125,8 @@ class Section7Config:
         the paper's figures span 10 s.
     disturbance_window : (float, float)
         ``[t_on, t_off)`` of the disturbance torques (s): 5.5-6.5 s.
+        ``t_on < t_off`` (a reversed or empty window is refused) and
+        ``t_on`` before the horizon.
     d_link, d_motor : float
         ``d1`` (slow subsystem, applied on the link side of (1)) and ``d2``
         (fast subsystem, motor side of (2)) in N m: 15 and 5.
@@ -136,8 +144,8 @@ class Section7Config:
         Length (s) of the EKF comparison of Section 7.2 (a), the "trip of
         time T = 0.6 s" of Table 1; the RMS values use the whole trip.
     rate : float
-        Output sample rate (Hz); chattering measures are computed on this
-        grid.
+        Output sample rate (Hz), positive; chattering measures are computed
+        on this grid.
     settle_time : float
         End (s) of the initial transient from the arm at rest: the measures
         "before the disturbance" (the tracking RMS, the statistics of the
@@ -163,6 +171,7 @@ class Section7Config:
         paper's ``Q = R = I``: a filter run once per closed-loop cycle with
         those covariances per sample is, in continuous time, the filter with
         ``Q / Ts`` and ``R Ts`` (the paper does not state its period; 1 ms).
+        Positive and finite.
     variants : bool
         Also simulate the per-sample reading (EKF comparison and
         SMC+RBF+EKF), besides the covariances as printed.
@@ -199,8 +208,10 @@ class Section7Config:
     Raises
     ------
     TypeError, ValueError
-        For a ``Ts`` or ``sat_width`` that is not a positive finite number,
-        a ``settle_time`` that is negative or not before the disturbance
+        For a ``Ts``, ``ekf_sample_time``, ``rate``, ``horizon`` or
+        ``sat_width`` that is not a positive finite number, a reversed or
+        empty ``disturbance_window`` or ``chattering_window``, a
+        ``settle_time`` that is negative or not before the disturbance
         onset, or a ``sampled`` that is not a bool.
     """
 
@@ -230,9 +241,18 @@ class Section7Config:
     sat_width: float = SAMPLED_SAT_WIDTH
 
     def __post_init__(self) -> None:
-        # Checked here: a bad period would otherwise surface only when the
-        # first sampled loop is built, minutes into a reproduction.
-        as_float(self.Ts, "Ts", positive=True)
+        # Checked here: a bad period or window would otherwise surface only
+        # when the first loop is built, minutes into a reproduction.
+        as_period(self.Ts, "Ts")
+        as_period(self.ekf_sample_time, "ekf_sample_time")
+        as_float(self.rate, "rate", positive=True)
+        horizon = as_float(self.horizon, "horizon", positive=True)
+        t_on, _ = as_window_pair(self.disturbance_window, "disturbance_window")
+        if not t_on < horizon:
+            raise ValueError(f"disturbance_window must start before the horizon = {horizon:g} s, "
+                             f"got t_on = {t_on:g} s")
+        if self.chattering_window is not None:
+            as_window_pair(self.chattering_window, "chattering_window", ends=("start", "stop"))
         as_float(self.sat_width, "sat_width", positive=True)
         settle = as_float(self.settle_time, "settle_time", nonnegative=True)
         if not settle < self.t_on:

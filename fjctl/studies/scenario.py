@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from .._validate import as_timebase
 from .space import PARAMETERS, unknown_name_error
 
 __all__ = [
@@ -135,6 +136,7 @@ class ScenarioSettings:
                     raise ValueError(f"settings.{f.name} must be >= 0, got {value!r}")
             elif not value > 0:
                 raise ValueError(f"settings.{f.name} must be positive, got {value!r}")
+        as_timebase(self.Ts, "settings.Ts")  # 0: continuous; else a period
         if not self.chatter_start < self.t_on < self.horizon:
             raise ValueError("settings: need chatter_start < t_on < horizon, got "
                              f"chatter_start={self.chatter_start}, t_on={self.t_on}, "

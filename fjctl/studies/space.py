@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from .._validate import as_timebase
+
 __all__ = [
     "PARAMETERS",
     "Choice",
@@ -89,6 +91,9 @@ class Parameter:
             relation = ">" if self.strict else ">="
             raise ValueError(f"{where}: {self.name} must be {relation} {self.minimum:g} "
                              f"({self.description}), got {value!r}")
+        if self.name == "Ts":
+            # 0 is continuous time; a period is checked as every period is
+            as_timebase(number, f"{where}: Ts")
         if self.integer:
             if number != int(number):
                 raise ValueError(f"{where}: {self.name} must be an integer, got {value!r}")
@@ -115,7 +120,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     _parameter("disturbance_scale", "", 1.0, 0.0, False,
                "factor on the disturbance torques d1 = 15 N m and d2 = 5 N m"),
     _parameter("t_on", "s", math.nan, 0.0, False, "onset of the disturbance"),
-    _parameter("disturbance_duration", "s", 1.0, 0.0, True, "length of the disturbance"),
+    _parameter("disturbance_duration", "s", 1.0, 0.0, True,
+               "length of the disturbance: its window [t_on, t_on + duration) is not empty"),
     _parameter("eps_s", "N m", 10.0, 0.0, True,
                "switching gain eps_s of the slow law (22) (SMC and SMC+DO)"),
     _parameter("sat_width", "", 1.0, 0.0, True,
