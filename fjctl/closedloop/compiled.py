@@ -1,0 +1,303 @@
+"""The C path of :func:`fjctl.simulate` for continuous-time loops.
+
+A loop whose blocks all have C emitters (:mod:`fjctl.ccore.emitters`) is
+compiled to one C translation unit (:func:`fjctl.ccore.diagram.compile_diagram`,
+cached on disk by the hash of its source) and integrated over the whole
+horizon in C by the ports of SciPy's RK45 and BDF (:mod:`fjctl.ccore.run`).
+Before integrating, the compiled evaluation is compared with the interpreted
+one at the initial state and the simulated parameters: a compiled result is
+never returned unchecked.
+
+:func:`c_obstacle` says why a loop cannot take this path (no C compiler, a
+block without C, a discrete-time loop), in words for ``resp.solver``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import control as ct
+import numpy as np
+
+__all__ = ["CMismatch", "CRun", "CSolverFailure", "c_obstacle", "compiled_loop", "run_in_c",
+           "simulate_in_c"]
+
+#: Compiled diagrams by the diagram object, for repeated simulations of one loop.
+_COMPILED: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
+_WARNED: set[str] = set()
+
+
+class CMismatch(RuntimeError):
+    """The C evaluation of a loop differs from the interpreted one."""
+
+
+class CSolverFailure(RuntimeError):
+    """The C integrator's step size collapsed (SciPy's "step size too small").
+
+    Attributes
+    ----------
+    t : float
+        Time reached (s).
+    """
+
+    def __init__(self, message: str, t: float) -> None:
+        super().__init__(message)
+        self.t = t
+
+
+def _blocks(sys: ct.InputOutputSystem) -> list[Any]:
+    return list(sys.syslist) if isinstance(sys, ct.InterconnectedSystem) else [sys]
+
+
+def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
+    """Why ``sys`` cannot be simulated in C, or None when it can.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+
+    Returns
+    -------
+    str or None
+    """
+    from ..blocks import kernel_block_of
+    from ..ccore.compiler import CompilerError, find_compiler
+    from ..ccore.emitters import emitter_for
+
+    if sys.dt:
+        return "a discrete-time loop (stepped sample by sample)"
+    if sys.ninputs or not sys.nstates:
+        return "a system with inputs or without states"
+    missing = []
+    for block in _blocks(sys):
+        try:
+            if emitter_for(kernel_block_of(block)) is None:
+                missing.append(block.name)
+        except TypeError:
+            missing.append(block.name)
+    if missing:
+        return f"no C for block(s) {', '.join(missing)}"
+    try:
+        compiler = find_compiler()
+    except CompilerError as exc:
+        raise CompilerError(f"simulate: {exc}") from exc
+    if compiler is None:
+        message = ("simulate: no C compiler found, so loops run without the C core "
+                   "(slower); set $CC, install gcc or clang, or 'pip install ziglang'")
+        if message not in _WARNED:
+            _WARNED.add(message)
+            warnings.warn(message, stacklevel=3)
+        return "no C compiler"
+    return None
+
+
+def compiled_loop(sys: ct.InputOutputSystem) -> Any:
+    """The :class:`fjctl.ccore.diagram.CDiagram` of ``sys`` (compiled once per object)."""
+    from ..ccore.diagram import compile_diagram
+
+    compiled = _COMPILED.get(sys)
+    if compiled is None:
+        # The check at the simulated state and parameters follows in run_in_c.
+        compiled = compile_diagram(sys, check=False)
+        _COMPILED[sys] = compiled
+    return compiled
+
+
+@dataclass(frozen=True)
+class CRun:
+    """A finished C integration: what :func:`fjctl.simulate` reports of it."""
+
+    response: ct.TimeResponseData
+    rhs_calls: int
+    jac_calls: int
+    wall_time: float
+    record: dict[str, Any]
+    stop: Any = None
+    t_last: float = float("nan")
+    last_value: float = float("nan")
+
+
+def run_in_c(
+    sys: ct.InputOutputSystem,
+    t_eval: np.ndarray,
+    x_init: np.ndarray,
+    params: Mapping[str, Any] | None,
+    *,
+    method: str,
+    rtol: float,
+    atol: np.ndarray,
+    max_step: float,
+    state_bound: np.ndarray,
+    max_rhs_calls: int,
+) -> CRun:
+    """Integrate ``sys`` from ``x_init`` over ``t_eval`` in C.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A loop :func:`c_obstacle` accepts.
+    t_eval : ndarray
+        Output times; the first is the initial time.
+    x_init : ndarray
+    params : dict, optional
+        Checked parameter overrides.
+    method : {"RK45", "BDF"}
+    rtol : float
+    atol : ndarray
+        Absolute tolerance per state.
+    max_step : float
+    state_bound : ndarray
+        Divergence bounds per state.
+    max_rhs_calls : int
+        Budget of right-hand-side calls (finite-difference Jacobians' included).
+
+    Returns
+    -------
+    CRun
+        ``stop`` holds an :class:`fjctl.integrators.IntegrationStopped` when a
+        limit stopped the run (the response then covers the times reached).
+
+    Raises
+    ------
+    CMismatch
+        If the compiled evaluation differs from the interpreted one at
+        ``x_init`` (by more than :data:`fjctl.ccore.diagram.CHECK_RTOL`).
+    CSolverFailure
+        If the integrator's step size collapses.
+    """
+    from ..ccore.diagram import CHECK_RTOL
+    from ..ccore.run import integrate, jacobian_pattern, outputs
+    from ..integrators.limits import IntegrationStopped
+
+    build_start = time.perf_counter()
+    compiled = compiled_loop(sys)
+    theta = compiled.pack(params)
+    error = compiled.compare(float(t_eval[0]), x_init, (), params)
+    if not error <= CHECK_RTOL:
+        raise CMismatch(
+            f"simulate: the C evaluation of {sys.name!r} differs from the interpreted one at "
+            f"the initial state: relative error {error:.3g} > {CHECK_RTOL:g}")
+    pattern = (jacobian_pattern(compiled, float(t_eval[0]), x_init, theta)
+               if method == "BDF" else None)
+    start = time.perf_counter()
+    result = integrate(compiled, t_eval, x_init, theta, method=method, rtol=rtol, atol=atol,
+                       max_step=max_step, bound=state_bound, max_rhs=max_rhs_calls,
+                       pattern=pattern)
+    wall = time.perf_counter() - start
+    times = t_eval[: result.n_eval]
+    y = outputs(compiled, times, result.x, theta)
+    stop = None
+    if result.status == "out_of_bounds":
+        stop = IntegrationStopped("bound", result.t, index=result.index, value=result.value,
+                                  bound=float(state_bound[result.index]))
+    elif result.status == "non_finite":
+        stop = IntegrationStopped("non-finite", result.t, index=result.index,
+                                  value=result.value)
+    elif result.status == "budget":
+        calls = result.stats["n_rhs"] + result.stats["n_jac_rhs"]
+        stop = IntegrationStopped("rhs_calls", result.t_last, used=calls, limit=max_rhs_calls)
+    elif result.status != "success":
+        raise CSolverFailure(f"Required step size is less than spacing between numbers "
+                             f"(C {method}: {result.status} at t = {result.t:.6g} s)", result.t)
+    response = ct.TimeResponseData(
+        times, y, result.x, np.zeros((0, times.size)), params=dict(params or {}),
+        issiso=False, output_labels=sys.output_labels, input_labels=sys.input_labels,
+        state_labels=sys.state_labels, sysname=sys.name,
+        title="Input/output response for " + sys.name, return_x=True,
+        success=stop is None, message=result.status)
+    from ..ccore.compiler import describe, find_compiler
+
+    record = {
+        "fusion": {"compiled": [b.name for b in _blocks(sys)], "linear": [], "python": [],
+                   "python_states": 0, "cached": not compiled.library.compiled,
+                   "backend": "c"},
+        "backend": "c",
+        "compiler": describe(find_compiler()),
+        "library": str(compiled.library.path),
+        "build_time": start - build_start,
+        "steps": result.stats["n_steps"],
+        "rejected_steps": result.stats["n_rejected"],
+        "lu_decompositions": result.stats["n_lu"],
+    }
+    calls = result.stats["n_rhs"] + result.stats["n_jac_rhs"]
+    return CRun(response, calls, result.stats["n_jac"], wall, record, stop, result.t_last,
+                result.last_value)
+
+
+def simulate_in_c(
+    sys: ct.InputOutputSystem,
+    t_eval: np.ndarray,
+    x_init: np.ndarray,
+    params: Mapping[str, Any] | None,
+    settings: Any,
+    method: str,
+    state_bound: np.ndarray,
+    names: list[str],
+) -> ct.TimeResponseData:
+    """:func:`fjctl.simulate`'s C path: integrate, check, and record the run.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A loop :func:`c_obstacle` accepts.
+    t_eval : ndarray
+    x_init : ndarray
+    params : dict, optional
+    settings : fjctl.closedloop.SolverSettings
+    method : {"RK45", "BDF"}
+    state_bound : ndarray
+    names : list of str
+        ``"<block>.<label>"`` of every state.
+
+    Returns
+    -------
+    control.TimeResponseData
+        As :func:`fjctl.simulate` returns it; ``resp.solver["backend"]`` is
+        ``"c"``.
+
+    Raises
+    ------
+    SimulationError
+        When the run leaves a bound, turns non-finite, exhausts its budget
+        of right-hand-side calls or its step size collapses.
+    fjctl.fused.FusionError
+        If the C evaluation differs from the interpreted one at ``x_init``.
+    """
+    from . import simulation as sim
+
+    horizon = float(t_eval[-1] - t_eval[0])
+    max_calls, max_wall = settings.budgets(horizon)
+    scales = sim._state_scales(sys)
+    try:
+        run = run_in_c(sys, t_eval, x_init, params, method=method, rtol=settings.rtol,
+                       atol=settings.atol * scales, max_step=settings.max_step,
+                       state_bound=state_bound, max_rhs_calls=max_calls)
+    except CMismatch as exc:
+        from ..fused import FusionError
+
+        raise FusionError(str(exc)) from exc
+    except CSolverFailure as exc:
+        raise sim.SimulationError(f"{sys.name}: {exc}", reason="solver", t=exc.t) from exc
+    if run.stop is not None:
+        stop = run.stop
+        last = None
+        if stop.index >= 0 and np.isfinite(run.last_value):
+            state = np.full(x_init.size, np.nan)
+            state[stop.index] = run.last_value
+            last = (run.t_last, state)
+        raise sim._stopped_error(sys, stop, names, horizon, [], scales, last)
+    record = {
+        **run.record,
+        "max_rhs_calls": max_calls,
+        "max_wall_time": max_wall,
+        "state_bounds": {
+            name: float(b) for name, b in zip(names, state_bound, strict=True) if np.isfinite(b)
+        },
+    }
+    return sim._finish(sys, run.response, method, settings, run.rhs_calls, run.jac_calls, True,
+                       run.wall_time, True, record)
