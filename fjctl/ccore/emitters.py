@@ -625,3 +625,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
         start = source.index("static void SELF_output")
         source = source[:start] + source[source.index("static void SELF_eval"):]
     return CBlock(source)
+
+
+# The discrete-time blocks' emitters register themselves in the same table.
+from . import emitters_digital as _emitters_digital  # noqa: E402, F401

@@ -1,0 +1,267 @@
+"""C emitters of fjctl's discrete-time (sampled-data) blocks (:mod:`fjctl.digital`).
+
+A discrete block's ``SELF_eval(t, x, u, P, dx, y)`` writes, in ``dx``, its
+state at the *next* sample (python-control's convention for a discrete
+system, ``updfcn``), and in ``y`` its outputs at the sample, as the
+continuous emitters of :mod:`fjctl.ccore.emitters` do for a derivative.
+The emitters are registered in the same table (by ``kernel_key[0]``):
+
+``plant_zoh``
+    The plant (1)-(3) sampled with a zero-order hold
+    (:func:`fjctl.digital.plant.sampled_plant`): one period of the
+    continuous plant's law, integrated by the Dormand-Prince solver of
+    ``runtime/zoh.c`` (the C twin of
+    :func:`fjctl.digital.zoh.period_solver`, the same steps), with the
+    disturbance evaluated inside the period and its window edges as
+    breakpoints, and the intersample states.
+``digital_controller``
+    A continuous controller sampled (:func:`fjctl.digital.controllers.discrete_controller`):
+    the wrapped block's own C law (its emitter, under another prefix) at
+    the measured (optionally quantised) inputs, the state advanced by
+    each group's declared discretisation, and the optional shift register
+    of a computational delay.
+``discrete_ekf``
+    One cycle of the discrete EKF (:mod:`fjctl.digital.ekf`): the
+    Joseph-form update with the sample, the state predicted over the
+    period by the same Dormand-Prince solver (or ``substeps`` RK4 steps)
+    and the covariance through ``Phi = expm(F Ts)`` (``runtime/expm.c``,
+    the loop form of :func:`fjctl.digital.expm.expm`).
+
+The discrete signals (the disturbance pulse and the measurement noise with
+``dt > 0``) keep the kernels, and so the emitters, of the continuous ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+import numpy as np
+
+from ..blocks import KernelBlock
+from .emitters import (
+    _EMITTERS,
+    CBlock,
+    NotCompilable,
+    _emitter,
+    _robot_model,
+    emit_block,
+    field_size,
+    params_struct,
+)
+
+__all__: list[str] = []
+
+
+@dataclass
+class _Signal:
+    """The parts of a signal block its emitter reads (a sampled plant's disturbance)."""
+
+    name: str
+    params: dict[str, np.ndarray]
+    kernel_key: tuple[Any, ...]
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _struct(fields: list[tuple[str, np.ndarray]], prefix: str) -> str:
+    lines = [f"    double {key}[{field_size(value)}];" for key, value in fields]
+    return "typedef struct {\n" + "\n".join(lines or ["    double unused_[1];"]) + \
+        f"\n}} {prefix}params;\n"
+
+
+def _copy_fields(target: str, fields: list[tuple[str, str]]) -> str:
+    return "".join(f"    memcpy({target}.{dst}, P->{src}, sizeof {target}.{dst});\n"
+                   for dst, src in fields)
+
+
+def _renamed(c: CBlock, prefix: str) -> str:
+    return c.source.replace("SELF_", prefix)
+
+
+# -- the ZOH-sampled plant -------------------------------------------------------------
+
+
+@_emitter("plant_zoh")
+def _plant_zoh(block: KernelBlock) -> CBlock:
+    """``x_{k+1}``: (1)-(3) over ``[t_k, t_k + Ts]`` with ``u_k`` held (module notes of
+    :mod:`fjctl.digital.plant`), the disturbance added inside the period."""
+    from .emitters import _plant
+
+    model = _robot_model(block)
+    n = model.n
+    nx = 4 * n
+    assert block.kernel_key is not None
+    _, _, m, max_steps, n_dist, breaks, dist_key = block.kernel_key
+    params = list(block.params.items())
+    robot_fields = params[:4]  # p, K, J, scale: the continuous plant's parameters
+    continuous = _plant(block)
+    parts = [_struct(robot_fields, "SELF_c_"), _renamed(continuous, "SELF_c_")]
+    dist_fields = params[7:7 + n_dist]
+    forcing = ""
+    ctx_dist = ""
+    copy = _copy_fields("c.Pc", [(k, k) for k, _ in robot_fields])
+    runtime: tuple[str, ...] = ("zoh",)
+    break_lines = ""
+    n_breaks = 0
+    if dist_key is not None:
+        if not isinstance(dist_key, tuple) or not dist_key or dist_key[0] not in _EMITTERS:
+            raise NotCompilable(f"block {block.name!r}: its disturbance has no C emitter "
+                                f"(kernel key {dist_key!r})")
+        signal = _Signal(f"{block.name}.disturbance",
+                         {k[len("disturbance_"):]: v for k, v in dist_fields}, dist_key)
+        emitted = _EMITTERS[dist_key[0]](cast(KernelBlock, signal))
+        runtime += tuple(r for r in emitted.runtime if r not in runtime)
+        keys = list(signal.params)
+        parts += [_struct(list(signal.params.items()), "SELF_d_"),
+                  _renamed(emitted, "SELF_d_")]
+        ctx_dist = "    SELF_d_params Pd;\n"
+        copy += _copy_fields("c.Pd", [(k, f"disturbance_{k}") for k in keys])
+        forcing = f"""    double d[{2 * n}], none[1] = {{0.0}};
+    SELF_d_eval(t, none, none, &c->Pd, none, d);
+    /* The disturbance adds to u[n:3n] = [d_link, d_motor]. */
+    for (int i = 0; i < {2 * n}; ++i) c->ue[{n} + i] = c->u[{n} + i] + d[i];
+"""
+        for b in breaks:
+            key = keys[b]
+            size = field_size(signal.params[key])
+            break_lines += "".join(f"    breaks[{n_breaks + i}] = P->disturbance_{key}[{i}];\n"
+                                   for i in range(size))
+            n_breaks += size
+    rhs_input = "c->ue" if forcing else "c->u"
+    parts.append(f"""
+typedef struct {{
+    SELF_c_params Pc;
+{ctx_dist}    const double *u;
+    double ue[{3 * n}];
+    double y[{nx}];
+}} SELF_ctx;
+
+/* The continuous plant's right-hand side with u held (and the disturbance at t). */
+static void SELF_rhs(void *vctx, double t, const double *x, double *dx) {{
+    SELF_ctx *c = (SELF_ctx *)vctx;
+{forcing}    SELF_c_eval(t, x, {rhs_input}, &c->Pc, dx, c->y);
+}}
+
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    (void)t; (void)P;
+    for (int i = 0; i < {nx * m}; ++i) y[i] = x[i];
+}}
+
+/* x_(k+1) = x_k + int f(x(s), u_k + w(s)) ds over the period; the state at
+ * j Ts / m, j = 1..m-1, kept as the intersample states (all NaN on failure). */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    SELF_ctx c;
+    double X[{nx * m}], work[{12 * nx}], breaks[{max(n_breaks, 1)}], cuts[{max(n_breaks, 1)}];
+    long steps;
+{copy}    c.u = u;
+    for (int i = 0; i < {3 * n}; ++i) c.ue[i] = u[i];
+{break_lines}    (void)fj_zoh_period({nx}, SELF_rhs, &c, t, x, P->Ts[0], P->rtol[0], P->atol[0],
+                        {m}, {int(max_steps)}L, breaks, {n_breaks}, cuts, work, X, &steps);
+    for (int i = 0; i < {nx}; ++i) dx[i] = X[{(m - 1) * nx} + i];
+    for (int j = 0; j < {m - 1}; ++j)
+        for (int i = 0; i < {nx}; ++i) dx[{nx} * (j + 1) + i] = X[j * {nx} + i];
+    SELF_output(t, x, P, y);
+}}
+""")
+    return CBlock("\n".join(parts), (model,), runtime)
+
+
+# -- discrete controllers --------------------------------------------------------------
+
+
+def _groups(block: KernelBlock, cont: KernelBlock) -> list[tuple[int, int, Any]]:
+    """``(start, size, rule)`` of each state group of the wrapped controller."""
+    from ..digital.controllers import STATE_DISCRETISATIONS, _group_dims
+
+    contract = cont.info["contract"]
+    robot = block.info["robot"]
+    dims = {"n": robot.n, "np": len(robot.parameters), **_group_dims(contract, cont)}
+    out, start = [], 0
+    for group in contract.states:
+        size = len(group.labels(dims))
+        out.append((start, size, STATE_DISCRETISATIONS[group.base]))
+        start += size
+    if start != len(cont.states):
+        raise NotCompilable(f"block {block.name!r}: its state groups do not cover its states")
+    return out
+
+
+@_emitter("digital_controller")
+def _digital_controller(block: KernelBlock) -> CBlock:
+    """The continuous law at the sample, the states advanced per group, the delay register.
+
+    The discretisations are those of :data:`fjctl.digital.controllers.STATE_DISCRETISATIONS`:
+    forward Euler for the weight laws (35), the exact ZOH lag
+    ``x + Ts phi(lambda Ts) dx/dt`` for the ``dh_s/dt`` filter and the
+    momentum observer.
+    """
+    cont: KernelBlock = block.info["continuous"].block
+    wrapped = emit_block(cont)
+    assert block.kernel_key is not None
+    _, _, quantised, delay, _signature = block.kernel_key
+    n = block.info["robot"].n
+    nc, nu, ny = len(cont.states), len(cont.inputs), len(cont.outputs)
+    c_fields = list(cont.params)
+    if list(block.params)[:len(c_fields)] != c_fields:
+        raise NotCompilable(f"block {block.name!r}: the continuous parameters do not lead")
+    quantise = ""
+    if quantised:
+        for base in ("q", "theta"):
+            s = list(cont.inputs).index(f"{base}[0]")
+            quantise += (f"    for (int i = 0; i < {n}; ++i)\n"
+                         f"        uq[{s} + i] = rint(u[{s} + i] / P->resolution[i]) "
+                         f"* P->resolution[i];\n")
+    advance = f"    for (int i = 0; i < {nc}; ++i) xn[i] = x[i] + ts * dx[i];\n" if nc else ""
+    for start, size, rule in _groups(block, cont):
+        if rule.kind != "exact_linear":
+            continue
+        rate = f"1.0 / P->{rule.decay}[r]" if rule.time_constant else f"P->{rule.decay}[r]"
+        advance += f"""    for (int r = 0; r < {size}; ++r) {{
+        double rate = {rate}, z = rate * ts;
+        /* phi(z) = (1 - e^-z) / z, by expm1 */
+        xn[{start} + r] = x[{start} + r] + ts * (-expm1(-z) / z) * dx[{start} + r];
+    }}
+"""
+    law = f"""
+typedef char SELF_prefix_fits[(sizeof(SELF_c_params) <= sizeof(SELF_params)) ? 1 : -1];
+
+/* The continuous law at the sampled (measured) inputs; xn the controller's
+ * states at the next sample. */
+static void SELF_law(double t, const double *x, const double *u, const SELF_params *P,
+                     double *xn, double *y) {{
+    SELF_c_params Pc;
+    double uq[{max(nu, 1)}], dx[{max(nc, 1)}], ts = P->Ts[0];
+    /* The continuous parameters lead the discrete block's, in order. */
+    memcpy(&Pc, P, sizeof Pc);
+    for (int i = 0; i < {nu}; ++i) uq[i] = u[i];
+{quantise}    SELF_c_eval(t, x, uq, &Pc, dx, y);
+    (void)xn; (void)ts;
+{advance}}}
+"""
+    if delay:
+        oldest = nc + (delay - 1) * ny
+        tail = f"""
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    (void)t; (void)P;
+    for (int i = 0; i < {ny}; ++i) y[i] = x[{oldest} + i];
+}}
+
+/* The register [y_(k-1), ..., y_(k-d)] shifted: this sample's outputs enter it,
+ * the oldest leaves it as the output. */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    SELF_law(t, x, u, P, dx, dx + {nc});
+    for (int i = 0; i < {(delay - 1) * ny}; ++i) dx[{nc + ny} + i] = x[{nc} + i];
+    SELF_output(t, x, P, y);
+}}
+"""
+    else:
+        tail = """
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {
+    SELF_law(t, x, u, P, dx, y);
+}
+"""
+    source = "\n".join([params_struct(cont, "SELF_c_"), _renamed(wrapped, "SELF_c_"), law, tail])
+    return CBlock(source, wrapped.models, wrapped.runtime)
