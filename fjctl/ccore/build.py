@@ -64,7 +64,13 @@ class Library:
 
 
 def library_dir() -> Path:
-    """Directory of the compiled libraries: ``<cache_dir>/c``."""
+    """Directory of the compiled libraries.
+
+    Returns
+    -------
+    pathlib.Path
+        ``<cache_dir>/c`` (see :func:`fjctl._cache.cache_dir`).
+    """
     return cache_dir() / "c"
 
 

@@ -65,12 +65,31 @@ class CBlock:
 
 
 def runtime_source(name: str) -> str:
-    """The text of the runtime C file ``fjctl/ccore/runtime/<name>.c``."""
+    """The text of the runtime C file ``fjctl/ccore/runtime/<name>.c``.
+
+    Parameters
+    ----------
+    name : str
+        File name without the ``.c``.
+
+    Returns
+    -------
+    str
+    """
     return (_RUNTIME / f"{name}.c").read_text()
 
 
 def field_size(value: np.ndarray) -> int:
-    """Entries a parameter takes in its struct: its size, at least 1 (C has no empty arrays)."""
+    """Entries a parameter takes in its struct: its size, at least 1 (C has no empty arrays).
+
+    Parameters
+    ----------
+    value : ndarray
+
+    Returns
+    -------
+    int
+    """
     return max(int(prod(value.shape)), 1)
 
 
@@ -115,6 +134,15 @@ def block_of(sys: Any) -> KernelBlock:
     ``tf``, realised as :func:`control.interconnect` realises it) the
     kernel block of its matrices (:func:`fjctl.foreign.linear_block`).
 
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A subsystem of a diagram.
+
+    Returns
+    -------
+    KernelBlock
+
     Raises
     ------
     NotCompilable
@@ -136,7 +164,17 @@ def block_of(sys: Any) -> KernelBlock:
 
 
 def emitter_for(block: KernelBlock) -> Callable[[KernelBlock], CBlock] | None:
-    """The emitter of ``block``'s type (its ``kernel_key[0]``), or None."""
+    """The emitter of ``block``'s type (its ``kernel_key[0]``).
+
+    Parameters
+    ----------
+    block : KernelBlock
+
+    Returns
+    -------
+    callable or None
+        ``emit(block) -> CBlock``; None when the type has no C.
+    """
     key = block.kernel_key
     if not key or not isinstance(key[0], str):
         return None
@@ -145,6 +183,14 @@ def emitter_for(block: KernelBlock) -> Callable[[KernelBlock], CBlock] | None:
 
 def emit_block(block: KernelBlock) -> CBlock:
     """The C of ``block``.
+
+    Parameters
+    ----------
+    block : KernelBlock
+
+    Returns
+    -------
+    CBlock
 
     Raises
     ------

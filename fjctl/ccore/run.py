@@ -29,7 +29,14 @@ METHODS = ("RK45", "BDF")
 
 
 def integrator_library() -> Library:
-    """The C integrators, compiled once per machine (and compiler) and cached."""
+    """The C integrators, compiled once per machine (and compiler) and cached.
+
+    Returns
+    -------
+    Library
+        ``fj_rk45_solve``, ``fj_bdf_solve`` and their work sizes
+        (:data:`fjctl.ccore.integrate.CDEF`).
+    """
     return build_library(integrator_source(), CDEF, name="integrators")
 
 

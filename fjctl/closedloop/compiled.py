@@ -39,6 +39,12 @@ class CMismatch(RuntimeError):
 class CSolverFailure(RuntimeError):
     """The C integrator's step size collapsed (SciPy's "step size too small").
 
+    Parameters
+    ----------
+    message : str
+    t : float
+        Time reached (s).
+
     Attributes
     ----------
     t : float
@@ -97,7 +103,16 @@ def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
 
 
 def compiled_loop(sys: ct.InputOutputSystem) -> Any:
-    """The :class:`fjctl.ccore.diagram.CDiagram` of ``sys`` (compiled once per object)."""
+    """The compiled C of ``sys``, built once per diagram object.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+
+    Returns
+    -------
+    fjctl.ccore.diagram.CDiagram
+    """
     from ..ccore.diagram import compile_diagram
 
     compiled = _COMPILED.get(sys)
@@ -110,7 +125,25 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
 
 @dataclass(frozen=True)
 class CRun:
-    """A finished C integration: what :func:`fjctl.simulate` reports of it."""
+    """A finished C integration: what :func:`fjctl.simulate` reports of it.
+
+    Attributes
+    ----------
+    response : control.TimeResponseData
+        States and outputs at the times reached.
+    rhs_calls, jac_calls : int
+        Right-hand-side evaluations (finite-difference Jacobians' included)
+        and Jacobian evaluations.
+    wall_time : float
+        Seconds in the C integration.
+    record : dict
+        Entries for ``resp.solver`` (backend, compiler, library, steps).
+    stop : IntegrationStopped or None
+        The limit that stopped the run, if one did.
+    t_last, last_value : float
+        Time of the last accepted state inside its bounds, and the value the
+        offending state had there (NaN when none).
+    """
 
     response: ct.TimeResponseData
     rhs_calls: int
