@@ -34,6 +34,7 @@ __all__ = ["Library", "build_library", "library_dir"]
 
 _KEY_FUNCTION = "fjctl_library_key"
 _LOADED: dict[str, Library] = {}
+_BUILDING: dict[str, threading.Lock] = {}
 _LOCK = threading.Lock()
 
 
@@ -158,6 +159,14 @@ def build_library(
     path = folder / f"{name}-{key[:32]}{library_suffix()}"
     with _LOCK:
         known = _LOADED.get(str(path))
+        lock = _BUILDING.setdefault(str(path), threading.Lock())
+    if known is not None:
+        return known
+    # One build per library at a time in this process; different libraries
+    # (a diagram and the integrators) compile side by side in threads.
+    with lock:
+        with _LOCK:
+            known = _LOADED.get(str(path))
         if known is not None:
             return known
         loaded = _load(path, cdef, key) if path.exists() else None
@@ -170,5 +179,6 @@ def build_library(
                 raise CompilerError(f"the library just built at {path} does not load")
         ffi, lib = loaded
         library = Library(ffi, lib, path, key, compiled)
-        _LOADED[str(path)] = library
+        with _LOCK:
+            _LOADED[str(path)] = library
         return library

@@ -14,6 +14,7 @@ block without C, a discrete-time loop), in words for ``resp.solver``.
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
 import weakref
@@ -117,10 +118,28 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
 
     compiled = _COMPILED.get(sys)
     if compiled is None:
-        # The check at the simulated state and parameters follows in run_in_c.
-        compiled = compile_diagram(sys, check=False)
+        from ..ccore.run import integrator_library
+
+        # On a machine's first simulation the integrators (compiled once per
+        # machine) build in a thread beside the diagram: the compiler runs
+        # in its own process, so the two use both cores.
+        integrators = threading.Thread(target=_quietly, args=(integrator_library,), daemon=True)
+        integrators.start()
+        try:
+            # The check at the simulated state and parameters follows in run_in_c.
+            compiled = compile_diagram(sys, check=False)
+        finally:
+            integrators.join()
         _COMPILED[sys] = compiled
     return compiled
+
+
+def _quietly(build: Any) -> None:
+    """Call ``build``; a failure shows again where its result is needed."""
+    try:
+        build()
+    except Exception:  # noqa: BLE001 - integrate() calls it again and raises there
+        pass
 
 
 @dataclass(frozen=True)
