@@ -59,8 +59,7 @@ def _check(case: Case, seed: int) -> float:
     return worst
 
 
-COMPILABLE = sorted(name for name, make in CATALOGUE.items()
-                    if name not in {"sampled_ekf_loop"} and _compilable(make()))
+COMPILABLE = sorted(name for name, make in CATALOGUE.items() if _compilable(make()))
 
 
 def test_the_paper_loops_are_covered():
@@ -68,6 +67,8 @@ def test_the_paper_loops_are_covered():
     assert {"closed_loop_smc_rbf", "closed_loop_smc_disturbed", "closed_loop_smc_do",
             "closed_loop_spc_ffc", "reproduction_smc_rbf_ekf", "foreign_ekf_with_lowpass",
             "reproduction_ekf_comparison", "twin_ekf"} <= set(COMPILABLE)
+    # and so do the sampled-data loops (fjctl.digital)
+    assert {name for name in CATALOGUE if name.startswith("sampled_")} <= set(COMPILABLE)
 
 
 @pytest.mark.parametrize("name", COMPILABLE)

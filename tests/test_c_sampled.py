@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from diagram_catalogue import CATALOGUE, TS, Case
+from diagram_catalogue import CATALOGUE, TS, Case, random_diagram
 
 import fjctl
 from fjctl.baselines import smc_do_controller, spc_ffc_controller
 from fjctl.ccore.build import build_library
 from fjctl.ccore.diagram import compile_diagram, diagram_source
+from fjctl.digital.ekf import discrete_ekf
 from fjctl.digital.plant import sampled_plant
 from fjctl.signals import disturbance_pulse, measurement_noise
 from fjctl.smc import smc_controller
@@ -112,6 +113,28 @@ def test_discrete_baselines_equal_the_interpreted_ones(robot, make):
     assert _worst(ctrl, points) <= RTOL
 
 
+# -- the discrete EKF --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("state, jacobian", [("new", "exact"), ("new", "paper"),
+                                             ("conventional", "exact")])
+@pytest.mark.parametrize("Ts, substeps", [(1e-4, 0), (1e-3, 0), (1e-4, 2)])
+def test_discrete_ekf_equals_the_interpreted_one(robot, state, jacobian, Ts, substeps):
+    # Ts = 1 ms takes expm through its squarings (||F Ts|| of order 100)
+    est = discrete_ekf(robot, state, jacobian, dt=Ts, substeps=substeps)
+    points = list(_block_points(est, 7, [0.0, 0.1, 0.2, 0.3], 0.05, 0.2))
+    assert _worst(est, points) <= RTOL
+    # the estimate's own rows, apart from the covariance's larger scale
+    compiled = compile_diagram(est)
+    for t, x, u in points:
+        dx, y = compiled.evaluate(t, x, u)
+        ref_dx = np.asarray(est.dynamics(t, x, u), float)
+        ref_y = np.asarray(est.output(t, x, u), float)
+        m = 4 * robot.n
+        assert np.max(np.abs(dx[:m] - ref_dx[:m])) <= RTOL * np.max(np.abs(ref_dx[:m]))
+        assert np.max(np.abs(y - ref_y)) <= RTOL * np.max(np.abs(ref_y))
+
+
 # -- discrete signals: the continuous kernels ---------------------------------------------
 
 
@@ -150,8 +173,7 @@ def _check(case: Case, seed: int) -> float:
     return worst
 
 
-SAMPLED = sorted(name for name in CATALOGUE
-                 if name.startswith("sampled_") and name != "sampled_ekf_loop")
+SAMPLED = sorted(name for name in CATALOGUE if name.startswith("sampled_"))
 
 
 # SLOW_CATALOGUE's sampled loops are slow to compile with numba; in C each takes a
@@ -161,12 +183,20 @@ def test_sampled_catalogue_diagrams(name):
     assert _check(CATALOGUE[name](), seed=len(name)) <= RTOL
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_random_sampled_diagrams(seed):
+    case = random_diagram(seed, dt=TS)
+    assert _check(case, seed) <= RTOL
+
+
 def test_generated_c_compiles_without_warnings(robot):
+    # every discrete block type and option in one loop
     loop = fjctl.closed_loop(
         robot, smc_controller(robot, dt=TS, delay=True, quantisation=1e-4),
         plant=sampled_plant(robot.perturbed(1.2, 1.2, 1.2), TS, intersample=2,
                             disturbance=disturbance_pulse(robot.n)),
-        dt=TS)
+        estimator=discrete_ekf(robot, "new", "exact", dt=TS),
+        noise=measurement_noise(robot.n, duration=1.0, dt=TS), dt=TS)
     source, _ = diagram_source(loop)
     build_library(source, "size_t fjctl_params_size(void);", name="sampled-warnings",
                   extra_flags=WARNINGS)

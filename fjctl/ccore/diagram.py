@@ -207,10 +207,15 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
     ValueError
         For an algebraic loop between feedthrough blocks.
     """
+    from ..fused import _direct_rows, _partly_direct
+
     layout = _layout(diagram)
     connect, input_map, output_map = _maps(diagram, layout)
     names, definitions, emitted = _block_sources(layout)
     has_output = ["SELF_output(" in c.source for c in emitted]
+    # A block whose outputs depend on some of its inputs only (the discrete
+    # EKF: the measurement, not the torque) may give them from those alone.
+    has_direct = ["SELF_direct_output(" in c.source for c in emitted]
     models: dict[str, ModelSource] = {}
     runtime: list[str] = []
     for c in emitted:
@@ -222,9 +227,9 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
     nu_all = sum(len(b.inputs) for b in blocks)
     ny_all = sum(len(b.outputs) for b in blocks)
 
-    def inputs_of(b: int) -> list[str]:
+    def inputs_of(b: int, rows: list[int] | None = None) -> list[str]:
         lines = []
-        for i in range(len(blocks[b].inputs)):
+        for i in range(len(blocks[b].inputs)) if rows is None else rows:
             row = layout.input_offsets[b] + i
             lines.append(f"    us[{row}] = {_sum(_row_terms(connect[row], input_map[row]))};")
         return lines
@@ -248,6 +253,11 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
             body.append(f"    {names[b]}output(t, {x}, {p}, {y});  /* {blk.name} */")
             if blk.states:
                 deferred.append(b)
+        elif has_direct[b] and blk.states and _partly_direct(blk):
+            # its direct inputs are known (the order); the rest come in pass two
+            body += inputs_of(b, _direct_rows(blk))
+            body.append(f"    {names[b]}direct_output(t, {x}, {u}, {p}, {y});  /* {blk.name} */")
+            deferred.append(b)
         else:
             body += inputs_of(b)
             rows = connect[layout.input_offsets[b]: layout.input_offsets[b] + len(blk.inputs)]

@@ -152,7 +152,8 @@ static void SELF_output(double t, const double *x, const SELF_params *P, double 
 static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
                       double *dx, double *y) {{
     SELF_ctx c;
-    double X[{nx * m}], work[{12 * nx}], breaks[{max(n_breaks, 1)}], cuts[{max(n_breaks, 1)}];
+    double X[{nx * m}], work[{12 * nx}], breaks[{max(n_breaks, 1)}] = {{0.0}},
+           cuts[{max(n_breaks, 1)}];
     long steps;
 {copy}    c.u = u;
     for (int i = 0; i < {3 * n}; ++i) c.ue[i] = u[i];
@@ -265,3 +266,176 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
 """
     source = "\n".join([params_struct(cont, "SELF_c_"), _renamed(wrapped, "SELF_c_"), law, tail])
     return CBlock(source, wrapped.models, wrapped.runtime)
+
+
+# -- the discrete EKF ------------------------------------------------------------------
+
+
+@_emitter("discrete_ekf")
+def _discrete_ekf(block: KernelBlock) -> CBlock:
+    """One filter cycle (:mod:`fjctl.digital.ekf`): update with ``y_k``, predict to ``k + 1``.
+
+    The loop form of :func:`fjctl.digital.ekf.discrete_ekf_kernels`: the
+    gain ``L^T = S^-1 H P^-`` with ``S = H P^- H^T + R_d`` (the update of
+    (42)-(44) per sample), the Joseph-form posterior, the model (39) or
+    (46) over the period with the torque held (Dormand-Prince to
+    ``rtol``/``atol``, or ``substeps`` RK4 steps) and ``P^-_{k+1} = Phi
+    P^+ Phi^T + Q_d``, ``Phi = expm(F Ts)`` with ``F`` the Jacobian (40),
+    the exact new-state one or (47).
+    """
+    from .emitters import _ekf_model_functions
+
+    model = _robot_model(block)
+    n = model.n
+    m, ny = 4 * n, 2 * n
+    off = m - ny
+    assert block.kernel_key is not None
+    state = str(block.kernel_key[2])
+    dynamics, jacobian = _ekf_model_functions(block, model.prefix)
+    q_outputs = "" if state == "conventional" else f"""    for (int i = 0; i < {n}; ++i) {{
+        /* (3): q = theta + Z/K, dq = dtheta + dZ/K */
+        y[{m} + i] = xp[{2 * n} + i] + xp[i] / P->K[i];
+        y[{m + n} + i] = xp[{3 * n} + i] + xp[{n} + i] / P->K[i];
+    }}
+"""
+    source = f"""
+typedef struct {{ const SELF_params *P; const double *tau; }} SELF_model_ctx;
+
+/* The filter's model (39) or (46) with the torque held. */
+static void SELF_model(void *vctx, double t, const double *x, double *dx) {{
+    const SELF_model_ctx *c = (const SELF_model_ctx *)vctx;
+    (void)t;
+    {dynamics}(x, c->tau, c->P->p, c->P->K, c->P->J, c->P->scale, dx);
+}}
+
+/* P^- from its triangle and L^T = S^-1 H P^-, S = H P^- H^T + R_d; then the
+ * posterior estimate x^+ = x^- + L (y - H x^-). */
+static void SELF_posterior(const double *x, const double *u, const SELF_params *P, double *Ps,
+                           double *Lt, double *xp) {{
+    double S[{ny * ny}];
+    int piv[{ny}], idx = {m};
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) Ps[r * {m} + c] = Ps[c * {m} + r] = x[idx];
+    for (int r = 0; r < {ny}; ++r)
+        for (int c = 0; c < {ny}; ++c)
+            S[r * {ny} + c] = Ps[({off} + r) * {m} + {off} + c] + P->R[r * {ny} + c];
+    fj_pivoted_lu({ny}, S, piv);
+    fj_pivoted_lu_solve_rows({ny}, {m}, S, piv, Ps, {off}, Lt);
+    for (int r = 0; r < {m}; ++r) {{
+        double acc = x[r];
+        for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * (u[s] - x[{off} + s]);
+        xp[r] = acc;
+    }}
+}}
+
+static void SELF_outputs(const double *xp, const SELF_params *P, double *y) {{
+    (void)P;
+    for (int i = 0; i < {m}; ++i) y[i] = xp[i];
+{q_outputs}}}
+
+/* The outputs (the posterior) from the states and the measurement alone. */
+static void SELF_direct_output(double t, const double *x, const double *u,
+                               const SELF_params *P, double *y) {{
+    double Ps[{m * m}], Lt[{ny * m}], xp[{m}];
+    (void)t;
+    SELF_posterior(x, u, P, Ps, Lt, xp);
+    SELF_outputs(xp, P, y);
+}}
+
+/* The state over one period: adaptive (substeps = 0) or substeps RK4 steps. */
+static void SELF_predict(double t, const double *xp, const double *tau, const SELF_params *P,
+                         double *xn) {{
+    SELF_model_ctx c;
+    int nsub = (int)P->substeps[0];
+    double Ts = P->Ts[0];
+    c.P = P;
+    c.tau = tau;
+    if (nsub == 0) {{
+        double work[{12 * m}], cuts[1] = {{0.0}};
+        long steps;
+        (void)fj_zoh_period({m}, SELF_model, &c, t, xp, Ts, P->rtol[0], P->atol[0], 1,
+                            {int(_ekf_max_steps())}L, cuts, 0, cuts, work, xn, &steps);
+    }} else {{
+        double h = Ts / nsub, tmp[{m}], k1[{m}], k2[{m}], k3[{m}], k4[{m}];
+        for (int i = 0; i < {m}; ++i) xn[i] = xp[i];
+        for (int step = 0; step < nsub; ++step) {{
+            SELF_model(&c, t, xn, k1);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k1[i];
+            SELF_model(&c, t, tmp, k2);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k2[i];
+            SELF_model(&c, t, tmp, k3);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + h * k3[i];
+            SELF_model(&c, t, tmp, k4);
+            for (int i = 0; i < {m}; ++i)
+                xn[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }}
+    }}
+}}
+
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    double Ps[{m * m}], Lt[{ny * m}], xp[{m}], AP[{m * m}], APA[{m * m}], LR[{m * ny}];
+    double F[{m * m}], Phi[{m * m}], W[{m * m}], work[{16 * m * m}];
+    const double *tau = u + {ny};
+    double Ts = P->Ts[0];
+    int idx = {m};
+    SELF_posterior(x, u, P, Ps, Lt, xp);
+    SELF_outputs(xp, P, y);
+    /* Joseph form P+ = A P A^T + L R L^T, A = I - L H: A P = P - L (H P),
+     * (A P) A^T = A P - (A P H^T) L^T. */
+    for (int i = 0; i < {m * m}; ++i) AP[i] = Ps[i];
+    for (int r = 0; r < {m}; ++r)
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = Lt[s * {m} + r];
+            if (a != 0.0)
+                for (int c = 0; c < {m}; ++c) AP[r * {m} + c] -= a * Ps[({off} + s) * {m} + c];
+        }}
+    for (int i = 0; i < {m * m}; ++i) APA[i] = AP[i];
+    for (int r = 0; r < {m}; ++r)
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = AP[r * {m} + {off} + s];
+            for (int c = 0; c < {m}; ++c) APA[r * {m} + c] -= a * Lt[s * {m} + c];
+        }}
+    for (int i = 0; i < {m * ny}; ++i) LR[i] = 0.0;
+    for (int r = 0; r < {m}; ++r)
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = Lt[s * {m} + r];
+            for (int c = 0; c < {ny}; ++c) LR[r * {ny} + c] += a * P->R[s * {ny} + c];
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = LR[r * {ny} + s];
+            for (int c = 0; c < {m}; ++c) APA[r * {m} + c] += a * Lt[s * {m} + c];
+        }}
+    /* Prediction: the state over the period, the covariance through Phi. */
+    SELF_predict(t, xp, tau, P, dx);
+    {jacobian}(xp, tau, P->p, P->K, P->J, P->scale, F);
+    for (int i = 0; i < {m * m}; ++i) F[i] *= Ts;
+    fj_expm({m}, F, Phi, work);
+    for (int i = 0; i < {m * m}; ++i) W[i] = 0.0;
+    for (int r = 0; r < {m}; ++r)
+        for (int s = 0; s < {m}; ++s) {{
+            double a = Phi[r * {m} + s];
+            if (a != 0.0)
+                for (int c = 0; c < {m}; ++c) W[r * {m} + c] += a * APA[s * {m} + c];
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) {{
+            /* (Phi P+ Phi^T)[r, c] and [c, r] averaged: exactly symmetric. */
+            double acc1 = 0.0, acc2 = 0.0;
+            for (int s = 0; s < {m}; ++s) {{
+                acc1 += W[r * {m} + s] * Phi[c * {m} + s];
+                acc2 += W[c * {m} + s] * Phi[r * {m} + s];
+            }}
+            dx[idx] = 0.5 * (acc1 + acc2) + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
+        }}
+}}
+"""
+    return CBlock(source, (model,), ("laws", "zoh", "expm"))
+
+
+def _ekf_max_steps() -> int:
+    """The step cap of the EKF's state prediction (``period_integrator``'s default)."""
+    from ..digital.zoh import DEFAULT_MAX_STEPS
+
+    return DEFAULT_MAX_STEPS
