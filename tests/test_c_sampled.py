@@ -200,3 +200,63 @@ def test_generated_c_compiles_without_warnings(robot):
     source, _ = diagram_source(loop)
     build_library(source, "size_t fjctl_params_size(void);", name="sampled-warnings",
                   extra_flags=WARNINGS)
+
+
+# -- simulate: the sampled loop stepped in C -------------------------------------------------
+
+
+def _trajectory_gap(c_resp, plain) -> float:
+    """Largest state difference, relative to each state's largest magnitude (floor 1e-9)."""
+    size = np.maximum(np.max(np.abs(plain.states), axis=1, keepdims=True), 1e-9)
+    return float(np.max(np.abs(c_resp.states - plain.states) / size))
+
+
+@pytest.mark.parametrize("name", SAMPLED)
+def test_simulate_steps_the_sampled_catalogue_in_c(name):
+    # the same evaluations in the same order as python-control's interpreted
+    # stepping: the trajectories differ by round-off alone
+    case = CATALOGUE[name]()
+    horizon = 0.02
+    c_resp = fjctl.simulate(case.diagram, horizon, x0=case.x0, params=case.params)
+    plain = fjctl.simulate(case.diagram, horizon, x0=case.x0, params=case.params, fused=False)
+    assert c_resp.solver["backend"] == "c" and c_resp.solver["method"] == "discrete"
+    assert c_resp.fused and not plain.fused
+    assert c_resp.rhs_calls == plain.rhs_calls == round(horizon / TS) + 1
+    np.testing.assert_array_equal(c_resp.time, plain.time)
+    assert _trajectory_gap(c_resp, plain) <= 1e-9
+    np.testing.assert_allclose(c_resp.outputs, plain.outputs, rtol=1e-9,
+                               atol=1e-9 * np.max(np.abs(plain.outputs)))
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_simulate_steps_random_sampled_diagrams_in_c(seed):
+    case = random_diagram(seed, dt=TS)
+    c_resp = fjctl.simulate(case.diagram, 0.01, x0=case.x0, params=case.params)
+    plain = fjctl.simulate(case.diagram, 0.01, x0=case.x0, params=case.params, fused=False)
+    assert c_resp.solver["backend"] == "c"
+    assert _trajectory_gap(c_resp, plain) <= 1e-9
+
+
+def test_sampled_c_loop_stops_where_the_interpreted_one_does():
+    # a bound that the transient crosses: the same sample, state and last state
+    case = CATALOGUE["sampled_smc_rbf_disturbed"]()
+    bound = {"plant.dtheta": 0.5}
+    errors = []
+    for fused in (None, False):
+        with pytest.raises(fjctl.SimulationError) as info:
+            fjctl.simulate(case.diagram, 0.05, x0=case.x0, bounds=bound, fused=fused)
+        errors.append(info.value)
+    c_err, plain_err = errors
+    assert c_err.reason == plain_err.reason == "bound"
+    assert c_err.t == plain_err.t and c_err.state == plain_err.state
+    assert c_err.value == pytest.approx(plain_err.value, rel=1e-9)
+
+
+def test_sampled_c_loop_counts_samples_against_the_budget():
+    case = CATALOGUE["sampled_smc_rbf_disturbed"]()
+    with pytest.raises(fjctl.SimulationError) as info:
+        fjctl.simulate(case.diagram, 1.0, x0=case.x0,
+                       solver=fjctl.SolverSettings(max_rhs_calls=3000))
+    assert info.value.reason == "rhs_calls"
+    # checked between chunks of samples: stopped within one chunk past the budget
+    assert 3000 * TS <= info.value.t <= (3000 + 1024) * TS

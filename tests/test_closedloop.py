@@ -279,7 +279,9 @@ def test_compiled_solver_takes_scipys_steps_on_a_fused_loop(method):
         assert gap < 1e-9, gap
     else:
         assert compiled.jac_calls >= 1
-        assert abs(compiled.rhs_calls - plain.rhs_calls) <= 0.1 * plain.rhs_calls
+        # the C path's Jacobians are finite differences, counted apart here
+        steps = compiled.rhs_calls - compiled.solver.get("jacobian_rhs_calls", 0)
+        assert abs(steps - plain.rhs_calls) <= 0.1 * plain.rhs_calls
         tight = simulate(loop, 0.3, solver=SolverSettings("RK45", rtol=1e-8, atol=1e-10))
         error = np.abs(signal(plain, "q") - signal(tight, "q")).max()
         assert gap <= 5 * error, (gap, error)

@@ -204,10 +204,12 @@ def test_a_new_structure_reuses_the_compiled_integrator_loop(monkeypatch):
     from fjctl.closedloop import SolverSettings, simulate
     from fjctl.integrators import compiled_loop
 
+    # the numba path, which loops with a block that has no C take
+    monkeypatch.setattr("fjctl.closedloop.compiled.c_obstacle", lambda sys: "a test")
     robot = fjctl.models.paper_two_link()
     first = simulate(closed_loop(robot, spc_ffc_controller(robot)), 0.01,
                      solver=SolverSettings("BDF"))
-    assert first.fused and first.solver["compiled"]
+    assert first.fused and first.solver["compiled"] and "backend" not in first.solver
     loop_before = compiled_loop("BDF")
     # Whatever other tests built in this process: with the memo of fused
     # diagrams emptied and the on-disk cache off (level 0: no digest, no

@@ -14,13 +14,21 @@ state derivative and the outputs of the diagram from C.  Before it is
 returned, it is checked against the interpreted evaluation
 (``diagram.dynamics`` and ``diagram.output``) at the initial state.
 
+A discrete-time diagram (every block sampled at ``dt = Ts``,
+:mod:`fjctl.digital`) is evaluated by the same ``fj_diagram_eval``, whose
+``dx`` then holds the state at the next sample; its translation unit also
+exports ``fjctl_step_samples``, the loop over the samples
+(:mod:`fjctl.ccore.stepping`).
+
 Evaluation order
 ----------------
 Pass one visits the blocks in an order where every feedthrough block
 follows the blocks its outputs depend on; a block whose outputs do not
 depend on its inputs (the plant) gives its outputs from its states alone.
 A feedthrough block whose every input is known by then is evaluated once,
-outputs and derivative together.  Pass two assembles the inputs of the
+outputs and derivative together; one whose outputs depend on some of its
+inputs only (``direct_inputs``, the discrete EKF) and that defines
+``SELF_direct_output`` gives its outputs from those.  Pass two assembles the inputs of the
 remaining blocks with states, all outputs now known, and evaluates their
 derivatives.
 """
@@ -47,7 +55,7 @@ from .emitters import (
 )
 from .models import ModelSource
 
-__all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source"]
+__all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source", "is_discrete"]
 
 #: Largest relative difference between the compiled and the interpreted
 #: evaluation accepted by the check at the initial state: both compute the
@@ -59,6 +67,14 @@ _CDEF = """
 size_t fjctl_params_size(void);
 void fjctl_eval(double t, const double *x, const double *U, const double *theta,
                 double *dx, double *y);
+"""
+
+#: The stepping loop of a discrete diagram (:func:`_stepping_glue`).
+_STEPPING_CDEF = """
+int fjctl_step_samples(const double *times, long n_samples, long stride, double *x,
+                       double *x_last, const double *theta, const double *bound,
+                       double *states, double *outputs, long k0, long max_steps,
+                       long *k_out, long *index_out);
 """
 
 _INTEGRATE_CDEF = """
@@ -197,7 +213,8 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
     source : str
         C99 source exporting ``fjctl_params_size`` and ``fjctl_eval`` (and,
         with ``integrators``, ``fjctl_work_size``, ``fjctl_integrate`` and
-        ``fjctl_outputs``).
+        ``fjctl_outputs``; for a discrete diagram, :func:`is_discrete`,
+        ``fjctl_step_samples``).
     layout : DiagramLayout
 
     Raises
@@ -318,7 +335,102 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
         parts += [_integration_glue(
             nx, int(output_map.shape[0]),
             int(input_map.shape[1]))]
+    if is_discrete(diagram):
+        parts += [_stepping_glue(nx, int(output_map.shape[0]), int(input_map.shape[1]))]
     return "\n".join(parts), layout
+
+
+def is_discrete(diagram: Any) -> bool:
+    """Whether ``diagram`` is a discrete-time system with a sampling period (``dt > 0``).
+
+    Its blocks' ``eval`` then give the state at the next sample in ``dx``
+    (python-control's convention), and its translation unit exports
+    ``fjctl_step_samples`` (:mod:`fjctl.ccore.stepping`).
+
+    Parameters
+    ----------
+    diagram : control.InputOutputSystem
+
+    Returns
+    -------
+    bool
+        False for a continuous-time system and for ``dt=True`` (no period).
+    """
+    dt = getattr(diagram, "dt", 0)
+    return dt is not None and dt is not True and dt is not False and float(dt) > 0
+
+
+def _stepping_glue(nx: int, ny: int, nu: int) -> str:
+    """``fjctl_step_samples``: the loop over the samples of a discrete diagram.
+
+    The C twin of :func:`fjctl.integrators.stepping.step_samples` (and of
+    the Python loop of :func:`fjctl.closedloop.sampled.step_interpreted`):
+    at each sample ``k`` one evaluation of the diagram gives the outputs at
+    ``t_k`` and the state at ``t_{k+1}``; every ``stride``-th sample's state
+    (before the step) and outputs are recorded; the new state is checked
+    against its bound (a non-finite entry is outside any), and the loop
+    stops on the first that is not, or after ``max_steps`` samples.
+    """
+    rows = max(ny, 1)
+    return f"""
+#define FJ_STEP_RUNNING 0
+#define FJ_STEP_FINISHED 1
+#define FJ_STEP_OUT_OF_BOUNDS -2
+
+/* states (nx, columns) and outputs (ny, columns) row-major, columns =
+ * (n_samples - 1) / stride + 1; x holds the state of sample k0 and, on
+ * return, that of sample *k_out (the offending one for OUT_OF_BOUNDS, its
+ * entry *index_out); x_last the state of the sample before it. */
+int fjctl_step_samples(const double *times, long n_samples, long stride, double *x,
+                       double *x_last, const double *theta, const double *bound,
+                       double *states, double *outputs, long k0, long max_steps,
+                       long *k_out, long *index_out);
+int fjctl_step_samples(const double *times, long n_samples, long stride, double *x,
+                       double *x_last, const double *theta, const double *bound,
+                       double *states, double *outputs, long k0, long max_steps,
+                       long *k_out, long *index_out) {{
+    static const int nx = {nx};
+    fj_diagram_params P;
+    double U[{max(nu, 1)}] = {{0.0}}, y[{rows}], xn[{max(nx, 1)}];
+    long columns = (n_samples - 1) / stride + 1, last = n_samples - 1, k = k0;
+    /* not k0 + max_steps, which may overflow */
+    long end = max_steps >= n_samples - k0 ? n_samples : k0 + max_steps;
+    memcpy(&P, theta, sizeof P);
+    *index_out = -1;
+    while (k < end) {{
+        int bad = -1;
+        fj_diagram_eval(times[k], x, U, &P, xn, y);
+        if (k % stride == 0) {{
+            long column = k / stride;
+            for (int i = 0; i < nx; ++i)
+                states[(size_t)i * (size_t)columns + (size_t)column] = x[i];
+            for (int i = 0; i < {ny}; ++i)
+                outputs[(size_t)i * (size_t)columns + (size_t)column] = y[i];
+        }}
+        if (k == last) {{
+            *k_out = n_samples;
+            return FJ_STEP_FINISHED;
+        }}
+        for (int i = 0; i < nx; ++i)
+            if (!(fabs(xn[i]) <= bound[i])) {{
+                bad = i;
+                break;
+            }}
+        for (int i = 0; i < nx; ++i) {{
+            x_last[i] = x[i];
+            x[i] = xn[i];
+        }}
+        k += 1;
+        if (bad >= 0) {{
+            *k_out = k;
+            *index_out = bad;
+            return FJ_STEP_OUT_OF_BOUNDS;
+        }}
+    }}
+    *k_out = k;
+    return k >= n_samples ? FJ_STEP_FINISHED : FJ_STEP_RUNNING;
+}}
+"""
 
 
 def _integration_glue(nx: int, ny: int, nu: int) -> str:
@@ -500,7 +612,8 @@ def compile_diagram(diagram: Any, *, check: bool = True) -> CDiagram:
         :data:`CHECK_RTOL`.
     """
     source, layout = diagram_source(diagram)
-    library = build_library(source, _CDEF + _INTEGRATE_CDEF, name="diagram")
+    cdef = _CDEF + _INTEGRATE_CDEF + (_STEPPING_CDEF if is_discrete(diagram) else "")
+    library = build_library(source, cdef, name="diagram")
     compiled = CDiagram(diagram, library, layout, source)
     if int(library.lib.fjctl_params_size()) != layout.n_params:
         raise RuntimeError("compiled diagram's params struct does not match its layout")

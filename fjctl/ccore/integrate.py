@@ -58,6 +58,7 @@ CDEF = """
 
 typedef void (*fj_rhs_fn)(void *ctx, double t, const double *x, double *dx);
 typedef void (*fj_jac_fn)(void *ctx, double t, const double *x, double *jac);
+typedef int (*fj_poll_fn)(void *poll_ctx);
 
 typedef struct fj_ivp_options {
     double rtol;
@@ -71,6 +72,8 @@ typedef struct fj_ivp_options {
     const int *group;
     double *step_times;
     long long step_capacity;
+    fj_poll_fn poll;
+    void *poll_ctx;
 } fj_ivp_options;
 
 typedef struct fj_ivp_stats {
@@ -87,6 +90,8 @@ typedef struct fj_ivp_stats {
     int index;
     double value;
     double last_value;
+    int interrupted;
+    long long next_poll;
 } fj_ivp_stats;
 
 size_t fj_rk45_work_size(int n);

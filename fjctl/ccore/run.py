@@ -12,6 +12,7 @@ grouped forward differences over the sparsity pattern that
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,7 +49,7 @@ class Integration:
     ----------
     status : str
         ``"success"``, ``"step_too_small"``, ``"out_of_bounds"``,
-        ``"non_finite"``, ``"budget"`` or ``"bad_input"``.
+        ``"non_finite"``, ``"budget"``, ``"wall_time"`` or ``"bad_input"``.
     x : ndarray, shape (nstates, n_eval)
         States at the first ``n_eval`` requested times.
     n_eval : int
@@ -63,9 +64,13 @@ class Integration:
     stats : dict of str to int
         ``n_steps``, ``n_rejected``, ``n_rhs``, ``n_jac_rhs``, ``n_jac``,
         ``n_lu``.
+    x_stop : ndarray, shape (nstates,)
+        The last accepted state (at ``t`` after a budget or a step-size
+        failure).
     """
 
     status: str
+    x_stop: np.ndarray
     x: np.ndarray
     n_eval: int
     t: float
@@ -93,6 +98,7 @@ def integrate(
     bound: np.ndarray | None = None,
     max_rhs: int = 0,
     pattern: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    max_wall_time: float | None = None,
 ) -> Integration:
     """Integrate a compiled diagram from ``t_eval[0]`` to ``t_eval[-1]`` in C.
 
@@ -114,6 +120,10 @@ def integrate(
         Budget of right-hand-side calls (0: none).
     pattern : tuple of ndarray, optional
         BDF's Jacobian pattern, from :func:`jacobian_pattern` (default dense).
+    max_wall_time : float, optional
+        Wall-time budget (s), checked about every 4096 right-hand-side calls
+        (``FJ_POLL_EVERY``) by a call back into Python; when it is spent the
+        status is ``"wall_time"``.
 
     Returns
     -------
@@ -140,7 +150,16 @@ def integrate(
     opt.rtol, opt.max_step, opt.max_rhs = float(rtol), float(max_step), int(max_rhs)
     opt.atol = _ptr(ffi, "double *", atol)
     opt.bound = _ptr(ffi, "double *", bounds)
-    keep = []
+    keep: list[Any] = []
+    if max_wall_time is not None:
+        deadline = time.perf_counter() + float(max_wall_time)
+
+        def spent(_: Any) -> int:
+            return int(time.perf_counter() > deadline)
+
+        poll = ffi.callback("int(void *)", spent)
+        keep.append(poll)
+        opt.poll = poll
     if method == "BDF" and pattern is not None:
         arrays = [np.ascontiguousarray(a, dtype=np.intc) for a in pattern]
         keep += arrays
@@ -155,8 +174,12 @@ def integrate(
                  _ptr(ffi, "double *", work), stats)
     del keep
     count = int(stats.n_eval)
+    status = STATUS.get(int(code), f"code {int(code)}")
+    if status == "budget" and stats.interrupted:
+        status = "wall_time"
     return Integration(
-        status=STATUS.get(int(code), f"code {int(code)}"),
+        status=status,
+        x_stop=work[:n].copy(),
         x=x_eval[:count].T.copy(),
         n_eval=count,
         t=float(stats.t),

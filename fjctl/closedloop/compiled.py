@@ -1,15 +1,17 @@
-"""The C path of :func:`fjctl.simulate` for continuous-time loops.
+"""The C path of :func:`fjctl.simulate`.
 
 A loop whose blocks all have C emitters (:mod:`fjctl.ccore.emitters`) is
 compiled to one C translation unit (:func:`fjctl.ccore.diagram.compile_diagram`,
-cached on disk by the hash of its source) and integrated over the whole
-horizon in C by the ports of SciPy's RK45 and BDF (:mod:`fjctl.ccore.run`).
+cached on disk by the hash of its source).  A continuous-time loop is
+integrated over the whole horizon in C by the ports of SciPy's RK45 and BDF
+(:mod:`fjctl.ccore.run`); a sampled one (every block at ``dt = Ts``) is
+stepped sample by sample in C (:mod:`fjctl.ccore.stepping`).
 Before integrating, the compiled evaluation is compared with the interpreted
 one at the initial state and the simulated parameters: a compiled result is
 never returned unchecked.
 
 :func:`c_obstacle` says why a loop cannot take this path (no C compiler, a
-block without C, a discrete-time loop), in words for ``resp.solver``.
+block without C), in words for ``resp.solver``.
 """
 
 from __future__ import annotations
@@ -20,13 +22,14 @@ import warnings
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import control as ct
 import numpy as np
 
 __all__ = ["CMismatch", "CRun", "CSolverFailure", "c_obstacle", "compiled_loop", "run_in_c",
-           "simulate_in_c"]
+           "simulate_in_c", "simulate_sampled_in_c"]
 
 #: Compiled diagrams by the diagram object, for repeated simulations of one loop.
 _COMPILED: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
@@ -74,10 +77,11 @@ def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
     """
     from ..blocks import kernel_block_of
     from ..ccore.compiler import CompilerError, find_compiler
+    from ..ccore.diagram import is_discrete
     from ..ccore.emitters import emitter_for
 
-    if sys.dt:
-        return "a discrete-time loop (stepped sample by sample)"
+    if sys.dt and not is_discrete(sys):
+        return "a discrete-time loop without a sampling period"
     if sys.ninputs or not sys.nstates:
         return "a system with inputs or without states"
     missing = []
@@ -114,9 +118,13 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
     -------
     fjctl.ccore.diagram.CDiagram
     """
-    from ..ccore.diagram import compile_diagram
+    from ..ccore.diagram import compile_diagram, is_discrete
 
     compiled = _COMPILED.get(sys)
+    if compiled is None and is_discrete(sys):
+        # stepped by the diagram's own loop: no integrators to build
+        compiled = compile_diagram(sys, check=False)
+        _COMPILED[sys] = compiled
     if compiled is None:
         from ..ccore.run import integrator_library
 
@@ -162,6 +170,8 @@ class CRun:
     t_last, last_value : float
         Time of the last accepted state inside its bounds, and the value the
         offending state had there (NaN when none).
+    x_stop : ndarray or None
+        The last accepted state (where a budget stopped the run).
     """
 
     response: ct.TimeResponseData
@@ -172,6 +182,7 @@ class CRun:
     stop: Any = None
     t_last: float = float("nan")
     last_value: float = float("nan")
+    x_stop: np.ndarray | None = None
 
 
 def run_in_c(
@@ -186,6 +197,7 @@ def run_in_c(
     max_step: float,
     state_bound: np.ndarray,
     max_rhs_calls: int,
+    max_wall_time: float | None = None,
 ) -> CRun:
     """Integrate ``sys`` from ``x_init`` over ``t_eval`` in C.
 
@@ -207,6 +219,8 @@ def run_in_c(
         Divergence bounds per state.
     max_rhs_calls : int
         Budget of right-hand-side calls (finite-difference Jacobians' included).
+    max_wall_time : float, optional
+        Wall-time budget (s) of the integration.
 
     Returns
     -------
@@ -239,7 +253,7 @@ def run_in_c(
     start = time.perf_counter()
     result = integrate(compiled, t_eval, x_init, theta, method=method, rtol=rtol, atol=atol,
                        max_step=max_step, bound=state_bound, max_rhs=max_rhs_calls,
-                       pattern=pattern)
+                       pattern=pattern, max_wall_time=max_wall_time)
     wall = time.perf_counter() - start
     times = t_eval[: result.n_eval]
     y = outputs(compiled, times, result.x, theta)
@@ -252,7 +266,10 @@ def run_in_c(
                                   value=result.value)
     elif result.status == "budget":
         calls = result.stats["n_rhs"] + result.stats["n_jac_rhs"]
-        stop = IntegrationStopped("rhs_calls", result.t_last, used=calls, limit=max_rhs_calls)
+        stop = IntegrationStopped("rhs_calls", result.t, used=calls, limit=max_rhs_calls)
+    elif result.status == "wall_time":
+        stop = IntegrationStopped("wall_time", result.t, used=time.perf_counter() - start,
+                                  limit=float(max_wall_time or 0.0))
     elif result.status != "success":
         raise CSolverFailure(f"Required step size is less than spacing between numbers "
                              f"(C {method}: {result.status} at t = {result.t:.6g} s)", result.t)
@@ -275,10 +292,12 @@ def run_in_c(
         "steps": result.stats["n_steps"],
         "rejected_steps": result.stats["n_rejected"],
         "lu_decompositions": result.stats["n_lu"],
+        # finite-difference Jacobians: part of rhs_calls, as SciPy's own would be
+        "jacobian_rhs_calls": result.stats["n_jac_rhs"],
     }
     calls = result.stats["n_rhs"] + result.stats["n_jac_rhs"]
     return CRun(response, calls, result.stats["n_jac"], wall, record, stop, result.t_last,
-                result.last_value)
+                result.last_value, result.x_stop)
 
 
 def simulate_in_c(
@@ -328,7 +347,8 @@ def simulate_in_c(
     try:
         run = run_in_c(sys, t_eval, x_init, params, method=method, rtol=settings.rtol,
                        atol=settings.atol * scales, max_step=settings.max_step,
-                       state_bound=state_bound, max_rhs_calls=max_calls)
+                       state_bound=state_bound, max_rhs_calls=max_calls,
+                       max_wall_time=max_wall)
     except CMismatch as exc:
         from ..fused import FusionError
 
@@ -342,7 +362,11 @@ def simulate_in_c(
             state = np.full(x_init.size, np.nan)
             state[stop.index] = run.last_value
             last = (run.t_last, state)
-        raise sim._stopped_error(sys, stop, names, horizon, [], scales, last)
+        # the last accepted state, as a SciPy solver would hold it, for the message
+        where = ([SimpleNamespace(t=stop.t, y=run.x_stop)]
+                 if run.x_stop is not None and stop.reason in ("rhs_calls", "wall_time")
+                 else [])
+        raise sim._stopped_error(sys, stop, names, horizon, where, scales, last)
     record = {
         **run.record,
         "max_rhs_calls": max_calls,
@@ -353,3 +377,79 @@ def simulate_in_c(
     }
     return sim._finish(sys, run.response, method, settings, run.rhs_calls, run.jac_calls, True,
                        run.wall_time, True, record)
+
+
+def simulate_sampled_in_c(
+    sys: ct.InputOutputSystem,
+    times: np.ndarray,
+    stride: int,
+    x_init: np.ndarray,
+    params: Mapping[str, Any],
+    settings: Any,
+    state_bound: np.ndarray,
+    names: list[str],
+) -> ct.TimeResponseData:
+    """The discrete-time branch of :func:`fjctl.simulate`, stepped in C.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A sampled loop :func:`c_obstacle` accepts.
+    times : ndarray
+        Every sample time of the run.
+    stride : int
+        Record every ``stride``-th sample.
+    x_init : ndarray
+    params : dict
+        Checked parameter overrides.
+    settings : fjctl.closedloop.SolverSettings
+        For the budgets (``max_rhs_calls`` counts samples).
+    state_bound : ndarray
+        Divergence bounds per state.
+    names : list of str
+        The states' names, for messages.
+
+    Returns
+    -------
+    control.TimeResponseData
+        As the interpreted branch's, with ``resp.solver["backend"] == "c"``.
+
+    Raises
+    ------
+    fjctl.fused.FusionError
+        If the C evaluation differs from the interpreted one at ``x_init``.
+    fjctl.SimulationError
+        For a state outside its bound or not finite, or a budget exhausted.
+    """
+    from ..ccore.compiler import describe, find_compiler
+    from ..ccore.diagram import CHECK_RTOL
+    from ..ccore.stepping import step_c
+    from ..integrators import IntegrationLimits
+    from . import simulation as sim
+
+    build_start = time.perf_counter()
+    compiled = compiled_loop(sys)
+    error = compiled.compare(float(times[0]), x_init, (), params)
+    if not error <= CHECK_RTOL:
+        from ..fused import FusionError
+
+        raise FusionError(
+            f"simulate: the C evaluation of {sys.name!r} differs from the interpreted one at "
+            f"the initial state: relative error {error:.3g} > {CHECK_RTOL:g}")
+    built = time.perf_counter()
+    horizon = float(times[-1] - times[0])
+    limits = IntegrationLimits(state_bound, *settings.budgets(horizon))
+    fusion = {"compiled": [b.name for b in _blocks(sys)], "linear": [], "python": [],
+              "python_states": 0, "cached": not compiled.library.compiled, "backend": "c"}
+
+    def step(times: np.ndarray, stride: int, x0: np.ndarray, params: dict[str, Any],
+             limits: Any) -> tuple[ct.TimeResponseData, int]:
+        return step_c(sys, compiled, times, stride, x0, params, limits)
+
+    resp = sim._simulate_sampled(sys, step, times, stride, x_init, dict(params), limits, names,
+                                 horizon, fusion, float(sys.dt))
+    resp.solver.update({
+        "backend": "c", "compiler": describe(find_compiler()),
+        "library": str(compiled.library.path), "build_time": built - build_start,
+    })
+    return resp

@@ -485,13 +485,22 @@ def simulate(
     use_fused = obstacle is None if fused is None else fused
     method = "" if discrete else settings.resolved(bool(use_fused), kinks_per_second(sys))
     compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
-    if compiled and not discrete and not isinstance(sys, FusedSystem):
+    # A fused system runs the C of the diagram it came from, as that diagram would.
+    diagram = sys.diagram if isinstance(sys, FusedSystem) else sys
+    if compiled and not discrete:
         from .compiled import c_obstacle, simulate_in_c
 
-        if c_obstacle(sys) is None:
+        if c_obstacle(diagram) is None:
             # The whole loop in one C translation unit, integrated in C.
-            return simulate_in_c(sys, t_eval, x_init, params, settings, method, state_bound,
-                                 names)
+            return simulate_in_c(diagram, t_eval, x_init, params, settings, method,
+                                 state_bound, names)
+    if discrete and use_fused and settings.compiled:
+        from .compiled import c_obstacle, simulate_sampled_in_c
+
+        if c_obstacle(diagram) is None:
+            # The whole loop in one C translation unit, stepped in C.
+            return simulate_sampled_in_c(diagram, times, stride, x_init, params, settings,
+                                         state_bound, names)
     if compiled:
         # On a machine's first simulation the solver's step loop compiles in
         # a second process while this one compiles the diagram (fjctl._background).
@@ -529,8 +538,16 @@ def simulate(
 
     limits = IntegrationLimits(state_bound, max_calls, max_wall)
     if discrete:
-        return _simulate_sampled(sys, target, use_fused, times, stride, x_init, params, limits,
-                                 names, horizon, fusion, discrete)
+        from .sampled import step_fused, step_interpreted
+
+        def step(times: np.ndarray, stride: int, x0: np.ndarray, params: dict[str, Any],
+                 limits: Any) -> tuple[ct.TimeResponseData, int]:
+            if use_fused:
+                return step_fused(sys, target, times, stride, x0, params, limits)
+            return step_interpreted(sys, times, stride, x0, params, limits)
+
+        return _simulate_sampled(sys, step, times, stride, x_init, params, limits, names,
+                                 horizon, fusion, discrete)
     solve_kwargs = settings.kwargs()
     # Absolute tolerance per state: Z-type states are K times an angle and
     # covariances are products of state scales (blocks declare the scales).
@@ -636,33 +653,36 @@ def _sampling_period(sys: ct.InputOutputSystem) -> float:
 
 
 def _simulate_sampled(
-    sys: ct.InputOutputSystem, target: ct.InputOutputSystem, use_fused: bool,
-    times: np.ndarray, stride: int, x_init: np.ndarray, params: dict[str, Any], limits: Any,
-    names: list[str], horizon: float, fusion: dict[str, Any], dt: float,
+    sys: ct.InputOutputSystem, step: Any, times: np.ndarray, stride: int, x_init: np.ndarray,
+    params: dict[str, Any], limits: Any, names: list[str], horizon: float,
+    fusion: dict[str, Any], dt: float,
 ) -> ct.TimeResponseData:
-    """The discrete-time branch of :func:`simulate` (:mod:`fjctl.closedloop.sampled`)."""
+    """The discrete-time branch of :func:`simulate` (:mod:`fjctl.closedloop.sampled`).
+
+    ``step(times, stride, x0, params, limits)`` steps the samples and
+    returns ``(resp, steps)``: the interpreted, the fused or the C loop.
+    """
     import time
 
     from ..integrators import IntegrationStopped
-    from .sampled import step_fused, step_interpreted
 
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
-            if use_fused:
-                resp, steps = step_fused(sys, target, times, stride, x_init, params, limits)
-            else:
-                resp, steps = step_interpreted(sys, times, stride, x_init, params, limits)
+            resp, steps = step(times, stride, x_init, params, limits)
     except IntegrationStopped as exc:
         scales = _state_scales(sys)
-        last = (_sample_before(sys, target, use_fused, times, x_init, params, exc.t)
-                if exc.reason == "non-finite" else None)
+        last = None
+        if exc.reason == "non-finite":
+            last = getattr(exc, "last", None) or _sample_before(step, times, x_init, params,
+                                                                 exc.t)
         raise _stopped_error(sys, exc, names, horizon, [], scales, last) from exc
     wall = time.perf_counter() - start
     _check_finite(sys, resp)
     resp.plot_inputs = False
     resp.solver = {
-        "method": "discrete", "dt": dt, "stride": stride, "compiled": bool(use_fused),
+        "method": "discrete", "dt": dt, "stride": stride,
+        "compiled": "reason" not in fusion,
         "fusion": fusion, "max_rhs_calls": limits.max_rhs_calls,
         "max_wall_time": limits.max_wall_time,
         "state_bounds": {
@@ -672,7 +692,7 @@ def _simulate_sampled(
     }
     resp.rhs_calls = steps
     resp.jac_calls = 0
-    resp.fused = bool(use_fused)
+    resp.fused = "reason" not in fusion
     resp.wall_time = wall
     return resp
 
@@ -833,10 +853,9 @@ def _largest_state(solvers: list[Any], names: list[str], scales: np.ndarray) -> 
 
 
 def _sample_before(
-    sys: ct.InputOutputSystem, target: Any, use_fused: bool, times: np.ndarray,
-    x_init: np.ndarray, params: dict[str, Any], t_bad: float,
+    step: Any, times: np.ndarray, x_init: np.ndarray, params: dict[str, Any], t_bad: float,
 ) -> tuple[float, np.ndarray] | None:
-    """``(t, x)`` at the sample before ``t_bad``, stepped again from ``x_init``.
+    """``(t, x)`` at the sample before ``t_bad``, stepped again from ``x_init`` by ``step``.
 
     The sampled loop is deterministic (the same evaluations in the same
     order give the same state to the bit), so stepping the samples before
@@ -845,7 +864,6 @@ def _sample_before(
     non-finite; None if that stepping fails.
     """
     from ..integrators import IntegrationLimits
-    from .sampled import step_fused, step_interpreted
 
     j = int(np.searchsorted(times, t_bad))
     if not 1 <= j < times.size or float(times[j]) != t_bad:
@@ -854,12 +872,7 @@ def _sample_before(
     stride = max(j - 1, 1)  # records samples 0 and j - 1
     try:
         with np.errstate(all="ignore"):
-            if use_fused:
-                resp, _ = step_fused(sys, target, head, stride, x_init, params,
-                                     IntegrationLimits())
-            else:
-                resp, _ = step_interpreted(sys, head, stride, x_init, params,
-                                           IntegrationLimits())
+            resp, _ = step(head, stride, x_init, params, IntegrationLimits())
     except Exception:  # noqa: BLE001 - a diagnosis only; the run has failed already
         return None
     return float(resp.time[-1]), np.asarray(resp.states[:, -1], dtype=float)

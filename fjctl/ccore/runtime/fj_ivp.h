@@ -41,7 +41,11 @@
  *   first component that was not finite;
  * - budget: an RHS call (RK45: a step attempt of 6 calls; BDF: one call or
  *   one forward-difference Jacobian) is made only if the calls so far plus
- *   its own stay within opt->max_rhs, so n_rhs + n_jac_rhs <= max_rhs.
+ *   its own stay within opt->max_rhs, so n_rhs + n_jac_rhs <= max_rhs;
+ *   opt->poll, if set, is asked about every FJ_POLL_EVERY calls whether to
+ *   stop as well (the caller's wall-time budget).
+ * On return, work[0 .. n) holds the last accepted state (RK45's y, BDF's
+ * D[0]), at stats->t for BUDGET and STEP_TOO_SMALL.
  */
 #ifndef FJ_IVP_H
 #define FJ_IVP_H
@@ -64,6 +68,12 @@ typedef void (*fj_rhs_fn)(void *ctx, double t, const double *x, double *dx);
 /* Analytic Jacobian for BDF: jac[i * n + j] = d f_i / d x_j (row-major). */
 typedef void (*fj_jac_fn)(void *ctx, double t, const double *x, double *jac);
 
+/* Asked, about every FJ_POLL_EVERY RHS calls, whether to stop (nonzero: stop,
+ * with FJ_IVP_BUDGET and stats->interrupted set): the caller's wall-time
+ * budget, which C99 cannot read itself. */
+typedef int (*fj_poll_fn)(void *poll_ctx);
+#define FJ_POLL_EVERY 4096
+
 /* Options of one integration.  Pointers are read, never written, except
  * step_times. */
 typedef struct fj_ivp_options {
@@ -78,6 +88,8 @@ typedef struct fj_ivp_options {
     const int *group;      /*   and column groups; all NULL: dense differences     */
     double *step_times;    /* if not NULL: end time of accepted step k written to */
     long long step_capacity; /*   step_times[k] for k < step_capacity             */
+    fj_poll_fn poll;       /* if not NULL: asked whether to stop (see fj_poll_fn) */
+    void *poll_ctx;        /*   passed to poll */
 } fj_ivp_options;
 
 /* What one integration did, and where it stopped. */
@@ -96,6 +108,8 @@ typedef struct fj_ivp_stats {
     int index;             /* OUT_OF_BOUNDS / NON_FINITE: the state's index, else -1 */
     double value;          /* its value at t (NaN when not known) */
     double last_value;     /* its value at t_last: the last finite one */
+    int interrupted;       /* FJ_IVP_BUDGET because poll said stop, not max_rhs */
+    long long next_poll;   /* RHS calls at which poll is asked next */
 } fj_ivp_stats;
 
 /* The public functions (defined in rk45.c and bdf.c). */
@@ -213,6 +227,8 @@ static int fj_check_arguments(fj_rhs_fn rhs, int n, double t0, const double *y0,
     stats->n_jac_rhs = stats->n_jac = stats->n_lu = 0;
     stats->n_eval = 0;
     stats->index = -1;
+    stats->interrupted = 0;
+    stats->next_poll = FJ_POLL_EVERY;
     stats->value = NAN;
     stats->last_value = NAN;
     if (rhs == NULL || opt == NULL || n < 0 || n_eval < 0)
@@ -255,10 +271,21 @@ static void fj_record_step(const fj_ivp_options *opt, const fj_ivp_stats *stats,
         opt->step_times[stats->n_steps - 1] = t;
 }
 
-/* Whether `calls` more RHS calls would exceed the budget. */
-static int fj_over_budget(const fj_ivp_options *opt, const fj_ivp_stats *stats, long long calls)
+/* Whether `calls` more RHS calls would exceed the budget, or the caller's
+ * poll (asked every FJ_POLL_EVERY calls) says stop. */
+static int fj_over_budget(const fj_ivp_options *opt, fj_ivp_stats *stats, long long calls)
 {
-    return opt->max_rhs > 0 && stats->n_rhs + stats->n_jac_rhs + calls > opt->max_rhs;
+    long long used = stats->n_rhs + stats->n_jac_rhs;
+    if (opt->max_rhs > 0 && used + calls > opt->max_rhs)
+        return 1;
+    if (opt->poll != NULL && used >= stats->next_poll) {
+        stats->next_poll = used + FJ_POLL_EVERY;
+        if (opt->poll(opt->poll_ctx)) {
+            stats->interrupted = 1;
+            return 1;
+        }
+    }
+    return 0;
 }
 
 #endif /* FJ_IVP_H */
