@@ -377,10 +377,12 @@ def _stepping_glue(nx: int, ny: int, nu: int) -> str:
 #define FJ_STEP_FINISHED 1
 #define FJ_STEP_OUT_OF_BOUNDS -2
 
-/* states (nx, columns) and outputs (ny, columns) row-major, columns =
- * (n_samples - 1) / stride + 1; x holds the state of sample k0 and, on
- * return, that of sample *k_out (the offending one for OUT_OF_BOUNDS, its
- * entry *index_out); x_last the state of the sample before it. */
+/* states (columns, nx) and outputs (columns, ny) row-major, one record per
+ * row (contiguous writes; a row per state would touch nx + ny cache lines
+ * and pages per sample), columns = (n_samples - 1) / stride + 1; x holds the
+ * state of sample k0 and, on return, that of sample *k_out (the offending
+ * one for OUT_OF_BOUNDS, its entry *index_out); x_last the state of the
+ * sample before it. */
 int fjctl_step_samples(const double *times, long n_samples, long stride, double *x,
                        double *x_last, const double *theta, const double *bound,
                        double *states, double *outputs, long k0, long max_steps,
@@ -392,7 +394,7 @@ int fjctl_step_samples(const double *times, long n_samples, long stride, double 
     static const int nx = {nx};
     fj_diagram_params P;
     double U[{max(nu, 1)}] = {{0.0}}, y[{rows}], xn[{max(nx, 1)}];
-    long columns = (n_samples - 1) / stride + 1, last = n_samples - 1, k = k0;
+    long last = n_samples - 1, k = k0;
     /* not k0 + max_steps, which may overflow */
     long end = max_steps >= n_samples - k0 ? n_samples : k0 + max_steps;
     memcpy(&P, theta, sizeof P);
@@ -403,9 +405,9 @@ int fjctl_step_samples(const double *times, long n_samples, long stride, double 
         if (k % stride == 0) {{
             long column = k / stride;
             for (int i = 0; i < nx; ++i)
-                states[(size_t)i * (size_t)columns + (size_t)column] = x[i];
+                states[(size_t)column * (size_t)nx + (size_t)i] = x[i];
             for (int i = 0; i < {ny}; ++i)
-                outputs[(size_t)i * (size_t)columns + (size_t)column] = y[i];
+                outputs[(size_t)column * (size_t){ny} + (size_t)i] = y[i];
         }}
         if (k == last) {{
             *k_out = n_samples;
