@@ -19,6 +19,7 @@ Python headers and no build step at install time.
 from __future__ import annotations
 
 import os
+import shlex
 import tempfile
 import threading
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ import cffi
 from .._cache import cache_dir
 from .compiler import Compiler, CompilerError, find_compiler, library_suffix, source_key
 
-__all__ = ["Library", "build_library", "library_dir"]
+__all__ = ["Library", "build_library", "environment_flags", "library_dir"]
 
 _KEY_FUNCTION = "fjctl_library_key"
 _LOADED: dict[str, Library] = {}
@@ -111,6 +112,30 @@ def _compile_into(compiler: Compiler, source: str, target: Path,
         tmp_library.unlink(missing_ok=True)
 
 
+def environment_flags() -> tuple[str, ...]:
+    """Compiler flags from ``$FJCTL_CFLAGS``, split as a shell would split them.
+
+    For instrumented builds of every library fjctl compiles, e.g.
+    ``FJCTL_CFLAGS="-fsanitize=address,undefined -fno-sanitize-recover=all"``
+    (with the sanitizer runtime preloaded into Python).  The flags are part
+    of each library's cache key, so instrumented and plain builds do not mix.
+
+    Returns
+    -------
+    tuple of str
+
+    Raises
+    ------
+    CompilerError
+        If the variable cannot be split (an unbalanced quote).
+    """
+    text = os.environ.get("FJCTL_CFLAGS", "")
+    try:
+        return tuple(shlex.split(text))
+    except ValueError as exc:
+        raise CompilerError(f"$FJCTL_CFLAGS = {text!r} cannot be split into flags: {exc}") from exc
+
+
 def build_library(
     source: str,
     cdef: str,
@@ -134,7 +159,8 @@ def build_library(
     compiler : Compiler, optional
         Default :func:`fjctl.ccore.compiler.find_compiler`.
     extra_flags : tuple of str
-        Flags after the fixed ones (part of the cache key).
+        Flags after the fixed ones and those of ``$FJCTL_CFLAGS``
+        (:func:`environment_flags`); all are part of the cache key.
     directory : pathlib.Path, optional
         Where to cache; default :func:`library_dir`.
 
@@ -154,6 +180,7 @@ def build_library(
                 "no C compiler found: set $CC, install gcc or clang, or "
                 "'pip install ziglang' (a clang in a wheel)"
             )
+    extra_flags = (*environment_flags(), *extra_flags)
     key = source_key(source, compiler, extra_flags)
     folder = library_dir() if directory is None else directory
     path = folder / f"{name}-{key[:32]}{library_suffix()}"

@@ -141,6 +141,16 @@ class RunCache:
         self.extras.update(other.extras)
 
 
+def _runs_in_c(loop: ct.InputOutputSystem, solver: SolverSettings, discrete: bool) -> bool:
+    """Whether :func:`fjctl.simulate` runs ``loop`` in C (its C path's conditions)."""
+    from ..closedloop.compiled import c_obstacle
+
+    if not discrete and (not solver.compiled or solver.resolved(
+            True, kinks_per_second(loop)) not in COMPILED_METHODS):
+        return False
+    return c_obstacle(loop) is None
+
+
 def run_loop(
     key: str,
     label: str,
@@ -193,7 +203,16 @@ def run_loop(
     start = time.perf_counter()
     target: ct.InputOutputSystem = loop
     discrete = bool(loop.dt) and loop.dt is not True
-    if fused and discrete:
+    if fused and _runs_in_c(loop, solver, discrete):
+        # Build (or load) the loop's C translation unit, and for a continuous
+        # loop the integrators, so that compiling is reported apart from the run.
+        from ..ccore.run import integrator_library
+        from ..closedloop.compiled import compiled_loop
+
+        compiled_loop(loop)
+        if not discrete:
+            integrator_library()
+    elif fused and discrete:
         system = fuse(loop)
         # Compile (or fetch) the one-step kernel on two samples, so that the
         # compilation is reported apart from the run.
