@@ -276,6 +276,24 @@ def test_7_2_c_cheaper_in_both_modes_and_near_the_papers_ratio(interpreted, comp
 
 
 @pytest.mark.parametrize(
+    ("ratio_c", "verdict"),
+    [
+        (0.9, REP),  # cheaper in C too; the others are near the paper's ratio
+        (0.951, PART),  # not cheaper in C: cheaper in some modes only
+    ],
+)
+def test_7_2_c_counts_the_c_timing_as_a_mode(ratio_c, verdict):
+    s72 = _s72(timing=(0.74, 0.74))
+    s72.timing["c"] = {"conventional": {"median_us": 1.0},
+                       "new_paper": {"median_us": ratio_c},
+                       "new_exact": {"median_us": 1.1},
+                       "ratio_new_paper_to_conventional": ratio_c}
+    claim = C.claim_ekf_cheaper(s72)
+    assert claim.verdict == verdict
+    assert claim.numbers["ratio_new47_to_conventional"]["c"] == ratio_c
+
+
+@pytest.mark.parametrize(
     ("whole", "before", "peak", "verdict"),
     [
         (1.25, 1.25, 1.25, REP),  # "at most 1.25"

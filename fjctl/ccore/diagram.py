@@ -67,6 +67,8 @@ _CDEF = """
 size_t fjctl_params_size(void);
 void fjctl_eval(double t, const double *x, const double *U, const double *theta,
                 double *dx, double *y);
+void fjctl_eval_repeat(long count, double t, const double *x, const double *U,
+                       const double *theta, double *dx, double *y);
 """
 
 #: The stepping loop of a discrete diagram (:func:`_stepping_glue`).
@@ -329,6 +331,20 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
         "    fj_diagram_eval(t, x, U, &P, dx, y);",
         "}",
         "",
+        "/* count evaluations at the same point, for timing one inside C (no call",
+        " * overhead); the volatile pointer makes each one read x again. */",
+        "void fjctl_eval_repeat(long count, double t, const double *x, const double *U,",
+        "                       const double *theta, double *dx, double *y);",
+        "void fjctl_eval_repeat(long count, double t, const double *x, const double *U,",
+        "                       const double *theta, double *dx, double *y) {",
+        "    fj_diagram_params P;",
+        "    memcpy(&P, theta, sizeof P);",
+        "    for (long k = 0; k < count; ++k) {",
+        "        const double *volatile point = x;",
+        "        fj_diagram_eval(t, point, U, &P, dx, y);",
+        "    }",
+        "}",
+        "",
     ]
     nx = sum(len(b.states) for b in blocks)
     if integrators and nx:
@@ -561,6 +577,49 @@ class CDiagram:
             ptr("double *", theta.ctypes.data), ptr("double *", dx.ctypes.data),
             ptr("double *", y.ctypes.data))
         return dx[: self.nstates], y[: self.noutputs]
+
+    def evaluation_time(self, t: float, x: Any, u: Any = (), theta: np.ndarray | None = None,
+                        *, count: int = 10000) -> float:
+        """CPU time (s) of ``count`` evaluations at ``(t, x, u)``, looped inside C.
+
+        One call from Python runs them all (``fjctl_eval_repeat``), so the
+        figure holds no call overhead; the clock is the calling thread's CPU
+        time (:func:`time.thread_time`).
+
+        Parameters
+        ----------
+        t : float
+        x : array_like, shape (nstates,)
+        u : array_like, shape (ninputs,)
+        theta : ndarray, optional
+            From :meth:`pack`; default the diagram's own parameters.
+        count : int
+            Evaluations (>= 1).
+
+        Returns
+        -------
+        float
+            Seconds for all ``count``; divide for one.
+        """
+        import time
+
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ValueError(f"count must be a positive int, got {count!r}")
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(np.zeros(self.ninputs) if len(u) == 0 else u, dtype=float)
+        if x.shape != (self.nstates,) or u.shape != (self.ninputs,):
+            raise ValueError(f"x and u must have shapes ({self.nstates},) and "
+                             f"({self.ninputs},), got {x.shape} and {u.shape}")
+        theta = np.ascontiguousarray(self.pack() if theta is None else theta, dtype=float)
+        dx = np.empty(max(self.nstates, 1))
+        y = np.empty(max(self.noutputs, 1))
+        ptr = self.library.ffi.cast
+        start = time.thread_time()
+        self.library.lib.fjctl_eval_repeat(
+            int(count), float(t), ptr("double *", x.ctypes.data),
+            ptr("double *", u.ctypes.data), ptr("double *", theta.ctypes.data),
+            ptr("double *", dx.ctypes.data), ptr("double *", y.ctypes.data))
+        return time.thread_time() - start
 
     def compare(self, t: float, x: Any, u: Any = (),
                 params: Mapping[str, Any] | None = None) -> float:

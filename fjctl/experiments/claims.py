@@ -346,8 +346,12 @@ def claim_ekf_cheaper(s72: Scenario72) -> Claim:
         "compiled": tm["compiled"]["ratio_new_paper_to_conventional"],
         "compiled_net_of_call_overhead": tm["compiled"]["net_ratio_new_paper_to_conventional"],
     }
-    cheaper = [ratios[k] < 0.95 for k in ("interpreted", "compiled")]
-    near = any(0.64 <= ratios[k] <= 0.84 for k in ("interpreted", "compiled"))
+    modes = ["interpreted", "compiled"]
+    if "c" in tm:  # the filter compiled to C alone, timed inside C
+        ratios["c"] = tm["c"]["ratio_new_paper_to_conventional"]
+        modes.append("c")
+    cheaper = [ratios[k] < 0.95 for k in modes]
+    near = any(0.64 <= ratios[k] <= 0.84 for k in modes)
     verdict = REPRODUCED if all(cheaper) and near else (PARTLY if any(cheaper) else NOT)
     unit = ("one discrete filter cycle (raw_update of the discrete EKF: update with the "
             f"sample and prediction over Ts = {s72.config.Ts:g} s)"
@@ -358,13 +362,13 @@ def claim_ekf_cheaper(s72: Scenario72) -> Claim:
         "The computation period is shortened from 6.8 to 5.0 ms: the efficiency increased "
         "by about 26 %.",
         f"Median time of {unit}, new state with (47) / conventional, "
-        "interpreted and compiled (and compiled net of the call overhead): cheaper (ratio "
-        "< 0.95) in both modes and one ratio within 0.74 +- 0.10: reproduced; cheaper in one "
-        "mode: partly; otherwise not.",
+        "interpreted, numba-compiled (and net of its call overhead) and in C (the filter "
+        "compiled alone, timed inside C): cheaper (ratio < 0.95) in every mode and one "
+        "ratio within 0.74 +- 0.10: reproduced; cheaper in some mode: partly; otherwise not.",
         {"ratio_new47_to_conventional": ratios, "paper_ratio": 5.0 / 6.8,
          "median_us": {mode: {k: tm[mode][k]["median_us"]
                               for k in ("conventional", "new_paper", "new_exact")}
-                       for mode in ("interpreted", "compiled")}},
+                       for mode in modes}},
         verdict,
         "ratios " + ", ".join(f"{k} {v:.2f}" for k, v in ratios.items()),
     )

@@ -90,6 +90,13 @@ def table1_markdown(s72: Scenario72) -> str:
         f"{net['conventional']:.1f} | {net['new_paper']:.1f} | {net['new_exact']:.1f} | "
         f"{comp['net_ratio_new_paper_to_conventional']:.2f} |"
     )
+    c_mode = timing.get("c")
+    if c_mode is not None:
+        lines.append(
+            f"| ours, in C, timed inside C (us) | {c_mode['conventional']['median_us']:.2f} | "
+            f"{c_mode['new_paper']['median_us']:.2f} | {c_mode['new_exact']['median_us']:.2f} | "
+            f"{c_mode['ratio_new_paper_to_conventional']:.2f} |"
+        )
     per_sample = t1.get("uncertain_plant_per_sample_covariances")
     if per_sample is not None:
         names = dict(cols)

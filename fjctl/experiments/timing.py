@@ -72,6 +72,53 @@ def _dispatch_baseline(
     return statistics.median(timer.timeit(number=number) / number * 1e6 for _ in range(repeats))
 
 
+def _time_in_c(
+    robot: FlexibleJointRobot, samples: Mapping[str, np.ndarray],
+    cases: Sequence[tuple[str, str, str]], repeats: int, target_s: float, dt: float,
+) -> dict[str, Any]:
+    """The ``"c"`` mode of :func:`time_ekf_evaluations`: each filter compiled to C alone.
+
+    The filter block is its own translation unit
+    (:func:`fjctl.ccore.diagram.compile_diagram`, checked against the
+    interpreted evaluation at the timed point), and each repeat is one call
+    that loops its evaluations inside C
+    (:meth:`~fjctl.ccore.diagram.CDiagram.evaluation_time`), so there is no
+    call overhead to subtract.
+    """
+    from ..ccore.diagram import CHECK_RTOL, compile_diagram
+
+    compiled: dict[str, Any] = {}
+    points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for key, state, jac in cases:
+        per_sample = ({"dt": dt, "Q": np.eye(4 * robot.n), "R": np.eye(2 * robot.n)}
+                      if dt else {})
+        system = ekf(robot, state, jac, jit=False, **per_sample)  # type: ignore[arg-type]
+        compiled[key] = compile_diagram(system, check=False)
+        points[key] = _case_state(robot, state, samples)
+        error = compiled[key].compare(0.0, *points[key])
+        if not error <= CHECK_RTOL:
+            raise RuntimeError(f"the C {key} filter differs from the interpreted one at the "
+                               f"timed state: relative error {error:.3g}")
+    numbers = {}
+    for key, c in compiled.items():
+        per_call = c.evaluation_time(0.0, *points[key], count=1000) / 1000
+        numbers[key] = max(1000, int(target_s / max(per_call, 1e-9)))
+    runs: dict[str, list[float]] = {key: [] for key in compiled}
+    for _ in range(repeats):
+        for key, c in compiled.items():  # interleaved
+            seconds = c.evaluation_time(0.0, *points[key], count=numbers[key])
+            runs[key].append(seconds / numbers[key] * 1e6)
+    out: dict[str, Any] = {
+        key: {"median_us": statistics.median(vals), "min_us": min(vals), "max_us": max(vals),
+              "calls_per_repeat": numbers[key]}
+        for key, vals in runs.items()
+    }
+    conv = out["conventional"]["median_us"]
+    out["ratio_new_paper_to_conventional"] = out["new_paper"]["median_us"] / conv
+    out["ratio_new_exact_to_conventional"] = out["new_exact"]["median_us"] / conv
+    return out
+
+
 def time_ekf_evaluations(
     robot: FlexibleJointRobot,
     samples: Mapping[str, np.ndarray],
@@ -116,7 +163,9 @@ def time_ekf_evaluations(
         ``median_us``, ``min_us``, ``max_us``, ``calls_per_repeat``; and per
         mode the ratios ``new_paper / conventional`` and
         ``new_exact / conventional``; for the compiled mode also the
-        dispatch baseline and the net times and ratios.
+        dispatch baseline and the net times and ratios.  Mode ``"c"``: each
+        filter compiled to C alone and timed inside C (no call overhead),
+        with the same entries as ``"interpreted"``.
     """
     out: dict[str, Any] = {"unit": "microseconds per update-kernel call", "repeats": repeats,
                            "clock": "time.thread_time (CPU time of the calling thread)"}
@@ -161,6 +210,7 @@ def time_ekf_evaluations(
             mode_out["net_ratio_new_paper_to_conventional"] = net["new_paper"] / net["conventional"]
             mode_out["net_ratio_new_exact_to_conventional"] = net["new_exact"] / net["conventional"]
         out[mode] = mode_out
+    out["c"] = _time_in_c(robot, samples, cases, repeats, target_s, dt)
     out["paper_ms"] = dict(PAPER_PERIOD_MS)
     out["paper_ratio_new_to_conventional"] = (
         PAPER_PERIOD_MS["new"] / PAPER_PERIOD_MS["conventional"]
