@@ -341,7 +341,12 @@ def test_a_real_study_is_bit_identical_across_workers_and_writes_its_figures(tmp
         metrics=("rms_e", "tv_u", "hf_u", "margins"), settings=SHORT, chunk_size=2)
     one = studies.run_study(spec, tmp_path / "one", workers=1, progress=False)
     two = studies.run_study(spec, tmp_path / "two", workers=2, progress=False)
-    assert (one.table["status"] == "ok").all(), one.table["reason"].tolist()
+    # every run finishes; a heavy payload on soft joints can make SMC+RBF lose tracking
+    table = one.table
+    assert table["status"].isin(["ok", "lost_tracking"]).all(), table["reason"].tolist()
+    beyond = (table["tracking_rms"] > table["rms_limit"]) | (
+        table["tracking_peak"] > table["peak_limit"])
+    assert ((table["status"] == "lost_tracking") == beyond).all()
     pd.testing.assert_frame_equal(_stable(one.table), _stable(two.table), check_exact=True)
     assert list((tmp_path / "two" / "figures").glob("*.png"))
     spec_file = tmp_path / "grid.toml"

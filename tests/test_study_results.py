@@ -26,6 +26,7 @@ from fjctl.studies.plots import (  # noqa: E402
     controller_label,
     metric_distributions,
     metric_heatmap,
+    outcome_counts,
     pareto_front,
     pareto_indices,
     study_figures,
@@ -38,6 +39,8 @@ from fjctl.studies.results import (  # noqa: E402
 )
 
 CONTROLLERS = ["smc", "smc_rbf", "smc_rbf_ekf", "smc_do", "spc_ffc"]
+#: The statuses of the runs that finished (their metrics measured).
+FINISHED = ("ok", "lost_tracking")
 EPS = [0.01, 0.04, 0.1]
 TS = [0.0, 1e-4, 1e-3]
 SAMPLES = 4
@@ -49,8 +52,9 @@ def synthetic_table(seed: int = 16) -> pd.DataFrame:
     """A grid study (controller x eps_s x Ts x samples) with every outcome and odd value.
 
     ``smc_do`` diverges in every run of the cell (eps_s = 0.1, Ts = 1e-3); ``spc_ffc`` never
-    finishes at all; a few runs of the others diverge or fail at random, and some ok runs
-    have an infinite adjusting time (a link that never settles).
+    finishes at all; a few runs of the others lose tracking (finished, with metrics ten times
+    larger), diverge or fail at random, and some finished runs have an infinite adjusting
+    time (a link that never settles).
     """
     rng = np.random.default_rng(seed)
     rows = []
@@ -59,7 +63,8 @@ def synthetic_table(seed: int = 16) -> pd.DataFrame:
         for cell, (e, ts) in enumerate((e, ts) for e in EPS for ts in TS):
             for s in range(SAMPLES):
                 u = rng.random()
-                status = "ok" if u < 0.8 else ("diverged" if u < 0.92 else "failed")
+                status = ("ok" if u < 0.72 else "lost_tracking" if u < 0.8
+                          else "diverged" if u < 0.92 else "failed")
                 if c == "spc_ffc" or (c == "smc_do" and e == 0.1 and ts == 1e-3):
                     status = "diverged"
                 row = {"run": run, "controller": c, "cell": cell, "sample": s,
@@ -71,13 +76,15 @@ def synthetic_table(seed: int = 16) -> pd.DataFrame:
                         links = np.minimum(links / 10, 1.0)
                     if m == "adjusting_time" and rng.random() < 0.1:
                         links[rng.integers(0, 2)] = np.inf
-                    if status != "ok":
+                    if status == "lost_tracking":
+                        links *= 10.0
+                    if status not in FINISHED:
                         links[:] = np.nan
                     for i in range(2):
                         row[f"{m}[{i}]"] = float(links[i])
                     row[m] = float(np.max(links))
                 for k, m in enumerate(MARGINS):
-                    row[m] = float(rng.normal(k, 1.0)) if status == "ok" else np.nan
+                    row[m] = float(rng.normal(k, 1.0)) if status in FINISHED else np.nan
                 row.update(status=status, reason="" if status == "ok" else f"{status} at t=1",
                            wall_time_s=float(rng.uniform(0.5, 2.0)),
                            evaluations=int(rng.integers(1000, 10**6)), solver="rk45",
@@ -126,11 +133,13 @@ def test_summary_matches_independent_statistics(table):
     for group in summary["groups"]:
         mine = controller == group["key"]["controller"]
         assert group["runs"] == int(mine.sum())
-        for s in ("ok", "diverged", "failed"):
+        for s in ("ok", "lost_tracking", "diverged", "failed"):
             assert group["statuses"][s] == int(np.sum(mine & (status == s)))
+        finished = np.isin(status, FINISHED)
         for m in SCALAR_METRICS:
             got = group["metrics"][m]
-            want = _expected_stats(table[m].to_numpy()[mine & (status == "ok")])
+            # over the finished runs: those that lost tracking have measured metrics
+            want = _expected_stats(table[m].to_numpy()[mine & finished])
             assert got["count"] == want["count"]
             if want["count"] == 0:
                 assert all(got[k] is None for k in ("median", "mean", "p5", "p95", "min", "max"))
@@ -143,8 +152,9 @@ def test_summary_matches_independent_statistics(table):
     assert sum(g["metrics"]["adjusting_time"]["infinite"] for g in summary["groups"]) > 0
     totals = summary["totals"]
     assert totals["runs"] == len(table)
-    assert totals["statuses"] == {s: int(np.sum(status == s)) for s in ("ok", "diverged",
-                                                                         "failed")}
+    assert totals["statuses"] == {s: int(np.sum(status == s)) for s in (
+        "ok", "lost_tracking", "diverged", "failed")}
+    assert totals["statuses"]["lost_tracking"] > 0  # the data has every outcome
     assert totals["wall_time_s"] == pytest.approx(math.fsum(table["wall_time_s"]), rel=1e-12)
     # plain JSON: no NaN or infinity anywhere (the group that never finished gives None)
     text = json.dumps(summary, allow_nan=False)
@@ -159,7 +169,8 @@ def test_summary_by_two_columns_and_per_link_metric(table):
     assert len(summary["groups"]) == len(CONTROLLERS) * len(TS)
     assert sum(g["runs"] for g in summary["groups"]) == len(table)
     g = next(g for g in summary["groups"] if g["key"] == {"controller": "smc_rbf", "Ts": 1e-4})
-    mine = (table["controller"] == "smc_rbf") & (table["Ts"] == 1e-4) & (table["status"] == "ok")
+    mine = ((table["controller"] == "smc_rbf") & (table["Ts"] == 1e-4)
+            & table["status"].isin(FINISHED))
     assert g["metrics"]["rms_e[1]"]["median"] == pytest.approx(
         float(np.median(table.loc[mine, "rms_e[1]"])), rel=1e-12)
 
@@ -296,14 +307,16 @@ def test_distributions_box_and_violin(table):
     assert isinstance(fig, Figure) and len(fig.axes) == 1
     ax = fig.axes[0]
     with_data = [c for c in CONTROLLERS
-                 if ((table["controller"] == c) & (table["status"] == "ok")).any()]
+                 if ((table["controller"] == c) & table["status"].isin(FINISHED)).any()]
     assert len([p for p in ax.patches if isinstance(p, PathPatch)]) == len(with_data)
     labels = [t.get_text() for t in ax.get_xticklabels()]
     assert len(labels) == len(CONTROLLERS)
     for c, label in zip(CONTROLLERS, labels, strict=True):
         assert label.split("\n")[0] == CONTROLLER_LABELS[c]
-        n_div = int(((table["controller"] == c) & (table["status"] == "diverged")).sum())
-        assert (f"{n_div} diverged" in label.split("\n")) == (n_div > 0)
+        for status in ("lost_tracking", "diverged", "failed"):
+            n = int(((table["controller"] == c) & (table["status"] == status)).sum())
+            assert (f"{n} {status.replace('_', ' ')}" in label.split("\n")) == (n > 0)
+    assert "lost tracking" in "".join(labels)
     assert ax.get_yscale() == "linear"
 
     fig = metric_distributions(table, "tv_u", kind="violin", log=True)
@@ -333,7 +346,7 @@ def test_heatmap_panels_values_and_diverged_cells(table):
     assert len(panels) == len(CONTROLLERS)
     assert [ax.get_title() for ax in panels] == [CONTROLLER_LABELS[c] for c in CONTROLLERS]
     by_title = {ax.get_title(): ax for ax in panels}
-    ok = table["status"] == "ok"
+    ok = table["status"].isin(FINISHED)
     for c in ("smc", "smc_do"):
         ax = by_title[controller_label(c)]
         grid = ax.images[0].get_array()
@@ -359,6 +372,40 @@ def test_heatmap_panels_values_and_diverged_cells(table):
     assert len([ax for ax in one.axes if ax.images]) == 1
 
 
+def test_heatmap_counts_the_runs_that_lost_tracking(table):
+    fig = metric_heatmap(table, "rms_e", controller="smc")
+    ax = next(a for a in fig.axes if a.images)
+    lost = table["status"] == "lost_tracking"
+    for i, ts in enumerate(TS):
+        for j, e in enumerate(EPS):
+            cell = (table["controller"] == "smc") & (table["eps_s"] == e) & (table["Ts"] == ts)
+            n = int((cell & lost).sum())
+            texts = [t.get_text() for t in ax.texts if tuple(t.get_position()) == (j, i)]
+            assert any(f"{n} lost" in t for t in texts) == (n > 0), (e, ts, texts)
+
+
+def test_outcome_counts_stack_every_status_per_controller(table):
+    fig = outcome_counts(table)
+    ax = fig.axes[0]
+    bars = [p for p in ax.patches if isinstance(p, Rectangle)]
+    # one bar per controller and status, in the order of the statuses (zero-height included)
+    statuses = ("ok", "lost_tracking", "diverged", "failed")
+    assert len(bars) == len(CONTROLLERS) * len(statuses)
+    for k, status in enumerate(statuses):
+        for i, c in enumerate(CONTROLLERS):
+            n = int(((table["controller"] == c) & (table["status"] == status)).sum())
+            assert bars[k * len(CONTROLLERS) + i].get_height() == n
+    # the stacks add up to each controller's runs
+    for i, c in enumerate(CONTROLLERS):
+        total = sum(bars[k * len(CONTROLLERS) + i].get_height() for k in range(len(statuses)))
+        assert total == int((table["controller"] == c).sum())
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "ok", "lost tracking", "diverged", "failed"]
+    assert ax.get_title() == f"Outcomes of {len(table)} runs"
+    with pytest.raises(ValueError, match="'payload'"):
+        outcome_counts(table, by="payload")
+
+
 def test_heatmap_bad_input(table):
     with pytest.raises(ValueError, match="'sat_width'"):
         metric_heatmap(table, "rms_e", x="sat_width")
@@ -377,12 +424,12 @@ def test_pareto_front_plot(table):
     ax = fig.axes[0]
     assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
     with_data = [c for c in CONTROLLERS
-                 if ((table["controller"] == c) & (table["status"] == "ok")).any()]
+                 if ((table["controller"] == c) & table["status"].isin(FINISHED)).any()]
     scatters = [c for c in ax.collections if isinstance(c, PathCollection)]
     lines = [ln for ln in ax.lines if isinstance(ln, Line2D)]
     assert len(scatters) == len(lines) == len(with_data)
     for c, line in zip(with_data, lines, strict=True):
-        mine = table[(table["controller"] == c) & (table["status"] == "ok")]
+        mine = table[(table["controller"] == c) & table["status"].isin(FINISHED)]
         x, y = mine["rms_e"].to_numpy(), mine["tv_u"].to_numpy()
         front = brute_force_front(x, y)
         order = sorted(front, key=lambda i: (x[i], y[i]))
@@ -396,7 +443,7 @@ def test_pareto_front_plot(table):
 def test_study_figures_written(table, tmp_path):
     paths = study_figures(table, tmp_path, metrics=["rms_e", "tv_u", "margin_57"])
     names = [p.name for p in paths]
-    assert names == ["distribution_rms_e.png", "distribution_tv_u.png",
+    assert names == ["outcomes.png", "distribution_rms_e.png", "distribution_tv_u.png",
                      "distribution_margin_57.png", "heatmap_rms_e.png", "heatmap_tv_u.png",
                      "pareto_front.png"]
     for p in paths:
@@ -405,7 +452,7 @@ def test_study_figures_written(table, tmp_path):
     # one Ts only: no heatmaps
     flat = table[table["Ts"] == 0.0]
     names = [p.name for p in study_figures(flat, tmp_path / "flat", metrics=["rms_e[0]"])]
-    assert names == ["distribution_rms_e_0.png", "pareto_front.png"]
+    assert names == ["outcomes.png", "distribution_rms_e_0.png", "pareto_front.png"]
     with pytest.raises(ValueError, match="'nope'"):
         study_figures(table, tmp_path, metrics=["nope"])
 
@@ -424,7 +471,8 @@ def test_study_figures_facet_other_grid_parameters(table, tmp_path, monkeypatch)
     monkeypatch.setattr(plots, "metric_heatmap", spy)
     names = [p.name for p in study_figures(wide, tmp_path, metrics=["rms_e"],
                                             facets=["sat_width", "eps_s"])]
-    assert names == ["distribution_rms_e.png", "heatmap_rms_e_sat_width=0.001.png",
+    assert names == ["outcomes.png", "distribution_rms_e.png",
+                     "heatmap_rms_e_sat_width=0.001.png",
                      "heatmap_rms_e_sat_width=1.png", "pareto_front.png"]
     assert seen == [([1e-3], "rms_e"), ([1.0], "rms_e")]
     with pytest.raises(ValueError, match="facet 'nope'"):

@@ -21,7 +21,10 @@ front of tracking against chattering come from the results table.
 # Tracking is measured over the whole 1.5 s, the maximum deviation from
 # the onset of the disturbance, and the chattering of the torque in
 # ``[chatter_start, t_on] = [0.3, 0.9]`` s, after the transient and before
-# the disturbance (:ref:`studies`).
+# the disturbance (:ref:`studies`).  Whether a run kept tracking is judged
+# over ``[settle_time, horizon] = [0.5, 1.5]`` s: with a payload of nearly
+# 2 kg the transient from the arm at rest lasts past 0.3 s, and an error
+# that is still decaying there is no loss of tracking.
 import distributed
 import matplotlib.pyplot as plt
 import numpy as np
@@ -41,7 +44,8 @@ spec = studies.StudySpec(
         "scale_G": studies.Uniform(0.8, 1.2),
         "disturbance_duration": [0.4],  # a grid of one value: one cell
     },
-    settings={"horizon": 1.5, "Ts": 2e-4, "t_on": 0.9, "chatter_start": 0.3},
+    settings={"horizon": 1.5, "Ts": 2e-4, "t_on": 0.9, "chatter_start": 0.3,
+              "settle_time": 0.5},
     metrics=["rms_e", "max_deviation", "tv_u", "hf_u"],
 )
 print(f"{spec.n_runs} runs: {len(spec.controllers)} controllers x "
@@ -66,24 +70,36 @@ table = result.table
 # %%
 # The table has one row per run: identification, every parameter's value
 # in the run (the ones the study does not vary at their defaults), the
-# metrics (per link, and the worst link without an index), and how the
-# run ended.
+# metrics (per link, and the worst link without an index), the tracking
+# error after the settle time with the limits of lost tracking, and how
+# the run ended.
 identification = ["run", "controller", "cell", "sample", "chunk"]
 inputs = list(studies.PARAMETERS)
+tracking = ["tracking_rms", "tracking_peak", "reference_rms", "reference_peak",
+            "rms_limit", "peak_limit"]
 outcome = ["status", "reason", "evaluations", "solver", "wall_time_s", "worker"]
-metrics = [c for c in table.columns if c not in identification + inputs + outcome]
+metrics = [c for c in table.columns if c not in identification + inputs + tracking + outcome]
 for name, columns in (("identification", identification), ("inputs", inputs),
-                      ("metrics", metrics), ("outcome", outcome)):
+                      ("metrics", metrics), ("tracking", tracking), ("outcome", outcome)):
     print(f"{name:>15}: {', '.join(columns)}")
-assert list(table.columns) == identification + inputs + metrics + outcome
+assert list(table.columns) == identification + inputs + metrics + tracking + outcome
 assert metrics == [f"{m}{link}" for m in spec.metrics for link in ("[0]", "[1]", "")]
 print()
 print(table[["controller", "sample", "payload", "scale_M", "rms_e", "max_deviation",
              "tv_u", "status"]].to_string(index=False, float_format="{:.4g}".format))
 
-# Every run finished: none diverged or failed.
+# Every run finished and kept tracking: none lost tracking, diverged or
+# failed.  Each controller also ran once on the nominal arm
+# (``result.nominal``); a run would have lost tracking with an error after
+# the settle time beyond ten times that nominal run's and beyond the
+# reference's own RMS or peak.
 assert (table["status"] == "ok").all(), table.loc[table["status"] != "ok", "reason"]
 assert len(table) == spec.n_runs
+assert (table["tracking_rms"] <= table["rms_limit"]).all()
+assert (table["tracking_peak"] <= table["peak_limit"]).all()
+for name, nominal in result.nominal.items():
+    print(f"nominal {name:>8}: tracking RMS {nominal['tracking_rms']:.3g} rad, peak "
+          f"{nominal['tracking_peak']:.3g} rad after {spec.settings.settle:g} s")
 
 # %%
 # Tracking across the plants
@@ -134,8 +150,9 @@ assert rbf_front.tolist() == [int(np.argmin(rbf.payload.to_numpy()))]
 # The summary
 # -----------
 # ``result.summary`` is the JSON summary a study writes to ``summary.json``:
-# per controller, the status counts and the statistics of every metric over
-# the ok runs, and the record of the execution.
+# per controller, the count of each status and the statistics of every
+# metric over the finished runs, the nominal runs, and the record of the
+# execution.
 for group in result.summary["groups"]:
     stats = group["metrics"]["rms_e"]
     print(f"{group['key']['controller']:>8}: {group['statuses']}, rms_e median "
@@ -143,4 +160,6 @@ for group in result.summary["groups"]:
     assert np.isclose(stats["median"],
                       table.loc[table.controller == group["key"]["controller"], "rms_e"].median(),
                       rtol=0, atol=0)
+assert set(result.summary["nominal"]) == {"smc", "smc_rbf"}
+# the study's chunks, and the nominal runs' own
 print(f"{result.summary['execution']['chunks']} chunks of at most {spec.chunk_size} runs")

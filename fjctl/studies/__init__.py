@@ -4,7 +4,9 @@ A study runs one scenario (:mod:`fjctl.studies.scenario`) for several
 controllers over a parameter space (:mod:`fjctl.studies.space`: grids and
 distributions over the plant's model scales, a payload, the disturbance,
 the gains and the sampling period), measures every run
-(:data:`METRICS`), and collects one table row per run
+(:data:`METRICS`), records how it ended (:data:`STATUSES`: ``"ok"``,
+``"lost_tracking"`` against a nominal run per controller, ``"diverged"``,
+``"failed"``), and collects one table row per run
 (:mod:`fjctl.studies.results`), with plots (:mod:`fjctl.studies.plots`).
 :func:`run_study` runs it on Dask workers (:mod:`fjctl.studies.engine`);
 ``fjctl study SPEC.toml`` does the same from a spec file
@@ -22,7 +24,7 @@ Examples
 """
 
 from .engine import StudyResult, run_study
-from .scenario import CONTROLLER_LABELS, CONTROLLERS, METRICS, ScenarioSettings
+from .scenario import CONTROLLER_LABELS, CONTROLLERS, METRICS, STATUSES, ScenarioSettings
 from .space import PARAMETERS, Choice, Grid, LogUniform, Normal, Space, Uniform
 from .spec import SPECS, StudySpec
 
@@ -32,6 +34,7 @@ __all__ = [
     "METRICS",
     "PARAMETERS",
     "SPECS",
+    "STATUSES",
     "Choice",
     "Grid",
     "LogUniform",

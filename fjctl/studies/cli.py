@@ -11,6 +11,7 @@ __all__ = ["add_command"]
 
 def _cmd_study(args: Any) -> int:
     from .engine import run_study
+    from .scenario import STATUSES
     from .spec import StudySpec
 
     def fail(message: str, status: int = 2) -> int:
@@ -40,7 +41,7 @@ def _cmd_study(args: Any) -> int:
         return fail(f"failed: {exc}", 1)
     if not args.quiet:
         counts = result.table["status"].value_counts().to_dict()
-        text = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+        text = ", ".join(f"{int(counts.get(k, 0))} {k}" for k in STATUSES)
         print(f"fjctl study: {len(result.table)} runs ({text}) in "
               f"{time.perf_counter() - start:.0f} s; wrote {out}/runs.parquet, "
               f"{out}/summary.json and {out}/figures/", file=sys.stderr)
@@ -64,9 +65,9 @@ def add_command(sub: Any) -> None:
         "local Dask cluster (one worker per core) or on a running scheduler; write "
         "runs.parquet, summary.json and figures to --out.  Shipped specs: "
         f"{', '.join(SPECS)} (give the name instead of a file).",
-        epilog="Exit status: 0 when the study finished (runs that diverged or failed are "
-        "results); 1 when the output could not be written; 2 for a bad spec or arguments, "
-        "or an unreachable scheduler.")
+        epilog="Exit status: 0 when the study finished (runs that lost tracking, diverged "
+        "or failed are results, counted in the closing line); 1 when the output could not "
+        "be written; 2 for a bad spec or arguments, or an unreachable scheduler.")
     parser.add_argument("spec", help="spec file (TOML), or the name of a shipped spec")
     parser.add_argument("--out", default=None, help="output directory (default study_<name>)")
     parser.add_argument("--scheduler", default=None,

@@ -30,10 +30,25 @@ reason (:func:`fjctl.studies.scenario.run_one`); a chunk whose task is lost
 (a worker that dies) gives rows with status ``"failed"``.  Nothing stops
 the study.
 
+**Nominal runs.**  For the ``"tracking"`` scenario the engine also runs each
+controller once with every parameter at its default (the nominal arm, the
+settings' ``Ts`` and ``t_on``): one more chunk, index :data:`NOMINAL_CHUNK`,
+sent to the workers first.  Once every run is in, a finished run is marked
+``"lost_tracking"`` when its tracking error after the settle time is beyond
+the limits relative to its controller's nominal run
+(:func:`fjctl.studies.scenario.classify`); each row of the table has its
+``rms_limit`` and ``peak_limit``.  The nominal rows are not in the table
+and are not classified (they set the limits; their status is how they
+ended): they are in ``StudyResult.nominal`` and the summary's
+``"nominal"``.  A nominal run that did not finish leaves its controller's
+runs with the floors alone as the limits.
+
 **Resume.**  With an output directory every finished chunk is written to
-``<out>/chunks/<digest>/`` as soon as it arrives; a second call with the
-same spec (the digest covers all of it) and directory reads those back and
-runs only the rest.
+``<out>/chunks/<digest>/`` as soon as it arrives (``chunk-<index>.parquet``,
+and ``nominal.parquet`` for the nominal runs), as the scenario returned
+it, before any classification; a second call with the same spec (the
+digest covers all of it) and directory reads those back and runs only the
+rest.
 """
 
 from __future__ import annotations
@@ -43,16 +58,23 @@ import os
 import resource
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .scenario import failure_fields, parameter_value, run_one
+from .scenario import (
+    STATUSES,
+    TRACKING_COLUMNS,
+    classify,
+    failure_fields,
+    parameter_value,
+    run_one,
+)
 from .space import PARAMETERS, Run
 from .spec import StudySpec
 
-__all__ = ["VOLATILE_COLUMNS", "StudyResult", "chunk_runs", "connect", "run_chunk", "run_study",
-           "study_runs"]
+__all__ = ["NOMINAL_CHUNK", "VOLATILE_COLUMNS", "StudyResult", "chunk_runs", "classify_rows",
+           "connect", "nominal_runs", "run_chunk", "run_study", "study_runs"]
 
 #: Columns of the table that differ between two executions of the same study.
 VOLATILE_COLUMNS = ("wall_time_s", "worker")
@@ -71,16 +93,23 @@ class StudyResult:
         :mod:`fjctl.studies.results` lists the columns).
     summary : dict
         :func:`fjctl.studies.results.summarise` of the table, with the
-        execution's record (``"execution"``: workers, wall time, chunks run
-        and resumed, peak memory per worker).
+        study's record (``"study"``), the nominal runs' status, reason and
+        tracking record per controller (``"nominal"``, tracking scenario
+        only) and the execution's record (``"execution"``: workers, wall
+        time, chunks run and resumed, the nominal chunk included, peak
+        memory per worker).
     out : pathlib.Path or None
         Where the table, summary and figures were written.
+    nominal : dict of str to dict
+        The nominal run of each controller (its row, unclassified), against
+        which the runs were classified; empty for a custom scenario.
     """
 
     spec: StudySpec
     table: Any
     summary: dict[str, Any]
     out: Path | None
+    nominal: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def chunk_runs(runs: Sequence[Run], size: int) -> list[list[Run]]:
@@ -149,6 +178,49 @@ def run_chunk(spec: StudySpec, chunk: int, runs: Sequence[Run]) -> list[dict[str
     return rows
 
 
+#: Chunk index of the nominal runs (:func:`nominal_runs`) in their rows and on disk.
+NOMINAL_CHUNK = -1
+
+
+def nominal_runs(spec: StudySpec) -> list[Run]:
+    """The nominal run of each controller: every parameter at its default.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study.
+
+    Returns
+    -------
+    list of Run
+        One per controller, with ``index = -1 - k`` (outside the study's
+        order), ``cell = sample = -1`` and no varied values.
+    """
+    return [Run(-1 - k, c, -1, -1, {}) for k, c in enumerate(spec.controllers)]
+
+
+def classify_rows(spec: StudySpec, rows: Sequence[dict[str, Any]],
+                  nominal: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows with ``"lost_tracking"`` marked against each controller's nominal run.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study (its settings hold the limits).
+    rows : sequence of dict
+        Its rows, as the scenario returned them (not changed).
+    nominal : dict
+        The nominal row of each controller.
+
+    Returns
+    -------
+    list of dict
+        New rows, each with ``rms_limit`` and ``peak_limit``
+        (:func:`fjctl.studies.scenario.classify`).
+    """
+    return [classify(dict(r), nominal.get(str(r["controller"])), spec.settings) for r in rows]
+
+
 def _lost_rows(spec: StudySpec, chunk: int, runs: Sequence[Run], reason: str) -> list[dict]:
     """Rows of a chunk whose task did not come back (a worker died, say)."""
     rows = []
@@ -214,6 +286,8 @@ def _chunk_dir(out: Path, spec: StudySpec) -> Path:
 
 
 def _chunk_file(directory: Path, chunk: int) -> Path:
+    if chunk == NOMINAL_CHUNK:
+        return directory / "nominal.parquet"
     return directory / f"chunk-{chunk:06d}.parquet"
 
 
@@ -332,6 +406,11 @@ def run_study(
         raise ValueError(f"out must be a directory, but {str(out_dir)!r} is a file")
     runs = study_runs(spec)
     chunks = chunk_runs(runs, spec.chunk_size)
+    # the nominal runs go last in the list and first to the workers
+    tracking = spec.scenario == "tracking"
+    if tracking:
+        chunks.append(nominal_runs(spec))
+    nominal_index = len(chunks) - 1 if tracking else None
     own_client = own_cluster = None
     if client is None:
         if scheduler is not None:
@@ -355,31 +434,34 @@ def run_study(
         (out_dir / "spec.json").write_text(json.dumps(spec.record(), indent=2, sort_keys=True))
         if resume and chunk_dir is not None:
             for c in range(len(chunks)):
-                done = _read_chunk(chunk_dir, c)
+                done = _read_chunk(chunk_dir, _chunk_id(c, nominal_index))
                 if done is not None and len(done) == len(chunks[c]):
                     rows[c] = done
     resumed = len(rows)
-    bar = _progress_bar(len(runs), progress, spec.name)
+    bar = _progress_bar(sum(len(c) for c in chunks), progress, spec.name)
     bar.update(sum(len(r) for r in rows.values()))
     try:
         from distributed import as_completed
 
         first = _first_chunks(chunks)
-        futures = {client.submit(run_chunk, spec, c, chunks[c], pure=False,
-                                 priority=1 if c in first else 0): c
+        futures = {client.submit(run_chunk, spec, _chunk_id(c, nominal_index), chunks[c],
+                                 pure=False,
+                                 priority=2 if c == nominal_index else 1 if c in first else 0): c
                    for c in range(len(chunks)) if c not in rows}
         for future in as_completed(futures):
             c = futures[future]
             try:
                 result = future.result()
             except Exception as exc:  # noqa: BLE001 - a lost task is recorded, not raised
-                result = _lost_rows(spec, c, chunks[c], f"task lost: {type(exc).__name__}: {exc}")
+                result = _lost_rows(spec, _chunk_id(c, nominal_index), chunks[c],
+                                    f"task lost: {type(exc).__name__}: {exc}")
             rows[c] = result
             future.release()  # the worker may drop its copy of the rows
             if chunk_dir is not None:
-                _write_chunk(chunk_dir, c, result)
+                _write_chunk(chunk_dir, _chunk_id(c, nominal_index), result)
             bar.update(len(result))
-            bad = sum(1 for rs in rows.values() for r in rs if r["status"] != "ok")
+            # lost tracking is known only against the nominal runs, at the end
+            bad = sum(1 for rs in rows.values() for r in rs if r["status"] != STATUSES[0])
             bar.set_postfix_str(f"{bad} not ok" if bad else "", refresh=False)
         memory = client.run(_peak_rss_mb) if futures else {}
     finally:
@@ -389,11 +471,18 @@ def run_study(
         if own_cluster is not None:
             own_cluster.close()
     wall = time.perf_counter() - start
-    table = _table([r for c in range(len(chunks)) for r in rows[c]])
+    study_rows = [r for c in range(len(chunks)) if c != nominal_index for r in rows[c]]
+    nominal: dict[str, dict[str, Any]] = {}
+    if nominal_index is not None:
+        nominal = {str(r["controller"]): dict(r) for r in rows[nominal_index]}
+        study_rows = classify_rows(spec, study_rows, nominal)
+    table = _table(study_rows)
     from .results import summarise, write_results
 
     summary = summarise(table)
     summary["study"] = spec.record()
+    if nominal:
+        summary["nominal"] = {c: _nominal_record(r) for c, r in nominal.items()}
     summary["execution"] = {
         "workers": len(memory) if memory else (n_workers if own_cluster else None),
         "scheduler": scheduler or ("local cluster" if own_cluster else "given client"),
@@ -408,7 +497,21 @@ def run_study(
             # grid parameters besides the heatmaps' axes get a set of heatmaps each
             facets = [name for name, grid in spec.space.grids.items() if len(grid.values) > 1]
             study_figures(table, out_dir, facets=facets)
-    return StudyResult(spec, table, summary, out_dir)
+    return StudyResult(spec, table, summary, out_dir, nominal)
+
+
+def _chunk_id(c: int, nominal_index: int | None) -> int:
+    """The chunk index recorded in rows and file names: :data:`NOMINAL_CHUNK` for the nominal."""
+    return NOMINAL_CHUNK if c == nominal_index else c
+
+
+def _nominal_record(row: dict[str, Any]) -> dict[str, Any]:
+    """A nominal row's outcome and tracking record, in JSON types (None for NaN)."""
+    out: dict[str, Any] = {"status": str(row["status"]), "reason": str(row.get("reason", ""))}
+    for key in TRACKING_COLUMNS:
+        value = float(row.get(key, math.nan))
+        out[key] = value if math.isfinite(value) else None
+    return out
 
 
 def _table(rows: list[dict[str, Any]]) -> Any:
@@ -416,6 +519,11 @@ def _table(rows: list[dict[str, Any]]) -> Any:
     import pandas as pd
 
     table = pd.DataFrame(rows).sort_values("run", kind="stable").reset_index(drop=True)
+    if {"reference_peak", "rms_limit", "peak_limit"} <= set(table.columns):
+        # the limits a run was judged against beside its tracking record
+        columns = [c for c in table.columns if c not in ("rms_limit", "peak_limit")]
+        at = columns.index("reference_peak") + 1
+        table = table[[*columns[:at], "rms_limit", "peak_limit", *columns[at:]]]
     for col in ("run", "cell", "sample", "chunk", "evaluations", "noise_seed"):
         if col in table:
             table[col] = table[col].astype("int64")

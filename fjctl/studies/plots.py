@@ -3,8 +3,10 @@
 Every function draws on a :class:`matplotlib.figure.Figure` built directly (rendered by the
 Agg canvas on save), so nothing here touches pyplot's global state or the user's backend and
 nothing is shown. Each takes an optional ``ax`` to draw into an existing figure and returns
-the figure. Statistics are over the runs with status ``"ok"``; the runs that diverged or
-failed are counted on the plot rather than dropped silently.
+the figure. Statistics are over the finished runs (status ``"ok"`` or ``"lost_tracking"``:
+a run that lost tracking has real metrics, the damage); the runs that lost tracking,
+diverged or failed are counted on the plot rather than dropped silently, and
+:func:`outcome_counts` draws every status per group.
 
 The table is the one described in :mod:`fjctl.studies.results`.
 """
@@ -25,6 +27,7 @@ from matplotlib.patches import Rectangle
 from numpy.typing import ArrayLike, NDArray
 
 from .results import (
+    FINISHED_STATUSES,
     MARGIN_METRICS,
     check_table,
     group_order_key,
@@ -32,12 +35,13 @@ from .results import (
 )
 
 # the controllers' names in the paper; a name not listed is shown as is
-from .scenario import CONTROLLER_LABELS
+from .scenario import CONTROLLER_LABELS, STATUSES
 
 __all__ = [
     "controller_label",
     "metric_distributions",
     "metric_heatmap",
+    "outcome_counts",
     "pareto_front",
     "pareto_indices",
     "study_figures",
@@ -136,12 +140,70 @@ def _figure_and_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Fig
 
 
 def _ok(table: pd.DataFrame) -> pd.Series:
-    return table["status"].astype(str) == "ok"
+    """The finished runs: those with measured metrics (``"ok"`` or ``"lost_tracking"``)."""
+    return table["status"].astype(str).isin(FINISHED_STATUSES)
+
+
+#: Colours of the statuses in :func:`outcome_counts`.
+_STATUS_COLOURS = {"ok": "tab:green", "lost_tracking": "tab:orange", "diverged": "tab:red",
+                   "failed": "0.45"}
+
+
+def outcome_counts(table: pd.DataFrame, *, by: str = "controller",
+                   ax: Axes | None = None) -> Figure:
+    """Stacked bars of the runs of each status (:data:`~fjctl.studies.scenario.STATUSES`) per group.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Results table with ``status`` and ``by``.
+    by : str
+        Grouping column; controllers are labelled with :data:`CONTROLLER_LABELS`.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw into; default a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One bar segment (a Rectangle) per status and group, the statuses in the order of
+        :data:`~fjctl.studies.scenario.STATUSES` stacked from the bottom (zero height for a
+        status a group has no run of); each segment with runs is labelled with its count,
+        and the legend lists every status.
+
+    Raises
+    ------
+    TypeError
+        If ``table`` is not a DataFrame or ``ax`` is not an Axes.
+    ValueError
+        If the table is empty, ``by`` is not a column, or a status is unknown.
+    """
+    check_table(table, ("status",))
+    by = _check_column(table, by, "by")
+    groups = _ordered(table, by)
+    fig, axes = _figure_and_axes(ax, (max(4.0, 1.3 * len(groups) + 2.5), 4.0))
+    bottom = np.zeros(len(groups))
+    status = table["status"].astype(str)
+    for s in STATUSES:
+        counts = np.array([int(np.count_nonzero((table[by] == g) & (status == s)))
+                           for g in groups], dtype=float)
+        bars = axes.bar(range(len(groups)), counts, bottom=bottom, color=_STATUS_COLOURS[s],
+                        label=s.replace("_", " "), width=0.6)
+        for rect, n in zip(bars, counts, strict=True):
+            if n:
+                axes.text(rect.get_x() + rect.get_width() / 2, rect.get_y() + n / 2,
+                          f"{int(n)}", ha="center", va="center", fontsize=7)
+        bottom += counts
+    axes.set_xticks(range(len(groups)), [_group_label(by, g) for g in groups], fontsize=8)
+    axes.set_ylabel("runs")
+    axes.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    axes.set_title(f"Outcomes of {len(table)} run{'s' if len(table) != 1 else ''}",
+                   fontsize=10)
+    return fig
 
 
 def _positive_or_raise(values: NDArray[np.float64], metric: str) -> None:
     if values.size and np.min(values) <= 0.0:
-        raise ValueError(f"log=True needs positive values of {metric!r}; its smallest ok value "
+        raise ValueError(f"log=True needs positive values of {metric!r}; its smallest value "
                          f"is {np.min(values):g}")
 
 
@@ -160,11 +222,13 @@ def metric_distributions(
     log: bool = False,
     ax: Axes | None = None,
 ) -> Figure:
-    """Box or violin plot of a metric per group (per controller) over the ``"ok"`` runs.
+    """Box or violin plot of a metric per group (per controller) over the finished runs.
 
-    Under each group's label the runs that did not give a value are counted: those that
-    diverged or failed, and ok runs whose value is infinite (a link that never settles) or
-    missing. A group without a single finite value keeps its label and draws nothing.
+    The finished runs are those ``"ok"`` and those that lost tracking (their metrics are
+    measured). Under each group's label the runs that lost tracking are counted, the runs
+    that did not give a value (those that diverged or failed) and finished runs whose value
+    is infinite (a link that never settles) or missing. A group without a single finite
+    value keeps its label and draws nothing.
 
     Parameters
     ----------
@@ -212,7 +276,7 @@ def metric_distributions(
         part_ok = ok[part.index]
         values = part.loc[part_ok, metric].to_numpy(dtype=np.float64)
         finite = values[np.isfinite(values)]
-        notes = [f"{n} {s}" for s in ("diverged", "failed")
+        notes = [f"{n} {s.replace('_', ' ')}" for s in STATUSES[1:]
                  if (n := int(np.count_nonzero(part["status"].astype(str) == s)))]
         if n_inf := int(np.count_nonzero(np.isinf(values))):
             notes.append(f"{n_inf} infinite")
@@ -245,8 +309,8 @@ def metric_distributions(
     axes.set_ylabel(_metric_label(metric))
     axes.grid(True, axis="y", alpha=0.3)
     n_ok = int(ok.sum())
-    axes.set_title(f"{_metric_label(metric)} over {n_ok} ok run{'s' if n_ok != 1 else ''}",
-                   fontsize=10)
+    axes.set_title(f"{_metric_label(metric)} over {n_ok} finished "
+                   f"run{'s' if n_ok != 1 else ''}", fontsize=10)
     return fig
 
 
@@ -269,9 +333,10 @@ def metric_heatmap(
 ) -> Figure:
     """Annotated heatmap of a metric's aggregate per ``(x, y)`` cell, one panel per controller.
 
-    Each cell shows the aggregate of the metric over the cell's ``"ok"`` runs with a finite
-    value. A cell with none is hatched and marked "diverged" when its runs diverged or
-    failed, "no value" when its ok runs gave no finite value, and "no run" when the study
+    Each cell shows the aggregate of the metric over the cell's finished runs with a finite
+    value, and "<k> lost" under it when k of its runs lost tracking. A cell with none is
+    hatched and marked "diverged" when its runs diverged or failed, "no value" when its
+    finished runs gave no finite value, and "no run" when the study
     has no run there. All panels share the grid (the values of ``x`` and ``y`` in the whole
     table) and the colour scale. ``Ts = 0`` (a continuous-time loop) is labelled "cont.".
 
@@ -344,6 +409,10 @@ def metric_heatmap(
                 v = v[np.isfinite(v)]
                 if v.size:
                     values[p, i, j] = float(reduce(v))
+                    lost = int(np.count_nonzero(cell & (table["status"].astype(str)
+                                                        == "lost_tracking")))
+                    if lost:
+                        marks[p, i, j] = f"{lost} lost"
                 elif not cell.any():
                     marks[p, i, j] = "no run"
                 elif (cell & ok).any():
@@ -383,7 +452,8 @@ def metric_heatmap(
                 if np.isfinite(v):
                     # dark text on the bright end of viridis, light on the dark end
                     shade = float(norm(v))
-                    axes.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7,
+                    note = f"\n{marks[p, i, j]}" if (p, i, j) in marks else ""
+                    axes.text(j, i, f"{v:.3g}{note}", ha="center", va="center", fontsize=7,
                               color="k" if shade > 0.6 else "w")
                 else:
                     axes.add_patch(Rectangle((j - 0.5, i - 0.5), 1.0, 1.0, fill=False,
@@ -468,9 +538,9 @@ def pareto_front(
     log: bool = False,
     ax: Axes | None = None,
 ) -> Figure:
-    """Tracking against chattering: every ok run, and each group's Pareto front.
+    """Tracking against chattering: every finished run, and each group's Pareto front.
 
-    Each ``"ok"`` run with finite values of both criteria is a point coloured by its group
+    Each finished run with finite values of both criteria is a point coloured by its group
     (controller); the group's non-dominated runs (:func:`pareto_indices`, both criteria
     minimised) are joined by a step line, the boundary of the region they dominate.
 
@@ -536,7 +606,7 @@ def pareto_front(
     axes.set_ylabel(_metric_label(chattering))
     axes.grid(True, alpha=0.3)
     if axes.collections:
-        axes.legend(fontsize=8, title="ok runs; line: Pareto front", title_fontsize=8)
+        axes.legend(fontsize=8, title="finished runs; line: Pareto front", title_fontsize=8)
     axes.set_title("Tracking against chattering", fontsize=10)
     return fig
 
@@ -546,7 +616,7 @@ def _file_stem(metric: str) -> str:
 
 
 def _wants_log(table: pd.DataFrame, metric: str) -> bool:
-    """Log scale for a positive metric spanning more than two decades over the ok runs."""
+    """Log scale for a positive metric spanning more than two decades over the finished runs."""
     v = table.loc[_ok(table), metric].to_numpy(dtype=np.float64)
     v = v[np.isfinite(v)]
     return bool(v.size and v.min() > 0.0 and v.max() > 100.0 * v.min())
@@ -563,7 +633,9 @@ def study_figures(
 ) -> list[Path]:
     """Write a study's standard figures as PNG files into ``out/figures/``.
 
-    The set: ``distribution_<metric>.png`` for every metric (:func:`metric_distributions`,
+    The set: ``outcomes.png``, the runs of each status per controller
+    (:func:`outcome_counts`); ``distribution_<metric>.png`` for every metric
+    (:func:`metric_distributions`,
     log scale when a positive metric spans more than two decades); when the table has more
     than one value of both ``eps_s`` and ``Ts``, ``heatmap_<metric>.png`` of the median over
     (eps_s, Ts) for every metric except the stability margins, which do not depend on either
@@ -634,6 +706,7 @@ def study_figures(
         fig.savefig(path, dpi=dpi)
         written.append(path)
 
+    save(outcome_counts(table), "outcomes")
     for m in names:
         save(metric_distributions(table, m, kind=kind, log=_wants_log(table, m)),
              f"distribution_{_file_stem(m)}")

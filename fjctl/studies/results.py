@@ -9,8 +9,16 @@ A study produces one :class:`pandas.DataFrame` with one row per run:
   as ``<name>`` for the tracking and chattering criteria of :mod:`fjctl.metrics`, and the margins
   ``margin_51``, ``margin_57``, ``margin_58``, ``margin_59`` of the stability conditions (51) and
   (57)-(59) (:mod:`fjctl.gains`; positive when the condition holds);
-* outcome: ``status`` (``"ok"``, ``"diverged"``, ``"failed"``), ``reason``, ``wall_time_s``,
-  ``evaluations``, ``solver``, ``worker``.
+* outcome: ``status`` (:data:`STATUSES`: ``"ok"``, ``"lost_tracking"``, ``"diverged"``,
+  ``"failed"``), ``reason``, ``wall_time_s``, ``evaluations``, ``solver``, ``worker``;
+* the tracking record of the tracking scenario (:data:`TRACKING_COLUMNS`, NaN for a run that
+  did not finish): ``tracking_rms`` and ``tracking_peak`` after the settle time,
+  ``reference_rms`` and ``reference_peak``, and the limits the run was classified against,
+  ``rms_limit`` and ``peak_limit`` (:func:`fjctl.studies.scenario.classify`).
+
+Statistics (:func:`summarise`, the plots of :mod:`fjctl.studies.plots`) are over the
+*finished* runs, :data:`FINISHED_STATUSES`: a run that lost tracking has real metrics, and
+leaving them out would hide the damage; every status is counted beside them.
 
 :func:`summarise` condenses the table per controller (or any grouping) into plain JSON types;
 :func:`write_results` writes ``runs.parquet`` and ``summary.json``; :func:`read_results` reads
@@ -30,9 +38,10 @@ import numpy as np
 import pandas as pd
 
 # the controllers a study compares, in the order tables and plots list them
-from .scenario import CONTROLLERS
+from .scenario import CONTROLLERS, FINISHED_STATUSES, STATUSES, TRACKING_COLUMNS
 
 __all__ = [
+    "FINISHED_STATUSES",
     "IDENTIFICATION_COLUMNS",
     "MARGIN_METRICS",
     "OUTCOME_COLUMNS",
@@ -41,6 +50,7 @@ __all__ = [
     "SCALAR_METRICS",
     "STATUSES",
     "SUMMARY_FILE",
+    "TRACKING_COLUMNS",
     "check_table",
     "group_order_key",
     "metric_columns",
@@ -49,8 +59,6 @@ __all__ = [
     "write_results",
 ]
 
-#: Outcome of a run: finished, stopped by the divergence guard, or raised an error.
-STATUSES: tuple[str, ...] = ("ok", "diverged", "failed")
 #: Metrics with one column per link (``rms_e[0]`` ...) and the worst link (``rms_e``).
 PER_LINK_METRICS: tuple[str, ...] = (
     "rms_e", "max_deviation", "adjusting_time", "recovery_time", "tv_u", "hf_u",
@@ -218,7 +226,7 @@ def group_order_key(column: str, value: Any) -> tuple[int, Any]:
 
 
 def _statistics(values: np.ndarray) -> dict[str, Any]:
-    """Statistics of one metric over the ok runs of a group.
+    """Statistics of one metric over the finished runs of a group.
 
     The order statistics are those of the finite values: a criterion that is infinite for a
     run (a link that never settles, :func:`fjctl.metrics.adjusting_time`) has no place on a
@@ -269,7 +277,8 @@ def summarise(
         ``{"by": [...], "metrics": [...], "totals": {"runs", "statuses", "wall_time_s"},
         "groups": [{"key": {column: value}, "runs", "statuses", "metrics": {name: stats}}]}``
         where ``statuses`` counts every status of :data:`STATUSES` (zeros included) and
-        ``stats`` has, over the group's ``"ok"`` runs: ``count`` (finite values), ``infinite``
+        ``stats`` has, over the group's finished runs (:data:`FINISHED_STATUSES`: ``"ok"``
+        and ``"lost_tracking"``): ``count`` (finite values), ``infinite``
         and ``missing`` (NaN) counts, and the ``median``, ``mean``, 5th and 95th percentile
         (``p5``, ``p95``, numpy's linear interpolation), ``min`` and ``max`` of the finite
         values, each None when there are none.
@@ -291,7 +300,7 @@ def summarise(
                                         for c, v in zip(by_cols, kp[0], strict=True)))
     groups = []
     for values, part in parts:
-        ok = part[part["status"].astype(str) == "ok"]
+        ok = part[part["status"].astype(str).isin(FINISHED_STATUSES)]
         groups.append({
             "key": {c: _plain(v) for c, v in zip(by_cols, values, strict=True)},
             "runs": int(len(part)),

@@ -36,6 +36,25 @@ has ``Q = R = P(0) = I`` per sample, the continuous one the covariances of
 Metrics (:data:`METRICS`) use the windows of the reproduction's Table 2
 (:class:`fjctl.experiments.config.Table2Criteria`, with the run's
 disturbance window) and its chattering window ``[chatter_start, t_on]``.
+
+**Outcomes.**  Every run has one status of :data:`STATUSES`:
+
+* ``"ok"``: it finished and kept tracking;
+* ``"lost_tracking"``: it finished, but after the settle time its tracking
+  error is far beyond what the same controller does on the nominal arm
+  (:func:`tracking_limits`, :func:`classify`; the engine runs that nominal
+  run once per controller);
+* ``"diverged"``: a state beyond its bound or non-finite (a
+  :class:`fjctl.SimulationError` with ``reason`` ``"bound"`` or
+  ``"non-finite"``);
+* ``"failed"``: any other exception (a solver that gave up, a budget that
+  ran out, an error building the loop).
+
+Every finished run records its tracking error after the settle time,
+:data:`TRACKING_COLUMNS`: ``tracking_rms`` and ``tracking_peak``, the RMS
+and peak of ``|q_d - q|`` over ``[settle_time, horizon]`` of the worst link,
+and ``reference_rms`` and ``reference_peak``, the RMS and peak of ``q_d``
+itself over that window (of the link where they are smallest).
 """
 
 from __future__ import annotations
@@ -55,13 +74,37 @@ from .space import PARAMETERS, unknown_name_error
 __all__ = [
     "CONTROLLERS",
     "CONTROLLER_LABELS",
+    "DIVERGED_REASONS",
+    "FINISHED_STATUSES",
     "METRICS",
+    "STATUSES",
+    "TRACKING_COLUMNS",
     "ScenarioSettings",
     "build_loop",
+    "classify",
     "failure_fields",
     "parameter_value",
     "run_one",
+    "simulation_status",
+    "tracking_limits",
+    "tracking_record",
 ]
+
+#: Outcome of a run, in the order tables and plots list them: finished and
+#: tracking, finished without tracking, stopped as diverging, or raised.
+STATUSES: tuple[str, ...] = ("ok", "lost_tracking", "diverged", "failed")
+
+#: ``SimulationError.reason`` values that make a run ``"diverged"``; any
+#: other exception makes it ``"failed"``.
+DIVERGED_REASONS: tuple[str, ...] = ("bound", "non-finite")
+
+#: The tracking record of every finished run (see the module notes).
+TRACKING_COLUMNS: tuple[str, ...] = ("tracking_rms", "tracking_peak", "reference_rms",
+                                     "reference_peak")
+
+#: The statuses of the runs that finished: their metrics and tracking record
+#: are measured.
+FINISHED_STATUSES: tuple[str, ...] = STATUSES[:2]
 
 #: Controllers of the tracking scenario.
 CONTROLLERS = ("smc", "smc_rbf", "smc_rbf_ekf", "smc_do", "spc_ffc")
@@ -79,7 +122,8 @@ CONTROLLER_LABELS = {"smc": "SMC", "smc_rbf": "SMC+RBF", "smc_rbf_ekf": "SMC+RBF
 METRICS = ("rms_e", "max_deviation", "adjusting_time", "recovery_time", "tv_u", "hf_u",
            "margins")
 
-_NON_NEGATIVE_SETTINGS = ("Ts", "chatter_start", "noise_amplitude")
+_NON_NEGATIVE_SETTINGS = ("Ts", "chatter_start", "noise_amplitude", "settle_time")
+_OPTIONAL_SETTINGS = ("max_wall_time", "settle_time", "lost_rms", "lost_peak")
 MARGINS = ("margin_51", "margin_57", "margin_58", "margin_59")
 
 
@@ -111,6 +155,37 @@ class ScenarioSettings:
     max_wall_time : float or None
         Wall-time budget (s) of one run; None: the default of
         :class:`fjctl.closedloop.SolverSettings`.
+    settle_time : float or None
+        End (s) of the initial transient from the arm at rest: the tracking
+        record (:data:`TRACKING_COLUMNS`) and the ``"lost_tracking"``
+        outcome use ``[settle_time, horizon]``.  None: ``chatter_start``
+        (the chattering window also starts after the transient).
+    lost_factor : float
+        A finished run has lost tracking when its tracking RMS (or peak)
+        exceeds ``lost_factor`` times that of the same controller's nominal
+        run *and* the floor ``lost_rms`` (``lost_peak``).  Default 10: an
+        order of magnitude worse than the controller does on the nominal arm.
+        At least 1 (a run as good as the nominal one has not lost tracking).
+    lost_rms : float or None
+        Floor (rad) of the RMS limit, positive.  None: the RMS of the
+        reference ``q_d`` itself over the window (about ``1 / (5 pi sqrt 2)``
+        = 0.045 rad for trajectory (74), whose amplitude is ``1 / (5 pi)``):
+        an error RMS above it is worse than an arm held still at ``q = 0``.
+    lost_peak : float or None
+        Floor (rad) of the peak limit, positive.  None: the peak of
+        ``|q_d|`` over the window (``1 / (5 pi)`` = 0.064 rad for (74) over a
+        window of a period or more): an error larger than the reference's
+        whole excursion from ``q = 0``.
+
+    Raises
+    ------
+    ValueError
+        For a setting that is not a finite number (or None where allowed), a
+        negative ``Ts``, ``chatter_start``, ``noise_amplitude`` or
+        ``settle_time``, another setting that is not positive, a
+        ``lost_factor`` below 1, windows out of order (``chatter_start <
+        t_on < horizon``) or a settle time at or after the horizon; each
+        message names the setting.
     """
 
     horizon: float = 10.0
@@ -122,11 +197,15 @@ class ScenarioSettings:
     cutoff_hz: float = 25.0
     band: float = field(default_factory=lambda: _default_band())
     max_wall_time: float | None = None
+    settle_time: float | None = None
+    lost_factor: float = 10.0
+    lost_rms: float | None = None
+    lost_peak: float | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "max_wall_time" and value is None:
+            if f.name in _OPTIONAL_SETTINGS and value is None:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(float(value)):
@@ -136,15 +215,43 @@ class ScenarioSettings:
                     raise ValueError(f"settings.{f.name} must be >= 0, got {value!r}")
             elif not value > 0:
                 raise ValueError(f"settings.{f.name} must be positive, got {value!r}")
+        if self.lost_factor < 1:
+            raise ValueError(f"settings.lost_factor must be >= 1 (a run as good as the nominal "
+                             f"one has not lost tracking), got {self.lost_factor!r}")
         as_timebase(self.Ts, "settings.Ts")  # 0: continuous; else a period
         if not self.chatter_start < self.t_on < self.horizon:
             raise ValueError("settings: need chatter_start < t_on < horizon, got "
                              f"chatter_start={self.chatter_start}, t_on={self.t_on}, "
                              f"horizon={self.horizon}")
+        if not self.settle < self.horizon:
+            raise ValueError(f"settings.settle_time must be before the horizon = "
+                             f"{self.horizon} s, got {self.settle}")
+
+    @property
+    def settle(self) -> float:
+        """The settle time in effect (s): ``settle_time``, or ``chatter_start`` when None."""
+        return float(self.chatter_start if self.settle_time is None else self.settle_time)
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> ScenarioSettings:
-        """Settings from a mapping (a TOML table), unknown keys refused."""
+        """Settings from a mapping (a TOML table), unknown keys refused.
+
+        Parameters
+        ----------
+        values : mapping
+            Setting names (the fields above) to values; the others keep
+            their defaults.
+
+        Returns
+        -------
+        ScenarioSettings
+
+        Raises
+        ------
+        ValueError
+            For an unknown name (the message lists close matches) or a bad
+            value (the message names the setting).
+        """
         names = [f.name for f in fields(cls)]
         for key in values:
             if key not in names:
@@ -205,9 +312,175 @@ def failure_fields(metrics: Sequence[str], status: str, reason: str) -> dict[str
     Returns
     -------
     dict
+        The metric columns and :data:`TRACKING_COLUMNS`, NaN, and the outcome.
     """
-    row: dict[str, Any] = dict.fromkeys(metric_columns(metrics), math.nan)
+    row: dict[str, Any] = dict.fromkeys([*metric_columns(metrics), *TRACKING_COLUMNS], math.nan)
     row.update(status=status, reason=reason, evaluations=0, solver="")
+    return row
+
+
+def simulation_status(exc: BaseException) -> str:
+    """The status of a run stopped by ``exc``.
+
+    Parameters
+    ----------
+    exc : BaseException
+        What the simulation raised.
+
+    Returns
+    -------
+    str
+        ``"diverged"`` for a :class:`fjctl.SimulationError` whose ``reason``
+        is in :data:`DIVERGED_REASONS`, ``"failed"`` otherwise.
+    """
+    from ..closedloop import SimulationError
+
+    if isinstance(exc, SimulationError) and getattr(exc, "reason", None) in DIVERGED_REASONS:
+        return "diverged"
+    return "failed"
+
+
+def tracking_record(resp: Any, settings: ScenarioSettings) -> dict[str, float]:
+    """:data:`TRACKING_COLUMNS` of a finished run, over ``[settings.settle, horizon]``.
+
+    Parameters
+    ----------
+    resp : control.TimeResponseData
+        The run's response, with the signals ``qd`` and ``q``.
+    settings : ScenarioSettings
+        Give the window.
+
+    Returns
+    -------
+    dict
+        ``tracking_rms`` and ``tracking_peak`` (rad) of ``|q_d - q|``, of
+        the worst link (each the largest over the links); ``reference_rms``
+        and ``reference_peak`` (rad) of ``q_d``, each the smallest over the
+        links.  RMS by the trapezoidal rule (:func:`fjctl.metrics.rms`);
+        peaks over the samples in the window and the values at its ends
+        (linearly interpolated, as the RMS takes them).
+    """
+    import fjctl
+    from fjctl import metrics as fm
+
+    t = np.asarray(resp.time, dtype=float)
+    qd = np.atleast_2d(fjctl.signal(resp, "qd")).T
+    e = qd - np.atleast_2d(fjctl.signal(resp, "q")).T
+    start, stop = settings.settle, settings.horizon
+    return {
+        "tracking_rms": float(np.max(fm.rms(t, e, start, stop))),
+        "tracking_peak": float(np.max(_window_peak(t, e, start, stop))),
+        "reference_rms": float(np.min(fm.rms(t, qd, start, stop))),
+        "reference_peak": float(np.min(_window_peak(t, qd, start, stop))),
+    }
+
+
+def _window_peak(t: np.ndarray, x: np.ndarray, start: float, stop: float) -> np.ndarray:
+    """Per column of ``x`` (shape (N, n)), the largest ``|x|`` over ``[start, stop]``."""
+    inside = np.abs(x[(t >= start) & (t <= stop)])
+    ends = np.abs(np.array([[np.interp(b, t, col) for col in x.T] for b in (start, stop)]))
+    return np.max(np.vstack([inside, ends]), axis=0)
+
+
+def _finished(row: Mapping[str, Any]) -> bool:
+    """Whether a row is of a run that finished with a tracking record (errors not NaN)."""
+    if str(row.get("status")) not in FINISHED_STATUSES:
+        return False
+    try:
+        return not any(math.isnan(float(row[c])) for c in ("tracking_rms", "tracking_peak"))
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
+def tracking_limits(nominal: Mapping[str, Any] | None, settings: ScenarioSettings,
+                    row: Mapping[str, Any]) -> tuple[float, float]:
+    """The limits ``(rms, peak)`` (rad) beyond which a finished run has lost tracking.
+
+    ``rms_limit = max(lost_factor * nominal tracking_rms, lost_rms)`` and
+    ``peak_limit = max(lost_factor * nominal tracking_peak, lost_peak)``,
+    the floors defaulting to the reference's own RMS and peak over the
+    window (``row``'s ``reference_rms``, ``reference_peak``): see
+    :class:`ScenarioSettings`.
+
+    Parameters
+    ----------
+    nominal : mapping or None
+        The same controller's nominal run (every parameter at its default):
+        its row.  None, or a nominal run that did not finish (or has no
+        finite tracking record), leaves the floors alone as the limits.
+    settings : ScenarioSettings
+        ``lost_factor``, ``lost_rms``, ``lost_peak``.
+    row : mapping
+        The run's row (for the default floors).
+
+    Returns
+    -------
+    (float, float)
+        NaN where the floor is the default and ``row`` has no finite
+        reference record.
+    """
+    rms_limit = float(settings.lost_rms if settings.lost_rms is not None
+                      else row.get("reference_rms", math.nan))
+    peak_limit = float(settings.lost_peak if settings.lost_peak is not None
+                       else row.get("reference_peak", math.nan))
+    if not math.isfinite(rms_limit):
+        rms_limit = math.nan
+    if not math.isfinite(peak_limit):
+        peak_limit = math.nan
+    if nominal is not None and _finished(nominal):
+        nominal_rms, nominal_peak = float(nominal["tracking_rms"]), float(nominal["tracking_peak"])
+        if math.isfinite(nominal_rms) and not math.isnan(rms_limit):
+            rms_limit = max(rms_limit, settings.lost_factor * nominal_rms)
+        if math.isfinite(nominal_peak) and not math.isnan(peak_limit):
+            peak_limit = max(peak_limit, settings.lost_factor * nominal_peak)
+    return rms_limit, peak_limit
+
+
+def classify(row: dict[str, Any], nominal: Mapping[str, Any] | None,
+             settings: ScenarioSettings) -> dict[str, Any]:
+    """Mark a finished run ``"lost_tracking"`` if its tracking error is beyond the limits.
+
+    A finished run (status ``"ok"`` or ``"lost_tracking"``, with a tracking
+    record) is ``"lost_tracking"`` when ``tracking_rms > rms_limit`` or
+    ``tracking_peak > peak_limit`` (:func:`tracking_limits`; an infinite
+    error is beyond any limit), and ``"ok"`` otherwise: a row marked
+    before is judged again.  The status of a run that did not finish, or
+    whose limits are NaN (default floors without a reference record), is
+    left alone.
+
+    Parameters
+    ----------
+    row : dict
+        A run's row (changed in place); ``rms_limit`` and ``peak_limit``
+        are set on every row (NaN for a run that did not finish, or
+        without a tracking record, whose status is left alone).
+    nominal : mapping or None
+        The same controller's nominal run.
+    settings : ScenarioSettings
+        The study's settings.
+
+    Returns
+    -------
+    dict
+        ``row``.
+    """
+    if not _finished(row):
+        row.update(rms_limit=math.nan, peak_limit=math.nan)
+        return row
+    rms_limit, peak_limit = tracking_limits(nominal, settings, row)
+    row.update(rms_limit=rms_limit, peak_limit=peak_limit)
+    if math.isnan(rms_limit) or math.isnan(peak_limit):
+        return row  # no reference record to set the floors: nothing to judge against
+    over = []
+    if float(row["tracking_rms"]) > rms_limit:
+        over.append(f"RMS {row['tracking_rms']:.3g} rad > {rms_limit:.3g} rad")
+    if float(row["tracking_peak"]) > peak_limit:
+        over.append(f"peak {row['tracking_peak']:.3g} rad > {peak_limit:.3g} rad")
+    if over:
+        row.update(status="lost_tracking",
+                   reason=f"lost tracking after t = {settings.settle:g} s: " + ", ".join(over))
+    elif row["status"] == "lost_tracking":
+        row.update(status="ok", reason="")
     return row
 
 
@@ -379,18 +652,21 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
     Returns
     -------
     dict
-        The metric columns (NaN unless the run finished), ``status``
-        (``"ok"``; ``"diverged"`` for a :class:`fjctl.SimulationError`: a
-        state beyond its bound, a budget exhausted; ``"failed"`` for any
-        other exception), ``reason`` (the exception's type and message),
-        ``wall_time_s``, ``evaluations`` and ``solver``.
+        The metric columns and :data:`TRACKING_COLUMNS` (NaN unless the run
+        finished), ``status`` (``"ok"`` for a finished run, which
+        :func:`classify` may mark ``"lost_tracking"`` against the nominal
+        run; ``"diverged"`` for a :class:`fjctl.SimulationError` of
+        :data:`DIVERGED_REASONS`: a state beyond its bound or non-finite;
+        ``"failed"`` for any other exception, a budget exhausted or a solver
+        that gave up included), ``reason`` (the exception's type and
+        message), ``wall_time_s``, ``evaluations`` and ``solver``.
     """
     import fjctl
 
     from ..closedloop import SolverSettings
 
     start = time.perf_counter()
-    row: dict[str, Any] = dict.fromkeys(metric_columns(metrics), math.nan)
+    row: dict[str, Any] = dict.fromkeys([*metric_columns(metrics), *TRACKING_COLUMNS], math.nan)
     row.update(status="ok", reason="", evaluations=0, solver="")
     try:
         loop, x0, info = build_loop(controller, values, settings)
@@ -407,8 +683,9 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
         row["solver"] = str(resp.solver.get("method", "")) if isinstance(
             getattr(resp, "solver", None), dict) else ""
         row.update(measure(resp, info, controller, metrics, settings))
+        row.update(tracking_record(resp, settings))
     except fjctl.SimulationError as exc:
-        row.update(status="diverged", reason=f"SimulationError: {exc}")
+        row.update(status=simulation_status(exc), reason=f"SimulationError: {exc}")
     except Exception as exc:  # noqa: BLE001 - a study records every failure and goes on
         row.update(status="failed", reason=f"{type(exc).__name__}: {exc}")
     row["wall_time_s"] = time.perf_counter() - start

@@ -14,6 +14,8 @@ A spec file has three tables::
     horizon = 4.0
     Ts = 2.0e-4
     t_on = 2.5
+    settle_time = 0.5        # lost tracking is judged over [0.5, 4] s
+    lost_factor = 10.0       # ... beyond 10 times the nominal run's error
 
     [space]                  # fjctl.studies.PARAMETERS
     scale_M = { uniform = [0.7, 1.3] }
