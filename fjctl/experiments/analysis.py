@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import metrics
+from .._validate import as_float_array
 from ..robot import FlexibleJointRobot
 from .config import Section7Config
 from .runner import RunResult
@@ -192,7 +193,13 @@ def post_hoc_surfaces(
     de = run["dqd"] - run["dq"]
     q, dq, u_s = run["q"], run["dq"], run["u_s"]
     z = robot.K[:, None] * (q - run["theta"])
-    hs = np.column_stack([robot.slow_manifold(q[:, k], dq[:, k], u_s[:, k])
+    # the raw kernel per sample (robot.slow_manifold checks its arguments at
+    # every call); the arrays are checked once here
+    q, dq, u_s = (as_float_array(a, name, shape=(robot.n, run.time.size))
+                  for a, name in ((q, "q"), (dq, "dq"), (u_s, "u_s")))
+    slow_manifold = robot.kernels().slow_manifold
+    p, _, j, scale = robot.kernel_args
+    hs = np.column_stack([slow_manifold(q[:, k], dq[:, k], u_s[:, k], p, j, scale)
                           for k in range(run.time.size)])
     eta = z - hs
     deta = np.gradient(eta, run.time, axis=1)
@@ -222,10 +229,16 @@ def lumped_model_error(run: RunResult, robot: FlexibleJointRobot, factor: float)
     ndarray, shape (n, N)
         In N m.
     """
-    q, dq = run["q"], run["dq"]
+    q, dq = (as_float_array(run[name], name, shape=(robot.n, run.time.size))
+             for name in ("q", "dq"))
     ddq = np.gradient(dq, run.time, axis=1)
     out = np.empty_like(q)
+    # the raw kernels per sample (robot.M, C, G check their arguments at
+    # every call); M ddq + (C dq + G)
+    kernels = robot.kernels()
+    p, _, _, scale = robot.kernel_args
     for k in range(run.time.size):
         qk, dqk = q[:, k], dq[:, k]
-        out[:, k] = robot.M(qk) @ ddq[:, k] + robot.C(qk, dqk) @ dqk + robot.G(qk)
+        out[:, k] = kernels.scaled_mass_matrix(qk, p, scale) @ ddq[:, k] + kernels.bias(
+            qk, dqk, p, scale)
     return (factor - 1.0) * out
