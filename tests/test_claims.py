@@ -217,7 +217,6 @@ def _s72(diff: float = 0.0, ratios_t1: dict[str, list[float]] | None = None,
                     "conventional": {"median_us": 10.0},
                     "new_paper": {"median_us": 10.0 * ratio},
                     "new_exact": {"median_us": 10.0}}
-    tm["compiled"]["net_ratio_new_paper_to_conventional"] = timing[1]
     metrics = {"smc_rbf": _metrics(rms=1.0, before=1.0, peak=(1.0, 0.5), tv=(1.0, 1.0),
                                    hf=(1.0, 1.0))}
     metrics["smc_rbf_ekf"] = _metrics(**(loop or {}))
@@ -273,24 +272,6 @@ def test_7_2_b_table1_magnitude_within_factors_two_and_ten(ratio, verdict):
 )
 def test_7_2_c_cheaper_in_both_modes_and_near_the_papers_ratio(interpreted, compiled, verdict):
     assert C.claim_ekf_cheaper(_s72(timing=(interpreted, compiled))).verdict == verdict
-
-
-@pytest.mark.parametrize(
-    ("ratio_c", "verdict"),
-    [
-        (0.9, REP),  # cheaper in C too; the others are near the paper's ratio
-        (0.951, PART),  # not cheaper in C: cheaper in some modes only
-    ],
-)
-def test_7_2_c_counts_the_c_timing_as_a_mode(ratio_c, verdict):
-    s72 = _s72(timing=(0.74, 0.74))
-    s72.timing["c"] = {"conventional": {"median_us": 1.0},
-                       "new_paper": {"median_us": ratio_c},
-                       "new_exact": {"median_us": 1.1},
-                       "ratio_new_paper_to_conventional": ratio_c}
-    claim = C.claim_ekf_cheaper(s72)
-    assert claim.verdict == verdict
-    assert claim.numbers["ratio_new47_to_conventional"]["c"] == ratio_c
 
 
 @pytest.mark.parametrize(

@@ -150,7 +150,7 @@ def test_7_2_table1_rms_is_of_the_papers_order(s72):
 def test_7_2_ekf_timing_is_recorded_for_every_kernel(s72):
     # The ratio itself (claim 7.2-c) is a measurement of speed, which depends
     # on the machine and its load: benchmarks/bench_ekf_timing.py measures it.
-    for mode in ("interpreted", "compiled", "c"):
+    for mode in ("interpreted", "compiled"):
         for case in ("conventional", "new_paper", "new_exact"):
             assert s72.timing[mode][case]["median_us"] > 0
         ratio = s72.timing[mode]["ratio_new_paper_to_conventional"]

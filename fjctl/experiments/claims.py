@@ -341,15 +341,8 @@ def claim_table1_magnitude(s72: Scenario72) -> Claim:
 def claim_ekf_cheaper(s72: Scenario72) -> Claim:
     """7.2-c / abstract: the new-state EKF is about 26 % cheaper."""
     tm = s72.timing
-    ratios = {
-        "interpreted": tm["interpreted"]["ratio_new_paper_to_conventional"],
-        "compiled": tm["compiled"]["ratio_new_paper_to_conventional"],
-        "compiled_net_of_call_overhead": tm["compiled"]["net_ratio_new_paper_to_conventional"],
-    }
-    modes = ["interpreted", "compiled"]
-    if "c" in tm:  # the filter compiled to C alone, timed inside C
-        ratios["c"] = tm["c"]["ratio_new_paper_to_conventional"]
-        modes.append("c")
+    modes = ("interpreted", "compiled")
+    ratios = {k: tm[k]["ratio_new_paper_to_conventional"] for k in modes}
     cheaper = [ratios[k] < 0.95 for k in modes]
     near = any(0.64 <= ratios[k] <= 0.84 for k in modes)
     verdict = REPRODUCED if all(cheaper) and near else (PARTLY if any(cheaper) else NOT)
@@ -362,9 +355,9 @@ def claim_ekf_cheaper(s72: Scenario72) -> Claim:
         "The computation period is shortened from 6.8 to 5.0 ms: the efficiency increased "
         "by about 26 %.",
         f"Median time of {unit}, new state with (47) / conventional, "
-        "interpreted, numba-compiled (and net of its call overhead) and in C (the filter "
-        "compiled alone, timed inside C): cheaper (ratio < 0.95) in every mode and one "
-        "ratio within 0.74 +- 0.10: reproduced; cheaper in some mode: partly; otherwise not.",
+        "interpreted and compiled (the filter compiled to C alone, timed inside C, without "
+        "call overhead): cheaper (ratio < 0.95) in both modes and one ratio within 0.74 +- "
+        "0.10: reproduced; cheaper in one mode: partly; otherwise not.",
         {"ratio_new47_to_conventional": ratios, "paper_ratio": 5.0 / 6.8,
          "median_us": {mode: {k: tm[mode][k]["median_us"]
                               for k in ("conventional", "new_paper", "new_exact")}

@@ -78,24 +78,12 @@ def table1_markdown(s72: Scenario72) -> str:
         "|---|---|---|---|---|",
         f"| paper (ms) | 6.8 | 5.0 | - | {5.0 / 6.8:.2f} |",
     ]
-    for name, mode in (("ours, interpreted (us)", interp), ("ours, compiled (us)", comp)):
+    for name, mode in (("ours, interpreted (us)", interp),
+                       ("ours, compiled to C, timed inside C (us)", comp)):
         lines.append(
-            f"| {name} | {mode['conventional']['median_us']:.1f} | "
-            f"{mode['new_paper']['median_us']:.1f} | {mode['new_exact']['median_us']:.1f} | "
+            f"| {name} | {mode['conventional']['median_us']:.2f} | "
+            f"{mode['new_paper']['median_us']:.2f} | {mode['new_exact']['median_us']:.2f} | "
             f"{mode['ratio_new_paper_to_conventional']:.2f} |"
-        )
-    net = comp["net_us"]
-    lines.append(
-        f"| ours, compiled, net of {comp['dispatch_baseline_us']:.1f} us call overhead (us) | "
-        f"{net['conventional']:.1f} | {net['new_paper']:.1f} | {net['new_exact']:.1f} | "
-        f"{comp['net_ratio_new_paper_to_conventional']:.2f} |"
-    )
-    c_mode = timing.get("c")
-    if c_mode is not None:
-        lines.append(
-            f"| ours, in C, timed inside C (us) | {c_mode['conventional']['median_us']:.2f} | "
-            f"{c_mode['new_paper']['median_us']:.2f} | {c_mode['new_exact']['median_us']:.2f} | "
-            f"{c_mode['ratio_new_paper_to_conventional']:.2f} |"
         )
     per_sample = t1.get("uncertain_plant_per_sample_covariances")
     if per_sample is not None:

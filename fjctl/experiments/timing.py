@@ -6,21 +6,23 @@ period" on a 2010 laptop (6.8 ms conventional, 5.0 ms new state, "about
 one call of the block's update kernel ``block.raw_update(t, x, u, theta)``
 (dynamics, Jacobian, gain and Riccati right-hand side, (42)-(44)), the unit
 :mod:`fjctl.ekf` documents; the raw kernel, without the argument checks of
-``block.update``, which are no part of an EKF cycle.  The kernels are
-timed side by side in one run, interleaved (so that a change of machine
-load hits all of them alike), interpreted and numba-compiled, at a state
-taken from the Section 7.2 (a) simulation; medians of the repeats are reported.  The clock is the
-calling thread's CPU time (:func:`time.thread_time`), not the wall clock:
-on a shared machine the time the operating system or the hypervisor gives
-to other work would otherwise land on whichever case was running, and one
+``block.update``, which are no part of an EKF cycle.  Two modes are timed:
+
+* ``"interpreted"``: the block's numpy kernels, called from Python;
+* ``"compiled"``: the block compiled to C alone (its own translation unit,
+  :func:`fjctl.ccore.diagram.compile_diagram`, checked against the
+  interpreted evaluation at the timed state), each repeat one call that
+  loops the evaluations inside C, so no call overhead is timed.
+
+The cases are timed side by side, interleaved (so that a change of machine
+load hits all of them alike), at a state taken from the Section 7.2 (a)
+simulation; medians of the repeats are reported.  The clock is the calling
+thread's CPU time (:func:`time.thread_time`), not the wall clock: on a
+shared machine the time the operating system or the hypervisor gives to
+other work would otherwise land on whichever case was running, and one
 such interruption was enough to invert the ratio of two 20 ms repeats.
 Absolute times depend on the machine; the ratio new / conventional is what
 compares with the paper.
-
-A compiled kernel called from Python also pays numba's dispatch (unboxing
-the state, the input and the six parameter arrays), the same for every
-filter.  A compiled no-op with the same argument types measures it; the
-"net" figures subtract it, leaving the arithmetic of one evaluation.
 """
 
 from __future__ import annotations
@@ -40,10 +42,6 @@ from ..robot import FlexibleJointRobot
 __all__ = ["time_ekf_evaluations"]
 
 
-def _noop(t: float, x: np.ndarray, u: np.ndarray, theta: tuple[np.ndarray, ...]) -> np.ndarray:
-    """Dispatch baseline: same arguments as an EKF update kernel, no work."""
-    return x[:1].copy()
-
 #: Paper's Table 1 computation periods (ms).
 PAPER_PERIOD_MS = {"conventional": 6.8, "new": 5.0}
 
@@ -56,35 +54,11 @@ def _case_state(
     return np.concatenate([xhat, covariance_states(P)]), np.asarray(u, dtype=float)
 
 
-def _dispatch_baseline(
-    robot: FlexibleJointRobot, samples: Mapping[str, np.ndarray], repeats: int
-) -> float:
-    """Median cost (us) of calling a compiled no-op with an EKF kernel's arguments."""
-    import numba
-
-    block = ekf(robot, "conventional", "exact").block
-    theta = block.pack({})
-    x, u = _case_state(robot, "conventional", samples)
-    noop = numba.njit(cache=False)(_noop)
-    noop(0.0, x, u, theta)
-    timer = timeit.Timer(partial(noop, 0.0, x, u, theta), timer=time.thread_time)
-    number = 20000
-    return statistics.median(timer.timeit(number=number) / number * 1e6 for _ in range(repeats))
-
-
 def _time_in_c(
     robot: FlexibleJointRobot, samples: Mapping[str, np.ndarray],
     cases: Sequence[tuple[str, str, str]], repeats: int, target_s: float, dt: float,
 ) -> dict[str, Any]:
-    """The ``"c"`` mode of :func:`time_ekf_evaluations`: each filter compiled to C alone.
-
-    The filter block is its own translation unit
-    (:func:`fjctl.ccore.diagram.compile_diagram`, checked against the
-    interpreted evaluation at the timed point), and each repeat is one call
-    that loops its evaluations inside C
-    (:meth:`~fjctl.ccore.diagram.CDiagram.evaluation_time`), so there is no
-    call overhead to subtract.
-    """
+    """The ``"compiled"`` mode of :func:`time_ekf_evaluations` (see the module notes)."""
     from ..ccore.diagram import CHECK_RTOL, compile_diagram
 
     compiled: dict[str, Any] = {}
@@ -108,6 +82,11 @@ def _time_in_c(
         for key, c in compiled.items():  # interleaved
             seconds = c.evaluation_time(0.0, *points[key], count=numbers[key])
             runs[key].append(seconds / numbers[key] * 1e6)
+    return _summary(runs, numbers)
+
+
+def _summary(runs: Mapping[str, list[float]], numbers: Mapping[str, int]) -> dict[str, Any]:
+    """Median, min and max per case, and the ratios to the conventional filter."""
     out: dict[str, Any] = {
         key: {"median_us": statistics.median(vals), "min_us": min(vals), "max_us": max(vals),
               "calls_per_repeat": numbers[key]}
@@ -159,58 +138,36 @@ def time_ekf_evaluations(
     Returns
     -------
     dict
-        Per mode (``"interpreted"``, ``"compiled"``) and case:
-        ``median_us``, ``min_us``, ``max_us``, ``calls_per_repeat``; and per
-        mode the ratios ``new_paper / conventional`` and
-        ``new_exact / conventional``; for the compiled mode also the
-        dispatch baseline and the net times and ratios.  Mode ``"c"``: each
-        filter compiled to C alone and timed inside C (no call overhead),
-        with the same entries as ``"interpreted"``.
+        Per mode (``"interpreted"``, ``"compiled"``: see the module notes)
+        and case: ``median_us``, ``min_us``, ``max_us``,
+        ``calls_per_repeat``; and per mode the ratios ``new_paper /
+        conventional`` and ``new_exact / conventional``.
     """
     out: dict[str, Any] = {"unit": "microseconds per update-kernel call", "repeats": repeats,
-                           "clock": "time.thread_time (CPU time of the calling thread)"}
-    for mode, jit in (("interpreted", False), ("compiled", True)):
-        timers: dict[str, Any] = {}
-        for key, state, jac in cases:
-            # the discrete filter with the covariances of the sampled reading
-            per_sample = ({"dt": dt, "Q": np.eye(4 * robot.n), "R": np.eye(2 * robot.n)}
-                          if dt else {})
-            block = ekf(robot, state, jac, jit=jit, **per_sample).block  # type: ignore[arg-type]
-            theta = block.pack({})
-            x, u = _case_state(robot, state, samples)
-            update: Any = block.raw_update
-            update(0.0, x, u, theta)  # compile (jit) / warm up
-            timers[key] = timeit.Timer(partial(update, 0.0, x, u, theta), timer=time.thread_time)
-        # Calls per repeat from a short calibration of each case.
-        numbers = {}
-        for key, timer in timers.items():
-            per_call = timer.timeit(number=20) / 20
-            numbers[key] = max(20, int(target_s / max(per_call, 1e-9)))
-        runs: dict[str, list[float]] = {key: [] for key in timers}
-        for _ in range(repeats):
-            for key, timer in timers.items():  # interleaved
-                runs[key].append(timer.timeit(number=numbers[key]) / numbers[key] * 1e6)
-        mode_out: dict[str, Any] = {
-            key: {
-                "median_us": statistics.median(vals),
-                "min_us": min(vals),
-                "max_us": max(vals),
-                "calls_per_repeat": numbers[key],
-            }
-            for key, vals in runs.items()
-        }
-        conv = mode_out["conventional"]["median_us"]
-        mode_out["ratio_new_paper_to_conventional"] = mode_out["new_paper"]["median_us"] / conv
-        mode_out["ratio_new_exact_to_conventional"] = mode_out["new_exact"]["median_us"] / conv
-        if jit:
-            base = _dispatch_baseline(robot, samples, repeats)
-            mode_out["dispatch_baseline_us"] = base
-            net = {k: mode_out[k]["median_us"] - base for k, _s, _j in cases}
-            mode_out["net_us"] = net
-            mode_out["net_ratio_new_paper_to_conventional"] = net["new_paper"] / net["conventional"]
-            mode_out["net_ratio_new_exact_to_conventional"] = net["new_exact"] / net["conventional"]
-        out[mode] = mode_out
-    out["c"] = _time_in_c(robot, samples, cases, repeats, target_s, dt)
+                           "clock": "time.thread_time (CPU time of the calling thread)",
+                           "compiled": "the filter compiled to C alone, looped inside C"}
+    timers: dict[str, Any] = {}
+    for key, state, jac in cases:
+        # the discrete filter with the covariances of the sampled reading
+        per_sample = ({"dt": dt, "Q": np.eye(4 * robot.n), "R": np.eye(2 * robot.n)}
+                      if dt else {})
+        block = ekf(robot, state, jac, jit=False, **per_sample).block  # type: ignore[arg-type]
+        theta = block.pack({})
+        x, u = _case_state(robot, state, samples)
+        update: Any = block.raw_update
+        update(0.0, x, u, theta)  # warm up
+        timers[key] = timeit.Timer(partial(update, 0.0, x, u, theta), timer=time.thread_time)
+    # Calls per repeat from a short calibration of each case.
+    numbers = {}
+    for key, timer in timers.items():
+        per_call = timer.timeit(number=20) / 20
+        numbers[key] = max(20, int(target_s / max(per_call, 1e-9)))
+    runs: dict[str, list[float]] = {key: [] for key in timers}
+    for _ in range(repeats):
+        for key, timer in timers.items():  # interleaved
+            runs[key].append(timer.timeit(number=numbers[key]) / numbers[key] * 1e6)
+    out["interpreted"] = _summary(runs, numbers)
+    out["compiled"] = _time_in_c(robot, samples, cases, repeats, target_s, dt)
     out["paper_ms"] = dict(PAPER_PERIOD_MS)
     out["paper_ratio_new_to_conventional"] = (
         PAPER_PERIOD_MS["new"] / PAPER_PERIOD_MS["conventional"]
