@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 
+import control as ct
 import numpy as np
 import pytest
 from diagram_catalogue import CATALOGUE, Case, random_diagram
@@ -116,3 +117,71 @@ def test_one_definition_per_distinct_block_source():
     assert len(re.findall(r"static void fjb_\w+_eval\(", source)) == len(loop.syslist)
     twin = fjctl.closed_loop(robot)
     assert diagram_source(twin)[0] == source
+
+
+# -- blocks without C, called back into Python ----------------------------------------------
+
+FOREIGN = sorted(name for name, make in CATALOGUE.items() if not _compilable(make()))
+
+
+def _check_with_python_blocks(case: Case, seed: int) -> float:
+    compiled = compile_diagram(case.diagram, python_blocks=True)
+    assert compiled.python_blocks  # the case has at least one
+    rng = np.random.default_rng(seed)
+    scale = np.concatenate([np.asarray(b.state_scale, float) for b in compiled.layout.blocks])
+    size = np.maximum(np.abs(case.x0), scale)
+    worst = compiled.compare(0.0, case.x0, (), case.params)
+    for k in range(POINTS - 1):
+        t = float(rng.uniform(0.0, 0.6) if k % 3 else rng.uniform(5.5, 6.5))
+        x = case.x0 + 0.1 * size * rng.standard_normal(case.x0.size)
+        worst = max(worst, compiled.compare(t, x, (), case.params))
+    return worst
+
+
+def test_every_catalogue_diagram_compiles_with_its_python_blocks():
+    assert "foreign_mixed" in FOREIGN
+
+
+@pytest.mark.parametrize("name", FOREIGN)
+def test_c_with_python_blocks_equals_interpreted(name):
+    # the Python blocks are evaluated by the same Python functions; the rest in C
+    assert _check_with_python_blocks(CATALOGUE[name](), seed=len(name)) <= RTOL
+
+
+
+
+def test_a_python_block_that_raises_stops_the_c_run_with_its_own_error():
+    calls = []
+
+    def update(t, x, u, params):
+        calls.append(t)
+        if t > 0.01:
+            raise ZeroDivisionError("the user's law divided by zero")
+        return -50.0 * u[:2] - 5.0 * u[2:]
+
+    loop = _user_loop(update)
+    with pytest.raises(ZeroDivisionError, match="divided by zero"):
+        fjctl.simulate(loop, 0.05)
+    assert calls and max(calls) > 0.01
+
+
+def test_a_python_block_of_the_wrong_size_is_named():
+    loop = _user_loop(lambda t, x, u, params: np.zeros(3))
+    with pytest.raises(ValueError, match=r"block 'pd'.*3 entries, expected 2"):
+        fjctl.simulate(loop, 0.01)
+
+
+def _user_loop(law):
+    """The paper's arm under a user's law in a control.nlsys (no C), full-state feedback."""
+    robot = fjctl.models.paper_two_link()
+    n = robot.n
+    inputs = [f"{sig}[{i}]" for sig in ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
+              for i in range(n)]
+
+    def output(t, x, u, params):
+        e = np.concatenate([u[5 * n: 6 * n] - u[:n], u[6 * n:] - u[n: 2 * n]])
+        return law(t, x, e, params)
+
+    pd = ct.nlsys(None, output, inputs=inputs, outputs=[f"u[{i}]" for i in range(n)],
+                  name="pd")
+    return fjctl.closed_loop(robot, pd, name="user_law")

@@ -146,7 +146,9 @@ def test_the_evaluation_budget_of_a_solver_in_python_is_exact(loops):
 
 def test_the_wall_time_budget_stops_a_runaway_run(loops):
     params = {"smc.eps_s": 1e6, "smc.B_s": 1e6}
-    settings = SolverSettings(max_wall_time=0.5)
+    # the evaluation budget out of the way: the compiled loop is fast enough
+    # to spend the default one before half a second
+    settings = SolverSettings(max_wall_time=0.5, max_rhs_calls=10**12)
     start = time.perf_counter()
     with pytest.raises(SimulationError, match=r"wall-time budget exhausted: (\S+) s "
                                               r"\(SolverSettings.max_wall_time = 0.5 s\)"):

@@ -190,7 +190,9 @@ def test_generated_sources_take_views_only_of_arguments():
 # -- the runtime self-check of simulate ---------------------------------------------
 
 
-def test_simulate_refuses_a_fused_system_that_disagrees_with_its_diagram():
+def test_simulate_refuses_a_fused_system_that_disagrees_with_its_diagram(monkeypatch):
+    # the numba path (simulate runs a fused system's diagram in C where it can)
+    monkeypatch.setattr("fjctl.closedloop.compiled.c_obstacle", lambda sys: "a test")
     case = CATALOGUE["closed_loop_smc_rbf"]()
     fused = fuse(case.diagram)
     good = fused._eval_fn

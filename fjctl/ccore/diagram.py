@@ -47,13 +47,16 @@ from ..blocks import KernelBlock
 from .build import Library, build_library
 from .emitters import (
     CBlock,
+    NotCompilable,
     block_of,
     emit_block,
+    emitter_for,
     field_size,
     params_struct,
     runtime_source,
 )
 from .models import ModelSource
+from .python_blocks import PYTHON_KEY, PythonCallbacks, python_stand_in
 
 __all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source", "is_discrete"]
 
@@ -123,9 +126,22 @@ def _subsystems(diagram: Any) -> list[Any]:
     return [diagram]
 
 
-def _layout(diagram: Any) -> DiagramLayout:
+def _compiled_block(sys: Any, index: int, python_blocks: bool) -> KernelBlock:
+    """Subsystem ``index``'s block: its own with C, else a Python stand-in (if allowed)."""
+    try:
+        block = block_of(sys)
+    except NotCompilable:
+        if not python_blocks:
+            raise
+        return python_stand_in(sys, index)
+    if emitter_for(block) is None and python_blocks:
+        return python_stand_in(sys, index)
+    return block
+
+
+def _layout(diagram: Any, python_blocks: bool = False) -> DiagramLayout:
     subsystems = _subsystems(diagram)
-    blocks = [block_of(sys) for sys in subsystems]
+    blocks = [_compiled_block(sys, b, python_blocks) for b, sys in enumerate(subsystems)]
     layout = DiagramLayout(
         blocks,
         _offsets([len(b.states) for b in blocks]),
@@ -200,7 +216,8 @@ def _block_sources(layout: DiagramLayout) -> tuple[list[str], list[str], list[CB
     return names, definitions, emitted
 
 
-def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, DiagramLayout]:
+def diagram_source(diagram: Any, integrators: bool = True,
+                   python_blocks: bool = False) -> tuple[str, DiagramLayout]:
     """The C translation unit of a diagram of fjctl blocks.
 
     Parameters
@@ -209,6 +226,9 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
     integrators : bool
         Include what the C integrators need (``fjctl_loop_*``) and
         ``fjctl_outputs`` (for a diagram with states).
+    python_blocks : bool
+        A block without C becomes a call back into Python
+        (:mod:`fjctl.ccore.python_blocks`) instead of an error.
 
     Returns
     -------
@@ -222,13 +242,13 @@ def diagram_source(diagram: Any, integrators: bool = True) -> tuple[str, Diagram
     Raises
     ------
     NotCompilable
-        If a block has no C emitter.
+        If a block has no C emitter (and ``python_blocks`` is false).
     ValueError
         For an algebraic loop between feedthrough blocks.
     """
     from ..fused import _direct_rows, _partly_direct
 
-    layout = _layout(diagram)
+    layout = _layout(diagram, python_blocks)
     connect, input_map, output_map = _maps(diagram, layout)
     names, definitions, emitted = _block_sources(layout)
     has_output = ["SELF_output(" in c.source for c in emitted]
@@ -517,6 +537,29 @@ class CDiagram:
         self.ninputs = int(diagram.ninputs)
         self.noutputs = int(diagram.noutputs)
         self._buffers: dict[str, np.ndarray] = {}
+        subsystems = _subsystems(diagram)
+        python = {b: subsystems[b] for b, blk in enumerate(layout.blocks)
+                  if blk.kernel_key and blk.kernel_key[0] == PYTHON_KEY}
+        #: The call back into Python of the blocks without C (None if all have C).
+        self.callbacks = PythonCallbacks(library.ffi, python) if python else None
+
+    def raise_pending(self) -> None:
+        """Raise what a Python block raised during the last C call, if anything.
+
+        Raises
+        ------
+        BaseException
+            The block's own exception (see :mod:`fjctl.ccore.python_blocks`).
+        """
+        if self.callbacks is not None:
+            self.callbacks.raise_pending()
+
+    @property
+    def python_blocks(self) -> list[str]:
+        """Names of the blocks called back into Python (:mod:`fjctl.ccore.python_blocks`)."""
+        if self.callbacks is None:
+            return []
+        return [s.name for s in self.callbacks.subsystems.values()]
 
     def pack(self, params: Mapping[str, Any] | None = None) -> np.ndarray:
         """The flat params buffer (the C struct's memory) for ``params``.
@@ -540,6 +583,14 @@ class CDiagram:
             for (_key, offset, _size), value in zip(fields, blk.pack(merged), strict=True):
                 flat = value.reshape(-1)
                 theta[offset: offset + flat.size] = flat
+        if self.callbacks is not None:
+            # the Python blocks get the simulation's parameters, and their
+            # stand-ins the callback's address, in the bits of their handle
+            self.callbacks.prepare(dict(params or {}), getattr(self.diagram, "params", {}))
+            bits = theta.view(np.uint64)
+            for blk, fields in zip(self.layout.blocks, self.layout.param_fields, strict=True):
+                if blk.kernel_key and blk.kernel_key[0] == PYTHON_KEY:
+                    bits[fields[0][1]] = self.callbacks.address
         return theta
 
     def evaluate(self, t: float, x: Any, u: Any = (), theta: np.ndarray | None = None
@@ -576,6 +627,7 @@ class CDiagram:
             float(t), ptr("double *", x.ctypes.data), ptr("double *", u.ctypes.data),
             ptr("double *", theta.ctypes.data), ptr("double *", dx.ctypes.data),
             ptr("double *", y.ctypes.data))
+        self.raise_pending()
         return dx[: self.nstates], y[: self.noutputs]
 
     def evaluation_time(self, t: float, x: Any, u: Any = (), theta: np.ndarray | None = None,
@@ -650,7 +702,8 @@ class CDiagram:
         return worst
 
 
-def compile_diagram(diagram: Any, *, check: bool = True) -> CDiagram:
+def compile_diagram(diagram: Any, *, check: bool = True, python_blocks: bool = False
+                    ) -> CDiagram:
     """Compile a diagram of fjctl blocks to C.
 
     Parameters
@@ -660,6 +713,10 @@ def compile_diagram(diagram: Any, *, check: bool = True) -> CDiagram:
         Compare the compiled evaluation with the interpreted one at the
         initial state (``diagram``'s blocks' ``x0``) before returning.
 
+    python_blocks : bool
+        Call the blocks without C back into Python
+        (:mod:`fjctl.ccore.python_blocks`) instead of refusing the diagram.
+
     Returns
     -------
     CDiagram
@@ -667,12 +724,12 @@ def compile_diagram(diagram: Any, *, check: bool = True) -> CDiagram:
     Raises
     ------
     NotCompilable
-        If a block has no C emitter.
+        If a block has no C emitter (and ``python_blocks`` is false).
     RuntimeError
         If the check finds the two evaluations apart by more than
         :data:`CHECK_RTOL`.
     """
-    source, layout = diagram_source(diagram)
+    source, layout = diagram_source(diagram, python_blocks=python_blocks)
     cdef = _CDEF + _INTEGRATE_CDEF + (_STEPPING_CDEF if is_discrete(diagram) else "")
     library = build_library(source, cdef, name="diagram")
     compiled = CDiagram(diagram, library, layout, source)

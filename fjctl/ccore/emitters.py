@@ -673,5 +673,44 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
     return CBlock(source)
 
 
+@_emitter("python")
+def _python(block: KernelBlock) -> CBlock:
+    """A block without C (:mod:`fjctl.ccore.python_blocks`): a call back into Python."""
+    index = int(block.info["index"])
+    source = f"""
+typedef void (*SELF_callback)(int, double, const double *, const double *, double *,
+                              double *);
+/* the callback's address is stored in the bits of one double */
+typedef char SELF_fits[sizeof(SELF_callback) <= sizeof(double) ? 1 : -1];
+
+static SELF_callback SELF_call(const SELF_params *P) {{
+    SELF_callback call;
+    memcpy(&call, P->handle, sizeof call);
+    return call;
+}}
+
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    SELF_call(P)({index}, t, x, u, {"dx" if block.states else "NULL"}, y);
+}}
+"""
+    if not block.feedthrough:
+        # its outputs from its states alone (python-control passes some u)
+        source += f"""
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    SELF_call(P)({index}, t, x, NULL, NULL, y);
+}}
+"""
+    elif block.direct_inputs is not None and block.states:
+        # its outputs from its direct inputs, the others not yet known
+        source += f"""
+static void SELF_direct_output(double t, const double *x, const double *u,
+                               const SELF_params *P, double *y) {{
+    SELF_call(P)({index}, t, x, u, NULL, y);
+}}
+"""
+    return CBlock(source)
+
+
 # The discrete-time blocks' emitters register themselves in the same table.
 from . import emitters_digital as _emitters_digital  # noqa: E402, F401

@@ -173,6 +173,7 @@ def integrate(
                  _ptr(ffi, "double *", t_eval), _ptr(ffi, "double *", x_eval), opt,
                  _ptr(ffi, "double *", work), stats)
     del keep
+    compiled.raise_pending()
     count = int(stats.n_eval)
     status = STATUS.get(int(code), f"code {int(code)}")
     if status == "budget" and stats.interrupted:
@@ -215,6 +216,7 @@ def outputs(compiled: CDiagram, t_eval: np.ndarray, x: np.ndarray, theta: np.nda
                       _ptr(ffi, "double *", states),
                       _ptr(ffi, "double *", np.ascontiguousarray(theta)),
                       _ptr(ffi, "double *", y))
+    compiled.raise_pending()
     return y[:, : compiled.noutputs].T.copy()
 
 

@@ -160,6 +160,7 @@ def step_samples(
         _double(ffi, times), n_samples, int(stride), _double(ffi, x), _double(ffi, x_last),
         _double(ffi, theta), _double(ffi, bound), _double(ffi, states), _double(ffi, outputs),
         int(k0), int(max_steps), k_out, index_out)
+    compiled.raise_pending()
     return StepResult(int(status), int(k_out[0]), int(index_out[0]))
 
 

@@ -28,8 +28,8 @@ from typing import Any
 import control as ct
 import numpy as np
 
-__all__ = ["CMismatch", "CRun", "CSolverFailure", "c_obstacle", "compiled_loop", "run_in_c",
-           "simulate_in_c", "simulate_sampled_in_c"]
+__all__ = ["CMismatch", "CRun", "CSolverFailure", "c_obstacle", "compiled_loop",
+           "fusion_record", "run_in_c", "simulate_in_c", "simulate_sampled_in_c"]
 
 #: Compiled diagrams by the diagram object, for repeated simulations of one loop.
 _COMPILED: weakref.WeakKeyDictionary[Any, Any] = weakref.WeakKeyDictionary()
@@ -75,24 +75,19 @@ def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
     -------
     str or None
     """
-    from ..blocks import kernel_block_of
     from ..ccore.compiler import CompilerError, find_compiler
     from ..ccore.diagram import is_discrete
-    from ..ccore.emitters import emitter_for
 
+    # Blocks without C are called back into Python from the C loop
+    # (fjctl.ccore.python_blocks); python_blocks() names them.
     if sys.dt and not is_discrete(sys):
         return "a discrete-time loop without a sampling period"
     if sys.ninputs or not sys.nstates:
         return "a system with inputs or without states"
-    missing = []
-    for block in _blocks(sys):
-        try:
-            if emitter_for(kernel_block_of(block)) is None:
-                missing.append(block.name)
-        except TypeError:
-            missing.append(block.name)
-    if missing:
-        return f"no C for block(s) {', '.join(missing)}"
+    jitted = _numba_only_blocks(sys)
+    if jitted:
+        # compiled by numba on the fused path; from C they would be Python calls
+        return f"blocks with numba kernels and no C: {', '.join(jitted)}"
     try:
         compiler = find_compiler()
     except CompilerError as exc:
@@ -105,6 +100,60 @@ def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
             warnings.warn(message, stacklevel=3)
         return "no C compiler"
     return None
+
+
+def _numba_only_blocks(sys: ct.InputOutputSystem) -> list[str]:
+    """Names of the kernel blocks with numba kernels (``jit=True``) but no C emitter."""
+    from ..ccore.emitters import NotCompilable, block_of, emitter_for
+
+    names = []
+    for sub in _blocks(sys):
+        try:
+            block = block_of(sub)
+        except NotCompilable:
+            continue
+        if block.jit and emitter_for(block) is None:
+            names.append(sub.name)
+    return names
+
+
+def fusion_record(sys: ct.InputOutputSystem, compiled: Any) -> dict[str, Any]:
+    """``resp.solver["fusion"]`` of a loop run in C: which blocks ran how.
+
+    Warns once per loop and set of blocks when some are called back into
+    Python (they cost a Python call at every evaluation).
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+    compiled : fjctl.ccore.diagram.CDiagram
+
+    Returns
+    -------
+    dict
+        ``"compiled"`` (fjctl's blocks in C), ``"linear"`` (python-control
+        linear blocks, as C matrices), ``"python"`` (called back into
+        Python), ``"python_states"``, ``"cached"`` and ``"backend": "c"``.
+    """
+    from . import simulation as sim
+
+    python = compiled.python_blocks
+    linear = [b.name for b in _blocks(sys)
+              if isinstance(b, (ct.StateSpace, ct.TransferFunction))]
+    if python:
+        sim._warn_once(
+            (sys.name, *python),
+            f"simulate: in {sys.name!r}, {sim._blocks_text(python)} fjctl cannot "
+            "compile: the compiled loop calls it in Python at every evaluation "
+            "(resp.solver['fusion'] lists what runs how)")
+    return {
+        "compiled": [b.name for b in _blocks(sys) if b.name not in python + linear],
+        "linear": linear,
+        "python": python,
+        "python_states": sum(b.nstates for b in _blocks(sys) if b.name in python),
+        "cached": not compiled.library.compiled,
+        "backend": "c",
+    }
 
 
 def compiled_loop(sys: ct.InputOutputSystem) -> Any:
@@ -123,7 +172,7 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
     compiled = _COMPILED.get(sys)
     if compiled is None and is_discrete(sys):
         # stepped by the diagram's own loop: no integrators to build
-        compiled = compile_diagram(sys, check=False)
+        compiled = compile_diagram(sys, check=False, python_blocks=True)
         _COMPILED[sys] = compiled
     if compiled is None:
         from ..ccore.run import integrator_library
@@ -135,7 +184,7 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
         integrators.start()
         try:
             # The check at the simulated state and parameters follows in run_in_c.
-            compiled = compile_diagram(sys, check=False)
+            compiled = compile_diagram(sys, check=False, python_blocks=True)
         finally:
             integrators.join()
         _COMPILED[sys] = compiled
@@ -282,9 +331,7 @@ def run_in_c(
     from ..ccore.compiler import describe, find_compiler
 
     record = {
-        "fusion": {"compiled": [b.name for b in _blocks(sys)], "linear": [], "python": [],
-                   "python_states": 0, "cached": not compiled.library.compiled,
-                   "backend": "c"},
+        "fusion": fusion_record(sys, compiled),
         "backend": "c",
         "compiler": describe(find_compiler()),
         "library": str(compiled.library.path),
@@ -439,8 +486,7 @@ def simulate_sampled_in_c(
     built = time.perf_counter()
     horizon = float(times[-1] - times[0])
     limits = IntegrationLimits(state_bound, *settings.budgets(horizon))
-    fusion = {"compiled": [b.name for b in _blocks(sys)], "linear": [], "python": [],
-              "python_states": 0, "cached": not compiled.library.compiled, "backend": "c"}
+    fusion = fusion_record(sys, compiled)
 
     def step(times: np.ndarray, stride: int, x0: np.ndarray, params: dict[str, Any],
              limits: Any) -> tuple[ct.TimeResponseData, int]:
