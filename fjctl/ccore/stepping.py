@@ -210,7 +210,7 @@ def step_c(
         For a state outside its bound or not finite, or a budget exhausted.
     """
     from ..closedloop.sampled import _response
-    from ..integrators import IntegrationStopped
+    from ..integrators.limits import IntegrationStopped
 
     theta = compiled.pack(dict(params))
     times = np.ascontiguousarray(times, dtype=float)

@@ -49,26 +49,39 @@ Modules:
   the package's sources.
 """
 
-from .caching import PACKAGE_DIR, disk_cache_enabled, source_digest, source_files
-from .common import EVALUATION_TYPE, JACOBIAN_TYPE
-from .jacobian import (
-    FD_STEP_SCALE,
-    dense_fd_jacobian,
-    dense_pattern,
-    fd_jacobian,
-    grouped_fd_jacobian,
-    sparsity_pattern,
-)
-from .limits import IntegrationLimits, IntegrationStopped
-from .solvers import (
-    COMPILED_METHODS,
-    PAUSE_EVALUATIONS,
-    CompiledBDF,
-    CompiledRK45,
-    compiled_loop,
-    compiled_method,
-)
-from .stepping import step_samples, stepping_loop
+import importlib
+from typing import Any
+
+# Submodules load on first use (PEP 562): most of them compile or load
+# numba code, which the C core's paths (IntegrationLimits, the method names)
+# never need.
+_WHERE = {
+    "PACKAGE_DIR": "caching", "disk_cache_enabled": "caching", "source_digest": "caching",
+    "source_files": "caching",
+    "EVALUATION_TYPE": "common", "JACOBIAN_TYPE": "common",
+    "FD_STEP_SCALE": "jacobian", "dense_fd_jacobian": "jacobian", "dense_pattern": "jacobian",
+    "fd_jacobian": "jacobian", "grouped_fd_jacobian": "jacobian",
+    "sparsity_pattern": "jacobian",
+    "COMPILED_METHODS": "limits", "IntegrationLimits": "limits",
+    "IntegrationStopped": "limits",
+    "PAUSE_EVALUATIONS": "solvers", "CompiledBDF": "solvers", "CompiledRK45": "solvers",
+    "compiled_loop": "solvers", "compiled_method": "solvers",
+    "step_samples": "stepping", "stepping_loop": "stepping",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_WHERE])
+
 
 __all__ = [
     "COMPILED_METHODS",

@@ -6,8 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["IntegrationLimits", "IntegrationStopped"]
+__all__ = ["COMPILED_METHODS", "IntegrationLimits", "IntegrationStopped"]
 
+
+#: SciPy method names with a compiled port (here, in numba, and in the C core).
+COMPILED_METHODS = ("RK45", "BDF")
 
 class IntegrationStopped(RuntimeError):
     """An integration stopped by one of its :class:`IntegrationLimits`.

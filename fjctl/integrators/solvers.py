@@ -38,7 +38,7 @@ from .common import (
     VEC,
 )
 from .jacobian import dense_pattern
-from .limits import IntegrationLimits, IntegrationStopped
+from .limits import COMPILED_METHODS, IntegrationLimits, IntegrationStopped
 from .rk45 import rk45_advance, rk_dense_eval
 
 __all__ = [
@@ -49,9 +49,6 @@ __all__ = [
     "compiled_loop",
     "compiled_method",
 ]
-
-#: SciPy method names that have a compiled port here.
-COMPILED_METHODS = ("RK45", "BDF")
 
 #: Evaluations after which a compiled loop returns to Python at the next
 #: accepted step, so that the wall-time budget is checked while a stiff
