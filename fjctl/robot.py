@@ -164,14 +164,18 @@ class FlexibleJointRobot:
             with np.errstate(all="ignore"):
                 Mq = self.scale[0] * np.asarray(self.module.mass_matrix(q, self.parameters), float)
                 Gq = np.asarray(self.module.gravity(q, self.parameters), float)
+            eig = np.linalg.eigvalsh(Mq) if Mq.shape == (self.n, self.n) and np.all(
+                np.isfinite(Mq)) else None
+            if (eig is not None and np.all(np.isfinite(Gq)) and eig[0] > INERTIA_CONDITION * eig[-1]
+                    and np.allclose(Mq, Mq.T, rtol=1e-10, atol=0.0)):
+                continue  # the common case: no message to format
             where = f"at q = {np.array2string(q, precision=3)}"
-            if Mq.shape != (self.n, self.n) or not np.all(np.isfinite(Mq)):
+            if eig is None:
                 raise ValueError(f"{self.name}: the inertia matrix M(q) is not finite {where}")
             if not np.all(np.isfinite(Gq)):
                 raise ValueError(f"{self.name}: the gravity torque G(q) is not finite {where}")
             if not np.allclose(Mq, Mq.T, rtol=1e-10, atol=0.0):
                 raise ValueError(f"{self.name}: the inertia matrix M(q) is not symmetric {where}")
-            eig = np.linalg.eigvalsh(Mq)
             # eig[0] <= eig[-1], so this also fails for eig[-1] <= 0
             if not eig[0] > INERTIA_CONDITION * eig[-1]:
                 raise ValueError(
