@@ -694,6 +694,10 @@ def _simulate_sampled(
     resp.jac_calls = 0
     resp.fused = "reason" not in fusion
     resp.wall_time = wall
+    from ..consistency import check_loop_consistency
+
+    # the innovation test of every discrete EKF (warns when one is inconsistent)
+    resp.consistency = check_loop_consistency(resp, sys)
     return resp
 
 

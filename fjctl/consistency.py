@@ -1,0 +1,293 @@
+"""Is the EKF consistent?  The normalised innovation squared against chi-square bounds.
+
+A Kalman filter whose model and covariances describe the plant sees
+innovations ``nu_k = y_k - H x^-_k`` that are zero-mean with covariance
+``S_k = H P^-_k H^T + R_d``; the normalised innovation squared
+``NIS_k = nu_k^T S_k^{-1} nu_k`` is then chi-square distributed with
+``ny`` degrees of freedom, and the sum of ``N`` of them with ``N ny``
+(Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking
+and Navigation*, 2001, Section 5.4).  Over a sliding window of ``N``
+samples, the average NIS outside the two-sided ``1 - alpha`` interval of
+``chi2(N ny) / N`` says that the filter is inconsistent there: above it,
+the innovations are larger than the filter believes (a model error its
+``Q`` does not cover, the divergence of Section 7.3's printed covariances);
+below it, the filter is pessimistic.
+
+:func:`innovation_consistency` computes it for a discrete EKF
+(:func:`fjctl.digital.ekf.discrete_ekf`) from a simulation's response: the
+filter's states at sample ``k`` are its prediction ``x^-_k, P^-_k`` (the
+update with ``y_k`` is part of the step to ``k + 1``), ``H`` picks the last
+``2n`` estimated states (41), and ``y_k`` is the filter's measurement
+input, rebuilt from the loop's recorded outputs through its connections.
+:func:`fjctl.simulate` runs it for every discrete EKF of a sampled loop,
+records it in ``resp.consistency`` and warns (:class:`InconsistencyWarning`)
+when a filter is inconsistent for longer than ``max_inconsistent_time``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from ._validate import as_float, as_int
+
+__all__ = [
+    "ALPHA",
+    "MAX_INCONSISTENT_TIME",
+    "WINDOW",
+    "Consistency",
+    "InconsistencyWarning",
+    "check_loop_consistency",
+    "innovation_consistency",
+]
+
+#: Samples in the sliding window of the average NIS (10 ms at Ts = 0.1 ms):
+#: long enough that the chi-square interval is narrow (+-11 % at 100 x 4
+#: degrees of freedom), short against the 1 s disturbance of Section 7.
+WINDOW = 100
+
+#: Two-sided significance of the window's interval: a consistent filter is
+#: outside it in 1 % of its windows.
+ALPHA = 0.01
+
+#: A filter inconsistent for longer than this (s) in one run is warned of by
+#: :func:`fjctl.simulate`: 100 windows of Section 7's 0.1 ms sampling, more
+#: than chance gives a consistent filter.
+MAX_INCONSISTENT_TIME = 0.1
+
+
+class InconsistencyWarning(UserWarning):
+    """An EKF's innovations disagree with its covariances for longer than allowed."""
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """The NIS of one discrete EKF over a run.
+
+    Attributes
+    ----------
+    block : str
+        The filter's name.
+    time : ndarray, shape (N,)
+        Sample times of the NIS.
+    nis : ndarray, shape (N,)
+        ``nu_k^T S_k^{-1} nu_k``.
+    average : ndarray, shape (N,)
+        The average NIS over the window ending at each sample (NaN for the
+        first ``window - 1`` samples).
+    bounds : (float, float)
+        The window's interval ``chi2(window ny) / window`` at ``1 - alpha``.
+    window : int
+    alpha : float
+    degrees : int
+        ``ny``, the measurements per sample.
+    inconsistent_time : float
+        Time (s) during which the average was outside the bounds (samples
+        outside times the recording step).
+    fraction_high, fraction_low : float
+        Shares of the windows above and below the bounds.
+    """
+
+    block: str
+    time: np.ndarray
+    nis: np.ndarray
+    average: np.ndarray
+    bounds: tuple[float, float]
+    window: int
+    alpha: float
+    degrees: int
+    inconsistent_time: float
+    fraction_high: float
+    fraction_low: float
+
+    def record(self) -> dict[str, Any]:
+        """The summary (no arrays) for ``resp.consistency`` and study tables.
+
+        Returns
+        -------
+        dict
+        """
+        finite = self.average[np.isfinite(self.average)]
+        return {
+            "window": self.window, "alpha": self.alpha, "degrees": self.degrees,
+            "bounds": [float(b) for b in self.bounds],
+            "median_nis": float(np.median(self.nis)) if self.nis.size else float("nan"),
+            "max_average": float(np.max(finite)) if finite.size else float("nan"),
+            "inconsistent_time_s": self.inconsistent_time,
+            "fraction_high": self.fraction_high, "fraction_low": self.fraction_low,
+        }
+
+
+def _discrete_ekfs(sys: ct.InterconnectedSystem) -> list[int]:
+    out = []
+    for b, sub in enumerate(sys.syslist):
+        key = getattr(getattr(sub, "block", None), "kernel_key", None)
+        if key and key[0] == "discrete_ekf":
+            out.append(b)
+    return out
+
+
+def _measurements(sys: ct.InterconnectedSystem, b: int, outputs: np.ndarray,
+                  ny: int) -> np.ndarray:
+    """The first ``ny`` inputs of subsystem ``b`` at the recorded samples, from the outputs."""
+    connect = np.asarray(sys.connect_map, float)
+    output_map = np.asarray(sys.output_map, float)
+    first = int(sum(s.ninputs for s in sys.syslist[:b]))
+    rows = connect[first: first + ny]
+    sub = sys.syslist[b]
+    y = np.zeros((ny, outputs.shape[1]))
+    for r in range(ny):
+        for j in np.flatnonzero(rows[r]):
+            match = [i for i in range(output_map.shape[0])
+                     if output_map[i, j] == 1.0 and np.count_nonzero(output_map[i]) == 1]
+            if not match:
+                raise ValueError(
+                    f"the measurement {sub.input_labels[r]!r} of block {sub.name!r} is not "
+                    "rebuilt from the loop's outputs: a signal it is wired from is not one of "
+                    "them (fjctl.closed_loop lists every block's outputs)")
+            y[r] += rows[r, j] * outputs[match[0]]
+    return y
+
+
+def innovation_consistency(
+    resp: Any,
+    sys: ct.InterconnectedSystem,
+    block: str | None = None,
+    *,
+    window: int = WINDOW,
+    alpha: float = ALPHA,
+) -> Consistency:
+    """The NIS of a discrete EKF in a simulated sampled loop, and its window test.
+
+    Parameters
+    ----------
+    resp : control.TimeResponseData
+        :func:`fjctl.simulate` of ``sys``, with its states.
+    sys : control.InterconnectedSystem
+        The sampled loop.
+    block : str, optional
+        The filter's name; default the loop's only discrete EKF.
+    window : int
+        Samples per window (>= 1).
+    alpha : float
+        Two-sided significance, ``0 < alpha < 1``.
+
+    Returns
+    -------
+    Consistency
+
+    Raises
+    ------
+    ValueError
+        If the loop has no discrete EKF named ``block`` (or several and no
+        name), ``resp`` does not match ``sys``, or the measurement cannot be
+        rebuilt from the recorded outputs; for a bad ``window`` or ``alpha``.
+    """
+    from scipy.stats import chi2
+
+    from .ekf import covariance_matrix
+
+    window = as_int(window, "window", minimum=1)
+    alpha = as_float(alpha, "alpha", positive=True)
+    if not alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    if not isinstance(sys, ct.InterconnectedSystem):
+        raise TypeError(f"sys must be a control.InterconnectedSystem, got {type(sys).__name__}")
+    filters = _discrete_ekfs(sys)
+    names = [sys.syslist[b].name for b in filters]
+    if block is None:
+        if len(filters) != 1:
+            raise ValueError(f"block: name the discrete EKF of {sys.name!r}; it has "
+                             f"{len(filters)} ({names})")
+        b = filters[0]
+    elif block in names:
+        b = filters[names.index(block)]
+    else:
+        raise ValueError(f"block: {sys.name!r} has no discrete EKF {block!r}; it has {names}")
+    states = np.asarray(resp.states, float)
+    outputs = np.asarray(resp.outputs, float)
+    if states.shape[0] != sys.nstates or outputs.shape[0] != sys.noutputs:
+        raise ValueError(f"resp does not hold the states and outputs of {sys.name!r}")
+    sub = sys.syslist[b]
+    kblock = sub.block
+    n = int(kblock.info["robot"].n)
+    m, ny = 4 * n, 2 * n
+    offset = int(sum(s.nstates for s in sys.syslist[:b]))
+    xhat = states[offset: offset + m]
+    P = covariance_matrix(states[offset + m: offset + sub.nstates].T, m)
+    merged = {**dict(getattr(sys, "params", {}) or {}), **dict(getattr(resp, "params", {}) or {})}
+    theta = dict(zip(kblock.params, kblock.pack(merged), strict=True))
+    R = np.asarray(theta["R"], float).reshape(ny, ny)
+    y = _measurements(sys, b, outputs, ny)
+    nu = (y - xhat[m - ny:]).T  # (N, ny)
+    S = P[:, m - ny:, m - ny:] + R
+    nis = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
+    time = np.asarray(resp.time, float)
+    average = np.full(nis.size, np.nan)
+    if nis.size >= window:
+        sums = np.cumsum(np.concatenate([[0.0], nis]))
+        average[window - 1:] = (sums[window:] - sums[:-window]) / window
+    low, high = (float(v) / window for v in chi2.ppf([alpha / 2, 1 - alpha / 2], window * ny))
+    valid = np.isfinite(average)
+    above, below = valid & (average > high), valid & (average < low)
+    step = float(np.median(np.diff(time))) if time.size > 1 else 0.0
+    count = max(int(np.count_nonzero(valid)), 1)
+    return Consistency(
+        block=sub.name, time=time, nis=nis, average=average, bounds=(low, high),
+        window=window, alpha=alpha, degrees=ny,
+        inconsistent_time=float(np.count_nonzero(above | below)) * step,
+        fraction_high=float(np.count_nonzero(above)) / count,
+        fraction_low=float(np.count_nonzero(below)) / count,
+    )
+
+
+def check_loop_consistency(
+    resp: Any, sys: ct.InterconnectedSystem, *,
+    max_inconsistent_time: float = MAX_INCONSISTENT_TIME,
+) -> dict[str, dict[str, Any]]:
+    """:func:`innovation_consistency` of every discrete EKF of ``sys``; warn if one is off.
+
+    Parameters
+    ----------
+    resp : control.TimeResponseData
+    sys : control.InterconnectedSystem
+    max_inconsistent_time : float
+        Warn when a filter's ``inconsistent_time`` exceeds this (s).
+
+    Returns
+    -------
+    dict
+        :meth:`Consistency.record` by filter name; empty for a loop without
+        discrete EKFs, or whose measurements are not among its outputs.
+
+    Warns
+    -----
+    InconsistencyWarning
+        For each filter inconsistent longer than ``max_inconsistent_time``.
+    """
+    limit = as_float(max_inconsistent_time, "max_inconsistent_time", nonnegative=True)
+    out: dict[str, dict[str, Any]] = {}
+    if not isinstance(sys, ct.InterconnectedSystem):
+        return out
+    for b in _discrete_ekfs(sys):
+        name = sys.syslist[b].name
+        try:
+            result = innovation_consistency(resp, sys, name)
+        except ValueError:
+            continue  # the measurement is not recorded: nothing to judge
+        out[name] = result.record()
+        if result.inconsistent_time > limit:
+            low, high = result.bounds
+            warnings.warn(
+                f"simulate: the EKF {name!r} of {sys.name!r} is inconsistent for "
+                f"{result.inconsistent_time:.3g} s (more than {limit:g} s): its average NIS "
+                f"over {result.window} samples leaves [{low:.3g}, {high:.3g}] "
+                f"({100 * result.fraction_high:.0f} % of the windows above, "
+                f"{100 * result.fraction_low:.0f} % below); its Q and R do not describe "
+                "the plant (resp.consistency has the figures)",
+                InconsistencyWarning, stacklevel=3)
+    return out

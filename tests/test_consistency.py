@@ -1,0 +1,105 @@
+"""The EKF consistency monitor: the normalised innovation squared against chi-square bounds."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import fjctl
+from fjctl.consistency import InconsistencyWarning, innovation_consistency
+from fjctl.digital.ekf import discrete_ekf
+from fjctl.ekf import covariance_matrix
+from fjctl.signals import measurement_noise
+
+TS = 1e-4
+AMPLITUDE, VELOCITY_AMPLITUDE = 1e-3, 1e-2
+#: the true covariance of the uniform measurement noise, a^2 / 3 per entry
+R_TRUE = np.diag([AMPLITUDE**2 / 3] * 2 + [VELOCITY_AMPLITUDE**2 / 3] * 2)
+
+
+def _loop(plant_scale: float = 1.0, q: float = 1e-9):
+    robot = fjctl.models.paper_two_link()
+    plant = robot if plant_scale == 1.0 else robot.perturbed(plant_scale, plant_scale,
+                                                             plant_scale)
+    est = discrete_ekf(robot, "new", "exact", dt=TS, Q=q * np.eye(8), R=R_TRUE)
+    noise = measurement_noise(robot.n, AMPLITUDE, velocity_amplitude=VELOCITY_AMPLITUDE,
+                              duration=2.0, seed=3, dt=TS, rate=1 / TS)
+    return fjctl.closed_loop(robot, plant=plant, estimator=est, noise=noise, dt=TS)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    loop = _loop()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resp = fjctl.simulate(loop, 0.6)
+    return loop, resp, caught
+
+
+def test_a_filter_that_knows_the_noise_has_nis_near_its_degrees_of_freedom(nominal):
+    # nominal plant, R the noise's own covariance: E[NIS] = ny = 4 (chi-square mean),
+    # whatever the noise's distribution
+    loop, resp, caught = nominal
+    c = innovation_consistency(resp, loop)
+    assert c.degrees == 4
+    assert abs(np.mean(c.nis[100:]) - 4.0) < 0.4
+    assert c.inconsistent_time < 0.02
+    assert not [w for w in caught if issubclass(w.category, InconsistencyWarning)]
+    assert resp.consistency["ekf"]["inconsistent_time_s"] == c.inconsistent_time
+
+
+def test_nis_equals_an_independent_computation(nominal):
+    # nu = y - H x^-, S = H P^- H^T + R at the filter's states, y = theta + noise
+    loop, resp, _ = nominal
+    c = innovation_consistency(resp, loop)
+    labels = list(resp.state_labels)
+    out = list(resp.output_labels)
+    start = labels.index("ekf_xhat[0]")
+    rng = np.random.default_rng(0)
+    for k in rng.integers(0, resp.time.size, 8):
+        x = resp.states[start: start + 8, k]
+        P = covariance_matrix(resp.states[start + 8: start + 44, k], 8)
+        y = np.array([resp.outputs[out.index(f"{s}[{i}]"), k] + resp.outputs[
+            out.index(f"n_{s}[{i}]"), k] for s in ("theta", "dtheta") for i in range(2)])
+        nu = y - x[4:]
+        S = P[4:, 4:] + R_TRUE
+        assert c.nis[k] == pytest.approx(float(nu @ np.linalg.inv(S) @ nu), rel=1e-9)
+
+
+def test_the_window_average_and_its_bounds(nominal):
+    from scipy.stats import chi2
+
+    loop, resp, _ = nominal
+    c = innovation_consistency(resp, loop, window=50, alpha=0.05)
+    assert np.all(np.isnan(c.average[:49]))
+    for k in (49, 300, c.nis.size - 1):
+        assert c.average[k] == pytest.approx(np.mean(c.nis[k - 49: k + 1]), rel=1e-12)
+    low, high = c.bounds
+    assert low == pytest.approx(chi2.ppf(0.025, 200) / 50, rel=1e-12)
+    assert high == pytest.approx(chi2.ppf(0.975, 200) / 50, rel=1e-12)
+
+
+def test_a_model_error_the_filter_does_not_cover_is_warned_of():
+    # a 20 % heavier arm and a Q that claims a perfect model: innovations far
+    # beyond S, for most of the run
+    loop = _loop(plant_scale=1.2)
+    with pytest.warns(InconsistencyWarning, match=r"EKF 'ekf'.*inconsistent"):
+        resp = fjctl.simulate(loop, 0.3)
+    record = resp.consistency["ekf"]
+    assert record["fraction_high"] > 0.5 and record["inconsistent_time_s"] > 0.1
+
+
+def test_bad_arguments_are_named(nominal):
+    loop, resp, _ = nominal
+    with pytest.raises(ValueError, match="window"):
+        innovation_consistency(resp, loop, window=0)
+    with pytest.raises(ValueError, match="alpha"):
+        innovation_consistency(resp, loop, alpha=1.5)
+    with pytest.raises(ValueError, match="no discrete EKF 'kf'"):
+        innovation_consistency(resp, loop, "kf")
+    robot = fjctl.models.paper_two_link()
+    plain = fjctl.closed_loop(robot, dt=TS)
+    with pytest.raises(ValueError, match="name the discrete EKF"):
+        innovation_consistency(fjctl.simulate(plain, 0.001), plain)
