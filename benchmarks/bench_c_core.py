@@ -5,7 +5,8 @@ Measured (medians of ``--repeats``):
 * ``rhs_ns``: one evaluation of the closed loop's right-hand side inside C
   (a loop of 200,000 calls timed with ``clock_gettime``, no Python in it),
   for the paper's SMC+RBF loop and its SMC+RBF+EKF loop (new state, exact
-  Jacobian), 20 % model uncertainty and the disturbance;
+  Jacobian, the paper's Q = R = P0 = I), 20 % model uncertainty and the
+  disturbance;
 * ``compile``: wall and CPU time of compiling each loop's translation unit
   (the diagram; the integrators are a library of their own, compiled once
   per machine, timed separately), in a fresh cache;
@@ -66,7 +67,10 @@ def _loops() -> dict[str, object]:
     plant = robot.perturbed(1.2, 1.2, 1.2)
     return {
         "smc_rbf": fjctl.closed_loop(robot, plant=plant, disturbance=disturbance_pulse(robot.n)),
-        "smc_rbf_ekf": fjctl.closed_loop(robot, plant=plant, estimator=ekf(robot, "new", "exact"),
+        # the paper's Q = R = P0 = I, as in the results recorded before the
+        # physical covariances became the default
+        "smc_rbf_ekf": fjctl.closed_loop(robot, plant=plant,
+                                         estimator=ekf(robot, "new", "exact", covariances="paper"),
                                          disturbance=disturbance_pulse(robot.n)),
     }
 

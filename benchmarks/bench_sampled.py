@@ -7,7 +7,8 @@ a second process with the caches the first left.  Loops (Section 7's arm,
 
 * ``smc_rbf``: SMC+RBF, full-state feedback;
 * ``smc_rbf_ekf``: SMC+RBF on the new-state EKF with (47), noisy
-  measurements, Q = R = I per sample for the discrete filter, the
+  measurements, the paper's Q = R = I per sample for the discrete filter
+  (``covariances="paper"``), the
   covariances of :func:`fjctl.ekf.physical_covariances` for the continuous
   one;
 
@@ -64,7 +65,7 @@ _CODE = textwrap.dedent(
     dt = DT
     estimator = noise = None
     if WITH_EKF:
-        covariances = {} if dt else physical_covariances(robot, "new")
+        covariances = {"covariances": "paper"} if dt else physical_covariances(robot, "new")
         estimator = ekf(robot, "new", "paper", dt=dt, **covariances)
         noise = measurement_noise(robot.n, 1e-3, duration=10.5, seed=0, dt=dt,
                                   **({"rate": 1.0 / dt} if dt else {}))

@@ -31,17 +31,33 @@ solver's Jacobian twice as wide in that block, with identical column pairs.
 
 The filter uses the *nominal* robot it is built from (its ``M``, ``C``,
 ``G``, ``K``, ``J``); the plant it observes may be perturbed.
+
+The covariances ``Q``, ``R``, ``P(0)`` default to :func:`covariances`: a
+correlated process noise derived from a stated uncertainty of ``M``, ``J``
+and ``K`` and unmodelled torques, and the Section 7.2 sensor (every number a
+named constant of this module).  The paper's ``Q = R = P(0) = I`` is the
+preset ``covariances="paper"`` (:data:`PAPER_COVARIANCES`), which the
+reproduction uses.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
 
-from ._validate import as_float, as_float_array, as_int, as_name, as_timebase, check_bool
+from ._validate import (
+    as_float,
+    as_float_array,
+    as_int,
+    as_name,
+    as_period,
+    as_timebase,
+    check_bool,
+)
 from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, interpreted_pair
 from .contract import (
     MODEL,
@@ -58,18 +74,36 @@ from .contract import (
 from .robot import FlexibleJointRobot
 
 __all__ = [
+    "COVARIANCE_PRESETS",
     "EKF_CONTRACT",
+    "LINK_INERTIA_ERROR",
+    "LINK_TORQUE_NOISE",
+    "MOTOR_INERTIA_ERROR",
+    "MOTOR_TORQUE_NOISE",
+    "PAPER_COVARIANCES",
+    "SENSOR_NOISE_AMPLITUDE",
+    "SENSOR_PERIOD",
+    "SENSOR_VELOCITY_STD",
+    "STATE_NOISE_FLOOR",
+    "STIFFNESS_ERROR",
+    "TYPICAL_SAMPLES",
+    "TYPICAL_WINDOW",
     "FilterSetup",
     "check_options",
+    "check_preset",
     "covariance_matrix",
     "covariance_states",
+    "covariances",
     "ekf",
     "ekf_kernels",
     "ekf_signal_labels",
     "filter_setup",
     "initial_estimate",
     "lu_solve_rows",
+    "new_state_map",
     "physical_covariances",
+    "preset_covariances",
+    "typical_magnitudes",
 ]
 
 # Positions of the robot model in theta (ints: compile-time constants in numba).
@@ -378,7 +412,8 @@ class FilterSetup:
 
 
 def filter_setup(
-    robot: Any, state: Any, jacobian: Any, Q: Any, R: Any, P0: Any, xhat0: Any
+    robot: Any, state: Any, jacobian: Any, Q: Any, R: Any, P0: Any, xhat0: Any,
+    covariances: Any = "physical", ts: float | None = None,
 ) -> FilterSetup:
     """Check the arguments of an EKF factory, continuous or discrete (:func:`ekf`).
 
@@ -389,10 +424,16 @@ def filter_setup(
     state, jacobian : str
         As in :func:`ekf`.
     Q, R, P0 : float, array_like or None
-        Covariances: None for ``I``, a scalar for ``s I``, a vector for a
-        diagonal, or a matrix.
+        Covariances: a scalar for ``s I``, a vector for a diagonal, or a
+        matrix; None for the entry of the preset ``covariances``.
     xhat0 : array_like or None
         Initial estimate (zeros when None).
+    covariances : {"physical", "paper"}
+        The preset the None entries come from (:data:`COVARIANCE_PRESETS`):
+        :func:`covariances` with its defaults (per sample for ``ts``), or
+        ``I`` as printed in Section 7.2.
+    ts : float, optional
+        The discrete filter's period (None: the continuous filter).
 
     Returns
     -------
@@ -403,23 +444,84 @@ def filter_setup(
     TypeError
         For a robot that is not a :class:`FlexibleJointRobot`.
     ValueError
-        For an unknown state or Jacobian, a covariance that is not SPD or of
-        the wrong shape, or a bad ``xhat0`` (each named).
+        For an unknown state, Jacobian or preset, a covariance that is not
+        SPD or of the wrong shape, or a bad ``xhat0`` (each named).
     """
     _check_robot(robot)
     check_options(state, jacobian)
+    preset = check_preset(covariances)
     n = robot.n
     m = 4 * n
     xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
     if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
         raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
+    given = {"Q": Q, "R": R, "P0": P0}
+    if any(v is None for v in given.values()):
+        defaults = preset_covariances(robot, state, preset, ts=ts)
+        given = {k: defaults[k] if v is None else v for k, v in given.items()}
     return FilterSetup(
         n=n, m=m,
         # Same kernel either way for the conventional state: share compiled code.
         jacobian="exact" if state == "conventional" else jacobian,
-        Q=_covariance(Q, m, "Q"), R=_covariance(R, 2 * n, "R"), P0=_covariance(P0, m, "P0"),
+        Q=_covariance(given["Q"], m, "Q"), R=_covariance(given["R"], 2 * n, "R"),
+        P0=_covariance(given["P0"], m, "P0"),
         xhat0=xh0, state_scale=_state_scale(robot, state),
     )
+
+
+def check_preset(covariances: Any) -> str:
+    """``covariances`` if it names a preset of :data:`COVARIANCE_PRESETS`, else ValueError.
+
+    Parameters
+    ----------
+    covariances : {"physical", "paper"}
+        The preset.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(covariances, str) or covariances not in COVARIANCE_PRESETS:
+        raise ValueError(f"covariances must be one of {list(COVARIANCE_PRESETS)}, "
+                         f"got {covariances!r}")
+    return covariances
+
+
+def preset_covariances(
+    robot: FlexibleJointRobot, state: State = "new", preset: str = "physical", *,
+    ts: float | None = None,
+) -> dict[str, np.ndarray]:
+    """``Q``, ``R`` and ``P0`` of a preset (:data:`COVARIANCE_PRESETS`) for a filter.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The filter's nominal robot.
+    state : {"new", "conventional"}
+        The filter's coordinates.
+    preset : {"physical", "paper"}
+        ``"physical"``: :func:`covariances` with its defaults; ``"paper"``:
+        ``Q = R = P0 = I`` (Section 7.2 as printed; per sample for a
+        discrete filter).
+    ts : float, optional
+        The discrete filter's period; None for the continuous filter.
+
+    Returns
+    -------
+    dict
+        ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown preset or state.
+    """
+    _check_robot(robot)
+    check_options(state, "exact")
+    if check_preset(preset) == "paper":
+        n = robot.n
+        return {"Q": np.eye(4 * n), "R": np.eye(2 * n), "P0": np.eye(4 * n)}
+    return covariances(robot, state, ts=ts)
 
 
 # -- public API ----------------------------------------------------------------------
@@ -562,6 +664,16 @@ def physical_covariances(
     -------
     dict
         ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``, for :func:`ekf`.
+
+    Notes
+    -----
+    A diagonal ``Q`` in (38): it has no correlation between link and motor
+    accelerations.  :func:`covariances`, the filters' default, derives a
+    correlated one from stated parameter errors.  This function's
+    ``motor_acceleration_var = 100`` is too small for errors of ``K`` and
+    ``J``: as ``Q Ts`` in the sampled SMC+RBF+EKF loop at 0.1 ms, six of
+    the eight single and corner cases of +-30 % on ``K`` and ``J`` diverge
+    within 0.5 s (with ``1e4`` none does).
     """
     _check_robot(robot)
     check_options(state, "exact")
@@ -581,6 +693,488 @@ def physical_covariances(
         )
         Q, P0 = T @ Q @ T.T, T @ P0 @ T.T
     return {"Q": Q, "R": R, "P0": P0}
+
+
+# -- covariances from the physics ------------------------------------------------------
+#
+# Every default number of :func:`covariances` is one of these constants; each
+# comment says where the number comes from.
+
+#: Relative error of the link inertia ``M``: the 20 % model uncertainty of
+#: the paper's Section 7 (``Delta M = 0.2 M``).
+LINK_INERTIA_ERROR = 0.2
+#: Relative error of the motor inertia ``J``: the +-30 % over which the
+#: robustness study draws the plant's ``J`` (``fjctl/studies/specs/robustness.toml``).
+MOTOR_INERTIA_ERROR = 0.3
+#: Relative error of the joint stiffness ``K``: the +-30 % over which that
+#: study draws the plant's ``K``.
+STIFFNESS_ERROR = 0.3
+#: Standard deviation (N m) of the unmodelled torque on each motor (actuator
+#: torque error): the motor-side disturbance ``d2 = 5`` N m of Section 7,
+#: a torque the filter's model does not have.
+MOTOR_TORQUE_NOISE = 5.0
+#: Standard deviation (N m) of the unmodelled torque on each link: the
+#: link-side disturbance ``d1 = 15`` N m of Section 7.
+LINK_TORQUE_NOISE = 15.0
+#: Correlation time (s) of the unmodelled torques: the Section 7 disturbances
+#: are steps held for 1 s (window 5.5-6.5 s), not noise that follows the motion.
+TORQUE_CORRELATION_TIME = 1.0
+#: Amplitude (rad) of the uniform noise on the measured motor positions in
+#: Section 7.2; its standard deviation is ``amplitude / sqrt(3)`` (the
+#: quantisation error of an encoder of resolution ``2 amplitude``).
+SENSOR_NOISE_AMPLITUDE = 1.0e-3
+#: Time (s) between independent readings of the sensor: the 1 kHz of the
+#: noise of the continuous Section 7 runs (:func:`fjctl.signals.measurement_noise`).
+#: A continuous-time filter's ``R`` is a density, the variance of one reading
+#: times this period; an encoder's velocity is differenced over it.
+SENSOR_PERIOD = 1.0e-3
+#: Standard deviation (rad/s) of the measured motor velocities: a velocity
+#: differenced from two readings of the Section 7.2 sensor one
+#: :data:`SENSOR_PERIOD` apart, ``sqrt(2) (amplitude / sqrt(3)) / period``
+#: (0.82 rad/s).  Section 7 adds no noise to the velocities; an encoder
+#: measures positions only.
+SENSOR_VELOCITY_STD = float(np.sqrt(2.0 / 3.0) * SENSOR_NOISE_AMPLITUDE / SENSOR_PERIOD)
+#: Floor of the process noise on every state of (38) (rad^2/s on positions,
+#: (rad/s)^2/s on velocities): the model's errors enter the accelerations
+#: only, which leaves the position rows of ``Q`` empty; ``1e-6`` rad^2/s
+#: (a drift of 1 mrad in 1 s, the size of the Section 7 sensor noise) makes
+#: ``Q`` positive definite and is negligible against every physical term.
+STATE_NOISE_FLOOR = 1.0e-6
+#: Window (s) over which :func:`typical_magnitudes` scans the trajectory:
+#: two and a half periods of trajectory (74) (period 0.4 s).
+TYPICAL_WINDOW = 1.0
+#: Samples of that window (2.5 ms apart: 160 per period of (74), so the
+#: finite differences of the spring torque are accurate to about 1e-4).
+TYPICAL_SAMPLES = 401
+
+#: The covariance presets of :func:`ekf` and :func:`fjctl.digital.ekf.discrete_ekf`:
+#: ``"physical"`` (:func:`covariances` with its defaults; the default) and
+#: ``"paper"`` (``Q = R = P0 = I`` as printed in Section 7.2, per sample for
+#: the discrete filter; what the reproduction uses).
+COVARIANCE_PRESETS = ("physical", "paper")
+
+#: The name of the paper's preset, ``covariances=PAPER_COVARIANCES``.
+PAPER_COVARIANCES = "paper"
+
+
+def _default_trajectory(n: int) -> Any:
+    """Trajectory (74) for two joints, else its amplitude and frequency on every joint."""
+    from .reference import paper_trajectory_74, sinusoid
+
+    if n == 2:
+        return paper_trajectory_74()
+    return sinusoid(np.full(n, 1.0 / (5.0 * np.pi)), omega=5.0 * np.pi)
+
+
+def typical_magnitudes(robot: FlexibleJointRobot, trajectory: Any = None) -> dict[str, Any]:
+    """Peak magnitudes of the motion along a trajectory, per joint, for :func:`covariances`.
+
+    The arm is taken on the rigid slow manifold of the trajectory: the
+    links follow ``q_d``, the spring torque is the link-side inverse
+    dynamics ``tau_s = K (theta - q) = M(q_d) ddq_d + C(q_d, dq_d) dq_d +
+    G(q_d)`` and the motors follow ``theta = q_d + K^{-1} tau_s``, so
+    ``ddtheta = ddq_d + K^{-1} d^2 tau_s / dt^2``.  Each magnitude is the
+    peak over ``[0, TYPICAL_WINDOW]`` (:data:`TYPICAL_SAMPLES` samples; the
+    time derivatives of ``tau_s`` by second-order finite differences).
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The nominal robot (its ``M``, ``C``, ``G``, ``K``).
+    trajectory : fjctl.reference.Trajectory, optional
+        The motion; default trajectory (74) for a two-link arm, and for
+        ``n`` links a sinusoid of (74)'s amplitude ``1 / (5 pi)`` rad and
+        frequency ``5 pi`` rad/s on every joint.
+
+    Returns
+    -------
+    dict
+        Arrays of shape ``(n,)``: ``"position"`` (rad), ``"velocity"``
+        (rad/s), ``"link_acceleration"`` and ``"motor_acceleration"``
+        (rad/s^2), ``"spring_torque"`` (N m) and ``"spring_torque_rate"``
+        (N m/s), ``"correlation_time"`` (s: peak ``|tau_s|`` over peak
+        ``|dtau_s/dt|``, the time in which the spring torque changes by its
+        own size, ``1 / omega`` for a sinusoid, at most the window), and
+        ``"configuration"``, the mean ``q_d`` over the window (where
+        :func:`covariances` evaluates ``M``).
+
+    Raises
+    ------
+    TypeError
+        For a robot that is not a :class:`FlexibleJointRobot` or a
+        trajectory that is not a :class:`fjctl.reference.Trajectory`.
+    ValueError
+        For a trajectory with another number of joints than the robot.
+
+    Examples
+    --------
+    >>> import fjctl
+    >>> from fjctl.ekf import typical_magnitudes
+    >>> mag = typical_magnitudes(fjctl.models.paper_two_link())
+    >>> [round(float(v)) for v in mag["spring_torque"]]
+    [214, 52]
+    """
+    from .reference import Trajectory
+
+    _check_robot(robot)
+    n = robot.n
+    traj = _default_trajectory(n) if trajectory is None else trajectory
+    if not isinstance(traj, Trajectory):
+        raise TypeError(f"trajectory must be a fjctl.reference.Trajectory, "
+                        f"got {type(traj).__name__}")
+    if traj.n != n:
+        raise ValueError(f"trajectory must have {n} joints for the {n}-link robot, "
+                         f"got {traj.n}")
+    t = np.linspace(0.0, TYPICAL_WINDOW, TYPICAL_SAMPLES)
+    qd, dqd, ddqd = traj.evaluate_many(t)
+    tau = np.empty_like(qd)
+    for k in range(t.size):
+        q, dq = qd[:, k], dqd[:, k]
+        tau[:, k] = robot.M(q) @ ddqd[:, k] + robot.C(q, dq) @ dq + robot.G(q)
+    h = t[1] - t[0]
+    dtau = np.gradient(tau, h, axis=1, edge_order=2)
+    ddtau = np.gradient(dtau, h, axis=1, edge_order=2)
+    ddtheta = ddqd + ddtau / robot.K[:, None]
+
+    def peak(a: np.ndarray) -> np.ndarray:
+        return np.max(np.abs(a), axis=1)
+
+    tau_peak, rate_peak = peak(tau), peak(dtau)
+    # the time over which the spring torque changes by its own size (1 / omega
+    # for a sinusoid), at most the window
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(rate_peak > 0.0, tau_peak / rate_peak, TYPICAL_WINDOW)
+    return {
+        "position": peak(qd), "velocity": peak(dqd), "link_acceleration": peak(ddqd),
+        "motor_acceleration": peak(ddtheta), "spring_torque": tau_peak,
+        "spring_torque_rate": rate_peak,
+        "correlation_time": np.minimum(np.nan_to_num(ratio, nan=TYPICAL_WINDOW), TYPICAL_WINDOW),
+        "configuration": np.mean(qd, axis=1),
+    }
+
+
+def _error_pair(value: Any, name: str, keys: tuple[str, str],
+                defaults: tuple[float, float]) -> tuple[float, float]:
+    """A non-negative float for both ``keys``, or a mapping with some of them."""
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(keys), key=str)
+        if unknown:
+            raise ValueError(f"{name} must have keys among {list(keys)}, got {unknown}")
+        return tuple(  # type: ignore[return-value]
+            as_float(value.get(k, d), f"{name}[{k!r}]", nonnegative=True)
+            for k, d in zip(keys, defaults, strict=True)
+        )
+    v = as_float(value, name, nonnegative=True)
+    return v, v
+
+
+_SENSOR_KEYS = ("position_std", "resolution", "velocity_std", "period")
+
+
+def _sensor_variances(sensor: Any) -> tuple[float, float, float]:
+    """``(position variance, velocity variance, period)`` of one reading of ``sensor``."""
+    if sensor is None:
+        sensor = {"position_std": SENSOR_NOISE_AMPLITUDE / np.sqrt(3.0),
+                  "velocity_std": SENSOR_VELOCITY_STD}
+    elif not isinstance(sensor, Mapping):
+        if isinstance(sensor, (str, bytes, bool, np.bool_)) \
+                or not isinstance(sensor, (int, float, np.number)):
+            raise TypeError(f"sensor must be None, an encoder resolution (rad) or a mapping "
+                            f"with keys among {list(_SENSOR_KEYS)}, got "
+                            f"{type(sensor).__name__} {sensor!r}")
+        sensor = {"resolution": sensor}
+    unknown = sorted(set(sensor) - set(_SENSOR_KEYS), key=str)
+    if unknown:
+        raise ValueError(f"sensor must have keys among {list(_SENSOR_KEYS)}, got {unknown}")
+    if ("position_std" in sensor) == ("resolution" in sensor):
+        raise ValueError("sensor must give exactly one of 'position_std' (rad) and "
+                         f"'resolution' (rad), got keys {sorted(sensor, key=str)}")
+    period = (as_period(sensor["period"], "sensor['period']") if "period" in sensor
+              else SENSOR_PERIOD)
+    if "resolution" in sensor:
+        step = as_float(sensor["resolution"], "sensor['resolution']", positive=True)
+        position_var = step * step / 12.0
+    else:
+        position_var = as_float(sensor["position_std"], "sensor['position_std']",
+                                positive=True) ** 2
+    if "velocity_std" in sensor:
+        velocity_var = as_float(sensor["velocity_std"], "sensor['velocity_std']",
+                                positive=True) ** 2
+    else:
+        # differenced from two readings one period apart
+        velocity_var = 2.0 * position_var / (period * period)
+    return position_var, velocity_var, period
+
+
+def new_state_map(robot: FlexibleJointRobot) -> np.ndarray:
+    """The matrix ``T`` of (3) that maps the conventional state (38) to the new one (45).
+
+    ``[Z, dZ, theta, dtheta] = T [q, dq, theta, dtheta]`` with ``Z = K (q -
+    theta)``; a covariance maps as ``T P T^T``.
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        Gives ``K``.
+
+    Returns
+    -------
+    ndarray, shape (4n, 4n)
+    """
+    _check_robot(robot)
+    n = robot.n
+    K, I_n, O_n = np.diag(robot.K), np.eye(n), np.zeros((n, n))
+    return np.block(
+        [[K, O_n, -K, O_n], [O_n, K, O_n, -K], [O_n, O_n, I_n, O_n], [O_n, O_n, O_n, I_n]]
+    )
+
+
+def _van_loan(A: np.ndarray, Qc: np.ndarray, ts: float) -> np.ndarray:
+    """``int_0^ts expm(A s) Qc expm(A s)^T ds`` by Van Loan's block exponential (1978)."""
+    from scipy.linalg import expm
+
+    m = A.shape[0]
+    block = np.zeros((2 * m, 2 * m))
+    block[:m, :m] = -A
+    block[:m, m:] = Qc
+    block[m:, m:] = A.T
+    E = expm(block * ts)
+    Qd = E[m:, m:].T @ E[:m, m:]
+    return 0.5 * (Qd + Qd.T)
+
+
+def covariances(
+    robot: FlexibleJointRobot,
+    state: State = "new",
+    *,
+    ts: float | None = None,
+    inertia_error: Any = None,
+    stiffness_error: float = STIFFNESS_ERROR,
+    torque_noise: Any = None,
+    sensor: Any = None,
+    trajectory: Any = None,
+    correlation_time: Any = None,
+    floor: float = STATE_NOISE_FLOOR,
+) -> dict[str, np.ndarray]:
+    r"""``Q``, ``R`` and ``P0`` of an EKF from a stated model uncertainty and sensor.
+
+    The default covariances of :func:`ekf` and
+    :func:`fjctl.digital.ekf.discrete_ekf` (``covariances="physical"``).
+    The process noise is what the filter's nominal model gets wrong: a set
+    of independent error sources with standard deviations ``s_k`` and a
+    matrix ``G`` whose column ``k`` maps source ``k`` to the derivative of
+    the conventional state (38), so that ``Q = G Sigma G^T + floor I``
+    (correlated by construction):
+
+    * a relative error ``e_K`` of the stiffness of joint ``i`` makes the
+      spring torque ``K (theta - q)`` wrong by ``e_K |tau_s,i|``; that
+      torque drives the links through ``M^{-1}`` and the motor through
+      ``-J_i^{-1}``: column ``[0; M^{-1} e_i; 0; -e_i / J_i]``, the negative
+      correlation of link and motor accelerations (and of the spring-force
+      rate ``ddZ = K (ddq - ddtheta)`` with ``ddtheta``) that a diagonal
+      ``Q`` lacks;
+    * relative errors ``e_M`` of the link inertia and ``e_J`` of the motor
+      inertia scale the accelerations themselves: ``e_M |ddq_i|`` on the
+      link and ``e_J |ddtheta_i|`` on the motor acceleration;
+    * unmodelled torques (``torque_noise``: the actuator's torque error on
+      each motor, an external torque on each link) act through ``1 / J_i``
+      and ``M^{-1}``.
+
+    The magnitudes ``|tau_s|``, ``|ddq|``, ``|ddtheta|`` are the peaks
+    along ``trajectory`` (:func:`typical_magnitudes`); ``M`` is taken at
+    its mean configuration.  The errors are not white: they follow the
+    motion.  Each is taken as a first-order Gauss-Markov process with the
+    correlation time ``tau_c`` of the motion (peak ``|tau_s|`` over peak
+    ``|dtau_s/dt|``, ``1 / omega = 0.064`` s for (74)), whose white-noise
+    equivalent, the density the filter takes, is ``2 s_k^2 tau_c``:
+    ``Sigma = diag(2 s_k^2 tau_c)``.
+
+    ``R`` is the variance of one reading of ``sensor`` (times its period
+    for the continuous filter, whose ``R`` is a density).  ``P0`` is the
+    uncertainty of a start within the trajectory's range: per joint a
+    common error of link and motor positions (peak ``|q_d|``) and
+    velocities (peak ``|dq_d|``), an error of the spring deflection
+    ``theta - q`` (peak ``|tau_s| / K``) and of its rate (peak
+    ``|dtau_s/dt| / K``), plus one reading's variance on every position
+    and velocity.  For ``state="new"`` ``Q`` and ``P0`` are carried through
+    the map ``T`` of (3) (:func:`new_state_map`): ``Q_new = T Q_conv T^T``
+    exactly, so the exact EKFs in the two coordinates are the same filter
+    (``R`` is in the motor coordinates of both).
+
+    Parameters
+    ----------
+    robot : FlexibleJointRobot
+        The filter's nominal robot.
+    state : {"new", "conventional"}
+        The filter's coordinates, (45) or (38).
+    ts : float, optional
+        None (default): the continuous-time filter (43)-(44), ``Q`` and
+        ``R`` densities.  A sampling period ``Ts > 0`` (s): the per-sample
+        covariances of the discrete filter, ``Q_d = int_0^Ts Phi(s) Q
+        Phi(s)^T ds`` (Van Loan's block exponential; ``Phi`` the transition
+        matrix of the nominal model linearised at rest at the trajectory's
+        mean configuration) and ``R_d`` the variance of one reading.
+    inertia_error : float or mapping, optional
+        Relative errors (non-negative) of the link inertia ``M`` and of the
+        motor inertia ``J``: one float for both, or a mapping with keys
+        ``"link"`` and/or ``"motor"`` (a missing key keeps its default).
+        Default ``{"link": LINK_INERTIA_ERROR, "motor":
+        MOTOR_INERTIA_ERROR}`` (0.2, 0.3).
+    stiffness_error : float
+        Relative error of the joint stiffness ``K``, non-negative; default
+        :data:`STIFFNESS_ERROR` (0.3).
+    torque_noise : float or mapping, optional
+        Standard deviations (N m, non-negative) of the unmodelled torques on
+        each motor and on each link: one float for both, or a mapping with
+        keys ``"motor"`` and/or ``"link"``.  Default ``{"motor":
+        MOTOR_TORQUE_NOISE, "link": LINK_TORQUE_NOISE}`` (5, 15 N m).
+    sensor : float or mapping, optional
+        The motor measurements ``[theta, dtheta]`` (41), alike on every
+        joint.  A float is an encoder resolution ``q`` (rad): position
+        variance ``q^2 / 12`` (the quantisation error) and a velocity
+        differenced from two readings one period apart, variance ``2 (q^2
+        / 12) / period^2``.  A mapping has exactly one of
+        ``"position_std"`` (rad) and ``"resolution"`` (rad), and optionally
+        ``"velocity_std"`` (rad/s; default: differenced as above) and
+        ``"period"`` (s, the time between independent readings; default
+        :data:`SENSOR_PERIOD`, 1 ms).  Default: the Section 7.2 sensor,
+        ``{"position_std": SENSOR_NOISE_AMPLITUDE / sqrt(3),
+        "velocity_std": SENSOR_VELOCITY_STD}`` (uniform noise of amplitude
+        1 mrad, its velocity differenced over 1 ms: 0.82 rad/s).
+    trajectory : fjctl.reference.Trajectory, optional
+        The motion the magnitudes come from (:func:`typical_magnitudes`);
+        default trajectory (74).
+    correlation_time : float, optional
+        ``tau_c`` (s), positive, in place of the trajectory's.
+    floor : float
+        Density added on every state of (38) (:data:`STATE_NOISE_FLOOR`),
+        non-negative.  With ``floor = 0`` ``Q`` has empty position rows,
+        and the filters refuse it as not positive definite.
+
+    Returns
+    -------
+    dict
+        ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``, exactly
+        symmetric, in the coordinates of ``state``: for ``ekf(robot, state,
+        **cov)``, with ``dt=ts`` when ``ts`` is given.
+
+    Raises
+    ------
+    TypeError
+        For a robot that is not a :class:`FlexibleJointRobot`, or an
+        argument of the wrong kind (each named).
+    ValueError
+        For an unknown ``state``, a ``ts`` or ``correlation_time`` that is
+        not positive and finite, a negative error, noise or floor, an
+        unknown key of a mapping, or a ``sensor`` without exactly one
+        position entry (each named).
+
+    Notes
+    -----
+    The discrete ``Q_d`` is the integral rather than ``Q Ts``: both agree to
+    first order in ``Ts``, but the acceleration errors reach the positions
+    within a period, and only the integral has the position variances
+    (``Ts^3 / 3`` times an acceleration density) and position-velocity
+    covariances (``Ts^2 / 2``) that follow, and the mixing of link and
+    motor by the spring over the period (``sqrt(K / J) Ts = 0.03`` at
+    0.1 ms, 0.3 at 1 ms).
+
+    Examples
+    --------
+    >>> import numpy as np, fjctl
+    >>> from fjctl.ekf import covariances
+    >>> robot = fjctl.models.paper_two_link()
+    >>> cov = covariances(robot, "conventional")
+    >>> cov["Q"].shape, cov["R"].shape, cov["P0"].shape
+    ((8, 8), (4, 4), (8, 8))
+    >>> bool(cov["Q"][2, 6] < 0)  # link and motor accelerations anti-correlated
+    True
+    >>> per_sample = covariances(robot, "new", ts=1e-4)
+    >>> est = fjctl.ekf(robot, "new", dt=1e-4, **per_sample)
+    """
+    _check_robot(robot)
+    check_options(state, "exact")
+    period = None if ts is None else as_period(ts, "ts")
+    if inertia_error is None:
+        inertia_error = {"link": LINK_INERTIA_ERROR, "motor": MOTOR_INERTIA_ERROR}
+    e_link, e_motor = _error_pair(inertia_error, "inertia_error", ("link", "motor"),
+                                  (LINK_INERTIA_ERROR, MOTOR_INERTIA_ERROR))
+    e_K = as_float(stiffness_error, "stiffness_error", nonnegative=True)
+    if torque_noise is None:
+        torque_noise = {"motor": MOTOR_TORQUE_NOISE, "link": LINK_TORQUE_NOISE}
+    s_motor, s_link = _error_pair(torque_noise, "torque_noise", ("motor", "link"),
+                                  (MOTOR_TORQUE_NOISE, LINK_TORQUE_NOISE))
+    floor_v = as_float(floor, "floor", nonnegative=True)
+    position_var, velocity_var, sensor_period = _sensor_variances(sensor)
+    mag = typical_magnitudes(robot, trajectory)
+    n = robot.n
+    if correlation_time is None:
+        correlation_time = {}
+    elif not isinstance(correlation_time, Mapping):
+        correlation_time = {"model": correlation_time, "torque": correlation_time}
+    unknown = sorted(set(correlation_time) - {"model", "torque"}, key=str)
+    if unknown:
+        raise ValueError(f"correlation_time must have keys among ['model', 'torque'], "
+                         f"got {unknown}")
+    tau_model = (mag["correlation_time"] if "model" not in correlation_time else np.full(
+        n, as_float(correlation_time["model"], "correlation_time['model']", positive=True)))
+    tau_torque = as_float(correlation_time.get("torque", TORQUE_CORRELATION_TIME),
+                          "correlation_time['torque']", positive=True)
+
+    m = 4 * n
+    q_mid = mag["configuration"]
+    Minv = np.linalg.inv(robot.M(q_mid))
+    Jinv = 1.0 / robot.J
+    # G: one column per independent source (and its joint), into dx/dt of (38).
+    columns: list[np.ndarray] = []
+    densities: list[float] = []
+
+    def source(i: int, link: np.ndarray | None, motor: float, std: float, tau: float) -> None:
+        g = np.zeros(m)
+        if link is not None:
+            g[n : 2 * n] = link
+        g[3 * n + i] = motor
+        columns.append(g)
+        # a Gauss-Markov source of correlation time tau: density 2 s^2 tau
+        densities.append(2.0 * std * std * tau)
+
+    for i in range(n):
+        # stiffness: the spring torque of joint i wrong by e_K |tau_s,i|,
+        # on the link through M^-1 and, with the opposite sign, on the motor
+        source(i, Minv[:, i], -Jinv[i], e_K * mag["spring_torque"][i], tau_model[i])
+        # link inertia: the link acceleration wrong by e_M |ddq_i|
+        source(i, np.eye(n)[i], 0.0, e_link * mag["link_acceleration"][i], tau_model[i])
+        # motor inertia: the motor acceleration wrong by e_J |ddtheta_i|
+        source(i, None, 1.0, e_motor * mag["motor_acceleration"][i], tau_model[i])
+        # actuator torque error on motor i, through 1 / J_i
+        source(i, None, Jinv[i], s_motor, tau_torque)
+        # unmodelled torque on link i, through M^-1
+        source(i, Minv[:, i], 0.0, s_link, tau_torque)
+    G = np.column_stack(columns)
+    Q = G @ np.diag(densities) @ G.T + floor_v * np.eye(m)
+
+    # P0: common position and velocity errors of link and motor, errors of
+    # the spring deflection theta - q and of its rate, and (no state known
+    # better than one reading) the reading's variances on every state.
+    I_n, O_n = np.eye(n), np.zeros((n, n))
+    G0 = np.block([[I_n, O_n, O_n, O_n], [O_n, I_n, O_n, O_n],
+                   [I_n, O_n, I_n, O_n], [O_n, I_n, O_n, I_n]])
+    s0 = np.concatenate([mag["position"], mag["velocity"],
+                         mag["spring_torque"] / robot.K, mag["spring_torque_rate"] / robot.K])
+    P0 = G0 @ np.diag(np.square(s0)) @ G0.T + np.diag(
+        np.repeat([position_var, velocity_var, position_var, velocity_var], n))
+
+    R = np.diag(np.repeat([position_var, velocity_var], n))
+    if period is None:
+        R = R * sensor_period  # a density: the variance of one reading times its period
+    else:
+        g_mid = robot.G(q_mid)
+        x_rest = np.concatenate([q_mid, np.zeros(n), q_mid + g_mid / robot.K, np.zeros(n)])
+        Q = _van_loan(robot.jacobian(x_rest, g_mid, "conventional"), 0.5 * (Q + Q.T), period)
+    if state == "new":
+        T = new_state_map(robot)
+        Q, P0 = T @ Q @ T.T, T @ P0 @ T.T
+    return {"Q": 0.5 * (Q + Q.T), "R": R, "P0": 0.5 * (P0 + P0.T)}
 
 
 def initial_estimate(
@@ -626,6 +1220,7 @@ def ekf(
     R: Any = None,
     P0: Any = None,
     xhat0: Any = None,
+    covariances: str = "physical",
     name: str = "ekf",
     jit: bool = False,
     dt: float = 0.0,
@@ -650,17 +1245,27 @@ def ekf(
         :meth:`fjctl.robot.FlexibleJointRobot.jacobian`).
     Q : float, array_like of shape (4n,) or (4n, 4n), optional
         Process-noise covariance, symmetric positive definite (a scalar or a
-        vector means a multiple of ``I`` or a diagonal).  Default ``I``, as
-        in Section 7.2.  Note that the same ``Q`` means different things in
-        the two coordinates: in (45) the first blocks are torques (N m), in
-        (38) angles (rad).
+        vector means a multiple of ``I`` or a diagonal).  Default: that of
+        the preset ``covariances``.  Note that the same ``Q`` means
+        different things in the two coordinates: in (45) the first blocks
+        are torques (N m), in (38) angles (rad).
     R : float, array_like of shape (2n,) or (2n, 2n), optional
-        Measurement-noise covariance of ``[theta, dtheta]``, SPD; default ``I``.
+        Measurement-noise covariance of ``[theta, dtheta]``, SPD; default
+        that of the preset.
     P0 : float, array_like of shape (4n,) or (4n, 4n), optional
-        Initial covariance ``P(0)``, SPD; default ``I``.
+        Initial covariance ``P(0)``, SPD; default that of the preset.
     xhat0 : array_like, shape (4n,), optional
         Initial estimate in the coordinates of ``state`` (see
         :func:`initial_estimate`); default zeros.
+    covariances : {"physical", "paper"}
+        Where the ``Q``, ``R``, ``P0`` not given come from.
+        ``"physical"`` (default): :func:`covariances` with its defaults,
+        derived from a stated model uncertainty (20 % on ``M``, 30 % on
+        ``J`` and ``K``), unmodelled torques and the Section 7.2 sensor,
+        densities for this filter and per sample with ``dt > 0``.
+        ``"paper"`` (:data:`PAPER_COVARIANCES`): ``Q = R = P0 = I`` as
+        printed in Section 7.2 (per sample with ``dt > 0``), what the
+        reproduction uses.
     name : str
         System name (prefix of parameter keys).
     jit : bool
@@ -693,9 +1298,9 @@ def ekf(
     Raises
     ------
     ValueError
-        For an unknown ``state`` or ``jacobian``, a ``Q``, ``R`` or ``P0``
-        that is not SPD of the right shape, an ``xhat0`` of wrong shape, or
-        a ``dt`` that is negative or not finite.
+        For an unknown ``state``, ``jacobian`` or ``covariances``, a ``Q``,
+        ``R`` or ``P0`` that is not SPD of the right shape, an ``xhat0`` of
+        wrong shape, or a ``dt`` that is negative or not finite.
 
     Notes
     -----
@@ -725,8 +1330,8 @@ def ekf(
         from .digital.ekf import discrete_ekf
 
         return discrete_ekf(robot, state, jacobian, dt=dt, Q=Q, R=R, P0=P0, xhat0=xhat0,
-                            name=name, jit=jit)
-    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0)
+                            covariances=covariances, name=name, jit=jit)
+    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances)
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     n, m, jac_form = setup.n, setup.m, setup.jacobian

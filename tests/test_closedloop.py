@@ -222,11 +222,15 @@ def test_closed_loop_with_ekf_stays_close_to_full_state():
 
 
 def test_fused_equals_interconnected_with_ekf_noise_and_disturbance():
+    # The paper's Q = R = P0 = I: the trajectory tolerances below were measured
+    # on this loop.  (With the physical defaults the high-gain filter makes the
+    # noisy loop more sensitive, and round-off moves the two adaptive runs
+    # apart by about 30 times the estimated integration error.)
     loop = closed_loop(
         ROBOT,
         smc_controller(ROBOT),
         plant=TRUE_ROBOT,
-        estimator=ekf(ROBOT, state="new"),
+        estimator=ekf(ROBOT, state="new", covariances="paper"),
         disturbance=disturbance_pulse(2, t_on=0.05, t_off=0.1),
         noise=measurement_noise(2, duration=0.2, seed=3),
     )

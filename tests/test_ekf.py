@@ -8,7 +8,14 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 import fjctl
-from fjctl.ekf import covariance_matrix, covariance_states, ekf, ekf_signal_labels, initial_estimate
+from fjctl.ekf import (
+    covariance_matrix,
+    covariance_states,
+    covariances,
+    ekf,
+    ekf_signal_labels,
+    initial_estimate,
+)
 from fjctl.plant import plant
 
 N = 2
@@ -68,11 +75,18 @@ def test_signals_params_and_initial_state(robot, state):
     assert est.noutputs == expected_out
     assert "q_hat[1]" in est.output_labels and "dq_hat[0]" in est.output_labels
     assert set(est.params) == {f"obs.{k}" for k in ("p", "K", "J", "scale", "Q", "R")}
-    assert_array_equal(est.params["obs.Q"], np.eye(M4))  # Section 7.2: Q = I
-    assert_array_equal(est.params["obs.R"], np.eye(2 * N))  # R = I
-    assert_array_equal(covariance_matrix(est.x0[M4:], M4), np.eye(M4))  # P(0) = I
+    # the defaults: the covariances of the physics (fjctl.ekf.covariances)
+    cov = covariances(robot, state)
+    assert_allclose(est.params["obs.Q"], cov["Q"], rtol=1e-15, atol=0)
+    assert_allclose(est.params["obs.R"], cov["R"], rtol=1e-15, atol=0)
+    assert_allclose(covariance_matrix(est.x0[M4:], M4), cov["P0"], rtol=1e-15, atol=0)
     assert_array_equal(est.x0[:M4], np.zeros(M4))
     assert est.block.feedthrough is False
+    # the paper's preset: Q = R = P(0) = I (Section 7.2)
+    paper = ekf(robot, state, covariances="paper", name="obs")
+    assert_array_equal(paper.params["obs.Q"], np.eye(M4))
+    assert_array_equal(paper.params["obs.R"], np.eye(2 * N))
+    assert_array_equal(covariance_matrix(paper.x0[M4:], M4), np.eye(M4))
 
 
 def test_covariance_shorthands(robot):
@@ -195,7 +209,7 @@ def test_jit_matches_interpreted(robot, state, form):
 
 def test_params_override_takes_effect(robot):
     rng = np.random.default_rng(8)
-    est = ekf(robot, "new", "paper")
+    est = ekf(robot, "new", "paper", covariances="paper")  # built with Q = I
     X = np.concatenate([_random_state(robot, rng, "new"), covariance_states(np.eye(M4))])
     u = rng.normal(size=3 * N)
     base = est.updfcn(0.0, X, u, {})
@@ -386,7 +400,7 @@ def test_paper_jacobian_close_to_exact(runs):
 
 @pytest.fixture(scope="module")
 def noisy_loop(robot):
-    """SMC with the new-state EKF (Q = R = P0 = I) on the 20 %-heavier plant, 0.3 s.
+    """SMC with the new-state EKF (its default covariances) on the 20 %-heavier plant, 0.3 s.
 
     Position noise of 1 mrad and velocity noise of 10 mrad/s on the
     measurements, a disturbance pulse at 0.1-0.2 s; the default (fused) path.

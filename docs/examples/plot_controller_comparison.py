@@ -52,7 +52,8 @@ loops = {
     "SMC+RBF+EKF": closed_loop(
         robot,
         plant=plant,
-        estimator=ekf(robot, "new", "paper", Q=np.eye(8) / TS, R=TS * np.eye(4)),
+        estimator=ekf(robot, "new", "paper", Q=np.eye(8) / TS, R=TS * np.eye(4),
+                      covariances="paper"),  # P(0) = I
         disturbance=pulse(),
         noise=measurement_noise(robot.n, 1e-3, duration=T, seed=0),
     ),

@@ -51,19 +51,18 @@ from fjctl.smc import smc_controller
 T, SEED, NOISE = 0.6, 20220, 1e-3
 robot = fjctl.models.paper_two_link()
 n = robot.n
-identity_Q, identity_R = np.eye(4 * n), np.eye(2 * n)
+# the paper's Q = R = P(0) = I, a named preset (the default of ekf() is
+# derived from the physics: fjctl.ekf.covariances)
+paper = {"covariances": "paper"}
 
 reference = reference_system(paper_trajectory_75())
 controller = smc_controller(robot, rbf=True)
 true_plant = plant(robot.perturbed(1.2, 1.2, 1.2))
 noise = measurement_noise(n, NOISE, duration=T, seed=SEED)
 filters = {
-    "EKF-Conventional state": ekf(robot, "conventional", "exact", Q=identity_Q, R=identity_R,
-                                  name="ekf_conv"),
-    "EKF-New state (47)": ekf(robot, "new", "paper", Q=identity_Q, R=identity_R,
-                              name="ekf_new"),
-    "EKF-New state, exact Jacobian": ekf(robot, "new", "exact", Q=identity_Q, R=identity_R,
-                                         name="ekf_new_exact"),
+    "EKF-Conventional state": ekf(robot, "conventional", "exact", **paper, name="ekf_conv"),
+    "EKF-New state (47)": ekf(robot, "new", "paper", **paper, name="ekf_new"),
+    "EKF-New state, exact Jacobian": ekf(robot, "new", "exact", **paper, name="ekf_new_exact"),
 }
 blocks = [reference, controller, true_plant, *filters.values(), noise]
 

@@ -64,7 +64,11 @@ averaging white measurement noise of density ``R`` over a period):
 :func:`discrete_covariances` converts.  With these the discrete filter
 tends to the continuous one as ``Ts -> 0`` (first order: step 1 is the
 continuous innovation term over one period, ``L_k = Ts P H^T R^{-1} +
-O(Ts^2)``, applied before the prediction, a Lie splitting).
+O(Ts^2)``, applied before the prediction, a Lie splitting).  The default
+``Q_d``, ``R_d``, ``P^-_0`` are :func:`fjctl.ekf.covariances` with
+``ts=Ts``, whose ``Q_d`` is the exact integral of the physical ``Q`` over a
+period (Van Loan) rather than ``Q Ts``; ``covariances="paper"`` gives the
+paper's identity per sample.
 
 State prediction
 ----------------
@@ -517,6 +521,7 @@ def discrete_ekf(
     R: Any = None,
     P0: Any = None,
     xhat0: Any = None,
+    covariances: str = "physical",
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
     substeps: int = 0,
@@ -540,16 +545,25 @@ def discrete_ekf(
         Sampling period ``Ts`` (s), positive and finite; the system's
         python-control timebase.
     Q : float, array_like of shape (4n,) or (4n, 4n), optional
-        Process-noise covariance *per sample* ``Q_d``, SPD; default ``I``.
-        ``Q_d = Q Ts`` matches a continuous filter's ``Q``
-        (:func:`discrete_covariances`).
+        Process-noise covariance *per sample* ``Q_d``, SPD; default that of
+        the preset ``covariances``.  ``Q_d = Q Ts`` matches a continuous
+        filter's ``Q`` to first order (:func:`discrete_covariances`).
     R : float, array_like of shape (2n,) or (2n, 2n), optional
         Measurement-noise covariance of one sample ``R_d``, SPD; default
-        ``I``.  ``R_d = R / Ts`` matches a continuous filter's ``R``.
+        that of the preset.  ``R_d = R / Ts`` matches a continuous filter's
+        ``R``.
     P0 : float, array_like of shape (4n,) or (4n, 4n), optional
-        Prior covariance ``P^-_0`` at the first sample, SPD; default ``I``.
+        Prior covariance ``P^-_0`` at the first sample, SPD; default that
+        of the preset.
     xhat0 : array_like, shape (4n,), optional
         Prior estimate ``x^-_0``; default zeros.
+    covariances : {"physical", "paper"}
+        Where the ``Q``, ``R``, ``P0`` not given come from.  ``"physical"``
+        (default): :func:`fjctl.ekf.covariances` with ``ts=dt`` (``Q_d``
+        the Van Loan integral of the physical ``Q`` over one period, ``R_d``
+        the variance of one reading).  ``"paper"``: ``Q = R = P0 = I`` per
+        sample, the paper's Section 7.2 read per sample, as the
+        reproduction's sampled reading uses it.
     rtol, atol : float
         Tolerances of the state prediction's integration over one period
         (parameters ``<name>.rtol``, ``<name>.atol``), positive.
@@ -582,8 +596,8 @@ def discrete_ekf(
     TypeError
         For a robot that is not a :class:`fjctl.robot.FlexibleJointRobot`.
     ValueError
-        For a ``dt`` that is not positive and finite, an unknown ``state``
-        or ``jacobian``, a ``Q``, ``R`` or ``P0`` that is not SPD of the
+        For a ``dt`` that is not positive and finite, an unknown ``state``,
+        ``jacobian`` or ``covariances``, a ``Q``, ``R`` or ``P0`` that is not SPD of the
         right shape, an ``xhat0`` of the wrong shape, tolerances that are
         not positive and finite, or a ``substeps`` that is not a
         non-negative integer.
@@ -606,8 +620,8 @@ def discrete_ekf(
     >>> est.dt, est.ninputs, est.nstates, est.noutputs
     (0.001, 6, 44, 12)
     """
-    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0)
     ts = as_period(dt, "dt")
+    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances, ts=ts)
     as_name(name, "name")
     jit = check_bool(jit, "jit")
     rt = as_float(rtol, "rtol", positive=True)

@@ -8,7 +8,9 @@ estimator using the nominal one.  The desired trajectory starts elsewhere
 RBF weights start at zero; the SMC's filtered ``dh_s/dt`` starts on the slow
 manifold (:func:`fjctl.smc.initial_state`); SMC+DO's momentum integral
 starts at ``(M + J) dq(0) = 0``.  EKFs start at the true initial state with
-``P(0) = I`` and use ``Q = R = I`` (Section 7.2).
+``P(0) = I`` and use ``Q = R = I`` (Section 7.2): every EKF here is built
+with ``covariances="paper"`` (:data:`fjctl.ekf.PAPER_COVARIANCES`), not the
+physical defaults of :func:`fjctl.ekf.ekf`.
 
 Every run exists in two readings.  The continuous reading is the loop in
 continuous time.  The sampled reading (``sampled=True``; key suffix
@@ -36,7 +38,7 @@ import numpy as np
 from ..baselines import smc_do_controller, spc_ffc_controller, spc_ffc_default_gains
 from ..blocks import KernelSystem
 from ..closedloop import SolverSettings
-from ..ekf import ekf
+from ..ekf import PAPER_COVARIANCES, ekf
 from ..gains import PAPER_GAINS, gain_names
 from ..reference import Trajectory, paper_trajectory_74, paper_trajectory_75
 from ..robot import FlexibleJointRobot
@@ -260,6 +262,10 @@ def sampled_ekf(
 ) -> KernelSystem:
     """The discrete EKF of the sampled reading: ``Q = R = P(0) = I`` per sample, period ``cfg.Ts``.
 
+    The paper's covariances (``covariances="paper"``), not the physical
+    defaults of :func:`fjctl.ekf.ekf`: the reproduction runs the filter as
+    printed.
+
     Parameters
     ----------
     cfg : Section7Config
@@ -277,9 +283,8 @@ def sampled_ekf(
     -------
     KernelSystem
     """
-    n = robot.n
-    return ekf(robot, state, jacobian, dt=cfg.Ts, Q=np.eye(4 * n),  # type: ignore[arg-type]
-               R=np.eye(2 * n), P0=None, name=name, jit=jit)
+    return ekf(robot, state, jacobian, dt=cfg.Ts,  # type: ignore[arg-type]
+               covariances=PAPER_COVARIANCES, name=name, jit=jit)
 
 
 _SAMPLED_COVARIANCES = {"Q": "I per sample", "R": "I per sample", "P0": "I",
@@ -348,7 +353,8 @@ def tracking_loop(
     elif with_ekf:
         name, state, jac = PROPOSED_EKF
         Q, R, cov = ekf_covariances(cfg, n, reading)
-        estimator = ekf(robot, state, jac, Q=Q, R=R, P0=None, name=name)  # type: ignore[arg-type]
+        estimator = ekf(robot, state, jac, Q=Q, R=R,  # type: ignore[arg-type]
+                        covariances=PAPER_COVARIANCES, name=name)
         noise = _noise(cfg, n, cfg.horizon)
         settings["estimator"] = {"state": state, "jacobian": jac, **cov,
                                  "xhat0": "true initial state (zeros)"}
@@ -478,7 +484,8 @@ def ekf_comparison_loop(
     controller = ControllerSpec("smc", rbf=True).build(robot)
     Q, R, cov = ekf_covariances(cfg, n, reading)
     estimators = [
-        ekf(robot, st, jac, Q=Q, R=R, name=name)  # type: ignore[arg-type]
+        ekf(robot, st, jac, Q=Q, R=R, covariances=PAPER_COVARIANCES,  # type: ignore[arg-type]
+            name=name)
         for name, st, jac, _ in variants
     ]
     loop = twin_ekf_loop(controller, robot.perturbed(scale, scale, scale), trajectory, estimators,

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ..ekf import covariance_states, ekf
+from ..ekf import PAPER_COVARIANCES, covariance_states, ekf
 from ..robot import FlexibleJointRobot
 
 __all__ = ["time_ekf_evaluations"]
@@ -64,9 +64,8 @@ def _time_in_c(
     compiled: dict[str, Any] = {}
     points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for key, state, jac in cases:
-        per_sample = ({"dt": dt, "Q": np.eye(4 * robot.n), "R": np.eye(2 * robot.n)}
-                      if dt else {})
-        system = ekf(robot, state, jac, jit=False, **per_sample)  # type: ignore[arg-type]
+        system = ekf(robot, state, jac, jit=False, dt=dt,  # type: ignore[arg-type]
+                     covariances=PAPER_COVARIANCES)
         compiled[key] = compile_diagram(system, check=False)
         points[key] = _case_state(robot, state, samples)
         error = compiled[key].compare(0.0, *points[key])
@@ -148,10 +147,9 @@ def time_ekf_evaluations(
                            "compiled": "the filter compiled to C alone, looped inside C"}
     timers: dict[str, Any] = {}
     for key, state, jac in cases:
-        # the discrete filter with the covariances of the sampled reading
-        per_sample = ({"dt": dt, "Q": np.eye(4 * robot.n), "R": np.eye(2 * robot.n)}
-                      if dt else {})
-        block = ekf(robot, state, jac, jit=False, **per_sample).block  # type: ignore[arg-type]
+        # the paper's Q = R = P0 = I (per sample for the discrete filter)
+        block = ekf(robot, state, jac, jit=False, dt=dt,  # type: ignore[arg-type]
+                    covariances=PAPER_COVARIANCES).block
         theta = block.pack({})
         x, u = _case_state(robot, state, samples)
         update: Any = block.raw_update

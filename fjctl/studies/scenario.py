@@ -30,8 +30,9 @@ plant); with ``Ts = 0`` the loop is the continuous one.  The controllers:
 
 The sliding-mode controllers use the filtered ``deta`` of the reproduction;
 a sampled one has the saturation factor ``1 / sat_width``.  The sampled EKF
-has ``Q = R = P(0) = I`` per sample, the continuous one the covariances of
-:func:`fjctl.ekf.physical_covariances`.
+has the paper's ``Q = R = P(0) = I`` per sample (``covariances="paper"``:
+the scenario is the paper's, whatever the defaults of :func:`fjctl.ekf.ekf`),
+the continuous one the covariances of :func:`fjctl.ekf.physical_covariances`.
 
 Metrics (:data:`METRICS`) use the windows of the reproduction's Table 2
 (:class:`fjctl.experiments.config.Table2Criteria`, with the run's
@@ -517,7 +518,7 @@ def build_loop(controller: str, values: Mapping[str, float],
     """
     import fjctl
 
-    from ..ekf import ekf, physical_covariances
+    from ..ekf import PAPER_COVARIANCES, ekf, physical_covariances
     from ..experiments.loops import full_state_loop, loop_x0
     from ..experiments.runs import ControllerSpec
     from ..reference import paper_trajectory_74
@@ -543,8 +544,8 @@ def build_loop(controller: str, values: Mapping[str, float],
     if controller == "smc_rbf_ekf":
         seed = int(values.get("noise_seed", 0))
         if Ts:
-            estimator = ekf(robot, "new", "paper", dt=Ts, Q=np.eye(4 * n),
-                            R=np.eye(2 * n), name="ekf")
+            estimator = ekf(robot, "new", "paper", dt=Ts, covariances=PAPER_COVARIANCES,
+                            name="ekf")
             noise = measurement_noise(n, settings.noise_amplitude,
                                       duration=settings.horizon + Ts, rate=1.0 / Ts,
                                       seed=seed, dt=Ts)
