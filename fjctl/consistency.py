@@ -21,7 +21,9 @@ update with ``y_k`` is part of the step to ``k + 1``), ``H`` picks the last
 input, rebuilt from the loop's recorded outputs through its connections.
 :func:`fjctl.simulate` runs it for every discrete EKF of a sampled loop,
 records it in ``resp.consistency`` and warns (:class:`InconsistencyWarning`)
-when a filter is inconsistent for longer than ``max_inconsistent_time``.
+when a filter is overconfident (its average NIS above the interval) for
+longer than ``max_inconsistent_time``; a pessimistic filter (below it) is
+recorded, not warned of.
 """
 
 from __future__ import annotations
@@ -88,6 +90,9 @@ class Consistency:
     inconsistent_time : float
         Time (s) during which the average was outside the bounds (samples
         outside times the recording step).
+    overconfident_time : float
+        The part of it above the upper bound: innovations larger than the
+        filter believes.
     fraction_high, fraction_low : float
         Shares of the windows above and below the bounds.
     """
@@ -101,6 +106,7 @@ class Consistency:
     alpha: float
     degrees: int
     inconsistent_time: float
+    overconfident_time: float
     fraction_high: float
     fraction_low: float
 
@@ -118,6 +124,7 @@ class Consistency:
             "median_nis": float(np.median(self.nis)) if self.nis.size else float("nan"),
             "max_average": float(np.max(finite)) if finite.size else float("nan"),
             "inconsistent_time_s": self.inconsistent_time,
+            "overconfident_time_s": self.overconfident_time,
             "fraction_high": self.fraction_high, "fraction_low": self.fraction_low,
         }
 
@@ -240,6 +247,7 @@ def innovation_consistency(
         block=sub.name, time=time, nis=nis, average=average, bounds=(low, high),
         window=window, alpha=alpha, degrees=ny,
         inconsistent_time=float(np.count_nonzero(above | below)) * step,
+        overconfident_time=float(np.count_nonzero(above)) * step,
         fraction_high=float(np.count_nonzero(above)) / count,
         fraction_low=float(np.count_nonzero(below)) / count,
     )
@@ -256,7 +264,7 @@ def check_loop_consistency(
     resp : control.TimeResponseData
     sys : control.InterconnectedSystem
     max_inconsistent_time : float
-        Warn when a filter's ``inconsistent_time`` exceeds this (s).
+        Warn when a filter's ``overconfident_time`` exceeds this (s).
 
     Returns
     -------
@@ -267,7 +275,8 @@ def check_loop_consistency(
     Warns
     -----
     InconsistencyWarning
-        For each filter inconsistent longer than ``max_inconsistent_time``.
+        For each filter overconfident (average NIS above the interval) for
+        longer than ``max_inconsistent_time``.
     """
     limit = as_float(max_inconsistent_time, "max_inconsistent_time", nonnegative=True)
     out: dict[str, dict[str, Any]] = {}
@@ -280,14 +289,16 @@ def check_loop_consistency(
         except ValueError:
             continue  # the measurement is not recorded: nothing to judge
         out[name] = result.record()
-        if result.inconsistent_time > limit:
-            low, high = result.bounds
+        # Only an overconfident filter is warned of: it is the one that
+        # diverges.  A pessimistic one (NIS below the interval: an R larger
+        # than the noise, as for exactly measured speeds) is recorded.
+        if result.overconfident_time > limit:
+            high = result.bounds[1]
             warnings.warn(
                 f"simulate: the EKF {name!r} of {sys.name!r} is inconsistent for "
-                f"{result.inconsistent_time:.3g} s (more than {limit:g} s): its average NIS "
-                f"over {result.window} samples leaves [{low:.3g}, {high:.3g}] "
-                f"({100 * result.fraction_high:.0f} % of the windows above, "
-                f"{100 * result.fraction_low:.0f} % below); its Q and R do not describe "
-                "the plant (resp.consistency has the figures)",
+                f"{result.overconfident_time:.3g} s (more than {limit:g} s): its average NIS "
+                f"over {result.window} samples exceeds {high:.3g} in "
+                f"{100 * result.fraction_high:.0f} % of the windows; its innovations are "
+                "larger than its Q and R allow (resp.consistency has the figures)",
                 InconsistencyWarning, stacklevel=3)
     return out

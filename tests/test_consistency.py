@@ -88,7 +88,21 @@ def test_a_model_error_the_filter_does_not_cover_is_warned_of():
     with pytest.warns(InconsistencyWarning, match=r"EKF 'ekf'.*inconsistent"):
         resp = fjctl.simulate(loop, 0.3)
     record = resp.consistency["ekf"]
-    assert record["fraction_high"] > 0.5 and record["inconsistent_time_s"] > 0.1
+    assert record["fraction_high"] > 0.5 and record["overconfident_time_s"] > 0.1
+
+
+def test_a_pessimistic_filter_is_recorded_not_warned_of():
+    # R a hundred times the noise's covariance: NIS far below the interval
+    robot = fjctl.models.paper_two_link()
+    est = discrete_ekf(robot, "new", "exact", dt=TS, Q=1e-9 * np.eye(8), R=100 * R_TRUE)
+    noise = measurement_noise(robot.n, AMPLITUDE, velocity_amplitude=VELOCITY_AMPLITUDE,
+                              duration=2.0, seed=3, dt=TS, rate=1 / TS)
+    loop = fjctl.closed_loop(robot, estimator=est, noise=noise, dt=TS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InconsistencyWarning)
+        resp = fjctl.simulate(loop, 0.2)
+    record = resp.consistency["ekf"]
+    assert record["fraction_low"] > 0.9 and record["overconfident_time_s"] == 0.0
 
 
 def test_bad_arguments_are_named(nominal):
