@@ -70,10 +70,12 @@ from typing import Any
 import numpy as np
 
 from .._validate import as_timebase
+from ..consistency import InconsistencyWarning
 from .space import PARAMETERS, unknown_name_error
 
 __all__ = [
     "CONTROLLERS",
+    "CONSISTENCY_COLUMNS",
     "CONTROLLER_LABELS",
     "DIVERGED_REASONS",
     "FINISHED_STATUSES",
@@ -98,6 +100,12 @@ STATUSES: tuple[str, ...] = ("ok", "lost_tracking", "diverged", "failed")
 #: ``SimulationError.reason`` values that make a run ``"diverged"``; any
 #: other exception makes it ``"failed"``.
 DIVERGED_REASONS: tuple[str, ...] = ("bound", "non-finite")
+
+#: The EKF consistency record of a finished run with a discrete EKF
+#: (:mod:`fjctl.consistency`): the time (s) its average normalised
+#: innovation squared spent above its chi-square interval, and its median
+#: NIS; NaN for runs without one.
+CONSISTENCY_COLUMNS: tuple[str, ...] = ("nis_overconfident_s", "nis_median")
 
 #: The tracking record of every finished run (see the module notes).
 TRACKING_COLUMNS: tuple[str, ...] = ("tracking_rms", "tracking_peak", "reference_rms",
@@ -313,9 +321,11 @@ def failure_fields(metrics: Sequence[str], status: str, reason: str) -> dict[str
     Returns
     -------
     dict
-        The metric columns and :data:`TRACKING_COLUMNS`, NaN, and the outcome.
+        The metric columns, :data:`TRACKING_COLUMNS` and
+        :data:`CONSISTENCY_COLUMNS`, NaN, and the outcome.
     """
-    row: dict[str, Any] = dict.fromkeys([*metric_columns(metrics), *TRACKING_COLUMNS], math.nan)
+    row: dict[str, Any] = dict.fromkeys(
+        [*metric_columns(metrics), *TRACKING_COLUMNS, *CONSISTENCY_COLUMNS], math.nan)
     row.update(status=status, reason=reason, evaluations=0, solver="")
     return row
 
@@ -653,7 +663,8 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
     Returns
     -------
     dict
-        The metric columns and :data:`TRACKING_COLUMNS` (NaN unless the run
+        The metric columns, :data:`TRACKING_COLUMNS` and
+        :data:`CONSISTENCY_COLUMNS` (NaN unless the run
         finished), ``status`` (``"ok"`` for a finished run, which
         :func:`classify` may mark ``"lost_tracking"`` against the nominal
         run; ``"diverged"`` for a :class:`fjctl.SimulationError` of
@@ -667,7 +678,8 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
     from ..closedloop import SolverSettings
 
     start = time.perf_counter()
-    row: dict[str, Any] = dict.fromkeys([*metric_columns(metrics), *TRACKING_COLUMNS], math.nan)
+    row: dict[str, Any] = dict.fromkeys(
+        [*metric_columns(metrics), *TRACKING_COLUMNS, *CONSISTENCY_COLUMNS], math.nan)
     row.update(status="ok", reason="", evaluations=0, solver="")
     try:
         loop, x0, info = build_loop(controller, values, settings)
@@ -678,6 +690,8 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
             # a run recorded as diverged has said why; its warnings would
             # repeat it once per run
             warnings.simplefilter("ignore", RuntimeWarning)
+            # the EKF's consistency is a column of the table, not a warning per run
+            warnings.simplefilter("ignore", InconsistencyWarning)
             resp = fjctl.simulate(loop, settings.horizon, x0,
                                   rate=None if info["Ts"] else settings.rate, solver=solver)
         row["evaluations"] = int(getattr(resp, "rhs_calls", 0) or 0)
@@ -685,6 +699,9 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
             getattr(resp, "solver", None), dict) else ""
         row.update(measure(resp, info, controller, metrics, settings))
         row.update(tracking_record(resp, settings))
+        for record in (getattr(resp, "consistency", None) or {}).values():
+            row.update(nis_overconfident_s=float(record["overconfident_time_s"]),
+                       nis_median=float(record["median_nis"]))
     except fjctl.SimulationError as exc:
         row.update(status=simulation_status(exc), reason=f"SimulationError: {exc}")
     except Exception as exc:  # noqa: BLE001 - a study records every failure and goes on
