@@ -108,7 +108,11 @@ _SIMULATE = textwrap.dedent(
     from fjctl.baselines import spc_ffc_controller
     from fjctl.closedloop import SolverSettings, closed_loop, closed_loop_x0, simulate
     from fjctl.integrators import compiled_loop
+    from fjctl.closedloop import compiled as c_path
 
+    # the numba-fused path, whose step loop the helper compiles (the C path
+    # has integrators of its own)
+    c_path.c_obstacle = lambda sys: "the numba path, on purpose"
     robot = fjctl.models.paper_two_link()
     loop = closed_loop(robot, spc_ffc_controller(robot))
     resp = simulate(loop, 0.05, closed_loop_x0(loop), solver=SolverSettings("BDF"))

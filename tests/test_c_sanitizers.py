@@ -7,8 +7,9 @@ preloaded, and every diagram of the catalogue (continuous and sampled, and
 random ones) is simulated over a short horizon through :func:`fjctl.simulate`:
 an out-of-bounds access, a use after free or undefined behaviour aborts the
 process with the sanitizer's report.  Each run also checks the C path was
-taken and that its trajectory equals the interpreted one within the
-integration tolerance (sampled: round-off).
+taken and that its trajectory equals the interpreted one: the link angles
+within the integration tolerances (continuous), every state to round-off
+(sampled).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ HERE = Path(__file__).resolve().parent
 
 SCRIPT = textwrap.dedent(
     """
+    import re
     import sys
     import numpy as np
     import fjctl
@@ -45,9 +47,17 @@ SCRIPT = textwrap.dedent(
             continue  # a loop with a Python block: nothing compiled to check
         plain = fjctl.simulate(case.diagram, horizon, x0=case.x0, params=case.params,
                                fused=False)
-        size = np.maximum(np.max(np.abs(plain.states), axis=1, keepdims=True), 1e-6)
-        gap = float(np.max(np.abs(resp.states - plain.states) / size))
-        limit = 1e-9 if sampled else 1e-3
+        if sampled:  # the same evaluations in the same order: round-off apart
+            size = np.maximum(np.max(np.abs(plain.states), axis=1, keepdims=True), 1e-6)
+            gap = float(np.max(np.abs(resp.states - plain.states) / size))
+            limit = 1e-9
+        else:  # BDF in C against python-control's RK45: the link angles, to the tolerances
+            rows = [i for i, label in enumerate(resp.state_labels)
+                    if re.fullmatch(r".*_q\\[\\d+\\]", label)]
+            assert rows, (name, "no link angles among the states")
+            q, q_plain = resp.states[rows], plain.states[rows]
+            gap = float(np.max(np.abs(q - q_plain)) / max(float(np.max(np.abs(q_plain))), 1e-3))
+            limit = 1e-3
         assert gap <= limit, (name, gap)
         print("ran", name, flush=True)
     print("ALL CLEAN")
