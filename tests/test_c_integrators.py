@@ -42,7 +42,7 @@ from scipy.integrate._ivp import rk as scipy_rk
 
 from fjctl.ccore import CompilerError, build_library, find_compiler
 from fjctl.ccore.integrate import CDEF, METHODS, STATUS, integrator_source, runtime_text, solve
-from fjctl.integrators import sparsity_pattern
+from fjctl.ccore.run import sparsity_pattern
 
 # ---------------------------------------------------------------------------
 # Test problems, in C and in numpy (the same operations in the same order)
@@ -898,3 +898,30 @@ def test_compiler_errors_surface_as_compiler_errors(tmp_path):
     with pytest.raises(CompilerError):
         _compile(integrator_source() + "\nint broken(void) { return undeclared_name; }\n",
                  tmp_path, "broken", ())
+
+
+def test_sparsity_pattern_groups_never_share_a_row():
+    rng = np.random.default_rng(3)
+    for density in (0.05, 0.2, 0.6):
+        nonzero = rng.random((40, 40)) < density
+        col_ptr, rows, group = sparsity_pattern(nonzero)
+        assert col_ptr[-1] == nonzero.sum() == rows.size
+        for g in range(group.max() + 1):
+            members = np.flatnonzero(group == g)
+            assert np.all(nonzero[:, members].sum(axis=1) <= 1)
+        # the pattern itself, column by column
+        for j in range(40):
+            np.testing.assert_array_equal(rows[col_ptr[j]:col_ptr[j + 1]],
+                                          np.flatnonzero(nonzero[:, j]))
+
+
+def test_sparsity_pattern_of_a_tridiagonal_matrix_needs_three_groups():
+    n = 12
+    nonzero = np.eye(n, dtype=bool) | np.eye(n, k=1, dtype=bool) | np.eye(n, k=-1, dtype=bool)
+    _, _, group = sparsity_pattern(nonzero)
+    assert group.max() + 1 == 3
+
+
+def test_sparsity_pattern_rejects_a_non_square_pattern():
+    with pytest.raises(ValueError, match="nonzero must be a square"):
+        sparsity_pattern(np.ones((3, 2), dtype=bool))

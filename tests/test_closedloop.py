@@ -23,7 +23,6 @@ from fjctl.closedloop import (
 )
 from fjctl.ekf import ekf, physical_covariances
 from fjctl.fused import fuse
-from fjctl.integrators import grouped_fd_jacobian
 from fjctl.plant import plant
 from fjctl.reference import paper_trajectory_74, sinusoid
 from fjctl.signals import disturbance_pulse, measurement_noise
@@ -311,22 +310,26 @@ def test_a_fused_system_passed_to_simulate_takes_the_compiled_path():
     assert gap < 1e-5, gap
 
 
-def test_sparse_jacobian_of_a_fused_loop_equals_the_dense_one():
+def test_the_jacobian_pattern_of_a_loop_holds_every_dense_entry_along_a_trajectory():
     # the pattern (NaN probes plus sampled non-zeros) must hold every entry
     # the dense finite differences see along a trajectory, including the
     # fast network's, whose Gaussians underflow at the initial state
+    from fjctl.ccore.run import jacobian_pattern
+
     loop = closed_loop(ROBOT, smc_controller(ROBOT), plant=TRUE_ROBOT)
     fused = fuse(loop)
     fused._update_params({})
     x0 = closed_loop_x0(loop)
-    pattern = fused.jacobian_sparsity(0.0, x0)
-    assert pattern[2].max() + 1 < x0.size  # fewer evaluations than columns
+    col_ptr, rows, group = jacobian_pattern(fused.compiled, 0.0, x0, fused._theta)
+    assert group.max() + 1 < x0.size  # fewer evaluations than columns
+    pattern = np.zeros((x0.size, x0.size), dtype=bool)
+    for j in range(x0.size):
+        pattern[rows[col_ptr[j]:col_ptr[j + 1]], j] = True
     resp = simulate(loop, 0.2, solver=SolverSettings("RK45"))
-    no_inputs = np.zeros(0)
     for k in (0, 50, 120, 200):
         t, x = resp.time[k], np.ascontiguousarray(resp.states[:, k])
-        sparse = grouped_fd_jacobian(fused._eval_fn, t, x, no_inputs, fused._thetas, *pattern)
-        np.testing.assert_array_equal(sparse, fused.jacobian(t, x))
+        dense = fused.jacobian(t, x) != 0
+        assert not np.any(dense & ~pattern), np.argwhere(dense & ~pattern)
 
 
 def test_compiled_bdf_is_accurate_on_the_loop_with_ekf():

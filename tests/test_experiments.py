@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 
 import numpy as np
 import pytest
@@ -329,18 +328,6 @@ def test_full_length_ekf_loop_with_per_sample_covariances_matches_full_state():
     claims = {c.id: c for c in evaluate_claims(None, s72, s73)}
     assert claims["7.3-b"].numbers["per_sample_covariances"]["wins_count"] >= 8
     assert claims["7.3-b"].numbers["wins_count"] <= 2
-
-
-def test_execute_validates_the_numba_level_and_leaves_the_environment_alone(monkeypatch):
-    from fjctl.experiments.plan import execute, numba_opt_level
-
-    monkeypatch.delenv("NUMBA_OPT", raising=False)
-    assert 0 <= numba_opt_level() <= 3
-    with pytest.raises(ValueError, match="numba_opt must be 0, 1, 2 or 3"):
-        execute([], CFG, numba_opt=7)
-    assert "NUMBA_OPT" not in os.environ
-    # this process's own level: no worker process, nothing to run
-    assert execute([], CFG, numba_opt=numba_opt_level()).runs() == {}
 
 
 def test_worker_processes_give_the_results_of_this_process():

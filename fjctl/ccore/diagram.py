@@ -171,10 +171,51 @@ def _maps(diagram: Any, layout: DiagramLayout) -> tuple[np.ndarray, np.ndarray, 
     return np.zeros((nu, ny)), np.eye(nu), np.eye(ny)
 
 
+def _evaluation_order(
+    blocks: list[KernelBlock], connect: np.ndarray, in_off: list[int], out_off: list[int]
+) -> list[int]:
+    """Blocks in an order where every feedthrough block follows its sources."""
+    nblk = len(blocks)
+    out_owner = np.empty(connect.shape[1], dtype=int)
+    for b in range(nblk):
+        out_owner[out_off[b] : out_off[b] + len(blocks[b].outputs)] = b
+    deps: list[set[int]] = [set() for _ in range(nblk)]
+    for b, blk in enumerate(blocks):
+        if not blk.feedthrough:
+            continue
+        rows = connect[in_off[b] + np.asarray(_direct_rows(blk), dtype=int)]
+        for col in np.nonzero(np.any(rows != 0, axis=0))[0]:
+            deps[b].add(int(out_owner[col]))
+    order: list[int] = []
+    done: set[int] = set()
+    pending = list(range(nblk))
+    while pending:
+        ready = [b for b in pending if deps[b] <= done or not blocks[b].feedthrough]
+        ready = [b for b in ready if b not in done]
+        if not ready:
+            names = ", ".join(blocks[b].name for b in pending)
+            raise ValueError(f"algebraic loop between feedthrough blocks: {names}")
+        for b in ready:
+            order.append(b)
+            done.add(b)
+        pending = [b for b in pending if b not in done]
+    return order
+
+
+def _direct_rows(blk: KernelBlock) -> list[int]:
+    """Indices of the inputs ``blk``'s outputs depend on (all, unless it declares some)."""
+    if blk.direct_inputs is None:
+        return list(range(len(blk.inputs)))
+    return [blk.inputs.index(label) for label in blk.direct_inputs]
+
+
+def _partly_direct(blk: KernelBlock) -> bool:
+    """A feedthrough block whose outputs depend on some of its inputs only."""
+    return blk.feedthrough and len(_direct_rows(blk)) < len(blk.inputs)
+
+
 def _order(layout: DiagramLayout, connect: np.ndarray) -> list[int]:
     """Blocks in an order where every feedthrough block follows its sources."""
-    from ..fused import _evaluation_order
-
     return _evaluation_order(layout.blocks, connect, layout.input_offsets,
                              layout.output_offsets)
 
@@ -246,8 +287,6 @@ def diagram_source(diagram: Any, integrators: bool = True,
     ValueError
         For an algebraic loop between feedthrough blocks.
     """
-    from ..fused import _direct_rows, _partly_direct
-
     layout = _layout(diagram, python_blocks)
     connect, input_map, output_map = _maps(diagram, layout)
     names, definitions, emitted = _block_sources(layout)

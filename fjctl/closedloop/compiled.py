@@ -84,10 +84,6 @@ def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
         return "a discrete-time loop without a sampling period"
     if sys.ninputs or not sys.nstates:
         return "a system with inputs or without states"
-    jitted = _numba_only_blocks(sys)
-    if jitted:
-        # compiled by numba on the fused path; from C they would be Python calls
-        return f"blocks with numba kernels and no C: {', '.join(jitted)}"
     try:
         compiler = find_compiler()
     except CompilerError as exc:
@@ -100,21 +96,6 @@ def c_obstacle(sys: ct.InputOutputSystem) -> str | None:
             warnings.warn(message, stacklevel=3)
         return "no C compiler"
     return None
-
-
-def _numba_only_blocks(sys: ct.InputOutputSystem) -> list[str]:
-    """Names of the kernel blocks with numba kernels (``jit=True``) but no C emitter."""
-    from ..ccore.emitters import NotCompilable, block_of, emitter_for
-
-    names = []
-    for sub in _blocks(sys):
-        try:
-            block = block_of(sub)
-        except NotCompilable:
-            continue
-        if block.jit and emitter_for(block) is None:
-            names.append(sub.name)
-    return names
 
 
 def fusion_record(sys: ct.InputOutputSystem, compiled: Any) -> dict[str, Any]:

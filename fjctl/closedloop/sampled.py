@@ -6,11 +6,11 @@ state and time now, ``x[k+1] = F(t_k, x[k])``, and its outputs are
 ``y[k] = G(t_k, x[k])`` (python-control's convention for a discrete
 :class:`control.NonlinearIOSystem`; the sampled plant integrates the
 continuous robot inside ``F``).  :func:`fjctl.simulate` steps that map:
-the fused, compiled evaluation of the whole diagram once per sample, in a
-compiled loop over the samples (:func:`fjctl.integrators.step_samples`),
-or, for an interpreted run, the interconnected diagram block by block, with
-the calls python-control's :func:`control.input_output_response` makes for
-a discrete system: the reference the fused steps must reproduce.
+the diagram compiled to C, in a C loop over the samples
+(:mod:`fjctl.ccore.stepping`), or, for an interpreted run, the
+interconnected diagram block by block, with the calls python-control's
+:func:`control.input_output_response` makes for a discrete system (this
+module): the reference the C steps must reproduce.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 
 from .._validate import as_float
 
-__all__ = ["sample_times", "step_fused", "step_interpreted"]
+__all__ = ["sample_times", "step_interpreted"]
 
 #: Most samples one simulation records.
 _MAX_RECORDED = 20_000_000
@@ -147,102 +147,6 @@ def _steps(
 
 #: Samples per call of the compiled stepping loop: the budgets are checked
 #: between calls, every 1024 samples as the Python loop checks them.
-_CHUNK = 1024
-
-
-def step_fused(
-    sys: ct.InputOutputSystem, fused: Any, times: np.ndarray, stride: int, x0: np.ndarray,
-    params: dict[str, Any], limits: Any,
-) -> tuple[ct.TimeResponseData, int]:
-    """Step a fused discrete loop from ``x0`` over ``times``, recording every ``stride``-th sample.
-
-    One compiled evaluation per sample gives the outputs at ``t_k`` and the
-    state at ``t_{k+1}``; the state is checked against ``limits`` (bounds,
-    finiteness and the wall-time budget: an
-    :class:`fjctl.integrators.IntegrationStopped`) before the next step.
-    The samples are stepped in compiled code
-    (:func:`fjctl.integrators.step_samples`), ``_CHUNK`` at a time, with
-    the budgets checked in between: the same evaluations, in the same
-    order, and the same exceptions at the same samples as the loop in
-    Python (``_steps``), hence the same response to the bit.
-
-    Parameters
-    ----------
-    sys : control.InputOutputSystem
-        The discrete-time diagram (named in the response).
-    fused : fjctl.fused.FusedSystem
-        Its fused system.
-    times : ndarray
-        Every sample time of the run (:func:`sample_times`).
-    stride : int
-        Record every ``stride``-th sample.
-    x0 : ndarray
-        State at ``times[0]``.
-    params : dict
-        Parameter overrides (prefixed keys).
-    limits : fjctl.integrators.IntegrationLimits
-        State bounds and the wall-time budget.
-
-    Returns
-    -------
-    resp : control.TimeResponseData
-        The recorded samples.
-    steps : int
-        Evaluations made.
-    """
-    from ..integrators import stepping_loop
-    from ..integrators.common import OUT_OF_BOUNDS, RUNNING
-
-    fused._update_params(params)
-    evaluate, theta = fused._eval_fn, fused._thetas
-    times = np.ascontiguousarray(times, dtype=float)
-    kept = np.arange(0, times.size, stride)
-    states = np.empty((sys.nstates, kept.size))
-    outputs = np.empty((sys.noutputs, kept.size))
-    x = np.array(x0, dtype=float)
-    bound = limits.bound_vector(sys.nstates)
-    loop = stepping_loop()  # compiled (or loaded from the disk cache) before the clock starts
-    start = time.perf_counter()
-    k = 0
-    while True:
-        status, k, index = loop(evaluate, times, stride, x, theta, bound, states, outputs, k,
-                                _CHUNK)
-        if status == RUNNING:
-            # as the Python loop after sample k - 1: at its time, k evaluations made
-            limits.check_budgets(float(times[k - 1]), k, time.perf_counter() - start)
-            continue
-        if status == OUT_OF_BOUNDS:
-            # x holds the offending state of sample k: the Python loop's exception
-            limits.check_state(float(times[k]), x)
-            raise RuntimeError(  # pragma: no cover - the compiled and Python checks agree
-                f"the compiled stepping loop stopped on state {index} at t = {times[k]} s, "
-                "which the state bounds accept"
-            )
-        break
-    return _response(sys, times[kept], states, outputs, params), times.size
-
-
-def _step_fused_in_python(
-    sys: ct.InputOutputSystem, fused: Any, times: np.ndarray, stride: int, x0: np.ndarray,
-    params: dict[str, Any], limits: Any,
-) -> tuple[ct.TimeResponseData, int]:
-    """:func:`step_fused` with the loop over the samples in Python (``_steps``).
-
-    The reference the compiled stepping loop reproduces, kept for the tests
-    and the benchmarks: one call of the compiled evaluation per sample from
-    Python.
-    """
-    fused._update_params(params)
-    evaluate, theta = fused._eval_fn, fused._thetas
-    no_inputs = np.zeros(0)
-
-    def step(t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return evaluate(t, np.ascontiguousarray(x), no_inputs, theta)
-
-    # a compiled step takes microseconds: read the clock every 1024 of them
-    return _steps(sys, step, times, stride, x0, params, limits, 1024)
-
-
 def step_interpreted(
     sys: ct.InputOutputSystem, times: np.ndarray, stride: int, x0: np.ndarray,
     params: dict[str, Any], limits: Any,

@@ -458,10 +458,9 @@ def simulate(
         raise ValueError(
             f"simulate expects a system without inputs; {sys.name!r} has {sys.ninputs}"
         )
-    from .._background import join as join_background
-    from .._background import start as start_background
-    from ..fused import FusedSystem, fuse
+    from ..fused import FusedSystem, FusionError, fuse
     from ..integrators import COMPILED_METHODS
+    from .compiled import c_obstacle, simulate_in_c, simulate_sampled_in_c
 
     if fused is False and isinstance(sys, FusedSystem):
         sys = sys.diagram
@@ -481,30 +480,25 @@ def simulate(
             "pass bounds={...} to simulate to widen it"
         )
 
-    obstacle = _fusion_obstacle(sys)
-    use_fused = obstacle is None if fused is None else fused
-    method = "" if discrete else settings.resolved(bool(use_fused), kinks_per_second(sys))
-    compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
     # A fused system runs the C of the diagram it came from, as that diagram would.
     diagram = sys.diagram if isinstance(sys, FusedSystem) else sys
-    if compiled and not discrete:
-        from .compiled import c_obstacle, simulate_in_c
-
-        if c_obstacle(diagram) is None:
-            # The whole loop in one C translation unit, integrated in C.
-            return simulate_in_c(diagram, t_eval, x_init, params, settings, method,
-                                 state_bound, names)
-    if discrete and use_fused and settings.compiled:
-        from .compiled import c_obstacle, simulate_sampled_in_c
-
-        if c_obstacle(diagram) is None:
-            # The whole loop in one C translation unit, stepped in C.
-            return simulate_sampled_in_c(diagram, times, stride, x_init, params, settings,
-                                         state_bound, names)
+    obstacle = _fusion_obstacle(sys)
+    if obstacle is None and fused is not False and not isinstance(sys, FusedSystem):
+        obstacle = c_obstacle(diagram)
+    if fused and obstacle is not None:
+        raise FusionError(f"simulate(..., fused=True): {sys.name!r} cannot run in C "
+                          f"({obstacle})")
+    use_fused = obstacle is None if fused is None else bool(fused)
+    method = "" if discrete else settings.resolved(bool(use_fused), kinks_per_second(sys))
+    compiled = bool(use_fused and settings.compiled and method in COMPILED_METHODS)
     if compiled:
-        # On a machine's first simulation the solver's step loop compiles in
-        # a second process while this one compiles the diagram (fjctl._background).
-        start_background(method)
+        # The whole loop in one C translation unit, integrated in C.
+        return simulate_in_c(diagram, t_eval, x_init, params, settings, method,
+                             state_bound, names)
+    if discrete and use_fused:
+        # The whole loop in one C translation unit, stepped in C.
+        return simulate_sampled_in_c(diagram, times, stride, x_init, params, settings,
+                                     state_bound, names)
     target = sys
     if use_fused:
         target = sys if isinstance(sys, FusedSystem) else fuse(sys)
@@ -538,12 +532,10 @@ def simulate(
 
     limits = IntegrationLimits(state_bound, max_calls, max_wall)
     if discrete:
-        from .sampled import step_fused, step_interpreted
+        from .sampled import step_interpreted
 
         def step(times: np.ndarray, stride: int, x0: np.ndarray, params: dict[str, Any],
                  limits: Any) -> tuple[ct.TimeResponseData, int]:
-            if use_fused:
-                return step_fused(sys, target, times, stride, x0, params, limits)
             return step_interpreted(sys, times, stride, x0, params, limits)
 
         return _simulate_sampled(sys, step, times, stride, x_init, params, limits, names,
@@ -553,26 +545,18 @@ def simulate(
     # covariances are products of state scales (blocks declare the scales).
     scales = _state_scales(sys)
     solve_kwargs["atol"] = settings.atol * scales
-    if compiled:
-        join_background(method)  # the loop is then loaded, not compiled, on a first run
     jac_calls = calls = 0
     solvers: list[Any] = []
-    solve_ivp_method: Any
-    if compiled:
-        # bounds and the evaluation budget are checked in the compiled loop
-        solve_ivp_method = _recording(target.ode_method(method), solvers)
-        solve_kwargs["limits"] = limits
-    else:
-        solve_ivp_method = _guarded(_SCIPY_METHODS[method], solvers, limits)
-        if use_fused and method in ("LSODA", "BDF", "Radau"):
-            # Implicit methods get the compiled Jacobian of the fused system
-            # instead of approximating it with one Python call per state.
-            def jacobian(t: float, y: Any) -> np.ndarray:
-                nonlocal jac_calls
-                jac_calls += 1
-                return target.jacobian(t, y)
+    solve_ivp_method: Any = _guarded(_SCIPY_METHODS[method], solvers, limits)
+    if use_fused and method in ("LSODA", "BDF", "Radau"):
+        # Implicit methods get the Jacobian of the compiled evaluation
+        # instead of approximating it with one Python call per state.
+        def jacobian(t: float, y: Any) -> np.ndarray:
+            nonlocal jac_calls
+            jac_calls += 1
+            return target.jacobian(t, y)
 
-            solve_kwargs["jac"] = jacobian
+        solve_kwargs["jac"] = jacobian
     inner = target._rhs
     start = time.perf_counter()
 
@@ -586,8 +570,7 @@ def simulate(
         calls += 1
         return inner(t, x, u)
 
-    if not compiled:  # a compiled solver never calls the right-hand side from Python
-        target._rhs = counting_rhs
+    target._rhs = counting_rhs
     try:
         with np.errstate(all="ignore"):
             resp = ct.input_output_response(
@@ -618,11 +601,8 @@ def simulate(
             value=None if worst is None else float(solvers[-1].y[worst]),
         ) from exc
     finally:
-        if not compiled:
-            del target._rhs
+        del target._rhs
     wall = time.perf_counter() - start
-    if compiled:
-        calls, jac_calls = int(solvers[-1].nfev), int(solvers[-1].njev)
     record: dict[str, Any] = {
         "fusion": fusion,
         "max_rhs_calls": max_calls,
@@ -631,7 +611,7 @@ def simulate(
             name: float(b) for name, b in zip(names, state_bound, strict=True) if np.isfinite(b)
         },
     }
-    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall, compiled,
+    return _finish(sys, resp, method, settings, calls, jac_calls, bool(use_fused), wall, False,
                    record)
 
 

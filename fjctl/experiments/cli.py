@@ -70,7 +70,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     parts += ["--no-variants"] if args.no_variants else []
     parts += ["--no-sampled"] if args.no_sampled else []
     parts += [f"--jobs {args.jobs}"]
-    parts += [f"--numba-opt {args.numba_opt}"] if args.numba_opt is not None else []
     try:
         reproduce(
             args.out,
@@ -80,7 +79,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             formats=args.formats,
             command=" ".join(parts),
-            numba_opt=args.numba_opt,
             quiet=args.quiet,
             bar=True if args.progress_bar else None,
             sampled=not args.no_sampled,
@@ -93,13 +91,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"fjctl reproduce: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     return 0
-
-
-def _default_numba_opt() -> int | None:
-    # Compilation is most of a first reproduction: level 1 optimises less
-    # than numba's default 3, trading some speed of the compiled loops for
-    # shorter compiles.  A NUMBA_OPT set by the user wins.
-    return None if "NUMBA_OPT" in os.environ else 1
 
 
 def _default_jobs() -> int:
@@ -139,10 +130,6 @@ def add_commands(subparsers: Any) -> None:
     rep.add_argument("--no-sampled", action="store_true",
                      help="skip the sampled reading (every run again with every block discrete "
                      "at the sampling period Ts; figures in OUT/sampled/)")
-    rep.add_argument("--numba-opt", type=int, choices=(0, 1, 2, 3), default=_default_numba_opt(),
-                     help="numba optimisation level of the simulations (default: 1, or "
-                     "NUMBA_OPT when set; 1 compiles with less work than numba's 3, whose "
-                     "loops can run faster once compiled)")
     rep.add_argument("--formats", type=_formats, default=("png", "pdf"),
                      help="comma-separated figure formats, any that matplotlib writes "
                      "(default: png,pdf)")

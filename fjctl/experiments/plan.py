@@ -16,13 +16,11 @@ the whole reproduction.
 from __future__ import annotations
 
 import multiprocessing
-import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
-from .._background import ENV_SWITCH as BACKGROUND_SWITCH
 from ..models import paper_two_link
 from .config import Section7Config
 from .progress import Progress, QueueProgress, advance, relay, write_line
@@ -30,7 +28,7 @@ from .runner import RunCache, RunResult
 from .runs import ControllerSpec, ekf_comparison_run, tracking_run
 from .scenarios import ekf_timing
 
-__all__ = ["RunRequest", "SECTIONS", "Task", "execute", "numba_opt_level", "plan"]
+__all__ = ["RunRequest", "SECTIONS", "Task", "execute", "plan"]
 
 #: Section names accepted by ``--only``.
 SECTIONS = ("7.1", "7.2", "7.3")
@@ -213,9 +211,6 @@ _WORKER_QUEUE: Any = None
 def _init_worker(progress_queue: Any) -> None:
     global _WORKER_QUEUE
     _WORKER_QUEUE = progress_queue
-    # the pool's workers keep every core busy: a helper compiling a step
-    # loop beside them (fjctl._background) would only compete with them
-    os.environ[BACKGROUND_SWITCH] = "0"
 
 
 def _run_task(task: Task, cfg: Section7Config, progress: Progress | None = None) -> RunCache:
@@ -243,7 +238,6 @@ def execute(
     *,
     jobs: int = 1,
     progress: Progress = write_line,
-    numba_opt: int | None = None,
     task_done: Callable[[Task, RunCache], None] | None = None,
 ) -> RunCache:
     """Simulate every run of ``tasks``; return them in one cache.
@@ -262,11 +256,6 @@ def execute(
         prefixed with the task name.  A
         :class:`~fjctl.experiments.progress.ProgressReport` also counts each
         finished run on its bar.
-    numba_opt : int, optional
-        numba optimisation level (0-3) of the simulations.  numba reads it
-        once, at import, so a level other than this process's runs the tasks
-        in worker processes started with ``NUMBA_OPT`` set (also for
-        ``jobs=1``).  Default: this process's level.
     task_done : callable, optional
         ``task_done(task, cache)`` is called in this process as each task
         finishes (in the order they finish), with the cache of every run
@@ -278,20 +267,6 @@ def execute(
     RunCache
     """
     cache = RunCache()
-    if numba_opt is not None and numba_opt != numba_opt_level():
-        if numba_opt not in (0, 1, 2, 3):
-            raise ValueError(f"numba_opt must be 0, 1, 2 or 3, got {numba_opt!r}")
-        saved = os.environ.get("NUMBA_OPT")
-        # Workers are spawned lazily, while tasks are submitted: keep the
-        # variable set for the pool's lifetime, then restore this process's.
-        os.environ["NUMBA_OPT"] = str(numba_opt)
-        try:
-            return _execute_in_pool(tasks, cfg, max(1, jobs), cache, progress, task_done)
-        finally:
-            if saved is None:
-                del os.environ["NUMBA_OPT"]
-            else:
-                os.environ["NUMBA_OPT"] = saved
     if jobs <= 1 or len(tasks) <= 1:
         for task in tasks:
             progress(f"[{task.name}]")
@@ -310,8 +285,8 @@ def _execute_in_pool(
     progress: Progress,
     task_done: Callable[[Task, RunCache], None] | None = None,
 ) -> RunCache:
-    # "spawn": a fresh interpreter per worker; forking a process that has
-    # initialised LLVM and numba's threads is not safe.
+    # "spawn": a fresh interpreter per worker; forking a process whose
+    # threads (a compiler's, matplotlib's) hold locks is not safe.
     context = multiprocessing.get_context("spawn")
     # The workers' progress comes back through a queue that this process
     # drains between waits: one writer to stderr, so the bar and the lines
@@ -332,15 +307,3 @@ def _execute_in_pool(
     relay(progress_queue, progress)
     progress_queue.close()
     return cache
-
-
-def numba_opt_level() -> int:
-    """numba's optimisation level in this process (``NUMBA_OPT`` when numba was imported).
-
-    Returns
-    -------
-    int
-    """
-    from .._cache import optimisation_level
-
-    return optimisation_level()

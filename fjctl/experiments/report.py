@@ -6,7 +6,7 @@
 * ``results.json`` -- every number with its definition, unit and window,
   the settings of every scenario and run (seed, solver, horizon,
   ``rhs_calls``, compile and simulation wall times), and the versions of
-  fjctl, python-control, numpy, scipy, numba and matplotlib;
+  fjctl, python-control, numpy, scipy and matplotlib (and the C compiler);
 * ``tables.md`` -- Tables 1 and 2 as the paper prints them beside ours;
 * ``report.md`` -- each claim of Section 7 with our numbers and a verdict.
 
@@ -153,7 +153,6 @@ NOTES: tuple[str, ...] = (
 def _versions() -> dict[str, str]:
     import control
     import matplotlib
-    import numba
     import scipy
 
     from .. import __version__ as fjctl_version
@@ -163,7 +162,6 @@ def _versions() -> dict[str, str]:
         "python-control": control.__version__,
         "numpy": np.__version__,
         "scipy": scipy.__version__,
-        "numba": numba.__version__,
         "matplotlib": matplotlib.__version__,
         "python": sys.version.split()[0],
     }
@@ -308,7 +306,7 @@ def report_markdown(
         + (" (quick: shortened runs, not the paper's setting)" if config.quick_mode else ""),
         "",
         f"Wall time: {meta.get('total_wall_time_s', float('nan')):.1f} s in total "
-        f"(numba compilation {meta.get('compile_wall_time_s', float('nan')):.1f} s, "
+        f"(C compilation {meta.get('compile_wall_time_s', float('nan')):.1f} s, "
         f"integration {meta.get('simulation_wall_time_s', float('nan')):.1f} s) on "
         f"{meta.get('machine', {}).get('cpu_count', '?')} CPUs" + _cpu_note(meta) + ".",
         "",
@@ -353,7 +351,7 @@ def _header_lines(meta: Mapping[str, Any], config: Section7Config) -> list[str]:
         + (" (quick: shortened runs, not the paper's setting)" if config.quick_mode else ""),
         "",
         f"Wall time: {meta.get('total_wall_time_s', float('nan')):.1f} s in total "
-        f"(numba compilation {meta.get('compile_wall_time_s', float('nan')):.1f} s, "
+        f"(C compilation {meta.get('compile_wall_time_s', float('nan')):.1f} s, "
         f"integration {meta.get('simulation_wall_time_s', float('nan')):.1f} s) on "
         f"{meta.get('machine', {}).get('cpu_count', '?')} CPUs" + _cpu_note(meta) + ".",
         "",

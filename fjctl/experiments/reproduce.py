@@ -27,7 +27,7 @@ from typing import Any
 
 from .config import Section7Config
 from .figures import check_formats, write_figures
-from .plan import SECTIONS, Task, execute, numba_opt_level, plan
+from .plan import SECTIONS, Task, execute, plan
 from .progress import Progress, ProgressReport
 from .report import cpu_usage, machine, write_outputs
 from .runner import RunCache
@@ -115,7 +115,6 @@ def reproduce(
     formats: Iterable[str] = ("png", "pdf"),
     command: str = "fjctl reproduce",
     progress: Progress | None = None,
-    numba_opt: int | None = None,
     quiet: bool = False,
     bar: bool | None = None,
     sampled: bool = True,
@@ -141,9 +140,6 @@ def reproduce(
         Recorded in ``results.json`` and ``report.md``.
     progress : callable, optional
         Receives the progress lines instead of standard error.
-    numba_opt : int, optional
-        numba optimisation level of the simulations (see
-        :func:`fjctl.experiments.plan.execute`); default this process's.
     quiet : bool
         No progress lines and no bar.
     bar : bool, optional
@@ -199,8 +195,10 @@ def reproduce(
         host = machine()
         report(f"fjctl reproduce: sections {', '.join(wanted)}, "
                f"{'quick' if quick else 'full'} settings, {jobs} job(s), output {out}")
-        opt = numba_opt_level() if numba_opt is None else numba_opt
-        report(f"numba optimisation level {opt}")
+        from ..ccore.compiler import describe, find_compiler
+
+        compiler = describe(find_compiler())
+        report(f"C compiler: {compiler}")
 
         def say(line: str) -> None:
             # The scenario functions find every run cached; keep their headers.
@@ -237,8 +235,7 @@ def reproduce(
                         **{_FIGURE_ARG[section]: done[item]}, formats=formats,
                         subtitle=subtitle if is_sampled else None))
 
-        cache = execute(tasks, cfg, jobs=jobs, progress=report, numba_opt=numba_opt,
-                        task_done=analyse_ready)
+        cache = execute(tasks, cfg, jobs=jobs, progress=report, task_done=analyse_ready)
         sim_done = finished[0]
         report.close()  # the bar goes; the lines below stay
         report(f"simulations done in {sim_done - start:.1f} s")
@@ -272,7 +269,7 @@ def reproduce(
             "cpu_time_note": "user + system time of this process and its worker processes; "
             "steal_time_s: CPU time the hypervisor gave other guests meanwhile, summed over "
             "this machine's CPUs (Linux /proc/stat), which lengthens the elapsed time only",
-            "numba_opt_level": str(opt),
+            "c_compiler": compiler,
             "machine": {**host, "load_average_at_end": machine().get("load_average_1_5_15min")},
         }
         results = write_outputs(out, cfg, s71, s72, s73, runs, meta, figures,

@@ -19,9 +19,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from ..closedloop import SolverSettings, kinks_per_second, simulate
-from ..fused import fuse
-from ..integrators import COMPILED_METHODS
+from ..closedloop import SolverSettings, simulate
 from .progress import Progress, write_line
 
 __all__ = ["Progress", "RunCache", "RunResult", "run_loop"]
@@ -141,13 +139,10 @@ class RunCache:
         self.extras.update(other.extras)
 
 
-def _runs_in_c(loop: ct.InputOutputSystem, solver: SolverSettings, discrete: bool) -> bool:
-    """Whether :func:`fjctl.simulate` runs ``loop`` in C (its C path's conditions)."""
+def _runs_in_c(loop: ct.InputOutputSystem) -> bool:
+    """Whether :func:`fjctl.simulate` can run ``loop`` in C (a compiler, no obstacle)."""
     from ..closedloop.compiled import c_obstacle
 
-    if not discrete and (not solver.compiled or solver.resolved(
-            True, kinks_per_second(loop)) not in COMPILED_METHODS):
-        return False
     return c_obstacle(loop) is None
 
 
@@ -191,9 +186,10 @@ def run_loop(
     params : mapping, optional
         Parameter overrides for the simulation.
     fused : bool
-        Simulate the fused, compiled loop (default) or the interconnected
-        diagram with interpreted kernels (no compilation; cheaper for runs
-        with few right-hand-side calls).
+        Simulate the loop in C (default; interpreted, with a warning, on a
+        machine without a C compiler) or the interconnected diagram with
+        interpreted kernels (no compilation; cheaper for runs with few
+        right-hand-side calls).
 
     Returns
     -------
@@ -201,9 +197,8 @@ def run_loop(
     """
     progress(f"  {label}: simulating {horizon:g} s ...")
     start = time.perf_counter()
-    target: ct.InputOutputSystem = loop
     discrete = bool(loop.dt) and loop.dt is not True
-    if fused and _runs_in_c(loop, solver, discrete):
+    if fused and _runs_in_c(loop):
         # Build (or load) the loop's C translation unit, and for a continuous
         # loop the integrators, so that compiling is reported apart from the run.
         from ..ccore.run import integrator_library
@@ -212,27 +207,6 @@ def run_loop(
         compiled_loop(loop)
         if not discrete:
             integrator_library()
-    elif fused and discrete:
-        system = fuse(loop)
-        # Compile (or fetch) the one-step kernel on two samples, so that the
-        # compilation is reported apart from the run.
-        simulate(system, 2.0 * float(loop.dt), x0, params=params, fused=True)
-        target = system
-    elif fused:
-        system = fuse(loop)
-        # Compile (or fetch) the derivative and output functions before
-        # timing the integration, so the two costs are reported apart.
-        system._update_params(dict(params or {}))
-        system._rhs(0.0, x0, np.zeros(0))
-        system._out(0.0, x0, np.zeros(0))
-        method = solver.resolved(True, kinks_per_second(loop))
-        if solver.compiled and method in COMPILED_METHODS:
-            # the compiled solver's loop (fjctl.integrators), on a tiny step
-            simulate(system, [0.0, 1e-9], x0, params=params, solver=solver, fused=True)
-        elif method in ("LSODA", "BDF", "Radau"):
-            # SciPy's implicit solver with the compiled Jacobian
-            system.jacobian(0.0, x0)
-        target = system
     compile_time = time.perf_counter() - start
     # A loop that loses its links (the printed covariances of Section 7.3
     # settle a link about 7 rad from its reference) is a result to record:
@@ -246,8 +220,10 @@ def run_loop(
         for lab, bound in zip(sub.state_labels, declared, strict=True):
             if np.isfinite(bound) and lab.split("[", 1)[0] in ("q", "theta"):
                 bounds[f"{sub.name}.{lab}"] = 4.0 * float(bound)
-    resp = simulate(target, horizon, x0, params=params, rate=rate,
-                    solver=None if discrete else solver, fused=fused, bounds=bounds or None)
+    resp = simulate(loop, horizon, x0, params=params, rate=rate,
+                    solver=None if discrete else solver,
+                    # in C where it can (a machine without a compiler runs interpreted)
+                    fused=None if fused else False, bounds=bounds or None)
     labels = list(resp.output_labels)
     outputs = np.asarray(resp.outputs)
     groups: dict[str, list[int]] = {}

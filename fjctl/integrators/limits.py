@@ -9,7 +9,7 @@ import numpy as np
 __all__ = ["COMPILED_METHODS", "IntegrationLimits", "IntegrationStopped"]
 
 
-#: SciPy method names with a compiled port (here, in numba, and in the C core).
+#: SciPy method names the C core integrates (fjctl.ccore, step for step as SciPy).
 COMPILED_METHODS = ("RK45", "BDF")
 
 class IntegrationStopped(RuntimeError):
