@@ -34,22 +34,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "_ext"))
 
-# The gallery compiles each closed-loop structure once and simulates it for
-# a second or two: LLVM's optimisation passes cost more time than they save
-# there.  Must be set before numba is imported.
-os.environ.setdefault("NUMBA_OPT", "0")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-import warnings  # noqa: E402
-
-from numba.core.errors import NumbaWarning  # noqa: E402
-
 import fjctl  # noqa: E402
-
-# numba's on-disk cache declines kernels that reach module-level arrays and
-# compiles them in memory instead, saying so once per kernel; the examples'
-# output is no place for that.
-warnings.filterwarnings("ignore", message="Cannot cache compiled function", category=NumbaWarning)
 
 # -- project ----------------------------------------------------------------------
 

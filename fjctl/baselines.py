@@ -53,12 +53,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_float_array, as_name, as_timebase, check_bool
+from ._validate import as_float_array, as_name, as_timebase
 from .blocks import (
     KernelBlock,
     KernelSystem,
-    compiled,
-    compiled_pair,
     indexed,
     interpreted_pair,
     kernels_from_evaluate,
@@ -71,7 +69,6 @@ from .contract import (
     States,
     block_factory,
     combine,
-    jitable,
     model_args,
     model_dims,
     model_values,
@@ -101,7 +98,7 @@ __all__ = [
     "spc_ffc_default_gains",
 ]
 
-# Positions of the robot model in theta (ints: compile-time constants in numba).
+# Positions of the robot model in theta.
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
 _INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
@@ -163,8 +160,6 @@ def _smc_do_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, A
     # The paper's SMC: the contract declares no RBF networks, so both are empty.
     no_network = rbf_network(contract, SLOW_RBF)
     assert contract.find(FAST_RBF[0].key) < 0
-
-    @jitable
     def evaluate(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
@@ -199,7 +194,6 @@ def smc_do_controller(
     deta: str = "filtered",
     filter_time_constant: ArrayLike = 1.0e-3,
     name: str = "smc_do",
-    jit: bool = False,
     dt: float = 0.0,
     delay: bool = False,
     quantisation: ArrayLike | None = None,
@@ -226,8 +220,6 @@ def smc_do_controller(
         ``tau`` of the filtered mode (s).
     name : str
         Block name.
-    jit : bool
-        Evaluate with numba-compiled kernels.
     dt : float
         Timebase: ``0`` (default) for the continuous controller; a sampling
         period ``Ts > 0`` (s) for the digital one, a discrete-time block
@@ -261,7 +253,6 @@ def smc_do_controller(
     if not isinstance(gains, PaperGains):
         raise TypeError(f"gains must be a PaperGains, got {type(gains).__name__}")
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     # imported here: the digital package builds on this module's blocks
     from .digital.controllers import check_delay, discrete_controller
 
@@ -269,9 +260,9 @@ def smc_do_controller(
     if dt or check_delay(delay) or quantisation is not None:
         cont = smc_do_controller(robot, gains, observer_gain=observer_gain, deta=deta,
                                  filter_time_constant=filter_time_constant, name=name,
-                                 jit=False, **overrides)
+                                 **overrides)
         return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
-                                   quantisation=quantisation, jit=jit)
+                                   quantisation=quantisation)
     gains = gains.replace(**overrides) if overrides else gains
     n = robot.n
     kind = saturation_code(gains.saturation)
@@ -288,22 +279,8 @@ def smc_do_controller(
     params = contract.values(dims, **model_values(robot), **values)
     key = ("smc_do", robot.module.__name__, kind, filtered)
 
-    def compiled_kernels() -> tuple[Any, Any]:
-        return compiled_pair(
-            key, lambda: _smc_do_kernels(robot.kernels(jit=True), kind, contract)[:2]
-        )
-
-    def compiled_evaluate() -> Any:
-        return compiled(
-            key + ("evaluate",),
-            lambda: _smc_do_kernels(robot.kernels(jit=True), kind, contract)[2],
-        )
-
-    if jit:
-        update, output = compiled_kernels()
-    else:
-        update, output = interpreted_pair(
-            key, lambda: _smc_do_kernels(robot.kernels(jit=False), kind, contract)[:2])
+    update, output = interpreted_pair(
+        key, lambda: _smc_do_kernels(robot.kernels(), kind, contract)[:2])
     outputs = ("u", "u_s", "u_f", "s_s", "s_f", "eta", "d_hat", "e")
     block = KernelBlock(
         name=name,
@@ -314,9 +291,6 @@ def smc_do_controller(
         output=output,
         params=params,
         feedthrough=True,
-        jit=jit,
-        compiled_kernels=compiled_kernels,
-        compiled_evaluate=compiled_evaluate,
         kernel_key=key,
         validators=contract.validators(name),
         info={"robot": robot, "controller": "smc_do", "gains": gains, "deta": deta,
@@ -324,7 +298,7 @@ def smc_do_controller(
               "kernels": lambda rk: _smc_do_kernels(rk, kind, contract)},
     )
     sys = KernelSystem(block)
-    rk = robot.kernels(jit=False)
+    rk = robot.kernels()
 
     def initializer(u0: Any, params: Any = None) -> np.ndarray:
         # sigma(0) = (M + J) dq(0) (so d_hat(0) = 0) and w(0) = h_s(0)
@@ -401,7 +375,6 @@ def spc_ffc_controller(
     K_D: ArrayLike | None = None,
     K_v: ArrayLike | None = None,
     name: str = "spc_ffc",
-    jit: bool = False,
     dt: float = 0.0,
     delay: bool = False,
     quantisation: ArrayLike | None = None,
@@ -419,8 +392,6 @@ def spc_ffc_controller(
         Fast damping on ``dq - dtheta`` (N m s/rad).
     name : str
         Block name.
-    jit : bool
-        Evaluate with numba-compiled kernels.
     dt : float
         Timebase: ``0`` (default) for the continuous controller; a sampling
         period ``Ts > 0`` (s) for the digital one, a discrete-time block
@@ -446,14 +417,13 @@ def spc_ffc_controller(
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     from .digital.controllers import check_delay, discrete_controller
 
     dt = float(as_timebase(dt, "dt"))
     if dt or check_delay(delay) or quantisation is not None:
-        cont = spc_ffc_controller(robot, K_P=K_P, K_D=K_D, K_v=K_v, name=name, jit=False)
+        cont = spc_ffc_controller(robot, K_P=K_P, K_D=K_D, K_v=K_v, name=name)
         return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
-                                   quantisation=quantisation, jit=jit)
+                                   quantisation=quantisation)
     n = robot.n
     defaults = spc_ffc_default_gains(robot)
     contract = spc_ffc_contract()
@@ -462,14 +432,7 @@ def spc_ffc_controller(
     params = contract.values(model_dims(robot), **model_values(robot), **values)
     key = ("spc_ffc", robot.module.__name__)
 
-    def compiled_kernels() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: _spc_ffc_kernels(robot.kernels(jit=True), contract))
-
-    if jit:
-        update, output = compiled_kernels()
-    else:
-        update, output = interpreted_pair(
-            key, lambda: _spc_ffc_kernels(robot.kernels(jit=False), contract))
+    update, output = interpreted_pair(key, lambda: _spc_ffc_kernels(robot.kernels(), contract))
     block = KernelBlock(
         name=name,
         states=[],
@@ -479,8 +442,6 @@ def spc_ffc_controller(
         output=output,
         params=params,
         feedthrough=True,
-        jit=jit,
-        compiled_kernels=compiled_kernels,
         kernel_key=key,
         validators=contract.validators(name),
         info={"robot": robot, "controller": "spc_ffc", "contract": contract,

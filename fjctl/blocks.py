@@ -4,10 +4,11 @@ Every fjctl block (plant, reference, controllers, estimators, signals) is a
 :class:`KernelSystem`, a :class:`control.NonlinearIOSystem` built from a
 :class:`KernelBlock`: the block's update and output functions written as
 ``f(t, x, u, theta)`` on float64 arrays, where ``theta`` is a tuple of
-float64 arrays (the block's parameters, in a fixed order).  Such functions
-run as they are *and* compile with :func:`numba.njit`, so the same kernels
-serve a diagram built with :func:`control.interconnect` and the single fused
-right-hand side of :func:`fjctl.fused.fuse`.
+float64 arrays (the block's parameters, in a fixed order).  They are the
+interpreted twin of the block's C (:mod:`fjctl.ccore.emitters`): a diagram
+built with :func:`control.interconnect` runs them block by block, and the
+C of :func:`fjctl.fused.fuse` and :func:`fjctl.simulate` is checked against
+them.
 
 Parameters and python-control
 ------------------------------
@@ -28,32 +29,12 @@ Checked and raw kernels
 have one entry per state, ``u`` one per input, and ``theta`` the block's
 parameter shapes; otherwise they raise :class:`KernelArgumentError` (a
 ValueError) naming the block, the argument, and the expected and actual
-lengths.  A compiled kernel does not check bounds, so without this check a
-short state would be read past its end.  The check is made in Python
-(the parameter tuple once per tuple, since :meth:`KernelBlock.pack` made
-it), so it costs the same for every block and needs no compilation per
-block.  The unchecked kernels are ``block.raw_update`` and
-``block.raw_output``: time those to measure a kernel alone.  Fused
-evaluation (:meth:`KernelBlock.kernels_for_fusion`) uses them too, since
-the fused code builds every argument itself.
-
-Compiled once per block type
-----------------------------
-:func:`compiled` and :func:`compiled_pair` compile a block type's kernels
-once per process and keep their machine code on disk, in
-``<cache_dir>/kernels/`` (see :func:`fjctl._cache.cache_dir`), under a
-digest of exactly what the compiled code depends on: the kernels' code and
-captured constants, the content of every source file they reach (fjctl's
-modules, a generated arm module, a user's file), and the numba, numpy and
-Python versions (:func:`kernel_digest`).  Editing a module that no kernel
-calls into (a docstring of the experiments, say) invalidates nothing; a
-later process, or a new diagram of cached block types, loads instead of
-compiling.
+lengths.  The unchecked kernels are ``block.raw_update`` and
+``block.raw_output``: time those to measure a kernel alone.
 """
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -68,26 +49,20 @@ __all__ = [
     "KernelArgumentError",
     "KernelBlock",
     "KernelSystem",
-    "check_nonnegative",
-    "check_positive",
-    "compiled",
-    "compiled_pair",
     "indexed",
     "kernel_block_of",
-    "kernel_digest",
     "kernels_from_evaluate",
     "interpreted_pair",
     "no_update",
 ]
 
-_COMPILED: dict[tuple[Any, ...], Any] = {}
 _INTERPRETED: dict[tuple[Any, ...], tuple[Any, ...]] = {}
 
 
 class KernelArgumentError(ValueError):
     """A kernel called with an argument of the wrong length.
 
-    Raised (also from compiled code) as
+    Raised as
     ``KernelArgumentError(where, argument, expected, got)``.
     """
 
@@ -147,45 +122,11 @@ def _check_theta(
             raise ValueError(f"{where}: {label} must have shape {shape}, got {got}")
 
 
-#: Bumped when the way kernels are compiled and cached changes.
-_KERNEL_FORMAT = "2"
-
-#: Compiled kernels by content digest (one dispatcher per digest and process).
-_BY_DIGEST: dict[str, Any] = {}
-#: The digest of each compiled kernel (by id of its dispatcher, which lives
-#: as long as the process: the memos hold it).
-_DIGEST_OF: dict[int, str] = {}
-
-
-def kernel_digest(kernel: Any) -> str | None:
-    """The content digest of a kernel compiled by :func:`compiled`, or None for another function.
-
-    The digest covers the kernel's code, the constants it captures, the
-    content of every source file its compiled code depends on (see
-    :func:`fjctl._cache.kernel_dependencies`), the numba, numpy and Python
-    versions and numba's optimisation level.
-
-    Parameters
-    ----------
-    kernel : numba dispatcher
-        A kernel from :func:`compiled` or :func:`compiled_pair`.
-
-    Returns
-    -------
-    str or None
-        The hex digest (its first 32 digits name the kernel's folder in
-        the cache); None for a function this module did not compile.
-    """
-    return _DIGEST_OF.get(id(kernel))
-
-
 def kernels_from_evaluate(evaluate: Callable[..., Any]) -> tuple[Any, Any, Any]:
     """``(update, output, evaluate)`` of a block from its one-pass ``evaluate``.
 
-    ``evaluate(t, x, u, theta)`` returns ``(dx/dt, y)`` and must be
-    numba-jitable.  Compiled with :func:`compiled_pair`, ``update`` and
-    ``output`` call the one compiled ``evaluate`` instead of compiling the
-    control law again each; a fused diagram calls ``evaluate`` itself.
+    ``evaluate(t, x, u, theta)`` returns ``(dx/dt, y)``: a control law
+    written once for both.
 
     Parameters
     ----------
@@ -205,104 +146,7 @@ def kernels_from_evaluate(evaluate: Callable[..., Any]) -> tuple[Any, Any, Any]:
     def output(t, x, u, theta):
         return evaluate(t, x, u, theta)[1]
 
-    update._fjctl_part_of = (evaluate, 0)  # type: ignore[attr-defined]
-    output._fjctl_part_of = (evaluate, 1)  # type: ignore[attr-defined]
     return update, output, evaluate
-
-
-def _content_digest(fn: Any) -> str:
-    from ._cache import digest, kernel_dependencies, toolchain
-
-    files, constants = kernel_dependencies([fn])
-    parts = [_KERNEL_FORMAT, *toolchain(), *constants]
-    for path in files:
-        parts += [path.name, hashlib.sha256(path.read_bytes()).hexdigest()]
-    return digest(parts)
-
-
-def _compile_kernel(fn: Callable[..., Any]) -> Any:
-    """``fn(t, x, u, theta)`` compiled once per content digest, and cached on disk.
-
-    The kernel itself is compiled (one numba dispatcher of ``fn``) and numba
-    caches its machine code under the digest, in ``<cache_dir>/kernels/``
-    (:func:`fjctl._cache.cache_by_digest`): numba's own index checks only
-    the time stamp of the file that defines a function, and the digest is
-    what notices a change of any source the kernel calls into.  Without a
-    usable cache (``NUMBA_OPT=0``, an unwritable directory) it is compiled
-    for this process only.
-    """
-    import numba
-    from numba.core.dispatcher import Dispatcher
-
-    from ._cache import cache_by_digest, digest, optimisation_level
-
-    part_of = getattr(fn, "_fjctl_part_of", None)
-    if part_of is not None:
-        # update or output of a one-pass kernel: a call of the compiled evaluate
-        parent = _compile_kernel(part_of[0])
-        key = digest([_KERNEL_FORMAT, "part", str(part_of[1]), _DIGEST_OF[id(parent)]])
-        py_func = _part_of_evaluate(parent, part_of[1])
-    else:
-        key = _content_digest(fn)
-        py_func = fn.py_func if isinstance(fn, Dispatcher) else fn
-    kernel = _BY_DIGEST.get(key)
-    if kernel is not None:
-        return kernel
-    kernel = numba.njit(py_func)
-    # Unoptimised code keeps run-time addresses ("dynamic globals"), which
-    # numba refuses to cache (with a warning per function).
-    if optimisation_level() > 0:
-        cache_by_digest(kernel, "kernels", key)
-    _BY_DIGEST[key] = kernel
-    _DIGEST_OF[id(kernel)] = key
-    return kernel
-
-
-def _part_of_evaluate(evaluate: Any, index: int) -> Callable[..., Any]:
-    """``update`` (index 0) or ``output`` (index 1) as a call of the compiled ``evaluate``."""
-    if index == 0:
-
-        def update(t, x, u, theta):
-            return evaluate(t, x, u, theta)[0]
-
-        return update
-
-    def output(t, x, u, theta):
-        return evaluate(t, x, u, theta)[1]
-
-    return output
-
-
-def compiled(
-    key: tuple[Any, ...], factory: Callable[[], Callable[..., Any]]
-) -> Any:
-    """A numba-compiled kernel, built once per ``key`` in this process and cached on disk.
-
-    Kernels are closures over the options that change their structure (the
-    arm model, the saturation function, ...).  Building the same kind of
-    block twice reuses the compiled kernel; so does a later process, which
-    loads its machine code from ``<cache_dir>/kernels/`` (see
-    :func:`kernel_digest` for what the on-disk key covers).
-
-    Parameters
-    ----------
-    key : tuple
-        Hashable description of everything the kernel's structure depends on
-        (the in-process memo's key).
-    factory : callable
-        ``factory()`` returns the Python function ``f(t, x, u, theta)`` to
-        compile (jitable); called only on a miss of the memo.
-
-    Returns
-    -------
-    numba dispatcher
-        The compiled function (the same object for the same ``key``).
-    """
-    fn = _COMPILED.get(key)
-    if fn is None:
-        fn = _compile_kernel(factory())
-        _COMPILED[key] = fn
-    return fn
 
 
 def interpreted_pair(
@@ -311,20 +155,19 @@ def interpreted_pair(
 ) -> tuple[Callable[..., Any], ...]:
     """The interpreted (Python) kernels of a block type, built once per ``key`` in this process.
 
-    A kernel factory makes closures and registers their helpers with numba
-    (:func:`fjctl.contract.jitable`), which keeps every registration for
-    the life of the process: building the kernels again for each block of
-    the same type would grow the memory of a process that builds many
-    blocks (a study builds several per run).
+    A kernel factory makes closures (over the arm's generated functions and
+    the block's options): building them again for each block of the same
+    type would grow the memory of a process that builds many blocks (a
+    study builds several per run), and the C emitters key their code on the
+    same ``key``.
 
     Parameters
     ----------
     key : tuple
-        Hashable description of the block's structure (the key of
-        :func:`compiled_pair`).
+        Hashable description of the block's structure (its ``kernel_key``).
     factory : callable
-        ``factory()`` returns the kernels (closures over
-        ``robot.kernels(jit=False)``, say); called only on a miss of the memo.
+        ``factory()`` returns the kernels (closures over ``robot.kernels()``,
+        say); called only on a miss of the memo.
 
     Returns
     -------
@@ -336,34 +179,6 @@ def interpreted_pair(
         kernels = tuple(factory())
         _INTERPRETED[key] = kernels
     return kernels
-
-
-def compiled_pair(
-    key: tuple[Any, ...],
-    factory: Callable[[], tuple[Callable[..., Any], Callable[..., Any]]],
-) -> tuple[Any, Any]:
-    """``(update, output)`` compiled with numba, built once per ``key`` (see :func:`compiled`).
-
-    Parameters
-    ----------
-    key : tuple
-        Hashable description of the block's structure.
-    factory : callable
-        ``factory()`` returns the two kernels (closures over compiled robot
-        kernels, ``robot.kernels(jit=True)``, for example, or the pair of
-        :func:`kernels_from_evaluate`); called only on a miss of the memo.
-
-    Returns
-    -------
-    update, output : numba dispatcher
-        The compiled kernels.
-    """
-    pair = _COMPILED.get(key)
-    if pair is None:
-        upd, out = factory()
-        pair = (_compile_kernel(upd), _compile_kernel(out))
-        _COMPILED[key] = pair
-    return pair
 
 
 def indexed(base: str, n: int) -> list[str]:
@@ -420,7 +235,7 @@ class KernelBlock:
     states, inputs, outputs : list of str
         Signal labels.
     output : callable
-        ``output(t, x, u, theta) -> y``, numba-compilable.
+        ``output(t, x, u, theta) -> y``.
     update : callable, optional
         ``update(t, x, u, theta) -> dx/dt``; omit for a static block.
     params : dict
@@ -428,21 +243,12 @@ class KernelBlock:
         is converted to a float64 array of fixed shape.
     feedthrough : bool
         Whether ``output`` depends on ``u`` (orders evaluation when fused).
-    jit : bool
-        Whether ``update``/``output`` are numba dispatchers.
-    compiled_kernels : callable, optional
-        Returns ``(update, output)`` compiled, for fusion (called lazily).
-    compiled_evaluate : callable, optional
-        Returns a compiled ``evaluate(t, x, u, theta) -> (dx/dt, y)`` that
-        computes both in one pass.  A fused diagram calls it instead of
-        ``update`` and ``output`` for a feedthrough block with states (a
-        controller), whose two kernels would otherwise repeat the same work.
     kernel_key : tuple, optional
-        A stable description of everything the compiled kernels depend on
-        (made of strings, numbers and tuples, the same in every process).
-        When every block of a diagram has one, :func:`fjctl.fused.fuse`
-        keeps the compiled diagram in an on-disk cache, so later processes
-        skip numba compilation.  None (user blocks) disables that cache.
+        A stable description of everything the block's law depends on (made
+        of strings, numbers and tuples, the same in every process): what the
+        C emitters (:mod:`fjctl.ccore.emitters`) recognise the block type
+        by.  None (a user's block): no C, the compiled diagram calls the
+        block back into Python.
     x0 : ndarray, optional
         The block's natural initial state (for example ``P(0)`` of an EKF).
     state_scale : ndarray, optional
@@ -480,9 +286,6 @@ class KernelBlock:
     update: Callable[..., Any] | None = None
     params: dict[str, Any] = field(default_factory=dict)
     feedthrough: bool = True
-    jit: bool = False
-    compiled_kernels: Callable[[], tuple[Any, Any]] | None = None
-    compiled_evaluate: Callable[[], Any] | None = None
     kernel_key: tuple[Any, ...] | None = None
     x0: np.ndarray | None = None
     state_scale: np.ndarray | None = None
@@ -511,8 +314,7 @@ class KernelBlock:
             raise TypeError(f"update of block {self.name!r} must be callable or None, "
                             f"got {type(self.update).__name__}")
         # Parameters are arrays of at least one dimension (scalars become
-        # shape (1,)), so that a fused system can pass them as views of one
-        # flat vector.
+        # shape (1,)), so that they lie in the C params struct as arrays.
         self.params = {
             k: np.atleast_1d(as_float_array(v, f"parameter {self.prefixed(k)!r}", finite=False))
             for k, v in self.params.items()
@@ -596,64 +398,6 @@ class KernelBlock:
             theta.append(np.ascontiguousarray(arr))
         return tuple(theta)
 
-    def kernels_for_fusion(self) -> tuple[Any, Any]:
-        """``(update, output)`` as numba dispatchers (the raw, unchecked kernels)."""
-        if self.compiled_kernels is not None:
-            return self.compiled_kernels()
-        if self.jit:
-            return self.raw_update or _COMPILED_NO_UPDATE(), self.raw_output
-        raise TypeError(f"block {self.name!r} has no compiled kernels")
-
-    def evaluate_for_fusion(self) -> Any:
-        """The compiled one-pass ``evaluate`` kernel, or None if the block has none."""
-        return self.compiled_evaluate() if self.compiled_evaluate is not None else None
-
-
-def _COMPILED_NO_UPDATE() -> Any:
-    return compiled(("no_update",), lambda: no_update)
-
-
-def check_positive(key: str) -> Callable[[np.ndarray], None]:
-    """Validator: every entry positive.
-
-    Parameters
-    ----------
-    key : str
-        Parameter key named in the error message.
-
-    Returns
-    -------
-    callable
-        ``check(arr)``, raising ValueError if any entry of ``arr`` is ``<= 0``.
-    """
-
-    def check(arr: np.ndarray) -> None:
-        if np.any(arr <= 0):
-            raise ValueError(f"parameter {key!r} must be positive, got {arr}")
-
-    return check
-
-
-def check_nonnegative(key: str) -> Callable[[np.ndarray], None]:
-    """Validator: every entry non-negative.
-
-    Parameters
-    ----------
-    key : str
-        Parameter key named in the error message.
-
-    Returns
-    -------
-    callable
-        ``check(arr)``, raising ValueError if any entry of ``arr`` is ``< 0``.
-    """
-
-    def check(arr: np.ndarray) -> None:
-        if np.any(arr < 0):
-            raise ValueError(f"parameter {key!r} must be non-negative, got {arr}")
-
-    return check
-
 
 class KernelSystem(NamedLinearization, ct.NonlinearIOSystem):
     """A :class:`control.NonlinearIOSystem` evaluated through a :class:`KernelBlock`.
@@ -727,8 +471,8 @@ class KernelSystem(NamedLinearization, ct.NonlinearIOSystem):
         return self.block.x0.copy()
 
     def __reduce_ex__(self, protocol: Any) -> Any:
-        # The kernels are closures over compiled code and the robot's module,
-        # which neither pickle nor deep-copy: a block made by an fjctl factory
+        # The kernels are closures over the robot's generated module, which
+        # neither pickle nor deep-copy: a block made by an fjctl factory
         # pickles and copies as that factory call, then restores its name and
         # current params (fjctl.contract.block_factory).  Other blocks keep
         # the default reduction.

@@ -13,8 +13,8 @@ checks and their meaning are *declared* once per block type as a
 * the checks :meth:`fjctl.blocks.KernelBlock.pack` applies to overridden
   values (:meth:`Contract.validators`);
 * the integer positions kernels index ``theta`` with
-  (:meth:`Contract.index`): kernels are closures over these integers, which
-  numba sees as compile-time constants;
+  (:meth:`Contract.index`), and the C emitters the offsets into the packed
+  parameter vector;
 * the state labels (:meth:`Contract.state_labels`);
 * a description of the block's parameters (:meth:`Contract.describe`).
 
@@ -26,7 +26,7 @@ The robot model
 ---------------
 Blocks built on a :class:`fjctl.robot.FlexibleJointRobot` start their
 contract with :data:`MODEL` (``p, K, J, scale``), so ``theta[0:4]`` are the
-trailing arguments of every robot kernel (:mod:`fjctl.kernels`);
+trailing arguments of every robot kernel (:meth:`fjctl.robot.FlexibleJointRobot.kernels`);
 :func:`model_values` gives the values for a robot and :func:`model_args`
 reads them back inside a kernel.
 
@@ -71,7 +71,6 @@ __all__ = [
     "States",
     "block_factory",
     "combine",
-    "jitable",
     "model_args",
     "model_dims",
     "model_values",
@@ -91,36 +90,6 @@ CHECKS: tuple[str, ...] = ("positive", "nonnegative", "finite", "spd", "window")
 #: Key under which :func:`block_factory` records a block's :class:`Recipe`
 #: in ``block.info``.
 RECIPE_KEY = "recipe"
-
-
-def _plain(fn: _F) -> _F:
-    return fn
-
-
-_jitable: Callable[[Any], Any]
-try:  # numba is a dependency, but the kernels must also run without it.
-    from numba.extending import register_jitable
-
-    _jitable = register_jitable
-except ImportError:  # pragma: no cover - exercised only without numba
-    _jitable = _plain
-
-
-def jitable(fn: _F) -> _F:
-    """Mark a kernel helper callable from numba-compiled code (and from Python).
-
-    Parameters
-    ----------
-    fn : callable
-        A numba nopython-compatible function.
-
-    Returns
-    -------
-    callable
-        ``fn`` registered with :func:`numba.extending.register_jitable` when
-        numba is installed, unchanged otherwise.
-    """
-    return _jitable(fn)
 
 
 def _resolve(shape: tuple[str | int, ...], dims: Mapping[str, int], what: str) -> tuple[int, ...]:
@@ -260,9 +229,7 @@ MODEL: tuple[Param, ...] = (
 
 
 #: Positions of ``p, K, J, scale`` in ``theta`` of a block whose contract
-#: starts with :data:`MODEL`.  Kernels unpack them as module-level ints
-#: (numba's compile-time constants), so their compiled code refers to no
-#: function of this module.
+#: starts with :data:`MODEL`.
 MODEL_POSITIONS: tuple[int, int, int, int] = (0, 1, 2, 3)
 
 
@@ -294,12 +261,8 @@ def model_dims(robot: Any) -> dict[str, int]:
         ``{"n": joints, "np": length of the arm parameter vector}``.
     """
     return {"n": int(robot.n), "np": int(len(robot.parameters))}
-
-
-
-@jitable
 def model_args(theta: Any) -> Any:
-    """The robot model's arrays in a block's parameter tuple (jitable).
+    """The robot model's arrays in a block's parameter tuple.
 
     Parameters
     ----------
@@ -309,7 +272,8 @@ def model_args(theta: Any) -> Any:
     Returns
     -------
     p, K, J, scale : ndarray
-        The trailing arguments of every robot kernel (:mod:`fjctl.kernels`).
+        The trailing arguments of every robot kernel
+        (:meth:`fjctl.robot.FlexibleJointRobot.kernels`).
     """
     return theta[0], theta[1], theta[2], theta[3]
 
@@ -463,8 +427,8 @@ class Contract:
     def find(self, key: str) -> int:
         """Position of ``key`` in ``theta``, or -1 if absent.
 
-        A kernel branch guarded by a compile-time flag that is off may
-        carry -1: numba prunes the branch, so the index is never used.
+        A kernel branch guarded by a flag that is off (a parameter the
+        block was built without) may carry -1: the index is never used.
         """
         return self._index.get(key, -1)
 

@@ -222,7 +222,7 @@ def derive_and_load(arm: SymbolicArm) -> ModuleType:
     Returns
     -------
     module
-        The generated arm module (see :mod:`fjctl.kernels`).
+        The generated arm module (see :meth:`fjctl.robot.FlexibleJointRobot.kernels`).
     """
     return load_or_derive(arm.name, arm.spec, lambda: arm)
 

@@ -56,9 +56,8 @@ from ._validate import (
     as_name,
     as_period,
     as_timebase,
-    check_bool,
 )
-from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, interpreted_pair
+from .blocks import KernelBlock, KernelSystem, indexed, interpreted_pair
 from .contract import (
     MODEL,
     MODEL_POSITIONS,
@@ -66,7 +65,6 @@ from .contract import (
     Param,
     States,
     block_factory,
-    jitable,
     model_dims,
     model_values,
     spd_problem,
@@ -99,14 +97,13 @@ __all__ = [
     "ekf_signal_labels",
     "filter_setup",
     "initial_estimate",
-    "lu_solve_rows",
     "new_state_map",
     "physical_covariances",
     "preset_covariances",
     "typical_magnitudes",
 ]
 
-# Positions of the robot model in theta (ints: compile-time constants in numba).
+# Positions of the robot model in theta.
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
 State = Literal["conventional", "new"]
@@ -127,54 +124,7 @@ EKF_CONTRACT = Contract("ekf", MODEL + (
 
 
 # -- kernels -------------------------------------------------------------------------
-
-
-@jitable
-def lu_solve_rows(lu, piv, P, offset):
-    """``A^{-1} P[offset:offset + k, :]`` from the LU factors of the ``k x k`` matrix ``A``.
-
-    The gain of (44) in transposed form, ``L^T = R^{-1} H P``: ``H P`` is the
-    block of rows of ``P`` from ``offset`` on (``H`` of (41) selects states),
-    so no product with ``H`` is formed, and the forward and back
-    substitutions run on all columns of ``P`` at once.
-
-    Parameters
-    ----------
-    lu : ndarray, shape (k, k)
-        Unit-lower and upper factors in one array, as the robot modules'
-        ``lu_factor`` returns them.
-    piv : ndarray of int, shape (k,)
-        Row permutation of the factorisation.
-    P : ndarray, shape (m, m)
-        The matrix whose rows are solved for.
-    offset : int
-        First row of the block.
-
-    Returns
-    -------
-    ndarray, shape (k, m)
-    """
-    k, m = lu.shape[0], P.shape[1]
-    X = np.empty((k, m))
-    for r in range(k):
-        for c in range(m):
-            X[r, c] = P[offset + piv[r], c]
-        for s in range(r):
-            a = lu[r, s]
-            for c in range(m):
-                X[r, c] -= a * X[s, c]
-    for r in range(k - 1, -1, -1):
-        for s in range(r + 1, k):
-            a = lu[r, s]
-            for c in range(m):
-                X[r, c] -= a * X[s, c]
-        d = lu[r, r]
-        for c in range(m):
-            X[r, c] /= d
-    return X
-
-
-def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple[Any, Any]:
+def ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
     """``(update, output)`` kernels of the EKF (42)-(44) on the robot kernels ``rk``.
 
     Parameters
@@ -185,10 +135,6 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
         State coordinates, (38) or (45).
     jacobian : {"exact", "paper"}
         ``F`` of (43): exact, or (47) as printed (new state only).
-    loops : bool
-        The update written as explicit loops (what numba compiles) or as the
-        same formulas in numpy array expressions (interpreted, several times
-        faster than the loops there).
 
     Returns
     -------
@@ -199,8 +145,9 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
     Notes
     -----
     ``state`` and ``jacobian`` choose, once, which dynamics and Jacobian
-    kernels the closures call, so the compiled code has no run-time branch
-    on them.
+    kernels the closures call, so the kernels have no run-time branch on
+    them.  The C of the same update (:mod:`fjctl.ccore.emitters`) is its
+    twin.
 
     Raises
     ------
@@ -218,74 +165,6 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
     i_q, i_r = EKF_CONTRACT.index("Q"), EKF_CONTRACT.index("R")
 
     def update(t, x, u, theta):
-        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
-        Qm, Rm = theta[i_q], theta[i_r]
-        n = k.shape[0]
-        m = 4 * n
-        ny = 2 * n  # H of (41) measures the last 2n states, [theta, dtheta]
-        # Views, not copies: the kernels only read their arguments.
-        xh = x[:m]
-        tau = u[2 * n : 3 * n]
-        f = dynamics(xh, tau, p, k, j, scale)
-        F = jac(xh, tau, p, k, j, scale)
-        # Everything below is explicit loops over preallocated arrays: in
-        # numba, @ calls BLAS and np.linalg LAPACK, whose fixed cost per call
-        # exceeds these 4n x 4n products many times over, and every array
-        # temporary is an allocation.  (Element stores, unlike slice stores,
-        # also compile cheaply.)
-        #
-        # P from its upper triangle (row by row after xhat), read by index:
-        # unlike a reshape, that works whatever the memory layout of x.
-        Ps = np.empty((m, m))
-        idx = m
-        for r in range(m):
-            for c in range(r, m):
-                v = x[idx]
-                Ps[r, c] = v
-                Ps[c, r] = v
-                idx += 1
-        # (44): L = P H^T R^-1.  P H^T is a column block of P and H P a row
-        # block (HP[s, :] = Ps[2n + s, :]): no product with H is ever formed.
-        # R and P are symmetric, so L^T = R^-1 H P: the 2n x 2n R is factored
-        # by the robot module's hand-written LU (far cheaper than a LAPACK
-        # call at this size), and the substitutions run on all 4n columns of
-        # H P at once.
-        lu, piv = rk.lu_factor(Rm)
-        Lt = lu_solve_rows(lu, piv, Ps, 2 * n)
-        # (42): dxhat = f + L (y - H xhat), with y = u[:2n].
-        out = np.empty(m + m * (m + 1) // 2)
-        for r in range(m):
-            acc = f[r]
-            for s in range(ny):
-                acc += Lt[s, r] * (u[s] - xh[2 * n + s])
-            out[r] = acc
-        # (43), symmetrised: dP = sym(F P + P F^T + Q - L H P) with
-        # sym(A) = (A + A^T)/2.  As P F^T = (F P)^T for the symmetric P, this
-        # is G + G^T + sym(Q) with G = F P - L H P / 2, so only G is formed,
-        # and only its upper triangle is stored.  The inner loops run
-        # along contiguous rows (axpy order), measured faster compiled than
-        # inner products.  Most entries of F are structural zeros (the unit
-        # and diagonal blocks of (40), (47)); skipping them changes no finite
-        # result and saves roughly a quarter of the interpreted cost.
-        G = np.zeros((m, m))
-        for r in range(m):
-            for s in range(m):
-                a = F[r, s]
-                if a != 0.0:
-                    for c in range(m):
-                        G[r, c] += a * Ps[s, c]
-            for s in range(ny):
-                a = 0.5 * Lt[s, r]
-                for c in range(m):
-                    G[r, c] -= a * Ps[2 * n + s, c]
-        idx = m
-        for r in range(m):
-            for c in range(r, m):
-                out[idx] = G[r, c] + G[c, r] + 0.5 * (Qm[r, c] + Qm[c, r])
-                idx += 1
-        return out
-
-    def update_numpy(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         Qm, Rm = theta[i_q], theta[i_r]
         n = k.shape[0]
@@ -318,7 +197,7 @@ def ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple
             dq = x[3 * n : 4 * n] + x[n : 2 * n] / k
             return np.concatenate((x[: 4 * n], q, dq))
 
-    return (update if loops else update_numpy), output
+    return update, output
 
 
 # -- validation ----------------------------------------------------------------------
@@ -1222,7 +1101,6 @@ def ekf(
     xhat0: Any = None,
     covariances: str = "physical",
     name: str = "ekf",
-    jit: bool = False,
     dt: float = 0.0,
 ) -> KernelSystem:
     r"""The continuous-time EKF (42)-(44) of a flexible-joint robot, or its sampled form.
@@ -1268,8 +1146,6 @@ def ekf(
         reproduction uses.
     name : str
         System name (prefix of parameter keys).
-    jit : bool
-        Evaluate with numba-compiled kernels.
     dt : float
         Timebase: ``0`` (default) for this continuous filter; a sampling
         period ``Ts > 0`` (s) for the discrete filter of
@@ -1311,7 +1187,8 @@ def ekf(
     One evaluation of the filter (what the paper's Table 1 times) is one
     call of the update kernel, ``sys.block.update(t, x, u, theta)`` with
     ``theta = sys.block.pack(sys.params)``, ``x = sys.x0`` and ``u`` of
-    length ``3n``; with ``jit=True`` it is a numba dispatcher.
+    length ``3n`` (timed in C, as Table 1 is, by
+    :meth:`fjctl.ccore.diagram.CDiagram.evaluation_time`).
 
     Examples
     --------
@@ -1330,23 +1207,15 @@ def ekf(
         from .digital.ekf import discrete_ekf
 
         return discrete_ekf(robot, state, jacobian, dt=dt, Q=Q, R=R, P0=P0, xhat0=xhat0,
-                            covariances=covariances, name=name, jit=jit)
+                            covariances=covariances, name=name)
     setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances)
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     n, m, jac_form = setup.n, setup.m, setup.jacobian
     Qm, Rm, P0m, xh0 = setup.Q, setup.R, setup.P0, setup.xhat0
 
     key = ("ekf", robot.module.__name__, state, jac_form)
 
-    def factory() -> tuple[Any, Any]:
-        return ekf_kernels(robot.kernels(jit=True), state, jac_form)
-
-    if jit:
-        update, output = compiled_pair(key, factory)
-    else:
-        update, output = interpreted_pair(
-            key, lambda: ekf_kernels(robot.kernels(jit=False), state, jac_form, loops=False))
+    update, output = interpreted_pair(key, lambda: ekf_kernels(robot.kernels(), state, jac_form))
 
     labels = ekf_signal_labels(n, state)
     dims = {**model_dims(robot), "m": m, "ny": 2 * n}
@@ -1359,8 +1228,6 @@ def ekf(
         output=output,
         params=EKF_CONTRACT.values(dims, **model_values(robot), Q=Qm, R=Rm),
         feedthrough=False,
-        jit=jit,
-        compiled_kernels=lambda: compiled_pair(key, factory),
         kernel_key=key,
         x0=np.concatenate([xh0, covariance_states(P0m)]),
         state_scale=setup.state_scale,

@@ -2,18 +2,18 @@
 
 A user's diagram may mix fjctl blocks with python-control's own: a
 ``control.ss`` or ``control.tf`` filter on the measured positions, a
-``control.nlsys`` controller of the user's.  :func:`fjctl.fused.fuse` keeps
-such a diagram compiled:
+``control.nlsys`` controller of the user's.  :func:`fjctl.fused.fuse` and
+:func:`fjctl.simulate` keep such a diagram compiled:
 
 * a **linear** block (:class:`control.StateSpace`, and a transfer function,
   which :func:`control.interconnect` realises as one) becomes a kernel block
   of the generic linear kernels below, ``dx/dt = A x + B u``, ``y = C x + D
   u`` (``x[k+1] = A x + B u`` in discrete time), with its matrices as
-  parameters: compiled once for every linear block, and cached on disk like
-  fjctl's own kernels;
-* any other **nonlinear** block runs as it is, in Python: the compiled
-  evaluation calls its ``_out`` and ``_rhs`` once per evaluation (through
-  numba's object mode), with the parameters python-control would give it.
+  parameters: C matrices in the compiled diagram;
+* any other **nonlinear** block (and a kernel block without C) runs as it
+  is, in Python: the compiled evaluation calls it back once per evaluation
+  (:mod:`fjctl.ccore.python_blocks`), with the parameters python-control
+  would give it.
 
 Everything else in the diagram stays compiled.  :func:`classify` says which
 of the three a subsystem is.
@@ -26,20 +26,19 @@ from typing import Any, Literal
 import control as ct
 import numpy as np
 
-from .blocks import KernelBlock, compiled_pair
-from .contract import jitable
+from .blocks import KernelBlock
 
-__all__ = ["BlockKind", "classify", "linear_block", "python_caller"]
+__all__ = ["BlockKind", "classify", "linear_block"]
 
 #: How a subsystem of a fused diagram is evaluated.
 BlockKind = Literal["fjctl", "linear", "python"]
 
 
 def classify(sys: Any) -> BlockKind:
-    """``"fjctl"`` (a compiled kernel block), ``"linear"`` (state-space matrices) or ``"python"``.
+    """``"fjctl"`` (a kernel block with C), ``"linear"`` (state-space matrices) or ``"python"``.
 
-    A kernel block without compiled kernels (a user's, with plain Python
-    kernels) is a ``"python"`` block too.
+    A kernel block without C (a user's, with plain Python kernels) is a
+    ``"python"`` block too.
 
     Parameters
     ----------
@@ -62,8 +61,10 @@ def classify(sys: Any) -> BlockKind:
     the next state of a discrete one (``x[k+1] = A x + B u`` for a linear
     one), and a diagram has one timebase.
     """
+    from .ccore.emitters import emitter_for
+
     block = getattr(sys, "block", None)
-    if isinstance(block, KernelBlock) and (block.jit or block.compiled_kernels is not None):
+    if isinstance(block, KernelBlock) and emitter_for(block) is not None:
         return "fjctl"
     if not isinstance(sys, (ct.NonlinearIOSystem, ct.TransferFunction)):
         raise TypeError(
@@ -73,20 +74,9 @@ def classify(sys: Any) -> BlockKind:
     if isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
         return "linear"
     return "python"
-
-
-@jitable
 def _affine(P, a, Q, b):
-    """``P a + Q b`` as loops (cheap for small blocks, quick to compile)."""
-    out = np.zeros(P.shape[0])
-    for r in range(P.shape[0]):
-        acc = 0.0
-        for c in range(P.shape[1]):
-            acc += P[r, c] * a[c]
-        for c in range(Q.shape[1]):
-            acc += Q[r, c] * b[c]
-        out[r] = acc
-    return out
+    """``P a + Q b``."""
+    return P @ a + Q @ b
 
 
 def linear_update(t, x, u, theta):
@@ -97,10 +87,6 @@ def linear_update(t, x, u, theta):
 def linear_output(t, x, u, theta):
     """``y = C x + D u`` with ``theta = (A, B, C, D)``."""
     return _affine(theta[2], x, theta[3], u)
-
-
-def _linear_kernels() -> tuple[Any, Any]:
-    return compiled_pair(("linear",), lambda: (linear_update, linear_output))
 
 
 def linear_block(sys: ct.StateSpace | ct.TransferFunction) -> KernelBlock:
@@ -135,48 +121,7 @@ def linear_block(sys: ct.StateSpace | ct.TransferFunction) -> KernelBlock:
         output=linear_output,
         params={"A": A, "B": B, "C": C, "D": D},
         feedthrough=bool(np.any(D != 0)),
-        compiled_kernels=_linear_kernels,
         kernel_key=("linear",),
         info={"foreign": "linear"},
         dt=sys.dt if isinstance(sys.dt, (int, float)) and not isinstance(sys.dt, bool) else 0.0,
     )
-
-
-def python_caller(sys: ct.NonlinearIOSystem, which: Literal["rhs", "out"]) -> Any:
-    """``f(t, x, u) -> ndarray``: ``sys._rhs`` or ``sys._out`` as a float64 vector, checked.
-
-    Called from compiled code (numba's object mode) once per evaluation, so
-    a wrong-length result raises here, naming the block, instead of being
-    read past its end.
-
-    Parameters
-    ----------
-    sys : control.NonlinearIOSystem
-        The block; its parameters are those of its last ``_update_params``.
-    which : {"rhs", "out"}
-        The state derivative or the outputs.
-
-    Returns
-    -------
-    callable
-        ``f(t, x, u)`` returning a float64 vector of ``sys.nstates`` or
-        ``sys.noutputs`` entries.
-
-    Raises
-    ------
-    ValueError
-        From ``f``, when the block returns the wrong number of entries.
-    """
-    size = sys.nstates if which == "rhs" else sys.noutputs
-    what = "state derivative" if which == "rhs" else "output"
-    method = sys._rhs if which == "rhs" else sys._out
-
-    def call(t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        value = np.ascontiguousarray(method(t, x, u), dtype=np.float64).reshape(-1)
-        if value.shape != (size,):
-            raise ValueError(
-                f"block {sys.name!r}: its {what} has {value.size} entries, expected {size}"
-            )
-        return value
-
-    return call

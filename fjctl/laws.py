@@ -1,7 +1,7 @@
 r"""The sliding-mode control laws of Sections 3 and 4, as reusable kernel pieces.
 
-Everything here is numeric and numba-compilable (``register_jitable``): no
-validation, float64 arrays in and out.  The blocks of :mod:`fjctl.smc` and
+Everything here is numeric, the interpreted twin of the C laws
+(:mod:`fjctl.ccore`): no validation, float64 arrays in and out.  The blocks of :mod:`fjctl.smc` and
 :mod:`fjctl.baselines` are assembled from these pieces, and so can a
 user's own controller block.
 
@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .contract import Contract, Param, jitable
+from .contract import Contract, Param
 from .rbf import rbf_activations, rbf_leakage, rbf_output, rbf_projection, rbf_weight_rate
 from .saturation import saturate
 
@@ -143,9 +143,6 @@ FAST_BOUND: tuple[Param, ...] = (
 
 
 # -- linear algebra ----------------------------------------------------------------------
-
-
-@jitable
 def matvec(A: FloatArray, x: FloatArray) -> FloatArray:
     """``A @ x`` as loops: for the small matrices of a manipulator cheaper than BLAS.
 
@@ -179,11 +176,9 @@ def mass_plus_inertia(rk: Any) -> Any:
     Returns
     -------
     callable
-        Jitable; ``M`` scaled by ``scale[0]``, ``J`` added on the diagonal.
+        ``M`` scaled by ``scale[0]``, ``J`` added on the diagonal.
     """
     mass_matrix = rk.scaled_mass_matrix
-
-    @jitable
     def mj(q, p, j, scale):
         out = mass_matrix(q, p, scale)
         for i in range(j.shape[0]):
@@ -194,9 +189,6 @@ def mass_plus_inertia(rk: Any) -> Any:
 
 
 # -- laws --------------------------------------------------------------------------------
-
-
-@jitable
 def slow_law(
     qd: FloatArray,
     dqd: FloatArray,
@@ -217,7 +209,7 @@ def slow_law(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Slow control law (22)/(36) and the slow RBF adaptation (35).
 
-    Numeric kernel: no validation, numba nopython compatible.
+    Numeric kernel: no validation.
 
     Parameters
     ----------
@@ -253,8 +245,7 @@ def slow_law(
     dW : ndarray, shape (n * m,)
         ``dW_s/dt`` of (35).
     """
-    # Scalar loops rather than array expressions: numba compiles them much
-    # faster, and saturate() is then typed for scalars only.
+    # Scalar loops, joint by joint, in the order of the C law's statements.
     n = q.shape[0]
     e, de, s, reaching = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
@@ -271,9 +262,6 @@ def slow_law(
     for i in range(n):
         u[i] += bias[i] + compensation[i]
     return u, s, compensation, e, rbf_weight_rate(s, phi, gain)
-
-
-@jitable
 def fast_law(
     Z: FloatArray,
     dZ: FloatArray,
@@ -293,7 +281,7 @@ def fast_law(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Fast control law (27)/(37) and the fast RBF adaptation (35).
 
-    Numeric kernel: no validation, numba nopython compatible.
+    Numeric kernel: no validation.
 
     Parameters
     ----------
@@ -363,23 +351,19 @@ def slow_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        Jitable ``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains,
+        ``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains,
         centres, width, gain)`` returning the outputs of :func:`slow_law`
         with ``M + J`` and ``C dq + G`` evaluated at ``q``, ``dq``;
         ``gains`` is the tuple :func:`slow_gains` selects.
 
     Notes
     -----
-    The stages take the arrays they use, not the whole parameter tuple:
-    numba compiles a kernel that passes a long tuple of parameter arrays
-    down through nested calls noticeably more slowly.  The gains travel as
-    one short tuple, so a gain added to a law is added here and in the
-    law, not in every kernel that calls the stage.
+    The stages take the arrays they use, not the whole parameter tuple.
+    The gains travel as one short tuple, so a gain added to a law is added
+    here and in the law, not in every kernel that calls the stage.
     """
     mj = mass_plus_inertia(rk)
     bias = rk.bias
-
-    @jitable
     def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains, centres, width, gain):
         A, B, eps, factor = gains
         return slow_law(qd, dqd, ddqd, q, dq, weights, mj(q, p, j, scale),
@@ -401,7 +385,7 @@ def fast_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        Jitable ``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains,
+        ``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains,
         centres, width, gain)`` returning ``(u_f, s_f, eta, compensation,
         dW_f, dw)``: the outputs of :func:`fast_law` and the rate of the
         derivative-filter states ``w``.  ``gains`` is the tuple
@@ -411,8 +395,6 @@ def fast_stage(rk: Any, kind: int) -> Any:
         means no filter states and ``dh_s/dt`` neglected.
     """
     slow_manifold = rk.slow_manifold
-
-    @jitable
     def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains, centres, width, gain):
         A, eps_prime, K_p, K_d, factor, tau = gains
         n = k.shape[0]
@@ -449,12 +431,10 @@ def slow_gains(contract: Contract) -> Any:
     Returns
     -------
     callable
-        Jitable ``select(theta) -> (A_s, B_s, eps_s, sat_factor_s)``, the
+        ``select(theta) -> (A_s, B_s, eps_s, sat_factor_s)``, the
         ``gains`` argument of :func:`slow_stage`.
     """
     i_a, i_b, i_eps, i_fac = (contract.index(p.key) for p in SLOW_GAINS)
-
-    @jitable
     def select(theta):
         return theta[i_a], theta[i_b], theta[i_eps], theta[i_fac]
 
@@ -473,7 +453,7 @@ def fast_gains(contract: Contract) -> Any:
     Returns
     -------
     callable
-        Jitable ``select(theta) -> (A_f, eps_prime, K_p, K_d, sat_factor_f,
+        ``select(theta) -> (A_f, eps_prime, K_p, K_d, sat_factor_f,
         tau)``, the ``gains`` argument of :func:`fast_stage`; ``tau`` is
         the derivative filter's time constants, or empty when the contract
         has none (the ``"dZ"`` mode).
@@ -481,8 +461,6 @@ def fast_gains(contract: Contract) -> Any:
     i_a, i_eps, i_kp, i_kd, i_fac = (contract.index(p.key) for p in FAST_GAINS)
     i_tau = contract.find(DERIVATIVE_FILTER[0].key)
     filtered = i_tau >= 0
-
-    @jitable
     def select(theta):
         tau = theta[i_tau] if filtered else np.zeros(0)
         return theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], theta[i_fac], tau
@@ -505,13 +483,11 @@ def rbf_network(contract: Contract, group: tuple[Param, ...]) -> Any:
     Returns
     -------
     callable
-        Jitable ``select(theta) -> (centres, width, gain)``.
+        ``select(theta) -> (centres, width, gain)``.
     """
     i_t, i_u, i_g = (contract.find(p.key) for p in group)
     use_rbf = i_t >= 0
     i_j = contract.index("J")
-
-    @jitable
     def select(theta):
         if use_rbf:
             return theta[i_t], theta[i_u], theta[i_g]
@@ -543,16 +519,14 @@ def robust_adaptation(
     Returns
     -------
     callable
-        Jitable ``adapt(theta, rate, weights, s) -> dW/dt``.
+        ``adapt(theta, rate, weights, s) -> dW/dt``.
     """
     i_sig, i_sig_e = (contract.find(p.key) for p in leakage)
     i_bound = contract.find(bound[0].key)
     leaky, bounded = i_sig >= 0, i_bound >= 0
-
-    @jitable
     def adapt(theta, rate, weights, s):
-        # leaky and bounded are compile-time constants: numba prunes the
-        # branches whose parameter indices are -1.
+        # leaky and bounded are fixed when the block is built: the branches
+        # whose parameter indices are -1 never run.
         if leaky:
             rate = rbf_leakage(rate, weights, s, theta[i_sig], theta[i_sig_e])
         if bounded:

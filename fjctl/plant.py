@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import as_float_array, as_int, as_name, as_timebase, check_bool
-from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, interpreted_pair
+from ._validate import as_float_array, as_int, as_name, as_timebase
+from .blocks import KernelBlock, KernelSystem, indexed, interpreted_pair
 from .contract import (
     MODEL,
     MODEL_POSITIONS,
@@ -33,7 +33,7 @@ from .robot import FlexibleJointRobot
 
 __all__ = ["MIN_SPEED_BOUND", "PLANT_CONTRACT", "plant", "plant_kernels", "plant_state_labels"]
 
-# Positions of the robot model in theta (ints: compile-time constants in numba).
+# Positions of the robot model in theta.
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
 #: The plant's parameters (the true robot) and its conventional state (38).
@@ -72,14 +72,14 @@ def plant_kernels(rk: Any) -> tuple[Any, Any]:
     Parameters
     ----------
     rk : module-like
-        ``robot.kernels(jit=...)``: the arm's generated functions.
+        ``robot.kernels()``: the arm's generated functions.
 
     Returns
     -------
     update, output : callable
         ``update(t, x, u, theta) -> dx/dt`` (``u = [torque, d_link,
         d_motor]``, ``theta`` the :data:`PLANT_CONTRACT` parameters) and
-        ``output(t, x, u, theta) -> x``; plain Python, numba-compilable.
+        ``output(t, x, u, theta) -> x``; plain Python.
     """
     link_acceleration = rk.link_acceleration
 
@@ -117,7 +117,6 @@ def plant(
     *,
     name: str = "plant",
     x0: Any = None,
-    jit: bool = False,
     dt: Any = 0,
     **sampled: Any,
 ) -> KernelSystem:
@@ -133,8 +132,6 @@ def plant(
     x0 : array_like, shape (4n,), optional
         Natural initial state ``[q, dq, theta, dtheta]`` (available as
         ``sys.x0``); zeros by default.
-    jit : bool
-        Evaluate with numba-compiled kernels.
     dt : float
         Timebase: ``0`` (default) for the continuous plant; a sampling
         period ``Ts > 0`` (s) for the plant sampled with a zero-order hold,
@@ -161,21 +158,17 @@ def plant(
     if as_timebase(dt, "dt"):
         from .digital.plant import sampled_plant
 
-        return sampled_plant(robot, dt, name=name, x0=x0, jit=jit, **sampled)
+        return sampled_plant(robot, dt, name=name, x0=x0, **sampled)
     if sampled:
         raise ValueError(f"{', '.join(sorted(sampled))}: options of the sampled plant, "
                          f"which needs dt > 0 (got dt={dt!r})")
     if not isinstance(robot, FlexibleJointRobot):
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     n = robot.n
     labels = plant_state_labels(n)
     key = ("plant", robot.module.__name__)
-    if jit:
-        update, output = compiled_pair(key, lambda: plant_kernels(robot.kernels(jit=True)))
-    else:
-        update, output = interpreted_pair(key, lambda: plant_kernels(robot.kernels(jit=False)))
+    update, output = interpreted_pair(key, lambda: plant_kernels(robot.kernels()))
     x_init = np.zeros(4 * n) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (4 * n,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({4 * n},), got {x_init.shape}")
@@ -198,10 +191,6 @@ def plant(
         output=output,
         params=PLANT_CONTRACT.values(model_dims(robot), **model_values(robot)),
         feedthrough=False,
-        jit=jit,
-        compiled_kernels=lambda: compiled_pair(
-            key, lambda: plant_kernels(robot.kernels(jit=True))
-        ),
         kernel_key=key,
         x0=x_init,
         state_bound=bound,

@@ -52,10 +52,8 @@ several times per step.
 Two layers are provided:
 
 * kernels :func:`rbf_activations`, :func:`rbf_output` and
-  :func:`rbf_weight_rate` (all joints at once, plain loops), numba
-  nopython-compatible and registered with
-  ``numba.extending.register_jitable`` so compiled controller kernels inline
-  them, yet callable as ordinary Python;
+  :func:`rbf_weight_rate` (all joints at once, plain loops), the
+  interpreted twins of the C laws' networks;
 * :class:`RBFConfig`, the validated network description (centres ``T``,
   width ``U``, adaptation gain ``gamma``), with the paper's Section 7 values in
   :meth:`RBFConfig.paper_slow` and :meth:`RBFConfig.paper_fast`;
@@ -72,8 +70,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-from .contract import jitable
 
 __all__ = [
     "PAPER_CENTRES",
@@ -95,15 +91,12 @@ PAPER_CENTRES: FloatArray = np.array(
     [[-1.0, -0.5, 0.0, 0.5, 1.0], [-1.0, -0.5, 0.0, 0.5, 1.0]]
 )
 PAPER_CENTRES.setflags(write=False)
-
-
-@jitable
 def rbf_activations(
     x1: FloatArray, x2: FloatArray, centres: FloatArray, width: FloatArray
 ) -> FloatArray:
     """Gaussian activations (33) of all joints.
 
-    Numeric kernel: no validation, numba nopython compatible.
+    Numeric kernel: no validation.
 
     Parameters
     ----------
@@ -130,9 +123,6 @@ def rbf_activations(
             d2 = x2[i] - centres[1, j]
             phi[i, j] = math.exp(scale * (d1 * d1 + d2 * d2))
     return phi
-
-
-@jitable
 def rbf_output(weights: FloatArray, phi: FloatArray) -> FloatArray:
     """Network output (34), ``delta_hat_i = W_i^T phi_i``, of all joints.
 
@@ -156,9 +146,6 @@ def rbf_output(weights: FloatArray, phi: FloatArray) -> FloatArray:
             acc += weights[i * m + j] * phi[i, j]
         out[i] = acc
     return out
-
-
-@jitable
 def rbf_weight_rate(s: FloatArray, phi: FloatArray, gain: FloatArray) -> FloatArray:
     """Adaptation law (35), ``dW_i/dt = gamma_i s_i phi_i``, of all joints.
 
@@ -183,9 +170,6 @@ def rbf_weight_rate(s: FloatArray, phi: FloatArray, gain: FloatArray) -> FloatAr
         for j in range(m):
             out[i * m + j] = g * phi[i, j]
     return out
-
-
-@jitable
 def rbf_leakage(
     rate: FloatArray, weights: FloatArray, s: FloatArray, sigma: FloatArray, sigma_e: FloatArray
 ) -> FloatArray:
@@ -196,7 +180,7 @@ def rbf_leakage(
     touched, so with ``sigma = sigma_e = 0`` the law (35) is returned bit for
     bit.
 
-    Numeric kernel: no validation, numba nopython compatible.
+    Numeric kernel: no validation.
 
     Parameters
     ----------
@@ -226,9 +210,6 @@ def rbf_leakage(
             for j in range(m):
                 rate[i * m + j] -= leak * weights[i * m + j]
     return rate
-
-
-@jitable
 def rbf_projection(rate: FloatArray, weights: FloatArray, bound: FloatArray) -> FloatArray:
     """Projection of an adaptation law onto ``||W_i|| <= W_max_i``, in place (beyond the paper).
 
@@ -238,7 +219,7 @@ def rbf_projection(rate: FloatArray, weights: FloatArray, bound: FloatArray) -> 
     ``rate_i <- rate_i - (W_i^T rate_i / ||W_i||^2) W_i``; elsewhere the law
     is left as it is.
 
-    Numeric kernel: no validation, numba nopython compatible.
+    Numeric kernel: no validation.
 
     Parameters
     ----------

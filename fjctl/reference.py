@@ -13,8 +13,8 @@ whose derivatives are evaluated in closed form (never sampled or
 differenced). Sinusoids satisfy the boundedness assumption; polynomial
 terms of degree ``>= 1`` do not, so use them on finite horizons only.
 
-The numeric core is :func:`trajectory_kernel`, written for ``numba.njit``
-nopython mode and callable uncompiled; :class:`Trajectory` validates its
+The numeric core is :func:`trajectory_kernel`, the interpreted twin of
+the reference's C emitter; :class:`Trajectory` validates its
 data and calls it. :func:`reference_system` wraps a trajectory as a
 stateless, inputless :class:`control.NonlinearIOSystem`.
 """
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_float, as_float_array, as_name, as_timebase
-from .contract import Contract, Param, block_factory, jitable
+from .contract import Contract, Param, block_factory
 
 __all__ = [
     "Trajectory",
@@ -53,13 +53,10 @@ REFERENCE_CONTRACT = Contract("reference", [
     Param("poly", "polynomial coefficients, poly[i, p] multiplies t**p",
           shape=("n", "P"), check="finite"),
 ])
-# Positions in theta (numba reads module-level ints as compile-time constants).
+# Positions in theta, from the declarations.
 _AMPLITUDES, _OMEGAS, _PHASES, _OFFSETS, _POLY = (
     REFERENCE_CONTRACT.index(k) for k in ("amplitudes", "omegas", "phases", "offsets", "poly")
 )
-
-
-@jitable
 def trajectory_kernel(
     t: float,
     amplitudes: FloatArray,
@@ -70,8 +67,8 @@ def trajectory_kernel(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Desired position, velocity and acceleration at time `t`.
 
-    Numeric kernel: no validation, numba nopython compatible (plain loops,
-    so it allocates only the three outputs).
+    Numeric kernel: no validation (plain loops, in the order the C twin
+    sums the terms).
 
     Parameters
     ----------
@@ -524,7 +521,7 @@ def reference_system(
         raise TypeError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
     as_name(name, "name")
     dt = as_timebase(dt, "dt", unspecified=True)
-    from .blocks import KernelBlock, KernelSystem, compiled_pair, no_update
+    from .blocks import KernelBlock, KernelSystem
 
     n = trajectory.n
     outputs = [f"{sig}[{i}]" for sig in ("qd", "dqd", "ddqd") for i in range(n)]
@@ -542,7 +539,6 @@ def reference_system(
             amplitudes=amplitudes, omegas=omegas, phases=phases, offsets=offsets, poly=poly,
         ),
         feedthrough=False,
-        compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _reference_output)),
         kernel_key=key,
         info={"trajectory": trajectory, "contract": REFERENCE_CONTRACT},
     )
@@ -555,13 +551,7 @@ def _reference_output(t: float, x: Any, u: Any, theta: tuple[FloatArray, ...]) -
     """Output kernel of :func:`reference_system`: ``[q_d, dq_d, ddq_d]`` at ``t``."""
     qd, dqd, ddqd = trajectory_kernel(t, theta[_AMPLITUDES], theta[_OMEGAS], theta[_PHASES],
                                       theta[_OFFSETS], theta[_POLY])
-    n = qd.shape[0]
-    # element loops, not slice assignments: numba compiles the shape-error
-    # message of every slice assignment (string formatting, seconds)
-    out = np.empty(3 * n)
-    for i in range(n):
-        out[i], out[n + i], out[2 * n + i] = qd[i], dqd[i], ddqd[i]
-    return out
+    return np.concatenate((qd, dqd, ddqd))
 
 
 def trajectory_of(sys: control.InputOutputSystem) -> Trajectory:

@@ -17,8 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._validate import as_float, as_positive_vector, as_vector, check_bool
-from .kernels import robot_kernels
+from ._validate import as_float, as_positive_vector, as_vector
 
 __all__ = ["FlexibleJointRobot"]
 
@@ -229,13 +228,18 @@ class FlexibleJointRobot:
             scale=self.scale,
         )
 
-    def kernels(self, jit: bool = False) -> ModuleType:
-        """The kernel functions of this robot's arm (see :mod:`fjctl.kernels`).
+    def kernels(self) -> ModuleType:
+        """The kernel functions of this robot's arm: its generated module.
 
-        These are the raw kernels: they do not check the shapes of their
-        arguments (the methods of this class do).
+        The generated pieces (``M``, ``C``, ``G`` and their partial
+        derivatives) and their composition into the dynamics (39), (46),
+        the Jacobians (40), (47) and the exact new-state Jacobian, and the
+        slow manifold (11), on plain float64 arrays with the trailing
+        arguments ``(p, k, j, scale)`` (:attr:`kernel_args`).  These are the
+        raw kernels: they do not check the shapes of their arguments (the
+        methods of this class do).
         """
-        return robot_kernels(self.module, check_bool(jit, "jit"))
+        return self.module
 
     @property
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

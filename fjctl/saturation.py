@@ -31,14 +31,10 @@ differentiable at ``|s| = 1 / factor``.
 
 Two layers are offered:
 
-* the kernel :func:`saturate` (integer dispatch via :func:`saturation_code`),
-  written for ``numba.njit`` nopython mode and callable uncompiled;
+* the kernel :func:`saturate` (integer dispatch via :func:`saturation_code`,
+  the same codes the C laws switch on);
 * validated public functions :func:`atan`, :func:`tanh`, :func:`sat`,
   :func:`sigmoid`, :func:`sign`, and :func:`get_saturation`.
-
-When numba is importable the kernel is registered with
-``numba.extending.register_jitable``: it stays an ordinary Python
-function, and any ``numba.njit`` function that calls it compiles it inline.
 """
 
 from __future__ import annotations
@@ -50,7 +46,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_float_array
-from .contract import jitable
 
 __all__ = [
     "SATURATION_KINDS",
@@ -111,13 +106,10 @@ def saturation_code(name: str) -> int:
     raise ValueError(
         f"unknown saturation function {name!r}; valid names are {', '.join(SATURATION_KINDS)}"
     )
-
-
-@jitable
 def saturate(s: Any, kind: int, factor: float) -> Any:
     """Elementwise smooth saturation used in the reaching laws (21) and (25).
 
-    Numeric kernel: no validation, numba nopython compatible. Use the
+    Numeric kernel: no validation. Use the
     public functions (:func:`atan`, ...) or :func:`get_saturation` for
     checked arguments.
 

@@ -20,7 +20,7 @@ from ._validate import (
     as_timebase,
     as_window,
 )
-from .blocks import KernelBlock, KernelSystem, compiled_pair, indexed, no_update
+from .blocks import KernelBlock, KernelSystem, indexed
 from .contract import Contract, Param, block_factory
 
 __all__ = ["DISTURBANCE_CONTRACT", "NOISE_CONTRACT", "disturbance_pulse", "measurement_noise"]
@@ -51,8 +51,7 @@ def _amplitudes(value: Any, n: int, name: str) -> np.ndarray:
     return arr
 
 
-# Positions in theta, from the declarations (numba reads module-level ints
-# as compile-time constants).
+# Positions in theta, from the declarations.
 _LINK, _MOTOR, _WINDOW = (DISTURBANCE_CONTRACT.index(k) for k in ("link", "motor", "window"))
 _SAMPLES, _RATE = (NOISE_CONTRACT.index(k) for k in ("samples", "rate"))
 
@@ -132,7 +131,6 @@ def disturbance_pulse(
         params=DISTURBANCE_CONTRACT.values({"n": n}, link=link_a, motor=motor_a,
                                            window=[t_on, t_off]),
         feedthrough=False,
-        compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _pulse_output)),
         kernel_key=key,
         validators=DISTURBANCE_CONTRACT.validators(name),
         # the pulse jumps at its window's ends: a sampled plant that
@@ -242,7 +240,6 @@ def measurement_noise(
         params=NOISE_CONTRACT.values({"count": count, "2n": 2 * n}, samples=samples,
                                      rate=[rate]),
         feedthrough=False,
-        compiled_kernels=lambda: compiled_pair(key, lambda: (no_update, _noise_output)),
         kernel_key=key,
         validators=NOISE_CONTRACT.validators(name),
         # Piecewise linear in time: a kink at every sample, where implicit

@@ -64,9 +64,8 @@ Signals are indexed (``q[0]``, ``u_s[1]``), so the blocks wire by name into
 Kernels
 -------
 As everywhere in fjctl, each block is a pair of kernels ``update(t, x, u,
-theta)``, ``output(t, x, u, theta)`` on float64 arrays that run interpreted
-and compile with numba (``jit=True``, or through
-``block.kernels_for_fusion()``).  The control-law arithmetic lives in
+theta)``, ``output(t, x, u, theta)`` on float64 arrays, the interpreted
+twin of the block's C (:mod:`fjctl.ccore.emitters`).  The control-law arithmetic lives in
 :mod:`fjctl.laws` (:func:`~fjctl.laws.slow_law`,
 :func:`~fjctl.laws.fast_law` and their stages), shared by all three blocks
 and by the baselines.  The parameters of each block are declared by
@@ -87,8 +86,6 @@ from ._validate import as_float_array, as_name, as_positive_vector, as_timebase,
 from .blocks import (
     KernelBlock,
     KernelSystem,
-    compiled,
-    compiled_pair,
     indexed,
     interpreted_pair,
     kernel_block_of,
@@ -101,7 +98,6 @@ from .contract import (
     States,
     block_factory,
     combine,
-    jitable,
     model_args,
     model_dims,
     model_values,
@@ -142,7 +138,7 @@ __all__ = [
     "smc_controller",
 ]
 
-# Positions of the robot model in theta (ints: compile-time constants in numba).
+# Positions of the robot model in theta.
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
 FloatArray = NDArray[np.float64]
@@ -230,8 +226,6 @@ def _slow_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
     gains = slow_gains(contract)
     network = rbf_network(contract, SLOW_RBF)
     adapt = robust_adaptation(contract, SLOW_LEAKAGE, SLOW_BOUND)
-
-    @jitable
     def evaluate(t, x, u, theta):
         p, j, scale = theta[_P], theta[_J], theta[_SCALE]
         n = j.shape[0]
@@ -250,8 +244,6 @@ def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
     gains = fast_gains(contract)
     network = rbf_network(contract, FAST_RBF)
     adapt = robust_adaptation(contract, FAST_LEAKAGE, FAST_BOUND)
-
-    @jitable
     def evaluate(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
@@ -273,8 +265,6 @@ def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]
     slow_network, fast_network = rbf_network(contract, SLOW_RBF), rbf_network(contract, FAST_RBF)
     slow_adapt = robust_adaptation(contract, SLOW_LEAKAGE, SLOW_BOUND)
     fast_adapt = robust_adaptation(contract, FAST_LEAKAGE, FAST_BOUND)
-
-    @jitable
     def evaluate(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         n = k.shape[0]
@@ -377,12 +367,10 @@ def _build(
     inputs: tuple[str, ...],
     outputs: tuple[str, ...],
     x0: Any,
-    jit: bool,
     info: dict[str, Any],
 ) -> KernelSystem:
     """Assemble a controller block (the factories differ only in these pieces)."""
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     n = robot.n
     dims = {**model_dims(robot), **dims}
     params = contract.values(dims, **model_values(robot), **values)
@@ -392,14 +380,7 @@ def _build(
     def factory(rk: Any) -> tuple[Any, Any, Any]:
         return make(rk, kind, contract)
 
-    def compiled_kernels() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: factory(robot.kernels(jit=True))[:2])
-
-    def compiled_evaluate() -> Any:
-        return compiled(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
-
-    update, output = compiled_kernels() if jit else interpreted_pair(
-        key, lambda: factory(robot.kernels(jit=False))[:2])
+    update, output = interpreted_pair(key, lambda: factory(robot.kernels())[:2])
     block = KernelBlock(
         name=name,
         states=states,
@@ -409,9 +390,6 @@ def _build(
         output=output,
         params=params,
         feedthrough=True,
-        jit=jit,
-        compiled_kernels=compiled_kernels,
-        compiled_evaluate=compiled_evaluate if states else None,
         kernel_key=key,
         x0=_initial(x0, states),
         validators=contract.validators(name),
@@ -445,7 +423,6 @@ def slow_smc(
     adaptation: RobustAdaptation | None = None,
     name: str = "slow_smc",
     x0: ArrayLike | None = None,
-    jit: bool = False,
 ) -> KernelSystem:
     """Slow sliding-mode controller (22), or (36) with RBF compensation.
 
@@ -477,8 +454,6 @@ def slow_smc(
         Block name (prefix of parameter keys).
     x0 : array_like, optional
         Natural initial state (the weights ``W_s``); zeros by default.
-    jit : bool
-        Evaluate with numba-compiled kernels.
 
     Returns
     -------
@@ -524,7 +499,6 @@ def slow_smc(
         inputs=_SLOW_INPUTS,
         outputs=("u_s", "s_s", "rbf_s", "e"),
         x0=x0,
-        jit=jit,
         info={"controller": "slow_smc", "rbf": use_rbf, "deta": None, "saturation": saturation,
               "adaptation_s": robust},
     )
@@ -547,7 +521,6 @@ def fast_smc(
     filter_time_constant: ArrayLike = 1.0e-3,
     name: str = "fast_smc",
     x0: ArrayLike | None = None,
-    jit: bool = False,
 ) -> KernelSystem:
     """Fast sliding-mode controller (27), or (37) with RBF compensation.
 
@@ -590,8 +563,6 @@ def fast_smc(
     x0 : array_like, optional
         Natural initial state ``[W_f, hs_filt]``; zeros by default.  In the
         filtered mode use :func:`initial_state` to start at ``w = h_s(0)``.
-    jit : bool
-        Evaluate with numba-compiled kernels.
 
     Returns
     -------
@@ -646,7 +617,6 @@ def fast_smc(
         inputs=_FAST_INPUTS,
         outputs=("u_f", "s_f", "eta", "rbf_f"),
         x0=x0,
-        jit=jit,
         info={"controller": "fast_smc", "rbf": use_rbf, "deta": deta, "B_f": b_f,
               "saturation": saturation, "adaptation_f": robust},
     )
@@ -665,7 +635,6 @@ def smc_controller(
     filter_time_constant: ArrayLike = 1.0e-3,
     name: str = "smc",
     x0: ArrayLike | None = None,
-    jit: bool = False,
     dt: float = 0.0,
     delay: bool = False,
     quantisation: ArrayLike | None = None,
@@ -706,8 +675,6 @@ def smc_controller(
     x0 : array_like, optional
         Natural initial state ``[W_s, W_f, hs_filt]``; zeros by default (see
         :func:`initial_state`).
-    jit : bool
-        Evaluate with numba-compiled kernels.
     dt : float
         Timebase: ``0`` (default) for the continuous controller; a sampling
         period ``Ts > 0`` (s) for the digital one, a discrete-time block
@@ -781,9 +748,9 @@ def smc_controller(
         cont = smc_controller(
             robot, gains, rbf=rbf, adaptation_s=adaptation_s, adaptation_f=adaptation_f,
             deta=deta, saturation=saturation, filter_time_constant=filter_time_constant,
-            name=name, x0=x0, jit=False, **overrides)
+            name=name, x0=x0, **overrides)
         return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
-                                   quantisation=quantisation, jit=jit)
+                                   quantisation=quantisation)
     if saturation is not None:
         overrides["saturation"] = saturation
     gains = gains.replace(**overrides) if overrides else gains
@@ -818,7 +785,6 @@ def smc_controller(
         inputs=_SMC_INPUTS,
         outputs=("u", "u_s", "u_f", "s_s", "s_f", "eta", "rbf_s", "rbf_f", "e"),
         x0=x0,
-        jit=jit,
         info={"controller": "smc", "rbf": use_rbf, "deta": deta, "gains": gains,
               "saturation": gains.saturation, "adaptation_s": robust_s,
               "adaptation_f": robust_f},
@@ -952,6 +918,6 @@ def initial_state(
     q = u[3 * n : 4 * n] if controller == "smc" else u[:n]
     dq = u[4 * n : 5 * n] if controller == "smc" else u[n : 2 * n]
     p, _, j, scale = model_args(theta)
-    hs = robot.kernels(jit=False).slow_manifold(q, dq, u_s, p, j, scale)
+    hs = robot.kernels().slow_manifold(q, dq, u_s, p, j, scale)
     _put(x, block.states, "hs_filt", hs)
     return x

@@ -1,26 +1,15 @@
 """Shared fixtures: keep run-time derived modules out of the user's cache.
 
-The suite compiles many small numba kernels once each and runs them briefly,
-so LLVM optimisation costs more than it saves: tests compile at optimisation
-level 0 unless NUMBA_OPT is set (this must happen before numba is imported).
-Benchmarks and ``fjctl reproduce`` run with numba's defaults.
-
-Memory checks for the compiled code: numba counts its allocations
-(``NUMBA_NRT_STATS``, read when numba is imported), so a test can check that
-a compiled evaluation frees what it allocates, and glibc's malloc
-perturbation (``mallopt(M_PERTURB)``, what ``MALLOC_PERTURB_`` sets) fills
-every freed block with a byte pattern at once, so compiled code that reads
-freed memory sees the pattern (or whatever reused the memory) rather than
-the old, still plausible values, and the fused-against-interpreted tests
-catch it.
+Memory checks for the compiled code: glibc's malloc perturbation
+(``mallopt(M_PERTURB)``, what ``MALLOC_PERTURB_`` sets) fills every freed
+block with a byte pattern at once, so compiled code that reads freed memory
+sees the pattern (or whatever reused the memory) rather than the old, still
+plausible values, and the compiled-against-interpreted tests catch it.
 """
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("NUMBA_OPT", "0")
-os.environ.setdefault("NUMBA_NRT_STATS", "1")
+import pytest
 
 
 def _perturb_malloc(byte: int = 0xA5) -> bool:
@@ -36,8 +25,6 @@ def _perturb_malloc(byte: int = 0xA5) -> bool:
 
 #: Whether freed memory is overwritten at once in this test process.
 MALLOC_PERTURBED = _perturb_malloc()
-
-import pytest  # noqa: E402
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -266,7 +266,7 @@ def ekf_loop_with_measurement_filter(tau: float = 2e-4) -> ct.InterconnectedSyst
     reference = reference_system(paper_trajectory_74(), name="reference")
     controller = smc_controller(robot, rbf=True, name="smc")
     estimator = ekf(robot, "new", name="ekf")
-    plant = make_plant(robot, jit=True)
+    plant = make_plant(robot)
     lowpass = ct.ss(
         -np.eye(n) / tau, np.eye(n) / tau, np.eye(n), np.zeros((n, n)),
         states=[f"theta_f[{i}]" for i in range(n)],
@@ -331,7 +331,7 @@ def foreign_blocks_mixed() -> Case:
     robot = _robot()
     n = robot.n
     reference = reference_system(paper_trajectory_74(), name="reference")
-    plant = make_plant(robot, jit=True)
+    plant = make_plant(robot)
     tau = 5e-3
 
     def speed_update(t, x, u, params):

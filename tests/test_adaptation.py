@@ -201,7 +201,7 @@ def test_options_off_give_the_papers_law_exactly():
     for key in ("sigma_s", "sigma_e_s", "sigma_f", "sigma_e_f"):
         assert np.array_equal(default.params[f"smc.{key}"], np.zeros(N))
     assert not any(k.startswith("smc.W_max") for k in default.params)
-    rk = ROBOT.kernels(jit=False)
+    rk = ROBOT.kernels()
     rng = np.random.default_rng(23)
     for _ in range(10):
         x, u = _random_state(rng, default), random_inputs(rng)

@@ -6,7 +6,6 @@ expression that must occur in the message, normally the argument's name.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 import sympy as sp
@@ -253,13 +252,12 @@ ROBOT_CASES = [
     ("slow manifold u_s", lambda: ROBOT.slow_manifold(U2, U2, [1.0]), ValueError, "u_s"),
     ("total energy x", lambda: ROBOT.total_energy(np.zeros(3)), ValueError, "x must have"),
     ("conventional_to_new x", lambda: ROBOT.conventional_to_new("x"), TypeError, "x"),
-    ("kernels jit", lambda: ROBOT.kernels(jit="yes"), TypeError, "jit"),
 ]
 
 
 # --------------------------------------------------------------------------- blocks
 
-def _tiny_block(jit: bool) -> KernelBlock:
+def _tiny_block() -> KernelBlock:
     def update(t, x, u, theta):
         out = np.empty(2)
         out[0] = x[1] * theta[0][1]
@@ -269,10 +267,8 @@ def _tiny_block(jit: bool) -> KernelBlock:
     def output(t, x, u, theta):
         return x.copy()
 
-    if jit:
-        update, output = numba.njit(update), numba.njit(output)
     return KernelBlock(name="tiny", states=["a", "b"], inputs=["f"], outputs=["a", "b"],
-                       update=update, output=output, params={"w": [1.0, 2.0]}, jit=jit,
+                       update=update, output=output, params={"w": [1.0, 2.0]},
                        feedthrough=False)
 
 
@@ -357,7 +353,6 @@ FACTORY_CASES = [
     ("plant x0 shape", lambda: plant(ROBOT, x0=np.zeros(3)), ValueError, "x0"),
     ("plant x0 string", lambda: plant(ROBOT, x0="rest"), TypeError, "x0"),
     ("plant name", lambda: plant(ROBOT, name="p.q"), ValueError, "name"),
-    ("plant jit", lambda: plant(ROBOT, jit="yes"), TypeError, "jit"),
     ("smc robot", lambda: smc_controller("robot"), TypeError, "robot"),
     ("smc gains", lambda: smc_controller(ROBOT, gains="paper"), TypeError, "gains"),
     ("smc eps_s string", lambda: smc_controller(ROBOT, eps_s="10"), TypeError, "eps_s"),
@@ -369,7 +364,6 @@ FACTORY_CASES = [
     ("smc deta", lambda: smc_controller(ROBOT, deta="raw"), ValueError, "deta"),
     ("smc saturation", lambda: smc_controller(ROBOT, saturation="cubic"), ValueError,
      "saturation"),
-    ("smc jit", lambda: smc_controller(ROBOT, jit=1), TypeError, "jit"),
     ("smc name", lambda: smc_controller(ROBOT, name=""), ValueError, "name"),
     ("smc x0", lambda: smc_controller(ROBOT, x0=[1.0, 2.0]), ValueError, "x0"),
     ("smc x0 string", lambda: smc_controller(ROBOT, x0="zeros"), TypeError, "x0"),
@@ -382,7 +376,6 @@ FACTORY_CASES = [
      ValueError, "observer_gain"),
     ("smc_do deta", lambda: smc_do_controller(ROBOT, deta="raw"), ValueError, "deta"),
     ("smc_do gains", lambda: smc_do_controller(ROBOT, gains=1), TypeError, "gains"),
-    ("smc_do jit", lambda: smc_do_controller(ROBOT, jit="no"), TypeError, "jit"),
     ("spc_ffc robot", lambda: spc_ffc_controller("robot"), TypeError, "robot"),
     ("spc_ffc K_P string", lambda: spc_ffc_controller(ROBOT, K_P="1"), TypeError, "K_P"),
     ("spc_ffc K_D shape", lambda: spc_ffc_controller(ROBOT, K_D=[1.0, 2.0, 3.0]), ValueError,
@@ -407,7 +400,6 @@ FACTORY_CASES = [
     ("ekf xhat0 string", lambda: ekf(ROBOT, xhat0="zeros"), TypeError, "xhat0"),
     ("ekf state", lambda: ekf(ROBOT, "old"), ValueError, "state"),
     ("ekf jacobian", lambda: ekf(ROBOT, "new", 3), ValueError, "jacobian"),
-    ("ekf jit", lambda: ekf(ROBOT, jit="no"), TypeError, "jit"),
     ("ekf name", lambda: ekf(ROBOT, name=""), ValueError, "name"),
     ("physical covariances variance", lambda: physical_covariances(ROBOT, position_var=-1.0),
      ValueError, "position_var"),
@@ -601,11 +593,11 @@ def test_case_labels_are_unique():
     assert len(labels) == len(set(labels))
 
 
-# --------------------------------------------------------------------------- compiled kernels
+# --------------------------------------------------------------------------- checked kernels
 
 
-def test_compiled_kernels_check_lengths_and_fusion_keeps_the_raw_ones():
-    block = _tiny_block(jit=True)
+def test_kernels_check_lengths_and_keep_the_raw_ones():
+    block = _tiny_block()
     theta = block.pack({})
     x, u = np.array([1.0, 2.0]), np.array([3.0])
     # The checked kernel computes what the raw one does.
@@ -624,34 +616,12 @@ def test_compiled_kernels_check_lengths_and_fusion_keeps_the_raw_ones():
         block.update(0.0, x, u, (np.zeros(1),))
     with pytest.raises(KernelArgumentError, match="block 'tiny' output: x must have length 2"):
         block.output(0.0, np.zeros(3), u, theta)
-    # Fusion receives the unchecked dispatchers given to the block.
-    upd, out = block.kernels_for_fusion()
-    assert upd is block.raw_update and out is block.raw_output
-    assert isinstance(upd, numba.core.registry.CPUDispatcher)
-    assert upd is not block.update
+    # The raw kernels are the ones given; the checked ones wrap them.
+    assert block.raw_update is not block.update
     # Rebuilding a block from its checked kernels wraps the raw ones again.
     again = KernelBlock(name="tiny2", states=["a", "b"], inputs=["f"], outputs=["a", "b"],
-                        update=block.update, output=block.output, params={"w": [1.0, 2.0]},
-                        jit=True)
+                        update=block.update, output=block.output, params={"w": [1.0, 2.0]})
     assert again.raw_update is block.raw_update
-
-
-def test_compiled_plant_kernel_checks_lengths():
-    sys = plant(ROBOT, jit=True)
-    theta = sys.block.pack(sys.params)
-    x = np.array([0.1, -0.2, 0.0, 0.0, 0.1, -0.2, 0.0, 0.0])
-    u = np.zeros(6)
-    interpreted = plant(ROBOT)
-    np.testing.assert_allclose(sys.block.update(0.0, x, u, theta),
-                               interpreted.block.update(0.0, x, u, theta), rtol=1e-12, atol=0)
-    with pytest.raises(KernelArgumentError, match="block 'plant' update: x must have length 8"):
-        sys.block.update(0.0, x[:4], u, theta)
-    with pytest.raises(KernelArgumentError, match="u must have length 6, got length 2"):
-        sys._rhs(0.0, x, u[:2])
-    raw_update, _ = sys.block.kernels_for_fusion()
-    assert isinstance(raw_update, numba.core.registry.CPUDispatcher)
-    assert raw_update is not sys.block.update
-
 
 
 # ------------------------------------------------ disturbance windows, sampling periods

@@ -176,8 +176,7 @@ def _check(case: Case, seed: int) -> float:
 SAMPLED = sorted(name for name in CATALOGUE if name.startswith("sampled_"))
 
 
-# SLOW_CATALOGUE's sampled loops are slow to compile with numba; in C each takes a
-# second or so, so all of them run by default.
+# Each sampled loop compiles to C in a second or so, so all of them run by default.
 @pytest.mark.parametrize("name", SAMPLED)
 def test_sampled_catalogue_diagrams(name):
     assert _check(CATALOGUE[name](), seed=len(name)) <= RTOL

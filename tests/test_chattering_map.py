@@ -84,7 +84,7 @@ def test_a_diverged_run_leaves_its_claims_undecided():
 def short_cells():
     spec = ChatteringMapSpec(eps_s=(10.0,), periods=(1e-4, 4e-4), widths=(1.0,),
                              controllers=("smc",), noise=(False,), horizon=0.06,
-                             window=(0.02, 0.06), jit=False)
+                             window=(0.02, 0.06), compiled=False)
     return spec, [run_cell(cell, spec) for cell in spec.cells()]
 
 

@@ -164,19 +164,6 @@ def test_combine_skips_absent_groups():
 # -- kernels read the declared positions --------------------------------------------------
 
 
-@pytest.mark.parametrize("kind", list(BLOCKS))
-def test_compiled_kernels_do_not_depend_on_the_contract_module(kind):
-    # Kernels take positions from the declarations as ints, so an edit of
-    # fjctl/contract.py (its docs, the pickling support) changes no kernel's
-    # cache key (fjctl._cache.kernel_dependencies).
-    from fjctl._cache import kernel_dependencies
-
-    block = BLOCKS[kind]().block
-    kernels = [k for k in (block.raw_update, block.raw_output) if k is not None]
-    files, _ = kernel_dependencies(kernels)
-    assert "contract.py" not in {f.name for f in files}
-
-
 def test_smc_kernel_reads_every_gain_at_its_declared_position():
     """The composite plain SMC against (22) and (27) written out with the robot's methods.
 

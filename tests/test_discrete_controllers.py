@@ -4,7 +4,7 @@ The references are independent of the discrete kernels: the continuous
 blocks' state equations integrated with SciPy's ``solve_ivp`` at tight
 tolerances, the momentum observer written from its definition with
 ``robot.M``, ``robot.C`` and ``robot.G``, encoder readings by ``np.round``.
-Most tests evaluate interpreted kernels (``jit=False``) over a few samples;
+Most tests evaluate the interpreted kernels over a few samples;
 the compiled kernels are compared against them evaluation by evaluation.
 """
 
@@ -231,11 +231,6 @@ def test_delay_applies_the_output_of_an_earlier_sample(kind, delay):
     assert_array_equal(ys_later[:d], np.tile(ys_now[0], (d, 1)))
     assert_array_equal(xs_later[:, :nc], xs_now)
     assert ys_later.shape == (steps, ny)
-    # the one-pass kernel (what a fused diagram may call) gives the held outputs too
-    evaluate = later.block.raw_update._fjctl_part_of[0]
-    x_next, y = evaluate(0.0, xs_later[2], signals(2 * ts), later.block.pack({}))
-    assert_array_equal(y, ys_later[2])
-    assert_array_equal(x_next, xs_later[3])
 
 
 def encoder(u: np.ndarray, res) -> np.ndarray:
@@ -289,34 +284,6 @@ def test_initial_state_starts_the_filter_at_the_measured_positions():
     assert_allclose(x_q, initial_state(cont, encoder(signals(0.0), res)), rtol=1e-14)
     assert not np.allclose(x_q, initial_state(cont, signals(0.0)), rtol=1e-6)
     assert_array_equal(coarse.block.info["initializer"](signals(0.0)), x_q)
-
-
-# -- compiled against interpreted ---------------------------------------------------------
-
-
-@pytest.mark.parametrize(("kind", "options"), [
-    ("smc_rbf", {"delay": True, "quantisation": 1e-3}),
-    ("spc_ffc", {"quantisation": 1e-3}),
-])
-def test_compiled_kernels_match_interpreted(kind, options):
-    interp = FACTORIES[kind](dt=1e-3, **options)
-    fast = FACTORIES[kind](dt=1e-3, jit=True, **options)
-    theta = interp.block.pack({})
-    rng = np.random.default_rng(6)
-    x = np.asarray(interp.block.info["initializer"](signals(0.0)), dtype=float) \
-        if interp.nstates else np.zeros(0)
-    evaluate = fast.block.evaluate_for_fusion()
-    for k in range(4):
-        u = signals(k * 1e-3) + 1e-3 * rng.standard_normal(interp.ninputs)
-        y = interp.block.output(0.0, x, u, theta)
-        assert_allclose(fast.block.output(0.0, x, u, theta), y, rtol=1e-12, atol=1e-12)
-        if interp.nstates:
-            x_next = interp.block.update(0.0, x, u, theta)
-            assert_allclose(fast.block.update(0.0, x, u, theta), x_next, rtol=1e-12, atol=1e-12)
-            e_next, e_y = evaluate(0.0, x, u, theta)
-            assert_allclose(e_next, x_next, rtol=1e-12, atol=1e-12)
-            assert_allclose(e_y, y, rtol=1e-12, atol=1e-12)
-            x = x_next
 
 
 # -- bad input, pickling ------------------------------------------------------------------

@@ -17,9 +17,8 @@ from fjctl.digital.ekf import (
     continuous_covariances,
     discrete_covariances,
     discrete_ekf,
-    discrete_ekf_kernels,
 )
-from fjctl.digital.expm import PADE_THETA, expm, expm_numpy, pade_degree
+from fjctl.digital.expm import PADE_THETA, expm_numpy, pade_degree
 from fjctl.ekf import covariance_matrix, covariance_states, ekf, ekf_signal_labels
 
 N = 2
@@ -53,8 +52,7 @@ def _expm_40_digits(A):
         return np.array(mp.expm(mp.matrix(A.tolist())).tolist(), dtype=float)
 
 
-@pytest.mark.parametrize("impl", [expm, expm_numpy], ids=["loops", "numpy"])
-def test_expm_against_scipy(impl):
+def test_expm_against_scipy():
     rng = np.random.default_rng(20261217)
     degrees = set()
     for norm in NORMS:
@@ -62,7 +60,7 @@ def test_expm_against_scipy(impl):
             A = rng.normal(size=(m, m))
             A *= norm / np.abs(A).sum(axis=0).max()
             degrees.add(pade_degree(norm)[0])
-            E = impl(A)
+            E = expm_numpy(A)
             # Against exp computed in 40 digits, and against SciPy, whose
             # own error reaches 2e-12 on one of these matrices (its
             # Al-Mohy-Higham 2009 variant squares fewer times).
@@ -92,22 +90,19 @@ def test_expm_nilpotent(a):
     # exp(a N) of the 4x4 shift N is the truncated series I + aN + (aN)^2/2 + (aN)^3/6.
     Nm = a * np.eye(4, k=1)
     exact = np.eye(4) + Nm + Nm @ Nm / 2 + Nm @ Nm @ Nm / 6
-    for impl in (expm, expm_numpy):
-        assert_allclose(impl(Nm), exact, rtol=1e-13, atol=1e-15)
+    assert_allclose(expm_numpy(Nm), exact, rtol=1e-13, atol=1e-15)
 
 
 @pytest.mark.parametrize("w", [1e-2, 1.0, 30.0])
 def test_expm_rotation_generators(w):
     c, s = np.cos(w), np.sin(w)
     R2 = np.array([[c, -s], [s, c]])
-    for impl in (expm, expm_numpy):
-        assert_allclose(impl(np.array([[0.0, -w], [w, 0.0]])), R2, rtol=0, atol=1e-13)
+    assert_allclose(expm_numpy(np.array([[0.0, -w], [w, 0.0]])), R2, rtol=0, atol=1e-13)
     # Rodrigues' formula for a rotation by w about a unit axis k.
     k = np.array([1.0, 2.0, -2.0]) / 3.0
     Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     R3 = np.eye(3) + s * Kx + (1 - c) * Kx @ Kx
-    for impl in (expm, expm_numpy):
-        assert_allclose(impl(w * Kx), R3, rtol=0, atol=1e-13)
+    assert_allclose(expm_numpy(w * Kx), R3, rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize(("state", "form"), VARIANTS)
@@ -124,19 +119,8 @@ def test_expm_of_the_filter_jacobian(robot, state, form, Ts):
     F = robot.jacobian(x, rng.normal(size=N), state=state, form=form) * Ts
     assert np.abs(F).sum(axis=0).max() > 5.0  # scaling and squaring is exercised
     E = _expm_40_digits(F)
-    assert _rel(expm(F), E) < 1e-13
     assert _rel(expm_numpy(F), E) < 1e-13
-    assert _rel(expm(F), sla.expm(F)) < 1e-12
-
-
-def test_expm_compiled_equals_interpreted():
-    numba = pytest.importorskip("numba")
-    compiled = numba.njit(expm)
-    rng = np.random.default_rng(5)
-    for norm in (1e-3, 0.2, 0.9, 2.0, 40.0):
-        A = rng.normal(size=(8, 8))
-        A *= norm / np.abs(A).sum(axis=0).max()
-        assert_allclose(compiled(A), expm(A), rtol=1e-13, atol=1e-15 * np.abs(expm(A)).max())
+    assert _rel(expm_numpy(F), sla.expm(F)) < 1e-12
 
 
 # -- a linear model against a textbook Kalman filter ------------------------------------
@@ -350,7 +334,6 @@ def test_variants_run_and_stay_spd(robot, recording, state, form):
 def test_joseph_form_keeps_the_covariance_positive_definite(robot):
     """A huge prior against a very precise sample: the short form P+ = (I - L H) P loses
     positive definiteness to round-off, the Joseph form of the filter does not."""
-    upd_loops, _ = discrete_ekf_kernels(robot.kernels(jit=False), "conventional", "exact")
     H = np.hstack([np.zeros((NY, NY)), np.eye(NY)])
     short_form_broke = 0
     for seed in range(5):
@@ -358,7 +341,7 @@ def test_joseph_form_keeps_the_covariance_positive_definite(robot):
         P0 = _spd(rng, M4, 1e6)
         est = discrete_ekf(robot, "conventional", dt=1e-7, Q=1e-14, R=1e-10, P0=P0)
         theta = est.block.pack(est.params)
-        for update in (est.block.update, upd_loops):
+        for update in (est.block.update,):
             x = est.x0
             for k in range(4):
                 x = update(0.0, x, np.zeros(NY + N), theta)
@@ -419,49 +402,6 @@ def test_signals_timing_and_direct_inputs(robot):
     # q_hat = theta_hat + Z_hat / K, dq_hat likewise (3).
     assert_allclose(a[M4 : M4 + N], a[NY : NY + N] + a[:N] / robot.K, rtol=1e-14)
     assert_allclose(a[M4 + N :], a[NY + N : M4] + a[N:NY] / robot.K, rtol=1e-14)
-
-
-@pytest.mark.parametrize(("state", "form"), VARIANTS)
-def test_loops_equal_numpy_kernels(robot, state, form):
-    rng = np.random.default_rng(21)
-    est = discrete_ekf(robot, state, form, dt=1e-3, Q=_spd(rng, M4, 1e-2),
-                       R=_spd(rng, NY, 1e-3), P0=_spd(rng, M4))
-    theta = est.block.pack(est.params)
-    upd, out = discrete_ekf_kernels(robot.kernels(jit=False), state,
-                                    "exact" if state == "conventional" else form)
-    x = est.x0
-    xc = rng.normal(size=M4) * 0.2
-    x[:M4] = xc if state == "conventional" else robot.conventional_to_new(xc)
-    u = np.concatenate([rng.normal(size=NY) * 0.2, TORQUE])
-    a, b = est.block.update(0.0, x, u, theta), upd(0.0, x, u, theta)
-    assert _rel(b[:M4], a[:M4]) < 1e-12
-    assert _rel(covariance_matrix(b[M4:], M4), covariance_matrix(a[M4:], M4)) < 1e-12
-    assert _rel(out(0.0, x, u, theta), est.block.output(0.0, x, u, theta)) < 1e-13
-
-
-def test_compiled_equals_interpreted(robot, recording):
-    """A fast path needs a twin: the compiled cycle against the interpreted one."""
-    pytest.importorskip("numba")
-    Ts, steps = 5e-4, 6
-    kw = dict(dt=Ts, Q=1e-2, R=1e-3, xhat0=robot.conventional_to_new(recording.sol(0.0)))
-    fast = fjctl.ekf(robot, "new", "exact", jit=True, **kw)
-    slow = fjctl.ekf(robot, "new", "exact", **kw)
-    theta = slow.block.pack(slow.params)
-    x = slow.x0
-    for k in range(steps):
-        u = np.concatenate([recording.sol(k * Ts)[2 * N :], TORQUE])
-        assert_allclose(fast.block.output(k * Ts, x, u, theta),
-                        slow.block.output(k * Ts, x, u, theta), rtol=1e-12)
-        xf, xs = fast.block.update(k * Ts, x, u, theta), slow.block.update(k * Ts, x, u, theta)
-        assert_allclose(xf[:M4], xs[:M4], rtol=1e-12, atol=1e-12 * np.abs(xs[:M4]).max())
-        Pf, Ps = covariance_matrix(xf[M4:], M4), covariance_matrix(xs[M4:], M4)
-        assert _rel(Pf, Ps) < 1e-12
-        x = xs
-    # The fixed-step prediction is a branch of the same compiled kernel.
-    theta = slow.block.pack({**slow.params, "ekf.substeps": 2.0})
-    xf, xs = fast.block.update(0.0, x, u, theta), slow.block.update(0.0, x, u, theta)
-    assert_allclose(xf[:M4], xs[:M4], rtol=1e-12, atol=1e-12 * np.abs(xs[:M4]).max())
-    assert _rel(covariance_matrix(xf[M4:], M4), covariance_matrix(xs[M4:], M4)) < 1e-12
 
 
 # -- covariance conversion, bad input, pickling -------------------------------------------

@@ -4,7 +4,7 @@ Each divergence case of the paper's loop (plant mass x100, joint stiffness
 1e-2, a 1e7 N m disturbance, eps_s = B_s = 1e6) must raise within 60 s of
 wall time, naming the time, the block and the state.  The loops are fused
 once per structure by a module fixture, so the timed calls measure the
-simulation, not numba's compilation.  Horizons are short: the divergences
+simulation, not the C compilation.  Horizons are short: the divergences
 happen early.
 """
 
@@ -54,7 +54,7 @@ def loops():
     }
     for loop in out.values():
         fuse(loop)
-    # the compiled step loops too (compiled on first use at NUMBA_OPT=0)
+    # and the C integrators (compiled on first use)
     for method in ("BDF", "RK45"):
         simulate(out["nominal"], 0.002, solver=SolverSettings(method))
     return out

@@ -122,7 +122,7 @@ def test_public_modules_found() -> None:
         "fjctl.models", "fjctl.robot", "fjctl.symbolic", "fjctl.plant", "fjctl.reference",
         "fjctl.saturation", "fjctl.rbf", "fjctl.smc", "fjctl.gains", "fjctl.ekf",
         "fjctl.baselines", "fjctl.signals", "fjctl.closedloop", "fjctl.fused",
-        "fjctl.blocks", "fjctl.metrics", "fjctl.kernels", "fjctl.derive",
+        "fjctl.blocks", "fjctl.metrics", "fjctl.derive",
     ):
         assert name in PUBLIC_MODULES
 
@@ -306,8 +306,6 @@ def test_public_name_is_documented(modname: str, name: str) -> None:
         problems = _check_class(obj, qualified)
     elif inspect.isfunction(obj) or inspect.isbuiltin(obj):
         problems = _check_function(obj, qualified)
-    elif inspect.isfunction(getattr(obj, "py_func", None)):  # a numba dispatcher
-        problems = _check_function(obj.py_func, qualified)
     else:
         if name.startswith("__") and name.endswith("__"):
             return  # __version__ and friends

@@ -133,10 +133,7 @@ def test_initial_estimate(robot):
 
 @pytest.mark.parametrize(("state", "form"), VARIANTS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("loops", [False, True], ids=["numpy", "loops"])
-def test_update_matches_equations(robot, state, form, seed, loops):
-    # Both implementations of the update: numpy expressions (the interpreted
-    # block) and explicit loops (what numba compiles), here run uncompiled.
+def test_update_matches_equations(robot, state, form, seed):
     from fjctl.ekf import ekf_kernels
 
     rng = np.random.default_rng(seed)
@@ -147,7 +144,7 @@ def test_update_matches_equations(robot, state, form, seed, loops):
     est = ekf(robot, state, form, Q=Q, R=R)
     theta = est.block.pack(est.params)
     form_used = "exact" if state == "conventional" else form
-    update, _ = ekf_kernels(robot.kernels(jit=False), state, form_used, loops=loops)
+    update, _ = ekf_kernels(robot.kernels(), state, form_used)
     rhs = update(0.0, np.concatenate([x, covariance_states(P)]), np.concatenate([y, u]), theta)
     dx, dP = _reference_rhs(robot, state, form, x, P, y, u, Q, R)
     # Round-off only: different summation orders and products with H written out.
@@ -178,33 +175,6 @@ def test_new_state_outputs(robot):
     assert_allclose(out[:M4], X[:M4], rtol=0, atol=0)
     # (3): q_hat = theta_hat + Z_hat/K, dq_hat = dtheta_hat + dZ_hat/K
     assert_allclose(out[M4:], x_conv[: 2 * N], rtol=1e-12, atol=1e-14)
-
-
-@pytest.mark.parametrize(
-    ("state", "form"),
-    [
-        ("new", "exact"),
-        # Each further variant costs several seconds of numba compilation.
-        pytest.param("conventional", "exact", marks=pytest.mark.slow),
-        pytest.param("new", "paper", marks=pytest.mark.slow),
-    ],
-)
-def test_jit_matches_interpreted(robot, state, form):
-    rng = np.random.default_rng(6)
-    plain, fast = ekf(robot, state, form), ekf(robot, state, form, jit=True)
-    theta = plain.block.pack(plain.params)
-    for _ in range(3):
-        X = np.concatenate([_random_state(robot, rng, state),
-                            covariance_states(_spd(rng, M4, 5.0))])
-        u = rng.normal(size=3 * N)
-        ref = plain.block.update(0.0, X, u, theta)
-        assert_allclose(fast.block.update(0.0, X, u, theta), ref, rtol=1e-12,
-                        atol=1e-12 * np.abs(ref).max())
-        assert_allclose(fast.block.output(0.0, X, u, theta), plain.block.output(0.0, X, u, theta),
-                        rtol=1e-12, atol=0)
-
-
-# -- parameters and validation ---------------------------------------------------------
 
 
 def test_params_override_takes_effect(robot):
@@ -442,8 +412,8 @@ def test_covariance_stays_spd_along_a_noisy_closed_loop(robot, noisy_loop):
 
 def _rest_jacobian(robot, state):
     """F = df/dx of the filter's model at rest (x = 0, u = 0), by central differences."""
-    dynamics = (robot.kernels(jit=False).dynamics_conventional if state == "conventional"
-                else robot.kernels(jit=False).dynamics_new)
+    dynamics = (robot.kernels().dynamics_conventional if state == "conventional"
+                else robot.kernels().dynamics_new)
     args = (robot.parameters, robot.K, robot.J, robot.scale)
     scale = np.r_[robot.K, robot.K, np.ones(2 * N)] if state == "new" else np.ones(M4)
     F = np.empty((M4, M4))

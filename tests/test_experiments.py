@@ -45,8 +45,8 @@ def section7():
 def sampled7(section7):
     """The sampled reading of Section 7.1, on the cache that holds the continuous runs.
 
-    Sections 7.2 and 7.3 in sampled data (discrete EKF loops: minutes of
-    compilation at NUMBA_OPT=0) are checked by the slow end-to-end test of
+    Sections 7.2 and 7.3 in sampled data (the discrete EKF loops, a longer
+    run) are checked by the slow end-to-end test of
     ``fjctl reproduce --quick`` (tests/test_reproduce_cli.py).
     """
     return (scenario_7_1(config=CFG, cache=section7[3], progress=_quiet, sampled=True),
@@ -333,7 +333,7 @@ def test_full_length_ekf_loop_with_per_sample_covariances_matches_full_state():
 def test_worker_processes_give_the_results_of_this_process():
     # The worker path of execute (spawned processes, tasks and results pickled
     # across) on two real, short runs.  Interpreted, so that the workers need
-    # no compilation: the path under test is the process pool, not numba.
+    # no compiler: the path under test is the process pool, not the C core.
     from fjctl.experiments.plan import RunRequest, Task, execute
     from fjctl.experiments.runs import ControllerSpec
 

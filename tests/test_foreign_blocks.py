@@ -27,7 +27,7 @@ from fjctl.reference import paper_trajectory_74, reference_system
 
 def test_blocks_are_classified_by_how_they_can_run():
     robot = fjctl.models.paper_two_link()
-    assert classify(plant(robot, jit=True)) == "fjctl"
+    assert classify(plant(robot)) == "fjctl"
     assert classify(ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])) == "linear"
     assert classify(ct.tf([1.0], [1.0, 1.0])) == "linear"  # an LTI system is state-space
     assert classify(user_pd_controller(2)) == "python"
@@ -44,7 +44,7 @@ def test_linear_kernels_equal_the_state_space_formula():
     A, B = rng.standard_normal((3, 3)), rng.standard_normal((3, 2))
     C, D = rng.standard_normal((2, 3)), rng.standard_normal((2, 2))
     block = linear_block(ct.ss(A, B, C, D, name="lin"))
-    update, output = block.kernels_for_fusion()
+    update, output = block.update, block.output
     theta = block.pack({})
     for _ in range(5):
         x, u = rng.standard_normal(3), rng.standard_normal(2)
@@ -56,7 +56,7 @@ def test_linear_kernels_equal_the_state_space_formula():
     # a static gain: no states, D only
     gain = linear_block(ct.ss([], [], [], [[2.0, -1.0]], name="gain"))
     assert gain.states == [] and gain.feedthrough
-    _, out = gain.kernels_for_fusion()
+    out = gain.output
     np.testing.assert_allclose(out(0.0, np.zeros(0), np.array([3.0, 1.0]), gain.pack({})), [5.0])
     # no feedthrough without D
     assert not linear_block(ct.ss(A, B, C, np.zeros((2, 2)), name="strict")).feedthrough
@@ -114,7 +114,7 @@ def test_an_error_inside_a_python_block_surfaces_from_the_compiled_loop():
     bad = ct.nlsys(None, wrong_length, inputs=[f"q[{i}]" for i in range(2)],
                    outputs=[f"u[{i}]" for i in range(2)], name="bad")
     loop = ct.interconnect(
-        [reference_system(paper_trajectory_74()), plant(robot, jit=True), bad],
+        [reference_system(paper_trajectory_74()), plant(robot), bad],
         connections=[["bad.q[0]", "plant.q[0]"], ["bad.q[1]", "plant.q[1]"],
                      ["plant.u[0]", "bad.u[0]"], ["plant.u[1]", "bad.u[1]"]],
         check_unused=False,
@@ -132,7 +132,7 @@ def test_an_error_inside_a_python_block_surfaces_from_the_compiled_loop():
     fails = ct.nlsys(None, failing, inputs=[f"q[{i}]" for i in range(2)],
                      outputs=[f"u[{i}]" for i in range(2)], name="fails")
     loop = ct.interconnect(
-        [plant(robot, jit=True), fails],
+        [plant(robot), fails],
         connections=[["fails.q[0]", "plant.q[0]"], ["fails.q[1]", "plant.q[1]"],
                      ["plant.u[0]", "fails.u[0]"], ["plant.u[1]", "fails.u[1]"]],
         check_unused=False,

@@ -26,10 +26,9 @@ FACTORIES = {
 
 @pytest.mark.parametrize("kind", sorted(FACTORIES))
 def test_a_second_block_of_the_same_type_reuses_the_interpreted_kernels(kind):
-    # A kernel factory registers its helpers with numba for the life of the
-    # process, so a study that builds blocks for every run would otherwise grow.
+    # A study builds blocks for every run: rebuilding the kernels' closures
+    # each time would grow its memory.
     first, second = kernel_block_of(FACTORIES[kind]()), kernel_block_of(FACTORIES[kind]())
-    assert not first.jit and not second.jit
     assert second.raw_output is first.raw_output
     assert second.raw_update is first.raw_update
 

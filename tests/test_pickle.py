@@ -36,7 +36,7 @@ ROUND_TRIPS = {
 }
 
 BLOCKS = {
-    "plant": lambda: plant(ROBOT.perturbed(1.2, 1.2, 1.2), x0=np.full(8, 0.01), jit=True),
+    "plant": lambda: plant(ROBOT.perturbed(1.2, 1.2, 1.2), x0=np.full(8, 0.01)),
     "reference": lambda: reference_system(paper_trajectory_74()),
     "slow_smc": lambda: slow_smc(ROBOT, A_s=5.0, B_s=2.0, eps_s=10.0,
                                  rbf=RBFConfig.paper_slow(), adaptation=ROBUST),
@@ -62,7 +62,6 @@ def _assert_same_block(a, b):
     for key, value in a.params.items():
         np.testing.assert_array_equal(b.params[key], value, err_msg=key)
     np.testing.assert_array_equal(b.x0, a.x0)
-    assert b.block.jit == a.block.jit
     # Same kernels: the same numbers at a random point (independent of the
     # block's own parameters, which are compared above).
     rng = np.random.default_rng(3)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
@@ -71,24 +70,6 @@ def test_no_nodes_give_zero_output() -> None:
     assert phi.shape == (2, 0)
     assert_array_equal(R.rbf_output(np.zeros(0), phi), [0.0, 0.0])
     assert R.rbf_weight_rate(np.ones(2), phi, np.ones(2)).shape == (0,)
-
-
-def test_kernels_compile_with_numba(rng: np.random.Generator) -> None:
-    n, m = 2, 5
-    x1, x2 = rng.normal(size=n), rng.normal(size=n)
-    width, gamma, s = rng.uniform(1, 3, n), rng.uniform(1, 3, n), rng.normal(size=n)
-    W = rng.normal(size=n * m)
-
-    @numba.njit
-    def network(x1, x2, centres, width, W, s, gamma):
-        phi = R.rbf_activations(x1, x2, centres, width)
-        return phi, R.rbf_output(W, phi), R.rbf_weight_rate(s, phi, gamma)
-
-    centres = np.array(R.PAPER_CENTRES)
-    phi = R.rbf_activations(x1, x2, centres, width)
-    expected = (phi, R.rbf_output(W, phi), R.rbf_weight_rate(s, phi, gamma))
-    for got, want in zip(network(x1, x2, centres, width, W, s, gamma), expected, strict=True):
-        assert_allclose(got, want, rtol=1e-13, atol=0)
 
 
 def test_weight_labels_are_row_major() -> None:

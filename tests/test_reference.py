@@ -6,7 +6,6 @@ import copy
 import pickle
 
 import control as ct
-import numba
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -33,11 +32,6 @@ CASES = [(2, 1, 0), (3, 4, 0), (1, 0, 5), (4, 3, 4), (2, 2, 1), (2, 0, 0)]
 def trajectory(request) -> R.Trajectory:
     n, k, p = request.param
     return random_trajectory(np.random.default_rng(1000 * n + 10 * k + p), n, k, p)
-
-
-@pytest.fixture(scope="module")
-def kernel_jit():
-    return numba.njit(R.trajectory_kernel)
 
 
 # --- the paper's trajectories, against the printed formulas ----------------------------------
@@ -71,7 +65,7 @@ def test_paper_trajectory_74_known_values():
     assert R.paper_trajectory_74().n == 2
 
 
-# --- derivatives, vectorisation, numba ------------------------------------------------------
+# --- derivatives, vectorisation ------------------------------------------------------------
 
 
 def test_derivatives_match_central_differences(trajectory):
@@ -145,27 +139,6 @@ def test_add_rejects_mismatched_joints_and_non_trajectories():
         R.paper_trajectory_74() + R.polynomial([[1.0]])
     with pytest.raises(TypeError):
         R.paper_trajectory_74() + 1.0
-
-
-def test_kernel_compiles_and_agrees_under_njit(kernel_jit, trajectory):
-    args = trajectory.kernel_args()  # read-only arrays, as a fused loop receives them
-    for t in (0.0, 0.5, 3.3):
-        for got, want in zip(kernel_jit(t, *args), R.trajectory_kernel(t, *args), strict=True):
-            assert_allclose(got, want, rtol=1e-13, atol=1e-14)
-
-
-def test_kernel_callable_from_other_jitted_code():
-    traj = R.paper_trajectory_74()
-
-    @numba.njit
-    def tracking_error(t, q, amplitudes, omegas, phases, offsets, poly):
-        qd, _, _ = R.trajectory_kernel(t, amplitudes, omegas, phases, offsets, poly)
-        return qd - q
-
-    q = np.array([0.01, -0.02])
-    assert_allclose(
-        tracking_error(0.2, q, *traj.kernel_args()), traj.evaluate(0.2)[0] - q, rtol=1e-14
-    )
 
 
 # --- immutability and validation -------------------------------------------------------------

@@ -124,9 +124,9 @@ def test_reproduce_only_one_section(tmp_path):
 
 @pytest.mark.slow
 def test_quick_reproduction_with_the_sampled_reading(tmp_path, quick_run):
-    # The default command: both readings (cold at NUMBA_OPT=0 the discrete EKF loops
-    # compile for minutes).  Every claim has a sampled verdict beside the continuous one,
-    # and the continuous reading is that of the run without the sampled reading.
+    # The default command: both readings.  Every claim has a sampled verdict beside the
+    # continuous one, and the continuous reading is that of the run without the sampled
+    # reading.
     out = tmp_path / "both"
     stdout, stderr = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):

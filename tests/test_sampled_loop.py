@@ -3,9 +3,10 @@
 The reference for every fused discrete run is python-control's own
 discrete-time simulation (:func:`control.input_output_response`) of the
 same interconnected diagram.  The blocks here are small hand-written
-discrete kernel blocks, so the wiring is tested apart from fjctl's
-digital controllers, estimators and plant (tested in their own files and
-in the diagram catalogue).
+discrete kernel blocks with Python kernels, so the wiring is tested apart
+from fjctl's digital controllers, estimators and plant (tested in their own
+files and in the diagram catalogue); the C stepping loop calls them back
+into Python at every sample.
 """
 
 from __future__ import annotations
@@ -24,6 +25,10 @@ from fjctl.reference import paper_trajectory_74, reference_system
 from fjctl.signals import disturbance_pulse, measurement_noise
 
 TS = 0.01
+
+# The blocks have no C on purpose (see above): simulate's warning that they
+# run in Python says what the tests assert through resp.solver["fusion"].
+pytestmark = pytest.mark.filterwarnings("ignore::fjctl.closedloop.PerformanceWarning")
 
 
 def _plant_update(t, x, u, theta):
@@ -53,24 +58,21 @@ def _law_update(t, x, u, theta):
     return out
 
 
-def _blocks(jit: bool, gain: float = 2.0) -> list[KernelSystem]:
-    import numba
-
-    wrap = numba.njit if jit else (lambda f: f)
+def _blocks(gain: float = 2.0) -> list[KernelSystem]:
     plant = KernelSystem(KernelBlock(
         name="p", states=["x[0]", "x[1]"], inputs=["u[0]"], outputs=["y[0]", "y[1]"],
-        update=wrap(_plant_update), output=wrap(_plant_output), params={"a": [TS]},
-        feedthrough=False, jit=jit, dt=TS, state_bound=np.array([50.0, 50.0])))
+        update=_plant_update, output=_plant_output, params={"a": [TS]},
+        feedthrough=False, dt=TS, state_bound=np.array([50.0, 50.0])))
     law = KernelSystem(KernelBlock(
         name="c", states=["m[0]"], inputs=["y[0]", "y[1]", "u_applied[0]"], outputs=["u[0]"],
-        update=wrap(_law_update), output=wrap(_law_output), params={"k": [gain]},
-        feedthrough=True, jit=jit, dt=TS, direct_inputs=["y[0]", "y[1]"]))
+        update=_law_update, output=_law_output, params={"k": [gain]},
+        feedthrough=True, dt=TS, direct_inputs=["y[0]", "y[1]"]))
     return [plant, law]
 
 
-def _loop(jit: bool = True, gain: float = 2.0) -> ct.InterconnectedSystem:
+def _loop(gain: float = 2.0) -> ct.InterconnectedSystem:
     return ct.interconnect(
-        _blocks(jit, gain),
+        _blocks(gain),
         connections=[["p.u[0]", "c.u[0]"], ["c.y[0]", "p.y[0]"], ["c.y[1]", "p.y[1]"],
                      ["c.u_applied[0]", "c.u[0]"]],
         inplist=[], outlist=["p.y[0]", "p.y[1]", "c.u[0]"], outputs=["y[0]", "y[1]", "u[0]"],
@@ -88,6 +90,7 @@ X0 = np.array([1.0, -0.5, 0.2])
 def test_fused_steps_equal_python_controls_discrete_simulation(loop):
     resp = fjctl.simulate(loop, 1.0, X0)
     assert resp.fused and resp.solver["method"] == "discrete" and resp.solver["dt"] == TS
+    assert resp.solver["fusion"]["python"] == ["p", "c"]
     assert_allclose(resp.time, np.arange(101) * TS, rtol=0, atol=1e-15)
     ref = ct.input_output_response(loop, resp.time, 0, X0, return_x=True)
     assert_allclose(resp.states, ref.states, rtol=1e-13, atol=1e-15)
@@ -108,7 +111,7 @@ def test_parameter_overrides_reach_the_fused_steps(loop):
 
 def test_a_partly_direct_block_is_ordered_by_its_direct_inputs_only():
     # Without direct_inputs the law's own u feeds back into it: an algebraic loop.
-    blocks = _blocks(jit=True)
+    blocks = _blocks()
     law = blocks[1].block
     import dataclasses
 
@@ -204,7 +207,7 @@ def test_signal_factories_take_a_timebase():
 
 
 def test_a_kernel_block_and_its_system_share_a_timebase():
-    block = _blocks(jit=False)[0].block
+    block = _blocks()[0].block
     assert KernelSystem(block).dt == TS
     with pytest.raises(ValueError, match="is discrete with dt = 0.01"):
         KernelSystem(block, dt=0.02)

@@ -351,30 +351,7 @@ def test_intersample_series_in_an_interconnect(robot):
     assert_allclose(x[:, 2], x1[:8], rtol=1e-14)
 
 
-# -- compiled against interpreted, parameters, pickling ---------------------------------------
-
-
-def test_compiled_equals_interpreted_evaluation_by_evaluation(robot):
-    """One compile (disturbance and intersample on) serves every Ts and tolerance."""
-    dist = fjctl.signals.disturbance_pulse(2, t_on=0.1004, t_off=0.2)
-    fast = fjctl.plant(robot, dt=1e-3, disturbance=dist, intersample=2, jit=True)
-    slow = fjctl.plant(robot, dt=1e-3, disturbance=dist, intersample=2, jit=False)
-    rng = np.random.default_rng(3)
-    theta = slow.block.pack({})
-    for k in range(4):
-        t = 0.1 + 1e-3 * k / 2
-        x = np.concatenate([X0 + 0.1 * rng.normal(size=8), rng.normal(size=8)])
-        u = U0 + rng.normal(size=6)
-        assert_allclose(fast.block.update(t, x, u, theta), slow.block.update(t, x, u, theta),
-                        rtol=1e-12, atol=1e-14)
-        assert_allclose(fast.block.output(t, x, u, theta), x, rtol=0, atol=0)
-    # Another period and tolerance: the same compiled kernel, Ts read from theta.
-    other = fjctl.plant(robot, dt=5e-4, disturbance=dist, intersample=2, jit=True, rtol=1e-8)
-    assert other.block.kernels_for_fusion()[0] is fast.block.kernels_for_fusion()[0]
-    twin = fjctl.plant(robot, dt=5e-4, disturbance=dist, intersample=2, rtol=1e-8)
-    theta = twin.block.pack({})
-    assert_allclose(other.block.update(0.1, x, u, theta), twin.block.update(0.1, x, u, theta),
-                    rtol=1e-12, atol=1e-14)
+# -- parameters, pickling ---------------------------------------
 
 
 def test_parameters_and_pickle_round_trip(robot):

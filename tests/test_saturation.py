@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import warnings
 
-import numba
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
@@ -51,11 +50,6 @@ def reference_derivative(name: str, s: np.ndarray, factor: float) -> np.ndarray:
 def grid() -> np.ndarray:
     rng = np.random.default_rng(20220321)
     return np.sort(np.concatenate([rng.uniform(-3.0, 3.0, 400), [-1.0, 0.0, 1.0]]))
-
-
-@pytest.fixture(scope="module")
-def saturate_jit():
-    return numba.njit(S.saturate)
 
 
 def test_registry_codes_roundtrip():
@@ -181,36 +175,3 @@ def test_kernel_rejects_unknown_code():
         S.saturate(np.ones(2), 99, 1.0)
 
 
-@pytest.mark.parametrize("name", S.SATURATION_KINDS)
-@pytest.mark.parametrize("factor", (1.0, 40.0))
-def test_kernel_compiles_and_agrees_under_njit(saturate_jit, name, factor, grid):
-    code = S.saturation_code(name)
-    expected = S.saturate(grid, code, factor)
-    assert_allclose(saturate_jit(grid, code, factor), expected, rtol=1e-14, atol=1e-15)
-    # Scalar sliding variables compile too (one joint, or an elementwise loop).
-    for s in (-0.7, 0.0, 0.03):
-        assert_allclose(
-            saturate_jit(s, code, factor), S.saturate(s, code, factor), rtol=1e-14, atol=1e-15
-        )
-    assert_allclose(
-        saturate_jit(grid, code, factor),
-        reference_value(name, grid, factor),
-        rtol=1e-13,
-        atol=1e-15,
-    )
-
-
-def test_kernel_callable_from_other_jitted_code(grid):
-    # A fused right-hand side calls the plain kernel without wrapping it.
-    @numba.njit
-    def reaching_law(s, eps, b, kind, factor):
-        return -eps * S.saturate(s, kind, factor) - b * s
-
-    s = grid[::10]
-    expected = -10.0 * np.arctan(2.0 * s) - 7.0 * s
-    assert_allclose(reaching_law(s, 10.0, 7.0, S.KIND_ATAN, 2.0), expected, rtol=1e-14, atol=1e-14)
-
-
-def test_kernel_rejects_unknown_code_under_njit(saturate_jit):
-    with pytest.raises(ValueError, match="unknown saturation kind"):
-        saturate_jit(np.ones(2), 99, 1.0)

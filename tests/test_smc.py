@@ -403,47 +403,6 @@ def test_bad_param_override(robot, key, value, match):
         sys.output(0.0, np.zeros(2), np.zeros(14), params={key: value})
 
 
-# -- numba -----------------------------------------------------------------------------
-
-
-def _compare_compiled(sys, rng, points=4):
-    upd_jit, out_jit = sys.block.kernels_for_fusion()
-    theta = sys.block.pack({})
-    for _ in range(points):
-        x = rng.normal(size=sys.nstates)
-        u = rng.normal(scale=0.5, size=sys.ninputs)
-        y = sys.block.output(0.0, x, u, theta)
-        close(out_jit(0.0, x, u, theta), y)
-        if sys.nstates:
-            dx = sys.block.update(0.0, x, u, theta)
-            close(upd_jit(0.0, x, u, theta), dx)
-
-
-def test_jit_matches_interpreted_composite(robot):
-    rng = np.random.default_rng(12)
-    sys = smc_controller(robot, rbf=True, deta="filtered")
-    _compare_compiled(sys, rng)
-    # jit=True reuses the same compiled pair
-    jitted = smc_controller(robot, rbf=True, deta="filtered", jit=True)
-    x, u = rng.normal(size=sys.nstates), rng.normal(size=sys.ninputs)
-    close(jitted.output(0.0, x, u), sys.output(0.0, x, u))
-    close(jitted.dynamics(0.0, x, u), sys.dynamics(0.0, x, u))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(
-    "make",
-    [
-        lambda r: smc_controller(r, rbf=False, deta="dZ"),
-        lambda r: slow_smc(r, **SLOW_GAINS, rbf=RBFConfig.paper_slow(), saturation="sat"),
-        lambda r: fast_smc(r, **FAST_GAINS, rbf=RBFConfig.paper_fast(), deta="filtered"),
-    ],
-    ids=["smc-plain-dZ", "slow-rbf", "fast-rbf-filtered"],
-)
-def test_jit_matches_interpreted_variants(robot, make):
-    _compare_compiled(make(robot), np.random.default_rng(13))
-
-
 # -- initial state ---------------------------------------------------------------------
 
 

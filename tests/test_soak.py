@@ -86,14 +86,12 @@ def simulate_soak(horizon: float, out: Path) -> None:
 
 @pytest.fixture(scope="module")
 def soak(tmp_path_factory):
-    # The soak runs in a child process at numba's default optimisation level, as
-    # the reproduction does: the suite compiles at NUMBA_OPT=0 (tests/conftest.py),
-    # which makes the 2 x 4.5 million evaluations of the noisy loop several times
-    # slower.
+    # The soak runs in a child process, so that its 2 x 4.5 million evaluations
+    # of the noisy loop and their memory stay out of the test process.
     from fjctl.ekf import covariance_matrix
 
     out = tmp_path_factory.mktemp("soak") / "soak.npz"
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_OPT"}
+    env = dict(os.environ)
     code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
             f"import test_soak; test_soak.simulate_soak({HORIZON!r}, {str(out)!r})")
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,

@@ -29,14 +29,13 @@ feedback path.
 # the right-hand side, at each of which BDF drops to first order), output
 # at 1 kHz.
 import functools
-import time
 
 import control as ct
 import matplotlib.pyplot as plt
-import numba
 import numpy as np
 
 import fjctl
+from fjctl.ccore.diagram import compile_diagram
 from fjctl.closedloop import SolverSettings, signal, simulate
 from fjctl.ekf import ekf
 from fjctl.experiments import RunCache, Section7Config
@@ -129,27 +128,24 @@ axes[1].set_xlabel("t (s)")
 # machine.
 
 
-def evaluation_times(estimators, number=2000, repeats=7):
-    """Seconds per call of each filter's compiled right-hand side.
+def evaluation_times(estimators, number=20000, repeats=7):
+    """Seconds per evaluation of each filter's right-hand side, compiled to C.
 
-    CPU time of this thread, so that other processes on the machine do not
-    count; the filters take turns in every repeat, and each keeps its best.
+    Each filter is compiled alone (:func:`fjctl.ccore.diagram.compile_diagram`)
+    and its evaluations are looped inside C, so no Python call overhead is
+    timed.  CPU time of this thread, so that other processes on the machine do
+    not count; the filters take turns in every repeat, and each keeps its best.
     """
-    calls = {}
+    compiled = {}
     for estimator in estimators:
-        block = estimator.block
-        update = block.kernels_for_fusion()[0]  # compiled when the diagram was fused
-        theta = block.pack(estimator.params)
-        x, u = block.x0, np.zeros(3 * n)
-        update(0.0, x, u, theta)
-        calls[estimator.name] = functools.partial(update, 0.0, x, u, theta)
-    best = dict.fromkeys(calls, np.inf)
+        c = compile_diagram(estimator)
+        x, u = estimator.block.x0, np.zeros(3 * n)
+        compiled[estimator.name] = functools.partial(c.evaluation_time, 0.0, x, u,
+                                                     count=number)
+    best = dict.fromkeys(compiled, np.inf)
     for _ in range(repeats):
-        for name, call in calls.items():
-            start = time.thread_time()
-            for _ in range(number):
-                call()
-            best[name] = min(best[name], (time.thread_time() - start) / number)
+        for name, timed in compiled.items():
+            best[name] = min(best[name], timed() / number)
     return best
 
 
@@ -158,8 +154,7 @@ q = signal(resp, "q").T
 print(f"{'':30s} {'RMS q_0 - q_hat_0':>18s} {'q_1 - q_hat_1':>14s} {'|q - q_hat|':>12s}"
       f" {'max |q_i - q_hat_i|':>20s}   {'one evaluation':>15s}")
 table, largest = {}, {}
-# (fewer calls when numba's optimisation is off: each is much slower then)
-times = evaluation_times(filters.values(), number=2000 if int(numba.config.OPT) else 200)
+times = evaluation_times(filters.values())
 for label, estimator in filters.items():
     est = q - signal(resp, f"{estimator.name}_q_hat").T
     table[estimator.name] = np.append(rms(t, est), rms_norm(t, est))
@@ -170,7 +165,6 @@ for label, estimator in filters.items():
 saving = 1 - times["ekf_new"] / times["ekf_conv"]
 print(f"the new state with (47) saves {100 * saving:.0f} % of the evaluation time "
       f"(paper: about 26 %)")
-print(f"(numba optimisation level {int(numba.config.OPT)}; 3 is numba's default)")
 
 # %%
 # The reproduction's Table 1
@@ -242,15 +236,9 @@ print(f"RMS conventional / new (47) = {ratio:.3f}; exact / (47) = {exact_ratio:.
 
 # %%
 # The paper measured 6.8 ms against 5.0 ms per evaluation on a 2010 laptop.
-# Compiled with numba's default optimisation, an evaluation takes a few
-# microseconds, and the new state with (47) saves time: the part of the
-# work the simpler Jacobian (47) avoids.  This site is built with numba's
-# optimisation turned off (``NUMBA_OPT=0``) to shorten the build; the
-# kernels then run much slower, and the times printed above say little
-# about the filters.  Run the script yourself (or ``fjctl reproduce``) for
-# representative numbers: at the default optimisation level it checks that
-# every evaluation takes less than 50 us and that the new state with (47)
-# is the faster.
-if int(numba.config.OPT) >= 3 and not (max(times.values()) < 50e-6
-                                       and times["ekf_new"] < times["ekf_conv"]):
+# Compiled to C, an evaluation takes about a microsecond, and the new state
+# with (47) saves time: the part of the work the simpler Jacobian (47)
+# avoids.  The script checks that every evaluation takes less than 50 us and
+# that the new state with (47) is the faster.
+if not (max(times.values()) < 50e-6 and times["ekf_new"] < times["ekf_conv"]):
     raise AssertionError(f"evaluation times {times} (s): not microseconds, or (47) saves nothing")

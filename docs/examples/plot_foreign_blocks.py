@@ -50,7 +50,7 @@ blocks = [
     smc_controller(robot, rbf=True, name="smc"),
     ekf(robot, "new", name="ekf"),
     lowpass,
-    fjctl.plant(robot, jit=True),
+    fjctl.plant(robot),
 ]
 connections = [[f"smc.{s}", f"reference.{s}"] for s in ("qd", "dqd", "ddqd")]
 connections += [[f"smc.{s}", f"ekf.{s}_hat"] for s in ("q", "dq", "theta", "dtheta")]

@@ -110,16 +110,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_positive_vector, as_timebase, check_bool
+from .._validate import as_positive_vector, as_timebase
 from ..blocks import (
     KernelBlock,
     KernelSystem,
-    compiled,
-    compiled_pair,
     interpreted_pair,
     kernels_from_evaluate,
 )
-from ..contract import RECIPE_KEY, Contract, Param, States, combine, jitable
+from ..contract import RECIPE_KEY, Contract, Param, States, combine
 
 __all__ = [
     "DISCRETISATION_KINDS",
@@ -250,11 +248,8 @@ def _check_options(dt: float, delay: Any, quantisation: Any, n: int) -> tuple[in
 
 
 # -- kernel pieces -----------------------------------------------------------------------
-
-
-@jitable
 def quantise(value: FloatArray, resolution: FloatArray) -> FloatArray:
-    """``round(value / resolution) resolution`` entry by entry (jitable).
+    """``round(value / resolution) resolution`` entry by entry.
 
     Rounds half to even (as :func:`numpy.rint`), the reading of an encoder
     with ``resolution`` rad per count.
@@ -276,8 +271,6 @@ def quantise(value: FloatArray, resolution: FloatArray) -> FloatArray:
 def _quantiser(starts: tuple[int, ...], i_res: int) -> Any:
     """``quantise_inputs(u, theta)``: the encoder signals starting at ``starts`` quantised."""
     first, second = starts
-
-    @jitable
     def quantise_inputs(u, theta):
         res = theta[i_res]
         n = res.shape[0]
@@ -287,22 +280,14 @@ def _quantiser(starts: tuple[int, ...], i_res: int) -> Any:
         return v
 
     return quantise_inputs
-
-
-@jitable
 def _unquantised(u, theta):
     return u
-
-
-@jitable
 def _euler(x, dx, ts, theta):
     return x + ts * dx
 
 
 def _exact_linear(previous: Any, start: int, stop: int, i_decay: int, time_constant: bool) -> Any:
     """``previous`` with the states ``start:stop`` advanced by the ZOH solution of a lag."""
-
-    @jitable
     def step(x, dx, ts, theta):
         out = previous(x, dx, ts, theta)
         decay = theta[i_decay]
@@ -408,9 +393,7 @@ def discrete_kernels(
         cont_evaluate = kernels[2]
     else:
         # a stateless block's output kernel may be a plain function
-        cont_output = jitable(kernels[1])
-
-        @jitable
+        cont_output = kernels[1]
         def cont_evaluate(t, x, u, theta):
             return np.zeros(0), cont_output(t, x, u, theta)
 
@@ -422,8 +405,6 @@ def discrete_kernels(
         measure = _quantiser(starts, full.index("resolution"))
     else:
         measure = _unquantised
-
-    @jitable
     def evaluate(t, x, u, theta):
         xc = x[:nc]
         dx, y = cont_evaluate(t, xc, measure(u, theta), theta)
@@ -478,7 +459,6 @@ def discrete_controller(
     dt: Any,
     delay: Any = False,
     quantisation: ArrayLike | None = None,
-    jit: bool = False,
 ) -> KernelSystem:
     """The discrete-time version of a continuous controller block (see the module notes).
 
@@ -489,7 +469,7 @@ def discrete_controller(
     Parameters
     ----------
     continuous : KernelSystem
-        The continuous controller (built with ``jit=False``; its kernels are
+        The continuous controller (its kernels are
         not used, only its declaration, parameters and signals).
     make : callable
         ``make(rk)``, the continuous block's kernel factory for robot
@@ -503,8 +483,6 @@ def discrete_controller(
         Encoder resolution of ``q`` and ``theta`` in rad per count
         (``2 pi / 2^N`` for a ``2^N``-count encoder); None (default): no
         quantisation.
-    jit : bool
-        Evaluate with numba-compiled kernels.
 
     Returns
     -------
@@ -532,7 +510,6 @@ def discrete_controller(
     if not dt:
         raise ValueError(f"dt must be a positive sampling period for a discrete controller, "
                          f"got {dt!r}")
-    jit = check_bool(jit, "jit")
     quantised = resolution is not None
     contract: Contract = cont.info["contract"]
     dims = {"n": n, "np": len(robot.parameters), **_group_dims(contract, cont)}
@@ -551,14 +528,7 @@ def discrete_controller(
         return discrete_kernels(make, rk, contract, dims, inputs, quantised=quantised,
                                 delayed=delay)
 
-    def compiled_kernels() -> tuple[Any, Any]:
-        return compiled_pair(key, lambda: factory(robot.kernels(jit=True))[:2])
-
-    def compiled_evaluate() -> Any:
-        return compiled(key + ("evaluate",), lambda: factory(robot.kernels(jit=True))[2])
-
-    update, output = compiled_kernels() if jit else interpreted_pair(
-        key, lambda: factory(robot.kernels(jit=False))[:2])
+    update, output = interpreted_pair(key, lambda: factory(robot.kernels())[:2])
     states = full.state_labels(dims)
     n_held = len(cont.outputs) * delay
     validators = dict(cont.validators)
@@ -578,9 +548,6 @@ def discrete_controller(
         output=output,
         params=params,
         feedthrough=not delay,
-        jit=jit,
-        compiled_kernels=compiled_kernels,
-        compiled_evaluate=compiled_evaluate if states else None,
         kernel_key=key,
         x0=np.concatenate((cont.x0, np.zeros(n_held))),
         state_scale=np.concatenate((cont.state_scale, np.ones(n_held))),

@@ -97,7 +97,7 @@ steps where one RK4 step at ``Ts = 0.1`` ms is accurate to about
 
 Covariance prediction
 ---------------------
-``Phi = expm(F Ts)`` (:func:`fjctl.digital.expm.expm`, scaling and
+``Phi = expm(F Ts)`` (:func:`fjctl.digital.expm.expm_numpy`, scaling and
 squaring with a Pade approximant) rather than a truncated series ``I + F Ts
 + ...``: the flexible joint makes ``F`` stiff (entries of order ``K/J``,
 ``10^5`` 1/s for the paper's robot, so ``||F Ts||`` is of order 10 at
@@ -113,8 +113,8 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_float_array, as_int, as_name, as_period, check_bool
-from ..blocks import KernelBlock, KernelSystem, compiled_pair, interpreted_pair
+from .._validate import as_float, as_float_array, as_int, as_name, as_period
+from ..blocks import KernelBlock, KernelSystem, interpreted_pair
 from ..contract import (
     MODEL,
     MODEL_POSITIONS,
@@ -122,7 +122,6 @@ from ..contract import (
     Param,
     States,
     block_factory,
-    jitable,
     model_dims,
     model_values,
 )
@@ -132,9 +131,8 @@ from ..ekf import (
     check_options,
     ekf_signal_labels,
     filter_setup,
-    lu_solve_rows,
 )
-from .expm import expm, expm_numpy
+from .expm import expm_numpy
 from .zoh import period_integrator
 
 __all__ = [
@@ -147,7 +145,7 @@ __all__ = [
     "discrete_ekf_kernels",
 ]
 
-# Positions of the robot model in theta (ints: compile-time constants in numba).
+# Positions of the robot model in theta.
 _P, _K, _J, _SCALE = MODEL_POSITIONS
 
 #: Default tolerances of the state prediction (:mod:`fjctl.digital.zoh`):
@@ -187,7 +185,7 @@ _ISUB = DISCRETE_EKF_CONTRACT.index("substeps")
 # -- kernels -------------------------------------------------------------------------
 
 
-def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True) -> tuple[Any, Any]:
+def discrete_ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
     """``(update, output)`` kernels of the discrete EKF on the robot kernels ``rk``.
 
     Parameters
@@ -202,9 +200,6 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         State coordinates, (38) or (45).
     jacobian : {"exact", "paper"}
         ``F``: exact, or (47) as printed (new state only).
-    loops : bool
-        Explicit loops (what numba compiles) or numpy array expressions
-        (the interpreted block).
 
     Returns
     -------
@@ -222,49 +217,14 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
     else:
         dynamics = rk.dynamics_new
         jac = rk.jacobian_new_exact if jacobian == "exact" else rk.jacobian_new_paper
-    lu_factor = rk.lu_factor
     new_state = state == "new"
-
-    @jitable
-    def gain_transposed(x, Rm, m, ny):
-        """``P^-`` from its triangle, and ``L^T = S^{-1} H P^-`` (S, P symmetric)."""
-        Ps = np.empty((m, m))
-        idx = m
-        for r in range(m):
-            for c in range(r, m):
-                v = x[idx]
-                Ps[r, c] = v
-                Ps[c, r] = v
-                idx += 1
-        off = m - ny  # H of (41) measures the last 2n states
-        S = np.empty((ny, ny))
-        for r in range(ny):
-            for c in range(ny):
-                S[r, c] = Ps[off + r, off + c] + Rm[r, c]
-        lu, piv = lu_factor(S)
-        return Ps, lu_solve_rows(lu, piv, Ps, off)
-
-    @jitable
-    def posterior_estimate(x, u, Lt, m, ny):
-        off = m - ny
-        xp = np.empty(m)
-        for r in range(m):
-            acc = x[r]
-            for s in range(ny):
-                acc += Lt[s, r] * (u[s] - x[off + s])
-            xp[r] = acc
-        return xp
-
-    @jitable
     def model_rhs(t, x, tau, theta):
         """The filter's model (39) or (46) with the torque ``tau`` (held by the caller)."""
         return dynamics(x, tau, theta[_P], theta[_K], theta[_J], theta[_SCALE])
 
     # One period of the model with the torque held (Dormand-Prince with
     # error control, tolerances from theta); NaN if the period fails.
-    adaptive_step = period_integrator(model_rhs, jit=loops)
-
-    @jitable
+    adaptive_step = period_integrator(model_rhs)
     def predict_state(t, xp, tau, theta, Ts, rtol, atol, nsub):
         """The model over one period: adaptive (nsub = 0) or nsub RK4 steps."""
         if nsub == 0:
@@ -288,96 +248,6 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
                 xs[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         return xs
 
-    def update(t, x, u, theta):
-        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
-        Qm, Rm = theta[_IQ], theta[_IR]
-        Ts = theta[_ITS][0]
-        n = k.shape[0]
-        m = 4 * n
-        ny = 2 * n
-        off = m - ny
-        Ps, Lt = gain_transposed(x, Rm, m, ny)
-        xp = posterior_estimate(x, u, Lt, m, ny)
-        # Joseph form, P+ = A P A^T + L R L^T with A = I - L H: H picks the
-        # last ny states, so A P = P - L (H P) and (A P) A^T = A P - (A P H^T) L^T,
-        # where H P is a row block and A P H^T a column block; no product with
-        # H is formed.
-        AP = Ps.copy()
-        for r in range(m):
-            for s in range(ny):
-                a = Lt[s, r]
-                if a != 0.0:
-                    for c in range(m):
-                        AP[r, c] -= a * Ps[off + s, c]
-        APA = AP.copy()
-        for r in range(m):
-            for s in range(ny):
-                a = AP[r, off + s]
-                for c in range(m):
-                    APA[r, c] -= a * Lt[s, c]
-        # L R (m x ny), then + (L R) L^T
-        LR = np.zeros((m, ny))
-        for r in range(m):
-            for s in range(ny):
-                a = Lt[s, r]
-                for c in range(ny):
-                    LR[r, c] += a * Rm[s, c]
-        for r in range(m):
-            for s in range(ny):
-                a = LR[r, s]
-                for c in range(m):
-                    APA[r, c] += a * Lt[s, c]
-        # Prediction: the state over the period, the covariance through Phi.
-        tau = u[ny : ny + n].copy()
-        out = np.empty(m + m * (m + 1) // 2)
-        xn = predict_state(t, xp, tau, theta, Ts, theta[_IRTOL][0], theta[_IATOL][0],
-                           int(theta[_ISUB][0]))
-        for r in range(m):
-            out[r] = xn[r]
-        F = jac(xp, tau, p, k, j, scale)
-        for r in range(m):
-            for c in range(m):
-                F[r, c] *= Ts
-        Phi = expm(F)
-        # W = Phi P+, then Phi P+ Phi^T: inner loops along contiguous rows.
-        W = np.zeros((m, m))
-        for r in range(m):
-            for s in range(m):
-                a = Phi[r, s]
-                if a != 0.0:
-                    for c in range(m):
-                        W[r, c] += a * APA[s, c]
-        idx = m
-        for r in range(m):
-            for c in range(r, m):
-                # (Phi P+ Phi^T)[r, c] and [c, r] averaged: exactly symmetric.
-                acc1 = 0.0
-                acc2 = 0.0
-                for s in range(m):
-                    acc1 += W[r, s] * Phi[c, s]
-                    acc2 += W[c, s] * Phi[r, s]
-                out[idx] = 0.5 * (acc1 + acc2) + 0.5 * (Qm[r, c] + Qm[c, r])
-                idx += 1
-        return out
-
-    def output(t, x, u, theta):
-        k = theta[_K]
-        n = k.shape[0]
-        m = 4 * n
-        ny = 2 * n
-        _, Lt = gain_transposed(x, theta[_IR], m, ny)
-        xp = posterior_estimate(x, u, Lt, m, ny)
-        if not new_state:
-            return xp
-        out = np.empty(6 * n)
-        for i in range(m):
-            out[i] = xp[i]
-        for i in range(n):
-            # (3): q = theta + Z/K, dq = dtheta + dZ/K
-            out[m + i] = xp[2 * n + i] + xp[i] / k[i]
-            out[m + n + i] = xp[3 * n + i] + xp[n + i] / k[i]
-        return out
-
     def posterior_numpy(x, u, theta):
         n = theta[_K].shape[0]
         m, ny = 4 * n, 2 * n
@@ -389,7 +259,7 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         xp = xm + Lt.T @ (u[:ny] - xm[ny:])
         return Pm, Lt.T, xp
 
-    def update_numpy(t, x, u, theta):
+    def update(t, x, u, theta):
         p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
         Qm, Rm = theta[_IQ], theta[_IR]
         Ts = float(theta[_ITS][0])
@@ -408,7 +278,7 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         rows, cols = np.triu_indices(m)
         return np.concatenate((xn, Pn[rows, cols]))
 
-    def output_numpy(t, x, u, theta):
+    def output(t, x, u, theta):
         k = theta[_K]
         n = k.shape[0]
         _, _, xp = posterior_numpy(x, u, theta)
@@ -417,9 +287,7 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, loops: bool = True)
         return np.concatenate((xp, xp[2 * n : 3 * n] + xp[:n] / k,
                                xp[3 * n :] + xp[n : 2 * n] / k))
 
-    if loops:
-        return update, output
-    return update_numpy, output_numpy
+    return update, output
 
 
 def _matrix(states: np.ndarray, m: int) -> np.ndarray:
@@ -526,7 +394,6 @@ def discrete_ekf(
     atol: float = DEFAULT_ATOL,
     substeps: int = 0,
     name: str = "ekf",
-    jit: bool = False,
 ) -> KernelSystem:
     r"""The discrete-time EKF of a flexible-joint robot, one cycle per period ``dt``.
 
@@ -574,8 +441,6 @@ def discrete_ekf(
         cycle (see the module notes).
     name : str
         System name (prefix of parameter keys).
-    jit : bool
-        Evaluate with numba-compiled kernels.
 
     Returns
     -------
@@ -623,7 +488,6 @@ def discrete_ekf(
     ts = as_period(dt, "dt")
     setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances, ts=ts)
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     rt = as_float(rtol, "rtol", positive=True)
     at = as_float(atol, "atol", positive=True)
     nsub = as_int(substeps, "substeps", minimum=0)
@@ -632,14 +496,8 @@ def discrete_ekf(
 
     key = ("discrete_ekf", robot.module.__name__, state, jac_form)
 
-    def factory() -> tuple[Any, Any]:
-        return discrete_ekf_kernels(robot.kernels(jit=True), state, jac_form)
-
-    if jit:
-        update, output = compiled_pair(key, factory)
-    else:
-        update, output = interpreted_pair(key, lambda: discrete_ekf_kernels(
-            robot.kernels(jit=False), state, jac_form, loops=False))
+    update, output = interpreted_pair(
+        key, lambda: discrete_ekf_kernels(robot.kernels(), state, jac_form))
     labels = ekf_signal_labels(n, state)
     dims = {**model_dims(robot), "m": m, "ny": 2 * n}
     validators = DISCRETE_EKF_CONTRACT.validators(name)
@@ -657,8 +515,6 @@ def discrete_ekf(
             dims, **model_values(robot), Q=Qm, R=Rm, Ts=ts, rtol=rt, atol=at, substeps=float(nsub)),
         feedthrough=True,
         direct_inputs=labels["inputs"][: 2 * n],
-        jit=jit,
-        compiled_kernels=lambda: compiled_pair(key, factory),
         kernel_key=key,
         x0=np.concatenate([xh0, P0m[rows, cols]]),
         state_scale=setup.state_scale,

@@ -1,12 +1,13 @@
-r"""A numba-jitable matrix exponential: scaling and squaring with Pade approximants.
+r"""The matrix exponential of the discrete EKF: scaling and squaring with Pade approximants.
 
 The discrete EKF (:mod:`fjctl.digital.ekf`) propagates its covariance with
 the transition matrix ``Phi = expm(F Ts)`` of the Jacobian ``F`` of (40),
-(47) or the exact new-state Jacobian, once per sampling period and inside
-compiled code, where :func:`scipy.linalg.expm` cannot be called.  This
-module implements Algorithm 2.3 of N. J. Higham, "The scaling and squaring
-method for the matrix exponential revisited", SIAM J. Matrix Anal. Appl.
-26(4), 2005, pp. 1179-1193:
+(47) or the exact new-state Jacobian, once per sampling period.  The C
+runtime (``fjctl/ccore/runtime/expm.c``) computes it once per sample of
+the compiled loop; this module is its interpreted twin.  Both implement
+Algorithm 2.3 of N. J. Higham, "The scaling and squaring method for the
+matrix exponential revisited", SIAM J. Matrix Anal. Appl. 26(4), 2005,
+pp. 1179-1193:
 
 * with ``||A||_1 <= theta_m`` for the smallest ``m`` in ``(3, 5, 7, 9)``,
   the diagonal ``[m/m]`` Pade approximant ``r_m(A)`` is used directly;
@@ -21,11 +22,10 @@ with ``U`` the odd and ``V`` the even part of the numerator polynomial,
 evaluated as in Higham's equations (2.9)-(2.10) (degree 13 with six
 matrix products: ``A^2, A^4, A^6`` and two more).
 
-Two implementations share the algorithm: :func:`expm` in explicit loops
-over preallocated arrays (what numba compiles: at the ``4n x 4n`` size of
-an EKF a loop product is far cheaper than a BLAS call, whose fixed cost
-exceeds the arithmetic) and :func:`expm_numpy` in numpy expressions (the
-interpreted filter, where loops would run in Python).
+:func:`expm_numpy` is written in numpy expressions; the C the same
+algorithm in loops over fixed-size arrays, which at the ``4n x 4n`` size of
+an EKF are far cheaper than BLAS calls, whose fixed cost exceeds the
+arithmetic.
 """
 
 from __future__ import annotations
@@ -34,9 +34,7 @@ import math
 
 import numpy as np
 
-from ..contract import jitable
-
-__all__ = ["PADE_COEFFICIENTS", "PADE_THETA", "expm", "expm_numpy", "pade_degree"]
+__all__ = ["PADE_COEFFICIENTS", "PADE_THETA", "expm_numpy", "pade_degree"]
 
 #: The bounds theta_m of Higham (2005), Table 2.3, for m = 3, 5, 7, 9, 13.
 PADE_THETA = (
@@ -61,30 +59,13 @@ PADE_COEFFICIENTS = (
      33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0),
 )
 
-# The same tables as numpy arrays (numba reads global arrays as constants).
+# The same tables as numpy arrays.
 _THETA = np.array(PADE_THETA)
 _B3 = np.array(PADE_COEFFICIENTS[0])
 _B5 = np.array(PADE_COEFFICIENTS[1])
 _B7 = np.array(PADE_COEFFICIENTS[2])
 _B9 = np.array(PADE_COEFFICIENTS[3])
 _B13 = np.array(PADE_COEFFICIENTS[4])
-
-
-@jitable
-def _norm1(A):
-    """The 1-norm (largest absolute column sum) of a square matrix."""
-    m = A.shape[0]
-    best = 0.0
-    for c in range(m):
-        acc = 0.0
-        for r in range(m):
-            acc += abs(A[r, c])
-        if acc > best:
-            best = acc
-    return best
-
-
-@jitable
 def pade_degree(norm):
     """Pade degree and number of squarings for a matrix of 1-norm ``norm``.
 
@@ -114,81 +95,8 @@ def pade_degree(norm):
         while norm / 2.0**s > _THETA[4]:
             s += 1
     return 13, s
-
-
-@jitable
-def _matmul(A, B):
-    """``A @ B`` for square matrices, in loops along contiguous rows."""
-    m = A.shape[0]
-    C = np.zeros((m, m))
-    for r in range(m):
-        for k in range(m):
-            a = A[r, k]
-            if a != 0.0:
-                for c in range(m):
-                    C[r, c] += a * B[k, c]
-    return C
-
-
-@jitable
-def _solve_matrix(A, B):
-    """``A^{-1} B`` by Gaussian elimination with partial pivoting (A, B copied)."""
-    m = A.shape[0]
-    a = A.copy()
-    x = B.copy()
-    for c in range(m):
-        best = c
-        for r in range(c + 1, m):
-            if abs(a[r, c]) > abs(a[best, c]):
-                best = r
-        if best != c:
-            for cc in range(m):
-                tmp = a[c, cc]
-                a[c, cc] = a[best, cc]
-                a[best, cc] = tmp
-                tmp = x[c, cc]
-                x[c, cc] = x[best, cc]
-                x[best, cc] = tmp
-        d = a[c, c]
-        for r in range(c + 1, m):
-            f = a[r, c] / d
-            if f != 0.0:
-                for cc in range(c + 1, m):
-                    a[r, cc] -= f * a[c, cc]
-                for cc in range(m):
-                    x[r, cc] -= f * x[c, cc]
-    for r in range(m - 1, -1, -1):
-        for s in range(r + 1, m):
-            f = a[r, s]
-            if f != 0.0:
-                for cc in range(m):
-                    x[r, cc] -= f * x[s, cc]
-        d = a[r, r]
-        for cc in range(m):
-            x[r, cc] /= d
-    return x
-
-
-@jitable
-def _lincomb(A2, A4, A6, c2, c4, c6, c0):
-    """``c6 A6 + c4 A4 + c2 A2 + c0 I``; a zero coefficient drops its term."""
-    m = A2.shape[0]
-    out = np.zeros((m, m))
-    for r in range(m):
-        for c in range(m):
-            v = c2 * A2[r, c]
-            if c4 != 0.0:
-                v += c4 * A4[r, c]
-            if c6 != 0.0:
-                v += c6 * A6[r, c]
-            out[r, c] = v
-        out[r, r] += c0
-    return out
-
-
-@jitable
-def expm(A):
-    """The matrix exponential ``exp(A)`` (Higham 2005, Algorithm 2.3), in loops.
+def expm_numpy(A: np.ndarray) -> np.ndarray:
+    """The matrix exponential ``exp(A)`` (Higham 2005, Algorithm 2.3), in numpy.
 
     Parameters
     ----------
@@ -204,97 +112,17 @@ def expm(A):
 
     Notes
     -----
-    Numba-jitable (``numba.njit(expm)``, or a call from a compiled kernel);
-    interpreted it runs the same loops in Python, which :func:`expm_numpy`
-    avoids.  The caller ensures ``A`` is finite (a non-finite norm would
-    select no degree): the EKF's Jacobian of a finite estimate is.
+    The caller ensures ``A`` is finite (a non-finite norm would select no
+    degree): the EKF's Jacobian of a finite estimate is.
 
     Examples
     --------
     >>> import numpy as np
-    >>> from fjctl.digital.expm import expm
+    >>> from fjctl.digital.expm import expm_numpy
     >>> w = 2.0
-    >>> R = expm(np.array([[0.0, -w], [w, 0.0]]))
+    >>> R = expm_numpy(np.array([[0.0, -w], [w, 0.0]]))
     >>> bool(np.allclose(R, [[np.cos(w), -np.sin(w)], [np.sin(w), np.cos(w)]], atol=1e-15))
     True
-    """
-    m = A.shape[0]
-    deg, s = pade_degree(_norm1(A))
-    As = A.copy()
-    if s > 0:
-        scale = 2.0 ** (-s)
-        for r in range(m):
-            for c in range(m):
-                As[r, c] *= scale
-    A2 = _matmul(As, As)
-    if deg == 13:
-        b = _B13
-        A4 = _matmul(A2, A2)
-        A6 = _matmul(A4, A2)
-        # (2.10): U = A [A6 (b13 A6 + b11 A4 + b9 A2) + b7 A6 + b5 A4 + b3 A2 + b1 I],
-        #         V = A6 (b12 A6 + b10 A4 + b8 A2) + b6 A6 + b4 A4 + b2 A2 + b0 I.
-        inner_u = _matmul(A6, _lincomb(A2, A4, A6, b[9], b[11], b[13], 0.0))
-        outer_u = _lincomb(A2, A4, A6, b[3], b[5], b[7], b[1])
-        inner_v = _matmul(A6, _lincomb(A2, A4, A6, b[8], b[10], b[12], 0.0))
-        V = _lincomb(A2, A4, A6, b[2], b[4], b[6], b[0])
-        for r in range(m):
-            for c in range(m):
-                outer_u[r, c] += inner_u[r, c]
-                V[r, c] += inner_v[r, c]
-        U = _matmul(As, outer_u)
-    else:
-        # (2.9): U = A sum_{j odd} b_j A^{j-1}, V = sum_{j even} b_j A^j, j <= deg.
-        if deg == 3:
-            b = _B3
-        elif deg == 5:
-            b = _B5
-        elif deg == 7:
-            b = _B7
-        else:
-            b = _B9
-        # Powers A^2, A^4, ..., A^(deg-1): at most four products.
-        npow = (deg - 1) // 2
-        powers = np.empty((npow, m, m))
-        powers[0] = A2
-        for i in range(1, npow):
-            powers[i] = _matmul(powers[i - 1], A2)
-        odd = np.zeros((m, m))
-        V = np.zeros((m, m))
-        for r in range(m):
-            odd[r, r] = b[1]
-            V[r, r] = b[0]
-        for i in range(npow):
-            bo = b[2 * i + 3]
-            be = b[2 * i + 2]
-            for r in range(m):
-                for c in range(m):
-                    odd[r, c] += bo * powers[i, r, c]
-                    V[r, c] += be * powers[i, r, c]
-        U = _matmul(As, odd)
-    P = np.empty((m, m))
-    Q = np.empty((m, m))
-    for r in range(m):
-        for c in range(m):
-            P[r, c] = V[r, c] + U[r, c]
-            Q[r, c] = V[r, c] - U[r, c]
-    X = _solve_matrix(Q, P)
-    for _ in range(s):
-        X = _matmul(X, X)
-    return X
-
-
-def expm_numpy(A: np.ndarray) -> np.ndarray:
-    """:func:`expm` in numpy expressions (the same algorithm, for interpreted code).
-
-    Parameters
-    ----------
-    A : ndarray, shape (m, m)
-        A finite square float64 matrix.
-
-    Returns
-    -------
-    ndarray, shape (m, m)
-        ``exp(A)``.
     """
     m = A.shape[0]
     deg, s = pade_degree(float(np.abs(A).sum(axis=0).max(initial=0.0)))

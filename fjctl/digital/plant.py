@@ -71,11 +71,10 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import as_float, as_float_array, as_int, as_name, as_period, check_bool
+from .._validate import as_float, as_float_array, as_int, as_name, as_period
 from ..blocks import (
     KernelBlock,
     KernelSystem,
-    compiled_pair,
     indexed,
     interpreted_pair,
     kernel_block_of,
@@ -87,7 +86,6 @@ from ..contract import (
     States,
     block_factory,
     combine,
-    jitable,
     model_dims,
     model_values,
 )
@@ -119,7 +117,7 @@ ZOH_PARAMS: tuple[Param, ...] = (
           default=DEFAULT_ATOL),
 )
 
-# Positions in theta (module-level ints: compile-time constants in numba).
+# Positions in theta, from the declarations.
 _TS, _RTOL, _ATOL = 4, 5, 6
 _DIST = 7  # first disturbance parameter
 _BASES = ("q", "dq", "theta", "dtheta")
@@ -157,7 +155,7 @@ def _breakpoint_keys(block: KernelBlock) -> tuple[str, ...]:
     return keys
 
 
-def _breakpoints(positions: tuple[int, ...], jit: bool) -> Any:
+def _breakpoints(positions: tuple[int, ...]) -> Any:
     """``breaks(theta)``: the entries of ``theta[p]`` for ``p`` in ``positions``, joined."""
     if not positions:
         return None
@@ -166,17 +164,13 @@ def _breakpoints(positions: tuple[int, ...], jit: bool) -> Any:
     def head(theta):
         return theta[first].reshape(-1).copy()
 
-    if jit:
-        jitable(head)
     if len(positions) == 1:
         return head
-    rest = _breakpoints(positions[1:], jit)
+    rest = _breakpoints(positions[1:])
 
     def joined(theta):
         return np.concatenate((head(theta), rest(theta)))
 
-    if jit:
-        jitable(joined)
     return joined
 
 
@@ -218,7 +212,6 @@ def _disturbance_parts(disturbance: Any, n: int) -> tuple[KernelBlock, tuple[Par
 
 def _plant_solver(
     rk: Any, n: int, dist_output: Any, n_dist: int, breaks: tuple[int, ...], max_steps: int,
-    jit: bool,
 ) -> Any:
     """:func:`fjctl.digital.zoh.period_solver` of the plant and its disturbance."""
     rhs, _ = plant_kernels(rk)
@@ -232,17 +225,17 @@ def _plant_solver(
 
     # The disturbance adds to u[n:3n] = [d_link, d_motor].
     return period_solver(rhs, forcing=forcing, forcing_offset=n,
-                         breakpoints=_breakpoints(tuple(_DIST + b for b in breaks), jit),
-                         max_steps=max_steps, jit=jit)
+                         breakpoints=_breakpoints(tuple(_DIST + b for b in breaks)),
+                         max_steps=max_steps)
 
 
 def _sampled_kernels(
     rk: Any, n: int, m: int, dist_output: Any, n_dist: int, breaks: tuple[int, ...],
-    max_steps: int, jit: bool,
+    max_steps: int,
 ) -> tuple[Any, Any]:
     """``(update, output)`` of the sampled plant (see the module notes)."""
     nx = 4 * n
-    solve = _plant_solver(rk, n, dist_output, n_dist, breaks, max_steps, jit)
+    solve = _plant_solver(rk, n, dist_output, n_dist, breaks, max_steps)
 
     def update(t, x, u, theta):
         X = solve(t, x[:nx], u, theta, theta[_TS][0], theta[_RTOL][0], theta[_ATOL][0], m)[0]
@@ -277,7 +270,6 @@ def sampled_plant(
     *,
     name: str = "plant",
     x0: Any = None,
-    jit: bool = False,
     tolerance: float | None = None,
     rtol: float | None = None,
     atol: float | None = None,
@@ -300,9 +292,6 @@ def sampled_plant(
         Natural initial state ``[q, dq, theta, dtheta]``; zeros by default.
         With ``intersample``, the intersample states start as copies of it
         (the plant at rest before the first sample).
-    jit : bool
-        Evaluate with numba-compiled kernels (one compiled kernel serves
-        every ``Ts`` and tolerance: they are parameters).
     tolerance : float, optional
         Shorthand for ``rtol = tolerance``, ``atol = tolerance / 100``;
         not together with ``rtol`` or ``atol``.
@@ -340,7 +329,7 @@ def sampled_plant(
     ------
     TypeError
         For a robot that is not a FlexibleJointRobot, a disturbance that
-        is not an fjctl block, non-numeric tolerances or a non-bool ``jit``.
+        is not an fjctl block, or non-numeric tolerances.
     ValueError
         For ``dt`` not positive and finite, a non-positive tolerance,
         ``tolerance`` given with ``rtol``/``atol``, ``intersample < 1``,
@@ -357,7 +346,6 @@ def sampled_plant(
         raise TypeError(f"robot must be a FlexibleJointRobot, got {type(robot).__name__}")
     Ts = as_period(dt, "dt")
     as_name(name, "name")
-    jit = check_bool(jit, "jit")
     if tolerance is not None:
         if rtol is not None or atol is not None:
             raise ValueError("give tolerance or rtol/atol, not both")
@@ -392,18 +380,8 @@ def sampled_plant(
     key = ("plant_zoh", robot.module.__name__, m, max_steps, len(dist_params), breaks,
            dist_key)
 
-    def build_compiled() -> tuple[Any, Any]:
-        dist_jit = None if dist_block is None else dist_block.kernels_for_fusion()[1]
-        return compiled_pair(key, lambda: _sampled_kernels(
-            robot.kernels(jit=True), n, m, dist_jit, len(dist_params), breaks, max_steps,
-            True))
-
-    if jit:
-        update, output = build_compiled()
-    else:
-        update, output = interpreted_pair(key, lambda: _sampled_kernels(
-            robot.kernels(jit=False), n, m, dist_raw, len(dist_params), breaks, max_steps,
-            False))
+    update, output = interpreted_pair(key, lambda: _sampled_kernels(
+        robot.kernels(), n, m, dist_raw, len(dist_params), breaks, max_steps))
     x_init = np.zeros(nx) if x0 is None else as_float_array(x0, "x0", finite=False)
     if x_init.shape != (nx,) or not np.all(np.isfinite(x_init)):
         raise ValueError(f"x0 must be finite with shape ({nx},), got {x_init.shape}")
@@ -423,8 +401,6 @@ def sampled_plant(
         params=contract.values(model_dims(robot), **model_values(robot), Ts=Ts,
                                rtol=rtol_v, atol=atol_v, **dist_values),
         feedthrough=False,
-        jit=jit,
-        compiled_kernels=build_compiled,
         kernel_key=key,
         x0=np.tile(x_init, m),
         state_bound=np.tile(bound, m),
@@ -437,8 +413,8 @@ def sampled_plant(
     sys = KernelSystem(block)
     # The interpreted solver of the same period, for diagnose_period.
     block.info["period_solver"] = interpreted_pair(key + ("period_solver",), lambda: (
-        _plant_solver(robot.kernels(jit=False), n, dist_raw, len(dist_params), breaks,
-                      max_steps, False),))[0]
+        _plant_solver(robot.kernels(), n, dist_raw, len(dist_params), breaks,
+                      max_steps),))[0]
     return sys
 
 

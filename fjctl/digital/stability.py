@@ -98,7 +98,7 @@ def _rebuilt(controller: Any, dt: float) -> Any:
         )
     # Quantised encoders have no derivative to linearise (their readings are
     # piecewise constant): the loop is analysed with exact measurements.
-    kwargs = {**recipe.kwargs, "dt": dt, "jit": False}
+    kwargs = {**recipe.kwargs, "dt": dt}
     if kwargs.get("quantisation") is not None:
         kwargs["quantisation"] = None
     sys = recipe.factory(*recipe.args, **kwargs)
@@ -135,18 +135,6 @@ def _central_jacobian(f: Any, x: np.ndarray, scale: np.ndarray) -> np.ndarray:
         lo[j] -= step[j]
         columns.append((np.asarray(f(hi)) - np.asarray(f(lo))) / (2.0 * step[j]))
     return np.column_stack(columns) if columns else np.zeros((np.asarray(f(x)).size, 0))
-
-
-@dataclass(frozen=True)
-class _Linearised:
-    """The pieces of the linearised sampled-data loop at one operating point."""
-
-    A_p: np.ndarray
-    B_p: np.ndarray
-    x_p: np.ndarray
-    u_star: np.ndarray
-    controller_inputs: np.ndarray
-    plant_rows: list[int]
 
 
 def equilibrium(robot: Any, q_star: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -3,10 +3,10 @@
 A sampled-data block's update maps the state at a sample ``t`` to the
 state at the next sample ``t + Ts``: it integrates a continuous kernel
 ``rhs(t, x, u, theta)`` (``dx/dt``) over ``[t, t + Ts]`` with ``u`` held
-constant.  This module supplies that integration as plain array functions
-that run interpreted and compile with :func:`numba.njit` (through
-:func:`fjctl.blocks.compiled`), so a compiled sampled block pays no Python
-call per period.
+constant.  This module supplies that integration as plain array functions:
+the interpreted twin of the C runtime's period integrator
+(``fjctl/ccore/runtime/zoh.c``), which the sampled blocks' C calls and the
+tests compare with this one.
 
 Factories
 ---------
@@ -96,8 +96,6 @@ from typing import Any
 
 import numpy as np
 
-from ..contract import jitable
-
 __all__ = [
     "BAD_ARGUMENT",
     "DEFAULT_MAX_STEPS",
@@ -158,26 +156,17 @@ _MIN_FACTOR = 0.2
 _MAX_FACTOR = 10.0
 _EXPONENT = -1.0 / 5.0
 _EPS = 2.220446049250313e-16
-
-
-@jitable
 def _rms_scaled(v: Any, scale: Any) -> float:
     total = 0.0
     for i in range(v.shape[0]):
         r = v[i] / scale[i]
         total += r * r
     return np.sqrt(total / v.shape[0]) if v.shape[0] > 0 else 0.0
-
-
-@jitable
 def _all_finite(v: Any) -> bool:
     for i in range(v.shape[0]):
         if not np.isfinite(v[i]):
             return False
     return True
-
-
-@jitable
 def _min_step(t: float, Ts: float) -> float:
     # Ten units in the last place of t (SciPy's bound), and never below
     # 1e-14 Ts at t = 0, where the last place of t says nothing.
@@ -185,7 +174,7 @@ def _min_step(t: float, Ts: float) -> float:
 
 
 def _evaluator(
-    rhs: Callable[..., Any], forcing: Callable[..., Any] | None, offset: int, jit: bool
+    rhs: Callable[..., Any], forcing: Callable[..., Any] | None, offset: int
 ) -> Callable[..., Any]:
     """``fun(t, y, u, ue, theta)``: ``rhs`` with ``forcing(t)`` added to ``u[offset:]``."""
     if forcing is None:
@@ -198,15 +187,10 @@ def _evaluator(
             for i in range(f.shape[0]):
                 ue[offset + i] = u[offset + i] + f[i]
             return rhs(t, y, ue, theta)
-    if jit:
-        jitable(rhs)
-        if forcing is not None:
-            jitable(forcing)
-        jitable(fun)
     return fun
 
 
-def _check_factory(rhs: Any, forcing: Any, forcing_offset: Any, max_steps: Any, jit: Any) -> None:
+def _check_factory(rhs: Any, forcing: Any, forcing_offset: Any, max_steps: Any) -> None:
     if not callable(rhs):
         raise TypeError(f"rhs must be a callable rhs(t, x, u, theta), got {type(rhs).__name__}")
     if forcing is not None and not callable(forcing):
@@ -215,8 +199,6 @@ def _check_factory(rhs: Any, forcing: Any, forcing_offset: Any, max_steps: Any, 
     for label, value, low in (("forcing_offset", forcing_offset, 0), ("max_steps", max_steps, 1)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise ValueError(f"{label} must be an integer >= {low}, got {value!r}")
-    if not isinstance(jit, bool):
-        raise TypeError(f"jit must be a bool, got {type(jit).__name__}")
 
 
 def period_solver(
@@ -226,21 +208,19 @@ def period_solver(
     forcing_offset: int = 0,
     breakpoints: Callable[..., Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
-    jit: bool = False,
 ) -> Callable[..., Any]:
     """The Dormand-Prince integration of ``rhs`` over one period, with its outcome.
 
     Parameters
     ----------
     rhs : callable
-        ``rhs(t, x, u, theta) -> dx/dt``, a continuous kernel (numba-jitable
-        for compiled use: a plain function over compiled helpers, or a numba
-        dispatcher).  It must return a new array, not ``x`` or a view of it
-        (the integrator reuses its stage buffers), as fjctl's kernels do.
+        ``rhs(t, x, u, theta) -> dx/dt``, a continuous kernel.  It must
+        return a new array, not ``x`` or a view of it (the integrator reuses
+        its stage buffers), as fjctl's kernels do.
     forcing : callable, optional
         ``forcing(t, theta) -> f``, a continuous-time input added to
         ``u[forcing_offset : forcing_offset + len(f)]`` wherever ``rhs`` is
-        evaluated (jitable as ``rhs``).  None: ``u`` is held as given.
+        evaluated.  None: ``u`` is held as given.
     forcing_offset : int
         First entry of ``u`` that ``forcing`` adds to.
     breakpoints : callable, optional
@@ -253,12 +233,7 @@ def period_solver(
         estimate a discontinuity can fool (errors of tens of tolerances).
     max_steps : int
         Cap on the attempted steps (accepted and rejected) of one period; a
-        compile-time constant of the returned function.
-    jit : bool
-        Register ``rhs``, ``forcing`` and the returned function with numba
-        (:func:`fjctl.contract.jitable`) so that a kernel compiled with
-        :func:`fjctl.blocks.compiled` can call them.  Interpreted use needs
-        no registration.
+        constant of the returned function.
 
     Returns
     -------
@@ -273,7 +248,7 @@ def period_solver(
     Raises
     ------
     TypeError
-        For a ``rhs`` or ``forcing`` that is not callable, or a non-bool ``jit``.
+        For a ``rhs`` or ``forcing`` that is not callable.
     ValueError
         For a negative ``forcing_offset`` or ``max_steps < 1``.
 
@@ -292,19 +267,17 @@ def period_solver(
     >>> status == OK, bool(np.allclose(X[:, 0], np.exp([-0.5, -1.0]), rtol=1e-8))
     (True, True)
     """
-    _check_factory(rhs, forcing, forcing_offset, max_steps, jit)
+    _check_factory(rhs, forcing, forcing_offset, max_steps)
     if breakpoints is not None and not callable(breakpoints):
         raise TypeError(f"breakpoints must be None or a callable breakpoints(theta), "
                         f"got {type(breakpoints).__name__}")
-    fun = _evaluator(rhs, forcing, int(forcing_offset), jit)
+    fun = _evaluator(rhs, forcing, int(forcing_offset))
     cap = int(max_steps)
     if breakpoints is None:
         def breaks(theta):
             return np.empty(0)
     else:
         breaks = breakpoints
-    if jit:
-        jitable(breaks)
 
     def solve(t, x, u, theta, Ts, rtol, atol, m):
         n = x.shape[0]
@@ -455,9 +428,6 @@ def period_solver(
             for i in range(n):
                 X[j, i] = y[i]
         return X, OK, steps
-
-    if jit:
-        jitable(solve)
     return solve
 
 
@@ -468,13 +438,12 @@ def period_samples(
     forcing_offset: int = 0,
     breakpoints: Callable[..., Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
-    jit: bool = False,
 ) -> Callable[..., Any]:
     """The states at ``m`` equally spaced instants of one period (NaN on failure).
 
     Parameters
     ----------
-    rhs, forcing, forcing_offset, breakpoints, max_steps, jit
+    rhs, forcing, forcing_offset, breakpoints, max_steps
         As for :func:`period_solver`.
 
     Returns
@@ -491,13 +460,10 @@ def period_samples(
         As for :func:`period_solver`.
     """
     solve = period_solver(rhs, forcing=forcing, forcing_offset=forcing_offset,
-                          breakpoints=breakpoints, max_steps=max_steps, jit=jit)
+                          breakpoints=breakpoints, max_steps=max_steps)
 
     def samples(t, x, u, theta, Ts, rtol, atol, m):
         return solve(t, x, u, theta, Ts, rtol, atol, m)[0]
-
-    if jit:
-        jitable(samples)
     return samples
 
 
@@ -508,13 +474,12 @@ def period_integrator(
     forcing_offset: int = 0,
     breakpoints: Callable[..., Any] | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
-    jit: bool = False,
 ) -> Callable[..., Any]:
     """The zero-order-hold step: the state one period later (NaN on failure).
 
     Parameters
     ----------
-    rhs, forcing, forcing_offset, breakpoints, max_steps, jit
+    rhs, forcing, forcing_offset, breakpoints, max_steps
         As for :func:`period_solver`.
 
     Returns
@@ -540,13 +505,10 @@ def period_integrator(
     True
     """
     solve = period_solver(rhs, forcing=forcing, forcing_offset=forcing_offset,
-                          breakpoints=breakpoints, max_steps=max_steps, jit=jit)
+                          breakpoints=breakpoints, max_steps=max_steps)
 
     def step(t, x, u, theta, Ts, rtol, atol):
         return solve(t, x, u, theta, Ts, rtol, atol, 1)[0][0]
-
-    if jit:
-        jitable(step)
     return step
 
 

@@ -121,10 +121,10 @@ class ChatteringMapSpec:
         Factor on ``M``, ``C`` and ``G`` of the true arm (Section 7.1: 1.2).
     seed : int
         Seed of the noise.
-    jit : bool
-        Simulate the fused, compiled loops (the blocks' compiled kernels);
-        False steps the interpreted diagrams (no compilation: for a few
-        short runs).
+    compiled : bool
+        Step the loops in C (interpreted, with a warning, on a machine
+        without a C compiler); False steps the interpreted diagrams (no
+        compilation: for a few short runs).
     """
 
     eps_s: tuple[float, ...] = (10.0, 40.0, 50.0)
@@ -139,7 +139,7 @@ class ChatteringMapSpec:
     velocity_noise: float = 0.0
     uncertainty: float = 1.2
     seed: int = 0
-    jit: bool = True
+    compiled: bool = True
 
     def __post_init__(self) -> None:
         for name in ("eps_s", "periods", "widths"):
@@ -180,7 +180,7 @@ def _loop(cell: Cell, spec: ChatteringMapSpec) -> Any:
     robot = fjctl.models.paper_two_link()
     controller = fjctl.smc_controller(
         robot, rbf=cell.controller == "smc_rbf", eps_s=cell.eps_s,
-        saturation_factor=1.0 / cell.width, dt=cell.Ts, jit=spec.jit)
+        saturation_factor=1.0 / cell.width, dt=cell.Ts)
     noise = measurement_noise(
         robot.n, spec.noise_amplitude, duration=spec.horizon + cell.Ts, rate=1.0 / cell.Ts,
         seed=spec.seed, velocity_amplitude=spec.velocity_noise, dt=cell.Ts,
@@ -192,8 +192,7 @@ def _loop(cell: Cell, spec: ChatteringMapSpec) -> Any:
 
         warnings.simplefilter("ignore", SamplingPeriodWarning)
         return fjctl.closed_loop(robot, controller,
-                                 plant=fjctl.plant(robot.perturbed(u, u, u), dt=cell.Ts,
-                                                   jit=spec.jit),
+                                 plant=fjctl.plant(robot.perturbed(u, u, u), dt=cell.Ts),
                                  noise=noise, dt=cell.Ts)
 
 
@@ -229,7 +228,7 @@ def run_cell(cell: Cell, spec: ChatteringMapSpec) -> dict[str, Any]:
     start = time.perf_counter()
     loop = _loop(cell, spec)
     try:
-        resp = fjctl.simulate(loop, spec.horizon, fused=spec.jit)
+        resp = fjctl.simulate(loop, spec.horizon, fused=None if spec.compiled else False)
     except fjctl.SimulationError as exc:
         row.update(status="diverged", reason=str(exc), wall_time_s=time.perf_counter() - start)
         return row

@@ -258,7 +258,6 @@ def _reading_record(cfg: Section7Config, sampled: bool) -> dict[str, Any]:
 
 def sampled_ekf(
     cfg: Section7Config, robot: FlexibleJointRobot, state: str, jacobian: str, name: str,
-    *, jit: bool = False,
 ) -> KernelSystem:
     """The discrete EKF of the sampled reading: ``Q = R = P(0) = I`` per sample, period ``cfg.Ts``.
 
@@ -276,15 +275,13 @@ def sampled_ekf(
         As in :func:`fjctl.ekf.ekf`.
     name : str
         Block name.
-    jit : bool
-        Compiled kernels.
 
     Returns
     -------
     KernelSystem
     """
     return ekf(robot, state, jacobian, dt=cfg.Ts,  # type: ignore[arg-type]
-               covariances=PAPER_COVARIANCES, name=name, jit=jit)
+               covariances=PAPER_COVARIANCES, name=name)
 
 
 _SAMPLED_COVARIANCES = {"Q": "I per sample", "R": "I per sample", "P0": "I",

@@ -64,7 +64,7 @@ def _time_in_c(
     compiled: dict[str, Any] = {}
     points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for key, state, jac in cases:
-        system = ekf(robot, state, jac, jit=False, dt=dt,  # type: ignore[arg-type]
+        system = ekf(robot, state, jac, dt=dt,  # type: ignore[arg-type]
                      covariances=PAPER_COVARIANCES)
         compiled[key] = compile_diagram(system, check=False)
         points[key] = _case_state(robot, state, samples)
@@ -148,7 +148,7 @@ def time_ekf_evaluations(
     timers: dict[str, Any] = {}
     for key, state, jac in cases:
         # the paper's Q = R = P0 = I (per sample for the discrete filter)
-        block = ekf(robot, state, jac, jit=False, dt=dt,  # type: ignore[arg-type]
+        block = ekf(robot, state, jac, dt=dt,  # type: ignore[arg-type]
                     covariances=PAPER_COVARIANCES).block
         theta = block.pack({})
         x, u = _case_state(robot, state, samples)

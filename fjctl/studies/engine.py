@@ -9,14 +9,13 @@ single-threaded worker process per core; ``scheduler="tcp://host:8786"``
 (or ``client=``) runs on a cluster started elsewhere (``dask scheduler``,
 ``dask worker``; see the docs' guide to studies).
 
-**Compiled code.**  A worker process keeps what it compiles: the block
-kernels and the fused wiring of the study's loops are compiled (or loaded
-from fjctl's on-disk cache) by the first run that needs them, and every
-later run on that worker reuses them.  The on-disk caches
-(``FJCTL_CACHE_DIR``, ``NUMBA_CACHE_DIR``) are what carries compiled code
-from one process to the next: the workers of a local cluster share this
-machine's; on a cluster, point both variables at a shared directory, or
-let each machine compile once.
+**Compiled code.**  A worker process keeps what it compiles: the C library
+of each of the study's loops is compiled (or loaded from fjctl's on-disk
+cache) by the first run that needs it, and every later run on that worker
+reuses it.  The on-disk cache (``FJCTL_CACHE_DIR``) is what carries
+compiled code from one process to the next: the workers of a local cluster
+share this machine's; on a cluster, point the variable at a shared
+directory, or let each machine compile once.
 
 **Reproducible.**  Every run's parameters, its noise seed included, are
 drawn on the client before any work starts, from per-sample seeds

@@ -3,7 +3,7 @@
 The generated module holds the *pieces* of the flexible-joint dynamics that
 depend on the arm (``M``, ``C``, ``G``, the potential, and the partial
 derivatives the exact EKF Jacobians need), each with common-subexpression
-elimination.  :mod:`fjctl.kernels` composes them into (39), (40), (46),
+elimination.  :meth:`fjctl.robot.FlexibleJointRobot.kernels` composes them into (39), (40), (46),
 (47) and the exact new-state Jacobian with linear solves, so ``M^{-1}`` is
 never expanded symbolically (its size explodes with ``n``) -- the same split
 PyDy makes between mass matrix and forcing.
@@ -21,8 +21,8 @@ Implicit differentiation of ``M ddq + C dq + G + Z = 0`` then gives
 
 Every file starts with a ``DO NOT EDIT`` header recording the sympy version
 and the SHA-256 of the derivation's inputs (:func:`inputs_hash`).  Code is
-plain Python on ``math`` and ``numpy`` so that it runs as is and also
-compiles under :func:`numba.njit`.
+plain Python on ``math`` and ``numpy``: the interpreted twin of the C
+printed from the same expressions (:mod:`fjctl.symbolic.ccode`).
 """
 
 from __future__ import annotations

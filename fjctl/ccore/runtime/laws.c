@@ -114,7 +114,7 @@ static void fj_pivoted_lu(int n, double *a, int *piv) {
 }
 
 /* X = A^-1 P[offset:offset + k, :] from the LU factors of the (k, k) matrix A;
- * P is (., m) row-major (fjctl.ekf.lu_solve_rows). */
+ * P is (., m) row-major. */
 static void fj_pivoted_lu_solve_rows(int k, int m, const double *lu, const int *piv, const double *P,
                              int offset, double *X) {
     for (int r = 0; r < k; ++r) {

@@ -3,8 +3,8 @@
 # This file is a template: it is copied verbatim after the generated pieces
 # (mass_matrix, coriolis_matrix, gravity, d_mass_a_dq, d_coriolis_dq,
 # d_coriolis_ddq, d_gravity_dq), which it calls by their global names.  It is
-# never imported on its own.  Keeping the composition in the generated module
-# lets numba compile and cache the whole arm model as one unit.
+# never imported on its own.  These are the interpreted twins of the C the
+# model's generated C file composes the same pieces into (fjctl.ccore.models).
 #
 # All kernels share the trailing arguments (p, k, j, scale): the arm's
 # parameter vector p, the diagonals k of K and j of J, and
@@ -104,8 +104,8 @@ def inverse_owned(A):
 
 
 def matvec(A, x):
-    """A @ x as loops: numba's @ calls BLAS through a ctypes pointer, which
-    costs more than the product for n <= 6 and prevents on-disk caching."""
+    """A @ x as loops, summed column by column in a fixed order (BLAS may
+    reorder the sums, and round differently, from one build to the next)."""
     n, m = A.shape
     out = np.zeros(n)
     for r in range(n):
@@ -313,17 +313,3 @@ KERNEL_NAMES = (
     "dynamics_new", "jacobian_conventional", "jacobian_new_exact", "jacobian_new_paper",
     "slow_manifold",
 )
-
-# A loader that wants compiled kernels sets the global __fjctl_jit__ before
-# executing this module; every kernel is then rebound to a numba dispatcher
-# before any of them is called, so calls between kernels resolve to compiled
-# code and the whole module is cached on disk.  Unoptimised code
-# (NUMBA_OPT=0) keeps run-time addresses ("dynamic globals"), which numba
-# cannot cache and warns about once per kernel: it is compiled for the
-# process only.
-if globals().get("__fjctl_jit__", False):
-    import numba as _numba
-
-    _cache = int(_numba.config.OPT) > 0
-    for _name in KERNEL_NAMES:
-        globals()[_name] = _numba.njit(cache=_cache)(globals()[_name])
