@@ -1,10 +1,13 @@
 """Cold and warm start, and foreign blocks in compiled loops: the block kit's speed targets.
 
 Every measurement runs in a fresh Python process, so "cold" means what a
-new user meets: ``FJCTL_CACHE_DIR`` and ``NUMBA_CACHE_DIR`` point at empty
-folders.  With ``--base REV`` the same measurements run side by side on an
-older commit of fjctl (checked out in a temporary git worktree; the
-process imports the package from there), so ratios compare like with like.
+new user meets: ``FJCTL_CACHE_DIR`` points at an empty folder, and the
+first :func:`fjctl.simulate` compiles the loop's C (:mod:`fjctl.ccore`:
+the diagram's translation unit and the integrators' library).  With
+``--base REV`` the same measurements run side by side on another commit of
+fjctl (checked out in a temporary git worktree; the process imports the
+package from there), so ratios compare like with like; the revision must
+run in this environment (the C core).
 
 Measured (wall time, and the CPU time of the whole process):
 
@@ -13,23 +16,25 @@ Measured (wall time, and the CPU time of the whole process):
   disturbances, covariances of :func:`fjctl.ekf.physical_covariances`),
   empty caches; the process's whole wall time, imports included, the part
   from building the loop to the result, and the CPU time of the process
-  with the helper processes it waited for; median of ``--repeats`` runs,
+  with the C compiler processes it waited for; median of ``--repeats`` runs,
   each from empty caches;
 * ``new_diagram``: then, in a new process with the caches the first one
   left, a diagram of the same block types wired differently (without the
-  disturbance block), to its first result;
+  disturbance block), to its first result: its translation unit is new and
+  compiles, the integrators' library is found in the cache;
 * ``warm_10s``: the 10 s paper scenario with warm caches, median of
   ``--repeats`` runs in one process;
 * ``foreign`` (current code only): the EKF loop of :func:`fjctl.closed_loop`
   against the same loop with a user's ``control.ss`` low-pass on the
-  measured motor angles, and with a user's ``control.nlsys`` PD controller
-  in place of the SMC (the diagrams of ``tests/diagram_catalogue.py``),
+  measured motor angles (compiled to C matrices), and with a user's
+  ``control.nlsys`` PD controller in place of the SMC (called back into
+  Python from the C loop; the diagrams of ``tests/diagram_catalogue.py``),
   1 s each, warm, median of ``--repeats``; wall time, RHS calls and time
   per RHS call;
 * ``cold_reproduce`` (with ``--reproduce``): ``fjctl reproduce`` with empty
   caches.
 
-Run:  python benchmarks/bench_block_kit.py [--base 969d07e] [--repeats 3] [--reproduce]
+Run:  python benchmarks/bench_block_kit.py [--base REV] [--repeats 3] [--reproduce]
 
 Writes benchmarks/results/block_kit.json.
 """
@@ -70,7 +75,7 @@ _PRELUDE = textwrap.dedent(
         )
 
     def cpu():
-        # this process and the helper processes it waited for (fjctl._background)
+        # this process and the C compiler processes it waited for
         return sum(u.ru_utime + u.ru_stime for u in (
             resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)))
 
@@ -134,8 +139,7 @@ _FOREIGN = _PRELUDE + textwrap.dedent(
 
 
 def _run(code: str, cwd: Path, cache: Path) -> dict:
-    env = dict(os.environ, FJCTL_CACHE_DIR=str(cache), NUMBA_CACHE_DIR=str(cache / "numba"))
-    env.pop("NUMBA_OPT", None)
+    env = dict(os.environ, FJCTL_CACHE_DIR=str(cache))
     done = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
                           text=True, check=False)
     if done.returncode != 0:
@@ -174,10 +178,11 @@ def measure(tree: Path, repeats: int, label: str) -> dict:
     first = out["cold_first_simulate"] = _median_run(firsts)
     print(f"[{label}] cold first simulate, median of {repeats}: {first['to_result']:.1f} s "
           f"from building the loop ({first['process_wall']:.1f} s process wall, "
-          f"{first['process_cpu']:.1f} s CPU with helpers; {first['imported']:.1f} s imports); "
+          f"{first['process_cpu']:.1f} s CPU with the compiler; "
+          f"{first['imported']:.1f} s imports); "
           f"all: {', '.join(f'{r:.1f}' for r in sorted(x['to_result'] for x in firsts))} s")
     new = out["new_diagram"] = _median_run(news)
-    print(f"[{label}] new diagram of cached block types, median of {repeats}: "
+    print(f"[{label}] new diagram of the same block types, median of {repeats}: "
           f"{new['to_result']:.2f} s to the first result ({new['process_wall']:.1f} s wall "
           f"and {new['process_cpu']:.1f} s CPU for the process); "
           f"all: {', '.join(f'{r:.2f}' for r in sorted(x['to_result'] for x in news))} s")
@@ -210,9 +215,7 @@ def foreign(repeats: int) -> dict:
 
 def cold_reproduce(tree: Path) -> dict:
     with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
-        env = dict(os.environ, FJCTL_CACHE_DIR=str(Path(tmp) / "cache"),
-                   NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
-        env.pop("NUMBA_OPT", None)
+        env = dict(os.environ, FJCTL_CACHE_DIR=str(Path(tmp) / "cache"))
         before = os.times()
         start = time.perf_counter()
         done = subprocess.run([sys.executable, "-m", "fjctl", "reproduce", "--out",

@@ -1,4 +1,4 @@
-"""The C core's speed: one right-hand side in C, compile times, warm loops against numba.
+"""The C core's speed: one right-hand side in C, compile times, warm loops against interpreted.
 
 Measured (medians of ``--repeats``):
 
@@ -11,13 +11,18 @@ Measured (medians of ``--repeats``):
   (the diagram; the integrators are a library of their own, compiled once
   per machine, timed separately), in a fresh cache;
 * ``warm_10s``: the 10 s scenario of each loop simulated by
-  :func:`fjctl.simulate` on the C path and, side by side in the same
-  process, on the numba-fused path (``fjctl.closedloop.compiled.c_obstacle``
-  switched off), after one warm-up run of each; the integration's wall time
-  and the whole call's, the steps and right-hand-side calls, and the largest
-  difference between the two link trajectories.
+  :func:`fjctl.simulate` on the C path after one warm-up run (the
+  integration's wall time and the whole call's, the right-hand-side calls,
+  the method); beside it, in the same process, one run of the first
+  ``--interpreted-horizon`` seconds (1 s by default; 0 skips it) on the
+  interpreted path (``fused=False``: python-control evaluates the blocks'
+  numpy kernels, SciPy integrates) and the C path over the same horizon
+  (median of ``--repeats``): the ratios of their wall times and of their
+  times per right-hand-side call, and the largest difference between the
+  two link trajectories (each path with its default method, so the
+  difference is the solvers' tolerance, not rounding).
 
-Run:  python benchmarks/bench_c_core.py [--repeats 3] [--no-numba]
+Run:  python benchmarks/bench_c_core.py [--repeats 3] [--interpreted-horizon 1]
 
 Writes benchmarks/results/c_core.json.
 """
@@ -123,50 +128,59 @@ def compile_times(loop: object, repeats: int) -> dict[str, float]:
     return out
 
 
-def warm_10s(loop: object, repeats: int, numba: bool) -> dict[str, object]:
-    """The 10 s scenario on the C path and (side by side) on the numba-fused path."""
+def warm_10s(loop: object, repeats: int, interpreted_horizon: float) -> dict[str, object]:
+    """The 10 s scenario on the C path, and a shorter run of it interpreted (``fused=False``)."""
     import fjctl
-    import fjctl.closedloop.compiled as c_path
 
+    def c_runs(horizon: float) -> tuple[dict[str, object], object]:
+        walls, calls = [], []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            resp = fjctl.simulate(loop, horizon)
+            calls.append(time.perf_counter() - start)
+            walls.append(resp.wall_time)
+        return ({"horizon_s": horizon, "integration_s": statistics.median(walls),
+                 "call_s": statistics.median(calls), "rhs_calls": resp.rhs_calls,
+                 "backend": resp.solver.get("backend"), "method": resp.solver["method"]}, resp)
+
+    fjctl.simulate(loop, 10.0)  # warm-up: compiles or loads
     result: dict[str, object] = {}
-    original = c_path.c_obstacle
-    responses = {}
-    for label in ("c", "numba") if numba else ("c",):
-        c_path.c_obstacle = original if label == "c" else (lambda sys: "benchmark: numba")
-        try:
-            fjctl.simulate(loop, 10.0)  # warm-up: compiles or loads
-            walls, calls = [], []
-            for _ in range(repeats):
-                start = time.perf_counter()
-                resp = fjctl.simulate(loop, 10.0)
-                calls.append(time.perf_counter() - start)
-                walls.append(resp.wall_time)
-            responses[label] = resp
-            result[label] = {"integration_s": statistics.median(walls),
-                             "call_s": statistics.median(calls), "rhs_calls": resp.rhs_calls,
-                             "backend": resp.solver.get("backend", "numba"),
-                             "method": resp.solver["method"]}
-        finally:
-            c_path.c_obstacle = original
-    if numba:
-        q_c, q_n = (fjctl.signal(responses[k], "q") for k in ("c", "numba"))
-        result["max_link_difference_rad"] = float(np.max(np.abs(q_c - q_n)))
-        result["speedup"] = (result["numba"]["integration_s"]  # type: ignore[index]
-                             / result["c"]["integration_s"])  # type: ignore[index]
+    result["c"], _ = c_runs(10.0)
+    if interpreted_horizon > 0:
+        # python-control's evaluation of the blocks' numpy kernels, one run: it is slow
+        start = time.perf_counter()
+        slow = fjctl.simulate(loop, interpreted_horizon, fused=False)
+        call = time.perf_counter() - start
+        result["interpreted"] = {"horizon_s": interpreted_horizon,
+                                 "integration_s": slow.wall_time, "call_s": call,
+                                 "rhs_calls": slow.rhs_calls, "backend": "interpreted",
+                                 "method": slow.solver["method"]}
+        same, fast = c_runs(interpreted_horizon)
+        result["c_same_horizon"] = same
+        # each path with its default method: the difference is the solvers' tolerance
+        q_c, q_i = fjctl.signal(fast, "q"), fjctl.signal(slow, "q")
+        result["max_link_difference_rad"] = float(np.max(np.abs(q_c - q_i)))
+        result["speedup"] = slow.wall_time / same["integration_s"]  # type: ignore[operator]
+        result["per_call_speedup"] = ((slow.wall_time / slow.rhs_calls)
+                                      / (same["integration_s"]  # type: ignore[operator]
+                                         / same["rhs_calls"]))  # type: ignore[operator]
     return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--no-numba", action="store_true", help="skip the numba side")
+    parser.add_argument("--interpreted-horizon", type=float, default=1.0,
+                        help="simulated seconds of the interpreted run (fused=False) beside "
+                             "the C path; 0 skips it (default 1)")
     args = parser.parse_args()
     os.environ.setdefault("FJCTL_CACHE_DIR", tempfile.mkdtemp(prefix="fjctl-bench-"))
-    results: dict[str, object] = {"repeats": args.repeats}
+    results: dict[str, object] = {"repeats": args.repeats,
+                                  "interpreted_horizon_s": args.interpreted_horizon}
     for name, loop in _loops().items():
         entry = {"rhs_ns": rhs_ns(loop, args.repeats),
                  "compile": compile_times(loop, args.repeats),
-                 "warm_10s": warm_10s(loop, args.repeats, not args.no_numba)}
+                 "warm_10s": warm_10s(loop, args.repeats, args.interpreted_horizon)}
         results[name] = entry
         print(name, json.dumps(entry, indent=1))
     out = ROOT / "benchmarks" / "results" / "c_core.json"

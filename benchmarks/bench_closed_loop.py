@@ -1,4 +1,4 @@
-"""Closed-loop speed: the paper's 10 s scenario, fused vs interconnected.
+"""Closed-loop speed: the paper's 10 s scenario, in C vs interconnected.
 
 Scenario (Section 7): SMC + RBF + new-state EKF (covariances from
 :func:`fjctl.ekf.physical_covariances`), 20 % model uncertainty,
@@ -12,18 +12,21 @@ Run:  python benchmarks/bench_closed_loop.py [--horizon 10] [--repeats 3]
 
 Measured side by side in one run:
 
-* the fused, compiled system (first call includes numba compilation; the
+* the loop in C (``fused=True``: the diagram as one C translation unit,
+  integrated by the C core's solvers, :mod:`fjctl.ccore`; the first call
+  includes compiling it, or loading it from ``FJCTL_CACHE_DIR``; the
   median of ``--repeats`` warm runs is reported);
 * the plain ``control.interconnect`` of the same blocks with interpreted
-  kernels (one run: it is slow);
+  numpy kernels (``fused=False``; one run: it is slow);
 * wall times, RHS call counts and microseconds per RHS call, and the ratio;
 * the CPU time of the warm fused runs, and the CPU time the hypervisor gave
   other guests during the benchmark (steal, Linux): on a shared virtual
   machine steal lengthens wall times, not the work;
 * with ``--methods``, every listed solve_ivp method on the fused system
-  (RK45 and BDF run compiled by :mod:`fjctl.integrators`, ``BDF/scipy``
-  is SciPy's own; median wall of ``--repeats`` warm runs, RHS and Jacobian
-  calls), and the
+  (RK45 and BDF run in C, by the C core's ports of SciPy's solvers;
+  ``BDF/scipy``, ``RK45/scipy``, LSODA and Radau are SciPy's own, calling
+  the fused system's C evaluation once per right-hand side; median wall of
+  ``--repeats`` warm runs, RHS and Jacobian calls), and the
   largest deviation of its link positions from a reference run at
   ``rtol = 1e-9`` (RK45), so that speed is never bought with accuracy
   unseen.
@@ -70,8 +73,8 @@ def compare_methods(loop, x0, args) -> dict:
     print(f"reference run (RK45, rtol 1e-9): {ref.wall_time:.1f} s, {ref.rhs_calls} RHS calls")
     table = {}
     for entry in args.methods.split(","):
-        # "BDF" runs compiled (fjctl.integrators) on the fused loop,
-        # "BDF/scipy" runs SciPy's own BDF on the same fused right-hand side
+        # "BDF" runs in C (the C core's port of SciPy's BDF),
+        # "BDF/scipy" runs SciPy's own BDF on the fused system's C right-hand side
         method, _, variant = entry.partition("/")
         solver = SolverSettings(method=method, compiled=variant != "scipy")
         simulate(loop, args.horizon, x0, solver=solver, fused=True)  # compiles the Jacobian
@@ -110,7 +113,8 @@ def main() -> None:
     start = time.perf_counter()
     first = simulate(loop, args.horizon, x0, solver=solver, fused=True)
     cold = time.perf_counter() - start
-    print(f"fused, first run (compiles): {cold:.2f} s wall, {first.rhs_calls} RHS calls")
+    print(f"fused, first run (compiles or loads the C): {cold:.2f} s wall, "
+          f"{first.rhs_calls} RHS calls")
     warm, warm_cpu = [], []
     for i in range(args.repeats):
         start, cpu = time.perf_counter(), time.process_time()

@@ -3,11 +3,15 @@
 The paper reports 6.8 ms (conventional state) against 5.0 ms (new state), a
 ratio of 0.74 ("about 26 %" cheaper).  This benchmark runs the EKF
 comparison of Section 7.2 (a) (0.6 s trip, 20 %-heavier plant, seeded
-noise), takes the filters' final states and times one call of each update
-kernel, interpreted and numba-compiled, with
-:func:`fjctl.experiments.timing.time_ekf_evaluations` (interleaved repeats,
-thread CPU time, medians).  The ratio new / conventional is what compares
-with the paper; absolute times depend on the machine.
+noise), takes the filters' final states and times one evaluation of each
+filter with :func:`fjctl.experiments.timing.time_ekf_evaluations`
+(interleaved repeats, thread CPU time, medians): interpreted, one call of
+the block's numpy update kernel from Python; compiled, the filter compiled
+to C alone (:func:`fjctl.ccore.diagram.compile_diagram`, checked against
+the interpreted evaluation at the timed state) and its evaluations looped
+inside C, so no Python call overhead is in the figure.  The ratio
+new / conventional is what compares with the paper; absolute times depend
+on the machine.
 
 It is a measurement of speed, so it lives here and not in the unit tests:
 on a loaded machine a ratio can move by the run-to-run noise.  With
@@ -53,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     before = cpu_usage()
     timing = ekf_timing(RunCache(), cfg, paper_two_link(), progress=print)
     used = {k: v - before[k] for k, v in cpu_usage().items() if k in before}
-    print(f"\nmedian CPU time of one update-kernel call (us), {args.repeats} repeats:")
+    print(f"\nmedian CPU time of one EKF evaluation (us), {args.repeats} repeats:")
     print(f"{'mode':12s} {'conventional':>13s} {'new (47)':>10s} {'new exact':>10s} "
           f"{'ratio':>7s}")
     for mode in ("interpreted", "compiled"):
@@ -61,9 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{mode:12s} {t['conventional']['median_us']:13.2f} "
               f"{t['new_paper']['median_us']:10.2f} {t['new_exact']['median_us']:10.2f} "
               f"{t['ratio_new_paper_to_conventional']:7.3f}")
-    print(f"compiled, net of the call overhead: "
-          f"{timing['compiled']['net_ratio_new_paper_to_conventional']:.3f}; "
-          f"paper: {PAPER_RATIO:.3f}")
+    print(f"compiled: the filters in C, looped inside C; paper ratio: {PAPER_RATIO:.3f}")
 
     results = {
         "timing": timing,

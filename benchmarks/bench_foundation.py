@@ -8,8 +8,13 @@ Prints (and writes benchmarks/results/foundation.json):
   planar arms of n links (median of ``--repeats`` runs, with min and max);
 * the cost in microseconds of one call of ``robot.dynamics`` and of each
   ``robot.jacobian`` for the paper's robot (the public API, with input
-  validation, interpreted kernels), and of the raw kernels interpreted and
-  numba-compiled (median of 7 timeit repeats).
+  validation, interpreted kernels), and of the raw kernels: interpreted
+  (the generated numpy module, ``robot.kernels()``), and the generated C
+  model functions (the C twin of the module, :func:`fjctl.ccore.model_c_source`)
+  called from Python through cffi with pointers prepared beforehand
+  (median of 7 timeit repeats) and looped inside C, timed there with
+  ``clock_gettime`` (median of 7 loops of 100,000 calls).  Each C function
+  is checked against its numpy kernel before it is timed.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import platform
 import statistics
 import time
 import timeit
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +60,51 @@ def _median_us(fn, number: int) -> float:
     return statistics.median(times) / number * 1e6
 
 
+#: The kernels timed, with their state: conventional or new.
+_KERNELS = (("dynamics conventional", "dynamics_conventional", "x"),
+            ("jacobian conventional", "jacobian_conventional", "x"),
+            ("jacobian new exact", "jacobian_new_exact", "xn"),
+            ("jacobian new paper", "jacobian_new_paper", "xn"))
+
+_LOOP_C = """
+double bench_NAME(long reps, const double *x, const double *u, const double *p,
+                  const double *k, const double *j, const double *scale, double *out);
+double bench_NAME(long reps, const double *x, const double *u, const double *p,
+                  const double *k, const double *j, const double *scale, double *out) {
+    double xx[4 * NLINKS];
+    struct timespec a, b;
+    memcpy(xx, x, sizeof xx);
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    for (long r = 0; r < reps; ++r) {
+        PREFIXNAME(xx, u, p, k, j, scale, out);
+        xx[0] += 1e-300 * out[0];  /* a dependence, so the calls are not elided */
+    }
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    return ((double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec)) / (double)reps;
+}
+"""
+
+
+def _c_kernels(robot):
+    """The robot's generated C model: exported wrappers, and the kernels looped inside C."""
+    from fjctl.ccore import build_library, model_c_source
+    from fjctl.ccore.models import build_model_library
+
+    model = model_c_source(robot)
+    exported = build_model_library(model)
+    loops, cdef = [], []
+    for _, name, _ in _KERNELS:
+        code = _LOOP_C.replace("PREFIX", model.prefix).replace("NAME", name)
+        loops.append(code.replace("NLINKS", str(model.n)))
+        cdef.append(f"double bench_{name}(long reps, const double *x, const double *u, "
+                    "const double *p, const double *k, const double *j, "
+                    "const double *scale, double *out);")
+    source = ("#define _POSIX_C_SOURCE 199309L\n#include <string.h>\n#include <time.h>\n"
+              + model.source + "\n" + "\n".join(loops))
+    looped = build_library(source, "\n".join(cdef), name="bench-foundation")
+    return model, exported, looped
+
+
 def call_costs() -> dict[str, float]:
     import fjctl
 
@@ -64,8 +115,8 @@ def call_costs() -> dict[str, float]:
     xn = robot.conventional_to_new(x)
     u = rng.uniform(-5, 5, 2)
     args = robot.kernel_args
-    plain = robot.kernels(jit=False)
-    jit = robot.kernels(jit=True)
+    plain = robot.kernels()
+    states = {"x": x, "xn": xn}
     cases = {
         "api dynamics conventional": lambda: robot.dynamics(x, u),
         "api dynamics new": lambda: robot.dynamics(xn, u, "new"),
@@ -73,24 +124,47 @@ def call_costs() -> dict[str, float]:
         "api jacobian new exact": lambda: robot.jacobian(xn, u, "new", "exact"),
         "api jacobian new paper (47)": lambda: robot.jacobian(xn, u, "new", "paper"),
     }
-    for label, mod in (("interpreted", plain), ("compiled", jit)):
-        mod.dynamics_conventional(x, u, *args)  # compile / warm up
-        mod.jacobian_conventional(x, u, *args)
-        mod.jacobian_new_exact(xn, u, *args)
-        mod.jacobian_new_paper(xn, u, *args)
-        mod.dynamics_new(xn, u, *args)
-        cases[f"{label} kernel dynamics conventional"] = (
-            lambda m=mod: m.dynamics_conventional(x, u, *args))
-        cases[f"{label} kernel jacobian conventional"] = (
-            lambda m=mod: m.jacobian_conventional(x, u, *args))
-        cases[f"{label} kernel jacobian new exact"] = (
-            lambda m=mod: m.jacobian_new_exact(xn, u, *args))
-        cases[f"{label} kernel jacobian new paper"] = (
-            lambda m=mod: m.jacobian_new_paper(xn, u, *args))
+    for label, name, state in _KERNELS:
+        cases[f"interpreted kernel {label}"] = partial(getattr(plain, name), states[state],
+                                                       u, *args)
+
+    # The generated C model functions: called from Python through cffi (one
+    # call, pointers prepared beforehand), and looped inside C (no Python).
+    model, exported, looped = _c_kernels(robot)
+    ffi = exported.ffi
+    inputs = {key: np.ascontiguousarray(v, dtype=float)
+              for key, v in {"x": x, "xn": xn, "u": u, "p": args[0], "k": args[1],
+                             "j": args[2], "scale": args[3]}.items()}
+
+    def pointer(a: np.ndarray):
+        return ffi.from_buffer("double[]", a) if a.size else ffi.NULL
+
+    pointers = {key: pointer(v) for key, v in inputs.items()}
+    trailing = [pointers[key] for key in ("u", "p", "k", "j", "scale")]
+    outputs = {}
+    for label, name, state in _KERNELS:
+        reference = getattr(plain, name)(states[state], u, *args)
+        out = outputs[name] = np.full(reference.size, np.nan)
+        c_args = [pointers[state], *trailing, ffi.from_buffer("double[]", out)]
+        fn = getattr(exported.lib, f"export_{model.prefix}{name}")
+        fn(*c_args)
+        error = np.max(np.abs(out - reference.ravel())) / max(np.max(np.abs(reference)), 1e-300)
+        if not error <= 1e-12:
+            raise RuntimeError(f"the C {name} differs from the interpreted kernel: {error:.3g}")
+        cases[f"c kernel {label} (call from Python)"] = partial(fn, *c_args)
     out = {}
     for name, fn in cases.items():
         out[name] = _median_us(fn, 2000)
-        print(f"{name:45s} {out[name]:9.2f} us")
+        print(f"{name:50s} {out[name]:9.3f} us")
+    for label, name, state in _KERNELS:
+        bench = getattr(looped.lib, f"bench_{name}")
+        c_args = [looped.ffi.cast("double *", inputs[state].ctypes.data),
+                  *(looped.ffi.cast("double *", inputs[key].ctypes.data)
+                    for key in ("u", "p", "k", "j", "scale")),
+                  looped.ffi.cast("double *", outputs[name].ctypes.data)]
+        key = f"c kernel {label} (looped in C)"
+        out[key] = 1e6 * statistics.median(bench(100_000, *c_args) for _ in range(7))
+        print(f"{key:50s} {out[key]:9.3f} us")
     return out
 
 

@@ -1,9 +1,9 @@
 """Sampled-data loops: cold and warm cost, and the cost of a sample, beside the continuous loops.
 
-Every measurement runs in a fresh Python process; "cold" means empty
-``FJCTL_CACHE_DIR`` and ``NUMBA_CACHE_DIR`` (what a new user meets), "warm"
-a second process with the caches the first left.  Loops (Section 7's arm,
-20 % uncertainty, the disturbance pulse):
+Every measurement runs in a fresh Python process; "cold" means an empty
+``FJCTL_CACHE_DIR`` (what a new user meets: the first :func:`fjctl.simulate`
+compiles the loop's C), "warm" a second process with the cache the first
+left.  Loops (Section 7's arm, 20 % uncertainty, the disturbance pulse):
 
 * ``smc_rbf``: SMC+RBF, full-state feedback;
 * ``smc_rbf_ekf``: SMC+RBF on the new-state EKF with (47), noisy
@@ -12,23 +12,32 @@ a second process with the caches the first left.  Loops (Section 7's arm,
   covariances of :func:`fjctl.ekf.physical_covariances` for the continuous
   one;
 
-each continuous (``dt = 0``) and sampled at ``--ts`` (0.1 ms by default).
-Reported per loop: the cold first :func:`fjctl.simulate` (0.1 s simulated,
-wall from building the loop to the result, and CPU of the process), the
-warm 10 s run (median of ``--repeats``, wall and CPU), and for the sampled
-loops the wall time per sample of the warm run.
+each continuous (``dt = 0``) and sampled at ``--ts`` (0.1 ms by default),
+all simulated by :func:`fjctl.simulate` with its defaults (in C: the
+continuous loops integrated by the C solvers, the sampled ones stepped in
+C).  Reported per loop: the cold first :func:`fjctl.simulate` (0.1 s
+simulated, wall from building the loop to the result, and CPU of the
+process), the warm 10 s run (median of ``--repeats``, wall and CPU), and
+for the sampled loops the wall time per sample of the warm run.
 
-The stepping measurement compares, for the sampled ``smc_rbf`` loop, the
-two ways of stepping its fused evaluation over the samples: the compiled
-loop :func:`fjctl.simulate` uses (:func:`fjctl.integrators.step_samples`,
-in chunks) and the former loop in Python around one compiled evaluation
-per sample (``fjctl.closedloop.sampled._step_fused_in_python``).  A cold
-process (empty caches) times the compilation of the stepping loop; a warm
-one runs the 10 s simulation with each, alternately, ``--repeats`` times
-(medians of wall time, CPU time and wall time per sample) and checks that
-the two responses are equal to the bit.
+The stepping measurement compares, for the sampled ``smc_rbf`` loop
+(``fjctl.closed_loop(robot, ..., dt=Ts)``), the two ways
+:func:`fjctl.simulate` steps it over the samples: in C (the default: the
+diagram's translation unit holds its stepping loop,
+``fjctl_step_samples``) and interpreted (``fused=False``: python-control's
+stepping of the blocks' numpy kernels).  Each stepper's first
+:func:`fjctl.simulate` (0.1 s simulated, from building the loop) is timed
+in a cold process of its own, and again in a warm one (the cache the cold
+C process left); the warm process then simulates ``--stepping-horizon``
+seconds (1 s by default: the interpreted stepping is slow) with each,
+alternately, ``--repeats`` times (medians of wall time, CPU time and wall
+time per sample), and compares the two responses (the C takes the same
+evaluations in the same order, so they agree to rounding: the largest
+differences of states and outputs are reported, and whether they are equal
+to the bit).
 
-Run:  python benchmarks/bench_sampled.py [--ts 1e-4] [--repeats 3] [--stepping-only]
+Run:  python benchmarks/bench_sampled.py [--ts 1e-4] [--repeats 3] [--stepping-horizon 1]
+      [--stepping-only]
 
 Writes benchmarks/results/sampled.json (not with ``--stepping-only``) and
 benchmarks/results/sampled_stepping.json.
@@ -93,68 +102,87 @@ _CODE = textwrap.dedent(
 _STEPPING_CODE = textwrap.dedent(
     """
     import json, resource, time
+    start = time.perf_counter()
     import numpy as np
     import fjctl
-    from fjctl.closedloop import sampled
-    from fjctl.integrators import stepping_loop
     from fjctl.signals import disturbance_pulse
 
     def cpu():
         usage = resource.getrusage(resource.RUSAGE_SELF)
         return usage.ru_utime + usage.ru_stime
 
-    start = time.perf_counter()
-    stepping_loop()  # compiled, or loaded from the disk cache
-    loop_s = time.perf_counter() - start
     robot = fjctl.models.paper_two_link()
-    loop = fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2),
-                             disturbance=disturbance_pulse(robot.n), dt=DT)
-    fjctl.simulate(loop, 0.1)
-    compiled_step = sampled.step_fused
-    runs = {"compiled": [], "python": []}
+    steppers = {"c": True, "interpreted": False}
+    firsts = {}
+    loops = {}
+    for name in STEPPERS:
+        built = time.perf_counter()
+        loops[name] = fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2),
+                                        disturbance=disturbance_pulse(robot.n), dt=DT)
+        first = fjctl.simulate(loops[name], 0.1, fused=steppers[name])
+        firsts[name] = time.perf_counter() - built
+        assert first.solver.get("backend") == ("c" if steppers[name] else None), first.solver
+    runs = {name: [] for name in STEPPERS}
     last = {}
     for _ in range(REPEATS):
-        for name, stepper in (("compiled", compiled_step),
-                              ("python", sampled._step_fused_in_python)):
-            sampled.step_fused = stepper
+        for name in STEPPERS:  # alternately
             c = cpu()
-            resp = fjctl.simulate(loop, 10.0)
+            resp = fjctl.simulate(loops[name], HORIZON, fused=steppers[name])
             runs[name].append((resp.wall_time, cpu() - c))
             last[name] = resp
-    sampled.step_fused = compiled_step
-    identical = bool(REPEATS) and all(
-        np.array_equal(getattr(last["compiled"], a), getattr(last["python"], a))
-        for a in ("time", "states", "outputs"))
-    steps = int(last["compiled"].rhs_calls) if REPEATS else 0
-    print("RESULT " + json.dumps({"loop_s": loop_s, "runs": runs, "steps": steps,
-                                  "identical": identical, "fjctl": fjctl.__file__}))
+    compared = {}
+    if REPEATS and len(STEPPERS) == 2:
+        a, b = last["c"], last["interpreted"]
+        for attr in ("states", "outputs"):
+            x, y = getattr(a, attr), getattr(b, attr)
+            scale = np.maximum(np.max(np.abs(y), axis=1, keepdims=True), 1e-300)
+            compared[attr] = {"max_abs": float(np.max(np.abs(x - y))),
+                              "max_relative_per_signal": float(np.max(np.abs(x - y) / scale))}
+        compared["same_times"] = bool(np.array_equal(a.time, b.time))
+        compared["bit_identical"] = all(np.array_equal(getattr(a, k), getattr(b, k))
+                                        for k in ("time", "states", "outputs"))
+    steps = int(next(iter(last.values())).rhs_calls) if last else 0
+    print("RESULT " + json.dumps({"firsts": firsts, "runs": runs, "steps": steps,
+                                  "compared": compared, "process_wall": time.perf_counter() - start,
+                                  "process_cpu": cpu(), "fjctl": fjctl.__file__}))
     """
 )
 
 
-def measure_stepping(dt: float, repeats: int) -> dict:
-    """Compiled stepping against the loop in Python, on the sampled SMC+RBF loop.
+def measure_stepping(dt: float, repeats: int, horizon: float) -> dict:
+    """C stepping against the interpreted stepping, on the sampled SMC+RBF loop.
 
-    Returns the cold compilation (or, warm, the disk-cache load) of the
-    stepping loop and, per stepper, the medians of the warm 10 s runs.
+    Returns each stepper's cold and warm first simulation and, per stepper,
+    the medians of the warm runs over ``horizon`` seconds, and how the two
+    responses differ.
     """
-    code = _STEPPING_CODE.replace("DT", repr(dt))
+    code = (_STEPPING_CODE.replace("DT", repr(dt)).replace("HORIZON", repr(horizon)))
+    out: dict = {"horizon_s": horizon}
     with tempfile.TemporaryDirectory(prefix="fjctl-bench-") as tmp:
-        cold = _run(code.replace("REPEATS", "0"), Path(tmp))
-        warm = _run(code.replace("REPEATS", repr(repeats)), Path(tmp))
-    out: dict = {"cold_stepping_loop_compile_s": cold["loop_s"],
-                 "warm_stepping_loop_load_s": warm["loop_s"], "samples": warm["steps"],
-                 "bit_identical": warm["identical"]}
+        # each stepper's cold figure in a process of its own, from an empty cache
+        cold = {name: _run(code.replace("STEPPERS", repr((name,))).replace("REPEATS", "0"),
+                           Path(tmp) / name)
+                for name in ("c", "interpreted")}
+        warm = _run(code.replace("STEPPERS", repr(("c", "interpreted")))
+                    .replace("REPEATS", repr(repeats)), Path(tmp) / "c")
+    out.update(samples=warm["steps"], **warm["compared"])
     for name, runs in warm["runs"].items():
-        wall = statistics.median(w for w, _ in runs)
-        out[name] = {"wall_s": wall, "cpu_s": statistics.median(c for _, c in runs),
-                     "us_per_sample": 1e6 * wall / warm["steps"], "runs": runs}
+        wall = statistics.median(w for w, _ in runs) if runs else float("nan")
+        out[name] = {"cold_first_s": cold[name]["firsts"][name],
+                     "cold_process_wall_s": cold[name]["process_wall"],
+                     "cold_process_cpu_s": cold[name]["process_cpu"],
+                     "warm_first_s": warm["firsts"][name],
+                     "wall_s": wall,
+                     "cpu_s": statistics.median(c for _, c in runs) if runs else float("nan"),
+                     "us_per_sample": 1e6 * wall / warm["steps"] if warm["steps"] else None,
+                     "runs": runs}
+    if repeats:
+        out["speedup"] = out["interpreted"]["wall_s"] / out["c"]["wall_s"]
     return out
 
 
 def _run(code: str, cache: Path) -> dict:
-    env = dict(os.environ, FJCTL_CACHE_DIR=str(cache), NUMBA_CACHE_DIR=str(cache / "numba"))
-    env.pop("NUMBA_OPT", None)
+    env = dict(os.environ, FJCTL_CACHE_DIR=str(cache))
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                           text=True, check=False)
     if done.returncode != 0:
@@ -186,20 +214,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ts", type=float, default=1e-4, help="sampling period (s)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--stepping-horizon", type=float, default=1.0,
+                        help="simulated seconds of each warm run of the stepping measurement "
+                             "(default 1)")
     parser.add_argument("--stepping-only", action="store_true",
-                        help="only the compiled-against-Python stepping measurement")
+                        help="only the C-against-interpreted stepping measurement")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be a positive integer, got {args.repeats}")
     results: dict = {"ts": args.ts, "repeats": args.repeats, "load_before": os.getloadavg()}
-    stepping = measure_stepping(args.ts, args.repeats)
+    stepping = measure_stepping(args.ts, args.repeats, args.stepping_horizon)
     stepping.update(ts=args.ts, repeats=args.repeats, load_before=results["load_before"],
                     load_after=os.getloadavg())
-    for name in ("compiled", "python"):
+    for name in ("c", "interpreted"):
         r = stepping[name]
-        print(f"stepping, {name:8s}: 10 s smc_rbf_sampled {r['wall_s']:.2f} s wall "
-              f"({r['cpu_s']:.2f} s CPU), {r['us_per_sample']:.2f} us per sample", flush=True)
-    print(f"stepping loop: cold compilation {stepping['cold_stepping_loop_compile_s']:.2f} s, "
-          f"warm load {stepping['warm_stepping_loop_load_s']:.3f} s; responses bit-identical: "
-          f"{stepping['bit_identical']}", flush=True)
+        print(f"stepping, {name:11s}: {args.stepping_horizon:g} s smc_rbf_sampled "
+              f"{r['wall_s']:.2f} s wall ({r['cpu_s']:.2f} s CPU), "
+              f"{r['us_per_sample']:.2f} us per sample; first simulate cold "
+              f"{r['cold_first_s']:.2f} s, warm {r['warm_first_s']:.2f} s", flush=True)
+    print(f"stepping: C {stepping['speedup']:.1f}x faster than interpreted over "
+          f"{stepping['samples']} samples; responses bit-identical: "
+          f"{stepping['bit_identical']} (largest difference: states "
+          f"{stepping['states']['max_abs']:.2e}, outputs {stepping['outputs']['max_abs']:.2e})",
+          flush=True)
     out = ROOT / "benchmarks" / "results" / "sampled_stepping.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(stepping, indent=1))

@@ -6,10 +6,11 @@ the shipped robustness study (``StudySpec.from_toml("robustness")``, the
 five controllers sampled at 0.1 ms over 3 s) with ``--samples`` samples:
 
 * **warm-up**: the study with one sample (every controller's loop once) on
-  two workers, so that the measurements below find the compiled caches
-  warm.  With ``--cold`` the caches (``FJCTL_CACHE_DIR``,
-  ``NUMBA_CACHE_DIR``) are empty temporary directories, and the warm-up is
-  the cold figure: what a first study on a fresh machine costs;
+  two workers, so that the measurements below find the compiled C
+  libraries in the cache.  With ``--cold`` the cache (``FJCTL_CACHE_DIR``)
+  is an empty temporary directory, and the warm-up is the cold figure: what
+  a first study on a fresh machine costs, the C compilation of every
+  controller's loop included;
 * **scaling**: the same study with 1 and with 2 workers (the default 40
   samples make 200 runs, 20 chunks: enough that the last chunk, which one
   worker finishes while the other waits, is a small share); throughput is
@@ -34,7 +35,9 @@ five controllers sampled at 0.1 ms over 3 s) with ``--samples`` samples:
   and from it the estimate of a 10^5-run study on 100 workers.
 
 The 2-core machine these targets are set for must be otherwise idle: the
-load average before and after is recorded.  Run:
+load average before and after is recorded, and so is the C compiler the
+loops are compiled with (:func:`fjctl.ccore.find_compiler`, with
+``$FJCTL_CFLAGS`` when set).  Run:
 
     python benchmarks/bench_studies.py [--samples 10] [--repeats 1] [--thousand] [--cold]
 
@@ -234,23 +237,31 @@ def main() -> None:
     if args.cold:
         tmp = tempfile.TemporaryDirectory(prefix="fjctl-bench-studies-")
         env["FJCTL_CACHE_DIR"] = str(Path(tmp.name) / "fjctl")
-        env["NUMBA_CACHE_DIR"] = str(Path(tmp.name) / "numba")
     import dask
     import distributed
-    import numba
 
+    from fjctl.ccore import find_compiler
+    from fjctl.ccore.compiler import describe
+
+    compiler = find_compiler()
     results: dict[str, Any] = {
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
-                    "python": sys.version.split()[0], "numba": numba.__version__,
+                    "python": sys.version.split()[0],
                     "dask": dask.__version__, "distributed": distributed.__version__,
-                    "NUMBA_OPT": env.get("NUMBA_OPT", "default")},
+                    "c_compiler": describe(compiler),
+                    "c_compiler_identity": None if compiler is None else compiler.identity,
+                    "FJCTL_CFLAGS": env.get("FJCTL_CFLAGS", "")},
         "config": {"samples": args.samples, "repeats": args.repeats, "cold": args.cold,
                    "thousand": args.thousand, "study": "robustness"},
         "targets": TARGETS, "load_before": os.getloadavg(),
     }
-    if env.get("NUMBA_OPT") == "0":
-        print("note: NUMBA_OPT=0 -- fused loops are then compiled in every process and not "
-              "cached; the figures are not those of a normal installation", file=sys.stderr)
+    if compiler is None:
+        print("note: no C compiler -- the loops run interpreted; the figures are not those "
+              "of a normal installation", file=sys.stderr)
+    elif env.get("FJCTL_CFLAGS"):
+        print(f"note: FJCTL_CFLAGS={env['FJCTL_CFLAGS']!r} -- the libraries are built with "
+              "these flags; the figures are not those of a normal installation",
+              file=sys.stderr)
     try:
         print("warm-up: robustness, 1 sample, 2 workers ...", file=sys.stderr, flush=True)
         warm = _child("dask", env, samples=1, workers=2, warm_workers=False)
@@ -344,7 +355,7 @@ def _print(results: dict[str, Any]) -> None:
                          results["memory"])
     label = "cold (empty caches)" if warm["caches_empty_before"] else "warm-up (caches as found)"
     print(f"load average before {results['load_before'][0]:.2f}, after "
-          f"{results['load_after'][0]:.2f}; NUMBA_OPT {results['machine']['NUMBA_OPT']}; "
+          f"{results['load_after'][0]:.2f}; C compiler {results['machine']['c_compiler']}; "
           f"medians of {results['config']['repeats']} repeat(s)")
     print(f"{label:34s} {warm['runs']} runs on 2 workers: {warm['end_to_end_s']:.1f} s end to "
           f"end ({warm['wall_time_s']:.1f} s study, {warm['cluster_start_s']:.1f} s cluster)")
