@@ -63,7 +63,6 @@ from .blocks import (
 )
 from .contract import (
     MODEL,
-    MODEL_POSITIONS,
     Contract,
     Param,
     States,
@@ -80,11 +79,8 @@ from .laws import (
     FAST_RBF,
     SLOW_GAINS,
     SLOW_RBF,
-    fast_gains,
     fast_stage,
     mass_plus_inertia,
-    rbf_network,
-    slow_gains,
     slow_stage,
 )
 from .robot import FlexibleJointRobot
@@ -98,8 +94,6 @@ __all__ = [
     "spc_ffc_default_gains",
 ]
 
-# Positions of the robot model in theta.
-_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 _INPUTS = ("qd", "dqd", "ddqd", "q", "dq", "theta", "dtheta")
 
@@ -152,30 +146,26 @@ def spc_ffc_contract() -> Contract:
 def _smc_do_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
     slow = slow_stage(rk, kind)
     fast = fast_stage(rk, kind)
-    s_gains, f_gains = slow_gains(contract), fast_gains(contract)
     mj = mass_plus_inertia(rk)
     coriolis, gravity = rk.coriolis_matrix, rk.gravity
     matvec = rk.matvec
-    i_ko = contract.index("K_o")
+    named = contract.named
     # The paper's SMC: the contract declares no RBF networks, so both are empty.
-    no_network = rbf_network(contract, SLOW_RBF)
-    assert contract.find(FAST_RBF[0].key) < 0
+    assert SLOW_RBF[0].key not in contract and FAST_RBF[0].key not in contract
     def evaluate(t, x, u, theta):
-        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
-        n = k.shape[0]
-        centres, width, gain = no_network(theta)
+        P = named(theta)
+        p, scale = P.p, P.scale
+        n = P.K.shape[0]
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, th, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[5 * n : 6 * n], u[6 * n :]
         sigma = x[:n]
-        mass_j = mj(q, p, j, scale)
+        mass_j = mj(q, p, P.J, scale)
         # d_hat = K_o (p - sigma), p = (M + J) dq: the generalised momentum
-        d_hat = theta[i_ko] * (matvec(mass_j, dq) - sigma)
-        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, p, j, scale,
-                                  s_gains(theta), centres, width, gain)
+        d_hat = P.K_o * (matvec(mass_j, dq) - sigma)
+        u_s0, s_s, _, e, _ = slow(np.zeros(0), qd, dqd, ddqd, q, dq, P)
         u_s = u_s0 - d_hat
         # x = [sigma, w]: w is the filtered-derivative state of h_s (if any)
-        u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, p, k, j, scale,
-                                       f_gains(theta), centres, width, gain)
+        u_f, s_f, eta, _, _, dw = fast(np.zeros(0), x[n:], q, dq, th, dth, u_s, P)
         torque = u_s + u_f
         c_t = scale[1] * coriolis(q, dq, p).T.copy()
         dsigma = torque + matvec(c_t, dq) - scale[2] * gravity(q, p) + d_hat
@@ -270,8 +260,8 @@ def smc_do_controller(
         raise ValueError(f"deta must be 'filtered' or 'dZ', got {deta!r}")
     filtered = deta == "filtered"
     contract = smc_do_contract(filtered)
-    # Each declared gain's argument names its PaperGains field.
-    values: dict[str, Any] = {p.key: gains.diagonal(p.label, n) for p in SLOW_GAINS + FAST_GAINS}
+    # Each declared gain's argument names its PaperGains field (or it takes its default).
+    values: dict[str, Any] = gains.declared_values(SLOW_GAINS + FAST_GAINS, n)
     values["K_o"] = observer_gain
     if filtered:
         values["tau_f"] = filter_time_constant
@@ -318,14 +308,14 @@ def smc_do_controller(
 
 def _spc_ffc_kernels(rk: Any, contract: Contract) -> tuple[Any, Any]:
     mj, bias = mass_plus_inertia(rk), rk.bias
-    i_kp, i_kd, i_kv = (contract.index(p.key) for p in SPC_FFC_GAINS)
+    named = contract.named
 
     def update(t, x, u, theta):
         return np.zeros(0)
 
     def output(t, x, u, theta):
-        p, j, scale = theta[_P], theta[_J], theta[_SCALE]
-        kp, kd, kv = theta[i_kp], theta[i_kd], theta[i_kv]
+        P = named(theta)
+        p, j, scale = P.p, P.J, P.scale
         n = j.shape[0]
         qd, dqd, ddqd = u[:n], u[n : 2 * n], u[2 * n : 3 * n]
         q, dq, dth = u[3 * n : 4 * n], u[4 * n : 5 * n], u[6 * n :]
@@ -333,8 +323,8 @@ def _spc_ffc_kernels(rk: Any, contract: Contract) -> tuple[Any, Any]:
         mass_j = mj(qd, p, j, scale)
         e = qd - q
         de = dqd - dq
-        u_s = mass_j @ ddqd + bias(qd, dqd, p, scale) + kp * e + kd * de
-        u_f = kv * (dq - dth)
+        u_s = mass_j @ ddqd + bias(qd, dqd, p, scale) + P.K_P * e + P.K_D * de
+        u_f = P.K_v * (dq - dth)
         return np.concatenate((u_s + u_f, u_s, u_f, e))
 
     return update, output

@@ -12,15 +12,16 @@ checks and their meaning are *declared* once per block type as a
   :class:`fjctl.blocks.KernelBlock`'s ``params``);
 * the checks :meth:`fjctl.blocks.KernelBlock.pack` applies to overridden
   values (:meth:`Contract.validators`);
-* the integer positions kernels index ``theta`` with
-  (:meth:`Contract.index`), and the C emitters the offsets into the packed
-  parameter vector;
+* the named view the laws read ``theta`` through (:meth:`Contract.named`:
+  ``P.eps_s``), and the C struct with the same field names the C laws read
+  (``P->eps_s``, :func:`fjctl.ccore.emitters.params_struct`);
+* the integer positions of each key in ``theta`` (:meth:`Contract.index`);
 * the state labels (:meth:`Contract.state_labels`);
 * a description of the block's parameters (:meth:`Contract.describe`).
 
-Adding a gain to a control law is then one :class:`Param` in the
-declaration, one ``theta[contract.index(key)]`` in the kernel and the value
-in the factory.
+Adding a gain to a control law is then one :class:`Param` with a
+``default`` in the declaration, one ``P.<key>`` in the Python law and one
+``P-><key>`` in its C twin.
 
 The robot model
 ---------------
@@ -52,6 +53,8 @@ from __future__ import annotations
 
 import copyreg
 import functools
+import keyword
+from collections import namedtuple
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -139,8 +142,11 @@ class Param:
     default: float | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.key, str) or not self.key.isidentifier():
-            raise ValueError(f"Param key must be an identifier, got {self.key!r}")
+        if (not isinstance(self.key, str) or not self.key.isidentifier()
+                or keyword.iskeyword(self.key) or self.key.startswith("_")):
+            # the key is a field name in Python (Contract.named) and in C
+            raise ValueError("Param key must be an identifier that is no Python keyword "
+                             f"and does not start with '_', got {self.key!r}")
         if self.check not in CHECKS:
             raise ValueError(f"Param {self.key!r}: check must be one of {CHECKS}, "
                              f"got {self.check!r}")
@@ -399,6 +405,8 @@ class Contract:
                              f"{model_keys} must come first, in that order")
         self._index = {k: i for i, k in enumerate(keys)}
         self._by_key = {p.key: p for p in self.params}
+        typename = "".join(c if c.isalnum() else "_" for c in self.block_type) or "block"
+        self._named: Any = namedtuple(f"{typename}_params", keys)  # type: ignore[misc]
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -423,6 +431,48 @@ class Contract:
         """Position of ``key`` in ``theta`` (KeyError if the block has no such parameter)."""
         self.param(key)
         return self._index[key]
+
+    def named(self, theta: Sequence[Any]) -> Any:
+        """The parameter arrays of ``theta`` by name: ``P = contract.named(theta); P.eps_s``.
+
+        The laws read their parameters through this view, as their C twins
+        read the fields of the block's parameter struct; a parameter the
+        block was built without is absent (``getattr(P, key, None)``).
+
+        Parameters
+        ----------
+        theta : sequence of ndarray
+            The block's parameters in kernel order
+            (:meth:`fjctl.blocks.KernelBlock.pack`).  A block that wraps this
+            one may append parameters of its own (the digital controller's
+            ``Ts``, :mod:`fjctl.digital.controllers`): only the first
+            ``len(keys)`` arrays are read.
+
+        Returns
+        -------
+        namedtuple
+            Fields :attr:`keys`, the arrays of ``theta`` themselves (no copies).
+
+        Raises
+        ------
+        ValueError
+            If ``theta`` holds fewer arrays than the contract declares.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from fjctl.contract import Contract, Param
+        >>> c = Contract("lowpass", [Param("tau", "time constant (s)"),
+        ...                          Param("gain", "gain", default=1.0)])
+        >>> P = c.named(tuple(c.values({"n": 2}, tau=0.1).values()))
+        >>> P.tau, P.gain
+        (array([0.1, 0.1]), array([1., 1.]))
+        """
+        count = len(self.params)
+        if len(theta) < count:
+            raise ValueError(f"{self.block_type}: theta holds {len(theta)} arrays, the "
+                             f"contract declares {count} ({', '.join(self.keys)})")
+        return self._named._make(theta[:count] if len(theta) > count else theta)
 
     def find(self, key: str) -> int:
         """Position of ``key`` in ``theta``, or -1 if absent.

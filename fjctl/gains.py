@@ -183,6 +183,27 @@ class PaperGains:
             raise ValueError(f"{name} must be a scalar or have length {n}, got shape {arr.shape}")
         return arr.copy()
 
+    def declared_values(self, params: Any, n: int) -> dict[str, FloatArray]:
+        """The diagonals of the declared gains ``params`` that are fields of these gains.
+
+        A declared gain whose :attr:`fjctl.contract.Param.label` is no field
+        here (a gain added to a law after these were written) is left out,
+        so that the block takes its declared ``default``.
+
+        Parameters
+        ----------
+        params : iterable of fjctl.contract.Param
+            The declarations (:data:`fjctl.laws.SLOW_GAINS`, ...).
+        n : int
+            Number of joints.
+
+        Returns
+        -------
+        dict
+            ``{key: diagonal}``.
+        """
+        return {p.key: self.diagonal(p.label, n) for p in params if p.label in DIAGONAL_GAINS}
+
     def slow_rbf(self) -> RBFConfig:
         """The slow network (36): centres ``T``, width ``U``, gain ``gamma_s``.
 

@@ -32,17 +32,23 @@ Stages
 :func:`slow_stage` and :func:`fast_stage` bind a law to a robot's kernels
 (``M + J`` and ``C dq + G`` of the nominal model for (22); ``h_s`` of (11)
 and ``Z = K (q - theta)`` of (3) for (27)) and a saturation function.
-:func:`slow_gains`, :func:`fast_gains`, :func:`rbf_network` and
-:func:`robust_adaptation` read a block's parameters from ``theta`` at the
-positions its :class:`fjctl.contract.Contract` declares.
 
-Parameter declarations
-----------------------
+Parameters by name
+------------------
 The gains of each law are declared once, as groups of
 :class:`fjctl.contract.Param`: :data:`SLOW_GAINS`, :data:`FAST_GAINS`,
 :data:`SLOW_RBF`, :data:`FAST_RBF`, :data:`DERIVATIVE_FILTER`, and the
 robust adaptation groups (beyond the paper) :data:`SLOW_LEAKAGE`,
-:data:`FAST_LEAKAGE`, :data:`SLOW_BOUND`, :data:`FAST_BOUND`.
+:data:`FAST_LEAKAGE`, :data:`SLOW_BOUND`, :data:`FAST_BOUND`.  The laws
+read them by name, ``P.eps_s``, from the block's named view of its
+parameters (:meth:`fjctl.contract.Contract.named`); the C laws read the
+same names from the block's parameter struct, ``P->eps_s``
+(:func:`fjctl.ccore.emitters.params_struct`).  A gain added to a law is
+therefore one :class:`~fjctl.contract.Param` with a ``default`` in its
+group, one read in the Python law and one in the C law (the "writing a
+block" page of the documentation shows it).  An optional group a block
+was built without is absent from the view: :func:`network_parameters`
+and :func:`robust_adaptation` look for it.
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .contract import Contract, Param
+from .contract import Param
 from .rbf import rbf_activations, rbf_leakage, rbf_output, rbf_projection, rbf_weight_rate
 from .saturation import saturate
 
@@ -66,14 +72,12 @@ __all__ = [
     "SLOW_GAINS",
     "SLOW_LEAKAGE",
     "SLOW_RBF",
-    "fast_gains",
     "fast_law",
     "fast_stage",
     "mass_plus_inertia",
     "matvec",
-    "rbf_network",
+    "network_parameters",
     "robust_adaptation",
-    "slow_gains",
     "slow_law",
     "slow_stage",
 ]
@@ -189,6 +193,31 @@ def mass_plus_inertia(rk: Any) -> Any:
 
 
 # -- laws --------------------------------------------------------------------------------
+def network_parameters(P: Any, suffix: str, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(centres, width, gain)`` of the slow (``"s"``) or fast (``"f"``) network (33)-(35).
+
+    Parameters
+    ----------
+    P : named parameters
+        The block's parameters by name (:meth:`fjctl.contract.Contract.named`).
+    suffix : str
+        ``"s"`` (:data:`SLOW_RBF`: ``T_s``, ``U_s``, ``gamma_s``) or ``"f"``.
+    n : int
+        Joints.
+
+    Returns
+    -------
+    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
+        The declared values, or an empty network (``m = 0`` nodes: no
+        compensation and no weight rate, the paper's plain SMC) when the
+        block was built without one.
+    """
+    centres = getattr(P, f"T_{suffix}", None)
+    if centres is None:
+        return np.zeros((2, 0)), np.ones(n), np.ones(n)
+    return centres, getattr(P, f"U_{suffix}"), getattr(P, f"gamma_{suffix}")
+
+
 def slow_law(
     qd: FloatArray,
     dqd: FloatArray,
@@ -198,14 +227,8 @@ def slow_law(
     weights: FloatArray,
     mass_j: FloatArray,
     bias: FloatArray,
-    A: FloatArray,
-    B: FloatArray,
-    eps: FloatArray,
+    P: Any,
     kind: int,
-    factor: FloatArray,
-    centres: FloatArray,
-    width: FloatArray,
-    gain: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Slow control law (22)/(36) and the slow RBF adaptation (35).
 
@@ -223,14 +246,13 @@ def slow_law(
         ``M(q) + J`` of the nominal model.
     bias : ndarray, shape (n,)
         ``C(q, dq) dq + G(q)`` of the nominal model.
-    A, B, eps : ndarray, shape (n,)
-        Diagonals of ``A_s`` (19), ``B_s`` and ``eps_s`` (21).
+    P : named parameters
+        The block's parameters by name: the diagonals ``A_s`` (19),
+        ``B_s``, ``eps_s`` (21) and the saturation factors ``sat_factor_s``
+        (:data:`SLOW_GAINS`), and the network ``T_s``, ``U_s``, ``gamma_s``
+        if the block has one (:func:`network_parameters`).
     kind : int
         Saturation code (:func:`fjctl.saturation.saturation_code`).
-    factor : ndarray, shape (n,)
-        Saturation factors.
-    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
-        RBF centres ``T``, widths ``U`` and adaptation gains ``gamma_s``.
 
     Returns
     -------
@@ -247,6 +269,7 @@ def slow_law(
     """
     # Scalar loops, joint by joint, in the order of the C law's statements.
     n = q.shape[0]
+    A, B, eps, factor = P.A_s, P.B_s, P.eps_s, P.sat_factor_s
     e, de, s, reaching = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
         e[i] = qd[i] - q[i]
@@ -256,28 +279,24 @@ def slow_law(
         sat = saturate(s[i], kind, factor[i])
         reaching[i] = eps[i] * sat + B[i] * s[i] + A[i] * de[i] + ddqd[i]
     # (32): the slow network sees E_i = [e_i, de_i].
+    centres, width, gain = network_parameters(P, "s", n)
     phi = rbf_activations(e, de, centres, width)
     compensation = matvec(mass_j, rbf_output(weights, phi))
     u = matvec(mass_j, reaching)
     for i in range(n):
         u[i] += bias[i] + compensation[i]
     return u, s, compensation, e, rbf_weight_rate(s, phi, gain)
+
+
 def fast_law(
     Z: FloatArray,
     dZ: FloatArray,
     hs: FloatArray,
     dhs: FloatArray,
     weights: FloatArray,
-    A: FloatArray,
-    eps_prime: FloatArray,
-    K_p: FloatArray,
-    K_d: FloatArray,
-    kind: int,
-    factor: FloatArray,
     j_mu: FloatArray,
-    centres: FloatArray,
-    width: FloatArray,
-    gain: FloatArray,
+    P: Any,
+    kind: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Fast control law (27)/(37) and the fast RBF adaptation (35).
 
@@ -292,18 +311,15 @@ def fast_law(
         ``deta`` (zero in the ``"dZ"`` mode).
     weights : ndarray, shape (n * m,)
         RBF weights ``W_f`` (row-major); empty with ``m = 0`` (no RBF).
-    A : ndarray, shape (n,)
-        Diagonal of ``A_f`` (23).
-    eps_prime, K_p, K_d : ndarray, shape (n,)
-        Diagonals of ``eps'``, ``K_p``, ``K_d`` of (27).
-    kind : int
-        Saturation code.
-    factor : ndarray, shape (n,)
-        Saturation factors.
     j_mu : ndarray, shape (n,)
         ``J mu = J / K`` of (37).
-    centres, width, gain : ndarray, shapes (2, m), (n,), (n,)
-        RBF centres, widths and adaptation gains ``gamma_f``.
+    P : named parameters
+        The block's parameters by name: the diagonals ``A_f`` (23),
+        ``eps_prime``, ``K_p``, ``K_d`` of (27) and ``sat_factor_f``
+        (:data:`FAST_GAINS`), and the network ``T_f``, ``U_f``,
+        ``gamma_f`` if the block has one.
+    kind : int
+        Saturation code.
 
     Returns
     -------
@@ -319,12 +335,14 @@ def fast_law(
         ``dW_f/dt`` of (35).
     """
     n = Z.shape[0]
+    A, eps_prime, K_p, K_d, factor = P.A_f, P.eps_prime, P.K_p, P.K_d, P.sat_factor_f
     eta, deta, s = np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
         eta[i] = Z[i] - hs[i]
         deta[i] = dZ[i] - dhs[i]
         s[i] = A[i] * eta[i] + deta[i]
     # (32): the fast network sees E_i = [eta_i, deta_i].
+    centres, width, gain = network_parameters(P, "f", n)
     phi = rbf_activations(eta, deta, centres, width)
     delta_hat = rbf_output(weights, phi)
     u, compensation = np.empty(n), np.empty(n)
@@ -351,23 +369,16 @@ def slow_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        ``stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains,
-        centres, width, gain)`` returning the outputs of :func:`slow_law`
-        with ``M + J`` and ``C dq + G`` evaluated at ``q``, ``dq``;
-        ``gains`` is the tuple :func:`slow_gains` selects.
-
-    Notes
-    -----
-    The stages take the arrays they use, not the whole parameter tuple.
-    The gains travel as one short tuple, so a gain added to a law is added
-    here and in the law, not in every kernel that calls the stage.
+        ``stage(weights, qd, dqd, ddqd, q, dq, P)`` returning the outputs of
+        :func:`slow_law` with ``M + J`` and ``C dq + G`` evaluated at ``q``,
+        ``dq``; ``P`` is the block's named parameters (the robot model
+        ``p``, ``J``, ``scale`` and the law's gains).
     """
     mj = mass_plus_inertia(rk)
     bias = rk.bias
-    def stage(weights, qd, dqd, ddqd, q, dq, p, j, scale, gains, centres, width, gain):
-        A, B, eps, factor = gains
-        return slow_law(qd, dqd, ddqd, q, dq, weights, mj(q, p, j, scale),
-                        bias(q, dq, p, scale), A, B, eps, kind, factor, centres, width, gain)
+    def stage(weights, qd, dqd, ddqd, q, dq, P):
+        return slow_law(qd, dqd, ddqd, q, dq, weights, mj(q, P.p, P.J, P.scale),
+                        bias(q, dq, P.p, P.scale), P, kind)
 
     return stage
 
@@ -385,152 +396,67 @@ def fast_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        ``stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains,
-        centres, width, gain)`` returning ``(u_f, s_f, eta, compensation,
-        dW_f, dw)``: the outputs of :func:`fast_law` and the rate of the
-        derivative-filter states ``w``.  ``gains`` is the tuple
-        :func:`fast_gains` selects.  ``h_s`` is evaluated at the slow torque
-        ``u_s``.  Its last entry ``tau`` holds the filter time constants,
-        ``dh_s/dt ~= (h_s - w) / tau``; an empty ``tau`` (the ``"dZ"`` mode)
-        means no filter states and ``dh_s/dt`` neglected.
+        ``stage(weights, w, q, dq, th, dth, u_s, P)`` returning ``(u_f, s_f,
+        eta, compensation, dW_f, dw)``: the outputs of :func:`fast_law` and
+        the rate of the derivative-filter states ``w``.  ``h_s`` is
+        evaluated at the slow torque ``u_s``.  With the parameter ``tau_f``
+        (:data:`DERIVATIVE_FILTER`) the filter gives ``dh_s/dt ~= (h_s -
+        w) / tau_f``; without it (the ``"dZ"`` mode) there are no filter
+        states and ``dh_s/dt`` is neglected.
     """
     slow_manifold = rk.slow_manifold
-    def stage(weights, w, q, dq, th, dth, u_s, p, k, j, scale, gains, centres, width, gain):
-        A, eps_prime, K_p, K_d, factor, tau = gains
+    def stage(weights, w, q, dq, th, dth, u_s, P):
+        k, j = P.K, P.J
+        tau = getattr(P, "tau_f", None)
         n = k.shape[0]
-        hs = slow_manifold(q, dq, u_s, p, j, scale)
+        hs = slow_manifold(q, dq, u_s, P.p, j, P.scale)
         Z, dZ, j_mu, rate = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
-        dw = np.empty(tau.shape[0])
+        dw = np.empty(0 if tau is None else n)
         for i in range(n):
             Z[i] = k[i] * (q[i] - th[i])
             dZ[i] = k[i] * (dq[i] - dth[i])
             j_mu[i] = j[i] / k[i]
-        for i in range(tau.shape[0]):
+        for i in range(dw.shape[0]):
             rate[i] = (hs[i] - w[i]) / tau[i]
             dw[i] = rate[i]
-        u_f, s_f, eta, comp, d_weights = fast_law(
-            Z, dZ, hs, rate, weights, A, eps_prime, K_p, K_d, kind, factor, j_mu, centres,
-            width, gain,
-        )
+        u_f, s_f, eta, comp, d_weights = fast_law(Z, dZ, hs, rate, weights, j_mu, P, kind)
         return u_f, s_f, eta, comp, d_weights, dw
 
     return stage
 
 
-# -- parameter selectors (positions from the block's contract) ---------------------------
-
-
-def slow_gains(contract: Contract) -> Any:
-    """The gains of the slow law (22), read from ``theta`` at the contract's positions.
-
-    Parameters
-    ----------
-    contract : Contract
-        The block's contract; it must declare :data:`SLOW_GAINS`.
-
-    Returns
-    -------
-    callable
-        ``select(theta) -> (A_s, B_s, eps_s, sat_factor_s)``, the
-        ``gains`` argument of :func:`slow_stage`.
-    """
-    i_a, i_b, i_eps, i_fac = (contract.index(p.key) for p in SLOW_GAINS)
-    def select(theta):
-        return theta[i_a], theta[i_b], theta[i_eps], theta[i_fac]
-
-    return select
-
-
-def fast_gains(contract: Contract) -> Any:
-    """The gains of the fast law (27), read from ``theta`` at the contract's positions.
-
-    Parameters
-    ----------
-    contract : Contract
-        The block's contract; it must declare :data:`FAST_GAINS`, and may
-        declare :data:`DERIVATIVE_FILTER`.
-
-    Returns
-    -------
-    callable
-        ``select(theta) -> (A_f, eps_prime, K_p, K_d, sat_factor_f,
-        tau)``, the ``gains`` argument of :func:`fast_stage`; ``tau`` is
-        the derivative filter's time constants, or empty when the contract
-        has none (the ``"dZ"`` mode).
-    """
-    i_a, i_eps, i_kp, i_kd, i_fac = (contract.index(p.key) for p in FAST_GAINS)
-    i_tau = contract.find(DERIVATIVE_FILTER[0].key)
-    filtered = i_tau >= 0
-    def select(theta):
-        tau = theta[i_tau] if filtered else np.zeros(0)
-        return theta[i_a], theta[i_eps], theta[i_kp], theta[i_kd], theta[i_fac], tau
-
-    return select
-
-
-def rbf_network(contract: Contract, group: tuple[Param, ...]) -> Any:
-    """The settings of one RBF network (33)-(35), read from ``theta``.
-
-    Parameters
-    ----------
-    contract : Contract
-        The block's contract.
-    group : tuple of Param
-        :data:`SLOW_RBF` or :data:`FAST_RBF`.  When the contract does not
-        declare it, the network is empty (``m = 0`` nodes: no compensation,
-        no weight states), the paper's plain SMC.
-
-    Returns
-    -------
-    callable
-        ``select(theta) -> (centres, width, gain)``.
-    """
-    i_t, i_u, i_g = (contract.find(p.key) for p in group)
-    use_rbf = i_t >= 0
-    i_j = contract.index("J")
-    def select(theta):
-        if use_rbf:
-            return theta[i_t], theta[i_u], theta[i_g]
-        j = theta[i_j]  # any shape-(n,) array: unused with m = 0
-        return np.zeros((2, 0)), j, j
-
-    return select
-
-
-def robust_adaptation(
-    contract: Contract, leakage: tuple[Param, ...], bound: tuple[Param, ...]
-) -> Any:
+def robust_adaptation(P: Any, suffix: str, rate: FloatArray, weights: FloatArray,
+                      s: FloatArray) -> FloatArray:
     """The weight law (35) of one network with its robust modifications.
 
     Applies :func:`fjctl.rbf.rbf_leakage` (sigma- and e-modification) when
-    the contract declares ``leakage`` (:data:`SLOW_LEAKAGE` or
+    the block declares the leakage rates (:data:`SLOW_LEAKAGE` or
     :data:`FAST_LEAKAGE`) and :func:`fjctl.rbf.rbf_projection` when it
-    declares ``bound`` (:data:`SLOW_BOUND` or :data:`FAST_BOUND`) to the
+    declares a bound (:data:`SLOW_BOUND` or :data:`FAST_BOUND`) to the
     paper's ``dW/dt`` (35).  With zero leakage and no bound it returns
     ``rate`` untouched (bit-identical to (35)).
 
     Parameters
     ----------
-    contract : Contract
-        The block's contract.
-    leakage, bound : tuple of Param
-        The leakage and bound groups of the network.
+    P : named parameters
+        The block's parameters by name.
+    suffix : str
+        ``"s"`` (slow network) or ``"f"`` (fast network).
+    rate : ndarray, shape (n * m,)
+        ``dW/dt`` of (35).
+    weights : ndarray, shape (n * m,)
+        The weights.
+    s : ndarray, shape (n,)
+        The network's sliding variable.
 
     Returns
     -------
-    callable
-        ``adapt(theta, rate, weights, s) -> dW/dt``.
+    ndarray, shape (n * m,)
     """
-    i_sig, i_sig_e = (contract.find(p.key) for p in leakage)
-    i_bound = contract.find(bound[0].key)
-    leaky, bounded = i_sig >= 0, i_bound >= 0
-    def adapt(theta, rate, weights, s):
-        # leaky and bounded are fixed when the block is built: the branches
-        # whose parameter indices are -1 never run.
-        if leaky:
-            rate = rbf_leakage(rate, weights, s, theta[i_sig], theta[i_sig_e])
-        if bounded:
-            rate = rbf_projection(rate, weights, theta[i_bound])
-        return rate
-
-    return adapt
+    sigma = getattr(P, f"sigma_{suffix}", None)
+    if sigma is not None:
+        rate = rbf_leakage(rate, weights, s, sigma, getattr(P, f"sigma_e_{suffix}"))
+    bound = getattr(P, f"W_max_{suffix}", None)
+    if bound is not None:
+        rate = rbf_projection(rate, weights, bound)
+    return rate

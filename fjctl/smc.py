@@ -93,7 +93,6 @@ from .blocks import (
 )
 from .contract import (
     MODEL,
-    MODEL_POSITIONS,
     Contract,
     States,
     block_factory,
@@ -113,12 +112,9 @@ from .laws import (
     SLOW_GAINS,
     SLOW_LEAKAGE,
     SLOW_RBF,
-    fast_gains,
     fast_law,
     fast_stage,
-    rbf_network,
     robust_adaptation,
-    slow_gains,
     slow_law,
     slow_stage,
 )
@@ -138,8 +134,6 @@ __all__ = [
     "smc_controller",
 ]
 
-# Positions of the robot model in theta.
-_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 FloatArray = NDArray[np.float64]
 
@@ -223,37 +217,31 @@ def smc_contract(
 
 def _slow_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
     slow = slow_stage(rk, kind)
-    gains = slow_gains(contract)
-    network = rbf_network(contract, SLOW_RBF)
-    adapt = robust_adaptation(contract, SLOW_LEAKAGE, SLOW_BOUND)
+    named = contract.named
     def evaluate(t, x, u, theta):
-        p, j, scale = theta[_P], theta[_J], theta[_SCALE]
-        n = j.shape[0]
-        centres, width, gain = network(theta)
+        P = named(theta)
+        n = P.J.shape[0]
         u_s, s_s, comp, e, dw = slow(
-            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], p, j,
-            scale, gains(theta), centres, width, gain,
+            x, u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :], P,
         )
-        return adapt(theta, dw, x, s_s), np.concatenate((u_s, s_s, comp, e))
+        return robust_adaptation(P, "s", dw, x, s_s), np.concatenate((u_s, s_s, comp, e))
 
     return kernels_from_evaluate(evaluate)
 
 
 def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
     fast = fast_stage(rk, kind)
-    gains = fast_gains(contract)
-    network = rbf_network(contract, FAST_RBF)
-    adapt = robust_adaptation(contract, FAST_LEAKAGE, FAST_BOUND)
+    named = contract.named
+    nodes = _nodes(contract, "T_f")
     def evaluate(t, x, u, theta):
-        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
-        n = k.shape[0]
-        centres, width, gain = network(theta)
-        nw = n * centres.shape[1]
+        P = named(theta)
+        n = P.K.shape[0]
+        nw = n * nodes(P)
         u_f, s_f, eta, comp, d_weights, dw = fast(
             x[:nw], x[nw:], u[:n], u[n : 2 * n], u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n :],
-            p, k, j, scale, gains(theta), centres, width, gain,
+            P,
         )
-        d_weights = adapt(theta, d_weights, x[:nw], s_f)
+        d_weights = robust_adaptation(P, "f", d_weights, x[:nw], s_f)
         return np.concatenate((d_weights, dw)), np.concatenate((u_f, s_f, eta, comp))
 
     return kernels_from_evaluate(evaluate)
@@ -261,34 +249,35 @@ def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
 
 def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
     slow, fast = slow_stage(rk, kind), fast_stage(rk, kind)
-    s_gains, f_gains = slow_gains(contract), fast_gains(contract)
-    slow_network, fast_network = rbf_network(contract, SLOW_RBF), rbf_network(contract, FAST_RBF)
-    slow_adapt = robust_adaptation(contract, SLOW_LEAKAGE, SLOW_BOUND)
-    fast_adapt = robust_adaptation(contract, FAST_LEAKAGE, FAST_BOUND)
+    named = contract.named
+    slow_nodes, fast_nodes = _nodes(contract, "T_s"), _nodes(contract, "T_f")
     def evaluate(t, x, u, theta):
-        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
-        n = k.shape[0]
-        c_s, w_s, g_s = slow_network(theta)
-        c_f, w_f, g_f = fast_network(theta)
-        n_s, n_f = n * c_s.shape[1], n * c_f.shape[1]
+        P = named(theta)
+        n = P.K.shape[0]
+        n_s, n_f = n * slow_nodes(P), n * fast_nodes(P)
         q, dq = u[3 * n : 4 * n], u[4 * n : 5 * n]
         u_s, s_s, comp_s, e, dw_s = slow(
-            x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, p, j, scale,
-            s_gains(theta), c_s, w_s, g_s,
+            x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, P,
         )
         # h_s (11) is evaluated at the full slow torque, RBF term included.
         u_f, s_f, eta, comp_f, dw_f, dw = fast(
-            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :], u_s,
-            p, k, j, scale, f_gains(theta), c_f, w_f, g_f,
+            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :], u_s, P,
         )
-        dw_s = slow_adapt(theta, dw_s, x[:n_s], s_s)
-        dw_f = fast_adapt(theta, dw_f, x[n_s : n_s + n_f], s_f)
+        dw_s = robust_adaptation(P, "s", dw_s, x[:n_s], s_s)
+        dw_f = robust_adaptation(P, "f", dw_f, x[n_s : n_s + n_f], s_f)
         return (
             np.concatenate((dw_s, dw_f, dw)),
             np.concatenate((u_s + u_f, u_s, u_f, s_s, s_f, eta, comp_s, comp_f, e)),
         )
 
     return kernels_from_evaluate(evaluate)
+
+
+def _nodes(contract: Contract, centres: str) -> Callable[[Any], int]:
+    """Nodes per joint of the network whose centres are ``centres`` (0 if it has none)."""
+    if centres not in contract:
+        return lambda P: 0
+    return lambda P: int(getattr(P, centres).shape[1])
 
 
 _KERNELS: dict[str, Callable[[Any, int, Contract], tuple[Any, Any, Any]]] = {
@@ -760,8 +749,8 @@ def smc_controller(
     robust_s = _check_adaptation(adaptation_s, "adaptation_s", use_rbf)
     robust_f = _check_adaptation(adaptation_f, "adaptation_f", use_rbf)
     bounded_s, bounded_f = robust_s.bounded, robust_f.bounded
-    # Each declared gain's argument names its PaperGains field.
-    values: dict[str, Any] = {p.key: gains.diagonal(p.label, n) for p in SLOW_GAINS + FAST_GAINS}
+    # Each declared gain's argument names its PaperGains field (or it takes its default).
+    values: dict[str, Any] = gains.declared_values(SLOW_GAINS + FAST_GAINS, n)
     dims = {"m_s": 0, "m_f": 0}
     if use_rbf:
         slow_rbf, fast_rbf = gains.slow_rbf(), gains.fast_rbf()

@@ -8,6 +8,8 @@ projection ``rho - (W^T rho / ||W||^2) W`` where ``||W|| >= W_max`` and
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -222,10 +224,11 @@ def test_options_off_give_the_papers_law_exactly():
         hs = rk.slow_manifold(q, dq, u_s, p, j, scale)
         w = x[2 * N * M :]
         rate = (hs - w) / 1e-3
+        gains = SimpleNamespace(A_f=np.full(N, 400.0), eps_prime=np.full(N, 1e-4),
+                                K_p=np.ones(N), K_d=np.full(N, 0.065), sat_factor_f=np.ones(N),
+                                T_f=PAPER_CENTRES, U_f=np.full(N, 3.0), gamma_f=np.ones(N))
         *_, law_f = fast_law(k * (q - th), k * (dq - dth), hs, rate, x[N * M : 2 * N * M],
-                             np.full(N, 400.0), np.full(N, 1e-4), np.ones(N), np.full(N, 0.065),
-                             saturation_code("atan"), np.ones(N), j / k, PAPER_CENTRES,
-                             np.full(N, 3.0), np.ones(N))
+                             j / k, gains, saturation_code("atan"))
         assert np.array_equal(dx[N * M : 2 * N * M], law_f)
 
 
