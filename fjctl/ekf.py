@@ -410,8 +410,8 @@ def preset_covariances(
 def _upper_triangle(m: int) -> tuple[np.ndarray, np.ndarray]:
     """Row and column indices of the upper triangle of an ``m x m`` matrix, row by row.
 
-    Cached: ``np.triu_indices`` costs about 30 us, as much as the conversion
-    it serves, and the interpreted EKF converts twice per evaluation.
+    Cached: ``np.triu_indices`` costs as much as the conversion it serves,
+    and the interpreted EKF converts twice per evaluation.
     """
     rows, cols = np.triu_indices(m)
     rows.setflags(write=False)

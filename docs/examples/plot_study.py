@@ -71,18 +71,24 @@ table = result.table
 # The table has one row per run: identification, every parameter's value
 # in the run (the ones the study does not vary at their defaults), the
 # metrics (per link, and the worst link without an index), the tracking
-# error after the settle time with the limits of lost tracking, and how
-# the run ended.
+# error after the settle time with the limits of lost tracking, the
+# consistency record of a discrete EKF (NaN here: these loops have none),
+# and how the run ended.
 identification = ["run", "controller", "cell", "sample", "chunk"]
 inputs = list(studies.PARAMETERS)
 tracking = ["tracking_rms", "tracking_peak", "reference_rms", "reference_peak",
             "rms_limit", "peak_limit"]
+consistency = list(studies.scenario.CONSISTENCY_COLUMNS)
 outcome = ["status", "reason", "evaluations", "solver", "wall_time_s", "worker"]
-metrics = [c for c in table.columns if c not in identification + inputs + tracking + outcome]
+known = identification + inputs + tracking + consistency + outcome
+metrics = [c for c in table.columns if c not in known]
 for name, columns in (("identification", identification), ("inputs", inputs),
-                      ("metrics", metrics), ("tracking", tracking), ("outcome", outcome)):
+                      ("metrics", metrics), ("tracking", tracking),
+                      ("consistency", consistency), ("outcome", outcome)):
     print(f"{name:>15}: {', '.join(columns)}")
-assert list(table.columns) == identification + inputs + metrics + tracking + outcome
+assert list(table.columns) == (identification + inputs + metrics + tracking + consistency
+                               + outcome)
+assert table[consistency].isna().all().all()
 assert metrics == [f"{m}{link}" for m in spec.metrics for link in ("[0]", "[1]", "")]
 print()
 print(table[["controller", "sample", "payload", "scale_M", "rms_e", "max_deviation",

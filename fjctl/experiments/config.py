@@ -180,8 +180,8 @@ class Section7Config:
         simulated as the plain interconnected diagram instead of the fused,
         compiled loop.  Same equations and solver; only the speed differs.
         None by default: the compiled loops are cached on disk, so their
-        compilation (20-60 s) is paid once per machine, after which the
-        baselines' 10 s runs take seconds instead of 10-40 s interpreted.
+        compilation is paid once per machine, and the interpreted baselines
+        are many times slower.
         The shortened variant (:meth:`quick`) keeps the default too, so
         that it exercises the path of the full reproduction.
     timing_repeats : int

@@ -1,7 +1,7 @@
 """Which runs a reproduction needs, grouped for compilation, optionally in parallel.
 
-Compiling a fused closed loop costs far more than simulating it, and runs of
-the same diagram structure share one compilation within a process.  The
+Runs of the same diagram structure share one compiled C library within a
+process (and on disk, across processes).  The
 runs are therefore grouped into :class:`Task` objects by structure (the
 three plain-SMC gains together, the EKF comparison runs with the EKF
 timing, ...).  :func:`execute` runs the tasks in this process or in worker
@@ -137,9 +137,7 @@ def plan(cfg: Section7Config, sections: Iterable[str] = SECTIONS) -> list[Task]:
     tasks: list[Task] = []
     if "7.2" in wanted or "7.3" in wanted:
         # One task for both 10 s EKF loops (one structure): split over two
-        # workers they ran 20 s faster with a warm compilation cache, but a
-        # cold run compiled the loop twice at once and took 310 s instead of
-        # about 200 s.
+        # workers, a cold run would compile the same loop twice at once.
         reqs = [RunRequest("tracking", rbf, with_ekf=True)]
         if cfg.variants:
             reqs.append(RunRequest("tracking", rbf, with_ekf=True, reading="per_sample"))
