@@ -18,14 +18,13 @@ from pathlib import Path
 __all__ = ["CODEGEN_VERSION", "inputs_hash", "planar_spec"]
 
 #: Bumped whenever the layout or the set of generated functions changes.
-CODEGEN_VERSION = "2"
+CODEGEN_VERSION = "3"
 
 _SYMBOLIC = Path(__file__).parent / "symbolic"
 _SOURCES = (
     _SYMBOLIC / "mechanics.py",
     _SYMBOLIC / "builtins.py",
     _SYMBOLIC / "codegen.py",
-    _SYMBOLIC / "templates" / "robot_kernels.py",
     # the C twin (fjctl.symbolic.ccode) carries the same hash
     _SYMBOLIC / "ccode.py",
     _SYMBOLIC / "templates" / "robot_kernels.c",

@@ -5,7 +5,7 @@
 ``gravity``, the partial derivatives and the potential), each as
 straight-line C with common-subexpression elimination, and appends the
 hand-written composition of ``templates/robot_kernels.c`` -- the C twin of
-``templates/robot_kernels.py``, function for function.
+:mod:`fjctl.arm_kernels`, function for function.
 
 The C is one block of ``static`` functions on ``<math.h>`` only: no
 allocation, no globals, fixed sizes.  Every name is prefixed with a C

@@ -41,11 +41,24 @@ __all__ = ["CODEGEN_VERSION", "generate_module_source", "inputs_hash", "write_mo
 
 
 
-_TEMPLATE = Path(__file__).parent / "templates" / "robot_kernels.py"
+def _composition_tail() -> str:
+    """The end of every generated module: the shared kernels bound to its pieces."""
+    from ..arm_kernels import COMPOSED, PIECES
 
-
-def _template_text() -> str:
-    return _TEMPLATE.read_text()
+    lines = [
+        "# The linear algebra and the composition kernels (fjctl.arm_kernels), bound to",
+        "# the pieces above.",
+        "from fjctl.arm_kernels import KERNEL_NAMES  # noqa: E402",
+        "from fjctl.arm_kernels import compose as _compose  # noqa: E402",
+        "from fjctl.arm_kernels import (  # noqa: E402",
+        "    inverse_owned, lu_factor, lu_factor_in_place, lu_solve_columns_in_place,",
+        "    lu_solve_vector, matvec, solve, solve_owned,",
+        ")",
+        "",
+        f"_composed = _compose({', '.join(PIECES)})",
+    ]
+    lines += [f"{name} = _composed.{name}" for name in COMPOSED]
+    return "\n".join(lines) + "\n"
 
 
 def inputs_hash(arm: SymbolicArm) -> str:
@@ -216,8 +229,7 @@ def generate_module_source(arm: SymbolicArm) -> str:
         _emit(name, doc, args, arm.parameters, value, vector=(name == "gravity"))
         for name, doc, args, value in _pieces(arm)
     ]
-    template = _template_text()
-    return "\n".join(header) + "\n\n" + "\n\n".join(body) + "\n\n" + template
+    return "\n".join(header) + "\n\n" + "\n\n".join(body) + "\n\n" + _composition_tail()
 
 
 def write_module(arm: SymbolicArm, path: str | Path) -> Path:

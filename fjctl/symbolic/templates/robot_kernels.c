@@ -4,7 +4,7 @@
  * generated pieces (mass_matrix, coriolis_matrix, gravity, d_mass_a_dq,
  * d_coriolis_dq, d_coriolis_ddq, d_gravity_dq), with its placeholder prefix
  * replaced by the model's (and the size macros by the model's).  It is the C twin of
- * robot_kernels.py, function for function and operation for operation, so
+ * fjctl/arm_kernels.py, function for function and operation for operation, so
  * the two agree to rounding; it is never compiled on its own.
  *
  * Matrices are row-major; every output is caller-owned and must not overlap
@@ -16,7 +16,7 @@
 
 /* LU factorisation with partial pivoting, in place; piv receives the row
  * permutation.  The pivot of column c is the first row of largest |a[r][c]|,
- * as in robot_kernels.py. */
+ * as in fjctl/arm_kernels.py. */
 static void FJPFX_lu_factor_in_place(double *a, int *piv)
 {
     int r, c, cc, best;
