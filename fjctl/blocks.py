@@ -50,6 +50,7 @@ __all__ = [
     "KernelBlock",
     "KernelSystem",
     "indexed",
+    "input_vector",
     "kernel_block_of",
     "kernels_from_evaluate",
     "interpreted_pair",
@@ -514,3 +515,48 @@ def kernel_block_of(sys: Any) -> KernelBlock:
             "only diagrams made of fjctl blocks can be fused"
         )
     return block
+
+
+def input_vector(sys: ct.InputOutputSystem, inputs: Any, n: int) -> np.ndarray:
+    """A block's input vector from an array or a mapping ``{"q": ..., ...}``.
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        The block, with indexed input labels (``q[0], q[1], ...``) that set
+        the order.
+    inputs : array_like or mapping
+        The vector itself, or one value (scalar or per joint) per input base.
+    n : int
+        Joints.
+
+    Returns
+    -------
+    ndarray
+        In ``sys.input_labels`` order.
+
+    Raises
+    ------
+    ValueError
+        For a missing base, a value of the wrong length, or a non-finite entry.
+    """
+    labels = list(sys.input_labels)
+    if isinstance(inputs, Mapping):
+        bases = [lab.split("[")[0] for lab in labels[::n]]
+        missing = [b for b in bases if b not in inputs]
+        if missing:
+            raise ValueError(f"inputs lacks {', '.join(missing)} (needs {', '.join(bases)})")
+        parts = []
+        for b in bases:
+            arr = np.asarray(inputs[b], dtype=float)
+            if arr.ndim == 0:
+                arr = np.full(n, float(arr))
+            if arr.shape != (n,):
+                raise ValueError(f"inputs[{b!r}] must be a scalar or have length {n}")
+            parts.append(arr)
+        u = np.concatenate(parts)
+    else:
+        u = np.asarray(inputs, dtype=float)
+    if u.shape != (len(labels),) or not np.all(np.isfinite(u)):
+        raise ValueError(f"inputs must be finite with shape ({len(labels)},), got {u.shape}")
+    return u

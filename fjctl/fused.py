@@ -32,6 +32,7 @@ import control as ct
 import numpy as np
 
 from ._linearize import NamedLinearization
+from .closedloop._outcome import FusionError
 
 __all__ = ["FUSED_RTOL", "FusedComparison", "FusedSystem", "FusionError", "fuse"]
 
@@ -45,10 +46,6 @@ __all__ = ["FUSED_RTOL", "FusedComparison", "FusedSystem", "FusionError", "fuse"
 #: derivative; the outputs that share a base name), the normwise form that
 #: covers cancellation inside a law.
 FUSED_RTOL = 1e-12
-
-
-class FusionError(RuntimeError):
-    """A fused evaluation differs from the interpreted diagram it came from."""
 
 
 @dataclass(frozen=True)

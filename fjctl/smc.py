@@ -87,6 +87,7 @@ from .blocks import (
     KernelBlock,
     KernelSystem,
     indexed,
+    input_vector,
     interpreted_pair,
     kernel_block_of,
     kernels_from_evaluate,
@@ -382,7 +383,9 @@ def _build(
         kernel_key=key,
         x0=_initial(x0, states),
         validators=contract.validators(name),
-        info={"robot": robot, "contract": contract, "kernels": factory, **info},
+        info={"robot": robot, "contract": contract, "kernels": factory,
+              # for the digital controller built on this block (fjctl.digital)
+              "smc_initial_state": initial_state, **info},
     )
     sys = KernelSystem(block)
     if info.get("deta") == "filtered":
@@ -781,50 +784,6 @@ def smc_controller(
 
 
 # -- initial state -----------------------------------------------------------------------
-
-
-def input_vector(sys: KernelSystem, inputs: Any, n: int) -> FloatArray:
-    """A controller's input vector from an array or a mapping ``{"q": ..., ...}``.
-
-    Parameters
-    ----------
-    sys : KernelSystem
-        The controller (its input labels set the order).
-    inputs : array_like or mapping
-        The vector itself, or one value (scalar or per joint) per input base.
-    n : int
-        Joints.
-
-    Returns
-    -------
-    ndarray
-        In ``sys.input_labels`` order.
-
-    Raises
-    ------
-    ValueError
-        For a missing base, a value of the wrong length, or a non-finite entry.
-    """
-    labels = list(sys.input_labels)
-    if isinstance(inputs, Mapping):
-        bases = [lab.split("[")[0] for lab in labels[::n]]
-        missing = [b for b in bases if b not in inputs]
-        if missing:
-            raise ValueError(f"inputs lacks {', '.join(missing)} (needs {', '.join(bases)})")
-        parts = []
-        for b in bases:
-            arr = np.asarray(inputs[b], dtype=float)
-            if arr.ndim == 0:
-                arr = np.full(n, float(arr))
-            if arr.shape != (n,):
-                raise ValueError(f"inputs[{b!r}] must be a scalar or have length {n}")
-            parts.append(arr)
-        u = np.concatenate(parts)
-    else:
-        u = np.asarray(inputs, dtype=float)
-    if u.shape != (len(labels),) or not np.all(np.isfinite(u)):
-        raise ValueError(f"inputs must be finite with shape ({len(labels)},), got {u.shape}")
-    return u
 
 
 def _put(x: FloatArray, labels: list[str], base: str, value: Any) -> None:

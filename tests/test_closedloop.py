@@ -405,11 +405,11 @@ def _user_pd(n=2, name="user_pd", gain=1.0):
 
 
 def test_a_user_block_replaces_the_controller():
-    from fjctl.closedloop import PerformanceWarning, simulation
+    from fjctl.closedloop import PerformanceWarning, _outcome
 
     loop = closed_loop(ROBOT, _user_pd(), reference=sinusoid([0.05, 0.05], frequency_hz=0.5))
     # the user's block runs in Python inside the compiled loop, and says so once
-    simulation._WARNED.discard((loop.name, "user_pd"))
+    _outcome._WARNED.discard((loop.name, "user_pd"))
     with pytest.warns(PerformanceWarning, match="'user_pd'"):
         resp = simulate(loop, 0.3)
     assert resp.fused and resp.solver["fusion"]["python"] == ["user_pd"]

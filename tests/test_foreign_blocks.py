@@ -68,9 +68,9 @@ def mixed():
 
 
 def test_simulate_fuses_foreign_blocks_records_them_and_warns_once(mixed):
-    from fjctl.closedloop import simulation
+    from fjctl.closedloop import _outcome
 
-    simulation._WARNED.discard((mixed.diagram.name, "speed"))
+    _outcome._WARNED.discard((mixed.diagram.name, "speed"))
     settings = SolverSettings("RK45", rtol=1e-9, atol=1e-9)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -28,6 +28,17 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from ._outcome import (
+    FusionError,
+    SimulationError,
+    _blocks_text,
+    _finish,
+    _simulate_sampled,
+    _state_scales,
+    _stopped_error,
+    _warn_once,
+)
+
 __all__ = ["CMismatch", "CRun", "CSolverFailure", "c_obstacle", "compiled_loop",
            "fusion_record", "run_in_c", "simulate_in_c", "simulate_sampled_in_c"]
 
@@ -116,15 +127,14 @@ def fusion_record(sys: ct.InputOutputSystem, compiled: Any) -> dict[str, Any]:
         linear blocks, as C matrices), ``"python"`` (called back into
         Python), ``"python_states"``, ``"cached"`` and ``"backend": "c"``.
     """
-    from . import simulation as sim
 
     python = compiled.python_blocks
     linear = [b.name for b in _blocks(sys)
               if isinstance(b, (ct.StateSpace, ct.TransferFunction))]
     if python:
-        sim._warn_once(
+        _warn_once(
             (sys.name, *python),
-            f"simulate: in {sys.name!r}, {sim._blocks_text(python)} fjctl cannot "
+            f"simulate: in {sys.name!r}, {_blocks_text(python)} fjctl cannot "
             "compile: the compiled loop calls it in Python at every evaluation "
             "(resp.solver['fusion'] lists what runs how)")
     return {
@@ -367,22 +377,20 @@ def simulate_in_c(
     fjctl.fused.FusionError
         If the C evaluation differs from the interpreted one at ``x_init``.
     """
-    from . import simulation as sim
 
     horizon = float(t_eval[-1] - t_eval[0])
     max_calls, max_wall = settings.budgets(horizon)
-    scales = sim._state_scales(sys)
+    scales = _state_scales(sys)
     try:
         run = run_in_c(sys, t_eval, x_init, params, method=method, rtol=settings.rtol,
                        atol=settings.atol * scales, max_step=settings.max_step,
                        state_bound=state_bound, max_rhs_calls=max_calls,
                        max_wall_time=max_wall)
     except CMismatch as exc:
-        from ..fused import FusionError
 
         raise FusionError(str(exc)) from exc
     except CSolverFailure as exc:
-        raise sim.SimulationError(f"{sys.name}: {exc}", reason="solver", t=exc.t) from exc
+        raise SimulationError(f"{sys.name}: {exc}", reason="solver", t=exc.t) from exc
     if run.stop is not None:
         stop = run.stop
         last = None
@@ -394,7 +402,7 @@ def simulate_in_c(
         where = ([SimpleNamespace(t=stop.t, y=run.x_stop)]
                  if run.x_stop is not None and stop.reason in ("rhs_calls", "wall_time")
                  else [])
-        raise sim._stopped_error(sys, stop, names, horizon, where, scales, last)
+        raise _stopped_error(sys, stop, names, horizon, where, scales, last)
     record = {
         **run.record,
         "max_rhs_calls": max_calls,
@@ -403,7 +411,7 @@ def simulate_in_c(
             name: float(b) for name, b in zip(names, state_bound, strict=True) if np.isfinite(b)
         },
     }
-    return sim._finish(sys, run.response, method, settings, run.rhs_calls, run.jac_calls, True,
+    return _finish(sys, run.response, method, settings, run.rhs_calls, run.jac_calls, True,
                        run.wall_time, True, record)
 
 
@@ -453,13 +461,11 @@ def simulate_sampled_in_c(
     from ..ccore.diagram import CHECK_RTOL
     from ..ccore.stepping import step_c
     from ..integrators import IntegrationLimits
-    from . import simulation as sim
 
     build_start = time.perf_counter()
     compiled = compiled_loop(sys)
     error = compiled.compare(float(times[0]), x_init, (), params)
     if not error <= CHECK_RTOL:
-        from ..fused import FusionError
 
         raise FusionError(
             f"simulate: the C evaluation of {sys.name!r} differs from the interpreted one at "
@@ -473,7 +479,7 @@ def simulate_sampled_in_c(
              limits: Any) -> tuple[ct.TimeResponseData, int]:
         return step_c(sys, compiled, times, stride, x0, params, limits)
 
-    resp = sim._simulate_sampled(sys, step, times, stride, x_init, dict(params), limits, names,
+    resp = _simulate_sampled(sys, step, times, stride, x_init, dict(params), limits, names,
                                  horizon, fusion, float(sys.dt))
     resp.solver.update({
         "backend": "c", "compiler": describe(find_compiler()),

@@ -114,6 +114,7 @@ from .._validate import as_positive_vector, as_timebase
 from ..blocks import (
     KernelBlock,
     KernelSystem,
+    input_vector,
     interpreted_pair,
     kernels_from_evaluate,
 )
@@ -619,9 +620,6 @@ def initial_state(
     ndarray
         Initial state in ``sys.state_labels`` order.
     """
-    from ..smc import initial_state as smc_initial_state
-    from ..smc import input_vector
-
     block = sys.block
     continuous: KernelSystem = block.info["continuous"]
     cont = continuous.block
@@ -633,7 +631,8 @@ def initial_state(
         for base in QUANTISED_SIGNALS:
             i = cont.inputs.index(f"{base}[0]")
             u[i : i + n] = quantise(u[i : i + n], res)
-    if cont.info.get("controller") in ("smc", "slow_smc", "fast_smc"):
+    smc_initial_state = cont.info.get("smc_initial_state")  # fjctl.smc.initial_state
+    if smc_initial_state is not None:
         x = smc_initial_state(continuous, u, W_s=W_s, W_f=W_f, params=params)
     elif W_s is not None or W_f is not None:
         raise ValueError(f"block {block.name!r} has no RBF weights")

@@ -71,6 +71,7 @@ from typing import Any
 
 import numpy as np
 
+from .._plant_model import MIN_SPEED_BOUND, PLANT_CONTRACT, plant_kernels
 from .._validate import as_float, as_float_array, as_int, as_name, as_period
 from ..blocks import (
     KernelBlock,
@@ -89,7 +90,6 @@ from ..contract import (
     model_dims,
     model_values,
 )
-from ..plant import MIN_SPEED_BOUND, PLANT_CONTRACT, plant_kernels
 from ..robot import FlexibleJointRobot
 from .zoh import DEFAULT_MAX_STEPS, failure_reason, period_solver
 
