@@ -49,6 +49,7 @@ __all__ = [
     "KernelArgumentError",
     "KernelBlock",
     "KernelSystem",
+    "base_name",
     "indexed",
     "input_vector",
     "kernel_block_of",
@@ -180,6 +181,20 @@ def interpreted_pair(
         kernels = tuple(factory())
         _INTERPRETED[key] = kernels
     return kernels
+
+
+def base_name(label: str) -> str:
+    """The base of a signal label: ``"q"`` for ``"q[1]"``, the label itself if not indexed.
+
+    Parameters
+    ----------
+    label : str
+
+    Returns
+    -------
+    str
+    """
+    return label.split("[", 1)[0]
 
 
 def indexed(base: str, n: int) -> list[str]:

@@ -15,65 +15,19 @@ A user's diagram may mix fjctl blocks with python-control's own: a
   (:mod:`fjctl.ccore.python_blocks`), with the parameters python-control
   would give it.
 
-Everything else in the diagram stays compiled.  :func:`classify` says which
-of the three a subsystem is.
+Everything else in the diagram stays compiled.
+:func:`fjctl.ccore.registry.classify` says which of the three a subsystem is.
 """
 
 from __future__ import annotations
-
-from typing import Any, Literal
 
 import control as ct
 import numpy as np
 
 from .blocks import KernelBlock
 
-__all__ = ["BlockKind", "classify", "linear_block"]
+__all__ = ["linear_block"]
 
-#: How a subsystem of a fused diagram is evaluated.
-BlockKind = Literal["fjctl", "linear", "python"]
-
-
-def classify(sys: Any) -> BlockKind:
-    """``"fjctl"`` (a kernel block with C), ``"linear"`` (state-space matrices) or ``"python"``.
-
-    A kernel block without C (a user's, with plain Python kernels) is a
-    ``"python"`` block too.
-
-    Parameters
-    ----------
-    sys : control.InputOutputSystem
-        A subsystem of a diagram.
-
-    Returns
-    -------
-    str
-
-    Raises
-    ------
-    TypeError
-        For a subsystem that is not a python-control input/output system.
-
-    Notes
-    -----
-    Discrete-time blocks classify the same way: the kernels compute
-    ``update`` whatever it means, the derivative of a continuous block or
-    the next state of a discrete one (``x[k+1] = A x + B u`` for a linear
-    one), and a diagram has one timebase.
-    """
-    from .ccore.emitters import emitter_for
-
-    block = getattr(sys, "block", None)
-    if isinstance(block, KernelBlock) and emitter_for(block) is not None:
-        return "fjctl"
-    if not isinstance(sys, (ct.NonlinearIOSystem, ct.TransferFunction)):
-        raise TypeError(
-            f"subsystem {getattr(sys, 'name', sys)!r} is a {type(sys).__name__}, not a "
-            "python-control input/output system"
-        )
-    if isinstance(sys, (ct.StateSpace, ct.TransferFunction)):
-        return "linear"
-    return "python"
 def _affine(P, a, Q, b):
     """``P a + Q b``."""
     return P @ a + Q @ b

@@ -150,8 +150,8 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
     """
 
     def __init__(self, diagram: ct.InterconnectedSystem, name: str | None = None) -> None:
+        from .ccore.registry import classify
         from .closedloop.compiled import compiled_loop
-        from .foreign import classify
 
         self.diagram = diagram
         self.kinds = [classify(s) for s in diagram.syslist]
@@ -387,7 +387,7 @@ def fuse(diagram: ct.InterconnectedSystem, name: str | None = None) -> FusedSyst
     """
     from .ccore.compiler import find_compiler
     from .ccore.diagram import is_discrete
-    from .foreign import classify
+    from .ccore.registry import classify
 
     if not isinstance(diagram, ct.InterconnectedSystem):
         raise TypeError(

@@ -18,7 +18,8 @@ from diagram_catalogue import CATALOGUE, Case, random_diagram
 
 import fjctl
 from fjctl.ccore.diagram import compile_diagram, diagram_source
-from fjctl.ccore.emitters import NotCompilable, block_of, emitter_for
+from fjctl.ccore.emitters import NotCompilable
+from fjctl.ccore.registry import block_of, emitter_for
 
 RTOL = 1e-12
 POINTS = 12

@@ -18,8 +18,9 @@ import pytest
 from diagram_catalogue import ekf_loop_with_user_pd, foreign_blocks_mixed, user_pd_controller
 
 import fjctl
+from fjctl.ccore.registry import classify
 from fjctl.closedloop import PerformanceWarning, SolverSettings, simulate
-from fjctl.foreign import classify, linear_block
+from fjctl.foreign import linear_block
 from fjctl.fused import fuse
 from fjctl.plant import plant
 from fjctl.reference import paper_trajectory_74, reference_system

@@ -45,18 +45,10 @@ import numpy as np
 
 from ..blocks import KernelBlock
 from .build import Library, build_library
-from .emitters import (
-    CBlock,
-    NotCompilable,
-    block_of,
-    emit_block,
-    emitter_for,
-    field_size,
-    params_struct,
-    runtime_source,
-)
+from .emitters import CBlock, NotCompilable, field_size, params_struct, runtime_source
 from .models import ModelSource
 from .python_blocks import PYTHON_KEY, PythonCallbacks, python_stand_in
+from .registry import block_of, emit_block, emitter_for
 
 __all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source", "is_discrete"]
 

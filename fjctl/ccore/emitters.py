@@ -166,6 +166,10 @@ def block_of(sys: Any) -> KernelBlock:
 def emitter_for(block: KernelBlock) -> Callable[[KernelBlock], CBlock] | None:
     """The emitter of ``block``'s type (its ``kernel_key[0]``).
 
+    The table holds the discrete-time emitters once
+    :mod:`fjctl.ccore.emitters_digital` is imported: call it through
+    :mod:`fjctl.ccore.registry`, which imports both.
+
     Parameters
     ----------
     block : KernelBlock
@@ -711,6 +715,3 @@ static void SELF_direct_output(double t, const double *x, const double *u,
 """
     return CBlock(source)
 
-
-# The discrete-time blocks' emitters register themselves in the same table.
-from . import emitters_digital as _emitters_digital  # noqa: E402, F401

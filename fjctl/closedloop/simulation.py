@@ -256,7 +256,7 @@ def _fusion_obstacle(sys: ct.InputOutputSystem) -> str | None:
     linear blocks compiled, any other one called from the compiled loop in
     Python (:mod:`fjctl.foreign`).
     """
-    from ..foreign import classify
+    from ..ccore.registry import classify
     from ..fused import FusedSystem
 
     if isinstance(sys, FusedSystem):

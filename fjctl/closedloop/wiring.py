@@ -38,6 +38,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from ..blocks import base_name
 from ..plant import plant as make_plant
 from ..reference import Trajectory, paper_trajectory_74, reference_system
 from ..robot import FlexibleJointRobot
@@ -128,11 +129,6 @@ def interconnect(syslist: Sequence[ct.InputOutputSystem], *args: Any,
     """
     check_timebases(list(syslist), kwargs.get("dt"), where=repr(kwargs.get("name", "the diagram")))
     return ct.interconnect(syslist, *args, **kwargs)
-
-
-def base_name(label: str) -> str:
-    """The base of a signal label: ``"q"`` for ``"q[1]"``, the label itself if not indexed."""
-    return label.split("[", 1)[0]
 
 
 def _labels_by_base(sys: ct.InputOutputSystem, which: str) -> dict[str, list[str]]:

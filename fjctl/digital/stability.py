@@ -111,7 +111,7 @@ def _rebuilt(controller: Any, dt: float) -> Any:
 
 def _analysable(controller: Any) -> bool:
     """Whether ``controller`` is an fjctl factory's block fed by the plant and reference only."""
-    from ..closedloop.wiring import base_name
+    from ..blocks import base_name
     from ..contract import RECIPE_KEY
 
     block = getattr(controller, "block", None)
@@ -280,7 +280,7 @@ def _operating_point(robot: Any, q_star: Any) -> np.ndarray:
 
 
 def _loop_matrix(ctrl: Any, robot: Any, q_star: np.ndarray, Ts: float) -> np.ndarray:
-    from ..closedloop.wiring import base_name
+    from ..blocks import base_name
     from ..plant import plant as make_plant
 
     n = robot.n
