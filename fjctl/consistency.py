@@ -16,9 +16,12 @@ below it, the filter is pessimistic.
 :func:`innovation_consistency` computes it for a discrete EKF
 (:func:`fjctl.digital.ekf.discrete_ekf`) from a simulation's response: the
 filter's states at sample ``k`` are its prediction ``x^-_k, P^-_k`` (the
-update with ``y_k`` is part of the step to ``k + 1``), ``H`` picks the last
-``2n`` estimated states (41), and ``y_k`` is the filter's measurement
-input, rebuilt from the loop's recorded outputs through its connections.
+update with ``y_k`` is part of the step to ``k + 1``), ``H`` is that of
+the filter's measurement model (:func:`fjctl.sensors.measurement_matrix`:
+the last ``2n`` estimated states (41) for the motor encoders, a joint
+torque or link angle more with an extra sensor), and ``y_k`` is the
+filter's measurement input, rebuilt from the loop's recorded outputs
+through its connections.
 :func:`fjctl.simulate` runs it for every discrete EKF of a sampled loop,
 records it in ``resp.consistency`` and warns (:class:`InconsistencyWarning`)
 when a filter is overconfident (its average NIS above the interval) for
@@ -197,6 +200,7 @@ def innovation_consistency(
     from scipy.stats import chi2
 
     from .ekf import covariance_matrix
+    from .sensors import measurement_matrix
 
     window = as_int(window, "window", minimum=1)
     alpha = as_float(alpha, "alpha", positive=True)
@@ -221,17 +225,21 @@ def innovation_consistency(
         raise ValueError(f"resp does not hold the states and outputs of {sys.name!r}")
     sub = sys.syslist[b]
     kblock = sub.block
-    n = int(kblock.info["robot"].n)
-    m, ny = 4 * n, 2 * n
+    merged = {**dict(getattr(sys, "params", {}) or {}), **dict(getattr(resp, "params", {}) or {})}
+    theta = dict(zip(kblock.params, kblock.pack(merged), strict=True))
+    m = int(np.asarray(theta["Q"]).shape[0])
+    ny = int(np.asarray(theta["R"]).shape[0])
+    # H of the filter's measurement model (fjctl.sensors), from its K
+    H = measurement_matrix(theta["K"], kblock.info.get("sensors", "motor"),
+                           kblock.info.get("state", "new"),
+                           bool(kblock.info.get("disturbance", False)))
     offset = int(sum(s.nstates for s in sys.syslist[:b]))
     xhat = states[offset: offset + m]
     P = covariance_matrix(states[offset + m: offset + sub.nstates].T, m)
-    merged = {**dict(getattr(sys, "params", {}) or {}), **dict(getattr(resp, "params", {}) or {})}
-    theta = dict(zip(kblock.params, kblock.pack(merged), strict=True))
     R = np.asarray(theta["R"], float).reshape(ny, ny)
     y = _measurements(sys, b, outputs, ny)
-    nu = (y - xhat[m - ny:]).T  # (N, ny)
-    S = P[:, m - ny:, m - ny:] + R
+    nu = (y - H @ xhat).T  # (N, ny)
+    S = H @ P @ H.T + R
     nis = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
     time = np.asarray(resp.time, float)
     average = np.full(nis.size, np.nan)

@@ -70,6 +70,14 @@ from .contract import (
     spd_problem,
 )
 from .robot import FlexibleJointRobot
+from .sensors import (
+    augmented_model,
+    check_disturbance,
+    check_sensors,
+    measurement_labels,
+    measurement_matrix,
+    measurement_size,
+)
 
 __all__ = [
     "COVARIANCE_PRESETS",
@@ -84,6 +92,9 @@ __all__ = [
     "SENSOR_VELOCITY_STD",
     "STATE_NOISE_FLOOR",
     "STIFFNESS_ERROR",
+    "DISTURBANCE_RATE_DENSITY",
+    "TORQUE_SENSOR_NOISE_AMPLITUDE",
+    "TORQUE_SENSOR_STD",
     "TYPICAL_SAMPLES",
     "TYPICAL_WINDOW",
     "FilterSetup",
@@ -95,6 +106,8 @@ __all__ = [
     "ekf",
     "ekf_kernels",
     "ekf_signal_labels",
+    "estimate_outputs",
+    "filter_model",
     "filter_setup",
     "initial_estimate",
     "new_state_map",
@@ -124,7 +137,8 @@ EKF_CONTRACT = Contract("ekf", MODEL + (
 
 
 # -- kernels -------------------------------------------------------------------------
-def ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
+def ekf_kernels(rk: Any, state: str, jacobian: str, sensors: str = "motor",
+                disturbance: bool = False) -> tuple[Any, Any]:
     """``(update, output)`` kernels of the EKF (42)-(44) on the robot kernels ``rk``.
 
     Parameters
@@ -135,6 +149,10 @@ def ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
         State coordinates, (38) or (45).
     jacobian : {"exact", "paper"}
         ``F`` of (43): exact, or (47) as printed (new state only).
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`).
+    disturbance : bool
+        Augment the state with the ``n`` link-side disturbance torques.
 
     Returns
     -------
@@ -152,9 +170,11 @@ def ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
     Raises
     ------
     ValueError
-        For an unknown ``state`` or ``jacobian``.
+        For an unknown ``state``, ``jacobian`` or ``sensors``.
     """
     check_options(state, jacobian)
+    if check_sensors(sensors) != "motor" or check_disturbance(disturbance):
+        return _general_kernels(rk, state, jacobian, sensors, disturbance)
     if state == "conventional":
         dynamics = rk.dynamics_conventional
         jac = rk.jacobian_conventional  # (40) printed == exact; see robot.jacobian
@@ -200,13 +220,111 @@ def ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
     return update, output
 
 
+def filter_model(rk: Any, state: str, jacobian: str, disturbance: bool) -> tuple[Any, Any]:
+    """``(dynamics, jacobian)`` of a filter's model: (39)/(46) and (40)/exact/(47), or augmented.
+
+    Parameters
+    ----------
+    rk : module
+        Robot kernels.
+    state, jacobian : str
+        As in :func:`ekf`.
+    disturbance : bool
+        The model augmented with the disturbance state
+        (:func:`fjctl.sensors.augmented_model`).
+
+    Returns
+    -------
+    dynamics, jacobian : callable
+        ``f(x, u, p, k, j, scale)`` and ``F(x, u, p, k, j, scale)``.
+    """
+    if disturbance:
+        return augmented_model(rk, state, jacobian)
+    if state == "conventional":
+        return rk.dynamics_conventional, rk.jacobian_conventional
+    return rk.dynamics_new, (rk.jacobian_new_exact if jacobian == "exact"
+                             else rk.jacobian_new_paper)
+
+
+def _general_kernels(rk: Any, state: str, jacobian: str, sensors: str,
+                     disturbance: bool) -> tuple[Any, Any]:
+    """The continuous EKF (42)-(44) with any measurement model and the disturbance state.
+
+    The formulas of :func:`ekf_kernels` with an explicit ``H``
+    (:func:`fjctl.sensors.measurement_matrix`, built from the filter's
+    ``K`` at every call, so an overridden ``K`` moves it too): ``L^T =
+    R^{-1} H P``, ``dxhat = f + L (y - H xhat)``, ``dP = F P + P F^T + Q - L
+    H P``.  ``u = [y (ny), torque (n)]``.
+    """
+    dynamics, jac = filter_model(rk, state, jacobian, disturbance)
+    i_q, i_r = EKF_CONTRACT.index("Q"), EKF_CONTRACT.index("R")
+    new = state == "new"
+
+    def update(t, x, u, theta):
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
+        Qm, Rm = theta[i_q], theta[i_r]
+        n = k.shape[0]
+        m = Qm.shape[0]
+        ny = Rm.shape[0]
+        xh = x[:m]
+        Ps = covariance_matrix(x[m:], m)
+        tau = u[ny : ny + n]
+        H = measurement_matrix(k, sensors, state, disturbance)
+        f = dynamics(xh, tau, p, k, j, scale)
+        F = jac(xh, tau, p, k, j, scale)
+        HP = H @ Ps
+        Lt = np.linalg.solve(Rm, HP)
+        dx = f + Lt.T @ (u[:ny] - H @ xh)
+        FP = F @ Ps
+        dP = FP + FP.T + Qm - Lt.T @ HP
+        return np.concatenate((dx, covariance_states(0.5 * (dP + dP.T))))
+
+    def output(t, x, u, theta):
+        k = theta[_K]
+        n = k.shape[0]
+        m = theta[i_q].shape[0]
+        return estimate_outputs(x[:m], k, new, m > 4 * n)
+
+    return update, output
+
+
+def estimate_outputs(xh: np.ndarray, k: np.ndarray, new: bool, disturbance: bool) -> np.ndarray:
+    """A filter's outputs from its estimate ``xh``: (38), or (45) and ``q, dq`` by (3); ``d``.
+
+    Parameters
+    ----------
+    xh : ndarray, shape (4n,) or (5n,)
+        The estimate (with the disturbance states last).
+    k : ndarray, shape (n,)
+        The filter's stiffness.
+    new : bool
+        Whether ``xh`` is in the new state (45).
+    disturbance : bool
+        Whether ``xh`` ends with the disturbance states.
+
+    Returns
+    -------
+    ndarray
+        ``[q, dq, theta, dtheta, (d)]`` or ``[Z, dZ, theta, dtheta, q, dq, (d)]``.
+    """
+    n = k.shape[0]
+    parts = [xh[: 4 * n]]
+    if new:
+        # (3): q = theta + Z/K, dq = dtheta + dZ/K
+        parts += [xh[2 * n : 3 * n] + xh[:n] / k, xh[3 * n : 4 * n] + xh[n : 2 * n] / k]
+    if disturbance:
+        parts.append(xh[4 * n : 5 * n])
+    return np.concatenate(parts)
+
+
 # -- validation ----------------------------------------------------------------------
 
 
-def _state_scale(robot: FlexibleJointRobot, state: str) -> np.ndarray:
+def _state_scale(robot: FlexibleJointRobot, state: str, disturbance: bool = False) -> np.ndarray:
     """Typical magnitude of each state, for the solver's absolute tolerance.
 
-    ``Z = K (q - theta)`` and ``dZ`` are ``K`` times an angle, and ``P[i,j]``
+    ``Z = K (q - theta)`` and ``dZ`` are ``K`` times an angle, a disturbance
+    state is a torque of the size :data:`LINK_TORQUE_NOISE`, and ``P[i,j]``
     carries the product of the scales of states ``i`` and ``j``.
     """
     n = robot.n
@@ -214,6 +332,8 @@ def _state_scale(robot: FlexibleJointRobot, state: str) -> np.ndarray:
     per_state = np.concatenate(
         [robot.K, robot.K, ones, ones] if state == "new" else [ones, ones, ones, ones]
     )
+    if disturbance:
+        per_state = np.concatenate([per_state, np.full(n, LINK_TORQUE_NOISE)])
     return np.concatenate([per_state, covariance_states(np.outer(per_state, per_state))])
 
 
@@ -268,7 +388,14 @@ class FilterSetup:
     Attributes
     ----------
     n, m : int
-        Joints and estimated states (``m = 4 n``).
+        Joints and estimated states (``m = 4 n``, ``5 n`` with the
+        disturbance state).
+    ny : int
+        Measurements (``2 n`` for the motor encoders, else ``3 n``).
+    sensors : str
+        The measurement model (:data:`fjctl.sensors.SENSORS`).
+    disturbance : bool
+        Whether the state is augmented with the disturbance torques.
     jacobian : {"exact", "paper"}
         The Jacobian form compiled (the conventional state has one).
     Q, R, P0 : ndarray
@@ -282,6 +409,9 @@ class FilterSetup:
 
     n: int
     m: int
+    ny: int
+    sensors: str
+    disturbance: bool
     jacobian: str
     Q: np.ndarray
     R: np.ndarray
@@ -292,7 +422,8 @@ class FilterSetup:
 
 def filter_setup(
     robot: Any, state: Any, jacobian: Any, Q: Any, R: Any, P0: Any, xhat0: Any,
-    covariances: Any = "physical", ts: float | None = None,
+    covariances: Any = "physical", ts: float | None = None, sensors: Any = "motor",
+    disturbance: Any = False,
 ) -> FilterSetup:
     """Check the arguments of an EKF factory, continuous or discrete (:func:`ekf`).
 
@@ -313,6 +444,10 @@ def filter_setup(
         ``I`` as printed in Section 7.2.
     ts : float, optional
         The discrete filter's period (None: the continuous filter).
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`).
+    disturbance : bool
+        Augment the state with the disturbance torques.
 
     Returns
     -------
@@ -323,28 +458,33 @@ def filter_setup(
     TypeError
         For a robot that is not a :class:`FlexibleJointRobot`.
     ValueError
-        For an unknown state, Jacobian or preset, a covariance that is not
-        SPD or of the wrong shape, or a bad ``xhat0`` (each named).
+        For an unknown state, Jacobian, preset, ``sensors`` or
+        ``disturbance``, a covariance that is not SPD or of the wrong
+        shape, or a bad ``xhat0`` (each named).
     """
     _check_robot(robot)
     check_options(state, jacobian)
     preset = check_preset(covariances)
+    sensors = check_sensors(sensors)
+    disturbance = check_disturbance(disturbance)
     n = robot.n
-    m = 4 * n
+    m = 5 * n if disturbance else 4 * n
+    ny = measurement_size(n, sensors)
     xh0 = np.zeros(m) if xhat0 is None else as_float_array(xhat0, "xhat0", finite=False)
     if xh0.shape != (m,) or not np.all(np.isfinite(xh0)):
         raise ValueError(f"xhat0 must be finite with shape ({m},), got shape {xh0.shape}")
     given = {"Q": Q, "R": R, "P0": P0}
     if any(v is None for v in given.values()):
-        defaults = preset_covariances(robot, state, preset, ts=ts)
+        defaults = preset_covariances(robot, state, preset, ts=ts, sensors=sensors,
+                                      disturbance=disturbance)
         given = {k: defaults[k] if v is None else v for k, v in given.items()}
     return FilterSetup(
-        n=n, m=m,
+        n=n, m=m, ny=ny, sensors=sensors, disturbance=disturbance,
         # Same kernel either way for the conventional state: share compiled code.
         jacobian="exact" if state == "conventional" else jacobian,
-        Q=_covariance(given["Q"], m, "Q"), R=_covariance(given["R"], 2 * n, "R"),
+        Q=_covariance(given["Q"], m, "Q"), R=_covariance(given["R"], ny, "R"),
         P0=_covariance(given["P0"], m, "P0"),
-        xhat0=xh0, state_scale=_state_scale(robot, state),
+        xhat0=xh0, state_scale=_state_scale(robot, state, disturbance),
     )
 
 
@@ -368,7 +508,7 @@ def check_preset(covariances: Any) -> str:
 
 def preset_covariances(
     robot: FlexibleJointRobot, state: State = "new", preset: str = "physical", *,
-    ts: float | None = None,
+    ts: float | None = None, sensors: str = "motor", disturbance: bool = False,
 ) -> dict[str, np.ndarray]:
     """``Q``, ``R`` and ``P0`` of a preset (:data:`COVARIANCE_PRESETS`) for a filter.
 
@@ -384,23 +524,30 @@ def preset_covariances(
         discrete filter).
     ts : float, optional
         The discrete filter's period; None for the continuous filter.
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (the size of ``R``).
+    disturbance : bool
+        With the disturbance state (the size of ``Q`` and ``P0``).
 
     Returns
     -------
     dict
-        ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``.
+        ``{"Q": (m, m), "R": (ny, ny), "P0": (m, m)}``, ``m = 4n`` (``5n``
+        with the disturbance state), ``ny = 2n`` (``3n`` with an extra
+        sensor).
 
     Raises
     ------
     ValueError
-        For an unknown preset or state.
+        For an unknown preset, state or ``sensors``.
     """
     _check_robot(robot)
     check_options(state, "exact")
+    ny = measurement_size(robot.n, sensors)
+    m = (5 if check_disturbance(disturbance) else 4) * robot.n
     if check_preset(preset) == "paper":
-        n = robot.n
-        return {"Q": np.eye(4 * n), "R": np.eye(2 * n), "P0": np.eye(4 * n)}
-    return covariances(robot, state, ts=ts)
+        return {"Q": np.eye(m), "R": np.eye(ny), "P0": np.eye(m)}
+    return covariances(robot, state, ts=ts, sensors=sensors, disturbance=disturbance)
 
 
 # -- public API ----------------------------------------------------------------------
@@ -470,7 +617,8 @@ def covariance_matrix(states: Any, m: int) -> np.ndarray:
     return P
 
 
-def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
+def ekf_signal_labels(n: int, state: State = "new", sensors: str = "motor",
+                      disturbance: bool = False) -> dict[str, list[str]]:
     """Signal names of an EKF block for an ``n``-link robot.
 
     Parameters
@@ -479,28 +627,37 @@ def ekf_signal_labels(n: int, state: State = "new") -> dict[str, list[str]]:
         Number of links.
     state : {"conventional", "new"}
         State choice (38) or (45).
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`).
+    disturbance : bool
+        With the disturbance state.
 
     Returns
     -------
     dict
-        ``"inputs"``: ``theta_m[i], dtheta_m[i], u[i]``; ``"states"``:
-        ``xhat[i]`` (``4n``) then ``P[i,j]`` for ``i <= j`` (the upper
-        triangle row by row, ``m (m + 1) / 2`` with ``m = 4n``);
-        ``"outputs"``: ``q_hat[i], dq_hat[i], theta_hat[i], dtheta_hat[i]``
-        (conventional) or ``Z_hat[i], dZ_hat[i], theta_hat[i],
-        dtheta_hat[i], q_hat[i], dq_hat[i]`` (new).
+        ``"inputs"``: ``theta_m[i], dtheta_m[i]``, then ``tau_J_m[i]``
+        (``"motor+torque"``) or ``q_m[i]`` (``"motor+link"``), then
+        ``u[i]``; ``"states"``: ``xhat[i]`` (``m = 4n``, ``5n`` with the
+        disturbance state) then ``P[i,j]`` for ``i <= j`` (the upper
+        triangle row by row, ``m (m + 1) / 2``); ``"outputs"``: ``q_hat[i],
+        dq_hat[i], theta_hat[i], dtheta_hat[i]`` (conventional) or
+        ``Z_hat[i], dZ_hat[i], theta_hat[i], dtheta_hat[i], q_hat[i],
+        dq_hat[i]`` (new), then ``d_hat[i]`` with the disturbance state.
     """
     check_options(state, "exact")
     n = as_int(n, "n", minimum=1)
-    m = 4 * n
+    disturbance = check_disturbance(disturbance)
+    m = 5 * n if disturbance else 4 * n
     states = EKF_CONTRACT.state_labels({"m": m})
-    inputs = indexed("theta_m", n) + indexed("dtheta_m", n) + indexed("u", n)
+    inputs = measurement_labels(n, sensors)[0] + indexed("u", n)
     motors = indexed("theta_hat", n) + indexed("dtheta_hat", n)
     links = indexed("q_hat", n) + indexed("dq_hat", n)
     if state == "conventional":
         outputs = links + motors
     else:
         outputs = indexed("Z_hat", n) + indexed("dZ_hat", n) + motors + links
+    if disturbance:
+        outputs += indexed("d_hat", n)
     return {"inputs": inputs, "states": states, "outputs": outputs}
 
 
@@ -619,6 +776,25 @@ SENSOR_VELOCITY_STD = float(np.sqrt(2.0 / 3.0) * SENSOR_NOISE_AMPLITUDE / SENSOR
 #: (a drift of 1 mrad in 1 s, the size of the Section 7 sensor noise) makes
 #: ``Q`` positive definite and is negligible against every physical term.
 STATE_NOISE_FLOOR = 1.0e-6
+#: Amplitude (N m) of the uniform noise of a joint-torque sensor (the
+#: ``"motor+torque"`` measurement model of :mod:`fjctl.sensors`), its
+#: standard deviation ``amplitude / sqrt(3)`` (0.058 N m).  A stated
+#: assumption, not a data sheet's number: 0.05 % of the 214 N m peak spring
+#: torque of joint 1 along trajectory (74) (:func:`typical_magnitudes`), the
+#: size of the reading of a strain-gauge joint-torque sensor whose full scale
+#: is that peak, and a tenth of the 1 N m the Section 7.2 encoder's 1 mrad
+#: amounts to through ``K = 1e4`` N m/rad.
+TORQUE_SENSOR_NOISE_AMPLITUDE = 0.1
+#: Standard deviation (N m) of one joint-torque reading:
+#: ``TORQUE_SENSOR_NOISE_AMPLITUDE / sqrt(3)``, the default ``torque_sensor``
+#: of :func:`covariances`.
+TORQUE_SENSOR_STD = float(TORQUE_SENSOR_NOISE_AMPLITUDE / np.sqrt(3.0))
+#: Density ((N m)^2/s) of the random walk of the disturbance state
+#: (:mod:`fjctl.sensors`), ``dd/dt = w``: ``LINK_TORQUE_NOISE^2 /
+#: TORQUE_CORRELATION_TIME`` (225), a walk whose standard deviation grows by
+#: the size of the Section 7 link disturbance (15 N m) in its correlation
+#: time (1 s).  The default ``disturbance_rate`` of :func:`covariances`.
+DISTURBANCE_RATE_DENSITY = 15.0 ** 2 / 1.0
 #: Window (s) over which :func:`typical_magnitudes` scans the trajectory:
 #: two and a half periods of trajectory (74) (period 0.4 s).
 TYPICAL_WINDOW = 1.0
@@ -834,6 +1010,10 @@ def covariances(
     trajectory: Any = None,
     correlation_time: Any = None,
     floor: float = STATE_NOISE_FLOOR,
+    sensors: str = "motor",
+    torque_sensor: float = TORQUE_SENSOR_STD,
+    disturbance: bool = False,
+    disturbance_rate: float = DISTURBANCE_RATE_DENSITY,
 ) -> dict[str, np.ndarray]:
     r"""``Q``, ``R`` and ``P0`` of an EKF from a stated model uncertainty and sensor.
 
@@ -929,13 +1109,34 @@ def covariances(
         Density added on every state of (38) (:data:`STATE_NOISE_FLOOR`),
         non-negative.  With ``floor = 0`` ``Q`` has empty position rows,
         and the filters refuse it as not positive definite.
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`).  ``"motor+link"``:
+        the link encoders are taken as the motor encoders (``sensor``'s
+        position variance); ``"motor+torque"``: ``R`` gets the variance
+        ``torque_sensor^2`` of the joint-torque readings.
+    torque_sensor : float
+        Standard deviation (N m, positive) of one joint-torque reading;
+        default :data:`TORQUE_SENSOR_STD` (uniform noise of amplitude
+        :data:`TORQUE_SENSOR_NOISE_AMPLITUDE`, 0.1 N m).
+    disturbance : bool
+        With the disturbance state (:mod:`fjctl.sensors`): ``Q`` and ``P0``
+        get ``n`` more rows, the random walk's density
+        ``disturbance_rate`` and the prior variance
+        ``LINK_TORQUE_NOISE^2``; the unmodelled link torque, now a state,
+        leaves ``Q``'s sources.
+    disturbance_rate : float
+        Density ``q_d`` ((N m)^2/s, positive) of the random walk ``dd/dt =
+        w``; default :data:`DISTURBANCE_RATE_DENSITY` (225).  Per sample
+        (``ts``) it enters the Van Loan integral with the rest.
 
     Returns
     -------
     dict
-        ``{"Q": (4n, 4n), "R": (2n, 2n), "P0": (4n, 4n)}``, exactly
-        symmetric, in the coordinates of ``state``: for ``ekf(robot, state,
-        **cov)``, with ``dt=ts`` when ``ts`` is given.
+        ``{"Q": (m, m), "R": (ny, ny), "P0": (m, m)}`` with ``m = 4n``
+        (``5n`` with the disturbance state) and ``ny = 2n`` (``3n`` with an
+        extra sensor), exactly symmetric, in the coordinates of ``state``:
+        for ``ekf(robot, state, **cov)``, with ``dt=ts`` when ``ts`` is
+        given.
 
     Raises
     ------
@@ -984,6 +1185,10 @@ def covariances(
     s_motor, s_link = _error_pair(torque_noise, "torque_noise", ("motor", "link"),
                                   (MOTOR_TORQUE_NOISE, LINK_TORQUE_NOISE))
     floor_v = as_float(floor, "floor", nonnegative=True)
+    sensors = check_sensors(sensors)
+    disturbance = check_disturbance(disturbance)
+    torque_var = as_float(torque_sensor, "torque_sensor", positive=True) ** 2
+    walk = as_float(disturbance_rate, "disturbance_rate", positive=True)
     position_var, velocity_var, sensor_period = _sensor_variances(sensor)
     mag = typical_magnitudes(robot, trajectory)
     n = robot.n
@@ -1027,8 +1232,10 @@ def covariances(
         source(i, None, 1.0, e_motor * mag["motor_acceleration"][i], tau_model[i])
         # actuator torque error on motor i, through 1 / J_i
         source(i, None, Jinv[i], s_motor, tau_torque)
-        # unmodelled torque on link i, through M^-1
-        source(i, Minv[:, i], 0.0, s_link, tau_torque)
+        # unmodelled torque on link i, through M^-1 (a state of its own with
+        # the disturbance state)
+        if not disturbance:
+            source(i, Minv[:, i], 0.0, s_link, tau_torque)
     G = np.column_stack(columns)
     Q = G @ np.diag(densities) @ G.T + floor_v * np.eye(m)
 
@@ -1043,15 +1250,33 @@ def covariances(
     P0 = G0 @ np.diag(np.square(s0)) @ G0.T + np.diag(
         np.repeat([position_var, velocity_var, position_var, velocity_var], n))
 
-    R = np.diag(np.repeat([position_var, velocity_var], n))
+    readings = [position_var, velocity_var]
+    if sensors == "motor+torque":
+        readings.append(torque_var)
+    elif sensors == "motor+link":
+        readings.append(position_var)  # a link encoder like the motor's
+    R = np.diag(np.repeat(readings, n))
+    if disturbance:
+        # the random walk dd/dt = w of density q_d, and d(0) of the size of
+        # the Section 7 link disturbance
+        Q = np.block([[Q, np.zeros((m, n))], [np.zeros((n, m)), walk * np.eye(n)]])
+        P0 = np.block([[P0, np.zeros((m, n))],
+                       [np.zeros((n, m)), LINK_TORQUE_NOISE ** 2 * np.eye(n)]])
     if period is None:
         R = R * sensor_period  # a density: the variance of one reading times its period
     else:
         g_mid = robot.G(q_mid)
         x_rest = np.concatenate([q_mid, np.zeros(n), q_mid + g_mid / robot.K, np.zeros(n)])
-        Q = _van_loan(robot.jacobian(x_rest, g_mid, "conventional"), 0.5 * (Q + Q.T), period)
+        A = robot.jacobian(x_rest, g_mid, "conventional")
+        if disturbance:
+            # d drives the links through M^-1 (the column of d in (1))
+            A = np.block([[A, np.zeros((m, n))], [np.zeros((n, m + n))]])
+            A[n : 2 * n, m:] = Minv
+        Q = _van_loan(A, 0.5 * (Q + Q.T), period)
     if state == "new":
         T = new_state_map(robot)
+        if disturbance:
+            T = np.block([[T, np.zeros((m, n))], [np.zeros((n, m)), np.eye(n)]])
         Q, P0 = T @ Q @ T.T, T @ P0 @ T.T
     return {"Q": 0.5 * (Q + Q.T), "R": R, "P0": 0.5 * (P0 + P0.T)}
 
@@ -1100,6 +1325,8 @@ def ekf(
     P0: Any = None,
     xhat0: Any = None,
     covariances: str = "physical",
+    sensors: str = "motor",
+    disturbance: bool = False,
     name: str = "ekf",
     dt: float = 0.0,
 ) -> KernelSystem:
@@ -1144,6 +1371,15 @@ def ekf(
         ``"paper"`` (:data:`PAPER_COVARIANCES`): ``Q = R = P0 = I`` as
         printed in Section 7.2 (per sample with ``dt > 0``), what the
         reproduction uses.
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`): the motor encoders
+        ``y = [theta, dtheta]`` of (41) (default), with joint-torque
+        sensors ``tau_J = K (theta - q)`` as well, or with link encoders
+        ``q``.  Its ``H`` is exact (:func:`fjctl.sensors.measurement_matrix`).
+    disturbance : bool
+        Augment the estimate with ``n`` link-side disturbance torques, a
+        random walk (:mod:`fjctl.sensors`; its density is
+        ``disturbance_rate`` of :func:`covariances`).  Default False.
     name : str
         System name (prefix of parameter keys).
     dt : float
@@ -1207,18 +1443,23 @@ def ekf(
         from .digital.ekf import discrete_ekf
 
         return discrete_ekf(robot, state, jacobian, dt=dt, Q=Q, R=R, P0=P0, xhat0=xhat0,
-                            covariances=covariances, name=name)
-    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances)
+                            covariances=covariances, sensors=sensors,
+                            disturbance=disturbance, name=name)
+    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances,
+                         sensors=sensors, disturbance=disturbance)
     as_name(name, "name")
     n, m, jac_form = setup.n, setup.m, setup.jacobian
     Qm, Rm, P0m, xh0 = setup.Q, setup.R, setup.P0, setup.xhat0
+    general = setup.sensors != "motor" or setup.disturbance
+    key: tuple[Any, ...] = ("ekf", robot.module.__name__, state, jac_form)
+    if general:
+        key += (setup.sensors, setup.disturbance)
 
-    key = ("ekf", robot.module.__name__, state, jac_form)
+    update, output = interpreted_pair(key, lambda: ekf_kernels(
+        robot.kernels(), state, jac_form, setup.sensors, setup.disturbance))
 
-    update, output = interpreted_pair(key, lambda: ekf_kernels(robot.kernels(), state, jac_form))
-
-    labels = ekf_signal_labels(n, state)
-    dims = {**model_dims(robot), "m": m, "ny": 2 * n}
+    labels = ekf_signal_labels(n, state, setup.sensors, setup.disturbance)
+    dims = {**model_dims(robot), "m": m, "ny": setup.ny}
     block = KernelBlock(
         name=name,
         states=labels["states"],
@@ -1232,6 +1473,7 @@ def ekf(
         x0=np.concatenate([xh0, covariance_states(P0m)]),
         state_scale=setup.state_scale,
         validators=EKF_CONTRACT.validators(name),
-        info={"robot": robot, "state": state, "jacobian": jacobian, "contract": EKF_CONTRACT},
+        info={"robot": robot, "state": state, "jacobian": jacobian, "contract": EKF_CONTRACT,
+              "sensors": setup.sensors, "disturbance": setup.disturbance},
     )
     return KernelSystem(block)

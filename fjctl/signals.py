@@ -162,10 +162,12 @@ def measurement_noise(
     rate: float = 1000.0,
     seed: int = 0,
     velocity_amplitude: float = 0.0,
+    link_amplitude: float | None = None,
+    torque_amplitude: float | None = None,
     name: str = "noise",
     dt: Any = 0,
 ) -> KernelSystem:
-    """Seeded uniform noise for the motor measurements ``y = [theta, dtheta]``.
+    """Seeded uniform noise for the measurements ``y = [theta, dtheta]`` (and ``q``, ``tau_J``).
 
     Samples ``~ U(-amplitude, amplitude)`` are drawn at ``rate`` Hz from
     ``numpy.random.default_rng(seed)`` and interpolated linearly in time
@@ -188,6 +190,16 @@ def measurement_noise(
     velocity_amplitude : float
         Velocity-noise amplitude (rad/s); 0 by default (the paper adds
         noise to positions only).
+    link_amplitude : float, optional
+        Amplitude (rad, non-negative) of the noise of link encoders
+        (outputs ``n_q[i]``, for ``sensors="motor+link"``); None (default):
+        no such outputs.  An encoder like the motor's has ``amplitude``.
+    torque_amplitude : float, optional
+        Amplitude (N m, non-negative) of the noise of joint-torque sensors
+        (outputs ``n_tau_J[i]``, for ``sensors="motor+torque"``); None
+        (default): no such outputs.
+        :data:`fjctl.ekf.TORQUE_SENSOR_NOISE_AMPLITUDE` is the one the
+        filters' default ``R`` assumes.
     name : str
         System name.
     dt : float, True or None
@@ -199,8 +211,12 @@ def measurement_noise(
     Returns
     -------
     KernelSystem
-        Outputs ``n_theta[i]``, ``n_dtheta[i]``; parameters
-        ``<name>.samples`` (shape ``(N, 2n)``) and ``<name>.rate``.
+        Outputs ``n_theta[i]``, ``n_dtheta[i]`` (then ``n_q[i]``,
+        ``n_tau_J[i]`` when asked for); parameters ``<name>.samples``
+        (shape ``(N, 2n)``, one more ``n`` columns per extra sensor) and
+        ``<name>.rate``.  The extra columns are drawn after the motor
+        encoders' from the same generator, so a seed gives the motor
+        encoders the same noise with or without them.
 
     Raises
     ------
@@ -214,6 +230,10 @@ def measurement_noise(
     n = as_int(n, "n", minimum=1)
     amplitude = as_float(amplitude, "amplitude", nonnegative=True)
     velocity_amplitude = as_float(velocity_amplitude, "velocity_amplitude", nonnegative=True)
+    extras = [(base, as_float(a, label, nonnegative=True))
+              for base, a, label in (("n_q", link_amplitude, "link_amplitude"),
+                                     ("n_tau_J", torque_amplitude, "torque_amplitude"))
+              if a is not None]
     duration = as_float(duration, "duration", positive=True)
     rate = as_float(rate, "rate", positive=True)
     seed = as_seed(seed)
@@ -226,18 +246,24 @@ def measurement_noise(
         )
     rng = np.random.default_rng(seed)
     count = int(np.ceil(duration * rate)) + 2
-    samples = np.zeros((count, 2 * n))
+    width = (2 + len(extras)) * n
+    samples = np.zeros((count, width))
     samples[:, :n] = rng.uniform(-amplitude, amplitude, size=(count, n))
     if velocity_amplitude > 0:
-        samples[:, n:] = rng.uniform(-velocity_amplitude, velocity_amplitude, size=(count, n))
+        samples[:, n : 2 * n] = rng.uniform(-velocity_amplitude, velocity_amplitude,
+                                            size=(count, n))
+    outputs = indexed("n_theta", n) + indexed("n_dtheta", n)
+    for c, (base, a) in enumerate(extras):
+        samples[:, (2 + c) * n : (3 + c) * n] = rng.uniform(-a, a, size=(count, n))
+        outputs += indexed(base, n)
     key = ("measurement_noise",)
     block = KernelBlock(
         name=name,
         states=[],
         inputs=[],
-        outputs=indexed("n_theta", n) + indexed("n_dtheta", n),
+        outputs=outputs,
         output=_noise_output,
-        params=NOISE_CONTRACT.values({"count": count, "2n": 2 * n}, samples=samples,
+        params=NOISE_CONTRACT.values({"count": count, "2n": width}, samples=samples,
                                      rate=[rate]),
         feedthrough=False,
         kernel_key=key,

@@ -512,9 +512,291 @@ def _ekf_outputs(n: int, state: str) -> str:
             f"    }}\n")
 
 
+def ekf_options(block: KernelBlock) -> tuple[str, bool]:
+    """``(sensors, disturbance)`` of an EKF block (its kernel key's tail, if any).
+
+    Parameters
+    ----------
+    block : KernelBlock
+        A continuous or discrete EKF.
+
+    Returns
+    -------
+    tuple
+        The measurement model and whether the state has the disturbance torques.
+    """
+    key = block.kernel_key or ()
+    if len(key) > 4:
+        return str(key[4]), bool(key[5])
+    return "motor", False
+
+
+def ekf_model_parts(block: KernelBlock, model: ModelSource) -> str:
+    """C of an EKF's measurement matrix, model, Jacobian and outputs, for any option.
+
+    Defines ``SELF_H(P, H)`` (:func:`fjctl.sensors.measurement_matrix`,
+    from ``P->K``), ``SELF_dyn(x, u, P, out)`` and ``SELF_jac(x, u, P,
+    F)`` (the robot model's (39)/(46) and (40)/exact/(47), or the model
+    augmented with the disturbance state, :func:`fjctl.sensors.augmented_model`,
+    composed from the same primitives) and ``SELF_estimate_outputs(xh, P,
+    y)`` (:func:`fjctl.ekf.estimate_outputs`).
+
+    Parameters
+    ----------
+    block : KernelBlock
+        A continuous or discrete EKF.
+    model : ModelSource
+        Its robot model's C.
+
+    Returns
+    -------
+    str
+    """
+    from ..sensors import measurement_size
+
+    n, f = model.n, model.prefix
+    sensors, disturbance = ekf_options(block)
+    assert block.kernel_key is not None
+    state, form = str(block.kernel_key[2]), str(block.kernel_key[3])
+    new = state == "new"
+    m, ny = (5 if disturbance else 4) * n, measurement_size(n, sensors)
+    extra = ""
+    if sensors == "motor+torque":
+        extra = (f"        H[({2 * n} + i) * {m} + i] = -1.0;\n" if new else
+                 f"        H[({2 * n} + i) * {m} + i] = -P->K[i];\n"
+                 f"        H[({2 * n} + i) * {m} + {2 * n} + i] = P->K[i];\n")
+    elif sensors == "motor+link":
+        extra = (f"        H[({2 * n} + i) * {m} + i] = 1.0 / P->K[i];\n"
+                 f"        H[({2 * n} + i) * {m} + {2 * n} + i] = 1.0;\n" if new else
+                 f"        H[({2 * n} + i) * {m} + i] = 1.0;\n")
+    parts = [f"""
+/* H = dh/dx of the measurement model ({sensors}), exact: linear in x. */
+static void SELF_H(const SELF_params *P, double *H) {{
+    (void)P;
+    for (int i = 0; i < {ny * m}; ++i) H[i] = 0.0;
+    for (int i = 0; i < {n}; ++i) {{
+        H[i * {m} + {2 * n} + i] = 1.0;
+        H[({n} + i) * {m} + {3 * n} + i] = 1.0;
+{extra}    }}
+}}
+"""]
+    outputs = f"    for (int i = 0; i < {4 * n}; ++i) y[i] = xh[i];\n"
+    nxt = 4 * n
+    if new:
+        outputs += (f"    for (int i = 0; i < {n}; ++i) {{\n"
+                    f"        y[{4 * n} + i] = xh[{2 * n} + i] + xh[i] / P->K[i];\n"
+                    f"        y[{5 * n} + i] = xh[{3 * n} + i] + xh[{n} + i] / P->K[i];\n"
+                    f"    }}\n")
+        nxt = 6 * n
+    if disturbance:
+        outputs += f"    for (int i = 0; i < {n}; ++i) y[{nxt} + i] = xh[{4 * n} + i];\n"
+    parts.append(f"""
+static void SELF_estimate_outputs(const double *xh, const SELF_params *P, double *y) {{
+    (void)P;
+{outputs}}}
+""")
+    if not disturbance:
+        dynamics, jacobian = _ekf_model_functions(block, f)
+        parts.append(f"""
+static void SELF_dyn(const double *x, const double *u, const SELF_params *P, double *out) {{
+    {dynamics}(x, u, P->p, P->K, P->J, P->scale, out);
+}}
+
+static void SELF_jac(const double *x, const double *u, const SELF_params *P, double *F) {{
+    {jacobian}(x, u, P->p, P->K, P->J, P->scale, F);
+}}
+""")
+        return "".join(parts)
+    links = (f"""        Z[i] = x[i];
+        q[i] = x[{2 * n} + i] + x[i] / K[i];
+        dq[i] = x[{3 * n} + i] + x[{n} + i] / K[i];
+""" if new else f"""        q[i] = x[i];
+        dq[i] = x[{n} + i];
+        Z[i] = K[i] * (x[i] - x[{2 * n} + i]);
+""")
+    first = f"x[{n} + i]" if new else "dq[i]"
+    second = "P->K[i] * (ddq[i] - ddth)" if new else "ddq[i]"
+    if new and form == "paper":
+        body = f"""    {f}scaled_mass_matrix(q, P->p, P->scale, Mq);
+    {f}inverse_owned(Mq, Minv);
+    (void)load; (void)ddq; (void)a_q; (void)a_dq;
+    for (int r = 0; r < {n}; ++r)
+        for (int c = 0; c < {n}; ++c) {{
+            F[({n} + r) * {m} + c] = -P->K[r] * Minv[r * {n} + c];
+            F[({n} + r) * {m} + {4 * n} + c] = P->K[r] * Minv[r * {n} + c];
+        }}
+    for (int i = 0; i < {n}; ++i) {{
+        F[({n} + i) * {m} + i] -= P->K[i] / P->J[i];
+        F[({3 * n} + i) * {m} + i] = 1.0 / P->J[i];
+    }}
+"""
+    else:
+        common = f"""    for (int i = 0; i < {n}; ++i) load[i] = Z[i] - x[{4 * n} + i];
+    {f}link_acceleration(q, dq, load, P->p, P->scale, ddq);
+    {f}link_acceleration_partials(q, dq, ddq, P->p, P->scale, a_q, a_dq, Mq);
+    {f}inverse_owned(Mq, Minv);
+"""
+        if new:
+            body = common + f"""    for (int r = 0; r < {n}; ++r) {{
+        for (int c = 0; c < {n}; ++c) {{
+            double kr = P->K[r], aq = a_q[r * {n} + c], adq = a_dq[r * {n} + c];
+            F[({n} + r) * {m} + c] = kr * (aq / P->K[c] - Minv[r * {n} + c]);
+            F[({n} + r) * {m} + {n} + c] = kr * adq / P->K[c];
+            F[({n} + r) * {m} + {2 * n} + c] = kr * aq;
+            F[({n} + r) * {m} + {3 * n} + c] = kr * adq;
+            F[({n} + r) * {m} + {4 * n} + c] = kr * Minv[r * {n} + c];
+        }}
+        F[({n} + r) * {m} + r] -= P->K[r] / P->J[r];
+        F[({3 * n} + r) * {m} + r] = 1.0 / P->J[r];
+    }}
+"""
+        else:
+            body = common + f"""    for (int r = 0; r < {n}; ++r) {{
+        for (int c = 0; c < {n}; ++c) {{
+            double mk = Minv[r * {n} + c] * P->K[c];
+            F[({n} + r) * {m} + c] = a_q[r * {n} + c] - mk;
+            F[({n} + r) * {m} + {n} + c] = a_dq[r * {n} + c];
+            F[({n} + r) * {m} + {2 * n} + c] = mk;
+            F[({n} + r) * {m} + {4 * n} + c] = Minv[r * {n} + c];
+        }}
+        F[({3 * n} + r) * {m} + r] = P->K[r] / P->J[r];
+        F[({3 * n} + r) * {m} + {2 * n} + r] = -P->K[r] / P->J[r];
+    }}
+"""
+    parts.append(f"""
+/* The link states of the estimate: q, dq and Z = K (q - theta) by (3). */
+static void SELF_links(const double *x, const double *K, double *q, double *dq, double *Z) {{
+    for (int i = 0; i < {n}; ++i) {{
+{links}    }}
+}}
+
+/* The model augmented with the disturbance d (fjctl.sensors.augmented_model):
+ * M ddq + C dq + G + Z = d, dd/dt = 0. */
+static void SELF_dyn(const double *x, const double *u, const SELF_params *P, double *out) {{
+    double q[{n}], dq[{n}], Z[{n}], load[{n}], ddq[{n}];
+    SELF_links(x, P->K, q, dq, Z);
+    for (int i = 0; i < {n}; ++i) load[i] = Z[i] - x[{4 * n} + i];
+    {f}link_acceleration(q, dq, load, P->p, P->scale, ddq);
+    for (int i = 0; i < {n}; ++i) {{
+        double ddth = (u[i] + Z[i]) / P->J[i];
+        out[i] = {first};
+        out[{n} + i] = {second};
+        out[{2 * n} + i] = x[{3 * n} + i];
+        out[{3 * n} + i] = ddth;
+        out[{4 * n} + i] = 0.0;
+    }}
+}}
+
+/* Its Jacobian: the column M^-1 (K M^-1 for ddZ) of d, the partials of M, C, G
+ * at the disturbed acceleration. */
+static void SELF_jac(const double *x, const double *u, const SELF_params *P, double *F) {{
+    double q[{n}], dq[{n}], Z[{n}], load[{n}], ddq[{n}];
+    double a_q[{n * n}], a_dq[{n * n}], Mq[{n * n}], Minv[{n * n}];
+    (void)u;
+    SELF_links(x, P->K, q, dq, Z);
+    for (int i = 0; i < {m * m}; ++i) F[i] = 0.0;
+    for (int i = 0; i < {n}; ++i) {{
+        F[i * {m} + {n} + i] = 1.0;
+        F[({2 * n} + i) * {m} + {3 * n} + i] = 1.0;
+    }}
+{body}}}
+""")
+    return "".join(parts)
+
+
+def _ekf_general(block: KernelBlock) -> CBlock:
+    """The continuous EKF with any measurement model or the disturbance state.
+
+    The C twin of :func:`fjctl.ekf._general_kernels`: ``L^T = R^-1 H P``,
+    ``dxhat = f + L (y - H xhat)``, ``dP = sym(F P + P F^T + Q - L H P)``.
+    """
+    from ..sensors import measurement_size
+
+    model = _robot_model(block)
+    n = model.n
+    sensors, disturbance = ekf_options(block)
+    m, ny = (5 if disturbance else 4) * n, measurement_size(n, sensors)
+    source = ekf_model_parts(block, model) + f"""
+static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
+    (void)t;
+    SELF_estimate_outputs(x, P, y);
+}}
+
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    double f[{m}], F[{m * m}], Ps[{m * m}], H[{ny * m}], HP[{ny * m}], lu[{ny * ny}];
+    double Lt[{ny * m}], G[{m * m}], nu[{ny}];
+    int piv[{ny}], idx = {m};
+    const double *tau = u + {ny};
+    SELF_dyn(x, tau, P, f);
+    SELF_jac(x, tau, P, F);
+    SELF_H(P, H);
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) Ps[r * {m} + c] = Ps[c * {m} + r] = x[idx];
+    /* H P, and (44): L^T = R^-1 H P. */
+    for (int s = 0; s < {ny}; ++s)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int r = 0; r < {m}; ++r) acc += H[s * {m} + r] * Ps[r * {m} + c];
+            HP[s * {m} + c] = acc;
+        }}
+    for (int i = 0; i < {ny * ny}; ++i) lu[i] = P->R[i];
+    fj_pivoted_lu({ny}, lu, piv);
+    fj_pivoted_lu_solve_rows({ny}, {m}, lu, piv, HP, 0, Lt);
+    /* (42): dxhat = f + L (y - H xhat). */
+    for (int s = 0; s < {ny}; ++s) {{
+        double acc = 0.0;
+        for (int r = 0; r < {m}; ++r) acc += H[s * {m} + r] * x[r];
+        nu[s] = u[s] - acc;
+    }}
+    for (int r = 0; r < {m}; ++r) {{
+        double acc = 0.0;
+        for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * nu[s];
+        dx[r] = f[r] + acc;
+    }}
+    /* (43) symmetrised: G + G^T + sym(Q) with G = F P - L H P / 2. */
+    for (int i = 0; i < {m * m}; ++i) G[i] = 0.0;
+    for (int r = 0; r < {m}; ++r) {{
+        for (int s = 0; s < {m}; ++s) {{
+            double a = F[r * {m} + s];
+            if (a != 0.0)
+                for (int c = 0; c < {m}; ++c) G[r * {m} + c] += a * Ps[s * {m} + c];
+        }}
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = 0.5 * Lt[s * {m} + r];
+            for (int c = 0; c < {m}; ++c) G[r * {m} + c] -= a * HP[s * {m} + c];
+        }}
+    }}
+    idx = {m};
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx)
+            dx[idx] = G[r * {m} + c] + G[c * {m} + r]
+                      + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
+    SELF_output(t, x, P, y);
+}}
+"""
+    return CBlock(source, (model,), ("laws",))
+
+
+@_emitter("joint_torque_sensor")
+def _joint_torque_sensor(block: KernelBlock) -> CBlock:
+    """``tau_J = K (theta - q)``, the true stiffness (:func:`fjctl.sensors.joint_torque_sensor`)."""
+    n = block.params["stiffness"].shape[0]
+    source = f"""
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    (void)t; (void)x; (void)dx;
+    for (int i = 0; i < {n}; ++i) y[i] = P->stiffness[i] * (u[{n} + i] - u[i]);
+}}
+"""
+    return CBlock(source)
+
+
 @_emitter("ekf")
 def _ekf(block: KernelBlock) -> CBlock:
     """The continuous EKF (42)-(44): estimate and upper triangle of P."""
+    if ekf_options(block) != ("motor", False):
+        return _ekf_general(block)
     model = _robot_model(block)
     n = model.n
     m, ny = 4 * n, 2 * n

@@ -283,8 +283,10 @@ def _discrete_ekf(block: KernelBlock) -> CBlock:
     P^+ Phi^T + Q_d``, ``Phi = expm(F Ts)`` with ``F`` the Jacobian (40),
     the exact new-state one or (47).
     """
-    from .emitters import _ekf_model_functions
+    from .emitters import _ekf_model_functions, ekf_options
 
+    if ekf_options(block) != ("motor", False):
+        return _discrete_ekf_general(block)
     model = _robot_model(block)
     n = model.n
     m, ny = 4 * n, 2 * n
@@ -439,3 +441,163 @@ def _ekf_max_steps() -> int:
     from ..digital.zoh import DEFAULT_MAX_STEPS
 
     return DEFAULT_MAX_STEPS
+
+
+def _discrete_ekf_general(block: KernelBlock) -> CBlock:
+    """One filter cycle with any measurement model or the disturbance state.
+
+    The C twin of :func:`fjctl.digital.ekf._general_kernels`: ``S = H P^-
+    H^T + R_d``, ``L^T = S^-1 H P^-``, the Joseph form with ``A = I - L H``,
+    the model (or the model augmented with the disturbance state) over the
+    period and ``P^-_{k+1} = Phi P^+ Phi^T + Q_d``.
+    """
+    from ..sensors import measurement_size
+    from .emitters import ekf_model_parts, ekf_options
+
+    model = _robot_model(block)
+    n = model.n
+    sensors, disturbance = ekf_options(block)
+    m, ny = (5 if disturbance else 4) * n, measurement_size(n, sensors)
+    source = ekf_model_parts(block, model) + f"""
+typedef struct {{ const SELF_params *P; const double *tau; }} SELF_model_ctx;
+
+static void SELF_model(void *vctx, double t, const double *x, double *dx) {{
+    const SELF_model_ctx *c = (const SELF_model_ctx *)vctx;
+    (void)t;
+    SELF_dyn(x, c->tau, c->P, dx);
+}}
+
+/* P^-, H, L^T = S^-1 H P^- with S = H P^- H^T + R_d, and x^+ = x^- + L (y - H x^-). */
+static void SELF_posterior(const double *x, const double *u, const SELF_params *P, double *Ps,
+                           double *H, double *Lt, double *xp) {{
+    double HP[{ny * m}], S[{ny * ny}], nu[{ny}];
+    int piv[{ny}], idx = {m};
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) Ps[r * {m} + c] = Ps[c * {m} + r] = x[idx];
+    SELF_H(P, H);
+    for (int s = 0; s < {ny}; ++s)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int r = 0; r < {m}; ++r) acc += H[s * {m} + r] * Ps[r * {m} + c];
+            HP[s * {m} + c] = acc;
+        }}
+    for (int r = 0; r < {ny}; ++r)
+        for (int c = 0; c < {ny}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {m}; ++s) acc += HP[r * {m} + s] * H[c * {m} + s];
+            S[r * {ny} + c] = acc + P->R[r * {ny} + c];
+        }}
+    fj_pivoted_lu({ny}, S, piv);
+    fj_pivoted_lu_solve_rows({ny}, {m}, S, piv, HP, 0, Lt);
+    for (int s = 0; s < {ny}; ++s) {{
+        double acc = 0.0;
+        for (int r = 0; r < {m}; ++r) acc += H[s * {m} + r] * x[r];
+        nu[s] = u[s] - acc;
+    }}
+    for (int r = 0; r < {m}; ++r) {{
+        double acc = 0.0;
+        for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * nu[s];
+        xp[r] = x[r] + acc;
+    }}
+}}
+
+static void SELF_direct_output(double t, const double *x, const double *u,
+                               const SELF_params *P, double *y) {{
+    double Ps[{m * m}], H[{ny * m}], Lt[{ny * m}], xp[{m}];
+    (void)t;
+    SELF_posterior(x, u, P, Ps, H, Lt, xp);
+    SELF_estimate_outputs(xp, P, y);
+}}
+
+static void SELF_predict(double t, const double *xp, const double *tau, const SELF_params *P,
+                         double *xn) {{
+    SELF_model_ctx c;
+    int nsub = (int)P->substeps[0];
+    double Ts = P->Ts[0];
+    c.P = P;
+    c.tau = tau;
+    if (nsub == 0) {{
+        double work[{12 * m}], cuts[1] = {{0.0}};
+        long steps;
+        (void)fj_zoh_period({m}, SELF_model, &c, t, xp, Ts, P->rtol[0], P->atol[0], 1,
+                            {int(_ekf_max_steps())}L, cuts, 0, cuts, work, xn, &steps);
+    }} else {{
+        double h = Ts / nsub, tmp[{m}], k1[{m}], k2[{m}], k3[{m}], k4[{m}];
+        for (int i = 0; i < {m}; ++i) xn[i] = xp[i];
+        for (int step = 0; step < nsub; ++step) {{
+            SELF_model(&c, t, xn, k1);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k1[i];
+            SELF_model(&c, t, tmp, k2);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k2[i];
+            SELF_model(&c, t, tmp, k3);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + h * k3[i];
+            SELF_model(&c, t, tmp, k4);
+            for (int i = 0; i < {m}; ++i)
+                xn[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }}
+    }}
+}}
+
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    double Ps[{m * m}], H[{ny * m}], Lt[{ny * m}], xp[{m}], A[{m * m}], AP[{m * m}];
+    double APA[{m * m}], LR[{m * ny}], F[{m * m}], Phi[{m * m}], W[{m * m}];
+    double work[{16 * m * m}];
+    const double *tau = u + {ny};
+    double Ts = P->Ts[0];
+    int idx = {m};
+    SELF_posterior(x, u, P, Ps, H, Lt, xp);
+    SELF_estimate_outputs(xp, P, y);
+    /* Joseph form P+ = A P A^T + L R L^T, A = I - L H. */
+    for (int r = 0; r < {m}; ++r)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * H[s * {m} + c];
+            A[r * {m} + c] = (r == c ? 1.0 : 0.0) - acc;
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {m}; ++s) acc += A[r * {m} + s] * Ps[s * {m} + c];
+            AP[r * {m} + c] = acc;
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {m}; ++s) acc += AP[r * {m} + s] * A[c * {m} + s];
+            APA[r * {m} + c] = acc;
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = 0; c < {ny}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * P->R[s * {ny} + c];
+            LR[r * {ny} + c] = acc;
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {ny}; ++s) acc += LR[r * {ny} + s] * Lt[s * {m} + c];
+            APA[r * {m} + c] += acc;
+        }}
+    SELF_predict(t, xp, tau, P, dx);
+    SELF_jac(xp, tau, P, F);
+    for (int i = 0; i < {m * m}; ++i) F[i] *= Ts;
+    fj_expm({m}, F, Phi, work);
+    for (int r = 0; r < {m}; ++r)
+        for (int c = 0; c < {m}; ++c) {{
+            double acc = 0.0;
+            for (int s = 0; s < {m}; ++s) acc += Phi[r * {m} + s] * APA[s * {m} + c];
+            W[r * {m} + c] = acc;
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) {{
+            double acc1 = 0.0, acc2 = 0.0;
+            for (int s = 0; s < {m}; ++s) {{
+                acc1 += W[r * {m} + s] * Phi[c * {m} + s];
+                acc2 += W[c * {m} + s] * Phi[r * {m} + s];
+            }}
+            dx[idx] = 0.5 * (acc1 + acc2) + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
+        }}
+}}
+"""
+    return CBlock(source, (model,), ("laws", "zoh", "expm"))

@@ -281,16 +281,23 @@ def closed_loop(
     estimator : control.InputOutputSystem, optional
         An estimator with inputs ``theta_m, dtheta_m, u`` and outputs
         ``q_hat, dq_hat, theta_hat, dtheta_hat`` (for example
-        :func:`fjctl.ekf.ekf`).  ``None`` means full-state feedback.
+        :func:`fjctl.ekf.ekf`).  ``None`` means full-state feedback.  An
+        input ``q_m`` (link encoders, ``sensors="motor+link"``) is wired
+        from the plant's ``q``; an input ``tau_J_m`` (joint-torque sensors,
+        ``sensors="motor+torque"``) from the plant's ``tau_J`` if it has
+        one, else from a :func:`fjctl.sensors.joint_torque_sensor` block
+        (named ``torque_sensor``) built from the plant's robot, the true
+        stiffness.
     reference : control.InputOutputSystem or Trajectory, optional
         Outputs ``qd, dqd, ddqd``; default trajectory (74).
     disturbance : control.InputOutputSystem, optional
         Outputs ``d_link``, ``d_motor`` (see :func:`fjctl.signals.disturbance_pulse`).
     noise : control.InputOutputSystem, optional
-        Outputs ``n_theta``, ``n_dtheta`` (and, for full-state feedback,
-        optionally ``n_q``, ``n_dq``): measurement noise added to the
-        estimator's measurements, or, without an estimator, to the
-        controller's feedback of those signals.
+        Outputs ``n_theta``, ``n_dtheta`` (and optionally ``n_q``,
+        ``n_tau_J``, and for full-state feedback ``n_dq``): measurement
+        noise added to the estimator's measurements (``n_q`` to a link
+        encoder's, ``n_tau_J`` to a joint-torque sensor's), or, without an
+        estimator, to the controller's feedback of those signals.
     name : str
         Name of the interconnected system.
     dt : float, optional
@@ -377,8 +384,12 @@ def closed_loop(
                 f"estimator must have inputs theta_m[i] and dtheta_m[i] for the {robot.n}-link "
                 f"robot, got {estimator.input_labels}"
             )
+        for extra_input in ("q_m", "tau_J_m"):
+            if extra_input in have and len(have[extra_input]) != robot.n:
+                raise ValueError(f"estimator input {extra_input} has "
+                                 f"{len(have[extra_input])} signals, expected {robot.n}")
     exogenous = (("disturbance", ("d_link", "d_motor")),
-                 ("noise", ("n_theta", "n_dtheta", "n_q", "n_dq")))
+                 ("noise", ("n_theta", "n_dtheta", "n_q", "n_dq", "n_tau_J")))
     for label, bases in exogenous:
         value = given[label]
         if isinstance(value, ct.InputOutputSystem):
@@ -432,7 +443,25 @@ def closed_loop(
         ref_sys = reference
 
 
-    candidates = (ref_sys, controller, estimator, plant, disturbance, noise)
+    # A joint-torque measurement (sensors="motor+torque") reads the plant
+    # through the true stiffness: the plant's own tau_J, or a sensor block
+    # built from the plant's robot.
+    torque_sensor = None
+    measures_torque = estimator is not None and "tau_J_m" in _labels_by_base(estimator, "inputs")
+    plant_outputs = _labels_by_base(plant, "outputs")
+    if estimator is not None and measures_torque and "tau_J" not in plant_outputs:
+        from ..sensors import joint_torque_sensor
+
+        true_robot = getattr(getattr(plant, "block", None), "info", {}).get("robot")
+        if not isinstance(true_robot, FlexibleJointRobot):
+            raise ValueError(
+                f"estimator {estimator.name!r} measures the joint torques (tau_J_m), but the "
+                f"plant {plant.name!r} has no output tau_J[i] and is no fjctl plant whose "
+                "robot gives the true stiffness; give the plant as a FlexibleJointRobot or a "
+                "block with outputs tau_J[i]")
+        torque_sensor = joint_torque_sensor(true_robot, dt=loop_dt)
+
+    candidates = (ref_sys, controller, estimator, plant, torque_sensor, disturbance, noise)
     blocks: list[ct.InputOutputSystem] = [b for b in candidates if b is not None]
     names = [b.name for b in blocks]
     if len(set(names)) != len(names):
@@ -468,9 +497,18 @@ def closed_loop(
         for base in ("d_link", "d_motor"):
             if base in _labels_by_base(disturbance, "outputs"):
                 conn.append([f"{plant.name}.{base}", f"{disturbance.name}.{base}"])
+    if torque_sensor is not None:
+        for base in ("q", "theta"):
+            conn.append([f"{torque_sensor.name}.{base}", f"{plant.name}.{base}"])
     if estimator is not None:
-        for meas, state in (("theta_m", "theta"), ("dtheta_m", "dtheta")):
-            row = [f"{estimator.name}.{meas}", f"{plant.name}.{state}"]
+        est_inputs = _labels_by_base(estimator, "inputs")
+        readings = [("theta_m", plant, "theta"), ("dtheta_m", plant, "dtheta")]
+        if "q_m" in est_inputs:
+            readings.append(("q_m", plant, "q"))  # link encoders
+        if "tau_J_m" in est_inputs:
+            readings.append(("tau_J_m", torque_sensor or plant, "tau_J"))
+        for meas, src, state in readings:
+            row = [f"{estimator.name}.{meas}", f"{src.name}.{state}"]
             if noise is not None and f"n_{state}" in _labels_by_base(noise, "outputs"):
                 row.append(f"{noise.name}.n_{state}")
             conn.append(row)

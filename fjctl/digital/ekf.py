@@ -130,8 +130,11 @@ from ..ekf import (
     State,
     check_options,
     ekf_signal_labels,
+    estimate_outputs,
+    filter_model,
     filter_setup,
 )
+from ..sensors import check_disturbance, check_sensors, measurement_matrix
 from .expm import expm_numpy
 from .zoh import period_integrator
 
@@ -185,7 +188,8 @@ _ISUB = DISCRETE_EKF_CONTRACT.index("substeps")
 # -- kernels -------------------------------------------------------------------------
 
 
-def discrete_ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
+def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, sensors: str = "motor",
+                         disturbance: bool = False) -> tuple[Any, Any]:
     """``(update, output)`` kernels of the discrete EKF on the robot kernels ``rk``.
 
     Parameters
@@ -200,6 +204,10 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
         State coordinates, (38) or (45).
     jacobian : {"exact", "paper"}
         ``F``: exact, or (47) as printed (new state only).
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`).
+    disturbance : bool
+        Augment the state with the ``n`` link-side disturbance torques.
 
     Returns
     -------
@@ -208,9 +216,16 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
         :data:`DISCRETE_EKF_CONTRACT`; ``x = [x^-_k, triu(P^-_k)]``, ``u =
         [y_k, u_k]``.  ``update`` returns ``[x^-_{k+1}, triu(P^-_{k+1})]``,
         ``output`` the posterior ``x^+_k`` (with ``q, dq`` for the new
-        state).
+        state, then ``d`` with the disturbance state).
+
+    Raises
+    ------
+    ValueError
+        For an unknown option.
     """
     check_options(state, jacobian)
+    if check_sensors(sensors) != "motor" or check_disturbance(disturbance):
+        return _general_kernels(rk, state, jacobian, sensors, disturbance)
     if state == "conventional":
         dynamics = rk.dynamics_conventional
         jac = rk.jacobian_conventional
@@ -286,6 +301,77 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str) -> tuple[Any, Any]:
             return xp
         return np.concatenate((xp, xp[2 * n : 3 * n] + xp[:n] / k,
                                xp[3 * n :] + xp[n : 2 * n] / k))
+
+    return update, output
+
+
+def _general_kernels(rk: Any, state: str, jacobian: str, sensors: str,
+                     disturbance: bool) -> tuple[Any, Any]:
+    """The discrete EKF cycle with any measurement model and the disturbance state.
+
+    The cycle of the module notes with an explicit ``H``
+    (:func:`fjctl.sensors.measurement_matrix`, from the filter's ``K`` at
+    every call): ``S = H P^- H^T + R_d``, ``L^T = S^{-1} H P^-``, the Joseph
+    form with ``A = I - L H``; the model and its Jacobian are
+    :func:`fjctl.ekf.filter_model` (augmented with ``d``, ``dd/dt = 0``,
+    when ``disturbance``).  ``u = [y_k (ny), u_k (n)]``.
+    """
+    dynamics, jac = filter_model(rk, state, jacobian, disturbance)
+    new = state == "new"
+
+    def model_rhs(t, x, tau, theta):
+        return dynamics(x, tau, theta[_P], theta[_K], theta[_J], theta[_SCALE])
+
+    adaptive_step = period_integrator(model_rhs)
+
+    def predict_state(t, xp, tau, theta, Ts, rtol, atol, nsub):
+        if nsub == 0:
+            return adaptive_step(t, xp, tau, theta, Ts, rtol, atol)
+        h = Ts / nsub
+        xs = xp.copy()
+        for _ in range(nsub):
+            k1 = model_rhs(t, xs, tau, theta)
+            k2 = model_rhs(t, xs + 0.5 * h * k1, tau, theta)
+            k3 = model_rhs(t, xs + 0.5 * h * k2, tau, theta)
+            k4 = model_rhs(t, xs + h * k3, tau, theta)
+            xs = xs + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+        return xs
+
+    def posterior(x, u, theta):
+        k = theta[_K]
+        Rm = theta[_IR]
+        m, ny = theta[_IQ].shape[0], Rm.shape[0]
+        H = measurement_matrix(k, sensors, state, disturbance)
+        xm = x[:m]
+        Pm = _matrix(x[m:], m)
+        HP = H @ Pm
+        S = HP @ H.T + Rm
+        Lt = np.linalg.solve(S, HP)  # L^T = S^-1 H P (S, P symmetric)
+        xp = xm + Lt.T @ (u[:ny] - H @ xm)
+        return Pm, H, Lt.T, xp
+
+    def update(t, x, u, theta):
+        p, k, j, scale = theta[_P], theta[_K], theta[_J], theta[_SCALE]
+        Qm, Rm = theta[_IQ], theta[_IR]
+        Ts = float(theta[_ITS][0])
+        n = k.shape[0]
+        m, ny = Qm.shape[0], Rm.shape[0]
+        Pm, H, L, xp = posterior(x, u, theta)
+        A = np.eye(m) - L @ H
+        Pp = A @ Pm @ A.T + L @ Rm @ L.T  # Joseph form
+        tau = u[ny : ny + n].copy()
+        xn = predict_state(t, xp, tau, theta, Ts, float(theta[_IRTOL][0]),
+                           float(theta[_IATOL][0]), int(theta[_ISUB][0]))
+        Phi = expm_numpy(Ts * jac(xp, tau, p, k, j, scale))
+        Pn = Phi @ Pp @ Phi.T
+        Pn = 0.5 * (Pn + Pn.T) + 0.5 * (Qm + Qm.T)
+        rows, cols = np.triu_indices(m)
+        return np.concatenate((xn, Pn[rows, cols]))
+
+    def output(t, x, u, theta):
+        k = theta[_K]
+        _, _, _, xp = posterior(x, u, theta)
+        return estimate_outputs(xp, k, new, disturbance)
 
     return update, output
 
@@ -390,6 +476,8 @@ def discrete_ekf(
     P0: Any = None,
     xhat0: Any = None,
     covariances: str = "physical",
+    sensors: str = "motor",
+    disturbance: bool = False,
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
     substeps: int = 0,
@@ -431,6 +519,13 @@ def discrete_ekf(
         the variance of one reading).  ``"paper"``: ``Q = R = P0 = I`` per
         sample, the paper's Section 7.2 read per sample, as the
         reproduction's sampled reading uses it.
+    sensors : {"motor", "motor+torque", "motor+link"}
+        The measurement model (:mod:`fjctl.sensors`), as in
+        :func:`fjctl.ekf.ekf`; ``R`` is then ``(3n, 3n)`` for an extra
+        sensor.
+    disturbance : bool
+        Augment the estimate with ``n`` link-side disturbance torques (a
+        random walk, :mod:`fjctl.sensors`).
     rtol, atol : float
         Tolerances of the state prediction's integration over one period
         (parameters ``<name>.rtol``, ``<name>.atol``), positive.
@@ -486,20 +581,24 @@ def discrete_ekf(
     (0.001, 6, 44, 12)
     """
     ts = as_period(dt, "dt")
-    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances, ts=ts)
+    setup = filter_setup(robot, state, jacobian, Q, R, P0, xhat0, covariances, ts=ts,
+                         sensors=sensors, disturbance=disturbance)
     as_name(name, "name")
     rt = as_float(rtol, "rtol", positive=True)
     at = as_float(atol, "atol", positive=True)
     nsub = as_int(substeps, "substeps", minimum=0)
     n, m, jac_form = setup.n, setup.m, setup.jacobian
     Qm, Rm, P0m, xh0 = setup.Q, setup.R, setup.P0, setup.xhat0
+    general = setup.sensors != "motor" or setup.disturbance
 
-    key = ("discrete_ekf", robot.module.__name__, state, jac_form)
+    key: tuple[Any, ...] = ("discrete_ekf", robot.module.__name__, state, jac_form)
+    if general:
+        key += (setup.sensors, setup.disturbance)
 
-    update, output = interpreted_pair(
-        key, lambda: discrete_ekf_kernels(robot.kernels(), state, jac_form))
-    labels = ekf_signal_labels(n, state)
-    dims = {**model_dims(robot), "m": m, "ny": 2 * n}
+    update, output = interpreted_pair(key, lambda: discrete_ekf_kernels(
+        robot.kernels(), state, jac_form, setup.sensors, setup.disturbance))
+    labels = ekf_signal_labels(n, state, setup.sensors, setup.disturbance)
+    dims = {**model_dims(robot), "m": m, "ny": setup.ny}
     validators = DISCRETE_EKF_CONTRACT.validators(name)
     validators["Ts"] = _period_check(f"{name}.Ts", ts)
     validators["substeps"] = _substeps_check(f"{name}.substeps")
@@ -514,13 +613,14 @@ def discrete_ekf(
         params=DISCRETE_EKF_CONTRACT.values(
             dims, **model_values(robot), Q=Qm, R=Rm, Ts=ts, rtol=rt, atol=at, substeps=float(nsub)),
         feedthrough=True,
-        direct_inputs=labels["inputs"][: 2 * n],
+        direct_inputs=labels["inputs"][: setup.ny],
         kernel_key=key,
         x0=np.concatenate([xh0, P0m[rows, cols]]),
         state_scale=setup.state_scale,
         validators=validators,
         info={"robot": robot, "state": state, "jacobian": jacobian,
-              "contract": DISCRETE_EKF_CONTRACT},
+              "contract": DISCRETE_EKF_CONTRACT, "sensors": setup.sensors,
+              "disturbance": setup.disturbance},
         dt=ts,
     )
     return KernelSystem(block)

@@ -16,7 +16,14 @@ Jacobians provided:
 * :meth:`FlexibleJointModel.jacobian_new_paper` -- (47) exactly as printed,
   which treats ``M^{-1}``, ``C`` and ``G`` as constants;
 * :meth:`FlexibleJointModel.jacobian_new_exact` -- the exact derivative of (46),
-  in which ``M``, ``C``, ``G`` depend on ``q = theta + Z / K``.
+  in which ``M``, ``C``, ``G`` depend on ``q = theta + Z / K``;
+* :meth:`FlexibleJointModel.measurement_jacobian` -- ``H = dh/dx`` of the
+  measurement models of :mod:`fjctl.sensors` (motor encoders (41), plus
+  joint-torque sensors or link encoders), in either state.
+
+Each dynamics and Jacobian takes ``disturbance=True`` for the state
+augmented with ``n`` link-side torques ``d`` (a random walk, ``dd/dt =
+0`` in the model): ``M ddq + C dq + G + Z = d`` in (1).
 """
 
 from __future__ import annotations
@@ -99,13 +106,20 @@ class FlexibleJointModel:
         """Motor inertia matrix ``J = diag(j)``."""
         return sp.diag(*self.j)
 
-    def x_conventional(self) -> sp.Matrix:
-        """Conventional state (38) ``[q, dq, theta, dtheta]``."""
-        return sp.Matrix.vstack(self.q, self.dq, self.theta, self.dtheta)
+    @property
+    def d(self) -> sp.Matrix:
+        """Link-side disturbance torques ``d`` of the augmented state (column)."""
+        return sp.Matrix(sp.symbols(f"d0:{self.n}", real=True))
 
-    def x_new(self) -> sp.Matrix:
-        """New state (45) ``[Z, dZ, theta, dtheta]``."""
-        return sp.Matrix.vstack(self.Z, self.dZ, self.theta, self.dtheta)
+    def x_conventional(self, disturbance: bool = False) -> sp.Matrix:
+        """Conventional state (38) ``[q, dq, theta, dtheta]`` (then ``d``)."""
+        x = sp.Matrix.vstack(self.q, self.dq, self.theta, self.dtheta)
+        return sp.Matrix.vstack(x, self.d) if disturbance else x
+
+    def x_new(self, disturbance: bool = False) -> sp.Matrix:
+        """New state (45) ``[Z, dZ, theta, dtheta]`` (then ``d``)."""
+        x = sp.Matrix.vstack(self.Z, self.dZ, self.theta, self.dtheta)
+        return sp.Matrix.vstack(x, self.d) if disturbance else x
 
     # -- state maps -----------------------------------------------------------
     def link_from_new(self) -> dict[sp.Symbol, sp.Expr]:
@@ -146,54 +160,110 @@ class FlexibleJointModel:
         rhs = -(arm.C * self.dq + arm.G + Z)
         return arm.M.LUsolve(rhs)
 
-    def f_conventional(self) -> sp.Matrix:
-        """``f(x)`` of (39) for the conventional state (38)."""
+    def f_conventional(self, disturbance: bool = False) -> sp.Matrix:
+        """``f(x)`` of (39) for the conventional state (38) (augmented with ``d``)."""
         Zc = self.K * (self.q - self.theta)
-        ddq = self.link_acceleration(Zc)
+        ddq = self.link_acceleration(Zc - self.d if disturbance else Zc)
         ddtheta = self.J.inv() * (self.u + Zc)
-        return sp.Matrix.vstack(self.dq, ddq, self.dtheta, ddtheta)
+        f = sp.Matrix.vstack(self.dq, ddq, self.dtheta, ddtheta)
+        return sp.Matrix.vstack(f, sp.zeros(self.n, 1)) if disturbance else f
 
-    def f_new(self) -> sp.Matrix:
-        """``f(x)`` of (46) for the new state (45), with ``q = theta + Z/K``."""
+    def f_new(self, disturbance: bool = False) -> sp.Matrix:
+        """``f(x)`` of (46) for the new state (45), ``q = theta + Z/K`` (augmented with ``d``)."""
         arm = self.arm
         Minv_b = arm.M.LUsolve(arm.C * self.dq + arm.G)
-        Minv_Z = arm.M.LUsolve(self.Z)
+        Minv_Z = arm.M.LUsolve(self.Z - self.d if disturbance else self.Z)
         Jinv = self.J.inv()
         ddZ = -self.K * (Minv_Z + Jinv * self.Z + Minv_b + Jinv * self.u)
         ddZ = ddZ.subs(self.link_from_new(), simultaneous=True)
         ddtheta = Jinv * (self.u + self.Z)
-        return sp.Matrix.vstack(self.dZ, ddZ, self.dtheta, ddtheta)
+        f = sp.Matrix.vstack(self.dZ, ddZ, self.dtheta, ddtheta)
+        return sp.Matrix.vstack(f, sp.zeros(self.n, 1)) if disturbance else f
 
     # -- Jacobians ----------------------------------------------------------------
-    def jacobian_conventional(self) -> sp.Matrix:
-        """``F = df/dx`` of (40), exactly, by differentiating (39)."""
-        return self.f_conventional().jacobian(self.x_conventional())
+    def jacobian_conventional(self, disturbance: bool = False) -> sp.Matrix:
+        """``F = df/dx`` of (40), exactly, by differentiating (39) (augmented with ``d``)."""
+        return self.f_conventional(disturbance).jacobian(self.x_conventional(disturbance))
 
-    def jacobian_new_exact(self) -> sp.Matrix:
+    def jacobian_new_exact(self, disturbance: bool = False) -> sp.Matrix:
         """Exact ``df/dx`` of (46), including ``dM/dq`` etc. through ``q = theta + Z/K``."""
-        return self.f_new().jacobian(self.x_new())
+        return self.f_new(disturbance).jacobian(self.x_new(disturbance))
 
-    def jacobian_new_paper(self) -> sp.Matrix:
+    def jacobian_new_paper(self, disturbance: bool = False) -> sp.Matrix:
         """The new-state Jacobian (47) exactly as printed.
 
         ``[[0, I, 0, 0], [-K (M^{-1} + J^{-1}), 0, 0, 0], [0, 0, 0, I], [J^{-1}, 0, 0, 0]]``
-        with ``M`` evaluated at ``q = theta + Z/K``.
+        with ``M`` evaluated at ``q = theta + Z/K``; with the disturbance
+        state, the column ``[0; K M^{-1}; 0; 0; 0]`` of ``d`` (``M^{-1}``
+        held constant, as (47) holds it) and a zero row.
         """
         n = self.n
         I_n, O_n = sp.eye(n), sp.zeros(n, n)
         Minv = self.arm.M.inv().subs(self.link_from_new(), simultaneous=True)
         Jinv = self.J.inv()
-        return sp.Matrix.vstack(
+        F = sp.Matrix.vstack(
             sp.Matrix.hstack(O_n, I_n, O_n, O_n),
             sp.Matrix.hstack(-self.K * (Minv + Jinv), O_n, O_n, O_n),
             sp.Matrix.hstack(O_n, O_n, O_n, I_n),
             sp.Matrix.hstack(Jinv, O_n, O_n, O_n),
         )
+        if not disturbance:
+            return F
+        column = sp.Matrix.vstack(O_n, self.K * Minv, O_n, O_n)
+        return sp.Matrix.vstack(sp.Matrix.hstack(F, column), sp.zeros(n, 5 * n))
 
-    def measurement_jacobian(self) -> sp.Matrix:
-        """``H`` of (41): the measurement ``y = [theta, dtheta]`` (same for both states)."""
-        n = self.n
-        return sp.Matrix.hstack(sp.zeros(2 * n, 2 * n), sp.eye(2 * n))
+    def measurement(self, sensors: str = "motor", state: str = "conventional") -> sp.Matrix:
+        """The measurement ``y = h(x)`` of a model of :mod:`fjctl.sensors`.
+
+        ``[theta, dtheta]`` (41), then for ``"motor+torque"`` the torque the
+        joint transmits to the link, ``tau_J = K (theta - q)``, and for
+        ``"motor+link"`` the link angle ``q``; in the new state ``q = theta
+        + K^{-1} Z`` (3), so ``tau_J = -Z``.
+
+        Parameters
+        ----------
+        sensors : {"motor", "motor+torque", "motor+link"}
+        state : {"conventional", "new"}
+
+        Returns
+        -------
+        sympy.Matrix
+            A column of ``2n`` or ``3n`` expressions in the state's symbols.
+        """
+        if sensors not in ("motor", "motor+torque", "motor+link"):
+            raise ValueError(f"sensors must be 'motor', 'motor+torque' or 'motor+link', "
+                             f"got {sensors!r}")
+        if state not in ("conventional", "new"):
+            raise ValueError(f"state must be 'conventional' or 'new', got {state!r}")
+        y = sp.Matrix.vstack(self.theta, self.dtheta)
+        if sensors == "motor+torque":
+            y = sp.Matrix.vstack(y, self.K * (self.theta - self.q))
+        elif sensors == "motor+link":
+            y = sp.Matrix.vstack(y, self.q)
+        if state == "new":
+            y = y.subs(self.link_from_new(), simultaneous=True).applyfunc(sp.expand)
+        return y
+
+    def measurement_jacobian(self, sensors: str = "motor", state: str = "conventional",
+                             disturbance: bool = False) -> sp.Matrix:
+        """``H = dh/dx`` of :meth:`measurement`; for ``"motor"`` the ``H`` of (41).
+
+        Parameters
+        ----------
+        sensors : {"motor", "motor+torque", "motor+link"}
+        state : {"conventional", "new"}
+        disturbance : bool
+            Differentiate with respect to the state augmented with ``d``
+            (zero columns: no sensor reads ``d``).
+
+        Returns
+        -------
+        sympy.Matrix
+            ``(ny, m)``.  The default, ``y = [theta, dtheta]``, is the same
+            in both states.
+        """
+        x = self.x_new(disturbance) if state == "new" else self.x_conventional(disturbance)
+        return self.measurement(sensors, state).jacobian(x)
 
     # -- energy -------------------------------------------------------------------
     def total_energy(self) -> sp.Expr:
