@@ -396,20 +396,25 @@ def fast_stage(rk: Any, kind: int) -> Any:
     Returns
     -------
     callable
-        ``stage(weights, w, q, dq, th, dth, u_s, P)`` returning ``(u_f, s_f,
-        eta, compensation, dW_f, dw)``: the outputs of :func:`fast_law` and
-        the rate of the derivative-filter states ``w``.  ``h_s`` is
-        evaluated at the slow torque ``u_s``.  With the parameter ``tau_f``
+        ``stage(weights, w, q, dq, th, dth, u_s, P, hs_offset=None)``
+        returning ``(u_f, s_f, eta, compensation, dW_f, dw)``: the outputs of
+        :func:`fast_law` and the rate of the derivative-filter states ``w``.
+        ``h_s`` is evaluated at the slow torque ``u_s``, plus ``hs_offset``
+        when given (the estimated link torque ``d_hat`` of a controller with
+        the disturbance feed-forward, whose slow manifold moves by it:
+        :func:`fjctl.smc.smc_controller`).  With the parameter ``tau_f``
         (:data:`DERIVATIVE_FILTER`) the filter gives ``dh_s/dt ~= (h_s -
         w) / tau_f``; without it (the ``"dZ"`` mode) there are no filter
         states and ``dh_s/dt`` is neglected.
     """
     slow_manifold = rk.slow_manifold
-    def stage(weights, w, q, dq, th, dth, u_s, P):
+    def stage(weights, w, q, dq, th, dth, u_s, P, hs_offset=None):
         k, j = P.K, P.J
         tau = getattr(P, "tau_f", None)
         n = k.shape[0]
         hs = slow_manifold(q, dq, u_s, P.p, j, P.scale)
+        if hs_offset is not None:
+            hs = hs + hs_offset
         Z, dZ, j_mu, rate = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
         dw = np.empty(0 if tau is None else n)
         for i in range(n):

@@ -248,7 +248,8 @@ def _fast_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any
     return kernels_from_evaluate(evaluate)
 
 
-def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]:
+def _smc_kernels(rk: Any, kind: int, contract: Contract,
+                 feedforward: bool = False) -> tuple[Any, Any, Any]:
     slow, fast = slow_stage(rk, kind), fast_stage(rk, kind)
     named = contract.named
     slow_nodes, fast_nodes = _nodes(contract, "T_s"), _nodes(contract, "T_f")
@@ -260,10 +261,16 @@ def _smc_kernels(rk: Any, kind: int, contract: Contract) -> tuple[Any, Any, Any]
         u_s, s_s, comp_s, e, dw_s = slow(
             x[:n_s], u[:n], u[n : 2 * n], u[2 * n : 3 * n], q, dq, P,
         )
+        # The feed-forward: the estimated link torque d_hat is cancelled by the
+        # slow torque, and moves the slow manifold h_s (11) by d_hat.
+        d_hat = u[7 * n : 8 * n] if feedforward else None
         # h_s (11) is evaluated at the full slow torque, RBF term included.
         u_f, s_f, eta, comp_f, dw_f, dw = fast(
-            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n :], u_s, P,
+            x[n_s : n_s + n_f], x[n_s + n_f :], q, dq, u[5 * n : 6 * n], u[6 * n : 7 * n], u_s,
+            P, d_hat,
         )
+        if d_hat is not None:
+            u_s = u_s - d_hat
         dw_s = robust_adaptation(P, "s", dw_s, x[:n_s], s_s)
         dw_f = robust_adaptation(P, "f", dw_f, x[n_s : n_s + n_f], s_f)
         return (
@@ -358,6 +365,7 @@ def _build(
     outputs: tuple[str, ...],
     x0: Any,
     info: dict[str, Any],
+    feedforward: bool = False,
 ) -> KernelSystem:
     """Assemble a controller block (the factories differ only in these pieces)."""
     as_name(name, "name")
@@ -368,6 +376,8 @@ def _build(
     make = _KERNELS[contract.block_type]
 
     def factory(rk: Any) -> tuple[Any, Any, Any]:
+        if feedforward:
+            return _smc_kernels(rk, kind, contract, feedforward=True)
         return make(rk, kind, contract)
 
     update, output = interpreted_pair(key, lambda: factory(robot.kernels())[:2])
@@ -630,6 +640,7 @@ def smc_controller(
     dt: float = 0.0,
     delay: bool = False,
     quantisation: ArrayLike | None = None,
+    disturbance_feedforward: bool = False,
     **overrides: Any,
 ) -> KernelSystem:
     """The composite controller ``u = u_s + u_f`` (8) with (36) and (37), one block.
@@ -682,6 +693,16 @@ def smc_controller(
         With ``dt > 0``: encoder resolution of the measured ``q`` and
         ``theta`` in rad per count (``2 pi / 2^N`` for a ``2^N``-count
         encoder), the parameter ``<name>.resolution``; None: none.
+    disturbance_feedforward : bool
+        Beyond the paper: use an estimated link-side torque ``d_hat`` (the
+        disturbance state of :func:`fjctl.ekf.ekf` with
+        ``disturbance=True``, an input ``d_hat[i]``) as a feed-forward.
+        With ``M ddq + C dq + G + Z = d`` in (1), the slow torque becomes
+        ``u_s = u_s(22) - d_hat`` and the fast law's slow manifold ``h_s``
+        (11) is the one under the link torque ``d_hat``, ``h_s(u_s(22)) +
+        d_hat`` (so ``eta`` (13) has no offset from ``d``).  Default False:
+        the paper's law (8), unchanged.
+
     **overrides
         Fields of :class:`~fjctl.gains.PaperGains` to change, e.g.
         ``eps_s=40.0``.
@@ -689,7 +710,8 @@ def smc_controller(
     Returns
     -------
     KernelSystem
-        Inputs ``qd[i], dqd[i], ddqd[i], q[i], dq[i], theta[i], dtheta[i]``;
+        Inputs ``qd[i], dqd[i], ddqd[i], q[i], dq[i], theta[i], dtheta[i]``
+        (then ``d_hat[i]`` with ``disturbance_feedforward``);
         outputs ``u[i], u_s[i], u_f[i], s_s[i], s_f[i], eta[i], rbf_s[i],
         rbf_f[i], e[i]``; states ``W_s[i,j]``, ``W_f[i,j]`` (with RBF) and
         ``hs_filt[i]`` (filtered mode).  Parameters: those of
@@ -740,7 +762,7 @@ def smc_controller(
         cont = smc_controller(
             robot, gains, rbf=rbf, adaptation_s=adaptation_s, adaptation_f=adaptation_f,
             deta=deta, saturation=saturation, filter_time_constant=filter_time_constant,
-            name=name, x0=x0, **overrides)
+            name=name, x0=x0, disturbance_feedforward=disturbance_feedforward, **overrides)
         return discrete_controller(cont, cont.block.info["kernels"], dt=dt, delay=delay,
                                    quantisation=quantisation)
     if saturation is not None:
@@ -749,6 +771,7 @@ def smc_controller(
     kind = saturation_code(gains.saturation)
     filtered = _check_deta(deta)
     n, use_rbf = robot.n, check_bool(rbf, "rbf")
+    feedforward = check_bool(disturbance_feedforward, "disturbance_feedforward")
     robust_s = _check_adaptation(adaptation_s, "adaptation_s", use_rbf)
     robust_f = _check_adaptation(adaptation_f, "adaptation_f", use_rbf)
     bounded_s, bounded_f = robust_s.bounded, robust_f.bounded
@@ -773,13 +796,15 @@ def smc_controller(
         dims=dims,
         name=name,
         kind=kind,
-        key=("smc", robot.module.__name__, kind, use_rbf, filtered, bounded_s, bounded_f),
-        inputs=_SMC_INPUTS,
+        key=("smc", robot.module.__name__, kind, use_rbf, filtered, bounded_s, bounded_f)
+        + (("disturbance_feedforward",) if feedforward else ()),
+        inputs=_SMC_INPUTS + (("d_hat",) if feedforward else ()),
         outputs=("u", "u_s", "u_f", "s_s", "s_f", "eta", "rbf_s", "rbf_f", "e"),
         x0=x0,
         info={"controller": "smc", "rbf": use_rbf, "deta": deta, "gains": gains,
               "saturation": gains.saturation, "adaptation_s": robust_s,
-              "adaptation_f": robust_f},
+              "adaptation_f": robust_f, "disturbance_feedforward": feedforward},
+        feedforward=feedforward,
     )
 
 
@@ -866,6 +891,11 @@ def initial_state(
     q = u[3 * n : 4 * n] if controller == "smc" else u[:n]
     dq = u[4 * n : 5 * n] if controller == "smc" else u[n : 2 * n]
     p, _, j, scale = model_args(theta)
-    hs = robot.kernels().slow_manifold(q, dq, u_s, p, j, scale)
+    if block.info.get("disturbance_feedforward"):
+        # the output's u_s is u_s(22) - d_hat; h_s is at u_s(22), moved by d_hat
+        d_hat = u[7 * n : 8 * n]
+        hs = robot.kernels().slow_manifold(q, dq, u_s + d_hat, p, j, scale) + d_hat
+    else:
+        hs = robot.kernels().slow_manifold(q, dq, u_s, p, j, scale)
     _put(x, block.states, "hs_filt", hs)
     return x

@@ -465,6 +465,26 @@ def sampled_ekf_loop() -> Case:
         estimator=ekf(robot, "new", "paper", dt=TS), noise=_noise(robot.n, dt=TS), dt=TS))
 
 
+# -- the measurement models and the disturbance state (fjctl.sensors) ---------
+
+
+def _sensor_noise(n: int, dt: float = 0.0) -> ct.InputOutputSystem:
+    return measurement_noise(n, 1e-3, duration=1.0, seed=0, dt=dt, link_amplitude=1e-3,
+                             torque_amplitude=0.1)
+
+
+def sensors_loop(sensors: str, state: str, jacobian: str, disturbance: bool,
+                 feedforward: bool, dt: float = 0.0) -> Case:
+    """closed_loop with an EKF of another measurement model, a softer plant (the
+    torque sensor built from its K), noise on every sensor, the feed-forward."""
+    robot = _robot()
+    plant = robot.perturbed(1.2, 1.2, 1.2).with_joints(K=robot.K / 1.3)
+    controller = smc_controller(robot, dt=dt, disturbance_feedforward=feedforward)
+    est = ekf(robot, state, jacobian, dt=dt, sensors=sensors, disturbance=disturbance)
+    return _case(fjctl.closed_loop(robot, controller, plant=plant, estimator=est,
+                                   noise=_sensor_noise(robot.n, dt), dt=dt or None))
+
+
 def sampled_smc_do() -> Case:
     robot = _robot()
     return _case(fjctl.closed_loop(robot, smc_do_controller(robot, deta="filtered", dt=TS),
@@ -507,6 +527,17 @@ CATALOGUE: dict[str, Callable[[], Case]] = {
     "sampled_smc_rbf_disturbed": sampled_smc_rbf_disturbed,
     "sampled_ekf_loop": sampled_ekf_loop,
     "sampled_smc_do": sampled_smc_do,
+    "sensors_torque_new_exact": lambda: sensors_loop("motor+torque", "new", "exact", False,
+                                                     False),
+    "sensors_torque_conventional_disturbance": lambda: sensors_loop(
+        "motor+torque", "conventional", "exact", True, False),
+    "sensors_link_new_paper_disturbance_ff": lambda: sensors_loop(
+        "motor+link", "new", "paper", True, True),
+    "sensors_motor_disturbance_ff": lambda: sensors_loop("motor", "new", "exact", True, True),
+    "sampled_sensors_torque_disturbance_ff": lambda: sensors_loop(
+        "motor+torque", "new", "exact", True, True, dt=TS),
+    "sampled_sensors_link_conventional": lambda: sensors_loop(
+        "motor+link", "conventional", "exact", False, False, dt=TS),
     "sampled_spc_ffc": sampled_spc_ffc,
 }
 

@@ -405,11 +405,14 @@ def _fast_part(block: KernelBlock, model: ModelSource, kind: int) -> str:
 static void SELF_fast(const double *W, const double *w, const double *q, const double *dq,
                       const double *th, const double *dth, const double *u_s,
                       const SELF_params *P, double *u, double *s, double *eta, double *comp,
-                      double *dW, double *dw) {{
+                      double *dW, double *dw, const double *hs_offset) {{
     double hs[{n}], Z[{n}], dZ[{n}], j_mu[{n}], rate[{n}] = {{0.0}}, deta[{n}];
     double dhat[{n}] = {{0.0}}, phi[{max(n * m, 1)}];
     (void)W; (void)dW; (void)phi;
     {f}slow_manifold(q, dq, u_s, P->p, P->J, P->scale, hs);
+    /* the slow manifold moved by an estimated link torque (the feed-forward) */
+    if (hs_offset)
+        for (int i = 0; i < {n}; ++i) hs[i] += hs_offset[i];
     for (int i = 0; i < {n}; ++i) {{
         Z[i] = P->K[i] * (q[i] - th[i]);
         dZ[i] = P->K[i] * (dq[i] - dth[i]);
@@ -460,7 +463,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
                       double *dx, double *y) {{
     (void)t;
     SELF_fast(x, x + {n * m}, u, u + {n}, u + {2 * n}, u + {3 * n}, u + {4 * n}, P, y, y + {n},
-              y + {2 * n}, y + {3 * n}, dx, dx + {n * m});
+              y + {2 * n}, y + {3 * n}, dx, dx + {n * m}, 0);
 }}
 """
     return CBlock(source, (model,), ("laws",))
@@ -472,7 +475,28 @@ def _smc(block: KernelBlock) -> CBlock:
     kind = _kind(block)
     n, ms, mf = model.n, _nodes(block, "T_s"), _nodes(block, "T_f")
     ns, nf = n * ms, n * mf
-    source = _slow_part(block, model, kind) + _fast_part(block, model, kind) + f"""
+    laws = _slow_part(block, model, kind) + _fast_part(block, model, kind)
+    if smc_feedforward(block):
+        return CBlock(laws + f"""
+/* The disturbance feed-forward: u_s = u_s(22) - d_hat, h_s (11) at u_s(22) moved by d_hat
+ * (the slow manifold under the link torque d_hat); u = u_s + u_f (8).
+ * y = [u, u_s, u_f, s_s, s_f, eta, rbf_s, rbf_f, e]. */
+static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
+                      double *dx, double *y) {{
+    const double *q = u + {3 * n}, *dq = u + {4 * n}, *d_hat = u + {7 * n};
+    double u_s0[{n}];
+    (void)t;
+    SELF_slow(x, u, u + {n}, u + {2 * n}, q, dq, P, u_s0, y + {3 * n}, y + {6 * n},
+              y + {8 * n}, dx);
+    SELF_fast(x + {ns}, x + {ns + nf}, q, dq, u + {5 * n}, u + {6 * n}, u_s0, P, y + {2 * n},
+              y + {4 * n}, y + {5 * n}, y + {7 * n}, dx + {ns}, dx + {ns + nf}, d_hat);
+    for (int i = 0; i < {n}; ++i) {{
+        y[{n} + i] = u_s0[i] - d_hat[i];
+        y[i] = y[{n} + i] + y[{2 * n} + i];
+    }}
+}}
+""", (model,), ("laws",))
+    source = laws + f"""
 /* u = u_s + u_f (8); h_s (11) of the fast law at the full slow torque, RBF term included.
  * y = [u, u_s, u_f, s_s, s_f, eta, rbf_s, rbf_f, e]. */
 static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
@@ -482,11 +506,27 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
     SELF_slow(x, u, u + {n}, u + {2 * n}, q, dq, P, y + {n}, y + {3 * n}, y + {6 * n},
               y + {8 * n}, dx);
     SELF_fast(x + {ns}, x + {ns + nf}, q, dq, u + {5 * n}, u + {6 * n}, y + {n}, P, y + {2 * n},
-              y + {4 * n}, y + {5 * n}, y + {7 * n}, dx + {ns}, dx + {ns + nf});
+              y + {4 * n}, y + {5 * n}, y + {7 * n}, dx + {ns}, dx + {ns + nf}, 0);
     for (int i = 0; i < {n}; ++i) y[i] = y[{n} + i] + y[{2 * n} + i];
 }}
 """
     return CBlock(source, (model,), ("laws",))
+
+
+def smc_feedforward(block: KernelBlock) -> bool:
+    """Whether an SMC block adds the estimated disturbance as a feed-forward (its key's tail).
+
+    Parameters
+    ----------
+    block : KernelBlock
+        An ``smc`` block (:func:`fjctl.smc.smc_controller`).
+
+    Returns
+    -------
+    bool
+    """
+    key = block.kernel_key or ()
+    return bool(key and key[-1] == "disturbance_feedforward")
 
 
 # -- estimators ------------------------------------------------------------------------
@@ -876,7 +916,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
               none);
     for (int i = 0; i < {n}; ++i) y[{n} + i] = u_s0[i] - d_hat[i];
     SELF_fast(none, x + {n}, q, dq, u + {5 * n}, u + {6 * n}, y + {n}, P, y + {2 * n},
-              y + {4 * n}, y + {5 * n}, comp, none, dx + {n});
+              y + {4 * n}, y + {5 * n}, comp, none, dx + {n}, 0);
     {f}coriolis_matrix(q, dq, P->p, C);
     {f}gravity(q, P->p, G);
     for (int r = 0; r < {n}; ++r)

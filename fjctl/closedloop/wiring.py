@@ -480,6 +480,17 @@ def closed_loop(
         "theta": (feedback, "theta" + suffix),
         "dtheta": (feedback, "dtheta" + suffix),
     }
+    if "d_hat" in ctrl_inputs:
+        # the disturbance feed-forward (smc_controller(disturbance_feedforward=True))
+        # reads the estimated link torque of an EKF with the disturbance state
+        if estimator is None or "d_hat" not in _labels_by_base(estimator, "outputs"):
+            raise ValueError(
+                f"controller {controller.name!r} has the disturbance feed-forward (input "
+                "d_hat), which needs an estimator with the disturbance state (outputs "
+                "d_hat[i]: fjctl.ekf.ekf(..., disturbance=True)); "
+                + ("the loop has no estimator" if estimator is None else
+                   f"estimator {estimator.name!r} has outputs {estimator.output_labels}"))
+        sources["d_hat"] = (estimator, "d_hat")
     for base in ctrl_inputs:
         if base not in sources:
             raise ValueError(
