@@ -515,3 +515,189 @@ def test_a_torque_sensing_filter_needs_the_true_stiffness(robot):
     est = ekf(robot, "new", sensors="motor+torque")
     with pytest.raises(ValueError, match=r"measures the joint torques \(tau_J_m\)"):
         fjctl.closed_loop(robot, plant=foreign, estimator=est)
+
+
+# -- the disturbance feed-forward ----------------------------------------------------
+
+
+def _controller_inputs(robot, rng, d_hat=None):
+    n = robot.n
+    x = _random_conventional(robot, rng)
+    qd = x[:n] + rng.uniform(-0.05, 0.05, n)
+    u = np.concatenate([qd, rng.uniform(-1, 1, n), rng.uniform(-5, 5, n), x])
+    return u if d_hat is None else np.concatenate([u, d_hat])
+
+
+@pytest.mark.parametrize("deta", ["dZ", "filtered"])
+def test_feedforward_cancels_the_estimate_and_moves_the_slow_manifold(robot, deta):
+    """u_s = u_s(22) - d_hat, eta = Z - h_s - d_hat: the outputs of the paper's law
+    shifted exactly by d_hat, and equal to them at d_hat = 0."""
+    from fjctl.smc import smc_controller
+
+    plain = smc_controller(robot, deta=deta)
+    ff = smc_controller(robot, deta=deta, disturbance_feedforward=True)
+    assert ff.input_labels == plain.input_labels + ["d_hat[0]", "d_hat[1]"]
+    theta = plain.block.pack(plain.params)
+    assert_array_equal(ff.block.pack(ff.params)[0], theta[0])
+    rng = np.random.default_rng(6)
+    labels = plain.output_labels
+    pick = {b: [labels.index(f"{b}[{i}]") for i in range(N)] for b in ("u", "u_s", "u_f", "eta")}
+    for _ in range(5):
+        x = plain.x0 + rng.normal(scale=0.1, size=plain.nstates)
+        u = _controller_inputs(robot, rng)
+        d = rng.uniform(-15.0, 15.0, N)
+        y0 = plain.block.output(0.0, x, u, theta)
+        assert_array_equal(ff.block.output(0.0, x, np.concatenate([u, np.zeros(N)]), theta), y0)
+        y = ff.block.output(0.0, x, np.concatenate([u, d]), theta)
+        assert_allclose(y[pick["u_s"]], y0[pick["u_s"]] - d, rtol=1e-14, atol=1e-12)
+        assert_allclose(y[pick["eta"]], y0[pick["eta"]] - d, rtol=1e-14, atol=1e-12)
+        assert_allclose(y[pick["u"]], y[pick["u_s"]] + y[pick["u_f"]], rtol=1e-14, atol=1e-12)
+        if deta == "filtered":  # the filter follows the moved h_s: rate (h_s + d - w) / tau_f
+            dx0 = plain.block.update(0.0, x, u, theta)
+            dx = ff.block.update(0.0, x, np.concatenate([u, d]), theta)
+            tau = plain.params["smc.tau_f"]
+            assert_allclose(dx[-N:], dx0[-N:] + d / tau, rtol=1e-12, atol=1e-9)
+
+
+def test_feedforward_manifold_solves_the_slow_subsystem_under_a_link_torque(robot):
+    """h_s(u_s(22)) + d is the Z of the slow manifold of (1)-(2) with M ddq + C dq + G +
+    Z = d and the torque u_s(22) - d: ddq = ddtheta, solved here with numpy."""
+    rk = robot.kernels()
+    rng = np.random.default_rng(12)
+    p, scale = make_plant(robot).params["plant.p"], np.ones(3)
+    for _ in range(5):
+        q, dq = rng.uniform(-np.pi, np.pi, N), rng.uniform(-2.0, 2.0, N)
+        u_s, d = rng.uniform(-50.0, 50.0, N), rng.uniform(-15.0, 15.0, N)
+        M, b = robot.M(q), robot.C(q, dq) @ dq + robot.G(q)
+        Minv, Jinv = np.linalg.inv(M), np.diag(1.0 / robot.J)
+        # M^-1 (d - b - Z) = J^-1 (u_s - d + Z)
+        Z = np.linalg.solve(Minv + Jinv, Minv @ (d - b) - Jinv @ (u_s - d))
+        got = rk.slow_manifold(q, dq, u_s, p, robot.J, scale) + d
+        assert_allclose(got, Z, rtol=1e-10, atol=1e-10 * np.abs(Z).max())
+
+
+def test_feedforward_without_a_disturbance_estimate_is_refused(robot):
+    from fjctl.smc import smc_controller
+
+    ff = smc_controller(robot, disturbance_feedforward=True)
+    with pytest.raises(ValueError, match=r"disturbance feed-forward \(input d_hat\).*no "
+                                         "estimator"):
+        fjctl.closed_loop(robot, ff)
+    with pytest.raises(ValueError, match=r"needs an estimator with the disturbance state"):
+        fjctl.closed_loop(robot, ff, estimator=ekf(robot, "new"))
+    with pytest.raises(TypeError, match="disturbance_feedforward"):
+        smc_controller(robot, disturbance_feedforward="yes")
+
+
+# -- the link-angle bias under a stiffness error, closed loop ------------------------
+
+#: Sampling period and window of the closed-loop runs (s).
+TS = 1e-4
+HORIZON, SETTLE = 3.0, 1.0
+
+
+@functools.cache
+def _bias_run(sensors, disturbance, feedforward=False):
+    """The sampled SMC+RBF+EKF loop, the paper's 1.2x plant with K_hat = 1.3 K (the
+    filter's stiffness 30 % off), noise on every sensor, seeded: per joint the mean
+    of |q_hat - q| and of the term a torque reading leaves, |tau_J| |1/K_hat - 1/K|,
+    over [SETTLE, HORIZON]."""
+    robot = fjctl.models.paper_two_link()
+    plant = robot.perturbed(1.2, 1.2, 1.2).with_joints(K=robot.K / 1.3)
+    noise = measurement_noise(robot.n, 1e-3, duration=HORIZON + 1e-3, rate=1.0 / TS, seed=0,
+                              link_amplitude=1e-3,
+                              torque_amplitude=TORQUE_SENSOR_NOISE_AMPLITUDE, dt=TS)
+    from fjctl.smc import smc_controller
+
+    loop = fjctl.closed_loop(
+        robot, smc_controller(robot, dt=TS, disturbance_feedforward=feedforward), plant=plant,
+        estimator=ekf(robot, "new", dt=TS, sensors=sensors, disturbance=disturbance),
+        noise=noise, dt=TS)
+    resp = fjctl.simulate(loop, HORIZON)
+    labels = list(resp.output_labels)
+    keep = np.asarray(resp.time) >= SETTLE
+
+    def sig(base):
+        return np.asarray(resp.outputs)[[labels.index(f"{base}[{i}]") for i in range(N)]][
+            :, keep]
+
+    err = np.mean(np.abs(sig("q_hat") - sig("q")), axis=1)
+    tau_j = plant.K[:, None] * (sig("theta") - sig("q"))
+    share = np.mean(np.abs(tau_j), axis=1) * np.abs(1.0 / robot.K - 1.0 / plant.K)
+    return err, share
+
+
+def test_motor_encoders_leave_the_link_angle_bias_of_a_stiffness_error():
+    # q_hat = theta + Z_hat / K_hat: 7-13 mrad on joint 1 (measured 8.7)
+    err, share = _bias_run("motor", False)
+    assert 7e-3 <= err[0] <= 13e-3, err
+    assert err[0] > share[0]  # more than the share a torque reading leaves
+
+
+def test_a_torque_sensor_leaves_exactly_the_share_of_its_reading():
+    """With the torque measured, the error left is |tau_J| |1/K_hat - 1/K| (Z is read,
+    K_hat is not corrected): within 10 % + 0.2 mrad (the link-encoder-grade noise of
+    the rest, measured 0.1-0.3 mrad with link encoders) on each joint; the
+    disturbance state does not remove it (a torque on the link does not change
+    q = theta + Z/K), with or without the feed-forward."""
+    motor, _ = _bias_run("motor", False)
+    for disturbance, feedforward in ((False, False), (True, False), (True, True)):
+        err, share = _bias_run("motor+torque", disturbance, feedforward)
+        assert np.all(np.abs(err - share) <= 0.1 * share + 2e-4), (disturbance, err, share)
+        assert err[0] < 0.8 * motor[0]
+
+
+def test_link_encoders_remove_the_bias():
+    # q is measured: the error is the encoders' own, below 0.5 mrad (measured
+    # 0.11-0.22), a tenth of the motor-only filter's at most
+    motor, _ = _bias_run("motor", False)
+    for disturbance in (False, True):
+        err, share = _bias_run("motor+link", disturbance)
+        assert np.all(err <= 5e-4), err
+        assert np.all(err < share)
+        assert err[0] <= 0.1 * motor[0]
+
+
+@functools.cache
+def _pulse_run(sensors, feedforward):
+    """The sampled loop on the 1.2x plant (nominal K) with the Section 7 pulse
+    (15 N m on the links, 5 N m on the motors, 5.5-6.5 s) and noise: the tracking
+    RMS of q_d - q over [5.5, 7] s and the step of d_hat into the pulse."""
+    from fjctl.signals import disturbance_pulse
+    from fjctl.smc import smc_controller
+
+    robot = fjctl.models.paper_two_link()
+    noise = measurement_noise(robot.n, 1e-3, duration=7.001, rate=1.0 / TS, seed=0,
+                              link_amplitude=1e-3,
+                              torque_amplitude=TORQUE_SENSOR_NOISE_AMPLITUDE, dt=TS)
+    loop = fjctl.closed_loop(
+        robot, smc_controller(robot, dt=TS, disturbance_feedforward=feedforward),
+        plant=robot.perturbed(1.2, 1.2, 1.2),
+        estimator=ekf(robot, "new", dt=TS, sensors=sensors, disturbance=True), noise=noise,
+        disturbance=disturbance_pulse(robot.n, dt=TS), dt=TS)
+    resp = fjctl.simulate(loop, 7.0)
+    labels, t = list(resp.output_labels), np.asarray(resp.time)
+
+    def sig(base):
+        return np.asarray(resp.outputs)[[labels.index(f"{base}[{i}]") for i in range(N)]]
+
+    window = t >= 5.5
+    rms = float(np.sqrt(np.mean((sig("qd") - sig("q"))[:, window] ** 2)))
+    d_hat = sig("d_hat")
+    step = d_hat[:, (t >= 6.0) & (t < 6.5)].mean(axis=1) - d_hat[:, (t >= 5.0) & (t < 5.5)].mean(
+        axis=1)
+    return rms, step
+
+
+@pytest.mark.parametrize("sensors", ["motor+link", "motor+torque"])
+def test_the_feedforward_of_the_estimated_disturbance_against_the_paper_law(sensors):
+    """Over the disturbance pulse the feed-forward of d_hat tracks better than the
+    paper's law with the same filter (measured: 16 % lower RMS with either sensor);
+    the disturbance state sees the pulse, a step of the order of the 15 N m link
+    torque on each joint (measured 8.9 and 13.6 N m: the motor pulse and the 1.2x
+    model error share the estimate), the same with and without the feed-forward."""
+    plain, step = _pulse_run(sensors, False)
+    ff, step_ff = _pulse_run(sensors, True)
+    assert ff < 0.95 * plain, (ff, plain)
+    assert np.all((step > 5.0) & (step < 20.0)), step
+    assert_allclose(step_ff, step, rtol=0.02)
