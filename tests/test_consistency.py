@@ -117,3 +117,22 @@ def test_bad_arguments_are_named(nominal):
     plain = fjctl.closed_loop(robot, dt=TS)
     with pytest.raises(ValueError, match="name the discrete EKF"):
         innovation_consistency(fjctl.simulate(plain, 0.001), plain)
+
+
+@pytest.mark.parametrize(("sensors", "extra_var"), [
+    ("motor+link", AMPLITUDE**2 / 3), ("motor+torque", 0.1**2 / 3)])
+def test_a_filter_with_another_measurement_model_has_nis_near_its_degrees(sensors, extra_var):
+    # the monitor uses the filter's own H (fjctl.sensors): with link encoders or
+    # torque sensors that know their noise, E[NIS] = ny = 6, within 10 % as above
+    robot = fjctl.models.paper_two_link()
+    R = np.diag(list(np.diag(R_TRUE)) + [extra_var] * 2)
+    est = discrete_ekf(robot, "new", "exact", dt=TS, Q=1e-9 * np.eye(8), R=R, sensors=sensors)
+    noise = measurement_noise(robot.n, AMPLITUDE, velocity_amplitude=VELOCITY_AMPLITUDE,
+                              duration=2.0, seed=3, dt=TS, rate=1 / TS,
+                              link_amplitude=AMPLITUDE if sensors == "motor+link" else None,
+                              torque_amplitude=0.1 if sensors == "motor+torque" else None)
+    loop = fjctl.closed_loop(robot, plant=robot, estimator=est, noise=noise, dt=TS)
+    resp = fjctl.simulate(loop, 0.6)
+    c = innovation_consistency(resp, loop)
+    assert c.degrees == 6
+    assert abs(np.mean(c.nis[100:]) - 6.0) < 0.6
