@@ -1395,8 +1395,10 @@ def ekf(
     KernelSystem
         With ``dt > 0`` see :func:`fjctl.digital.ekf.discrete_ekf`.
         Inputs ``theta_m[i], dtheta_m[i]`` (the measurement ``y`` of (42),
-        possibly noisy) and ``u[i]`` (the applied motor torque
-        ``u = u_s + u_f`` of (8)).  States ``xhat[i]`` (``4n``) then
+        possibly noisy; then ``tau_J_m[i]`` or ``q_m[i]`` for the other
+        measurement models) and ``u[i]`` (the applied motor torque
+        ``u = u_s + u_f`` of (8)).  With ``disturbance=True`` the estimate
+        has ``5n`` states and the outputs end with ``d_hat[i]``.  States ``xhat[i]`` (``4n``) then
         ``P[i,j]`` for ``i <= j`` (the upper triangle of the symmetric ``P``
         row by row; :func:`covariance_matrix` rebuilds ``P``).  Outputs ``q_hat[i], dq_hat[i],
         theta_hat[i], dtheta_hat[i]`` (conventional) or ``Z_hat[i],
@@ -1410,7 +1412,8 @@ def ekf(
     Raises
     ------
     ValueError
-        For an unknown ``state``, ``jacobian`` or ``covariances``, a ``Q``,
+        For an unknown ``state``, ``jacobian``, ``covariances`` or
+        ``sensors``, a ``disturbance`` that is not a bool, a ``Q``,
         ``R`` or ``P0`` that is not SPD of the right shape, an ``xhat0`` of
         wrong shape, or a ``dt`` that is negative or not finite.
 

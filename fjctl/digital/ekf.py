@@ -542,11 +542,13 @@ def discrete_ekf(
     KernelSystem
         A discrete-time system with ``dt = Ts``.  Inputs, states and outputs
         are named as the continuous filter's (:func:`fjctl.ekf.ekf_signal_labels`):
-        inputs ``theta_m[i], dtheta_m[i]`` (the sample ``y_k``) and ``u[i]``
-        (the torque ``u_k`` held over the next period); states the prior
-        ``xhat[i]`` and the upper triangle ``P[i,j]`` of ``P^-_k``; outputs
-        the posterior ``x^+_k`` (and ``q_hat``, ``dq_hat`` by (3) for the
-        new state), which depend on ``y_k`` only (``block.direct_inputs``).
+        inputs ``theta_m[i], dtheta_m[i]`` (then ``tau_J_m[i]`` or
+        ``q_m[i]``: the sample ``y_k``) and ``u[i]`` (the torque ``u_k``
+        held over the next period); states the prior ``xhat[i]`` and the
+        upper triangle ``P[i,j]`` of ``P^-_k``; outputs the posterior
+        ``x^+_k`` (and ``q_hat``, ``dq_hat`` by (3) for the new state, then
+        ``d_hat`` with the disturbance state), which depend on ``y_k`` only
+        (``block.direct_inputs``).
         Parameters ``<name>.p, K, J, scale`` (the nominal robot),
         ``<name>.Q``, ``<name>.R`` (per sample), ``<name>.Ts`` (equal to
         ``dt``), ``<name>.rtol``, ``<name>.atol`` and ``<name>.substeps``.
@@ -557,7 +559,8 @@ def discrete_ekf(
         For a robot that is not a :class:`fjctl.robot.FlexibleJointRobot`.
     ValueError
         For a ``dt`` that is not positive and finite, an unknown ``state``,
-        ``jacobian`` or ``covariances``, a ``Q``, ``R`` or ``P0`` that is not SPD of the
+        ``jacobian``, ``covariances`` or ``sensors``, a ``disturbance`` that
+        is not a bool, a ``Q``, ``R`` or ``P0`` that is not SPD of the
         right shape, an ``xhat0`` of the wrong shape, tolerances that are
         not positive and finite, or a ``substeps`` that is not a
         non-negative integer.
