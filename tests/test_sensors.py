@@ -624,6 +624,12 @@ def _bias_run(sensors, disturbance, feedforward=False):
     err = np.mean(np.abs(sig("q_hat") - sig("q")), axis=1)
     tau_j = plant.K[:, None] * (sig("theta") - sig("q"))
     share = np.mean(np.abs(tau_j), axis=1) * np.abs(1.0 / robot.K - 1.0 / plant.K)
+    # the filter's covariance stays symmetric positive definite along the run
+    m = (5 if disturbance else 4) * N
+    start = list(resp.state_labels).index("ekf_P[0,0]")
+    for k in np.linspace(0, resp.time.size - 1, 7).astype(int):
+        P = covariance_matrix(resp.states[start : start + m * (m + 1) // 2, k], m)
+        assert np.linalg.eigvalsh(P).min() > 0, (sensors, disturbance, resp.time[k])
     return err, share
 
 
