@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .arm_kernels import matvec
 from .contract import Param
 from .rbf import rbf_activations, rbf_leakage, rbf_output, rbf_projection, rbf_weight_rate
 from .saturation import saturate
@@ -144,29 +145,6 @@ SLOW_BOUND: tuple[Param, ...] = (
 FAST_BOUND: tuple[Param, ...] = (
     Param("W_max_f", "projection bound on each row of the fast weights"),
 )
-
-
-# -- linear algebra ----------------------------------------------------------------------
-def matvec(A: FloatArray, x: FloatArray) -> FloatArray:
-    """``A @ x`` as loops: for the small matrices of a manipulator cheaper than BLAS.
-
-    Parameters
-    ----------
-    A : ndarray, shape (n, m)
-    x : ndarray, shape (m,)
-
-    Returns
-    -------
-    ndarray, shape (n,)
-    """
-    n, m = A.shape
-    out = np.zeros(n)
-    for r in range(n):
-        acc = 0.0
-        for c in range(m):
-            acc += A[r, c] * x[c]
-        out[r] = acc
-    return out
 
 
 def mass_plus_inertia(rk: Any) -> Any:

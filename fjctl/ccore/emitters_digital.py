@@ -271,6 +271,46 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
 # -- the discrete EKF ------------------------------------------------------------------
 
 
+def _predict_source(m: int) -> str:
+    """``SELF_predict``: a discrete EKF's state over one period (adaptive or RK4 substeps).
+
+    The same model integration for every measurement model: ``SELF_model``
+    and ``SELF_model_ctx`` are the filter's (39)/(46), with the held torque.
+    """
+    steps = int(_ekf_max_steps())
+    return f"""/* The state over one period: adaptive (substeps = 0) or substeps RK4 steps. */
+static void SELF_predict(double t, const double *xp, const double *tau, const SELF_params *P,
+                         double *xn) {{
+    SELF_model_ctx c;
+    int nsub = (int)P->substeps[0];
+    double Ts = P->Ts[0];
+    c.P = P;
+    c.tau = tau;
+    if (nsub == 0) {{
+        double work[{12 * m}], cuts[1] = {{0.0}};
+        long steps;
+        (void)fj_zoh_period({m}, SELF_model, &c, t, xp, Ts, P->rtol[0], P->atol[0], 1,
+                            {steps}L, cuts, 0, cuts, work, xn, &steps);
+    }} else {{
+        double h = Ts / nsub, tmp[{m}], k1[{m}], k2[{m}], k3[{m}], k4[{m}];
+        for (int i = 0; i < {m}; ++i) xn[i] = xp[i];
+        for (int step = 0; step < nsub; ++step) {{
+            SELF_model(&c, t, xn, k1);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k1[i];
+            SELF_model(&c, t, tmp, k2);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k2[i];
+            SELF_model(&c, t, tmp, k3);
+            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + h * k3[i];
+            SELF_model(&c, t, tmp, k4);
+            for (int i = 0; i < {m}; ++i)
+                xn[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }}
+    }}
+}}
+
+"""
+
+
 @_emitter("discrete_ekf")
 def _discrete_ekf(block: KernelBlock) -> CBlock:
     """One filter cycle (:mod:`fjctl.digital.ekf`): update with ``y_k``, predict to ``k + 1``.
@@ -344,36 +384,7 @@ static void SELF_direct_output(double t, const double *x, const double *u,
     SELF_outputs(xp, P, y);
 }}
 
-/* The state over one period: adaptive (substeps = 0) or substeps RK4 steps. */
-static void SELF_predict(double t, const double *xp, const double *tau, const SELF_params *P,
-                         double *xn) {{
-    SELF_model_ctx c;
-    int nsub = (int)P->substeps[0];
-    double Ts = P->Ts[0];
-    c.P = P;
-    c.tau = tau;
-    if (nsub == 0) {{
-        double work[{12 * m}], cuts[1] = {{0.0}};
-        long steps;
-        (void)fj_zoh_period({m}, SELF_model, &c, t, xp, Ts, P->rtol[0], P->atol[0], 1,
-                            {int(_ekf_max_steps())}L, cuts, 0, cuts, work, xn, &steps);
-    }} else {{
-        double h = Ts / nsub, tmp[{m}], k1[{m}], k2[{m}], k3[{m}], k4[{m}];
-        for (int i = 0; i < {m}; ++i) xn[i] = xp[i];
-        for (int step = 0; step < nsub; ++step) {{
-            SELF_model(&c, t, xn, k1);
-            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k1[i];
-            SELF_model(&c, t, tmp, k2);
-            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k2[i];
-            SELF_model(&c, t, tmp, k3);
-            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + h * k3[i];
-            SELF_model(&c, t, tmp, k4);
-            for (int i = 0; i < {m}; ++i)
-                xn[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-        }}
-    }}
-}}
-
+{_predict_source(m)}
 static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
                       double *dx, double *y) {{
     double Ps[{m * m}], Lt[{ny * m}], xp[{m}], AP[{m * m}], APA[{m * m}], LR[{m * ny}];
@@ -509,35 +520,7 @@ static void SELF_direct_output(double t, const double *x, const double *u,
     SELF_estimate_outputs(xp, P, y);
 }}
 
-static void SELF_predict(double t, const double *xp, const double *tau, const SELF_params *P,
-                         double *xn) {{
-    SELF_model_ctx c;
-    int nsub = (int)P->substeps[0];
-    double Ts = P->Ts[0];
-    c.P = P;
-    c.tau = tau;
-    if (nsub == 0) {{
-        double work[{12 * m}], cuts[1] = {{0.0}};
-        long steps;
-        (void)fj_zoh_period({m}, SELF_model, &c, t, xp, Ts, P->rtol[0], P->atol[0], 1,
-                            {int(_ekf_max_steps())}L, cuts, 0, cuts, work, xn, &steps);
-    }} else {{
-        double h = Ts / nsub, tmp[{m}], k1[{m}], k2[{m}], k3[{m}], k4[{m}];
-        for (int i = 0; i < {m}; ++i) xn[i] = xp[i];
-        for (int step = 0; step < nsub; ++step) {{
-            SELF_model(&c, t, xn, k1);
-            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k1[i];
-            SELF_model(&c, t, tmp, k2);
-            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + 0.5 * h * k2[i];
-            SELF_model(&c, t, tmp, k3);
-            for (int i = 0; i < {m}; ++i) tmp[i] = xn[i] + h * k3[i];
-            SELF_model(&c, t, tmp, k4);
-            for (int i = 0; i < {m}; ++i)
-                xn[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-        }}
-    }}
-}}
-
+{_predict_source(m)}
 static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
                       double *dx, double *y) {{
     double Ps[{m * m}], H[{ny * m}], Lt[{ny * m}], xp[{m}], A[{m * m}], AP[{m * m}];
