@@ -259,11 +259,14 @@ class FusedSystem(NamedLinearization, ct.NonlinearIOSystem):
             raise ValueError(f"x must have shape ({self.nstates},), got {x.shape}")
         no_inputs = np.zeros(self.ninputs)
         self._update_params(params)
-        self.diagram._update_params(dict(params or {}))
+        reference = dict(params or {})
         with np.errstate(all="ignore"):
             dx, y = (np.asarray(v) for v in self._evaluate(t, x, no_inputs))
-            dx_ref = np.asarray(self.diagram._rhs(t, x, no_inputs), dtype=float).reshape(-1)
-            y_ref = np.asarray(self.diagram._out(t, x, no_inputs), dtype=float).reshape(-1)
+            # python-control's public evaluation of the interpreted diagram
+            dx_ref = np.asarray(self.diagram.dynamics(t, x, no_inputs, reference),
+                                dtype=float).reshape(-1)
+            y_ref = np.asarray(self.diagram.output(t, x, no_inputs, reference),
+                               dtype=float).reshape(-1)
         state_groups = np.repeat(np.arange(len(self.blocks)),
                                  [len(blk.states) for blk in self.blocks])
         bases = [label.split("[", 1)[0] for label in self.output_labels]
