@@ -258,8 +258,10 @@ def test_planar_arm_with_four_links_is_derived_and_cached(cache_dir, monkeypatch
     again = models.planar_arm(m[::-1], length[::-1])
     assert again.module is robot.module
     assert path.stat().st_mtime_ns == mtime
-    # the cache holds the module and its C twin, nothing else
-    assert sorted(f.name for f in cache_dir.iterdir()) == [path.with_suffix(".c").name, path.name]
+    # the cache holds the module and its C twin, nothing else (but Python's
+    # bytecode cache of the module, where bytecode is written)
+    assert sorted(f.name for f in cache_dir.iterdir() if f.name != "__pycache__") == [
+        path.with_suffix(".c").name, path.name]
 
 
 def _forbidden_write(*args, **kwargs):
@@ -325,8 +327,9 @@ def test_custom_robot_is_cached(cache_dir, monkeypatch):
     assert second.module is first.module
     assert_array_equal(second.parameters, [3.0, 0.5, 9.81])
     assert path.stat().st_mtime_ns == mtime
-    # the module and its C twin, nothing else
-    assert sorted(p.name for p in cache_dir.iterdir()) == [path.with_suffix(".c").name, path.name]
+    # the module and its C twin, nothing else (but Python's bytecode cache)
+    assert sorted(p.name for p in cache_dir.iterdir() if p.name != "__pycache__") == [
+        path.with_suffix(".c").name, path.name]
     # A changed model is a new file, keyed by its inputs hash.
     m, length, g, q, dq = sp.symbols("m l g q dq", real=True)
     models.custom_robot(
