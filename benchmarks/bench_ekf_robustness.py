@@ -13,6 +13,10 @@ loops are simulated over the horizon:
   covariances (:func:`fjctl.ekf.covariances`);
 * ``ekf_paper``: the same with the paper's ``Q = R = P0 = I`` per sample.
 
+``--sensors`` gives the EKFs another measurement model
+(:data:`fjctl.sensors.SENSORS`: link encoders or joint-torque sensors, with
+their noise: 1 mrad, 0.1 N m); ``--loops`` picks the loops to run.
+
 A run *diverges* when the loop leaves its bounds (``SimulationError`` with
 reason ``"bound"`` or ``"non-finite"``), *fails* on any other exception, and
 otherwise *loses tracking* when its tracking error after the settle time
@@ -22,7 +26,8 @@ peak, and of the ratio of each EKF loop's RMS to the full-state loop's on
 the same draw.
 
 Run:  python benchmarks/bench_ekf_robustness.py [--draws 500] [--workers 2]
-      [--horizon 10] [--out benchmarks/results/ekf_robustness.json]
+      [--horizon 10] [--sensors motor] [--loops full_state,ekf_default,ekf_paper]
+      [--out benchmarks/results/ekf_robustness.json]
 """
 
 from __future__ import annotations
@@ -50,34 +55,36 @@ def draw_plants(draws: int, seed: int) -> list[dict[str, list[float]]]:
              "M": float(rng.uniform(0.8, 1.2))} for _ in range(draws)]
 
 
-def run_draw(args: tuple[int, dict, float]) -> list[dict]:
-    """Simulate the three loops on one draw."""
+def run_draw(args: tuple[int, dict, float, str, tuple[str, ...]]) -> list[dict]:
+    """Simulate the loops on one draw."""
     import fjctl
     from fjctl.digital.stability import SamplingPeriodWarning
-    from fjctl.ekf import ekf
+    from fjctl.ekf import TORQUE_SENSOR_NOISE_AMPLITUDE, ekf
     from fjctl.experiments.loops import full_state_loop, loop_x0
     from fjctl.experiments.runs import ControllerSpec
     from fjctl.reference import paper_trajectory_74
     from fjctl.signals import disturbance_pulse, measurement_noise
 
-    index, scales, horizon = args
+    index, scales, horizon, sensors, loops = args
     robot = fjctl.models.paper_two_link()
     n = robot.n
     plant = robot.perturbed(1.2 * scales["M"], 1.2 * scales["M"], 1.2).with_joints(
         K=np.asarray(scales["K"]) * robot.K, J=np.asarray(scales["J"]) * robot.J)
     trajectory = paper_trajectory_74()
     rows = []
-    for loop_name in LOOPS:
+    for loop_name in loops:
         controller = ControllerSpec("smc", rbf=True).build(robot, dt=TS, saturation_factor=1.0)
         disturbance = disturbance_pulse(n, link=15.0, motor=5.0, t_on=5.5, t_off=6.5, dt=TS)
         estimator = noise = None
         if loop_name != "full_state":
             options = {"covariances": "paper"} if loop_name == "ekf_paper" else {}
-            estimator = ekf(robot, "new", "paper", dt=TS, name="ekf", **options)
+            estimator = ekf(robot, "new", "paper", dt=TS, name="ekf", sensors=sensors,
+                            **options)
             noise = measurement_noise(n, 1e-3, duration=horizon + TS, rate=1.0 / TS,
-                                      seed=index, dt=TS)
-        row: dict = {"draw": index, "loop": loop_name, **{f"scale_K[{i}]": scales["K"][i]
-                                                            for i in range(n)},
+                                      seed=index, dt=TS, link_amplitude=1e-3,
+                                      torque_amplitude=TORQUE_SENSOR_NOISE_AMPLITUDE)
+        row: dict = {"draw": index, "loop": loop_name, "sensors": sensors,
+                     **{f"scale_K[{i}]": scales["K"][i] for i in range(n)},
                      **{f"scale_J[{i}]": scales["J"][i] for i in range(n)},
                      "scale_M": scales["M"]}
         start = time.perf_counter()
@@ -115,11 +122,11 @@ def run_draw(args: tuple[int, dict, float]) -> list[dict]:
     return rows
 
 
-def summarise(rows: list[dict]) -> dict:
+def summarise(rows: list[dict], loops: tuple[str, ...] = LOOPS) -> dict:
     """Counts and percentiles per loop, and the RMS ratios to the full-state loop."""
     out: dict = {}
     full = {r["draw"]: r["rms"] for r in rows if r["loop"] == "full_state"}
-    for loop_name in LOOPS:
+    for loop_name in loops:
         mine = [r for r in rows if r["loop"] == loop_name]
         counts = {s: sum(r["status"] == s for r in mine)
                   for s in ("ok", "lost_tracking", "diverged", "failed")}
@@ -132,7 +139,7 @@ def summarise(rows: list[dict]) -> dict:
                                              for p in (0, 5, 50, 95, 100)}
             entry["peak_percentiles_mrad"] = {p: 1e3 * float(np.percentile(peak, p))
                                               for p in (0, 5, 50, 95, 100)}
-            if loop_name != "full_state":
+            if loop_name != "full_state" and full:
                 ratio = np.array([r["rms"] / full[r["draw"]] for r in finished
                                   if np.isfinite(full.get(r["draw"], np.nan))])
                 if ratio.size:
@@ -150,22 +157,34 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--horizon", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=20261225)
+    parser.add_argument("--sensors", default="motor",
+                        help="the EKFs' measurement model (fjctl.sensors.SENSORS)")
+    parser.add_argument("--loops", default=",".join(LOOPS),
+                        help=f"comma-separated, among {', '.join(LOOPS)}")
     parser.add_argument("--out", type=Path,
                         default=Path(__file__).parent / "results" / "ekf_robustness.json")
     args = parser.parse_args()
     if args.draws < 1 or args.workers < 1 or not args.horizon > SETTLE:
         parser.error("--draws and --workers must be positive and --horizon beyond 1 s")
+    from fjctl.sensors import SENSORS
+
+    if args.sensors not in SENSORS:
+        parser.error(f"--sensors must be one of {', '.join(SENSORS)}")
+    loops = tuple(name.strip() for name in args.loops.split(",") if name.strip())
+    if not loops or any(name not in LOOPS for name in loops):
+        parser.error(f"--loops must name some of {', '.join(LOOPS)}")
     plants = draw_plants(args.draws, args.seed)
     start = time.perf_counter()
     rows: list[dict] = []
-    tasks = [(i, s, args.horizon) for i, s in enumerate(plants)]
+    tasks = [(i, s, args.horizon, args.sensors, loops) for i, s in enumerate(plants)]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for k, result in enumerate(pool.map(run_draw, tasks, chunksize=4), 1):
             rows.extend(result)
             if k % 25 == 0 or k == len(tasks):
                 print(f"{k}/{len(tasks)} draws, {time.perf_counter() - start:.0f} s", flush=True)
-    summary = summarise(rows)
-    record = {"draws": args.draws, "horizon_s": args.horizon, "Ts": TS, "seed": args.seed,
+    summary = summarise(rows, loops)
+    record = {"draws": args.draws, "sensors": args.sensors, "loops": loops,
+              "horizon_s": args.horizon, "Ts": TS, "seed": args.seed,
               "settle_s": SETTLE, "rms_limit_rad": RMS_LIMIT, "peak_limit_rad": PEAK_LIMIT,
               "wall_s": time.perf_counter() - start, "workers": args.workers,
               "cpu_count": os.cpu_count(), "summary": summary, "runs": rows}
