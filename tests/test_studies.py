@@ -333,6 +333,48 @@ def test_a_period_beyond_the_stability_limit_is_recorded_as_diverged(payload_run
     assert math.isnan(unstable["rms_e"]) and math.isnan(unstable["tv_u[0]"])
 
 
+@pytest.mark.parametrize(("key", "value"), [
+    ("ekf_covariances", "identity"), ("ekf_covariances", 1.0),
+    ("ekf_sensors", "torque"), ("ekf_sensors", None),
+])
+def test_the_filter_settings_name_their_choices(key, value):
+    with pytest.raises(ValueError, match=f"settings.{key} must be one of"):
+        ScenarioSettings(**{key: value})
+
+
+@pytest.mark.parametrize("Ts", [2e-4, 0.0])
+def test_the_filter_settings_choose_its_covariances_and_sensors(Ts):
+    from fjctl.ekf import covariance_matrix, covariances
+    from fjctl.models import paper_two_link
+    from fjctl.studies.scenario import build_loop
+
+    def filter_of(**options):
+        settings = ScenarioSettings(horizon=0.6, Ts=Ts, t_on=0.3, chatter_start=0.1, **options)
+        loop, _, _ = build_loop("smc_rbf_ekf", {"noise_seed": 1}, settings)
+        return loop.syslist[[s.name for s in loop.syslist].index("ekf")]
+
+    paper, physical = filter_of(), filter_of(ekf_covariances="physical")
+    robot = paper_two_link()
+    expected = covariances(robot, "new", ts=Ts or None)
+    P0 = covariance_matrix(physical.block.x0[8:], 8)
+    np.testing.assert_allclose(P0, expected["P0"], rtol=1e-12)
+    np.testing.assert_allclose(physical.params["ekf.Q"], expected["Q"], rtol=1e-12)
+    if Ts:  # the paper's identity per sample, the scenario's default
+        np.testing.assert_array_equal(paper.params["ekf.Q"], np.eye(8))
+    torque = filter_of(ekf_sensors="motor+torque")
+    link = filter_of(ekf_sensors="motor+link", ekf_covariances="physical")
+    assert "tau_J_m[0]" in torque.input_labels and "q_m[1]" in link.input_labels
+    assert "tau_J_m[0]" not in paper.input_labels
+
+
+def test_a_run_with_link_encoders_and_physical_covariances_tracks():
+    settings = ScenarioSettings(horizon=0.6, Ts=2e-4, t_on=0.3, chatter_start=0.1,
+                                ekf_covariances="physical", ekf_sensors="motor+link")
+    row = run_one("smc_rbf_ekf", {"noise_seed": 1}, settings, ("rms_e",))
+    assert row["status"] == "ok", row["reason"]
+    assert row["tracking_rms"] < 0.01
+
+
 @pytest.mark.slow
 def test_a_real_study_is_bit_identical_across_workers_and_writes_its_figures(tmp_path):
     spec = studies.StudySpec(

@@ -29,10 +29,13 @@ plant); with ``Ts = 0`` the loop is the continuous one.  The controllers:
 ========================  ====================================================
 
 The sliding-mode controllers use the filtered ``deta`` of the reproduction;
-a sampled one has the saturation factor ``1 / sat_width``.  The sampled EKF
-has the paper's ``Q = R = P(0) = I`` per sample (``covariances="paper"``:
-the scenario is the paper's, whatever the defaults of :func:`fjctl.ekf.ekf`),
-the continuous one the covariances of :func:`fjctl.ekf.physical_covariances`.
+a sampled one has the saturation factor ``1 / sat_width``.  By default the
+sampled EKF has the paper's ``Q = R = P(0) = I`` per sample
+(``covariances="paper"``: the scenario is the paper's, whatever the defaults
+of :func:`fjctl.ekf.ekf`), the continuous one the covariances of
+:func:`fjctl.ekf.physical_covariances`; the settings ``ekf_covariances =
+"physical"`` (the defaults of :func:`fjctl.ekf.covariances`) and
+``ekf_sensors`` (link encoders, joint-torque sensors) change the filter.
 
 Metrics (:data:`METRICS`) use the windows of the reproduction's Table 2
 (:class:`fjctl.experiments.config.Table2Criteria`, with the run's
@@ -132,6 +135,11 @@ METRICS = ("rms_e", "max_deviation", "adjusting_time", "recovery_time", "tv_u", 
            "margins")
 
 _NON_NEGATIVE_SETTINGS = ("Ts", "chatter_start", "noise_amplitude", "settle_time")
+#: Settings that name a choice, and the choices.
+_CHOICE_SETTINGS: dict[str, tuple[str, ...]] = {
+    "ekf_covariances": ("paper", "physical"),
+    "ekf_sensors": ("motor", "motor+torque", "motor+link"),
+}
 _OPTIONAL_SETTINGS = ("max_wall_time", "settle_time", "lost_rms", "lost_peak")
 MARGINS = ("margin_51", "margin_57", "margin_58", "margin_59")
 
@@ -185,6 +193,20 @@ class ScenarioSettings:
         ``|q_d|`` over the window (``1 / (5 pi)`` = 0.064 rad for (74) over a
         window of a period or more): an error larger than the reference's
         whole excursion from ``q = 0``.
+    ekf_covariances : {"paper", "physical"}
+        The covariances of the ``"smc_rbf_ekf"`` controller's filter:
+        ``"paper"`` (default, the paper's scenario) gives the sampled filter
+        the paper's ``Q = R = P0 = I`` per sample and the continuous one
+        :func:`fjctl.ekf.physical_covariances` (with other sensors than the
+        motor encoders, the ``R`` of :func:`fjctl.ekf.covariances`);
+        ``"physical"`` gives both the
+        defaults of :func:`fjctl.ekf.covariances` (from the stated model
+        uncertainty and sensors).
+    ekf_sensors : {"motor", "motor+torque", "motor+link"}
+        The filter's measurement model (:data:`fjctl.sensors.SENSORS`); the
+        link encoders read with the motor encoders' noise
+        (``noise_amplitude``), the torque sensors with
+        :data:`fjctl.ekf.TORQUE_SENSOR_NOISE_AMPLITUDE`.
 
     Raises
     ------
@@ -194,7 +216,8 @@ class ScenarioSettings:
         ``settle_time``, another setting that is not positive, a
         ``lost_factor`` below 1, windows out of order (``chatter_start <
         t_on < horizon``) or a settle time at or after the horizon; each
-        message names the setting.
+        message names the setting; ``ekf_covariances`` or ``ekf_sensors``
+        not one of its choices.
     """
 
     horizon: float = 10.0
@@ -210,11 +233,19 @@ class ScenarioSettings:
     lost_factor: float = 10.0
     lost_rms: float | None = None
     lost_peak: float | None = None
+    ekf_covariances: str = "paper"
+    ekf_sensors: str = "motor"
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in _OPTIONAL_SETTINGS and value is None:
+                continue
+            if f.name in _CHOICE_SETTINGS:
+                if not isinstance(value, str) or value not in _CHOICE_SETTINGS[f.name]:
+                    raise ValueError(f"settings.{f.name} must be one of "
+                                     f"{', '.join(map(repr, _CHOICE_SETTINGS[f.name]))}, "
+                                     f"got {value!r}")
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(float(value)):
@@ -528,7 +559,7 @@ def build_loop(controller: str, values: Mapping[str, float],
     """
     import fjctl
 
-    from ..ekf import PAPER_COVARIANCES, ekf, physical_covariances
+    from ..ekf import PAPER_COVARIANCES, TORQUE_SENSOR_NOISE_AMPLITUDE, ekf, physical_covariances
     from ..experiments.loops import full_state_loop, loop_x0
     from ..experiments.runs import ControllerSpec
     from ..reference import paper_trajectory_74
@@ -553,19 +584,27 @@ def build_loop(controller: str, values: Mapping[str, float],
     estimator = noise = None
     if controller == "smc_rbf_ekf":
         seed = int(values.get("noise_seed", 0))
+        sensors = settings.ekf_sensors
+        readings: dict[str, Any] = {
+            "link_amplitude": settings.noise_amplitude if "link" in sensors else None,
+            "torque_amplitude": TORQUE_SENSOR_NOISE_AMPLITUDE if "torque" in sensors else None,
+        }
+        options: dict[str, Any] = {}
+        if settings.ekf_covariances == "paper" and Ts:
+            options = {"covariances": PAPER_COVARIANCES}
+        elif settings.ekf_covariances == "paper":
+            covariances = physical_covariances(robot, "new")
+            options = {"Q": covariances["Q"], "P0": covariances["P0"]}
+            if sensors == "motor":  # other sensors: R of their readings, fjctl.ekf.covariances
+                options["R"] = covariances["R"]
+        estimator = ekf(robot, "new", "paper", dt=Ts, sensors=sensors, name="ekf", **options)
         if Ts:
-            estimator = ekf(robot, "new", "paper", dt=Ts, covariances=PAPER_COVARIANCES,
-                            name="ekf")
             noise = measurement_noise(n, settings.noise_amplitude,
                                       duration=settings.horizon + Ts, rate=1.0 / Ts,
-                                      seed=seed, dt=Ts)
+                                      seed=seed, dt=Ts, **readings)
         else:
-            covariances = physical_covariances(robot, "new")
-            estimator = ekf(robot, "new", "paper", Q=covariances["Q"], R=covariances["R"],
-                            P0=covariances["P0"],
-                            name="ekf")
             noise = measurement_noise(n, settings.noise_amplitude, duration=settings.horizon,
-                                      seed=seed)
+                                      seed=seed, **readings)
     plant = _plant_robot(values, settings)
     trajectory = paper_trajectory_74()
     with warnings.catch_warnings():
