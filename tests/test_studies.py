@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -172,6 +173,14 @@ def test_the_shipped_specs_parse_and_meet_the_issue(tmp_path):
     assert len(grid.space.parameters["eps_s"].values) > 1
     assert len(grid.space.parameters["Ts"].values) > 1
     assert robust.with_samples(3).n_runs == 15
+    # the same study with the physical covariances: one setting apart
+    physical = studies.StudySpec.from_toml("robustness_physical")
+    assert physical.settings.ekf_covariances == "physical"
+    assert robust.settings.ekf_covariances == "paper"
+    assert dataclasses.replace(physical.settings, ekf_covariances="paper") == robust.settings
+    assert (physical.controllers, physical.samples, physical.seed) == (
+        robust.controllers, robust.samples, robust.seed)
+    assert physical.space.parameters == robust.space.parameters
 
 
 def test_toml_text_is_data(tmp_path):
