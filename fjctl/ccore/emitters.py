@@ -744,6 +744,35 @@ static void SELF_jac(const double *x, const double *u, const SELF_params *P, dou
     return "".join(parts)
 
 
+def _riccati_rate(m: int, ny: int, hp: str) -> str:
+    """The covariance rate (43) of a continuous EKF, symmetrised, into ``dx[m:]``.
+
+    ``G + G^T + sym(Q)`` with ``G = F P - L H P / 2`` (structural zeros of
+    ``F`` skipped), from ``F``, ``Ps`` (``P``), ``Lt`` (``L^T``) and ``hp``,
+    the C expression of ``(H P)[s, c]``; ``G`` is the caller's scratch.
+    """
+    return f"""    /* (43) symmetrised: G + G^T + sym(Q) with G = F P - L H P / 2; structural
+     * zeros of F skipped. */
+    for (int i = 0; i < {m * m}; ++i) G[i] = 0.0;
+    for (int r = 0; r < {m}; ++r) {{
+        for (int s = 0; s < {m}; ++s) {{
+            double a = F[r * {m} + s];
+            if (a != 0.0)
+                for (int c = 0; c < {m}; ++c) G[r * {m} + c] += a * Ps[s * {m} + c];
+        }}
+        for (int s = 0; s < {ny}; ++s) {{
+            double a = 0.5 * Lt[s * {m} + r];
+            for (int c = 0; c < {m}; ++c) G[r * {m} + c] -= a * {hp};
+        }}
+    }}
+    idx = {m};
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx)
+            dx[idx] = G[r * {m} + c] + G[c * {m} + r]
+                      + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
+"""
+
+
 def _ekf_general(block: KernelBlock) -> CBlock:
     """The continuous EKF with any measurement model or the disturbance state.
 
@@ -756,6 +785,7 @@ def _ekf_general(block: KernelBlock) -> CBlock:
     n = model.n
     sensors, disturbance = ekf_options(block)
     m, ny = (5 if disturbance else 4) * n, measurement_size(n, sensors)
+    riccati = _riccati_rate(m, ny, f"HP[s * {m} + c]")
     source = ekf_model_parts(block, model) + f"""
 static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
     (void)t;
@@ -794,25 +824,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
         for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * nu[s];
         dx[r] = f[r] + acc;
     }}
-    /* (43) symmetrised: G + G^T + sym(Q) with G = F P - L H P / 2. */
-    for (int i = 0; i < {m * m}; ++i) G[i] = 0.0;
-    for (int r = 0; r < {m}; ++r) {{
-        for (int s = 0; s < {m}; ++s) {{
-            double a = F[r * {m} + s];
-            if (a != 0.0)
-                for (int c = 0; c < {m}; ++c) G[r * {m} + c] += a * Ps[s * {m} + c];
-        }}
-        for (int s = 0; s < {ny}; ++s) {{
-            double a = 0.5 * Lt[s * {m} + r];
-            for (int c = 0; c < {m}; ++c) G[r * {m} + c] -= a * HP[s * {m} + c];
-        }}
-    }}
-    idx = {m};
-    for (int r = 0; r < {m}; ++r)
-        for (int c = r; c < {m}; ++c, ++idx)
-            dx[idx] = G[r * {m} + c] + G[c * {m} + r]
-                      + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
-    SELF_output(t, x, P, y);
+{riccati}    SELF_output(t, x, P, y);
 }}
 """
     return CBlock(source, (model,), ("laws",))
@@ -842,6 +854,7 @@ def _ekf(block: KernelBlock) -> CBlock:
     m, ny = 4 * n, 2 * n
     state = str(block.kernel_key[2]) if block.kernel_key else "new"
     dynamics, jacobian = _ekf_model_functions(block, model.prefix)
+    riccati = _riccati_rate(m, ny, f"Ps[({2 * n} + s) * {m} + c]")
     source = f"""
 static void SELF_output(double t, const double *x, const SELF_params *P, double *y) {{
     (void)t; (void)P;
@@ -866,26 +879,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
         for (int s = 0; s < {ny}; ++s) acc += Lt[s * {m} + r] * (u[s] - x[{2 * n} + s]);
         dx[r] = acc;
     }}
-    /* (43) symmetrised: G + G^T + sym(Q) with G = F P - L H P / 2; structural
-     * zeros of F skipped. */
-    for (int i = 0; i < {m * m}; ++i) G[i] = 0.0;
-    for (int r = 0; r < {m}; ++r) {{
-        for (int s = 0; s < {m}; ++s) {{
-            double a = F[r * {m} + s];
-            if (a != 0.0)
-                for (int c = 0; c < {m}; ++c) G[r * {m} + c] += a * Ps[s * {m} + c];
-        }}
-        for (int s = 0; s < {ny}; ++s) {{
-            double a = 0.5 * Lt[s * {m} + r];
-            for (int c = 0; c < {m}; ++c) G[r * {m} + c] -= a * Ps[({2 * n} + s) * {m} + c];
-        }}
-    }}
-    idx = {m};
-    for (int r = 0; r < {m}; ++r)
-        for (int c = r; c < {m}; ++c, ++idx)
-            dx[idx] = G[r * {m} + c] + G[c * {m} + r]
-                      + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
-    SELF_output(t, x, P, y);
+{riccati}    SELF_output(t, x, P, y);
 }}
 """
     return CBlock(source, (model,), ("laws",))

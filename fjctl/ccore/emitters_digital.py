@@ -271,6 +271,37 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
 # -- the discrete EKF ------------------------------------------------------------------
 
 
+def _covariance_prediction(m: int) -> str:
+    """``P^- = Phi P^+ Phi^T + Q_d`` of a discrete EKF, upper triangle into ``dx[idx:]``.
+
+    ``Phi = expm(F Ts)`` from the Jacobian ``F`` of the period's end state
+    (``F`` scaled in place), ``APA`` the updated covariance ``P^+``, ``W``
+    and ``work`` the caller's scratch; entries ``[r, c]`` and ``[c, r]``
+    averaged, so ``P^-`` is exactly symmetric.  Zeros of ``Phi`` are
+    skipped (the same sums for finite entries).
+    """
+    return f"""    for (int i = 0; i < {m * m}; ++i) F[i] *= Ts;
+    fj_expm({m}, F, Phi, work);
+    for (int i = 0; i < {m * m}; ++i) W[i] = 0.0;
+    for (int r = 0; r < {m}; ++r)
+        for (int s = 0; s < {m}; ++s) {{
+            double a = Phi[r * {m} + s];
+            if (a != 0.0)
+                for (int c = 0; c < {m}; ++c) W[r * {m} + c] += a * APA[s * {m} + c];
+        }}
+    for (int r = 0; r < {m}; ++r)
+        for (int c = r; c < {m}; ++c, ++idx) {{
+            /* (Phi P+ Phi^T)[r, c] and [c, r] averaged: exactly symmetric. */
+            double acc1 = 0.0, acc2 = 0.0;
+            for (int s = 0; s < {m}; ++s) {{
+                acc1 += W[r * {m} + s] * Phi[c * {m} + s];
+                acc2 += W[c * {m} + s] * Phi[r * {m} + s];
+            }}
+            dx[idx] = 0.5 * (acc1 + acc2) + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
+        }}
+"""
+
+
 def _predict_source(m: int) -> str:
     """``SELF_predict``: a discrete EKF's state over one period (adaptive or RK4 substeps).
 
@@ -423,26 +454,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
     /* Prediction: the state over the period, the covariance through Phi. */
     SELF_predict(t, xp, tau, P, dx);
     {jacobian}(xp, tau, P->p, P->K, P->J, P->scale, F);
-    for (int i = 0; i < {m * m}; ++i) F[i] *= Ts;
-    fj_expm({m}, F, Phi, work);
-    for (int i = 0; i < {m * m}; ++i) W[i] = 0.0;
-    for (int r = 0; r < {m}; ++r)
-        for (int s = 0; s < {m}; ++s) {{
-            double a = Phi[r * {m} + s];
-            if (a != 0.0)
-                for (int c = 0; c < {m}; ++c) W[r * {m} + c] += a * APA[s * {m} + c];
-        }}
-    for (int r = 0; r < {m}; ++r)
-        for (int c = r; c < {m}; ++c, ++idx) {{
-            /* (Phi P+ Phi^T)[r, c] and [c, r] averaged: exactly symmetric. */
-            double acc1 = 0.0, acc2 = 0.0;
-            for (int s = 0; s < {m}; ++s) {{
-                acc1 += W[r * {m} + s] * Phi[c * {m} + s];
-                acc2 += W[c * {m} + s] * Phi[r * {m} + s];
-            }}
-            dx[idx] = 0.5 * (acc1 + acc2) + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
-        }}
-}}
+{_covariance_prediction(m)}}}
 """
     return CBlock(source, (model,), ("laws", "zoh", "expm"))
 
@@ -564,23 +576,6 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
         }}
     SELF_predict(t, xp, tau, P, dx);
     SELF_jac(xp, tau, P, F);
-    for (int i = 0; i < {m * m}; ++i) F[i] *= Ts;
-    fj_expm({m}, F, Phi, work);
-    for (int r = 0; r < {m}; ++r)
-        for (int c = 0; c < {m}; ++c) {{
-            double acc = 0.0;
-            for (int s = 0; s < {m}; ++s) acc += Phi[r * {m} + s] * APA[s * {m} + c];
-            W[r * {m} + c] = acc;
-        }}
-    for (int r = 0; r < {m}; ++r)
-        for (int c = r; c < {m}; ++c, ++idx) {{
-            double acc1 = 0.0, acc2 = 0.0;
-            for (int s = 0; s < {m}; ++s) {{
-                acc1 += W[r * {m} + s] * Phi[c * {m} + s];
-                acc2 += W[c * {m} + s] * Phi[r * {m} + s];
-            }}
-            dx[idx] = 0.5 * (acc1 + acc2) + 0.5 * (P->Q[r * {m} + c] + P->Q[c * {m} + r]);
-        }}
-}}
+{_covariance_prediction(m)}}}
 """
     return CBlock(source, (model,), ("laws", "zoh", "expm"))
