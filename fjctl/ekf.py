@@ -794,7 +794,7 @@ TORQUE_SENSOR_STD = float(TORQUE_SENSOR_NOISE_AMPLITUDE / np.sqrt(3.0))
 #: TORQUE_CORRELATION_TIME`` (225), a walk whose standard deviation grows by
 #: the size of the Section 7 link disturbance (15 N m) in its correlation
 #: time (1 s).  The default ``disturbance_rate`` of :func:`covariances`.
-DISTURBANCE_RATE_DENSITY = 15.0 ** 2 / 1.0
+DISTURBANCE_RATE_DENSITY = LINK_TORQUE_NOISE ** 2 / TORQUE_CORRELATION_TIME
 #: Window (s) over which :func:`typical_magnitudes` scans the trajectory:
 #: two and a half periods of trajectory (74) (period 0.4 s).
 TYPICAL_WINDOW = 1.0

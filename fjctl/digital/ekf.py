@@ -188,6 +188,20 @@ _ISUB = DISCRETE_EKF_CONTRACT.index("substeps")
 # -- kernels -------------------------------------------------------------------------
 
 
+def _predicted_covariance(A: np.ndarray, Pm: np.ndarray, L: np.ndarray, Rm: np.ndarray,
+                          Qm: np.ndarray, Phi: np.ndarray) -> np.ndarray:
+    """Upper triangle of ``P^-`` of the next sample from the prior ``Pm`` of this one.
+
+    The Joseph-form update ``P^+ = A Pm A^T + L R L^T`` with ``A = I - L H``,
+    then ``P^- = Phi P^+ Phi^T + Q`` (``Phi = expm(F Ts)``), symmetrised.
+    """
+    Pp = A @ Pm @ A.T + L @ Rm @ L.T  # Joseph form
+    Pn = Phi @ Pp @ Phi.T
+    Pn = 0.5 * (Pn + Pn.T) + 0.5 * (Qm + Qm.T)
+    rows, cols = np.triu_indices(Pn.shape[0])
+    return Pn[rows, cols]
+
+
 def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, sensors: str = "motor",
                          disturbance: bool = False) -> tuple[Any, Any]:
     """``(update, output)`` kernels of the discrete EKF on the robot kernels ``rk``.
@@ -283,15 +297,11 @@ def discrete_ekf_kernels(rk: Any, state: str, jacobian: str, sensors: str = "mot
         Pm, L, xp = posterior_numpy(x, u, theta)
         A = np.eye(m)
         A[:, ny:] -= L  # I - L H
-        Pp = A @ Pm @ A.T + L @ Rm @ L.T  # Joseph form
         tau = u[ny : ny + n].copy()
         xn = predict_state(t, xp, tau, theta, Ts, float(theta[_IRTOL][0]),
                            float(theta[_IATOL][0]), int(theta[_ISUB][0]))
         Phi = expm_numpy(Ts * jac(xp, tau, p, k, j, scale))
-        Pn = Phi @ Pp @ Phi.T
-        Pn = 0.5 * (Pn + Pn.T) + 0.5 * (Qm + Qm.T)
-        rows, cols = np.triu_indices(m)
-        return np.concatenate((xn, Pn[rows, cols]))
+        return np.concatenate((xn, _predicted_covariance(A, Pm, L, Rm, Qm, Phi)))
 
     def output(t, x, u, theta):
         k = theta[_K]
@@ -358,15 +368,11 @@ def _general_kernels(rk: Any, state: str, jacobian: str, sensors: str,
         m, ny = Qm.shape[0], Rm.shape[0]
         Pm, H, L, xp = posterior(x, u, theta)
         A = np.eye(m) - L @ H
-        Pp = A @ Pm @ A.T + L @ Rm @ L.T  # Joseph form
         tau = u[ny : ny + n].copy()
         xn = predict_state(t, xp, tau, theta, Ts, float(theta[_IRTOL][0]),
                            float(theta[_IATOL][0]), int(theta[_ISUB][0]))
         Phi = expm_numpy(Ts * jac(xp, tau, p, k, j, scale))
-        Pn = Phi @ Pp @ Phi.T
-        Pn = 0.5 * (Pn + Pn.T) + 0.5 * (Qm + Qm.T)
-        rows, cols = np.triu_indices(m)
-        return np.concatenate((xn, Pn[rows, cols]))
+        return np.concatenate((xn, _predicted_covariance(A, Pm, L, Rm, Qm, Phi)))
 
     def output(t, x, u, theta):
         k = theta[_K]
