@@ -163,6 +163,19 @@ def _measurements(sys: ct.InterconnectedSystem, b: int, outputs: np.ndarray,
     return y
 
 
+def _projected_triangle(H: np.ndarray) -> np.ndarray:
+    """The matrix ``G`` with ``vec(H P H^T) = p G`` for ``p`` the upper triangle of ``P``.
+
+    ``p`` row by row as the EKF stores it (:func:`fjctl.ekf.covariance_states`);
+    an off-diagonal entry stands for ``P[i, j]`` and ``P[j, i]``.
+    """
+    ny, m = H.shape
+    rows, cols = np.triu_indices(m)
+    G = np.einsum("ai,bj->ijab", H, H)
+    mapped = G[rows, cols] + np.where((rows != cols)[:, None, None], G[cols, rows], 0.0)
+    return mapped.reshape(rows.size, ny * ny)
+
+
 def innovation_consistency(
     resp: Any,
     sys: ct.InterconnectedSystem,
@@ -199,7 +212,6 @@ def innovation_consistency(
     """
     from scipy.stats import chi2
 
-    from .ekf import covariance_matrix
     from .sensors import measurement_matrix
 
     window = as_int(window, "window", minimum=1)
@@ -235,11 +247,13 @@ def innovation_consistency(
                            bool(kblock.info.get("disturbance", False)))
     offset = int(sum(s.nstates for s in sys.syslist[:b]))
     xhat = states[offset: offset + m]
-    P = covariance_matrix(states[offset + m: offset + sub.nstates].T, m)
     R = np.asarray(theta["R"], float).reshape(ny, ny)
     y = _measurements(sys, b, outputs, ny)
     nu = (y - H @ xhat).T  # (N, ny)
-    S = H @ P @ H.T + R
+    # H P H^T is linear in the stored upper triangle of P: one product with
+    # the map of that triangle, rather than every P formed in full.
+    S = (states[offset + m: offset + sub.nstates].T
+         @ _projected_triangle(H)).reshape(-1, ny, ny) + R
     nis = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
     time = np.asarray(resp.time, float)
     average = np.full(nis.size, np.nan)

@@ -18,7 +18,7 @@ from fjctl.digital.ekf import (
     discrete_covariances,
     discrete_ekf,
 )
-from fjctl.digital.expm import PADE_THETA, expm_numpy, pade_degree
+from fjctl.digital.expm import PADE_THETA, expm_numpy, pade_choice
 from fjctl.ekf import covariance_matrix, covariance_states, ekf, ekf_signal_labels
 
 N = 2
@@ -59,30 +59,41 @@ def test_expm_against_scipy():
         for m in (2, 5, 8):
             A = rng.normal(size=(m, m))
             A *= norm / np.abs(A).sum(axis=0).max()
-            degrees.add(pade_degree(norm)[0])
+            degrees.add(pade_choice(A)[0])
             E = expm_numpy(A)
-            # Against exp computed in 40 digits, and against SciPy, whose
-            # own error reaches 2e-12 on one of these matrices (its
-            # Al-Mohy-Higham 2009 variant squares fewer times).
+            # Against exp computed in 40 digits, and against SciPy's
+            # implementation of the same algorithm (whose own error reaches
+            # 2e-12 on one of these matrices).
             assert _rel(E, _expm_40_digits(A)) < 1e-13, (norm, m)
             assert _rel(E, sla.expm(A)) < 1e-11, (norm, m)
-    # The norms cover every Pade degree of Algorithm 2.3, and scaling.
+    # The norms cover every Pade degree, and scaling.
     assert degrees == {3, 5, 7, 9, 13}
-    assert pade_degree(20.0) == (13, 2)  # 20 / 2^2 <= theta_13 < 20 / 2
 
 
-def test_pade_degree_bounds():
-    # The degree switches exactly at Higham's theta_m, and the scaled norm
-    # never exceeds theta_13.
+def test_pade_choice_of_a_normal_matrix():
+    # For a I, d_p = a for every p: the degree switches at Higham's theta_m
+    # (ell(a I, m) is zero a little below theta_m), and the scaled norm of
+    # degree 13 is the fewest squarings under theta_13.
     for theta, deg in zip(PADE_THETA[:4], (3, 5, 7, 9), strict=True):
-        assert pade_degree(theta) == (deg, 0)
-        assert pade_degree(np.nextafter(theta, np.inf))[0] > deg
-    # Just above theta_13 2^k, where log2 of the ratio rounds down to k.
-    above = [PADE_THETA[4] * 2.0**k * (1 + j * 2.2e-16) for k in range(1, 6) for j in (1, 2, 3)]
-    for norm in (PADE_THETA[4], 2 * PADE_THETA[4], 1e4, *above):
-        m, s = pade_degree(norm)
-        assert m == 13 and norm / 2.0**s <= PADE_THETA[4]
-        assert s == 0 or norm / 2.0 ** (s - 1) > PADE_THETA[4]  # the fewest squarings
+        assert pade_choice(0.99 * theta * np.eye(3)) == (deg, 0)
+        assert pade_choice(1.01 * theta * np.eye(3))[0] > deg
+    for a in (5.0, 20.0, 1e4):
+        m, s = pade_choice(a * np.eye(3))
+        assert m == 13 and a / 2.0**s <= PADE_THETA[4] < a / 2.0 ** (s - 1)
+
+
+def test_pade_choice_of_the_filter_jacobian(robot):
+    # F Ts of the new-state filter at 0.1 ms has ||F Ts||_1 of order 10 but a
+    # spectral radius omega Ts of a few hundredths: the norms of its powers
+    # choose a low degree and no squaring (the 2005 choice, from ||F Ts||_1
+    # alone, took degree 13 and two squarings).
+    x = robot.conventional_to_new(np.r_[0.3, 0.2, 0.0, 0.0, 0.3, 0.2, 0.0, 0.0])
+    A = robot.jacobian(x, np.zeros(N), state="new", form="exact") * 1e-4
+    assert np.abs(A).sum(axis=0).max() > 10.0
+    assert max(abs(np.linalg.eigvals(A))) < 0.05
+    m, s = pade_choice(A)
+    assert m <= 7 and s == 0
+    assert _rel(expm_numpy(A), _expm_40_digits(A)) < 1e-14
 
 
 @pytest.mark.parametrize("a", [1e-3, 1.0, 50.0])

@@ -444,9 +444,10 @@ def _stepping_glue(nx: int, ny: int, nu: int) -> str:
 #define FJ_STEP_FINISHED 1
 #define FJ_STEP_OUT_OF_BOUNDS -2
 
-/* states (columns, nx) and outputs (columns, ny) row-major, one record per
- * row (contiguous writes; a row per state would touch nx + ny cache lines
- * and pages per sample), columns = (n_samples - 1) / stride + 1; x holds the
+/* states (nx, columns) and outputs (ny, columns) row-major, one signal per
+ * row, columns = (n_samples - 1) / stride + 1: the layout of
+ * control.TimeResponseData, so that the recording is not transposed (a copy
+ * of the whole run into fresh memory) afterwards; x holds the
  * state of sample k0 and, on return, that of sample *k_out (the offending
  * one for OUT_OF_BOUNDS, its entry *index_out); x_last the state of the
  * sample before it. */
@@ -464,17 +465,18 @@ int fjctl_step_samples(const double *times, long n_samples, long stride, double 
     long last = n_samples - 1, k = k0;
     /* not k0 + max_steps, which may overflow */
     long end = max_steps >= n_samples - k0 ? n_samples : k0 + max_steps;
+    size_t columns = (size_t)((n_samples - 1) / stride + 1);
     memcpy(&P, theta, sizeof P);
     *index_out = -1;
     while (k < end) {{
         int bad = -1;
         fj_diagram_eval(times[k], x, U, &P, xn, y);
         if (k % stride == 0) {{
-            long column = k / stride;
+            size_t column = (size_t)(k / stride);
             for (int i = 0; i < nx; ++i)
-                states[(size_t)column * (size_t)nx + (size_t)i] = x[i];
+                states[(size_t)i * columns + column] = x[i];
             for (int i = 0; i < {ny}; ++i)
-                outputs[(size_t)column * (size_t){ny} + (size_t)i] = y[i];
+                outputs[(size_t)i * columns + column] = y[i];
         }}
         if (k == last) {{
             *k_out = n_samples;

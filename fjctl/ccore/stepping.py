@@ -15,8 +15,8 @@ double *x, double *x_last, const double *theta, const double *bound, double
 which runs the samples ``k0, k0 + 1, ...`` with one evaluation of the
 diagram each (``fj_diagram_eval``: the outputs at ``t_k`` and the next
 state), records every ``stride``-th sample's state (before the step) and
-outputs in the row-major ``states`` ``(M, nx)`` and ``outputs`` ``(M, ny)``,
-``M = (N - 1) // stride + 1``, checks each new state against ``bound``
+outputs in the row-major ``states`` ``(nx, M)`` and ``outputs`` ``(ny, M)``
+(a signal per row), ``M = (N - 1) // stride + 1``, checks each new state against ``bound``
 (``|x_i| <= bound_i``; a non-finite entry is outside any bound) and
 returns ``FINISHED`` (1) after the last sample, ``RUNNING`` (0) after
 ``max_steps`` samples, or ``OUT_OF_BOUNDS`` (-2) with ``*k_out`` the
@@ -117,7 +117,7 @@ def step_samples(
         The flat parameters (:meth:`CDiagram.pack`).
     bound : ndarray, shape (nx,)
         Bounds on ``|x|`` (``inf``: none).
-    states, outputs : ndarray, shape (M, nx) and (M, ny)
+    states, outputs : ndarray, shape (nx, M) and (ny, M)
         The recording, ``M = (N - 1) // stride + 1``; filled in place.
     k0 : int
         First sample to step, ``0 <= k0 <= N``.
@@ -150,8 +150,8 @@ def step_samples(
     _check_array(times, "times", (n_samples,))
     for name, value, shape in (("x", x, (nx,)), ("x_last", x_last, (nx,)),
                                ("theta", theta, (compiled.layout.n_params,)),
-                               ("bound", bound, (nx,)), ("states", states, (columns, nx)),
-                               ("outputs", outputs, (columns, ny))):
+                               ("bound", bound, (nx,)), ("states", states, (nx, columns)),
+                               ("outputs", outputs, (ny, columns))):
         _check_array(value, name, shape)
     ffi = compiled.library.ffi
     k_out = ffi.new("long *")
@@ -215,9 +215,9 @@ def step_c(
     theta = compiled.pack(dict(params))
     times = np.ascontiguousarray(times, dtype=float)
     kept = np.arange(0, times.size, stride)
-    # one record per row, as the C loop writes them (see fjctl_step_samples)
-    states = np.empty((kept.size, sys.nstates))
-    outputs = np.empty((kept.size, sys.noutputs))
+    # one signal per row, as the C loop writes them (see fjctl_step_samples)
+    states = np.empty((sys.nstates, kept.size))
+    outputs = np.empty((sys.noutputs, kept.size))
     x = np.array(x0, dtype=float)
     x_last = x.copy()
     bound = np.ascontiguousarray(limits.bound_vector(sys.nstates), dtype=float)
@@ -241,7 +241,7 @@ def step_c(
                 f"the C stepping loop stopped on state {result.index} at t = {times[k]} s, "
                 "which the state bounds accept")
         break
-    return _response(sys, times[kept], states.T, outputs.T, dict(params)), times.size
+    return _response(sys, times[kept], states, outputs, dict(params)), times.size
 
 
 def simulate_sampled(

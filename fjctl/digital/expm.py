@@ -5,22 +5,35 @@ the transition matrix ``Phi = expm(F Ts)`` of the Jacobian ``F`` of (40),
 (47) or the exact new-state Jacobian, once per sampling period.  The C
 runtime (``fjctl/ccore/runtime/expm.c``) computes it once per sample of
 the compiled loop; this module is its interpreted twin.  Both implement
-Algorithm 2.3 of N. J. Higham, "The scaling and squaring method for the
-matrix exponential revisited", SIAM J. Matrix Anal. Appl. 26(4), 2005,
-pp. 1179-1193:
+Algorithm 3.1 of A. H. Al-Mohy and N. J. Higham, "A new scaling and
+squaring algorithm for the matrix exponential", SIAM J. Matrix Anal. Appl.
+31(3), 2009, pp. 970-989 (the algorithm of SciPy's ``expm``), with exact
+1-norms:
 
-* with ``||A||_1 <= theta_m`` for the smallest ``m`` in ``(3, 5, 7, 9)``,
-  the diagonal ``[m/m]`` Pade approximant ``r_m(A)`` is used directly;
-* otherwise ``A`` is scaled by ``2^-s``, ``s = max(0, ceil(log2(||A||_1 /
-  theta_13)))``, ``r_13(A / 2^s)`` is formed and squared ``s`` times.
+* the degree ``m`` of the diagonal ``[m/m]`` Pade approximant and the
+  number ``s`` of squarings are chosen from ``d_p = ||A^p||_1^(1/p)`` of
+  the powers ``p = 4, 6, 8, 10`` rather than from ``||A||_1``: the smallest
+  ``m`` in ``(3, 5, 7, 9)`` whose bound ``theta_m`` (Higham 2005, Table
+  2.3) exceeds ``max(d_p, d_p')`` of the two powers the bound involves, or
+  else ``m = 13`` with the fewest squarings that bring ``min(max(d_6,
+  d_8), max(d_8, d_10))`` under ``theta_13 = 4.25``;
+* each candidate must also pass the test ``ell(A, m) = 0`` of the paper's
+  (3.14)-(3.15), which adds squarings where the backward-error bound would
+  be loose for the matrix at hand.
 
-The bounds ``theta_m`` (Higham's Table 2.3) are the largest 1-norms for
-which the backward error of ``r_m`` is at most the unit round-off
-``2^-53`` in exact arithmetic, so the result is as accurate as the
-conditioning of ``exp`` at ``A`` allows.  ``r_m(A) = (V - U)^{-1} (V + U)``
-with ``U`` the odd and ``V`` the even part of the numerator polynomial,
-evaluated as in Higham's equations (2.9)-(2.10) (degree 13 with six
-matrix products: ``A^2, A^4, A^6`` and two more).
+The powers matter for the filter's Jacobians: the flexible joint makes
+``F Ts`` badly scaled (entries of order ``K/J Ts``, around 10 at ``Ts = 0.1``
+ms for the paper's arm, beside entries of order ``Ts``), so ``||F Ts||_1``
+is of order 10 while its spectral radius, ``omega Ts`` for the joint
+frequency ``omega = sqrt(K/J)``, is a few hundredths.  ``d_p`` tends to the
+spectral radius, so the 2009 choice takes a degree-5 approximant without
+squaring where the 2005 algorithm (which looks at ``||A||_1`` alone) takes
+degree 13 and two squarings: half the matrix products, and less rounding
+from the squarings (the "overscaling" the 2009 paper is about).
+
+``r_m(A) = (V - U)^{-1} (V + U)`` with ``U`` the odd and ``V`` the even
+part of the numerator polynomial, evaluated as in Higham (2005),
+(2.9)-(2.10), from the powers already formed for the norms.
 
 :func:`expm_numpy` is written in numpy expressions; the C the same
 algorithm in loops over fixed-size arrays, which at the ``4n x 4n`` size of
@@ -34,15 +47,30 @@ import math
 
 import numpy as np
 
-__all__ = ["PADE_COEFFICIENTS", "PADE_THETA", "expm_numpy", "pade_degree"]
+__all__ = ["PADE_COEFFICIENTS", "PADE_ERROR_CONSTANTS", "PADE_THETA", "expm_numpy",
+           "pade_choice"]
 
-#: The bounds theta_m of Higham (2005), Table 2.3, for m = 3, 5, 7, 9, 13.
+#: The bounds theta_m of Higham (2005), Table 2.3, for m = 3, 5, 7, 9, and
+#: theta_13 = 4.25 of Al-Mohy and Higham (2009), Table 3.1 (smaller than the
+#: 2005 value 5.37, because the test ell(A, 13) now guards the degree-13
+#: bound).
 PADE_THETA = (
     1.495585217958292e-2,
     2.539398330063230e-1,
     9.504178996162932e-1,
     2.097847961257068e0,
-    5.371920351148152e0,
+    4.25,
+)
+
+#: |c_{2m+1}|^-1 of the leading term of the backward error series of r_m
+#: (Higham 2005, (2.2) and (2.6)), for m = 3, 5, 7, 9, 13: the constants of
+#: the test ell(A, m) (Al-Mohy and Higham 2009, (3.14)).
+PADE_ERROR_CONSTANTS = (
+    100800.0,
+    10059033600.0,
+    4487938430976000.0,
+    5914384781877411840000.0,
+    113250775606021113483283660800000000.0,
 )
 
 #: Numerator coefficients b_0 ... b_m of the [m/m] Pade approximant of exp
@@ -59,44 +87,94 @@ PADE_COEFFICIENTS = (
      33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0),
 )
 
-# The same tables as numpy arrays.
-_THETA = np.array(PADE_THETA)
-_B3 = np.array(PADE_COEFFICIENTS[0])
-_B5 = np.array(PADE_COEFFICIENTS[1])
-_B7 = np.array(PADE_COEFFICIENTS[2])
-_B9 = np.array(PADE_COEFFICIENTS[3])
-_B13 = np.array(PADE_COEFFICIENTS[4])
-def pade_degree(norm):
-    """Pade degree and number of squarings for a matrix of 1-norm ``norm``.
+_DEGREES = (3, 5, 7, 9, 13)
+_UNIT_ROUNDOFF = 2.0**-53
+
+
+def _norm1(A: np.ndarray) -> float:
+    """The 1-norm (largest absolute column sum)."""
+    return float(np.abs(A).sum(axis=0).max(initial=0.0))
+
+
+def _ell(A: np.ndarray, degree: int) -> int:
+    """Extra squarings ``ell(A, m)`` of Al-Mohy and Higham (2009), (3.14)-(3.15).
+
+    ``max(ceil(log2(alpha / u) / (2 m)), 0)`` with ``alpha = || |A|^(2m+1)
+    ||_1 / (||A||_1 |c_{2m+1}|^-1)``, the exact 1-norm of the power of the
+    non-negative ``|A|`` formed by ``2m + 1`` products with a vector.
+    """
+    v = np.ones(A.shape[0])
+    absolute_t = np.abs(A).T
+    for _ in range(2 * degree + 1):
+        v = absolute_t @ v
+    power_norm = float(v.max(initial=0.0))
+    if power_norm == 0.0:
+        return 0
+    alpha = power_norm / (_norm1(A) * PADE_ERROR_CONSTANTS[_DEGREES.index(degree)])
+    return max(int(math.ceil(math.log2(alpha / _UNIT_ROUNDOFF) / (2 * degree))), 0)
+
+
+def _root_norm(A: np.ndarray, p: int) -> float:
+    """``d_p = ||A^p||_1^(1/p)`` for ``A`` the ``p``-th power."""
+    return _norm1(A) ** (1.0 / p)
+
+
+def _powers(A: np.ndarray) -> tuple[int, int, list[np.ndarray]]:
+    """Degree, squarings and the even powers ``A^2, A^4, ...`` formed to choose them.
+
+    Al-Mohy and Higham (2009), Algorithm 3.1, lines 1-14, with exact norms.
+    """
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    powers = [A2, A4, A6]
+    d4, d6 = _root_norm(A4, 4), _root_norm(A6, 6)
+    eta1 = max(d4, d6)
+    if eta1 <= PADE_THETA[0] and _ell(A, 3) == 0:
+        return 3, 0, powers
+    if eta1 <= PADE_THETA[1] and _ell(A, 5) == 0:
+        return 5, 0, powers
+    A8 = A6 @ A2
+    powers.append(A8)
+    d8 = _root_norm(A8, 8)
+    eta3 = max(d6, d8)
+    if eta3 <= PADE_THETA[2] and _ell(A, 7) == 0:
+        return 7, 0, powers
+    if eta3 <= PADE_THETA[3] and _ell(A, 9) == 0:
+        return 9, 0, powers
+    eta4 = max(d8, _root_norm(A4 @ A6, 10))
+    eta5 = min(eta3, eta4)
+    s = 0
+    if eta5 > PADE_THETA[4]:
+        s = int(math.ceil(math.log2(eta5 / PADE_THETA[4])))
+        # log2 of a ratio just above a power of two may round down.
+        while eta5 / 2.0**s > PADE_THETA[4]:
+            s += 1
+    s += _ell(A * 2.0**-s, 13)
+    return 13, s, powers
+
+
+def pade_choice(A: np.ndarray) -> tuple[int, int]:
+    """Pade degree and number of squarings that :func:`expm_numpy` uses for ``A``.
 
     Parameters
     ----------
-    norm : float
-        ``||A||_1`` (finite, non-negative).
+    A : ndarray, shape (m, m)
+        A finite square float64 matrix.
 
     Returns
     -------
     m, s : int
         The degree ``m`` in ``(3, 5, 7, 9, 13)`` and the number of
-        squarings ``s`` (zero unless ``m = 13``), Higham (2005), Algorithm 2.3.
+        squarings ``s`` (zero unless ``m = 13``), Al-Mohy and Higham (2009),
+        Algorithm 3.1.
     """
-    if norm <= _THETA[0]:
-        return 3, 0
-    if norm <= _THETA[1]:
-        return 5, 0
-    if norm <= _THETA[2]:
-        return 7, 0
-    if norm <= _THETA[3]:
-        return 9, 0
-    s = 0
-    if norm > _THETA[4]:
-        s = int(math.ceil(math.log2(norm / _THETA[4])))
-        # log2 of a ratio just above a power of two may round down.
-        while norm / 2.0**s > _THETA[4]:
-            s += 1
-    return 13, s
+    degree, s, _ = _powers(np.asarray(A, dtype=float))
+    return degree, s
+
+
 def expm_numpy(A: np.ndarray) -> np.ndarray:
-    """The matrix exponential ``exp(A)`` (Higham 2005, Algorithm 2.3), in numpy.
+    """The matrix exponential ``exp(A)`` (Al-Mohy and Higham 2009, Algorithm 3.1), in numpy.
 
     Parameters
     ----------
@@ -125,28 +203,24 @@ def expm_numpy(A: np.ndarray) -> np.ndarray:
     True
     """
     m = A.shape[0]
-    deg, s = pade_degree(float(np.abs(A).sum(axis=0).max(initial=0.0)))
-    As = A * 2.0 ** (-s) if s > 0 else A
     eye = np.eye(m)
-    A2 = As @ As
+    deg, s, powers = _powers(A)
+    b = PADE_COEFFICIENTS[_DEGREES.index(deg)]
     if deg == 13:
-        b = _B13
-        A4 = A2 @ A2
-        A6 = A4 @ A2
+        # The powers of A 2^-s, scaled exactly by powers of two.
+        As = A * 2.0**-s
+        A2, A4, A6 = (P * 2.0 ** (-2 * (i + 1) * s) for i, P in enumerate(powers[:3]))
         U = As @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2)
                   + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
         V = (A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2)
              + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye)
     else:
-        b = {3: _B3, 5: _B5, 7: _B7, 9: _B9}[deg]
-        power = eye
         odd = b[1] * eye
         V = b[0] * eye
         for i in range((deg - 1) // 2):
-            power = power @ A2 if i else A2
-            odd = odd + b[2 * i + 3] * power
-            V = V + b[2 * i + 2] * power
-        U = As @ odd
+            odd = odd + b[2 * i + 3] * powers[i]
+            V = V + b[2 * i + 2] * powers[i]
+        U = A @ odd
     X = np.linalg.solve(V - U, V + U)
     for _ in range(s):
         X = X @ X
