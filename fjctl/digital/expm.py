@@ -205,7 +205,7 @@ def expm_numpy(A: np.ndarray) -> np.ndarray:
     m = A.shape[0]
     eye = np.eye(m)
     deg, s, powers = _powers(A)
-    b = PADE_COEFFICIENTS[_DEGREES.index(deg)]
+    b: tuple[float, ...] = PADE_COEFFICIENTS[_DEGREES.index(deg)]
     if deg == 13:
         # The powers of A 2^-s, scaled exactly by powers of two.
         As = A * 2.0**-s
