@@ -29,7 +29,7 @@ def c_expm():
         A = np.ascontiguousarray(A, dtype=float)
         m = A.shape[0]
         X = np.empty_like(A)
-        work = np.empty(16 * m * m)
+        work = np.empty(12 * m * m + 2 * m)
         library.lib.fjctl_test_expm(m, ffi.cast("double *", A.ctypes.data),
                                     ffi.cast("double *", X.ctypes.data),
                                     ffi.cast("double *", work.ctypes.data))

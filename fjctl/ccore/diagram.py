@@ -50,7 +50,8 @@ from .models import ModelSource
 from .python_blocks import PYTHON_KEY, PythonCallbacks, python_stand_in
 from .registry import block_of, emit_block, emitter_for
 
-__all__ = ["CDiagram", "DiagramLayout", "compile_diagram", "diagram_source", "is_discrete"]
+__all__ = ["CDiagram", "DiagramCore", "DiagramLayout", "compile_diagram", "diagram_core",
+           "diagram_layout", "diagram_source", "is_discrete"]
 
 #: Largest relative difference between the compiled and the interpreted
 #: evaluation accepted by the check at the initial state: both compute the
@@ -129,6 +130,22 @@ def _compiled_block(sys: Any, index: int, python_blocks: bool) -> KernelBlock:
     if emitter_for(block) is None and python_blocks:
         return python_stand_in(sys, index)
     return block
+
+
+def diagram_layout(diagram: Any, python_blocks: bool = False) -> DiagramLayout:
+    """Where each block of ``diagram`` has its states, signals and parameters.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem or KernelSystem
+    python_blocks : bool
+        A block without C becomes a call back into Python.
+
+    Returns
+    -------
+    DiagramLayout
+    """
+    return _layout(diagram, python_blocks)
 
 
 def _layout(diagram: Any, python_blocks: bool = False) -> DiagramLayout:
@@ -249,39 +266,76 @@ def _block_sources(layout: DiagramLayout) -> tuple[list[str], list[str], list[CB
     return names, definitions, emitted
 
 
-def diagram_source(diagram: Any, integrators: bool = True,
-                   python_blocks: bool = False) -> tuple[str, DiagramLayout]:
-    """The C translation unit of a diagram of fjctl blocks.
+@dataclass
+class DiagramCore:
+    """The parts of a diagram's C that do not depend on how it is exported.
+
+    Attributes
+    ----------
+    layout : DiagramLayout
+    emitted : list of CBlock
+        Each block's C (with the ``SELF_`` prefix).
+    models : list of ModelSource
+        The robot models the blocks use, once each.
+    runtime : list of str
+        The runtime files (:func:`fjctl.ccore.emitters.runtime_source`) they use.
+    body : list of str
+        The statements of ``fj_diagram_eval``: each block called in dependency
+        order with its inputs assembled, then the diagram's outputs.
+    """
+
+    layout: DiagramLayout
+    emitted: list[CBlock]
+    models: list[ModelSource]
+    runtime: list[str]
+    body: list[str]
+
+    @property
+    def locals(self) -> str:
+        """The declarations of ``fj_diagram_eval``'s signal buffers."""
+        blocks = self.layout.blocks
+        nu_all = sum(len(b.inputs) for b in blocks)
+        ny_all = sum(len(b.outputs) for b in blocks)
+        max_nx = max([len(b.states) for b in blocks] + [1])
+        max_ny = max([len(b.outputs) for b in blocks] + [1])
+        return (f"    double us[{max(nu_all, 1)}], ys[{max(ny_all, 1)}];\n"
+                f"    double scratch[{max_nx}], yscratch[{max_ny}];\n"
+                "    (void)U; (void)scratch; (void)yscratch; (void)x; (void)dx;")
+
+
+def diagram_core(diagram: Any, names: list[str], fields: list[str], *,
+                 python_blocks: bool = False, layout: DiagramLayout | None = None,
+                 emitted: list[CBlock] | None = None) -> DiagramCore:
+    """The blocks' C and the evaluation of a diagram, with given C names.
 
     Parameters
     ----------
     diagram : control.InterconnectedSystem or KernelSystem
-    integrators : bool
-        Include what the C integrators need (``fjctl_loop_*``) and
-        ``fjctl_outputs`` (for a diagram with states).
+    names : list of str
+        The C prefix of each block's functions (``<prefix>eval``, ...), in
+        the order of the diagram's blocks.
+    fields : list of str
+        The member of the params struct ``P`` that holds each block's parameters.
     python_blocks : bool
-        A block without C becomes a call back into Python
-        (:mod:`fjctl.ccore.python_blocks`) instead of an error.
+        As for :func:`diagram_source`.
+    layout : DiagramLayout, optional
+        The diagram's layout, if already computed.
+    emitted : list of CBlock, optional
+        The blocks' C, if already emitted.
 
     Returns
     -------
-    source : str
-        C99 source exporting ``fjctl_params_size`` and ``fjctl_eval`` (and,
-        with ``integrators``, ``fjctl_work_size``, ``fjctl_integrate`` and
-        ``fjctl_outputs``; for a discrete diagram, :func:`is_discrete`,
-        ``fjctl_step_samples``).
-    layout : DiagramLayout
+    DiagramCore
 
     Raises
     ------
-    NotCompilable
-        If a block has no C emitter (and ``python_blocks`` is false).
-    ValueError
-        For an algebraic loop between feedthrough blocks.
+    NotCompilable, ValueError
+        As :func:`diagram_source`.
     """
-    layout = _layout(diagram, python_blocks)
+    layout = _layout(diagram, python_blocks) if layout is None else layout
     connect, input_map, output_map = _maps(diagram, layout)
-    names, definitions, emitted = _block_sources(layout)
+    if emitted is None:
+        emitted = [emit_block(blk) for blk in layout.blocks]
     has_output = ["SELF_output(" in c.source for c in emitted]
     # A block whose outputs depend on some of its inputs only (the discrete
     # EKF: the measurement, not the torque) may give them from those alone.
@@ -294,7 +348,6 @@ def diagram_source(diagram: Any, integrators: bool = True,
         runtime += [r for r in c.runtime if r not in runtime]
     order = _order(layout, connect)
     blocks = layout.blocks
-    nu_all = sum(len(b.inputs) for b in blocks)
     ny_all = sum(len(b.outputs) for b in blocks)
 
     def inputs_of(b: int, rows: list[int] | None = None) -> list[str]:
@@ -308,7 +361,7 @@ def diagram_source(diagram: Any, integrators: bool = True,
         x = f"x + {layout.state_offsets[b]}" if blocks[b].states else "x"
         dx = f"dx + {layout.state_offsets[b]}" if blocks[b].states else "scratch"
         return (x, dx, f"us + {layout.input_offsets[b]}", f"ys + {layout.output_offsets[b]}",
-                f"&P->b{b}")
+                f"&P->{fields[b]}")
 
     out_owner = np.zeros(ny_all, dtype=int)
     for b, blk in enumerate(blocks):
@@ -346,16 +399,54 @@ def diagram_source(diagram: Any, integrators: bool = True,
     for r in range(output_map.shape[0]):
         terms = [(float(output_map[r, c]), f"ys[{c}]") for c in np.nonzero(output_map[r])[0]]
         body.append(f"    y[{r}] = {_sum(terms)};")
+    return DiagramCore(layout, emitted, list(models.values()), runtime, body)
 
-    max_nx = max([len(b.states) for b in blocks] + [1])
-    max_ny = max([len(b.outputs) for b in blocks] + [1])
+
+def diagram_source(diagram: Any, integrators: bool = True,
+                   python_blocks: bool = False) -> tuple[str, DiagramLayout]:
+    """The C translation unit of a diagram of fjctl blocks.
+
+    Parameters
+    ----------
+    diagram : control.InterconnectedSystem or KernelSystem
+    integrators : bool
+        Include what the C integrators need (``fjctl_loop_*``) and
+        ``fjctl_outputs`` (for a diagram with states).
+    python_blocks : bool
+        A block without C becomes a call back into Python
+        (:mod:`fjctl.ccore.python_blocks`) instead of an error.
+
+    Returns
+    -------
+    source : str
+        C99 source exporting ``fjctl_params_size`` and ``fjctl_eval`` (and,
+        with ``integrators``, ``fjctl_work_size``, ``fjctl_integrate`` and
+        ``fjctl_outputs``; for a discrete diagram, :func:`is_discrete`,
+        ``fjctl_step_samples``).
+    layout : DiagramLayout
+
+    Raises
+    ------
+    NotCompilable
+        If a block has no C emitter (and ``python_blocks`` is false).
+    ValueError
+        For an algebraic loop between feedthrough blocks.
+    """
+    layout = _layout(diagram, python_blocks)
+    names, definitions, emitted = _block_sources(layout)
+    blocks = layout.blocks
+    core = diagram_core(diagram, names, [f"b{b}" for b in range(len(blocks))],
+                        python_blocks=python_blocks, layout=layout, emitted=emitted)
+    _, input_map, output_map = _maps(diagram, layout)
+    models, runtime = core.models, core.runtime
+    body = core.body
     struct = "typedef struct {\n" + "".join(
         f"    {names[b]}params b{b};  /* {blk.name} */\n" for b, blk in enumerate(blocks)
     ) + "} fj_diagram_params;\n"
     parts = [
         "/* Generated by fjctl.ccore.diagram - one translation unit per diagram. */",
         "#include <math.h>", "#include <stddef.h>", "#include <string.h>", "",
-        *[m.source for m in models.values()],
+        *[m.source for m in models],
         *[runtime_source(r) for r in runtime],
         *definitions,
         struct,
@@ -367,19 +458,22 @@ def diagram_source(diagram: Any, integrators: bool = True,
         "",
         "static void fj_diagram_eval(double t, const double *x, const double *U,",
         "                            const fj_diagram_params *P, double *dx, double *y) {",
-        f"    double us[{max(nu_all, 1)}], ys[{max(ny_all, 1)}];",
-        f"    double scratch[{max_nx}], yscratch[{max_ny}];",
-        "    (void)U; (void)scratch; (void)yscratch; (void)x; (void)dx;",
+        core.locals,
         *body,
+        "}",
+        "",
+        "/* The flat params buffer read as the struct it lays out (doubles only, the",
+        " * same order), in place: a copy on the stack overflows it for the signals",
+        " * whose samples are parameters (noise over a long run). */",
+        "static const fj_diagram_params *fj_params_of(const double *theta) {",
+        "    return (const fj_diagram_params *)(const void *)theta;",
         "}",
         "",
         "void fjctl_eval(double t, const double *x, const double *U, const double *theta,",
         "                double *dx, double *y);",
         "void fjctl_eval(double t, const double *x, const double *U, const double *theta,",
         "                double *dx, double *y) {",
-        "    fj_diagram_params P;",
-        "    memcpy(&P, theta, sizeof P);",
-        "    fj_diagram_eval(t, x, U, &P, dx, y);",
+        "    fj_diagram_eval(t, x, U, fj_params_of(theta), dx, y);",
         "}",
         "",
         "/* count evaluations at the same point, for timing one inside C (no call",
@@ -388,11 +482,10 @@ def diagram_source(diagram: Any, integrators: bool = True,
         "                       const double *theta, double *dx, double *y);",
         "void fjctl_eval_repeat(long count, double t, const double *x, const double *U,",
         "                       const double *theta, double *dx, double *y) {",
-        "    fj_diagram_params P;",
-        "    memcpy(&P, theta, sizeof P);",
+        "    const fj_diagram_params *P = fj_params_of(theta);",
         "    for (long k = 0; k < count; ++k) {",
         "        const double *volatile point = x;",
-        "        fj_diagram_eval(t, point, U, &P, dx, y);",
+        "        fj_diagram_eval(t, point, U, P, dx, y);",
         "    }",
         "}",
         "",
@@ -460,17 +553,16 @@ int fjctl_step_samples(const double *times, long n_samples, long stride, double 
                        double *states, double *outputs, long k0, long max_steps,
                        long *k_out, long *index_out) {{
     static const int nx = {nx};
-    fj_diagram_params P;
+    const fj_diagram_params *P = fj_params_of(theta);
     double U[{max(nu, 1)}] = {{0.0}}, y[{rows}], xn[{max(nx, 1)}];
     long last = n_samples - 1, k = k0;
     /* not k0 + max_steps, which may overflow */
     long end = max_steps >= n_samples - k0 ? n_samples : k0 + max_steps;
     size_t columns = (size_t)((n_samples - 1) / stride + 1);
-    memcpy(&P, theta, sizeof P);
     *index_out = -1;
     while (k < end) {{
         int bad = -1;
-        fj_diagram_eval(times[k], x, U, &P, xn, y);
+        fj_diagram_eval(times[k], x, U, P, xn, y);
         if (k % stride == 0) {{
             size_t column = (size_t)(k / stride);
             for (int i = 0; i < nx; ++i)
@@ -538,11 +630,9 @@ void fjctl_outputs(int n_eval, const double *t_eval, const double *x_eval,
                    const double *theta, double *y_eval);
 void fjctl_outputs(int n_eval, const double *t_eval, const double *x_eval,
                    const double *theta, double *y_eval) {{
-    fj_loop loop;
-    double dx[{nx}];
-    fjctl_loop_init(&loop, theta);
+    double dx[{nx}], U[{max(nu, 1)}] = {{0.0}};
     for (int k = 0; k < n_eval; ++k)
-        fj_diagram_eval(t_eval[k], x_eval + (size_t)k * {nx}, loop.U, &loop.P, dx,
+        fj_diagram_eval(t_eval[k], x_eval + (size_t)k * {nx}, U, fj_params_of(theta), dx,
                         y_eval + (size_t)k * {max(ny, 1)});
 }}
 """

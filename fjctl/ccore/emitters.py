@@ -106,12 +106,27 @@ def params_struct(block: KernelBlock, prefix: str = "SELF_") -> str:
     str
         One ``double`` array field per parameter, in declaration order, named
         by its key; matrices flattened row-major; an empty parameter takes
-        one unused entry.
+        one unused entry.  A discrete controller's struct holds the sampled
+        continuous block's parameters as its first member ``c`` (a struct of
+        type ``<prefix>c_params``, defined first).
     """
-    fields = [f"    double {key}[{field_size(value)}];" for key, value in block.params.items()]
+    wrapped = block.info.get("continuous") if block.kernel_key and \
+        block.kernel_key[0] == "digital_controller" else None
+    leading = ""
+    params = list(block.params.items())
+    fields = []
+    if wrapped is not None:
+        # A discrete controller's parameters begin with those of the
+        # continuous block it samples, in order: they are a member ``c`` of
+        # that block's own struct type, which its law reads (``&P->c``).
+        inner = wrapped.block
+        leading = params_struct(inner, f"{prefix}c_")
+        fields.append(f"    {prefix}c_params c;")
+        params = params[len(inner.params):]
+    fields += [f"    double {key}[{field_size(value)}];" for key, value in params]
     if not fields:
         fields = ["    double unused_[1];"]
-    return "typedef struct {\n" + "\n".join(fields) + f"\n}} {prefix}params;\n"
+    return leading + "typedef struct {\n" + "\n".join(fields) + f"\n}} {prefix}params;\n"
 
 
 _EMITTERS: dict[str, Callable[[KernelBlock], CBlock]] = {}

@@ -47,7 +47,6 @@ from .emitters import (
     _robot_model,
     emit_block,
     field_size,
-    params_struct,
 )
 
 __all__: list[str] = []
@@ -69,9 +68,11 @@ def _struct(fields: list[tuple[str, np.ndarray]], prefix: str) -> str:
         f"\n}} {prefix}params;\n"
 
 
-def _copy_fields(target: str, fields: list[tuple[str, str]]) -> str:
-    return "".join(f"    memcpy({target}.{dst}, P->{src}, sizeof {target}.{dst});\n"
-                   for dst, src in fields)
+def _copy_fields(target: str, fields: list[tuple[str, str, int]]) -> str:
+    # Loops, not memcpy: the generated C needs nothing beyond <math.h>
+    # (fjctl.export writes it for targets without a C library).
+    return "".join(f"    for (int i = 0; i < {size}; ++i) {target}.{dst}[i] = P->{src}[i];\n"
+                   for dst, src, size in fields)
 
 
 def _renamed(c: CBlock, prefix: str) -> str:
@@ -99,7 +100,7 @@ def _plant_zoh(block: KernelBlock) -> CBlock:
     dist_fields = params[7:7 + n_dist]
     forcing = ""
     ctx_dist = ""
-    copy = _copy_fields("c.Pc", [(k, k) for k, _ in robot_fields])
+    copy = _copy_fields("c.Pc", [(k, k, field_size(v)) for k, v in robot_fields])
     runtime: tuple[str, ...] = ("zoh",)
     break_lines = ""
     n_breaks = 0
@@ -115,7 +116,8 @@ def _plant_zoh(block: KernelBlock) -> CBlock:
         parts += [_struct(list(signal.params.items()), "SELF_d_"),
                   _renamed(emitted, "SELF_d_")]
         ctx_dist = "    SELF_d_params Pd;\n"
-        copy += _copy_fields("c.Pd", [(k, f"disturbance_{k}") for k in keys])
+        copy += _copy_fields("c.Pd", [(k, f"disturbance_{k}", field_size(v))
+                                      for k, v in signal.params.items()])
         forcing = f"""    double d[{2 * n}], none[1] = {{0.0}};
     SELF_d_eval(t, none, none, &c->Pd, none, d);
     /* The disturbance adds to u[n:3n] = [d_link, d_motor]. */
@@ -217,7 +219,7 @@ def _digital_controller(block: KernelBlock) -> CBlock:
     for start, size, rule in _groups(block, cont):
         if rule.kind != "exact_linear":
             continue
-        rate = f"1.0 / P->{rule.decay}[r]" if rule.time_constant else f"P->{rule.decay}[r]"
+        rate = f"1.0 / P->c.{rule.decay}[r]" if rule.time_constant else f"P->c.{rule.decay}[r]"
         advance += f"""    for (int r = 0; r < {size}; ++r) {{
         double rate = {rate}, z = rate * ts;
         /* phi(z) = (1 - e^-z) / z, by expm1 */
@@ -225,21 +227,17 @@ def _digital_controller(block: KernelBlock) -> CBlock:
     }}
 """
     law = f"""
-typedef char SELF_prefix_fits[(sizeof(SELF_c_params) <= sizeof(SELF_params)) ? 1 : -1];
-
 /* The continuous law at the sampled (measured) inputs; xn the controller's
  * states at the next sample. */
 static void SELF_law(double t, const double *x, const double *u, const SELF_params *P,
                      double *xn, double *y) {{
-    SELF_c_params Pc;
     double uq[{max(nu, 1)}], dx[{max(nc, 1)}], ts = P->Ts[0];
-    /* The continuous parameters lead the discrete block's, in order. */
-    memcpy(&Pc, P, sizeof Pc);
     for (int i = 0; i < {nu}; ++i) uq[i] = u[i];
-{quantise}    SELF_c_eval(t, x, uq, &Pc, dx, y);
+{quantise}    SELF_c_eval(t, x, uq, &P->c, dx, y);
     (void)xn; (void)ts;
 {advance}}}
 """
+    initialize = _initialize_source(block, cont, nu, nc, ny, delay, quantise)
     if delay:
         oldest = nc + (delay - 1) * ny
         tail = f"""
@@ -264,8 +262,57 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
     SELF_law(t, x, u, P, dx, y);
 }
 """
-    source = "\n".join([params_struct(cont, "SELF_c_"), _renamed(wrapped, "SELF_c_"), law, tail])
+    # SELF_c_params, the sampled block's struct, comes with SELF_params (params_struct).
+    source = "\n".join([_renamed(wrapped, "SELF_c_"), law, tail, initialize])
     return CBlock(source, wrapped.models, wrapped.runtime)
+
+
+def _initialize_source(block: KernelBlock, cont: KernelBlock, nu: int, nc: int, ny: int,
+                       delay: int, quantise: str) -> str:
+    """``SELF_initialize``: the controller's input-dependent initial states, in place.
+
+    The C twin of :func:`fjctl.digital.controllers.initial_state` for an
+    exported controller (simulations start from the state Python
+    computes): SMC+DO's momentum observer at ``sigma(0) = (M + J) dq(0)``,
+    found as ``d_hat / K_o`` of the law evaluated at ``sigma = 0``, then the
+    ``dh_s/dt`` filter at ``w(0) = h_s(0)``, found as ``tau`` times its rate
+    at ``w = 0``, then (with a delay) the held outputs at those states.
+    Empty for a controller whose initial state does not depend on its inputs.
+    """
+    groups = {rule_base: (start, size) for (start, size, _), rule_base in
+              zip(_groups(block, cont), [g.base for g in cont.info["contract"].states],
+                  strict=True)}
+    steps = []
+    if "sigma" in groups and "d_hat[0]" in cont.outputs:
+        start, size = groups["sigma"]
+        d_hat = list(cont.outputs).index("d_hat[0]")
+        steps.append(f"""    for (int i = 0; i < {size}; ++i) x[{start} + i] = 0.0;
+    SELF_c_eval(t, x, uq, &P->c, dx, y);
+    /* d_hat = K_o ((M + J) dq - sigma) at sigma = 0 */
+    for (int i = 0; i < {size}; ++i) x[{start} + i] = y[{d_hat} + i] / P->c.K_o[i];
+""")
+    if "hs_filt" in groups and "tau_f" in cont.params:
+        start, size = groups["hs_filt"]
+        steps.append(f"""    for (int i = 0; i < {size}; ++i) x[{start} + i] = 0.0;
+    SELF_c_eval(t, x, uq, &P->c, dx, y);
+    /* the filter's rate (h_s - w) / tau_f at w = 0 */
+    for (int i = 0; i < {size}; ++i) x[{start} + i] = P->c.tau_f[i] * dx[{start} + i];
+""")
+    if not steps and not delay:
+        return ""
+    held = ""
+    if delay:
+        held = f"""    SELF_c_eval(t, x, uq, &P->c, dx, y);
+    for (int j = 0; j < {delay}; ++j)
+        for (int i = 0; i < {ny}; ++i) x[{nc} + j * {ny} + i] = y[i];
+"""
+    return f"""
+/* The initial states that depend on the first samples u (see the emitter). */
+static void SELF_initialize(double t, double *x, const double *u, const SELF_params *P) {{
+    double uq[{max(nu, 1)}], dx[{max(nc, 1)}], y[{max(ny, 1)}];
+    for (int i = 0; i < {nu}; ++i) uq[i] = u[i];
+{quantise}{"".join(steps)}{held}}}
+"""
 
 
 # -- the discrete EKF ------------------------------------------------------------------
@@ -419,7 +466,7 @@ static void SELF_direct_output(double t, const double *x, const double *u,
 static void SELF_eval(double t, const double *x, const double *u, const SELF_params *P,
                       double *dx, double *y) {{
     double Ps[{m * m}], Lt[{ny * m}], xp[{m}], AP[{m * m}], APA[{m * m}], LR[{m * ny}];
-    double F[{m * m}], Phi[{m * m}], W[{m * m}], work[{16 * m * m}];
+    double F[{m * m}], Phi[{m * m}], W[{m * m}], work[{12 * m * m + 2 * m}];
     const double *tau = u + {ny};
     double Ts = P->Ts[0];
     int idx = {m};
@@ -537,7 +584,7 @@ static void SELF_eval(double t, const double *x, const double *u, const SELF_par
                       double *dx, double *y) {{
     double Ps[{m * m}], H[{ny * m}], Lt[{ny * m}], xp[{m}], A[{m * m}], AP[{m * m}];
     double APA[{m * m}], LR[{m * ny}], F[{m * m}], Phi[{m * m}], W[{m * m}];
-    double work[{16 * m * m}];
+    double work[{12 * m * m + 2 * m}];
     const double *tau = u + {ny};
     double Ts = P->Ts[0];
     int idx = {m};

@@ -6,9 +6,8 @@
  * are row-major (m, m); the caller passes a work buffer of FJ_EXPM_WORK(m)
  * doubles. */
 #include <math.h>
-#include <string.h>
 
-#define FJ_EXPM_WORK(m) (16 * (m) * (m))
+#define FJ_EXPM_WORK(m) (12 * (m) * (m) + 2 * (m))
 
 /* theta_3 ... theta_9 of Higham (2005), Table 2.3; theta_13 of Al-Mohy and
  * Higham (2009), Table 3.1. */
@@ -151,7 +150,7 @@ static void fj_expm(int m, const double *A, double *X, double *work) {
     double *As = work, *A2 = work + mm, *A4 = work + 2 * mm, *A6 = work + 3 * mm;
     double *U = work + 4 * mm, *V = work + 5 * mm, *T1 = work + 6 * mm, *T2 = work + 7 * mm;
     double *Pm = work + 8 * mm, *Qm = work + 9 * mm, *A8 = work + 10 * mm;
-    double *vec = work + 11 * mm;
+    double *vec = work + 11 * mm;  /* m^2 + 2 m for ell */
     double d6, eta1;
     /* Degree and squarings from the norms of the powers (Algorithm 3.1). */
     fj_expm_matmul(m, A, A, A2);
@@ -236,9 +235,15 @@ static void fj_expm(int m, const double *A, double *X, double *work) {
         Qm[i] = V[i] - U[i];
     }
     fj_expm_solve(m, Qm, Pm);
-    for (int k = 0; k < s; ++k) {
-        fj_expm_matmul(m, Pm, Pm, T1);
-        memcpy(Pm, T1, sizeof(double) * (size_t)mm);
+    /* s squarings, alternating between two buffers: the last lands in X. */
+    {
+        double *from = Pm, *to = s % 2 ? X : T1;
+        if (s == 0) to = X;
+        for (int i = 0; i < mm && s == 0; ++i) X[i] = Pm[i];
+        for (int k = 0; k < s; ++k) {
+            fj_expm_matmul(m, from, from, to);
+            from = to;
+            to = to == X ? T1 : X;
+        }
     }
-    memcpy(X, Pm, sizeof(double) * (size_t)mm);
 }
