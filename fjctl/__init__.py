@@ -23,6 +23,7 @@ from .closedloop import (
     simulate,
 )
 from .ekf import ekf
+from .export import export_c
 from .fused import fuse
 from .plant import plant
 from .robot import FlexibleJointRobot
@@ -38,6 +39,7 @@ __all__ = [
     "closed_loop",
     "closed_loop_x0",
     "ekf",
+    "export_c",
     "fuse",
     "interconnect",
     "models",

@@ -66,6 +66,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from .studies.cli import add_command as add_study
 
     add_study(sub)
+    from .export.cli import add_command as add_export
+
+    add_export(sub)
     return parser
 
 

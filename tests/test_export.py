@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import fjctl
+import fjctl.cli
 from fjctl.baselines import smc_do_controller
 from fjctl.ccore.compiler import find_compiler
 from fjctl.ekf import ekf
@@ -439,3 +440,53 @@ def test_single_precision_text():
     # float throughout: types, the f functions, f literals.
     text = to_single("double x = 1.5 * sin(y) + 2e-3 + fabs(z) + pow(a, 0.25);")
     assert text == "float x = 1.5f * sinf(y) + 2e-3f + fabsf(z) + powf(a, 0.25f);"
+
+
+def test_command_line(tmp_path):
+    params = tmp_path / "gains.toml"
+    params.write_text("[ekf]\nsubsteps = 1\n[smc]\neps_s = [0.4, 0.4]\n")
+    out = tmp_path / "cli"
+    assert fjctl.cli.main(["export-c", "--controller", "smc_rbf_ekf", "--out", str(out),
+                           "--name", "arm", "--precision", "single", "--params",
+                           str(params), "--plant"]) == 0
+    header = (out / "arm.h").read_text()
+    assert "float x[ARM_NX]" in header
+    source = (out / "arm.c").read_text()
+    assert "p->ekf.substeps[0] = 1.0f;" in source and "p->smc.c.eps_s[0] = 0.4f;" in source
+    assert fjctl.cli.main(["export-c", "--out", str(out), "--robot", "no_such_arm"]) == 2
+    params.write_text("[smc]\nno_such_gain = 1.0\n")
+    assert fjctl.cli.main(["export-c", "--out", str(out), "--params", str(params)]) == 2
+
+
+def _tracking_rms(export, horizon=HORIZON):
+    exe = _compile(export, find_compiler().command, STRICT, out_name=f"example_{export.precision}")
+    done = subprocess.run([str(exe), str(horizon), "10"], capture_output=True, text=True,
+                          check=True)
+    lines = done.stdout.strip().splitlines()
+    data = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    t, q = data[:, 0], data[:, 1:3]
+    ref = fjctl.reference.reference_system(_reference(2))
+    qd = np.array([ref.output(tk, [], [])[:2] for tk in t])
+    return float(np.sqrt(np.mean((q - qd) ** 2)))
+
+
+def test_single_precision_tracks_like_double(tmp_path):
+    # float throughout the controller and the filter (RK4 prediction, one
+    # step per period), the plant in double: the closed loop's tracking RMS
+    # over the 10 s scenario is within 1 % of the double-precision export's.
+    controller, estimator = _blocks(PAPER, "smc_rbf_ekf")
+    plant = fjctl.plant(PAPER.perturbed(1.2, 1.2, 1.2), dt=TS,
+                        disturbance=disturbance_pulse(PAPER.n))
+    rms = {}
+    for precision in ("double", "single"):
+        export = export_c(controller, estimator=estimator, out=tmp_path / precision,
+                          precision=precision, plant=plant, params={"ekf.substeps": 1},
+                          measure=False)
+        if precision == "single":
+            text = (export.directory / f"{export.name}.c").read_text()
+            assert "double" not in re.sub(r"/\*.*?\*/", "", text, flags=re.DOTALL)
+            subprocess.run([*find_compiler().command, *STRICT, "-Wdouble-promotion", "-c",
+                            str(export.directory / f"{export.name}.c"), "-o",
+                            str(tmp_path / "single.o")], check=True, capture_output=True)
+        rms[precision] = _tracking_rms(export)
+    assert abs(rms["single"] - rms["double"]) < 0.01 * rms["double"], rms

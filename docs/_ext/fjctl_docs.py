@@ -327,6 +327,7 @@ API_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
       "fjctl.metrics")),
     ("Reproduction and command line", ("fjctl.experiments", "fjctl.cli")),
     ("Studies", ("fjctl.studies",)),
+    ("Deployment", ("fjctl.export",)),
 )
 
 

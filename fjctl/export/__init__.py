@@ -115,8 +115,8 @@ class Export:
         return ExportedLibrary(self.sources, self.unit, self.name, self.precision, extra_flags)
 
 
-def _generate(unit: Unit, name: str, precision: str) -> Sources:
-    sources = export_sources(unit, name, precision)
+def _generate(unit: Unit, name: str, precision: str, params: Any = None) -> Sources:
+    sources = export_sources(unit, name, precision, params)
     sources.source = prune_unused(sources.source)
     return sources
 
@@ -262,7 +262,7 @@ def export_plant(plant: Any, *, dt: Any = None, out: Any, name: str = "fjctl_pla
 
 def export_c(controller: Any, *, estimator: Any = None, dt: Any = None, out: Any,
              name: str = "fjctl_ctrl", precision: str = "double", plant: Any = None,
-             measure: bool = True) -> Export:
+             params: Any = None, measure: bool = True) -> Export:
     """Export the discrete controller (and EKF) as a standalone C99 library.
 
     Parameters
@@ -287,6 +287,10 @@ def export_c(controller: Any, *, estimator: Any = None, dt: Any = None, out: Any
         A zero-order-hold plant (or the robot to build it from at ``dt``)
         to export beside, as ``<name>_plant``, for the pure-C loop of
         ``example_main.c``.
+    params : mapping, optional
+        Parameter values over the blocks' (prefixed keys: ``"smc.eps_s"``,
+        ``"ekf.substeps"``), checked by the blocks' validators; they become
+        ``NAME_default_params``.
     measure : bool
         Compile the export once to measure its stack and the time of a
         step for the README.
@@ -303,7 +307,7 @@ def export_c(controller: Any, *, estimator: Any = None, dt: Any = None, out: Any
     """
     name = c_identifier(name)
     unit = controller_unit(controller, estimator, dt)
-    sources = _generate(unit, name, precision)
+    sources = _generate(unit, name, precision, params)
     directory = Path(out)
     plant_export = None
     if plant is not None:
@@ -317,7 +321,8 @@ def export_c(controller: Any, *, estimator: Any = None, dt: Any = None, out: Any
              "Makefile": makefile(name, plant_name),
              "CMakeLists.txt": cmake_lists(name, plant_name),
              "example_main.c": example_main(name, unit, plant_export.unit if plant_export
-                                            else None, plant_name)}
+                                            else None, plant_name,
+                                            "float" if precision == "single" else "double")}
     export.files = _write(directory, files)
     if measure:
         export.figures = _measure(export)

@@ -117,7 +117,19 @@ class FieldDoc:
 
 @dataclass
 class Sources:
-    """The generated text of an export and what its header documents."""
+    """The generated text of an export and what its header documents.
+
+    Attributes
+    ----------
+    header, source : str
+        ``NAME.h`` and ``NAME.c``.
+    fields : list of FieldDoc
+        The params struct's fields, in memory order.
+    nx : int
+        States of the unit.
+    state_labels : list of str
+        Their names, in order.
+    """
 
     header: str
     source: str
@@ -137,17 +149,23 @@ def _contract_of(block: Any) -> Contract | None:
     return contract if isinstance(contract, Contract) else None
 
 
-def _fields(unit: Unit) -> list[FieldDoc]:
-    """Every parameter field of the unit, in memory order, with its doc and error code."""
+def _fields(unit: Unit, params: dict[str, Any]) -> list[FieldDoc]:
+    """Every parameter field of the unit, in memory order, with its doc and error code.
+
+    The defaults are the blocks' values with ``params`` (prefixed keys,
+    checked by the blocks' validators) over them.
+    """
     out: list[FieldDoc] = []
     for sys in unit.blocks:
         block = sys.block
+        values = dict(zip(block.params, block.pack(params), strict=True))
         wrapped = block.info.get("continuous") if _type(sys) == "digital_controller" else None
         inner = set(wrapped.block.params) if wrapped is not None else set()
         contracts = [c for c in (_contract_of(block),
                                  _contract_of(wrapped.block) if wrapped is not None else None)
                      if c is not None]
-        for key, value in block.params.items():
+        for key in block.params:
+            value = values[key]
             param = next((c.param(key) for c in contracts if key in c), None)
             path = f"{sys.name}.c.{key}" if key in inner else f"{sys.name}.{key}"
             out.append(FieldDoc(path, max(int(np.size(value)), 1),
@@ -283,7 +301,8 @@ def _defaults(fields: list[FieldDoc]) -> list[str]:
             for i, v in enumerate(f.default)]
 
 
-def export_sources(unit: Unit, name: str, precision: str = "double") -> Sources:
+def export_sources(unit: Unit, name: str, precision: str = "double",
+                   params: Any = None) -> Sources:
     """``NAME.h`` and ``NAME.c`` of a unit (:mod:`fjctl.export.unit`).
 
     Parameters
@@ -292,6 +311,9 @@ def export_sources(unit: Unit, name: str, precision: str = "double") -> Sources:
     name : str
         The prefix of every exported symbol (a C identifier).
     precision : {"double", "single"}
+    params : mapping, optional
+        Parameter values over the blocks' (prefixed keys, ``"smc.eps_s"``),
+        checked as ``fjctl.simulate(..., params=)`` checks them.
 
     Returns
     -------
@@ -307,8 +329,14 @@ def export_sources(unit: Unit, name: str, precision: str = "double") -> Sources:
     name = c_identifier(name)
     if precision not in ("double", "single"):
         raise ExportError(f"precision must be 'double' or 'single', got {precision!r}")
+    from ..closedloop.wiring import checked_params
+
     macro = name.upper()
-    fields = _fields(unit)
+    try:
+        merged = checked_params(unit.system, params)
+    except (TypeError, ValueError) as exc:
+        raise ExportError(f"params: {exc}") from exc
+    fields = _fields(unit, merged)
     if precision == "single":
         if unit.kind == "plant":
             raise ExportError("precision='single' is not offered for a plant: its adaptive "

@@ -61,7 +61,17 @@ class ExportError(ValueError):
 
 @dataclass(frozen=True)
 class Signal:
-    """One entry of an exported input or output vector."""
+    """One entry of an exported input or output vector.
+
+    Attributes
+    ----------
+    label : str
+        Its fjctl signal name (``"theta_m[0]"``).
+    meaning : str
+        What it is, with the joint.
+    unit : str
+        Its SI unit.
+    """
 
     label: str
     meaning: str
