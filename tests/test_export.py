@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import fjctl
 import fjctl.cli
 from fjctl.baselines import smc_do_controller
 from fjctl.ccore.compiler import find_compiler
+from fjctl.closedloop import PerformanceWarning
 from fjctl.ekf import ekf
 from fjctl.export import ExportError, export_c, export_plant, exported_block, replay, to_single
 from fjctl.reference import sinusoid
@@ -32,6 +34,10 @@ PERIOD = {PAPER.name: TS, THREE.name: 5e-5}
 #: nominal robot), so it runs on the nominal robot without the pulse: the
 #: test is of the export, not of robustness.
 PLANT_ERROR = {PAPER.name: 1.2, THREE.name: 1.0}
+#: Seconds simulated: Section 7's 10 s for the paper's arm; 2 s (40,000
+#: samples at its shorter period) for the three-link arm, whose loop has
+#: no pulse to reach.
+RUN = {PAPER.name: HORIZON, THREE.name: 2.0}
 PULSE = {PAPER.name: (15.0, 5.0), THREE.name: (0.0, 0.0)}
 STRICT = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 
@@ -46,11 +52,16 @@ def _blocks(robot, kind, jacobian=("new", "paper")):
     dt = PERIOD[robot.name]
     if kind == "smc":
         controller = smc_controller(robot, dt=dt, rbf=False)
+    elif kind == "smc_rbf_ekf_delay_quantised":
+        # a one-sample computational delay and 2^-16 rad encoders
+        controller = smc_controller(robot, dt=dt, delay=True,
+                                    quantisation=np.full(robot.n, 2.0 * np.pi / 2**16))
     elif kind == "smc_do":
         controller = smc_do_controller(robot, dt=dt)
     else:
         controller = smc_controller(robot, dt=dt)
-    estimator = ekf(robot, jacobian[0], jacobian[1], dt=dt) if kind == "smc_rbf_ekf" else None
+    estimator = ekf(robot, jacobian[0], jacobian[1], dt=dt) \
+        if kind.startswith("smc_rbf_ekf") else None
     return controller, estimator
 
 
@@ -138,7 +149,12 @@ CASES = [
     (PAPER, "smc_rbf_ekf", ("new", "exact")),
     (PAPER, "smc_rbf_ekf", ("conventional", "exact")),
     (PAPER, "smc_do", ("new", "paper")),
+    (PAPER, "smc_rbf_ekf_delay_quantised", ("new", "paper")),
+    (THREE, "smc", ("new", "paper")),
+    (THREE, "smc_rbf", ("new", "paper")),
     (THREE, "smc_rbf_ekf", ("new", "paper")),
+    (THREE, "smc_rbf_ekf", ("new", "exact")),
+    (THREE, "smc_rbf_ekf", ("conventional", "exact")),
     (THREE, "smc_do", ("new", "paper")),
 ]
 
@@ -152,7 +168,7 @@ def test_processor_in_the_loop(tmp_path, robot, kind, jacobian):
     # simulation is the interpreted blocks' twin, tests/test_c_sampled.py).
     controller, estimator = _blocks(robot, kind, jacobian)
     loop = _loop(robot, controller, estimator)
-    resp = fjctl.simulate(loop, HORIZON)
+    resp = fjctl.simulate(loop, RUN[robot.name])
     export = export_c(controller, estimator=estimator, out=tmp_path, measure=False)
     torques, states = _replay_against_loop(export, loop, resp)
     assert torques < 1e-12
@@ -180,7 +196,7 @@ def test_exported_controller_in_a_python_control_loop(tmp_path):
     # and the filter: the closed loop's trajectory equals the Python loop's.
     controller, estimator = _blocks(PAPER, "smc_rbf_ekf")
     loop = _loop(PAPER, controller, estimator)
-    resp = fjctl.simulate(loop, 0.2)
+    resp = fjctl.simulate(loop, 1.0)
     export = export_c(controller, estimator=estimator, out=tmp_path, measure=False)
     library = export.load()
     assert library.init() == 0
@@ -198,8 +214,9 @@ def test_exported_controller_in_a_python_control_loop(tmp_path):
                           outlist=[f"plant.{s}[{i}]" for s in ("q", "theta") for i in range(n)],
                           dt=TS, check_unused=False)
     x0 = np.concatenate([_block_states(loop, resp, [s.name])[0] for s in others] + [X0])
-    times = np.asarray(resp.time)
-    out = ct.input_output_response(pil, times, 0.0, x0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PerformanceWarning)  # the exported block is Python's
+        out = fjctl.simulate(pil, 1.0, x0=x0)
     labels = list(loop.output_labels)
     python = np.asarray(resp.outputs)[[labels.index(f"{s}[{i}]") for s in ("q", "theta")
                                        for i in range(n)]]
@@ -490,3 +507,38 @@ def test_single_precision_tracks_like_double(tmp_path):
                             str(tmp_path / "single.o")], check=True, capture_output=True)
         rms[precision] = _tracking_rms(export)
     assert abs(rms["single"] - rms["double"]) < 0.01 * rms["double"], rms
+
+
+@pytest.mark.slow
+def test_sanitizers_find_nothing_in_the_pure_c_loop(pure_c_export):
+    # The exported controller, EKF and plant in example_main.c's loop, 10 s,
+    # built with AddressSanitizer and UndefinedBehaviorSanitizer: no report,
+    # and the same trajectory as the plain build.
+    import os
+    import shutil
+
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("no gcc")
+    export = pure_c_export[0]
+    flags = ("-std=c99", "-O1", "-g", "-fno-omit-frame-pointer", "-fsanitize=address,undefined",
+             "-fno-sanitize-recover=all", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
+    try:
+        exe = _compile(export, [gcc], flags, out_name="example_sanitized")
+    except AssertionError as exc:
+        if "sanitize" in str(exc) and "cannot find" in str(exc):
+            pytest.skip(f"gcc has no sanitizer runtime: {str(exc)[:200]}")
+        raise
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0",
+               UBSAN_OPTIONS="print_stacktrace=1")
+    done = subprocess.run([str(exe), str(HORIZON), "100"], capture_output=True, text=True,
+                          env=env, timeout=600, check=False)
+    report = done.stderr
+    assert done.returncode == 0, report
+    assert "runtime error" not in report and "AddressSanitizer" not in report, report
+    plain = _compile(export, find_compiler().command, STRICT, out_name="example_plain")
+    reference = subprocess.run([str(plain), str(HORIZON), "100"], capture_output=True,
+                               text=True, check=True)
+    a = np.array([[float(v) for v in line.split(",")] for line in done.stdout.split()[1:]])
+    b = np.array([[float(v) for v in line.split(",")] for line in reference.stdout.split()[1:]])
+    assert _relative(a, b) < 1e-9

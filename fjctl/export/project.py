@@ -275,6 +275,7 @@ def readme(name: str, unit: Unit, sources: Any, figures: dict[str, Any],
                      + "\n" + table("u: torques", unit.u)) if unit.kind == "controller" else \
         table("u: inputs", unit.u) + "\n" + table("y: outputs", unit.y)
     lines = [f"- `{k}`: {v}" for k, v in figures.items()]
+    states = "\n".join(f"| {i} | `{label}` |" for i, label in enumerate(sources.state_labels))
     plant_note = (f"`{plant_name}.h`/`{plant_name}.c` export the zero-order-hold plant for "
                   "software-in-the-loop tests; `example_main.c` closes the loop with it.\n"
                   if plant_name else "")
@@ -312,6 +313,14 @@ if ({name}_init(&s, &p) != 0) {{ /* a parameter failed its check: see {name}.h *
 | field | entries | check | meaning | code |
 |---|---|---|---|---|
 {params}
+
+## States
+
+`{name}_state.x`, in this order (the blocks' states, as fjctl names them):
+
+| index | state |
+|---|---|
+{states}
 
 ## Figures measured at export
 
