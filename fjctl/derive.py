@@ -24,6 +24,7 @@ from ._cache import cache_dir, import_file
 
 if TYPE_CHECKING:
     from .symbolic import SymbolicArm
+    from .symbolic.rnea import ProgramArm
 
 __all__ = [
     "BUILTIN_MODELS",
@@ -48,7 +49,7 @@ _HASH_RE = re.compile(r"^(?:#|//) inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
 #: Derivations of the modules derived (or loaded from the cache) in this
 #: process, by the module's path: what :func:`write_c_twin` needs to write a
 #: missing C twin.
-_BUILDERS: dict[str, tuple[str, Callable[[], SymbolicArm]]] = {}
+_BUILDERS: dict[str, tuple[str, Callable[[], SymbolicArm | ProgramArm]]] = {}
 
 
 def generated_path(name: str) -> Path:
@@ -227,7 +228,8 @@ def derive_and_load(arm: SymbolicArm) -> ModuleType:
     return load_or_derive(arm.name, arm.spec, lambda: arm)
 
 
-def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> ModuleType:
+def load_or_derive(name: str, spec: str,
+                   build: Callable[[], SymbolicArm | ProgramArm]) -> ModuleType:
     """Import the cached module of model ``name``, deriving it with ``build()`` if needed.
 
     A derivation writes the module and its C twin (same name, ``.c``) to
@@ -242,7 +244,8 @@ def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> Mo
     spec : str
         The model's specification text (its inputs hash keys the cache).
     build : callable
-        Returns the :class:`~fjctl.symbolic.SymbolicArm`; called only when the
+        Returns the :class:`~fjctl.symbolic.SymbolicArm` (or, for a URDF arm,
+        the :class:`~fjctl.symbolic.rnea.ProgramArm`); called only when the
         cache has no fresh module (so a cache hit costs no SymPy work).
 
     Returns
@@ -268,7 +271,7 @@ def load_or_derive(name: str, spec: str, build: Callable[[], SymbolicArm]) -> Mo
     return import_file(f"fjctl_cache_{name}_{digest[:16]}", path)
 
 
-def _write_c(arm: SymbolicArm, path: Path, digest: str) -> None:
+def _write_c(arm: SymbolicArm | ProgramArm, path: Path, digest: str) -> None:
     """Write the C twin of a derived ``arm`` to ``path``, atomically.
 
     Its prefix carries the digest: two derived models of one name (two

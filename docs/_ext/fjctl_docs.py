@@ -317,7 +317,7 @@ def _report_summary(markdown: str) -> str:
 #: Sections of the API reference; public modules not listed land in the last.
 API_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Robots and derivations",
-     ("fjctl.models", "fjctl.robot", "fjctl.symbolic", "fjctl.derive")),
+     ("fjctl.models", "fjctl.robot", "fjctl.urdf", "fjctl.symbolic", "fjctl.derive")),
     ("Blocks",
      ("fjctl.plant", "fjctl.reference", "fjctl.saturation", "fjctl.rbf", "fjctl.laws",
       "fjctl.smc", "fjctl.gains", "fjctl.ekf", "fjctl.baselines", "fjctl.signals",

@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import tomllib
-
 __all__ = ["CONTROLLERS", "add_command", "robot_by_name"]
 
 #: The controllers ``--controller`` names, as (factory, estimator?).
@@ -59,6 +57,10 @@ def _params(path: str | None) -> dict[str, Any]:
     """``--params FILE.toml``: a table per block, ``[smc] eps_s = [0.5, 0.5]``."""
     if path is None:
         return {}
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
     with Path(path).open("rb") as handle:
         data = tomllib.load(handle)
     out = {}

@@ -36,6 +36,7 @@ from sympy.printing.pycode import PythonCodePrinter
 from .._specs import CODEGEN_VERSION
 from .._specs import inputs_hash as _spec_hash
 from .mechanics import SymbolicArm
+from .rnea import ProgramArm
 
 __all__ = ["CODEGEN_VERSION", "generate_module_source", "inputs_hash", "write_module"]
 
@@ -61,7 +62,7 @@ def _composition_tail() -> str:
     return "\n".join(lines) + "\n"
 
 
-def inputs_hash(arm: SymbolicArm) -> str:
+def inputs_hash(arm: SymbolicArm | ProgramArm) -> str:
     """SHA-256 of the derivation's inputs (see :func:`fjctl._specs.inputs_hash`).
 
     Parameters
@@ -190,7 +191,36 @@ def _pieces(
     return pieces
 
 
-def generate_module_source(arm: SymbolicArm) -> str:
+def _emit_program(name: str, doc: str, args: Sequence[tuple[str, Sequence[sp.Symbol]]],
+                  assignments: Sequence[tuple[sp.Symbol, sp.Expr]], outputs: Sequence[sp.Expr],
+                  shape: tuple[int, ...]) -> str:
+    """A piece of a :class:`fjctl.symbolic.rnea.ProgramArm`: its straight-line program as is."""
+    printer = _Printer()
+    lines = [f"def {name}({', '.join(a for a, _ in args)}, p):", f'    """{doc}"""']
+    used: set[sp.Basic] = set()
+    for expr in [*(e for _, e in assignments), *outputs]:
+        used |= sp.sympify(expr).free_symbols
+    for arg, syms in args:
+        for i, sym in enumerate(syms):
+            if sym in used:
+                lines.append(f"    {sym} = {arg}[{i}]")
+    for sym, expr in assignments:
+        lines.append(f"    {sym} = {printer.doprint(expr)}")
+    if shape == ():
+        lines.append(f"    return {printer.doprint(sp.sympify(outputs[0]))}")
+        return "\n".join(lines) + "\n"
+    lines.append(f"    out = np.zeros({shape!r})")
+    cols = shape[1] if len(shape) == 2 else 1
+    for idx, expr in enumerate(outputs):
+        if sp.sympify(expr) == 0:
+            continue
+        target = f"out[{idx}]" if len(shape) == 1 else f"out[{idx // cols}, {idx % cols}]"
+        lines.append(f"    {target} = {printer.doprint(sp.sympify(expr))}")
+    lines.append("    return out")
+    return "\n".join(lines) + "\n"
+
+
+def generate_module_source(arm: SymbolicArm | ProgramArm) -> str:
     """Source text of the generated module for ``arm``.
 
     Parameters
@@ -222,17 +252,20 @@ def generate_module_source(arm: SymbolicArm) -> str:
         f"INPUTS_SHA256 = {digest!r}",
         f"SYMPY_VERSION = {sp.__version__!r}",
         f"CODEGEN_VERSION = {CODEGEN_VERSION!r}",
-        f"HAS_POTENTIAL = {arm.V is not None!r}",
+        f"HAS_POTENTIAL = {arm.V is not None and arm.V is not False!r}",
         "",
     ]
-    body = [
-        _emit(name, doc, args, arm.parameters, value, vector=(name == "gravity"))
-        for name, doc, args, value in _pieces(arm)
-    ]
+    if isinstance(arm, ProgramArm):
+        body = [_emit_program(*piece) for piece in arm.pieces]
+    else:
+        body = [
+            _emit(name, doc, args, arm.parameters, value, vector=(name == "gravity"))
+            for name, doc, args, value in _pieces(arm)
+        ]
     return "\n".join(header) + "\n\n" + "\n\n".join(body) + "\n\n" + _composition_tail()
 
 
-def write_module(arm: SymbolicArm, path: str | Path) -> Path:
+def write_module(arm: SymbolicArm | ProgramArm, path: str | Path) -> Path:
     """Write the generated module for ``arm`` to ``path`` and return the path.
 
     Parameters
