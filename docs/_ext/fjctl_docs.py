@@ -320,7 +320,7 @@ API_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
      ("fjctl.models", "fjctl.robot", "fjctl.urdf", "fjctl.symbolic", "fjctl.derive")),
     ("Blocks",
      ("fjctl.plant", "fjctl.reference", "fjctl.saturation", "fjctl.rbf", "fjctl.laws",
-      "fjctl.smc", "fjctl.gains", "fjctl.ekf", "fjctl.baselines", "fjctl.signals",
+      "fjctl.smc", "fjctl.gains", "fjctl.gain_design", "fjctl.ekf", "fjctl.baselines", "fjctl.signals",
       "fjctl.blocks", "fjctl.contract")),
     ("Diagrams, simulation and measures",
      ("fjctl.closedloop", "fjctl.fused", "fjctl.foreign", "fjctl.integrators",

@@ -62,7 +62,7 @@ PADE_THETA = (
     4.25,
 )
 
-#: |c_{2m+1}|^-1 of the leading term of the backward error series of r_m
+#: ``|c_{2m+1}|^-1`` of the leading term of the backward error series of ``r_m``
 #: (Higham 2005, (2.2) and (2.6)), for m = 3, 5, 7, 9, 13: the constants of
 #: the test ell(A, m) (Al-Mohy and Higham 2009, (3.14)).
 PADE_ERROR_CONSTANTS = (
