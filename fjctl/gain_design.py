@@ -1,4 +1,4 @@
-r"""Gains for another arm: the stability conditions (51), (57)-(59) with a margin, and the sampling limit.
+r"""Gains for another arm: conditions (51), (57)-(59) with a margin, and the sampling limit.
 
 The paper's gains are for its 2-link arm.  :func:`design_gains` chooses,
 for a robot and a sampling period ``Ts``, gains that satisfy the conditions
@@ -34,8 +34,13 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_float, as_period
-from .gains import PAPER_GAINS, PaperGains, StabilityReport, inverse_mass_bound, \
-    stability_conditions
+from .gains import (
+    PAPER_GAINS,
+    PaperGains,
+    StabilityReport,
+    inverse_mass_bound,
+    stability_conditions,
+)
 from .robot import FlexibleJointRobot
 
 __all__ = ["FAST_RATIO", "MAX_CONDITION_MARGIN", "GainDesign", "design_gains", "relative_margins"]
