@@ -1,0 +1,90 @@
+"""Flexible-joint models from URDF: deriving the Panda, loading it, compiling it, evaluating it.
+
+Measures, on this machine, for the Franka Panda of ``tests/data/urdf`` (7
+joints, fingers locked):
+
+* deriving it from the URDF in a fresh process with an empty cache (M, C,
+  G, the derivative pieces by forward mode, printed as Python and C),
+  whole-process wall time, and loading it again from the cache;
+* compiling its model C (every piece and the composition kernels) into a
+  library;
+* one evaluation of the flexible-joint plant's right-hand side (39), timed
+  inside C (``fjctl_eval_repeat``).
+
+Run:  python benchmarks/bench_urdf.py [--repeats 3]
+
+Writes benchmarks/results/urdf.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PANDA = ROOT / "tests" / "data" / "urdf" / "panda.urdf"
+LOCKED = {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+
+_CODE = textwrap.dedent(f"""
+    import json, time
+    start = time.perf_counter()
+    from fjctl.urdf import from_urdf
+    robot = from_urdf({str(PANDA)!r}, stiffness=5000.0, motor_inertia=0.5, locked={LOCKED!r})
+    print("RESULT " + json.dumps({{"seconds": time.perf_counter() - start}}))
+""")
+
+
+def _run(cache: str) -> float:
+    env = dict(os.environ, FJCTL_CACHE_DIR=cache)
+    done = subprocess.run([sys.executable, "-c", _CODE], capture_output=True, text=True,
+                          env=env, check=True)
+    line = next(s for s in done.stdout.splitlines() if s.startswith("RESULT "))
+    return float(json.loads(line[len("RESULT "):])["seconds"])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    cold, warm = [], []
+    for _ in range(args.repeats):
+        with tempfile.TemporaryDirectory() as cache:
+            cold.append(_run(cache))
+            warm.append(_run(cache))
+    results = {"derive_cold_s": float(np.median(cold)), "load_warm_s": float(np.median(warm))}
+    import fjctl
+    from fjctl.ccore.diagram import compile_diagram
+    from fjctl.ccore.models import build_model_library, model_c_source
+    from fjctl.urdf import from_urdf
+
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["FJCTL_CACHE_DIR"] = cache
+        robot = from_urdf(PANDA, stiffness=5000.0, motor_inertia=0.5, locked=LOCKED)
+        start = time.perf_counter()
+        build_model_library(model_c_source(robot))
+        results["compile_model_c_s"] = time.perf_counter() - start
+        plant = fjctl.plant(robot)
+        start = time.perf_counter()
+        compiled = compile_diagram(plant)
+        results["compile_plant_diagram_s"] = time.perf_counter() - start
+        x = np.concatenate([np.full(7, 0.3), np.full(7, 0.1), np.full(7, 0.29), np.full(7, 0.1)])
+        times = [compiled.evaluation_time(0.0, x, np.zeros(plant.ninputs), count=10000) / 10000
+                 for _ in range(5)]
+        results["plant_rhs_us"] = float(np.median(times)) * 1e6
+    for key, value in results.items():
+        print(f"{key}: {value:.4g}")
+    (ROOT / "benchmarks" / "results" / "urdf.json").write_text(json.dumps(results, indent=2)
+                                                             + "\n")
+
+
+if __name__ == "__main__":
+    main()
