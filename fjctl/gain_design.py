@@ -16,6 +16,12 @@ the sampling limit ask for:
 * ``B_s`` is raised, if need be, until (57) holds with the margin:
   ``B_s b a^2 >= sigma_max(M^-1)^2 / (1 - margin)``, with the bound of
   :func:`fjctl.gains.inverse_mass_bound` over the workspace.
+* ``gamma_s`` of the slow weight law (35) is lowered tenfold at a time
+  while the loop linearised at the start of the trajectory is unstable at
+  every sampling period: on a light arm (a large ``sigma_max(M^-1)``, the
+  Panda's wrist) the paper's ``gamma_s = 2000`` makes the weight law and the
+  slow surface an unstable loop, which (51) and (57)-(59), conditions on
+  the approximation error rather than on the adaptation, do not see.
 * ``K_d`` of the fast law (27) is lowered, if need be, until the sampling
   limit of the linearised loop (:func:`fjctl.digital.stability.sampling_limit`)
   exceeds ``Ts (1 + margin)``: the limit is inversely proportional to
@@ -52,6 +58,8 @@ MAX_CONDITION_MARGIN = 1.0 - 1.0 / (4.0 * FAST_RATIO**2)
 
 #: Attempts at lowering K_d before :func:`design_gains` gives up.
 _SAMPLING_ATTEMPTS = 8
+#: Tenfold reductions of gamma_s tried while the loop is unstable at every period.
+_ADAPTATION_STEPS = 4
 
 
 @dataclass(frozen=True)
@@ -125,8 +133,8 @@ def design_gains(robot: FlexibleJointRobot, ts: Any, *, margin: float = 0.2,
         Relative margin asked of each condition and of the sampling limit,
         ``0 < margin < MAX_CONDITION_MARGIN`` (0.237).
     start : PaperGains
-        Gains to start from (scalar ``A_f``, ``B_f``, ``B_s``, ``K_d``);
-        default the paper's.
+        Gains to start from (scalar ``A_f``, ``B_f``, ``B_s``, ``K_d``,
+        ``gamma_s``); default the paper's.
     sigma_max_minv : float, optional
         The bound on ``sigma_max(M^-1)``; default
         :func:`fjctl.gains.inverse_mass_bound` of ``robot``.
@@ -170,19 +178,34 @@ def design_gains(robot: FlexibleJointRobot, ts: Any, *, margin: float = 0.2,
     if bs != bs_start:
         changed["B_s"] = (bs_start, bs)
     options = dict(controller_options or {})
+    gamma_s = _scalar(start.gamma_s, "gamma_s")
+
+    def limit_of(gains: PaperGains) -> float:
+        # the scan brackets the period asked for: only whether the limit
+        # exceeds it, and by how much near it, matters here
+        controller = smc_controller(robot, gains=gains, **options)
+        return float(sampling_limit(controller, Ts_min=period / 100.0,
+                                    Ts_max=period * 100.0, points=21).Ts_max)
+
     limit = previous = 0.0
     for attempt in range(_SAMPLING_ATTEMPTS):
-        gains = start.replace(B_f=b, B_s=bs, K_d=k_d)
-        limit = float(sampling_limit(smc_controller(robot, gains=gains, **options)).Ts_max)
+        gains = start.replace(B_f=b, B_s=bs, K_d=k_d, gamma_s=gamma_s)
+        limit = limit_of(gains)
+        tries = 0
+        while limit <= 0.0 and options.get("rbf", True) and tries < _ADAPTATION_STEPS:
+            gamma_s /= 10.0
+            tries += 1
+            gains = start.replace(B_f=b, B_s=bs, K_d=k_d, gamma_s=gamma_s)
+            limit = limit_of(gains)
         if limit >= period * (1.0 + margin):
             break
         if limit <= 0.0:
             raise ValueError(
                 f"design_gains: the loop of {robot.name!r} linearised at the trajectory's "
-                "start is unstable at every sampling period with these gains (K_d = "
-                f"{k_d:.3g}): (51) and (57)-(59) hold, but they are sufficient conditions "
-                "on the singular-perturbation model, and the linearised loop is not stable; "
-                "start from other gains")
+                f"start is unstable at every sampling period from {period / 100.0:g} s "
+                f"(K_d = {k_d:.3g}, gamma_s = {gamma_s:.3g}): (51) and (57)-(59) hold, but "
+                "they are sufficient conditions on the singular-perturbation model, and the "
+                "linearised loop is not stable; start from other gains")
         if attempt and limit <= previous * 1.01:
             raise ValueError(
                 f"design_gains: lowering K_d no longer raises the sampling limit of "
@@ -196,5 +219,7 @@ def design_gains(robot: FlexibleJointRobot, ts: Any, *, margin: float = 0.2,
                          f"{limit:.3g} s with K_d = {k_d:.3g}; sample faster")
     if k_d != _scalar(start.K_d, "K_d"):
         changed["K_d"] = (_scalar(start.K_d, "K_d"), k_d)
+    if gamma_s != _scalar(start.gamma_s, "gamma_s"):
+        changed["gamma_s"] = (_scalar(start.gamma_s, "gamma_s"), gamma_s)
     report = stability_conditions(gains, sigma_max_minv=sigma)
     return GainDesign(gains, report, relative_margins(gains, sigma), limit, period, changed)

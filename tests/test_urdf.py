@@ -173,3 +173,29 @@ def test_panda_fingers_must_be_locked():
         read_chain(DATA / "panda.urdf")
     chain = read_chain(DATA / "panda.urdf", locked=ARMS["panda"][1])
     assert chain.n == 7
+
+
+@pytest.mark.slow
+def test_panda_loop_with_designed_gains_tracks():
+    # The Panda with illustrative joint springs and motors (K = 5000 N m/rad,
+    # J = 0.5 kg m^2 on every joint: a test of the helper and the loop, not
+    # identified values), sampled at 1 kHz: the designed gains satisfy the
+    # conditions they report, the sampling limit exceeds 1.2 ms, and the
+    # sampled SMC+RBF loop tracks a joint-space sinusoid.
+    from fjctl.gain_design import design_gains
+    from fjctl.reference import sinusoid
+    from fjctl.smc import smc_controller
+
+    robot = from_urdf(DATA / "panda.urdf", stiffness=5000.0, motor_inertia=0.5,
+                      locked=ARMS["panda"][1])
+    design = design_gains(robot, 1e-3, margin=0.2)
+    assert design.report.all_hold
+    assert min(design.relative_margins.values()) >= 0.2 * (1 - 1e-12)
+    assert design.sampling_limit >= 1.2e-3
+    reference = sinusoid(np.full(7, 0.1), omega=np.pi, phase=np.linspace(0.0, 1.0, 7))
+    loop = fjctl.closed_loop(robot, smc_controller(robot, gains=design.gains, dt=1e-3),
+                             plant=robot, reference=reference, dt=1e-3)
+    resp = fjctl.simulate(loop, 10.0)
+    labels = list(loop.output_labels)
+    e = np.asarray(resp.outputs)[[labels.index(f"e[{i}]") for i in range(7)]]
+    assert np.sqrt(np.mean(e[:, resp.time > 1.0] ** 2)) < 1e-3
