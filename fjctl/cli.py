@@ -10,8 +10,54 @@ from collections.abc import Sequence
 __all__ = ["main"]
 
 
+def _cmd_derive_urdf(args: argparse.Namespace) -> int:
+    """``fjctl derive --urdf FILE``: derive (or --check) a URDF arm's cached code."""
+    from ._specs import inputs_hash
+    from .derive import read_header_hash
+    from .urdf import URDFError, derived_path, from_urdf, read_chain
+
+    locked = {}
+    for item in args.locked or []:
+        name, sep, value = item.partition("=")
+        try:
+            locked[name] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name:
+            print(f"--locked takes JOINT=VALUE, got {item!r}", file=sys.stderr)
+            return 2
+    joints = args.joints.split(",") if args.joints else None
+    try:
+        chain = read_chain(args.urdf, joints=joints, locked=locked, name=args.name)
+    except (URDFError, TypeError) as exc:
+        print(f"fjctl derive: {exc}", file=sys.stderr)
+        return 2
+    path = derived_path(chain)
+    digest = inputs_hash(chain.spec())
+    c_path = path.with_suffix(".c")
+    if args.check:
+        fresh = path.exists() and read_header_hash(path) == digest and c_path.exists() \
+            and read_header_hash(c_path) == digest
+        print(("ok    " if fresh else "STALE ") + f"{chain.name}: {path}")
+        return 0 if fresh else 1
+    for old in (path, c_path):
+        old.unlink(missing_ok=True)
+    start = time.perf_counter()
+    from_urdf(args.urdf, stiffness=1.0, motor_inertia=1.0, joints=joints, locked=locked,
+              name=args.name)
+    print(f"{chain.name}: wrote {path} and {c_path.name} in "
+          f"{time.perf_counter() - start:.2f} s")
+    return 0
+
+
 def _cmd_derive(args: argparse.Namespace) -> int:
     from .derive import BUILTIN_MODELS, check_builtin, regenerate_builtin
+
+    if args.urdf is not None:
+        if args.models:
+            print("give either built-in models or --urdf, not both", file=sys.stderr)
+            return 2
+        return _cmd_derive_urdf(args)
 
     names = args.models or list(BUILTIN_MODELS)
     unknown = [m for m in names if m not in BUILTIN_MODELS]
@@ -52,6 +98,12 @@ def _build_parser() -> argparse.ArgumentParser:
     derive.add_argument("models", nargs="*", help="built-in models (default: all)")
     derive.add_argument("--check", action="store_true",
                         help="only check that the committed modules are fresh (exit 1 if stale)")
+    derive.add_argument("--urdf", help="a URDF arm: derive its code into the cache (with "
+                        "--check: check the cached code is fresh)")
+    derive.add_argument("--joints", help="with --urdf: the actuated joints, comma-separated")
+    derive.add_argument("--locked", action="append", metavar="JOINT=VALUE",
+                        help="with --urdf: lock a joint at a position (repeatable)")
+    derive.add_argument("--name", help="with --urdf: the model's name")
     derive.set_defaults(func=_cmd_derive)
 
     try:

@@ -27,7 +27,7 @@ import numpy as np
 
 from .symbolic.rnea import ChainLink, SerialChain
 
-__all__ = ["URDFError", "from_urdf", "read_chain"]
+__all__ = ["URDFError", "derived_path", "from_urdf", "read_chain"]
 
 # Pinocchio's revolute joints about a frame axis; the "unbounded" ones
 # (URDF "continuous") keep (cos q, sin q) as their configuration, and are the
@@ -233,3 +233,20 @@ def from_urdf(source: Any, *, stiffness: Any, motor_inertia: Any,
     chain = read_chain(source, joints=joints, locked=locked, gravity=gravity, name=name)
     module = load_or_derive(chain.name, chain.spec(), lambda: chain_arm(chain))
     return FlexibleJointRobot(module, stiffness, motor_inertia, name=chain.name)
+
+
+def derived_path(chain: SerialChain) -> Path:
+    """Where :func:`from_urdf` caches the generated module of ``chain`` (its ``.c`` beside it).
+
+    Parameters
+    ----------
+    chain : SerialChain
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from ._cache import cache_dir
+    from ._specs import inputs_hash
+
+    return cache_dir() / f"{chain.name}_{inputs_hash(chain.spec())[:16]}.py"

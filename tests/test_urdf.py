@@ -199,3 +199,22 @@ def test_panda_loop_with_designed_gains_tracks():
     labels = list(loop.output_labels)
     e = np.asarray(resp.outputs)[[labels.index(f"e[{i}]") for i in range(7)]]
     assert np.sqrt(np.mean(e[:, resp.time > 1.0] ** 2)) < 1e-3
+
+
+def test_derive_command_for_a_urdf_arm(tmp_path, monkeypatch):
+    # fjctl derive --urdf writes the arm's code into the cache; --check says
+    # whether the cached code is fresh (exit 1 when it is not).
+    import fjctl.cli
+
+    monkeypatch.setenv("FJCTL_CACHE_DIR", str(tmp_path))
+    urdf = tmp_path / "planar.urdf"
+    urdf.write_text(_planar_urdf([1.0, 1.0], [0.5, 0.5], [0.25, 0.25], [0.01, 0.01]))
+    assert fjctl.cli.main(["derive", "--urdf", str(urdf), "--check"]) == 1
+    assert fjctl.cli.main(["derive", "--urdf", str(urdf)]) == 0
+    assert fjctl.cli.main(["derive", "--urdf", str(urdf), "--check"]) == 0
+    from fjctl.urdf import derived_path
+    path = derived_path(read_chain(urdf))
+    path.write_text(path.read_text().replace("# inputs-sha256: ", "# inputs-sha256: 0"))
+    assert fjctl.cli.main(["derive", "--urdf", str(urdf), "--check"]) == 1
+    assert fjctl.cli.main(["derive", "--urdf", str(urdf), "--locked", "j0"]) == 2
+    assert fjctl.cli.main(["derive", "planar_2", "--urdf", str(urdf)]) == 2
