@@ -9,7 +9,12 @@ joints, fingers locked):
 * compiling its model C (every piece and the composition kernels) into a
   library;
 * one evaluation of the flexible-joint plant's right-hand side (39), timed
-  inside C (``fjctl_eval_repeat``).
+  inside C (``fjctl_eval_repeat``);
+* the sampled SMC+RBF and SMC+RBF+EKF loops (new-state EKF with (47), one
+  RK4 step per period), 10 s at 1 kHz, warm, with the gains
+  :func:`fjctl.gain_design.design_gains` gives for this arm at 1 kHz
+  (``B_f = 0.572 A_f``, ``gamma_s = 200``); illustrative springs and motors
+  (5000 N m/rad, 0.5 kg m^2).
 
 Run:  python benchmarks/bench_urdf.py [--repeats 3]
 
@@ -80,6 +85,26 @@ def main() -> None:
         times = [compiled.evaluation_time(0.0, x, np.zeros(plant.ninputs), count=10000) / 10000
                  for _ in range(5)]
         results["plant_rhs_us"] = float(np.median(times)) * 1e6
+        from fjctl.digital.ekf import discrete_ekf
+        from fjctl.gain_design import FAST_RATIO
+        from fjctl.gains import PAPER_GAINS
+        from fjctl.reference import sinusoid
+        from fjctl.signals import measurement_noise
+        from fjctl.smc import smc_controller
+
+        gains = PAPER_GAINS.replace(B_f=FAST_RATIO * 400.0, gamma_s=200.0)
+        reference = sinusoid(np.full(7, 0.1), omega=np.pi, phase=np.linspace(0.0, 1.0, 7))
+        for label, with_ekf in (("smc_rbf", False), ("smc_rbf_ekf", True)):
+            estimator = discrete_ekf(robot, "new", "paper", dt=1e-3, substeps=1) \
+                if with_ekf else None
+            noise = measurement_noise(7, 1e-4, duration=10.5, seed=0, dt=1e-3, rate=1e3) \
+                if with_ekf else None
+            loop = fjctl.closed_loop(robot, smc_controller(robot, gains=gains, dt=1e-3),
+                                     plant=robot, estimator=estimator, reference=reference,
+                                     noise=noise, dt=1e-3)
+            fjctl.simulate(loop, 0.1)
+            walls = [fjctl.simulate(loop, 10.0).wall_time for _ in range(args.repeats)]
+            results[f"sampled_{label}_10s_1khz_s"] = float(np.median(walls))
     for key, value in results.items():
         print(f"{key}: {value:.4g}")
     (ROOT / "benchmarks" / "results" / "urdf.json").write_text(json.dumps(results, indent=2)
