@@ -26,7 +26,9 @@ the sampling limit ask for:
   limit of the linearised loop (:func:`fjctl.digital.stability.sampling_limit`)
   exceeds ``Ts (1 + margin)``: the limit is inversely proportional to
   ``K_d`` for these laws (the fast law's derivative term acts on the spring
-  torque's rate, the stiffest part of the loop), and no other gain moves it.
+  torque's rate, the stiffest part of the loop); on the three-link arm,
+  halving or doubling ``A_f``, ``K_p``, ``A_s``, ``B_s`` or ``eps_s`` left it
+  where it was.
 
 The relative margin of a condition ``P - N > 0`` (``P`` its positive term)
 is ``(P - N) / P``.
@@ -131,7 +133,9 @@ def design_gains(robot: FlexibleJointRobot, ts: Any, *, margin: float = 0.2,
         Sampling period of the digital loop (s).
     margin : float
         Relative margin asked of each condition and of the sampling limit,
-        ``0 < margin < MAX_CONDITION_MARGIN`` (0.237).
+        ``0 < margin < MAX_CONDITION_MARGIN`` (0.237).  The default 0.2 is
+        a design choice, not the paper's: close to the most (58) and (59)
+        allow together, and 20 % of headroom on the period.
     start : PaperGains
         Gains to start from (scalar ``A_f``, ``B_f``, ``B_s``, ``K_d``,
         ``gamma_s``); default the paper's.

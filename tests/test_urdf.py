@@ -218,3 +218,70 @@ def test_derive_command_for_a_urdf_arm(tmp_path, monkeypatch):
     assert fjctl.cli.main(["derive", "--urdf", str(urdf), "--check"]) == 1
     assert fjctl.cli.main(["derive", "--urdf", str(urdf), "--locked", "j0"]) == 2
     assert fjctl.cli.main(["derive", "planar_2", "--urdf", str(urdf)]) == 2
+
+
+def test_generated_c_builds_with_every_warning(tmp_path, monkeypatch):
+    # The C printed from the RNEA programs, every piece and the composition
+    # kernels called by the export wrappers (so an unused function fails too):
+    # -Wall -Wextra -Wpedantic -Werror.
+    from fjctl.ccore.build import build_library
+    from fjctl.ccore.models import export_source, model_c_source
+
+    monkeypatch.setenv("FJCTL_CACHE_DIR", str(tmp_path))
+    robot = from_urdf(_planar_urdf([2.0, 1.5, 1.0], [0.8, 0.6, 0.4], [0.3, 0.25, 0.2],
+                                   [0.05, 0.03, 0.02]), stiffness=1e4, motor_inertia=0.1,
+                      name="planar_warnings")
+    model = model_c_source(robot)
+    wrappers, cdef = export_source(model)
+    library = build_library(model.source + wrappers, cdef, name="urdf-warnings",
+                            extra_flags=("-Wall", "-Wextra", "-Wpedantic", "-Werror"))
+    assert hasattr(library.lib, f"export_{model.prefix}mass_matrix")
+
+
+SANITIZED_URDF = """
+import numpy as np
+import fjctl
+from fjctl.reference import sinusoid
+from fjctl.urdf import from_urdf
+from test_urdf import _planar_urdf
+
+robot = from_urdf(_planar_urdf([2.0, 1.5, 1.0], [0.8, 0.6, 0.4], [0.3, 0.25, 0.2],
+                               [0.05, 0.03, 0.02]), stiffness=1e4, motor_inertia=0.1,
+                  name="planar_sanitized")
+reference = sinusoid([0.3, 0.4, 0.5], frequency_hz=0.5, phase=0.0)
+for dt in (0.0, 1e-4):
+    loop = fjctl.closed_loop(robot, plant=robot.perturbed(1.2, 1.2, 1.2), reference=reference,
+                             estimator=fjctl.ekf(robot, "new", "exact", dt=dt), dt=dt)
+    resp = fjctl.simulate(loop, 0.005)
+    assert resp.solver.get("backend") == "c", resp.solver
+    if dt:
+        plain = fjctl.simulate(loop, 0.005, fused=False)
+        size = np.maximum(np.max(np.abs(plain.states), axis=1, keepdims=True), 1e-6)
+        assert float(np.max(np.abs(resp.states - plain.states) / size)) <= 1e-9
+print("ALL CLEAN")
+"""
+
+
+@pytest.mark.slow
+def test_generated_c_runs_clean_under_sanitizers(tmp_path):
+    # A URDF arm's loops (continuous and sampled, with the EKF's exact
+    # Jacobian) compiled with AddressSanitizer and UBSan, in a fresh process.
+    import os
+    import subprocess
+    import sys
+
+    from test_c_sanitizers import _preload
+
+    env = dict(os.environ)
+    env.update(CC="gcc", FJCTL_CACHE_DIR=str(tmp_path / "cache"), LD_PRELOAD=_preload(),
+               FJCTL_CFLAGS="-fsanitize=address,undefined -fno-sanitize-recover=all "
+                            "-fno-omit-frame-pointer -g",
+               ASAN_OPTIONS="detect_leaks=0:abort_on_error=1",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1",
+               PYTHONPATH=os.pathsep.join([str(Path(__file__).parent),
+                                           env.get("PYTHONPATH", "")]), MPLBACKEND="Agg")
+    result = subprocess.run([sys.executable, "-c", SANITIZED_URDF], env=env,
+                            capture_output=True, text=True, timeout=1800, cwd=tmp_path)
+    report = result.stdout[-3000:] + result.stderr[:6000]
+    assert result.returncode == 0, report
+    assert "ALL CLEAN" in result.stdout and "runtime error" not in result.stderr, report

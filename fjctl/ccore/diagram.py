@@ -282,6 +282,8 @@ class DiagramCore:
     body : list of str
         The statements of ``fj_diagram_eval``: each block called in dependency
         order with its inputs assembled, then the diagram's outputs.
+    n_inputs, n_outputs : int
+        The diagram's external inputs and outputs.
     """
 
     layout: DiagramLayout
@@ -289,6 +291,8 @@ class DiagramCore:
     models: list[ModelSource]
     runtime: list[str]
     body: list[str]
+    n_inputs: int
+    n_outputs: int
 
     @property
     def locals(self) -> str:
@@ -399,7 +403,8 @@ def diagram_core(diagram: Any, names: list[str], fields: list[str], *,
     for r in range(output_map.shape[0]):
         terms = [(float(output_map[r, c]), f"ys[{c}]") for c in np.nonzero(output_map[r])[0]]
         body.append(f"    y[{r}] = {_sum(terms)};")
-    return DiagramCore(layout, emitted, list(models.values()), runtime, body)
+    return DiagramCore(layout, emitted, list(models.values()), runtime, body,
+                       int(input_map.shape[1]), int(output_map.shape[0]))
 
 
 def diagram_source(diagram: Any, integrators: bool = True,
@@ -437,7 +442,6 @@ def diagram_source(diagram: Any, integrators: bool = True,
     blocks = layout.blocks
     core = diagram_core(diagram, names, [f"b{b}" for b in range(len(blocks))],
                         python_blocks=python_blocks, layout=layout, emitted=emitted)
-    _, input_map, output_map = _maps(diagram, layout)
     models, runtime = core.models, core.runtime
     body = core.body
     struct = "typedef struct {\n" + "".join(
@@ -493,10 +497,9 @@ def diagram_source(diagram: Any, integrators: bool = True,
     nx = sum(len(b.states) for b in blocks)
     if integrators and nx:
         parts += [_integration_glue(
-            nx, int(output_map.shape[0]),
-            int(input_map.shape[1]))]
+            nx, core.n_outputs, core.n_inputs)]
     if is_discrete(diagram):
-        parts += [_stepping_glue(nx, int(output_map.shape[0]), int(input_map.shape[1]))]
+        parts += [_stepping_glue(nx, core.n_outputs, core.n_inputs)]
     return "\n".join(parts), layout
 
 

@@ -434,11 +434,8 @@ int {name}_init({name}_state *s, const {name}_params *p);
 
 #endif /* {macro}_H */
 """
-    block_sources = []
-    for sys, blk, prefix, emitted in zip(unit.blocks, blocks, prefixes, core.emitted,
-                                         strict=True):
-        del sys, blk
-        block_sources.append(emitted.source.replace("SELF_", prefix))
+    block_sources = [emitted.source.replace("SELF_", prefix)
+                     for prefix, emitted in zip(prefixes, core.emitted, strict=True)]
     x0 = [f"    s->x[{i}] = {float(v)!r};" for i, v in enumerate(unit.x0)]
     if kind == "controller":
         step = f"""

@@ -135,7 +135,7 @@ class ExportedLibrary:
         """
         target = self.params
         for part in path.split("."):
-            target = getattr(target, part) if not isinstance(target, int) else target
+            target = getattr(target, part)
         arr = np.asarray(values, dtype=self.dtype).reshape(-1)
         if len(target) != arr.size:
             raise ValueError(f"{path} has {len(target)} entries, got {arr.size}")
