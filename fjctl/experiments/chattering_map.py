@@ -34,13 +34,14 @@ import time
 import warnings
 from collections.abc import Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .._validate import as_float, as_int, as_period, as_window_pair
+from ..scenario import RobotSpec, TrackingScenario
 from .claims import CHATTER_MIN_CHANGE, TRACKING_MIN_GAIN
 from .progress import Progress, ProgressReport, advance, write_line
 
@@ -52,6 +53,7 @@ __all__ = [
     "add_command",
     "claims_by_cell",
     "map_figure",
+    "robot_option",
     "run_cell",
     "run_map",
     "write_map",
@@ -125,6 +127,14 @@ class ChatteringMapSpec:
         Step the loops in C (interpreted, with a warning, on a machine
         without a C compiler); False steps the interpreted diagrams (no
         compilation: for a few short runs).
+    robot : fjctl.scenario.RobotSpec
+        The arm (default the paper's).  On another arm the gains are
+        designed for each period (:func:`fjctl.scenario.scenario_gains`)
+        and the trajectory is (74)'s form on every joint
+        (:class:`fjctl.scenario.TrackingScenario`).
+    offset : float or tuple of float
+        The configuration (rad) the trajectory moves about, and the arm's
+        start (at rest, springs unloaded); 0 on the paper's arm.
     """
 
     eps_s: tuple[float, ...] = (10.0, 40.0, 50.0)
@@ -140,8 +150,18 @@ class ChatteringMapSpec:
     uncertainty: float = 1.2
     seed: int = 0
     compiled: bool = True
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    offset: float | tuple[float, ...] = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.robot, RobotSpec):
+            raise ValueError(f"ChatteringMapSpec.robot must be a fjctl.scenario.RobotSpec, got "
+                             f"{type(self.robot).__name__}")
+        if isinstance(self.offset, (list, tuple)):
+            object.__setattr__(self, "offset", tuple(
+                as_float(v, "ChatteringMapSpec.offset") for v in self.offset))
+        else:
+            object.__setattr__(self, "offset", as_float(self.offset, "ChatteringMapSpec.offset"))
         for name in ("eps_s", "periods", "widths"):
             check = as_period if name == "periods" else as_float
             values = tuple(check(v, f"ChatteringMapSpec.{name}") for v in getattr(self, name))
@@ -170,30 +190,49 @@ class ChatteringMapSpec:
 
     def record(self) -> dict[str, Any]:
         """The spec as JSON-serialisable data."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "robot"}
+        out = {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+        out["robot"] = self.robot.record()
+        return out
+
+    def scenario(self, cell: Cell) -> TrackingScenario:
+        """The cell's run as a scenario description: its robot, trajectory, start and gains."""
+        return TrackingScenario(robot=self.robot, controller=cell.controller, Ts=cell.Ts,
+                                horizon=self.horizon, eps_s=cell.eps_s, sat_width=cell.width,
+                                offset=self.offset, scale_M=self.uncertainty,
+                                scale_C=self.uncertainty, scale_G=self.uncertainty,
+                                noise_amplitude=self.noise_amplitude, noise_seed=self.seed)
 
 
-def _loop(cell: Cell, spec: ChatteringMapSpec) -> Any:
+def _loop(cell: Cell, spec: ChatteringMapSpec) -> tuple[Any, np.ndarray]:
+    """The cell's loop (no disturbance; noise on the fed-back motor states) and its x0."""
     import fjctl
+    from fjctl.closedloop import closed_loop_x0
     from fjctl.signals import measurement_noise
 
-    robot = fjctl.models.paper_two_link()
+    scenario = spec.scenario(cell)
+    robot = scenario.nominal_robot()
     controller = fjctl.smc_controller(
-        robot, rbf=cell.controller == "smc_rbf", eps_s=cell.eps_s,
+        robot, scenario.controller_gains(), rbf=cell.controller == "smc_rbf", eps_s=cell.eps_s,
         saturation_factor=1.0 / cell.width, dt=cell.Ts)
     noise = measurement_noise(
         robot.n, spec.noise_amplitude, duration=spec.horizon + cell.Ts, rate=1.0 / cell.Ts,
         seed=spec.seed, velocity_amplitude=spec.velocity_noise, dt=cell.Ts,
     ) if cell.noise else None
-    u = spec.uncertainty
     with warnings.catch_warnings():
         # beyond the stability limit on purpose: the map records what happens
         from fjctl.digital.stability import SamplingPeriodWarning
 
         warnings.simplefilter("ignore", SamplingPeriodWarning)
-        return fjctl.closed_loop(robot, controller,
-                                 plant=fjctl.plant(robot.perturbed(u, u, u), dt=cell.Ts),
-                                 noise=noise, dt=cell.Ts)
+        loop = fjctl.closed_loop(robot, controller,
+                                 plant=fjctl.plant(scenario.plant_robot(), dt=cell.Ts),
+                                 reference=scenario.trajectory(), noise=noise, dt=cell.Ts)
+    start = scenario.start()
+    overrides: dict[str, Any] = {}
+    if np.any(start):
+        zeros = np.zeros(robot.n)
+        overrides["plant"] = np.concatenate([start, zeros, start, zeros])
+    return loop, closed_loop_x0(loop, **overrides)
 
 
 def _tv_rate(t: np.ndarray, x: np.ndarray, window: tuple[float, float]) -> list[float]:
@@ -226,9 +265,9 @@ def run_cell(cell: Cell, spec: ChatteringMapSpec) -> dict[str, Any]:
 
     row: dict[str, Any] = asdict(cell)
     start = time.perf_counter()
-    loop = _loop(cell, spec)
     try:
-        resp = fjctl.simulate(loop, spec.horizon, fused=None if spec.compiled else False)
+        loop, x0 = _loop(cell, spec)
+        resp = fjctl.simulate(loop, spec.horizon, x0, fused=None if spec.compiled else False)
     except fjctl.SimulationError as exc:
         row.update(status="diverged", reason=str(exc), wall_time_s=time.perf_counter() - start)
         return row
@@ -538,7 +577,35 @@ QUICK_SPEC = ChatteringMapSpec(eps_s=(10.0, 50.0), periods=(1e-4, 4e-4), widths=
                                noise=(False,), horizon=0.5, window=(0.2, 0.5))
 
 
+def robot_option(value: str) -> tuple[RobotSpec, float | tuple[float, ...]]:
+    """The robot of ``--robot``: a model name, or a study spec's ``[robot]``.
+
+    Parameters
+    ----------
+    value : str
+        A factory of :mod:`fjctl.models` or ``module:function``; or a study
+        spec (a TOML file, or a shipped spec's name) whose ``[robot]`` table
+        and ``trajectory_offset`` setting are taken.
+
+    Returns
+    -------
+    (RobotSpec, offset)
+
+    Raises
+    ------
+    ValueError, FileNotFoundError
+        For a bad name or spec.
+    """
+    from ..studies.spec import SPECS, StudySpec
+
+    if value in SPECS or value.endswith(".toml"):
+        settings = StudySpec.from_toml(value).settings
+        return settings.robot, settings.trajectory_offset
+    return RobotSpec(model=value), 0.0
+
+
 def _cmd_map(args: Any) -> int:
+    import dataclasses
     import sys
 
     import fjctl
@@ -546,7 +613,10 @@ def _cmd_map(args: Any) -> int:
     spec = QUICK_SPEC if args.quick else ChatteringMapSpec()
     try:
         workers = as_int(args.workers, "--workers", minimum=1)
-    except (TypeError, ValueError) as exc:
+        if args.robot is not None:
+            robot, offset = robot_option(args.robot)
+            spec = dataclasses.replace(spec, robot=robot, offset=offset)
+    except (TypeError, ValueError, FileNotFoundError) as exc:
         print(f"fjctl chattering-map: {exc}", file=sys.stderr)
         return 2
     start = time.perf_counter()
@@ -584,4 +654,8 @@ def add_command(sub: Any) -> None:
                         help="16 runs of 0.5 s (a smoke test of the whole path)")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--robot", default=None,
+                        help="the arm: a built-in model, module:function, or a study spec "
+                        "(FILE.toml or a shipped name) whose [robot] and trajectory_offset "
+                        "are used; default the paper's arm")
     parser.set_defaults(func=_cmd_map)

@@ -3,54 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from pathlib import Path
 from typing import Any
+
+from ..scenario.robots import robot_by_name
 
 __all__ = ["CONTROLLERS", "add_command", "robot_by_name"]
 
 #: The controllers ``--controller`` names, as (factory, estimator?).
 CONTROLLERS = ("smc", "smc_rbf", "smc_rbf_ekf", "smc_do", "spc_ffc")
-
-
-def robot_by_name(name: str) -> Any:
-    """A robot from a built-in factory of :mod:`fjctl.models` or ``module:function``.
-
-    Parameters
-    ----------
-    name : str
-        ``paper_two_link``, ``three_link_arm``, ... (factories without
-        arguments), or ``package.module:function`` for a user's robot.
-
-    Returns
-    -------
-    FlexibleJointRobot
-
-    Raises
-    ------
-    ValueError
-        For a name that is neither, or a function that returns no robot.
-    """
-    from .. import models
-    from ..robot import FlexibleJointRobot
-
-    if ":" in name:
-        module_name, _, attribute = name.partition(":")
-        try:
-            factory = getattr(importlib.import_module(module_name), attribute)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(f"--robot {name!r}: cannot load {attribute!r} from module "
-                             f"{module_name!r} ({exc})") from exc
-    else:
-        factory = getattr(models, name, None)
-        if factory is None or name.startswith("_"):
-            raise ValueError(f"--robot {name!r}: no such built-in robot; use one of "
-                             "paper_two_link, three_link_arm, ... or module:function")
-    robot = factory()
-    if not isinstance(robot, FlexibleJointRobot):
-        raise ValueError(f"--robot {name!r} gave a {type(robot).__name__}, not a robot")
-    return robot
 
 
 def _params(path: str | None) -> dict[str, Any]:
@@ -80,7 +42,7 @@ def _run(args: argparse.Namespace) -> int:
     from . import ExportError, export_c
 
     try:
-        robot = robot_by_name(args.robot)
+        robot = robot_by_name(args.robot, "--robot")
         dt = float(args.dt)
         kind = args.controller
         if kind == "smc":

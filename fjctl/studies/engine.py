@@ -66,6 +66,7 @@ from .scenario import (
     TRACKING_COLUMNS,
     classify,
     failure_fields,
+    joint_count,
     parameter_value,
     run_one,
 )
@@ -170,7 +171,8 @@ def run_chunk(spec: StudySpec, chunk: int, runs: Sequence[Run]) -> list[dict[str
         try:
             row.update(scenario(run.controller, run.values, spec.settings, spec.metrics))
         except Exception as exc:  # noqa: BLE001 - a custom scenario's failure is a result
-            row.update(failure_fields(spec.metrics, "failed", f"{type(exc).__name__}: {exc}"),
+            row.update(failure_fields(spec.metrics, "failed", f"{type(exc).__name__}: {exc}",
+                                      joint_count(spec.settings)),
                        wall_time_s=math.nan)
         row["worker"] = worker
         rows.append(row)
@@ -223,9 +225,10 @@ def classify_rows(spec: StudySpec, rows: Sequence[dict[str, Any]],
 def _lost_rows(spec: StudySpec, chunk: int, runs: Sequence[Run], reason: str) -> list[dict]:
     """Rows of a chunk whose task did not come back (a worker died, say)."""
     rows = []
+    n = joint_count(spec.settings)
     for run in runs:
         row = _row_head(spec, chunk, run)
-        row.update(failure_fields(spec.metrics, "failed", reason), wall_time_s=math.nan,
+        row.update(failure_fields(spec.metrics, "failed", reason, n), wall_time_s=math.nan,
                    worker="")
         rows.append(row)
     return rows

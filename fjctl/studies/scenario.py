@@ -67,13 +67,15 @@ import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from .._validate import as_timebase
 from ..consistency import InconsistencyWarning
+from ..scenario.robots import RobotSpec
+from ..scenario.tracking import CONTROLLERS, GAIN_CHOICES, TRAJECTORY_AMPLITUDE, TrackingScenario
 from .space import PARAMETERS, unknown_name_error
 
 __all__ = [
@@ -118,9 +120,6 @@ TRACKING_COLUMNS: tuple[str, ...] = ("tracking_rms", "tracking_peak", "reference
 #: are measured.
 FINISHED_STATUSES: tuple[str, ...] = STATUSES[:2]
 
-#: Controllers of the tracking scenario.
-CONTROLLERS = ("smc", "smc_rbf", "smc_rbf_ekf", "smc_do", "spc_ffc")
-
 #: Their names in the paper.
 CONTROLLER_LABELS = {"smc": "SMC", "smc_rbf": "SMC+RBF", "smc_rbf_ekf": "SMC+RBF+EKF",
                      "smc_do": "SMC+DO", "spc_ffc": "SPC+FFC"}
@@ -137,10 +136,13 @@ METRICS = ("rms_e", "max_deviation", "adjusting_time", "recovery_time", "tv_u", 
 _NON_NEGATIVE_SETTINGS = ("Ts", "chatter_start", "noise_amplitude", "settle_time")
 #: Settings that name a choice, and the choices.
 _CHOICE_SETTINGS: dict[str, tuple[str, ...]] = {
+    "gains": GAIN_CHOICES,
     "ekf_covariances": ("paper", "physical"),
     "ekf_sensors": ("motor", "motor+torque", "motor+link"),
 }
 _OPTIONAL_SETTINGS = ("max_wall_time", "settle_time", "lost_rms", "lost_peak")
+#: Settings that take one number or one per joint (None where optional).
+_JOINT_SETTINGS = ("trajectory_offset", "disturbance_link", "disturbance_motor")
 MARGINS = ("margin_51", "margin_57", "margin_58", "margin_59")
 
 
@@ -168,7 +170,8 @@ class ScenarioSettings:
         Cutoff of the high-frequency power share (Hz).
     band : float
         Half-width (rad) of the band of the adjusting and recovery times;
-        default that of the reproduction's Table 2.
+        default that of the reproduction's Table 2, 2 % of the amplitude of
+        (74).
     max_wall_time : float or None
         Wall-time budget (s) of one run; None: the default of
         :class:`fjctl.closedloop.SolverSettings`.
@@ -207,6 +210,21 @@ class ScenarioSettings:
         link encoders read with the motor encoders' noise
         (``noise_amplitude``), the torque sensors with
         :data:`fjctl.ekf.TORQUE_SENSOR_NOISE_AMPLITUDE`.
+    robot : RobotSpec
+        The robot (:class:`fjctl.scenario.RobotSpec`; a spec file's
+        ``[robot]`` table); default the paper's arm.
+    gains : {"auto", "paper", "designed"}
+        The SMC gains: ``"auto"`` the paper's on its arm and
+        :func:`fjctl.gain_design.design_gains` at the run's ``Ts`` on any
+        other (:func:`fjctl.scenario.scenario_gains`).
+    gain_margin : float
+        The margin of that design (0.2 by default, a design choice).
+    trajectory_offset : float or sequence of float
+        The configuration (rad) trajectory (74) moves about on every joint,
+        and the arm's start (:class:`fjctl.scenario.TrackingScenario`).
+    disturbance_link, disturbance_motor : float, sequence of float or None
+        The pulse's torques (N m); None scales the paper's 15 and 5 N m to
+        the arm (:func:`fjctl.scenario.scenario_disturbance`).
 
     Raises
     ------
@@ -227,7 +245,7 @@ class ScenarioSettings:
     rate: float = 1000.0
     chatter_start: float = 1.0
     cutoff_hz: float = 25.0
-    band: float = field(default_factory=lambda: _default_band())
+    band: float = 0.02 * TRAJECTORY_AMPLITUDE
     max_wall_time: float | None = None
     settle_time: float | None = None
     lost_factor: float = 10.0
@@ -235,10 +253,25 @@ class ScenarioSettings:
     lost_peak: float | None = None
     ekf_covariances: str = "paper"
     ekf_sensors: str = "motor"
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    gains: str = "auto"
+    gain_margin: float = 0.2
+    trajectory_offset: float | tuple[float, ...] = 0.0
+    disturbance_link: float | tuple[float, ...] | None = None
+    disturbance_motor: float | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.robot, Mapping):
+            object.__setattr__(self, "robot", RobotSpec.from_mapping(self.robot))
+        if not isinstance(self.robot, RobotSpec):
+            raise ValueError(f"settings.robot must be a RobotSpec or a table, got "
+                             f"{type(self.robot).__name__}")
+        for name in _JOINT_SETTINGS:
+            object.__setattr__(self, name, _joint_setting(getattr(self, name), name))
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "robot" or f.name in _JOINT_SETTINGS:
+                continue
             if f.name in _OPTIONAL_SETTINGS and value is None:
                 continue
             if f.name in _CHOICE_SETTINGS:
@@ -273,7 +306,9 @@ class ScenarioSettings:
         return float(self.chatter_start if self.settle_time is None else self.settle_time)
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> ScenarioSettings:
+    def from_mapping(cls, values: Mapping[str, Any],
+                     robot: Mapping[str, Any] | RobotSpec | None = None,
+                     base: Any = None) -> ScenarioSettings:
         """Settings from a mapping (a TOML table), unknown keys refused.
 
         Parameters
@@ -281,6 +316,10 @@ class ScenarioSettings:
         values : mapping
             Setting names (the fields above) to values; the others keep
             their defaults.
+        robot : mapping or RobotSpec, optional
+            The robot (a spec file's ``[robot]`` table).
+        base : path, optional
+            Directory a relative URDF path of ``robot`` is read against.
 
         Returns
         -------
@@ -292,21 +331,36 @@ class ScenarioSettings:
             For an unknown name (the message lists close matches) or a bad
             value (the message names the setting).
         """
-        names = [f.name for f in fields(cls)]
+        names = [f.name for f in fields(cls) if f.name != "robot"]
         for key in values:
             if key not in names:
                 raise unknown_name_error(key, names, "setting")
-        return cls(**dict(values))
+        data = dict(values)
+        if isinstance(robot, Mapping):
+            data["robot"] = RobotSpec.from_mapping(robot, base)
+        elif robot is not None:
+            data["robot"] = robot
+        return cls(**data)
 
     def record(self) -> dict[str, Any]:
-        """JSON description."""
-        return asdict(self)
+        """JSON description (the robot's by :meth:`RobotSpec.record`)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "robot"}
+        out = {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+        out["robot"] = self.robot.record()
+        return out
 
 
-def _default_band() -> float:
-    from ..experiments.config import Table2Criteria
-
-    return float(Table2Criteria().band)
+def _joint_setting(value: Any, name: str) -> Any:
+    """One finite number or a non-empty list of them (as a tuple); None where optional."""
+    if value is None and name != "trajectory_offset":
+        return None
+    items = list(value) if isinstance(value, (list, tuple)) else [value]
+    if not items or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                        or not math.isfinite(float(v)) for v in items):
+        raise ValueError(f"settings.{name} must be a finite number or a list of them (one "
+                         f"per joint), got {value!r}")
+    return tuple(float(v) for v in items) if isinstance(value, (list, tuple)) \
+        else float(items[0])
 
 
 def parameter_value(values: Mapping[str, float], name: str,
@@ -337,7 +391,8 @@ def parameter_value(values: Mapping[str, float], name: str,
     return int(value) if parameter.integer else float(value)
 
 
-def failure_fields(metrics: Sequence[str], status: str, reason: str) -> dict[str, Any]:
+def failure_fields(metrics: Sequence[str], status: str, reason: str,
+                   n: int = 2) -> dict[str, Any]:
     """The metric and outcome columns of a run that did not finish (metrics NaN).
 
     Parameters
@@ -348,6 +403,8 @@ def failure_fields(metrics: Sequence[str], status: str, reason: str) -> dict[str
         Its status.
     reason : str
         Why.
+    n : int
+        Number of joints of the study's robot (of the per-link columns).
 
     Returns
     -------
@@ -356,7 +413,7 @@ def failure_fields(metrics: Sequence[str], status: str, reason: str) -> dict[str
         :data:`CONSISTENCY_COLUMNS`, NaN, and the outcome.
     """
     row: dict[str, Any] = dict.fromkeys(
-        [*metric_columns(metrics), *TRACKING_COLUMNS, *CONSISTENCY_COLUMNS], math.nan)
+        [*metric_columns(metrics, n), *TRACKING_COLUMNS, *CONSISTENCY_COLUMNS], math.nan)
     row.update(status=status, reason=reason, evaluations=0, solver="")
     return row
 
@@ -397,8 +454,8 @@ def tracking_record(resp: Any, settings: ScenarioSettings) -> dict[str, float]:
     dict
         ``tracking_rms`` and ``tracking_peak`` (rad) of ``|q_d - q|``, of
         the worst link (each the largest over the links); ``reference_rms``
-        and ``reference_peak`` (rad) of ``q_d``, each the smallest over the
-        links.  RMS by the trapezoidal rule (:func:`fjctl.metrics.rms`);
+        and ``reference_peak`` (rad) of ``q_d - trajectory_offset``, each
+        the smallest over the links.  RMS by the trapezoidal rule (:func:`fjctl.metrics.rms`);
         peaks over the samples in the window and the values at its ends
         (linearly interpolated, as the RMS takes them).
     """
@@ -408,13 +465,27 @@ def tracking_record(resp: Any, settings: ScenarioSettings) -> dict[str, float]:
     t = np.asarray(resp.time, dtype=float)
     qd = np.atleast_2d(fjctl.signal(resp, "qd")).T
     e = qd - np.atleast_2d(fjctl.signal(resp, "q")).T
+    # the reference's excursion from the configuration it moves about
+    excursion = qd - np.asarray(settings.trajectory_offset, dtype=float)
     start, stop = settings.settle, settings.horizon
     return {
         "tracking_rms": float(np.max(fm.rms(t, e, start, stop))),
         "tracking_peak": float(np.max(_window_peak(t, e, start, stop))),
-        "reference_rms": float(np.min(fm.rms(t, qd, start, stop))),
-        "reference_peak": float(np.min(_window_peak(t, qd, start, stop))),
+        "reference_rms": float(np.min(fm.rms(t, excursion, start, stop))),
+        "reference_peak": float(np.min(_window_peak(t, excursion, start, stop))),
     }
+
+
+def joint_count(settings: ScenarioSettings) -> int:
+    """The number of joints of the study's robot; 2 when it cannot be built.
+
+    A robot that cannot be built fails every run, each with the reason;
+    the count only sizes the NaN columns of those rows.
+    """
+    try:
+        return int(settings.robot.build().n)
+    except Exception:  # noqa: BLE001 - the run that builds it records the error
+        return 2
 
 
 def _window_peak(t: np.ndarray, x: np.ndarray, start: float, stop: float) -> np.ndarray:
@@ -526,18 +597,40 @@ def classify(row: dict[str, Any], nominal: Mapping[str, Any] | None,
     return row
 
 
-def _plant_robot(values: Mapping[str, float], settings: ScenarioSettings) -> Any:
-    from ..models import paper_two_link_payload
+def scenario_for(controller: str, values: Mapping[str, float],
+                 settings: ScenarioSettings) -> TrackingScenario:
+    """The description of one run: the study's settings with the run's parameters.
 
-    arm = paper_two_link_payload(parameter_value(values, "payload", settings),
-                                 K=1.0e4 * parameter_value(values, "scale_K", settings),
-                                 J=0.1 * parameter_value(values, "scale_J", settings))
-    return arm.perturbed(*(parameter_value(values, f"scale_{m}", settings) for m in "MCG"))
+    Parameters
+    ----------
+    controller : str
+        One of :data:`CONTROLLERS`.
+    values : mapping
+        The run's parameters (:attr:`fjctl.studies.space.Run.values`).
+    settings : ScenarioSettings
+        The study's settings.
+
+    Returns
+    -------
+    fjctl.scenario.TrackingScenario
+    """
+    if controller not in CONTROLLERS:
+        raise unknown_name_error(controller, list(CONTROLLERS), "controller")
+    varied = {name: parameter_value(values, name, settings) for name in (
+        "Ts", "t_on", "disturbance_duration", "disturbance_scale", "eps_s", "sat_width",
+        "scale_M", "scale_C", "scale_G", "scale_K", "scale_J", "payload")}
+    return TrackingScenario(
+        robot=settings.robot, controller=controller, horizon=settings.horizon,
+        gains=settings.gains, gain_margin=settings.gain_margin,
+        offset=settings.trajectory_offset, disturbance_link=settings.disturbance_link,
+        disturbance_motor=settings.disturbance_motor, noise_amplitude=settings.noise_amplitude,
+        noise_seed=int(values.get("noise_seed", 0)), ekf_covariances=settings.ekf_covariances,
+        ekf_sensors=settings.ekf_sensors, **varied)
 
 
 def build_loop(controller: str, values: Mapping[str, float],
                settings: ScenarioSettings) -> tuple[Any, np.ndarray, dict[str, Any]]:
-    """The closed loop of one run and its initial state.
+    """The closed loop of one run and its initial state (:func:`scenario_for`, built).
 
     Parameters
     ----------
@@ -552,82 +645,25 @@ def build_loop(controller: str, values: Mapping[str, float],
     -------
     loop : control.InterconnectedSystem
     x0 : ndarray
-        Arm at rest at ``q = theta = 0``; the SMC's derivative filter at
-        ``h_s(0)``; RBF weights, observer and EKF estimate at zero.
+        Arm at rest at ``q = theta = trajectory_offset`` (0 on the paper's
+        arm); the SMC's derivative filter at ``h_s(0)``; RBF weights and
+        observer at zero; the EKF estimate at the start.
     info : dict
-        ``Ts``, ``t_on``, ``t_off`` and the plant robot (``"plant"``).
+        ``Ts``, ``t_on``, ``t_off``, the plant robot (``"plant"``), the
+        nominal robot (``"robot"``) and the SMC gains (``"gains"``).
     """
-    import fjctl
-
-    from ..ekf import PAPER_COVARIANCES, TORQUE_SENSOR_NOISE_AMPLITUDE, ekf, physical_covariances
-    from ..experiments.loops import full_state_loop, loop_x0
-    from ..experiments.runs import ControllerSpec
-    from ..reference import paper_trajectory_74
-    from ..signals import disturbance_pulse, measurement_noise
-
-    if controller not in CONTROLLERS:
-        raise unknown_name_error(controller, list(CONTROLLERS), "controller")
-    robot = fjctl.models.paper_two_link()
-    n = robot.n
-    Ts = parameter_value(values, "Ts", settings)
-    t_on = parameter_value(values, "t_on", settings)
-    t_off = t_on + parameter_value(values, "disturbance_duration", settings)
-    eps_s = parameter_value(values, "eps_s", settings)
-    kind = {"smc": "smc", "smc_rbf": "smc", "smc_rbf_ekf": "smc"}.get(controller, controller)
-    spec = ControllerSpec(kind, rbf=controller in ("smc_rbf", "smc_rbf_ekf"), eps_s=eps_s)
-    block = (spec.build(robot, dt=Ts, saturation_factor=1.0 / parameter_value(values, "sat_width",
-                                                                       settings))
-             if Ts else spec.build(robot))
-    scale = parameter_value(values, "disturbance_scale", settings)
-    disturbance = disturbance_pulse(n, link=15.0 * scale, motor=5.0 * scale, t_on=t_on,
-                                    t_off=t_off, dt=Ts)
-    estimator = noise = None
-    if controller == "smc_rbf_ekf":
-        seed = int(values.get("noise_seed", 0))
-        sensors = settings.ekf_sensors
-        readings: dict[str, Any] = {
-            "link_amplitude": settings.noise_amplitude if "link" in sensors else None,
-            "torque_amplitude": TORQUE_SENSOR_NOISE_AMPLITUDE if "torque" in sensors else None,
-        }
-        options: dict[str, Any] = {}
-        if settings.ekf_covariances == "paper" and Ts:
-            options = {"covariances": PAPER_COVARIANCES}
-        elif settings.ekf_covariances == "paper":
-            covariances = physical_covariances(robot, "new")
-            options = {"Q": covariances["Q"], "P0": covariances["P0"]}
-            if sensors == "motor":  # other sensors: R of their readings, fjctl.ekf.covariances
-                options["R"] = covariances["R"]
-        estimator = ekf(robot, "new", "paper", dt=Ts, sensors=sensors, name="ekf", **options)
-        if Ts:
-            noise = measurement_noise(n, settings.noise_amplitude,
-                                      duration=settings.horizon + Ts, rate=1.0 / Ts,
-                                      seed=seed, dt=Ts, **readings)
-        else:
-            noise = measurement_noise(n, settings.noise_amplitude, duration=settings.horizon,
-                                      seed=seed, **readings)
-    plant = _plant_robot(values, settings)
-    trajectory = paper_trajectory_74()
-    with warnings.catch_warnings():
-        # a period beyond the stable one is a result of the study, not a mistake
-        from ..digital.stability import SamplingPeriodWarning
-
-        warnings.simplefilter("ignore", SamplingPeriodWarning)
-        loop = full_state_loop(robot, block, plant, trajectory, disturbance=disturbance,
-                               estimator=estimator, noise=noise, dt=Ts)
-    zeros = np.zeros(n)
-    x0 = loop_x0(loop, block, trajectory, {"q": zeros, "dq": zeros, "theta": zeros,
-                                           "dtheta": zeros})
-    return loop, x0, {"Ts": Ts, "t_on": t_on, "t_off": t_off, "plant": plant}
+    return scenario_for(controller, values, settings).build()
 
 
-def _margins(controller: str, plant: Any) -> dict[str, float]:
+def _margins(controller: str, plant: Any, gains: Any) -> dict[str, float]:
     if controller == "spc_ffc":
         return dict.fromkeys(MARGINS, math.nan)
-    from ..gains import PAPER_GAINS, stability_conditions
+    from ..gains import stability_conditions
 
     # 512 configurations bound sigma_max(M^-1) of a two-link arm (a function of
-    # q[1] alone) closely; the default 2048 would cost a fifth of a run
-    report = stability_conditions(PAPER_GAINS, plant, samples=512)
+    # q[1] alone) closely, where the default 2048 would cost a fifth of a run;
+    # a longer chain keeps the default
+    report = stability_conditions(gains, plant, samples=512 if plant.n == 2 else 2048)
     return {f"margin_{k}": float(v) for k, v in report.margins.items()}
 
 
@@ -680,7 +716,7 @@ def measure(resp: Any, info: Mapping[str, Any], controller: str, metrics: Sequen
         if "hf_u" in metrics:
             out.update(_per_link("hf_u", chatter.high_frequency_power_share))
     if "margins" in metrics:
-        out.update(_margins(controller, info["plant"]))
+        out.update(_margins(controller, info["plant"], info["gains"]))
     return out
 
 
@@ -717,9 +753,7 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
     from ..closedloop import SolverSettings
 
     start = time.perf_counter()
-    row: dict[str, Any] = dict.fromkeys(
-        [*metric_columns(metrics), *TRACKING_COLUMNS, *CONSISTENCY_COLUMNS], math.nan)
-    row.update(status="ok", reason="", evaluations=0, solver="")
+    row = failure_fields(metrics, "ok", "", joint_count(settings))
     try:
         loop, x0, info = build_loop(controller, values, settings)
         # method "auto": BDF, or RK45 for the noisy EKF loop, as in the reproduction

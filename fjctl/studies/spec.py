@@ -17,6 +17,9 @@ A spec file has three tables::
     settle_time = 0.5        # lost tracking is judged over [0.5, 4] s
     lost_factor = 10.0       # ... beyond 10 times the nominal run's error
 
+    [robot]                  # fjctl.scenario.RobotSpec; default the paper's arm
+    model = "paper_two_link" # or "package.module:function", or urdf = "arm.urdf"
+
     [space]                  # fjctl.studies.PARAMETERS
     scale_M = { uniform = [0.7, 1.3] }
     payload = { uniform = [0.0, 2.0] }
@@ -274,11 +277,21 @@ class StudySpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> StudySpec:
-        """A spec from the tables of a spec file (see the module docstring)."""
+    def from_dict(cls, data: Mapping[str, Any], base: str | Path | None = None) -> StudySpec:
+        """A spec from the tables of a spec file (see the module docstring).
+
+        Parameters
+        ----------
+        data : mapping
+            The tables ``study``, ``settings``, ``robot`` and ``space``.
+        base : path, optional
+            Directory a relative URDF path in ``[robot]`` is read against
+            (the spec file's); default the working directory.
+        """
+        tables = ["study", "settings", "robot", "space"]
         for key in data:
-            if key not in ("study", "settings", "space"):
-                raise unknown_name_error(key, ["study", "settings", "space"], "table")
+            if key not in tables:
+                raise unknown_name_error(key, tables, "table")
         study = dict(data.get("study", {}))
         for key in study:
             if key not in _STUDY_KEYS:
@@ -294,7 +307,8 @@ class StudySpec:
             space=Space({k: parse_space_entry(k, v) for k, v in space.items()}),
             samples=study["samples"], seed=study.get("seed", 0),
             metrics=tuple(study.get("metrics", METRICS)),
-            settings=ScenarioSettings.from_mapping(dict(data.get("settings", {}))),
+            settings=ScenarioSettings.from_mapping(dict(data.get("settings", {})),
+                                                   robot=data.get("robot"), base=base),
             scenario=study.get("scenario", "tracking"), chunk_size=study.get("chunk_size", 8),
         )
 
@@ -314,7 +328,7 @@ class StudySpec:
             data = tomllib.loads(p.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{p}: not valid TOML: {exc}") from None
-        return cls.from_dict(data)
+        return cls.from_dict(data, base=p.parent)
 
 
 def shipped_spec(name: str) -> Path:

@@ -1,0 +1,352 @@
+"""One scenario description, any robot: fjctl.scenario and the studies built on it."""
+
+from __future__ import annotations
+
+import math
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import fjctl
+from fjctl.gains import PAPER_GAINS, inverse_mass_bound
+from fjctl.reference import paper_trajectory_74
+from fjctl.scenario import (
+    RobotSpec,
+    TrackingScenario,
+    scenario_disturbance,
+    scenario_gains,
+)
+from fjctl.signals import disturbance_pulse
+from fjctl.studies import ScenarioSettings, StudySpec
+from fjctl.studies.scenario import build_loop, run_one
+
+PANDA_READY = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
+
+
+def _rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+# -- RobotSpec --------------------------------------------------------------------------
+
+
+def test_robot_spec_defaults_to_the_paper_arm():
+    spec = RobotSpec()
+    assert spec.model == "paper_two_link" and spec.is_paper_arm
+    robot = spec.build()
+    assert robot.n == 2 and np.allclose(robot.K, 1e4) and np.allclose(robot.J, 0.1)
+    assert spec.build() is robot  # built once per process
+
+
+def test_robot_spec_replaces_a_models_joints():
+    spec = RobotSpec(model="three_link_arm", stiffness=(3e3, 2e3, 1e3), motor_inertia=0.05)
+    robot = spec.build()
+    assert list(robot.K) == [3e3, 2e3, 1e3] and np.allclose(robot.J, 0.05)
+    assert not spec.is_paper_arm
+    assert not RobotSpec(model="paper_two_link", stiffness=5e3).is_paper_arm
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"model": "paper_two_link", "urdf": "a.urdf"}, "one of model and urdf"),
+    ({"model": "no_such_arm"}, "no such built-in robot"),
+    ({"model": "not a name"}, "robot.model"),
+    ({"model": "three_link_arm", "joints": ("j1",)}, "URDF arm only"),
+    ({"model": "three_link_arm", "locked": {"j": 0.0}}, "URDF arm only"),
+    ({"urdf": "a.urdf", "motor_inertia": 0.1}, "needs stiffness"),
+    ({"urdf": "a.urdf", "stiffness": 1e3}, "needs motor_inertia"),
+    ({"model": "three_link_arm", "stiffness": -1.0}, "robot.stiffness"),
+    ({"model": "three_link_arm", "stiffness": [1e3, math.inf]}, "robot.stiffness"),
+    ({"urdf": "a.urdf", "stiffness": 1.0, "motor_inertia": 1.0, "locked": {"j": "x"}},
+     "robot.locked"),
+])
+def test_robot_spec_refuses_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RobotSpec(**kwargs)
+
+
+def test_robot_spec_from_a_table(tmp_path):
+    with pytest.raises(ValueError, match="unknown keys"):
+        RobotSpec.from_mapping({"modle": "paper_two_link"})
+    (tmp_path / "arm.urdf").write_text("<robot/>")
+    spec = RobotSpec.from_mapping({"urdf": "arm.urdf", "stiffness": 1e3, "motor_inertia": 0.1},
+                                  base=tmp_path)
+    assert spec.urdf == str(tmp_path / "arm.urdf") and spec.model is None
+    record = spec.record()
+    assert len(record["urdf_sha256"]) == 64
+    (tmp_path / "arm.urdf").write_text("<robot name='x'/>")
+    assert spec.record()["urdf_sha256"] != record["urdf_sha256"]
+    with pytest.raises(ValueError, match="is not a file"):
+        RobotSpec(urdf=str(tmp_path / "missing.urdf"), stiffness=1.0, motor_inertia=1.0).build()
+
+
+def test_a_users_factory(tmp_path, monkeypatch):
+    (tmp_path / "my_arms.py").write_text(textwrap.dedent("""
+        import fjctl
+        def stiff_paper_arm():
+            return fjctl.models.paper_two_link(K=2e4)
+        def not_a_robot():
+            return 3
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert np.allclose(RobotSpec(model="my_arms:stiff_paper_arm").build().K, 2e4)
+    with pytest.raises(ValueError, match="not a robot"):
+        RobotSpec(model="my_arms:not_a_robot").build()
+    with pytest.raises(ValueError, match="cannot load"):
+        RobotSpec(model="my_arms:missing").build()
+    sys.modules.pop("my_arms", None)
+
+
+# -- TrackingScenario on the paper's arm: the Section 7 loop --------------------------
+
+
+def test_the_paper_arm_scenario_is_the_section_7_loop():
+    """The description's loop equals one wired by hand from the paper's values."""
+    scenario = TrackingScenario(controller="smc_rbf", Ts=1e-4, scale_M=1.2, scale_C=1.2,
+                                scale_G=1.2, t_on=5.5)
+    loop, x0, info = scenario.build()
+    assert info["gains"] is PAPER_GAINS
+    robot = fjctl.models.paper_two_link()
+    by_hand = fjctl.closed_loop(
+        robot, fjctl.smc_controller(robot, PAPER_GAINS, rbf=True, eps_s=10.0, dt=1e-4),
+        plant=robot.perturbed(1.2, 1.2, 1.2), reference=paper_trajectory_74(),
+        disturbance=disturbance_pulse(2, link=15.0, motor=5.0, t_on=5.5, t_off=6.5, dt=1e-4),
+        dt=1e-4)
+    assert loop.nstates == by_hand.nstates
+    rng = np.random.default_rng(7)
+    for t in (0.0, 5.6):
+        x = x0 + 1e-2 * rng.standard_normal(x0.size)
+        np.testing.assert_allclose(loop.dynamics(t, x, []), by_hand.dynamics(t, x, []),
+                                   rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(loop.output(t, x, []), by_hand.output(t, x, []),
+                                   rtol=1e-13, atol=1e-13)
+    traj = scenario.trajectory()
+    for t in (0.0, 0.13, 1.7):
+        for a, b in zip(traj.evaluate(t), paper_trajectory_74().evaluate(t), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_the_paper_disturbance_and_its_scaling():
+    link, motor = scenario_disturbance(RobotSpec())
+    assert list(link) == [15.0, 15.0] and list(motor) == [5.0, 5.0]
+    arm = RobotSpec(model="three_link_arm")
+    link, motor = scenario_disturbance(arm)
+    ratio = inverse_mass_bound(fjctl.models.paper_two_link()) / inverse_mass_bound(
+        fjctl.models.three_link_arm())
+    np.testing.assert_allclose(link, np.full(3, 15.0 * ratio), rtol=1e-12)
+    np.testing.assert_allclose(motor, 5.0 * fjctl.models.three_link_arm().J / 0.1, rtol=1e-12)
+    scenario = TrackingScenario(robot=arm, disturbance_link=[1.0, 2.0, 3.0],
+                                disturbance_scale=2.0)
+    link2, motor2 = scenario.disturbance_torques()
+    assert list(link2) == [2.0, 4.0, 6.0]
+    np.testing.assert_allclose(motor2, 2.0 * motor, rtol=1e-15)
+    with pytest.raises(ValueError, match="disturbance_link"):
+        TrackingScenario(robot=arm, disturbance_link=[1.0, 2.0]).disturbance_torques()
+
+
+def test_gains_on_another_arm_are_designed_for_its_period():
+    from fjctl.gain_design import design_gains
+
+    arm = RobotSpec(model="three_link_arm")
+    gains = scenario_gains(arm, "auto", 1e-4)
+    expected = design_gains(fjctl.models.three_link_arm(), 1e-4).gains
+    for name in ("A_f", "B_f", "B_s", "K_d", "gamma_s"):
+        np.testing.assert_array_equal(getattr(gains, name), getattr(expected, name))
+    assert scenario_gains(arm, "paper", 1e-4) is PAPER_GAINS
+    assert scenario_gains(RobotSpec(), "auto", 0.0) is PAPER_GAINS
+    with pytest.raises(ValueError, match="Ts > 0"):
+        scenario_gains(arm, "designed", 0.0)
+    with pytest.raises(ValueError, match="gains must be one of"):
+        scenario_gains(arm, "tuned", 1e-4)
+
+
+def test_an_arm_started_about_an_offset():
+    offset = (0.3, -0.2, 0.1)
+    scenario = TrackingScenario(robot=RobotSpec(model="three_link_arm"),
+                                controller="smc_rbf_ekf", Ts=1e-4, offset=offset, horizon=0.5,
+                                t_on=0.2, disturbance_duration=0.1)
+    loop, x0, info = scenario.build()
+    names = list(loop.state_labels)
+    plant = [x0[names.index(f"plant_{s}[{i}]")] for s in ("q", "theta") for i in range(3)]
+    assert plant == [*offset, *offset]
+    ekf = [lab for lab in names if lab.startswith("ekf")]
+    xhat = x0[[names.index(lab) for lab in ekf[:12]]]
+    # new state (45): Z = K (q - theta) = 0, dZ = 0, theta = offset, dtheta = 0
+    np.testing.assert_allclose(xhat, [0, 0, 0, 0, 0, 0, *offset, 0, 0, 0], atol=1e-15)
+    traj = scenario.trajectory()
+    qd, _, _ = traj.evaluate(0.0)
+    np.testing.assert_allclose(qd, np.array(offset) + np.sin(np.pi / (6.0 + np.arange(3)))
+                               / (5 * np.pi), rtol=1e-14)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"controller": "pid"}, "controller must be one of"),
+    ({"gains": "tuned"}, "gains must be one of"),
+    ({"Ts": -1e-4}, "Ts"),
+    ({"scale_K": 0.0}, "scale_K"),
+    ({"disturbance_duration": -1.0}, "disturbance window"),
+    ({"robot": RobotSpec(model="three_link_arm"), "payload": 1.0}, "payload"),
+    ({"ekf_sensors": "camera"}, "ekf_sensors"),
+])
+def test_tracking_scenario_refuses_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TrackingScenario(**kwargs)
+
+
+# -- studies on any robot ---------------------------------------------------------------
+
+
+def test_study_spec_names_its_robot(tmp_path):
+    spec_file = tmp_path / "three.toml"
+    spec_file.write_text(textwrap.dedent("""
+        [study]
+        name = "three"
+        controllers = ["smc_rbf"]
+        samples = 1
+        metrics = ["rms_e", "margins"]
+
+        [settings]
+        horizon = 0.6
+        Ts = 1.0e-4
+        t_on = 0.3
+        chatter_start = 0.1
+        trajectory_offset = [0.1, 0.0, -0.1]
+
+        [robot]
+        model = "three_link_arm"
+
+        [space]
+        scale_K = [1.1]
+    """))
+    spec = StudySpec.from_toml(spec_file)
+    assert spec.settings.robot == RobotSpec(model="three_link_arm")
+    assert spec.record()["settings"]["robot"]["model"] == "three_link_arm"
+    assert spec.digest() != StudySpec.from_dict(
+        {**_tables(spec_file), "robot": {"model": "paper_two_link"}}).digest()
+    run = spec.space.cells()[0]
+    row = run_one("smc_rbf", dict(run), spec.settings, spec.metrics)
+    assert row["status"] == "ok", row["reason"]
+    assert {"rms_e[0]", "rms_e[1]", "rms_e[2]"} <= set(row)
+    assert math.isfinite(row["margin_57"]) and row["margin_57"] > 0
+    # the reference's excursion about the offset, not its distance from 0
+    assert row["reference_peak"] < 1.0 / (5 * np.pi) + 1e-9
+
+
+def _tables(path):
+    import tomllib
+
+    return tomllib.loads(path.read_text())
+
+
+def test_study_settings_refuse_bad_robot_settings():
+    with pytest.raises(ValueError, match="unknown keys"):
+        ScenarioSettings.from_mapping({}, robot={"model": "three_link_arm", "stiff": 1.0})
+    with pytest.raises(ValueError, match="trajectory_offset"):
+        ScenarioSettings(trajectory_offset=[0.0, "a"])
+    with pytest.raises(ValueError, match="settings.gains"):
+        ScenarioSettings(gains="tuned")
+    with pytest.raises(ValueError, match="table"):
+        StudySpec.from_dict({"study": {}, "robots": {}})
+
+
+def test_payload_on_another_arm_fails_the_run_with_the_reason():
+    settings = ScenarioSettings(robot=RobotSpec(model="three_link_arm"), horizon=0.4, t_on=0.2,
+                                chatter_start=0.1)
+    row = run_one("smc", {"payload": 1.0}, settings, ["rms_e"])
+    assert row["status"] == "failed" and "payload" in row["reason"]
+    assert {"rms_e[0]", "rms_e[2]"} <= set(row)
+
+
+def test_a_urdf_arm_and_the_same_arm_as_a_model_run_alike(tmp_path, monkeypatch):
+    """The same planar arm from URDF (Newton-Euler) and from planar_arm (Lagrange)."""
+    from test_urdf import _planar_urdf
+
+    masses, lengths, coms, inertias = [2.0, 1.0], [0.6, 0.4], [0.3, 0.2], [0.05, 0.02]
+    urdf = tmp_path / "planar.urdf"
+    urdf.write_text(_planar_urdf(masses, lengths, coms, inertias))
+    (tmp_path / "planar_model.py").write_text(textwrap.dedent(f"""
+        import fjctl
+        def arm():
+            return fjctl.models.planar_arm({masses}, {lengths}, {coms}, {inertias},
+                                           stiffness=2e3, motor_inertia=0.05)
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    common = {"horizon": 0.5, "Ts": 1e-4, "t_on": 0.3, "chatter_start": 0.1,
+              "trajectory_offset": [0.2, 0.1]}
+    rows = []
+    for robot in (RobotSpec(urdf=str(urdf), stiffness=2e3, motor_inertia=0.05,
+                            name="planar_scenario"),
+                  RobotSpec(model="planar_model:arm")):
+        settings = ScenarioSettings(robot=robot, **common)
+        loop, x0, info = build_loop("smc_rbf", {"scale_M": 1.1}, settings)
+        rows.append(run_one("smc_rbf", {"scale_M": 1.1}, settings, ["rms_e"]))
+        assert rows[-1]["status"] == "ok", rows[-1]["reason"]
+    sys.modules.pop("planar_model", None)
+    for key in ("rms_e[0]", "rms_e[1]", "tracking_rms", "tracking_peak"):
+        assert rows[0][key] == pytest.approx(rows[1][key], rel=1e-8)
+
+
+# -- the chattering map on any robot ----------------------------------------------------
+
+
+def test_a_chattering_map_cell_on_the_paper_arm_is_the_loop_it_was():
+    """The map's cell, built from the scenario, equals the loop wired by hand."""
+    from fjctl.experiments.chattering_map import Cell, ChatteringMapSpec, _loop
+    from fjctl.signals import measurement_noise
+
+    spec = ChatteringMapSpec(horizon=0.5, window=(0.2, 0.5))
+    cell = Cell("smc_rbf", 40.0, 2e-4, 0.1, True)
+    loop, x0 = _loop(cell, spec)
+    robot = fjctl.models.paper_two_link()
+    controller = fjctl.smc_controller(robot, rbf=True, eps_s=40.0, saturation_factor=10.0,
+                                      dt=2e-4)
+    noise = measurement_noise(2, 1e-3, duration=0.5 + 2e-4, rate=1.0 / 2e-4, seed=0,
+                              velocity_amplitude=0.0, dt=2e-4)
+    by_hand = fjctl.closed_loop(robot, controller,
+                                plant=fjctl.plant(robot.perturbed(1.2, 1.2, 1.2), dt=2e-4),
+                                noise=noise, dt=2e-4)
+    np.testing.assert_array_equal(x0, fjctl.closedloop.closed_loop_x0(by_hand))
+    rng = np.random.default_rng(3)
+    for t in (0.0, 0.3):
+        x = x0 + 1e-3 * rng.standard_normal(x0.size)
+        np.testing.assert_allclose(loop.dynamics(t, x, []), by_hand.dynamics(t, x, []),
+                                   rtol=1e-14, atol=1e-14)
+
+
+def test_a_chattering_map_on_another_arm(tmp_path):
+    from fjctl.experiments.chattering_map import (
+        ChatteringMapSpec,
+        robot_option,
+        run_map,
+    )
+
+    offset = (0.1, 0.0, -0.1)
+    spec = ChatteringMapSpec(eps_s=(10.0,), periods=(1e-4,), widths=(1.0,),
+                             controllers=("smc_rbf",), noise=(False,), horizon=0.4,
+                             window=(0.2, 0.4), robot=RobotSpec(model="three_link_arm"),
+                             offset=offset)
+    rows = run_map(spec, progress=lambda *_: None)
+    assert rows[0]["status"] == "ok", rows[0]["reason"]
+    assert len(rows[0]["tv_u"]) == 3 and max(rows[0]["rms_e"]) < 0.05
+    assert spec.record()["robot"]["model"] == "three_link_arm"
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(textwrap.dedent("""
+        [study]
+        name = "s"
+        controllers = ["smc"]
+        samples = 1
+        [settings]
+        trajectory_offset = [0.1, 0.0, -0.1]
+        [robot]
+        model = "three_link_arm"
+    """))
+    assert robot_option(str(spec_file)) == (RobotSpec(model="three_link_arm"), offset)
+    assert robot_option("three_link_arm") == (RobotSpec(model="three_link_arm"), 0.0)
+    with pytest.raises(ValueError, match="no such built-in robot"):
+        robot_option("no_such_arm")
+    import fjctl.cli
+
+    assert fjctl.cli.main(["chattering-map", "--robot", "no_such_arm", "--quick",
+                           "--out", str(tmp_path / "m")]) == 2
