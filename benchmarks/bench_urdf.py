@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PANDA = ROOT / "tests" / "data" / "urdf" / "panda.urdf"
+PANDA = ROOT / "fjctl" / "data" / "urdf" / "panda.urdf"
 LOCKED = {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
 
 _CODE = textwrap.dedent(f"""

@@ -27,7 +27,19 @@ import numpy as np
 
 from .symbolic.rnea import ChainLink, SerialChain
 
-__all__ = ["URDFError", "derived_path", "from_urdf", "read_chain"]
+__all__ = ["PANDA_LOCKED", "PANDA_READY", "PANDA_URDF", "URDFError", "derived_path",
+           "from_urdf", "read_chain"]
+
+#: The Franka Emika Panda's URDF shipped with fjctl: the kinematic and
+#: inertial data of ``example-robot-data`` 6.0.0's ``panda_description``
+#: (Apache-2.0, its licence beside it), without meshes.
+PANDA_URDF = Path(__file__).with_name("data") / "urdf" / "panda.urdf"
+#: The Panda's finger joints, locked closed: its arm is the serial chain of
+#: the seven revolute joints.
+PANDA_LOCKED = {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+#: The Panda's "ready" configuration (rad), inside every joint's limits
+#: (joint 4 of the Panda cannot reach 0).
+PANDA_READY = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
 
 # Pinocchio's revolute joints about a frame axis; the "unbounded" ones
 # (URDF "continuous") keep (cos q, sin q) as their configuration, and are the

@@ -5,20 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin  # a test dependency (the "test" extra): never skipped
 import pytest
 
 import fjctl
-from fjctl.urdf import URDFError, from_urdf, read_chain
-
-pin = pytest.importorskip("pinocchio")
+from fjctl.urdf import PANDA_LOCKED, PANDA_URDF, URDFError, from_urdf, read_chain
 
 DATA = Path(__file__).parent / "data" / "urdf"
 #: The arms of example-robot-data (kinematic and inertial data only; see
-#: data/urdf/README), with the joints a flexible-joint model locks.
+#: data/urdf/README; the Panda's ships with fjctl), with the joints a
+#: flexible-joint model locks.
 ARMS = {
-    "panda": ("panda.urdf", {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}),
-    "ur5": ("ur5.urdf", {}),
-    "kinova": ("kinova.urdf", {}),
+    "panda": (PANDA_URDF, PANDA_LOCKED),
+    "ur5": (DATA / "ur5.urdf", {}),
+    "kinova": (DATA / "kinova.urdf", {}),
 }
 STATES = 100
 
@@ -30,7 +30,7 @@ def _rel(a, b):
 @pytest.fixture(scope="module", params=sorted(ARMS))
 def arm(request):
     filename, locked = ARMS[request.param]
-    path = DATA / filename
+    path = filename
     robot = from_urdf(path, stiffness=5000.0, motor_inertia=0.5, locked=locked)
     model = pin.buildModelFromUrdf(str(path))
     lock = [model.getJointId(j) for j in locked]
@@ -170,8 +170,8 @@ def test_bad_urdfs():
 
 def test_panda_fingers_must_be_locked():
     with pytest.raises(URDFError, match="mimic|only revolute"):
-        read_chain(DATA / "panda.urdf")
-    chain = read_chain(DATA / "panda.urdf", locked=ARMS["panda"][1])
+        read_chain(PANDA_URDF)
+    chain = read_chain(PANDA_URDF, locked=ARMS["panda"][1])
     assert chain.n == 7
 
 
@@ -186,7 +186,7 @@ def test_panda_loop_with_designed_gains_tracks():
     from fjctl.reference import sinusoid
     from fjctl.smc import smc_controller
 
-    robot = from_urdf(DATA / "panda.urdf", stiffness=5000.0, motor_inertia=0.5,
+    robot = from_urdf(PANDA_URDF, stiffness=5000.0, motor_inertia=0.5,
                       locked=ARMS["panda"][1])
     design = design_gains(robot, 1e-3, margin=0.2)
     assert design.report.all_hold

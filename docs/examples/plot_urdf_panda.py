@@ -2,8 +2,9 @@ r"""
 A seven-joint arm from URDF
 ===========================
 
-:func:`fjctl.urdf.from_urdf` reads the Franka Panda's URDF (the copy in
-fjctl's test data, from ``example-robot-data``; the fingers locked), puts a
+:func:`fjctl.urdf.from_urdf` reads the Franka Panda's URDF (the copy that
+ships with fjctl, :data:`fjctl.urdf.PANDA_URDF`, from ``example-robot-data``;
+the fingers locked), puts a
 spring and a motor at each joint and derives the rigid dynamics as
 straight-line Newton-Euler code.  The springs and motors here are
 illustrative (5000 N m/rad and 0.5 kg m^2 on every joint), not identified
@@ -15,8 +16,6 @@ and the sampled SMC+RBF loop tracks a sinusoid on every joint.
 # %%
 # The arm
 # -------
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -24,15 +23,9 @@ import fjctl
 from fjctl.gain_design import design_gains
 from fjctl.reference import sinusoid
 from fjctl.smc import smc_controller
-from fjctl.urdf import from_urdf
+from fjctl.urdf import PANDA_LOCKED, PANDA_URDF, from_urdf
 
-try:
-    here = Path(__file__).resolve().parent
-except NameError:  # run by hand from docs/examples
-    here = Path.cwd()
-urdf = here.parent.parent / "tests" / "data" / "urdf" / "panda.urdf"
-panda = from_urdf(urdf, stiffness=5000.0, motor_inertia=0.5,
-                  locked={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0})
+panda = from_urdf(PANDA_URDF, stiffness=5000.0, motor_inertia=0.5, locked=PANDA_LOCKED)
 print(panda)
 q0 = np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.8])
 print("M(q0) diagonal:", np.round(np.diag(panda.M(q0)), 4))

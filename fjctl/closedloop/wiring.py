@@ -264,6 +264,7 @@ def closed_loop(
     noise: ct.InputOutputSystem | None = None,
     name: str = "closed_loop",
     dt: float | None = None,
+    check_period: bool = True,
 ) -> ct.InterconnectedSystem:
     """The closed loop of the paper's Figure 2 as one interconnected system.
 
@@ -312,6 +313,10 @@ def closed_loop(
         is unstable at ``Ts`` warns
         (:class:`fjctl.digital.stability.SamplingPeriodWarning`, with the
         largest stable period, :func:`fjctl.digital.stability.sampling_limit`).
+    check_period : bool
+        Make that check (default).  False skips it: for loops built where
+        an unstable period is a result to record, not a mistake (the
+        studies and the chattering map), since it linearises the loop.
 
     Returns
     -------
@@ -427,7 +432,9 @@ def closed_loop(
         plant = make_plant(plant, dt=loop_dt, **embedded)
     if embedded:
         disturbance = None
-    if sampled:
+    if not isinstance(check_period, bool):
+        raise TypeError(f"check_period must be True or False, got {check_period!r}")
+    if sampled and check_period:
         # Like the stability conditions, the sampling period is checked
         # where the loop is built: a loop linearised at rest that is
         # unstable at Ts warns, with the largest stable period.

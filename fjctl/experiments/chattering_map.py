@@ -226,7 +226,8 @@ def _loop(cell: Cell, spec: ChatteringMapSpec) -> tuple[Any, np.ndarray]:
         warnings.simplefilter("ignore", SamplingPeriodWarning)
         loop = fjctl.closed_loop(robot, controller,
                                  plant=fjctl.plant(scenario.plant_robot(), dt=cell.Ts),
-                                 reference=scenario.trajectory(), noise=noise, dt=cell.Ts)
+                                 reference=scenario.trajectory(), noise=noise, dt=cell.Ts,
+                                 check_period=False)
     start = scenario.start()
     overrides: dict[str, Any] = {}
     if np.any(start):

@@ -46,12 +46,16 @@ class ControllerSpec:
     gains : PaperGains
         Gains of the SMC-type controllers; default the paper's Section 7
         gains (for another arm, :func:`fjctl.gain_design.design_gains`).
+    observer_gain : float
+        SMC+DO's observer bandwidth (rad/s); default that of
+        :func:`fjctl.baselines.smc_do_controller`.
     """
 
     kind: str
     rbf: bool = False
     eps_s: float = 10.0
     gains: PaperGains = field(default=PAPER_GAINS, compare=False)
+    observer_gain: float = 50.0
 
     @property
     def key(self) -> str:
@@ -92,6 +96,7 @@ class ControllerSpec:
                                       dt=dt)
             if self.kind == "smc_do":
                 return smc_do_controller(robot, gains, eps_s=self.eps_s, deta="filtered",
+                                         observer_gain=self.observer_gain,
                                          saturation_factor=saturation_factor, dt=dt)
             if self.kind == "spc_ffc":  # no sat: nothing to widen
                 return spc_ffc_controller(robot, dt=dt)
@@ -102,7 +107,8 @@ class ControllerSpec:
             return smc_controller(robot, gains, rbf=self.rbf, deta="filtered", eps_s=self.eps_s)
         if self.kind == "smc_do":
             # The SMC it extends, with the same filtered deta.
-            return smc_do_controller(robot, gains, eps_s=self.eps_s, deta="filtered")
+            return smc_do_controller(robot, gains, eps_s=self.eps_s, deta="filtered",
+                                     observer_gain=self.observer_gain)
         if self.kind == "spc_ffc":
             return spc_ffc_controller(robot)
         raise ValueError(f"unknown controller kind {self.kind!r}")
@@ -125,7 +131,7 @@ class ControllerSpec:
             out.update(rbf=self.rbf, deta="filtered", filter_time_constant_s=1.0e-3,
                        source="fjctl.smc.smc_controller")
         else:
-            out.update(observer_gain_rad_s=50.0, rbf=False, deta="filtered",
+            out.update(observer_gain_rad_s=self.observer_gain, rbf=False, deta="filtered",
                        filter_time_constant_s=1.0e-3,
                        source="fjctl.baselines.smc_do_controller (generalised-momentum "
                        "disturbance observer on the paper's SMC)")

@@ -98,6 +98,7 @@ def full_state_loop(
     estimator: ct.InputOutputSystem | None = None,
     noise: ct.InputOutputSystem | None = None,
     dt: float = 0.0,
+    check_period: bool = True,
 ) -> ct.InterconnectedSystem:
     """:func:`fjctl.closedloop.closed_loop` with the Section 7 blocks.
 
@@ -117,6 +118,9 @@ def full_state_loop(
         0 (continuous) or the sampling period ``Ts``: ``closed_loop(...,
         dt=Ts)`` then builds the ZOH-sampled plant with the disturbance
         inside it and the sampled reference.
+    check_period : bool
+        Whether :func:`~fjctl.closedloop.closed_loop` checks the sampling
+        period (it linearises the loop).
 
     Returns
     -------
@@ -124,7 +128,8 @@ def full_state_loop(
     """
     if dt:
         return closed_loop(robot, controller, plant=plant_robot, reference=trajectory,
-                           disturbance=disturbance, estimator=estimator, noise=noise, dt=dt)
+                           disturbance=disturbance, estimator=estimator, noise=noise, dt=dt,
+                           check_period=check_period)
     return closed_loop(
         robot,
         controller,

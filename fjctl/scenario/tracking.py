@@ -28,7 +28,14 @@ On another robot the choices the paper cannot make are these:
   15 and 5 N m; ``disturbance_link`` / ``disturbance_motor`` set it.
 * **Gains:** ``gains="auto"`` takes the paper's gains on its arm and
   :func:`fjctl.gain_design.design_gains` at ``Ts`` (margin
-  ``gain_margin``) on any other robot.
+  ``gain_margin``) on any other robot.  The design is cached on disk (it
+  linearises the sampled loop some fifty times).
+* **SMC+DO's observer:** a momentum observer of the rigid model must stay
+  well below the arm's elastic modes.  The paper arm keeps its 50 rad/s (a
+  sixth of its ``sqrt(K / J) = 316`` rad/s); any other arm gets a tenth of
+  its slowest ``sqrt(K_i / J_i)``.  On the Panda with ``K = 5000``, ``J =
+  0.5`` (100 rad/s) the loop diverged within 16 ms at 50 rad/s and at
+  0.47 s at 15.8 rad/s (the paper's ratio), and tracks at 15 and 10 rad/s.
 
 The plant is the nominal robot with its joint stiffness and motor inertia
 times ``scale_K`` and ``scale_J``, its ``M``, ``C`` and ``G`` times
@@ -40,10 +47,13 @@ times ``scale_K`` and ``scale_J``, its ``M``, ``C`` and ``G`` times
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -55,6 +65,7 @@ __all__ = [
     "EKF_COVARIANCES",
     "GAIN_CHOICES",
     "PAPER_DISTURBANCE",
+    "PAPER_OBSERVER_GAIN",
     "TRAJECTORY_AMPLITUDE",
     "TRAJECTORY_OMEGA",
     "TrackingScenario",
@@ -77,6 +88,9 @@ TRAJECTORY_OMEGA = 5.0 * math.pi
 #: inertia (kg m^2) of its arm, the reference of the motor-side scaling.
 PAPER_DISTURBANCE = (15.0, 5.0)
 _PAPER_J = 0.1
+#: SMC+DO's observer bandwidth on the paper's arm (rad/s),
+#: :func:`fjctl.baselines.smc_do_controller`'s default.
+PAPER_OBSERVER_GAIN = 50.0
 
 _SENSORS = ("motor", "motor+torque", "motor+link")
 
@@ -275,6 +289,13 @@ class TrackingScenario:
             motor = _vector(self.disturbance_motor, n, "disturbance_motor")
         return link * self.disturbance_scale, motor * self.disturbance_scale
 
+    def observer_gain(self) -> float:
+        """SMC+DO's observer bandwidth (rad/s): the paper arm's 50, else sqrt(K/J) / 10."""
+        if self.robot.is_paper_arm:
+            return PAPER_OBSERVER_GAIN
+        arm = self.nominal_robot()
+        return float(np.min(np.sqrt(np.asarray(arm.K) / np.asarray(arm.J)))) / 10.0
+
     def controller_gains(self) -> Any:
         """The SMC gains (:func:`scenario_gains`), with ``eps_s``."""
         return scenario_gains(self.robot, self.gains, self.Ts, self.gain_margin)
@@ -312,7 +333,7 @@ class TrackingScenario:
         gains = self.controller_gains()
         kind = "smc" if self.controller.startswith("smc_rbf") else self.controller
         spec = ControllerSpec(kind, rbf=self.controller.startswith("smc_rbf"), eps_s=self.eps_s,
-                              gains=gains)
+                              gains=gains, observer_gain=self.observer_gain())
         block = (spec.build(robot, dt=Ts, saturation_factor=1.0 / self.sat_width) if Ts
                  else spec.build(robot))
         link, motor = self.disturbance_torques()
@@ -350,10 +371,11 @@ class TrackingScenario:
         plant = self.plant_robot()
         trajectory = self.trajectory()
         with warnings.catch_warnings():
-            # a period beyond the stable one is a result of a study, not a mistake
+            # a period beyond the stable one is a result of a study, not a mistake:
+            # not checked (the check linearises the loop), nor warned about
             warnings.simplefilter("ignore", SamplingPeriodWarning)
             loop = full_state_loop(robot, block, plant, trajectory, disturbance=disturbance,
-                                   estimator=estimator, noise=noise, dt=Ts)
+                                   estimator=estimator, noise=noise, dt=Ts, check_period=False)
         overrides: dict[str, Any] = {}
         if np.any(start):
             overrides["plant"] = np.concatenate([start, np.zeros(n), start, np.zeros(n)])
@@ -398,14 +420,46 @@ def scenario_gains(robot: RobotSpec, choice: str = "auto", Ts: float = 0.0,
         raise ValueError(f"gains: {robot.label!r} needs gains designed for a sampling "
                          "period (Ts > 0), or gains = 'paper'; the paper's gains are for "
                          "its two-link arm")
-    return _designed(robot, float(Ts), float(margin)).gains
+    return _designed(robot, float(Ts), float(margin))
+
+
+#: The gains :func:`fjctl.gain_design.design_gains` changes from the paper's.
+_DESIGNED = ("B_f", "B_s", "K_d", "gamma_s")
+#: The modules whose code decides the design (their text is in its cache key).
+_DESIGN_CODE = ("gain_design.py", "gains.py", "smc.py", "laws.py", "rbf.py", "plant.py",
+                "digital/stability.py", "digital/controllers.py", "arm_kernels.py")
+
+
+def _design_key(arm: Any, Ts: float, margin: float) -> str:
+    from .._cache import digest
+
+    root = Path(__file__).resolve().parents[1]
+    code = [hashlib.sha256((root / name).read_bytes()).hexdigest() for name in _DESIGN_CODE]
+    model = getattr(arm.module, "INPUTS_SHA256", arm.module.__name__)
+    numbers = [np.asarray(v, dtype=float).tobytes().hex()
+               for v in (arm.K, arm.J, arm.parameters, arm.scale)]
+    return digest(["design-v1", model, *numbers, repr(float(Ts)), repr(float(margin)), *code])
 
 
 @functools.lru_cache(maxsize=32)
 def _designed(robot: RobotSpec, Ts: float, margin: float) -> Any:
+    """Designed gains, cached on disk: the design linearises the loop some 50 times."""
+    from .._cache import cache_dir, write_once
     from ..gain_design import design_gains
+    from ..gains import PAPER_GAINS
 
-    return design_gains(robot.build(), Ts, margin=margin)
+    arm = robot.build()
+    path = cache_dir() / "designs" / f"{_design_key(arm, Ts, margin)[:32]}.json"
+    try:
+        values = json.loads(path.read_text())
+        return PAPER_GAINS.replace(**{k: float(values[k]) for k in _DESIGNED})
+    except FileNotFoundError:
+        pass  # not designed yet
+    except (OSError, ValueError, KeyError, TypeError):
+        path.unlink(missing_ok=True)  # a damaged file: design again
+    gains = design_gains(arm, Ts, margin=margin).gains
+    write_once(path, json.dumps({k: float(np.asarray(getattr(gains, k))) for k in _DESIGNED}))
+    return gains
 
 
 @functools.lru_cache(maxsize=16)

@@ -68,6 +68,7 @@ from .scenario import (
     failure_fields,
     joint_count,
     parameter_value,
+    prepare,
     run_one,
 )
 from .space import PARAMETERS, Run
@@ -413,6 +414,8 @@ def run_study(
     if tracking:
         chunks.append(nominal_runs(spec))
     nominal_index = len(chunks) - 1 if tracking else None
+    if tracking:
+        prepare(spec.settings, runs)
     own_client = own_cluster = None
     if client is None:
         if scheduler is not None:

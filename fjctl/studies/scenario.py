@@ -92,6 +92,7 @@ __all__ = [
     "classify",
     "failure_fields",
     "parameter_value",
+    "prepare",
     "run_one",
     "simulation_status",
     "tracking_limits",
@@ -626,6 +627,36 @@ def scenario_for(controller: str, values: Mapping[str, float],
         disturbance_motor=settings.disturbance_motor, noise_amplitude=settings.noise_amplitude,
         noise_seed=int(values.get("noise_seed", 0)), ekf_covariances=settings.ekf_covariances,
         ekf_sensors=settings.ekf_sensors, **varied)
+
+
+def prepare(settings: ScenarioSettings, runs: Sequence[Any]) -> None:
+    """Build the study's robot and design its gains once, before the workers start.
+
+    The derived model and the designed gains are cached on disk
+    (:func:`fjctl.scenario.scenario_gains`), so the workers load them
+    instead of each deriving and designing at once.  A robot or a design
+    that fails is left to the runs, which record the error.
+
+    Parameters
+    ----------
+    settings : ScenarioSettings
+    runs : sequence of Run
+        The study's runs (their ``Ts`` values; at most 8 distinct ones are
+        designed here).
+    """
+    from ..scenario import scenario_gains
+
+    try:
+        settings.robot.build()
+        periods = sorted({parameter_value(dict(run.values), "Ts", settings) for run in runs})
+        if settings.gains == "paper" or (settings.gains == "auto"
+                                         and settings.robot.is_paper_arm):
+            return
+        for Ts in periods[:8]:
+            if Ts > 0:
+                scenario_gains(settings.robot, settings.gains, Ts, settings.gain_margin)
+    except Exception:  # noqa: BLE001 - every run that meets the error records it
+        return
 
 
 def build_loop(controller: str, values: Mapping[str, float],

@@ -62,7 +62,7 @@ __all__ = ["SPECS", "StudySpec", "parse_space_entry", "shipped_spec"]
 
 #: The study specs shipped with fjctl (name -> file in ``fjctl/studies/specs``).
 SPECS = {"robustness": "robustness.toml", "robustness_physical": "robustness_physical.toml",
-         "eps_ts_grid": "eps_ts_grid.toml"}
+         "eps_ts_grid": "eps_ts_grid.toml", "panda_robustness": "panda_robustness.toml"}
 
 _STUDY_KEYS = ("name", "scenario", "controllers", "samples", "seed", "metrics", "chunk_size")
 
