@@ -114,10 +114,19 @@ def test_a_nominal_run_that_did_not_finish_leaves_the_floors(nominal):
     assert (out["rms_limit"], out["peak_limit"]) == (0.045, 0.064)
 
 
-def test_a_nominal_run_that_itself_lost_tracking_still_sets_the_limits():
-    nominal = tracking_row(0.1, 0.2, status="lost_tracking")
-    assert tracking_limits(nominal, DEFAULT, tracking_row(0.0, 0.0)) == pytest.approx(
-        (1.0, 2.0), rel=1e-12)
+@pytest.mark.parametrize("nominal_rms, nominal_peak", [
+    (0.1, 0.2),     # beyond both floors (0.045, 0.064)
+    (0.05, 0.03),   # beyond the RMS floor only
+    (0.01, 0.07),   # beyond the peak floor only
+])
+def test_a_nominal_run_that_does_not_track_sets_no_relative_limit(nominal_rms, nominal_peak):
+    # A controller whose nominal run is worse than an arm held still (the
+    # paper's SMC on the Panda) would otherwise pass every run with ten times
+    # that error: the floors alone judge
+    nominal = tracking_row(nominal_rms, nominal_peak)
+    assert tracking_limits(nominal, DEFAULT, tracking_row(0.0, 0.0)) == (0.045, 0.064)
+    out = classify(tracking_row(nominal_rms, nominal_peak), nominal, DEFAULT)
+    assert out["status"] == "lost_tracking"
 
 
 # -- classify ---------------------------------------------------------------------------
@@ -183,10 +192,11 @@ def test_a_finished_run_without_a_tracking_record_is_left_alone():
 def test_a_lost_row_back_under_the_limits_is_ok_again():
     row = tracking_row(0.05, 0.06)
     assert classify(row, None, DEFAULT)["status"] == "lost_tracking"
-    # judged again against a larger nominal error (limits 0.5 and 0.6): back to ok
-    again = classify(row, tracking_row(0.05, 0.06), DEFAULT)
+    # judged again against a larger nominal error that still tracks (limits 0.4
+    # and 0.6): back to ok
+    again = classify(row, tracking_row(0.04, 0.06), DEFAULT)
     assert again["status"] == "ok" and again["reason"] == ""
-    assert (again["rms_limit"], again["peak_limit"]) == pytest.approx((0.5, 0.6), rel=1e-12)
+    assert (again["rms_limit"], again["peak_limit"]) == pytest.approx((0.4, 0.6), rel=1e-12)
 
 
 def test_classify_rows_uses_each_controllers_nominal_run_and_copies():
@@ -544,15 +554,21 @@ def test_a_study_resumes_with_its_nominal_chunk(outcome_study, tmp_path):
     pd.testing.assert_frame_equal(_stable(rerun.table), _stable(first.table), check_exact=True)
 
     # the nominal rows are read back from nominal.parquet: a larger nominal error there
-    # (1 rad) makes limits of 10 rad, under which the heavy run is ok again
+    # (nine tenths of the reference's own RMS and peak: it still tracks) makes limits
+    # of nine times the reference's, under which the heavy run's RMS passes (its peak,
+    # ten times the reference's excursion, does not)
     rows = pd.read_parquet(nominal_file)
-    rows["tracking_rms"] = 1.0
-    rows["tracking_peak"] = 1.0
+    rows["tracking_rms"] = 0.9 * rows["reference_rms"]
+    rows["tracking_peak"] = 0.9 * rows["reference_peak"]
     rows.to_parquet(nominal_file, engine="pyarrow", index=False)
     lenient = again()
     assert lenient.summary["execution"]["chunks_resumed"] == 3
-    assert lenient.nominal["smc_rbf"]["tracking_rms"] == 1.0
+    nominal = lenient.nominal["smc_rbf"]
+    assert nominal["tracking_rms"] == 0.9 * nominal["reference_rms"]
     heavy = _row(lenient.table, 30.0, 1.0)
-    assert heavy["status"] == "ok" and heavy["reason"] == ""
-    assert heavy["rms_limit"] == 10.0 and heavy["peak_limit"] == 10.0
+    assert heavy["tracking_rms"] < heavy["rms_limit"] < heavy["tracking_peak"]
+    assert heavy["status"] == "lost_tracking"
+    assert "peak" in heavy["reason"] and "RMS" not in heavy["reason"]
+    assert heavy["rms_limit"] == pytest.approx(9.0 * nominal["reference_rms"], rel=1e-12)
+    assert heavy["peak_limit"] == pytest.approx(9.0 * nominal["reference_peak"], rel=1e-12)
     assert list(lenient.table["status"]).count("diverged") == 2

@@ -327,7 +327,7 @@ API_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
      ("fjctl.closedloop", "fjctl.fused", "fjctl.foreign", "fjctl.integrators",
       "fjctl.metrics")),
     ("Reproduction and command line", ("fjctl.experiments", "fjctl.cli")),
-    ("Studies", ("fjctl.studies",)),
+    ("Scenarios and studies", ("fjctl.scenario", "fjctl.studies")),
     ("Deployment", ("fjctl.export",)),
 )
 

@@ -69,3 +69,48 @@ ax.set_ylabel("tracking error (mrad)")
 ax.set_ylim(-5, 5)
 ax.legend(ncol=4, fontsize=8)
 fig.tight_layout()
+
+# %%
+# The five controllers on the scenario engine
+# -------------------------------------------
+# :class:`fjctl.scenario.TrackingScenario` builds the Section 7 loop for any
+# robot: trajectory (74)'s form on every joint about the Panda's ready
+# pose, the paper's disturbance pulse scaled to the arm, gains designed
+# for it at 1 kHz (the design above, read back from the cache), and a
+# plant whose springs are 20 % stiffer and motors 20 % lighter than the
+# model's.  The paper's SMC has no model of gravity but what its RBF
+# network learns, and without the network it cannot hold the Panda's
+# gravity torques; SMC+RBF tracks best; SMC+DO's momentum observer, set
+# below the arm's elastic modes, tracks too.  The SMC+RBF+EKF loop, with
+# the paper's ``Q = R = I`` and 1e-3 rad encoder noise, loses the arm: a
+# study records that run as ``"diverged"``.
+from fjctl.scenario import RobotSpec, TrackingScenario
+from fjctl.urdf import PANDA_LOCKED, PANDA_READY, PANDA_URDF
+
+panda_spec = RobotSpec(urdf=str(PANDA_URDF), stiffness=5000.0, motor_inertia=0.5,
+                       locked=PANDA_LOCKED)
+peaks = {}
+fig, ax = plt.subplots(figsize=(7, 3.5))
+for controller in ("smc", "smc_rbf", "smc_do", "spc_ffc", "smc_rbf_ekf"):
+    scenario = TrackingScenario(robot=panda_spec, controller=controller, Ts=Ts, horizon=3.0,
+                                t_on=1.5, disturbance_duration=0.75, offset=PANDA_READY,
+                                scale_K=1.2, scale_J=0.8)
+    loop, x0, info = scenario.build()
+    try:
+        resp = fjctl.simulate(loop, scenario.horizon, x0)
+    except fjctl.SimulationError as exc:
+        peaks[controller] = float("inf")
+        print(f"{controller}: {exc}")
+        continue
+    err = np.abs(fjctl.signal(resp, "qd") - fjctl.signal(resp, "q")).max(axis=0)
+    peaks[controller] = float(err[resp.time > 0.5].max())
+    ax.semilogy(resp.time, err, label=controller)
+    print(f"{controller}: peak error after 0.5 s {peaks[controller] * 1e3:.1f} mrad")
+ax.axvspan(1.5, 2.25, color="0.9")
+ax.set_xlabel("time (s)")
+ax.set_ylabel("worst joint |q_d - q| (rad)")
+ax.legend(fontsize=8)
+fig.tight_layout()
+assert peaks["smc_rbf"] < peaks["smc_do"] < peaks["smc"]
+assert peaks["smc_rbf"] < 0.1 and peaks["smc"] > 0.3
+assert peaks["smc_rbf_ekf"] == float("inf")
