@@ -21,6 +21,7 @@ from types import ModuleType
 from typing import TYPE_CHECKING
 
 from ._cache import cache_dir, import_file
+from ._twins import record_builder, write_c, write_c_twin
 
 if TYPE_CHECKING:
     from .symbolic import SymbolicArm
@@ -45,12 +46,6 @@ __all__ = [
 BUILTIN_MODELS = ("paper_two_link", "paper_two_link_payload", "planar_2", "planar_3")
 
 _HASH_RE = re.compile(r"^(?:#|//) inputs-sha256: ([0-9a-f]{64})$", re.MULTILINE)
-
-#: Derivations of the modules derived (or loaded from the cache) in this
-#: process, by the module's path: what :func:`write_c_twin` needs to write a
-#: missing C twin.
-_BUILDERS: dict[str, tuple[str, Callable[[], SymbolicArm | ProgramArm]]] = {}
-
 
 def generated_path(name: str) -> Path:
     """Path of the committed generated module of a built-in arm.
@@ -256,13 +251,13 @@ def load_or_derive(name: str, spec: str,
 
     digest = inputs_hash(spec)
     path = cache_dir() / f"{name}_{digest[:16]}.py"
-    _BUILDERS[str(path)] = (name, build)
+    record_builder(path, name, build)
     if not path.exists() or read_header_hash(path) != digest:
         from .symbolic import write_module
 
         path.parent.mkdir(parents=True, exist_ok=True)
         arm = build()
-        _write_c(arm, path.with_suffix(".c"), digest)
+        write_c(arm, path.with_suffix(".c"), digest)
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         write_module(arm, tmp)
         os.replace(tmp, path)
@@ -271,61 +266,3 @@ def load_or_derive(name: str, spec: str,
     return import_file(f"fjctl_cache_{name}_{digest[:16]}", path)
 
 
-def _write_c(arm: SymbolicArm | ProgramArm, path: Path, digest: str) -> None:
-    """Write the C twin of a derived ``arm`` to ``path``, atomically.
-
-    Its prefix carries the digest: two derived models of one name (two
-    ``custom`` robots) can share a translation unit.
-    """
-    from .symbolic.ccode import c_prefix, write_c_source
-
-    tmp = path.with_suffix(f".tmp{os.getpid()}c")
-    write_c_source(arm, tmp, prefix=c_prefix(arm.name, digest[:16]))
-    os.replace(tmp, path)
-
-
-def write_c_twin(module: ModuleType) -> bool:
-    """Write the missing or stale C twin of a module derived at run time.
-
-    Parameters
-    ----------
-    module : module
-        An arm module from :func:`load_or_derive` (or :func:`derive_and_load`).
-
-    Returns
-    -------
-    bool
-        True when ``<module file>.c`` was written; False when this process
-        cannot derive the model: a built-in module (its C is committed, see
-        :func:`regenerate_builtin`), or a module whose derivation is unknown
-        here (loaded from a file, as in a worker that unpickled a robot) and
-        is not a planar arm.
-    """
-    from ._specs import inputs_hash, planar_spec
-
-    file = getattr(module, "__file__", None)
-    if file is None or module.__name__.startswith("fjctl._generated."):
-        return False
-    path = Path(file)
-    digest = str(module.INPUTS_SHA256)
-    entry = _BUILDERS.get(str(path))
-    if entry is not None:
-        build = entry[1]
-    else:
-        match = re.fullmatch(r"planar_(\d+)", str(module.MODEL_NAME))
-        if match is None or inputs_hash(planar_spec(int(match.group(1)))) != digest:
-            return False
-        n_links = int(match.group(1))
-
-        def build() -> SymbolicArm:
-            from .symbolic import planar_arm_symbolic
-
-            return planar_arm_symbolic(n_links)
-
-    from .symbolic import inputs_hash as arm_hash
-
-    arm = build()
-    if arm_hash(arm) != digest:
-        return False
-    _write_c(arm, path.with_suffix(".c"), digest)
-    return True

@@ -24,7 +24,7 @@ import sympy as sp
 from numpy.testing import assert_allclose, assert_array_equal
 
 import fjctl
-from fjctl import derive
+from fjctl import _twins, derive
 from fjctl._c_interface import C_INTERFACE, c_parameters
 from fjctl.ccore import CompilerError, build_library, find_compiler, model_c_source
 from fjctl.ccore.models import build_model_library, export_source
@@ -321,7 +321,7 @@ def test_derived_robot_writes_its_c_beside_its_module(cache_dir, monkeypatch):
     planar_c = Path(planar.module.__file__).with_suffix(".c")
     expected = model_c_source(planar)
     planar_c.unlink()
-    monkeypatch.setattr(derive, "_BUILDERS", {})
+    monkeypatch.setattr(_twins, "_BUILDERS", {})
     assert model_c_source(planar) == expected
 
 
@@ -329,7 +329,7 @@ def test_missing_c_that_cannot_be_derived_is_a_clear_error(cache_dir, monkeypatc
     robot = _custom_robot("c_twin_lost")
     c_path = Path(robot.module.__file__).with_suffix(".c")
     c_path.unlink()
-    monkeypatch.setattr(derive, "_BUILDERS", {})  # as in a process that unpickled it
+    monkeypatch.setattr(_twins, "_BUILDERS", {})  # as in a process that unpickled it
     with pytest.raises(FileNotFoundError, match="is missing; construct the robot again"):
         model_c_source(robot)
     c_path.write_text("// inputs-sha256: " + "0" * 64 + "\n")

@@ -156,7 +156,7 @@ def model_c_source(robot_or_module: Any) -> ModelSource:
     found = read_model_source(path, module)
     if found is not None:
         return found
-    from ..derive import write_c_twin
+    from .._twins import write_c_twin
 
     if not write_c_twin(module):
         state = "is stale" if path.exists() else "is missing"
