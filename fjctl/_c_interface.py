@@ -19,6 +19,8 @@ _PIECES: dict[str, tuple[tuple[str, str, str], ...]] = {
                         ("const double *", "p", "np"), ("double *", "out", "n*n")),
     "gravity": (("const double *", "q", "n"), ("const double *", "p", "np"),
                 ("double *", "out", "n")),
+    "coriolis_vector": (("const double *", "q", "n"), ("const double *", "dq", "n"),
+                        ("const double *", "p", "np"), ("double *", "out", "n")),
     "d_mass_a_dq": (("const double *", "q", "n"), ("const double *", "a", "n"),
                     ("const double *", "p", "np"), ("double *", "out", "n*n")),
     "d_coriolis_dq": (("const double *", "q", "n"), ("const double *", "dq", "n"),
@@ -81,7 +83,8 @@ _COMPOSITION: dict[str, tuple[tuple[str, str, str], ...]] = {
 #: expressions in ``n`` (links), ``np`` (parameters) and ``m`` (the columns
 #: argument of ``lu_solve_columns_in_place``), ``""`` for a scalar.  Every
 #: function returns ``void``; ``potential_energy`` exists only for a model
-#: with a potential (``<PREFIX>HAS_POTENTIAL``).
+#: with a potential (``<PREFIX>HAS_POTENTIAL``), ``coriolis_vector`` only for
+#: a Newton-Euler arm (``<prefix>HAS_CORIOLIS_VECTOR``).
 C_INTERFACE: dict[str, tuple[tuple[str, str, str], ...]] = {**_PIECES, **_COMPOSITION}
 
 

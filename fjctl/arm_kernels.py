@@ -28,13 +28,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COMPOSED", "KERNEL_NAMES", "PIECES", "compose", "inverse_owned", "lu_factor",
+__all__ = ["COMPOSED", "KERNEL_NAMES", "OPTIONAL_PIECES", "PIECES", "compose", "inverse_owned", "lu_factor",
            "lu_factor_in_place", "lu_solve_columns_in_place", "lu_solve_vector", "matvec",
            "solve", "solve_owned"]
 
 #: The pieces a generated module derives, the arguments of :func:`compose`.
 PIECES: tuple[str, ...] = ("mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq",
                            "d_coriolis_dq", "d_coriolis_ddq", "d_gravity_dq")
+#: Pieces a generated module may have beyond :data:`PIECES`: ``C(q, dq) dq``
+#: itself, which a Newton-Euler arm computes in two passes where its matrix
+#: takes ``n`` (the bias uses it instead of the matrix).
+OPTIONAL_PIECES: tuple[str, ...] = ("coriolis_vector",)
 
 #: The kernels :func:`compose` returns.
 COMPOSED: tuple[str, ...] = (
@@ -242,6 +246,7 @@ def compose(
     d_coriolis_dq: Callable[..., Any],
     d_coriolis_ddq: Callable[..., Any],
     d_gravity_dq: Callable[..., Any],
+    coriolis_vector: Callable[..., Any] | None = None,
 ) -> SimpleNamespace:
     """The composition kernels of one arm, bound to its generated pieces.
 
@@ -251,6 +256,9 @@ def compose(
         ``M(q, p)``, ``C(q, dq, p)``, ``G(q, p)`` of (1).
     d_mass_a_dq, d_coriolis_dq, d_coriolis_ddq, d_gravity_dq : callable
         Their partial derivatives (``d(M a)/dq`` at a given ``a``, ...).
+    coriolis_vector : callable, optional
+        ``C(q, dq) dq`` directly (:data:`OPTIONAL_PIECES`); the bias then
+        uses it instead of ``coriolis_matrix``.
 
     Returns
     -------
@@ -270,9 +278,14 @@ def compose(
 
     def bias(q, dq, p, scale):
         """C(q, dq) dq + G(q), scaled by s_C and s_G."""
-        C = coriolis_matrix(q, dq, p)
         out = gravity(q, p)
         n = out.shape[0]
+        if coriolis_vector is not None:
+            cdq = coriolis_vector(q, dq, p)
+            for r in range(n):
+                out[r] = scale[1] * cdq[r] + scale[2] * out[r]
+            return out
+        C = coriolis_matrix(q, dq, p)
         for r in range(n):
             acc = 0.0
             for c in range(n):

@@ -60,7 +60,19 @@ ROBOTS = {
     # derived at run time (n = 1 is not built in), and a custom M, C, G
     "planar_1": lambda: fjctl.models.planar_arm([1.5], [0.7], gravity=9.0),
     "custom": _custom_robot,
+    # a Newton-Euler arm from URDF, with its coriolis_vector piece
+    "urdf_3": lambda: _urdf_robot(),
 }
+
+
+def _urdf_robot():
+    from test_urdf import _planar_urdf
+
+    from fjctl.urdf import from_urdf
+
+    return from_urdf(_planar_urdf([2.0, 1.5, 1.0], [0.8, 0.6, 0.4], [0.3, 0.25, 0.2],
+                                  [0.05, 0.03, 0.02]), stiffness=[3e3, 2e3, 1e3],
+                     motor_inertia=[0.1, 0.08, 0.05], name="ccode_urdf_3")
 
 
 def perturb(robot):
@@ -222,8 +234,10 @@ def test_c_twin_matches_python_module(robots, name, variant):
     assert model.n_parameters == len(robot.parameters)
     library = build_model_library(model)
     checked = compare_robot(robot, library, model, seed=20220513 + robot.n)
-    # every function of the interface, potential_energy where the model has one
-    expected_functions = len(C_INTERFACE) - (0 if robot.module.HAS_POTENTIAL else 1)
+    # every function of the interface, potential_energy where the model has one and
+    # coriolis_vector where it has one (a Newton-Euler arm)
+    expected_functions = (len(C_INTERFACE) - (0 if robot.module.HAS_POTENTIAL else 1)
+                          - (0 if hasattr(robot.module, "coriolis_vector") else 1))
     assert checked == N_STATES * expected_functions
 
 

@@ -58,6 +58,8 @@ class ModelSource:
         Length of the parameter vector ``p``.
     has_potential : bool
         Whether the model defines ``<prefix>potential_energy``.
+    has_coriolis_vector : bool
+        Whether it defines ``<prefix>coriolis_vector`` (a Newton-Euler arm).
     """
 
     prefix: str
@@ -66,12 +68,14 @@ class ModelSource:
     path: Path
     n_parameters: int
     has_potential: bool
+    has_coriolis_vector: bool = False
 
     @property
     def functions(self) -> tuple[str, ...]:
         """Names (without prefix) of the functions the source defines."""
-        return tuple(name for name in C_INTERFACE
-                     if self.has_potential or name != "potential_energy")
+        optional = {"potential_energy": self.has_potential,
+                    "coriolis_vector": self.has_coriolis_vector}
+        return tuple(name for name in C_INTERFACE if optional.get(name, True))
 
 
 def _module_of(robot_or_module: Any) -> ModuleType:
@@ -111,7 +115,7 @@ def read_model_source(path: str | Path, module: ModuleType) -> ModelSource | Non
     if digest is None or prefix is None or digest.group(1) != module.INPUTS_SHA256:
         return None
     return ModelSource(prefix.group(1), int(module.N), text, path, len(module.PARAMETERS),
-                       bool(module.HAS_POTENTIAL))
+                       bool(module.HAS_POTENTIAL), hasattr(module, "coriolis_vector"))
 
 
 def model_c_source(robot_or_module: Any) -> ModelSource:
@@ -232,7 +236,8 @@ def build_model_library(
 
 #: The functions :func:`compare_with_module` evaluates (every other one is
 #: called by them).
-COMPARED = ("mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq", "d_coriolis_dq",
+COMPARED = ("mass_matrix", "coriolis_matrix", "coriolis_vector", "gravity", "d_mass_a_dq",
+            "d_coriolis_dq",
             "d_coriolis_ddq", "d_gravity_dq", "potential_energy", "dynamics_conventional",
             "dynamics_new", "jacobian_conventional", "jacobian_new_exact",
             "jacobian_new_paper", "slow_manifold")
@@ -291,6 +296,7 @@ def compare_with_module(model: ModelSource, module: ModuleType, *, points: int =
         u = rng.uniform(-20, 20, n)
         cases = {
             "mass_matrix": ((q, p), n * n), "coriolis_matrix": ((q, dq, p), n * n),
+            "coriolis_vector": ((q, dq, p), n),
             "gravity": ((q, p), n), "d_mass_a_dq": ((q, a, p), n * n),
             "d_coriolis_dq": ((q, dq, p), n * n), "d_coriolis_ddq": ((q, dq, p), n * n),
             "d_gravity_dq": ((q, p), n * n), "potential_energy": ((q, p), 1),

@@ -42,8 +42,12 @@ __all__ = ["CODEGEN_VERSION", "generate_module_source", "inputs_hash", "write_mo
 
 
 
-def _composition_tail() -> str:
-    """The end of every generated module: the shared kernels bound to its pieces."""
+def _composition_tail(optional: Sequence[str] = ()) -> str:
+    """The end of every generated module: the shared kernels bound to its pieces.
+
+    ``optional`` names the optional pieces the module has (``coriolis_vector``
+    of a Newton-Euler arm), passed to :func:`fjctl.arm_kernels.compose` by name.
+    """
     from ..arm_kernels import COMPOSED, PIECES
 
     lines = [
@@ -56,7 +60,7 @@ def _composition_tail() -> str:
         "    lu_solve_vector, matvec, solve, solve_owned,",
         ")",
         "",
-        f"_composed = _compose({', '.join(PIECES)})",
+        f"_composed = _compose({', '.join([*PIECES, *(f'{o}={o}' for o in optional)])})",
     ]
     lines += [f"{name} = _composed.{name}" for name in COMPOSED]
     return "\n".join(lines) + "\n"
@@ -262,7 +266,11 @@ def generate_module_source(arm: SymbolicArm | ProgramArm) -> str:
             _emit(name, doc, args, arm.parameters, value, vector=(name == "gravity"))
             for name, doc, args, value in _pieces(arm)
         ]
-    return "\n".join(header) + "\n\n" + "\n\n".join(body) + "\n\n" + _composition_tail()
+    from ..arm_kernels import OPTIONAL_PIECES
+
+    optional = [piece[0] for piece in getattr(arm, "pieces", ()) if piece[0] in OPTIONAL_PIECES]
+    return ("\n".join(header) + "\n\n" + "\n\n".join(body) + "\n\n"
+            + _composition_tail(optional))
 
 
 def write_module(arm: SymbolicArm | ProgramArm, path: str | Path) -> Path:

@@ -452,7 +452,10 @@ def chain_arm(chain: SerialChain) -> ProgramArm:
     ProgramArm
         ``mass_matrix``, ``coriolis_matrix``, ``gravity``, ``d_mass_a_dq``,
         ``d_coriolis_dq``, ``d_coriolis_ddq``, ``d_gravity_dq`` and
-        ``potential_energy``, as :mod:`fjctl.symbolic.codegen` defines them.
+        ``potential_energy``, as :mod:`fjctl.symbolic.codegen` defines them,
+        and ``coriolis_vector``, ``C dq`` straight from the recursion (the
+        bias of the dynamics needs ``C dq``, not the matrix, whose ``n``
+        columns take ``n`` tangent passes).
     """
     n = chain.n
     q = list(sp.symbols(f"_q0:{n}", real=True))
@@ -499,6 +502,8 @@ def chain_arm(chain: SerialChain) -> ProgramArm:
          [("q", q), ("dq", dq)], d_cdq_ddq[0], [half * e for e in d_cdq_ddq[1]], (n, n)),
         ("gravity", "Gravity torque G(q) of (1), shape (n,).", [("q", q)],
          gravity.assignments, list(gravity.outputs), (n,)),
+        ("coriolis_vector", "C(q, dq) dq of (1), shape (n,): two Newton-Euler passes.",
+         [("q", q), ("dq", dq)], coriolis.assignments, list(coriolis.outputs), (n,)),
         ("d_mass_a_dq", "d(M(q) a)/dq with a fixed, shape (n, n).", [("q", q), ("a", a)],
          d_ma_dq[0], d_ma_dq[1], (n, n)),
         ("d_coriolis_dq", "d(C(q, dq) dq)/dq, shape (n, n).", [("q", q), ("dq", dq)],

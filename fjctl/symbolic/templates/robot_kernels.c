@@ -161,10 +161,20 @@ static void FJPFX_scaled_mass_matrix(const double *q, const double *p, const dou
     }
 }
 
-/* C(q, dq) dq + G(q), scaled by s_C and s_G. */
+/* C(q, dq) dq + G(q), scaled by s_C and s_G; from C dq itself where the
+ * model has it (a Newton-Euler arm: two passes, where the matrix takes n). */
 static void FJPFX_bias(const double *q, const double *dq, const double *p, const double *scale,
                        double *out)
 {
+#if FJPFX_HAS_CORIOLIS_VECTOR
+    double cdq[FJPFX_N];
+    int r;
+    FJPFX_coriolis_vector(q, dq, p, cdq);
+    FJPFX_gravity(q, p, out);
+    for (r = 0; r < FJPFX_N; ++r) {
+        out[r] = scale[1] * cdq[r] + scale[2] * out[r];
+    }
+#else
     double cm[FJPFX_N * FJPFX_N];
     int r, c;
     FJPFX_coriolis_matrix(q, dq, p, cm);
@@ -176,6 +186,7 @@ static void FJPFX_bias(const double *q, const double *dq, const double *p, const
         }
         out[r] = scale[1] * acc + scale[2] * out[r];
     }
+#endif
 }
 
 /* ddq = -M^-1 (C dq + G + Z), from (1). */
