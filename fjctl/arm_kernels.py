@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COMPOSED", "KERNEL_NAMES", "OPTIONAL_PIECES", "PIECES", "compose", "inverse_owned", "lu_factor",
-           "lu_factor_in_place", "lu_solve_columns_in_place", "lu_solve_vector", "matvec",
-           "solve", "solve_owned"]
+__all__ = ["COMPOSED", "KERNEL_NAMES", "OPTIONAL_PIECES", "PIECES", "compose", "inverse_owned",
+           "lu_factor", "lu_factor_in_place", "lu_solve_columns_in_place", "lu_solve_vector",
+           "matvec", "solve", "solve_owned"]
 
 #: The pieces a generated module derives, the arguments of :func:`compose`.
 PIECES: tuple[str, ...] = ("mass_matrix", "coriolis_matrix", "gravity", "d_mass_a_dq",
