@@ -1,6 +1,6 @@
 """Flexible-joint models from URDF: deriving the Panda, loading it, compiling it, evaluating it.
 
-Measures, on this machine, for the Franka Panda of ``tests/data/urdf`` (7
+Measures, on this machine, for the Franka Panda of ``fjctl/data/urdf`` (7
 joints, fingers locked):
 
 * deriving it from the URDF in a fresh process with an empty cache (M, C,

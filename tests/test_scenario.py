@@ -350,3 +350,26 @@ def test_a_chattering_map_on_another_arm(tmp_path):
 
     assert fjctl.cli.main(["chattering-map", "--robot", "no_such_arm", "--quick",
                            "--out", str(tmp_path / "m")]) == 2
+
+
+def test_the_physical_filter_of_another_arm_knows_its_scenario():
+    """Its Q and R come from the scenario's own torques and motion, not the paper arm's."""
+    from fjctl.ekf import covariances
+
+    arm = RobotSpec(model="three_link_arm")
+    scenario = TrackingScenario(robot=arm, controller="smc_rbf_ekf", Ts=1e-4,
+                                ekf_covariances="physical", disturbance_scale=2.0,
+                                offset=(0.1, 0.0, -0.1))
+    link, motor = scenario_disturbance(arm)
+    want = covariances(fjctl.models.three_link_arm(), "new", ts=1e-4,
+                       torque_noise={"link": float(link.max()), "motor": float(motor.max())},
+                       trajectory=scenario.trajectory())
+    got = scenario.filter_covariances()
+    for key in ("Q", "R", "P0"):
+        np.testing.assert_array_equal(got[key], want[key])
+    default = covariances(fjctl.models.three_link_arm(), "new", ts=1e-4)
+    assert not np.allclose(got["Q"], default["Q"])
+    loop, _, _ = scenario.build()
+    block = next(s for s in loop.syslist if s.name == "ekf")
+    np.testing.assert_array_equal(np.asarray(block.params["ekf.Q"]).reshape(want["Q"].shape),
+                                  want["Q"])

@@ -81,9 +81,11 @@ fig.tight_layout()
 # model's.  The paper's SMC has no model of gravity but what its RBF
 # network learns, and without the network it cannot hold the Panda's
 # gravity torques; SMC+RBF tracks best; SMC+DO's momentum observer, set
-# below the arm's elastic modes, tracks too.  The SMC+RBF+EKF loop, with
-# the paper's ``Q = R = I`` and 1e-3 rad encoder noise, loses the arm: a
-# study records that run as ``"diverged"``.
+# below the arm's elastic modes, tracks too.  The SMC+RBF+EKF loop with the
+# paper's ``Q = R = I`` per sample and 1e-3 rad encoder noise loses the
+# arm (a study records the run as ``"diverged"``); with the covariances of
+# this scenario's physics (:meth:`fjctl.scenario.TrackingScenario.filter_covariances`:
+# its disturbance torques and its motion) the same loop tracks.
 from fjctl.scenario import RobotSpec, TrackingScenario
 from fjctl.urdf import PANDA_LOCKED, PANDA_READY, PANDA_URDF
 
@@ -91,10 +93,13 @@ panda_spec = RobotSpec(urdf=str(PANDA_URDF), stiffness=5000.0, motor_inertia=0.5
                        locked=PANDA_LOCKED)
 peaks = {}
 fig, ax = plt.subplots(figsize=(7, 3.5))
-for controller in ("smc", "smc_rbf", "smc_do", "spc_ffc", "smc_rbf_ekf"):
+runs = [(c, "paper") for c in ("smc", "smc_rbf", "smc_do", "spc_ffc", "smc_rbf_ekf")]
+for controller, covariances in [*runs, ("smc_rbf_ekf", "physical")]:
     scenario = TrackingScenario(robot=panda_spec, controller=controller, Ts=Ts, horizon=3.0,
                                 t_on=1.5, disturbance_duration=0.75, offset=PANDA_READY,
-                                scale_K=1.2, scale_J=0.8)
+                                scale_K=1.2, scale_J=0.8, ekf_covariances=covariances)
+    if controller == "smc_rbf_ekf":
+        controller = f"smc_rbf_ekf ({covariances} Q)"
     loop, x0, info = scenario.build()
     try:
         resp = fjctl.simulate(loop, scenario.horizon, x0)
@@ -113,4 +118,5 @@ ax.legend(fontsize=8)
 fig.tight_layout()
 assert peaks["smc_rbf"] < peaks["smc_do"] < peaks["smc"]
 assert peaks["smc_rbf"] < 0.1 and peaks["smc"] > 0.3
-assert peaks["smc_rbf_ekf"] == float("inf")
+assert peaks["smc_rbf_ekf (paper Q)"] == float("inf")
+assert peaks["smc_rbf_ekf (physical Q)"] < 0.1

@@ -30,6 +30,11 @@ On another robot the choices the paper cannot make are these:
   :func:`fjctl.gain_design.design_gains` at ``Ts`` (margin
   ``gain_margin``) on any other robot.  The design is cached on disk (it
   linearises the sampled loop some fifty times).
+* **The EKF's covariances** (``ekf_covariances="physical"``):
+  :func:`fjctl.ekf.covariances` with the unmodelled torques this scenario
+  applies (its pulse) and the motion it asks for (its trajectory)
+  (:meth:`TrackingScenario.filter_covariances`); on the paper's arm these
+  are the defaults.
 * **SMC+DO's observer:** a momentum observer of the rigid model must stay
   well below the arm's elastic modes.  The paper arm keeps its 50 rad/s (a
   sixth of its ``sqrt(K / J) = 316`` rad/s); any other arm gets a tenth of
@@ -296,6 +301,30 @@ class TrackingScenario:
         arm = self.nominal_robot()
         return float(np.min(np.sqrt(np.asarray(arm.K) / np.asarray(arm.J)))) / 10.0
 
+    def filter_covariances(self) -> dict[str, np.ndarray]:
+        """``Q``, ``R``, ``P0`` of the ``"physical"`` filter on this arm.
+
+        :func:`fjctl.ekf.covariances` with the unmodelled torques this
+        scenario applies (its disturbance pulse before
+        ``disturbance_scale``, the largest over the joints) and the motion
+        it asks for (its trajectory), where the defaults are the paper
+        arm's (15 and 5 N m, (74) about zero).  On the Panda the defaults
+        read 15 N m on the wrist's 0.01 kg m^2 as a link-acceleration
+        noise of some 10^3 rad/s^2, and the filter's link-velocity estimate
+        was off by 70 rad/s within 0.3 s; with these it tracks.
+        """
+        from ..ekf import covariances
+
+        link, motor = self.disturbance_torques_nominal()
+        noise = {"link": float(np.max(link)), "motor": float(np.max(motor))}
+        cov = covariances(self.nominal_robot(), "new", ts=self.Ts or None, torque_noise=noise,
+                          trajectory=self.trajectory(), sensors=self.ekf_sensors)
+        return {"Q": cov["Q"], "R": cov["R"], "P0": cov["P0"]}
+
+    def disturbance_torques_nominal(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pulse's torques (N m) before ``disturbance_scale``."""
+        return self.replace(disturbance_scale=1.0).disturbance_torques()
+
     def controller_gains(self) -> Any:
         """The SMC gains (:func:`scenario_gains`), with ``eps_s``."""
         return scenario_gains(self.robot, self.gains, self.Ts, self.gain_margin)
@@ -357,6 +386,8 @@ class TrackingScenario:
                 options = {"Q": covariances["Q"], "P0": covariances["P0"]}
                 if sensors == "motor":  # other sensors: R of their readings
                     options["R"] = covariances["R"]
+            elif not self.robot.is_paper_arm:
+                options = self.filter_covariances()
             if np.any(start):
                 options["xhat0"] = initial_estimate(robot, "new", **at_rest)
             estimator = ekf(robot, "new", "paper", dt=Ts, sensors=sensors, name="ekf",
