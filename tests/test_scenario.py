@@ -373,3 +373,16 @@ def test_the_physical_filter_of_another_arm_knows_its_scenario():
     block = next(s for s in loop.syslist if s.name == "ekf")
     np.testing.assert_array_equal(np.asarray(block.params["ekf.Q"]).reshape(want["Q"].shape),
                                   want["Q"])
+
+
+def test_the_shipped_panda_spec_names_the_shipped_urdf():
+    from pathlib import Path
+
+    from fjctl.urdf import PANDA_LOCKED, PANDA_READY, PANDA_URDF
+
+    spec = StudySpec.from_toml("panda_robustness")
+    robot = spec.settings.robot
+    assert Path(robot.urdf).resolve() == PANDA_URDF.resolve() and PANDA_URDF.is_file()
+    assert dict(robot.locked) == PANDA_LOCKED
+    np.testing.assert_allclose(spec.settings.trajectory_offset, PANDA_READY, rtol=1e-15)
+    assert spec.n_runs == 500 and spec.settings.ekf_covariances == "physical"
