@@ -80,8 +80,10 @@ fig.tight_layout()
 # plant whose springs are 20 % stiffer and motors 20 % lighter than the
 # model's.  The paper's SMC has no model of gravity but what its RBF
 # network learns, and without the network it cannot hold the Panda's
-# gravity torques; SMC+RBF tracks best; SMC+DO's momentum observer, set
-# below the arm's elastic modes, tracks too.  The SMC+RBF+EKF loop with the
+# gravity torques; SMC+RBF tracks best.  SMC+DO, its momentum observer set
+# below the arm's elastic modes, stays stable, but through the disturbance
+# its error exceeds the reference's whole excursion (``1 / (5 pi)`` = 64
+# mrad), as SPC+FFC's does: a study counts such runs ``"lost_tracking"``.  The SMC+RBF+EKF loop with the
 # paper's ``Q = R = I`` per sample and 1e-3 rad encoder noise loses the
 # arm (a study records the run as ``"diverged"``); with the covariances of
 # this scenario's physics (:meth:`fjctl.scenario.TrackingScenario.filter_covariances`:
@@ -116,7 +118,8 @@ ax.set_xlabel("time (s)")
 ax.set_ylabel("worst joint |q_d - q| (rad)")
 ax.legend(fontsize=8)
 fig.tight_layout()
-assert peaks["smc_rbf"] < peaks["smc_do"] < peaks["smc"]
-assert peaks["smc_rbf"] < 0.1 and peaks["smc"] > 0.3
+excursion = 1.0 / (5.0 * np.pi)
+assert peaks["smc_rbf"] < excursion < peaks["smc_do"] < peaks["smc"] < float("inf")
+assert excursion < peaks["spc_ffc"] < float("inf") and peaks["smc"] > 0.3
 assert peaks["smc_rbf_ekf (paper Q)"] == float("inf")
-assert peaks["smc_rbf_ekf (physical Q)"] < 0.1
+assert peaks["smc_rbf_ekf (physical Q)"] < excursion
