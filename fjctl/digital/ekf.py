@@ -113,6 +113,15 @@ from typing import Any
 
 import numpy as np
 
+from .._ekf_model import (
+    JacobianForm,
+    State,
+    check_options,
+    ekf_signal_labels,
+    estimate_outputs,
+    filter_model,
+    filter_setup,
+)
 from .._validate import as_float, as_float_array, as_int, as_name, as_period
 from ..blocks import KernelBlock, KernelSystem, interpreted_pair
 from ..contract import (
@@ -124,15 +133,6 @@ from ..contract import (
     block_factory,
     model_dims,
     model_values,
-)
-from ..ekf import (
-    JacobianForm,
-    State,
-    check_options,
-    ekf_signal_labels,
-    estimate_outputs,
-    filter_model,
-    filter_setup,
 )
 from ..sensors import check_disturbance, check_sensors, measurement_matrix
 from .expm import expm_numpy
