@@ -19,9 +19,14 @@ from ..closedloop.wiring import check_timebases
 from ..plant import plant as make_plant
 from ..reference import Trajectory, reference_system
 from ..robot import FlexibleJointRobot
-from ..scenario.loops import controller_inputs_t0, full_state_loop, loop_x0
 
-__all__ = ["controller_inputs_t0", "full_state_loop", "loop_x0", "twin_ekf_loop"]
+# the full-state loop and its initial state live in fjctl.scenario; importable
+# from here as before
+from ..scenario.loops import controller_inputs_t0 as controller_inputs_t0
+from ..scenario.loops import full_state_loop as full_state_loop
+from ..scenario.loops import loop_x0 as loop_x0
+
+__all__ = ["twin_ekf_loop"]
 
 
 def twin_ekf_loop(

@@ -39,7 +39,9 @@ from ..closedloop import SolverSettings
 from ..ekf import PAPER_COVARIANCES, ekf
 from ..reference import Trajectory, paper_trajectory_74, paper_trajectory_75
 from ..robot import FlexibleJointRobot
-from ..scenario.controllers import ControllerSpec
+
+# ControllerSpec lives in fjctl.scenario; importable from here as before
+from ..scenario.controllers import ControllerSpec as ControllerSpec
 from ..signals import disturbance_pulse, measurement_noise
 from .config import Section7Config
 from .loops import full_state_loop, loop_x0, twin_ekf_loop
@@ -49,7 +51,6 @@ from .runner import RunCache, RunResult, run_loop
 __all__ = [
     "COVARIANCE_READINGS",
     "SAMPLED_SUFFIX",
-    "ControllerSpec",
     "EKF_VARIANTS",
     "ekf_comparison_loop",
     "ekf_comparison_run",
