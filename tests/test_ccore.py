@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import fjctl
 from fjctl.ccore import CompilerError, build_library, find_compiler
 from fjctl.ccore.compiler import FLAGS, source_key
 
@@ -143,3 +144,24 @@ def test_cc_from_environment_is_used(monkeypatch):
     monkeypatch.setenv("CC", f"{found.command[-1]}")
     chosen = find_compiler()
     assert chosen is not None and chosen.origin == "$CC"
+
+
+@pytest.mark.parametrize("dt", [0.0, 1e-4])
+def test_a_simulated_loop_is_freed_with_its_compiled_code(dt):
+    """The cache of compiled loops holds them weakly: a study's runs do not pile up."""
+    import gc
+    import weakref
+
+    from fjctl.closedloop.compiled import _COMPILED
+
+    robot = fjctl.models.paper_two_link()
+    loop = fjctl.closed_loop(robot, fjctl.smc_controller(robot, dt=dt), plant=robot, dt=dt)
+    fjctl.simulate(loop, 0.01)
+    compiled = _COMPILED[loop]
+    assert compiled.diagram is loop
+    alive = weakref.ref(loop)
+    del loop
+    gc.collect()
+    assert alive() is None and len([k for k in _COMPILED if k is alive()]) == 0
+    with pytest.raises(ReferenceError, match="no longer exists"):
+        compiled.diagram  # noqa: B018 - the property raises

@@ -114,19 +114,10 @@ def test_a_nominal_run_that_did_not_finish_leaves_the_floors(nominal):
     assert (out["rms_limit"], out["peak_limit"]) == (0.045, 0.064)
 
 
-@pytest.mark.parametrize("nominal_rms, nominal_peak", [
-    (0.1, 0.2),     # beyond both floors (0.045, 0.064)
-    (0.05, 0.03),   # beyond the RMS floor only
-    (0.01, 0.07),   # beyond the peak floor only
-])
-def test_a_nominal_run_that_does_not_track_sets_no_relative_limit(nominal_rms, nominal_peak):
-    # A controller whose nominal run is worse than an arm held still (the
-    # paper's SMC on the Panda) would otherwise pass every run with ten times
-    # that error: the floors alone judge
-    nominal = tracking_row(nominal_rms, nominal_peak)
-    assert tracking_limits(nominal, DEFAULT, tracking_row(0.0, 0.0)) == (0.045, 0.064)
-    out = classify(tracking_row(nominal_rms, nominal_peak), nominal, DEFAULT)
-    assert out["status"] == "lost_tracking"
+def test_a_nominal_run_that_itself_lost_tracking_still_sets_the_limits():
+    nominal = tracking_row(0.1, 0.2, status="lost_tracking")
+    assert tracking_limits(nominal, DEFAULT, tracking_row(0.0, 0.0)) == pytest.approx(
+        (1.0, 2.0), rel=1e-12)
 
 
 # -- classify ---------------------------------------------------------------------------
@@ -192,11 +183,10 @@ def test_a_finished_run_without_a_tracking_record_is_left_alone():
 def test_a_lost_row_back_under_the_limits_is_ok_again():
     row = tracking_row(0.05, 0.06)
     assert classify(row, None, DEFAULT)["status"] == "lost_tracking"
-    # judged again against a larger nominal error that still tracks (limits 0.4
-    # and 0.6): back to ok
-    again = classify(row, tracking_row(0.04, 0.06), DEFAULT)
+    # judged again against a larger nominal error (limits 0.5 and 0.6): back to ok
+    again = classify(row, tracking_row(0.05, 0.06), DEFAULT)
     assert again["status"] == "ok" and again["reason"] == ""
-    assert (again["rms_limit"], again["peak_limit"]) == pytest.approx((0.4, 0.6), rel=1e-12)
+    assert (again["rms_limit"], again["peak_limit"]) == pytest.approx((0.5, 0.6), rel=1e-12)
 
 
 def test_classify_rows_uses_each_controllers_nominal_run_and_copies():
@@ -419,14 +409,21 @@ def test_the_cli_closing_line_counts_every_status(tmp_path, monkeypatch, capsys)
     path = tmp_path / "spec.toml"
     path.write_text(SPEC_HEAD)
     table = pd.DataFrame({"status": ["diverged", "ok", "lost_tracking", "diverged"]})
+    nominal = {"smc": {"status": "lost_tracking", "reason": "lost tracking after t = 1 s: "
+                                                            "RMS 0.29 rad > 0.045 rad"},
+               "smc_rbf": {"status": "ok", "reason": ""}}
     monkeypatch.setattr(engine, "run_study",
-                        lambda spec, out, **kwargs: SimpleNamespace(table=table))
+                        lambda spec, out, **kwargs: SimpleNamespace(table=table,
+                                                                    nominal=nominal))
     args = argparse.Namespace(spec=str(path), samples=None, workers=None, out=str(tmp_path / "o"),
                               scheduler=None, no_resume=False, quiet=False)
     assert cli._cmd_study(args) == 0
     err = capsys.readouterr().err
     # in the order of the statuses, zeros included
     assert "4 runs (1 ok, 1 lost_tracking, 2 diverged, 0 failed)" in err
+    # a controller that does not track even on the nominal arm is named, the others not
+    assert "the nominal run of smc is lost_tracking (lost tracking after t = 1 s: RMS 0.29" in err
+    assert "smc_rbf is" not in err
 
 
 # -- a real study -----------------------------------------------------------------------------
@@ -554,21 +551,31 @@ def test_a_study_resumes_with_its_nominal_chunk(outcome_study, tmp_path):
     pd.testing.assert_frame_equal(_stable(rerun.table), _stable(first.table), check_exact=True)
 
     # the nominal rows are read back from nominal.parquet: a larger nominal error there
-    # (nine tenths of the reference's own RMS and peak: it still tracks) makes limits
-    # of nine times the reference's, under which the heavy run's RMS passes (its peak,
-    # ten times the reference's excursion, does not)
+    # (1 rad) makes limits of 10 rad, under which the heavy run is ok again
     rows = pd.read_parquet(nominal_file)
-    rows["tracking_rms"] = 0.9 * rows["reference_rms"]
-    rows["tracking_peak"] = 0.9 * rows["reference_peak"]
+    rows["tracking_rms"] = 1.0
+    rows["tracking_peak"] = 1.0
     rows.to_parquet(nominal_file, engine="pyarrow", index=False)
     lenient = again()
     assert lenient.summary["execution"]["chunks_resumed"] == 3
-    nominal = lenient.nominal["smc_rbf"]
-    assert nominal["tracking_rms"] == 0.9 * nominal["reference_rms"]
+    assert lenient.nominal["smc_rbf"]["tracking_rms"] == 1.0
     heavy = _row(lenient.table, 30.0, 1.0)
-    assert heavy["tracking_rms"] < heavy["rms_limit"] < heavy["tracking_peak"]
-    assert heavy["status"] == "lost_tracking"
-    assert "peak" in heavy["reason"] and "RMS" not in heavy["reason"]
-    assert heavy["rms_limit"] == pytest.approx(9.0 * nominal["reference_rms"], rel=1e-12)
-    assert heavy["peak_limit"] == pytest.approx(9.0 * nominal["reference_peak"], rel=1e-12)
+    assert heavy["status"] == "ok" and heavy["reason"] == ""
+    assert heavy["rms_limit"] == 10.0 and heavy["peak_limit"] == 10.0
     assert list(lenient.table["status"]).count("diverged") == 2
+
+
+def test_the_nominal_run_is_itself_judged_against_the_floors(outcome_study):
+    result, _ = outcome_study
+    nominal = result.nominal["smc_rbf"]
+    # SMC+RBF on its nominal arm tracks: within both floors, so "ok"
+    assert nominal["status"] == "ok"
+    assert nominal["tracking_rms"] <= nominal["rms_limit"] == nominal["reference_rms"]
+    assert nominal["tracking_peak"] <= nominal["peak_limit"] == nominal["reference_peak"]
+    assert result.summary["nominal"]["smc_rbf"]["status"] == "ok"
+    # a nominal row beyond a floor is marked, and still sets the relative limits
+    worse = classify(dict(nominal, tracking_rms=2 * nominal["reference_rms"]), None,
+                     result.spec.settings)
+    assert worse["status"] == "lost_tracking" and "RMS" in worse["reason"]
+    assert tracking_limits(worse, result.spec.settings, tracking_row(0.0, 0.0))[0] == \
+        pytest.approx(result.spec.settings.lost_factor * worse["tracking_rms"], rel=1e-12)

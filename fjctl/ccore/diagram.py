@@ -655,7 +655,8 @@ class CDiagram:
 
     def __init__(self, diagram: Any, library: Library, layout: DiagramLayout,
                  source: str) -> None:
-        self.diagram = diagram
+        self._diagram: Any = diagram
+        self._diagram_ref: Any = None
         self.library = library
         self.layout = layout
         self.source = source
@@ -668,6 +669,35 @@ class CDiagram:
                   if blk.kernel_key and blk.kernel_key[0] == PYTHON_KEY}
         #: The call back into Python of the blocks without C (None if all have C).
         self.callbacks = PythonCallbacks(library.ffi, python) if python else None
+
+    @property
+    def diagram(self) -> Any:
+        """The diagram this C was compiled from.
+
+        Raises
+        ------
+        ReferenceError
+            When it is held weakly (:meth:`hold_diagram_weakly`) and gone.
+        """
+        if self._diagram is not None:
+            return self._diagram
+        diagram = self._diagram_ref()
+        if diagram is None:
+            raise ReferenceError("the diagram this C was compiled from no longer exists")
+        return diagram
+
+    def hold_diagram_weakly(self) -> None:
+        """Keep only a weak reference to the diagram.
+
+        For a cache keyed weakly by the diagram (:func:`fjctl.closedloop.compiled.compiled_loop`):
+        a value that held its key strongly would keep both alive for ever,
+        one loop's C source and matrices per study run.
+        """
+        import weakref
+
+        if self._diagram is not None:
+            self._diagram_ref = weakref.ref(self._diagram)
+            self._diagram = None
 
     def raise_pending(self) -> None:
         """Raise what a Python block raised during the last C call, if anything.

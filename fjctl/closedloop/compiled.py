@@ -164,6 +164,7 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
     if compiled is None and is_discrete(sys):
         # stepped by the diagram's own loop: no integrators to build
         compiled = compile_diagram(sys, check=False, python_blocks=True)
+        compiled.hold_diagram_weakly()  # the cache's value must not keep its key alive
         _COMPILED[sys] = compiled
     if compiled is None:
         from ..ccore.run import integrator_library
@@ -178,6 +179,7 @@ def compiled_loop(sys: ct.InputOutputSystem) -> Any:
             compiled = compile_diagram(sys, check=False, python_blocks=True)
         finally:
             integrators.join()
+        compiled.hold_diagram_weakly()
         _COMPILED[sys] = compiled
     return compiled
 

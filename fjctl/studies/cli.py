@@ -45,6 +45,11 @@ def _cmd_study(args: Any) -> int:
         print(f"fjctl study: {len(result.table)} runs ({text}) in "
               f"{time.perf_counter() - start:.0f} s; wrote {out}/runs.parquet, "
               f"{out}/summary.json and {out}/figures/", file=sys.stderr)
+        for controller, row in result.nominal.items():
+            if row.get("status") != "ok":
+                print(f"fjctl study: the nominal run of {controller} is "
+                      f"{row.get('status')} ({row.get('reason')}); its runs are judged "
+                      "relative to it", file=sys.stderr)
     return 0
 
 

@@ -36,11 +36,16 @@ sent to the workers first.  Once every run is in, a finished run is marked
 ``"lost_tracking"`` when its tracking error after the settle time is beyond
 the limits relative to its controller's nominal run
 (:func:`fjctl.studies.scenario.classify`); each row of the table has its
-``rms_limit`` and ``peak_limit``.  The nominal rows are not in the table
-and are not classified (they set the limits; their status is how they
-ended): they are in ``StudyResult.nominal`` and the summary's
-``"nominal"``.  A nominal run that did not finish leaves its controller's
-runs with the floors alone as the limits.
+``rms_limit`` and ``peak_limit``.  The nominal rows are not in the table:
+they are in ``StudyResult.nominal`` and the summary's ``"nominal"``,
+judged against the floors alone (``lost_rms``, ``lost_peak``: by default
+the reference's own RMS and peak).  A nominal run marked
+``"lost_tracking"`` there still sets its controller's relative limits: the
+study asks what the plant errors do to each controller, and that controller
+does not track even on the nominal arm (the paper's SMC on the Panda, with
+no gravity model beyond its RBF network), which the summary and the
+command's closing line say.  A nominal run that did not finish leaves its
+controller's runs with the floors alone as the limits.
 
 **Resume.**  With an output directory every finished chunk is written to
 ``<out>/chunks/<digest>/`` as soon as it arrives (``chunk-<index>.parquet``,
@@ -102,8 +107,9 @@ class StudyResult:
     out : pathlib.Path or None
         Where the table, summary and figures were written.
     nominal : dict of str to dict
-        The nominal run of each controller (its row, unclassified), against
-        which the runs were classified; empty for a custom scenario.
+        The nominal run of each controller, against which the runs were
+        classified, itself judged against the floors alone; empty for a
+        custom scenario.
     """
 
     spec: StudySpec
@@ -479,7 +485,10 @@ def run_study(
     study_rows = [r for c in range(len(chunks)) if c != nominal_index for r in rows[c]]
     nominal: dict[str, dict[str, Any]] = {}
     if nominal_index is not None:
-        nominal = {str(r["controller"]): dict(r) for r in rows[nominal_index]}
+        # the nominal runs judged against the floors alone: does the controller
+        # track at all, before any plant error
+        nominal = {str(r["controller"]): classify(dict(r), None, spec.settings)
+                   for r in rows[nominal_index]}
         study_rows = classify_rows(spec, study_rows, nominal)
     table = _table(study_rows)
     from .results import summarise, write_results

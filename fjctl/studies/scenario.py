@@ -514,10 +514,7 @@ def tracking_limits(nominal: Mapping[str, Any] | None, settings: ScenarioSetting
     ``peak_limit = max(lost_factor * nominal tracking_peak, lost_peak)``,
     the floors defaulting to the reference's own RMS and peak over the
     window (``row``'s ``reference_rms``, ``reference_peak``): see
-    :class:`ScenarioSettings`.  A nominal run whose own error is beyond a
-    floor does not track either, and sets no relative limit: the floors
-    alone judge the runs (the paper's SMC on the Panda, with no gravity
-    model beyond its RBF network, is such a controller).
+    :class:`ScenarioSettings`.
 
     Parameters
     ----------
@@ -546,12 +543,9 @@ def tracking_limits(nominal: Mapping[str, Any] | None, settings: ScenarioSetting
         peak_limit = math.nan
     if nominal is not None and _finished(nominal):
         nominal_rms, nominal_peak = float(nominal["tracking_rms"]), float(nominal["tracking_peak"])
-        # a nominal run beyond the floors does not track either: it sets no
-        # relative limit, and the floors judge every run
-        tracks = not (nominal_rms > rms_limit or nominal_peak > peak_limit)
-        if tracks and math.isfinite(nominal_rms) and not math.isnan(rms_limit):
+        if math.isfinite(nominal_rms) and not math.isnan(rms_limit):
             rms_limit = max(rms_limit, settings.lost_factor * nominal_rms)
-        if tracks and math.isfinite(nominal_peak) and not math.isnan(peak_limit):
+        if math.isfinite(nominal_peak) and not math.isnan(peak_limit):
             peak_limit = max(peak_limit, settings.lost_factor * nominal_peak)
     return rms_limit, peak_limit
 
