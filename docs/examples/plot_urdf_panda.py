@@ -83,11 +83,12 @@ fig.tight_layout()
 # gravity torques; SMC+RBF tracks best.  SMC+DO, its momentum observer set
 # below the arm's elastic modes, stays stable, but through the disturbance
 # its error exceeds the reference's whole excursion (``1 / (5 pi)`` = 64
-# mrad), as SPC+FFC's does: a study counts such runs ``"lost_tracking"``.  The SMC+RBF+EKF loop with the
-# paper's ``Q = R = I`` per sample and 1e-3 rad encoder noise loses the
-# arm (a study records the run as ``"diverged"``); with the covariances of
-# this scenario's physics (:meth:`fjctl.scenario.TrackingScenario.filter_covariances`:
-# its disturbance torques and its motion) the same loop tracks.
+# mrad), as SPC+FFC's does: a study judges such a nominal run
+# ``"lost_tracking"``.  The SMC+RBF+EKF loop with the paper's ``Q = R = I``
+# per sample and 1e-3 rad encoder noise loses the arm (a study records the
+# run as ``"diverged"``); with the covariances of this scenario's physics
+# (:meth:`fjctl.scenario.TrackingScenario.filter_covariances`: its
+# disturbance torques and its motion) the same loop tracks.
 from fjctl.scenario import RobotSpec, TrackingScenario
 from fjctl.urdf import PANDA_LOCKED, PANDA_READY, PANDA_URDF
 
