@@ -26,7 +26,6 @@ from ._validate import (
 from .blocks import indexed
 from .contract import (
     MODEL,
-    MODEL_POSITIONS,
     Contract,
     Param,
     States,
@@ -79,9 +78,6 @@ __all__ = [
     "preset_covariances",
     "typical_magnitudes",
 ]
-
-# Positions of the robot model in theta.
-_P, _K, _J, _SCALE = MODEL_POSITIONS
 
 State = Literal["conventional", "new"]
 JacobianForm = Literal["exact", "paper"]

@@ -56,7 +56,8 @@ def test_rigid_dynamics_equal_pinocchio(arm):
     data = model.createData()
     module, p = robot.module, robot.parameters
     rng = np.random.default_rng(20261225)
-    worst = dict.fromkeys(("M", "G", "nle", "dtau_dq", "dtau_dv", "C_dq"), 0.0)
+    worst = dict.fromkeys(("M", "G", "nle", "dtau_dq", "dtau_dv", "C_dq", "bias"), 0.0)
+    unit = np.ones(3)
     for _ in range(STATES):
         q, dq, a = (rng.uniform(-np.pi, np.pi, robot.n), rng.uniform(-3, 3, robot.n),
                     rng.uniform(-5, 5, robot.n))
@@ -70,6 +71,8 @@ def test_rigid_dynamics_equal_pinocchio(arm):
         worst["nle"] = max(worst["nle"], _rel(robot.C(q, dq) @ dq + robot.G(q), nle))
         worst["C_dq"] = max(worst["C_dq"], _rel(
             robot.C(q, dq) @ dq, pin.computeCoriolisMatrix(model, data, qp, dq) @ dq))
+        # the bias the dynamics use, from the coriolis_vector piece, not the matrix
+        worst["bias"] = max(worst["bias"], _rel(module.bias(q, dq, p, unit), nle))
         pin.computeRNEADerivatives(model, data, qp, dq, a)
         dtau_dq = (module.d_mass_a_dq(q, a, p) + module.d_coriolis_dq(q, dq, p)
                    + module.d_gravity_dq(q, p))
@@ -77,7 +80,8 @@ def test_rigid_dynamics_equal_pinocchio(arm):
         worst["dtau_dq"] = max(worst["dtau_dq"], _rel(dtau_dq, data.dtau_dq))
         worst["dtau_dv"] = max(worst["dtau_dv"], _rel(module.d_coriolis_ddq(q, dq, p),
                                                       data.dtau_dv))
-    assert max(worst["M"], worst["G"], worst["nle"], worst["C_dq"]) < 1e-10, worst
+    assert hasattr(module, "coriolis_vector")
+    assert max(worst["M"], worst["G"], worst["nle"], worst["C_dq"], worst["bias"]) < 1e-10, worst
     assert max(worst["dtau_dq"], worst["dtau_dv"]) < 1e-8, worst
 
 

@@ -63,7 +63,6 @@ def robot_by_name(name: str, what: str = "robot") -> Any:
     ValueError
         For a name that is neither, or a function that returns no robot.
     """
-    from .. import models
     from ..robot import FlexibleJointRobot
 
     if ":" in name:
@@ -74,14 +73,22 @@ def robot_by_name(name: str, what: str = "robot") -> Any:
             raise ValueError(f"{what} {name!r}: cannot load {attribute!r} from module "
                              f"{module_name!r} ({exc})") from exc
     else:
-        factory = getattr(models, name, None)
-        if not callable(factory) or name.startswith("_"):
-            raise ValueError(f"{what} {name!r}: no such built-in robot; use one of "
-                             "paper_two_link, three_link_arm, ... or module:function")
+        factory = _builtin_factory(name, what)
     robot = factory()
     if not isinstance(robot, FlexibleJointRobot):
         raise ValueError(f"{what} {name!r} gave a {type(robot).__name__}, not a robot")
     return robot
+
+
+def _builtin_factory(name: str, what: str) -> Any:
+    """The factory of :mod:`fjctl.models` called ``name``, or a ValueError naming ``what``."""
+    from .. import models
+
+    factory = getattr(models, name, None)
+    if not callable(factory) or name.startswith("_"):
+        raise ValueError(f"{what} {name!r}: no such built-in robot; use one of "
+                         "paper_two_link, three_link_arm, ... or module:function")
+    return factory
 
 
 def _joint_values(value: Any, what: str) -> float | tuple[float, ...] | None:
@@ -127,7 +134,7 @@ class RobotSpec:
     Raises
     ------
     ValueError
-        For both or neither of ``model`` and ``urdf``, a malformed or
+        For both ``model`` and ``urdf``, a malformed or
         unknown model name, a URDF without ``stiffness`` or
         ``motor_inertia``, values that are not positive, or options that
         only a URDF takes given with a model.
@@ -153,12 +160,7 @@ class RobotSpec:
                 raise ValueError(f"robot.model must be a factory name of fjctl.models or "
                                  f"'package.module:function', got {model!r}")
             if ":" not in model:
-                from .. import models
-
-                if model.startswith("_") or not callable(getattr(models, model, None)):
-                    raise ValueError(f"robot.model {model!r}: no such built-in robot; use one "
-                                     "of paper_two_link, three_link_arm, ... or "
-                                     "module:function")
+                _builtin_factory(model, "robot.model")
             extra = [k for k in ("joints", "name") if getattr(self, k) is not None]
             if self.locked:
                 extra.append("locked")

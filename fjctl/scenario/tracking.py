@@ -56,13 +56,13 @@ import hashlib
 import json
 import math
 import warnings
-from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..sensors import SENSORS
 from .robots import RobotSpec
 
 __all__ = [
@@ -97,7 +97,6 @@ _PAPER_J = 0.1
 #: :func:`fjctl.baselines.smc_do_controller`'s default.
 PAPER_OBSERVER_GAIN = 50.0
 
-_SENSORS = ("motor", "motor+torque", "motor+link")
 
 
 def _vector(value: Any, n: int, what: str, positive: bool = False) -> np.ndarray:
@@ -209,7 +208,7 @@ class TrackingScenario:
             raise TypeError(f"robot must be a RobotSpec, got {type(self.robot).__name__}")
         for name, choices in (("controller", CONTROLLERS), ("gains", GAIN_CHOICES),
                               ("ekf_covariances", EKF_COVARIANCES),
-                              ("ekf_sensors", _SENSORS)):
+                              ("ekf_sensors", SENSORS)):
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, "
                                  f"got {getattr(self, name)!r}")
@@ -519,9 +518,4 @@ def scenario_disturbance(robot: RobotSpec) -> tuple[np.ndarray, np.ndarray]:
     ratio = _inverse_mass_bound(RobotSpec()) / _inverse_mass_bound(robot)
     return (np.full(arm.n, PAPER_DISTURBANCE[0] * ratio),
             PAPER_DISTURBANCE[1] * np.asarray(arm.J, dtype=float) / _PAPER_J)
-
-
-def scenario_fields() -> Sequence[str]:
-    """The field names of :class:`TrackingScenario`."""
-    return tuple(f.name for f in fields(TrackingScenario))
 

@@ -75,7 +75,14 @@ import numpy as np
 from .._validate import as_timebase
 from ..consistency import InconsistencyWarning
 from ..scenario.robots import RobotSpec
-from ..scenario.tracking import CONTROLLERS, GAIN_CHOICES, TRAJECTORY_AMPLITUDE, TrackingScenario
+from ..scenario.tracking import (
+    CONTROLLERS,
+    EKF_COVARIANCES,
+    GAIN_CHOICES,
+    TRAJECTORY_AMPLITUDE,
+    TrackingScenario,
+)
+from ..sensors import SENSORS
 from .space import PARAMETERS, unknown_name_error
 
 __all__ = [
@@ -138,8 +145,8 @@ _NON_NEGATIVE_SETTINGS = ("Ts", "chatter_start", "noise_amplitude", "settle_time
 #: Settings that name a choice, and the choices.
 _CHOICE_SETTINGS: dict[str, tuple[str, ...]] = {
     "gains": GAIN_CHOICES,
-    "ekf_covariances": ("paper", "physical"),
-    "ekf_sensors": ("motor", "motor+torque", "motor+link"),
+    "ekf_covariances": EKF_COVARIANCES,
+    "ekf_sensors": SENSORS,
 }
 _OPTIONAL_SETTINGS = ("max_wall_time", "settle_time", "lost_rms", "lost_peak")
 #: Settings that take one number or one per joint (None where optional).
@@ -641,8 +648,9 @@ def prepare(settings: ScenarioSettings, runs: Sequence[Any]) -> None:
     ----------
     settings : ScenarioSettings
     runs : sequence of Run
-        The study's runs (their ``Ts`` values; at most 8 distinct ones are
-        designed here).
+        The study's runs (their ``Ts`` values).  At most 8 distinct periods
+        are designed here, a grid's; a study that draws ``Ts`` from a
+        distribution has one per run, which its runs design (and cache).
     """
     from ..scenario import scenario_gains
 
