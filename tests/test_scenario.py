@@ -189,10 +189,64 @@ def test_an_arm_started_about_an_offset():
     ({"disturbance_duration": -1.0}, "disturbance window"),
     ({"robot": RobotSpec(model="three_link_arm"), "payload": 1.0}, "payload"),
     ({"ekf_sensors": "camera"}, "ekf_sensors"),
+    ({"ekf_covariances": "identity"}, "ekf_covariances"),
+    ({"ekf_sample_time": 0.0}, "ekf_sample_time"),
+    ({"velocity_noise": -1.0}, "velocity_noise"),
+    ({"controller": "smc_rbf_ekf", "feedback_noise": True}, "feedback_noise"),
 ])
 def test_tracking_scenario_refuses_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TrackingScenario(**kwargs)
+    with pytest.raises(TypeError, match="feedback_noise"):
+        TrackingScenario(feedback_noise=1)
+
+
+@pytest.mark.parametrize("reading", ["printed", "per_sample"])
+def test_the_reproductions_continuous_ekf_loop_is_the_one_wired_by_hand(reading):
+    """fjctl reproduce builds its runs from the scenario: the continuous SMC+RBF+EKF
+    loop with the paper's Q = R = I, as printed or per 1 ms sample, equals the loop
+    wired from the blocks."""
+    from fjctl.experiments.config import Section7Config
+    from fjctl.experiments.runs import ControllerSpec, section7_scenario, tracking_loop
+    from fjctl.signals import measurement_noise
+
+    cfg = Section7Config()
+    robot = fjctl.models.paper_two_link()
+    spec = ControllerSpec("smc", rbf=True)
+    scenario = section7_scenario(cfg, spec, with_ekf=True, reading=reading)
+    assert scenario.controller == "smc_rbf_ekf" and scenario.Ts == 0.0
+    loop, x0, _, settings = tracking_loop(cfg, robot, spec, with_ekf=True, reading=reading)
+    assert settings["scenario"] == scenario.record()
+    tau = 1e-3 if reading == "per_sample" else 1.0
+    estimator = fjctl.ekf(robot, "new", "paper", Q=np.eye(8) / tau, R=np.eye(4) * tau,
+                          P0=np.eye(8), name="ekf")
+    by_hand = fjctl.closed_loop(
+        robot, fjctl.smc_controller(robot, PAPER_GAINS, rbf=True, eps_s=10.0),
+        plant=robot.perturbed(1.2, 1.2, 1.2), reference=paper_trajectory_74(),
+        disturbance=disturbance_pulse(2, link=15.0, motor=5.0, t_on=5.5, t_off=6.5),
+        estimator=estimator, noise=measurement_noise(2, 1e-3, duration=10.0, seed=cfg.seed))
+    assert list(loop.state_labels) == list(by_hand.state_labels)
+    rng = np.random.default_rng(11)
+    for t in (0.0, 5.7):
+        x = x0 + 1e-3 * rng.standard_normal(x0.size)
+        np.testing.assert_allclose(loop.dynamics(t, x, []), by_hand.dynamics(t, x, []),
+                                   rtol=1e-13, atol=1e-13)
+
+
+def test_the_reproduction_refuses_what_its_scenario_cannot_be():
+    from fjctl.experiments.config import Section7Config
+    from fjctl.experiments.runs import ControllerSpec, section7_scenario, tracking_loop
+
+    cfg = Section7Config()
+    with pytest.raises(ValueError, match="feeds SMC\\+RBF"):
+        section7_scenario(cfg, ControllerSpec("smc_do"), with_ekf=True)
+    with pytest.raises(ValueError, match="paper's gains"):
+        section7_scenario(cfg, ControllerSpec("smc", gains=PAPER_GAINS.replace(B_f=1.0)))
+    with pytest.raises(ValueError, match="reading must be one of"):
+        section7_scenario(cfg, ControllerSpec("smc"), reading="hourly")
+    with pytest.raises(ValueError, match="paper's two-link arm"):
+        tracking_loop(cfg, fjctl.models.paper_two_link().with_joints(K=[5e3, 5e3]),
+                      ControllerSpec("smc"))
 
 
 # -- studies on any robot ---------------------------------------------------------------

@@ -31,7 +31,6 @@ import csv
 import json
 import math
 import time
-import warnings
 from collections.abc import Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, fields
@@ -196,44 +195,25 @@ class ChatteringMapSpec:
         return out
 
     def scenario(self, cell: Cell) -> TrackingScenario:
-        """The cell's run as a scenario description: its robot, trajectory, start and gains."""
+        """The cell's run as a scenario description.
+
+        The map's loop is the tracking scenario without the disturbance
+        pulse, the controller fed back the measured states, with noise on
+        them in a noisy cell.
+        """
         return TrackingScenario(robot=self.robot, controller=cell.controller, Ts=cell.Ts,
                                 horizon=self.horizon, eps_s=cell.eps_s, sat_width=cell.width,
                                 offset=self.offset, scale_M=self.uncertainty,
                                 scale_C=self.uncertainty, scale_G=self.uncertainty,
-                                noise_amplitude=self.noise_amplitude, noise_seed=self.seed)
+                                disturbance_scale=0.0, noise_amplitude=self.noise_amplitude,
+                                noise_seed=self.seed, feedback_noise=cell.noise,
+                                velocity_noise=self.velocity_noise)
 
 
 def _loop(cell: Cell, spec: ChatteringMapSpec) -> tuple[Any, np.ndarray]:
-    """The cell's loop (no disturbance; noise on the fed-back motor states) and its x0."""
-    import fjctl
-    from fjctl.closedloop import closed_loop_x0
-    from fjctl.signals import measurement_noise
-
-    scenario = spec.scenario(cell)
-    robot = scenario.nominal_robot()
-    controller = fjctl.smc_controller(
-        robot, scenario.controller_gains(), rbf=cell.controller == "smc_rbf", eps_s=cell.eps_s,
-        saturation_factor=1.0 / cell.width, dt=cell.Ts)
-    noise = measurement_noise(
-        robot.n, spec.noise_amplitude, duration=spec.horizon + cell.Ts, rate=1.0 / cell.Ts,
-        seed=spec.seed, velocity_amplitude=spec.velocity_noise, dt=cell.Ts,
-    ) if cell.noise else None
-    with warnings.catch_warnings():
-        # beyond the stability limit on purpose: the map records what happens
-        from fjctl.digital.stability import SamplingPeriodWarning
-
-        warnings.simplefilter("ignore", SamplingPeriodWarning)
-        loop = fjctl.closed_loop(robot, controller,
-                                 plant=fjctl.plant(scenario.plant_robot(), dt=cell.Ts),
-                                 reference=scenario.trajectory(), noise=noise, dt=cell.Ts,
-                                 check_period=False)
-    start = scenario.start()
-    overrides: dict[str, Any] = {}
-    if np.any(start):
-        zeros = np.zeros(robot.n)
-        overrides["plant"] = np.concatenate([start, zeros, start, zeros])
-    return loop, closed_loop_x0(loop, **overrides)
+    """The cell's loop (:meth:`ChatteringMapSpec.scenario`) and its x0."""
+    loop, x0, _ = spec.scenario(cell).build()
+    return loop, x0
 
 
 def _tv_rate(t: np.ndarray, x: np.ndarray, window: tuple[float, float]) -> list[float]:

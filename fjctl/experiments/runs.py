@@ -1,5 +1,9 @@
 """The closed-loop runs of Section 7, each built, simulated and cached once.
 
+The tracking runs are :class:`fjctl.scenario.TrackingScenario` descriptions
+(:func:`section7_scenario`), built by the builder studies and the
+chattering map use.
+
 Every run starts with the arm at rest at ``q = theta = 0`` (an equilibrium:
 ``G(0) = 0``, so ``Z(0) = 0``), the plant being the 20 %-perturbed arm
 (:meth:`fjctl.robot.FlexibleJointRobot.perturbed`) and every controller and
@@ -29,7 +33,7 @@ Sampled runs record every sample.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import control as ct
 import numpy as np
@@ -37,16 +41,19 @@ import numpy as np
 from ..blocks import KernelSystem
 from ..closedloop import SolverSettings
 from ..ekf import PAPER_COVARIANCES, ekf
-from ..reference import Trajectory, paper_trajectory_74, paper_trajectory_75
+from ..reference import Trajectory, paper_trajectory_75
 from ..robot import FlexibleJointRobot
 
 # ControllerSpec lives in fjctl.scenario; importable from here as before
 from ..scenario.controllers import ControllerSpec as ControllerSpec
-from ..signals import disturbance_pulse, measurement_noise
+from ..signals import measurement_noise
 from .config import Section7Config
-from .loops import full_state_loop, loop_x0, twin_ekf_loop
+from .loops import loop_x0, twin_ekf_loop
 from .progress import Progress, write_line
 from .runner import RunCache, RunResult, run_loop
+
+if TYPE_CHECKING:
+    from ..scenario import TrackingScenario
 
 __all__ = [
     "COVARIANCE_READINGS",
@@ -55,6 +62,7 @@ __all__ = [
     "ekf_comparison_loop",
     "ekf_comparison_run",
     "ekf_covariances",
+    "section7_scenario",
     "tracking_loop",
     "tracking_run",
 ]
@@ -106,11 +114,6 @@ def ekf_covariances(
         return (np.eye(4 * n) / ts, np.eye(2 * n) * ts,
                 {"Q": "I / Ts", "R": "I Ts", "P0": "I", "Ts_s": ts, "reading": reading})
     raise ValueError(f"reading must be one of {COVARIANCE_READINGS}, got {reading!r}")
-
-
-def _disturbance(cfg: Section7Config, n: int) -> KernelSystem:
-    return disturbance_pulse(n, link=cfg.d_link, motor=cfg.d_motor, t_on=cfg.t_on,
-                             t_off=cfg.t_off)
 
 
 def _common_settings(cfg: Section7Config, trajectory: str, plant_scale: float) -> dict[str, Any]:
@@ -182,6 +185,84 @@ _SAMPLED_COVARIANCES = {"Q": "I per sample", "R": "I per sample", "P0": "I",
                         "reading": "per sample (discrete filter)"}
 
 
+def section7_scenario(
+    cfg: Section7Config,
+    spec: ControllerSpec,
+    *,
+    with_ekf: bool = False,
+    reading: str = "printed",
+    sampled: bool = False,
+) -> TrackingScenario:
+    """The tracking run of Sections 7.1-7.3 as a :class:`~fjctl.scenario.TrackingScenario`.
+
+    The paper's arm, trajectory (74), the plant at ``cfg.uncertainty``
+    times ``M``, ``C`` and ``G``, the disturbance of ``cfg``, the paper's
+    gains, and for the EKF the paper's ``Q = R = P0 = I`` in the reading
+    asked for.
+
+    Parameters
+    ----------
+    cfg : Section7Config
+        Scenario settings.
+    spec : ControllerSpec
+        The controller, with the paper's gains and SMC+DO's 50 rad/s observer.
+    with_ekf : bool
+        SMC+RBF fed by the new-state EKF with (47) (``spec`` must be SMC+RBF).
+    reading : {"printed", "per_sample"}
+        The continuous EKF's reading of ``Q = R = I`` (:func:`ekf_covariances`).
+    sampled : bool
+        The sampled reading at ``cfg.Ts``.
+
+    Returns
+    -------
+    TrackingScenario
+
+    Raises
+    ------
+    ValueError
+        For an EKF on another controller than SMC+RBF, an unknown reading,
+        or a spec with other gains than the paper's.
+    """
+    from ..gains import PAPER_GAINS
+    from ..scenario import TrackingScenario
+    from ..scenario.tracking import PAPER_OBSERVER_GAIN
+
+    if reading not in COVARIANCE_READINGS:
+        raise ValueError(f"reading must be one of {COVARIANCE_READINGS}, got {reading!r}")
+    if with_ekf and not (spec.kind == "smc" and spec.rbf):
+        raise ValueError(f"with_ekf: the EKF of Section 7 feeds SMC+RBF, got {spec.label}")
+    if spec.gains != PAPER_GAINS or spec.observer_gain != PAPER_OBSERVER_GAIN:
+        raise ValueError(f"{spec.label}: the reproduction runs the paper's gains "
+                         "(ControllerSpec's defaults)")
+    controller = spec.kind if spec.kind != "smc" else (
+        "smc_rbf_ekf" if with_ekf else "smc_rbf" if spec.rbf else "smc")
+    t_on, t_off = cfg.disturbance_window
+    return TrackingScenario(
+        controller=controller, Ts=cfg.Ts if sampled else 0.0, horizon=cfg.horizon,
+        eps_s=spec.eps_s, sat_width=cfg.sat_width, disturbance_link=cfg.d_link,
+        disturbance_motor=cfg.d_motor, t_on=t_on, disturbance_duration=t_off - t_on,
+        scale_M=cfg.uncertainty, scale_C=cfg.uncertainty, scale_G=cfg.uncertainty,
+        noise_amplitude=cfg.noise_amplitude, noise_seed=cfg.seed,
+        ekf_covariances="per_sample" if reading == "per_sample" and not sampled else "paper",
+        ekf_sample_time=cfg.ekf_sample_time,
+    )
+
+
+def _check_paper_arm(robot: FlexibleJointRobot) -> None:
+    """The reproduction's robot must be the paper's arm (the scenario builds that one)."""
+    from ..scenario import RobotSpec
+
+    paper = RobotSpec().build()
+    same = robot.module.__name__ == paper.module.__name__ and all(
+        np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+        for a, b in ((robot.K, paper.K), (robot.J, paper.J),
+                     (robot.parameters, paper.parameters), (robot.scale, paper.scale)))
+    if not same:
+        raise ValueError("robot: the reproduction of Section 7 runs on the paper's two-link arm "
+                         "(fjctl.models.paper_two_link()); for another robot build a "
+                         "fjctl.scenario.TrackingScenario")
+
+
 def tracking_loop(
     cfg: Section7Config,
     robot: FlexibleJointRobot,
@@ -193,12 +274,15 @@ def tracking_loop(
 ) -> tuple[ct.InterconnectedSystem, np.ndarray, SolverSettings, dict[str, Any]]:
     """The diagram of a tracking run (:func:`tracking_run`), before it is simulated.
 
+    Built by :meth:`fjctl.scenario.TrackingScenario.build` from
+    :func:`section7_scenario`: the loop studies and the chattering map build.
+
     Parameters
     ----------
     cfg : Section7Config
         Scenario settings.
     robot : FlexibleJointRobot
-        The nominal robot.
+        The nominal robot: the paper's arm.
     spec : ControllerSpec
         The controller.
     with_ekf : bool
@@ -220,33 +304,33 @@ def tracking_loop(
         The settings the reproduction simulates it with.
     settings : dict
         The run's JSON record.
+
+    Raises
+    ------
+    ValueError
+        For another robot than the paper's arm, or as :func:`section7_scenario`.
     """
+    _check_paper_arm(robot)
     n = robot.n
-    trajectory = paper_trajectory_74()
-    dt = cfg.Ts if sampled else 0.0
-    controller = (spec.build(robot, dt=dt, saturation_factor=cfg.saturation_factor) if sampled
-                  else spec.build(robot))
-    estimator = noise = None
+    scenario = section7_scenario(cfg, spec, with_ekf=with_ekf, reading=reading,
+                                 sampled=sampled)
+    loop, x0, _ = scenario.build()
     settings = _common_settings(cfg, "(74)", cfg.uncertainty)
     settings["reading"] = _reading_record(cfg, sampled)
     settings["controller"] = spec.record(
         robot, cfg.saturation_factor if sampled and spec.kind != "spc_ffc" else None)
     settings["disturbance"] = {"d1_link_side_Nm": cfg.d_link, "d2_motor_side_Nm": cfg.d_motor,
                                "window_s": [cfg.t_on, cfg.t_off]}
+    settings["scenario"] = scenario.record()
     if with_ekf and sampled:
         name, state, jac = PROPOSED_EKF
-        estimator = sampled_ekf(cfg, robot, state, jac, name)
-        noise = _noise(cfg, n, cfg.horizon, sampled=True)
         settings["estimator"] = {"state": state, "jacobian": jac, **_SAMPLED_COVARIANCES,
                                  "xhat0": "true initial state (zeros)"}
         settings["noise"] = _noise_record(cfg, sampled=True)
         solver = cfg.solver_ekf
     elif with_ekf:
         name, state, jac = PROPOSED_EKF
-        Q, R, cov = ekf_covariances(cfg, n, reading)
-        estimator = ekf(robot, state, jac, Q=Q, R=R,  # type: ignore[arg-type]
-                        covariances=PAPER_COVARIANCES, name=name)
-        noise = _noise(cfg, n, cfg.horizon)
+        cov = ekf_covariances(cfg, n, reading)[2]
         settings["estimator"] = {"state": state, "jacobian": jac, **cov,
                                  "xhat0": "true initial state (zeros)"}
         settings["noise"] = _noise_record(cfg)
@@ -254,12 +338,6 @@ def tracking_loop(
     else:
         settings["estimator"] = None
         solver = cfg.solver
-    loop = full_state_loop(robot, controller, robot.perturbed(*[cfg.uncertainty] * 3), trajectory,
-                           disturbance=_disturbance(cfg, n), estimator=estimator, noise=noise,
-                           dt=dt)
-    zeros = np.zeros(n)
-    x0 = loop_x0(loop, controller, trajectory,
-                 {"q": zeros, "dq": zeros, "theta": zeros, "dtheta": zeros})
     return loop, x0, solver, settings
 
 

@@ -30,7 +30,11 @@ On another robot the choices the paper cannot make are these:
   :func:`fjctl.gain_design.design_gains` at ``Ts`` (margin
   ``gain_margin``) on any other robot.  The design is cached on disk (it
   linearises the sampled loop some fifty times).
-* **The EKF's covariances** (``ekf_covariances="physical"``):
+* **The EKF's covariances:** ``ekf_covariances="paper"`` is the paper's
+  ``Q = R = P0 = I``: per sample in the sampled reading, as printed in
+  (43)-(44) in the continuous one; ``"per_sample"`` reads them per sample
+  of ``ekf_sample_time`` in a continuous run (``Q = I / Ts``, ``R = I
+  Ts``; in a sampled run it is ``"paper"``).  ``"physical"`` is
   :func:`fjctl.ekf.covariances` with the unmodelled torques this scenario
   applies (its pulse) and the motion it asks for (its trajectory)
   (:meth:`TrackingScenario.filter_covariances`); on the paper's arm these
@@ -83,8 +87,10 @@ CONTROLLERS = ("smc", "smc_rbf", "smc_rbf_ekf", "smc_do", "spc_ffc")
 #: Where the gains come from (see the module notes).
 GAIN_CHOICES = ("auto", "paper", "designed")
 #: The covariances of the SMC+RBF+EKF filter: the paper's ``Q = R = P0 = I``
-#: per sample, or :func:`fjctl.ekf.covariances` from the stated model errors.
-EKF_COVARIANCES = ("paper", "physical")
+#: (per sample when sampled, as printed when continuous), the same read per
+#: sample of ``ekf_sample_time`` by a continuous filter, or
+#: :func:`fjctl.ekf.covariances` from the stated model errors.
+EKF_COVARIANCES = ("paper", "per_sample", "physical")
 #: Amplitude (rad) of trajectory (74).
 TRAJECTORY_AMPLITUDE = 1.0 / (5.0 * math.pi)
 #: Angular frequency (rad/s) of trajectory (74).
@@ -147,7 +153,7 @@ class TrackingScenario:
         The pulse's torques (N m) before ``disturbance_scale``; None: scaled
         to the arm (module notes).
     disturbance_scale : float
-        Factor on both.
+        Factor on both; 0 leaves the pulse out of the loop.
     t_on, disturbance_duration : float
         The pulse acts during ``[t_on, t_on + disturbance_duration)`` (s).
     scale_M, scale_C, scale_G, scale_K, scale_J : float
@@ -158,13 +164,24 @@ class TrackingScenario:
         Uniform noise (rad) on the EKF's measured motor positions (7.2: 1e-3).
     noise_seed : int
         Seed of that noise.
-    ekf_covariances : {"paper", "physical"}
-        The SMC+RBF+EKF filter's covariances: the paper's ``Q = R = P0 =
-        I`` per sample (the continuous filter:
-        :func:`fjctl.ekf.physical_covariances`), or the defaults of
-        :func:`fjctl.ekf.covariances`.
+    ekf_covariances : {"paper", "per_sample", "physical"}
+        The SMC+RBF+EKF filter's covariances (module notes): the paper's
+        ``Q = R = P0 = I``, those per sample of ``ekf_sample_time`` in a
+        continuous run, or :func:`fjctl.ekf.covariances` from the stated
+        model errors.
+    ekf_sample_time : float
+        The sample time (s) of ``"per_sample"`` in a continuous run
+        (Section 7.2's 1 kHz).
     ekf_sensors : {"motor", "motor+torque", "motor+link"}
         The filter's measurement model (:data:`fjctl.sensors.SENSORS`).
+    feedback_noise : bool
+        A full-state controller sees the measured states with the noise
+        (positions ``noise_amplitude``, velocities ``velocity_noise``), as
+        in the chattering map; without it only the EKF's measurements
+        are noisy.
+    velocity_noise : float
+        Uniform noise (rad/s) on the fed-back velocities with
+        ``feedback_noise``.
 
     Raises
     ------
@@ -199,7 +216,10 @@ class TrackingScenario:
     noise_amplitude: float = 1.0e-3
     noise_seed: int = 0
     ekf_covariances: str = "paper"
+    ekf_sample_time: float = 1.0e-3
     ekf_sensors: str = "motor"
+    feedback_noise: bool = False
+    velocity_noise: float = 0.0
 
     def __post_init__(self) -> None:
         from .._validate import as_timebase, as_window
@@ -214,19 +234,24 @@ class TrackingScenario:
                                  f"got {getattr(self, name)!r}")
         as_timebase(self.Ts, "Ts")
         for name in ("horizon", "gain_margin", "eps_s", "sat_width", "amplitude", "omega",
-                     "scale_M", "scale_C", "scale_G", "scale_K",
-                     "scale_J"):
+                     "scale_M", "scale_C", "scale_G", "scale_K", "scale_J",
+                     "ekf_sample_time"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        for name in ("payload", "noise_amplitude", "disturbance_scale"):
+        for name in ("payload", "noise_amplitude", "disturbance_scale", "velocity_noise"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         as_window(self.t_on, self.t_on + self.disturbance_duration,
                   what="disturbance window [t_on, t_on + disturbance_duration)")
+        if not isinstance(self.feedback_noise, bool):
+            raise TypeError(f"feedback_noise must be True or False, got {self.feedback_noise!r}")
+        if self.feedback_noise and self.controller == "smc_rbf_ekf":
+            raise ValueError("feedback_noise is for the full-state controllers; the EKF's "
+                             "measurements are noisy in any case")
         if self.payload and not self.robot.is_paper_arm:
             raise ValueError(f"payload is defined for the paper's two-link arm only "
                              f"(its tip mass); got {self.payload} kg on {self.robot.label!r}")
@@ -324,6 +349,18 @@ class TrackingScenario:
         """The pulse's torques (N m) before ``disturbance_scale``."""
         return self.replace(disturbance_scale=1.0).disturbance_torques()
 
+    def _noise(self, n: int, **readings: Any) -> Any:
+        """The measurement noise: one draw per sample, or 1 kHz interpolated if continuous."""
+        from ..signals import measurement_noise
+
+        if self.Ts:
+            # one period more than the run: its last sample has its own draw
+            return measurement_noise(n, self.noise_amplitude, duration=self.horizon + self.Ts,
+                                     rate=1.0 / self.Ts, seed=self.noise_seed, dt=self.Ts,
+                                     **readings)
+        return measurement_noise(n, self.noise_amplitude, duration=self.horizon,
+                                 seed=self.noise_seed, **readings)
+
     def controller_gains(self) -> Any:
         """The SMC gains (:func:`scenario_gains`), with ``eps_s``."""
         return scenario_gains(self.robot, self.gains, self.Ts, self.gain_margin)
@@ -345,14 +382,9 @@ class TrackingScenario:
             nominal one (``"robot"``) and the SMC gains (``"gains"``).
         """
         from ..digital.stability import SamplingPeriodWarning
-        from ..ekf import (
-            PAPER_COVARIANCES,
-            TORQUE_SENSOR_NOISE_AMPLITUDE,
-            ekf,
-            initial_estimate,
-            physical_covariances,
-        )
-        from ..signals import disturbance_pulse, measurement_noise
+        from ..ekf import PAPER_COVARIANCES, TORQUE_SENSOR_NOISE_AMPLITUDE, ekf, initial_estimate
+        from ..sensors import measurement_size
+        from ..signals import disturbance_pulse
         from .controllers import ControllerSpec
         from .loops import full_state_loop, loop_x0
 
@@ -366,7 +398,8 @@ class TrackingScenario:
                  else spec.build(robot))
         link, motor = self.disturbance_torques()
         disturbance = disturbance_pulse(n, link=link, motor=motor, t_on=self.t_on,
-                                        t_off=self.t_off, dt=Ts)
+                                        t_off=self.t_off, dt=Ts) \
+            if self.disturbance_scale else None
         start = self.start()
         at_rest = {"q": start, "dq": np.zeros(n), "theta": start, "dtheta": np.zeros(n)}
         estimator = noise = None
@@ -378,26 +411,24 @@ class TrackingScenario:
                 else None,
             }
             options: dict[str, Any] = {}
-            if self.ekf_covariances == "paper" and Ts:
+            if self.ekf_covariances == "physical":
+                if not self.robot.is_paper_arm:
+                    options = self.filter_covariances()
+            elif Ts or self.ekf_covariances == "paper":
+                # I per sample of the discrete filter, or (43)-(44) as printed
                 options = {"covariances": PAPER_COVARIANCES}
-            elif self.ekf_covariances == "paper":
-                covariances = physical_covariances(robot, "new")
-                options = {"Q": covariances["Q"], "P0": covariances["P0"]}
-                if sensors == "motor":  # other sensors: R of their readings
-                    options["R"] = covariances["R"]
-            elif not self.robot.is_paper_arm:
-                options = self.filter_covariances()
+            else:  # "per_sample" of a continuous filter: I per sample of ekf_sample_time
+                m, ny = 4 * n, measurement_size(n, sensors)
+                options = {"covariances": PAPER_COVARIANCES,
+                           "Q": np.eye(m) / self.ekf_sample_time,
+                           "R": np.eye(ny) * self.ekf_sample_time}
             if np.any(start):
                 options["xhat0"] = initial_estimate(robot, "new", **at_rest)
             estimator = ekf(robot, "new", "paper", dt=Ts, sensors=sensors, name="ekf",
                             **options)
-            if Ts:
-                noise = measurement_noise(n, self.noise_amplitude, duration=self.horizon + Ts,
-                                          rate=1.0 / Ts, seed=self.noise_seed, dt=Ts,
-                                          **readings)
-            else:
-                noise = measurement_noise(n, self.noise_amplitude, duration=self.horizon,
-                                          seed=self.noise_seed, **readings)
+            noise = self._noise(n, **readings)
+        elif self.feedback_noise:
+            noise = self._noise(n, velocity_amplitude=self.velocity_noise)
         plant = self.plant_robot()
         trajectory = self.trajectory()
         with warnings.catch_warnings():

@@ -32,10 +32,10 @@ The sliding-mode controllers use the filtered ``deta`` of the reproduction;
 a sampled one has the saturation factor ``1 / sat_width``.  By default the
 sampled EKF has the paper's ``Q = R = P(0) = I`` per sample
 (``covariances="paper"``: the scenario is the paper's, whatever the defaults
-of :func:`fjctl.ekf.ekf`), the continuous one the covariances of
-:func:`fjctl.ekf.physical_covariances`; the settings ``ekf_covariances =
-"physical"`` (the defaults of :func:`fjctl.ekf.covariances`) and
-``ekf_sensors`` (link encoders, joint-torque sensors) change the filter.
+of :func:`fjctl.ekf.ekf`), the continuous one ``Q = R = P(0) = I`` as
+printed in (43)-(44); the settings ``ekf_covariances = "physical"`` (the
+defaults of :func:`fjctl.ekf.covariances`) and ``ekf_sensors`` (link
+encoders, joint-torque sensors) change the filter.
 
 Metrics (:data:`METRICS`) use the windows of the reproduction's Table 2
 (:class:`fjctl.experiments.config.Table2Criteria`, with the run's
@@ -204,15 +204,15 @@ class ScenarioSettings:
         ``|q_d|`` over the window (``1 / (5 pi)`` = 0.064 rad for (74) over a
         window of a period or more): an error larger than the reference's
         whole excursion from ``q = 0``.
-    ekf_covariances : {"paper", "physical"}
+    ekf_covariances : {"paper", "per_sample", "physical"}
         The covariances of the ``"smc_rbf_ekf"`` controller's filter:
         ``"paper"`` (default, the paper's scenario) gives the sampled filter
         the paper's ``Q = R = P0 = I`` per sample and the continuous one
-        :func:`fjctl.ekf.physical_covariances` (with other sensors than the
-        motor encoders, the ``R`` of :func:`fjctl.ekf.covariances`);
-        ``"physical"`` gives both the
-        defaults of :func:`fjctl.ekf.covariances` (from the stated model
-        uncertainty and sensors).
+        the same as printed in (43)-(44); ``"per_sample"`` gives a
+        continuous filter ``Q = I / 1 ms``, ``R = 1 ms I`` (the sampled
+        one as ``"paper"``); ``"physical"`` gives both the defaults of
+        :func:`fjctl.ekf.covariances` (from the stated model uncertainty
+        and sensors).
     ekf_sensors : {"motor", "motor+torque", "motor+link"}
         The filter's measurement model (:data:`fjctl.sensors.SENSORS`); the
         link encoders read with the motor encoders' noise
@@ -624,7 +624,7 @@ def scenario_for(controller: str, values: Mapping[str, float],
     """
     if controller not in CONTROLLERS:
         raise unknown_name_error(controller, list(CONTROLLERS), "controller")
-    varied = {name: parameter_value(values, name, settings) for name in (
+    varied: dict[str, Any] = {name: parameter_value(values, name, settings) for name in (
         "Ts", "t_on", "disturbance_duration", "disturbance_scale", "eps_s", "sat_width",
         "scale_M", "scale_C", "scale_G", "scale_K", "scale_J", "payload")}
     return TrackingScenario(
