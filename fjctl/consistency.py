@@ -13,19 +13,32 @@ the innovations are larger than the filter believes (a model error its
 ``Q`` does not cover, the divergence of Section 7.3's printed covariances);
 below it, the filter is pessimistic.
 
-:func:`innovation_consistency` computes it for a discrete EKF
-(:func:`fjctl.digital.ekf.discrete_ekf`) from a simulation's response: the
-filter's states at sample ``k`` are its prediction ``x^-_k, P^-_k`` (the
-update with ``y_k`` is part of the step to ``k + 1``), ``H`` is that of
-the filter's measurement model (:func:`fjctl.sensors.measurement_matrix`:
-the last ``2n`` estimated states (41) for the motor encoders, a joint
-torque or link angle more with an extra sensor), and ``y_k`` is the
-filter's measurement input, rebuilt from the loop's recorded outputs
-through its connections.
-:func:`fjctl.simulate` runs it for every discrete EKF of a sampled loop,
-records it in ``resp.consistency`` and warns (:class:`InconsistencyWarning`)
-when a filter is overconfident (its average NIS above the interval) for
-longer than ``max_inconsistent_time``; a pessimistic filter (below it) is
+:func:`innovation_consistency` computes it from a simulation's response.
+For a discrete EKF (:func:`fjctl.digital.ekf.discrete_ekf`) the filter's
+states at sample ``k`` are its prediction ``x^-_k, P^-_k`` (the update with
+``y_k`` is part of the step to ``k + 1``), ``H`` is that of the filter's
+measurement model (:func:`fjctl.sensors.measurement_matrix`: the last
+``2n`` estimated states (41) for the motor encoders, a joint torque or link
+angle more with an extra sensor), and ``y_k`` is the filter's measurement
+input, rebuilt from the loop's recorded outputs through its connections.
+
+A continuous EKF (:func:`fjctl.ekf.ekf`, (42)-(44)) has a density ``R``,
+not a covariance: its innovation ``y(t) - H x(t)`` is white noise of
+intensity ``R`` only in the limit.  A sensor that delivers independent
+readings ``sensor_period`` apart (the 1 kHz of Section 7's noise,
+:data:`fjctl.ekf.SENSOR_PERIOD`; a continuous ``R`` is one reading's
+variance times that period) gives at each reading ``t_k`` an innovation of
+covariance ``S_k = H P(t_k) H^T + R / sensor_period``, and the test is run
+on those: the recorded instants on multiples of ``sensor_period``.  The
+estimate at ``t_k`` has already seen part of the reading ``y_k`` (the
+noise is interpolated between readings), which makes ``nu_k`` slightly
+smaller than ``S_k`` says: the continuous test errs towards calling a
+filter pessimistic, never towards a false alarm of overconfidence.
+
+:func:`fjctl.simulate` runs it for every EKF of a loop, records it in
+``resp.consistency`` and warns (:class:`InconsistencyWarning`) when a
+filter is overconfident (its average NIS above the interval) for longer
+than ``max_inconsistent_time``; a pessimistic filter (below it) is
 recorded, not warned of.
 """
 
@@ -78,7 +91,8 @@ class Consistency:
     block : str
         The filter's name.
     time : ndarray, shape (N,)
-        Sample times of the NIS.
+        Times of the NIS: a discrete filter's samples, or a continuous
+        filter's readings.
     nis : ndarray, shape (N,)
         ``nu_k^T S_k^{-1} nu_k``.
     average : ndarray, shape (N,)
@@ -98,6 +112,11 @@ class Consistency:
         filter believes.
     fraction_high, fraction_low : float
         Shares of the windows above and below the bounds.
+    reading : {"discrete", "continuous"}
+        The filter's kind.
+    period : float
+        Time (s) between the NIS samples: the filter's ``Ts``, or the
+        ``sensor_period`` of a continuous filter.
     """
 
     block: str
@@ -112,6 +131,8 @@ class Consistency:
     overconfident_time: float
     fraction_high: float
     fraction_low: float
+    reading: str = "discrete"
+    period: float = float("nan")
 
     def record(self) -> dict[str, Any]:
         """The summary (no arrays) for ``resp.consistency`` and study tables.
@@ -129,16 +150,33 @@ class Consistency:
             "inconsistent_time_s": self.inconsistent_time,
             "overconfident_time_s": self.overconfident_time,
             "fraction_high": self.fraction_high, "fraction_low": self.fraction_low,
+            "reading": self.reading, "period_s": self.period,
         }
 
 
-def _discrete_ekfs(sys: ct.InterconnectedSystem) -> list[int]:
+#: The kernel kinds of the EKF blocks: continuous (42)-(44) and discrete.
+_EKF_KINDS = ("ekf", "discrete_ekf")
+
+
+def _ekfs(sys: ct.InterconnectedSystem) -> list[int]:
+    """Indices of the loop's EKF blocks, continuous and discrete."""
     out = []
     for b, sub in enumerate(sys.syslist):
         key = getattr(getattr(sub, "block", None), "kernel_key", None)
-        if key and key[0] == "discrete_ekf":
+        if key and key[0] in _EKF_KINDS:
             out.append(b)
     return out
+
+
+def _readings(time: np.ndarray, period: float) -> np.ndarray:
+    """Indices of the recorded times that fall on a reading, a multiple of ``period``."""
+    k = np.round(time / period)
+    on = np.abs(time - k * period) <= 1e-9 * max(period, float(np.max(np.abs(time), initial=0)))
+    # one index per reading (a time recorded twice, at a breakpoint, counts once)
+    idx = np.flatnonzero(on)
+    if idx.size:
+        idx = idx[np.concatenate([[True], np.diff(k[idx]) > 0])]
+    return idx
 
 
 def _measurements(sys: ct.InterconnectedSystem, b: int, outputs: np.ndarray,
@@ -183,21 +221,28 @@ def innovation_consistency(
     *,
     window: int = WINDOW,
     alpha: float = ALPHA,
+    sensor_period: float | None = None,
 ) -> Consistency:
-    """The NIS of a discrete EKF in a simulated sampled loop, and its window test.
+    """The NIS of an EKF in a simulated loop, and its window test.
 
     Parameters
     ----------
     resp : control.TimeResponseData
         :func:`fjctl.simulate` of ``sys``, with its states.
     sys : control.InterconnectedSystem
-        The sampled loop.
+        The loop, sampled or continuous.
     block : str, optional
-        The filter's name; default the loop's only discrete EKF.
+        The filter's name; default the loop's only EKF.
     window : int
         Samples per window (>= 1).
     alpha : float
         Two-sided significance, ``0 < alpha < 1``.
+    sensor_period : float, optional
+        For a continuous EKF: the time (s) between independent readings
+        (module notes); default :data:`fjctl.ekf.SENSOR_PERIOD`, 1 ms.  The
+        response must be recorded on (a subset of) its multiples, as
+        :func:`fjctl.simulate` does at its default rate.  Ignored for a
+        discrete EKF, whose readings are its samples.
 
     Returns
     -------
@@ -206,37 +251,53 @@ def innovation_consistency(
     Raises
     ------
     ValueError
-        If the loop has no discrete EKF named ``block`` (or several and no
-        name), ``resp`` does not match ``sys``, or the measurement cannot be
-        rebuilt from the recorded outputs; for a bad ``window`` or ``alpha``.
+        If the loop has no EKF named ``block`` (or several and no name),
+        ``resp`` does not match ``sys``, the measurement cannot be rebuilt
+        from the recorded outputs, or a continuous filter's response has
+        fewer than two recorded readings; for a bad ``window``, ``alpha``
+        or ``sensor_period``.
     """
     from scipy.stats import chi2
 
+    from ._ekf_model import SENSOR_PERIOD
     from .sensors import measurement_matrix
 
     window = as_int(window, "window", minimum=1)
     alpha = as_float(alpha, "alpha", positive=True)
     if not alpha < 1.0:
         raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    period = as_float(SENSOR_PERIOD if sensor_period is None else sensor_period,
+                      "sensor_period", positive=True)
     if not isinstance(sys, ct.InterconnectedSystem):
         raise TypeError(f"sys must be a control.InterconnectedSystem, got {type(sys).__name__}")
-    filters = _discrete_ekfs(sys)
+    filters = _ekfs(sys)
     names = [sys.syslist[b].name for b in filters]
     if block is None:
         if len(filters) != 1:
-            raise ValueError(f"block: name the discrete EKF of {sys.name!r}; it has "
+            raise ValueError(f"block: name the EKF of {sys.name!r}; it has "
                              f"{len(filters)} ({names})")
         b = filters[0]
     elif block in names:
         b = filters[names.index(block)]
     else:
-        raise ValueError(f"block: {sys.name!r} has no discrete EKF {block!r}; it has {names}")
+        raise ValueError(f"block: {sys.name!r} has no EKF {block!r}; it has {names}")
     states = np.asarray(resp.states, float)
     outputs = np.asarray(resp.outputs, float)
     if states.shape[0] != sys.nstates or outputs.shape[0] != sys.noutputs:
         raise ValueError(f"resp does not hold the states and outputs of {sys.name!r}")
+    time = np.asarray(resp.time, float)
     sub = sys.syslist[b]
     kblock = sub.block
+    continuous = kblock.kernel_key[0] == "ekf"
+    if continuous:
+        keep = _readings(time, period)
+        if keep.size < 2:
+            raise ValueError(
+                f"resp: the continuous EKF {sub.name!r} is judged at its sensor's readings, "
+                f"multiples of sensor_period = {period:g} s, and resp records "
+                f"{keep.size} of them; simulate at a rate that is a multiple of "
+                f"{1.0 / period:g} Hz")
+        states, outputs, time = states[:, keep], outputs[:, keep], time[keep]
     merged = {**dict(getattr(sys, "params", {}) or {}), **dict(getattr(resp, "params", {}) or {})}
     theta = dict(zip(kblock.params, kblock.pack(merged), strict=True))
     m = int(np.asarray(theta["Q"]).shape[0])
@@ -248,6 +309,8 @@ def innovation_consistency(
     offset = int(sum(s.nstates for s in sys.syslist[:b]))
     xhat = states[offset: offset + m]
     R = np.asarray(theta["R"], float).reshape(ny, ny)
+    if continuous:  # a density: one reading's covariance is R / period
+        R = R / period
     y = _measurements(sys, b, outputs, ny)
     nu = (y - H @ xhat).T  # (N, ny)
     # H P H^T is linear in the stored upper triangle of P: one product with
@@ -255,7 +318,6 @@ def innovation_consistency(
     S = (states[offset + m: offset + sub.nstates].T
          @ _projected_triangle(H)).reshape(-1, ny, ny) + R
     nis = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
-    time = np.asarray(resp.time, float)
     average = np.full(nis.size, np.nan)
     if nis.size >= window:
         sums = np.cumsum(np.concatenate([[0.0], nis]))
@@ -272,6 +334,8 @@ def innovation_consistency(
         overconfident_time=float(np.count_nonzero(above)) * step,
         fraction_high=float(np.count_nonzero(above)) / count,
         fraction_low=float(np.count_nonzero(below)) / count,
+        reading="continuous" if continuous else "discrete",
+        period=period if continuous else float(theta["Ts"][0]) if "Ts" in theta else step,
     )
 
 
@@ -279,7 +343,7 @@ def check_loop_consistency(
     resp: Any, sys: ct.InterconnectedSystem, *,
     max_inconsistent_time: float = MAX_INCONSISTENT_TIME,
 ) -> dict[str, dict[str, Any]]:
-    """:func:`innovation_consistency` of every discrete EKF of ``sys``; warn if one is off.
+    """:func:`innovation_consistency` of every EKF of ``sys``; warn if one is off.
 
     Parameters
     ----------
@@ -292,7 +356,9 @@ def check_loop_consistency(
     -------
     dict
         :meth:`Consistency.record` by filter name; empty for a loop without
-        discrete EKFs, or whose measurements are not among its outputs.
+        EKFs.  A filter whose measurements are not among the loop's outputs,
+        or a continuous one recorded off its sensor's readings, is left
+        out.
 
     Warns
     -----
@@ -304,7 +370,7 @@ def check_loop_consistency(
     out: dict[str, dict[str, Any]] = {}
     if not isinstance(sys, ct.InterconnectedSystem):
         return out
-    for b in _discrete_ekfs(sys):
+    for b in _ekfs(sys):
         name = sys.syslist[b].name
         try:
             result = innovation_consistency(resp, sys, name)

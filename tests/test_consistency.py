@@ -111,11 +111,11 @@ def test_bad_arguments_are_named(nominal):
         innovation_consistency(resp, loop, window=0)
     with pytest.raises(ValueError, match="alpha"):
         innovation_consistency(resp, loop, alpha=1.5)
-    with pytest.raises(ValueError, match="no discrete EKF 'kf'"):
+    with pytest.raises(ValueError, match="no EKF 'kf'"):
         innovation_consistency(resp, loop, "kf")
     robot = fjctl.models.paper_two_link()
     plain = fjctl.closed_loop(robot, dt=TS)
-    with pytest.raises(ValueError, match="name the discrete EKF"):
+    with pytest.raises(ValueError, match="name the EKF"):
         innovation_consistency(fjctl.simulate(plain, 0.001), plain)
 
 
@@ -136,3 +136,98 @@ def test_a_filter_with_another_measurement_model_has_nis_near_its_degrees(sensor
     c = innovation_consistency(resp, loop)
     assert c.degrees == 6
     assert abs(np.mean(c.nis[100:]) - 6.0) < 0.6
+
+
+# -- the continuous EKF: judged at its sensor's readings ---------------------------------
+
+#: Time between the continuous noise's independent draws (its default 1 kHz).
+PERIOD = 1e-3
+
+
+def _continuous_loop(plant_scale: float = 1.0):
+    # a slow filter (Q = 1e-9 I) whose density R is the noise's covariance per reading
+    robot = fjctl.models.paper_two_link()
+    plant = robot if plant_scale == 1.0 else robot.perturbed(plant_scale, plant_scale,
+                                                             plant_scale)
+    est = fjctl.ekf(robot, "new", "exact", Q=1e-9 * np.eye(8), R=R_TRUE * PERIOD)
+    noise = measurement_noise(robot.n, AMPLITUDE, velocity_amplitude=VELOCITY_AMPLITUDE,
+                              duration=2.0, seed=3)
+    return fjctl.closed_loop(robot, plant=plant, estimator=est, noise=noise)
+
+
+@pytest.fixture(scope="module")
+def continuous():
+    loop = _continuous_loop()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resp = fjctl.simulate(loop, 0.6)
+    return loop, resp, caught
+
+
+def test_a_continuous_filter_that_knows_the_noise_has_nis_near_its_degrees(continuous):
+    # at each reading the noise is a fresh draw of covariance R_TRUE = R / PERIOD,
+    # and the slow filter's estimate has hardly seen it: E[NIS] = ny = 4
+    loop, resp, caught = continuous
+    c = innovation_consistency(resp, loop)
+    assert c.reading == "continuous" and c.period == PERIOD and c.degrees == 4
+    assert c.nis.size == 601  # the readings 0, 1 ms, ..., 0.6 s
+    assert abs(np.mean(c.nis[100:]) - 4.0) < 0.4
+    assert c.overconfident_time == 0.0
+    assert not [w for w in caught if issubclass(w.category, InconsistencyWarning)]
+    assert resp.consistency["ekf"]["reading"] == "continuous"
+
+
+def test_continuous_nis_equals_an_independent_computation(continuous):
+    # nu = y - H x, S = H P H^T + R / PERIOD at the filter's states at a reading
+    loop, resp, _ = continuous
+    c = innovation_consistency(resp, loop)
+    labels, out = list(resp.state_labels), list(resp.output_labels)
+    start = labels.index("ekf_xhat[0]")
+    for k in np.random.default_rng(1).integers(0, resp.time.size, 8):
+        x = resp.states[start: start + 8, k]
+        P = covariance_matrix(resp.states[start + 8: start + 44, k], 8)
+        y = np.array([resp.outputs[out.index(f"{s}[{i}]"), k] + resp.outputs[
+            out.index(f"n_{s}[{i}]"), k] for s in ("theta", "dtheta") for i in range(2)])
+        nu = y - x[4:]
+        S = P[4:, 4:] + R_TRUE
+        assert c.nis[k] == pytest.approx(float(nu @ np.linalg.inv(S) @ nu), rel=1e-9)
+
+
+def test_a_continuous_filter_with_a_model_error_is_warned_of():
+    loop = _continuous_loop(plant_scale=1.2)
+    with pytest.warns(InconsistencyWarning, match=r"EKF 'ekf'.*inconsistent"):
+        resp = fjctl.simulate(loop, 0.3)
+    record = resp.consistency["ekf"]
+    assert record["fraction_high"] > 0.5 and record["overconfident_time_s"] > 0.1
+
+
+def test_a_continuous_filter_recorded_off_its_readings(continuous):
+    loop, _, _ = continuous
+    off = fjctl.simulate(loop, np.linspace(0.0, 0.01, 7) + 3e-4)  # no multiple of 1 ms
+    assert "ekf" not in off.consistency
+    with pytest.raises(ValueError, match="readings"):
+        innovation_consistency(off, loop)
+    with pytest.raises(ValueError, match="sensor_period"):
+        innovation_consistency(off, loop, sensor_period=0.0)
+    # every second reading of a coarser record is judged, at its own spacing
+    coarse = fjctl.simulate(loop, np.linspace(0.0, 0.2, 101))
+    c = innovation_consistency(coarse, loop)
+    assert c.nis.size == 101 and c.time[1] == pytest.approx(2e-3)
+
+
+def test_the_section_7_continuous_filter_is_quiet_and_a_tight_q_is_warned_of():
+    from fjctl.ekf import covariances
+    from fjctl.scenario import TrackingScenario
+
+    scenario = TrackingScenario(controller="smc_rbf_ekf", Ts=0.0, horizon=2.0, t_on=1.0,
+                                disturbance_duration=0.5, ekf_covariances="physical")
+    loop, x0, _ = scenario.build()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InconsistencyWarning)
+        resp = fjctl.simulate(loop, 2.0, x0)
+    record = resp.consistency["ekf"]
+    assert record["overconfident_time_s"] == 0.0 and record["fraction_low"] > 0.9
+    tight = 1e-6 * np.asarray(covariances(fjctl.models.paper_two_link(), "new")["Q"])
+    with pytest.warns(InconsistencyWarning, match="EKF 'ekf'"):
+        resp = fjctl.simulate(loop, 2.0, x0, params={"ekf.Q": tight})
+    assert resp.consistency["ekf"]["overconfident_time_s"] > 0.5

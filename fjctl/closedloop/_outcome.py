@@ -297,4 +297,8 @@ def _finish(
     resp.jac_calls = jac_calls
     resp.fused = fused
     resp.wall_time = wall
+    from ..consistency import check_loop_consistency
+
+    # the innovation test of every continuous EKF, at its sensor's readings
+    resp.consistency = check_loop_consistency(resp, sys)
     return resp
