@@ -15,7 +15,11 @@ loops are simulated over the horizon:
 
 ``--sensors`` gives the EKFs another measurement model
 (:data:`fjctl.sensors.SENSORS`: link encoders or joint-torque sensors, with
-their noise: 1 mrad, 0.1 N m); ``--loops`` picks the loops to run.
+their noise: 1 mrad, 0.1 N m); ``--loops`` picks the loops to run;
+``--filter-stiffness F`` builds the EKFs on ``F`` times the nominal joint
+stiffness (the controller keeps the nominal robot): with joint-torque
+sensors, a filter at the stiff end of the band (``F = 1.3``) sees no spring
+stiffer than its own.
 
 A run *diverges* when the loop leaves its bounds (``SimulationError`` with
 reason ``"bound"`` or ``"non-finite"``), *fails* on any other exception, and
@@ -27,6 +31,7 @@ the same draw.
 
 Run:  python benchmarks/bench_ekf_robustness.py [--draws 500] [--workers 2]
       [--horizon 10] [--sensors motor] [--loops full_state,ekf_default,ekf_paper]
+      [--filter-stiffness 1.0]
       [--out benchmarks/results/ekf_robustness.json]
 """
 
@@ -55,7 +60,7 @@ def draw_plants(draws: int, seed: int) -> list[dict[str, list[float]]]:
              "M": float(rng.uniform(0.8, 1.2))} for _ in range(draws)]
 
 
-def run_draw(args: tuple[int, dict, float, str, tuple[str, ...]]) -> list[dict]:
+def run_draw(args: tuple[int, dict, float, str, tuple[str, ...], float]) -> list[dict]:
     """Simulate the loops on one draw."""
     import fjctl
     from fjctl.digital.stability import SamplingPeriodWarning
@@ -65,7 +70,7 @@ def run_draw(args: tuple[int, dict, float, str, tuple[str, ...]]) -> list[dict]:
     from fjctl.reference import paper_trajectory_74
     from fjctl.signals import disturbance_pulse, measurement_noise
 
-    index, scales, horizon, sensors, loops = args
+    index, scales, horizon, sensors, loops, filter_stiffness = args
     robot = fjctl.models.paper_two_link()
     n = robot.n
     plant = robot.perturbed(1.2 * scales["M"], 1.2 * scales["M"], 1.2).with_joints(
@@ -78,12 +83,15 @@ def run_draw(args: tuple[int, dict, float, str, tuple[str, ...]]) -> list[dict]:
         estimator = noise = None
         if loop_name != "full_state":
             options = {"covariances": "paper"} if loop_name == "ekf_paper" else {}
-            estimator = ekf(robot, "new", "paper", dt=TS, name="ekf", sensors=sensors,
+            filter_robot = robot.with_joints(K=filter_stiffness * robot.K) \
+                if filter_stiffness != 1.0 else robot
+            estimator = ekf(filter_robot, "new", "paper", dt=TS, name="ekf", sensors=sensors,
                             **options)
             noise = measurement_noise(n, 1e-3, duration=horizon + TS, rate=1.0 / TS,
                                       seed=index, dt=TS, link_amplitude=1e-3,
                                       torque_amplitude=TORQUE_SENSOR_NOISE_AMPLITUDE)
         row: dict = {"draw": index, "loop": loop_name, "sensors": sensors,
+                     "filter_stiffness": filter_stiffness,
                      **{f"scale_K[{i}]": scales["K"][i] for i in range(n)},
                      **{f"scale_J[{i}]": scales["J"][i] for i in range(n)},
                      "scale_M": scales["M"]}
@@ -161,11 +169,15 @@ def main() -> None:
                         help="the EKFs' measurement model (fjctl.sensors.SENSORS)")
     parser.add_argument("--loops", default=",".join(LOOPS),
                         help=f"comma-separated, among {', '.join(LOOPS)}")
+    parser.add_argument("--filter-stiffness", type=float, default=1.0,
+                        help="the EKFs' joint stiffness, times the nominal one")
     parser.add_argument("--out", type=Path,
                         default=Path(__file__).parent / "results" / "ekf_robustness.json")
     args = parser.parse_args()
     if args.draws < 1 or args.workers < 1 or not args.horizon > SETTLE:
         parser.error("--draws and --workers must be positive and --horizon beyond 1 s")
+    if not (np.isfinite(args.filter_stiffness) and args.filter_stiffness > 0):
+        parser.error("--filter-stiffness must be a positive number")
     from fjctl.sensors import SENSORS
 
     if args.sensors not in SENSORS:
@@ -176,7 +188,8 @@ def main() -> None:
     plants = draw_plants(args.draws, args.seed)
     start = time.perf_counter()
     rows: list[dict] = []
-    tasks = [(i, s, args.horizon, args.sensors, loops) for i, s in enumerate(plants)]
+    tasks = [(i, s, args.horizon, args.sensors, loops, args.filter_stiffness)
+             for i, s in enumerate(plants)]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for k, result in enumerate(pool.map(run_draw, tasks, chunksize=4), 1):
             rows.extend(result)
@@ -184,6 +197,7 @@ def main() -> None:
                 print(f"{k}/{len(tasks)} draws, {time.perf_counter() - start:.0f} s", flush=True)
     summary = summarise(rows, loops)
     record = {"draws": args.draws, "sensors": args.sensors, "loops": loops,
+              "filter_stiffness": args.filter_stiffness,
               "horizon_s": args.horizon, "Ts": TS, "seed": args.seed,
               "settle_s": SETTLE, "rms_limit_rad": RMS_LIMIT, "peak_limit_rad": PEAK_LIMIT,
               "wall_s": time.perf_counter() - start, "workers": args.workers,

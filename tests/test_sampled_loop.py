@@ -255,3 +255,27 @@ def test_the_sampled_loop_converges_to_the_continuous_loop_at_first_order():
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all((orders > 0.85) & (orders < 1.15)), (errors, orders)
     assert errors[-1] < 1e-5  # rad, at 0.025 ms
+
+
+def test_a_sampled_run_holds_its_record_once():
+    # control.TimeResponseData copies what it is given; the response holds the
+    # stepping's arrays instead, so simulating keeps one record in memory, and
+    # the temporaries of the EKF's consistency test (under half a record on the
+    # Section 7 EKF loop: 122 signals a sample) rather than a second copy
+    import tracemalloc
+
+    from fjctl.scenario import TrackingScenario
+
+    ekf_loop, x0, _ = TrackingScenario(controller="smc_rbf_ekf", Ts=1e-4, horizon=0.3).build()
+    fjctl.simulate(ekf_loop, 0.001, x0)  # compiled before measuring
+    tracemalloc.start()
+    try:
+        resp = fjctl.simulate(ekf_loop, 0.2, x0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    record = resp.states.nbytes + resp.outputs.nbytes
+    assert resp.states.shape == (ekf_loop.nstates, resp.time.size)
+    assert resp.outputs.shape == (ekf_loop.noutputs, resp.time.size)
+    assert resp.inputs.shape == (0, resp.time.size)
+    assert peak < 1.8 * record

@@ -192,6 +192,7 @@ def test_an_arm_started_about_an_offset():
     ({"ekf_covariances": "identity"}, "ekf_covariances"),
     ({"ekf_sample_time": 0.0}, "ekf_sample_time"),
     ({"velocity_noise": -1.0}, "velocity_noise"),
+    ({"ekf_stiffness": 0.0}, "ekf_stiffness"),
     ({"controller": "smc_rbf_ekf", "feedback_noise": True}, "feedback_noise"),
 ])
 def test_tracking_scenario_refuses_bad_input(kwargs, match):

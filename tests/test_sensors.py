@@ -707,3 +707,43 @@ def test_the_feedforward_of_the_estimated_disturbance_against_the_paper_law(sens
     assert ff < 0.95 * plain, (ff, plain)
     assert np.all((step > 5.0) & (step < 20.0)), step
     assert_allclose(step_ff, step, rtol=0.02)
+
+
+# -- springs stiffer than the filter's -----------------------------------------------------
+
+
+@pytest.mark.parametrize(("plant_k", "filter_k", "diverges"), [
+    (1.3, 1.0, True),    # a spring stiffer than the filter's: the loop diverges
+    (0.7, 1.0, False),   # softer: it tracks
+    (1.3, 1.3, False),   # the filter at the stiff end of the band: it tracks
+    (0.7, 1.3, False),   # ... on the softest plant of the band too
+])
+def test_a_torque_sensing_filter_must_not_be_softer_than_the_plant(plant_k, filter_k, diverges):
+    """docs/sensors.rst, "Springs stiffer than the filter's": the sampled Section 7
+    loop with joint-torque sensors, through the scenario's ekf_stiffness."""
+    from fjctl.scenario import TrackingScenario
+
+    scenario = TrackingScenario(controller="smc_rbf_ekf", Ts=1e-4, horizon=0.6,
+                                scale_M=1.2, scale_C=1.2, scale_G=1.2, scale_K=plant_k,
+                                ekf_covariances="physical", ekf_sensors="motor+torque",
+                                ekf_stiffness=filter_k, t_on=0.5, disturbance_duration=0.05)
+    loop, x0, _ = scenario.build()
+    filter_K = np.asarray(loop.params["ekf.K"], float)
+    np.testing.assert_allclose(filter_K, filter_k * robot_K(), rtol=1e-15)
+    if diverges:
+        with pytest.raises(fjctl.SimulationError) as err:
+            fjctl.simulate(loop, 0.6, x0)
+        assert err.value.t < 0.05  # within tens of milliseconds
+        return
+    resp = fjctl.simulate(loop, 0.6, x0)
+    labels = list(loop.state_labels)
+    q = resp.states[[labels.index(f"plant_q[{i}]") for i in range(N)]]
+    qd, _, _ = scenario.trajectory().evaluate_many(resp.time)
+    error = np.abs(qd - q)[:, resp.time >= 0.2]
+    # tracking, within the bias of the band (the softest plant's transient peaks
+    # near 70 mrad), far inside the 0.1 rad RMS and 0.5 rad peak of lost tracking
+    assert np.sqrt(np.mean(error**2, axis=1)).max() < 0.05 and error.max() < 0.1
+
+
+def robot_K():
+    return np.asarray(fjctl.models.paper_two_link().K, float)

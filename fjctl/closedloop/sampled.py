@@ -101,12 +101,22 @@ def _response(
     sys: ct.InputOutputSystem, times: np.ndarray, states: np.ndarray, outputs: np.ndarray,
     params: dict[str, Any],
 ) -> ct.TimeResponseData:
-    return ct.TimeResponseData(
-        times, outputs, states, np.zeros((0, times.size)),
+    """The response holding the recorded arrays themselves, not copies of them.
+
+    :class:`control.TimeResponseData` copies what it is given (``np.array``),
+    which doubles the memory of a run recorded at every sample and can cost
+    as much as the stepping; it is built on the first sample, which checks
+    the shapes and labels, and given the whole record as its documented
+    attributes ``t``, ``y``, ``x`` and ``u`` (shapes unchanged but the length).
+    """
+    resp = ct.TimeResponseData(
+        times[:1], outputs[:, :1], states[:, :1], np.zeros((0, 1)),
         output_labels=list(sys.output_labels), state_labels=list(sys.state_labels),
         input_labels=[], sysname=sys.name, params=params, return_x=True, issiso=False,
         plot_inputs=False,
     )
+    resp.t, resp.y, resp.x, resp.u = times, outputs, states, np.zeros((0, times.size))
+    return resp
 
 
 def _steps(

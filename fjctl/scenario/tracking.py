@@ -174,6 +174,12 @@ class TrackingScenario:
         (Section 7.2's 1 kHz).
     ekf_sensors : {"motor", "motor+torque", "motor+link"}
         The filter's measurement model (:data:`fjctl.sensors.SENSORS`).
+    ekf_stiffness : float
+        The filter's joint stiffness, times the nominal robot's (the
+        controller keeps the nominal one).  With joint-torque sensors a
+        filter whose springs are softer than the plant's destabilises the
+        loop; 1.3 puts it at the stiff end of a +-30 % band (see "Sensors
+        and the disturbance state" in the docs).
     feedback_noise : bool
         A full-state controller sees the measured states with the noise
         (positions ``noise_amplitude``, velocities ``velocity_noise``), as
@@ -218,6 +224,7 @@ class TrackingScenario:
     ekf_covariances: str = "paper"
     ekf_sample_time: float = 1.0e-3
     ekf_sensors: str = "motor"
+    ekf_stiffness: float = 1.0
     feedback_noise: bool = False
     velocity_noise: float = 0.0
 
@@ -235,7 +242,7 @@ class TrackingScenario:
         as_timebase(self.Ts, "Ts")
         for name in ("horizon", "gain_margin", "eps_s", "sat_width", "amplitude", "omega",
                      "scale_M", "scale_C", "scale_G", "scale_K", "scale_J",
-                     "ekf_sample_time"):
+                     "ekf_sample_time", "ekf_stiffness"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value <= 0:
@@ -422,9 +429,11 @@ class TrackingScenario:
                 options = {"covariances": PAPER_COVARIANCES,
                            "Q": np.eye(m) / self.ekf_sample_time,
                            "R": np.eye(ny) * self.ekf_sample_time}
+            model = robot if self.ekf_stiffness == 1.0 else \
+                robot.with_joints(K=np.asarray(robot.K) * self.ekf_stiffness)
             if np.any(start):
-                options["xhat0"] = initial_estimate(robot, "new", **at_rest)
-            estimator = ekf(robot, "new", "paper", dt=Ts, sensors=sensors, name="ekf",
+                options["xhat0"] = initial_estimate(model, "new", **at_rest)
+            estimator = ekf(model, "new", "paper", dt=Ts, sensors=sensors, name="ekf",
                             **options)
             noise = self._noise(n, **readings)
         elif self.feedback_noise:

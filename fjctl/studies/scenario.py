@@ -218,6 +218,9 @@ class ScenarioSettings:
         link encoders read with the motor encoders' noise
         (``noise_amplitude``), the torque sensors with
         :data:`fjctl.ekf.TORQUE_SENSOR_NOISE_AMPLITUDE`.
+    ekf_stiffness : float
+        The filter's joint stiffness, times the nominal robot's
+        (:class:`fjctl.scenario.TrackingScenario`); 1 by default.
     robot : RobotSpec
         The robot (:class:`fjctl.scenario.RobotSpec`; a spec file's
         ``[robot]`` table); default the paper's arm.
@@ -261,6 +264,7 @@ class ScenarioSettings:
     lost_peak: float | None = None
     ekf_covariances: str = "paper"
     ekf_sensors: str = "motor"
+    ekf_stiffness: float = 1.0
     robot: RobotSpec = field(default_factory=RobotSpec)
     gains: str = "auto"
     gain_margin: float = 0.2
@@ -633,7 +637,7 @@ def scenario_for(controller: str, values: Mapping[str, float],
         offset=settings.trajectory_offset, disturbance_link=settings.disturbance_link,
         disturbance_motor=settings.disturbance_motor, noise_amplitude=settings.noise_amplitude,
         noise_seed=int(values.get("noise_seed", 0)), ekf_covariances=settings.ekf_covariances,
-        ekf_sensors=settings.ekf_sensors, **varied)
+        ekf_sensors=settings.ekf_sensors, ekf_stiffness=settings.ekf_stiffness, **varied)
 
 
 def prepare(settings: ScenarioSettings, runs: Sequence[Any]) -> None:
