@@ -574,6 +574,15 @@ def physical_covariances(
 #: Relative error of the link inertia ``M``: the 20 % model uncertainty of
 #: the paper's Section 7 (``Delta M = 0.2 M``).
 LINK_INERTIA_ERROR = 0.2
+#: Relative errors of the Coriolis and centrifugal torques ``C dq`` and of
+#: the gravity torques ``G``: the same 20 % of Section 7 (``Delta C = 0.2 C``,
+#: ``Delta G = 0.2 G``).  A link's mass error changes ``M``, ``C`` and ``G``
+#: together.  Along trajectory (74) the paper's arm has small gravity and
+#: Coriolis torques (peaks 6.5 and 0.08 N m on joint 1, against a spring
+#: torque of 214 N m), so these terms matter on arms that hold their links
+#: against gravity, as the Panda does.
+CORIOLIS_ERROR = 0.2
+GRAVITY_ERROR = 0.2
 #: Relative error of the motor inertia ``J``: the +-30 % over which the
 #: robustness study draws the plant's ``J`` (``fjctl/studies/specs/robustness.toml``).
 MOTOR_INERTIA_ERROR = 0.3
@@ -681,8 +690,9 @@ def typical_magnitudes(robot: FlexibleJointRobot, trajectory: Any = None) -> dic
     dict
         Arrays of shape ``(n,)``: ``"position"`` (rad), ``"velocity"``
         (rad/s), ``"link_acceleration"`` and ``"motor_acceleration"``
-        (rad/s^2), ``"spring_torque"`` (N m) and ``"spring_torque_rate"``
-        (N m/s), ``"correlation_time"`` (s: peak ``|tau_s|`` over peak
+        (rad/s^2), ``"spring_torque"`` (N m), ``"spring_torque_rate"``
+        (N m/s), ``"gravity_torque"`` and ``"coriolis_torque"`` (N m: ``G(q_d)``
+        and ``C(q_d, dq_d) dq_d``), ``"correlation_time"`` (s: peak ``|tau_s|`` over peak
         ``|dtau_s/dt|``, the time in which the spring torque changes by its
         own size, ``1 / omega`` for a sinusoid, at most the window), and
         ``"configuration"``, the mean ``q_d`` over the window (where
@@ -718,9 +728,13 @@ def typical_magnitudes(robot: FlexibleJointRobot, trajectory: Any = None) -> dic
     t = np.linspace(0.0, TYPICAL_WINDOW, TYPICAL_SAMPLES)
     qd, dqd, ddqd = traj.evaluate_many(t)
     tau = np.empty_like(qd)
+    gravity = np.empty_like(qd)
+    coriolis = np.empty_like(qd)
     for k in range(t.size):
         q, dq = qd[:, k], dqd[:, k]
-        tau[:, k] = robot.M(q) @ ddqd[:, k] + robot.C(q, dq) @ dq + robot.G(q)
+        gravity[:, k] = robot.G(q)
+        coriolis[:, k] = robot.C(q, dq) @ dq
+        tau[:, k] = robot.M(q) @ ddqd[:, k] + coriolis[:, k] + gravity[:, k]
     h = t[1] - t[0]
     dtau = np.gradient(tau, h, axis=1, edge_order=2)
     ddtau = np.gradient(dtau, h, axis=1, edge_order=2)
@@ -737,7 +751,8 @@ def typical_magnitudes(robot: FlexibleJointRobot, trajectory: Any = None) -> dic
     return {
         "position": peak(qd), "velocity": peak(dqd), "link_acceleration": peak(ddqd),
         "motor_acceleration": peak(ddtheta), "spring_torque": tau_peak,
-        "spring_torque_rate": rate_peak,
+        "spring_torque_rate": rate_peak, "gravity_torque": peak(gravity),
+        "coriolis_torque": peak(coriolis),
         "correlation_time": np.minimum(np.nan_to_num(ratio, nan=TYPICAL_WINDOW), TYPICAL_WINDOW),
         "configuration": np.mean(qd, axis=1),
     }
@@ -840,6 +855,8 @@ def covariances(
     ts: float | None = None,
     inertia_error: Any = None,
     stiffness_error: float = STIFFNESS_ERROR,
+    coriolis_error: float = CORIOLIS_ERROR,
+    gravity_error: float = GRAVITY_ERROR,
     torque_noise: Any = None,
     sensor: Any = None,
     trajectory: Any = None,
@@ -870,6 +887,9 @@ def covariances(
     * relative errors ``e_M`` of the link inertia and ``e_J`` of the motor
       inertia scale the accelerations themselves: ``e_M |ddq_i|`` on the
       link and ``e_J |ddtheta_i|`` on the motor acceleration;
+    * relative errors ``e_C`` of ``C dq`` and ``e_G`` of ``G`` make the
+      link torques wrong by ``e_C |(C dq)_i|`` and ``e_G |G_i|``, through
+      ``M^{-1}``;
     * unmodelled torques (``torque_noise``: the actuator's torque error on
       each motor, an external torque on each link) act through ``1 / J_i``
       and ``M^{-1}``.
@@ -917,6 +937,9 @@ def covariances(
     stiffness_error : float
         Relative error of the joint stiffness ``K``, non-negative; default
         :data:`STIFFNESS_ERROR` (0.3).
+    coriolis_error, gravity_error : float
+        Relative errors of ``C dq`` and ``G``, non-negative; default
+        :data:`CORIOLIS_ERROR` and :data:`GRAVITY_ERROR` (0.2).
     torque_noise : float or mapping, optional
         Standard deviations (N m, non-negative) of the unmodelled torques on
         each motor and on each link: one float for both, or a mapping with
@@ -1015,6 +1038,8 @@ def covariances(
     e_link, e_motor = _error_pair(inertia_error, "inertia_error", ("link", "motor"),
                                   (LINK_INERTIA_ERROR, MOTOR_INERTIA_ERROR))
     e_K = as_float(stiffness_error, "stiffness_error", nonnegative=True)
+    e_C = as_float(coriolis_error, "coriolis_error", nonnegative=True)
+    e_G = as_float(gravity_error, "gravity_error", nonnegative=True)
     if torque_noise is None:
         torque_noise = {"motor": MOTOR_TORQUE_NOISE, "link": LINK_TORQUE_NOISE}
     s_motor, s_link = _error_pair(torque_noise, "torque_noise", ("motor", "link"),
@@ -1063,6 +1088,10 @@ def covariances(
         source(i, Minv[:, i], -Jinv[i], e_K * mag["spring_torque"][i], tau_model[i])
         # link inertia: the link acceleration wrong by e_M |ddq_i|
         source(i, np.eye(n)[i], 0.0, e_link * mag["link_acceleration"][i], tau_model[i])
+        # C dq and G: the link torques wrong by e_C |(C dq)_i| and e_G |G_i|;
+        # they follow the motion as the spring torque does
+        source(i, Minv[:, i], 0.0, e_C * mag["coriolis_torque"][i], tau_model[i])
+        source(i, Minv[:, i], 0.0, e_G * mag["gravity_torque"][i], tau_model[i])
         # motor inertia: the motor acceleration wrong by e_J |ddtheta_i|
         source(i, None, 1.0, e_motor * mag["motor_acceleration"][i], tau_model[i])
         # actuator torque error on motor i, through 1 / J_i

@@ -47,9 +47,11 @@ from typing import Any
 import numpy as np
 
 from ._ekf_model import (
+    CORIOLIS_ERROR,
     COVARIANCE_PRESETS,
     DISTURBANCE_RATE_DENSITY,
     EKF_CONTRACT,
+    GRAVITY_ERROR,
     LINK_INERTIA_ERROR,
     LINK_TORQUE_NOISE,
     MOTOR_INERTIA_ERROR,
@@ -105,6 +107,8 @@ from .sensors import (
 __all__ = [
     "COVARIANCE_PRESETS",
     "EKF_CONTRACT",
+    "CORIOLIS_ERROR",
+    "GRAVITY_ERROR",
     "LINK_INERTIA_ERROR",
     "LINK_TORQUE_NOISE",
     "MOTOR_INERTIA_ERROR",

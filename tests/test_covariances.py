@@ -38,7 +38,8 @@ M4 = 4 * N
 TS = 1e-4
 
 #: Only the errors named, everything else (and the floor) zero.
-NONE = {"inertia_error": 0.0, "stiffness_error": 0.0, "torque_noise": 0.0, "floor": 0.0}
+NONE = {"inertia_error": 0.0, "stiffness_error": 0.0, "coriolis_error": 0.0,
+        "gravity_error": 0.0, "torque_noise": 0.0, "floor": 0.0}
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +124,8 @@ def test_new_state_is_the_conventional_one_through_T(robot, ts):
 
 
 def test_zero_uncertainty_leaves_only_the_torque_noise(robot, mag):
-    cov = covariances(robot, "conventional", inertia_error=0.0, stiffness_error=0.0, floor=0.0)
+    cov = covariances(robot, "conventional", inertia_error=0.0, stiffness_error=0.0,
+                      coriolis_error=0.0, gravity_error=0.0, floor=0.0)
     Minv = np.linalg.inv(robot.M(mag["configuration"]))
     tau = TORQUE_CORRELATION_TIME
     expected = np.zeros((M4, M4))
@@ -156,6 +158,39 @@ def test_a_stiffness_error_anticorrelates_link_and_motor(robot, mag):
         assert new[N + i, 3 * N + i] < 0
     # the paper's Q = I has no such term
     assert_array_equal(np.eye(M4)[N : 2 * N, 3 * N :], np.zeros((N, N)))
+
+
+def test_coriolis_and_gravity_errors_are_link_torques(robot, mag):
+    # e_G |G_i| and e_C |(C dq)_i| on link i, through M^-1; the peaks computed
+    # here from the trajectory's samples and the robot's G and C
+    t = np.linspace(0.0, 1.0, 401)
+    qd, dqd, _ = paper_trajectory_74().evaluate_many(t)
+    g_peak = np.max(np.abs([robot.G(qd[:, k]) for k in range(t.size)]), axis=0)
+    c_peak = np.max(np.abs([robot.C(qd[:, k], dqd[:, k]) @ dqd[:, k]
+                            for k in range(t.size)]), axis=0)
+    assert_allclose(mag["gravity_torque"], g_peak, rtol=1e-14)
+    assert_allclose(mag["coriolis_torque"], c_peak, rtol=1e-14)
+    Minv = np.linalg.inv(robot.M(mag["configuration"]))
+    tau = mag["correlation_time"]
+    for name, peak, e in (("gravity_error", g_peak, 0.2), ("coriolis_error", c_peak, 0.3)):
+        cov = covariances(robot, "conventional", **{**NONE, name: e})["Q"]
+        expected = np.zeros((M4, M4))
+        expected[N : 2 * N, N : 2 * N] = sum(
+            2.0 * tau[i] * (e * peak[i]) ** 2 * np.outer(Minv[:, i], Minv[:, i])
+            for i in range(N))
+        assert_allclose(cov, expected, rtol=1e-12, atol=0)
+    # the defaults are Section 7's 20 %
+    default = covariances(robot, "conventional")["Q"]
+    without = covariances(robot, "conventional", coriolis_error=0.0, gravity_error=0.0)["Q"]
+    with_both = without + sum(
+        2.0 * tau[i] * ((0.2 * g_peak[i]) ** 2 + (0.2 * c_peak[i]) ** 2)
+        * np.pad(np.outer(Minv[:, i], Minv[:, i]), ((N, 2 * N), (N, 2 * N)))
+        for i in range(N))
+    assert_allclose(default, with_both, rtol=1e-12)
+    with pytest.raises(ValueError, match="gravity_error"):
+        covariances(robot, gravity_error=-0.1)
+    with pytest.raises(ValueError, match="coriolis_error"):
+        covariances(robot, coriolis_error=float("nan"))
 
 
 def test_inertia_errors_scale_the_accelerations(robot, mag):

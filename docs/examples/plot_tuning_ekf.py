@@ -19,9 +19,10 @@ The physics behind the defaults, source by source, is in
 # Covariances from the physics
 # ----------------------------
 # :func:`fjctl.ekf.covariances` builds ``Q`` from stated error sources:
-# relative errors of the stiffness (30 %), the motor inertia (30 %) and the
-# link inertia (20 %), and unmodelled torques (5 N m on the motors, 15 N m
-# on the links), at the magnitudes of trajectory (74).  A stiffness error
+# relative errors of the stiffness (30 %), the motor inertia (30 %), the
+# link inertia and the Coriolis and gravity torques (20 %), and unmodelled
+# torques (5 N m on the motors, 15 N m on the links), at the magnitudes of
+# trajectory (74).  A stiffness error
 # makes the spring torque wrong, which drives the link and the motor in
 # opposite directions; in the new state (45) the spring-force rate
 # :math:`\ddot Z = K(\ddot q - \ddot\theta)` and the motor acceleration of

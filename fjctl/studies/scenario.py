@@ -114,7 +114,7 @@ STATUSES: tuple[str, ...] = ("ok", "lost_tracking", "diverged", "failed")
 #: other exception makes it ``"failed"``.
 DIVERGED_REASONS: tuple[str, ...] = ("bound", "non-finite")
 
-#: The EKF consistency record of a finished run with a discrete EKF
+#: The EKF consistency record of a finished run with an EKF, discrete or continuous
 #: (:mod:`fjctl.consistency`): the time (s) its average normalised
 #: innovation squared spent above its chi-square interval, and its median
 #: NIS; NaN for runs without one.
