@@ -574,14 +574,16 @@ def physical_covariances(
 #: Relative error of the link inertia ``M``: the 20 % model uncertainty of
 #: the paper's Section 7 (``Delta M = 0.2 M``).
 LINK_INERTIA_ERROR = 0.2
-#: Relative errors of the Coriolis and centrifugal torques ``C dq`` and of
-#: the gravity torques ``G``: the same 20 % of Section 7 (``Delta C = 0.2 C``,
-#: ``Delta G = 0.2 G``).  A link's mass error changes ``M``, ``C`` and ``G``
-#: together.  Along trajectory (74) the paper's arm has small gravity and
-#: Coriolis torques (peaks 6.5 and 0.08 N m on joint 1, against a spring
-#: torque of 214 N m), so these terms matter on arms that hold their links
-#: against gravity, as the Panda does.
+#: Relative error of the Coriolis and centrifugal torques ``C dq`` (and, in
+#: :data:`GRAVITY_ERROR`, of the gravity torques ``G``): the same 20 % of
+#: Section 7 (``Delta C = 0.2 C``, ``Delta G = 0.2 G``).  A link's mass
+#: error changes ``M``, ``C`` and ``G`` together.  Along trajectory (74) the
+#: paper's arm has gravity and Coriolis torques small against its inertial
+#: ones (:func:`typical_magnitudes`), so these terms matter on arms that
+#: hold their links against gravity, as the Panda does.
 CORIOLIS_ERROR = 0.2
+#: Relative error of the gravity torques ``G``: the 20 % of Section 7
+#: (``Delta G = 0.2 G``), as :data:`CORIOLIS_ERROR`.
 GRAVITY_ERROR = 0.2
 #: Relative error of the motor inertia ``J``: the +-30 % over which the
 #: robustness study draws the plant's ``J`` (``fjctl/studies/specs/robustness.toml``).

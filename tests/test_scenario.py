@@ -441,3 +441,26 @@ def test_the_shipped_panda_spec_names_the_shipped_urdf():
     assert dict(robot.locked) == PANDA_LOCKED
     np.testing.assert_allclose(spec.settings.trajectory_offset, PANDA_READY, rtol=1e-15)
     assert spec.n_runs == 500 and spec.settings.ekf_covariances == "physical"
+
+
+# -- the runner: TrackingScenario.simulate and run_status --------------------------------
+
+
+def test_a_scenario_simulates_itself_and_a_stopped_run_is_judged():
+    from fjctl.closedloop import SimulationError
+    from fjctl.scenario import run_status
+
+    scenario = TrackingScenario(controller="smc_rbf", Ts=1e-4, horizon=0.05)
+    resp, loop, info = scenario.simulate()
+    assert resp.time.size == 501 and resp.time[-1] == pytest.approx(0.05)
+    assert info["Ts"] == 1e-4 and loop.dt == 1e-4
+    # a continuous run records at the rate asked for
+    cont, _, _ = TrackingScenario(controller="spc_ffc", Ts=0.0, horizon=0.02).simulate(rate=500)
+    assert cont.time.size == 11
+    # a period far beyond the sampling limit: the run diverges and is stopped
+    heavy = TrackingScenario(controller="smc", Ts=3e-3, horizon=2.0)
+    with pytest.raises(SimulationError) as err:
+        heavy.simulate()
+    assert run_status(err.value) == "diverged"
+    assert run_status(SimulationError("budget", reason="budget")) == "failed"
+    assert run_status(ValueError("bad")) == "failed"

@@ -303,13 +303,14 @@ def test_simulation_status_of_other_exceptions_is_failed():
     (ValueError("bad loop"), "failed", "ValueError: bad loop"),
 ])
 def test_run_one_records_each_exception_with_its_status(monkeypatch, exc, status, reason):
-    def simulate(*args, **kwargs):
+    from fjctl.scenario import TrackingScenario
+
+    def simulate(self, **kwargs):
         raise exc
 
-    monkeypatch.setattr(scenario, "build_loop",
-                        lambda controller, values, settings: (object(), np.zeros(1),
-                                                              {"Ts": 1e-4}))
-    monkeypatch.setattr(fjctl, "simulate", simulate)
+    # the run's scenario is simulated by TrackingScenario.simulate, the runner
+    # of the studies and the chattering map
+    monkeypatch.setattr(TrackingScenario, "simulate", simulate)
     row = scenario.run_one("smc", {}, DEFAULT, ("rms_e",))
     assert row["status"] == status and row["reason"] == reason
     for column in ("rms_e", "rms_e[0]", *scenario.TRACKING_COLUMNS):

@@ -235,22 +235,27 @@ def run_cell(cell: Cell, spec: ChatteringMapSpec) -> dict[str, Any]:
     Returns
     -------
     dict
-        The cell's fields, ``status`` (``"ok"`` or ``"diverged"``), ``reason``
-        (the :class:`fjctl.SimulationError` message of a diverged run),
+        The cell's fields, ``status`` (``"ok"``; ``"diverged"`` for a state
+        beyond its bound or not finite, ``"failed"`` for a budget exhausted:
+        :func:`fjctl.scenario.run_status`), ``reason`` (the
+        :class:`fjctl.SimulationError` message of a stopped run),
         ``tv_u`` and ``hf_u`` (per link), ``tv_s_s``, ``tv_s_f``,
         ``rms_e`` (per link, rad), ``max_abs_u`` (N m), ``wall_time_s``
         and ``steps``.
     """
     import fjctl
     from fjctl import metrics
+    from fjctl.scenario import run_status
 
     row: dict[str, Any] = asdict(cell)
     start = time.perf_counter()
     try:
-        loop, x0 = _loop(cell, spec)
-        resp = fjctl.simulate(loop, spec.horizon, x0, fused=None if spec.compiled else False)
+        resp, _, _ = spec.scenario(cell).simulate(fused=None if spec.compiled else False,
+                                                  quiet=False)
     except fjctl.SimulationError as exc:
-        row.update(status="diverged", reason=str(exc), wall_time_s=time.perf_counter() - start)
+        # a state beyond its bound is a divergence; a budget exhausted is a failure
+        row.update(status=run_status(exc), reason=str(exc),
+                   wall_time_s=time.perf_counter() - start)
         return row
     t = np.asarray(resp.time)
     u = fjctl.signal(resp, "u")
@@ -300,7 +305,7 @@ def run_map(
     def done(i: int, row: dict[str, Any]) -> None:
         rows[i] = row
         advance(progress, 1)
-        what = "diverged" if row["status"] != "ok" else \
+        what = row["status"] if row["status"] != "ok" else \
             f"TV(u) {', '.join(f'{v:.3g}' for v in row['tv_u'])} N m/s"
         progress(f"  {row['controller']} eps_s={row['eps_s']:g} Ts={row['Ts'] * 1e3:g} ms "
                  f"width={row['width']:g} noise={row['noise']}: {what} "
@@ -376,7 +381,7 @@ def claims_by_cell(rows: Sequence[dict[str, Any]], spec: ChatteringMapSpec) -> l
                 entry: dict[str, Any] = {"Ts": Ts, "width": width, "noise": noise}
                 if len(smc) < len(gains):
                     entry.update({"7.1-b": None, "7.1-c": None, "7.1-f": None,
-                                  "why": "an SMC run diverged or is missing"})
+                                  "why": "an SMC run diverged, failed or is missing"})
                     out.append(entry)
                     continue
                 tv = np.array([r["tv_u"] for r in smc])  # (gains, links)
@@ -424,8 +429,8 @@ def map_figure(rows: Sequence[dict[str, Any]], spec: ChatteringMapSpec, *, noise
     noise : bool
         Which half of the map.
     measure : {"tv_u", "hf_u", "tv_s_s", "tv_s_f"}
-        The measure, averaged over the links; diverged cells are hatched
-        and marked "x".
+        The measure, averaged over the links; diverged and failed cells are
+        hatched and marked "x".
 
     Returns
     -------
@@ -472,7 +477,7 @@ def map_figure(rows: Sequence[dict[str, Any]], spec: ChatteringMapSpec, *, noise
     if image is not None:
         fig.colorbar(image, ax=axes, label=label + ", mean of the links")
     fig.suptitle(f"Chattering of the sampled loop ({'with' if noise else 'without'} measurement "
-                 f"noise); x: diverged", fontsize=10)
+                 f"noise); x: diverged or failed", fontsize=10)
     return fig
 
 
@@ -627,9 +632,9 @@ def add_command(sub: Any) -> None:
         description="Simulate SMC and SMC+RBF in sampled data over the grid of "
         "ChatteringMapSpec (eps_s, the sampling period, the width of sat, with and without "
         "noise); write chattering_map.json, chattering_map.csv and heatmaps to --out.",
-        epilog="Exit status: 0 when the map was written (diverged runs are results of the "
-        "map); 1 when a run failed otherwise or the output could not be written; 2 for bad "
-        "arguments.")
+        epilog="Exit status: 0 when the map was written (runs that diverged or exhausted their "
+        "budgets are results of the map); 1 when a run raised another error or the output "
+        "could not be written; 2 for bad arguments.")
     parser.add_argument("--out", default="chattering_map", help="output directory")
     parser.add_argument("--quick", action="store_true",
                         help="16 runs of 0.5 s (a smoke test of the whole path)")

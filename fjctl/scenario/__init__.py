@@ -2,9 +2,12 @@
 
 :class:`TrackingScenario` describes a tracking run of Section 7 (robot,
 trajectory, disturbance, controller, estimator, reading, plant errors) and
-builds its closed loop; :class:`RobotSpec` names the robot (a built-in
-model, a user's factory or a URDF arm).  The studies
-(:mod:`fjctl.studies`) build every run from them.
+builds and simulates its closed loop; :class:`RobotSpec` names the robot
+(a built-in model, a user's factory or a URDF arm).  ``fjctl reproduce``
+(:func:`fjctl.experiments.runs.section7_scenario`), the chattering map and
+the studies (:mod:`fjctl.studies`) build every tracking run from them; the
+map and the studies simulate them with :meth:`TrackingScenario.simulate`
+and judge a stopped run with :func:`run_status`.
 """
 
 from .controllers import ControllerSpec
@@ -12,14 +15,17 @@ from .loops import controller_inputs_t0, full_state_loop, loop_x0
 from .robots import PAPER_ARM, RobotSpec, robot_by_name
 from .tracking import (
     CONTROLLERS,
+    DIVERGED_REASONS,
     GAIN_CHOICES,
     TrackingScenario,
+    run_status,
     scenario_disturbance,
     scenario_gains,
 )
 
 __all__ = [
     "CONTROLLERS",
+    "DIVERGED_REASONS",
     "GAIN_CHOICES",
     "PAPER_ARM",
     "ControllerSpec",
@@ -29,6 +35,7 @@ __all__ = [
     "full_state_loop",
     "loop_x0",
     "robot_by_name",
+    "run_status",
     "scenario_disturbance",
     "scenario_gains",
 ]

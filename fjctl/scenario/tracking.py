@@ -71,6 +71,7 @@ from .robots import RobotSpec
 
 __all__ = [
     "CONTROLLERS",
+    "DIVERGED_REASONS",
     "EKF_COVARIANCES",
     "GAIN_CHOICES",
     "PAPER_DISTURBANCE",
@@ -78,6 +79,7 @@ __all__ = [
     "TRAJECTORY_AMPLITUDE",
     "TRAJECTORY_OMEGA",
     "TrackingScenario",
+    "run_status",
     "scenario_disturbance",
     "scenario_gains",
 ]
@@ -356,6 +358,49 @@ class TrackingScenario:
         """The pulse's torques (N m) before ``disturbance_scale``."""
         return self.replace(disturbance_scale=1.0).disturbance_torques()
 
+    def simulate(self, *, rate: float | None = None, solver: Any = None,
+                 fused: bool | None = None, quiet: bool = True) -> tuple[Any, Any, dict[str, Any]]:
+        """Build the run and simulate it over ``horizon``: the runner of studies and the map.
+
+        Parameters
+        ----------
+        rate : float, optional
+            Output rate (Hz) of a continuous run; a sampled run records
+            every sample.
+        solver : fjctl.closedloop.SolverSettings, optional
+            Of a continuous run (:func:`fjctl.simulate`'s default otherwise).
+        fused : bool, optional
+            As :func:`fjctl.simulate`'s (None: in C where it can).
+        quiet : bool
+            Leave the warnings a result would repeat once per run (runtime
+            warnings of a diverging run, the EKF consistency warning) to the
+            response's record (``resp.consistency``) and the exception.
+
+        Returns
+        -------
+        resp : control.TimeResponseData
+        loop : control.InterconnectedSystem
+        info : dict
+            As :meth:`build`'s.
+
+        Raises
+        ------
+        fjctl.SimulationError
+            For a run that diverged or ran out of its budgets
+            (:func:`run_status` says which).
+        """
+        from ..closedloop import simulate
+        from ..consistency import InconsistencyWarning
+
+        loop, x0, info = self.build()
+        with warnings.catch_warnings():
+            if quiet:
+                warnings.simplefilter("ignore", RuntimeWarning)
+                warnings.simplefilter("ignore", InconsistencyWarning)
+            resp = simulate(loop, self.horizon, x0, rate=None if self.Ts else rate,
+                            solver=None if self.Ts else solver, fused=fused)
+        return resp, loop, info
+
     def _noise(self, n: int, **readings: Any) -> Any:
         """The measurement noise: one draw per sample, or 1 kHz interpolated if continuous."""
         from ..signals import measurement_noise
@@ -452,6 +497,33 @@ class TrackingScenario:
         x0 = loop_x0(loop, block, trajectory, at_rest, **overrides)
         return loop, x0, {"Ts": Ts, "t_on": self.t_on, "t_off": self.t_off, "plant": plant,
                           "robot": robot, "gains": gains}
+
+
+#: ``SimulationError.reason`` values of a run that diverged (a state beyond its
+#: bound, or not finite); any other stop (a budget, a solver that gave up) or
+#: exception is a failure.
+DIVERGED_REASONS: tuple[str, ...] = ("bound", "non-finite")
+
+
+def run_status(exc: BaseException) -> str:
+    """The outcome of a run stopped by ``exc``: ``"diverged"`` or ``"failed"``.
+
+    Parameters
+    ----------
+    exc : BaseException
+        What building or simulating the run raised.
+
+    Returns
+    -------
+    str
+        ``"diverged"`` for a :class:`fjctl.SimulationError` whose ``reason``
+        is in :data:`DIVERGED_REASONS`, ``"failed"`` otherwise.
+    """
+    from ..closedloop import SimulationError
+
+    if isinstance(exc, SimulationError) and exc.reason in DIVERGED_REASONS:
+        return "diverged"
+    return "failed"
 
 
 def scenario_gains(robot: RobotSpec, choice: str = "auto", Ts: float = 0.0,

@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -73,15 +72,16 @@ from typing import Any
 import numpy as np
 
 from .._validate import as_timebase
-from ..consistency import InconsistencyWarning
 from ..scenario.robots import RobotSpec
 from ..scenario.tracking import (
     CONTROLLERS,
+    DIVERGED_REASONS,
     EKF_COVARIANCES,
     GAIN_CHOICES,
     TRAJECTORY_AMPLITUDE,
     TrackingScenario,
 )
+from ..scenario.tracking import run_status as simulation_status
 from ..sensors import SENSORS
 from .space import PARAMETERS, unknown_name_error
 
@@ -110,9 +110,8 @@ __all__ = [
 #: tracking, finished without tracking, stopped as diverging, or raised.
 STATUSES: tuple[str, ...] = ("ok", "lost_tracking", "diverged", "failed")
 
-#: ``SimulationError.reason`` values that make a run ``"diverged"``; any
-#: other exception makes it ``"failed"``.
-DIVERGED_REASONS: tuple[str, ...] = ("bound", "non-finite")
+# DIVERGED_REASONS and simulation_status (fjctl.scenario.run_status) judge a
+# stopped run as the chattering map does.
 
 #: The EKF consistency record of a finished run with an EKF, discrete or continuous
 #: (:mod:`fjctl.consistency`): the time (s) its average normalised
@@ -428,27 +427,6 @@ def failure_fields(metrics: Sequence[str], status: str, reason: str,
         [*metric_columns(metrics, n), *TRACKING_COLUMNS, *CONSISTENCY_COLUMNS], math.nan)
     row.update(status=status, reason=reason, evaluations=0, solver="")
     return row
-
-
-def simulation_status(exc: BaseException) -> str:
-    """The status of a run stopped by ``exc``.
-
-    Parameters
-    ----------
-    exc : BaseException
-        What the simulation raised.
-
-    Returns
-    -------
-    str
-        ``"diverged"`` for a :class:`fjctl.SimulationError` whose ``reason``
-        is in :data:`DIVERGED_REASONS`, ``"failed"`` otherwise.
-    """
-    from ..closedloop import SimulationError
-
-    if isinstance(exc, SimulationError) and getattr(exc, "reason", None) in DIVERGED_REASONS:
-        return "diverged"
-    return "failed"
 
 
 def tracking_record(resp: Any, settings: ScenarioSettings) -> dict[str, float]:
@@ -798,18 +776,13 @@ def run_one(controller: str, values: Mapping[str, float], settings: ScenarioSett
     start = time.perf_counter()
     row = failure_fields(metrics, "ok", "", joint_count(settings))
     try:
-        loop, x0, info = build_loop(controller, values, settings)
         # method "auto": BDF, or RK45 for the noisy EKF loop, as in the reproduction
         solver = (None if settings.max_wall_time is None
                   else SolverSettings(max_wall_time=settings.max_wall_time))
-        with warnings.catch_warnings():
-            # a run recorded as diverged has said why; its warnings would
-            # repeat it once per run
-            warnings.simplefilter("ignore", RuntimeWarning)
-            # the EKF's consistency is a column of the table, not a warning per run
-            warnings.simplefilter("ignore", InconsistencyWarning)
-            resp = fjctl.simulate(loop, settings.horizon, x0,
-                                  rate=None if info["Ts"] else settings.rate, solver=solver)
+        # quiet: a diverged run has said why in its reason, and the EKF's
+        # consistency is a column of the table, not a warning per run
+        resp, _, info = scenario_for(controller, values, settings).simulate(
+            rate=settings.rate, solver=solver)
         row["evaluations"] = int(getattr(resp, "rhs_calls", 0) or 0)
         row["solver"] = str(resp.solver.get("method", "")) if isinstance(
             getattr(resp, "solver", None), dict) else ""
