@@ -18,7 +18,9 @@ continuous loops integrated by the C solvers, the sampled ones stepped in
 C).  Reported per loop: the cold first :func:`fjctl.simulate` (0.1 s
 simulated, wall from building the loop to the result, and CPU of the
 process), the warm 10 s run (median of ``--repeats``, wall and CPU), and
-for the sampled loops the wall time per sample of the warm run.
+for the sampled loops the wall time per sample of the warm run, and the
+memory of one more warm 10 s run (its peak traced by :mod:`tracemalloc`,
+beside the size of its recorded states and outputs).
 
 The stepping measurement compares, for the sampled ``smc_rbf`` loop
 (``fjctl.closed_loop(robot, ..., dt=Ts)``), the two ways
@@ -91,10 +93,20 @@ _CODE = textwrap.dedent(
             resp = fjctl.simulate(loop, 10.0)
             walls.append(resp.wall_time)
             cpus.append(cpu() - c)
+    memory = {}
+    if REPEATS:
+        # the memory of one more 10 s run: its traced peak against its record
+        import tracemalloc
+        del resp
+        tracemalloc.start()
+        resp = fjctl.simulate(loop, 10.0)
+        memory = {"peak_traced_mb": tracemalloc.get_traced_memory()[1] / 1e6,
+                  "record_mb": (resp.states.nbytes + resp.outputs.nbytes) / 1e6}
+        tracemalloc.stop()
     print("RESULT " + json.dumps({
         "first": first, "process_wall": time.perf_counter() - start, "process_cpu": cpu(),
         "walls": walls, "cpus": cpus, "steps": int(resp.rhs_calls),
-        "method": resp.solver["method"], "fjctl": fjctl.__file__}))
+        "method": resp.solver["method"], "fjctl": fjctl.__file__, **memory}))
     """
 )
 
@@ -204,7 +216,8 @@ def measure(dt: float, with_ekf: bool, repeats: int) -> dict:
            "cold_process_cpu_s": cold["process_cpu"], "warm_first_s": warm["first"],
            "warm_10s_wall_s": wall, "warm_10s_cpu_s": statistics.median(warm["cpus"]),
            "warm_10s_walls": warm["walls"], "steps_or_rhs_calls": warm["steps"],
-           "method": warm["method"]}
+           "method": warm["method"], "peak_traced_mb": warm.get("peak_traced_mb"),
+           "record_mb": warm.get("record_mb")}
     if dt:
         out["us_per_sample"] = 1e6 * wall / warm["steps"]
     return out
@@ -253,7 +266,9 @@ def main() -> None:
                   f"(process {r['cold_process_wall_s']:.1f} s wall, "
                   f"{r['cold_process_cpu_s']:.1f} s CPU); warm first {r['warm_first_s']:.2f} s; "
                   f"warm 10 s {r['warm_10s_wall_s']:.2f} s wall "
-                  f"({r['warm_10s_cpu_s']:.2f} s CPU){extra}", flush=True)
+                  f"({r['warm_10s_cpu_s']:.2f} s CPU){extra}; one 10 s run's traced peak "
+                  f"{r['peak_traced_mb']:.0f} MB for a {r['record_mb']:.0f} MB record",
+                  flush=True)
     results["load_after"] = os.getloadavg()
     out = ROOT / "benchmarks" / "results" / "sampled.json"
     out.parent.mkdir(exist_ok=True)

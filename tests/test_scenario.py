@@ -464,3 +464,40 @@ def test_a_scenario_simulates_itself_and_a_stopped_run_is_judged():
     assert run_status(err.value) == "diverged"
     assert run_status(SimulationError("budget", reason="budget")) == "failed"
     assert run_status(ValueError("bad")) == "failed"
+
+
+def test_a_filter_told_the_payloads_torque_keeps_the_arm():
+    """An unmodelled 1.5 kg payload loses the arm under the default covariances (their
+    15 N m of link torque); stating the payload's torque (ekf_link_torque) keeps it."""
+    base = TrackingScenario(controller="smc_rbf_ekf", Ts=1e-4, horizon=1.0, t_on=0.8,
+                            disturbance_duration=0.1, payload=1.5, ekf_covariances="physical")
+    with pytest.raises(fjctl.SimulationError) as err:
+        base.simulate()
+    assert err.value.reason == "bound"
+    told = base.replace(ekf_link_torque=60.0)
+    resp, loop, _ = told.simulate()
+    labels = list(loop.state_labels)
+    q = resp.states[[labels.index(f"plant_q[{i}]") for i in range(2)]]
+    qd, _, _ = told.trajectory().evaluate_many(resp.time)
+    assert np.abs(qd - q)[:, resp.time >= 0.5].max() < 0.1
+
+
+def test_the_link_torque_of_the_physical_filter_enters_q_as_its_variance():
+    def q_of(value):
+        scenario = TrackingScenario(controller="smc_rbf_ekf", Ts=1e-4, horizon=0.1,
+                                    ekf_covariances="physical", ekf_link_torque=value)
+        return np.asarray(scenario.build()[0].params["ekf.Q"], float)
+
+    q0, q15, q60 = q_of(0.0), q_of(15.0), q_of(60.0)
+    grown = q60 - q0
+    assert np.abs(grown).max() > 0
+    # a source of standard deviation s adds s^2 times one matrix
+    np.testing.assert_allclose(grown, 16.0 * (q15 - q0), rtol=1e-6,
+                               atol=1e-9 * np.abs(grown).max())
+    # None is the pulse's 15 N m: fjctl.ekf's own default on the paper's arm
+    default = TrackingScenario(controller="smc_rbf_ekf", Ts=1e-4, horizon=0.1,
+                               ekf_covariances="physical").build()[0].params["ekf.Q"]
+    np.testing.assert_allclose(np.asarray(default, float), q15, rtol=1e-9,
+                               atol=1e-12 * np.abs(q15).max())
+    with pytest.raises(ValueError, match="ekf_link_torque"):
+        TrackingScenario(ekf_link_torque=-1.0)

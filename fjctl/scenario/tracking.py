@@ -176,6 +176,11 @@ class TrackingScenario:
         (Section 7.2's 1 kHz).
     ekf_sensors : {"motor", "motor+torque", "motor+link"}
         The filter's measurement model (:data:`fjctl.sensors.SENSORS`).
+    ekf_link_torque : float or None
+        Standard deviation (N m) of the unmodelled link-side torque the
+        ``"physical"`` filter expects, on every link; None: the pulse's
+        link torque (the paper's 15 N m on its arm).  A study whose plants
+        carry a payload the filter does not know states its torques here.
     ekf_stiffness : float
         The filter's joint stiffness, times the nominal robot's (the
         controller keeps the nominal one).  With joint-torque sensors a
@@ -226,6 +231,7 @@ class TrackingScenario:
     ekf_covariances: str = "paper"
     ekf_sample_time: float = 1.0e-3
     ekf_sensors: str = "motor"
+    ekf_link_torque: float | None = None
     ekf_stiffness: float = 1.0
     feedback_noise: bool = False
     velocity_noise: float = 0.0
@@ -256,6 +262,12 @@ class TrackingScenario:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         as_window(self.t_on, self.t_on + self.disturbance_duration,
                   what="disturbance window [t_on, t_on + disturbance_duration)")
+        if self.ekf_link_torque is not None and (
+                isinstance(self.ekf_link_torque, bool)
+                or not isinstance(self.ekf_link_torque, (int, float))
+                or not math.isfinite(self.ekf_link_torque) or self.ekf_link_torque < 0):
+            raise ValueError(f"ekf_link_torque must be None or a finite number >= 0 (N m), "
+                             f"got {self.ekf_link_torque!r}")
         if not isinstance(self.feedback_noise, bool):
             raise TypeError(f"feedback_noise must be True or False, got {self.feedback_noise!r}")
         if self.feedback_noise and self.controller == "smc_rbf_ekf":
@@ -337,22 +349,31 @@ class TrackingScenario:
     def filter_covariances(self) -> dict[str, np.ndarray]:
         """``Q``, ``R``, ``P0`` of the ``"physical"`` filter on this arm.
 
-        :func:`fjctl.ekf.covariances` with the unmodelled torques this
-        scenario applies (its disturbance pulse before
-        ``disturbance_scale``, the largest over the joints) and the motion
-        it asks for (its trajectory), where the defaults are the paper
-        arm's (15 and 5 N m, (74) about zero).  On the Panda the defaults
-        read 15 N m on the wrist's 0.01 kg m^2 as a link-acceleration
-        noise of some 10^3 rad/s^2, and the filter's link-velocity estimate
-        was off by 70 rad/s within 0.3 s; with these it tracks.
+        :func:`fjctl.ekf.covariances` of the filter's robot with the
+        unmodelled torques this scenario applies (its disturbance pulse
+        before ``disturbance_scale``, the largest over the joints; on the
+        links ``ekf_link_torque`` where given) and the motion it asks for
+        (its trajectory), where the defaults are the paper arm's (15 and
+        5 N m, (74) about zero).  On the Panda the defaults read 15 N m on
+        the wrist's 0.01 kg m^2 as a link-acceleration noise of some 10^3
+        rad/s^2, and the filter's link-velocity estimate was off by 70
+        rad/s within 0.3 s; with these it tracks.
         """
         from ..ekf import covariances
 
         link, motor = self.disturbance_torques_nominal()
-        noise = {"link": float(np.max(link)), "motor": float(np.max(motor))}
-        cov = covariances(self.nominal_robot(), "new", ts=self.Ts or None, torque_noise=noise,
+        noise = {"link": float(np.max(link)) if self.ekf_link_torque is None
+                 else float(self.ekf_link_torque), "motor": float(np.max(motor))}
+        cov = covariances(self.filter_robot(), "new", ts=self.Ts or None, torque_noise=noise,
                           trajectory=self.trajectory(), sensors=self.ekf_sensors)
         return {"Q": cov["Q"], "R": cov["R"], "P0": cov["P0"]}
+
+    def filter_robot(self) -> Any:
+        """The EKF's robot: the nominal one, its stiffness times ``ekf_stiffness``."""
+        robot = self.nominal_robot()
+        if self.ekf_stiffness == 1.0:
+            return robot
+        return robot.with_joints(K=np.asarray(robot.K) * self.ekf_stiffness)
 
     def disturbance_torques_nominal(self) -> tuple[np.ndarray, np.ndarray]:
         """The pulse's torques (N m) before ``disturbance_scale``."""
@@ -464,7 +485,8 @@ class TrackingScenario:
             }
             options: dict[str, Any] = {}
             if self.ekf_covariances == "physical":
-                if not self.robot.is_paper_arm:
+                # the paper's arm with the defaults is fjctl.ekf's own default
+                if not self.robot.is_paper_arm or self.ekf_link_torque is not None:
                     options = self.filter_covariances()
             elif Ts or self.ekf_covariances == "paper":
                 # I per sample of the discrete filter, or (43)-(44) as printed
@@ -474,8 +496,7 @@ class TrackingScenario:
                 options = {"covariances": PAPER_COVARIANCES,
                            "Q": np.eye(m) / self.ekf_sample_time,
                            "R": np.eye(ny) * self.ekf_sample_time}
-            model = robot if self.ekf_stiffness == 1.0 else \
-                robot.with_joints(K=np.asarray(robot.K) * self.ekf_stiffness)
+            model = self.filter_robot()
             if np.any(start):
                 options["xhat0"] = initial_estimate(model, "new", **at_rest)
             estimator = ekf(model, "new", "paper", dt=Ts, sensors=sensors, name="ekf",

@@ -147,7 +147,8 @@ _CHOICE_SETTINGS: dict[str, tuple[str, ...]] = {
     "ekf_covariances": EKF_COVARIANCES,
     "ekf_sensors": SENSORS,
 }
-_OPTIONAL_SETTINGS = ("max_wall_time", "settle_time", "lost_rms", "lost_peak")
+_OPTIONAL_SETTINGS = ("max_wall_time", "settle_time", "lost_rms", "lost_peak",
+                      "ekf_link_torque")
 #: Settings that take one number or one per joint (None where optional).
 _JOINT_SETTINGS = ("trajectory_offset", "disturbance_link", "disturbance_motor")
 MARGINS = ("margin_51", "margin_57", "margin_58", "margin_59")
@@ -217,6 +218,11 @@ class ScenarioSettings:
         link encoders read with the motor encoders' noise
         (``noise_amplitude``), the torque sensors with
         :data:`fjctl.ekf.TORQUE_SENSOR_NOISE_AMPLITUDE`.
+    ekf_link_torque : float or None
+        Standard deviation (N m) of the unmodelled link torque the
+        ``"physical"`` filter expects (:class:`fjctl.scenario.TrackingScenario`);
+        None (default): the pulse's, 15 N m on the paper's arm.  A study
+        whose plants carry a payload states the payload's torques here.
     ekf_stiffness : float
         The filter's joint stiffness, times the nominal robot's
         (:class:`fjctl.scenario.TrackingScenario`); 1 by default.
@@ -263,6 +269,7 @@ class ScenarioSettings:
     lost_peak: float | None = None
     ekf_covariances: str = "paper"
     ekf_sensors: str = "motor"
+    ekf_link_torque: float | None = None
     ekf_stiffness: float = 1.0
     robot: RobotSpec = field(default_factory=RobotSpec)
     gains: str = "auto"
@@ -615,7 +622,8 @@ def scenario_for(controller: str, values: Mapping[str, float],
         offset=settings.trajectory_offset, disturbance_link=settings.disturbance_link,
         disturbance_motor=settings.disturbance_motor, noise_amplitude=settings.noise_amplitude,
         noise_seed=int(values.get("noise_seed", 0)), ekf_covariances=settings.ekf_covariances,
-        ekf_sensors=settings.ekf_sensors, ekf_stiffness=settings.ekf_stiffness, **varied)
+        ekf_sensors=settings.ekf_sensors, ekf_stiffness=settings.ekf_stiffness,
+        ekf_link_torque=settings.ekf_link_torque, **varied)
 
 
 def prepare(settings: ScenarioSettings, runs: Sequence[Any]) -> None:
