@@ -5,7 +5,9 @@ joints, fingers locked):
 
 * deriving it from the URDF in a fresh process with an empty cache (M, C,
   G, the derivative pieces by forward mode, printed as Python and C),
-  whole-process wall time, and loading it again from the cache;
+  wall time from before ``import fjctl``, and loading it again from the
+  cache; each also split into the import of fjctl (python-control and
+  SciPy are most of it) and the :func:`~fjctl.urdf.from_urdf` call;
 * compiling its model C (every piece and the composition kernels) into a
   library;
 * one evaluation of the flexible-joint plant's right-hand side (39), timed
@@ -43,17 +45,20 @@ _CODE = textwrap.dedent(f"""
     import json, time
     start = time.perf_counter()
     from fjctl.urdf import from_urdf
+    imported = time.perf_counter()
     robot = from_urdf({str(PANDA)!r}, stiffness=5000.0, motor_inertia=0.5, locked={LOCKED!r})
-    print("RESULT " + json.dumps({{"seconds": time.perf_counter() - start}}))
+    end = time.perf_counter()
+    print("RESULT " + json.dumps({{"seconds": end - start, "import_s": imported - start,
+                                  "from_urdf_s": end - imported}}))
 """)
 
 
-def _run(cache: str) -> float:
+def _run(cache: str) -> dict:
     env = dict(os.environ, FJCTL_CACHE_DIR=cache)
     done = subprocess.run([sys.executable, "-c", _CODE], capture_output=True, text=True,
                           env=env, check=True)
     line = next(s for s in done.stdout.splitlines() if s.startswith("RESULT "))
-    return float(json.loads(line[len("RESULT "):])["seconds"])
+    return json.loads(line[len("RESULT "):])
 
 
 def main() -> None:
@@ -65,7 +70,15 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as cache:
             cold.append(_run(cache))
             warm.append(_run(cache))
-    results = {"derive_cold_s": float(np.median(cold)), "load_warm_s": float(np.median(warm))}
+
+    def median(runs: list[dict], key: str) -> float:
+        return float(np.median([r[key] for r in runs]))
+
+    # whole process from before `import fjctl`; and the from_urdf call alone
+    results = {"derive_cold_s": median(cold, "seconds"), "load_warm_s": median(warm, "seconds"),
+               "import_fjctl_s": median(warm, "import_s"),
+               "from_urdf_warm_s": median(warm, "from_urdf_s"),
+               "from_urdf_cold_s": median(cold, "from_urdf_s")}
     import fjctl
     from fjctl.ccore.diagram import compile_diagram
     from fjctl.ccore.models import build_model_library, model_c_source
