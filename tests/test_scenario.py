@@ -348,12 +348,12 @@ def test_a_urdf_arm_and_the_same_arm_as_a_model_run_alike(tmp_path, monkeypatch)
 
 def test_a_chattering_map_cell_on_the_paper_arm_is_the_loop_it_was():
     """The map's cell, built from the scenario, equals the loop wired by hand."""
-    from fjctl.experiments.chattering_map import Cell, ChatteringMapSpec, _loop
+    from fjctl.experiments.chattering_map import Cell, ChatteringMapSpec
     from fjctl.signals import measurement_noise
 
     spec = ChatteringMapSpec(horizon=0.5, window=(0.2, 0.5))
     cell = Cell("smc_rbf", 40.0, 2e-4, 0.1, True)
-    loop, x0 = _loop(cell, spec)
+    loop, x0, _ = spec.scenario(cell).build()
     robot = fjctl.models.paper_two_link()
     controller = fjctl.smc_controller(robot, rbf=True, eps_s=40.0, saturation_factor=10.0,
                                       dt=2e-4)

@@ -210,12 +210,6 @@ class ChatteringMapSpec:
                                 velocity_noise=self.velocity_noise)
 
 
-def _loop(cell: Cell, spec: ChatteringMapSpec) -> tuple[Any, np.ndarray]:
-    """The cell's loop (:meth:`ChatteringMapSpec.scenario`) and its x0."""
-    loop, x0, _ = spec.scenario(cell).build()
-    return loop, x0
-
-
 def _tv_rate(t: np.ndarray, x: np.ndarray, window: tuple[float, float]) -> list[float]:
     from fjctl import metrics
 
