@@ -41,9 +41,11 @@ from .sensors import (
 )
 
 __all__ = [
+    "CORIOLIS_ERROR",
     "COVARIANCE_PRESETS",
     "DISTURBANCE_RATE_DENSITY",
     "EKF_CONTRACT",
+    "GRAVITY_ERROR",
     "LINK_INERTIA_ERROR",
     "LINK_TORQUE_NOISE",
     "MOTOR_INERTIA_ERROR",

@@ -171,6 +171,7 @@ def _ekfs(sys: ct.InterconnectedSystem) -> list[int]:
 def _readings(time: np.ndarray, period: float) -> np.ndarray:
     """Indices of the recorded times that fall on a reading, a multiple of ``period``."""
     k = np.round(time / period)
+    # on a multiple up to rounding: linspace output times miss k * period by ulps
     on = np.abs(time - k * period) <= 1e-9 * max(period, float(np.max(np.abs(time), initial=0)))
     # one index per reading (a time recorded twice, at a breakpoint, counts once)
     idx = np.flatnonzero(on)
@@ -335,7 +336,7 @@ def innovation_consistency(
         fraction_high=float(np.count_nonzero(above)) / count,
         fraction_low=float(np.count_nonzero(below)) / count,
         reading="continuous" if continuous else "discrete",
-        period=period if continuous else float(theta["Ts"][0]) if "Ts" in theta else step,
+        period=period if continuous else float(np.asarray(theta["Ts"]).reshape(-1)[0]),
     )
 
 

@@ -19,23 +19,54 @@ AMPLITUDE, VELOCITY_AMPLITUDE = 1e-3, 1e-2
 R_TRUE = np.diag([AMPLITUDE**2 / 3] * 2 + [VELOCITY_AMPLITUDE**2 / 3] * 2)
 
 
-def _loop(plant_scale: float = 1.0, q: float = 1e-9):
+#: Time between the continuous noise's independent draws (its default 1 kHz).
+PERIOD = 1e-3
+
+
+def _loop(plant_scale: float = 1.0, q: float = 1e-9, dt: float = TS):
+    """A slow filter (Q = q I) that knows the noise: the discrete one at ``dt``
+    with R_TRUE per sample, or (``dt = 0``) the continuous one with the density
+    R_TRUE * PERIOD of a reading every PERIOD."""
     robot = fjctl.models.paper_two_link()
     plant = robot if plant_scale == 1.0 else robot.perturbed(plant_scale, plant_scale,
                                                              plant_scale)
-    est = discrete_ekf(robot, "new", "exact", dt=TS, Q=q * np.eye(8), R=R_TRUE)
+    if dt:
+        est = discrete_ekf(robot, "new", "exact", dt=dt, Q=q * np.eye(8), R=R_TRUE)
+        timing = {"dt": dt, "rate": 1 / dt}
+    else:
+        est = fjctl.ekf(robot, "new", "exact", Q=q * np.eye(8), R=R_TRUE * PERIOD)
+        timing = {}
     noise = measurement_noise(robot.n, AMPLITUDE, velocity_amplitude=VELOCITY_AMPLITUDE,
-                              duration=2.0, seed=3, dt=TS, rate=1 / TS)
-    return fjctl.closed_loop(robot, plant=plant, estimator=est, noise=noise, dt=TS)
+                              duration=2.0, seed=3, **timing)
+    return fjctl.closed_loop(robot, plant=plant, estimator=est, noise=noise, dt=dt)
 
 
-@pytest.fixture(scope="module")
-def nominal():
-    loop = _loop()
+def _simulated(loop):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         resp = fjctl.simulate(loop, 0.6)
     return loop, resp, caught
+
+
+def _assert_nis_is_computed_independently(loop, resp, rng):
+    # nu = y - H x, S = H P H^T + R_TRUE at the filter's states, y = theta + noise
+    # (R_TRUE is the discrete R, and the continuous R / PERIOD)
+    c = innovation_consistency(resp, loop)
+    labels, out = list(resp.state_labels), list(resp.output_labels)
+    start = labels.index("ekf_xhat[0]")
+    for k in rng.integers(0, resp.time.size, 8):
+        x = resp.states[start: start + 8, k]
+        P = covariance_matrix(resp.states[start + 8: start + 44, k], 8)
+        y = np.array([resp.outputs[out.index(f"{s}[{i}]"), k] + resp.outputs[
+            out.index(f"n_{s}[{i}]"), k] for s in ("theta", "dtheta") for i in range(2)])
+        nu = y - x[4:]
+        S = P[4:, 4:] + R_TRUE
+        assert c.nis[k] == pytest.approx(float(nu @ np.linalg.inv(S) @ nu), rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return _simulated(_loop())
 
 
 def test_a_filter_that_knows_the_noise_has_nis_near_its_degrees_of_freedom(nominal):
@@ -52,20 +83,7 @@ def test_a_filter_that_knows_the_noise_has_nis_near_its_degrees_of_freedom(nomin
 
 def test_nis_equals_an_independent_computation(nominal):
     # nu = y - H x^-, S = H P^- H^T + R at the filter's states, y = theta + noise
-    loop, resp, _ = nominal
-    c = innovation_consistency(resp, loop)
-    labels = list(resp.state_labels)
-    out = list(resp.output_labels)
-    start = labels.index("ekf_xhat[0]")
-    rng = np.random.default_rng(0)
-    for k in rng.integers(0, resp.time.size, 8):
-        x = resp.states[start: start + 8, k]
-        P = covariance_matrix(resp.states[start + 8: start + 44, k], 8)
-        y = np.array([resp.outputs[out.index(f"{s}[{i}]"), k] + resp.outputs[
-            out.index(f"n_{s}[{i}]"), k] for s in ("theta", "dtheta") for i in range(2)])
-        nu = y - x[4:]
-        S = P[4:, 4:] + R_TRUE
-        assert c.nis[k] == pytest.approx(float(nu @ np.linalg.inv(S) @ nu), rel=1e-9)
+    _assert_nis_is_computed_independently(*nominal[:2], np.random.default_rng(0))
 
 
 def test_the_window_average_and_its_bounds(nominal):
@@ -140,28 +158,9 @@ def test_a_filter_with_another_measurement_model_has_nis_near_its_degrees(sensor
 
 # -- the continuous EKF: judged at its sensor's readings ---------------------------------
 
-#: Time between the continuous noise's independent draws (its default 1 kHz).
-PERIOD = 1e-3
-
-
-def _continuous_loop(plant_scale: float = 1.0):
-    # a slow filter (Q = 1e-9 I) whose density R is the noise's covariance per reading
-    robot = fjctl.models.paper_two_link()
-    plant = robot if plant_scale == 1.0 else robot.perturbed(plant_scale, plant_scale,
-                                                             plant_scale)
-    est = fjctl.ekf(robot, "new", "exact", Q=1e-9 * np.eye(8), R=R_TRUE * PERIOD)
-    noise = measurement_noise(robot.n, AMPLITUDE, velocity_amplitude=VELOCITY_AMPLITUDE,
-                              duration=2.0, seed=3)
-    return fjctl.closed_loop(robot, plant=plant, estimator=est, noise=noise)
-
-
 @pytest.fixture(scope="module")
 def continuous():
-    loop = _continuous_loop()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        resp = fjctl.simulate(loop, 0.6)
-    return loop, resp, caught
+    return _simulated(_loop(dt=0.0))
 
 
 def test_a_continuous_filter_that_knows_the_noise_has_nis_near_its_degrees(continuous):
@@ -178,23 +177,12 @@ def test_a_continuous_filter_that_knows_the_noise_has_nis_near_its_degrees(conti
 
 
 def test_continuous_nis_equals_an_independent_computation(continuous):
-    # nu = y - H x, S = H P H^T + R / PERIOD at the filter's states at a reading
-    loop, resp, _ = continuous
-    c = innovation_consistency(resp, loop)
-    labels, out = list(resp.state_labels), list(resp.output_labels)
-    start = labels.index("ekf_xhat[0]")
-    for k in np.random.default_rng(1).integers(0, resp.time.size, 8):
-        x = resp.states[start: start + 8, k]
-        P = covariance_matrix(resp.states[start + 8: start + 44, k], 8)
-        y = np.array([resp.outputs[out.index(f"{s}[{i}]"), k] + resp.outputs[
-            out.index(f"n_{s}[{i}]"), k] for s in ("theta", "dtheta") for i in range(2)])
-        nu = y - x[4:]
-        S = P[4:, 4:] + R_TRUE
-        assert c.nis[k] == pytest.approx(float(nu @ np.linalg.inv(S) @ nu), rel=1e-9)
+    # at a reading: S = H P H^T + R / PERIOD (the default 1 kHz records every reading)
+    _assert_nis_is_computed_independently(*continuous[:2], np.random.default_rng(1))
 
 
 def test_a_continuous_filter_with_a_model_error_is_warned_of():
-    loop = _continuous_loop(plant_scale=1.2)
+    loop = _loop(plant_scale=1.2, dt=0.0)
     with pytest.warns(InconsistencyWarning, match=r"EKF 'ekf'.*inconsistent"):
         resp = fjctl.simulate(loop, 0.3)
     record = resp.consistency["ekf"]

@@ -501,3 +501,24 @@ def test_the_link_torque_of_the_physical_filter_enters_q_as_its_variance():
                                atol=1e-12 * np.abs(q15).max())
     with pytest.raises(ValueError, match="ekf_link_torque"):
         TrackingScenario(ekf_link_torque=-1.0)
+
+
+def test_the_payload_torque_the_studies_page_derives():
+    """docs/studies.rst: 2 kg at the tip multiplies the second link's inertia by about
+    five and makes torques of 284 and 177 N m (peaks), 201 N m RMS on joint 1, along
+    (74); a uniform 0-2 kg payload's torque spread is then about 58 N m."""
+    from fjctl.models import paper_two_link_payload
+
+    arm, loaded = fjctl.models.paper_two_link(), paper_two_link_payload(2.0)
+    assert loaded.M(np.zeros(2))[1, 1] / arm.M(np.zeros(2))[1, 1] == pytest.approx(5.0,
+                                                                                   rel=0.02)
+    t = np.linspace(0.0, 1.0, 401)
+    qd, dqd, ddqd = paper_trajectory_74().evaluate_many(t)
+    extra = np.array([
+        (loaded.M(q) - arm.M(q)) @ a + (loaded.C(q, v) - arm.C(q, v)) @ v
+        + loaded.G(q) - arm.G(q) for q, v, a in zip(qd.T, dqd.T, ddqd.T, strict=True)])
+    np.testing.assert_allclose(np.abs(extra).max(axis=0), [284.0, 177.0], rtol=0.005)
+    rms = np.sqrt(np.mean(extra**2, axis=0))
+    assert rms[0] == pytest.approx(201.0, rel=0.005)
+    spread = (2.0 / np.sqrt(12.0)) / 2.0 * rms[0]  # sigma of U(0, 2) kg, per kg of torque
+    assert spread == pytest.approx(58.0, rel=0.01)

@@ -81,7 +81,7 @@ from ..scenario.tracking import (
     TRAJECTORY_AMPLITUDE,
     TrackingScenario,
 )
-from ..scenario.tracking import run_status as simulation_status
+from ..scenario.tracking import run_status as simulation_status  # as the map judges runs
 from ..sensors import SENSORS
 from .space import PARAMETERS, unknown_name_error
 
@@ -109,9 +109,6 @@ __all__ = [
 #: Outcome of a run, in the order tables and plots list them: finished and
 #: tracking, finished without tracking, stopped as diverging, or raised.
 STATUSES: tuple[str, ...] = ("ok", "lost_tracking", "diverged", "failed")
-
-# DIVERGED_REASONS and simulation_status (fjctl.scenario.run_status) judge a
-# stopped run as the chattering map does.
 
 #: The EKF consistency record of a finished run with an EKF, discrete or continuous
 #: (:mod:`fjctl.consistency`): the time (s) its average normalised
